@@ -1,0 +1,1 @@
+"""Learning on top of the control stack: residual policies and imitation (extra ``rl``)."""
