@@ -1,0 +1,1 @@
+"""Centroidal MPC variants of paper §IV, chosen by name."""

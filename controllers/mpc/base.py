@@ -1,0 +1,93 @@
+"""What every MPC variant takes and returns, and the centroidal model they share (paper eq. 10, 16).
+
+All positions of one problem are in one common frame (the stack uses the horizontal
+frame h of the solve instant: z up, gravity along -z). State x (12,) = [CoM position (3),
+roll pitch yaw (3), CoM linear velocity (3), angular velocity (3)], metres, radians,
+metres/second, radians/second, all in that frame. Forces f (12,) = 3 newtons per foot,
+leg order FL FR HL HR, in that frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from controllers.config import GRAVITY, N_LEGS
+
+STATE_DIM = 12
+FORCE_DIM = 3 * N_LEGS
+X_POS = slice(0, 3)
+X_RPY = slice(3, 6)
+X_LINVEL = slice(6, 9)
+X_ANGVEL = slice(9, 12)
+
+
+@dataclass
+class MPCProblem:
+    """Inputs of one solve over a horizon of N nodes.
+
+    Node k (0..N-1) applies forces f_k with contact status ``contacts[k]`` at contact
+    points ``footholds[k]`` and moves the state from x_k to x_{k+1}; x_0 = ``x0``.
+    """
+
+    x0: np.ndarray  # (12,) measured state
+    x_ref: np.ndarray  # (N, 12) reference for x_1..x_N
+    contacts: np.ndarray  # (N, 4) bool, stance of each foot at node k
+    footholds: np.ndarray  # (N, 4, 3) contact points r_i used at node k, metres
+
+
+class MPCSolution(NamedTuple):
+    """Output of one solve."""
+
+    forces: np.ndarray  # (N, 12) f_0..f_{N-1}, newtons; zero for swing feet
+    states: np.ndarray  # (N, 12) predicted x_1..x_N
+    footholds: np.ndarray  # (N, 4, 3) contact points the solution uses (optimised by "footsteps")
+    success: bool
+    status: str  # solver's own status text
+    iterations: int
+    solve_time: float  # seconds, wall clock
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Return the (3, 3) cross-product matrix of v (3,)."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def yaw_rotation(yaw: float) -> np.ndarray:
+    """Return the (3, 3) rotation about z by ``yaw`` radians."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def centroidal_step(
+    x: np.ndarray,
+    forces: np.ndarray,
+    contacts: np.ndarray,
+    footholds: np.ndarray,
+    lever_origin: np.ndarray,
+    mass: float,
+    inertia_body: np.ndarray,
+    yaw: float,
+    dt: float,
+) -> np.ndarray:
+    """Return x_{k+1} of paper eq. 16 (semi-implicit Euler of eq. 10, ω×Iω neglected).
+
+    ``lever_origin`` (3,) is the point the lever arms start from: the reference CoM p*
+    (linear variant, eq. 12) or the predicted CoM p = x[0:3] (eq. 13, 14). The world
+    inertia is the body inertia turned by ``yaw`` (the reference yaw of the node).
+    """
+    f = forces.reshape(N_LEGS, 3) * contacts[:, None]
+    total_force = f.sum(axis=0)
+    torque = np.cross(footholds - lever_origin, f).sum(axis=0)
+    rot = yaw_rotation(yaw)
+    inertia_world = rot @ inertia_body @ rot.T
+    lin_acc = total_force / mass - np.array([0.0, 0.0, GRAVITY])
+    ang_acc = np.linalg.solve(inertia_world, torque)
+    x_next = np.empty(STATE_DIM)
+    x_next[X_LINVEL] = x[X_LINVEL] + dt * lin_acc
+    x_next[X_ANGVEL] = x[X_ANGVEL] + dt * ang_acc
+    x_next[X_POS] = x[X_POS] + dt * x_next[X_LINVEL]
+    x_next[X_RPY] = x[X_RPY] + dt * x_next[X_ANGVEL]
+    return x_next
