@@ -134,6 +134,13 @@ class StackConfig:
     latency: dict[str, float] = field(
         default_factory=lambda: {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
     )
+    # "fixed": a solution takes effect ``latency`` after the state it was computed from
+    # (deterministic); "measured": after its real solve time (wall clock, not repeatable).
+    latency_mode: str = "fixed"
+    mpc_input_cutoff: float = 15.0  # Hz, first-order low-pass on the MPC inputs (authors' code)
+    # Largest reference the stack accepts (vx, vy metres/second, wz radians/second); larger
+    # commands are clipped with a warning. The paper reached 1.0 m/s forward.
+    command_limits: tuple[float, float, float] = (1.0, 0.5, 1.2)
     gait: GaitConfig = field(default_factory=GaitConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     swing: SwingConfig = field(default_factory=SwingConfig)

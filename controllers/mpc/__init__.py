@@ -1,1 +1,29 @@
-"""Centroidal MPC variants of paper §IV, chosen by name."""
+"""Centroidal MPC variants of paper §IV (Table I), chosen by name."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+
+from controllers.config import MPCConfig
+
+# name -> (module, class); imported on use so one variant's solver is not needed by another.
+VARIANTS: dict[str, tuple[str, str]] = {
+    "linear": ("controllers.mpc.linear", "LinearMPC"),
+    "nonlinear": ("controllers.mpc.nonlinear", "NonlinearMPC"),
+    "footsteps": ("controllers.mpc.footsteps", "FootstepsMPC"),
+}
+
+
+def check_variant(name: str) -> str:
+    """Return ``name`` if it is a known variant, else raise ValueError listing the valid ones."""
+    if name not in VARIANTS:
+        raise ValueError(f"unknown MPC variant {name!r}; valid: {', '.join(VARIANTS)}")
+    return name
+
+
+def make_mpc(name: str, config: MPCConfig, mass: float, inertia_body: np.ndarray):
+    """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps")."""
+    module, cls = VARIANTS[check_variant(name)]
+    return getattr(importlib.import_module(module), cls)(config, mass, inertia_body)

@@ -1,0 +1,315 @@
+"""The paper's control loop (Fig. 2): one call per 1 kHz tick, the MPC every 20 ticks.
+
+Data flows one way through a tick:
+measurement → estimator → gait/footsteps/swing → (MPC, every period, released after its
+latency) → WBC (IK + QP) → joint targets and feed-forward torques for the motor-board PD.
+
+Frames: o = odometry frame, where the reference velocity moves the robot (paper Fig. 3);
+h = horizontal frame of the base now (origin at the base, yaw only). The tasks never use
+an estimated base position (paper §III-A): the base is taken to be where the reference
+puts it, so feet targets in h come from o through the reference pose.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from controllers.config import GRAVITY, N_LEGS, StackConfig
+from controllers.estimator import Estimator, EstimatedState, Measurement
+from controllers.footsteps import FootstepPlanner, base_displacement
+from controllers.gait import Gait
+from controllers.mpc import make_mpc
+from controllers.mpc.base import MPCProblem, MPCSolution
+from controllers.robot import FOOT_RADIUS, RobotModel
+from controllers.swing import SwingTrajectories
+from controllers.wbc import WholeBodyController
+
+logger = logging.getLogger(__name__)
+
+
+class StackOutput(NamedTuple):
+    """Commands for the motor-board PD, one tick."""
+
+    q_des: np.ndarray  # (12,) radians
+    v_des: np.ndarray  # (12,) radians/second
+    tau_ff: np.ndarray  # (12,) newton-metres
+
+
+class _Pending(NamedTuple):
+    """A finished solve waiting for its latency to elapse."""
+
+    release_tick: int
+    solve_tick: int
+    solution: MPCSolution
+    contacts: np.ndarray  # (N, 4) the contact rows the solve used
+    yaw_ref: float  # yaw of o→h at the solve, radians
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+class ControlStack:
+    """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode."""
+
+    def __init__(self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None) -> None:
+        self.robot = robot
+        self.config = config or StackConfig()
+        cfg = self.config
+        if cfg.latency_mode not in ("fixed", "measured"):
+            raise ValueError(f"latency_mode must be 'fixed' or 'measured', got {cfg.latency_mode!r}")
+        if abs(cfg.gait.dt - cfg.mpc_every * cfg.tick) > 1e-12 or abs(cfg.mpc.dt - cfg.gait.dt) > 1e-12:
+            raise ValueError(
+                f"gait row ({cfg.gait.dt} s), MPC node ({cfg.mpc.dt} s) and MPC period "
+                f"({cfg.mpc_every} x {cfg.tick} s) must be equal"
+            )
+        self.variant = variant
+        self.mpc = make_mpc(variant, cfg.mpc, robot.mass, robot.inertia_init)
+        self.latency_ticks = int(round(cfg.latency[variant] / cfg.tick))
+        self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick)
+        self.gait = Gait(cfg.gait)
+        self.planner = FootstepPlanner(cfg.planner, self.gait.stance_duration)
+        self.base_height_ref = robot.standing_height  # metres, base above the ground at q_init
+        self.swing = SwingTrajectories(cfg.swing, ground_z=FOOT_RADIUS)
+        self.wbc = WholeBodyController(robot, cfg.wbc)
+        self._lp_alpha = 1.0 - np.exp(-2.0 * np.pi * cfg.mpc_input_cutoff * cfg.tick)
+        self._com_offset = np.asarray(robot.com_offset_init, dtype=float)
+        self._residual = np.zeros((N_LEGS, 2))
+        self.reset_counters()
+
+    # ------------------------------------------------------------------ episode
+    def reset_counters(self) -> None:
+        """Zero the per-episode solver statistics."""
+        self.mpc_solves = 0
+        self.mpc_failures = 0
+        self.wbc_failures = 0
+        self.last_mpc_status = "none"
+        self.last_mpc_iterations = 0
+        self.last_mpc_solve_time = 0.0
+        self.last_wbc_status = "none"
+        self.last_wbc_iterations = 0
+        self.commands_clipped = 0
+
+    def reset(self, measurement: Measurement, ground_truth=None) -> None:
+        """Start an episode from the robot standing still at (about) q_init."""
+        self.tick_index = 0
+        self.estimator.reset(measurement)
+        self.gait.reset()
+        self.mpc.reset()
+        self.wbc.reset(np.asarray(measurement.q_joints, dtype=float))
+        self.odom_xy = np.zeros(2)  # reference base position in o, metres
+        self.odom_yaw = 0.0  # reference yaw in o, radians
+        feet_xy = self.robot.foot_pos_base_init[:, :2].copy()
+        self.swing.reset(feet_xy)
+        self._pending: deque[_Pending] = deque()
+        self._applied: _Pending | None = None
+        self.mpc_input = None  # low-passed (height, roll, pitch, v_h(3), w_h(3), v_ref(3))
+        self._residual[:] = 0.0
+        self.reset_counters()
+        self.touchdown_targets_h = feet_xy.copy()
+        self.last_forces = np.tile([0.0, 0.0, self.robot.mass * GRAVITY / N_LEGS], N_LEGS)
+        self.last_footholds = None
+
+    def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
+        """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
+        residual_xy = np.asarray(residual_xy, dtype=float)
+        if residual_xy.shape != (N_LEGS, 2):
+            raise ValueError(f"footstep residual must have shape (4, 2), got {residual_xy.shape}")
+        self._residual[:] = residual_xy
+
+    def clip_command(self, command: np.ndarray) -> np.ndarray:
+        """Return the command clipped to ``config.command_limits``; warn when it had to be."""
+        limits = np.asarray(self.config.command_limits)
+        clipped = np.clip(command, -limits, limits)
+        if not np.array_equal(clipped, command):
+            if self.commands_clipped == 0:
+                logger.warning(
+                    "velocity command %s outside the supported range ±%s (vx, vy m/s, wz rad/s); clipped",
+                    np.round(command, 3).tolist(),
+                    limits.tolist(),
+                )
+            self.commands_clipped += 1
+        return clipped
+
+    # ------------------------------------------------------------------ tick
+    def tick(self, measurement: Measurement, command: np.ndarray, ground_truth=None) -> StackOutput:
+        """Run one 1 ms control tick and return the PD commands.
+
+        ``command`` = (vx, vy, wz) reference in h (metres/second, radians/second).
+        ``ground_truth`` is passed to the estimator (used only in its ground-truth mode).
+        """
+        cfg = self.config
+        n = self.tick_index
+        v_ref = self.clip_command(np.asarray(command, dtype=float))
+        row_tick = n % cfg.mpc_every
+        if row_tick == 0 and n > 0:
+            self.gait.advance()
+        contacts = self.gait.contacts_now()
+        est = self.estimator.update(measurement, contacts, ground_truth)
+        self._filter_mpc_input(est, v_ref)
+
+        # Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
+        elapsed, duration = self.gait.phase((row_tick + 1) * cfg.tick)
+        swing = ~contacts
+        time_to_touchdown = np.where(swing, duration - elapsed, 0.0)
+        targets_h = self.planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual)
+        self.touchdown_targets_h = targets_h
+        rot = _rot2(self.odom_yaw)
+        targets_o = self.odom_xy + targets_h @ rot.T
+        self.swing.update(swing, elapsed, duration, targets_o, cfg.tick)
+
+        if row_tick == 0:
+            self._solve_mpc(n, est)
+        self._release_solutions(n)
+        f_mpc = self._forces_now(n, contacts)
+
+        feet_pos_h, feet_vel_h, feet_acc_h = self._feet_in_h(rot)
+        out = self.wbc.compute(
+            est.base_rpy,
+            est.base_linvel_b,
+            est.base_angvel_b,
+            contacts,
+            feet_pos_h,
+            feet_vel_h,
+            feet_acc_h,
+            v_ref,
+            f_mpc,
+        )
+        if not out.qp_success:
+            self.wbc_failures += 1
+        self.last_wbc_status = out.qp_status
+        self.last_wbc_iterations = out.qp_iterations
+        self.last_forces = f_mpc
+        self.wbc_output = out
+
+        # The reference moves the robot in o (paper §III-A).
+        self.odom_xy += rot @ v_ref[:2] * cfg.tick
+        self.odom_yaw += v_ref[2] * cfg.tick
+        self.tick_index = n + 1
+        return StackOutput(out.q_des, out.v_des, out.tau_ff)
+
+    # ------------------------------------------------------------------ pieces
+    def _filter_mpc_input(self, est: EstimatedState, v_ref: np.ndarray) -> None:
+        """First-order low-pass of the MPC inputs (SPEC §7)."""
+        h_R_base = pin.rpy.rpyToMatrix(est.base_rpy[0], est.base_rpy[1], 0.0)
+        sample = np.concatenate(
+            [[est.base_height], est.base_rpy[:2], est.base_linvel_h, h_R_base @ est.base_angvel_b, v_ref]
+        )
+        if self.mpc_input is None:
+            self.mpc_input = sample
+        else:
+            self.mpc_input += self._lp_alpha * (sample - self.mpc_input)
+
+    def _mpc_problem(self, est: EstimatedState) -> tuple[MPCProblem, np.ndarray]:
+        """Build the MPC problem in h at the ground: footholds at z = 0 (SPEC §7)."""
+        cfg = self.config
+        n_nodes = cfg.mpc.horizon
+        height, roll, pitch = self.mpc_input[0:3]
+        v_h, w_h, v_ref = self.mpc_input[3:6], self.mpc_input[6:9], self.mpc_input[9:12]
+        h_R_base = pin.rpy.rpyToMatrix(roll, pitch, 0.0)
+        com_h = h_R_base @ self._com_offset
+        x0 = np.concatenate([[com_h[0], com_h[1], height + com_h[2], roll, pitch, 0.0], v_h, w_h])
+
+        t = cfg.mpc.dt * np.arange(1, n_nodes + 1)
+        disp, yaw = base_displacement(v_ref, t)
+        c, s = np.cos(yaw), np.sin(yaw)
+        off = self._com_offset
+        x_ref = np.zeros((n_nodes, 12))
+        x_ref[:, 0] = disp[:, 0] + c * off[0] - s * off[1]
+        x_ref[:, 1] = disp[:, 1] + s * off[0] + c * off[1]
+        x_ref[:, 2] = self.base_height_ref + off[2]
+        x_ref[:, 5] = yaw
+        x_ref[:, 6] = c * v_ref[0] - s * v_ref[1]
+        x_ref[:, 7] = s * v_ref[0] + c * v_ref[1]
+        x_ref[:, 11] = v_ref[2]
+
+        contacts = self.gait.horizon(n_nodes)
+        rot = _rot2(self.odom_yaw)
+        feet_xy_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot
+        footholds = self.planner.horizon_footholds(
+            contacts, feet_xy_h, cfg.mpc.dt, est.base_linvel_h_avg, v_ref, self._residual
+        )
+        return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), contacts
+
+    def _solve_mpc(self, n: int, est: EstimatedState) -> None:
+        problem, contacts = self._mpc_problem(est)
+        start = time.perf_counter()
+        solution = self.mpc.solve(problem)
+        wall = time.perf_counter() - start
+        self.mpc_solves += 1
+        self.last_mpc_status = solution.status
+        self.last_mpc_iterations = solution.iterations
+        self.last_mpc_solve_time = solution.solve_time
+        self.last_footholds = solution.footholds
+        if not solution.success:
+            # Keep applying the previous solution (STYLE habit 6); counted for info.
+            self.mpc_failures += 1
+            logger.debug("MPC solve failed at tick %d: %s", n, solution.status)
+            return
+        if self.config.latency_mode == "fixed":
+            delay = self.latency_ticks
+        else:
+            delay = max(1, int(np.ceil(wall / self.config.tick)))
+        self._pending.append(_Pending(n + delay, n, solution, contacts, self.odom_yaw))
+
+    def _release_solutions(self, n: int) -> None:
+        """Apply every pending solution whose latency has elapsed, in order."""
+        while self._pending and self._pending[0].release_tick <= n:
+            self._applied = self._pending.popleft()
+
+    @property
+    def solution_age(self) -> int:
+        """Ticks since the state that the applied MPC solution was computed from (-1: none yet)."""
+        return -1 if self._applied is None else self.tick_index - self._applied.solve_tick
+
+    def _forces_now(self, n: int, contacts: np.ndarray) -> np.ndarray:
+        """Forces (12,) in h for this tick: the node of the applied solution matching now (SPEC §7)."""
+        applied = self._applied
+        if applied is not None:
+            node = (n - applied.solve_tick) // self.config.mpc_every
+            if node < applied.contacts.shape[0] and np.array_equal(applied.contacts[node], contacts):
+                f = applied.solution.forces[node].reshape(N_LEGS, 3)
+                rot = _rot2(applied.yaw_ref - self.odom_yaw)
+                out = f.copy()
+                out[:, :2] = f[:, :2] @ rot.T
+                return out.ravel()
+        n_contacts = max(int(contacts.sum()), 1)
+        fz = self.robot.mass * GRAVITY / n_contacts
+        f = np.zeros((N_LEGS, 3))
+        f[contacts, 2] = fz
+        return f.ravel()
+
+    def _feet_in_h(self, rot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired feet (4, 3) position/velocity/acceleration in h from the swing state in o."""
+        sw = self.swing
+        pos = np.empty((N_LEGS, 3))
+        vel = np.empty((N_LEGS, 3))
+        acc = np.empty((N_LEGS, 3))
+        pos[:, :2] = (sw.pos[:, :2] - self.odom_xy) @ rot
+        pos[:, 2] = sw.pos[:, 2] - self.base_height_ref
+        vel[:, :2] = sw.vel[:, :2] @ rot
+        vel[:, 2] = sw.vel[:, 2]
+        acc[:, :2] = sw.acc[:, :2] @ rot
+        acc[:, 2] = sw.acc[:, 2]
+        return pos, vel, acc
+
+    def info(self) -> dict:
+        """Return the deterministic solver statistics of the episode so far."""
+        return {
+            "mpc_status": self.last_mpc_status,
+            "mpc_iterations": int(self.last_mpc_iterations),
+            "mpc_solves": int(self.mpc_solves),
+            "mpc_failures": int(self.mpc_failures),
+            "mpc_solution_age": int(self.solution_age),
+            "wbc_status": self.last_wbc_status,
+            "wbc_iterations": int(self.last_wbc_iterations),
+            "wbc_failures": int(self.wbc_failures),
+            "commands_clipped": int(self.commands_clipped),
+        }
