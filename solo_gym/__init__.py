@@ -1,1 +1,22 @@
-"""Solo-12 in MuJoCo as a Gymnasium environment, with the paper's MPC stack as an option."""
+"""Solo-12 in MuJoCo as a Gymnasium environment, with the paper's MPC stack as an option.
+
+``import solo_gym`` registers ``solo_gym/Solo12-v0`` (see :mod:`solo_gym.env`).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+from solo_gym import render as _render
+
+# MuJoCo reads MUJOCO_GL when it is first imported: choose a headless backend before that.
+_render.configure_gl_backend()
+
+ENV_ID = "solo_gym/Solo12-v0"
+
+if ENV_ID not in gym.registry:
+    # No max_episode_steps: the env truncates itself at the command's duration (11 s for the
+    # paper scenarios), which depends on the command and the control period.
+    gym.register(id=ENV_ID, entry_point="solo_gym.env:Solo12Env")
+
+__all__ = ["ENV_ID"]

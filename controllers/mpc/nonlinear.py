@@ -1,0 +1,257 @@
+"""The nonlinear centroidal MPC (paper §IV, eq. 13, 15-20): lever arms from the predicted CoM.
+
+Same problem as the linear variant (state, costs, weights, output) except that the torque of
+node k is Σ (r_i* - p_k) × f_i with p_k the CoM the solver predicts, not the reference one, so
+the dynamics are bilinear in state and forces and the friction cone and force bounds become
+squared barriers (eq. 20). Solved by DDP, at most 10 iterations, warm-started from the previous
+solution shifted by one node (SPEC §7). Models and solvers: :mod:`controllers.mpc.centroidal_models`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.mpc.base import FORCE_DIM, STATE_DIM, MPCProblem, MPCSolution
+from controllers.mpc.centroidal_models import (
+    BACKENDS,
+    YAW,
+    BatchedDDP,
+    CentroidalOCP,
+    DDPResult,
+    NonlinearMPCConfig,
+    build_ocp,
+    solve_with_crocoddyl,
+)
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
+
+# Statuses after which the solution is not applied.
+FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial rollout", "regularisation limit"})
+
+
+class NonlinearMPC:
+    """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
+
+    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the batched DDP of
+    ``centroidal_models``, the default: same algorithm, ≈10x faster here) or "crocoddyl"
+    (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum.
+    """
+
+    def __init__(
+        self,
+        config: MPCConfig,
+        mass: float,
+        inertia_body: np.ndarray,
+        *,
+        solver_config: NonlinearMPCConfig | None = None,
+        backend: str = "numpy",
+    ) -> None:
+        """Set up for a body of ``mass`` kg and ``inertia_body`` (3, 3) kg m² (about the CoM, body frame)."""
+        if config.horizon < 2:
+            raise ValueError(f"horizon must be >= 2 nodes, got {config.horizon}")
+        if config.dt <= 0.0:
+            raise ValueError(f"dt must be positive seconds, got {config.dt}")
+        if len(config.state_weights) != STATE_DIM:
+            raise ValueError(f"state_weights must have {STATE_DIM} entries, got {len(config.state_weights)}")
+        if not np.isfinite(mass) or mass <= 0.0:
+            raise ValueError(f"mass must be a positive number of kg, got {mass!r}")
+        inertia_body = np.asarray(inertia_body, dtype=float)
+        if inertia_body.shape != (3, 3):
+            raise ValueError(f"inertia_body must have shape (3, 3), got {inertia_body.shape}")
+        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(
+            np.linalg.eigvalsh(inertia_body) <= 0.0
+        ):
+            raise ValueError(f"inertia_body must be symmetric positive definite, got {inertia_body.tolist()}")
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+        solver_config = self._default_solver_config() if solver_config is None else solver_config
+        if solver_config.max_iter < 1:
+            raise ValueError(f"max_iter must be >= 1, got {solver_config.max_iter}")
+        self.config = config
+        self.solver_config = solver_config
+        self.mass = float(mass)
+        self.inertia_body = inertia_body.copy()
+        self.inertia_body.setflags(write=False)
+        self._inertia_body_inv = np.linalg.inv(inertia_body)
+        self.horizon = config.horizon
+        self.backend = backend
+        self._ddp = BatchedDDP(solver_config)
+        self._prev_forces: np.ndarray | None = None  # (N, 12) of the last successful solve
+        self._prev_states: np.ndarray | None = None  # (N, 12) its predicted x_1..x_N
+        self._solves = 0  # solve() calls so far: one per MPC period, the horizon moves one node each
+        self._prev_solve = 0  # index of the solve that produced the warm start
+        self.last_result: DDPResult | None = None  # raw solver output of the last solve (for diagnostics)
+
+    # ----------------------------------------------------------------------------- public
+
+    def reset(self) -> None:
+        """Drop the warm start (e.g. at an episode reset)."""
+        self._prev_forces = None
+        self._prev_states = None
+        self.last_result = None
+        self._solves = 0
+        self._prev_solve = 0
+
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        """Solve ``problem``; never raises on a solver failure (then ``success`` is False).
+
+        Raises ``ValueError`` for malformed input (wrong shapes). Non-finite input is a failure
+        (``success`` False, status "non-finite input"). On a failure the arrays are NaN and must
+        not be applied: the caller keeps its previous solution (STYLE 6); the warm start is kept.
+        ``solve_time`` is the wall clock of the whole call.
+        """
+        start = time.perf_counter()
+        self._check_problem(problem)
+        self._solves += 1
+        if not self._finite(problem):
+            return self._failed(problem, "non-finite input", 0, start)
+        ocp = self._build_ocp(problem)
+        contacts = np.asarray(problem.contacts, dtype=bool)
+        u_run = self._initial_forces(contacts)
+        u_step = self._initial_steps(ocp, problem)
+        xs_init = self._initial_states(ocp, problem, u_step)
+        with np.errstate(all="ignore"):  # divergence is reported through the status, not warnings
+            if self.backend == "numpy":
+                result = self._ddp.solve(ocp, u_run, u_step, xs_init)
+            else:
+                result = solve_with_crocoddyl(ocp, u_run, u_step, self.solver_config, xs_init)
+        self.last_result = result
+        stages = ocp.stages()
+        after_run = np.array([s + 1 for s, (kind, _) in enumerate(stages) if kind == "run"])
+        states = result.xs[after_run, :STATE_DIM]
+        forces = (result.u_run.reshape(-1, N_LEGS, 3) * contacts[:, :, None]).reshape(-1, FORCE_DIM)
+        finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(forces)))
+        if result.status in FAILED_STATUSES or not finite:
+            logger.debug("DDP failed: %s after %d iterations", result.status, result.iterations)
+            status = result.status if not finite or result.status in FAILED_STATUSES else "non-finite result"
+            return self._failed(problem, status, result.iterations, start)
+        footholds = self._solution_footholds(ocp, problem, result)
+        self._prev_forces = forces.copy()
+        self._prev_states = states.copy()
+        self._prev_solve = self._solves
+        self._remember(ocp, problem, result, footholds)
+        return MPCSolution(
+            forces=forces,
+            states=states.copy(),
+            footholds=footholds,
+            success=True,
+            status=result.status,
+            iterations=result.iterations,
+            solve_time=time.perf_counter() - start,
+        )
+
+    # ------------------------------------------------------------------- variant hooks
+
+    @staticmethod
+    def _default_solver_config() -> NonlinearMPCConfig:
+        return NonlinearMPCConfig()
+
+    def _build_ocp(self, problem: MPCProblem) -> CentroidalOCP:
+        return build_ocp(problem, self.config, self.solver_config, self.mass, self._inertia_body_inv)
+
+    def _initial_steps(self, ocp: CentroidalOCP, problem: MPCProblem) -> list[np.ndarray]:
+        return []
+
+    def _solution_footholds(self, ocp: CentroidalOCP, problem: MPCProblem, result: DDPResult) -> np.ndarray:
+        return np.asarray(problem.footholds, dtype=float).copy()
+
+    def _remember(self, ocp: CentroidalOCP, problem: MPCProblem, result: DDPResult, footholds) -> None:
+        """Keep what the next warm start needs beyond the forces."""
+
+    # ---------------------------------------------------------------------------- private
+
+    @property
+    def _shift(self) -> int:
+        """Nodes the horizon moved since the warm start was stored (1 unless solves failed)."""
+        return self._solves - self._prev_solve
+
+    def _initial_forces(self, contacts: np.ndarray) -> np.ndarray:
+        """Return the previous forces shifted by one node (last copied), else m g / n_c per stance foot.
+
+        A foot in stance whose shifted force is not a stance force (it was in swing in the
+        previous solve) starts from the nominal force; swing feet start from 0.
+        """
+        n = self.horizon
+        n_contacts = contacts.sum(axis=1)
+        nominal = np.zeros((n, N_LEGS, 3))
+        nominal[:, :, 2] = (self.mass * GRAVITY / np.maximum(n_contacts, 1))[:, None]
+        forces = nominal
+        shift = self._shift
+        if self._prev_forces is not None and shift < n:
+            prev = self._prev_forces.reshape(n, N_LEGS, 3)
+            shifted = np.concatenate([prev[shift:], np.repeat(prev[-1:], shift, axis=0)])
+            usable = shifted[:, :, 2] > 0.0
+            forces = np.where(usable[:, :, None], shifted, nominal)
+        return (forces * contacts[:, :, None]).reshape(n, FORCE_DIM)
+
+    def _frame_shift(self, x0: np.ndarray) -> tuple[np.ndarray, float]:
+        """Return (δxy (2,), δyaw) that carry the previous solution's frame to this problem's.
+
+        Each problem is written in the frame of its solve instant (SPEC §7), so last solve's
+        prediction of the current state (its x_shift) and this x0 differ by the frame change
+        (plus disturbances); the warm start is translated by that difference (rotation by the
+        small δyaw of one period is neglected).
+        """
+        if self._prev_states is None or self._shift > self.horizon:
+            return np.zeros(2), 0.0
+        now = self._prev_states[self._shift - 1]
+        return x0[0:2] - now[0:2], float(x0[YAW] - now[YAW])
+
+    def _initial_base_states(self, problem: MPCProblem) -> np.ndarray:
+        """Return the initial guess (N + 1, 12) of x_0..x_N: last solution shifted, else the reference."""
+        n = self.horizon
+        x0 = np.asarray(problem.x0, dtype=float)
+        out = np.empty((n + 1, STATE_DIM))
+        out[0] = x0
+        shift = self._shift
+        if self._prev_states is None or shift > n:
+            out[1:] = np.asarray(problem.x_ref, dtype=float)
+            return out
+        d_xy, d_yaw = self._frame_shift(x0)
+        idx = np.minimum(np.arange(n) + shift, n - 1)  # x_{k+shift} of the last solve for k = 1..N
+        out[1:] = self._prev_states[idx]
+        out[1:, 0:2] += d_xy
+        out[1:, YAW] += d_yaw
+        return out
+
+    def _initial_states(self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]) -> np.ndarray:
+        """Return the states (S + 1, nx) entering each stage for the solver's (infeasible) initial guess."""
+        return self._initial_base_states(problem)
+
+    def _check_problem(self, problem: MPCProblem) -> None:
+        n = self.horizon
+        expected = {
+            "x0": (STATE_DIM,),
+            "x_ref": (n, STATE_DIM),
+            "contacts": (n, N_LEGS),
+            "footholds": (n, N_LEGS, 3),
+        }
+        for name, shape in expected.items():
+            value = np.asarray(getattr(problem, name))
+            if value.shape != shape:
+                raise ValueError(f"MPCProblem.{name}: expected shape {shape}, got {value.shape}")
+
+    @staticmethod
+    def _finite(problem: MPCProblem) -> bool:
+        return all(
+            np.all(np.isfinite(np.asarray(getattr(problem, name), dtype=float)))
+            for name in ("x0", "x_ref", "footholds")
+        )
+
+    def _failed(self, problem: MPCProblem, status: str, iterations: int, start: float) -> MPCSolution:
+        n = self.horizon
+        return MPCSolution(
+            forces=np.full((n, FORCE_DIM), np.nan),
+            states=np.full((n, STATE_DIM), np.nan),
+            footholds=np.asarray(problem.footholds, dtype=float).copy(),
+            success=False,
+            status=status,
+            iterations=iterations,
+            solve_time=time.perf_counter() - start,
+        )

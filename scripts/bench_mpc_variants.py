@@ -1,0 +1,203 @@
+"""Benchmark the DDP variants (nonlinear, footsteps) of the centroidal MPC on a receding-horizon trot.
+
+The loop runs on the MPC's own model (:func:`controllers.mpc.base.centroidal_step`): each solve's
+first force moves the state one node, plus a little Gaussian velocity noise (a stand-in for
+estimation error and model mismatch); contacts roll one row of the trot per solve; a foot that
+touches down stays where it landed (for "footsteps": the foothold the MPC optimised); future
+footholds come from the stack's Raibert planner (paper eq. 11). Every problem is written in
+the horizontal frame of its solve instant (base xy at the origin, yaw 0), as the stack does.
+
+Usage: ``python scripts/bench_mpc_variants.py [--solves 100] [--speed 0.5] [--variants nonlinear
+footsteps] [--backend numpy crocoddyl]``. The first solve (cold start) is reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+from controllers.config import GaitConfig, MPCConfig, PlannerConfig
+from controllers.footsteps import FootstepPlanner, base_displacement
+from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, MPCProblem, centroidal_step
+from controllers.mpc.footsteps import FootstepsMPC
+from controllers.mpc.nonlinear import NonlinearMPC
+from controllers.robot import RobotModel
+
+LINVEL_NOISE = 0.01  # metres/second, standard deviation per solve
+ANGVEL_NOISE = 0.02  # radians/second, standard deviation per solve
+VARIANTS = ("nonlinear", "footsteps")
+
+
+class ClosedLoopTrot:
+    """A trot on the centroidal model, with the footholds of the feet that landed kept in the world."""
+
+    def __init__(self, config: MPCConfig, robot: RobotModel, speed: float) -> None:
+        self.config = config
+        self.robot = robot
+        self.pattern = np.array(GaitConfig().pattern, dtype=bool)
+        self.v_ref = np.array([speed, 0.0, 0.0])
+        self.height = PlannerConfig().h_ref + robot.com_offset_init[2]  # CoM height reference, metres
+        stance_duration = self.pattern.sum(axis=0) * config.dt
+        self.planner = FootstepPlanner(PlannerConfig(), stance_duration)
+        shoulders = np.array(PlannerConfig().shoulders_xy)
+        self.feet_world = shoulders.copy()  # (4, 2) where each foot is (or last landed), metres
+        self.x_world = np.zeros(STATE_DIM)
+        self.x_world[X_POS] = [robot.com_offset_init[0], robot.com_offset_init[1], self.height]
+
+    def problem(self, step: int) -> tuple[MPCProblem, np.ndarray]:
+        """Return the problem of solve ``step`` and the world position (3,) of its frame origin."""
+        n, dt = self.config.horizon, self.config.dt
+        contacts = self.pattern[(step + np.arange(n)) % len(self.pattern)]
+        com_off = self.robot.com_offset_init
+        origin = np.array([self.x_world[0] - com_off[0], self.x_world[1] - com_off[1], 0.0])
+        x0 = self.x_world.copy()
+        x0[X_POS] -= origin
+        feet_h = self.feet_world - origin[:2]
+        footholds = self.planner.horizon_footholds(contacts, feet_h, dt, x0[X_LINVEL], self.v_ref)
+        disp, yaw = base_displacement(self.v_ref, dt * np.arange(1, n + 1))
+        x_ref = np.zeros((n, STATE_DIM))
+        x_ref[:, 0] = disp[:, 0] + com_off[0]
+        x_ref[:, 1] = disp[:, 1] + com_off[1]
+        x_ref[:, 2] = self.height
+        x_ref[:, 5] = yaw
+        x_ref[:, X_LINVEL.start] = self.v_ref[0]
+        return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), origin
+
+    def advance(self, problem: MPCProblem, origin: np.ndarray, forces: np.ndarray, footholds, rng) -> None:
+        """Apply the first node's forces for one node; land the feet that touch down next."""
+        x_next = centroidal_step(
+            problem.x0,
+            forces[0],
+            problem.contacts[0],
+            footholds[0],
+            problem.x0[X_POS],
+            self.robot.mass,
+            self.robot.inertia_init,
+            float(problem.x0[5]),
+            self.config.dt,
+        )
+        x_next[X_POS] += origin
+        x_next[X_LINVEL] += LINVEL_NOISE * rng.standard_normal(3)
+        x_next[X_ANGVEL] += ANGVEL_NOISE * rng.standard_normal(3)
+        self.x_world = x_next
+        landing = problem.contacts[1] & ~problem.contacts[0]
+        self.feet_world[landing] = footholds[1, landing, 0:2] + origin[:2]
+
+
+def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot: RobotModel) -> dict:
+    """Run ``solves`` receding-horizon solves of ``variant``; return timing, iteration and tracking figures."""
+    config = MPCConfig()
+    rng = np.random.default_rng(seed)
+    if variant == "nonlinear":
+        mpc = NonlinearMPC(config, robot.mass, robot.inertia_init, backend=backend)
+    else:
+        mpc = FootstepsMPC(
+            config, robot.mass, robot.inertia_init, com_offset=robot.com_offset_init, backend=backend
+        )
+    loop = ClosedLoopTrot(config, robot, speed)
+    times, iterations, vx, moved, shoulder_dist = [], [], [], [], []
+    statuses: dict[str, int] = {}
+    fz_low, cone = 0.0, 0.0
+    last = None
+    for step in tqdm(range(solves), desc=f"{variant}/{backend}", leave=False):
+        problem, origin = loop.problem(step)
+        sol = mpc.solve(problem)
+        times.append(sol.solve_time)
+        iterations.append(sol.iterations)
+        statuses[sol.status] = statuses.get(sol.status, 0) + 1
+        if sol.success:
+            last = (sol.forces, sol.footholds)
+            f = sol.forces.reshape(-1, 4, 3)[problem.contacts]
+            fz_low = max(fz_low, float(np.max(config.fz_min - f[:, 2])))
+            cone = max(cone, float(np.max(np.abs(f[:, :2]) - config.mu * f[:, 2:3])))
+            if variant == "footsteps":
+                landing = np.zeros_like(problem.contacts)
+                landing[1:] = problem.contacts[1:] & ~problem.contacts[:-1]
+                diff = sol.footholds[:, :, :2] - problem.footholds[:, :, :2]
+                moved.extend(np.linalg.norm(diff[landing], axis=1).tolist())
+                shoulder_dist.append(_max_shoulder_distance(mpc, sol, problem))
+        if last is None:
+            raise RuntimeError(f"{variant}: the first solve failed ({sol.status})")
+        loop.advance(problem, origin, last[0], last[1], rng)
+        vx.append(loop.x_world[X_LINVEL.start])
+    warm_t = np.array(times[1:]) * 1e3
+    warm_it = np.array(iterations[1:])
+    half = len(vx) // 2
+    out = {
+        "cold_ms": times[0] * 1e3,
+        "cold_iter": iterations[0],
+        "median_ms": float(np.median(warm_t)),
+        "p95_ms": float(np.percentile(warm_t, 95)),
+        "max_ms": float(warm_t.max()),
+        "iter_median": float(np.median(warm_it)),
+        "iter_p95": float(np.percentile(warm_it, 95)),
+        "iter_max": int(warm_it.max()),
+        "statuses": statuses,
+        "vx_rmse_second_half": float(np.sqrt(np.mean((np.array(vx[half:]) - speed) ** 2))),
+        "fz_below_min_max": fz_low,
+        "cone_excess_max": cone,
+    }
+    if moved:
+        out["foothold_change_mean"] = float(np.mean(moved))
+        out["foothold_change_max"] = float(np.max(moved))
+        out["shoulder_distance_max"] = float(np.max(shoulder_dist))
+    return out
+
+
+def _max_shoulder_distance(mpc: FootstepsMPC, sol, problem: MPCProblem) -> float:
+    """Return the largest predicted shoulder-to-stance-foot distance of a footsteps solution, metres."""
+    states = np.vstack([problem.x0[None], sol.states[:-1]])  # state each node starts from
+    yaw = states[:, 5]
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    o = mpc.feet.shoulders_com_xy
+    sh = states[:, None, 0:2] + np.stack([c * o[:, 0] - s * o[:, 1], s * o[:, 0] + c * o[:, 1]], axis=-1)
+    dist = np.linalg.norm(sh - sol.footholds[:, :, 0:2], axis=2)
+    return float(dist[problem.contacts].max())
+
+
+def main(argv: list[str] | None = None) -> dict[str, dict]:
+    """Parse arguments, run each variant and backend, print a summary."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--solves", type=int, default=100, help="receding-horizon solves per variant")
+    parser.add_argument("--speed", type=float, default=0.5, help="forward velocity reference, m/s")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
+    parser.add_argument("--backend", nargs="+", choices=("numpy", "crocoddyl"), default=["numpy"])
+    args = parser.parse_args(argv)
+    if args.solves < 2:
+        parser.error(f"--solves must be >= 2, got {args.solves}")
+    robot = RobotModel.load()
+    print(f"DDP MPC variants, {args.solves} solves, trot at {args.speed} m/s, {platform.processor()}")
+    results = {}
+    for variant in args.variants:
+        for backend in args.backend:
+            start = time.perf_counter()
+            res = run(variant, backend, args.solves, args.speed, args.seed, robot)
+            wall = time.perf_counter() - start
+            results[f"{variant}/{backend}"] = res
+            line = (
+                f"[{variant}/{backend}] solve ms: median {res['median_ms']:.2f}  p95 {res['p95_ms']:.2f}  "
+                f"max {res['max_ms']:.2f}  (cold {res['cold_ms']:.1f} ms, {res['cold_iter']} it)\n"
+                f"    iterations: median {res['iter_median']:.0f}  p95 {res['iter_p95']:.0f}  "
+                f"max {res['iter_max']}  statuses {res['statuses']}\n"
+                f"    vx rmse (2nd half) {res['vx_rmse_second_half']:.3f} m/s  "
+                f"max fz below fz_min {res['fz_below_min_max']:.3f} N  "
+                f"max cone excess {res['cone_excess_max']:.3f} N  (wall {wall:.1f} s)"
+            )
+            if "foothold_change_mean" in res:
+                line += (
+                    f"\n    touchdowns vs heuristic: mean {100 * res['foothold_change_mean']:.1f} cm  "
+                    f"max {100 * res['foothold_change_max']:.1f} cm; "
+                    f"max shoulder-foot distance {res['shoulder_distance_max']:.3f} m"
+                )
+            print(line)
+    return results
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

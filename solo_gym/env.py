@@ -1,0 +1,530 @@
+"""``solo_gym/Solo12-v0``: Solo-12 in MuJoCo tracking a velocity command.
+
+Without a controller (the default) an action is 12 joint-position offsets in [-1, 1] (values
+outside are clipped), times ``action_scale`` (default 0.5 rad), added to the nominal stance q_init
+(HAA, HFE, KFE) = (0, 0.764, -1.407) rad per leg and tracked by the motor-board PD at every
+physics step: tau = clip(kp (q_des - q) + kd (0 - v), ±2.7 Nm).
+
+Default gains are kp = 6 Nm/rad, kd = 0.3 Nm s/rad, stiffer than the paper's kp = 3: without
+the whole-body controller's feed-forward torques the robot cannot stand on kp = 3 (it sags to
+~0.13 m), with kp = 6 it stands at ~0.241 m (SPEC §3).
+
+Observation (float64, layout in :data:`OBS_LAYOUT`): IMU orientation quaternion world_R_base
+wxyz (4), gyro in the base frame rad/s (3), joint positions rad (12), joint velocities rad/s
+(12), previous action (12), current command (vx m/s, vy m/s, wz rad/s) (3).
+
+Episodes start with the robot standing on the floor at q_init plus a small uniform joint jitter
+(``reset_noise`` rad) drawn from ``np_random``; they end with ``truncated=True`` at the
+command's duration (11 s for the paper scenarios), ``terminated=True`` on a fall (base lower
+than 0.12 m, tilted more than 60°, or trunk on the floor) or when the simulation diverges.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from controllers.config import N_JOINTS, q_init_joints
+from solo_gym import render as render_utils
+from solo_gym.commands import Command, KnotCommand, VelocityFn, make_command
+from solo_gym.model import (
+    TRACKING_CAMERA,
+    ModelConfig,
+    Physics,
+    build_model,
+    standing_qpos,
+)
+
+# Observation layout: name -> slice of the observation vector.
+OBS_LAYOUT: dict[str, slice] = {
+    "imu_quat": slice(0, 4),  # world_R_base, wxyz
+    "gyro": slice(4, 7),  # rad/s, base frame
+    "joint_pos": slice(7, 19),  # rad, order controllers.robot.JOINT_NAMES
+    "joint_vel": slice(19, 31),  # rad/s
+    "prev_action": slice(31, 43),  # the last action applied, in [-1, 1]
+    "command": slice(43, 46),  # vx m/s, vy m/s (yaw frame), wz rad/s
+}
+OBS_DIM = 46
+
+# Controller variants of SPEC §2 (the paper's Table I names); the stack is not wired in yet.
+CONTROLLER_NAMES = ("linear", "nonlinear", "footsteps")
+
+# Motor PD gains of the joint-target mode (no controller), Nm/rad and Nm s/rad. Stiffer than
+# the paper's kp = 3 (PDConfig), which needs the WBC's feed-forward torques to stand (SPEC §3).
+JOINT_TARGET_KP = 6.0
+JOINT_TARGET_KD = 0.3
+
+TERMINATION_FALL = "fall"
+TERMINATION_DIVERGED = "diverged"
+TERMINATION_TIME_LIMIT = "time_limit"
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the named reward terms (reward = Σ weight · term) and their shape parameters."""
+
+    lin_vel_tracking: float = 1.0  # exp(-|v_xy - v_ref_xy|² / sigma_lin_vel), v in the yaw frame
+    yaw_rate_tracking: float = 0.5  # exp(-(wz - wz_ref)² / sigma_yaw_rate)
+    torque: float = -1e-3  # Σ tau², Nm², motor torques of the last physics step
+    action_rate: float = -0.01  # Σ (a - a_prev)²
+    alive: float = 0.1  # 1 while not fallen
+    sigma_lin_vel: float = 0.25  # (m/s)²
+    sigma_yaw_rate: float = 0.25  # (rad/s)²
+
+    def weights(self) -> dict[str, float]:
+        """Return term name -> weight, in the order of ``info["reward_terms"]``."""
+        return {name: getattr(self, name) for name in REWARD_TERMS}
+
+
+REWARD_TERMS = ("lin_vel_tracking", "yaw_rate_tracking", "torque", "action_rate", "alive")
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """When an episode counts as a fall."""
+
+    min_base_height: float = 0.12  # metres, base origin above the floor (standing: ~0.241)
+    max_tilt: float = math.radians(60.0)  # radians between the base z axis and the vertical
+    trunk_contact: bool = True  # the trunk box touching the floor is a fall
+
+
+# --- reward terms (each a small named function) ---------------------------------------------
+def lin_vel_tracking(base_vel_h: np.ndarray, command: np.ndarray, sigma: float) -> float:
+    """Return exp(-|v_xy - v_ref_xy|² / sigma) in [0, 1]."""
+    dx = base_vel_h[0] - command[0]
+    dy = base_vel_h[1] - command[1]
+    return math.exp(-(dx * dx + dy * dy) / sigma)
+
+
+def yaw_rate_tracking(base_vel_h: np.ndarray, command: np.ndarray, sigma: float) -> float:
+    """Return exp(-(wz - wz_ref)² / sigma) in [0, 1]."""
+    dz = base_vel_h[2] - command[2]
+    return math.exp(-(dz * dz) / sigma)
+
+
+def torque_squared(torque: np.ndarray) -> float:
+    """Return Σ tau² (Nm²)."""
+    return float(np.dot(torque, torque))
+
+
+def action_rate(action: np.ndarray, prev_action: np.ndarray) -> float:
+    """Return Σ (a - a_prev)²."""
+    diff = action - prev_action
+    return float(np.dot(diff, diff))
+
+
+class Solo12Env(gym.Env):
+    """Solo-12 quadruped in MuJoCo tracking a velocity command (see the module docstring).
+
+    Args:
+        controller: None (joint-position actions). The MPC variants ``"linear"``,
+            ``"nonlinear"``, ``"footsteps"`` are not available yet.
+        command: ``"straight"``, ``"s-turn"``, ``"random"``, a :class:`Command`, or a callable
+            ``f(t) -> (vx, vy, wz)`` (yaw frame, m/s and rad/s). ``reset(options={"command": ...})``
+            overrides it for one episode.
+        control_period: seconds per env step, a multiple of ``physics_dt``.
+        render_mode: None, ``"rgb_array"`` (works headless) or ``"human"`` (needs a display).
+        physics_dt: physics step, seconds (1 ms or an integer divisor of it).
+        friction: floor sliding friction.
+        kp, kd: motor PD gains, Nm/rad and Nm s/rad, scalars or (12,); None: the mode's
+            default (joint targets: 6 and 0.3).
+        action_scale: radians per unit of action, scalar or (12,).
+        reward: weights of the reward terms.
+        termination: fall conditions.
+        reset_noise: half-width of the uniform joint jitter at reset, radians.
+        episode_duration: seconds; overrides the command's own duration when given.
+        timing: add wall-clock ``info["physics_time"]`` (s) — the only key that then differs
+            between identical runs.
+        width, height: size of ``rgb_array`` images, pixels.
+        visual_meshes: keep the robot's meshes in the model (False: primitives only).
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        controller: str | None = None,
+        command: str | Command | VelocityFn = "straight",
+        control_period: float = 0.02,
+        render_mode: str | None = None,
+        physics_dt: float = 0.001,
+        friction: float = 1.0,
+        kp: float | np.ndarray | None = None,
+        kd: float | np.ndarray | None = None,
+        action_scale: float | np.ndarray = 0.5,
+        reward: RewardConfig = RewardConfig(),
+        termination: TerminationConfig = TerminationConfig(),
+        reset_noise: float = 0.02,
+        episode_duration: float | None = None,
+        timing: bool = False,
+        width: int = render_utils.DEFAULT_WIDTH,
+        height: int = render_utils.DEFAULT_HEIGHT,
+        visual_meshes: bool = True,
+    ) -> None:
+        self._init_kwargs = dict(
+            controller=controller,
+            command=command,
+            control_period=control_period,
+            render_mode=render_mode,
+            physics_dt=physics_dt,
+            friction=friction,
+            kp=kp,
+            kd=kd,
+            action_scale=action_scale,
+            reward=reward,
+            termination=termination,
+            reset_noise=reset_noise,
+            episode_duration=episode_duration,
+            timing=timing,
+            width=width,
+            height=height,
+            visual_meshes=visual_meshes,
+        )
+        if controller is not None:
+            if controller not in CONTROLLER_NAMES:
+                raise ValueError(
+                    f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}"
+                )
+            raise NotImplementedError(
+                f"controller={controller!r} is not wired into the env yet; use controller=None"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"unknown render_mode {render_mode!r}; "
+                f"valid: None, {', '.join(self.metadata['render_modes'])}"
+            )
+        if not isinstance(reward, RewardConfig):
+            raise TypeError(f"reward must be a RewardConfig, got {type(reward).__name__}")
+        if not isinstance(termination, TerminationConfig):
+            raise TypeError(f"termination must be a TerminationConfig, got {type(termination).__name__}")
+        if not (math.isfinite(reset_noise) and reset_noise >= 0):
+            raise ValueError(f"reset_noise must be a finite number >= 0 (rad), got {reset_noise!r}")
+        # Fail early on a bad name or type ("random" is drawn at each reset, so not here).
+        if not (isinstance(command, str) and command == "random"):
+            make_command(command, duration=episode_duration)
+
+        self.model_config = ModelConfig(physics_dt=physics_dt, friction=friction, visual_meshes=visual_meshes)
+        n_substeps = control_period / physics_dt if control_period > 0 else 0.0
+        if not (math.isfinite(n_substeps) and n_substeps >= 1 and abs(n_substeps - round(n_substeps)) < 1e-9):
+            raise ValueError(
+                f"control_period must be a positive multiple of physics_dt={physics_dt} s, "
+                f"got {control_period!r}"
+            )
+        self.control_period = float(control_period)
+        self.n_substeps = int(round(n_substeps))
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_period))}
+        self.reward_config = reward
+        self.termination_config = termination
+        self._cos_max_tilt = math.cos(termination.max_tilt)
+        self.reset_noise = float(reset_noise)
+        self.timing = bool(timing)
+        self.width, self.height = int(width), int(height)
+        self._command_spec = command
+        self._episode_duration = episode_duration
+        self.action_scale = self._per_joint(action_scale, "action_scale")
+        self.kp = self._per_joint(JOINT_TARGET_KP if kp is None else kp, "kp")
+        self.kd = self._per_joint(JOINT_TARGET_KD if kd is None else kd, "kd")
+        # "human" without a display shows nothing (with a warning) rather than failing, so the
+        # same script runs on a workstation and on a headless machine.
+        self._headless_human = render_mode == "human" and not render_utils.has_display()
+        if self._headless_human:
+            warnings.warn(
+                'render_mode="human" needs a display (DISPLAY/WAYLAND_DISPLAY unset): nothing will be shown. '
+                'Use render_mode="rgb_array" for images on a headless machine.',
+                stacklevel=2,
+            )
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_JOINTS,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
+
+        self.q_init = q_init_joints()
+        self._zeros = np.zeros(N_JOINTS)
+        self._build_physics()
+        # Episode state (set by reset).
+        self.command: Command | None = None
+        self._command_table: np.ndarray | None = None
+        self._prev_action = np.zeros(N_JOINTS)
+        self._step_count = 0
+        self._n_steps = 0
+        self._physics_time = 0.0
+
+    # --- construction helpers ------------------------------------------------------------
+    @staticmethod
+    def _per_joint(value: float | np.ndarray, name: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape not in ((), (N_JOINTS,)):
+            raise ValueError(f"{name} must be a scalar or have shape ({N_JOINTS},), got shape {arr.shape}")
+        if not (np.isfinite(arr).all() and (arr >= 0).all()):
+            raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        out = np.broadcast_to(arr, (N_JOINTS,)).copy()
+        out.setflags(write=False)
+        return out
+
+    def _build_physics(self) -> None:
+        """Create the physics (and forget renderers) from the construction arguments."""
+        self.physics = Physics(build_model(self.model_config))
+        self.physics.set_gains(self.kp, self.kd)
+        self._renderer: Any = None
+        self._viewer: Any = None
+        self._last_render_wall = 0.0
+
+    # --- Gymnasium API -------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """Start an episode: robot standing at q_init (jittered), command drawn or overridden."""
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        unknown = set(options) - {"command"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: 'command'")
+        spec = options.get("command", self._command_spec)
+        self.command = make_command(spec, rng=self.np_random, duration=self._episode_duration)
+        self._n_steps = max(1, int(round(self.command.duration / self.control_period)))
+        # Knot profiles are evaluated once per episode at every step time (a user callable is
+        # called live at each step instead: it may depend on anything).
+        self._command_table = (
+            self.command.evaluate(np.arange(self._n_steps + 1) * self.control_period)
+            if isinstance(self.command, KnotCommand)
+            else None
+        )
+        self._step_count = 0
+        self._prev_action = np.zeros(N_JOINTS)
+        self._physics_time = 0.0
+
+        q_joints = self.q_init + self.np_random.uniform(-self.reset_noise, self.reset_noise, N_JOINTS)
+        self.physics.reset()
+        standing_qpos(q_joints, self.physics)
+        self.physics.clear_divergence()
+
+        command = self._command_now()
+        obs = self._get_obs(command)
+        info = self._get_info(command, self._base_velocity_h(), termination=None, reward_terms=None)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Apply joint-position offsets for one control period; return the Gymnasium 5-tuple."""
+        if self.command is None:
+            raise RuntimeError("call reset() before step()")
+        action = self._validate_action(action)
+        q_des = self.q_init + self.action_scale * action
+        self._simulate_period(q_des, self._zeros, self._zeros)
+        return self._finish_step(action)
+
+    # --- building blocks (reused by a controller-driven step) ----------------------------
+    def _validate_action(self, action: Any) -> np.ndarray:
+        """Return the action as a clipped float64 (12,) array, or raise TypeError/ValueError."""
+        try:
+            arr = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise TypeError(
+                f"action must be a numeric array of shape ({N_JOINTS},), "
+                f"got {type(action).__name__}: {action!r}"
+            ) from err
+        if arr.shape != (N_JOINTS,):
+            raise ValueError(
+                f"action must have shape ({N_JOINTS},) (joint offsets in [-1, 1]), got shape {arr.shape}"
+            )
+        if not np.isfinite(arr).all():
+            raise ValueError(f"action must be finite, got {arr.tolist()}")
+        return arr.clip(-1.0, 1.0)
+
+    def _simulate_period(self, q_des: np.ndarray, v_des: np.ndarray, tau_ff: np.ndarray) -> None:
+        """Run one control period of physics under the motor PD.
+
+        Each of q_des (rad), v_des (rad/s), tau_ff (Nm) is (12,), held over the whole period,
+        or (n_substeps, 12), one row per physics substep.
+        """
+        start = time.perf_counter() if self.timing else 0.0
+        if np.ndim(q_des) == 1 and np.ndim(v_des) == 1 and np.ndim(tau_ff) == 1:
+            self.physics.step_pd(q_des, v_des, tau_ff, n_substeps=self.n_substeps)
+        else:
+            rows = (self.n_substeps, N_JOINTS)
+            q_rows = np.broadcast_to(q_des, rows)
+            v_rows = np.broadcast_to(v_des, rows)
+            ff_rows = np.broadcast_to(tau_ff, rows)
+            for k in range(self.n_substeps):
+                self.physics.step_pd(q_rows[k], v_rows[k], ff_rows[k], n_substeps=1)
+        if self.timing:
+            self._physics_time = time.perf_counter() - start
+
+    def _command_now(self) -> np.ndarray:
+        """Return the command (3,) at the current step's time (do not modify it)."""
+        if self._command_table is not None:
+            return self._command_table[self._step_count]
+        return self.command(self._step_count * self.control_period)
+
+    def _finish_step(
+        self, action: np.ndarray, extra_info: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
+        self._step_count += 1
+        command = self._command_now()
+        if self.physics.diverged():
+            termination: str | None = TERMINATION_DIVERGED
+            base_vel_h = np.zeros(3)
+            terms = dict.fromkeys(REWARD_TERMS, 0.0)
+            reward = 0.0
+            terminated = True
+        else:
+            base_vel_h = self._base_velocity_h()
+            fell = self._fell()
+            terms = self._reward_terms(base_vel_h, command, action, alive=not fell)
+            reward = self._weighted_sum(terms)
+            terminated = fell
+            termination = TERMINATION_FALL if fell else None
+        truncated = not terminated and self._step_count >= self._n_steps
+        if truncated:
+            termination = TERMINATION_TIME_LIMIT
+        self._prev_action = action.copy()
+        obs = self._get_obs(command)
+        if termination == TERMINATION_DIVERGED:
+            obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
+        info = self._get_info(command, base_vel_h, termination, terms)
+        if extra_info:
+            info.update(extra_info)
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, truncated, info
+
+    def _get_obs(self, command: np.ndarray) -> np.ndarray:
+        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT."""
+        sensordata = self.physics.sensordata_view
+        sl = self.physics.sensor_slices
+        return np.concatenate(
+            (
+                sensordata[sl.imu_quat],
+                sensordata[sl.imu_gyro],
+                sensordata[sl.joint_pos],
+                sensordata[sl.joint_vel],
+                self._prev_action,
+                command,
+            )
+        )
+
+    def _base_velocity_h(self) -> np.ndarray:
+        """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,)."""
+        rot = self.physics.xmat_base_view.tolist()  # world_R_base, row-major (9,)
+        vx, vy, _, wx, wy, wz = self.physics.qvel_view[:6].tolist()  # world linear, base angular
+        yaw = math.atan2(rot[3], rot[0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        yaw_rate = rot[6] * wx + rot[7] * wy + rot[8] * wz  # world z component of the base rate
+        return np.array([c * vx + s * vy, -s * vx + c * vy, yaw_rate])
+
+    def _fell(self) -> bool:
+        """Return whether the robot has fallen (height, tilt or trunk contact)."""
+        cfg = self.termination_config
+        if self.physics.qpos_view[2] < cfg.min_base_height:
+            return True
+        if self.physics.xmat_base_view[8] < self._cos_max_tilt:  # base z axis · world z
+            return True
+        return cfg.trunk_contact and self.physics.trunk_touches_floor()
+
+    def _reward_terms(
+        self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool
+    ) -> dict:
+        """Return the unweighted reward terms, name -> value."""
+        cfg = self.reward_config
+        return {
+            "lin_vel_tracking": lin_vel_tracking(base_vel_h, command, cfg.sigma_lin_vel),
+            "yaw_rate_tracking": yaw_rate_tracking(base_vel_h, command, cfg.sigma_yaw_rate),
+            "torque": torque_squared(self.physics.actuator_force_view),
+            "action_rate": action_rate(action, self._prev_action),
+            "alive": 1.0 if alive else 0.0,
+        }
+
+    def _weighted_sum(self, terms: dict[str, float]) -> float:
+        cfg = self.reward_config
+        return float(sum(getattr(cfg, name) * value for name, value in terms.items()))
+
+    def _get_info(
+        self,
+        command: np.ndarray,
+        base_vel_h: np.ndarray,
+        termination: str | None,
+        reward_terms: dict[str, float] | None,
+    ) -> dict[str, Any]:
+        info: dict[str, Any] = {
+            "command": np.array(command, dtype=float),
+            "base_velocity": base_vel_h,
+            "time": self._step_count * self.control_period,
+            "termination": termination,
+        }
+        if reward_terms is not None:
+            info["reward_terms"] = reward_terms
+        if self.timing:
+            info["physics_time"] = self._physics_time
+        return info
+
+    # --- rendering -----------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        """Return an RGB image (height, width, 3) uint8 for "rgb_array"; update the viewer for "human"."""
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = render_utils.make_renderer(self.physics.model, self.width, self.height)
+            self._renderer.update_scene(self.physics.data, camera=TRACKING_CAMERA)
+            return self._renderer.render()
+        if self.render_mode == "human" and not self._headless_human:
+            if self._viewer is None:
+                self._viewer = render_utils.launch_viewer(self.physics.model, self.physics.data)
+            # Pace the window at real time.
+            wait = self.control_period - (time.perf_counter() - self._last_render_wall)
+            if 0 < wait <= self.control_period:
+                time.sleep(wait)
+            self._viewer.sync()
+            self._last_render_wall = time.perf_counter()
+            return None
+        return None
+
+    def close(self) -> None:
+        """Release the renderer and the viewer window."""
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.close()
+            self._renderer = None
+        if getattr(self, "_viewer", None) is not None:
+            self._viewer.close()
+            self._viewer = None
+
+    # --- pickling ------------------------------------------------------------------------
+    _UNPICKLED = ("physics", "_renderer", "_viewer")
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
+        state["_sim_state"] = self.physics.get_state()
+        state["_sim_gains"] = (self.physics.kp, self.physics.kd)  # a controller may change them
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        sim_state = state.pop("_sim_state")
+        sim_gains = state.pop("_sim_gains")
+        self.__dict__.update(state)
+        self._build_physics()
+        self.physics.set_gains(*sim_gains)
+        self.physics.restore_state(sim_state)
+        self.physics.clear_divergence()
+
+    # --- introspection -------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Episode time, seconds."""
+        return self._step_count * self.control_period
+
+    def config_dict(self) -> dict[str, Any]:
+        """Return the construction arguments (configs as dicts), e.g. for run reports."""
+        out = dict(self._init_kwargs)
+        out["reward"] = asdict(self.reward_config)
+        out["termination"] = asdict(self.termination_config)
+        if callable(out["command"]) and not isinstance(out["command"], str):
+            out["command"] = getattr(out["command"], "name", repr(out["command"]))
+        return out

@@ -1,0 +1,651 @@
+"""Build the MuJoCo model of Solo-12 from the example-robot-data URDF, and wrap its physics.
+
+The URDF is the one pinocchio loads in ``controllers.robot``, so masses, inertias and
+kinematics match the controller's model by construction (checked in ``tests/test_model.py``).
+MuJoCo's URDF import yields a fixed base; :func:`build_spec` adds the free joint, the floor,
+primitive contact geometry, torque motors, sensors, sites, a light and a camera with ``MjSpec``.
+
+MuJoCo conventions (verified on mujoco 4.0.1, see ``solo_gym.conversions``): qpos (19,) =
+[base position in world (3), base quaternion wxyz (4), joints (12)]; qvel (18,) = [base-origin
+linear velocity in the WORLD frame (3), angular velocity in the BASE frame (3), joints (12)].
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from controllers.config import LEGS, N_JOINTS, PDConfig, q_init_joints
+from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, solo12_mesh_dir, solo12_urdf_path
+
+# --- Names of model elements (one place, mujoco_playground style) ---------------------------
+BASE_BODY = "base_link"
+FREE_JOINT = "root"
+FLOOR_GEOM = "floor"
+TRUNK_GEOM = "trunk"
+IMU_SITE = "imu"
+TRACKING_CAMERA = "track"
+FOOT_BODIES = FOOT_FRAMES  # URDF FOOT links, kept as bodies (fusestatic off): origin = FOOT frame
+FOOT_GEOMS = tuple(f"{leg}_foot" for leg in LEGS)
+FOOT_SITES = tuple(f"{leg}_foot" for leg in LEGS)
+SENSOR_IMU_QUAT = "imu_quat"
+SENSOR_IMU_GYRO = "imu_gyro"
+SENSOR_IMU_ACC = "imu_acc"
+SENSOR_JOINT_POS = tuple(f"{name}_pos" for name in JOINT_NAMES)
+SENSOR_JOINT_VEL = tuple(f"{name}_vel" for name in JOINT_NAMES)
+
+# --- Layout of MuJoCo state vectors -----------------------------------------------------------
+NQ = 7 + N_JOINTS
+NV = 6 + N_JOINTS
+QPOS_BASE_POS = slice(0, 3)  # metres, world
+QPOS_BASE_QUAT = slice(3, 7)  # wxyz, world_R_base
+QPOS_JOINTS = slice(7, NQ)  # radians, order JOINT_NAMES
+QVEL_BASE_LIN = slice(0, 3)  # metres/second, base origin, WORLD frame
+QVEL_BASE_ANG = slice(3, 6)  # radians/second, BASE frame
+QVEL_JOINTS = slice(6, NV)  # radians/second
+
+# Joint position limits |q| <= limit, radians (SPEC §3, authors' code); the URDF's are placeholders.
+JOINT_LIMITS = {"HAA": 1.2, "HFE": 1.3, "KFE": 3.0}
+
+# Robot geoms collide with the floor only (bit 0 of the floor's conaffinity): no foot-foot or
+# foot-trunk contacts, which the real robot's geometry rules out in normal use anyway.
+_FLOOR_BITS = (1, 1)  # contype, conaffinity
+_ROBOT_BITS = (2, 1)
+_VISUAL_GROUP = 1  # geom group of the URDF visual meshes
+_COLLISION_GROUP = 3  # geom group of the primitive contact geometry (hidden in the viewer by default)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """What the MuJoCo model is built from. Frozen: build a new model to change it."""
+
+    physics_dt: float = 0.001  # seconds; 1 ms control tick or a divisor of it (SPEC §3)
+    friction: float = 1.0  # sliding friction of the floor, used for every foot contact (SPEC §3)
+    torque_limit: float = PDConfig.torque_limit  # Nm, saturation of the motor PD output
+    visual_meshes: bool = True  # keep the URDF meshes as non-colliding visual geoms
+
+    def __post_init__(self) -> None:
+        ticks = 0.001 / self.physics_dt if self.physics_dt > 0 else 0.0
+        if not (self.physics_dt > 0 and abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1):
+            raise ValueError(
+                "physics_dt must be 1 ms or an integer divisor of it (0.001, 0.0005, ...), "
+                f"got {self.physics_dt!r}"
+            )
+        if not (math.isfinite(self.friction) and self.friction > 0):
+            raise ValueError(f"friction must be a positive finite number, got {self.friction!r}")
+        if not (math.isfinite(self.torque_limit) and self.torque_limit > 0):
+            raise ValueError(f"torque_limit must be a positive finite number (Nm), got {self.torque_limit!r}")
+
+
+def _urdf_text() -> str:
+    """Return the Solo-12 URDF with absolute mesh paths and MuJoCo import options."""
+    with open(solo12_urdf_path(), encoding="utf-8") as f:
+        text = f.read()
+    text = text.replace("package://example-robot-data/robots/", solo12_mesh_dir().rstrip("/") + "/")
+    # Import options, read by MuJoCo's URDF parser from a <mujoco> element inside <robot>:
+    # keep the visual meshes (converted to contype=conaffinity=0 geoms), keep the FOOT links as
+    # bodies so their origin (pinocchio's FOOT frame) carries the foot geometry, take inertias
+    # from the URDF <inertial> elements only (every link has one), and never alter them.
+    options = (
+        '<mujoco><compiler discardvisual="false" fusestatic="false" strippath="false" '
+        'balanceinertia="false" inertiafromgeom="false" boundmass="0" boundinertia="0"/></mujoco>'
+    )
+    start = text.index("<robot")
+    end = text.index(">", start) + 1
+    return text[:end] + options + text[end:]
+
+
+def _look_at_quat(offset: np.ndarray) -> np.ndarray:
+    """Return the wxyz quaternion of a camera at ``offset`` from its target, looking at it, z up."""
+    z_cam = offset / np.linalg.norm(offset)  # MuJoCo cameras look along their -z axis
+    x_cam = np.cross([0.0, 0.0, 1.0], z_cam)
+    x_cam /= np.linalg.norm(x_cam)
+    y_cam = np.cross(z_cam, x_cam)
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([x_cam, y_cam, z_cam]).ravel())
+    return quat
+
+
+def _trunk_box(model: mujoco.MjModel, base_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return (centre (3,), half extents (3,)) of the base mesh's bounding box in the base frame."""
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] == base_id and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            mesh = model.geom_dataid[g]
+            start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            verts = model.mesh_vert[start : start + count] @ rot.reshape(3, 3).T + model.geom_pos[g]
+            lo, hi = verts.min(axis=0), verts.max(axis=0)
+            return (lo + hi) / 2, (hi - lo) / 2
+    raise RuntimeError(f"no mesh geom on body {BASE_BODY!r} in the URDF import")
+
+
+def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
+    """Return the MjSpec of Solo-12 on a floor, ready to compile."""
+    spec = mujoco.MjSpec.from_string(_urdf_text())
+    spec.modelname = "solo12"
+
+    # The trunk box is fitted to the base mesh, so compile the bare import once to read it.
+    bare = spec.compile()
+    trunk_centre, trunk_half = _trunk_box(bare, mujoco.mj_name2id(bare, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY))
+
+    # Mesh collisions cost ~5x the step (SPEC §3): drop the URDF <collision> geoms.
+    for geom in list(spec.geoms):
+        if geom.group != _VISUAL_GROUP or not config.visual_meshes:
+            spec.delete(geom)
+    for geom in spec.geoms:
+        geom.contype, geom.conaffinity = 0, 0
+        geom.density = 0.0
+    if not config.visual_meshes:
+        for mesh in list(spec.meshes):
+            spec.delete(mesh)
+
+    spec.option.timestep = config.physics_dt
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER  # explicit actuator forces, like the board
+    spec.visual.global_.offwidth = 1280
+    spec.visual.global_.offheight = 960
+    spec.visual.quality.shadowsize = 4096
+    spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
+    spec.visual.headlight.ambient = [0.2, 0.2, 0.2]
+
+    # Floor: a plane whose friction wins every contact (priority), so `friction` is the only knob.
+    spec.add_texture(
+        name="grid",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=512,
+        height=512,
+        rgb1=[0.22, 0.26, 0.30],
+        rgb2=[0.32, 0.36, 0.40],
+        mark=mujoco.mjtMark.mjMARK_EDGE,
+        markrgb=[0.5, 0.5, 0.5],
+    )
+    spec.add_texture(
+        name="sky",
+        type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+        width=256,
+        height=256,
+        rgb1=[0.6, 0.75, 0.9],
+        rgb2=[0.1, 0.15, 0.2],
+    )
+    floor_mat = spec.add_material(name="grid", texrepeat=[4, 4], texuniform=True, reflectance=0.1)
+    floor_mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+    world = spec.worldbody
+    world.add_geom(
+        name=FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[0.0, 0.0, 0.05],  # zero half-sizes: an infinite plane
+        friction=[config.friction, 0.005, 0.0001],
+        priority=1,
+        contype=_FLOOR_BITS[0],
+        conaffinity=_FLOOR_BITS[1],
+        material="grid",
+    )
+
+    base = spec.body(BASE_BODY)
+    base.add_freejoint(name=FREE_JOINT)
+    base.add_geom(
+        name=TRUNK_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=trunk_centre,
+        size=trunk_half,
+        density=0.0,  # inertias come from the URDF only
+        contype=_ROBOT_BITS[0],
+        conaffinity=_ROBOT_BITS[1],
+        group=_COLLISION_GROUP,
+        rgba=[0.9, 0.5, 0.2, 0.3],
+    )
+    # A spot light following the robot from above: its shadow map covers the robot wherever it walks.
+    base.add_light(
+        name="spot",
+        type=mujoco.mjtLightType.mjLIGHT_SPOT,
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+        pos=[0.5, -0.5, 2.0],
+        dir=[-0.25, 0.25, -1.0],
+        cutoff=35.0,
+        exponent=2.0,
+        diffuse=[0.8, 0.8, 0.8],
+        specular=[0.2, 0.2, 0.2],
+        castshadow=True,
+    )
+    base.add_site(name=IMU_SITE, pos=[0.0, 0.0, 0.0])  # IMU at the base origin, axes of the base
+    cam_offset = np.array([0.7, -1.0, 0.45])  # metres from the base, world axes
+    base.add_camera(
+        name=TRACKING_CAMERA,
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+        pos=cam_offset,
+        quat=_look_at_quat(cam_offset),
+        fovy=45.0,
+    )
+
+    for body_name, geom_name, site_name in zip(FOOT_BODIES, FOOT_GEOMS, FOOT_SITES, strict=True):
+        foot = spec.body(body_name)
+        foot.add_geom(
+            name=geom_name,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[FOOT_RADIUS, 0.0, 0.0],
+            density=0.0,
+            contype=_ROBOT_BITS[0],
+            conaffinity=_ROBOT_BITS[1],
+            condim=3,
+            group=_COLLISION_GROUP,
+            rgba=[0.9, 0.5, 0.2, 0.5],
+        )
+        foot.add_site(name=site_name, size=[0.005, 0.0, 0.0])
+
+    for name in JOINT_NAMES:
+        joint = spec.joint(name)
+        limit = JOINT_LIMITS[name.split("_")[1]]
+        joint.range = [-limit, limit]
+        joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE  # the URDF's 1000 Nm placeholder
+        # Motor board PD as an affine actuator: force = ctrl - kp q - kd qdot, clamped to
+        # ±torque_limit. With ctrl = kp q_des + kd v_des + tau_ff this is exactly the board's
+        # clip(kp (q_des - q) + kd (v_des - v) + tau_ff) at every physics step (see Physics.step_pd).
+        spec.add_actuator(
+            name=name,
+            target=name,
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            dyntype=mujoco.mjtDyn.mjDYN_NONE,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE,
+            gainprm=[1.0] + [0.0] * 9,
+            biasprm=[0.0] * 10,
+            ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE,
+            forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            forcerange=[-config.torque_limit, config.torque_limit],
+        )
+
+    spec.add_sensor(
+        name=SENSOR_IMU_QUAT,
+        type=mujoco.mjtSensor.mjSENS_FRAMEQUAT,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=IMU_SITE,
+    )
+    spec.add_sensor(
+        name=SENSOR_IMU_GYRO,
+        type=mujoco.mjtSensor.mjSENS_GYRO,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=IMU_SITE,
+    )
+    spec.add_sensor(
+        name=SENSOR_IMU_ACC,
+        type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=IMU_SITE,
+    )
+    for kind, names in (
+        (mujoco.mjtSensor.mjSENS_JOINTPOS, SENSOR_JOINT_POS),
+        (mujoco.mjtSensor.mjSENS_JOINTVEL, SENSOR_JOINT_VEL),
+    ):
+        for joint_name, sensor_name in zip(JOINT_NAMES, names, strict=True):
+            spec.add_sensor(
+                name=sensor_name, type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=joint_name
+            )
+    return spec
+
+
+@functools.lru_cache(maxsize=8)
+def _compiled(config: ModelConfig) -> mujoco.MjModel:
+    model = build_spec(config).compile()
+    _check_layout(model)
+    return model
+
+
+def build_model(config: ModelConfig = ModelConfig()) -> mujoco.MjModel:
+    """Return a fresh MjModel of Solo-12 (compiled once per config, then copied)."""
+    if not isinstance(config, ModelConfig):
+        raise TypeError(f"config must be a ModelConfig, got {type(config).__name__}")
+    return _compiled(config).__copy__()
+
+
+def _check_layout(model: mujoco.MjModel) -> None:
+    """Check that qpos/qvel follow the layout constants and the joints the order JOINT_NAMES."""
+    if (model.nq, model.nv, model.nu) != (NQ, NV, N_JOINTS):
+        raise RuntimeError(f"unexpected model sizes nq={model.nq} nv={model.nv} nu={model.nu}")
+    root = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, FREE_JOINT)
+    if root < 0 or model.jnt_qposadr[root] != 0 or model.jnt_type[root] != mujoco.mjtJoint.mjJNT_FREE:
+        raise RuntimeError("the free joint must come first in qpos")
+    for i, name in enumerate(JOINT_NAMES):
+        j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if (
+            j < 0
+            or model.jnt_qposadr[j] != QPOS_JOINTS.start + i
+            or model.jnt_dofadr[j] != QVEL_JOINTS.start + i
+        ):
+            raise RuntimeError(f"joint {name} is not at index {i} of the joint block")
+        a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+        if a != i or model.actuator_trnid[a, 0] != j:
+            raise RuntimeError(f"actuator {i} does not drive joint {name}")
+
+
+def _sensor_slice(model: mujoco.MjModel, name: str) -> slice:
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+    if i < 0:
+        raise KeyError(f"sensor {name!r} not in the model")
+    adr = int(model.sensor_adr[i])
+    return slice(adr, adr + int(model.sensor_dim[i]))
+
+
+def _block_slice(model: mujoco.MjModel, names: tuple[str, ...]) -> slice:
+    """Return the one slice of sensordata covering the scalar sensors ``names`` in order."""
+    first = _sensor_slice(model, names[0])
+    block = slice(first.start, first.start + len(names))
+    for k, name in enumerate(names):
+        if _sensor_slice(model, name).start != block.start + k:
+            raise RuntimeError(f"sensors {names} are not contiguous in sensordata")
+    return block
+
+
+class SensorSlices(NamedTuple):
+    """Where each sensor lives in ``MjData.sensordata``."""
+
+    imu_quat: slice  # (4,) world_R_imu, wxyz
+    imu_gyro: slice  # (3,) rad/s, IMU frame
+    imu_acc: slice  # (3,) m/s², IMU frame, proper acceleration
+    joint_pos: slice  # (12,) rad, order JOINT_NAMES
+    joint_vel: slice  # (12,) rad/s
+
+
+# MuJoCo's own checks for a blown-up state (each resets MjData and counts a warning):
+# non-finite or huge qpos / qvel (mj_checkPos, mj_checkVel in every mj_step and mj_step1) and qacc.
+_DIVERGENCE_WARNINGS = tuple(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+    )
+)
+
+
+class Physics:
+    """Solo-12's MjModel and MjData with named accessors (dm_control style).
+
+    Every accessor returns a copy, never a view into MjData. Frames and units are in the
+    names: ``*_world`` in the world frame, ``*_base`` in the base frame; metres, radians, seconds.
+    """
+
+    def __init__(self, model: mujoco.MjModel) -> None:
+        _check_layout(model)
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.sensor_slices = SensorSlices(
+            imu_quat=_sensor_slice(model, SENSOR_IMU_QUAT),
+            imu_gyro=_sensor_slice(model, SENSOR_IMU_GYRO),
+            imu_acc=_sensor_slice(model, SENSOR_IMU_ACC),
+            joint_pos=_block_slice(model, SENSOR_JOINT_POS),
+            joint_vel=_block_slice(model, SENSOR_JOINT_VEL),
+        )
+        self.floor_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+        self.trunk_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TRUNK_GEOM)
+        self.foot_geoms = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS]
+        )
+        self.foot_sites = np.array(
+            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_SITES]
+        )
+        self.base_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+        self.torque_limit = float(model.actuator_forcerange[0, 1])
+        self._kp = np.zeros(N_JOINTS)
+        self._kd = np.zeros(N_JOINTS)
+        self._ctrl = np.empty(N_JOINTS)
+        self._warning_number = self.data.warning.number  # view into MjData: live counts
+        # Views into MjData for the env's per-step code (read-only use; accessors return copies).
+        self.qpos_view = self.data.qpos
+        self.qvel_view = self.data.qvel
+        self.sensordata_view = self.data.sensordata
+        self.xmat_base_view = self.data.xmat[self.base_body]  # world_R_base, row-major (9,)
+        self.actuator_force_view = self.data.actuator_force
+        self._warning_counts = self._divergence_warning_count()
+
+    @classmethod
+    def from_config(cls, config: ModelConfig = ModelConfig()) -> Physics:
+        """Build the model from ``config`` and wrap it."""
+        return cls(build_model(config))
+
+    # --- state ---------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time, seconds."""
+        return float(self.data.time)
+
+    @property
+    def timestep(self) -> float:
+        """Physics step, seconds."""
+        return float(self.model.opt.timestep)
+
+    def reset(self) -> None:
+        """Reset MjData to the model defaults and clear the divergence flag."""
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+        self._warning_counts = self._divergence_warning_count()
+
+    def set_state(self, qpos: np.ndarray, qvel: np.ndarray | None = None) -> None:
+        """Set qpos (19,) and qvel (18,) (MuJoCo conventions, zero velocity if None), then forward."""
+        qpos = np.asarray(qpos, dtype=float)
+        qvel = np.zeros(NV) if qvel is None else np.asarray(qvel, dtype=float)
+        if qpos.shape != (NQ,) or qvel.shape != (NV,):
+            raise ValueError(f"expected qpos ({NQ},) and qvel ({NV},), got {qpos.shape} and {qvel.shape}")
+        self.data.qpos[:] = qpos
+        self.data.qvel[:] = qvel
+        mujoco.mj_forward(self.model, self.data)
+
+    def forward(self) -> None:
+        """Recompute every derived quantity (kinematics, contacts, sensors) of the current state."""
+        mujoco.mj_forward(self.model, self.data)
+
+    def qpos(self) -> np.ndarray:
+        """Return qpos (19,), MuJoCo layout."""
+        return self.data.qpos.copy()
+
+    def qvel(self) -> np.ndarray:
+        """Return qvel (18,), MuJoCo layout (base linear velocity in the world frame)."""
+        return self.data.qvel.copy()
+
+    def base_pos_world(self) -> np.ndarray:
+        """Return the base origin (3,), metres, world frame."""
+        return self.data.qpos[QPOS_BASE_POS].copy()
+
+    def base_quat_wxyz(self) -> np.ndarray:
+        """Return the base orientation world_R_base as a quaternion (4,), wxyz."""
+        return self.data.qpos[QPOS_BASE_QUAT].copy()
+
+    def world_R_base(self) -> np.ndarray:
+        """Return the base rotation matrix (3, 3), world from base."""
+        return self.data.xmat[self.base_body].reshape(3, 3).copy()
+
+    def base_linvel_world(self) -> np.ndarray:
+        """Return the base-origin linear velocity (3,), metres/second, world frame."""
+        return self.data.qvel[QVEL_BASE_LIN].copy()
+
+    def base_angvel_base(self) -> np.ndarray:
+        """Return the base angular velocity (3,), radians/second, base frame."""
+        return self.data.qvel[QVEL_BASE_ANG].copy()
+
+    def joint_pos(self) -> np.ndarray:
+        """Return the joint positions (12,), radians, order JOINT_NAMES."""
+        return self.data.qpos[QPOS_JOINTS].copy()
+
+    def joint_vel(self) -> np.ndarray:
+        """Return the joint velocities (12,), radians/second."""
+        return self.data.qvel[QVEL_JOINTS].copy()
+
+    def joint_torque(self) -> np.ndarray:
+        """Return the motor torques applied in the last physics step (12,), Nm (saturated)."""
+        return self.data.actuator_force.copy()
+
+    # --- sensors -------------------------------------------------------------------------
+    def imu_quat_wxyz(self) -> np.ndarray:
+        """Return the IMU orientation world_R_imu (4,), wxyz (the IMU is aligned with the base)."""
+        return self.data.sensordata[self.sensor_slices.imu_quat].copy()
+
+    def imu_gyro(self) -> np.ndarray:
+        """Return the IMU angular velocity (3,), radians/second, IMU (= base) frame."""
+        return self.data.sensordata[self.sensor_slices.imu_gyro].copy()
+
+    def imu_accelerometer(self) -> np.ndarray:
+        """Return the IMU proper acceleration (3,), metres/second², IMU frame (+9.81 z at rest)."""
+        return self.data.sensordata[self.sensor_slices.imu_acc].copy()
+
+    def encoder_pos(self) -> np.ndarray:
+        """Return the joint encoder positions (12,), radians."""
+        return self.data.sensordata[self.sensor_slices.joint_pos].copy()
+
+    def encoder_vel(self) -> np.ndarray:
+        """Return the joint encoder velocities (12,), radians/second."""
+        return self.data.sensordata[self.sensor_slices.joint_vel].copy()
+
+    def foot_pos_world(self) -> np.ndarray:
+        """Return the foot-sphere centres (4, 3), metres, world frame, order FL FR HL HR."""
+        return self.data.site_xpos[self.foot_sites].copy()
+
+    def foot_contacts(self) -> np.ndarray:
+        """Return whether each foot sphere touches the floor (4,) bool."""
+        ncon = self.data.ncon
+        if ncon == 0:
+            return np.zeros(len(self.foot_geoms), dtype=bool)
+        geoms = self.data.contact.geom[:ncon]
+        return np.isin(self.foot_geoms, geoms)
+
+    def trunk_touches_floor(self) -> bool:
+        """Return whether the trunk box is in contact with the floor."""
+        ncon = self.data.ncon
+        return ncon > 0 and bool((self.data.contact.geom[:ncon] == self.trunk_geom).any())
+
+    # --- actuation -----------------------------------------------------------------------
+    def set_gains(self, kp: float | np.ndarray, kd: float | np.ndarray) -> None:
+        """Set the motor-board PD gains: kp (Nm/rad), kd (Nm s/rad), scalars or (12,)."""
+        kp_arr = np.broadcast_to(np.asarray(kp, dtype=float), (N_JOINTS,))
+        kd_arr = np.broadcast_to(np.asarray(kd, dtype=float), (N_JOINTS,))
+        if not (
+            np.isfinite(kp_arr).all()
+            and np.isfinite(kd_arr).all()
+            and (kp_arr >= 0).all()
+            and (kd_arr >= 0).all()
+        ):
+            raise ValueError(f"PD gains must be finite and >= 0, got kp={kp!r}, kd={kd!r}")
+        self._kp[:] = kp_arr
+        self._kd[:] = kd_arr
+        self.model.actuator_biasprm[:, 1] = -self._kp
+        self.model.actuator_biasprm[:, 2] = -self._kd
+
+    @property
+    def kp(self) -> np.ndarray:
+        """Current PD stiffness per joint (12,), Nm/rad."""
+        return self._kp.copy()
+
+    @property
+    def kd(self) -> np.ndarray:
+        """Current PD damping per joint (12,), Nm s/rad."""
+        return self._kd.copy()
+
+    def step_pd(
+        self,
+        q_des: np.ndarray,
+        v_des: np.ndarray,
+        tau_ff: np.ndarray,
+        kp: float | np.ndarray | None = None,
+        kd: float | np.ndarray | None = None,
+        n_substeps: int = 1,
+    ) -> None:
+        """Advance ``n_substeps`` physics steps under the motor-board PD, held targets.
+
+        At every physics step MuJoCo applies tau = clip(kp (q_des - q) + kd (v_des - v) + tau_ff,
+        ±torque_limit) with the q, v of that step: the affine actuators compute
+        ctrl - kp q - kd v, with ctrl = kp q_des + kd v_des + tau_ff written once here, and clamp
+        it to their forcerange. ``kp``/``kd`` (None: keep the current gains) are set first.
+        Inputs: q_des (12,) rad, v_des (12,) rad/s, tau_ff (12,) Nm. Inputs are not validated
+        here (hot loop); the env validates actions. Expects the position/velocity stage of
+        MjData to be current (true after set_state, reset, forward and step_pd).
+        """
+        if n_substeps < 1:
+            raise ValueError(f"n_substeps must be a positive integer, got {n_substeps!r}")
+        if kp is not None or kd is not None:
+            self.set_gains(self._kp if kp is None else kp, self._kd if kd is None else kd)
+        ctrl = self._ctrl
+        np.multiply(self._kp, q_des, out=ctrl)
+        ctrl += self._kd * v_des
+        ctrl += tau_ff
+        self.data.ctrl[:] = ctrl
+        # mj_step2 integrates from the position/velocity stage already computed for the current
+        # state; the closing mj_step1 computes it for the new state. Same cost as
+        # mj_step(n_substeps), but kinematics, contacts and the position/velocity sensors
+        # (IMU orientation and gyro, encoders) end up describing the state reached, not the one
+        # a step earlier. The accelerometer describes the last physics step.
+        model, data = self.model, self.data
+        mujoco.mj_step2(model, data)
+        if n_substeps > 1:
+            mujoco.mj_step(model, data, n_substeps - 1)
+        mujoco.mj_step1(model, data)
+
+    def pd_torque(self, q_des: np.ndarray, v_des: np.ndarray, tau_ff: np.ndarray) -> np.ndarray:
+        """Return the board's torque (12,) for the current state, computed the explicit way (Nm)."""
+        tau = (
+            self._kp * (q_des - self.data.qpos[QPOS_JOINTS])
+            + self._kd * (v_des - self.data.qvel[QVEL_JOINTS])
+            + tau_ff
+        )
+        return np.clip(tau, -self.torque_limit, self.torque_limit)
+
+    # --- health --------------------------------------------------------------------------
+    def _divergence_warning_count(self) -> int:
+        number = self._warning_number
+        return int(
+            number[_DIVERGENCE_WARNINGS[0]]
+            + number[_DIVERGENCE_WARNINGS[1]]
+            + number[_DIVERGENCE_WARNINGS[2]]
+        )
+
+    def diverged(self) -> bool:
+        """Return whether the simulation blew up since the last reset or clear_divergence.
+
+        MuJoCo checks qpos and qvel for non-finite or huge values (> 1e10) at every step, and
+        qacc after solving; on a failure it resets MjData to the model defaults and counts a
+        warning. A changed count is the signal: the state is then finite but meaningless.
+        """
+        return self._divergence_warning_count() != self._warning_counts
+
+    def clear_divergence(self) -> None:
+        """Accept the current warning counts as the new baseline."""
+        self._warning_counts = self._divergence_warning_count()
+
+    # --- pickling ------------------------------------------------------------------------
+    def get_state(self) -> np.ndarray:
+        """Return the full integration state (time, qpos, qvel, act, warm start, ctrl, ...)."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return state
+
+    def restore_state(self, state: np.ndarray) -> None:
+        """Restore a state of :meth:`get_state` and recompute derived quantities, warm start kept."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        mujoco.mj_setState(self.model, self.data, state, spec)
+        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_setState(self.model, self.data, state, spec)  # mj_forward may touch the warm start
+
+
+def standing_qpos(q_joints: np.ndarray | None = None, physics: Physics | None = None) -> np.ndarray:
+    """Return qpos (19,) with the base level at the origin and the lowest foot on the floor.
+
+    ``q_joints`` (12,) defaults to q_init. Uses ``physics`` (built if None) for the kinematics;
+    its state is left at the returned configuration.
+    """
+    if physics is None:
+        physics = Physics.from_config()
+    qpos = np.zeros(NQ)
+    qpos[QPOS_BASE_QUAT] = (1.0, 0.0, 0.0, 0.0)
+    qpos[QPOS_JOINTS] = q_init_joints() if q_joints is None else q_joints
+    physics.data.qpos[:] = qpos
+    physics.data.qvel[:] = 0.0
+    mujoco.mj_kinematics(physics.model, physics.data)
+    qpos[2] = FOOT_RADIUS - physics.data.site_xpos[physics.foot_sites, 2].min()
+    physics.set_state(qpos)
+    return qpos
