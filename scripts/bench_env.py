@@ -1,8 +1,14 @@
 """Benchmark: env steps/s of solo_gym/Solo12-v0 (no controller) against bare mj_step, in one run.
 
 One env step = one 0.02 s control period = 20 physics steps of 1 ms with the motor PD.
-Also measured, for the record: the same period with the PD computed in a Python loop
-(numpy torque, write ctrl, mj_step, 20 times), the alternative the env does not use.
+"Bare" replays the same actions on the same model from the same start state (so the same
+motion and contacts) with ctrl written directly and mj_step called in a loop, once per
+physics step or once per period with nstep=20. Also measured, for the record: the period
+with the PD computed in a Python loop (numpy torque, write ctrl, mj_step, 20 times), the
+alternative the env does not use.
+
+The measurements are interleaved and each keeps its fastest repeat, which filters out the
+noise of other processes on a shared machine.
 
 Usage: python scripts/bench_env.py [--steps N] [--repeats R]
 """
@@ -11,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
 
 import gymnasium as gym
 import mujoco
@@ -18,79 +25,69 @@ import numpy as np
 
 import solo_gym
 from controllers.config import q_init_joints
+from solo_gym.env import JOINT_TARGET_KD, JOINT_TARGET_KP
 from solo_gym.model import QPOS_JOINTS, QVEL_JOINTS, Physics, standing_qpos
 
-
-def best_of(repeats: int, fn) -> float:
-    """Return the smallest wall time (s) of ``repeats`` calls of fn()."""
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
+SUBSTEPS = 20  # physics steps per env step at the default 0.02 s / 1 ms
+EPISODE = 550  # env steps per episode ("straight": 11 s): the bare loops reset there too
+ACTION_SCALE = 0.5  # rad, the env's default
 
 
-def bench_bare_mj_step(n_env_steps: int, repeats: int, actions: np.ndarray) -> tuple[float, float]:
-    """Return seconds per physics step of bare mj_step under the env's own actions and PD.
-
-    The same model, start state and action sequence as the env measurement (so the same
-    motion and contacts), with ctrl written directly: one mj_step call per physics step, and
-    one mj_step(nstep=20) call per control period.
-    """
+def standing_physics(kp: float, kd: float) -> tuple[Physics, np.ndarray]:
+    """Return a Physics standing at q_init with gains (kp, kd), and its state for restarts."""
     physics = Physics.from_config()
     standing_qpos(physics=physics)
-    kp = 6.0
-    physics.set_gains(kp, 0.3)
+    physics.set_gains(kp, kd)
+    return physics, physics.get_state()
+
+
+def bare_loops(n_env_steps: int, actions: np.ndarray) -> tuple[Callable[[], None], Callable[[], None]]:
+    """Return (one mj_step call per physics step, one mj_step(nstep=20) call per period) runs."""
+    physics, state = standing_physics(JOINT_TARGET_KP, JOINT_TARGET_KD)
     model, data = physics.model, physics.data
-    state = physics.get_state()
-    ctrls = kp * (q_init_joints() + 0.5 * actions)  # ctrl = kp q_des: the affine-actuator PD
-    episode = 550  # env steps per episode: resets at the same points as the env
+    # The affine actuators are the PD: ctrl = kp q_des (v_des = 0, no feed-forward).
+    ctrls = JOINT_TARGET_KP * (q_init_joints() + ACTION_SCALE * actions)
 
     def single() -> None:
-        physics.restore_state(state)
         for k in range(n_env_steps):
-            if k % episode == 0:
+            if k % EPISODE == 0:
                 physics.restore_state(state)
             data.ctrl[:] = ctrls[k % len(ctrls)]
-            for _ in range(20):
+            for _ in range(SUBSTEPS):
                 mujoco.mj_step(model, data)
 
     def batched() -> None:
         for k in range(n_env_steps):
-            if k % episode == 0:
+            if k % EPISODE == 0:
                 physics.restore_state(state)
             data.ctrl[:] = ctrls[k % len(ctrls)]
-            mujoco.mj_step(model, data, 20)
+            mujoco.mj_step(model, data, SUBSTEPS)
 
-    n_physics = 20 * n_env_steps
-    return best_of(repeats, single) / n_physics, best_of(repeats, batched) / n_physics
+    return single, batched
 
 
-def bench_python_pd(n_env_steps: int, repeats: int, actions: np.ndarray) -> float:
-    """Return seconds per control period with the PD in a Python loop (plain torque motors)."""
-    physics = Physics.from_config()
-    standing_qpos(physics=physics)
-    physics.set_gains(0.0, 0.0)  # the actuators become plain motors: force = ctrl, clamped ±2.7
+def python_pd_loop(n_env_steps: int, actions: np.ndarray) -> Callable[[], None]:
+    """Return a run with the PD computed in Python at every physics step (plain torque motors)."""
+    physics, state = standing_physics(0.0, 0.0)  # zero bias: force = ctrl, clamped ±2.7 Nm
     model, data = physics.model, physics.data
-    kp, kd, limit = 6.0, 0.3, physics.torque_limit
+    kp, kd, limit = JOINT_TARGET_KP, JOINT_TARGET_KD, physics.torque_limit
     q_init = q_init_joints()
-    state = physics.get_state()
 
     def run() -> None:
-        physics.restore_state(state)
         for k in range(n_env_steps):
-            q_des = q_init + 0.5 * actions[k % len(actions)]
-            for _ in range(20):
+            if k % EPISODE == 0:
+                physics.restore_state(state)
+            q_des = q_init + ACTION_SCALE * actions[k % len(actions)]
+            for _ in range(SUBSTEPS):
                 tau = kp * (q_des - data.qpos[QPOS_JOINTS]) - kd * data.qvel[QVEL_JOINTS]
                 data.ctrl[:] = np.clip(tau, -limit, limit)
                 mujoco.mj_step(model, data)
 
-    return best_of(repeats, run) / n_env_steps
+    return run
 
 
-def bench_env(env: gym.Env, n_env_steps: int, repeats: int, actions: np.ndarray) -> float:
-    """Return seconds per env step (resets on episode end, not timed separately)."""
+def env_loop(env: gym.Env, n_env_steps: int, actions: np.ndarray) -> Callable[[], None]:
+    """Return a run of env steps (resets at episode ends are included)."""
 
     def run() -> None:
         env.reset(seed=0)
@@ -99,39 +96,55 @@ def bench_env(env: gym.Env, n_env_steps: int, repeats: int, actions: np.ndarray)
             if terminated or truncated:
                 env.reset()
 
-    return best_of(repeats, run) / n_env_steps
+    return run
+
+
+def fastest(runs: dict[str, Callable[[], None]], repeats: int) -> dict[str, float]:
+    """Return the fastest wall time (s) of each run over ``repeats`` interleaved rounds."""
+    best = dict.fromkeys(runs, float("inf"))
+    for _ in range(repeats):
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - start)
+    return best
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=3000, help="env steps per measurement (default 3000)")
-    parser.add_argument("--repeats", type=int, default=3, help="measurements, the best is kept (default 3)")
+    parser.add_argument("--steps", type=int, default=1100, help="env steps per measurement (default 1100)")
+    parser.add_argument("--repeats", type=int, default=7, help="interleaved rounds, fastest kept (default 7)")
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
     # Small random offsets: the robot stays up and its feet keep touching the floor.
     actions = rng.uniform(-0.2, 0.2, (256, 12)).astype(np.float32)
-    bare_single, bare_batched = bench_bare_mj_step(args.steps, args.repeats, actions)
     wrapped = gym.make(solo_gym.ENV_ID)
-    env_wrapped = bench_env(wrapped, args.steps, args.repeats, actions)
-    env_raw = bench_env(wrapped.unwrapped, args.steps, args.repeats, actions)
-    python_pd = bench_python_pd(args.steps, args.repeats, actions)
+    single, batched = bare_loops(args.steps, actions)
+    runs = {
+        "single": single,
+        "batched": batched,
+        "env": env_loop(wrapped, args.steps, actions),
+        "unwrapped": env_loop(wrapped.unwrapped, args.steps, actions),
+        "python_pd": python_pd_loop(args.steps, actions),
+    }
+    per_step = {name: seconds / args.steps for name, seconds in fastest(runs, args.repeats).items()}
 
-    period_bare = 20 * bare_single
+    bare_period = per_step["batched"]
     rows = [
-        ("bare mj_step, 1 call per physics step", bare_single, "us/physics step"),
-        ("bare mj_step, nstep=20 per call", bare_batched, "us/physics step"),
-        ("20 bare mj_steps = one control period", period_bare, "periods/s"),
-        ("env step via gym.make (wrappers)", env_wrapped, "steps/s"),
-        ("env step, unwrapped", env_raw, "steps/s"),
-        ("control period with a Python-loop PD", python_pd, "periods/s"),
+        ("bare mj_step, 1 call per physics step", per_step["single"] / SUBSTEPS, None),
+        ("bare mj_step, nstep=20 per call", per_step["batched"] / SUBSTEPS, None),
+        ("20 bare mj_steps = one control period", bare_period, "periods/s"),
+        ("env step via gym.make (wrappers)", per_step["env"], "steps/s"),
+        ("env step, unwrapped", per_step["unwrapped"], "steps/s"),
+        ("control period with a Python-loop PD", per_step["python_pd"], "periods/s"),
     ]
     for label, seconds, unit in rows:
-        rate = "" if unit.startswith("us") else f" = {1 / seconds:7.0f} {unit}"
+        rate = f" = {1 / seconds:7.0f} {unit}" if unit else " per physics step"
         print(f"{label:<40} {seconds * 1e6:8.2f} us{rate}")
-    ratio, ratio_raw = env_wrapped / period_bare, env_raw / period_bare
+    ratio, ratio_raw = per_step["env"] / bare_period, per_step["unwrapped"] / bare_period
     print(f"{'ratio env step / 20 bare mj_steps':<40} {ratio:8.2f} (unwrapped {ratio_raw:.2f})")
-    print(f"{'real-time factor of the env':<40} {0.02 / env_wrapped:8.0f}x")
+    print(f"{'real-time factor of the env':<40} {0.02 / per_step['env']:8.0f}x")
 
 
 if __name__ == "__main__":

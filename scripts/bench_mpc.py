@@ -19,6 +19,7 @@ import sys
 import time
 
 import numpy as np
+import osqp
 
 from controllers.config import GaitConfig, MPCConfig, PlannerConfig
 from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, MPCProblem
@@ -101,10 +102,27 @@ class TrotScenario:
         return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), offset
 
 
-def run(config: MPCConfig, robot: RobotModel, solves: int, speed: float, noise: float, seed: int) -> dict:
-    """Run ``solves`` receding-horizon solves; return timing, iteration and tracking figures."""
+def run(
+    config: MPCConfig,
+    robot: RobotModel,
+    solves: int,
+    speed: float,
+    noise: float,
+    seed: int,
+    accuracy: bool = False,
+) -> dict:
+    """Run ``solves`` receding-horizon solves; return timing, iteration and tracking figures.
+
+    With ``accuracy``, each problem is also solved to eps 1e-9 and the first-node forces (the
+    ones the WBC applies) are compared with it.
+    """
     rng = np.random.default_rng(seed)
     mpc = LinearMPC(config, robot.mass, robot.inertia_init)
+    exact = None
+    if accuracy:
+        exact_config = dataclasses.replace(config, eps_abs=1e-9, eps_rel=1e-9, max_iter=200_000)
+        exact = LinearMPC(exact_config, robot.mass, robot.inertia_init, solver_settings={"scaling": 10})
+    net_errors, foot_errors = [], []
     height = PlannerConfig().h_ref
     scenario = TrotScenario(config.horizon, speed, height)
     x_world = np.zeros(STATE_DIM)
@@ -118,6 +136,11 @@ def run(config: MPCConfig, robot: RobotModel, solves: int, speed: float, noise: 
         times.append(sol.solve_time)
         iterations.append(sol.iterations)
         statuses[sol.status] = statuses.get(sol.status, 0) + 1
+        if exact is not None:
+            ref = exact.solve(problem)
+            f0, g0 = sol.forces[0].reshape(4, 3), ref.forces[0].reshape(4, 3)
+            net_errors.append(np.abs(f0.sum(axis=0) - g0.sum(axis=0)).max())
+            foot_errors.append(np.abs(f0 - g0).max())
         if not sol.success:
             failures += 1
             continue  # keep the state: the stack would keep the previous forces
@@ -129,7 +152,16 @@ def run(config: MPCConfig, robot: RobotModel, solves: int, speed: float, noise: 
     warm_t = np.array(times[1:]) * 1e3  # the first solve is a cold start
     warm_it = np.array(iterations[1:])
     half = len(vx) // 2
+    if net_errors:
+        net, foot = np.array(net_errors), np.array(foot_errors)
+        accuracy_figures = {
+            "net_force_error_n": (float(np.median(net)), float(np.percentile(net, 95)), float(net.max())),
+            "foot_force_error_n": (float(np.median(foot)), float(np.percentile(foot, 95)), float(foot.max())),
+        }
+    else:
+        accuracy_figures = {}
     return {
+        **accuracy_figures,
         "cold_ms": times[0] * 1e3,
         "cold_iter": iterations[0],
         "median_ms": float(np.median(warm_t)),
@@ -155,6 +187,11 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser.add_argument("--noise", type=float, default=1.0, help="scale of the state noise (0: none)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
+        "--accuracy",
+        action="store_true",
+        help="also solve every problem to eps 1e-9 and report the first-node force error (slow)",
+    )
+    parser.add_argument(
         "--preset",
         nargs="+",
         choices=sorted(PRESETS),
@@ -166,13 +203,16 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
         parser.error(f"--solves must be >= 2, got {args.solves}")
 
     robot = RobotModel.load()
-    print(f"linear OSQP MPC, {args.solves} solves, trot at {args.speed} m/s, {platform.processor()}")
+    print(
+        f"linear OSQP MPC, {args.solves} solves, trot at {args.speed} m/s; "
+        f"osqp {osqp.__version__}, {platform.platform()}"
+    )
     print(f"OSQP settings: {dict(DEFAULT_OSQP_SETTINGS)}")
     results = {}
     for name in args.preset:
         config = PRESETS[name]()
         start = time.perf_counter()
-        res = run(config, robot, args.solves, args.speed, args.noise, args.seed)
+        res = run(config, robot, args.solves, args.speed, args.noise, args.seed, args.accuracy)
         wall = time.perf_counter() - start
         results[name] = res
         print(
@@ -184,6 +224,13 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
             f"         vx second half: mean {res['vx_mean_second_half']:.3f} m/s, "
             f"rms error {res['vx_rms_error_second_half']:.3f} m/s  (loop wall {wall:.2f} s)"
         )
+        if args.accuracy:
+            for key, label in (("net_force_error_n", "net"), ("foot_force_error_n", "per-foot")):
+                med, p95, worst = res[key]
+                print(
+                    f"         first-node {label} force error vs eps 1e-9 (N): "
+                    f"median {med:.3f}  p95 {p95:.3f}  max {worst:.3f}"
+                )
     return results
 
 

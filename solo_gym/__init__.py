@@ -19,4 +19,13 @@ if ENV_ID not in gym.registry:
     # paper scenarios), which depends on the command and the control period.
     gym.register(id=ENV_ID, entry_point="solo_gym.env:Solo12Env")
 
-__all__ = ["ENV_ID"]
+__all__ = ["ENV_ID", "Solo12Env"]
+
+
+def __getattr__(name: str):
+    # Lazy: `import solo_gym` stays light (no mujoco, no pinocchio) until the env is used.
+    if name == "Solo12Env":
+        from solo_gym.env import Solo12Env
+
+        return Solo12Env
+    raise AttributeError(f"module 'solo_gym' has no attribute {name!r}")

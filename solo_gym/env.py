@@ -361,7 +361,8 @@ class Solo12Env(gym.Env):
     def _command_now(self) -> np.ndarray:
         """Return the command (3,) at the current step's time (do not modify it)."""
         if self._command_table is not None:
-            return self._command_table[self._step_count]
+            # Past the end (stepping on after truncation) the last value holds.
+            return self._command_table[min(self._step_count, self._n_steps)]
         return self.command(self._step_count * self.control_period)
 
     def _finish_step(

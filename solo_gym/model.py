@@ -343,6 +343,10 @@ def _block_slice(model: mujoco.MjModel, names: tuple[str, ...]) -> slice:
     return block
 
 
+# Trunk higher than this above the floor (metres) cannot be in contact (geom margins are 0).
+_CONTACT_CHECK_CLEARANCE = 0.005
+
+
 class SensorSlices(NamedTuple):
     """Where each sensor lives in ``MjData.sensordata``."""
 
@@ -403,6 +407,9 @@ class Physics:
         self.sensordata_view = self.data.sensordata
         self.xmat_base_view = self.data.xmat[self.base_body]  # world_R_base, row-major (9,)
         self.actuator_force_view = self.data.actuator_force
+        self._trunk_xpos = self.data.geom_xpos[self.trunk_geom]
+        self._trunk_xmat = self.data.geom_xmat[self.trunk_geom]
+        self._trunk_half = tuple(float(h) for h in model.geom_size[self.trunk_geom])
         self._warning_counts = self._divergence_warning_count()
 
     @classmethod
@@ -514,8 +521,18 @@ class Physics:
         geoms = self.data.contact.geom[:ncon]
         return np.isin(self.foot_geoms, geoms)
 
+    def trunk_clearance(self) -> float:
+        """Return the height of the trunk box's lowest point above the floor (z = 0), metres."""
+        rot_z = self._trunk_xmat[6:9].tolist()  # world z row of world_R_trunk
+        hx, hy, hz = self._trunk_half
+        support = abs(rot_z[0]) * hx + abs(rot_z[1]) * hy + abs(rot_z[2]) * hz
+        return float(self._trunk_xpos[2]) - support
+
     def trunk_touches_floor(self) -> bool:
         """Return whether the trunk box is in contact with the floor."""
+        # Reading MjData.contact costs several microseconds: look only when the box is close.
+        if self.trunk_clearance() > _CONTACT_CHECK_CLEARANCE:
+            return False
         ncon = self.data.ncon
         return ncon > 0 and bool((self.data.contact.geom[:ncon] == self.trunk_geom).any())
 

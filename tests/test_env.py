@@ -17,6 +17,7 @@ from gymnasium.utils.env_checker import check_env
 import solo_gym
 from solo_gym.env import OBS_DIM, OBS_LAYOUT, REWARD_TERMS, RewardConfig, Solo12Env
 from solo_gym.model import NV
+from solo_gym.render import has_display
 
 STEPS_PER_SECOND = 50  # default control period 0.02 s
 
@@ -423,3 +424,21 @@ def test_random_actions_never_raise_many_settings():
     for kwargs in ({"physics_dt": 0.0005}, {"action_scale": 1.5, "kp": 20.0, "kd": 0.0}, {"friction": 0.2}):
         endings = _random_episodes(make(command="random", **kwargs), n_episodes=5, seed=7)
         assert len(endings) == 5
+
+
+@pytest.mark.skipif(has_display(), reason="would open a window")
+def test_human_mode_without_display_warns_and_runs():
+    with pytest.warns(UserWarning, match="needs a display"):
+        env = Solo12Env(render_mode="human")
+    env.reset(seed=0)
+    env.step(np.zeros(12))
+    assert env.render() is None
+    env.close()
+
+
+def test_stepping_past_the_end_keeps_working():
+    env = Solo12Env(command="straight", episode_duration=0.04)
+    env.reset(seed=0)
+    results = [env.step(np.zeros(12)) for _ in range(4)]
+    assert [r[3] for r in results] == [False, True, True, True]
+    assert solo_gym.Solo12Env is Solo12Env

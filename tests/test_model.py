@@ -297,3 +297,24 @@ def test_state_restore_continues_identically():
         p.step_pd(q_init_joints() + 0.2, zeros, zeros, n_substeps=100)
     np.testing.assert_array_equal(a.qpos(), b.qpos())
     np.testing.assert_array_equal(a.data.sensordata, b.data.sensordata)
+
+
+def test_trunk_clearance_and_contact(physics):
+    qpos = standing_qpos(physics=physics)
+    assert not physics.trunk_touches_floor()
+    rng = np.random.default_rng(9)
+    model, data = physics.model, physics.data
+    half = model.geom_size[physics.trunk_geom]
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    for _ in range(5):
+        quat = rng.normal(size=4)
+        qpos[3:7] = quat / np.linalg.norm(quat)
+        qpos[2] = rng.uniform(0.0, 0.3)
+        physics.set_state(qpos)
+        rot = data.geom_xmat[physics.trunk_geom].reshape(3, 3)
+        corners = data.geom_xpos[physics.trunk_geom] + (signs * half) @ rot.T
+        assert physics.trunk_clearance() == pytest.approx(corners[:, 2].min(), abs=1e-12)
+    qpos = standing_qpos(physics=physics)
+    qpos[2] = 0.02  # trunk through the floor
+    physics.set_state(qpos)
+    assert physics.trunk_clearance() < 0 and physics.trunk_touches_floor()

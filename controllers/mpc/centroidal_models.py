@@ -73,9 +73,11 @@ class NonlinearMPCConfig:
     """Solver and barrier numbers of the DDP variants that ``MPCConfig`` does not hold."""
 
     # Weight of the squared friction/force barriers of eq. 20, per N². Not in the paper (the
-    # authors' value is unknown here). Measured on the trot of tests/test_mpc_nonlinear.py:
-    # 1e2 lets fz dip ≈0.1 N below fz_min and the cone be exceeded by ≈1 % of fz, 1e3 keeps
-    # every bound within 0.02 N at the same iteration count; larger values only slow DDP.
+    # authors' value is unknown here). Measured on trot problems that drive fz to fz_min
+    # (accelerating from -0.3 to 0.8 m/s, sideways at 0.5 m/s): the largest bound violation is
+    # 0.7 mN at 10, 0.1 mN at 1e2 and below 0.05 mN from 1e3 on, with the same iteration
+    # counts from 10 to 1e5 (the force regularisation of 5e-5 is so weak that the barriers win
+    # easily). 1e3 keeps a margin for harder states.
     friction_weight: float = 1e3
     max_iter: int = 10  # DDP iterations at most (paper §IV-B, SPEC §7)
     # Stop after a step whose predicted decrease (full step) was below this, cost units.
@@ -93,12 +95,16 @@ class FootstepsMPCConfig(NonlinearMPCConfig):
 
     d_lim: float = 0.235  # metres, shoulder-to-foot limit of eq. 21 (80 % of the leg reach; SPEC §4)
     kinematic_weight: float = 1.5  # eq. 21 (SPEC §4, authors' code)
-    # Eq. 22. The authors' code set the footstep regularisation weights to 0 (SPEC §4); with 0
-    # the footholds are not unique (several foothold pairs give the same torques), DDP's Quu of
-    # the step node is singular and the footholds drift. Measured (scripts/bench_mpc_variants.py
-    # and tests): 0.05 keeps the step well-posed and moves the footholds ≈1-3 cm away from the
-    # heuristic, toward the mean shoulder position over the stance, as the paper describes.
-    shoulder_weight: float = 0.05
+    # Eq. 22. The authors' code set the footstep regularisation weights to 0 (SPEC §4). Without
+    # this term nothing but the dynamics places a foot inside d_lim: the footholds are barely
+    # determined (two landing feet can trade lever arms for the same torques) and, since DDP's
+    # Gauss-Newton model omits the r x f curvature of eq. 14, its steps along those cheap
+    # directions overshoot. Measured on rolling trot problems (tests/test_mpc_footsteps.py):
+    # 0 and 0.05 let cold solves stall at the 10-iteration limit with the footholds 5-20 cm
+    # off; from 0.2 up every solve converges (2-4 iterations) and the touchdowns still move
+    # ≈2 cm from the heuristic on average (0.2: 1.9 cm, 0.5: 1.9 cm, 2: 2.2 cm). 0.5 keeps a
+    # margin over the measured threshold.
+    shoulder_weight: float = 0.5
     step_weight: float = 0.0  # ||Δr||² on the step node (authors' code: 0)
     heuristic_weight: float = 0.0  # ||r - r*||² toward the heuristic (paper [18]; 0 = heuristic-free)
 
@@ -175,6 +181,9 @@ class RunningNodes:
     friction_m: np.ndarray  # (6, 3)
     friction_c: np.ndarray  # (6,)
     feet: FeetCosts | None = None
+    # (n, 3) fixed lever-arm origins: the reference CoM p* of eq. 12 (the linear variant's model,
+    # for cross-checks); None = the predicted CoM x[0:3] (eq. 13, 14).
+    lever_origin: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -202,6 +211,7 @@ class RunningNodes:
             friction_m=self.friction_m,
             friction_c=self.friction_c,
             feet=self.feet,
+            lever_origin=None if self.lever_origin is None else self.lever_origin[idx],
         )
 
 
@@ -226,10 +236,16 @@ def _contact_points(nodes: RunningNodes, x: np.ndarray) -> np.ndarray:
     return points
 
 
+def _lever_arms(nodes: RunningNodes, x: np.ndarray) -> np.ndarray:
+    """Return r_i - p (n, 4, 3), p the predicted CoM or the fixed ``lever_origin``."""
+    origin = x[:, X_POS] if nodes.lever_origin is None else nodes.lever_origin
+    return _contact_points(nodes, x) - origin[:, None, :]
+
+
 def running_dynamics(nodes: RunningNodes, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Return x_next (n, nx) of eq. 16 with lever arms r_i - x[0:3] for states x (n, nx), forces u (n, 12)."""
     f = u.reshape(-1, N_LEGS, 3) * nodes.contacts[:, :, None]
-    lever = _contact_points(nodes, x) - x[:, None, X_POS]
+    lever = _lever_arms(nodes, x)
     torque = np.cross(lever, f).sum(axis=1)
     ang_acc = np.einsum("nij,nj->ni", nodes.inertia_inv, torque)
     lin_acc = f.sum(axis=1) / nodes.mass
@@ -242,8 +258,12 @@ def running_dynamics(nodes: RunningNodes, x: np.ndarray, u: np.ndarray) -> np.nd
     return x_next
 
 
-# Per foot, the state entries the kinematic terms depend on: p_x, p_y, yaw, r_x, r_y.
+# Per foot, the state entries the kinematic terms depend on: p_x, p_y, yaw, r_x, r_y; and the
+# selection matrix P (4 x 5, 20) mapping the augmented state to these local entries, foot-major.
 _FOOT_LOCAL = np.array([[0, 1, YAW, STATE_DIM + 2 * i, STATE_DIM + 2 * i + 1] for i in range(N_LEGS)])
+_FOOT_SELECT = np.zeros((5 * N_LEGS, AUG_STATE_DIM))
+_FOOT_SELECT[np.arange(5 * N_LEGS), _FOOT_LOCAL.ravel()] = 1.0
+_FOOT_SELECT_T = _FOOT_SELECT.T.copy()
 
 
 def _feet_terms(feet: FeetCosts, contacts: np.ndarray, x: np.ndarray):
@@ -325,10 +345,12 @@ def state_cost_derivatives(
     hess += 2.0 * a[..., None, None] * (jac.transpose(0, 1, 3, 2) @ jac)
     if not gauss_newton:
         hess[..., 2, 2] -= 2.0 * a * (e * q).sum(axis=-1)
+    # Scatter the local terms: Lx += Pᵀ grad, Lxx += Pᵀ blockdiag(hess) P.
+    lx += grad.reshape(n, 5 * N_LEGS) @ _FOOT_SELECT
+    block = np.zeros((n, 5 * N_LEGS, 5 * N_LEGS))
     for i in range(N_LEGS):
-        idx = _FOOT_LOCAL[i]
-        lx[:, idx] += grad[:, i]
-        lxx[:, idx[:, None], idx[None, :]] += hess[:, i]
+        block[:, 5 * i : 5 * i + 5, 5 * i : 5 * i + 5] = hess[:, i]
+    lxx += _FOOT_SELECT_T @ block @ _FOOT_SELECT
     return lx, lxx
 
 
@@ -358,7 +380,7 @@ def running_derivatives(
     dt = nodes.dt
     stance = nodes.contacts
     f = u.reshape(n, N_LEGS, 3) * stance[:, :, None]
-    lever = _contact_points(nodes, x) - x[:, None, X_POS]
+    lever = _lever_arms(nodes, x)
     iinv = nodes.inertia_inv
 
     fx = np.zeros((n, nx, nx))
@@ -367,9 +389,10 @@ def running_derivatives(
     for pos, vel in ((X_POS, X_LINVEL), (X_RPY, X_ANGVEL)):
         fx[:, np.arange(pos.start, pos.stop), np.arange(vel.start, vel.stop)] = dt
     # torque = Σ (r_i - p) × f_i: ∂/∂p = [F]x, ∂/∂r_i = -[f_i]x.
-    d_ang_dp = iinv @ skew_batch(f.sum(axis=1))
-    fx[:, X_ANGVEL, X_POS] = dt * d_ang_dp
-    fx[:, X_RPY, X_POS] = dt * dt * d_ang_dp
+    if nodes.lever_origin is None:
+        d_ang_dp = iinv @ skew_batch(f.sum(axis=1))
+        fx[:, X_ANGVEL, X_POS] = dt * d_ang_dp
+        fx[:, X_RPY, X_POS] = dt * dt * d_ang_dp
     if nodes.feet is not None:
         d_ang_dr = -(iinv[:, None] @ skew_batch(f)[..., 0:2])  # (n, 4, 3, 2)
         d_ang_dr = d_ang_dr.transpose(0, 2, 1, 3).reshape(n, 3, FEET_XY_DIM)
@@ -501,6 +524,7 @@ def build_ocp(
     inertia_body_inv: np.ndarray,
     feet: FeetCosts | None = None,
     targets_xy: np.ndarray | None = None,
+    frozen_com: bool = False,
 ) -> CentroidalOCP:
     """Build the OCP of a validated ``problem``.
 
@@ -509,6 +533,8 @@ def build_ocp(
     With ``feet`` (footsteps variant) the state holds the foot xy, x0's taken from
     ``problem.footholds[0]``, and a step node is inserted at every touchdown after node 0;
     ``targets_xy`` (N, 4, 2) are the step nodes' heuristic targets (default: the problem's).
+    ``frozen_com`` starts the lever arms from the reference CoM of each node (eq. 12, the
+    linear variant's model) instead of the predicted one.
     """
     n = config.horizon
     x0 = np.asarray(problem.x0, dtype=float)
@@ -543,6 +569,7 @@ def build_ocp(
         x_ref=node_ref,
         state_weights=weights,
         force_ref=force_ref.reshape(n, FORCE_DIM),
+        lever_origin=node_ref[:, X_POS].copy() if frozen_com else None,
         **common,
     )
     terminal = RunningNodes(
@@ -618,9 +645,16 @@ class BatchedDDP:
         iinv = (nodes.dt * nodes.inertia_inv).reshape(nodes.n, 9).tolist()
         dt, dt_m = nodes.dt, nodes.dt / nodes.mass
         feet = nodes.feet is not None
+        origin = None if nodes.lever_origin is None else nodes.lever_origin.tolist()
         out = []
         for k in range(nodes.n):
-            if feet:
+            if origin is not None:  # fixed lever arms r_i - p*
+                legs = tuple(
+                    (3 * i, *(r - o for r, o in zip(points[k][i], origin[k], strict=True)))
+                    for i in range(N_LEGS)
+                    if stance[k][i]
+                )
+            elif feet:
                 legs = tuple((3 * i, STATE_DIM + 2 * i, points[k][i][2]) for i in range(N_LEGS) if stance[k][i])
             else:
                 legs = tuple((3 * i, *points[k][i]) for i in range(N_LEGS) if stance[k][i])
@@ -658,7 +692,12 @@ class BatchedDDP:
         step_idx = [s for s, (kind, _) in enumerate(stages) if kind == "step"]
         nx = ocp.nx
         fast = self._prepare_rollout(ocp)
-        step_running = _step_running_feet if ocp.running.feet is not None else _step_running_fixed
+        if ocp.running.lever_origin is not None:
+            step_running = _step_running_frozen
+        elif ocp.running.feet is not None:
+            step_running = _step_running_feet
+        else:
+            step_running = _step_running_fixed
         u_step = [np.asarray(u, dtype=float) for u in u_step]
 
         def rollout(xs_bar, gains, alpha, u_run, u_step):
@@ -768,6 +807,21 @@ def _step_running_fixed(x: list[float], u: list[float], node: tuple) -> list[flo
     fx_sum = fy_sum = fz_sum = tx = ty = tz = 0.0
     for j, rx, ry, rz in legs:
         lx, ly, lz = rx - px, ry - py, rz - pz
+        fx, fy, fz = u[j], u[j + 1], u[j + 2]
+        fx_sum += fx
+        fy_sum += fy
+        fz_sum += fz
+        tx += ly * fz - lz * fy
+        ty += lz * fx - lx * fz
+        tz += lx * fy - ly * fx
+    return _integrate(x, dt, dt_m, a, fx_sum, fy_sum, fz_sum, tx, ty, tz)
+
+
+def _step_running_frozen(x: list[float], u: list[float], node: tuple) -> list[float]:
+    """Return x_next of a running node with fixed lever arms (``lever_origin``)."""
+    dt, dt_m, a, legs = node
+    fx_sum = fy_sum = fz_sum = tx = ty = tz = 0.0
+    for j, lx, ly, lz in legs:
         fx, fy, fz = u[j], u[j + 1], u[j + 2]
         fx_sum += fx
         fy_sum += fy

@@ -29,10 +29,15 @@ velocity rows then touch the forces (12 entries per foot instead of 24 in B_k = 
 the force entries, a smaller KKT factor and a slightly faster solve (~10 % here).
 :meth:`LinearMPC.dynamics_matrices` returns the explicit (A, B_k, c) of eq. 16.
 
-The sparsity pattern is the same for every contact pattern: every B entry and every pyramid
-row are always present; a swing foot has its B column written as zeros (exactly as
-``centroidal_step`` masks it) and the bounds above. Each solve therefore only writes
-new numbers into preallocated arrays and calls ``OSQP.update`` (never ``setup`` again).
+The sparsity pattern is the same for every contact pattern (every B entry and every pyramid
+row are always present, swing columns hold zeros), so each solve only writes new numbers into
+preallocated arrays and calls ``OSQP.update`` (never ``setup`` again).
+
+Accuracy at the paper's tolerances (eps 1e-4): the cost is badly conditioned (force weight
+5e-5 against state weights up to 10), so OSQP stops within ~0.15 N (median; p95 ~0.5 N) of the
+exact first-node net force on a trot. Directions the cost barely sees, such as how the load is
+split between the two diagonals when four feet stand, converge slowly (up to ~1 N per foot);
+the net wrench does not. ``scripts/bench_mpc.py --accuracy`` measures this.
 """
 
 from __future__ import annotations
@@ -69,20 +74,23 @@ N_PYRAMID_ROWS = 4  # per foot
 # then angular velocity (3x3, row-major).
 _B_ENTRIES_PER_FOOT = 12
 
-# Solver settings that are not numbers of the paper (these are OSQP's own knobs; the
-# tolerances and iteration limit come from MPCConfig). Measured with scripts/bench_mpc.py.
+# Solver settings that are not numbers of the paper (OSQP's own knobs; the tolerances and the
+# iteration limit come from MPCConfig). Chosen with scripts/bench_mpc.py on a 0.5 m/s trot,
+# comparing against a 1e-9-accurate solution of the same problems.
 DEFAULT_OSQP_SETTINGS: Mapping[str, Any] = MappingProxyType(
     {
         "verbose": False,
-        "polishing": False,  # polish costs a second factorisation; the MPC needs no active-set accuracy
+        "polishing": False,  # a second factorisation per solve; the MPC needs no active-set accuracy
         "warm_starting": True,
-        # Termination on primal and dual residuals only, as OSQP 0.6 (the authors' era) did; the
-        # duality-gap test of OSQP 1.x costs ~1.5x the iterations here for the same tolerances.
+        # Terminate on primal and dual residuals only, as OSQP 0.6 (the authors' era) did; the
+        # duality-gap test of OSQP 1.x costs ~1.5x the iterations for the same tolerances.
         "check_dualgap": False,
-        "check_termination": 5,  # iterations between checks (default 25 wastes up to 24 iterations)
-        # One Ruiz pass: the scaling is recomputed at every matrix update, and 10 passes (default)
-        # cost ~0.16 ms per solve on this machine for no fewer iterations.
-        "scaling": 1,
+        "check_termination": 5,  # iterations between checks (default 25 wastes up to 24)
+        # Ruiz passes. OSQP recomputes the scaling at every matrix update, i.e. every solve:
+        # 10 passes (default) cost ~0.16 ms here; 5 are as accurate (first-node force error
+        # p95 0.49 N vs 0.47 N) for ~0.08 ms less; 1 pass lets that error grow to 2.2 N.
+        "scaling": 5,
+        # adaptive_rho stays on (OSQP's default): without it a solve takes ~2600 iterations.
     }
 )
 
@@ -169,7 +177,9 @@ class LinearMPC:
         self._a = np.eye(STATE_DIM)
         self._a[X_POS, X_LINVEL] = dt * np.eye(3)
         self._a[X_RPY, X_ANGVEL] = dt * np.eye(3)
-        e_mat = np.linalg.inv(self._a)
+        e_mat = np.eye(STATE_DIM)
+        e_mat[X_POS, X_LINVEL] = -dt * np.eye(3)
+        e_mat[X_RPY, X_ANGVEL] = -dt * np.eye(3)
         self._d = np.zeros(STATE_DIM)
         self._d[X_LINVEL.start + 2] = -dt * GRAVITY  # gravity, metres/second per node
 
@@ -227,7 +237,6 @@ class LinearMPC:
         p_diag = np.concatenate(
             [np.tile(2.0 * self._state_weights, n), np.full(n * FORCE_DIM, 2.0 * config.force_weight)]
         )
-        self._p_diag = p_diag
         p_mat = sp.csc_matrix(
             (p_diag, np.arange(self._n_vars), np.arange(self._n_vars + 1)),
             shape=(self._n_vars, self._n_vars),
@@ -311,10 +320,10 @@ class LinearMPC:
     def solve(self, problem: MPCProblem) -> MPCSolution:
         """Solve ``problem``; never raises on a solver failure (then ``success`` is False).
 
-        ``solve_time`` is the wall clock of this whole call (data update + OSQP). On a
-        failure the returned arrays hold OSQP's last iterate (NaN if it has none) and must not
-        be applied: the caller keeps its previous solution (SPEC §4, STYLE 6). Raises ``ValueError`` only
-        for malformed or non-finite input.
+        ``solve_time`` is the wall clock of this whole call (data update + OSQP). On a failure
+        the returned arrays hold OSQP's last iterate (NaN if it has none) and must not be
+        applied: the caller keeps its previous solution (SPEC §4, STYLE 6). Raises
+        ``ValueError`` only for malformed or non-finite input.
         """
         start = time.perf_counter()
         self._check_problem(problem)

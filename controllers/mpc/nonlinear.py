@@ -51,8 +51,13 @@ class NonlinearMPC:
         *,
         solver_config: NonlinearMPCConfig | None = None,
         backend: str = "numpy",
+        frozen_com: bool = False,
     ) -> None:
-        """Set up for a body of ``mass`` kg and ``inertia_body`` (3, 3) kg m² (about the CoM, body frame)."""
+        """Set up for a body of ``mass`` kg and ``inertia_body`` (3, 3) kg m² (about the CoM, body frame).
+
+        ``frozen_com`` (cross-checks only) starts the lever arms from the reference CoM (eq. 12):
+        the linear variant's model, with the constraints as barriers.
+        """
         if config.horizon < 2:
             raise ValueError(f"horizon must be >= 2 nodes, got {config.horizon}")
         if config.dt <= 0.0:
@@ -81,6 +86,7 @@ class NonlinearMPC:
         self._inertia_body_inv = np.linalg.inv(inertia_body)
         self.horizon = config.horizon
         self.backend = backend
+        self.frozen_com = bool(frozen_com)
         self._ddp = BatchedDDP(solver_config)
         self._prev_forces: np.ndarray | None = None  # (N, 12) of the last successful solve
         self._prev_states: np.ndarray | None = None  # (N, 12) its predicted x_1..x_N
@@ -153,7 +159,9 @@ class NonlinearMPC:
         return NonlinearMPCConfig()
 
     def _build_ocp(self, problem: MPCProblem) -> CentroidalOCP:
-        return build_ocp(problem, self.config, self.solver_config, self.mass, self._inertia_body_inv)
+        return build_ocp(
+            problem, self.config, self.solver_config, self.mass, self._inertia_body_inv, frozen_com=self.frozen_com
+        )
 
     def _initial_steps(self, ocp: CentroidalOCP, problem: MPCProblem) -> list[np.ndarray]:
         return []
