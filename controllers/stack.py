@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
-from controllers.estimator import Estimator, EstimatedState, Measurement
+from controllers.estimator import EstimatedState, Estimator, Measurement
 from controllers.footsteps import FootstepPlanner, base_displacement
 from controllers.gait import Gait
 from controllers.mpc import make_mpc
@@ -116,6 +116,7 @@ class ControlStack:
         self.touchdown_targets_h = feet_xy.copy()
         self.last_forces = np.tile([0.0, 0.0, self.robot.mass * GRAVITY / N_LEGS], N_LEGS)
         self.last_footholds = None
+        self._block_times = (0.0,) * 6
 
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
         """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
@@ -147,6 +148,8 @@ class ControlStack:
         """
         cfg = self.config
         n = self.tick_index
+        clock = time.perf_counter
+        t0 = clock()
         v_ref = self.clip_command(np.asarray(command, dtype=float))
         row_tick = n % cfg.mpc_every
         if row_tick == 0 and n > 0:
@@ -154,21 +157,26 @@ class ControlStack:
         contacts = self.gait.contacts_now()
         est = self.estimator.update(measurement, contacts, ground_truth)
         self._filter_mpc_input(est, v_ref)
+        t1 = clock()
 
         # Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
         elapsed, duration = self.gait.phase((row_tick + 1) * cfg.tick)
         swing = ~contacts
         time_to_touchdown = np.where(swing, duration - elapsed, 0.0)
-        targets_h = self.planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual)
+        targets_h = self.planner.touchdown_targets(
+            time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual
+        )
         self.touchdown_targets_h = targets_h
         rot = _rot2(self.odom_yaw)
         targets_o = self.odom_xy + targets_h @ rot.T
         self.swing.update(swing, elapsed, duration, targets_o, cfg.tick)
+        t2 = clock()
 
         if row_tick == 0:
             self._solve_mpc(n, est)
         self._release_solutions(n)
         f_mpc = self._forces_now(n, contacts)
+        t3 = clock()
 
         feet_pos_h, feet_vel_h, feet_acc_h = self._feet_in_h(rot)
         out = self.wbc.compute(
@@ -193,6 +201,8 @@ class ControlStack:
         self.odom_xy += rot @ v_ref[:2] * cfg.tick
         self.odom_yaw += v_ref[2] * cfg.tick
         self.tick_index = n + 1
+        t4 = clock()
+        self._block_times = (t1 - t0, t2 - t1, t3 - t2, out.ik_time, out.qp_time, t4 - t0)
         return StackOutput(out.q_des, out.v_des, out.tau_ff)
 
     # ------------------------------------------------------------------ pieces
@@ -299,6 +309,11 @@ class ControlStack:
         acc[:, :2] = sw.acc[:, :2] @ rot
         acc[:, 2] = sw.acc[:, 2]
         return pos, vel, acc
+
+    def block_times(self) -> dict[str, float]:
+        """Return the wall-clock seconds of each block in the last tick (not deterministic)."""
+        names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
+        return dict(zip(names, self._block_times))
 
     def info(self) -> dict:
         """Return the deterministic solver statistics of the episode so far."""

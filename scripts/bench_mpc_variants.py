@@ -90,7 +90,7 @@ class ClosedLoopTrot:
 
 
 def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot: RobotModel) -> dict:
-    """Run ``solves`` receding-horizon solves of ``variant``; return timing, iteration and tracking figures."""
+    """Run ``solves`` receding-horizon solves of ``variant``; return timing, iterations, tracking."""
     config = MPCConfig()
     rng = np.random.default_rng(seed)
     if variant == "nonlinear":

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from solo_gym.model import NQ, NV, QPOS_BASE_QUAT, QVEL_BASE_LIN
+from controllers.estimator import GroundTruth, Measurement
+from solo_gym.model import NQ, NV, QPOS_BASE_POS, QPOS_BASE_QUAT, QVEL_BASE_ANG, QVEL_BASE_LIN
 
 _W_XYZ_TO_XYZ_W = np.array([1, 2, 3, 0])  # wxyz -> xyzw
 _XYZ_W_TO_W_XYZ = np.array([3, 0, 1, 2])  # xyzw -> wxyz
@@ -100,3 +101,27 @@ def yaw_from_wxyz(quat: np.ndarray) -> np.ndarray | float:
 def _check_last_dim(arr: np.ndarray, n: int, what: str) -> None:
     if arr.ndim == 0 or arr.shape[-1] != n:
         raise ValueError(f"{what} must have shape (..., {n}), got {arr.shape}")
+
+
+def measurement_from_physics(physics) -> Measurement:
+    """Return what the robot's sensors read now (IMU + encoders), in the stack's conventions."""
+    sensordata = physics.sensordata_view
+    sl = physics.sensor_slices
+    return Measurement(
+        imu_quat_xyzw=sensordata[sl.imu_quat][_W_XYZ_TO_XYZ_W],
+        imu_gyro_b=sensordata[sl.imu_gyro].copy(),
+        imu_acc_b=sensordata[sl.imu_acc].copy(),
+        q_joints=sensordata[sl.joint_pos].copy(),
+        v_joints=sensordata[sl.joint_vel].copy(),
+    )
+
+
+def ground_truth_from_physics(physics) -> GroundTruth:
+    """Return the simulator's base state for the estimator's ground-truth mode."""
+    qpos, qvel = physics.qpos_view, physics.qvel_view
+    return GroundTruth(
+        base_pos_world=qpos[QPOS_BASE_POS].copy(),
+        base_quat_xyzw=qpos[QPOS_BASE_QUAT][_W_XYZ_TO_XYZ_W],
+        base_linvel_world=qvel[QVEL_BASE_LIN].copy(),  # MuJoCo: world frame for a free joint
+        base_angvel_b=qvel[QVEL_BASE_ANG].copy(),  # MuJoCo: base frame
+    )

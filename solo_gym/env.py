@@ -13,6 +13,17 @@ Observation (float64, layout in :data:`OBS_LAYOUT`): IMU orientation quaternion 
 wxyz (4), gyro in the base frame rad/s (3), joint positions rad (12), joint velocities rad/s
 (12), previous action (12), current command (vx m/s, vy m/s, wz rad/s) (3).
 
+With ``controller="linear" | "nonlinear" | "footsteps"`` the paper's whole stack runs inside
+``step`` (estimator, gait, footsteps, swing, MPC with its solve latency, IK + QP WBC, motor PD
+at kp = 3, kd = 0.3): one step is one MPC period (20 ticks of 1 ms). The action is then a
+residual on the footstep heuristic, Box(-1, 1, (8,)) = xy per foot (FL, FR, HL, HR) times
+``footstep_scale`` (default 0.05 m), in the base frame at touchdown; all-zero is the pure paper
+controller. The observation's ``prev_action`` slot then has 8 values (layout in
+``env.obs_layout``). ``info`` adds the solver statistics (``mpc_status``, ``mpc_iterations``,
+``mpc_failures``, ``mpc_solution_age`` in ticks, ``wbc_status``, ``wbc_failures``, ...), all
+deterministic; ``timing=True`` adds ``mpc_solve_time`` (s) and ``tick_time`` per block (s).
+Velocity commands beyond ±(1.0 m/s, 0.5 m/s, 1.2 rad/s) are clipped with a warning.
+
 Episodes start with the robot standing on the floor at q_init plus a small uniform joint jitter
 (``reset_noise`` rad) drawn from ``np_random``; they end with ``truncated=True`` at the
 command's duration (11 s for the paper scenarios), ``terminated=True`` on a fall (base lower
@@ -31,9 +42,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controllers.config import N_JOINTS, q_init_joints
+from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
+from controllers.mpc import VARIANTS
 from solo_gym import render as render_utils
 from solo_gym.commands import Command, KnotCommand, VelocityFn, make_command
+from solo_gym.conversions import ground_truth_from_physics, measurement_from_physics
 from solo_gym.model import (
     TRACKING_CAMERA,
     ModelConfig,
@@ -42,19 +55,32 @@ from solo_gym.model import (
     standing_qpos,
 )
 
-# Observation layout: name -> slice of the observation vector.
-OBS_LAYOUT: dict[str, slice] = {
-    "imu_quat": slice(0, 4),  # world_R_base, wxyz
-    "gyro": slice(4, 7),  # rad/s, base frame
-    "joint_pos": slice(7, 19),  # rad, order controllers.robot.JOINT_NAMES
-    "joint_vel": slice(19, 31),  # rad/s
-    "prev_action": slice(31, 43),  # the last action applied, in [-1, 1]
-    "command": slice(43, 46),  # vx m/s, vy m/s (yaw frame), wz rad/s
-}
+
+def obs_layout(action_dim: int) -> dict[str, slice]:
+    """Return the observation layout (name -> slice) for an action of ``action_dim`` values."""
+    return {
+        "imu_quat": slice(0, 4),  # world_R_base, wxyz
+        "gyro": slice(4, 7),  # rad/s, base frame
+        "joint_pos": slice(7, 19),  # rad, order controllers.robot.JOINT_NAMES
+        "joint_vel": slice(19, 31),  # rad/s
+        "prev_action": slice(31, 31 + action_dim),  # the last action applied, in [-1, 1]
+        "command": slice(31 + action_dim, 34 + action_dim),  # vx m/s, vy m/s (yaw frame), wz rad/s
+    }
+
+
+# Observation layout of the joint-target mode (no controller).
+OBS_LAYOUT: dict[str, slice] = obs_layout(N_JOINTS)
 OBS_DIM = 46
 
-# Controller variants of SPEC §2 (the paper's Table I names); the stack is not wired in yet.
-CONTROLLER_NAMES = ("linear", "nonlinear", "footsteps")
+# Controller variants of SPEC §2 (the paper's Table I names).
+CONTROLLER_NAMES = tuple(VARIANTS)
+FOOTSTEP_ACTION_DIM = 8  # xy per foot, FL FR HL HR
+ESTIMATOR_MODES = ("filter", "ground_truth")
+# Start-up (controller mode): the robot settles on the floor under a stiff PD before the gait
+# starts, as the authors' put-on-floor phase did (SPEC §3).
+SETTLE_TIME = 0.3  # seconds, not counted in the episode
+SETTLE_KP = 6.0  # Nm/rad
+TERMINATION_CONTROLLER = "controller_error"
 
 # Motor PD gains of the joint-target mode (no controller), Nm/rad and Nm s/rad. Stiffer than
 # the paper's kp = 3 (PDConfig), which needs the WBC's feed-forward torques to stand (SPEC §3).
@@ -124,8 +150,8 @@ class Solo12Env(gym.Env):
     """Solo-12 quadruped in MuJoCo tracking a velocity command (see the module docstring).
 
     Args:
-        controller: None (joint-position actions). The MPC variants ``"linear"``,
-            ``"nonlinear"``, ``"footsteps"`` are not available yet.
+        controller: None (joint-position actions) or the MPC variant of the whole stack,
+            ``"linear"``, ``"nonlinear"`` or ``"footsteps"`` (footstep-residual actions).
         command: ``"straight"``, ``"s-turn"``, ``"random"``, a :class:`Command`, or a callable
             ``f(t) -> (vx, vy, wz)`` (yaw frame, m/s and rad/s). ``reset(options={"command": ...})``
             overrides it for one episode.
@@ -144,6 +170,14 @@ class Solo12Env(gym.Env):
             between identical runs.
         width, height: size of ``rgb_array`` images, pixels.
         visual_meshes: keep the robot's meshes in the model (False: primitives only).
+        compensation: with a controller, the contact-force compensation of paper eq. 9 on/off.
+        estimator: with a controller, ``"filter"`` (IMU + kinematics complementary filters) or
+            ``"ground_truth"`` (simulator base state).
+        latency: with a controller, ``"fixed"`` (deterministic solve delay per variant, paper
+            §V-A) or ``"measured"`` (the real solve time; runs then differ).
+        footstep_scale: metres per unit of the footstep-residual action.
+        stack_config: a full :class:`controllers.config.StackConfig` (overrides the three
+            options above it when given).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -167,6 +201,11 @@ class Solo12Env(gym.Env):
         width: int = render_utils.DEFAULT_WIDTH,
         height: int = render_utils.DEFAULT_HEIGHT,
         visual_meshes: bool = True,
+        compensation: bool = True,
+        estimator: str = "filter",
+        latency: str = "fixed",
+        footstep_scale: float = 0.05,
+        stack_config: StackConfig | None = None,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -186,15 +225,21 @@ class Solo12Env(gym.Env):
             width=width,
             height=height,
             visual_meshes=visual_meshes,
+            compensation=compensation,
+            estimator=estimator,
+            latency=latency,
+            footstep_scale=footstep_scale,
+            stack_config=stack_config,
         )
-        if controller is not None:
-            if controller not in CONTROLLER_NAMES:
-                raise ValueError(
-                    f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}"
-                )
-            raise NotImplementedError(
-                f"controller={controller!r} is not wired into the env yet; use controller=None"
+        if controller is not None and controller not in CONTROLLER_NAMES:
+            raise ValueError(
+                f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}"
             )
+        if estimator not in ESTIMATOR_MODES:
+            raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATOR_MODES)}")
+        if not (math.isfinite(footstep_scale) and footstep_scale >= 0):
+            raise ValueError(f"footstep_scale must be a finite number >= 0 (m), got {footstep_scale!r}")
+        self.controller = controller
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"unknown render_mode {render_mode!r}; "
@@ -230,8 +275,36 @@ class Solo12Env(gym.Env):
         self._command_spec = command
         self._episode_duration = episode_duration
         self.action_scale = self._per_joint(action_scale, "action_scale")
-        self.kp = self._per_joint(JOINT_TARGET_KP if kp is None else kp, "kp")
-        self.kd = self._per_joint(JOINT_TARGET_KD if kd is None else kd, "kd")
+        self.stack = None
+        if controller is None:
+            default_kp, default_kd = JOINT_TARGET_KP, JOINT_TARGET_KD
+            action_dim = N_JOINTS
+        else:
+            if stack_config is None:
+                stack_config = StackConfig(
+                    wbc=WBCConfig(compensation=bool(compensation)),
+                    estimator=EstimatorConfig(ground_truth=estimator == "ground_truth"),
+                    latency_mode=latency,
+                )
+            if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
+                raise ValueError(
+                    f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s"
+                )
+            self.stack = _make_stack(controller, stack_config)
+            self.footstep_scale = float(footstep_scale)
+            self.ticks_per_step = int(round(control_period / stack_config.tick))
+            if abs(self.ticks_per_step * stack_config.tick - control_period) > 1e-12:
+                raise ValueError(
+                    f"control_period must be a multiple of the control tick {stack_config.tick} s, "
+                    f"got {control_period!r}"
+                )
+            self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
+            default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
+            action_dim = FOOTSTEP_ACTION_DIM
+        self.kp = self._per_joint(default_kp if kp is None else kp, "kp")
+        self.kd = self._per_joint(default_kd if kd is None else kd, "kd")
+        self.action_dim = action_dim
+        self.obs_layout = obs_layout(action_dim)
         # "human" without a display shows nothing (with a warning) rather than failing, so the
         # same script runs on a workstation and on a headless machine.
         self._headless_human = render_mode == "human" and not render_utils.has_display()
@@ -242,8 +315,9 @@ class Solo12Env(gym.Env):
                 stacklevel=2,
             )
 
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_JOINTS,), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(OBS_DIM,), dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(action_dim,), dtype=np.float32)
+        obs_dim = self.obs_layout["command"].stop
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
 
         self.q_init = q_init_joints()
         self._zeros = np.zeros(N_JOINTS)
@@ -251,10 +325,11 @@ class Solo12Env(gym.Env):
         # Episode state (set by reset).
         self.command: Command | None = None
         self._command_table: np.ndarray | None = None
-        self._prev_action = np.zeros(N_JOINTS)
+        self._prev_action = np.zeros(action_dim)
         self._step_count = 0
         self._n_steps = 0
         self._physics_time = 0.0
+        self._tick_commands: np.ndarray | None = None
 
     # --- construction helpers ------------------------------------------------------------
     @staticmethod
@@ -297,13 +372,15 @@ class Solo12Env(gym.Env):
             else None
         )
         self._step_count = 0
-        self._prev_action = np.zeros(N_JOINTS)
+        self._prev_action = np.zeros(self.action_dim)
         self._physics_time = 0.0
 
         q_joints = self.q_init + self.np_random.uniform(-self.reset_noise, self.reset_noise, N_JOINTS)
         self.physics.reset()
         standing_qpos(q_joints, self.physics)
         self.physics.clear_divergence()
+        if self.stack is not None:
+            self._reset_controller(q_joints)
 
         command = self._command_now()
         obs = self._get_obs(command)
@@ -317,24 +394,79 @@ class Solo12Env(gym.Env):
         if self.command is None:
             raise RuntimeError("call reset() before step()")
         action = self._validate_action(action)
+        if self.stack is not None:
+            return self._step_controller(action)
         q_des = self.q_init + self.action_scale * action
         self._simulate_period(q_des, self._zeros, self._zeros)
         return self._finish_step(action)
 
+    # --- controller mode -----------------------------------------------------------------
+    def _reset_controller(self, q_joints: np.ndarray) -> None:
+        """Settle the robot on the floor, then start the stack (the gait starts at t = 0)."""
+        n_settle = int(round(SETTLE_TIME / self.physics.timestep))
+        self.physics.step_pd(
+            q_joints, self._zeros, self._zeros, kp=SETTLE_KP, kd=self.kd, n_substeps=n_settle
+        )
+        self.physics.set_gains(self.kp, self.kd)
+        self.stack.reset(measurement_from_physics(self.physics))
+        tick = self.stack.config.tick
+        if isinstance(self.command, KnotCommand):
+            # The reference at every control tick of the episode, computed once.
+            self._tick_commands = self.command.evaluate(
+                np.arange(self._n_steps * self.ticks_per_step + 1) * tick
+            )
+        else:
+            self._tick_commands = None
+
+    def _step_controller(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Run the whole stack for one MPC period (``ticks_per_step`` ticks of 1 ms)."""
+        stack, physics = self.stack, self.physics
+        stack.set_footstep_residual(action.reshape(N_LEGS, 2) * self.footstep_scale)
+        held = None if self._tick_commands is not None else np.asarray(self._command_now(), dtype=float)
+        ground_truth = stack.config.estimator.ground_truth
+        first_tick = self._step_count * self.ticks_per_step
+        start = time.perf_counter() if self.timing else 0.0
+        error = None
+        for k in range(self.ticks_per_step):
+            if held is None:
+                command = self._tick_commands[min(first_tick + k, len(self._tick_commands) - 1)]
+            else:
+                command = held
+            truth = ground_truth_from_physics(physics) if ground_truth else None
+            try:
+                out = stack.tick(measurement_from_physics(physics), command, truth)
+            except (ValueError, np.linalg.LinAlgError, FloatingPointError) as err:
+                # Non-finite state (e.g. after a diverging simulation): end the episode cleanly.
+                error = f"{type(err).__name__}: {err}"
+                break
+            physics.step_pd(out.q_des, out.v_des, out.tau_ff, n_substeps=self.substeps_per_tick)
+            if physics.diverged():
+                break
+        if self.timing:
+            self._physics_time = time.perf_counter() - start
+        extra = stack.info()
+        if self.timing:
+            extra["mpc_solve_time"] = stack.last_mpc_solve_time
+            extra["tick_time"] = stack.block_times()
+        if error is not None:
+            return self._finish_step(action, extra, controller_error=error)
+        return self._finish_step(action, extra)
+
     # --- building blocks (reused by a controller-driven step) ----------------------------
     def _validate_action(self, action: Any) -> np.ndarray:
-        """Return the action as a clipped float64 (12,) array, or raise TypeError/ValueError."""
+        """Return the action as a clipped float64 array, or raise TypeError/ValueError."""
+        n = self.action_dim
+        meaning = (
+            "joint offsets in [-1, 1]" if self.stack is None else "footstep residuals xy per foot in [-1, 1]"
+        )
         try:
             arr = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as err:
             raise TypeError(
-                f"action must be a numeric array of shape ({N_JOINTS},), "
-                f"got {type(action).__name__}: {action!r}"
+                f"action must be a numeric array of shape ({n},), got {type(action).__name__}: {action!r}"
             ) from err
-        if arr.shape != (N_JOINTS,):
-            raise ValueError(
-                f"action must have shape ({N_JOINTS},) (joint offsets in [-1, 1]), got shape {arr.shape}"
-            )
+        if arr.shape != (n,):
+            raise ValueError(f"action must have shape ({n},) ({meaning}), got shape {arr.shape}")
         if not np.isfinite(arr).all():
             raise ValueError(f"action must be finite, got {arr.tolist()}")
         return arr.clip(-1.0, 1.0)
@@ -366,13 +498,17 @@ class Solo12Env(gym.Env):
         return self.command(self._step_count * self.control_period)
 
     def _finish_step(
-        self, action: np.ndarray, extra_info: dict[str, Any] | None = None
+        self,
+        action: np.ndarray,
+        extra_info: dict[str, Any] | None = None,
+        controller_error: str | None = None,
     ) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
         self._step_count += 1
         command = self._command_now()
-        if self.physics.diverged():
-            termination: str | None = TERMINATION_DIVERGED
+        diverged = self.physics.diverged()
+        if diverged or controller_error is not None:
+            termination: str | None = TERMINATION_DIVERGED if diverged else TERMINATION_CONTROLLER
             base_vel_h = np.zeros(3)
             terms = dict.fromkeys(REWARD_TERMS, 0.0)
             reward = 0.0
@@ -389,11 +525,13 @@ class Solo12Env(gym.Env):
             termination = TERMINATION_TIME_LIMIT
         self._prev_action = action.copy()
         obs = self._get_obs(command)
-        if termination == TERMINATION_DIVERGED:
+        if termination in (TERMINATION_DIVERGED, TERMINATION_CONTROLLER):
             obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
         info = self._get_info(command, base_vel_h, termination, terms)
         if extra_info:
             info.update(extra_info)
+        if controller_error is not None:
+            info["error"] = controller_error
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info
@@ -497,7 +635,7 @@ class Solo12Env(gym.Env):
             self._viewer = None
 
     # --- pickling ------------------------------------------------------------------------
-    _UNPICKLED = ("physics", "_renderer", "_viewer")
+    _UNPICKLED = ("physics", "_renderer", "_viewer")  # the stack pickles as it is
 
     def __getstate__(self) -> dict[str, Any]:
         state = {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
@@ -529,3 +667,11 @@ class Solo12Env(gym.Env):
         if callable(out["command"]) and not isinstance(out["command"], str):
             out["command"] = getattr(out["command"], "name", repr(out["command"]))
         return out
+
+
+def _make_stack(variant: str, config: StackConfig):
+    """Build the control stack (imported here: the joint-target mode does not need it)."""
+    from controllers.robot import RobotModel
+    from controllers.stack import ControlStack
+
+    return ControlStack(RobotModel.load(), variant, config)

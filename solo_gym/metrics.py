@@ -11,7 +11,9 @@ def rmse(measured: np.ndarray, reference: np.ndarray) -> float:
     """Return the root-mean-square error of two equal-length signals."""
     measured, reference = np.asarray(measured, float), np.asarray(reference, float)
     if measured.shape != reference.shape or measured.size == 0:
-        raise ValueError(f"signals must be non-empty and of one shape, got {measured.shape} and {reference.shape}")
+        raise ValueError(
+            f"signals must be non-empty and of one shape, got {measured.shape} and {reference.shape}"
+        )
     return float(np.sqrt(np.mean((measured - reference) ** 2)))
 
 
@@ -22,7 +24,9 @@ def oscillation_amplitude(
     time = np.asarray(time, float)
     window = (time >= start) & (time <= stop)
     if not window.any():
-        raise ValueError(f"no samples in the window [{start}, {stop}] s (episode covers {time.min():.2f}-{time.max():.2f} s)")
+        raise ValueError(
+            f"no samples in the window [{start}, {stop}] s (episode covers {time.min():.2f}-{time.max():.2f} s)"
+        )
     return float(np.max(np.abs(np.asarray(measured)[window] - np.asarray(reference)[window])))
 
 

@@ -114,10 +114,20 @@ def test_dynamics_reproduce_eq16_with_predicted_com():
     yaws = np.concatenate([[problem.x0[5]], problem.x_ref[:-1, 5]])  # yaw of the state node k starts from
     for k in range(24):
         truth = centroidal_step(
-            x[k], u[k], problem.contacts[k], problem.footholds[k], x[k, 0:3], rob.mass, rob.inertia_init, yaws[k], 0.02
+            x[k],
+            u[k],
+            problem.contacts[k],
+            problem.footholds[k],
+            x[k, 0:3],
+            rob.mass,
+            rob.inertia_init,
+            yaws[k],
+            0.02,
         )
         np.testing.assert_allclose(x_next[k], truth, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(_step_running_fixed(x[k].tolist(), u[k].tolist(), fast[k]), truth, atol=1e-12)
+        np.testing.assert_allclose(
+            _step_running_fixed(x[k].tolist(), u[k].tolist(), fast[k]), truth, atol=1e-12
+        )
 
 
 def test_frozen_com_reduces_to_the_linear_variant_dynamics():
@@ -137,7 +147,9 @@ def test_frozen_com_reduces_to_the_linear_variant_dynamics():
     np.testing.assert_allclose(der.fu, b, atol=1e-15)
     fast = BatchedDDP._prepare_rollout(ocp)
     for k in (0, 7, 23):
-        np.testing.assert_allclose(_step_running_frozen(x[k].tolist(), u[k].tolist(), fast[k]), expected[k], atol=1e-12)
+        np.testing.assert_allclose(
+            _step_running_frozen(x[k].tolist(), u[k].tolist(), fast[k]), expected[k], atol=1e-12
+        )
 
 
 @pytest.mark.parametrize("frozen", [False, True])
@@ -146,7 +158,12 @@ def test_running_derivatives_match_finite_differences(frozen):
     rob = robot()
     problem = trot_problem(phase=5, v_ref=(0.4, -0.1, 0.5))
     ocp = build_ocp(
-        problem, MPCConfig(), NonlinearMPCConfig(), rob.mass, np.linalg.inv(rob.inertia_init), frozen_com=frozen
+        problem,
+        MPCConfig(),
+        NonlinearMPCConfig(),
+        rob.mass,
+        np.linalg.inv(rob.inertia_init),
+        frozen_com=frozen,
     )
     x, u = random_point(rng, ocp)
     der = running_derivatives(ocp.running, x, u, gauss_newton=False)
@@ -167,7 +184,9 @@ def test_running_derivatives_match_finite_differences(frozen):
         lu_fd = central_jacobian(lambda z, node=node: control_cost(node, z[None])[0], u[k])
         np.testing.assert_allclose(der.lx[k], lx_fd, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(der.lu[k], lu_fd, rtol=1e-6, atol=1e-6)
-        lxx_fd = central_jacobian(lambda z, node=node: state_cost_derivatives(node, z[None], False)[0][0], x[k])
+        lxx_fd = central_jacobian(
+            lambda z, node=node: state_cost_derivatives(node, z[None], False)[0][0], x[k]
+        )
         luu_fd = central_jacobian(lambda z, node=node: control_cost_derivatives(node, z[None])[0][0], u[k])
         np.testing.assert_allclose(der.lxx[k], lxx_fd, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(der.luu[k], luu_fd, rtol=1e-6, atol=1e-6)
@@ -197,18 +216,26 @@ def test_crocoddyl_action_model_matches_numdiff():
         numdiff.calcDiff(nd, x[k], u[k])
         np.testing.assert_allclose(data.xnext, running_dynamics(ocp.running, x, u)[k], atol=1e-14)
         for name in ("Fx", "Fu"):
-            np.testing.assert_allclose(getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-6, err_msg=name)
+            np.testing.assert_allclose(
+                getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-6, err_msg=name
+            )
         for name in ("Lx", "Lu"):
-            np.testing.assert_allclose(getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-3, err_msg=name)
+            np.testing.assert_allclose(
+                getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-3, err_msg=name
+            )
 
 
 def test_terminal_cost_derivatives_match_finite_differences():
     rng = np.random.default_rng(4)
     rob = robot()
-    ocp = build_ocp(trot_problem(), MPCConfig(), NonlinearMPCConfig(), rob.mass, np.linalg.inv(rob.inertia_init))
+    ocp = build_ocp(
+        trot_problem(), MPCConfig(), NonlinearMPCConfig(), rob.mass, np.linalg.inv(rob.inertia_init)
+    )
     x = ocp.x0 + 0.1 * rng.standard_normal(12)
     lx, lxx = state_cost_derivatives(ocp.terminal, x[None], False)
-    np.testing.assert_allclose(lx[0], central_jacobian(lambda z: state_cost(ocp.terminal, z[None])[0], x), atol=1e-7)
+    np.testing.assert_allclose(
+        lx[0], central_jacobian(lambda z: state_cost(ocp.terminal, z[None])[0], x), atol=1e-7
+    )
     np.testing.assert_allclose(lxx[0], np.diag(2.0 * np.array(MPCConfig().state_weights)), atol=1e-12)
 
 
@@ -249,7 +276,15 @@ def test_trot_heads_to_the_reference_velocity_within_the_barriers():
     yaws = np.concatenate([[problem.x0[5]], problem.x_ref[:-1, 5]])
     for k in range(24):
         x = centroidal_step(
-            x, sol.forces[k], problem.contacts[k], problem.footholds[k], x[0:3], rob.mass, rob.inertia_init, yaws[k], 0.02
+            x,
+            sol.forces[k],
+            problem.contacts[k],
+            problem.footholds[k],
+            x[0:3],
+            rob.mass,
+            rob.inertia_init,
+            yaws[k],
+            0.02,
         )
         np.testing.assert_allclose(sol.states[k], x, atol=1e-9)
 

@@ -34,15 +34,27 @@ in yaw (which can make the Hessian indefinite) is dropped so that every Hessian 
 semi-definite. Dynamics Hessians are never used (DDP in its Gauss-Newton form, as crocoddyl's
 ``SolverDDP``).
 
-Two solvers run these models and find the same optimum (tested):
+Two solvers run these models and reach the same optimum (tested to 1e-6 N):
 
-- :class:`BatchedDDP`, a DDP written for these models in numpy: derivatives of all nodes are
-  computed at once in a few array operations, and only the Riccati sweep and the rollout loop
-  over the nodes. This is the default (see ``scripts/bench_mpc_variants.py``: a crocoddyl
-  solve with Python action models costs ≈1.9 ms for a single iteration of a trivial model at
-  24 nodes, the per-node Python callbacks dominate).
-- crocoddyl's ``SolverDDP`` on :class:`RunningActionModel` / :class:`StepActionModel`
-  (subclasses of ``crocoddyl.ActionModelAbstract`` wrapping the same batched functions).
+- :class:`BatchedDDP`, crocoddyl's ``SolverDDP`` algorithm written for these models in numpy:
+  the derivatives of all nodes come from one batched call, only the Riccati sweep and the
+  rollout loop over the nodes. The default. Measured on the receding-horizon trot of
+  ``scripts/bench_mpc_variants.py`` (this 2-core VM, whose timings drift by ±30 % between
+  runs): median 1.7-2.8 ms (nonlinear) and 3.3-5 ms (footsteps) per solve at ≈2.1 iterations.
+- crocoddyl's ``SolverDDP`` on subclasses of ``crocoddyl.ActionModelAbstract``
+  (:func:`make_running_action_model`, :func:`make_step_action_model`) wrapping the same
+  functions: same iterates and iteration counts, median 10-15 ms (nonlinear) and 20-27 ms
+  (footsteps), the per-node Python callbacks dominating — a trivial 12-state Python model
+  already costs ≈1.9 ms per DDP iteration at 24 nodes. Crocoddyl 3.2 has no built-in C++ model
+  of eq. 16 (its multibody models integrate a pinocchio free flyer, not rpy with ω, and its
+  actuation models cannot place forces at world contact points), so no faster crocoddyl path
+  was found.
+
+Warm start (SPEC §7): controls shifted by one node and the previous predicted states shifted
+likewise as an *infeasible* initial guess (``is_feasible=False`` in crocoddyl): measured,
+starting instead from the rollout of the shifted controls lets the first solves after a start
+hit the 10-iteration limit (the rollout of poor forces tumbles and linearises badly), while the
+state warm start converges in 2-3 iterations from the second solve on.
 """
 
 from __future__ import annotations
@@ -110,7 +122,7 @@ class FootstepsMPCConfig(NonlinearMPCConfig):
 
 
 def friction_rows(mu: float) -> np.ndarray:
-    """Return M (6, 3) with M f + c <= 0 the pyramid and force bounds of eq. 20 (c: :func:`friction_offset`)."""
+    """Return M (6, 3): M f + c <= 0 is the pyramid and force bounds of eq. 20 (c: friction_offset)."""
     return np.array(
         [
             [1.0, 0.0, -mu],
@@ -638,7 +650,7 @@ class BatchedDDP:
     # Python floats (≈5x faster than numpy for one 12-vector; tested equal).
     @staticmethod
     def _prepare_rollout(ocp: CentroidalOCP) -> list[tuple]:
-        """Return per running node: (dt, dt/m, inverse inertia (9 floats), stance legs [(3 i, r_i or 12 + 2 i, z)])."""
+        """Return per running node: (dt, dt/m, dt I⁻¹ (9 floats), stance legs [(3 i, contact data)])."""
         nodes = ocp.running
         stance = (nodes.contacts > 0.0).tolist()
         points = nodes.footholds.tolist()
@@ -655,7 +667,9 @@ class BatchedDDP:
                     if stance[k][i]
                 )
             elif feet:
-                legs = tuple((3 * i, STATE_DIM + 2 * i, points[k][i][2]) for i in range(N_LEGS) if stance[k][i])
+                legs = tuple(
+                    (3 * i, STATE_DIM + 2 * i, points[k][i][2]) for i in range(N_LEGS) if stance[k][i]
+                )
             else:
                 legs = tuple((3 * i, *points[k][i]) for i in range(N_LEGS) if stance[k][i])
             out.append((dt, dt_m, iinv[k], legs))
@@ -752,7 +766,9 @@ class BatchedDDP:
             for j, node in enumerate(ocp.steps):
                 x_s = xs[step_idx[j]]
                 d = step_derivatives(node, x_s, u_step[j])
-                gap_s = None if feasible else (step_dynamics(node, x_s, u_step[j]) - xs[step_idx[j] + 1])[None]
+                gap_s = (
+                    None if feasible else (step_dynamics(node, x_s, u_step[j]) - xs[step_idx[j] + 1])[None]
+                )
                 step_blocks.append(stage_blocks(d, gap_s))
             lx_t, lxx_t = state_cost_derivatives(ocp.terminal, xs[-1:])
             v_term = np.zeros((nx + 1, nx + 1))
@@ -882,7 +898,7 @@ class StageBlocks(NamedTuple):
 
 
 def stage_blocks(der: Derivatives, gap: np.ndarray | None = None) -> StageBlocks:
-    """Return the :class:`StageBlocks` of derivatives ``der`` and dynamics gaps ``gap`` (n, nx) (default 0)."""
+    """Return the :class:`StageBlocks` of ``der`` and of the dynamics gaps ``gap`` (n, nx), default 0."""
     n, nx, nu = der.fu.shape
     gu = np.zeros((n, nx + 1, nu))
     gu[:, :nx] = der.fu
@@ -1072,7 +1088,9 @@ def solve_with_crocoddyl(
     xs0[0] = ocp.x0.copy()
     start = time.perf_counter()
     converged = bool(solver.solve(xs0, us0, config.max_iter, feasible, config.reg_min))
-    logger.debug("crocoddyl SolverDDP: %d iterations in %.3f ms", solver.iter, 1e3 * (time.perf_counter() - start))
+    logger.debug(
+        "crocoddyl SolverDDP: %d iterations in %.3f ms", solver.iter, 1e3 * (time.perf_counter() - start)
+    )
     xs = np.array(solver.xs)
     us = [np.array(u) for u in solver.us]
     run = np.array([us[s] for s, (kind, _) in enumerate(stages) if kind == "run"])

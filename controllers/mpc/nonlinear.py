@@ -39,8 +39,9 @@ class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
     Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the batched DDP of
-    ``centroidal_models``, the default: same algorithm, ≈10x faster here) or "crocoddyl"
+    ``centroidal_models``, the default: crocoddyl's algorithm, ≈5x faster here) or "crocoddyl"
     (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum.
+    ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
     def __init__(
@@ -160,7 +161,12 @@ class NonlinearMPC:
 
     def _build_ocp(self, problem: MPCProblem) -> CentroidalOCP:
         return build_ocp(
-            problem, self.config, self.solver_config, self.mass, self._inertia_body_inv, frozen_com=self.frozen_com
+            problem,
+            self.config,
+            self.solver_config,
+            self.mass,
+            self._inertia_body_inv,
+            frozen_com=self.frozen_com,
         )
 
     def _initial_steps(self, ocp: CentroidalOCP, problem: MPCProblem) -> list[np.ndarray]:
@@ -228,7 +234,9 @@ class NonlinearMPC:
         out[1:, YAW] += d_yaw
         return out
 
-    def _initial_states(self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]) -> np.ndarray:
+    def _initial_states(
+        self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]
+    ) -> np.ndarray:
         """Return the states (S + 1, nx) entering each stage for the solver's (infeasible) initial guess."""
         return self._initial_base_states(problem)
 
