@@ -150,16 +150,15 @@ class FootstepsMPC(NonlinearMPC):
         run_state = np.array([s for s, (kind, _) in enumerate(stages) if kind == "run"])
         feet_xy = result.xs[run_state][:, X_FEET].reshape(-1, N_LEGS, 2)  # state entering node k
         footholds[:, :, 0:2] = np.where(contacts[:, :, None], feet_xy, footholds[:, :, 0:2])
-        # Swing feet: their next touchdown, scanning the horizon backwards.
+        # Swing feet: their next touchdown in the horizon (node index n = none).
+        n = contacts.shape[0]
         landing = np.zeros_like(contacts)
         landing[1:] = contacts[1:] & ~contacts[:-1]
-        next_xy = np.zeros((N_LEGS, 2))
-        has_next = np.zeros(N_LEGS, dtype=bool)
-        for k in range(contacts.shape[0] - 1, -1, -1):
-            fill = ~contacts[k] & has_next
-            footholds[k, fill, 0:2] = next_xy[fill]
-            next_xy[landing[k]] = footholds[k, landing[k], 0:2]
-            has_next |= landing[k]
+        land_at = np.where(landing, np.arange(n)[:, None], n)
+        next_land = np.minimum.accumulate(land_at[::-1], axis=0)[::-1]  # (N, 4)
+        fill = ~contacts & (next_land < n)
+        rows, legs = np.nonzero(fill)
+        footholds[rows, legs, 0:2] = footholds[next_land[rows, legs], legs, 0:2]
         return footholds
 
     def _remember(self, ocp: CentroidalOCP, problem: MPCProblem, result: DDPResult, footholds) -> None:
