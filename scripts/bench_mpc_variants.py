@@ -96,9 +96,7 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     if variant == "nonlinear":
         mpc = NonlinearMPC(config, robot.mass, robot.inertia_init, backend=backend)
     else:
-        mpc = FootstepsMPC(
-            config, robot.mass, robot.inertia_init, com_offset=robot.com_offset_init, backend=backend
-        )
+        mpc = FootstepsMPC(config, robot.mass, robot.inertia_init, com_offset=robot.com_offset_init, backend=backend)
     loop = ClosedLoopTrot(config, robot, speed)
     times, iterations, vx, moved, shoulder_dist = [], [], [], [], []
     statuses: dict[str, int] = {}

@@ -130,9 +130,7 @@ def test_running_node_with_feet_reproduces_eq16():
         )
         np.testing.assert_allclose(x_next[k, :12], truth, atol=1e-12)
         np.testing.assert_array_equal(x_next[k, 12:], x[k, 12:])  # feet constant on running nodes
-        np.testing.assert_allclose(
-            _step_running_feet(x[k].tolist(), u[k].tolist(), fast[k]), x_next[k], atol=1e-12
-        )
+        np.testing.assert_allclose(_step_running_feet(x[k].tolist(), u[k].tolist(), fast[k]), x_next[k], atol=1e-12)
 
 
 def test_feet_cost_derivatives_match_finite_differences():
@@ -159,9 +157,7 @@ def test_feet_cost_derivatives_match_finite_differences():
         np.testing.assert_allclose(der.fx[k], central_jacobian(dyn_x, x[k]), rtol=1e-6, atol=1e-8)
         lx_fd = central_jacobian(lambda z, node=node: state_cost(node, z[None])[0], x[k])
         np.testing.assert_allclose(der.lx[k], lx_fd, rtol=1e-6, atol=1e-7)
-        lxx_fd = central_jacobian(
-            lambda z, node=node: state_cost_derivatives(node, z[None], False)[0][0], x[k]
-        )
+        lxx_fd = central_jacobian(lambda z, node=node: state_cost_derivatives(node, z[None], False)[0][0], x[k])
         np.testing.assert_allclose(der.lxx[k], lxx_fd, rtol=1e-6, atol=1e-6)
     # The Gauss-Newton Hessian the solver uses is positive semi-definite.
     _, lxx_gn = state_cost_derivatives(nodes, x, gauss_newton=True)
@@ -182,12 +178,8 @@ def test_step_node_derivatives_match_finite_differences():
     x = ocp.x0 + 0.05 * rng.standard_normal(20)
     du = 0.1 * rng.standard_normal(node.nu)
     der = step_derivatives(node, x, du)
-    np.testing.assert_allclose(
-        der.fx[0], central_jacobian(lambda z: step_dynamics(node, z, du), x), atol=1e-9
-    )
-    np.testing.assert_allclose(
-        der.fu[0], central_jacobian(lambda z: step_dynamics(node, x, z), du), atol=1e-9
-    )
+    np.testing.assert_allclose(der.fx[0], central_jacobian(lambda z: step_dynamics(node, z, du), x), atol=1e-9)
+    np.testing.assert_allclose(der.fu[0], central_jacobian(lambda z: step_dynamics(node, x, z), du), atol=1e-9)
     np.testing.assert_allclose(der.lx[0], central_jacobian(lambda z: step_cost(node, z, du), x), atol=1e-7)
     np.testing.assert_allclose(der.lu[0], central_jacobian(lambda z: step_cost(node, x, z), du), atol=1e-7)
     lxx = central_jacobian(lambda z: step_derivatives(node, z, du).lx[0], x)
@@ -223,9 +215,9 @@ def test_heuristic_footsteps_give_the_nonlinear_forces():
     pinned = FootstepsMPCConfig(heuristic_weight=1e6, shoulder_weight=0.0, kinematic_weight=0.0, **tight)
     for phase in (0, 6):
         problem = trot_problem(phase=phase)
-        ref = NonlinearMPC(
-            MPCConfig(), rob.mass, rob.inertia_init, solver_config=NonlinearMPCConfig(**tight)
-        ).solve(problem)
+        ref = NonlinearMPC(MPCConfig(), rob.mass, rob.inertia_init, solver_config=NonlinearMPCConfig(**tight)).solve(
+            problem
+        )
         sol = make(pinned).solve(problem)
         assert sol.success and ref.success
         stance = problem.contacts  # (swing entries report the next touchdown instead)

@@ -125,9 +125,7 @@ def test_dynamics_reproduce_eq16_with_predicted_com():
             0.02,
         )
         np.testing.assert_allclose(x_next[k], truth, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(
-            _step_running_fixed(x[k].tolist(), u[k].tolist(), fast[k]), truth, atol=1e-12
-        )
+        np.testing.assert_allclose(_step_running_fixed(x[k].tolist(), u[k].tolist(), fast[k]), truth, atol=1e-12)
 
 
 def test_frozen_com_reduces_to_the_linear_variant_dynamics():
@@ -147,9 +145,7 @@ def test_frozen_com_reduces_to_the_linear_variant_dynamics():
     np.testing.assert_allclose(der.fu, b, atol=1e-15)
     fast = BatchedDDP._prepare_rollout(ocp)
     for k in (0, 7, 23):
-        np.testing.assert_allclose(
-            _step_running_frozen(x[k].tolist(), u[k].tolist(), fast[k]), expected[k], atol=1e-12
-        )
+        np.testing.assert_allclose(_step_running_frozen(x[k].tolist(), u[k].tolist(), fast[k]), expected[k], atol=1e-12)
 
 
 @pytest.mark.parametrize("frozen", [False, True])
@@ -184,9 +180,7 @@ def test_running_derivatives_match_finite_differences(frozen):
         lu_fd = central_jacobian(lambda z, node=node: control_cost(node, z[None])[0], u[k])
         np.testing.assert_allclose(der.lx[k], lx_fd, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(der.lu[k], lu_fd, rtol=1e-6, atol=1e-6)
-        lxx_fd = central_jacobian(
-            lambda z, node=node: state_cost_derivatives(node, z[None], False)[0][0], x[k]
-        )
+        lxx_fd = central_jacobian(lambda z, node=node: state_cost_derivatives(node, z[None], False)[0][0], x[k])
         luu_fd = central_jacobian(lambda z, node=node: control_cost_derivatives(node, z[None])[0][0], u[k])
         np.testing.assert_allclose(der.lxx[k], lxx_fd, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(der.luu[k], luu_fd, rtol=1e-6, atol=1e-6)
@@ -216,26 +210,18 @@ def test_crocoddyl_action_model_matches_numdiff():
         numdiff.calcDiff(nd, x[k], u[k])
         np.testing.assert_allclose(data.xnext, running_dynamics(ocp.running, x, u)[k], atol=1e-14)
         for name in ("Fx", "Fu"):
-            np.testing.assert_allclose(
-                getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-6, err_msg=name
-            )
+            np.testing.assert_allclose(getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-6, err_msg=name)
         for name in ("Lx", "Lu"):
-            np.testing.assert_allclose(
-                getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-3, err_msg=name
-            )
+            np.testing.assert_allclose(getattr(data, name), getattr(nd, name), rtol=1e-4, atol=1e-3, err_msg=name)
 
 
 def test_terminal_cost_derivatives_match_finite_differences():
     rng = np.random.default_rng(4)
     rob = robot()
-    ocp = build_ocp(
-        trot_problem(), MPCConfig(), NonlinearMPCConfig(), rob.mass, np.linalg.inv(rob.inertia_init)
-    )
+    ocp = build_ocp(trot_problem(), MPCConfig(), NonlinearMPCConfig(), rob.mass, np.linalg.inv(rob.inertia_init))
     x = ocp.x0 + 0.1 * rng.standard_normal(12)
     lx, lxx = state_cost_derivatives(ocp.terminal, x[None], False)
-    np.testing.assert_allclose(
-        lx[0], central_jacobian(lambda z: state_cost(ocp.terminal, z[None])[0], x), atol=1e-7
-    )
+    np.testing.assert_allclose(lx[0], central_jacobian(lambda z: state_cost(ocp.terminal, z[None])[0], x), atol=1e-7)
     np.testing.assert_allclose(lxx[0], np.diag(2.0 * np.array(MPCConfig().state_weights)), atol=1e-12)
 
 

@@ -384,9 +384,7 @@ def control_cost_derivatives(nodes: RunningNodes, u: np.ndarray) -> tuple[np.nda
     return lu, luu
 
 
-def running_derivatives(
-    nodes: RunningNodes, x: np.ndarray, u: np.ndarray, gauss_newton: bool = True
-) -> Derivatives:
+def running_derivatives(nodes: RunningNodes, x: np.ndarray, u: np.ndarray, gauss_newton: bool = True) -> Derivatives:
     """Return the analytic derivatives of running nodes at x (n, nx), u (n, 12)."""
     n, nx = x.shape
     dt = nodes.dt
@@ -667,9 +665,7 @@ class BatchedDDP:
                     if stance[k][i]
                 )
             elif feet:
-                legs = tuple(
-                    (3 * i, STATE_DIM + 2 * i, points[k][i][2]) for i in range(N_LEGS) if stance[k][i]
-                )
+                legs = tuple((3 * i, STATE_DIM + 2 * i, points[k][i][2]) for i in range(N_LEGS) if stance[k][i])
             else:
                 legs = tuple((3 * i, *points[k][i]) for i in range(N_LEGS) if stance[k][i])
             out.append((dt, dt_m, iinv[k], legs))
@@ -766,9 +762,7 @@ class BatchedDDP:
             for j, node in enumerate(ocp.steps):
                 x_s = xs[step_idx[j]]
                 d = step_derivatives(node, x_s, u_step[j])
-                gap_s = (
-                    None if feasible else (step_dynamics(node, x_s, u_step[j]) - xs[step_idx[j] + 1])[None]
-                )
+                gap_s = None if feasible else (step_dynamics(node, x_s, u_step[j]) - xs[step_idx[j] + 1])[None]
                 step_blocks.append(stage_blocks(d, gap_s))
             lx_t, lxx_t = state_cost_derivatives(ocp.terminal, xs[-1:])
             v_term = np.zeros((nx + 1, nx + 1))
@@ -914,9 +908,7 @@ def stage_blocks(der: Derivatives, gap: np.ndarray | None = None) -> StageBlocks
     hxx[:, :nx, :nx] = der.lxx
     hxx[:, :nx, nx] = der.lx
     hxx[:, nx, :nx] = der.lx
-    return StageBlocks(
-        gu, gu.transpose(0, 2, 1).copy(), gx, gx.transpose(0, 2, 1).copy(), der.luu.copy(), hxu, hxx
-    )
+    return StageBlocks(gu, gu.transpose(0, 2, 1).copy(), gx, gx.transpose(0, 2, 1).copy(), der.luu.copy(), hxu, hxx)
 
 
 def _backward(stages, run: StageBlocks, steps: list[StageBlocks], v_term: np.ndarray, reg: float):
@@ -1088,9 +1080,7 @@ def solve_with_crocoddyl(
     xs0[0] = ocp.x0.copy()
     start = time.perf_counter()
     converged = bool(solver.solve(xs0, us0, config.max_iter, feasible, config.reg_min))
-    logger.debug(
-        "crocoddyl SolverDDP: %d iterations in %.3f ms", solver.iter, 1e3 * (time.perf_counter() - start)
-    )
+    logger.debug("crocoddyl SolverDDP: %d iterations in %.3f ms", solver.iter, 1e3 * (time.perf_counter() - start))
     xs = np.array(solver.xs)
     us = [np.array(u) for u in solver.us]
     run = np.array([us[s] for s, (kind, _) in enumerate(stages) if kind == "run"])

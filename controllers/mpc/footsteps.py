@@ -68,9 +68,7 @@ class FootstepsMPC(NonlinearMPC):
         """
         solver_config = FootstepsMPCConfig() if solver_config is None else solver_config
         if not isinstance(solver_config, FootstepsMPCConfig):
-            raise ValueError(
-                f"solver_config must be a FootstepsMPCConfig, got {type(solver_config).__name__}"
-            )
+            raise ValueError(f"solver_config must be a FootstepsMPCConfig, got {type(solver_config).__name__}")
         if solver_config.d_lim <= 0.0:
             raise ValueError(f"d_lim must be positive metres, got {solver_config.d_lim}")
         if min(solver_config.kinematic_weight, solver_config.shoulder_weight) < 0.0:
@@ -105,9 +103,7 @@ class FootstepsMPC(NonlinearMPC):
         return FootstepsMPCConfig()
 
     def _build_ocp(self, problem: MPCProblem) -> CentroidalOCP:
-        return build_ocp(
-            problem, self.config, self.solver_config, self.mass, self._inertia_body_inv, self.feet
-        )
+        return build_ocp(problem, self.config, self.solver_config, self.mass, self._inertia_body_inv, self.feet)
 
     def _initial_steps(self, ocp: CentroidalOCP, problem: MPCProblem) -> list[np.ndarray]:
         """Return the initial Δr of each step node: to last solve's touchdown, else to the heuristic one."""
@@ -126,9 +122,7 @@ class FootstepsMPC(NonlinearMPC):
             feet_xy[legs] = target
         return out
 
-    def _initial_states(
-        self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]
-    ) -> np.ndarray:
+    def _initial_states(self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]) -> np.ndarray:
         """Return the stage states (S + 1, 20): base as the nonlinear variant, feet moved by ``u_step``."""
         base = self._initial_base_states(problem)
         out = np.empty((len(ocp.stages()) + 1, ocp.nx))

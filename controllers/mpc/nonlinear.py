@@ -32,7 +32,7 @@ logger = logging.getLogger(__name__)
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
 
 # Statuses after which the solution is not applied.
-FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial rollout", "regularisation limit"})
+FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "regularisation limit"})
 
 
 class NonlinearMPC:
@@ -70,9 +70,7 @@ class NonlinearMPC:
         inertia_body = np.asarray(inertia_body, dtype=float)
         if inertia_body.shape != (3, 3):
             raise ValueError(f"inertia_body must have shape (3, 3), got {inertia_body.shape}")
-        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(
-            np.linalg.eigvalsh(inertia_body) <= 0.0
-        ):
+        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(np.linalg.eigvalsh(inertia_body) <= 0.0):
             raise ValueError(f"inertia_body must be symmetric positive definite, got {inertia_body.tolist()}")
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
@@ -111,7 +109,10 @@ class NonlinearMPC:
         Raises ``ValueError`` for malformed input (wrong shapes). Non-finite input is a failure
         (``success`` False, status "non-finite input"). On a failure the arrays are NaN and must
         not be applied: the caller keeps its previous solution (STYLE 6); the warm start is kept.
-        ``solve_time`` is the wall clock of the whole call.
+        Statuses: "converged", "iteration limit" (``max_iter`` reached) and "line search failed"
+        are successes (a dynamically consistent trajectory, its cost not above the warm start's);
+        "non-finite input", "non-finite initial guess", "regularisation limit" and "non-finite
+        result" are failures. ``solve_time`` is the wall clock of the whole call.
         """
         start = time.perf_counter()
         self._check_problem(problem)
@@ -136,7 +137,7 @@ class NonlinearMPC:
         finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(forces)))
         if result.status in FAILED_STATUSES or not finite:
             logger.debug("DDP failed: %s after %d iterations", result.status, result.iterations)
-            status = result.status if not finite or result.status in FAILED_STATUSES else "non-finite result"
+            status = result.status if result.status in FAILED_STATUSES else "non-finite result"
             return self._failed(problem, status, result.iterations, start)
         footholds = self._solution_footholds(ocp, problem, result)
         self._prev_forces = forces.copy()
@@ -234,9 +235,7 @@ class NonlinearMPC:
         out[1:, YAW] += d_yaw
         return out
 
-    def _initial_states(
-        self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]
-    ) -> np.ndarray:
+    def _initial_states(self, ocp: CentroidalOCP, problem: MPCProblem, u_step: list[np.ndarray]) -> np.ndarray:
         """Return the states (S + 1, nx) entering each stage for the solver's (infeasible) initial guess."""
         return self._initial_base_states(problem)
 
