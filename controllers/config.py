@@ -131,9 +131,7 @@ class StackConfig:
     tick: float = 0.001  # seconds
     mpc_every: int = 20  # ticks between MPC solves (50 Hz, paper §V-A)
     # Solve delay per variant, seconds (paper §V-A: ≈2 ms linear/nonlinear, ≈6 ms footsteps).
-    latency: dict[str, float] = field(
-        default_factory=lambda: {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
-    )
+    latency: dict[str, float] = field(default_factory=lambda: {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006})
     # "fixed": a solution takes effect ``latency`` after the state it was computed from
     # (deterministic); "measured": after its real solve time (wall clock, not repeatable).
     latency_mode: str = "fixed"

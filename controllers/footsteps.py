@@ -71,6 +71,10 @@ class FootstepPlanner:
             offsets = offsets + residual_xy
         return self._targets_at(np.asarray(time_to_touchdown, dtype=float), offsets, v_ref)
 
+    def shoulders_at(self, t: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
+        """Return the shoulder projections xy (…, 4, 2) in h where the reference puts the base t (…, 4) s from now."""
+        return self._targets_at(np.asarray(t, dtype=float), np.zeros_like(self.shoulders_xy), v_ref)
+
     def _targets_at(self, t: np.ndarray, offsets: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
         """Touchdown points (…, 4, 2) for touchdown times t (…, 4): base pose then + R(yaw)(shoulder+offset)."""
         disp, yaw = base_displacement(v_ref, t)

@@ -48,7 +48,10 @@ class _Pending(NamedTuple):
     solve_tick: int
     solution: MPCSolution
     contacts: np.ndarray  # (N, 4) the contact rows the solve used
+    odom_xy: np.ndarray  # (2,) reference base position in o at the solve, metres
     yaw_ref: float  # yaw of o→h at the solve, radians
+    v_ref: np.ndarray  # (3,) the (filtered) reference velocity the solve used
+    heuristic_xy: np.ndarray  # (4, 2) heuristic next touchdowns in h at the solve (swing feet)
 
 
 def _rot2(yaw: float) -> np.ndarray:
@@ -71,7 +74,14 @@ class ControlStack:
                 f"({cfg.mpc_every} x {cfg.tick} s) must be equal"
             )
         self.variant = variant
-        self.mpc = make_mpc(variant, cfg.mpc, robot.mass, robot.inertia_init)
+        options = {}
+        if variant == "footsteps":
+            options = {"shoulders_xy": cfg.planner.shoulders_xy, "com_offset": robot.com_offset_init}
+        self.mpc = make_mpc(variant, cfg.mpc, robot.mass, robot.inertia_init, **options)
+        # The footsteps variant optimises the touchdowns (paper eq. 14): they replace the
+        # heuristic ones of the swing feet, within this distance of the shoulders.
+        self.optimises_footsteps = variant == "footsteps"
+        self._d_lim = getattr(getattr(self.mpc, "solver_config", None), "d_lim", np.inf)
         self.latency_ticks = int(round(cfg.latency[variant] / cfg.tick))
         self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick)
         self.gait = Gait(cfg.gait)
@@ -96,6 +106,9 @@ class ControlStack:
         self.last_wbc_status = "none"
         self.last_wbc_iterations = 0
         self.commands_clipped = 0
+        self.footstep_fallbacks = 0
+        self.footstep_offset_sum = 0.0  # metres, optimised vs heuristic touchdowns
+        self.footstep_offset_count = 0
 
     def reset(self, measurement: Measurement, ground_truth=None) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
@@ -116,6 +129,9 @@ class ControlStack:
         self.touchdown_targets_h = feet_xy.copy()
         self.last_forces = np.tile([0.0, 0.0, self.robot.mass * GRAVITY / N_LEGS], N_LEGS)
         self.last_footholds = None
+        self._opt_targets_o = np.zeros((N_LEGS, 2))  # optimised touchdowns in o (footsteps variant)
+        self._opt_valid = np.zeros(N_LEGS, dtype=bool)
+        self._opt_solve_tick = 0
         self._block_times = (0.0,) * 6
 
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
@@ -163,12 +179,15 @@ class ControlStack:
         elapsed, duration = self.gait.phase((row_tick + 1) * cfg.tick)
         swing = ~contacts
         time_to_touchdown = np.where(swing, duration - elapsed, 0.0)
-        targets_h = self.planner.touchdown_targets(
-            time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual
-        )
+        targets_h = self.planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual)
         self.touchdown_targets_h = targets_h
         rot = _rot2(self.odom_yaw)
         targets_o = self.odom_xy + targets_h @ rot.T
+        if self.optimises_footsteps:
+            # The optimised touchdown of the latest solve made during this very swing.
+            use = swing & self._opt_valid & (n - self._opt_solve_tick < elapsed / cfg.tick)
+            if use.any():
+                targets_o[use] = self._opt_targets_o[use] + self._residual[use] @ rot.T
         self.swing.update(swing, elapsed, duration, targets_o, cfg.tick)
         t2 = clock()
 
@@ -259,20 +278,48 @@ class ControlStack:
         self.last_mpc_solve_time = solution.solve_time
         self.last_footholds = solution.footholds
         if not solution.success:
-            # Keep applying the previous solution (STYLE habit 6); counted for info.
+            # Keep applying the previous solution (STYLE habit 6); counted for info. The
+            # footsteps variant falls back to the heuristic touchdowns.
             self.mpc_failures += 1
+            if self.optimises_footsteps and self._opt_valid.any():
+                self.footstep_fallbacks += int(self._opt_valid.sum())
+                self._opt_valid[:] = False
             logger.debug("MPC solve failed at tick %d: %s", n, solution.status)
             return
         if self.config.latency_mode == "fixed":
             delay = self.latency_ticks
         else:
             delay = max(1, int(np.ceil(wall / self.config.tick)))
-        self._pending.append(_Pending(n + delay, n, solution, contacts, self.odom_yaw))
+        v_ref = self.mpc_input[9:12].copy()
+        heuristic = problem.footholds[contacts.argmax(axis=0), np.arange(N_LEGS), :2]
+        self._pending.append(
+            _Pending(n + delay, n, solution, contacts, self.odom_xy.copy(), self.odom_yaw, v_ref, heuristic)
+        )
 
     def _release_solutions(self, n: int) -> None:
         """Apply every pending solution whose latency has elapsed, in order."""
         while self._pending and self._pending[0].release_tick <= n:
             self._applied = self._pending.popleft()
+            if self.optimises_footsteps:
+                self._take_optimised_footholds(self._applied)
+
+    def _take_optimised_footholds(self, applied: _Pending) -> None:
+        """Keep the solve's next touchdowns of the swing feet, if reachable (else the heuristic)."""
+        swing = ~applied.contacts[0]
+        footholds = applied.solution.footholds[0, :, :2]  # swing feet: their next touchdown, h at the solve
+        # When each swing foot lands, and where the reference puts its shoulder then.
+        lands = applied.contacts.argmax(axis=0) * self.config.mpc.dt
+        shoulders = self.planner.shoulders_at(lands, applied.v_ref)
+        reachable = np.isfinite(footholds).all(axis=1)
+        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self._d_lim
+        self.footstep_fallbacks += int((swing & ~reachable).sum())
+        self._opt_valid = swing & reachable
+        if self._opt_valid.any():
+            moved = np.linalg.norm(footholds - applied.heuristic_xy, axis=1)[self._opt_valid]
+            self.footstep_offset_sum += float(moved.sum())
+            self.footstep_offset_count += int(moved.size)
+        self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ _rot2(applied.yaw_ref).T
+        self._opt_solve_tick = applied.solve_tick
 
     @property
     def solution_age(self) -> int:
@@ -327,4 +374,7 @@ class ControlStack:
             "wbc_iterations": int(self.last_wbc_iterations),
             "wbc_failures": int(self.wbc_failures),
             "commands_clipped": int(self.commands_clipped),
+            "footstep_fallbacks": int(self.footstep_fallbacks),
+            # Mean distance of the optimised touchdowns from the heuristic ones (footsteps variant), metres.
+            "footstep_offset_mean": self.footstep_offset_sum / max(self.footstep_offset_count, 1),
         }

@@ -184,8 +184,7 @@ def _validate_config(config: WBCConfig) -> None:
     bad = [name for name, ok in checks.items() if not ok]
     if bad:
         raise ValueError(
-            f"WBCConfig fields {bad} out of range: need kp, kd, mu >= 0 and damping, q1, q2, "
-            f"fz_max > 0; got {config}"
+            f"WBCConfig fields {bad} out of range: need kp, kd, mu >= 0 and damping, q1, q2, fz_max > 0; got {config}"
         )
 
 
@@ -287,9 +286,7 @@ class WholeBodyController:
         self._a_dyn_pos = position[QP_ROWS_DYN, :].copy()  # (6, 18) positions in A.data
         self._ax = np.zeros(rows.size)
         cone_rows, cone_cols = np.nonzero(pattern[QP_ROWS_CONE, QP_DF])
-        self._ax[position[cone_rows + QP_ROWS_CONE.start, cone_cols + QP_DF.start]] = self._cone[
-            cone_rows, cone_cols
-        ]
+        self._ax[position[cone_rows + QP_ROWS_CONE.start, cone_cols + QP_DF.start]] = self._cone[cone_rows, cone_cols]
         cfg = self.config
         self._p = sp.diags(np.r_[np.full(6, cfg.q1), np.full(FORCE_DIM, cfg.q2)]).tocsc()
 

@@ -112,9 +112,7 @@ class KnotCommand(Command):
     __hash__ = None  # type: ignore[assignment]
 
 
-def _knots(
-    times: list[float], vx: list[float], wz: list[float] | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+def _knots(times: list[float], vx: list[float], wz: list[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     values = np.zeros((len(times), COMMAND_DIM))
     values[:, 0] = vx
     if wz is not None:
@@ -188,8 +186,7 @@ def _as_velocity(value: object, t: float, source: str) -> np.ndarray:
         ) from err
     if arr.shape != (COMMAND_DIM,):
         raise ValueError(
-            f"{source} must return 3 values (vx, vy, wz); "
-            f"at t={t:g} s it returned shape {arr.shape}: {value!r}"
+            f"{source} must return 3 values (vx, vy, wz); at t={t:g} s it returned shape {arr.shape}: {value!r}"
         )
     if not np.isfinite(arr).all():
         raise ValueError(f"{source} must return finite values; at t={t:g} s it returned {arr.tolist()}")
@@ -199,9 +196,7 @@ def _as_velocity(value: object, t: float, source: str) -> np.ndarray:
 class CallableCommand(Command):
     """A user function f(t) -> (vx, vy, wz), its output checked at every call."""
 
-    def __init__(
-        self, fn: VelocityFn, duration: float = DEFAULT_CALLABLE_DURATION, name: str | None = None
-    ) -> None:
+    def __init__(self, fn: VelocityFn, duration: float = DEFAULT_CALLABLE_DURATION, name: str | None = None) -> None:
         if not callable(fn):
             raise TypeError(f"command must be callable f(t) -> (vx, vy, wz), got {type(fn).__name__}")
         duration = float(duration)
@@ -234,9 +229,7 @@ COMMAND_NAMES = tuple(_NAMED)
 def _with_duration(command: KnotCommand, duration: float | None) -> KnotCommand:
     if duration is None:
         return command
-    return KnotCommand(
-        name=command.name, times=command.times, values=command.values, duration=float(duration)
-    )
+    return KnotCommand(name=command.name, times=command.times, values=command.values, duration=float(duration))
 
 
 def _need_rng(rng: np.random.Generator | None) -> np.random.Generator:
@@ -258,9 +251,7 @@ def make_command(
     if isinstance(command, str):
         builder = _NAMED.get(command)
         if builder is None:
-            raise ValueError(
-                f"unknown command {command!r}; valid names: {', '.join(COMMAND_NAMES)} or a callable f(t)"
-            )
+            raise ValueError(f"unknown command {command!r}; valid names: {', '.join(COMMAND_NAMES)} or a callable f(t)")
         return builder(rng, duration)
     if isinstance(command, Command):
         if duration is None or duration == command.duration:

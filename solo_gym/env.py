@@ -232,9 +232,7 @@ class Solo12Env(gym.Env):
             stack_config=stack_config,
         )
         if controller is not None and controller not in CONTROLLER_NAMES:
-            raise ValueError(
-                f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}"
-            )
+            raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
         if estimator not in ESTIMATOR_MODES:
             raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATOR_MODES)}")
         if not (math.isfinite(footstep_scale) and footstep_scale >= 0):
@@ -242,8 +240,7 @@ class Solo12Env(gym.Env):
         self.controller = controller
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
-                f"unknown render_mode {render_mode!r}; "
-                f"valid: None, {', '.join(self.metadata['render_modes'])}"
+                f"unknown render_mode {render_mode!r}; valid: None, {', '.join(self.metadata['render_modes'])}"
             )
         if not isinstance(reward, RewardConfig):
             raise TypeError(f"reward must be a RewardConfig, got {type(reward).__name__}")
@@ -259,8 +256,7 @@ class Solo12Env(gym.Env):
         n_substeps = control_period / physics_dt if control_period > 0 else 0.0
         if not (math.isfinite(n_substeps) and n_substeps >= 1 and abs(n_substeps - round(n_substeps)) < 1e-9):
             raise ValueError(
-                f"control_period must be a positive multiple of physics_dt={physics_dt} s, "
-                f"got {control_period!r}"
+                f"control_period must be a positive multiple of physics_dt={physics_dt} s, got {control_period!r}"
             )
         self.control_period = float(control_period)
         self.n_substeps = int(round(n_substeps))
@@ -287,9 +283,7 @@ class Solo12Env(gym.Env):
                     latency_mode=latency,
                 )
             if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
-                raise ValueError(
-                    f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s"
-                )
+                raise ValueError(f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s")
             self.stack = _make_stack(controller, stack_config)
             self.footstep_scale = float(footstep_scale)
             self.ticks_per_step = int(round(control_period / stack_config.tick))
@@ -352,9 +346,7 @@ class Solo12Env(gym.Env):
         self._last_render_wall = 0.0
 
     # --- Gymnasium API -------------------------------------------------------------------
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict]:
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode: robot standing at q_init (jittered), command drawn or overridden."""
         super().reset(seed=seed)
         options = {} if options is None else dict(options)
@@ -404,17 +396,13 @@ class Solo12Env(gym.Env):
     def _reset_controller(self, q_joints: np.ndarray) -> None:
         """Settle the robot on the floor, then start the stack (the gait starts at t = 0)."""
         n_settle = int(round(SETTLE_TIME / self.physics.timestep))
-        self.physics.step_pd(
-            q_joints, self._zeros, self._zeros, kp=SETTLE_KP, kd=self.kd, n_substeps=n_settle
-        )
+        self.physics.step_pd(q_joints, self._zeros, self._zeros, kp=SETTLE_KP, kd=self.kd, n_substeps=n_settle)
         self.physics.set_gains(self.kp, self.kd)
         self.stack.reset(measurement_from_physics(self.physics))
         tick = self.stack.config.tick
         if isinstance(self.command, KnotCommand):
             # The reference at every control tick of the episode, computed once.
-            self._tick_commands = self.command.evaluate(
-                np.arange(self._n_steps * self.ticks_per_step + 1) * tick
-            )
+            self._tick_commands = self.command.evaluate(np.arange(self._n_steps * self.ticks_per_step + 1) * tick)
         else:
             self._tick_commands = None
 
@@ -456,9 +444,7 @@ class Solo12Env(gym.Env):
     def _validate_action(self, action: Any) -> np.ndarray:
         """Return the action as a clipped float64 array, or raise TypeError/ValueError."""
         n = self.action_dim
-        meaning = (
-            "joint offsets in [-1, 1]" if self.stack is None else "footstep residuals xy per foot in [-1, 1]"
-        )
+        meaning = "joint offsets in [-1, 1]" if self.stack is None else "footstep residuals xy per foot in [-1, 1]"
         try:
             arr = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as err:
@@ -569,9 +555,7 @@ class Solo12Env(gym.Env):
             return True
         return cfg.trunk_contact and self.physics.trunk_touches_floor()
 
-    def _reward_terms(
-        self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool
-    ) -> dict:
+    def _reward_terms(self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool) -> dict:
         """Return the unweighted reward terms, name -> value."""
         cfg = self.reward_config
         return {

@@ -11,9 +11,7 @@ def rmse(measured: np.ndarray, reference: np.ndarray) -> float:
     """Return the root-mean-square error of two equal-length signals."""
     measured, reference = np.asarray(measured, float), np.asarray(reference, float)
     if measured.shape != reference.shape or measured.size == 0:
-        raise ValueError(
-            f"signals must be non-empty and of one shape, got {measured.shape} and {reference.shape}"
-        )
+        raise ValueError(f"signals must be non-empty and of one shape, got {measured.shape} and {reference.shape}")
     return float(np.sqrt(np.mean((measured - reference) ** 2)))
 
 

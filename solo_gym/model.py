@@ -73,8 +73,7 @@ class ModelConfig:
         ticks = 0.001 / self.physics_dt if self.physics_dt > 0 else 0.0
         if not (self.physics_dt > 0 and abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1):
             raise ValueError(
-                "physics_dt must be 1 ms or an integer divisor of it (0.001, 0.0005, ...), "
-                f"got {self.physics_dt!r}"
+                f"physics_dt must be 1 ms or an integer divisor of it (0.001, 0.0005, ...), got {self.physics_dt!r}"
             )
         if not (math.isfinite(self.friction) and self.friction > 0):
             raise ValueError(f"friction must be a positive finite number, got {self.friction!r}")
@@ -285,9 +284,7 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
         (mujoco.mjtSensor.mjSENS_JOINTVEL, SENSOR_JOINT_VEL),
     ):
         for joint_name, sensor_name in zip(JOINT_NAMES, names, strict=True):
-            spec.add_sensor(
-                name=sensor_name, type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=joint_name
-            )
+            spec.add_sensor(name=sensor_name, type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=joint_name)
     return spec
 
 
@@ -314,11 +311,7 @@ def _check_layout(model: mujoco.MjModel) -> None:
         raise RuntimeError("the free joint must come first in qpos")
     for i, name in enumerate(JOINT_NAMES):
         j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
-        if (
-            j < 0
-            or model.jnt_qposadr[j] != QPOS_JOINTS.start + i
-            or model.jnt_dofadr[j] != QVEL_JOINTS.start + i
-        ):
+        if j < 0 or model.jnt_qposadr[j] != QPOS_JOINTS.start + i or model.jnt_dofadr[j] != QVEL_JOINTS.start + i:
             raise RuntimeError(f"joint {name} is not at index {i} of the joint block")
         a = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
         if a != i or model.actuator_trnid[a, 0] != j:
@@ -389,12 +382,8 @@ class Physics:
         )
         self.floor_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
         self.trunk_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TRUNK_GEOM)
-        self.foot_geoms = np.array(
-            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS]
-        )
-        self.foot_sites = np.array(
-            [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_SITES]
-        )
+        self.foot_geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS])
+        self.foot_sites = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_SITES])
         self.base_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
         self.torque_limit = float(model.actuator_forcerange[0, 1])
         self._kp = np.zeros(N_JOINTS)
@@ -542,10 +531,7 @@ class Physics:
         kp_arr = np.broadcast_to(np.asarray(kp, dtype=float), (N_JOINTS,))
         kd_arr = np.broadcast_to(np.asarray(kd, dtype=float), (N_JOINTS,))
         if not (
-            np.isfinite(kp_arr).all()
-            and np.isfinite(kd_arr).all()
-            and (kp_arr >= 0).all()
-            and (kd_arr >= 0).all()
+            np.isfinite(kp_arr).all() and np.isfinite(kd_arr).all() and (kp_arr >= 0).all() and (kd_arr >= 0).all()
         ):
             raise ValueError(f"PD gains must be finite and >= 0, got kp={kp!r}, kd={kd!r}")
         self._kp[:] = kp_arr
@@ -605,20 +591,14 @@ class Physics:
     def pd_torque(self, q_des: np.ndarray, v_des: np.ndarray, tau_ff: np.ndarray) -> np.ndarray:
         """Return the board's torque (12,) for the current state, computed the explicit way (Nm)."""
         tau = (
-            self._kp * (q_des - self.data.qpos[QPOS_JOINTS])
-            + self._kd * (v_des - self.data.qvel[QVEL_JOINTS])
-            + tau_ff
+            self._kp * (q_des - self.data.qpos[QPOS_JOINTS]) + self._kd * (v_des - self.data.qvel[QVEL_JOINTS]) + tau_ff
         )
         return np.clip(tau, -self.torque_limit, self.torque_limit)
 
     # --- health --------------------------------------------------------------------------
     def _divergence_warning_count(self) -> int:
         number = self._warning_number
-        return int(
-            number[_DIVERGENCE_WARNINGS[0]]
-            + number[_DIVERGENCE_WARNINGS[1]]
-            + number[_DIVERGENCE_WARNINGS[2]]
-        )
+        return int(number[_DIVERGENCE_WARNINGS[0]] + number[_DIVERGENCE_WARNINGS[1]] + number[_DIVERGENCE_WARNINGS[2]])
 
     def diverged(self) -> bool:
         """Return whether the simulation blew up since the last reset or clear_divergence.

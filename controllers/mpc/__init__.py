@@ -23,7 +23,10 @@ def check_variant(name: str) -> str:
     return name
 
 
-def make_mpc(name: str, config: MPCConfig, mass: float, inertia_body: np.ndarray):
-    """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps")."""
+def make_mpc(name: str, config: MPCConfig, mass: float, inertia_body: np.ndarray, **options):
+    """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps").
+
+    ``options`` go to the variant's constructor (e.g. ``com_offset`` for "footsteps").
+    """
     module, cls = VARIANTS[check_variant(name)]
-    return getattr(importlib.import_module(module), cls)(config, mass, inertia_body)
+    return getattr(importlib.import_module(module), cls)(config, mass, inertia_body, **options)

@@ -97,9 +97,7 @@ DEFAULT_OSQP_SETTINGS: Mapping[str, Any] = MappingProxyType(
 # OSQP statuses whose solution is applied. "solved inaccurate" is accepted: it means the
 # iterate met OSQP's relaxed tolerances, which is still far closer to the current optimum than
 # the previous, 20 ms old solution the caller would otherwise keep. ``status`` tells them apart.
-ACCEPTED_STATUSES = frozenset(
-    {int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)}
-)
+ACCEPTED_STATUSES = frozenset({int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)})
 
 
 def _skew_batch(v: np.ndarray) -> np.ndarray:
@@ -150,9 +148,7 @@ class LinearMPC:
         inertia_body = np.asarray(inertia_body, dtype=float)
         if inertia_body.shape != (3, 3):
             raise ValueError(f"inertia_body must have shape (3, 3), got {inertia_body.shape}")
-        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(
-            np.linalg.eigvalsh(inertia_body) <= 0.0
-        ):
+        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(np.linalg.eigvalsh(inertia_body) <= 0.0):
             raise ValueError(f"inertia_body must be symmetric positive definite, got {inertia_body.tolist()}")
 
         self.config = config
@@ -259,9 +255,7 @@ class LinearMPC:
         self._fz_upper = np.array([config.fz_max, config.fz_max])
 
         # A nominal problem (every foot in stance, zero lever arms) fills the B entries for setup.
-        self._write_b(
-            np.ones((n, N_LEGS), dtype=bool), np.zeros((n, N_LEGS, 3)), np.zeros((n, 3)), np.zeros(n)
-        )
+        self._write_b(np.ones((n, N_LEGS), dtype=bool), np.zeros((n, N_LEGS, 3)), np.zeros((n, 3)), np.zeros(n))
         self._write_fz_bounds(np.ones((n, N_LEGS), dtype=bool))
         a_mat = sp.csc_matrix(
             (self._ax.copy(), sorted_rows.astype(np.int64), indptr), shape=(self._n_rows, self._n_vars)
@@ -395,15 +389,13 @@ class LinearMPC:
             raise ValueError(f"state_weights must have {STATE_DIM} entries, got {len(config.state_weights)}")
         if min(config.state_weights) < 0.0 or config.force_weight < 0.0:
             raise ValueError(
-                f"weights must be >= 0, got state_weights={config.state_weights}, "
-                f"force_weight={config.force_weight}"
+                f"weights must be >= 0, got state_weights={config.state_weights}, force_weight={config.force_weight}"
             )
         if config.mu <= 0.0:
             raise ValueError(f"mu must be positive, got {config.mu}")
         if not 0.0 <= config.fz_min <= config.fz_max:
             raise ValueError(
-                f"force bounds must satisfy 0 <= fz_min <= fz_max, got fz_min={config.fz_min}, "
-                f"fz_max={config.fz_max}"
+                f"force bounds must satisfy 0 <= fz_min <= fz_max, got fz_min={config.fz_min}, fz_max={config.fz_max}"
             )
 
     def _check_problem(self, problem: MPCProblem) -> None:
@@ -444,9 +436,7 @@ class LinearMPC:
         values[:, :, 3:12] = dt * ang * mask
         return values
 
-    def _write_b(
-        self, contacts: np.ndarray, footholds: np.ndarray, origins: np.ndarray, yaws: np.ndarray
-    ) -> None:
+    def _write_b(self, contacts: np.ndarray, footholds: np.ndarray, origins: np.ndarray, yaws: np.ndarray) -> None:
         self._ax[self._b_data_index] = -self._b_values(contacts, footholds, origins, yaws)
 
     def _write_fz_bounds(self, contacts: np.ndarray) -> None:
