@@ -92,6 +92,9 @@ class ControlStack:
         self._lp_alpha = 1.0 - np.exp(-2.0 * np.pi * cfg.mpc_input_cutoff * cfg.tick)
         self._com_offset = np.asarray(robot.com_offset_init, dtype=float)
         self._residual = np.zeros((N_LEGS, 2))
+        self.tick_index = 0
+        self._pending: deque[_Pending] = deque()
+        self._applied: _Pending | None = None
         self.reset_counters()
 
     # ------------------------------------------------------------------ episode
@@ -121,8 +124,8 @@ class ControlStack:
         self.odom_yaw = 0.0  # reference yaw in o, radians
         feet_xy = self.robot.foot_pos_base_init[:, :2].copy()
         self.swing.reset(feet_xy)
-        self._pending: deque[_Pending] = deque()
-        self._applied: _Pending | None = None
+        self._pending.clear()
+        self._applied = None
         self.mpc_input = None  # low-passed (height, roll, pitch, v_h(3), w_h(3), v_ref(3))
         self._residual[:] = 0.0
         self.reset_counters()
@@ -360,7 +363,7 @@ class ControlStack:
     def block_times(self) -> dict[str, float]:
         """Return the wall-clock seconds of each block in the last tick (not deterministic)."""
         names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
-        return dict(zip(names, self._block_times))
+        return dict(zip(names, self._block_times, strict=True))
 
     def info(self) -> dict:
         """Return the deterministic solver statistics of the episode so far."""

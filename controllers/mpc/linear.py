@@ -264,8 +264,10 @@ class LinearMPC:
         settings.update(eps_abs=config.eps_abs, eps_rel=config.eps_rel, max_iter=config.max_iter)
         if solver_settings:
             settings.update(solver_settings)
-        self._solver = osqp.OSQP()
-        self._solver.setup(p_mat, self._q, a_mat, self._l, self._u, **settings)
+        # Kept to set the workspace up again at reset: OSQP adapts rho from solve to solve, so
+        # only a fresh workspace makes a replayed episode bit-identical.
+        self._setup_args = (p_mat, self._q.copy(), a_mat, self._l.copy(), self._u.copy(), settings)
+        self._setup_solver()
 
         self._warm_x: np.ndarray | None = None
         self._warm_y: np.ndarray | None = None
@@ -283,9 +285,15 @@ class LinearMPC:
         return self._n_rows
 
     def reset(self) -> None:
-        """Drop the warm start: the next solve starts from OSQP's cold start (all zeros)."""
+        """Drop the warm start and set the workspace up anew: the next solve is a cold start."""
         self._warm_x = None
         self._warm_y = None
+        self._setup_solver()
+
+    def _setup_solver(self) -> None:
+        p_mat, q, a_mat, lower, upper, settings = self._setup_args
+        self._solver = osqp.OSQP()
+        self._solver.setup(p_mat, q, a_mat, lower, upper, **settings)
 
     def node_references(self, problem: MPCProblem) -> tuple[np.ndarray, np.ndarray]:
         """Return the lever-arm origins (N, 3) metres and inertia yaws (N,) radians of the nodes.

@@ -1,0 +1,250 @@
+"""The whole control stack walking in MuJoCo (paper §II-IV), through the env's controller mode."""
+
+from __future__ import annotations
+
+import functools
+import logging
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import solo_gym  # noqa: F401  (registers the env)
+from controllers.config import MPCConfig, StackConfig
+from controllers.robot import RobotModel
+from controllers.stack import ControlStack
+from solo_gym.conversions import measurement_from_physics
+from solo_gym.metrics import oscillation_amplitude, rmse
+
+VARIANTS = ("linear", "nonlinear", "footsteps")
+
+
+def constant(vx: float, vy: float, wz: float, t: float) -> tuple[float, float, float]:
+    """A constant command (picklable through functools.partial)."""
+    return (vx, vy, wz)
+
+
+def abrupt(t: float) -> tuple[float, float, float]:
+    """Steps between commands, no smoothing: forward, sideways, backward-turning, stop."""
+    if t < 1.0:
+        return (0.0, 0.0, 0.0)
+    if t < 2.5:
+        return (0.5, 0.0, 0.0)
+    if t < 4.0:
+        return (0.0, 0.3, 0.0)
+    if t < 5.5:
+        return (-0.3, 0.0, 0.8)
+    return (0.0, 0.0, 0.0)
+
+
+def rollout(controller: str = "linear", seed: int = 0, **kwargs) -> dict[str, np.ndarray]:
+    """Run one zero-action episode; return time, true velocity, command, base xy, termination."""
+    env = gym.make("solo_gym/Solo12-v0", controller=controller, **kwargs)
+    env.reset(seed=seed)
+    rows, base = [], []
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(8))
+        rows.append(np.concatenate([[info["time"]], info["base_velocity"], info["command"]]))
+        base.append(env.unwrapped.physics.base_pos_world()[:2])
+        if terminated or truncated:
+            break
+    rows = np.array(rows)
+    env.close()
+    return {
+        "t": rows[:, 0],
+        "v": rows[:, 1:4],
+        "cmd": rows[:, 4:7],
+        "base_xy": np.array(base),
+        "termination": info["termination"],
+        "info": info,
+    }
+
+
+# --------------------------------------------------------------------------- API
+def test_check_env_and_same_seed_identity_with_controller():
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", command="s-turn", episode_duration=0.4)
+    check_env(env.unwrapped, skip_render_check=True)
+    assert env.action_space.shape == (8,)
+
+    def trace(seed):
+        env.reset(seed=seed)
+        out = []
+        for k in range(15):
+            obs, reward, _, _, info = env.step(np.full(8, 0.3 * np.sin(k)))
+            out.append((obs, reward, info))
+        return out
+
+    a, b, c = trace(3), trace(3), trace(4)
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+        assert ia.keys() == ib.keys()
+        for key in ia:
+            np.testing.assert_array_equal(ia[key], ib[key])
+    assert any(not np.array_equal(oa, oc) for (oa, _, _), (oc, _, _) in zip(a, c, strict=True))
+
+
+def test_bad_footstep_action_is_rejected():
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", episode_duration=0.2)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(8,\)"):
+        env.step(np.zeros(12))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan] * 8))
+    with pytest.raises(ValueError, match="unknown controller 'quadratic'; valid: None or one of linear"):
+        gym.make("solo_gym/Solo12-v0", controller="quadratic")
+
+
+def test_timing_adds_only_wall_clock_keys():
+    plain = gym.make("solo_gym/Solo12-v0", controller="linear", episode_duration=0.1)
+    timed = gym.make("solo_gym/Solo12-v0", controller="linear", episode_duration=0.1, timing=True)
+    plain.reset(seed=1)
+    timed.reset(seed=1)
+    _, _, _, _, info = plain.step(np.zeros(8))
+    _, _, _, _, info_t = timed.step(np.zeros(8))
+    assert set(info_t) - set(info) == {"mpc_solve_time", "tick_time", "physics_time"}
+    assert info_t["mpc_solve_time"] > 0
+    assert set(info_t["tick_time"]) == {"estimator", "planner_swing", "mpc", "ik", "qp", "total"}
+    for key in ("mpc_status", "mpc_iterations", "mpc_failures", "wbc_status", "wbc_failures"):
+        assert key in info
+
+
+# --------------------------------------------------------------------------- loop
+def _stack_on_floor(variant: str = "linear", config: StackConfig | None = None):
+    env = gym.make("solo_gym/Solo12-v0", controller=variant, stack_config=config, episode_duration=1.0)
+    env.reset(seed=0)
+    return env.unwrapped
+
+
+def test_mpc_solution_takes_effect_after_its_latency():
+    env = _stack_on_floor("linear")  # fixed latency 2 ms
+    stack, physics = env.stack, env.physics
+    ages = []
+    for _ in range(60):
+        out = stack.tick(measurement_from_physics(physics), np.array([0.2, 0.0, 0.0]))
+        physics.step_pd(out.q_des, out.v_des, out.tau_ff)
+        ages.append(stack.solution_age)
+    ages = np.array(ages)
+    # Ticks 0, 1 of each period still apply the previous period's solve (20, 21 ticks old);
+    # tick 2 applies the new one (computed 2 ticks earlier): ages cycle 21, 22, 3, ..., 22.
+    period = ages[20:40]
+    assert period[0] == 21 and period[1] == 22 and period[2] == 3
+    assert period.max() == 22 and period.min() == 3
+
+
+def test_long_latency_keeps_every_solution():
+    # A latency longer than one MPC period: solutions queue up, none is dropped.
+    base = StackConfig()
+    config = StackConfig(latency={**base.latency, "linear": 0.03})
+    env = _stack_on_floor("linear", config)
+    stack, physics = env.stack, env.physics
+    applied_ticks = set()
+    for _ in range(200):
+        out = stack.tick(measurement_from_physics(physics), np.zeros(3))
+        physics.step_pd(out.q_des, out.v_des, out.tau_ff)
+        if stack.solution_age >= 0:
+            applied_ticks.add(stack.tick_index - stack.solution_age)
+    # Solves at 0, 20, ..., 160 are released 30 ticks later; all of them got applied in turn.
+    assert applied_ticks == set(range(0, 161, 20))
+    assert stack.solution_age == 200 - 160
+
+
+def test_solver_failure_keeps_previous_solution_and_never_raises():
+    config = StackConfig(mpc=MPCConfig(max_iter=1))
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", stack_config=config, command="straight", episode_duration=1.0)
+    env.reset(seed=0)
+    for _ in range(50):
+        _, _, terminated, truncated, info = env.step(np.zeros(8))
+        if terminated or truncated:
+            break
+    assert info["mpc_failures"] == info["mpc_solves"] > 0
+    assert info["mpc_status"] != "solved"
+    assert info["mpc_solution_age"] == -1  # nothing ever applied: the fallback forces m g / n
+
+
+def test_out_of_range_command_is_clipped_with_a_warning(caplog):
+    stack = ControlStack(RobotModel.load(), "linear")
+    stack.reset_counters()
+    with caplog.at_level(logging.WARNING, logger="controllers.stack"):
+        clipped = stack.clip_command(np.array([2.0, -0.1, -3.0]))
+    np.testing.assert_allclose(clipped, [1.0, -0.1, -1.2])
+    assert "outside the supported range" in caplog.text
+    assert stack.info()["commands_clipped"] == 1
+
+
+# --------------------------------------------------------------------------- walking
+@pytest.mark.slow
+def test_stands_still_with_zero_command():
+    run = rollout("linear", command=functools.partial(constant, 0.0, 0.0, 0.0), episode_duration=5.0)
+    assert run["termination"] == "time_limit"
+    drift = np.linalg.norm(run["base_xy"] - run["base_xy"][0], axis=1).max()
+    assert drift <= 0.05
+
+
+@pytest.fixture(scope="module")
+def paper_runs():
+    """The paper's two scenarios for each variant, estimator in the loop (11 s each)."""
+    return {(v, s): rollout(v, command=s) for v in VARIANTS for s in ("straight", "s-turn")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_paper_straight_scenario(paper_runs, variant):
+    run = paper_runs[(variant, "straight")]
+    assert run["termination"] == "time_limit"
+    bar = 0.06 if variant == "linear" else 0.07
+    assert rmse(run["v"][:, 0], run["cmd"][:, 0]) <= bar
+    # Forward oscillation during the 0.8 m/s hold (paper Fig. 7: about 0.15 m/s).
+    assert oscillation_amplitude(run["t"], run["v"][:, 0], run["cmd"][:, 0], 4.0, 6.0) <= 0.15
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_paper_s_turn_scenario(paper_runs, variant):
+    run = paper_runs[(variant, "s-turn")]
+    assert run["termination"] == "time_limit"
+    bar = 0.06 if variant == "linear" else 0.07
+    assert rmse(run["v"][:, 0], run["cmd"][:, 0]) <= bar
+    assert rmse(run["v"][:, 2], run["cmd"][:, 2]) <= 0.10
+
+
+@pytest.mark.slow
+def test_footsteps_variant_moves_the_footholds(paper_runs):
+    info = paper_runs[("footsteps", "s-turn")]["info"]
+    assert info["footstep_offset_mean"] > 0.005  # metres: optimised ≠ heuristic
+    assert info["footstep_fallbacks"] == 0  # every optimised foothold within d_lim of its shoulder
+
+
+USER_COMMANDS = {
+    "sideways": functools.partial(constant, 0.0, 0.3, 0.0),
+    "backwards": functools.partial(constant, -0.4, 0.0, 0.0),
+    "turn-on-the-spot": functools.partial(constant, 0.0, 0.0, 0.8),
+    "abrupt": abrupt,
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("name", list(USER_COMMANDS))
+def test_ordinary_user_commands(variant, name):
+    run = rollout(variant, command=USER_COMMANDS[name], episode_duration=6.0)
+    assert run["termination"] == "time_limit"
+    settled = run["t"] >= 1.0
+    err = run["v"][settled] - run["cmd"][settled]
+    assert np.sqrt((err[:, :2] ** 2).mean()) <= 0.12  # m/s, mean over vx and vy
+    assert np.sqrt((err[:, 2] ** 2).mean()) <= 0.2  # rad/s
+
+
+@pytest.mark.slow
+def test_compensation_reduces_forward_oscillation():
+    on = rollout("linear", command="straight", compensation=True)
+    off = rollout("linear", command="straight", compensation=False)
+
+    def hold_rms(run):
+        hold = (run["t"] >= 4.0) & (run["t"] <= 6.0)
+        err = run["v"][hold, 0] - run["cmd"][hold, 0]
+        return float(np.sqrt(np.mean((err - err.mean()) ** 2)))
+
+    # Paper Fig. 4: about 2x less forward-velocity oscillation with the compensation term.
+    assert hold_rms(off) / hold_rms(on) >= 1.5
