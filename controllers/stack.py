@@ -54,6 +54,37 @@ class _Pending(NamedTuple):
     heuristic_xy: np.ndarray  # (4, 2) heuristic next touchdowns in h at the solve (swing feet)
 
 
+class StackSnapshot(NamedTuple):
+    """Copies of the stack's plan after a tick, for logging and plots (read-only; frames as named).
+
+    o = odometry frame, h = horizontal frame of the base now (see the module docstring); the
+    MPC frame is h at the ground at the applied solve (its pose in o: ``solution_odom_xy``,
+    ``solution_yaw``). Metres, radians, newtons, seconds.
+    """
+
+    tick: int  # ticks since reset
+    odom_xy: np.ndarray  # (2,) reference base position in o
+    odom_yaw: float  # reference yaw in o
+    contacts: np.ndarray  # (4,) bool, planned stance now
+    contact_horizon: np.ndarray  # (N, 4) bool, gait rows from now
+    touchdown_heuristic_h: np.ndarray  # (4, 2) heuristic (+ residual) next touchdowns, h
+    touchdown_optimised_o: np.ndarray | None  # (4, 2) optimised touchdowns in o (footsteps variant)
+    touchdown_optimised_valid: np.ndarray  # (4,) bool, which optimised touchdowns the swing uses
+    feet_desired_o: np.ndarray  # (4, 3) desired foot-sphere centres in o, z above the ground
+    forces_mpc_h: np.ndarray  # (12,) MPC forces applied this tick, h
+    forces_wbc_h: np.ndarray | None  # (12,) WBC QP forces f_MPC + f_comp + δf, h (None before a tick)
+    solution_tick: int  # tick of the applied solve, -1 before the first
+    solution_odom_xy: np.ndarray | None  # (2,) reference base position in o at that solve
+    solution_yaw: float  # reference yaw in o at that solve
+    predicted_states: np.ndarray | None  # (N, 12) predicted x_1..x_N, MPC frame
+    solution_footholds: np.ndarray | None  # (N, 4, 3) contact points of the solution, MPC frame
+    solution_contacts: np.ndarray | None  # (N, 4) bool, contact rows of the solution
+    mpc_status: str
+    mpc_iterations: int
+    mpc_solve_time: float  # wall clock of the last solve
+    mpc_failures: int
+
+
 def _rot2(yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s], [s, c]])
@@ -381,3 +412,36 @@ class ControlStack:
             # Mean distance of the optimised touchdowns from the heuristic ones (footsteps variant), metres.
             "footstep_offset_mean": self.footstep_offset_sum / max(self.footstep_offset_count, 1),
         }
+
+    def snapshot(self) -> StackSnapshot:
+        """Return copies of the current plan (targets, forces, applied MPC solution) for logging."""
+        applied = self._applied
+        wbc = getattr(self, "wbc_output", None)
+        optimised = self.optimises_footsteps
+
+        def copy(a):
+            return None if a is None else np.array(a, copy=True)
+
+        return StackSnapshot(
+            tick=int(self.tick_index),
+            odom_xy=self.odom_xy.copy(),
+            odom_yaw=float(self.odom_yaw),
+            contacts=self.gait.contacts_now().copy(),
+            contact_horizon=self.gait.horizon(self.config.mpc.horizon),
+            touchdown_heuristic_h=np.array(self.touchdown_targets_h, copy=True),
+            touchdown_optimised_o=self._opt_targets_o.copy() if optimised else None,
+            touchdown_optimised_valid=self._opt_valid.copy() if optimised else np.zeros(N_LEGS, dtype=bool),
+            feet_desired_o=self.swing.pos.copy(),
+            forces_mpc_h=np.array(self.last_forces, copy=True),
+            forces_wbc_h=None if wbc is None else wbc.f_qp.copy(),
+            solution_tick=-1 if applied is None else int(applied.solve_tick),
+            solution_odom_xy=None if applied is None else applied.odom_xy.copy(),
+            solution_yaw=0.0 if applied is None else float(applied.yaw_ref),
+            predicted_states=None if applied is None else copy(applied.solution.states),
+            solution_footholds=None if applied is None else copy(applied.solution.footholds),
+            solution_contacts=None if applied is None else copy(applied.contacts),
+            mpc_status=str(self.last_mpc_status),
+            mpc_iterations=int(self.last_mpc_iterations),
+            mpc_solve_time=float(self.last_mpc_solve_time),
+            mpc_failures=int(self.mpc_failures),
+        )

@@ -11,19 +11,21 @@ if [ ! -x "$venv/bin/python" ]; then
   "$venv/bin/pip" install -q --upgrade pip
 fi
 # Re-install when pyproject.toml changed since the last install.
-stamp="$venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)"
+stamp="$venv/.installed-$(cat pyproject.toml constraints.txt | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
-  "$venv/bin/pip" install -q -e '.[dev]'
+  "$venv/bin/pip" install -q -c constraints.txt -e '.[dev]'
   touch "$stamp"
 fi
-# Offscreen rendering needs an OpenGL library (EGL or OSMesa); install it where we may.
-if ! ldconfig -p 2>/dev/null | grep -q 'libOSMesa\.so'; then
+# Offscreen rendering (MuJoCo's EGL backend, chosen by solo_gym when there is no display)
+# needs Mesa's EGL; install it where we may.
+if ! ldconfig -p 2>/dev/null | grep -q 'libEGL_mesa\.so'; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-    (apt-get update -qq && apt-get install -y -qq libosmesa6 >/dev/null) || echo "warning: could not install libosmesa6; rendering may fail" >&2
+    (apt-get update -qq && apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null) \
+      || echo "warning: could not install Mesa EGL; offscreen rendering may fail" >&2
+  else
+    echo "warning: Mesa EGL not found (Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri)" >&2
   fi
 fi
-export MUJOCO_GL="${MUJOCO_GL:-osmesa}"
-export PYOPENGL_PLATFORM="${PYOPENGL_PLATFORM:-osmesa}"
 
 job="${1:-demo}"
 shift || true

@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -43,6 +44,7 @@ import numpy as np
 from gymnasium import spaces
 
 from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
+from controllers.estimator import Measurement
 from controllers.mpc import VARIANTS
 from solo_gym import render as render_utils
 from solo_gym.commands import Command, KnotCommand, VelocityFn, make_command
@@ -178,6 +180,11 @@ class Solo12Env(gym.Env):
         footstep_scale: metres per unit of the footstep-residual action.
         stack_config: a full :class:`controllers.config.StackConfig` (overrides the three
             options above it when given).
+        terrain_height, terrain_seed: bumpy ground, metres and seed of the heightfield
+            (:func:`solo_gym.model.bumpy_terrain`); 0 m: flat floor.
+        measurement_hook: with a controller, ``f(physics, measurement) -> measurement`` called
+            at every control tick before the stack reads the sensors (evaluation tools: sensor
+            noise, per-tick logging); None: the sensors as simulated.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -206,6 +213,9 @@ class Solo12Env(gym.Env):
         latency: str = "fixed",
         footstep_scale: float = 0.05,
         stack_config: StackConfig | None = None,
+        terrain_height: float = 0.0,
+        terrain_seed: int = 0,
+        measurement_hook: Callable[[Physics, Measurement], Measurement] | None = None,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -230,6 +240,9 @@ class Solo12Env(gym.Env):
             latency=latency,
             footstep_scale=footstep_scale,
             stack_config=stack_config,
+            terrain_height=terrain_height,
+            terrain_seed=terrain_seed,
+            measurement_hook=measurement_hook,
         )
         if controller is not None and controller not in CONTROLLER_NAMES:
             raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
@@ -252,7 +265,16 @@ class Solo12Env(gym.Env):
         if not (isinstance(command, str) and command == "random"):
             make_command(command, duration=episode_duration)
 
-        self.model_config = ModelConfig(physics_dt=physics_dt, friction=friction, visual_meshes=visual_meshes)
+        self.model_config = ModelConfig(
+            physics_dt=physics_dt,
+            friction=friction,
+            visual_meshes=visual_meshes,
+            terrain_height=terrain_height,
+            terrain_seed=terrain_seed,
+        )
+        if measurement_hook is not None and not callable(measurement_hook):
+            raise TypeError(f"measurement_hook must be callable or None, got {type(measurement_hook).__name__}")
+        self.measurement_hook = measurement_hook
         n_substeps = control_period / physics_dt if control_period > 0 else 0.0
         if not (math.isfinite(n_substeps) and n_substeps >= 1 and abs(n_substeps - round(n_substeps)) < 1e-9):
             raise ValueError(
@@ -398,7 +420,7 @@ class Solo12Env(gym.Env):
         n_settle = int(round(SETTLE_TIME / self.physics.timestep))
         self.physics.step_pd(q_joints, self._zeros, self._zeros, kp=SETTLE_KP, kd=self.kd, n_substeps=n_settle)
         self.physics.set_gains(self.kp, self.kd)
-        self.stack.reset(measurement_from_physics(self.physics))
+        self.stack.reset(self._measure())
         tick = self.stack.config.tick
         if isinstance(self.command, KnotCommand):
             # The reference at every control tick of the episode, computed once.
@@ -422,7 +444,7 @@ class Solo12Env(gym.Env):
                 command = held
             truth = ground_truth_from_physics(physics) if ground_truth else None
             try:
-                out = stack.tick(measurement_from_physics(physics), command, truth)
+                out = stack.tick(self._measure(), command, truth)
             except (ValueError, np.linalg.LinAlgError, FloatingPointError) as err:
                 # Non-finite state (e.g. after a diverging simulation): end the episode cleanly.
                 error = f"{type(err).__name__}: {err}"
@@ -439,6 +461,13 @@ class Solo12Env(gym.Env):
         if error is not None:
             return self._finish_step(action, extra, controller_error=error)
         return self._finish_step(action, extra)
+
+    def _measure(self) -> Measurement:
+        """Return the sensor readings for the stack, through ``measurement_hook`` if any."""
+        measurement = measurement_from_physics(self.physics)
+        if self.measurement_hook is not None:
+            measurement = self.measurement_hook(self.physics, measurement)
+        return measurement
 
     # --- building blocks (reused by a controller-driven step) ----------------------------
     def _validate_action(self, action: Any) -> np.ndarray:

@@ -60,6 +60,17 @@ _VISUAL_GROUP = 1  # geom group of the URDF visual meshes
 _COLLISION_GROUP = 3  # geom group of the primitive contact geometry (hidden in the viewer by default)
 
 
+# Bumpy terrain (ModelConfig.terrain_height > 0): a heightfield over the area the scenarios walk
+# in, its lowest points on the floor plane (z = 0) and its bumps above it.
+TERRAIN_GEOM = "terrain"
+TERRAIN_CENTRE = (2.5, 0.0)  # metres, world xy of the heightfield's centre
+TERRAIN_HALF_SIZE = (5.0, 5.0)  # metres: x in [-2.5, 7.5], y in [-5, 5]
+TERRAIN_SPACING = 0.025  # metres between grid points
+TERRAIN_BUMP_WIDTH = 0.05  # metres, standard deviation of the Gaussian smoothing of white noise
+TERRAIN_FLAT_RADIUS = (0.4, 0.8)  # metres: flat within the first radius of the origin, full bumps beyond the second
+TERRAIN_MAX_HEIGHT = 0.1  # metres, sanity bound of terrain_height
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """What the MuJoCo model is built from. Frozen: build a new model to change it."""
@@ -68,6 +79,10 @@ class ModelConfig:
     friction: float = 1.0  # sliding friction of the floor, used for every foot contact (SPEC §3)
     torque_limit: float = PDConfig.torque_limit  # Nm, saturation of the motor PD output
     visual_meshes: bool = True  # keep the URDF meshes as non-colliding visual geoms
+    # Bumpy ground (outdoor scenario): a seeded heightfield of bumps up to terrain_height metres
+    # above the floor plane, flat near the start (see bumpy_terrain). 0: flat floor only.
+    terrain_height: float = 0.0  # metres
+    terrain_seed: int = 0
 
     def __post_init__(self) -> None:
         ticks = 0.001 / self.physics_dt if self.physics_dt > 0 else 0.0
@@ -79,6 +94,14 @@ class ModelConfig:
             raise ValueError(f"friction must be a positive finite number, got {self.friction!r}")
         if not (math.isfinite(self.torque_limit) and self.torque_limit > 0):
             raise ValueError(f"torque_limit must be a positive finite number (Nm), got {self.torque_limit!r}")
+        if not (math.isfinite(self.terrain_height) and 0.0 <= self.terrain_height <= TERRAIN_MAX_HEIGHT):
+            raise ValueError(f"terrain_height must be in [0, {TERRAIN_MAX_HEIGHT}] m, got {self.terrain_height!r}")
+        if (
+            not isinstance(self.terrain_seed, (int, np.integer))
+            or isinstance(self.terrain_seed, bool)
+            or self.terrain_seed < 0
+        ):
+            raise ValueError(f"terrain_seed must be an integer >= 0, got {self.terrain_seed!r}")
 
 
 def _urdf_text() -> str:
@@ -187,6 +210,9 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
         material="grid",
     )
 
+    if config.terrain_height > 0:
+        _add_terrain(spec, config)
+
     base = spec.body(BASE_BODY)
     base.add_freejoint(name=FREE_JOINT)
     base.add_geom(
@@ -286,6 +312,54 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
         for joint_name, sensor_name in zip(JOINT_NAMES, names, strict=True):
             spec.add_sensor(name=sensor_name, type=kind, objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=joint_name)
     return spec
+
+
+def bumpy_terrain(seed: int) -> np.ndarray:
+    """Return the normalised heights (nrow, ncol) in [0, 1] of the seeded bumpy ground.
+
+    Row i is at y = centre_y - half_y + i * spacing, column j at x = centre_x - half_x + j * spacing
+    (MuJoCo's heightfield layout). Gaussian-smoothed white noise from ``np.random.default_rng(seed)``,
+    min-max normalised, faded to 0 near the origin so the robot starts on flat ground.
+    """
+    from scipy.ndimage import gaussian_filter
+
+    ncol = int(round(2 * TERRAIN_HALF_SIZE[0] / TERRAIN_SPACING)) + 1
+    nrow = int(round(2 * TERRAIN_HALF_SIZE[1] / TERRAIN_SPACING)) + 1
+    noise = np.random.default_rng(seed).standard_normal((nrow, ncol))
+    bumps = gaussian_filter(noise, sigma=TERRAIN_BUMP_WIDTH / TERRAIN_SPACING, mode="reflect")
+    bumps = (bumps - bumps.min()) / (bumps.max() - bumps.min())
+    x = TERRAIN_CENTRE[0] - TERRAIN_HALF_SIZE[0] + TERRAIN_SPACING * np.arange(ncol)
+    y = TERRAIN_CENTRE[1] - TERRAIN_HALF_SIZE[1] + TERRAIN_SPACING * np.arange(nrow)
+    radius = np.hypot(x[None, :], y[:, None])
+    r0, r1 = TERRAIN_FLAT_RADIUS
+    a = np.clip((radius - r0) / (r1 - r0), 0.0, 1.0)
+    fade = a * a * (3.0 - 2.0 * a)  # smoothstep 0 -> 1
+    heights = bumps * fade
+    return heights / heights.max()
+
+
+def _add_terrain(spec: mujoco.MjSpec, config: ModelConfig) -> None:
+    """Add the bumpy heightfield on the floor plane (same friction and priority as the floor)."""
+    heights = bumpy_terrain(config.terrain_seed)
+    nrow, ncol = heights.shape
+    spec.add_hfield(
+        name=TERRAIN_GEOM,
+        size=[TERRAIN_HALF_SIZE[0], TERRAIN_HALF_SIZE[1], config.terrain_height, 0.05],
+        nrow=nrow,
+        ncol=ncol,
+        userdata=heights.astype(np.float32).ravel().tolist(),
+    )
+    spec.worldbody.add_geom(
+        name=TERRAIN_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_HFIELD,
+        hfieldname=TERRAIN_GEOM,
+        pos=[TERRAIN_CENTRE[0], TERRAIN_CENTRE[1], 0.0],
+        friction=[config.friction, 0.005, 0.0001],
+        priority=1,
+        contype=_FLOOR_BITS[0],
+        conaffinity=_FLOOR_BITS[1],
+        material="grid",
+    )
 
 
 @functools.lru_cache(maxsize=8)
