@@ -2,6 +2,9 @@
 
 Feet are tracked in the odometry frame o (the world as the reference velocity moves the
 robot): stance feet stay still there, swing feet travel to targets given there.
+
+The helpers work on floats or arrays alike; the per-tick update runs on Python floats, which
+for four feet costs a fraction of the same arithmetic on tiny numpy arrays.
 """
 
 from __future__ import annotations
@@ -11,27 +14,28 @@ import numpy as np
 from controllers.config import N_LEGS, SwingConfig
 
 
-def quintic_coefficients(p0: np.ndarray, v0: np.ndarray, a0: np.ndarray, pf: np.ndarray, tau: np.ndarray):
-    """Return c (6, …) of p(s) = Σ c_k s^k going from (p0, v0, a0) to (pf, 0, 0) in tau seconds."""
+def quintic_coefficients(p0, v0, a0, pf, tau):
+    """Return (c0..c5) of p(s) = Σ c_k s^k going from (p0, v0, a0) to (pf, 0, 0) in tau seconds."""
     d = pf - p0
-    tau2, tau3 = tau * tau, tau * tau * tau
+    tau2 = tau * tau
+    tau3 = tau2 * tau
     c3 = (20.0 * d - 12.0 * v0 * tau - 3.0 * a0 * tau2) / (2.0 * tau3)
     c4 = (-30.0 * d + 16.0 * v0 * tau + 3.0 * a0 * tau2) / (2.0 * tau3 * tau)
     c5 = (12.0 * d - 6.0 * v0 * tau - a0 * tau2) / (2.0 * tau3 * tau2)
-    return np.stack([p0, v0, 0.5 * a0, c3, c4, c5])
+    return (p0, v0, 0.5 * a0, c3, c4, c5)
 
 
-def quintic_eval(c: np.ndarray, s: np.ndarray):
-    """Return position, velocity, acceleration of the quintic c at local time s."""
-    p = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
-    v = c[1] + s * (2.0 * c[2] + s * (3.0 * c[3] + s * (4.0 * c[4] + s * 5.0 * c[5])))
-    a = 2.0 * c[2] + s * (6.0 * c[3] + s * (12.0 * c[4] + s * 20.0 * c[5]))
+def quintic_eval(c, s):
+    """Return position, velocity, acceleration of the quintic c = (c0..c5) at local time s."""
+    c0, c1, c2, c3, c4, c5 = c
+    p = c0 + s * (c1 + s * (c2 + s * (c3 + s * (c4 + s * c5))))
+    v = c1 + s * (2.0 * c2 + s * (3.0 * c3 + s * (4.0 * c4 + s * 5.0 * c5)))
+    a = 2.0 * c2 + s * (6.0 * c3 + s * (12.0 * c4 + s * 20.0 * c5))
     return p, v, a
 
 
-def bump(t: np.ndarray, duration: np.ndarray, height: float):
-    """Return z, ż, z̈ of h·t³(T−t)³/(T/2)⁶ (apex h at T/2; zero velocity and acceleration at both ends)."""
-    t = np.clip(t, 0.0, duration)
+def bump(t, duration, height: float):
+    """Return z, ż, z̈ of h·t³(T−t)³/(T/2)⁶ at 0 ≤ t ≤ T (apex h at T/2; zero velocity and acceleration at both ends)."""
     k = height / (0.5 * duration) ** 6
     u, w = t, duration - t
     z = k * u**3 * w**3
@@ -49,8 +53,9 @@ class SwingTrajectories:
         self.pos = np.zeros((N_LEGS, 3))
         self.vel = np.zeros((N_LEGS, 3))
         self.acc = np.zeros((N_LEGS, 3))
-        self._coeffs = np.zeros((6, N_LEGS, 2))
-        self._coeff_t0 = np.zeros(N_LEGS)  # swing time at which the coefficients start
+        # Per foot: the quintic coefficients of x and y, and the swing time they start at.
+        self._coeffs: list[tuple[tuple[float, ...], tuple[float, ...]] | None] = [None] * N_LEGS
+        self._coeff_t0 = [0.0] * N_LEGS
 
     def reset(self, feet_xy: np.ndarray) -> None:
         """Place the four feet on the ground at feet_xy (4, 2) in the odometry frame."""
@@ -58,8 +63,8 @@ class SwingTrajectories:
         self.pos[:, 2] = self.ground_z
         self.vel[:] = 0.0
         self.acc[:] = 0.0
-        self._coeffs[:] = 0.0
-        self._coeffs[0] = feet_xy
+        self._coeffs = [None] * N_LEGS
+        self._coeff_t0 = [0.0] * N_LEGS
 
     def update(
         self, swing: np.ndarray, elapsed: np.ndarray, duration: np.ndarray, targets_xy: np.ndarray, dt: float
@@ -71,25 +76,38 @@ class SwingTrajectories:
         Stance feet keep their position. Results in ``pos``, ``vel``, ``acc`` (4, 3).
         """
         cfg = self.config
-        t_end = duration - cfg.horizontal_margin
-        prev_t = elapsed - dt
-        replan = swing & (prev_t >= cfg.horizontal_margin) & (duration - prev_t > cfg.freeze_before_touchdown)
-        replan &= t_end - prev_t > 1e-9
-        if replan.any():
-            tau = (t_end - prev_t)[replan, None]
-            self._coeffs[:, replan] = quintic_coefficients(
-                self.pos[replan, :2], self.vel[replan, :2], self.acc[replan, :2], targets_xy[replan], tau
-            )
-            self._coeff_t0[replan] = prev_t[replan]
-        moving = swing & (elapsed > cfg.horizontal_margin)
-        if moving.any():
-            s = np.minimum(elapsed, t_end)[moving] - self._coeff_t0[moving]
-            p, v, a = quintic_eval(self._coeffs[:, moving], s[:, None])
-            self.pos[moving, :2], self.vel[moving, :2], self.acc[moving, :2] = p, v, a
-        still = ~moving | (elapsed >= t_end)
-        self.vel[still, :2] = 0.0
-        self.acc[still, :2] = 0.0
-        z, dz, ddz = bump(elapsed, duration, cfg.apex_height)
-        self.pos[:, 2] = self.ground_z + np.where(swing, z, 0.0)
-        self.vel[:, 2] = np.where(swing, dz, 0.0)
-        self.acc[:, 2] = np.where(swing, ddz, 0.0)
+        margin, freeze, apex = cfg.horizontal_margin, cfg.freeze_before_touchdown, cfg.apex_height
+        pos, vel, acc = self.pos.tolist(), self.vel.tolist(), self.acc.tolist()
+        targets = targets_xy.tolist()
+        ground = self.ground_z
+        for i, (in_air, t, period) in enumerate(zip(swing.tolist(), elapsed.tolist(), duration.tolist(), strict=True)):
+            p, v, a = pos[i], vel[i], acc[i]
+            if not in_air:
+                p[2] = ground
+                v[0] = v[1] = v[2] = a[0] = a[1] = a[2] = 0.0
+                continue
+            t_end = period - margin
+            prev_t = t - dt
+            if prev_t >= margin and period - prev_t > freeze and t_end - prev_t > 1e-9:
+                # Re-plan from the desired state of the previous tick (continuity of p, v, a).
+                tau = t_end - prev_t
+                tx, ty = targets[i]
+                self._coeffs[i] = (
+                    quintic_coefficients(p[0], v[0], a[0], tx, tau),
+                    quintic_coefficients(p[1], v[1], a[1], ty, tau),
+                )
+                self._coeff_t0[i] = prev_t
+            coeffs = self._coeffs[i]
+            if t > margin and coeffs is not None:
+                s = min(t, t_end) - self._coeff_t0[i]
+                p[0], v[0], a[0] = quintic_eval(coeffs[0], s)
+                p[1], v[1], a[1] = quintic_eval(coeffs[1], s)
+                if t >= t_end:
+                    v[0] = v[1] = a[0] = a[1] = 0.0
+            else:
+                v[0] = v[1] = a[0] = a[1] = 0.0
+            z, v[2], a[2] = bump(min(max(t, 0.0), period), period, apex)
+            p[2] = ground + z
+        self.pos[:] = pos
+        self.vel[:] = vel
+        self.acc[:] = acc

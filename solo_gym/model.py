@@ -83,6 +83,11 @@ class ModelConfig:
     # above the floor plane, flat near the start (see bumpy_terrain). 0: flat floor only.
     terrain_height: float = 0.0  # metres
     terrain_seed: int = 0
+    # Contact stiffness of the floor (MuJoCo solref time constant, seconds; ≥ 2 physics steps).
+    # MuJoCo's default 0.02 lets the loaded feet sink ≈5 mm, which biases the kinematic height
+    # estimate by as much and makes the robot drift ≈1.3 cm/s when trotting in place; 0.005
+    # leaves ≈0.5 mm (measured with the linear stack, zero command, 5 s).
+    contact_timeconst: float = 0.005
 
     def __post_init__(self) -> None:
         ticks = 0.001 / self.physics_dt if self.physics_dt > 0 else 0.0
@@ -92,6 +97,11 @@ class ModelConfig:
             )
         if not (math.isfinite(self.friction) and self.friction > 0):
             raise ValueError(f"friction must be a positive finite number, got {self.friction!r}")
+        if not (math.isfinite(self.contact_timeconst) and self.contact_timeconst >= 2 * self.physics_dt):
+            raise ValueError(
+                f"contact_timeconst must be at least 2 physics steps ({2 * self.physics_dt} s), "
+                f"got {self.contact_timeconst!r}"
+            )
         if not (math.isfinite(self.torque_limit) and self.torque_limit > 0):
             raise ValueError(f"torque_limit must be a positive finite number (Nm), got {self.torque_limit!r}")
         if not (math.isfinite(self.terrain_height) and 0.0 <= self.terrain_height <= TERRAIN_MAX_HEIGHT):
@@ -204,6 +214,7 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[0.0, 0.0, 0.05],  # zero half-sizes: an infinite plane
         friction=[config.friction, 0.005, 0.0001],
+        solref=[config.contact_timeconst, 1.0],
         priority=1,
         contype=_FLOOR_BITS[0],
         conaffinity=_FLOOR_BITS[1],
@@ -327,7 +338,8 @@ def bumpy_terrain(seed: int) -> np.ndarray:
     nrow = int(round(2 * TERRAIN_HALF_SIZE[1] / TERRAIN_SPACING)) + 1
     noise = np.random.default_rng(seed).standard_normal((nrow, ncol))
     bumps = gaussian_filter(noise, sigma=TERRAIN_BUMP_WIDTH / TERRAIN_SPACING, mode="reflect")
-    bumps = (bumps - bumps.min()) / (bumps.max() - bumps.min())
+    low, high = np.percentile(bumps, [1.0, 99.0])  # spread the bumps over the whole height range
+    bumps = np.clip((bumps - low) / (high - low), 0.0, 1.0)
     x = TERRAIN_CENTRE[0] - TERRAIN_HALF_SIZE[0] + TERRAIN_SPACING * np.arange(ncol)
     y = TERRAIN_CENTRE[1] - TERRAIN_HALF_SIZE[1] + TERRAIN_SPACING * np.arange(nrow)
     radius = np.hypot(x[None, :], y[:, None])
@@ -355,6 +367,7 @@ def _add_terrain(spec: mujoco.MjSpec, config: ModelConfig) -> None:
         hfieldname=TERRAIN_GEOM,
         pos=[TERRAIN_CENTRE[0], TERRAIN_CENTRE[1], 0.0],
         friction=[config.friction, 0.005, 0.0001],
+        solref=[config.contact_timeconst, 1.0],
         priority=1,
         contype=_FLOOR_BITS[0],
         conaffinity=_FLOOR_BITS[1],
