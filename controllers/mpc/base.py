@@ -55,6 +55,39 @@ def skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def skew_batch(v: np.ndarray) -> np.ndarray:
+    """Return the cross-product matrices (..., 3, 3) of vectors v (..., 3)."""
+    s = np.zeros((*v.shape[:-1], 3, 3))
+    s[..., 0, 1] = -v[..., 2]
+    s[..., 0, 2] = v[..., 1]
+    s[..., 1, 0] = v[..., 2]
+    s[..., 1, 2] = -v[..., 0]
+    s[..., 2, 0] = -v[..., 1]
+    s[..., 2, 1] = v[..., 0]
+    return s
+
+
+def check_problem_shapes(problem: MPCProblem, horizon: int) -> None:
+    """Raise ValueError naming the field, expected and received shape of a malformed problem."""
+    expected = {
+        "x0": (STATE_DIM,),
+        "x_ref": (horizon, STATE_DIM),
+        "contacts": (horizon, N_LEGS),
+        "footholds": (horizon, N_LEGS, 3),
+    }
+    for name, shape in expected.items():
+        value = np.asarray(getattr(problem, name))
+        if value.shape != shape:
+            raise ValueError(f"MPCProblem.{name}: expected shape {shape}, got {value.shape}")
+
+
+def problem_is_finite(problem: MPCProblem) -> bool:
+    """Return whether the state, reference and footholds are all finite."""
+    return all(
+        np.isfinite(np.asarray(getattr(problem, name), dtype=float)).all() for name in ("x0", "x_ref", "footholds")
+    )
+
+
 def yaw_rotation(yaw: float) -> np.ndarray:
     """Return the (3, 3) rotation about z by ``yaw`` radians."""
     c, s = np.cos(yaw), np.sin(yaw)

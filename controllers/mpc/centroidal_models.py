@@ -69,7 +69,16 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
-from controllers.mpc.base import FORCE_DIM, STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, X_RPY, MPCProblem
+from controllers.mpc.base import (
+    FORCE_DIM,
+    STATE_DIM,
+    X_ANGVEL,
+    X_LINVEL,
+    X_POS,
+    X_RPY,
+    MPCProblem,
+    skew_batch,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -138,18 +147,6 @@ def friction_rows(mu: float) -> np.ndarray:
 def friction_offset(fz_min: float, fz_max: float) -> np.ndarray:
     """Return c (6,) of eq. 20: fz_min - fz <= 0 and fz - fz_max <= 0 on the last two rows."""
     return np.array([0.0, 0.0, 0.0, 0.0, fz_min, -fz_max])
-
-
-def skew_batch(v: np.ndarray) -> np.ndarray:
-    """Return the cross-product matrices (..., 3, 3) of vectors v (..., 3)."""
-    s = np.zeros((*v.shape[:-1], 3, 3))
-    s[..., 0, 1] = -v[..., 2]
-    s[..., 0, 2] = v[..., 1]
-    s[..., 1, 0] = v[..., 2]
-    s[..., 1, 2] = -v[..., 0]
-    s[..., 2, 0] = -v[..., 1]
-    s[..., 2, 1] = v[..., 0]
-    return s
 
 
 def yaw_rotations(yaw: np.ndarray) -> np.ndarray:

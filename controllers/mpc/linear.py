@@ -62,6 +62,9 @@ from controllers.mpc.base import (
     X_RPY,
     MPCProblem,
     MPCSolution,
+    check_problem_shapes,
+    problem_is_finite,
+    skew_batch,
 )
 
 logger = logging.getLogger(__name__)
@@ -98,18 +101,6 @@ DEFAULT_OSQP_SETTINGS: Mapping[str, Any] = MappingProxyType(
 # iterate met OSQP's relaxed tolerances, which is still far closer to the current optimum than
 # the previous, 20 ms old solution the caller would otherwise keep. ``status`` tells them apart.
 ACCEPTED_STATUSES = frozenset({int(osqp.SolverStatus.OSQP_SOLVED), int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)})
-
-
-def _skew_batch(v: np.ndarray) -> np.ndarray:
-    """Return the cross-product matrices (..., 3, 3) of vectors v (..., 3)."""
-    s = np.zeros((*v.shape[:-1], 3, 3))
-    s[..., 0, 1] = -v[..., 2]
-    s[..., 0, 2] = v[..., 1]
-    s[..., 1, 0] = v[..., 2]
-    s[..., 1, 2] = -v[..., 0]
-    s[..., 2, 0] = -v[..., 1]
-    s[..., 2, 1] = v[..., 0]
-    return s
 
 
 def _b_block_pattern() -> tuple[np.ndarray, np.ndarray]:
@@ -407,20 +398,12 @@ class LinearMPC:
             )
 
     def _check_problem(self, problem: MPCProblem) -> None:
-        n = self.horizon
-        expected = {
-            "x0": (STATE_DIM,),
-            "x_ref": (n, STATE_DIM),
-            "contacts": (n, N_LEGS),
-            "footholds": (n, N_LEGS, 3),
-        }
-        for name, shape in expected.items():
-            value = np.asarray(getattr(problem, name))
-            if value.shape != shape:
-                raise ValueError(f"MPCProblem.{name}: expected shape {shape}, got {value.shape}")
-            if name != "contacts" and not np.all(np.isfinite(value)):
-                bad = int(np.size(value) - np.count_nonzero(np.isfinite(value)))
-                raise ValueError(f"MPCProblem.{name}: expected finite values, got {bad} NaN or inf entries")
+        check_problem_shapes(problem, self.horizon)
+        if not problem_is_finite(problem):
+            for name in ("x0", "x_ref", "footholds"):
+                bad = int(np.size(getattr(problem, name)) - np.isfinite(getattr(problem, name)).sum())
+                if bad:
+                    raise ValueError(f"MPCProblem.{name}: expected finite values, got {bad} NaN or inf entries")
 
     @staticmethod
     def _node_references(x0: np.ndarray, x_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -436,7 +419,7 @@ class LinearMPC:
         rot = np.zeros((yaws.size, 3, 3))
         rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
         inertia_inv_world = rot @ self._inertia_body_inv @ rot.transpose(0, 2, 1)  # (N, 3, 3)
-        lever = _skew_batch(footholds - origins[:, None, :])  # (N, 4, 3, 3)
+        lever = skew_batch(footholds - origins[:, None, :])  # (N, 4, 3, 3)
         ang = np.einsum("kab,kibc->kiac", inertia_inv_world, lever).reshape(*contacts.shape, 9)
         mask = contacts[:, :, None].astype(float)
         values = np.empty((*contacts.shape, _B_ENTRIES_PER_FOOT))

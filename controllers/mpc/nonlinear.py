@@ -15,7 +15,14 @@ import time
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
-from controllers.mpc.base import FORCE_DIM, STATE_DIM, MPCProblem, MPCSolution
+from controllers.mpc.base import (
+    FORCE_DIM,
+    STATE_DIM,
+    MPCProblem,
+    MPCSolution,
+    check_problem_shapes,
+    problem_is_finite,
+)
 from controllers.mpc.centroidal_models import (
     BACKENDS,
     YAW,
@@ -240,24 +247,11 @@ class NonlinearMPC:
         return self._initial_base_states(problem)
 
     def _check_problem(self, problem: MPCProblem) -> None:
-        n = self.horizon
-        expected = {
-            "x0": (STATE_DIM,),
-            "x_ref": (n, STATE_DIM),
-            "contacts": (n, N_LEGS),
-            "footholds": (n, N_LEGS, 3),
-        }
-        for name, shape in expected.items():
-            value = np.asarray(getattr(problem, name))
-            if value.shape != shape:
-                raise ValueError(f"MPCProblem.{name}: expected shape {shape}, got {value.shape}")
+        check_problem_shapes(problem, self.horizon)
 
     @staticmethod
     def _finite(problem: MPCProblem) -> bool:
-        return all(
-            np.all(np.isfinite(np.asarray(getattr(problem, name), dtype=float)))
-            for name in ("x0", "x_ref", "footholds")
-        )
+        return problem_is_finite(problem)
 
     def _failed(self, problem: MPCProblem, status: str, iterations: int, start: float) -> MPCSolution:
         n = self.horizon
