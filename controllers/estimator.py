@@ -254,8 +254,17 @@ class Estimator:
             model, data = self._model, self._data
             pin.forwardKinematics(model, data, self._q_fk, self._v_fk)
             sx = sy = sz = sh = 0.0
+            # The foot sphere rolls on the ground: the point at rest is its lowest point, not its
+            # centre (the FOOT frame): v_rest = v_centre + ω_foot × (−radius ẑ_world).
+            radius = FOOT_RADIUS if self.config.rolling_feet else 0.0
+            zx, zy, zz = -radius * r20, -radius * r21, -radius * r22
             for fid in counting:
-                vx, vy, vz = pin.getFrameVelocity(model, data, fid, _LWA).linear.tolist()
+                motion = pin.getFrameVelocity(model, data, fid, _LWA)
+                vx, vy, vz = motion.linear.tolist()
+                wx, wy, wz = motion.angular.tolist()
+                vx += wy * zz - wz * zy
+                vy += wz * zx - wx * zz
+                vz += wx * zy - wy * zx
                 px, py, pz = pin.updateFramePlacement(model, data, fid).translation.tolist()
                 sx += vx
                 sy += vy

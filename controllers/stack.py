@@ -66,7 +66,6 @@ class StackSnapshot(NamedTuple):
     odom_xy: np.ndarray  # (2,) reference base position in o
     odom_yaw: float  # reference yaw in o
     contacts: np.ndarray  # (4,) bool, planned stance now
-    contact_horizon: np.ndarray  # (N, 4) bool, gait rows from now
     touchdown_heuristic_h: np.ndarray  # (4, 2) heuristic (+ residual) next touchdowns, h
     touchdown_optimised_o: np.ndarray | None  # (4, 2) optimised touchdowns in o (footsteps variant)
     touchdown_optimised_valid: np.ndarray  # (4,) bool, which optimised touchdowns the swing uses
@@ -206,6 +205,7 @@ class ControlStack:
             self.gait.advance()
         contacts = self.gait.contacts_now()
         est = self.estimator.update(measurement, contacts, ground_truth)
+        self.estimate = est
         self._filter_mpc_input(est, v_ref)
         t1 = clock()
 
@@ -427,13 +427,12 @@ class ControlStack:
             odom_xy=self.odom_xy.copy(),
             odom_yaw=float(self.odom_yaw),
             contacts=self.gait.contacts_now().copy(),
-            contact_horizon=self.gait.horizon(self.config.mpc.horizon),
             touchdown_heuristic_h=np.array(self.touchdown_targets_h, copy=True),
             touchdown_optimised_o=self._opt_targets_o.copy() if optimised else None,
             touchdown_optimised_valid=self._opt_valid.copy() if optimised else np.zeros(N_LEGS, dtype=bool),
             feet_desired_o=self.swing.pos.copy(),
             forces_mpc_h=np.array(self.last_forces, copy=True),
-            forces_wbc_h=None if wbc is None else wbc.f_qp.copy(),
+            forces_wbc_h=None if wbc is None or self.tick_index == 0 else wbc.f_qp.copy(),
             solution_tick=-1 if applied is None else int(applied.solve_tick),
             solution_odom_xy=None if applied is None else applied.odom_xy.copy(),
             solution_yaw=0.0 if applied is None else float(applied.yaw_ref),

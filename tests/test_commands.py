@@ -35,9 +35,7 @@ def test_straight_hits_its_knots_exactly():
     assert cmd.duration == 11.0
     for t, vx in zip(STRAIGHT_KNOTS["t"], STRAIGHT_KNOTS["vx"], strict=True):
         assert cmd(float(t)).tolist() == [vx, 0.0, 0.0]
-    np.testing.assert_array_equal(
-        cmd.evaluate(np.array(STRAIGHT_KNOTS["t"], float))[:, 0], STRAIGHT_KNOTS["vx"]
-    )
+    np.testing.assert_array_equal(cmd.evaluate(np.array(STRAIGHT_KNOTS["t"], float))[:, 0], STRAIGHT_KNOTS["vx"])
     assert cmd(10.5).tolist() == [0.0, 0.0, 0.0]  # at rest after the last knot
 
 

@@ -104,9 +104,7 @@ def test_info_at_every_step_and_reward_is_the_weighted_sum():
         np.testing.assert_array_equal(info["command"], env.unwrapped.command((k + 1) * 0.02))
         assert info["termination"] is None
         assert tuple(info["reward_terms"]) == REWARD_TERMS
-        assert reward == pytest.approx(
-            sum(weights[n] * v for n, v in info["reward_terms"].items()), abs=1e-12
-        )
+        assert reward == pytest.approx(sum(weights[n] * v for n, v in info["reward_terms"].items()), abs=1e-12)
         assert not (terminated or truncated)
 
 

@@ -28,6 +28,10 @@ from controllers.estimator import (
 )
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, RobotModel
 
+# The synthetic truth keeps each stance foot's sphere centre still (a point foot); MuJoCo's
+# rolling spheres are covered by tests/test_stack.py.
+PointFeet = functools.partial(EstimatorConfig, rolling_feet=False)
+
 DT = 0.001  # seconds per tick
 SWING_APEX = 0.04  # metres, apex of the synthetic swing arcs
 VEL_TOL = 0.02  # metres/second: documented accuracy of the velocity estimate (noisy sensors)
@@ -85,9 +89,7 @@ class Truth(NamedTuple):
     feet_world: np.ndarray  # (n, 4, 3) foot-sphere centres
 
     def measurement(self, k: int) -> Measurement:
-        return Measurement(
-            self.quat_xyzw[k], self.angvel_b[k], self.acc_b[k], self.q_joints[k], self.v_joints[k]
-        )
+        return Measurement(self.quat_xyzw[k], self.angvel_b[k], self.acc_b[k], self.q_joints[k], self.v_joints[k])
 
     def ground_truth(self, k: int) -> GroundTruth:
         return GroundTruth(self.pos_world[k], self.quat_xyzw[k], self.linvel_world[k], self.angvel_b[k])
@@ -131,9 +133,7 @@ def foot_trajectories(motion: BaseMotion, contacts: np.ndarray, margin: int) -> 
             p = motion.position(t_mid)
             holds.append(np.array([p[0] + c * sx - s * sy, p[1] + s * sx + c * sy, FOOT_RADIUS]))
             pos[a : b + 1, leg] = holds[-1]
-        for (_, b1), (a2, _), p1, p2 in zip(
-            intervals[:-1], intervals[1:], holds[:-1], holds[1:], strict=True
-        ):
+        for (_, b1), (a2, _), p1, p2 in zip(intervals[:-1], intervals[1:], holds[:-1], holds[1:], strict=True):
             duration = (a2 - b1) * DT
             for k in range(b1 + 1, a2):
                 tau = (k - b1) * DT / duration
@@ -255,7 +255,7 @@ def run(
     rng: np.random.Generator | None = None,
 ) -> tuple[list[EstimatedState], Estimator]:
     """Reset on tick 0, update on ticks 1..n-1; return the states of ticks 1..n-1."""
-    estimator = Estimator(robot(), config or EstimatorConfig(), dt=DT)
+    estimator = Estimator(robot(), config or PointFeet(), dt=DT)
     noise = noise or Noise()
     rng = rng or np.random.default_rng(0)
     bias = np.asarray(noise.acc_bias)
@@ -272,8 +272,7 @@ def run(
 
     estimator.reset(noisy(0))
     states = [
-        estimator.update(noisy(k), truth.contacts[k], truth.ground_truth(k))
-        for k in range(1, len(truth.contacts))
+        estimator.update(noisy(k), truth.contacts[k], truth.ground_truth(k)) for k in range(1, len(truth.contacts))
     ]
     return states, estimator
 
@@ -338,11 +337,11 @@ def test_yaw_is_wrapped_across_pi():
 def test_kinematic_velocity_equals_truth():
     """Each counting foot gives the exact base velocity when the feet are still."""
     truth = stand_truth()
-    estimator = Estimator(robot(), EstimatorConfig(), dt=DT)
+    estimator = Estimator(robot(), PointFeet(), dt=DT)
     estimator.reset(truth.measurement(0))
     for k in range(1, 200):
         estimator.update(truth.measurement(k), truth.contacts[k])
-        if k >= EstimatorConfig().min_contact_ticks:
+        if k >= PointFeet().min_contact_ticks:
             assert estimator.n_kinematic_feet == 4
             np.testing.assert_allclose(estimator.base_linvel_kin_b, truth.linvel_b[k], atol=1e-9)
         else:
@@ -392,14 +391,14 @@ def test_constant_accelerometer_bias_stays_bounded():
     assert err[300:].max() < 0.03
     assert err[-500:].max() < err[300:800].max() + 1e-3  # no growth over time
     # IMU-only integration (α = 1) drifts by ≈ |b| t (0.9 m/s after 2 s, plus its initial error).
-    states_imu, _ = run(truth, EstimatorConfig(alpha_velocity_min=1.0), noise=bias)
+    states_imu, _ = run(truth, PointFeet(alpha_velocity_min=1.0), noise=bias)
     drift = np.linalg.norm(states_imu[-1].base_linvel_b - truth.linvel_b[-1])
     assert drift > 0.5
 
 
 def test_alpha_schedule_follows_contact_switches():
     truth = trot_truth()
-    config = EstimatorConfig()
+    config = PointFeet()
     estimator = Estimator(robot(), config, dt=DT)
     estimator.reset(truth.measurement(0))
     since_switch = 0
@@ -420,7 +419,7 @@ def test_alpha_schedule_follows_contact_switches():
 def test_moving_average_is_mean_of_last_window():
     truth = trot_truth()
     states, _ = run(truth)
-    window = EstimatorConfig().average_window
+    window = PointFeet().average_window
     vel_h = np.array([s.base_linvel_h for s in states])
     avg = np.array([s.base_linvel_h_avg for s in states])
     for i in (0, 10, window - 1, window, window + 1, 2 * window - 1, 2 * window + 3, len(states) - 1):
@@ -433,7 +432,7 @@ def test_moving_average_is_mean_of_last_window():
 
 def test_ground_truth_mode_returns_truth():
     truth = trot_truth()
-    states, _ = run(truth, EstimatorConfig(ground_truth=True), noise=Noise(acc_bias=(5.0, 5.0, 5.0)))
+    states, _ = run(truth, PointFeet(ground_truth=True), noise=Noise(acc_bias=(5.0, 5.0, 5.0)))
     yaw0 = truth.rpy[0, 2]
     vel_h = truth_linvel_h(truth)
     for k in (1, 5, 700, N_TROT - 1):
@@ -445,13 +444,13 @@ def test_ground_truth_mode_returns_truth():
         np.testing.assert_allclose(state.base_rpy[:2], truth.rpy[k, :2], atol=1e-12)
         assert state.base_rpy[2] == pytest.approx(truth.rpy[k, 2] - yaw0, abs=1e-12)
         assert state.base_height == truth.pos_world[k, 2]
-    window = EstimatorConfig().average_window
+    window = PointFeet().average_window
     np.testing.assert_allclose(states[-1].base_linvel_h_avg, vel_h[-window:].mean(axis=0), atol=1e-14)
 
 
 def test_ground_truth_mode_requires_truth():
     truth = stand_truth()
-    estimator = Estimator(robot(), EstimatorConfig(ground_truth=True), dt=DT)
+    estimator = Estimator(robot(), PointFeet(ground_truth=True), dt=DT)
     estimator.reset(truth.measurement(0))
     with pytest.raises(ValueError, match="ground_truth: expected .* got None"):
         estimator.update(truth.measurement(1), truth.contacts[1])
@@ -474,7 +473,7 @@ def test_ground_truth_mode_requires_truth():
 )
 def test_bad_measurement_shapes_raise(field, bad, expected, got):
     truth = stand_truth()
-    estimator = Estimator(robot(), EstimatorConfig(), dt=DT)
+    estimator = Estimator(robot(), PointFeet(), dt=DT)
     estimator.reset(truth.measurement(0))
     measurement = truth.measurement(1)._replace(**{field: bad})
     with pytest.raises(ValueError, match=f"{field}: expected shape {expected}, got {got}"):
@@ -483,7 +482,7 @@ def test_bad_measurement_shapes_raise(field, bad, expected, got):
 
 def test_bad_contacts_quaternion_and_order_raise():
     truth = stand_truth()
-    estimator = Estimator(robot(), EstimatorConfig(), dt=DT)
+    estimator = Estimator(robot(), PointFeet(), dt=DT)
     with pytest.raises(RuntimeError, match="before reset"):
         estimator.update(truth.measurement(1), truth.contacts[1])
     estimator.reset(truth.measurement(0))
@@ -507,12 +506,12 @@ def test_bad_contacts_quaternion_and_order_raise():
 )
 def test_bad_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        Estimator(robot(), EstimatorConfig(**kwargs))
+        Estimator(robot(), PointFeet(**kwargs))
 
 
 def test_returned_arrays_are_copies():
     truth = stand_truth()
-    estimator = Estimator(robot(), EstimatorConfig(), dt=DT)
+    estimator = Estimator(robot(), PointFeet(), dt=DT)
     estimator.reset(truth.measurement(0))
     measurement = truth.measurement(1)
     gyro_before = measurement.imu_gyro_b.copy()

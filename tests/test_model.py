@@ -206,9 +206,7 @@ def test_model_limits_actuators_and_options():
         j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
         limit = JOINT_LIMITS[name.split("_")[1]]
         np.testing.assert_array_equal(model.jnt_range[j], [-limit, limit])
-    np.testing.assert_array_equal(
-        model.actuator_forcerange, [[-PDConfig.torque_limit, PDConfig.torque_limit]] * 12
-    )
+    np.testing.assert_array_equal(model.actuator_forcerange, [[-PDConfig.torque_limit, PDConfig.torque_limit]] * 12)
 
 
 @pytest.mark.parametrize(
@@ -245,9 +243,7 @@ def test_accelerometer_reads_gravity_at_rest(physics):
     q_init = q_init_joints()
     zeros = np.zeros(12)
     physics.step_pd(q_init, zeros, zeros, n_substeps=1500)
-    np.testing.assert_allclose(
-        physics.imu_accelerometer(), physics.world_R_base().T @ [0, 0, 9.81], atol=0.05
-    )
+    np.testing.assert_allclose(physics.imu_accelerometer(), physics.world_R_base().T @ [0, 0, 9.81], atol=0.05)
 
 
 def test_pd_is_the_motor_board_law_at_every_step(physics):

@@ -356,9 +356,7 @@ def test_bad_problem_shapes_raise_value_error(robot, field, shape):
     mpc = make_mpc(robot)
     problem = dataclasses.replace(standing_problem(), **{field: np.zeros(shape)})
     expected = {"x0": (12,), "x_ref": (N, 12), "contacts": (N, 4), "footholds": (N, 4, 3)}[field]
-    with pytest.raises(
-        ValueError, match=rf"{field}.*expected shape {re_tuple(expected)}, got {re_tuple(shape)}"
-    ):
+    with pytest.raises(ValueError, match=rf"{field}.*expected shape {re_tuple(expected)}, got {re_tuple(shape)}"):
         mpc.solve(problem)
     with pytest.raises(ValueError, match=field):
         mpc.dynamics_matrices(problem)

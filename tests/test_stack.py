@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import solo_gym  # noqa: F401  (registers the env)
-from controllers.config import MPCConfig, StackConfig
+from controllers.config import EstimatorConfig, MPCConfig, StackConfig
 from controllers.robot import RobotModel
 from controllers.stack import ControlStack
 from solo_gym.conversions import measurement_from_physics
@@ -152,7 +152,9 @@ def test_long_latency_keeps_every_solution():
 
 def test_solver_failure_keeps_previous_solution_and_never_raises():
     config = StackConfig(mpc=MPCConfig(max_iter=1))
-    env = gym.make("solo_gym/Solo12-v0", controller="linear", stack_config=config, command="straight", episode_duration=1.0)
+    env = gym.make(
+        "solo_gym/Solo12-v0", controller="linear", stack_config=config, command="straight", episode_duration=1.0
+    )
     env.reset(seed=0)
     for _ in range(50):
         _, _, terminated, truncated, info = env.step(np.zeros(8))
@@ -234,6 +236,31 @@ def test_ordinary_user_commands(variant, name):
     err = run["v"][settled] - run["cmd"][settled]
     assert np.sqrt((err[:, :2] ** 2).mean()) <= 0.12  # m/s, mean over vx and vy
     assert np.sqrt((err[:, 2] ** 2).mean()) <= 0.2  # rad/s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("rolling_feet", "max_bias"), [(False, 0.03), (True, 0.01)])
+def test_estimated_velocity_tracks_the_true_one_during_a_trot(rolling_feet, max_bias):
+    config = StackConfig(estimator=EstimatorConfig(rolling_feet=rolling_feet))
+    command = functools.partial(constant, 0.4, 0.0, 0.3)
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", command=command, stack_config=config)
+    env.reset(seed=0)
+    errors = []
+    for k in range(150):
+        _, _, terminated, _, info = env.step(np.zeros(8))
+        assert not terminated
+        stack, physics = env.unwrapped.stack, env.unwrapped.physics
+        yaw = stack.estimate.base_rpy[2]
+        c, s = np.cos(yaw), np.sin(yaw)
+        vw = physics.base_linvel_world()
+        true_h = np.array([c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1]])
+        if k >= 25:  # after the first half second
+            errors.append(stack.estimate.base_linvel_h[:2] - true_h)
+    errors = np.array(errors)
+    # Documented error of the complementary filter in a trot (MuJoCo, 0.4 m/s, 0.3 rad/s):
+    # the foot-frame estimate (default, as the authors') is biased by the rolling of the feet.
+    assert np.sqrt((errors**2).mean()) <= 0.04  # m/s
+    assert np.abs(errors.mean(axis=0)).max() <= max_bias  # m/s
 
 
 @pytest.mark.slow

@@ -62,9 +62,7 @@ def contact_jacobian(q: np.ndarray) -> np.ndarray:
     data = model.createData()
     pin.computeJointJacobians(model, data, q)
     pin.framesForwardKinematics(model, data, q)
-    rows = [
-        pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3] for fid in robot().foot_frame_ids
-    ]
+    rows = [pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:3] for fid in robot().foot_frame_ids]
     return np.vstack(rows)
 
 
@@ -103,9 +101,7 @@ def swinging_legs_run(compensation: bool, solver: WBCSolverSettings, n_ticks: in
             pos[swing, axis] += amp * np.sin(omega * t)
             vel[swing, axis] = amp * omega * np.cos(omega * t)
             acc[swing, axis] = -amp * omega**2 * np.sin(omega * t)
-        outputs.append(
-            wbc.compute(ZERO3, ZERO3, ZERO3, TROT_FL_HR, pos, vel, acc, ZERO3, weight_share(TROT_FL_HR))
-        )
+        outputs.append(wbc.compute(ZERO3, ZERO3, ZERO3, TROT_FL_HR, pos, vel, acc, ZERO3, weight_share(TROT_FL_HR)))
     return outputs
 
 
@@ -172,9 +168,7 @@ def test_standing_keeps_q_init_and_balances_the_weight(solver):
     static = gravity[V_JOINTS] - jc[:, V_JOINTS].T @ weight_share(ALL_STANCE)
     np.testing.assert_allclose(out.tau_ff, static, atol=0.02)
     assert np.abs(out.tau_ff).max() > 0.3  # knees carry the weight
-    np.testing.assert_allclose(
-        out.f_qp.reshape(N_LEGS, 3).sum(axis=0), [0, 0, robot().mass * GRAVITY], atol=0.05
-    )
+    np.testing.assert_allclose(out.f_qp.reshape(N_LEGS, 3).sum(axis=0), [0, 0, robot().mass * GRAVITY], atol=0.05)
 
 
 def test_closed_form_equals_osqp_when_no_pyramid_row_is_active():
@@ -199,10 +193,7 @@ def test_active_pyramid_runs_osqp_and_caps_the_normal_force():
     assert out.f_qp[2] == pytest.approx(config.fz_max, abs=1e-2)
     model = robot().model
     q = ik_configuration(robot().q_init[Q_JOINTS])
-    residual = (
-        pin.rnea(model, model.createData(), q, np.zeros(model.nv), out.qddot)
-        - contact_jacobian(q).T @ out.f_qp
-    )
+    residual = pin.rnea(model, model.createData(), q, np.zeros(model.nv), out.qddot) - contact_jacobian(q).T @ out.f_qp
     np.testing.assert_allclose(residual[V_BASE], 0.0, atol=1e-3)
 
 
@@ -342,9 +333,7 @@ def test_invalid_inputs_raise_value_error():
     with pytest.raises(ValueError, match="contacts"):
         wbc.compute(ZERO3, ZERO3, ZERO3, ALL_STANCE[:2], feet, zeros, zeros, ZERO3, weight_share(ALL_STANCE))
     with pytest.raises(ValueError, match="non-finite"):
-        wbc.compute(
-            np.array([np.nan, 0, 0]), ZERO3, ZERO3, ALL_STANCE, feet, zeros, zeros, ZERO3, np.zeros(12)
-        )
+        wbc.compute(np.array([np.nan, 0, 0]), ZERO3, ZERO3, ALL_STANCE, feet, zeros, zeros, ZERO3, np.zeros(12))
     with pytest.raises(ValueError, match="fz_max"):
         WholeBodyController(robot(), WBCConfig(fz_max=-1.0))
     with pytest.raises(ValueError, match="q_joints"):

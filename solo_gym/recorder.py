@@ -1,0 +1,881 @@
+"""Record Solo-12 runs to Rerun: robot meshes, plan, contact forces, MPC predictions, plots.
+
+:class:`RerunRecorder` wraps any ``solo_gym/Solo12-v0`` env (with or without a controller) and
+logs every ``every``-th env step on the timeline ``"sim_time"`` (seconds of simulated time,
+continuous over the episodes of one recording: each episode starts one control period after the
+previous one ended). Each step only copies raw state (MuJoCo poses, the stack's
+:meth:`~controllers.stack.ControlStack.snapshot`); frame conversions run vectorised over the
+buffered rows, which are sent in columns (``send_columns``) every ``flush_every`` steps, at each
+reset and at ``close()``; meshes and styles are sent once. Off (not wrapped) costs nothing.
+
+Entity paths (all 3D data in the world frame, z up, metres):
+
+- ``world/robot/<body>``: one MuJoCo body each (``base_link``, ``FL_SHOULDER``, ...): its visual
+  mesh (``Mesh3D``, static, in the body frame) and its world pose every frame (``Transform3D``
+  from MuJoCo's ``xpos``/``xquat``, exact).
+- ``world/trajectory/base``: the base path; ``world/trajectory/reference``: the reference path
+  (the odometry pose of the stack, or the command integrated without a controller). Both are drawn
+  on the floor, one segment per logged step; the default view shows them from the start of the
+  recording up to the time cursor (paper Fig. 8 in the top view).
+- ``world/footholds/heuristic``: the next touchdowns of the footstep heuristic (+ residual action);
+  ``world/footholds/optimised``: the footsteps variant's optimised next touchdowns of the swing
+  feet (those within reach, which replace the heuristic ones); ``world/footholds/mpc``: the
+  distinct footholds of the applied MPC solution over its horizon (the heuristic ones for
+  linear/nonlinear, the optimised ones for footsteps). Colours per foot (FL, FR, HL, HR) from
+  the ``world`` annotation context.
+- ``world/feet/desired``: the desired feet (swing trajectories); ``world/feet/desired_trail``:
+  their last 0.3 s as line segments.
+- ``world/forces/mpc`` and ``world/forces/wbc``: contact forces as arrows from the feet' contact
+  points, ``FORCE_SCALE`` metres per newton, MPC forces (orange) and WBC QP forces
+  f_MPC + f_comp + δf (blue) side by side (shifted ∓``FORCE_SIDE_OFFSET`` along the base x axis).
+- ``world/mpc/predicted_com``: the CoM trajectory the applied MPC solution predicts over its
+  horizon.
+- ``plots/velocity/{vx,vy,wz}``: measured (yaw frame) vs reference; ``plots/joint_torque``: the
+  12 motor torques (Nm); ``plots/base_height`` (m); ``plots/contacts/planned`` and
+  ``plots/contacts/measured`` (per foot, stacked: foot k at k + 0.8 · in_contact);
+  ``plots/mpc/solve_time_ms`` (wall clock), ``plots/mpc/iterations``, ``plots/mpc/success``,
+  ``plots/mpc/failures``; ``log/mpc_status``: the MPC solver's status text when it changes.
+
+Frames. The stack plans in its odometry frame o and the horizontal frame h (module docstring of
+``controllers.stack``); neither is the world. After the reset (the robot settled on the floor) o
+is the base's ground pose (x, y, yaw): its world pose ``world_T_o`` is read from MuJoCo then, and
+the reference path is ``world_T_o`` ∘ (odometry pose). The stack's tasks live in h, attached to the
+base: quantities in h (touchdown targets, desired feet, forces) are drawn in the base's current
+ground frame (MuJoCo base x, y, yaw; z = 0 at the floor), those in o first go to h through the
+current odometry pose (as the stack does). The MPC frame is h at the ground at the solve: its
+world pose is the base's ground pose recorded before the env step that ran the solve (the solve
+runs at the first tick of a step when a step is one MPC period, the default), else the current
+one moved back by the odometry displacement since the solve. So drift between the robot and
+the reference shows as a gap between the two paths, not between the robot and its footholds.
+
+Rerun is an optional extra: importing this module works without it; building a recorder then
+raises ``ImportError`` naming ``pip install 'solo-gym[viz]'``. Viewers (``spawn=True``: native
+window; ``serve=True``: web viewer) run as ``rerun`` processes bound to 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+import urllib.parse
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+try:  # Optional extra: the env works without it.
+    import rerun as rr
+    import rerun.blueprint as rrb
+except ImportError:  # pragma: no cover - exercised by tests/test_recorder.py with rerun hidden
+    rr = None
+    rrb = None
+
+logger = logging.getLogger(__name__)
+
+INSTALL_HINT = "pip install 'solo-gym[viz]'"
+TIMELINE = "sim_time"  # seconds of simulated time
+LEGS = ("FL", "FR", "HL", "HR")
+N_LEGS = len(LEGS)
+
+# --- Entity paths (one place) -----------------------------------------------------------------
+WORLD = "world"
+ROBOT = "world/robot"
+TRAJECTORY = "world/trajectory"
+TRAJ_BASE = "world/trajectory/base"
+TRAJ_REFERENCE = "world/trajectory/reference"
+FOOTHOLDS = "world/footholds"
+FOOTHOLDS_HEURISTIC = "world/footholds/heuristic"
+FOOTHOLDS_OPTIMISED = "world/footholds/optimised"
+FOOTHOLDS_MPC = "world/footholds/mpc"
+FEET_DESIRED = "world/feet/desired"
+FEET_TRAIL = "world/feet/desired_trail"
+FORCES_MPC = "world/forces/mpc"
+FORCES_WBC = "world/forces/wbc"
+MPC_PREDICTION = "world/mpc/predicted_com"
+PLOT_VELOCITY = "plots/velocity"
+PLOT_VX, PLOT_VY, PLOT_WZ = "plots/velocity/vx", "plots/velocity/vy", "plots/velocity/wz"
+PLOT_TORQUE = "plots/joint_torque"
+PLOT_HEIGHT = "plots/base_height"
+PLOT_CONTACTS = "plots/contacts"
+PLOT_CONTACTS_PLANNED = "plots/contacts/planned"
+PLOT_CONTACTS_MEASURED = "plots/contacts/measured"
+PLOT_MPC = "plots/mpc"
+PLOT_MPC_SOLVE_TIME = "plots/mpc/solve_time_ms"
+PLOT_MPC_ITERATIONS = "plots/mpc/iterations"
+PLOT_MPC_SUCCESS = "plots/mpc/success"
+PLOT_MPC_FAILURES = "plots/mpc/failures"
+LOG_MPC_STATUS = "log/mpc_status"
+
+# --- Drawing constants -------------------------------------------------------------------------
+FORCE_SCALE = 0.01  # metres of arrow per newton (m g / 2 ≈ 12 N → 12 cm)
+FORCE_SIDE_OFFSET = 0.008  # metres; MPC arrows behind, WBC arrows ahead along the base x axis
+PATH_HEIGHT = 0.002  # metres above the floor for the base and reference paths
+SWING_TRAIL = 0.3  # seconds of desired-feet history drawn
+CONTACT_BAR = 0.8  # height of an "in contact" bar in the stacked contact plots
+FOOT_COLORS = ((230, 60, 60), (60, 180, 75), (60, 110, 230), (240, 170, 30))  # FL FR HL HR
+MPC_FORCE_COLOR = (245, 130, 30)
+WBC_FORCE_COLOR = (30, 160, 230)
+BASE_PATH_COLOR = (235, 235, 235)
+REFERENCE_PATH_COLOR = (220, 40, 160)
+PREDICTION_COLOR = (150, 60, 220)
+MESH_COLOR = (205, 205, 210)
+FLUSH_EVERY = 100  # env steps between sends (2 s of simulated time at 50 Hz)
+VIEWER_START_TIMEOUT = 30.0  # seconds to wait for a rerun process to listen
+LOCALHOST = "127.0.0.1"
+
+
+def _require_rerun() -> None:
+    if rr is None:
+        raise ImportError(f"Rerun is not installed: the recorder needs rerun-sdk, install it with {INSTALL_HINT}")
+
+
+# --- small geometry helpers ----------------------------------------------------------------------
+def _yaw_from_quat_wxyz(q: np.ndarray) -> float:
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+class _GroundPose:
+    """A planar pose (x, y, yaw) on the floor: maps frame coordinates to the world."""
+
+    __slots__ = ("rot", "x", "y", "yaw")
+
+    def __init__(self, x: float, y: float, yaw: float) -> None:
+        self.x, self.y, self.yaw = float(x), float(y), float(yaw)
+        self.rot = _rot2(self.yaw)
+
+    def apply(self, poses: _Poses) -> np.ndarray:
+        """Return the world xy (n, 2) of the origins of frame poses ``poses``."""
+        return np.column_stack([poses.x, poses.y]) @ self.rot.T + np.array([self.x, self.y])
+
+
+# --- viewer processes ---------------------------------------------------------------------------
+def _rerun_executable() -> str:
+    """Return the path of the ``rerun`` viewer binary shipped with rerun-sdk."""
+    _require_rerun()
+    override = os.environ.get("RERUN_CLI_PATH")
+    if override:
+        return override
+    try:
+        import rerun_cli
+
+        bundled = Path(rerun_cli.__file__).parent / "rerun"
+        if bundled.exists():
+            return str(bundled)
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    if found is None:
+        raise FileNotFoundError(f"the rerun viewer binary was not found; reinstall it with {INSTALL_HINT}")
+    return found
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOCALHOST, 0))
+        return int(s.getsockname()[1])
+
+
+def _has_display() -> bool:
+    from solo_gym.render import has_display
+
+    return has_display()
+
+
+def _wait_listening(proc: subprocess.Popen, port: int, log_path: str, timeout: float) -> None:
+    """Wait until ``proc`` accepts connections on 127.0.0.1:port, or raise RuntimeError."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            with open(log_path, encoding="utf-8", errors="replace") as f:
+                tail = f.read()[-2000:]
+            raise RuntimeError(f"the rerun process exited with code {proc.returncode}:\n{tail}")
+        try:
+            with socket.create_connection((LOCALHOST, port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    proc.terminate()
+    raise RuntimeError(f"the rerun process did not listen on {LOCALHOST}:{port} within {timeout:.0f} s")
+
+
+def _start_rerun(args: list[str], port: int, detach: bool) -> subprocess.Popen:
+    """Start ``rerun *args`` (bound to 127.0.0.1) and wait until it listens on ``port``."""
+    log = tempfile.NamedTemporaryFile(prefix="solo_gym_rerun_", suffix=".log", delete=False)  # noqa: SIM115
+    env = {**os.environ, "RERUN_APP_ONLY": "true"}  # an app, not a user session: no analytics prompt
+    proc = subprocess.Popen(
+        [_rerun_executable(), "--bind", LOCALHOST, *args],
+        stdin=subprocess.DEVNULL,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=env,
+        # A spawned window outlives the run (as rr.spawn does); a web server dies with it.
+        start_new_session=detach,
+    )
+    log.close()
+    _wait_listening(proc, port, log.name, VIEWER_START_TIMEOUT)
+    return proc
+
+
+def _grpc_url(port: int) -> str:
+    return f"rerun+http://{LOCALHOST}:{port}/proxy"
+
+
+def _web_url(web_port: int, grpc_url: str | None) -> str:
+    url = f"http://{LOCALHOST}:{web_port}"
+    if grpc_url is not None:
+        url += "?url=" + urllib.parse.quote(grpc_url, safe="")
+    return url
+
+
+def view(path: str, *, web: bool = False) -> None:
+    """Open a saved ``.rrd`` recording in the Rerun viewer; return when the viewer closes.
+
+    ``web=True`` serves it in the web viewer on 127.0.0.1 instead (until interrupted).
+    """
+    _require_rerun()
+    file = Path(path)
+    if not file.is_file():
+        raise FileNotFoundError(f"no recording at {str(file)!r}")
+    exe = _rerun_executable()
+    env = {**os.environ, "RERUN_APP_ONLY": "true"}
+    if web:
+        port, web_port = _free_port(), _free_port()
+        cmd = [exe, "--bind", LOCALHOST, "--serve-web", "--port", str(port), "--web-viewer-port", str(web_port)]
+        cmd.append(str(file))
+        logger.info("serving %s at %s (Ctrl-C to stop)", file, _web_url(web_port, _grpc_url(port)))
+    else:
+        if not _has_display():
+            raise RuntimeError(
+                "no display (DISPLAY/WAYLAND_DISPLAY unset) for the native viewer; use view(path, web=True) "
+                "and open the printed address in a browser"
+            )
+        cmd = [exe, "--bind", LOCALHOST, str(file)]
+    try:
+        result = subprocess.run(cmd, env=env, check=False)
+    except KeyboardInterrupt:
+        return
+    if result.returncode != 0:
+        raise RuntimeError(f"the rerun viewer exited with code {result.returncode}")
+
+
+# --- blueprint -------------------------------------------------------------------------------------
+def default_blueprint(controller: bool = True) -> Any:
+    """Return the default layout: 3D view and top view on the left, plots on the right."""
+    _require_rerun()
+    since_start = rrb.VisibleTimeRanges(
+        timeline=TIMELINE, start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative()
+    )
+    recent = rrb.VisibleTimeRanges(
+        timeline=TIMELINE,
+        start=rr.TimeRangeBoundary.cursor_relative(seconds=-SWING_TRAIL),
+        end=rr.TimeRangeBoundary.cursor_relative(),
+    )
+    trails = {TRAJ_BASE: since_start, TRAJ_REFERENCE: since_start, FEET_TRAIL: recent}
+    scene = rrb.Spatial3DView(
+        origin=WORLD,
+        name="Solo-12",
+        overrides=trails,
+        line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),
+        eye_controls=rrb.EyeControls3D(
+            position=(0.55, -0.8, 0.4),
+            look_target=(0.0, 0.0, 0.15),
+            eye_up=(0.0, 0.0, 1.0),
+            tracking_entity=f"{ROBOT}/base_link",
+        ),
+    )
+    top = rrb.Spatial3DView(
+        origin=WORLD,
+        name="Top view: base vs reference path (paper Fig. 8)",
+        contents=[f"+ {TRAJECTORY}/**", f"+ {FOOTHOLDS_HEURISTIC}", f"+ {ROBOT}/**"],
+        overrides={TRAJ_BASE: since_start, TRAJ_REFERENCE: since_start},
+        line_grid=rrb.LineGrid3D(visible=True, spacing=0.5),
+        eye_controls=rrb.EyeControls3D(
+            position=(0.0, 0.0, 3.0),
+            look_target=(0.0, 0.0, 0.0),
+            eye_up=(0.0, 1.0, 0.0),
+            tracking_entity=f"{ROBOT}/base_link",
+        ),
+    )
+    velocity = [
+        rrb.TimeSeriesView(origin=path, name=name)
+        for path, name in ((PLOT_VX, "vx (m/s)"), (PLOT_VY, "vy (m/s)"), (PLOT_WZ, "wz (rad/s)"))
+    ]
+    tabs = [
+        rrb.TimeSeriesView(origin=PLOT_TORQUE, name="joint torques (Nm)"),
+        rrb.TimeSeriesView(origin=PLOT_HEIGHT, name="base height (m)"),
+    ]
+    if controller:
+        tabs.insert(1, rrb.TimeSeriesView(origin=PLOT_CONTACTS, name="contacts (planned vs measured)"))
+        tabs.insert(2, rrb.TimeSeriesView(origin=PLOT_MPC, name="MPC solver"))
+        tabs.append(rrb.TextLogView(origin=LOG_MPC_STATUS, name="MPC status"))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(scene, top, row_shares=[2, 1]),
+            rrb.Vertical(*velocity, rrb.Tabs(*tabs), row_shares=[1, 1, 1, 1.6]),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+    )
+
+
+# --- the recorder ------------------------------------------------------------------------------------
+class RerunRecorder(gym.Wrapper):
+    """Log a Solo-12 env's runs to Rerun (see the module docstring for what goes where).
+
+    Args:
+        env: a ``solo_gym/Solo12-v0`` env, possibly wrapped, with or without a controller.
+        path: save the recording to this ``.rrd`` file.
+        spawn: stream to a native viewer window started now (needs a display).
+        serve: stream to a web viewer served on 127.0.0.1 (address in :attr:`web_url`, logged).
+            The server belongs to this process and stops at :meth:`close`.
+        app_id: Rerun application id (recordings of one id share the viewer's layout).
+        every: log every ``every``-th env step (the last step of an episode always).
+        flush_every: env steps buffered between sends (live viewers lag by at most that).
+
+    At least one of ``path``, ``spawn`` and ``serve`` is required; they combine.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        path: str | None = None,
+        spawn: bool = False,
+        serve: bool = False,
+        app_id: str = "solo_gym",
+        every: int = 1,
+        *,
+        flush_every: int = FLUSH_EVERY,
+    ) -> None:
+        _require_rerun()
+        if not (path or spawn or serve):
+            raise ValueError("RerunRecorder needs somewhere to send data: path='run.rrd', spawn=True or serve=True")
+        for name, value in (("every", every), ("flush_every", flush_every)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        base = env.unwrapped
+        if not hasattr(base, "physics") or not hasattr(base, "control_period"):
+            raise TypeError(f"RerunRecorder wraps a solo_gym Solo12 env, got {type(base).__name__}")
+        if spawn and not _has_display():
+            raise RuntimeError(
+                "spawn=True needs a display (DISPLAY/WAYLAND_DISPLAY unset); "
+                "use path='run.rrd' and view it elsewhere, or serve=True for the web viewer"
+            )
+        super().__init__(env)
+        self.every = int(every)
+        self.flush_every = int(flush_every)
+        self.path = None if path is None else str(path)
+        self.web_url: str | None = None
+        self._server: subprocess.Popen | None = None
+        self.viewer_process: subprocess.Popen | None = None  # the native viewer (spawn=True); outlives close()
+        self._closed = False
+        self._has_stack = getattr(base, "stack", None) is not None
+
+        self.recording = rr.RecordingStream(app_id)
+        # Simulated time only: wall-clock timelines would make same-seed recordings differ.
+        self.recording.set_log_time_enabled(False)
+        self.recording.set_log_tick_enabled(False)
+        try:
+            self._connect(path, spawn, serve)
+        except BaseException:
+            self._stop_server()
+            raise
+
+        physics = base.physics
+        self._physics = physics
+        self._control_period = float(base.control_period)
+        self._bodies = self._body_list(physics.model)
+        self._log_static(physics.model)
+
+        self._global_step = 0
+        self._time_offset = 0.0  # sim_time of the current episode's t = 0
+        self._last_time = -math.inf
+        self._world_T_o = _GroundPose(0.0, 0.0, 0.0)
+        self._ref_pose = _GroundPose(0.0, 0.0, 0.0)  # reference pose without a controller
+        self._last_command = np.zeros(3)
+        self._solve_poses: dict[int, _GroundPose] = {}  # stack tick -> base ground pose before it
+        self._last_status: str | None = None
+        self._failures_seen = 0
+        self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
+        self._foot_geoms = np.asarray(physics.foot_geoms)
+        self._clear_buffers()
+
+    def _connect(self, path: str | None, spawn: bool, serve: bool) -> None:
+        """Open the sinks: the file, a native viewer, a web viewer (viewers bound to 127.0.0.1)."""
+        sinks: list[Any] = []
+        if path:
+            Path(path).parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(path)))
+        if spawn:
+            port = _free_port()
+            self.viewer_process = _start_rerun(["--port", str(port), "--expect-data-soon"], port, detach=True)
+            sinks.append(rr.GrpcSink(_grpc_url(port)))
+        if serve:
+            port, web_port = _free_port(), _free_port()
+            self._server = _start_rerun(
+                ["--serve-web", "--port", str(port), "--web-viewer-port", str(web_port)], port, detach=False
+            )
+            sinks.append(rr.GrpcSink(_grpc_url(port)))
+            self.web_url = _web_url(web_port, _grpc_url(port))
+            logger.info("Rerun web viewer at %s", self.web_url)
+        self.recording.set_sinks(*sinks, default_blueprint=default_blueprint(self._has_stack))
+
+    def _stop_server(self) -> None:
+        if self._server is not None and self._server.poll() is None:
+            self._server.terminate()
+            try:
+                self._server.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._server.kill()
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Reset the env and start a new episode on the timeline."""
+        self._flush()
+        obs, info = self.env.reset(seed=seed, options=options)
+        if math.isfinite(self._last_time):
+            self._time_offset = self._last_time + self._control_period
+        pose = self._base_ground_pose()
+        self._world_T_o = pose
+        self._ref_pose = pose
+        self._last_command = np.asarray(info.get("command", np.zeros(3)), dtype=float)
+        self._solve_poses.clear()
+        self._last_status = None
+        self._failures_seen = 0
+        self._prev_point = {}
+        self._record(info)
+        return obs, info
+
+    def step(self, action):
+        """Step the env and log the step (every ``every``-th one and each episode's last)."""
+        stack = self.env.unwrapped.stack if self._has_stack else None
+        if stack is not None:
+            # The MPC solves at the first tick of a step: keep the base pose it starts from.
+            self._solve_poses[int(stack.tick_index)] = self._base_ground_pose()
+            if len(self._solve_poses) > 4:
+                del self._solve_poses[min(self._solve_poses)]
+        if stack is None:
+            self._advance_reference()
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._global_step += 1
+        self._last_command = np.asarray(info.get("command", self._last_command), dtype=float)
+        if self._global_step % self.every == 0 or terminated or truncated:
+            self._record(info)
+        if len(self._times) >= self.flush_every:
+            self._flush()
+        return obs, reward, terminated, truncated, info
+
+    def close(self) -> None:
+        """Send what is buffered, finish the recording and stop the web server started here."""
+        if not self._closed:
+            self._closed = True
+            self._flush()
+            self.recording.flush()
+            self.recording.disconnect()
+            self._stop_server()
+        super().close()
+
+    # ------------------------------------------------------------------ static content
+    @staticmethod
+    def _body_list(model) -> list[tuple[int, str]]:
+        import mujoco
+
+        return [
+            (b, mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}") for b in range(1, model.nbody)
+        ]
+
+    def _log_static(self, model) -> None:
+        """Send once: axes, foot classes, series styles and the robot's meshes in body frames."""
+        rec = self.recording
+        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log(
+            WORLD,
+            rr.AnnotationContext(
+                [rr.AnnotationInfo(id=k, label=leg, color=FOOT_COLORS[k]) for k, leg in enumerate(LEGS)]
+            ),
+            static=True,
+        )
+        for entity, name in ((PLOT_VX, "vx"), (PLOT_VY, "vy"), (PLOT_WZ, "wz")):
+            rec.log(
+                entity,
+                rr.SeriesLines(
+                    names=[f"{name} measured", f"{name} reference"], colors=[BASE_PATH_COLOR, REFERENCE_PATH_COLOR]
+                ),
+                static=True,
+            )
+        from controllers.robot import JOINT_NAMES
+
+        rec.log(PLOT_TORQUE, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
+        rec.log(PLOT_HEIGHT, rr.SeriesLines(names=["base height"]), static=True)
+        rec.log(TRAJ_BASE, rr.LineStrips3D.from_fields(colors=[BASE_PATH_COLOR], radii=[0.006]), static=True)
+        rec.log(TRAJ_REFERENCE, rr.LineStrips3D.from_fields(colors=[REFERENCE_PATH_COLOR], radii=[0.004]), static=True)
+        if self._has_stack:
+            for entity, kind, width in (
+                (PLOT_CONTACTS_PLANNED, "planned", 4.0),
+                (PLOT_CONTACTS_MEASURED, "measured", 1.5),
+            ):
+                rec.log(
+                    entity,
+                    rr.SeriesLines(
+                        names=[f"{leg} {kind}" for leg in LEGS], colors=list(FOOT_COLORS), widths=[width] * N_LEGS
+                    ),
+                    static=True,
+                )
+            for entity, name in (
+                (PLOT_MPC_SOLVE_TIME, "solve time (ms, wall clock)"),
+                (PLOT_MPC_ITERATIONS, "iterations"),
+                (PLOT_MPC_SUCCESS, "success (1) / failure (0)"),
+                (PLOT_MPC_FAILURES, "failures (episode)"),
+            ):
+                rec.log(entity, rr.SeriesLines(names=[name]), static=True)
+            rec.log(FOOTHOLDS_HEURISTIC, rr.Points3D.from_fields(radii=[0.012], show_labels=False), static=True)
+            if getattr(self.env.unwrapped.stack, "optimises_footsteps", False):
+                rec.log(FOOTHOLDS_OPTIMISED, rr.Points3D.from_fields(radii=[0.017], show_labels=False), static=True)
+            rec.log(FOOTHOLDS_MPC, rr.Points3D.from_fields(radii=[0.006], show_labels=False), static=True)
+            rec.log(FEET_DESIRED, rr.Points3D.from_fields(radii=[0.008], show_labels=False), static=True)
+            rec.log(FEET_TRAIL, rr.LineStrips3D.from_fields(radii=[0.003], show_labels=False), static=True)
+            rec.log(FORCES_MPC, rr.Arrows3D.from_fields(colors=[MPC_FORCE_COLOR], radii=[0.004]), static=True)
+            rec.log(FORCES_WBC, rr.Arrows3D.from_fields(colors=[WBC_FORCE_COLOR], radii=[0.004]), static=True)
+            rec.log(MPC_PREDICTION, rr.LineStrips3D.from_fields(colors=[PREDICTION_COLOR], radii=[0.004]), static=True)
+        self._log_meshes(model)
+
+    def _log_meshes(self, model) -> None:
+        """Log each body's visual meshes (or its primitives without meshes) in the body frame."""
+        import mujoco
+
+        mesh_type, box_type, sphere_type = (
+            mujoco.mjtGeom.mjGEOM_MESH,
+            mujoco.mjtGeom.mjGEOM_BOX,
+            mujoco.mjtGeom.mjGEOM_SPHERE,
+        )
+        has_meshes = bool((model.geom_type == mesh_type).any())
+        rot = np.empty(9)
+        for body, name in self._bodies:
+            entity = f"{ROBOT}/{name}"
+            positions, normals, triangles = [], [], []
+            offset = 0
+            for g in np.flatnonzero(model.geom_bodyid == body):
+                rot_q = model.geom_quat[g]
+                mujoco.mju_quat2Mat(rot, rot_q)
+                geom_R = rot.reshape(3, 3)
+                if model.geom_type[g] == mesh_type:
+                    m = model.geom_dataid[g]
+                    v0, nv = model.mesh_vertadr[m], model.mesh_vertnum[m]
+                    f0, nf = model.mesh_faceadr[m], model.mesh_facenum[m]
+                    verts = model.mesh_vert[v0 : v0 + nv]
+                    faces = model.mesh_face[f0 : f0 + nf]
+                    n0, nn = model.mesh_normaladr[m], model.mesh_normalnum[m]
+                    face_normals = model.mesh_facenormal[f0 : f0 + nf]
+                    if nn == nv and np.array_equal(faces, face_normals):
+                        vn = model.mesh_normal[n0 : n0 + nn]  # one normal per vertex
+                    else:  # normals per face corner: unshare the vertices
+                        vn = model.mesh_normal[n0 : n0 + nn][face_normals.ravel()]
+                        verts = verts[faces.ravel()]
+                        faces = np.arange(3 * nf).reshape(nf, 3)
+                    positions.append(verts @ geom_R.T + model.geom_pos[g])
+                    normals.append(vn @ geom_R.T)
+                    triangles.append(faces + offset)
+                    offset += verts.shape[0]
+                elif not has_meshes and model.geom_type[g] == box_type:
+                    self.recording.log(
+                        f"{entity}/box_{g}",
+                        rr.Boxes3D(
+                            centers=[model.geom_pos[g]],
+                            half_sizes=[model.geom_size[g]],
+                            quaternions=[rr.Quaternion(xyzw=np.roll(rot_q, -1))],
+                            colors=[MESH_COLOR],
+                            fill_mode="solid",
+                        ),
+                        static=True,
+                    )
+                elif not has_meshes and model.geom_type[g] == sphere_type:
+                    self.recording.log(
+                        f"{entity}/sphere_{g}",
+                        rr.Ellipsoids3D(
+                            centers=[model.geom_pos[g]],
+                            half_sizes=[[model.geom_size[g][0]] * 3],
+                            colors=[MESH_COLOR],
+                            fill_mode="solid",
+                        ),
+                        static=True,
+                    )
+            if positions:
+                self.recording.log(
+                    entity,
+                    rr.Mesh3D(
+                        vertex_positions=np.concatenate(positions).astype(np.float32),
+                        vertex_normals=np.concatenate(normals).astype(np.float32),
+                        triangle_indices=np.concatenate(triangles).astype(np.uint32),
+                        albedo_factor=MESH_COLOR,
+                    ),
+                    static=True,
+                )
+
+    # ------------------------------------------------------------------ per step
+    def _base_ground_pose(self) -> _GroundPose:
+        qpos = self._physics.qpos_view
+        return _GroundPose(qpos[0], qpos[1], _yaw_from_quat_wxyz(qpos[3:7]))
+
+    def _advance_reference(self) -> None:
+        """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
+        vx, vy, wz = (float(v) for v in self._last_command)
+        dt = self._control_period
+        pose = self._ref_pose
+        dx, dy = pose.rot @ np.array([vx * dt, vy * dt])
+        self._ref_pose = _GroundPose(pose.x + dx, pose.y + dy, pose.yaw + wz * dt)
+
+    def _clear_buffers(self) -> None:
+        self._times: list[float] = []
+        self._rows: dict[str, list] = {}
+        self._status_log: list[tuple[float, str]] = []
+
+    def _put(self, key: str, value: Any) -> None:
+        self._rows.setdefault(key, []).append(value)
+
+    def _record(self, info: dict[str, Any]) -> None:
+        """Buffer the raw state of this step (the env has just been reset or stepped).
+
+        Only copies here; frame conversions run vectorised over all rows at the next flush.
+        """
+        data = self._physics.data
+        t = self._time_offset + float(info.get("time", 0.0))
+        self._last_time = t
+        self._times.append(t)
+        put = self._put
+        put("xpos", data.xpos[1:].copy())
+        put("xquat", data.xquat[1:].copy())
+        put("base", data.qpos[0:7].copy())
+        put("velocity", np.asarray(info.get("base_velocity", np.zeros(3)), dtype=float))
+        put("command", np.asarray(info.get("command", np.zeros(3)), dtype=float))
+        put("torque", data.actuator_force.copy())
+        stack = self.env.unwrapped.stack if self._has_stack else None
+        if stack is None:
+            pose = self._ref_pose
+            put("ref_pose", (pose.x, pose.y, pose.yaw))
+            return
+        snap = stack.snapshot()
+        put("snap", snap)
+        pose = self._solve_poses.get(snap.solution_tick)
+        put("solve_pose", None if pose is None else (pose.x, pose.y, pose.yaw))
+        put("feet", data.site_xpos[self._physics.foot_sites].copy())
+        ncon = data.ncon
+        geoms = data.contact.geom[:ncon].ravel() if ncon else np.empty(0, dtype=int)
+        put("measured", (geoms[:, None] == self._foot_geoms).any(axis=0))
+        if snap.mpc_status != self._last_status:
+            self._last_status = snap.mpc_status
+            self._status_log.append((t, f"MPC status: {snap.mpc_status}"))
+        put("failed", snap.mpc_failures > self._failures_seen)  # a failure since the last logged step
+        self._failures_seen = snap.mpc_failures
+
+    # ------------------------------------------------------------------ sending
+    def _path_segments(self, xy: np.ndarray, key: str) -> np.ndarray:
+        """Return one floor segment per row (n, 2, 3) joining consecutive points of a path (n, 2)."""
+        pts = np.empty((xy.shape[0], 3))
+        pts[:, :2] = xy
+        pts[:, 2] = PATH_HEIGHT
+        prev = self._prev_point.get(key)
+        segments = np.empty((xy.shape[0], 2, 3))
+        segments[:, 1] = pts
+        segments[1:, 0] = pts[:-1]
+        segments[0, 0] = pts[0] if prev is None else prev
+        self._prev_point[key] = pts[-1]
+        return segments
+
+    def _flush(self) -> None:
+        """Convert the buffered rows to the world and send them as columns, one call per entity."""
+        n = len(self._times)
+        if n == 0:
+            return
+        rec = self.recording
+        rows = self._rows
+        index = [rr.TimeColumn(TIMELINE, duration=np.asarray(self._times))]
+
+        def send(entity: str, columns) -> None:
+            rec.send_columns(entity, indexes=index, columns=columns)
+
+        xpos = np.asarray(rows["xpos"])  # (n, bodies, 3)
+        xquat = np.asarray(rows["xquat"])[:, :, [1, 2, 3, 0]]  # wxyz -> xyzw
+        for k, (_, name) in enumerate(self._bodies):
+            send(f"{ROBOT}/{name}", rr.Transform3D.columns(translation=xpos[:, k], quaternion=xquat[:, k]))
+        base = np.asarray(rows["base"])  # (n, 7) position, quaternion wxyz
+        base_pose = _Poses(base[:, 0], base[:, 1], _yaw_wxyz(base[:, 3:7]))  # h on the floor, per row
+        measured = np.stack([np.asarray(rows["velocity"]), np.asarray(rows["command"])], axis=2)  # (n, 3, 2)
+        for k, entity in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
+            send(entity, rr.Scalars.columns(scalars=measured[:, k]))
+        send(PLOT_TORQUE, rr.Scalars.columns(scalars=np.asarray(rows["torque"])))
+        send(PLOT_HEIGHT, rr.Scalars.columns(scalars=base[:, 2]))
+        send(TRAJ_BASE, rr.LineStrips3D.columns(strips=self._path_segments(base[:, :2], "base")))
+
+        if not self._has_stack:
+            ref = np.asarray(rows["ref_pose"])
+            send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(ref[:, :2], "ref")))
+        else:
+            self._flush_plan(send, n, base_pose)
+        self._clear_buffers()
+
+    def _flush_plan(self, send, n: int, h: _Poses) -> None:
+        """Send the stack's plan of the buffered rows (frames: module docstring)."""
+        rows = self._rows
+        snaps = rows["snap"]
+        odom = _Poses(
+            np.array([s.odom_xy[0] for s in snaps]),
+            np.array([s.odom_xy[1] for s in snaps]),
+            np.array([s.odom_yaw for s in snaps]),
+        )
+        send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(self._world_T_o.apply(odom), "ref")))
+        world_from_o = h.compose(odom.inverse())  # o → h through the odometry pose, then h → world
+        per_foot = np.tile(np.arange(N_LEGS), n)
+        fours = [N_LEGS] * n
+
+        heuristic = h.transform(np.stack([s.touchdown_heuristic_h for s in snaps]))
+        send(
+            FOOTHOLDS_HEURISTIC,
+            rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=per_foot).partition(fours),
+        )
+        if snaps[0].touchdown_optimised_o is not None:
+            optimised = world_from_o.transform(np.stack([s.touchdown_optimised_o for s in snaps]))
+            valid = np.stack([s.touchdown_optimised_valid for s in snaps])
+            send(
+                FOOTHOLDS_OPTIMISED,
+                rr.Points3D.columns(positions=optimised[valid], class_ids=per_foot[valid.ravel()]).partition(
+                    valid.sum(axis=1).tolist()
+                ),
+            )
+        feet_o = np.stack([s.feet_desired_o for s in snaps])  # (n, 4, 3)
+        feet = world_from_o.transform(feet_o[:, :, :2], feet_o[:, :, 2])
+        send(FEET_DESIRED, rr.Points3D.columns(positions=feet.reshape(-1, 3), class_ids=per_foot).partition(fours))
+        prev = self._prev_point.get("feet")
+        trail = np.empty((n, N_LEGS, 2, 3))
+        trail[:, :, 1] = feet
+        trail[1:, :, 0] = feet[:-1]
+        trail[0, :, 0] = feet[0] if prev is None else prev
+        self._prev_point["feet"] = feet[-1]
+        send(FEET_TRAIL, rr.LineStrips3D.columns(strips=trail.reshape(-1, 2, 3), class_ids=per_foot).partition(fours))
+
+        # Forces at the feet' contact points, the two sets side by side along the base x axis.
+        contact_pts = np.asarray(rows["feet"]).copy()
+        contact_pts[:, :, 2] -= _foot_radius()
+        side = np.zeros((n, 1, 3))
+        side[:, 0, 0], side[:, 0, 1] = np.cos(h.yaw), np.sin(h.yaw)
+        side *= FORCE_SIDE_OFFSET
+        for entity, forces, sign in (
+            (FORCES_MPC, [s.forces_mpc_h for s in snaps], -1.0),
+            (FORCES_WBC, [s.forces_mpc_h if s.forces_wbc_h is None else s.forces_wbc_h for s in snaps], 1.0),
+        ):
+            vectors = h.rotate(np.asarray(forces).reshape(n, N_LEGS, 3)) * FORCE_SCALE
+            send(
+                entity,
+                rr.Arrows3D.columns(
+                    origins=(contact_pts + sign * side).reshape(-1, 3), vectors=vectors.reshape(-1, 3)
+                ).partition(fours),
+            )
+
+        # The applied MPC solution, from its frame (h on the floor at the solve) to the world.
+        has = np.array([s.predicted_states is not None and s.solution_tick >= 0 for s in snaps])
+        if has.any():
+            picked = [s for s, ok in zip(snaps, has, strict=True) if ok]
+            solve = _Poses(
+                np.array([s.solution_odom_xy[0] for s in picked]),
+                np.array([s.solution_odom_xy[1] for s in picked]),
+                np.array([s.solution_yaw for s in picked]),
+            )
+            frame = world_from_o.select(has).compose(solve)  # the current base moved back by the odometry
+            cached = [p for p, ok in zip(rows["solve_pose"], has, strict=True) if ok]
+            known = np.array([p is not None for p in cached])
+            if known.any():
+                exact = np.array([p for p in cached if p is not None])
+                frame.x[known], frame.y[known], frame.yaw[known] = exact[:, 0], exact[:, 1], exact[:, 2]
+            com = np.stack([s.predicted_states[:, 0:3] for s in picked])  # (k, N, 3)
+            prediction = frame.transform(com[:, :, :2], com[:, :, 2])
+            send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=prediction).partition(has.astype(int).tolist()))
+            footholds = np.stack([s.solution_footholds for s in picked])  # (k, N, 4, 3)
+            changed = np.ones(footholds.shape[:3], dtype=bool)
+            changed[:, 1:] = np.any(footholds[:, 1:] != footholds[:, :-1], axis=3)
+            row, _, foot = np.nonzero(changed)
+            world = frame.transform(footholds[..., :2], footholds[..., 2])[changed]
+            lengths = np.zeros(n, dtype=int)
+            lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(picked))
+            send(FOOTHOLDS_MPC, rr.Points3D.columns(positions=world, class_ids=foot).partition(lengths.tolist()))
+
+        legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
+        planned = np.stack([s.contacts for s in snaps])
+        send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * planned))
+        send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * np.asarray(rows["measured"])))
+        send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=np.array([s.mpc_solve_time for s in snaps]) * 1e3))
+        send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=np.array([s.mpc_iterations for s in snaps], float)))
+        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=np.array([s.mpc_failures for s in snaps], float)))
+        send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - np.asarray(rows["failed"], dtype=float)))
+        if self._status_log:
+            times, texts = zip(*self._status_log, strict=True)
+            self.recording.send_columns(
+                LOG_MPC_STATUS,
+                indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times))],
+                columns=rr.TextLog.columns(text=list(texts), level=["INFO"] * len(texts)),
+            )
+
+
+class _Poses:
+    """Planar poses (x, y, yaw) of many rows, arrays (n,): map frame points to the parent frame."""
+
+    __slots__ = ("x", "y", "yaw")
+
+    def __init__(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray) -> None:
+        self.x, self.y, self.yaw = np.asarray(x, float), np.asarray(y, float), np.asarray(yaw, float)
+
+    def rotate(self, v: np.ndarray) -> np.ndarray:
+        """Return vectors v (n, ..., 2 or 3) turned by each row's yaw (z kept)."""
+        extra = (None,) * (v.ndim - 2)
+        c, s = np.cos(self.yaw)[(slice(None), *extra)], np.sin(self.yaw)[(slice(None), *extra)]
+        out = v.copy()
+        out[..., 0] = c * v[..., 0] - s * v[..., 1]
+        out[..., 1] = s * v[..., 0] + c * v[..., 1]
+        return out
+
+    def transform(self, xy: np.ndarray, z: np.ndarray | float = 0.0) -> np.ndarray:
+        """Return points (n, k, 3) of frame points xy (n, k, 2) at heights z (n, k) or a scalar."""
+        shape = xy.shape[:-1]
+        out = np.empty((*shape, 3))
+        out[..., :2] = self.rotate(xy)
+        extra = (None,) * (len(shape) - 1)
+        out[..., 0] += self.x[(slice(None), *extra)]
+        out[..., 1] += self.y[(slice(None), *extra)]
+        out[..., 2] = z
+        return out
+
+    def compose(self, other: _Poses) -> _Poses:
+        """Return self ∘ other, row by row."""
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        return _Poses(self.x + c * other.x - s * other.y, self.y + s * other.x + c * other.y, self.yaw + other.yaw)
+
+    def inverse(self) -> _Poses:
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        return _Poses(-(c * self.x + s * self.y), s * self.x - c * self.y, -self.yaw)
+
+    def select(self, mask: np.ndarray) -> _Poses:
+        return _Poses(self.x[mask], self.y[mask], self.yaw[mask])
+
+
+def _yaw_wxyz(q: np.ndarray) -> np.ndarray:
+    """Return the yaw (n,) of quaternions (n, 4) wxyz."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _foot_radius() -> float:
+    from controllers.robot import FOOT_RADIUS
+
+    return FOOT_RADIUS

@@ -1,0 +1,294 @@
+"""solo_gym.recorder: runs logged to Rerun and read back with Rerun's own reader (real env, real rerun)."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+import urllib.request
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import solo_gym
+from controllers.robot import FOOT_FRAMES
+from solo_gym import recorder as rec_mod
+
+rr = pytest.importorskip("rerun", reason="rerun-sdk not installed (pip install 'solo-gym[viz]')")
+from rerun.chunk import RrdReader  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+N_STEPS = 40  # 0.8 s of the "straight" scenario at 50 Hz
+
+
+def _footsteps_available() -> bool:
+    try:
+        importlib.import_module("controllers.mpc.footsteps")
+    except ImportError:
+        return False
+    return True
+
+
+class Recording:
+    """An .rrd read back with rerun.chunk.RrdReader: temporal rows and static values per entity."""
+
+    def __init__(self, path: Path) -> None:
+        reader = RrdReader(path)
+        self.blueprints = reader.blueprints()
+        store = reader.store()
+        self.schema = store.schema()
+        self.entities = set(self.schema.entity_paths())
+        self.static: dict[tuple[str, str], list] = {}
+        temporal: dict[str, list[tuple[int, dict]]] = {}
+        for chunk in store.stream().to_chunks():
+            batch = chunk.to_record_batch()
+            names = batch.schema.names
+            if chunk.is_static:
+                for name in names:
+                    self.static[(chunk.entity_path, name)] = batch.column(name).to_pylist()
+                continue
+            if "sim_time" not in names:
+                continue
+            times = batch.column("sim_time").cast("int64").to_pylist()
+            columns = {name: batch.column(name).to_pylist() for name in names if name != "sim_time"}
+            columns["sim_time"] = times  # nanoseconds
+            for i, t in enumerate(times):
+                temporal.setdefault(chunk.entity_path, []).append((t, {k: v[i] for k, v in columns.items()}))
+        self.rows = {entity: [row for _, row in sorted(rows, key=lambda r: r[0])] for entity, rows in temporal.items()}
+
+    def column(self, entity: str, component: str) -> list:
+        """Return the values of ``component`` (e.g. "Points3D:positions") over time, nulls dropped."""
+        return [row[component] for row in self.rows.get("/" + entity, []) if row.get(component) is not None]
+
+    def single(self, entity: str, component: str) -> np.ndarray:
+        """Return the one instance per row of ``component`` (e.g. a Transform3D translation), stacked."""
+        return np.array([row[0] for row in self.column(entity, component)])
+
+    def times(self, entity: str) -> np.ndarray:
+        """Return the sim_time (s) of each row of ``entity``."""
+        return np.array([row["sim_time"] for row in self.rows["/" + entity]], dtype=float) / 1e9
+
+
+def run(path: Path, n_steps: int = N_STEPS, **kwargs):
+    """Record a seeded rollout with zero actions; return the recorder after close and the last info."""
+    options = {"flush_every": 16, **kwargs.pop("recorder", {})}
+    env = rec_mod.RerunRecorder(gym.make(solo_gym.ENV_ID, **kwargs), path=str(path), **options)
+    env.reset(seed=3)
+    info = {}
+    for _ in range(n_steps):
+        _, _, terminated, truncated, info = env.step(np.zeros(env.action_space.shape))
+        if terminated or truncated:
+            break
+    env.close()
+    return env, info
+
+
+@pytest.fixture(scope="module")
+def controller_recording(tmp_path_factory):
+    """A short run of the footsteps variant (linear if footsteps is not importable) saved to .rrd."""
+    variant = "footsteps" if _footsteps_available() else "linear"
+    path = tmp_path_factory.mktemp("rrd") / f"{variant}.rrd"
+    env, info = run(path, controller=variant, command="straight")
+    assert info["termination"] is None
+    return variant, Recording(path)
+
+
+def test_footsteps_variant_available():
+    if not _footsteps_available():
+        pytest.skip("controllers.mpc.footsteps does not import yet: the recording tests used the linear variant")
+    assert _footsteps_available()
+
+
+def test_saved_run_has_robot_meshes_and_poses(controller_recording):
+    _, rec = controller_recording
+    assert rec.blueprints, "the default blueprint must be saved with the recording"
+    for body in ("base_link", "FL_UPPER_LEG", "HR_LOWER_LEG"):
+        entity = f"world/robot/{body}"
+        vertices = rec.static[("/" + entity, "Mesh3D:vertex_positions")][0]
+        triangles = rec.static[("/" + entity, "Mesh3D:triangle_indices")][0]
+        assert len(vertices) > 100 and len(triangles) > 100
+        translations = rec.column(entity, "Transform3D:translation")
+        assert len(translations) == N_STEPS + 1  # the reset and every step
+        assert len(rec.column(entity, "Transform3D:quaternion")) == N_STEPS + 1
+    base = rec.single("world/robot/base_link", "Transform3D:translation")
+    assert 0.18 < base[-1, 2] < 0.30  # standing height, metres
+    times = rec.times("world/robot/base_link")
+    np.testing.assert_allclose(np.diff(times), 0.02, atol=1e-9)
+
+
+def test_saved_run_has_plan_forces_and_prediction(controller_recording):
+    variant, rec = controller_recording
+    heuristic = rec.column("world/footholds/heuristic", "Points3D:positions")
+    assert len(heuristic) == N_STEPS + 1 and all(len(row) == 4 for row in heuristic)
+    assert rec.column("world/footholds/mpc", "Points3D:positions")[-1]
+    if variant == "footsteps":
+        assert "/world/footholds/optimised" in rec.entities
+        assert any(len(row) for row in rec.column("world/footholds/optimised", "Points3D:positions"))
+    for entity in ("world/forces/mpc", "world/forces/wbc"):
+        vectors = np.array(rec.column(entity, "Arrows3D:vectors")[-1])
+        assert vectors.shape == (4, 3)
+        # Stance feet carry the weight: about m g in total (arrows are FORCE_SCALE m/N).
+        total_fz = vectors[:, 2].sum() / rec_mod.FORCE_SCALE
+        assert 12.0 < total_fz < 45.0
+    strip = np.array(rec.column("world/mpc/predicted_com", "LineStrips3D:strips")[-1][0])
+    assert strip.shape == (24, 3)  # one gait period of 20 ms nodes
+    base = rec.single("world/robot/base_link", "Transform3D:translation")[-1]
+    assert np.linalg.norm(strip[0, :2] - base[:2]) < 0.08  # the prediction starts at the robot
+    assert np.all((strip[:, 2] > 0.15) & (strip[:, 2] < 0.35))
+
+
+def test_footholds_and_desired_feet_are_drawn_at_the_feet(controller_recording):
+    _, rec = controller_recording
+    desired = np.array(rec.column("world/feet/desired", "Points3D:positions")[-1])
+    feet = np.array([rec.single(f"world/robot/{name}", "Transform3D:translation")[-1] for name in FOOT_FRAMES])
+    planned = np.array(rec.column("plots/contacts/planned", "Scalars:scalars")[-1])
+    stance = planned - np.floor(planned) > 0.5  # foot FL..HR plotted at 3..0 (+ 0.8 in stance)
+    assert stance.any()
+    # Stance feet stay where they are: the plan in the world must sit on the robot's feet.
+    np.testing.assert_allclose(desired[stance], feet[stance], atol=0.03)
+
+
+def test_plots_have_the_time_series(controller_recording):
+    _, rec = controller_recording
+    for entity in ("plots/velocity/vx", "plots/velocity/vy", "plots/velocity/wz"):
+        values = np.array(rec.column(entity, "Scalars:scalars"))
+        assert values.shape == (N_STEPS + 1, 2)  # measured, reference
+    assert np.array(rec.column("plots/joint_torque", "Scalars:scalars")).shape == (N_STEPS + 1, 12)
+    solve_ms = np.array(rec.column("plots/mpc/solve_time_ms", "Scalars:scalars")).ravel()
+    assert solve_ms[-1] > 0.0
+    assert np.array(rec.column("plots/mpc/success", "Scalars:scalars")).ravel()[-1] == 1.0
+    assert len(rec.column("plots/contacts/measured", "Scalars:scalars")[-1]) == 4
+    assert rec.column("log/mpc_status", "TextLog:text")
+    names = rec.static[("/plots/velocity/vx", "SeriesLines:names")][0]
+    assert names == ["vx measured", "vx reference"]
+
+
+def test_paths_start_at_the_robot(controller_recording):
+    _, rec = controller_recording
+    base = np.array(rec.column("world/trajectory/base", "LineStrips3D:strips"))[:, 0]  # (rows, 2, 3)
+    ref = np.array(rec.column("world/trajectory/reference", "LineStrips3D:strips"))[:, 0]
+    start = rec.single("world/robot/base_link", "Transform3D:translation")[0]
+    np.testing.assert_allclose(ref[0, 0, :2], start[:2], atol=1e-6)
+    np.testing.assert_allclose(base[0, 0, :2], start[:2], atol=1e-6)
+    # Consecutive segments join into one path.
+    np.testing.assert_allclose(base[1:, 0], base[:-1, 1])
+
+
+@pytest.mark.parametrize("variant", ["linear", "nonlinear"])
+def test_other_variants_record_their_plan(tmp_path, variant):
+    path = tmp_path / f"{variant}.rrd"
+    run(path, n_steps=15, controller=variant, command="s-turn")
+    rec = Recording(path)
+    assert "/world/footholds/optimised" not in rec.entities  # only the footsteps variant optimises
+    for entity in ("world/footholds/heuristic", "world/footholds/mpc", "world/forces/wbc"):
+        assert len(rec.rows["/" + entity]) == 16
+    assert rec.column("world/mpc/predicted_com", "LineStrips3D:strips")[-1]
+
+
+def test_without_controller_episodes_follow_each_other(tmp_path):
+    path = tmp_path / "joint.rrd"
+    env = rec_mod.RerunRecorder(
+        gym.make(solo_gym.ENV_ID, command=lambda t: (0.3, 0.0, 0.5), episode_duration=0.2), path=str(path), every=2
+    )
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        truncated = False
+        while not truncated:
+            _, _, terminated, truncated, _ = env.step(np.zeros(12))
+            assert not terminated
+    env.close()
+    rec = Recording(path)
+    assert "/world/forces/mpc" not in rec.entities
+    times = rec.times("world/robot/base_link")
+    assert np.all(np.diff(times) > 0)  # the second episode comes after the first on sim_time
+    # Per episode: the reset, steps 2, 4, ... and the last one: 1 + 5 rows (10 steps, every 2).
+    assert len(times) == 2 * 6
+    ref = np.array(rec.column("world/trajectory/reference", "LineStrips3D:strips"))[:, 0]
+    # The reference integrates the command: 0.3 m/s for 0.2 s, turning at 0.5 rad/s.
+    assert 0.05 < np.linalg.norm(ref[5, 1, :2] - ref[0, 0, :2]) < 0.07
+
+
+def test_missing_rerun_gives_install_hint_and_env_still_works(monkeypatch):
+    monkeypatch.setitem(sys.modules, "rerun", None)
+    monkeypatch.setitem(sys.modules, "rerun.blueprint", None)
+    try:
+        module = importlib.reload(rec_mod)  # importing must work without rerun
+        env = gym.make(solo_gym.ENV_ID)
+        with pytest.raises(ImportError, match=r"pip install 'solo-gym\[viz\]'"):
+            module.RerunRecorder(env, path="unused.rrd")
+        env.reset(seed=0)
+        env.step(np.zeros(12))
+        env.close()
+    finally:
+        monkeypatch.undo()
+        importlib.reload(rec_mod)
+    assert rec_mod.rr is not None
+
+
+def test_bad_arguments_are_rejected(tmp_path):
+    env = gym.make(solo_gym.ENV_ID)
+    with pytest.raises(ValueError, match="somewhere"):
+        rec_mod.RerunRecorder(env)
+    with pytest.raises(ValueError, match="every"):
+        rec_mod.RerunRecorder(env, path=str(tmp_path / "a.rrd"), every=0)
+    with pytest.raises(TypeError, match="Solo12"):
+        rec_mod.RerunRecorder(gym.make("CartPole-v1"), path=str(tmp_path / "b.rrd"))
+    with pytest.raises(FileNotFoundError):
+        rec_mod.view(str(tmp_path / "missing.rrd"))
+
+
+def test_viewer_needs_a_display(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform.startswith("linux"):
+        with pytest.raises(RuntimeError, match="serve=True"):
+            rec_mod.RerunRecorder(gym.make(solo_gym.ENV_ID), spawn=True)
+        path = tmp_path / "x.rrd"
+        path.write_bytes(b"")
+        with pytest.raises(RuntimeError, match="web=True"):
+            rec_mod.view(str(path))
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Return the local addresses (hex, /proc/net/tcp{,6} format) listening on ``port``."""
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for line in f.readlines()[1:]:
+                fields = line.split()
+                address, hex_port = fields[1].split(":")
+                if int(hex_port, 16) == port and fields[3] == "0A":  # LISTEN
+                    found.add(address)
+    return found
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/net/tcp")
+def test_web_viewer_is_served_on_localhost_only(tmp_path):
+    env = rec_mod.RerunRecorder(gym.make(solo_gym.ENV_ID), serve=True, path=str(tmp_path / "w.rrd"))
+    try:
+        env.reset(seed=0)
+        env.step(np.zeros(12))
+        url = env.web_url
+        assert url.startswith("http://127.0.0.1:")
+        web_port = int(url.split(":")[2].split("?")[0])
+        grpc_port = int(url.rsplit("%3A", 1)[1].split("%2F")[0])
+        for port in (web_port, grpc_port):
+            assert _listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
+        with urllib.request.urlopen(url, timeout=10) as response:
+            assert response.status == 200
+    finally:
+        env.close()
+    assert env._server.poll() is not None  # the server started here stops with the recorder
+
+
+def test_bench_script_runs():
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "bench_recorder.py"), "--controller", "none", "--steps", "10"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr
+    assert "overhead" in result.stdout
