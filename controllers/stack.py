@@ -122,6 +122,7 @@ class ControlStack:
         self._lp_alpha = 1.0 - np.exp(-2.0 * np.pi * cfg.mpc_input_cutoff * cfg.tick)
         self._com_offset = np.asarray(robot.com_offset_init, dtype=float)
         self._residual = np.zeros((N_LEGS, 2))
+        self._command_limits = np.asarray(cfg.command_limits, dtype=float)
         self.tick_index = 0
         self._pending: deque[_Pending] = deque()
         self._applied: _Pending | None = None
@@ -159,7 +160,7 @@ class ControlStack:
         self.mpc_input = None  # low-passed (height, roll, pitch, v_h(3), w_h(3), v_ref(3))
         self._residual[:] = 0.0
         self.reset_counters()
-        self.touchdown_targets_h = feet_xy.copy()
+        self._heuristic_targets_o = feet_xy.copy()  # heuristic touchdowns in o, metres
         self.last_forces = np.tile([0.0, 0.0, self.robot.mass * GRAVITY / N_LEGS], N_LEGS)
         self.last_footholds = None
         self._opt_targets_o = np.zeros((N_LEGS, 2))  # optimised touchdowns in o (footsteps variant)
@@ -176,7 +177,9 @@ class ControlStack:
 
     def clip_command(self, command: np.ndarray) -> np.ndarray:
         """Return the command clipped to ``config.command_limits``; warn when it had to be."""
-        limits = np.asarray(self.config.command_limits)
+        limits = self._command_limits
+        if all(-lim <= c <= lim for c, lim in zip(command.tolist(), limits.tolist(), strict=True)):
+            return command
         clipped = np.clip(command, -limits, limits)
         if not np.array_equal(clipped, command):
             if self.commands_clipped == 0:
@@ -212,11 +215,15 @@ class ControlStack:
         # Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
         elapsed, duration = self.gait.phase((row_tick + 1) * cfg.tick)
         swing = ~contacts
-        time_to_touchdown = np.where(swing, duration - elapsed, 0.0)
-        targets_h = self.planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual)
-        self.touchdown_targets_h = targets_h
         rot = _rot2(self.odom_yaw)
-        targets_o = self.odom_xy + targets_h @ rot.T
+        if row_tick == 0:
+            # Once per MPC period, like the MPC's footholds: in o, where the reference moves
+            # the base, a touchdown point planned for a constant reference is the same world
+            # point whichever tick it is computed at.
+            time_to_touchdown = np.where(swing, duration - elapsed + cfg.tick, 0.0)
+            targets_h = self.planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual)
+            self._heuristic_targets_o = self.odom_xy + targets_h @ rot.T
+        targets_o = self._heuristic_targets_o.copy()
         if self.optimises_footsteps:
             # The optimised touchdown of the latest solve made during this very swing.
             use = swing & self._opt_valid & (n - self._opt_solve_tick < elapsed / cfg.tick)
@@ -391,6 +398,11 @@ class ControlStack:
         acc[:, 2] = sw.acc[:, 2]
         return pos, vel, acc
 
+    @property
+    def touchdown_targets_h(self) -> np.ndarray:
+        """Heuristic touchdown points (4, 2) of the current period, in h now, metres."""
+        return (self._heuristic_targets_o - self.odom_xy) @ _rot2(self.odom_yaw)
+
     def block_times(self) -> dict[str, float]:
         """Return the wall-clock seconds of each block in the last tick (not deterministic)."""
         names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
@@ -427,7 +439,7 @@ class ControlStack:
             odom_xy=self.odom_xy.copy(),
             odom_yaw=float(self.odom_yaw),
             contacts=self.gait.contacts_now().copy(),
-            touchdown_heuristic_h=np.array(self.touchdown_targets_h, copy=True),
+            touchdown_heuristic_h=self.touchdown_targets_h,
             touchdown_optimised_o=self._opt_targets_o.copy() if optimised else None,
             touchdown_optimised_valid=self._opt_valid.copy() if optimised else np.zeros(N_LEGS, dtype=bool),
             feet_desired_o=self.swing.pos.copy(),
