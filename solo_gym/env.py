@@ -306,6 +306,7 @@ class Solo12Env(gym.Env):
                 )
             if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
                 raise ValueError(f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s")
+            self._stack_config = stack_config
             self.stack = _make_stack(controller, stack_config)
             self.footstep_scale = float(footstep_scale)
             self.ticks_per_step = int(round(control_period / stack_config.tick))
@@ -648,23 +649,31 @@ class Solo12Env(gym.Env):
             self._viewer = None
 
     # --- pickling ------------------------------------------------------------------------
-    _UNPICKLED = ("physics", "_renderer", "_viewer")  # the stack pickles as it is
+    # The control stack holds solver workspaces (OSQP) that cannot be pickled: an env with a
+    # controller is pickled without it and rebuilds it, so it must be reset before stepping.
+    _UNPICKLED = ("physics", "_renderer", "_viewer", "stack")
 
     def __getstate__(self) -> dict[str, Any]:
         state = {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
         state["_sim_state"] = self.physics.get_state()
         state["_sim_gains"] = (self.physics.kp, self.physics.kd)  # a controller may change them
+        state["_has_stack"] = self.stack is not None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
         sim_state = state.pop("_sim_state")
         sim_gains = state.pop("_sim_gains")
+        has_stack = state.pop("_has_stack")
         self.__dict__.update(state)
         self._build_physics()
         self.physics.set_gains(*sim_gains)
         self.physics.restore_state(sim_state)
         self.physics.clear_divergence()
+        self.stack = None
+        if has_stack:
+            self.stack = _make_stack(self.controller, self._stack_config)
+            self.command = None  # step() then asks for reset(): the episode state of the stack is gone
 
     # --- introspection -------------------------------------------------------------------
     @property

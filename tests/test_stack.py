@@ -62,8 +62,9 @@ def rollout(controller: str = "linear", seed: int = 0, **kwargs) -> dict[str, np
 
 
 # --------------------------------------------------------------------------- API
-def test_check_env_and_same_seed_identity_with_controller():
-    env = gym.make("solo_gym/Solo12-v0", controller="linear", command="s-turn", episode_duration=0.4)
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_check_env_and_same_seed_identity_with_controller(variant):
+    env = gym.make("solo_gym/Solo12-v0", controller=variant, command="s-turn", episode_duration=0.4)
     check_env(env.unwrapped, skip_render_check=True)
     assert env.action_space.shape == (8,)
 
@@ -275,3 +276,20 @@ def test_compensation_reduces_forward_oscillation():
 
     # Paper Fig. 4: about 2x less forward-velocity oscillation with the compensation term.
     assert hold_rms(off) / hold_rms(on) >= 1.5
+
+
+def test_pickled_env_with_controller_replays_after_reset():
+    import pickle
+
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", episode_duration=0.3).unwrapped
+    env.reset(seed=5)
+    env.step(np.zeros(8))
+    clone = pickle.loads(pickle.dumps(env))
+    with pytest.raises(RuntimeError, match="reset"):
+        clone.step(np.zeros(8))  # the stack's episode state does not travel
+    traces = []
+    for e in (env, clone):
+        e.reset(seed=5)
+        traces.append([e.step(np.full(8, 0.1))[0] for _ in range(5)])
+    for a, b in zip(*traces, strict=True):
+        np.testing.assert_array_equal(a, b)
