@@ -1,8 +1,350 @@
-"""The ``solo-gym`` command line."""
+"""The ``solo-gym`` command line: run one episode, view a recording, compare the MPC variants.
+
+::
+
+    solo-gym run --controller linear --scenario straight [--duration 11] [--seed 0] [--rrd run.rrd] [--viewer]
+    solo-gym view run.rrd
+    solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
+    solo-gym demo
+
+Bad input (unknown names, ``--seeds 0``, an ``--out`` that cannot be written, ...) stops with
+exit code 2 and a message saying what was expected and what came, before any episode runs.
+A missing optional dependency or an unavailable variant stops with exit code 1.
+"""
 
 from __future__ import annotations
 
+import argparse
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Sequence
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the command line."""
+from controllers.mpc import VARIANTS
+from solo_gym.episodes import (
+    GAIT_PHASES,
+    PUSH_FORCES,
+    SCENARIO_DESCRIPTIONS,
+    SCENARIO_NAMES,
+    EpisodeSpec,
+    parse_push_case,
+    push_case_name,
+    scenario_cases,
+)
+
+VARIANT_NAMES = tuple(VARIANTS)  # linear, nonlinear, footsteps (paper Table I)
+DEMO_OUT = os.path.join("runs", "demo")
+DEMO_SCENARIOS = SCENARIO_NAMES  # all of them, one seed each: about 2-3 min on 2 cores
+DEMO_PUSH_FORCES = (25.0, 30.0, 35.0)  # newtons: around the survival limit of a 0.1 s lateral push
+EXIT_USAGE = 2
+EXIT_FAILURE = 1
+
+
+class CLIError(Exception):
+    """An error to report without a traceback (exit code in ``code``)."""
+
+    def __init__(self, message: str, code: int = EXIT_FAILURE) -> None:
+        super().__init__(message)
+        self.code = code
+
+
+# --- argument types (argparse turns their ValueError/ArgumentTypeError into exit code 2) --------
+def positive_int(text: str) -> int:
+    """Parse an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """Parse an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    """Parse a finite duration > 0 s."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}")
+    return value
+
+
+def force_list(text: str) -> tuple[float, ...]:
+    """Parse comma-separated push forces in newtons (> 0)."""
+    try:
+        values = tuple(float(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated forces in N (e.g. 20,30), got {text!r}") from None
+    if not values or not all(math.isfinite(v) and v > 0 for v in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated forces in N > 0 (e.g. 20,30), got {text!r}")
+    return values
+
+
+def _scenario_help() -> str:
+    return "; ".join(f"{name}: {text}" for name, text in SCENARIO_DESCRIPTIONS.items())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the argument parser of ``solo-gym``."""
+    parser = argparse.ArgumentParser(
+        prog="solo-gym",
+        description="Solo-12 in MuJoCo with the MPC + whole-body control stack of Léziart et al. (RA-L 2022).",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,demo}")
+    sub.required = True
+
+    run = sub.add_parser("run", help="run one episode and print its metrics")
+    run.add_argument("--controller", required=True, help=f"MPC variant: {', '.join(VARIANT_NAMES)}")
+    run.add_argument("--scenario", required=True, help=f"one of {', '.join(SCENARIO_NAMES)}")
+    run.add_argument("--case", help="case of a multi-case scenario (push: e.g. 30N-phase3; compensation: on/off)")
+    run.add_argument("--duration", type=positive_seconds, help="seconds (default: the scenario's own)")
+    run.add_argument("--seed", type=non_negative_int, default=0, help="episode seed (default 0)")
+    run.add_argument("--rrd", metavar="FILE", help="record the episode to a Rerun .rrd file")
+    run.add_argument("--viewer", action="store_true", help="stream the episode to a Rerun viewer window")
+    run.add_argument("--no-timing", action="store_true", help="skip the wall-clock solve/tick times")
+    run.set_defaults(handler=_cmd_run, subparser=run)
+
+    view = sub.add_parser("view", help="open a Rerun recording (.rrd)")
+    view.add_argument("file", help="the .rrd file")
+    view.set_defaults(handler=_cmd_view, subparser=view)
+
+    compare = sub.add_parser(
+        "compare", help="compare MPC variants on identical seeded episodes; writes report.md, plots, results"
+    )
+    compare.add_argument(
+        "--scenario", required=True, help=f"'all' or comma-separated names: {', '.join(SCENARIO_NAMES)}"
+    )
+    compare.add_argument(
+        "--variants", default=",".join(VARIANT_NAMES), help=f"comma-separated: {', '.join(VARIANT_NAMES)}"
+    )
+    compare.add_argument("--seeds", type=positive_int, default=3, help="seeds per case, 0..N-1 (default 3)")
+    compare.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun resumes there)")
+    compare.add_argument(
+        "--workers", type=positive_int, default=1, help="parallel worker processes (default 1; same numbers)"
+    )
+    compare.add_argument(
+        "--duration",
+        type=positive_seconds,
+        help="seconds per episode of straight, s-turn, outdoor, compensation (default 11; push episodes keep theirs)",
+    )
+    compare.add_argument(
+        "--push-forces",
+        type=force_list,
+        help=f"push grid in N (default {','.join(f'{f:g}' for f in PUSH_FORCES)})",
+    )
+    compare.epilog = "Scenarios — " + _scenario_help()
+    compare.set_defaults(handler=_cmd_compare, subparser=compare)
+
+    demo = sub.add_parser(
+        "demo",
+        help="a short comparison of the available variants: every scenario, 1 seed, a 3-force push grid",
+    )
+    demo.add_argument("--out", default=DEMO_OUT, metavar="DIR", help=f"output directory (default {DEMO_OUT})")
+    demo.add_argument(
+        "--workers", type=positive_int, default=max(1, os.cpu_count() or 1), help="worker processes (default: CPUs)"
+    )
+    demo.set_defaults(handler=_cmd_demo, subparser=demo)
+    return parser
+
+
+# --- commands -----------------------------------------------------------------------------
+def _check_names(parser: argparse.ArgumentParser, text: str, valid: Sequence[str], what: str, allow_all=False):
+    from solo_gym.compare import parse_names
+
+    try:
+        return parse_names(text, valid, what, allow_all=allow_all)
+    except ValueError as err:
+        parser.error(str(err))
+
+
+def _unavailable(variants: Sequence[str]) -> dict[str, str]:
+    from solo_gym.compare import check_variant_available
+
+    problems = {}
+    for variant in variants:
+        message = check_variant_available(variant)
+        if message is not None:
+            problems[variant] = message
+    return problems
+
+
+def _cmd_run(args, parser, argv) -> int:
+    variant = _check_names(parser, args.controller, VARIANT_NAMES, "controller")
+    if len(variant) != 1:
+        parser.error(f"--controller takes one variant, got {args.controller!r}")
+    variant = variant[0]
+    scenario = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario")
+    if len(scenario) != 1:
+        parser.error(f"--scenario takes one scenario, got {args.scenario!r}")
+    forces = None
+    if scenario[0] == "push" and args.case is not None:
+        push = parse_push_case(args.case)
+        if push is None:
+            parser.error(
+                f"a push case is <force>N-phase<0-{GAIT_PHASES - 1}>, e.g. {push_case_name(PUSH_FORCES[0], 3)}; "
+                f"got {args.case!r}"
+            )
+        forces = (push[0],)
+    try:
+        cases = scenario_cases(scenario[0], args.seed, duration=args.duration, push_forces=forces)
+    except ValueError as err:
+        parser.error(str(err))
+    names = [c.name for c in cases]
+    if args.case is None:
+        case = cases[0]
+    elif args.case in names:
+        case = cases[names.index(args.case)]
+    else:
+        parser.error(f"unknown case {args.case!r} of scenario {scenario[0]!r}; valid: {', '.join(names)}")
+    problem = _unavailable([variant])
+    if problem:
+        raise CLIError(problem[variant])
+
+    wrap = None
+    if args.rrd or args.viewer:
+        try:
+            from solo_gym.recorder import RerunRecorder
+        except ImportError as err:
+            raise CLIError(f"recording needs the Rerun extra: {err}") from err
+
+        def wrap(env):
+            return RerunRecorder(env, path=args.rrd, spawn=bool(args.viewer))
+
+    from solo_gym.episodes import run_episode
+
+    print(f"{scenario[0]}/{case.name} with {variant}, seed {args.seed}, {case.spec.duration:g} s ...", flush=True)
+    try:
+        result = run_episode(case.spec, variant, timing=not args.no_timing, wrap=wrap, visual_meshes=wrap is not None)
+    except (ImportError, RuntimeError) as err:  # the recorder's missing rerun / no display
+        raise CLIError(str(err)) from err
+    _print_metrics(result.spec, result.metrics, result.timing)
+    if args.rrd:
+        print(f"recording: {args.rrd}")
     return 0
+
+
+def _print_metrics(spec: EpisodeSpec, metrics: dict, timing: dict) -> None:
+    width = max(len(k) for k in (*metrics, *timing))
+    for name, value in (*metrics.items(), *timing.items()):
+        if isinstance(value, float):
+            text = f"{value:.4g}"
+        else:
+            text = str(value)
+        print(f"  {name:<{width}}  {text}")
+
+
+def _cmd_view(args, parser, argv) -> int:
+    if not os.path.isfile(args.file):
+        parser.error(f"expected an existing .rrd file, got {args.file!r}")
+    try:
+        from solo_gym.recorder import view
+    except ImportError as err:
+        raise CLIError(f"viewing needs the Rerun extra: {err}") from err
+    try:
+        view(args.file)
+    except (ImportError, RuntimeError, FileNotFoundError) as err:
+        raise CLIError(str(err)) from err
+    return 0
+
+
+def _compare(
+    parser, scenarios, variants, seeds, out, workers, duration, push_forces, argv, skip_unavailable=False
+) -> int:
+    from solo_gym.compare import check_output_dir, plan_episodes, run_compare
+
+    try:
+        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+        check_output_dir(out)
+    except ValueError as err:
+        parser.error(str(err))
+    problems = _unavailable(variants)
+    if problems and skip_unavailable:
+        for variant, message in problems.items():
+            print(f"skipping {variant}: {message}", file=sys.stderr)
+        variants = [v for v in variants if v not in problems]
+        if not variants:
+            raise CLIError("no MPC variant is available")
+        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+    elif problems:
+        others = [v for v in variants if v not in problems]
+        hint = f"; compare the others with --variants {','.join(others)}" if others else ""
+        raise CLIError("\n".join(problems.values()) + hint)
+    n = len({p.key for p in planned})
+    print(f"{n} episodes ({', '.join(scenarios)} x {', '.join(variants)} x {seeds} seed(s)) into {out}", flush=True)
+    from solo_gym.compare import command_line
+
+    start = time.perf_counter()
+    outcome = run_compare(
+        out,
+        scenarios,
+        variants,
+        seeds,
+        workers=workers,
+        duration=duration,
+        push_forces=push_forces,
+        command_line=command_line(argv),
+    )
+    print(
+        f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
+        f"({time.perf_counter() - start:.0f} s). Report: {outcome.report}"
+    )
+    return EXIT_FAILURE if outcome.n_errors else 0
+
+
+def _cmd_compare(args, parser, argv) -> int:
+    scenarios = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario", allow_all=True)
+    variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
+    return _compare(
+        parser, scenarios, variants, args.seeds, args.out, args.workers, args.duration, args.push_forces, argv
+    )
+
+
+def _cmd_demo(args, parser, argv) -> int:
+    return _compare(
+        parser,
+        list(DEMO_SCENARIOS),
+        list(VARIANT_NAMES),
+        1,
+        args.out,
+        args.workers,
+        None,
+        DEMO_PUSH_FORCES,
+        argv,
+        skip_unavailable=True,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; return the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    try:
+        return args.handler(args, args.subparser, argv)
+    except CLIError as err:
+        print(f"solo-gym {args.command}: error: {err}", file=sys.stderr)
+        return err.code
+    except KeyboardInterrupt:
+        print("interrupted: finished episodes are kept; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

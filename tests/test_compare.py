@@ -1,0 +1,214 @@
+"""The comparison runner: report, plots, JSONL results, resume, workers, statistics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+import controllers.mpc
+from solo_gym.compare import (
+    ERRORS_FILE,
+    RESULTS_FILE,
+    check_output_dir,
+    check_variant_available,
+    load_records,
+    parse_names,
+    plan_episodes,
+    run_compare,
+    write_report,
+)
+from solo_gym.episodes import SCENARIO_NAMES
+
+DURATION = 1.0  # seconds per episode: enough to walk a few steps
+SCENARIOS = ["straight", "compensation"]
+
+
+def results_lines(out: Path) -> list[dict]:
+    return [json.loads(line) for line in (out / RESULTS_FILE).read_text().splitlines() if line.strip()]
+
+
+@pytest.fixture(scope="module")
+def one_worker(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("one_worker")
+    outcome = run_compare(out, SCENARIOS, ["linear"], seeds=2, workers=1, duration=DURATION, progress=False)
+    # straight seed k and compensation "on" seed k are the same episode: run once, used twice.
+    assert (outcome.n_planned, outcome.n_run, outcome.n_skipped, outcome.n_errors) == (4, 4, 0, 0)
+    return out
+
+
+def test_compare_writes_report_plots_and_results(one_worker):
+    out = one_worker
+    lines = results_lines(out)
+    assert len(lines) == 4
+    assert {(r["spec"]["seed"], r["spec"]["compensation"]) for r in lines} == {
+        (0, True),
+        (1, True),
+        (0, False),
+        (1, False),
+    }
+    for record in lines:
+        assert record["variant"] == "linear" and record["metrics"]["duration"] == pytest.approx(DURATION)
+        if record["spec"]["seed"] == 0:  # the plotted seed keeps its time series
+            assert (out / record["series"]).exists()
+        else:
+            assert record["series"] is None
+        assert record["timing_metrics"]["mpc_solve_median_ms"] > 0
+    report = (out / "report.md").read_text()
+    for text in ("## Reading", "## straight", "## compensation", "### compensation off", "RMSE vx", "± "):
+        assert text in report, text
+    for png in ("velocity_straight.png", "trajectories.png", "compensation.png", "solve_times.png"):
+        assert (out / png).stat().st_size > 10_000, png
+        assert f"]({png})" in report
+
+
+def test_a_rerun_skips_finished_episodes_and_resumes_an_interrupted_run(one_worker, tmp_path):
+    again = run_compare(one_worker, SCENARIOS, ["linear"], seeds=2, workers=1, duration=DURATION, progress=False)
+    assert (again.n_run, again.n_skipped) == (0, 4)
+    assert len(results_lines(one_worker)) == 4
+
+    # An interrupted run: two finished lines, the third torn in the middle of its write.
+    text = (one_worker / RESULTS_FILE).read_text().splitlines()
+    out = tmp_path / "resumed"
+    out.mkdir()
+    (out / RESULTS_FILE).write_text(text[0] + "\n" + text[1] + "\n" + text[2][: len(text[2]) // 2])
+    resumed = run_compare(out, SCENARIOS, ["linear"], seeds=2, workers=1, duration=DURATION, progress=False)
+    assert (resumed.n_run, resumed.n_skipped) == (2, 2)
+    assert len(load_records(out)) == 4
+    # The resumed episodes give the numbers of the uninterrupted run.
+    first = {k: r["metrics"] for k, r in load_records(one_worker).items()}
+    assert {k: r["metrics"] for k, r in load_records(out).items()} == first
+
+
+def test_two_workers_give_the_numbers_of_one(one_worker, tmp_path):
+    outcome = run_compare(tmp_path, SCENARIOS, ["linear"], seeds=2, workers=2, duration=DURATION, progress=False)
+    assert outcome.n_run == 4
+    one = {k: r["metrics"] for k, r in load_records(one_worker).items()}
+    two = {k: r["metrics"] for k, r in load_records(tmp_path).items()}
+    assert one == two
+
+
+def test_an_episode_that_raises_is_recorded_and_retried(tmp_path, monkeypatch):
+    import solo_gym.compare as compare
+
+    def boom(*args, **kwargs):
+        raise RuntimeError("solver exploded")
+
+    monkeypatch.setattr(compare, "run_episode", boom)
+    outcome = run_compare(tmp_path, ["straight"], ["linear"], seeds=1, duration=DURATION, progress=False)
+    assert (outcome.n_run, outcome.n_errors) == (0, 1)
+    assert "solver exploded" in (tmp_path / ERRORS_FILE).read_text()
+    assert "solver exploded" in (tmp_path / "report.md").read_text()
+    assert load_records(tmp_path) == {}
+
+
+# --- planning and validation (no simulation) -------------------------------------------------
+def test_names_seeds_and_output_are_checked():
+    assert parse_names("all", SCENARIO_NAMES, "scenario", allow_all=True) == list(SCENARIO_NAMES)
+    assert parse_names("linear, footsteps,linear", ("linear", "nonlinear", "footsteps"), "variant") == [
+        "linear",
+        "footsteps",
+    ]
+    with pytest.raises(ValueError, match=r"unknown variant 'mpc'; valid: linear, nonlinear"):
+        parse_names("linear,mpc", ("linear", "nonlinear"), "variant")
+    with pytest.raises(ValueError, match="no scenario given"):
+        parse_names(" , ", SCENARIO_NAMES, "scenario")
+    with pytest.raises(ValueError, match="seeds must be an integer >= 1, got 0"):
+        plan_episodes(["straight"], ["linear"], seeds=0)
+    planned = plan_episodes(["push", "straight"], ["linear", "footsteps"], seeds=2, push_forces=[30.0])
+    assert len(planned) == (8 + 1) * 2 * 2
+    assert len({p.key for p in planned}) == len(planned)
+
+
+def test_output_dir_must_be_writable(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    with pytest.raises(ValueError, match="writable directory.*a-file/out"):
+        check_output_dir(blocker / "out")
+    assert check_output_dir(tmp_path / "new" / "dir").is_dir()
+
+
+def test_an_unavailable_variant_is_named_with_its_error(monkeypatch):
+    assert check_variant_available("linear") is None
+    monkeypatch.setitem(controllers.mpc.VARIANTS, "footsteps", ("controllers.mpc.no_such_module", "FootstepsMPC"))
+    message = check_variant_available("footsteps")
+    assert "'footsteps' cannot be imported" in message and "no_such_module" in message
+    assert "unknown MPC variant 'pid'" in check_variant_available("pid")
+
+
+def fake_records(planned) -> dict:
+    """Records with known metrics: nonlinear = linear + 0.01 vx RMSE; pushes survived below 30 N."""
+    records = {}
+    for item in planned:
+        seed_offset = 0.02 * item.seed
+        metrics = {
+            "duration": 11.0,
+            "termination": "time_limit",
+            "fell": False,
+            "fall_time": None,
+            "rmse_vx": 0.04 + seed_offset + (0.01 if item.variant == "nonlinear" else 0.0),
+            "rmse_vy": 0.03,
+            "rmse_wz": 0.07,
+            "nrmse_vx": 0.05,
+            "osc_vx_hold": 0.1 if item.spec.compensation else 0.2,
+            "osc_vy_hold": 0.1,
+            "osc_vx_const": 0.1,
+            "peak_torque": 2.5,
+            "slip_mean": 0.01,
+            "slip_max": 0.1,
+            "mpc_iterations_mean": 20.0,
+            "push_survived": None,
+            "push_deviation": None,
+        }
+        if item.spec.pushes:
+            push = item.spec.pushes[0]
+            survived = push.force < 30 or (item.variant == "nonlinear" and push.phase < 4)
+            metrics.update(push_survived=survived, push_deviation=0.8, fell=not survived)
+        records[item.key] = {"key": item.key, "metrics": metrics, "timing_metrics": {}, "series": None}
+    return records
+
+
+def test_report_statistics_on_known_records(tmp_path):
+    variants = ["linear", "nonlinear"]
+    planned = plan_episodes(["straight", "compensation", "push"], variants, seeds=3, push_forces=[20.0, 30.0])
+    records = fake_records(planned)
+    settings = dict(seeds=3, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records), command_line="solo-gym x")
+    report = write_report(tmp_path, planned, records, variants, settings).read_text()
+    # RMSE vx of linear over seeds 0.04, 0.06, 0.08: mean 0.06, CI half-width t(2)·0.02/√3 = 0.0497.
+    assert "| linear | 3/3 | 0 | 0.06 ± 0.05 |" in report
+    assert "| nonlinear − linear | 0.01 ± 0 * |" in report  # paired: the seed spread cancels
+    assert "| linear | 0.1 ± 0 * | 2.00 |" in report  # compensation off − on, and the ratio
+    assert "compensation halves the oscillation" in report and "×2.00" in report
+    assert "| 20 N | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 24/24 |" in report
+    assert "| 30 N | 3/3 | 3/3 | 3/3 | 3/3 | 0/3 | 0/3 | 0/3 | 0/3 | 12/24 |" in report  # nonlinear
+    assert "| linear vs nonlinear | 24 | 0 | 12 | 12 |" in report
+    assert "linear survives 24/48 pushes (50 %); all phases up to 20 N; none at 30 N" in report
+    assert (tmp_path / "push_survival.png").stat().st_size > 10_000
+
+
+# --- whole scenarios (slow) --------------------------------------------------------------------
+@pytest.mark.slow
+def test_push_grid_through_the_comparison(tmp_path):
+    outcome = run_compare(tmp_path, ["push"], ["linear"], seeds=1, workers=2, push_forces=[20.0, 40.0], progress=False)
+    assert (outcome.n_run, outcome.n_errors) == (16, 0)
+    records = load_records(tmp_path)
+    survived = {
+        (r["spec"]["pushes"][0]["force"], r["spec"]["pushes"][0]["phase"]): r["metrics"]["push_survived"]
+        for r in records.values()
+    }
+    # A 20 N push (0.8 m/s of impulse) is survived at every phase, a 40 N one at none.
+    assert all(survived[(20.0, p)] for p in range(8)) and not any(survived[(40.0, p)] for p in range(8))
+    report = (tmp_path / "report.md").read_text()
+    assert "| 20 N | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 8/8 |" in report
+    assert (tmp_path / "push_survival.png").exists()
+
+
+@pytest.mark.slow
+def test_compensation_reduces_the_forward_oscillation(tmp_path):
+    run_compare(tmp_path, ["compensation"], ["linear"], seeds=1, progress=False)
+    records = list(load_records(tmp_path).values())
+    osc = {r["spec"]["compensation"]: r["metrics"]["osc_vx_hold"] for r in records}
+    assert not any(r["metrics"]["fell"] for r in records)
+    assert osc[False] > 1.2 * osc[True]  # the paper: about halved (Fig. 4)
+    assert "Compensation (eq. 9): switching it off multiplies" in (tmp_path / "report.md").read_text()

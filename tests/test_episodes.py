@@ -1,0 +1,310 @@
+"""Episode specs, perturbations acting on the simulation, named scenarios, replay determinism."""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+from solo_gym.compare import run_job
+from solo_gym.conversions import measurement_from_physics
+from solo_gym.episodes import (
+    GAIT,
+    GAIT_PHASES,
+    OUTDOOR_BATTERIES,
+    PUSH_FORCES,
+    ROWS_PER_PHASE,
+    SCENARIO_NAMES,
+    EpisodeSpec,
+    ExtraMass,
+    Push,
+    SensorNoise,
+    Terrain,
+    TickObserver,
+    add_point_masses,
+    make_env,
+    parse_push_case,
+    run_episode,
+    scenario_cases,
+)
+from solo_gym.model import BASE_BODY, FLOOR_GEOM, TERRAIN_GEOM, ModelConfig, Physics, build_model, build_spec
+
+SPEC = EpisodeSpec(
+    seed=3,
+    command="straight",
+    duration=2.0,
+    friction=0.7,
+    masses=(ExtraMass(0.1, (0.15, 0.0, 0.02)),),
+    terrain=Terrain("bumpy", seed=2, amplitude=0.008),
+    pushes=(Push(force=12.0, direction=45.0, duration=0.06, phase=5, cycle=1),),
+    noise=SensorNoise(gyro=0.01, encoder_pos=0.001, seed=4),
+    compensation=False,
+)
+
+
+def wall_clock_free(metrics: dict) -> dict:
+    return dict(metrics)  # EpisodeResult.metrics holds no wall-clock value by construction
+
+
+# --- specs ----------------------------------------------------------------------------------
+def test_spec_round_trips_through_json():
+    data = json.loads(json.dumps(SPEC.to_dict()))
+    again = EpisodeSpec.from_dict(data)
+    assert again == SPEC
+    assert again.key("linear") == SPEC.key("linear") != SPEC.key("nonlinear")
+    assert SPEC.key() != EpisodeSpec().key()
+    assert EpisodeSpec().hold_window == (4.0, 6.0)
+    # Integers and floats of the same value name the same episode.
+    assert EpisodeSpec(friction=1, duration=11, pushes=(Push(force=20, duration=0.1),)).key() == (
+        EpisodeSpec(friction=1.0, duration=11.0, pushes=(Push(force=20.0, duration=0.1),)).key()
+    )
+    with pytest.raises(ValueError, match="unknown episode spec keys"):
+        EpisodeSpec.from_dict({**data, "gravity": 1.0})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"command": "zigzag"}, "unknown command 'zigzag'"),
+        ({"duration": 0.0}, "duration"),
+        ({"friction": -1.0}, "friction"),
+        ({"seed": -1}, "seed"),
+        ({"masses": (ExtraMass(0.1, (0.0, 0.0, 0.0)), "battery")}, "ExtraMass"),
+        ({"pushes": (Push(10.0, cycle=30),)}, "does not happen"),
+    ],
+)
+def test_bad_specs_are_refused(kwargs, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        EpisodeSpec(**kwargs)
+
+
+def test_bad_perturbations_are_refused():
+    with pytest.raises(ValueError, match="gait phase"):
+        Push(10.0, phase=GAIT_PHASES)
+    with pytest.raises(ValueError, match="extra mass"):
+        ExtraMass(-0.1, (0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="position"):
+        ExtraMass(0.1, (0.0, 0.0))
+    with pytest.raises(ValueError, match="unknown terrain"):
+        Terrain("stairs")
+    with pytest.raises(ValueError, match="amplitude"):
+        Terrain("bumpy", amplitude=0.0)
+    with pytest.raises(ValueError, match="gyro"):
+        SensorNoise(gyro=-1.0)
+
+
+def test_push_timing_follows_the_gait():
+    push = Push(20.0, phase=5, cycle=2, duration=0.1)
+    assert push.start_step == 2 * GAIT.n_rows + 5 * ROWS_PER_PHASE
+    assert push.start_time == pytest.approx(2 * 0.48 + 5 * 0.06)
+    assert push.n_steps == 5
+
+
+# --- scenarios ------------------------------------------------------------------------------
+def test_named_scenarios():
+    assert set(SCENARIO_NAMES) == {"straight", "s-turn", "outdoor", "push", "compensation"}
+    (straight,) = scenario_cases("straight", seed=1)
+    assert straight.spec == EpisodeSpec(seed=1, command="straight", duration=11.0)
+    (outdoor,) = scenario_cases("outdoor", seed=2, duration=7.0)
+    assert outdoor.spec.duration == 7.0 and outdoor.spec.friction == pytest.approx(0.6)
+    assert outdoor.spec.masses == OUTDOOR_BATTERIES and sum(m.mass for m in outdoor.spec.masses) == pytest.approx(0.2)
+    assert outdoor.spec.terrain.kind == "bumpy" and outdoor.spec.terrain.seed == 2
+    on, off = scenario_cases("compensation", seed=0)
+    assert (on.name, off.name) == ("on", "off")
+    assert on.spec == straight.spec.__class__(**{**on.spec.__dict__, "compensation": True})
+    assert off.spec.compensation is False and on.spec.compensation is True
+    assert EpisodeSpec.from_dict({**on.spec.to_dict(), "compensation": False}) == off.spec
+    pushes = scenario_cases("push", seed=0, duration=3.0)  # push episodes keep their own length
+    assert len(pushes) == len(PUSH_FORCES) * GAIT_PHASES
+    assert all(c.spec.command == "walk" and c.spec.duration > c.spec.pushes[0].stop_time + 1.0 for c in pushes)
+    assert parse_push_case(pushes[11].name) == (PUSH_FORCES[1], 3)
+    assert parse_push_case("default") is None
+    with pytest.raises(ValueError, match="unknown scenario 'stairs'"):
+        scenario_cases("stairs")
+
+
+# --- perturbations act on the simulation ----------------------------------------------------
+def test_extra_masses_match_welded_bodies():
+    config = ModelConfig(visual_meshes=False)
+    masses = OUTDOOR_BATTERIES + (ExtraMass(0.05, (0.02, -0.07, 0.03)),)
+    model = build_model(config)
+    data = mujoco.MjData(model)
+    before = mujoco.mj_getTotalmass(model)
+    base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+    add_point_masses(model, data, base, masses)
+    assert mujoco.mj_getTotalmass(model) == pytest.approx(before + 0.25, abs=1e-12)
+
+    # The same batteries as bodies welded to the base: identical mass matrix at any posture.
+    spec = build_spec(config)
+    for i, m in enumerate(masses):
+        spec.body(BASE_BODY).add_body(
+            name=f"battery{i}", pos=list(m.position), ipos=[0.0, 0.0, 0.0], mass=m.mass, inertia=[1e-12] * 3
+        )
+    welded = spec.compile()
+    welded_data = mujoco.MjData(welded)
+    rng = np.random.default_rng(0)
+    qpos = welded.qpos0.copy()
+    qpos[3:7] = rng.normal(size=4)
+    qpos[3:7] /= np.linalg.norm(qpos[3:7])
+    qpos[7:] = rng.uniform(-0.5, 0.5, 12)
+    full = []
+    for m, d in ((model, data), (welded, welded_data)):
+        d.qpos[:] = qpos
+        mujoco.mj_forward(m, d)
+        dense = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, dense)
+        full.append(dense)
+    np.testing.assert_allclose(full[0], full[1], atol=1e-9)
+    np.testing.assert_allclose(data.subtree_com[0], welded_data.subtree_com[0], atol=1e-12)
+
+
+def test_make_env_applies_friction_terrain_and_masses():
+    env = make_env(SPEC, "linear")
+    physics = env.unwrapped.physics
+    model = physics.model
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    terrain = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TERRAIN_GEOM)
+    assert model.geom_friction[floor, 0] == pytest.approx(0.7)
+    assert terrain >= 0 and model.geom_friction[terrain, 0] == pytest.approx(0.7)
+    assert mujoco.mj_getTotalmass(model) == pytest.approx(2.5 + 0.1, abs=1e-3)
+    env.close()
+
+
+def ground_heights(model: mujoco.MjModel, xy: np.ndarray) -> np.ndarray:
+    """Return the ground height under each (x, y) by casting rays at the static geoms (group 0)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    groups = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)
+    geom = np.zeros(1, dtype=np.int32)
+    out = []
+    for x, y in xy:
+        dist = mujoco.mj_ray(model, data, np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0]), groups, 1, -1, geom)
+        out.append(1.0 - dist)
+    return np.array(out)
+
+
+def test_bumpy_terrain_is_seeded_and_not_flat():
+    rng = np.random.default_rng(0)
+    far = np.column_stack([rng.uniform(1.0, 6.0, 200), rng.uniform(-3.0, 3.0, 200)])
+    near = np.column_stack([rng.uniform(-0.25, 0.25, 20), rng.uniform(-0.25, 0.25, 20)])
+    model = build_model(ModelConfig(visual_meshes=False, terrain_height=0.01, terrain_seed=1))
+    heights = ground_heights(model, far)
+    assert heights.min() >= -1e-9 and heights.max() <= 0.01 + 1e-9
+    assert heights.max() - heights.min() > 0.006  # bumps of several millimetres
+    assert np.std(heights) > 0.001
+    np.testing.assert_allclose(ground_heights(model, near), 0.0, atol=1e-9)  # flat start
+    same = build_model(ModelConfig(visual_meshes=False, terrain_height=0.01, terrain_seed=1))
+    other = build_model(ModelConfig(visual_meshes=False, terrain_height=0.01, terrain_seed=2))
+    np.testing.assert_array_equal(ground_heights(same, far), heights)
+    assert np.abs(ground_heights(other, far) - heights).max() > 0.003
+    flat = build_model(ModelConfig(visual_meshes=False))
+    np.testing.assert_allclose(ground_heights(flat, far), 0.0, atol=1e-9)
+
+
+class _PushProbe(gym.Wrapper):
+    """Record the force on the base during each step and the gait row of that step."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.forces, self.rows = [], []
+
+    def step(self, action):
+        physics = self.env.unwrapped.physics
+        self.forces.append(physics.data.xfrc_applied[physics.base_body, :3].copy())
+        out = self.env.step(action)
+        self.rows.append(self.env.unwrapped.stack.gait.row)
+        return out
+
+
+def test_a_push_acts_at_its_gait_phase_and_in_its_direction():
+    push = Push(force=25.0, direction=90.0, duration=0.1, phase=2, cycle=1)
+    spec = EpisodeSpec(seed=0, command="walk", duration=push.stop_time + 0.1, pushes=(push,))
+    probes = []
+
+    def wrap(env):
+        probes.append(_PushProbe(env))
+        return probes[0]
+
+    result = run_episode(spec, "linear", wrap=wrap)
+    probe = probes[0]
+    pushed = [k for k, f in enumerate(probe.forces) if np.linalg.norm(f) > 0]
+    assert pushed == list(range(push.start_step, push.start_step + push.n_steps))
+    assert probe.rows[push.start_step] == push.phase * ROWS_PER_PHASE
+    f = probe.forces[push.start_step]
+    yaw = result.series["yaw"][push.start_step - 1]
+    assert np.linalg.norm(f) == pytest.approx(25.0)
+    assert math.atan2(f[1], f[0]) == pytest.approx(yaw + math.pi / 2, abs=1e-9)
+    # 25 N for 0.1 s on 2.5 kg: about +1 m/s along the push (the legs resist a little).
+    assert 0.6 < result.metrics["push_dv"] < 1.1
+    k0, k1 = push.start_step - 1, push.start_step + push.n_steps - 1
+    dv = result.series["linvel_world"][k1, :2] - result.series["linvel_world"][k0, :2]
+    along = np.array([-math.sin(yaw), math.cos(yaw)])
+    assert abs(dv @ np.array([math.cos(yaw), math.sin(yaw)])) < 0.3 * (dv @ along)
+    assert result.metrics["push_survived"] is True
+
+
+def test_sensor_noise_has_the_requested_spread_and_is_seeded():
+    physics = Physics.from_config(ModelConfig(visual_meshes=False))
+    physics.forward()
+    clean = measurement_from_physics(physics)
+    noise = SensorNoise(imu_orientation=0.01, gyro=0.02, accelerometer=0.1, encoder_pos=0.001, encoder_vel=0.05, seed=7)
+    observer = TickObserver(noise)
+    samples = [observer(physics, clean) for _ in range(3000)]
+    q = np.array([s.q_joints - clean.q_joints for s in samples])
+    gyro = np.array([s.imu_gyro_b - clean.imu_gyro_b for s in samples])
+    acc = np.array([s.imu_acc_b - clean.imu_acc_b for s in samples])
+    vel = np.array([s.v_joints - clean.v_joints for s in samples])
+    for values, std in ((q, 0.001), (gyro, 0.02), (acc, 0.1), (vel, 0.05)):
+        assert np.std(values) == pytest.approx(std, rel=0.05)
+        assert abs(np.mean(values)) < 0.1 * std
+    # Attitude noise: a rotation of about the requested angle per axis, still a unit quaternion.
+    quats = np.array([s.imu_quat_xyzw for s in samples])
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-12)
+    angles = 2 * np.arccos(np.clip(np.abs(quats @ clean.imu_quat_xyzw), 0, 1))
+    assert np.sqrt(np.mean(angles**2)) == pytest.approx(0.01 * math.sqrt(3), rel=0.05)
+    again = TickObserver(noise)
+    np.testing.assert_array_equal(again(physics, clean).q_joints, samples[0].q_joints)
+    assert TickObserver(SensorNoise())(physics, clean) is clean  # no noise: the reading untouched
+
+
+# --- replay -----------------------------------------------------------------------------------
+def test_an_episode_replays_identically_in_process_and_in_a_worker():
+    payload = {
+        "key": SPEC.key("linear"),
+        "spec": SPEC.to_dict(),
+        "variant": "linear",
+        "scenario": "test",
+        "case": "all-perturbations",
+        "keep_series": True,
+        "timed": True,
+    }
+    first = run_job(payload)
+    second = run_job(payload)
+    assert "error" not in first, first.get("error")
+    with ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        remote = pool.submit(run_job, payload).result()
+    assert first["metrics"] == second["metrics"] == remote["metrics"]
+    for name, values in first["series_arrays"].items():
+        if name in ("mpc_solve_time", "tick_time", "wbc_time"):  # wall clock
+            continue
+        np.testing.assert_array_equal(values, remote["series_arrays"][name], err_msg=name)
+    assert first["timing_metrics"]["mpc_solve_median_ms"] > 0
+    m = first["metrics"]
+    assert m["fell"] is False and m["duration"] == pytest.approx(2.0)
+    assert m["push_survived"] is True and m["push_dv"] > 0.2
+    assert 0 < m["peak_torque"] <= 2.7 + 1e-9
+    assert 0 < m["slip_mean"] <= m["slip_max"]
+
+
+def test_noise_and_perturbations_change_the_episode():
+    base = EpisodeSpec(seed=3, command="straight", duration=1.0)
+    noisy = EpisodeSpec(seed=3, command="straight", duration=1.0, noise=SensorNoise(gyro=0.02, seed=1))
+    a = run_episode(base, "linear", keep_series=False).metrics
+    b = run_episode(noisy, "linear", keep_series=False).metrics
+    assert a["rmse_vx"] != b["rmse_vx"]
