@@ -3,7 +3,7 @@
 ::
 
     solo-gym run --controller linear --scenario straight [--duration 11] [--seed 0] [--rrd run.rrd] [--viewer]
-    solo-gym view run.rrd
+    solo-gym view run.rrd [--web]
     solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
     solo-gym demo
 
@@ -122,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     view = sub.add_parser("view", help="open a Rerun recording (.rrd)")
     view.add_argument("file", help="the .rrd file")
+    view.add_argument(
+        "--web", action="store_true", help="serve the web viewer on 127.0.0.1 (no display needed) until Ctrl-C"
+    )
     view.set_defaults(handler=_cmd_view, subparser=view)
 
     compare = sub.add_parser(
@@ -257,7 +260,7 @@ def _cmd_view(args, parser, argv) -> int:
     except ImportError as err:
         raise CLIError(f"viewing needs the Rerun extra: {err}") from err
     try:
-        view(args.file)
+        view(args.file, web=args.web)
     except (ImportError, RuntimeError, FileNotFoundError) as err:
         raise CLIError(str(err)) from err
     return 0

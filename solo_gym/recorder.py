@@ -259,8 +259,8 @@ def view(path: str, *, web: bool = False) -> None:
     else:
         if not _has_display():
             raise RuntimeError(
-                "no display (DISPLAY/WAYLAND_DISPLAY unset) for the native viewer; use view(path, web=True) "
-                "and open the printed address in a browser"
+                "no display (DISPLAY/WAYLAND_DISPLAY unset) for the native viewer; use `solo-gym view FILE --web` "
+                "(view(path, web=True)) and open the printed address in a browser"
             )
         cmd = [exe, "--bind", LOCALHOST, str(file)]
     try:
