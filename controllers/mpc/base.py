@@ -50,6 +50,19 @@ class MPCSolution(NamedTuple):
     solve_time: float  # seconds, wall clock
 
 
+def failed_solution(problem: MPCProblem, horizon: int, status: str, iterations: int, solve_time: float) -> MPCSolution:
+    """Return the solution of a failed solve: NaN forces and states, the problem's footholds."""
+    return MPCSolution(
+        forces=np.full((horizon, FORCE_DIM), np.nan),
+        states=np.full((horizon, STATE_DIM), np.nan),
+        footholds=np.asarray(problem.footholds, dtype=float).copy(),
+        success=False,
+        status=status,
+        iterations=iterations,
+        solve_time=solve_time,
+    )
+
+
 def skew(v: np.ndarray) -> np.ndarray:
     """Return the (3, 3) cross-product matrix of v (3,)."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])

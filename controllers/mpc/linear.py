@@ -63,6 +63,7 @@ from controllers.mpc.base import (
     MPCProblem,
     MPCSolution,
     check_problem_shapes,
+    failed_solution,
     problem_is_finite,
     skew_batch,
 )
@@ -452,13 +453,4 @@ class LinearMPC:
         return x, y
 
     def _failed(self, problem: MPCProblem, status: str, iterations: int, start: float) -> MPCSolution:
-        n = self.horizon
-        return MPCSolution(
-            forces=np.full((n, FORCE_DIM), np.nan),
-            states=np.full((n, STATE_DIM), np.nan),
-            footholds=np.asarray(problem.footholds, dtype=float).copy(),
-            success=False,
-            status=status,
-            iterations=iterations,
-            solve_time=time.perf_counter() - start,
-        )
+        return failed_solution(problem, self.horizon, status, iterations, time.perf_counter() - start)
