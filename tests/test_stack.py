@@ -293,3 +293,21 @@ def test_pickled_env_with_controller_replays_after_reset():
         traces.append([e.step(np.full(8, 0.1))[0] for _ in range(5)])
     for a, b in zip(*traces, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_measured_latency_mode_releases_after_the_real_solve_time():
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", latency="measured", episode_duration=0.5)
+    env.reset(seed=0)
+    stack, physics = env.unwrapped.stack, env.unwrapped.physics
+    ages = []
+    for _ in range(100):
+        out = stack.tick(measurement_from_physics(physics), np.array([0.2, 0.0, 0.0]))
+        physics.step_pd(out.q_des, out.v_des, out.tau_ff)
+        ages.append(stack.solution_age)
+    # On the tick of a solve, the previous solution is still the one applied (released only
+    # after the solve's real duration, rounded up to whole ticks).
+    assert all(ages[k] >= 21 for k in range(20, 100, 20))
+    assert min(ages[20:]) >= 2
+    assert stack.mpc_solves == 5 and stack.mpc_failures == 0
+    with pytest.raises(ValueError, match="latency_mode must be 'fixed' or 'measured'"):
+        gym.make("solo_gym/Solo12-v0", controller="linear", latency="sometimes")
