@@ -6,7 +6,9 @@ marked "authors' code" were read from their paper-era controller (see SPEC §7).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 
@@ -139,7 +141,9 @@ class StackConfig:
     tick: float = 0.001  # seconds
     mpc_every: int = 20  # ticks between MPC solves (50 Hz, paper §V-A)
     # Solve delay per variant, seconds (paper §V-A: ≈2 ms linear/nonlinear, ≈6 ms footsteps).
-    latency: dict[str, float] = field(default_factory=lambda: {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006})
+    latency: Mapping[str, float] = field(
+        default_factory=lambda: {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
+    )
     # "fixed": a solution takes effect ``latency`` after the state it was computed from
     # (deterministic); "measured": after its real solve time (wall clock, not repeatable).
     latency_mode: str = "fixed"
@@ -154,3 +158,21 @@ class StackConfig:
     wbc: WBCConfig = field(default_factory=WBCConfig)
     pd: PDConfig = field(default_factory=PDConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+
+    def __post_init__(self) -> None:
+        # Frozen means frozen: the latency table becomes a read-only mapping.
+        latency = {str(k): float(v) for k, v in dict(self.latency).items()}
+        bad = {k: v for k, v in latency.items() if not v >= 0.0}
+        if bad:
+            raise ValueError(f"latencies must be >= 0 seconds, got {bad}")
+        object.__setattr__(self, "latency", MappingProxyType(latency))
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["latency"] = dict(self.latency)  # a mappingproxy does not pickle
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        for key, value in state.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(self, "latency", MappingProxyType(dict(state["latency"])))
