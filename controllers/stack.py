@@ -22,10 +22,10 @@ import pinocchio as pin
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, Estimator, Measurement
-from controllers.footsteps import FootstepPlanner, base_displacement
+from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.mpc import make_mpc
-from controllers.mpc.base import MPCProblem, MPCSolution
+from controllers.mpc.base import MPCProblem, MPCSolution, reference_states
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
@@ -287,18 +287,9 @@ class ControlStack:
         com_h = h_R_base @ self._com_offset
         x0 = np.concatenate([[com_h[0], com_h[1], height + com_h[2], roll, pitch, 0.0], v_h, w_h])
 
-        t = cfg.mpc.dt * np.arange(1, n_nodes + 1)
-        disp, yaw = base_displacement(v_ref, t)
-        c, s = np.cos(yaw), np.sin(yaw)
-        off = self._com_offset
-        x_ref = np.zeros((n_nodes, 12))
-        x_ref[:, 0] = disp[:, 0] + c * off[0] - s * off[1]
-        x_ref[:, 1] = disp[:, 1] + s * off[0] + c * off[1]
-        x_ref[:, 2] = self.base_height_ref + off[2]
-        x_ref[:, 5] = yaw
-        x_ref[:, 6] = c * v_ref[0] - s * v_ref[1]
-        x_ref[:, 7] = s * v_ref[0] + c * v_ref[1]
-        x_ref[:, 11] = v_ref[2]
+        x_ref = reference_states(
+            v_ref, n_nodes, cfg.mpc.dt, self._com_offset, self.base_height_ref + self._com_offset[2]
+        )
 
         contacts = self.gait.horizon(n_nodes)
         rot = _rot2(self.odom_yaw)

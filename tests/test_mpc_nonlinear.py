@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-import functools
 import sys
 from pathlib import Path
 
 import crocoddyl
 import numpy as np
 import pytest
+from mpc_problems import robot, trot_problem  # tests/mpc_problems.py
 
-from controllers.config import GRAVITY, GaitConfig, MPCConfig, PlannerConfig
-from controllers.footsteps import FootstepPlanner, base_displacement
+from controllers.config import GRAVITY, MPCConfig, PlannerConfig
 from controllers.mpc import make_mpc
 from controllers.mpc.base import MPCProblem, centroidal_step
 from controllers.mpc.centroidal_models import (
@@ -30,40 +29,8 @@ from controllers.mpc.centroidal_models import (
 )
 from controllers.mpc.linear import LinearMPC
 from controllers.mpc.nonlinear import NonlinearMPC, NonlinearMPCConfig
-from controllers.robot import RobotModel
 
 FD_STEP = np.finfo(float).eps ** (1.0 / 3.0)  # central differences
-
-
-@functools.cache
-def robot() -> RobotModel:
-    return RobotModel.load()
-
-
-def trot_problem(phase: int = 0, v_ref=(0.5, 0.0, 0.0), v0=(0.3, 0.0, 0.0), n: int = 24) -> MPCProblem:
-    """Return a trot problem in the horizontal frame, built like the stack does (SPEC §4, §7)."""
-    rob = robot()
-    contacts = np.roll(np.array(GaitConfig().pattern, dtype=bool), -phase, axis=0)[:n]
-    v_ref = np.asarray(v_ref, dtype=float)
-    planner = FootstepPlanner(PlannerConfig(), np.full(4, 0.24))
-    feet_xy = np.array(PlannerConfig().shoulders_xy)
-    footholds = planner.horizon_footholds(contacts, feet_xy, 0.02, np.asarray(v0), v_ref)
-    disp, yaw = base_displacement(v_ref, 0.02 * np.arange(1, n + 1))
-    off = rob.com_offset_init
-    height = PlannerConfig().h_ref + off[2]
-    c, s = np.cos(yaw), np.sin(yaw)
-    x_ref = np.zeros((n, 12))
-    x_ref[:, 0] = disp[:, 0] + c * off[0] - s * off[1]
-    x_ref[:, 1] = disp[:, 1] + s * off[0] + c * off[1]
-    x_ref[:, 2] = height
-    x_ref[:, 5] = yaw
-    x_ref[:, 6] = c * v_ref[0] - s * v_ref[1]
-    x_ref[:, 7] = s * v_ref[0] + c * v_ref[1]
-    x_ref[:, 11] = v_ref[2]
-    x0 = np.zeros(12)
-    x0[0:3] = [off[0], off[1], height]
-    x0[6:9] = v0
-    return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds)
 
 
 def standing_problem() -> MPCProblem:

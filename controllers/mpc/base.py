@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS
+from controllers.footsteps import base_displacement
 
 STATE_DIM = 12
 FORCE_DIM = 3 * N_LEGS
@@ -48,6 +49,43 @@ class MPCSolution(NamedTuple):
     status: str  # solver's own status text
     iterations: int
     solve_time: float  # seconds, wall clock
+
+
+def reference_states(
+    v_ref: np.ndarray, n_nodes: int, dt: float, com_offset: np.ndarray, com_height: float
+) -> np.ndarray:
+    """Return x_ref (n_nodes, 12) for nodes 1..N in h: the base moved by v_ref = (vx, vy, wz).
+
+    Position = the base displacement along the reference arc plus the CoM offset (body frame,
+    xy) turned by the reference yaw, at ``com_height``; roll = pitch = 0, yaw = wz t; velocity =
+    v_ref turned by that yaw (SPEC §7).
+    """
+    v_ref = np.asarray(v_ref, dtype=float)
+    disp, yaw = base_displacement(v_ref, dt * np.arange(1, n_nodes + 1))
+    c, s = np.cos(yaw), np.sin(yaw)
+    off = np.asarray(com_offset, dtype=float)
+    x_ref = np.zeros((n_nodes, STATE_DIM))
+    x_ref[:, 0] = disp[:, 0] + c * off[0] - s * off[1]
+    x_ref[:, 1] = disp[:, 1] + s * off[0] + c * off[1]
+    x_ref[:, 2] = com_height
+    x_ref[:, 5] = yaw
+    x_ref[:, 6] = c * v_ref[0] - s * v_ref[1]
+    x_ref[:, 7] = s * v_ref[0] + c * v_ref[1]
+    x_ref[:, 11] = v_ref[2]
+    return x_ref
+
+
+def check_body(mass: float, inertia_body: np.ndarray) -> np.ndarray:
+    """Validate the centroidal body (kg; (3, 3) kg m² about the CoM) and return a read-only inertia copy."""
+    if not np.isfinite(mass) or mass <= 0.0:
+        raise ValueError(f"mass must be a positive number of kg, got {mass!r}")
+    inertia = np.array(inertia_body, dtype=float)
+    if inertia.shape != (3, 3):
+        raise ValueError(f"inertia_body must have shape (3, 3), got {inertia.shape}")
+    if not np.allclose(inertia, inertia.T, atol=1e-9) or np.any(np.linalg.eigvalsh(inertia) <= 0.0):
+        raise ValueError(f"inertia_body must be symmetric positive definite, got {inertia.tolist()}")
+    inertia.setflags(write=False)
+    return inertia
 
 
 def failed_solution(problem: MPCProblem, horizon: int, status: str, iterations: int, solve_time: float) -> MPCSolution:

@@ -62,6 +62,7 @@ from controllers.mpc.base import (
     X_RPY,
     MPCProblem,
     MPCSolution,
+    check_body,
     check_problem_shapes,
     failed_solution,
     problem_is_finite,
@@ -135,18 +136,11 @@ class LinearMPC:
         False}``) on top of :data:`DEFAULT_OSQP_SETTINGS` and the config's tolerances.
         """
         self._check_config(config)
-        if not np.isfinite(mass) or mass <= 0.0:
-            raise ValueError(f"mass must be a positive number of kg, got {mass!r}")
-        inertia_body = np.asarray(inertia_body, dtype=float)
-        if inertia_body.shape != (3, 3):
-            raise ValueError(f"inertia_body must have shape (3, 3), got {inertia_body.shape}")
-        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(np.linalg.eigvalsh(inertia_body) <= 0.0):
-            raise ValueError(f"inertia_body must be symmetric positive definite, got {inertia_body.tolist()}")
+        inertia_body = check_body(mass, inertia_body)
 
         self.config = config
         self.mass = float(mass)
-        self.inertia_body = inertia_body.copy()
-        self.inertia_body.setflags(write=False)
+        self.inertia_body = inertia_body  # a read-only copy
         self._inertia_body_inv = np.linalg.inv(inertia_body)
         n = self.horizon = config.horizon
         dt = config.dt

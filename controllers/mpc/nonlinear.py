@@ -20,6 +20,7 @@ from controllers.mpc.base import (
     STATE_DIM,
     MPCProblem,
     MPCSolution,
+    check_body,
     check_problem_shapes,
     failed_solution,
     problem_is_finite,
@@ -73,13 +74,7 @@ class NonlinearMPC:
             raise ValueError(f"dt must be positive seconds, got {config.dt}")
         if len(config.state_weights) != STATE_DIM:
             raise ValueError(f"state_weights must have {STATE_DIM} entries, got {len(config.state_weights)}")
-        if not np.isfinite(mass) or mass <= 0.0:
-            raise ValueError(f"mass must be a positive number of kg, got {mass!r}")
-        inertia_body = np.asarray(inertia_body, dtype=float)
-        if inertia_body.shape != (3, 3):
-            raise ValueError(f"inertia_body must have shape (3, 3), got {inertia_body.shape}")
-        if not np.allclose(inertia_body, inertia_body.T, atol=1e-9) or np.any(np.linalg.eigvalsh(inertia_body) <= 0.0):
-            raise ValueError(f"inertia_body must be symmetric positive definite, got {inertia_body.tolist()}")
+        inertia_body = check_body(mass, inertia_body)
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
         solver_config = self._default_solver_config() if solver_config is None else solver_config
@@ -88,8 +83,7 @@ class NonlinearMPC:
         self.config = config
         self.solver_config = solver_config
         self.mass = float(mass)
-        self.inertia_body = inertia_body.copy()
-        self.inertia_body.setflags(write=False)
+        self.inertia_body = inertia_body  # a read-only copy
         self._inertia_body_inv = np.linalg.inv(inertia_body)
         self.horizon = config.horizon
         self.backend = backend
