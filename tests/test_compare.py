@@ -11,6 +11,7 @@ import controllers.mpc
 from solo_gym.compare import (
     ERRORS_FILE,
     RESULTS_FILE,
+    RunInfo,
     check_output_dir,
     check_variant_available,
     load_records,
@@ -90,12 +91,12 @@ def test_two_workers_give_the_numbers_of_one(one_worker, tmp_path):
 
 
 def test_an_episode_that_raises_is_recorded_and_retried(tmp_path, monkeypatch):
-    import solo_gym.compare as compare
+    import solo_gym.episodes
 
     def boom(*args, **kwargs):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr(compare, "run_episode", boom)
+    monkeypatch.setattr(solo_gym.episodes, "run_episode", boom)
     outcome = run_compare(tmp_path, ["straight"], ["linear"], seeds=1, duration=DURATION, progress=False)
     assert (outcome.n_run, outcome.n_errors) == (0, 1)
     assert "solver exploded" in (tmp_path / ERRORS_FILE).read_text()
@@ -173,8 +174,8 @@ def test_report_statistics_on_known_records(tmp_path):
     variants = ["linear", "nonlinear"]
     planned = plan_episodes(["straight", "compensation", "push"], variants, seeds=3, push_forces=[20.0, 30.0])
     records = fake_records(planned)
-    settings = dict(seeds=3, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records), command_line="solo-gym x")
-    report = write_report(tmp_path, planned, records, variants, settings).read_text()
+    run = RunInfo(seeds=3, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records), command_line="solo-gym x")
+    report = write_report(tmp_path, planned, records, variants, run).read_text()
     # RMSE vx of linear over seeds 0.04, 0.06, 0.08: mean 0.06, CI half-width t(2)·0.02/√3 = 0.0497.
     assert "| linear | 3/3 | 0 | 0.06 ± 0.05 |" in report
     assert "| nonlinear − linear | 0.01 ± 0 * |" in report  # paired: the seed spread cancels

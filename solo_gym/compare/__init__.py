@@ -1,0 +1,65 @@
+"""Compare the MPC variants on identical seeded episodes and write a report.
+
+Layout of an output directory::
+
+    DIR/results.jsonl     one line per finished episode (spec, variant, metrics, timing), appended
+                          as each episode finishes: an interrupted run loses nothing, and a rerun
+                          skips the episodes already there (same spec and variant)
+    DIR/errors.jsonl      episodes that raised (retried by a rerun)
+    DIR/series/KEY.npz    per-step time series of the episodes the plots need
+    DIR/report.md         tables per scenario and variant, paired differences, a short reading
+    DIR/*.png             the plots the report shows
+
+Episodes are paired: every variant runs the same :class:`~solo_gym.episodes.EpisodeSpec` list,
+so the statistics compare variants on identical seeds (paired differences). Workers are
+processes of the "spawn" context; an episode's result does not depend on where it ran.
+
+One trade per module, in the order of a run:
+
+- :mod:`~solo_gym.compare.plan`: which episodes run (scenario case x seed x variant), checks;
+- :mod:`~solo_gym.compare.run`: runs them, in-process or in worker processes;
+- :mod:`~solo_gym.compare.store`: ``results.jsonl``, ``errors.jsonl``, ``series/*.npz``;
+- :mod:`~solo_gym.compare.stats`: the numbers (estimates, paired differences, push survival);
+- :mod:`~solo_gym.compare.report`, :mod:`~solo_gym.compare.reading`: the Markdown and its prose;
+- :mod:`~solo_gym.compare.plots`: the figures.
+"""
+
+from solo_gym.compare.plan import (
+    VARIANT_NAMES,
+    PlannedEpisode,
+    check_output_dir,
+    check_variant_available,
+    parse_names,
+    plan_episodes,
+)
+from solo_gym.compare.report import REPORT_FILE, RunInfo, command_line, write_report
+from solo_gym.compare.run import CompareOutcome, run_compare, run_job
+from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, SeriesError, load_records, load_series
+
+# run_episode is still importable from here because tests/test_cli.py patches it; run_job looks it
+# up on solo_gym.episodes, so patching solo_gym.episodes.run_episode keeps episodes from running.
+from solo_gym.episodes import HOLD_WINDOWS, SCENARIO_NAMES, run_episode  # noqa: F401
+
+__all__ = [
+    "ERRORS_FILE",
+    "HOLD_WINDOWS",
+    "REPORT_FILE",
+    "RESULTS_FILE",
+    "SCENARIO_NAMES",
+    "SERIES_DIR",
+    "VARIANT_NAMES",
+    "CompareOutcome",
+    "PlannedEpisode",
+    "RunInfo",
+    "SeriesError",
+    "check_output_dir",
+    "check_variant_available",
+    "command_line",
+    "load_records",
+    "load_series",
+    "parse_names",
+    "plan_episodes",
+    "run_compare",
+    "run_job",
+    "write_report",
+]

@@ -1,0 +1,113 @@
+"""Plan a comparison: every (scenario case, seed, variant) it runs, and the checks before it starts."""
+
+from __future__ import annotations
+
+import importlib
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from solo_gym.episodes import EpisodeSpec, check_scenario, scenario_cases
+
+VARIANT_NAMES = ("linear", "nonlinear", "footsteps")
+# Scenarios whose seed-0 episodes keep their time series (for the velocity, trajectory and
+# compensation plots, and the solve-time distributions); push episodes keep metrics only.
+SERIES_SCENARIOS = ("straight", "s-turn", "outdoor", "compensation")
+PLOTTED_SEED = 0
+VELOCITY_PLOT_SCENARIOS = ("straight", "s-turn", "outdoor")  # scenarios that track a velocity command
+
+
+@dataclass(frozen=True)
+class PlannedEpisode:
+    """One cell of the comparison: a scenario case, a seed and a variant."""
+
+    scenario: str
+    case: str
+    seed: int
+    spec: EpisodeSpec
+    variant: str
+
+    @property
+    def key(self) -> str:
+        """Key of the result (spec + variant): cases with one spec share it."""
+        return self.spec.key(self.variant)
+
+
+def parse_names(text: str | Sequence[str], valid: Sequence[str], what: str, allow_all: bool = False) -> list[str]:
+    """Return the comma-separated names in ``text``, checked against ``valid`` ("all": every one)."""
+    names = [n.strip() for n in text.split(",")] if isinstance(text, str) else [str(n).strip() for n in text]
+    names = [n for n in names if n]
+    if allow_all and names == ["all"]:
+        return list(valid)
+    if not names:
+        raise ValueError(f"no {what} given; expected a comma-separated list of: {', '.join(valid)}")
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        extra = " or 'all'" if allow_all else ""
+        raise ValueError(f"unknown {what} {', '.join(map(repr, unknown))}; valid: {', '.join(valid)}{extra}")
+    return list(dict.fromkeys(names))  # unique, in the given order
+
+
+def plan_episodes(
+    scenarios: Sequence[str],
+    variants: Sequence[str],
+    seeds: int,
+    duration: float | None = None,
+    push_forces: Sequence[float] | None = None,
+) -> list[PlannedEpisode]:
+    """Return every (scenario case, seed, variant) of a comparison; seeds are 0..seeds-1."""
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ValueError(f"the number of seeds must be an integer >= 1, got {seeds!r}")
+    forces = None if push_forces is None else tuple(float(f) for f in push_forces)
+    planned = []
+    for scenario in scenarios:
+        check_scenario(scenario)
+        for seed in range(seeds):
+            for case in scenario_cases(scenario, seed, duration=duration, push_forces=forces):
+                for variant in variants:
+                    planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, variant))
+    return planned
+
+
+def check_variant_available(variant: str) -> str | None:
+    """Return None if ``variant`` can be built, else a message saying why not."""
+    from controllers.mpc import VARIANTS
+
+    if variant not in VARIANTS:
+        return f"unknown MPC variant {variant!r}; valid: {', '.join(VARIANTS)}"
+    module, cls = VARIANTS[variant]
+    try:
+        getattr(importlib.import_module(module), cls)
+    except (ImportError, AttributeError, SyntaxError) as err:
+        return f"variant {variant!r} cannot be imported ({module}.{cls}): {type(err).__name__}: {err}"
+    try:
+        import gymnasium as gym
+
+        import solo_gym
+
+        gym.make(solo_gym.ENV_ID, controller=variant, episode_duration=0.1).close()
+    except Exception as err:  # any construction failure makes the variant unavailable: say why
+        return f"variant {variant!r} cannot be built: {type(err).__name__}: {err}"
+    return None
+
+
+def check_output_dir(out: str | os.PathLike) -> Path:
+    """Create ``out`` if needed and check that files can be written there; return it.
+
+    Raises ValueError saying what went wrong (a file in the way, no permission, ...).
+    """
+    path = Path(out)
+    probe = path / ".write-test"
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe.write_text("ok", encoding="utf-8")
+        probe.unlink()
+    except OSError as err:
+        raise ValueError(f"--out must be a writable directory, got {str(path)!r}: {err.strerror or err}") from err
+    return path
+
+
+def keeps_series(item: PlannedEpisode) -> bool:
+    """Return whether the episode keeps its time series (the plotted seed of a plotted scenario)."""
+    return item.scenario in SERIES_SCENARIOS and item.seed == PLOTTED_SEED

@@ -1,0 +1,156 @@
+"""The report's automatic reading: one sentence per finding, written from the statistics.
+
+The sentences set the simulated numbers beside the paper's hardware results (Léziart et al.,
+RA-L 2022): Sec. V-B for the tracking of scenarios 1 and 2 (Fig. 7) and the outdoor test
+(Fig. 9), Sec. III-B for the compensation term of eq. 9 (Fig. 4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+from solo_gym.compare import stats
+from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS
+from solo_gym.compare.stats import Cell, CellKey, Records
+
+_TRACKING_LABELS = {"rmse_vx": ("vx", "m/s"), "rmse_vy": ("vy", "m/s"), "rmse_wz": ("wz", "rad/s")}
+_OUTDOOR_LABELS = {"rmse_vx": "RMSE vx", "osc_vx_hold": "osc. vx", "rmse_vy": "RMSE vy"}
+
+
+def reading(
+    cells: Mapping[CellKey, Cell], records: Records, variants: Sequence[str], scenarios: Sequence[str]
+) -> list[str]:
+    """Return the sentences of the reading, in report order."""
+    out: list[str] = []
+    if stats.seeds_per_case(cells) < 2:
+        out.append("One seed per case: no confidence intervals; differences below are single paired episodes.")
+    falls = [
+        f"{c.variant} in {c.scenario}/{c.case}" + (f" ({c.falls}/{c.finished})" if c.finished > 1 else "")
+        for c in stats.falls_outside_push(cells, records)
+    ]
+    out.append("Falls outside the push grid: " + (", ".join(falls) if falls else "none") + ".")
+    out += _similarity(cells, records, variants, scenarios)
+    if "outdoor" in scenarios and "straight" in scenarios:
+        out += _outdoor(stats.outdoor_effects(cells, records, variants))
+    if "compensation" in scenarios:
+        out += _compensation(stats.compensation_effects(cells, records, variants))
+    if "push" in scenarios:
+        out += _pushes([(v, stats.push_grid(cells, records, v)) for v in variants])
+    if "straight" in scenarios:
+        out += _paper(cells, records, variants)
+    return out
+
+
+def _similarity(cells, records, variants, scenarios) -> list[str]:
+    """One line per tracking scenario: do the variants track alike (RMSE spread ≤ 25 %)?"""
+    out = []
+    if len(variants) < 2:
+        return out
+    for scenario in (s for s in scenarios if s in VELOCITY_PLOT_SCENARIOS):
+        alike, apart = [], []
+        for name in stats.TRACKING_METRICS:
+            spread = stats.tracking_spread(cells, records, scenario, variants, name)
+            if spread is None:
+                continue
+            label, unit = _TRACKING_LABELS[name]
+            resolved = ", paired CI excludes 0" if spread.difference.excludes_zero else ""
+            text = f"{label} {spread.low:.3f} ({spread.low_variant}) to {spread.high:.3f} {unit} "
+            text += f"({spread.high_variant}), +{100 * spread.relative:.0f} %{resolved}"
+            (alike if spread.alike else apart).append(text)
+        if not (alike or apart):
+            continue
+        if not apart:
+            out.append(
+                f"{scenario}: the variants track alike — every RMSE within {100 * stats.SIMILAR_SPREAD:.0f} % of the "
+                "best (" + "; ".join(alike) + ")."
+            )
+        else:
+            line = f"{scenario}: the variants differ in " + "; ".join(apart)
+            if alike:
+                line += "; alike in " + "; ".join(alike)
+            out.append(line + ".")
+    return out
+
+
+def _outdoor(effects: Sequence[stats.OutdoorEffect]) -> list[str]:
+    """Outdoor against straight on the same seeds (same command): what the perturbations changed."""
+    parts = []
+    for effect in effects:
+        ratios = [f"{_OUTDOOR_LABELS[n]} ×{r:.2f}" for n, r in effect.ratios.items() if r is not None]
+        if effect.falls:
+            ratios.append(f"{effect.falls} fall(s)")
+        if ratios:
+            parts.append(f"{effect.variant} " + ", ".join(ratios))
+    if not parts:
+        return []
+    return ["Outdoor vs straight (same seeds and command; outdoor/straight): " + "; ".join(parts) + "."]
+
+
+def _compensation(effects: Sequence[stats.CompensationEffect]) -> list[str]:
+    parts, rmse_only = [], []
+    for effect in effects:
+        ratio, ratio_rmse = effect.ratios["osc_vx_hold"], effect.ratios["rmse_vx"]
+        fall_text = f", {effect.falls_off} fall(s) without it" if effect.falls_off else ""
+        if ratio is not None:
+            rmse_text = f" (RMSE vx ×{ratio_rmse:.2f})" if ratio_rmse is not None else ""
+            parts.append(f"{effect.variant} ×{ratio:.2f}{rmse_text}{fall_text}")
+        elif ratio_rmse is not None:
+            rmse_only.append(f"{effect.variant} ×{ratio_rmse:.2f}{fall_text}")
+    out = []
+    if parts:
+        out.append(
+            "Compensation (eq. 9): switching it off multiplies the largest forward-velocity error in the 0.8 m/s "
+            "hold by " + "; ".join(parts) + " (paper Fig. 4: about ×2, i.e. compensation halves the oscillation)."
+        )
+    if rmse_only:
+        out.append(
+            "Compensation (eq. 9): the episodes end before the 0.8 m/s hold (t = 4–6 s); switching it off "
+            "multiplies the RMSE of vx by " + "; ".join(rmse_only) + "."
+        )
+    return out
+
+
+def _pushes(grids: Sequence[tuple[str, stats.PushGrid]]) -> list[str]:
+    out = []
+    for variant, grid in grids:
+        if not grid.forces or grid.n_total == 0:
+            continue
+        full, none = grid.forces_all_survived, grid.forces_none_survived
+        text = f"{variant} survives {grid.n_survived}/{grid.n_total} pushes ({100 * grid.rate:.0f} %)"
+        if full:
+            text += (
+                f"; all phases up to {max(full):g} N"
+                if all(f in full for f in grid.forces if f <= max(full))
+                else f"; all phases at {', '.join(f'{f:g}' for f in full)} N"
+            )
+        if none:
+            text += f"; none at {', '.join(f'{f:g}' for f in none)} N"
+        rates = grid.phase_rates
+        if rates.max() > rates.min():
+            weak, strong = grid.weakest_phases, grid.strongest_phases
+            text += f"; weakest phase(s) {', '.join(map(str, weak))}, strongest {', '.join(map(str, strong))}"
+        else:
+            text += "; no phase dependence at this grid"
+        out.append("Pushes: " + text + ".")
+    return out
+
+
+def _paper(cells, records, variants) -> list[str]:
+    """The 0.8 m/s hold of scenario 1 against the paper's hardware numbers (Sec. V-B, Fig. 7)."""
+    parts = []
+    for variant in variants:
+        cell = cells.get(("straight", "default", variant))
+        if cell is None:
+            continue
+        e = stats.summarise(cell, records, ("osc_vx_hold", "osc_vy_hold", "peak_torque")).estimates
+        if e["osc_vx_hold"].n:
+            parts.append(
+                f"{variant}: vx {e['osc_vx_hold'].mean:.2f}, vy {e['osc_vy_hold'].mean:.2f} m/s, "
+                f"peak τ {e['peak_torque'].mean:.2f} Nm"
+            )
+    if not parts:
+        return []
+    return [
+        "Against the paper's hardware numbers at 0.8 m/s (oscillation ≈0.15 m/s forward, ≈0.1 m/s lateral, "
+        "torque peaks ≈2.1 Nm): " + "; ".join(parts) + " (the simulated motors saturate at 2.7 Nm)."
+    ]
