@@ -1,4 +1,4 @@
-"""The comparison runner: report, plots, JSONL results, resume, workers, statistics."""
+"""The comparison end to end: report, plots, JSONL results, resume, workers, failing episodes, checks."""
 
 from __future__ import annotations
 
@@ -11,14 +11,13 @@ import controllers.mpc
 from solo_gym.compare import (
     ERRORS_FILE,
     RESULTS_FILE,
-    RunInfo,
     check_output_dir,
     check_variant_available,
     load_records,
     parse_names,
     plan_episodes,
     run_compare,
-    write_report,
+    stats,
 )
 from solo_gym.episodes import SCENARIO_NAMES
 
@@ -138,56 +137,6 @@ def test_an_unavailable_variant_is_named_with_its_error(monkeypatch):
     assert "unknown MPC variant 'pid'" in check_variant_available("pid")
 
 
-def fake_records(planned) -> dict:
-    """Records with known metrics: nonlinear = linear + 0.01 vx RMSE; pushes survived below 30 N."""
-    records = {}
-    for item in planned:
-        seed_offset = 0.02 * item.seed
-        metrics = {
-            "duration": 11.0,
-            "termination": "time_limit",
-            "fell": False,
-            "fall_time": None,
-            "rmse_vx": 0.04 + seed_offset + (0.01 if item.variant == "nonlinear" else 0.0),
-            "rmse_vy": 0.03,
-            "rmse_wz": 0.07,
-            "nrmse_vx": 0.05,
-            "osc_vx_hold": 0.1 if item.spec.compensation else 0.2,
-            "osc_vy_hold": 0.1,
-            "osc_vx_const": 0.1,
-            "peak_torque": 2.5,
-            "slip_mean": 0.01,
-            "slip_max": 0.1,
-            "mpc_iterations_mean": 20.0,
-            "push_survived": None,
-            "push_deviation": None,
-        }
-        if item.spec.pushes:
-            push = item.spec.pushes[0]
-            survived = push.force < 30 or (item.variant == "nonlinear" and push.phase < 4)
-            metrics.update(push_survived=survived, push_deviation=0.8, fell=not survived)
-        records[item.key] = {"key": item.key, "metrics": metrics, "timing_metrics": {}, "series": None}
-    return records
-
-
-def test_report_statistics_on_known_records(tmp_path):
-    variants = ["linear", "nonlinear"]
-    planned = plan_episodes(["straight", "compensation", "push"], variants, seeds=3, push_forces=[20.0, 30.0])
-    records = fake_records(planned)
-    run = RunInfo(seeds=3, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records), command_line="solo-gym x")
-    report = write_report(tmp_path, planned, records, variants, run).read_text()
-    # RMSE vx of linear over seeds 0.04, 0.06, 0.08: mean 0.06, CI half-width t(2)·0.02/√3 = 0.0497.
-    assert "| linear | 3/3 | 0 | 0.06 ± 0.05 |" in report
-    assert "| nonlinear − linear | 0.01 ± 0 * |" in report  # paired: the seed spread cancels
-    assert "| linear | 0.1 ± 0 * | 2.00 |" in report  # compensation off − on, and the ratio
-    assert "compensation halves the oscillation" in report and "×2.00" in report
-    assert "| 20 N | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 3/3 | 24/24 |" in report
-    assert "| 30 N | 3/3 | 3/3 | 3/3 | 3/3 | 0/3 | 0/3 | 0/3 | 0/3 | 12/24 |" in report  # nonlinear
-    assert "| linear vs nonlinear | 24 | 0 | 12 | 12 |" in report
-    assert "linear survives 24/48 pushes (50 %); all phases up to 20 N; none at 30 N" in report
-    assert (tmp_path / "push_survival.png").stat().st_size > 10_000
-
-
 # --- whole scenarios (slow) --------------------------------------------------------------------
 @pytest.mark.slow
 def test_push_grid_through_the_comparison(tmp_path):
@@ -200,16 +149,19 @@ def test_push_grid_through_the_comparison(tmp_path):
     }
     # A 20 N push (0.8 m/s of impulse) is survived at every phase, a 40 N one at none.
     assert all(survived[(20.0, p)] for p in range(8)) and not any(survived[(40.0, p)] for p in range(8))
-    report = (tmp_path / "report.md").read_text()
-    assert "| 20 N | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 1/1 | 8/8 |" in report
+    planned = plan_episodes(["push"], ["linear"], seeds=1, push_forces=[20.0, 40.0])
+    grid = stats.push_grid(stats.group_cells(planned), records, "linear")
+    assert (grid.forces_all_survived, grid.forces_none_survived, grid.n_total) == ([20.0], [40.0], 16)
+    assert "linear survives 8/16 pushes (50 %)" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "push_survival.png").exists()
 
 
 @pytest.mark.slow
 def test_compensation_reduces_the_forward_oscillation(tmp_path):
     run_compare(tmp_path, ["compensation"], ["linear"], seeds=1, progress=False)
-    records = list(load_records(tmp_path).values())
-    osc = {r["spec"]["compensation"]: r["metrics"]["osc_vx_hold"] for r in records}
-    assert not any(r["metrics"]["fell"] for r in records)
-    assert osc[False] > 1.2 * osc[True]  # the paper: about halved (Fig. 4)
-    assert "Compensation (eq. 9): switching it off multiplies" in (tmp_path / "report.md").read_text()
+    records = load_records(tmp_path)
+    cells = stats.group_cells(plan_episodes(["compensation"], ["linear"], seeds=1))
+    (effect,) = stats.compensation_effects(cells, records, ["linear"])
+    assert effect.falls_off == 0 and not any(r["metrics"]["fell"] for r in records.values())
+    assert effect.ratios["osc_vx_hold"] > 1.2  # the paper: about halved by the compensation (Fig. 4)
+    assert f"×{effect.ratios['osc_vx_hold']:.2f}" in (tmp_path / "report.md").read_text()

@@ -137,25 +137,27 @@ def load_series(
         return None
     what = f"time series {path} (episode {record.get('key')!r})"
     if not path.is_file():
-        raise SeriesError(f"{what} is missing")
+        raise SeriesError(f"{what} is missing (or not a file)")
     series = _read_npz(path, what)
     _check_arrays(what, series, required or {})
     return series
 
 
-# What np.load raises on a damaged archive: truncated, bit rot, not an archive at all.
+# What np.load raises on a damaged archive (truncated, bit rot), and how the files begin.
 _UNREADABLE = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
+_ZIP_MAGIC = b"PK\x03\x04"
+_NPY_MAGIC = b"\x93NUMPY"
 
 
 def _read_npz(path: Path, what: str) -> dict[str, np.ndarray]:
+    with path.open("rb") as f:
+        magic = f.read(len(_NPY_MAGIC))
+    if magic.startswith(_NPY_MAGIC):
+        raise SeriesError(f"{what} holds one array (.npy); expected an npz archive of named arrays")
+    if not magic.startswith(_ZIP_MAGIC):
+        raise SeriesError(f"{what} is not a readable npz archive: it does not start as a zip file")
     try:
-        data = np.load(path, allow_pickle=False)
-    except _UNREADABLE as err:
-        raise SeriesError(f"{what} is not a readable npz archive: {type(err).__name__}: {err}") from err
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise SeriesError(f"{what} holds one array; expected an npz archive of named arrays")
-    try:
-        with data:
+        with np.load(path, allow_pickle=False) as data:
             return {k: data[k].astype(float) for k in data.files}
     except _UNREADABLE as err:
         raise SeriesError(f"{what} is not a readable npz archive: {type(err).__name__}: {err}") from err
