@@ -43,6 +43,21 @@ def _first_seed_series(cells, series, scenario: str, case: str, variant: str) ->
     return next((series[key] for key in cell.keys if key in series), None)
 
 
+def _default_series(cells, series, scenario: str, variants) -> dict[str, dict[str, np.ndarray]]:
+    """Return the first-seed series of the scenario's "default" case, by variant (those that have one)."""
+    data = {v: _first_seed_series(cells, series, scenario, "default", v) for v in variants}
+    return {v: s for v, s in data.items() if s is not None}
+
+
+def _save(plt, fig, out: Path, name: str, tight_layout: bool = True, **savefig) -> str:
+    """Save the figure as ``out/name`` (110 dpi), close it and return the name."""
+    if tight_layout:
+        fig.tight_layout()
+    fig.savefig(out / name, dpi=110, **savefig)
+    plt.close(fig)
+    return name
+
+
 def _reference_path(series: dict[str, np.ndarray]) -> np.ndarray:
     """Integrate the reference velocity (yaw frame) from the first pose: (T, 2) world xy."""
     dt = np.diff(series["time"], prepend=0.0)
@@ -83,8 +98,7 @@ def write_plots(
 
 
 def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
-    data = {v: _first_seed_series(cells, series, scenario, "default", v) for v in variants}
-    data = {v: s for v, s in data.items() if s is not None}
+    data = _default_series(cells, series, scenario, variants)
     if not data:
         return None
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
@@ -103,18 +117,13 @@ def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
     axes[-1].set_xlabel("time (s)")
     grey = "; grey: the 0.8 m/s hold" if scenario in ("straight", "outdoor") else ""
     fig.suptitle(f"{scenario}: true base velocity vs reference (seed 0{grey})")
-    fig.tight_layout()
-    name = f"velocity_{scenario}.png"
-    fig.savefig(out / name, dpi=110)
-    plt.close(fig)
-    return name
+    return _save(plt, fig, out, f"velocity_{scenario}.png")
 
 
 def _plot_trajectories(plt, out, cells, series, scenarios, variants) -> str | None:
     panels = []
     for scenario in scenarios:
-        data = {v: _first_seed_series(cells, series, scenario, "default", v) for v in variants}
-        data = {v: s for v, s in data.items() if s is not None}
+        data = _default_series(cells, series, scenario, variants)
         if data:
             panels.append((scenario, data))
     if not panels:
@@ -134,10 +143,7 @@ def _plot_trajectories(plt, out, cells, series, scenarios, variants) -> str | No
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8, loc="best")
     fig.suptitle("Top view of the base trajectory (seed 0)")
-    fig.tight_layout()
-    fig.savefig(out / "trajectories.png", dpi=110)
-    plt.close(fig)
-    return "trajectories.png"
+    return _save(plt, fig, out, "trajectories.png")
 
 
 def _plot_compensation(plt, out, cells, series, variants) -> str | None:
@@ -168,10 +174,7 @@ def _plot_compensation(plt, out, cells, series, variants) -> str | None:
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle("Forward velocity with and without the compensation term (paper Fig. 4; seed 0)")
-    fig.tight_layout()
-    fig.savefig(out / "compensation.png", dpi=110)
-    plt.close(fig)
-    return "compensation.png"
+    return _save(plt, fig, out, "compensation.png")
 
 
 def _plot_push(plt, out, cells, records, variants) -> str | None:
@@ -198,9 +201,7 @@ def _plot_push(plt, out, cells, records, variants) -> str | None:
         ax.set_title(variant)
     fig.colorbar(image, ax=axes[0].tolist(), label="fraction survived", shrink=0.9)
     fig.suptitle("Lateral pushes (0.1 s, to the left) while walking at 0.3 m/s: survival by gait phase and force")
-    fig.savefig(out / "push_survival.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return "push_survival.png"
+    return _save(plt, fig, out, "push_survival.png", tight_layout=False, bbox_inches="tight")
 
 
 def _plot_solve_times(plt, out, cells, series, variants) -> str | None:
@@ -247,7 +248,4 @@ def _plot_solve_times(plt, out, cells, series, variants) -> str | None:
                 va="center",
             )
     fig.suptitle("Wall-clock times over the plotted episodes (Python on this machine)")
-    fig.tight_layout()
-    fig.savefig(out / "solve_times.png", dpi=110)
-    plt.close(fig)
-    return "solve_times.png"
+    return _save(plt, fig, out, "solve_times.png")
