@@ -1,4 +1,10 @@
-"""Plan a comparison: every (scenario case, seed, variant) it runs, and the checks before it starts."""
+"""Plan a comparison: every (scenario case, seed, variant) it runs, and the checks before it starts.
+
+The scenarios and their cases come from :mod:`solo_gym.episodes`: the paper's indoor scenarios 1
+and 2 and its outdoor test (Léziart et al., RA-L 2022, Sec. V-B), a grid of pushes by gait phase
+(which the paper could not repeat on hardware), and the compensation term of eq. 9 on and off
+(Sec. III-B, Fig. 4).
+"""
 
 from __future__ import annotations
 
@@ -20,7 +26,7 @@ VELOCITY_PLOT_SCENARIOS = ("straight", "s-turn", "outdoor")  # scenarios that tr
 
 @dataclass(frozen=True)
 class PlannedEpisode:
-    """One cell of the comparison: a scenario case, a seed and a variant."""
+    """One planned episode: a scenario case, a seed and a variant."""
 
     scenario: str
     case: str

@@ -176,7 +176,11 @@ def _count(n: float, of: float) -> str:
 
 # --- sections -------------------------------------------------------------------------------
 def _scenario_section(
-    cells: dict[CellKey, Cell], records: Records, planned, scenario: str, variants: Sequence[str]
+    cells: dict[CellKey, Cell],
+    records: Records,
+    planned: Sequence[PlannedEpisode],
+    scenario: str,
+    variants: Sequence[str],
 ) -> list[str]:
     lines = [f"## {scenario}", "", SCENARIO_DESCRIPTIONS[scenario] + ".", ""]
     if scenario == "push":
