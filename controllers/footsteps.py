@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.config import GRAVITY, PlannerConfig
+from controllers.geometry import transform_xy
 
 
 def base_displacement(v_ref: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,11 +79,7 @@ class FootstepPlanner:
     def _targets_at(self, t: np.ndarray, offsets: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
         """Touchdown points (…, 4, 2) for touchdown times t (…, 4): base pose then + R(yaw)(shoulder+offset)."""
         disp, yaw = base_displacement(v_ref, t)
-        local = self.shoulders_xy + offsets  # (4, 2)
-        c, s = np.cos(yaw), np.sin(yaw)
-        x = disp[..., 0] + c * local[:, 0] - s * local[:, 1]
-        y = disp[..., 1] + s * local[:, 0] + c * local[:, 1]
-        return np.stack([x, y], axis=-1)
+        return transform_xy(disp, yaw, self.shoulders_xy + offsets)
 
     def horizon_footholds(
         self,

@@ -24,6 +24,7 @@ from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, Estimator, Measurement
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
+from controllers.geometry import rot2
 from controllers.mpc import make_mpc
 from controllers.mpc.base import MPCProblem, MPCSolution, reference_states
 from controllers.robot import FOOT_RADIUS, RobotModel
@@ -82,11 +83,6 @@ class StackSnapshot(NamedTuple):
     mpc_iterations: int
     mpc_solve_time: float  # wall clock of the last solve
     mpc_failures: int
-
-
-def _rot2(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
 
 
 class ControlStack:
@@ -215,7 +211,7 @@ class ControlStack:
         # Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
         elapsed, duration = self.gait.phase((row_tick + 1) * cfg.tick)
         swing = ~contacts
-        rot = _rot2(self.odom_yaw)
+        rot = rot2(self.odom_yaw)
         if row_tick == 0:
             # Once per MPC period, like the MPC's footholds: in o, where the reference moves
             # the base, a touchdown point planned for a constant reference is the same world
@@ -292,7 +288,7 @@ class ControlStack:
         )
 
         contacts = self.gait.horizon(n_nodes)
-        rot = _rot2(self.odom_yaw)
+        rot = rot2(self.odom_yaw)
         feet_xy_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot
         footholds = self.planner.horizon_footholds(
             contacts, feet_xy_h, cfg.mpc.dt, est.base_linvel_h_avg, v_ref, self._residual
@@ -350,7 +346,7 @@ class ControlStack:
             moved = np.linalg.norm(footholds - applied.heuristic_xy, axis=1)[self._opt_valid]
             self.footstep_offset_sum += float(moved.sum())
             self.footstep_offset_count += int(moved.size)
-        self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ _rot2(applied.yaw_ref).T
+        self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ rot2(applied.yaw_ref).T
         self._opt_solve_tick = applied.solve_tick
 
     @property
@@ -365,7 +361,7 @@ class ControlStack:
             node = (n - applied.solve_tick) // self.config.mpc_every
             if node < applied.contacts.shape[0] and np.array_equal(applied.contacts[node], contacts):
                 f = applied.solution.forces[node].reshape(N_LEGS, 3)
-                rot = _rot2(applied.yaw_ref - self.odom_yaw)
+                rot = rot2(applied.yaw_ref - self.odom_yaw)
                 out = f.copy()
                 out[:, :2] = f[:, :2] @ rot.T
                 return out.ravel()
@@ -392,7 +388,7 @@ class ControlStack:
     @property
     def touchdown_targets_h(self) -> np.ndarray:
         """Heuristic touchdown points (4, 2) of the current period, in h now, metres."""
-        return (self._heuristic_targets_o - self.odom_xy) @ _rot2(self.odom_yaw)
+        return (self._heuristic_targets_o - self.odom_xy) @ rot2(self.odom_yaw)
 
     def block_times(self) -> dict[str, float]:
         """Return the wall-clock seconds of each block in the last tick (not deterministic)."""

@@ -83,6 +83,7 @@ import scipy.sparse as sp
 from scipy.linalg import lapack
 
 from controllers.config import N_JOINTS, N_LEGS, WBCConfig
+from controllers.geometry import friction_pyramid
 from controllers.robot import (
     Q_BASE_POS,
     Q_BASE_QUAT,
@@ -197,15 +198,7 @@ def _as_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
 
 def _pyramid(mu: float) -> np.ndarray:
     """Return the (5, 3) rows of one foot's pyramid: ±fx - μ fz ≤ 0, ±fy - μ fz ≤ 0, fz."""
-    return np.array(
-        [
-            [1.0, 0.0, -mu],
-            [-1.0, 0.0, -mu],
-            [0.0, 1.0, -mu],
-            [0.0, -1.0, -mu],
-            [0.0, 0.0, 1.0],
-        ]
-    )
+    return np.vstack([friction_pyramid(mu), [[0.0, 0.0, 1.0]]])
 
 
 def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:

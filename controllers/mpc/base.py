@@ -16,6 +16,7 @@ import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS
 from controllers.footsteps import base_displacement
+from controllers.geometry import rot_z, rotate_xy, transform_xy
 
 STATE_DIM = 12
 FORCE_DIM = 3 * N_LEGS
@@ -62,15 +63,12 @@ def reference_states(
     """
     v_ref = np.asarray(v_ref, dtype=float)
     disp, yaw = base_displacement(v_ref, dt * np.arange(1, n_nodes + 1))
-    c, s = np.cos(yaw), np.sin(yaw)
     off = np.asarray(com_offset, dtype=float)
     x_ref = np.zeros((n_nodes, STATE_DIM))
-    x_ref[:, 0] = disp[:, 0] + c * off[0] - s * off[1]
-    x_ref[:, 1] = disp[:, 1] + s * off[0] + c * off[1]
+    x_ref[:, 0:2] = transform_xy(disp, yaw, off[:2])
     x_ref[:, 2] = com_height
     x_ref[:, 5] = yaw
-    x_ref[:, 6] = c * v_ref[0] - s * v_ref[1]
-    x_ref[:, 7] = s * v_ref[0] + c * v_ref[1]
+    x_ref[:, 6:8] = rotate_xy(yaw, v_ref[:2])
     x_ref[:, 11] = v_ref[2]
     return x_ref
 
@@ -101,23 +99,6 @@ def failed_solution(problem: MPCProblem, horizon: int, status: str, iterations: 
     )
 
 
-def skew(v: np.ndarray) -> np.ndarray:
-    """Return the (3, 3) cross-product matrix of v (3,)."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def skew_batch(v: np.ndarray) -> np.ndarray:
-    """Return the cross-product matrices (..., 3, 3) of vectors v (..., 3)."""
-    s = np.zeros((*v.shape[:-1], 3, 3))
-    s[..., 0, 1] = -v[..., 2]
-    s[..., 0, 2] = v[..., 1]
-    s[..., 1, 0] = v[..., 2]
-    s[..., 1, 2] = -v[..., 0]
-    s[..., 2, 0] = -v[..., 1]
-    s[..., 2, 1] = v[..., 0]
-    return s
-
-
 def check_problem_shapes(problem: MPCProblem, horizon: int) -> None:
     """Raise ValueError naming the field, expected and received shape of a malformed problem."""
     expected = {
@@ -137,12 +118,6 @@ def problem_is_finite(problem: MPCProblem) -> bool:
     return all(
         np.isfinite(np.asarray(getattr(problem, name), dtype=float)).all() for name in ("x0", "x_ref", "footholds")
     )
-
-
-def yaw_rotation(yaw: float) -> np.ndarray:
-    """Return the (3, 3) rotation about z by ``yaw`` radians."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def centroidal_step(
@@ -165,7 +140,7 @@ def centroidal_step(
     f = forces.reshape(N_LEGS, 3) * contacts[:, None]
     total_force = f.sum(axis=0)
     torque = np.cross(footholds - lever_origin, f).sum(axis=0)
-    rot = yaw_rotation(yaw)
+    rot = rot_z(yaw)
     inertia_world = rot @ inertia_body @ rot.T
     lin_acc = total_force / mass - np.array([0.0, 0.0, GRAVITY])
     ang_acc = np.linalg.solve(inertia_world, torque)

@@ -69,6 +69,7 @@ import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.geometry import friction_pyramid, rot_z, rotate_xy, skew
 from controllers.mpc.base import (
     FORCE_DIM,
     STATE_DIM,
@@ -77,7 +78,6 @@ from controllers.mpc.base import (
     X_POS,
     X_RPY,
     MPCProblem,
-    skew_batch,
 )
 
 logger = logging.getLogger(__name__)
@@ -132,29 +132,12 @@ class FootstepsMPCConfig(NonlinearMPCConfig):
 
 def friction_rows(mu: float) -> np.ndarray:
     """Return M (6, 3): M f + c <= 0 is the pyramid and force bounds of eq. 20 (c: friction_offset)."""
-    return np.array(
-        [
-            [1.0, 0.0, -mu],
-            [-1.0, 0.0, -mu],
-            [0.0, 1.0, -mu],
-            [0.0, -1.0, -mu],
-            [0.0, 0.0, -1.0],
-            [0.0, 0.0, 1.0],
-        ]
-    )
+    return np.vstack([friction_pyramid(mu), [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0]]])
 
 
 def friction_offset(fz_min: float, fz_max: float) -> np.ndarray:
     """Return c (6,) of eq. 20: fz_min - fz <= 0 and fz - fz_max <= 0 on the last two rows."""
     return np.array([0.0, 0.0, 0.0, 0.0, fz_min, -fz_max])
-
-
-def yaw_rotations(yaw: np.ndarray) -> np.ndarray:
-    """Return the rotations (n, 3, 3) about z by ``yaw`` (n,) radians."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    rot = np.zeros((yaw.size, 3, 3))
-    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
-    return rot
 
 
 @dataclass(frozen=True)
@@ -281,12 +264,11 @@ def _feet_terms(feet: FeetCosts, contacts: np.ndarray, x: np.ndarray):
     e = sh - r with sh = p_xy + q, q = R(yaw) o, t = ∂q/∂yaw; g = ||e||² - d_lim²; ``active``
     marks stance feet beyond the limit.
     """
-    yaw = x[:, YAW]
-    c, s = np.cos(yaw)[:, None, None], np.sin(yaw)[:, None, None]
+    yaw = x[:, YAW, None]  # (n, 1): broadcasts over the feet
     o = feet.shoulders_com_xy
     o_perp = np.stack([-o[:, 1], o[:, 0]], axis=-1)  # o turned by +90°
-    q = c * o + s * o_perp
-    t = c * o_perp - s * o
+    q = rotate_xy(yaw, o)
+    t = rotate_xy(yaw, o_perp)
     e = x[:, None, 0:2] + q - x[:, X_FEET].reshape(-1, N_LEGS, 2)
     g = (e * e).sum(axis=-1) - feet.d_lim**2
     active = (g > 0.0) & (contacts > 0.0)
@@ -397,11 +379,11 @@ def running_derivatives(nodes: RunningNodes, x: np.ndarray, u: np.ndarray, gauss
         fx[:, np.arange(pos.start, pos.stop), np.arange(vel.start, vel.stop)] = dt
     # torque = Σ (r_i - p) × f_i: ∂/∂p = [F]x, ∂/∂r_i = -[f_i]x.
     if nodes.lever_origin is None:
-        d_ang_dp = iinv @ skew_batch(f.sum(axis=1))
+        d_ang_dp = iinv @ skew(f.sum(axis=1))
         fx[:, X_ANGVEL, X_POS] = dt * d_ang_dp
         fx[:, X_RPY, X_POS] = dt * dt * d_ang_dp
     if nodes.feet is not None:
-        d_ang_dr = -(iinv[:, None] @ skew_batch(f)[..., 0:2])  # (n, 4, 3, 2)
+        d_ang_dr = -(iinv[:, None] @ skew(f)[..., 0:2])  # (n, 4, 3, 2)
         d_ang_dr = d_ang_dr.transpose(0, 2, 1, 3).reshape(n, 3, FEET_XY_DIM)
         fx[:, X_ANGVEL, X_FEET] = dt * d_ang_dr
         fx[:, X_RPY, X_FEET] = dt * dt * d_ang_dr
@@ -411,7 +393,7 @@ def running_derivatives(nodes: RunningNodes, x: np.ndarray, u: np.ndarray, gauss
     for j in range(3):
         fu[:, X_LINVEL.start + j, :, j] = lin
         fu[:, X_POS.start + j, :, j] = dt * lin
-    ang = (iinv[:, None] @ skew_batch(lever)) * (dt * stance)[:, :, None, None]  # (n, 4, 3, 3)
+    ang = (iinv[:, None] @ skew(lever)) * (dt * stance)[:, :, None, None]  # (n, 4, 3, 3)
     ang = ang.transpose(0, 2, 1, 3)  # (n, 3, 4, 3)
     fu[:, X_ANGVEL] = ang
     fu[:, X_RPY] = dt * ang
@@ -551,7 +533,7 @@ def build_ocp(
     stance = contacts.astype(float)
 
     yaws = np.concatenate([[x0[YAW]], x_ref[:-1, YAW]])
-    rot = yaw_rotations(yaws)
+    rot = rot_z(yaws)
     iinv = rot @ inertia_body_inv @ rot.transpose(0, 2, 1)
     node_ref = np.vstack([x0[None], x_ref[:-1]])
     weights = np.tile(np.asarray(config.state_weights, dtype=float), (n, 1))

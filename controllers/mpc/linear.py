@@ -53,6 +53,7 @@ import osqp
 import scipy.sparse as sp
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.geometry import friction_pyramid, rot_z, skew
 from controllers.mpc.base import (
     FORCE_DIM,
     STATE_DIM,
@@ -66,15 +67,11 @@ from controllers.mpc.base import (
     check_problem_shapes,
     failed_solution,
     problem_is_finite,
-    skew_batch,
 )
 
 logger = logging.getLogger(__name__)
 
-# Pyramid rows per foot: sign * f[axis] - mu fz <= 0 for (+fx, -fx, +fy, -fy).
-_PYRAMID_AXIS = np.array([0, 0, 1, 1])
-_PYRAMID_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
-N_PYRAMID_ROWS = 4  # per foot
+N_PYRAMID_ROWS = len(friction_pyramid(1.0))  # per foot: +fx, -fx, +fy, -fy against mu fz
 # Force entries of the velocity-form rows per foot and node: linear velocity (3, diagonal),
 # then angular velocity (3x3, row-major).
 _B_ENTRIES_PER_FOOT = 12
@@ -181,12 +178,11 @@ class LinearMPC:
         cols.append(force_col[:, :, 2].ravel())
         vals.append(np.ones(n * N_LEGS))
         pyr_row = self._row_pyr + np.arange(n * N_LEGS * N_PYRAMID_ROWS).reshape(n, N_LEGS, N_PYRAMID_ROWS)
-        rows.append(pyr_row.ravel())  # ± fx or ± fy
-        cols.append(force_col[:, :, _PYRAMID_AXIS].ravel())
-        vals.append(np.tile(_PYRAMID_SIGN, n * N_LEGS))
-        rows.append(pyr_row.ravel())  # - mu fz
-        cols.append(np.repeat(force_col[:, :, 2:3], N_PYRAMID_ROWS, axis=2).ravel())
-        vals.append(np.full(pyr_row.size, -config.mu))
+        pyramid = friction_pyramid(config.mu)
+        pyr_r, pyr_c = np.nonzero(pyramid)  # per foot: ± fx or ± fy, and - mu fz, of each row
+        rows.append(pyr_row[:, :, pyr_r].ravel())
+        cols.append(force_col[:, :, pyr_c].ravel())
+        vals.append(np.tile(pyramid[pyr_r, pyr_c], n * N_LEGS))
         n_const = sum(r.size for r in rows)
         self._b_rows_local, self._b_cols_local = _b_block_pattern()
         b_rows = dyn_row[:, None, self._b_rows_local]  # (n, 1, 12), same rows for every foot
@@ -410,11 +406,9 @@ class LinearMPC:
     ) -> np.ndarray:
         """Return the B_v entries (N, 4, 12) in the order of :func:`_b_block_pattern`."""
         dt, m = self.config.dt, self.mass
-        c, s = np.cos(yaws), np.sin(yaws)
-        rot = np.zeros((yaws.size, 3, 3))
-        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+        rot = rot_z(yaws)
         inertia_inv_world = rot @ self._inertia_body_inv @ rot.transpose(0, 2, 1)  # (N, 3, 3)
-        lever = skew_batch(footholds - origins[:, None, :])  # (N, 4, 3, 3)
+        lever = skew(footholds - origins[:, None, :])  # (N, 4, 3, 3)
         ang = np.einsum("kab,kibc->kiac", inertia_inv_world, lever).reshape(*contacts.shape, 9)
         mask = contacts[:, :, None].astype(float)
         values = np.empty((*contacts.shape, _B_ENTRIES_PER_FOOT))
