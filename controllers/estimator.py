@@ -49,30 +49,11 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.config import GRAVITY, N_JOINTS, N_LEGS, EstimatorConfig, StackConfig
+from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, V_BASE_ANG, V_JOINTS, RobotModel
 
 _TWO_PI = 2.0 * math.pi
 _LWA = pin.LOCAL_WORLD_ALIGNED
-
-
-class Measurement(NamedTuple):
-    """What the robot's sensors give at one tick (the IMU at the base origin, axes along the base)."""
-
-    imu_quat_xyzw: np.ndarray  # (4,) orientation world_R_base of the base, quaternion x y z w
-    imu_gyro_b: np.ndarray  # (3,) angular velocity of the base, base frame, radians/second
-    # (3,) specific force, base frame, metres/second²: R^T (a - g), reads +9.81 along z at rest.
-    imu_acc_b: np.ndarray
-    q_joints: np.ndarray  # (12,) joint angles, radians, leg order FL FR HL HR (HAA HFE KFE)
-    v_joints: np.ndarray  # (12,) joint velocities, radians/second
-
-
-class GroundTruth(NamedTuple):
-    """Simulator truth accepted by :meth:`Estimator.update` in ground-truth mode (any 4-tuple)."""
-
-    base_pos_world: np.ndarray  # (3,) base origin in the world, metres (ground at z = 0)
-    base_quat_xyzw: np.ndarray  # (4,) world_R_base as a quaternion x y z w
-    base_linvel_world: np.ndarray  # (3,) base linear velocity in the world frame, metres/second
-    base_angvel_b: np.ndarray  # (3,) base angular velocity in the base frame, radians/second
 
 
 class EstimatedState(NamedTuple):

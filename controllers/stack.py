@@ -21,10 +21,11 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
-from controllers.estimator import EstimatedState, Estimator, Measurement
+from controllers.estimator import EstimatedState, Estimator
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.geometry import rot2
+from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc import make_mpc
 from controllers.mpc.base import MPCProblem, MPCSolution, reference_states
 from controllers.robot import FOOT_RADIUS, RobotModel
@@ -32,14 +33,6 @@ from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
 
 logger = logging.getLogger(__name__)
-
-
-class StackOutput(NamedTuple):
-    """Commands for the motor-board PD, one tick."""
-
-    q_des: np.ndarray  # (12,) radians
-    v_des: np.ndarray  # (12,) radians/second
-    tau_ff: np.ndarray  # (12,) newton-metres
 
 
 class _Pending(NamedTuple):
@@ -140,7 +133,7 @@ class ControlStack:
         self.footstep_offset_sum = 0.0  # metres, optimised vs heuristic touchdowns
         self.footstep_offset_count = 0
 
-    def reset(self, measurement: Measurement, ground_truth=None) -> None:
+    def reset(self, measurement: Measurement, ground_truth: GroundTruth | None = None) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
         self.tick_index = 0
         self.estimator.reset(measurement)
@@ -188,7 +181,9 @@ class ControlStack:
         return clipped
 
     # ------------------------------------------------------------------ tick
-    def tick(self, measurement: Measurement, command: np.ndarray, ground_truth=None) -> StackOutput:
+    def tick(
+        self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None = None
+    ) -> StackOutput:
         """Run one 1 ms control tick and return the PD commands.
 
         ``command`` = (vx, vy, wz) reference in h (metres/second, radians/second).

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.estimator import GroundTruth, Measurement
+from controllers.interface import GroundTruth, Measurement
 from solo_gym.model import NQ, NV, QPOS_BASE_POS, QPOS_BASE_QUAT, QVEL_BASE_ANG, QVEL_BASE_LIN
 
 _W_XYZ_TO_XYZ_W = np.array([1, 2, 3, 0])  # wxyz -> xyzw

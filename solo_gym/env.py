@@ -44,7 +44,7 @@ import numpy as np
 from gymnasium import spaces
 
 from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
-from controllers.estimator import Measurement
+from controllers.interface import Measurement
 from controllers.mpc import VARIANTS
 from solo_gym import render as render_utils
 from solo_gym.commands import Command, KnotCommand, VelocityFn, make_command

@@ -36,7 +36,7 @@ import mujoco
 import numpy as np
 
 from controllers.config import GaitConfig
-from controllers.estimator import Measurement
+from controllers.interface import Measurement
 from controllers.robot import FOOT_RADIUS
 from solo_gym.commands import COMMAND_NAMES, KnotCommand
 from solo_gym.metrics import contact_slip_speed, percentile_summary, tracking_metrics

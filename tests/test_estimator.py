@@ -18,14 +18,8 @@ import pinocchio as pin
 import pytest
 
 from controllers.config import GRAVITY, N_JOINTS, N_LEGS, EstimatorConfig, GaitConfig
-from controllers.estimator import (
-    EstimatedState,
-    Estimator,
-    GroundTruth,
-    Measurement,
-    matrix_to_rpy,
-    rpy_to_matrix,
-)
+from controllers.estimator import EstimatedState, Estimator, matrix_to_rpy, rpy_to_matrix
+from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, RobotModel
 
 # The synthetic truth keeps each stance foot's sphere centre still (a point foot); MuJoCo's
