@@ -14,6 +14,12 @@ import numpy as np
 
 GRAVITY = 9.81  # metres/second², paper eq. 11
 
+# The control period, in one place: the stack ticks at 1 kHz and solves the MPC every 20 ticks
+# (50 Hz, paper §V-A); one MPC period is also one gait row, one MPC node and one env step.
+CONTROL_TICK = 0.001  # seconds
+TICKS_PER_MPC = 20
+MPC_PERIOD = CONTROL_TICK * TICKS_PER_MPC  # seconds (0.02)
+
 # Leg order everywhere in the stack.
 LEGS: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 N_LEGS = 4
@@ -32,7 +38,7 @@ def q_init_joints() -> np.ndarray:
 class GaitConfig:
     """Contact schedule (paper §V-A: trot, period 0.48 s)."""
 
-    dt: float = 0.02  # seconds per row = one MPC period
+    dt: float = MPC_PERIOD  # seconds per row = one MPC period
     # One row per MPC period, columns FL FR HL HR; 1 = stance. A trot by default:
     # 12 rows FL+HR in stance, then 12 rows FR+HL.
     pattern: tuple[tuple[int, int, int, int], ...] = ((1, 0, 0, 1),) * 12 + ((0, 1, 1, 0),) * 12
@@ -78,7 +84,7 @@ class SwingConfig:
 class MPCConfig:
     """Centroidal MPC (paper §IV, §V-A)."""
 
-    dt: float = 0.02  # seconds between nodes
+    dt: float = MPC_PERIOD  # seconds between nodes = one MPC period
     horizon: int = 24  # nodes = one gait period
     # State tracking weights (paper §V-A), x y z roll pitch yaw vx vy vz wx wy wz.
     state_weights: tuple[float, ...] = (2.0, 2.0, 10.0, 0.25, 0.25, 10.0, 0.2, 0.2, 0.2, 0.0, 0.0, 0.3)
@@ -136,10 +142,14 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class StackConfig:
-    """The whole stack: one control tick at 1 kHz, the MPC every ``mpc_every`` ticks."""
+    """The whole stack: one control tick at 1 kHz, the MPC every ``mpc_every`` ticks.
 
-    tick: float = 0.001  # seconds
-    mpc_every: int = 20  # ticks between MPC solves (50 Hz, paper §V-A)
+    The control period is :attr:`period` = ``tick`` x ``mpc_every``; the gait rows
+    (``gait.dt``) and MPC nodes (``mpc.dt``) must last exactly that long (checked here).
+    """
+
+    tick: float = CONTROL_TICK  # seconds
+    mpc_every: int = TICKS_PER_MPC  # ticks between MPC solves (50 Hz, paper §V-A)
     # Solve delay per variant, seconds (paper §V-A: ≈2 ms linear/nonlinear, ≈6 ms footsteps).
     latency: Mapping[str, float] = field(
         default_factory=lambda: {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
@@ -160,12 +170,28 @@ class StackConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     def __post_init__(self) -> None:
+        if not self.tick > 0.0:
+            raise ValueError(f"tick must be a positive number of seconds, got {self.tick!r}")
+        if not isinstance(self.mpc_every, int) or self.mpc_every < 1:
+            raise ValueError(f"mpc_every must be a whole number of ticks >= 1, got {self.mpc_every!r}")
+        if abs(self.gait.dt - self.period) > 1e-12 or abs(self.mpc.dt - self.period) > 1e-12:
+            raise ValueError(
+                f"gait row ({self.gait.dt} s), MPC node ({self.mpc.dt} s) and MPC period "
+                f"({self.mpc_every} x {self.tick} s) must be equal"
+            )
+        if self.latency_mode not in ("fixed", "measured"):
+            raise ValueError(f"latency_mode must be 'fixed' or 'measured', got {self.latency_mode!r}")
         # Frozen means frozen: the latency table becomes a read-only mapping.
         latency = {str(k): float(v) for k, v in dict(self.latency).items()}
         bad = {k: v for k, v in latency.items() if not v >= 0.0}
         if bad:
             raise ValueError(f"latencies must be >= 0 seconds, got {bad}")
         object.__setattr__(self, "latency", MappingProxyType(latency))
+
+    @property
+    def period(self) -> float:
+        """Control period, seconds: one MPC solve, one gait row, one MPC node (0.02 s by default)."""
+        return self.tick * self.mpc_every
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)

@@ -48,7 +48,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from controllers.config import GRAVITY, N_JOINTS, N_LEGS, EstimatorConfig, StackConfig
+from controllers.config import CONTROL_TICK, GRAVITY, N_JOINTS, N_LEGS, TICKS_PER_MPC, EstimatorConfig
 from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, V_BASE_ANG, V_JOINTS, RobotModel
 
@@ -117,8 +117,8 @@ class Estimator:
         self,
         robot: RobotModel,
         config: EstimatorConfig | None = None,
-        dt: float = StackConfig.tick,
-        switch_window: int = StackConfig.mpc_every,
+        dt: float = CONTROL_TICK,
+        switch_window: int = TICKS_PER_MPC,
     ) -> None:
         config = EstimatorConfig() if config is None else config
         if not 0.0 < config.alpha_velocity_min <= 1.0:

@@ -85,13 +85,6 @@ class ControlStack:
         self.robot = robot
         self.config = config or StackConfig()
         cfg = self.config
-        if cfg.latency_mode not in ("fixed", "measured"):
-            raise ValueError(f"latency_mode must be 'fixed' or 'measured', got {cfg.latency_mode!r}")
-        if abs(cfg.gait.dt - cfg.mpc_every * cfg.tick) > 1e-12 or abs(cfg.mpc.dt - cfg.gait.dt) > 1e-12:
-            raise ValueError(
-                f"gait row ({cfg.gait.dt} s), MPC node ({cfg.mpc.dt} s) and MPC period "
-                f"({cfg.mpc_every} x {cfg.tick} s) must be equal"
-            )
         self.variant = variant
         options = {}
         if variant == "footsteps":
@@ -102,7 +95,8 @@ class ControlStack:
         self.optimises_footsteps = variant == "footsteps"
         self._d_lim = getattr(getattr(self.mpc, "solver_config", None), "d_lim", np.inf)
         self.latency_ticks = int(round(cfg.latency[variant] / cfg.tick))
-        self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick)
+        # The IMU-only window after a contact switch is one MPC period (authors' code).
+        self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick, switch_window=cfg.mpc_every)
         self.gait = Gait(cfg.gait)
         self.planner = FootstepPlanner(cfg.planner, self.gait.stance_duration)
         self.base_height_ref = robot.standing_height  # metres, base above the ground at q_init

@@ -11,7 +11,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import solo_gym  # noqa: F401  (registers the env)
-from controllers.config import EstimatorConfig, MPCConfig, StackConfig
+from controllers.config import EstimatorConfig, GaitConfig, MPCConfig, StackConfig
 from controllers.robot import RobotModel
 from controllers.stack import ControlStack
 from solo_gym.conversions import measurement_from_physics
@@ -109,6 +109,18 @@ def test_timing_adds_only_wall_clock_keys():
     assert set(info_t["tick_time"]) == {"estimator", "planner_swing", "mpc", "ik", "qp", "total"}
     for key in ("mpc_status", "mpc_iterations", "mpc_failures", "wbc_status", "wbc_failures"):
         assert key in info
+
+
+def test_one_control_period_and_the_estimator_window_follows_the_stack_config():
+    assert StackConfig().period == GaitConfig().dt == MPCConfig().dt == 0.02
+    fine = StackConfig(tick=0.0005, mpc_every=40)  # 2 kHz ticks, the same 20 ms period
+    assert fine.period == 0.02
+    stack = ControlStack(RobotModel.load(), "linear", fine)
+    assert stack.estimator.switch_window == 40 and stack.estimator.dt == 0.0005  # one MPC period, in ticks
+    with pytest.raises(ValueError, match=r"gait row \(0.02 s\), MPC node \(0.02 s\) and MPC period \(10 x 0.001 s\)"):
+        StackConfig(mpc_every=10)
+    with pytest.raises(ValueError, match="mpc_every must be a whole number of ticks"):
+        StackConfig(mpc_every=0)
 
 
 # --------------------------------------------------------------------------- loop
