@@ -27,7 +27,7 @@ from controllers.gait import Gait
 from controllers.geometry import rot2
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc import make_mpc
-from controllers.mpc.base import MPCProblem, MPCSolution, reference_states
+from controllers.mpc.base import CentroidalBody, MPCProblem, MPCSolution, MPCVariant, reference_states
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
@@ -86,14 +86,13 @@ class ControlStack:
         self.config = config or StackConfig()
         cfg = self.config
         self.variant = variant
-        options = {}
-        if variant == "footsteps":
-            options = {"shoulders_xy": cfg.planner.shoulders_xy, "com_offset": robot.com_offset_init}
-        self.mpc = make_mpc(variant, cfg.mpc, robot.mass, robot.inertia_init, **options)
-        # The footsteps variant optimises the touchdowns (paper eq. 14): they replace the
-        # heuristic ones of the swing feet, within this distance of the shoulders.
-        self.optimises_footsteps = variant == "footsteps"
-        self._d_lim = getattr(getattr(self.mpc, "solver_config", None), "d_lim", np.inf)
+        body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
+        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body)
+        # A variant that optimises the touchdowns (paper eq. 14): they replace the heuristic
+        # ones of the swing feet, if within ``mpc.reach_limit`` of their shoulders.
+        self.optimises_footsteps = bool(self.mpc.optimises_footsteps)
+        if variant not in cfg.latency:
+            raise ValueError(f"StackConfig.latency has no solve delay for variant {variant!r}: {dict(cfg.latency)}")
         self.latency_ticks = int(round(cfg.latency[variant] / cfg.tick))
         # The IMU-only window after a contact switch is one MPC period (authors' code).
         self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick, switch_window=cfg.mpc_every)
@@ -328,7 +327,7 @@ class ControlStack:
         lands = applied.contacts.argmax(axis=0) * self.config.mpc.dt
         shoulders = self.planner.shoulders_at(lands, applied.v_ref)
         reachable = np.isfinite(footholds).all(axis=1)
-        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self._d_lim
+        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self.mpc.reach_limit
         self.footstep_fallbacks += int((swing & ~reachable).sum())
         self._opt_valid = swing & reachable
         if self._opt_valid.any():

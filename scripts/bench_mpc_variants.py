@@ -23,9 +23,9 @@ from tqdm import tqdm
 
 from controllers.config import GaitConfig, MPCConfig, PlannerConfig
 from controllers.footsteps import FootstepPlanner, base_displacement
-from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, MPCProblem, centroidal_step
+from controllers.mpc import make_mpc
+from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, CentroidalBody, MPCProblem, centroidal_step
 from controllers.mpc.footsteps import FootstepsMPC
-from controllers.mpc.nonlinear import NonlinearMPC
 from controllers.robot import RobotModel
 
 LINVEL_NOISE = 0.01  # metres/second, standard deviation per solve
@@ -93,10 +93,8 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     """Run ``solves`` receding-horizon solves of ``variant``; return timing, iterations, tracking."""
     config = MPCConfig()
     rng = np.random.default_rng(seed)
-    if variant == "nonlinear":
-        mpc = NonlinearMPC(config, robot.mass, robot.inertia_init, backend=backend)
-    else:
-        mpc = FootstepsMPC(config, robot.mass, robot.inertia_init, com_offset=robot.com_offset_init, backend=backend)
+    body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
+    mpc = make_mpc(variant, config, body, backend=backend)
     loop = ClosedLoopTrot(config, robot, speed)
     times, iterations, vx, moved, shoulder_dist = [], [], [], [], []
     statuses: dict[str, int] = {}
@@ -113,7 +111,7 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
             f = sol.forces.reshape(-1, 4, 3)[problem.contacts]
             fz_low = max(fz_low, float(np.max(config.fz_min - f[:, 2])))
             cone = max(cone, float(np.max(np.abs(f[:, :2]) - config.mu * f[:, 2:3])))
-            if variant == "footsteps":
+            if mpc.optimises_footsteps:
                 landing = np.zeros_like(problem.contacts)
                 landing[1:] = problem.contacts[1:] & ~problem.contacts[:-1]
                 diff = sol.footholds[:, :, :2] - problem.footholds[:, :, :2]

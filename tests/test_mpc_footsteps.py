@@ -8,7 +8,6 @@ import pytest
 from mpc_problems import robot, trot_problem  # tests/mpc_problems.py
 
 from controllers.config import MPCConfig, PlannerConfig
-from controllers.mpc import make_mpc
 from controllers.mpc.base import MPCProblem, centroidal_step
 from controllers.mpc.centroidal_models import (
     X_FEET,
@@ -276,8 +275,3 @@ def test_shoulders_are_relative_to_the_com():
     expected = np.array(PlannerConfig().shoulders_xy) - robot().com_offset_init[None, 0:2]
     np.testing.assert_allclose(mpc.feet.shoulders_com_xy, expected)
     assert isinstance(mpc.feet, FeetCosts)
-
-
-def test_variant_table_builds_it():
-    rob = robot()
-    assert isinstance(make_mpc("footsteps", MPCConfig(), rob.mass, rob.inertia_init), FootstepsMPC)

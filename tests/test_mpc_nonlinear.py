@@ -11,7 +11,6 @@ import pytest
 from mpc_problems import robot, trot_problem  # tests/mpc_problems.py
 
 from controllers.config import GRAVITY, MPCConfig, PlannerConfig
-from controllers.mpc import make_mpc
 from controllers.mpc.base import MPCProblem, centroidal_step
 from controllers.mpc.centroidal_models import (
     BatchedDDP,
@@ -321,11 +320,6 @@ def test_bad_shapes_and_options_raise_value_error():
         NonlinearMPC(MPCConfig(), robot().mass, np.eye(2))
     with pytest.raises(ValueError, match="mass"):
         NonlinearMPC(MPCConfig(), -1.0, robot().inertia_init)
-
-
-def test_variant_table_builds_it():
-    mpc = make_mpc("nonlinear", MPCConfig(), robot().mass, robot().inertia_init)
-    assert isinstance(mpc, NonlinearMPC)
 
 
 def test_bench_script_smoke():

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import importlib
 
-import numpy as np
-
 from controllers.config import MPCConfig
+from controllers.mpc.base import CentroidalBody, MPCVariant
 
 # name -> (module, class); imported on use so one variant's solver is not needed by another.
 VARIANTS: dict[str, tuple[str, str]] = {
@@ -23,10 +22,10 @@ def check_variant(name: str) -> str:
     return name
 
 
-def make_mpc(name: str, config: MPCConfig, mass: float, inertia_body: np.ndarray, **options):
-    """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps").
+def make_mpc(name: str, config: MPCConfig, body: CentroidalBody, **options) -> MPCVariant:
+    """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps") for ``body``.
 
-    ``options`` go to the variant's constructor (e.g. ``com_offset`` for "footsteps").
+    ``options`` go to the variant's constructor (e.g. ``backend`` for the DDP variants).
     """
     module, cls = VARIANTS[check_variant(name)]
-    return getattr(importlib.import_module(module), cls)(config, mass, inertia_body, **options)
+    return getattr(importlib.import_module(module), cls).from_body(config, body, **options)

@@ -1,4 +1,7 @@
-"""What every MPC variant takes and returns, and the centroidal model they share (paper eq. 10, 16).
+"""What every MPC variant is, takes and returns, and the centroidal model they share (paper eq. 10, 16).
+
+:class:`MPCVariant` is what the stack asks of a variant (what it optimises, how far its
+footholds may reach, reset, solve); each variant is built from a :class:`CentroidalBody`.
 
 All positions of one problem are in one common frame (the stack uses the horizontal
 frame h of the solve instant: z up, gravity along -z). State x (12,) = [CoM position (3),
@@ -10,11 +13,11 @@ leg order FL FR HL HR, in that frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from controllers.config import GRAVITY, N_LEGS
+from controllers.config import GRAVITY, N_LEGS, MPCConfig, PlannerConfig
 from controllers.footsteps import base_displacement
 from controllers.geometry import rot_z, rotate_xy, transform_xy
 
@@ -50,6 +53,44 @@ class MPCSolution(NamedTuple):
     status: str  # solver's own status text
     iterations: int
     solve_time: float  # seconds, wall clock
+
+
+class CentroidalBody(NamedTuple):
+    """The single rigid body of the centroidal model (paper eq. 10) and where its shoulders are.
+
+    The stack passes the robot at its nominal stance: ``RobotModel.mass``, ``inertia_init``,
+    ``com_offset_init`` and ``PlannerConfig.shoulders_xy``.
+    """
+
+    mass: float  # kg
+    inertia: np.ndarray  # (3, 3) about the CoM, body frame, kg m²
+    com_offset: np.ndarray = (0.0, 0.0, 0.0)  # (3,) CoM in the base frame, metres
+    shoulders_xy: np.ndarray = PlannerConfig.shoulders_xy  # (4, 2) shoulder projections, base frame, metres
+
+
+@runtime_checkable
+class MPCVariant(Protocol):
+    """What the stack asks of a centroidal MPC variant (paper §IV, Table I)."""
+
+    #: Whether the touchdowns are decisions (paper eq. 14): then ``MPCSolution.footholds[0]``
+    #: holds the next optimised touchdown of each swing foot, to replace the heuristic one.
+    optimises_footsteps: bool
+    #: Largest distance, metres, of an optimised touchdown from its shoulder (eq. 21); inf if none.
+    reach_limit: float
+    horizon: int  # nodes
+
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> MPCVariant:
+        """Build the variant for ``body``; ``options`` are the variant's own keyword arguments."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the warm start: the next solve is a cold start (an episode reset)."""
+        ...
+
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        """Solve one problem; a solver failure returns ``success=False``, never raises."""
+        ...
 
 
 def reference_states(

@@ -23,7 +23,7 @@ import logging
 import numpy as np
 
 from controllers.config import N_LEGS, MPCConfig, PlannerConfig
-from controllers.mpc.base import MPCProblem
+from controllers.mpc.base import CentroidalBody, MPCProblem
 from controllers.mpc.centroidal_models import (
     X_FEET,
     CentroidalOCP,
@@ -47,6 +47,8 @@ class FootstepsMPC(NonlinearMPC):
     the nonlinear variant, and each touchdown of the horizon starts from its optimised foothold
     of the previous solve (the heuristic one for a touchdown new to the horizon).
     """
+
+    optimises_footsteps = True
 
     def __init__(
         self,
@@ -90,6 +92,18 @@ class FootstepsMPC(NonlinearMPC):
         )
         # Touchdowns of the last successful solve: (node, leg) -> optimised xy.
         self._prev_touchdowns: dict[tuple[int, int], np.ndarray] = {}
+
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> FootstepsMPC:
+        """Build for ``body``: its mass and inertia, and its shoulders relative to its CoM (eq. 21, 22)."""
+        return cls(
+            config, body.mass, body.inertia, shoulders_xy=body.shoulders_xy, com_offset=body.com_offset, **options
+        )
+
+    @property
+    def reach_limit(self) -> float:
+        """Largest shoulder-to-touchdown distance of an optimised foothold, metres (``d_lim`` of eq. 21)."""
+        return self.solver_config.d_lim
 
     def reset(self) -> None:
         """Drop the warm start (forces and footholds)."""

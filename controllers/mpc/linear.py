@@ -43,6 +43,7 @@ the net wrench does not. ``scripts/bench_mpc.py --accuracy`` measures this.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Mapping
 from types import MappingProxyType
@@ -61,6 +62,7 @@ from controllers.mpc.base import (
     X_LINVEL,
     X_POS,
     X_RPY,
+    CentroidalBody,
     MPCProblem,
     MPCSolution,
     check_body,
@@ -117,6 +119,9 @@ class LinearMPC:
     Build once; call :meth:`solve` every MPC period. Warm-started from the previous solution
     shifted by one node; :meth:`reset` drops that warm start (e.g. at an episode reset).
     """
+
+    optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
+    reach_limit = math.inf
 
     def __init__(
         self,
@@ -253,6 +258,11 @@ class LinearMPC:
 
         self._warm_x: np.ndarray | None = None
         self._warm_y: np.ndarray | None = None
+
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> LinearMPC:
+        """Build for the mass and inertia of ``body`` (the linear model needs no more)."""
+        return cls(config, body.mass, body.inertia, **options)
 
     # ----------------------------------------------------------------------------- public
 

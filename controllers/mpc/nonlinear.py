@@ -10,6 +10,7 @@ solution shifted by one node (SPEC §7). Models and solvers: :mod:`controllers.m
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
@@ -18,6 +19,7 @@ from controllers.config import GRAVITY, N_LEGS, MPCConfig
 from controllers.mpc.base import (
     FORCE_DIM,
     STATE_DIM,
+    CentroidalBody,
     MPCProblem,
     MPCSolution,
     check_body,
@@ -52,6 +54,9 @@ class NonlinearMPC:
     (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum.
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
+
+    optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
+    reach_limit = math.inf
 
     def __init__(
         self,
@@ -94,6 +99,11 @@ class NonlinearMPC:
         self._solves = 0  # solve() calls so far: one per MPC period, the horizon moves one node each
         self._prev_solve = 0  # index of the solve that produced the warm start
         self.last_result: DDPResult | None = None  # raw solver output of the last solve (for diagnostics)
+
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> NonlinearMPC:
+        """Build for the mass and inertia of ``body`` (the footholds come with each problem)."""
+        return cls(config, body.mass, body.inertia, **options)
 
     # ----------------------------------------------------------------------------- public
 
