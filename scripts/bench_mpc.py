@@ -173,9 +173,7 @@ def run(
         "failures": failures,
         "statuses": statuses,
         "vx_mean_second_half": float(np.mean(vx[half:])) if vx else float("nan"),
-        "vx_rms_error_second_half": float(np.sqrt(np.mean((np.array(vx[half:]) - speed) ** 2)))
-        if vx
-        else float("nan"),
+        "vx_rms_error_second_half": float(np.sqrt(np.mean((np.array(vx[half:]) - speed) ** 2))) if vx else float("nan"),
     }
 
 

@@ -8,13 +8,10 @@ import pytest
 from mpc_problems import robot, trot_problem  # tests/mpc_problems.py
 
 from controllers.config import MPCConfig, PlannerConfig
-from controllers.mpc.base import MPCProblem, centroidal_step
-from controllers.mpc.centroidal_models import (
+from controllers.mpc.action_models import (
     X_FEET,
-    BatchedDDP,
     FeetCosts,
-    _step_running_feet,
-    make_step_action_model,
+    _feet_terms,
     running_derivatives,
     running_dynamics,
     state_cost,
@@ -23,8 +20,11 @@ from controllers.mpc.centroidal_models import (
     step_derivatives,
     step_dynamics,
 )
+from controllers.mpc.base import MPCProblem, centroidal_step
+from controllers.mpc.crocoddyl_models import make_step_action_model
 from controllers.mpc.footsteps import FootstepsMPC, FootstepsMPCConfig
 from controllers.mpc.nonlinear import NonlinearMPC, NonlinearMPCConfig
+from controllers.mpc.rollout import prepare_rollout, step_running_feet
 
 FD_STEP = np.finfo(float).eps ** (1.0 / 3.0)
 
@@ -85,7 +85,7 @@ def test_running_node_with_feet_reproduces_eq16():
     x = np.tile(ocp.x0, (24, 1)) + 0.05 * rng.standard_normal((24, 20))
     u = rng.normal([0, 0, 6], [3, 3, 3], size=(24, 4, 3)).reshape(24, 12)
     x_next = running_dynamics(ocp.running, x, u)
-    fast = BatchedDDP._prepare_rollout(ocp)
+    fast = prepare_rollout(ocp)
     yaws = np.concatenate([[problem.x0[5]], problem.x_ref[:-1, 5]])
     for k in range(24):
         points = problem.footholds[k].copy()
@@ -95,7 +95,7 @@ def test_running_node_with_feet_reproduces_eq16():
         )
         np.testing.assert_allclose(x_next[k, :12], truth, atol=1e-12)
         np.testing.assert_array_equal(x_next[k, 12:], x[k, 12:])  # feet constant on running nodes
-        np.testing.assert_allclose(_step_running_feet(x[k].tolist(), u[k].tolist(), fast[k]), x_next[k], atol=1e-12)
+        np.testing.assert_allclose(step_running_feet(x[k].tolist(), u[k].tolist(), fast[k]), x_next[k], atol=1e-12)
 
 
 def test_feet_cost_derivatives_match_finite_differences():
@@ -130,8 +130,6 @@ def test_feet_cost_derivatives_match_finite_differences():
 
 
 def _feet_terms_of(nodes, x):
-    from controllers.mpc.centroidal_models import _feet_terms
-
     return _feet_terms(nodes.feet, nodes.contacts, x)
 
 

@@ -11,23 +11,21 @@ import pytest
 from mpc_problems import robot, trot_problem  # tests/mpc_problems.py
 
 from controllers.config import GRAVITY, MPCConfig, PlannerConfig
-from controllers.mpc.base import MPCProblem, centroidal_step
-from controllers.mpc.centroidal_models import (
-    BatchedDDP,
-    _step_running_fixed,
-    _step_running_frozen,
-    build_ocp,
+from controllers.mpc.action_models import (
     control_cost,
     control_cost_derivatives,
-    make_running_action_model,
     running_cost,
     running_derivatives,
     running_dynamics,
     state_cost,
     state_cost_derivatives,
 )
+from controllers.mpc.base import MPCProblem, centroidal_step
+from controllers.mpc.crocoddyl_models import make_running_action_model
 from controllers.mpc.linear import LinearMPC
 from controllers.mpc.nonlinear import NonlinearMPC, NonlinearMPCConfig
+from controllers.mpc.ocp import build_ocp
+from controllers.mpc.rollout import prepare_rollout, step_running_fixed, step_running_frozen
 
 FD_STEP = np.finfo(float).eps ** (1.0 / 3.0)  # central differences
 
@@ -76,7 +74,7 @@ def test_dynamics_reproduce_eq16_with_predicted_com():
     ocp = build_ocp(problem, MPCConfig(), NonlinearMPCConfig(), rob.mass, np.linalg.inv(rob.inertia_init))
     x, u = random_point(rng, ocp)
     x_next = running_dynamics(ocp.running, x, u)
-    fast = BatchedDDP._prepare_rollout(ocp)
+    fast = prepare_rollout(ocp)
     yaws = np.concatenate([[problem.x0[5]], problem.x_ref[:-1, 5]])  # yaw of the state node k starts from
     for k in range(24):
         truth = centroidal_step(
@@ -91,7 +89,7 @@ def test_dynamics_reproduce_eq16_with_predicted_com():
             0.02,
         )
         np.testing.assert_allclose(x_next[k], truth, rtol=0, atol=1e-12)
-        np.testing.assert_allclose(_step_running_fixed(x[k].tolist(), u[k].tolist(), fast[k]), truth, atol=1e-12)
+        np.testing.assert_allclose(step_running_fixed(x[k].tolist(), u[k].tolist(), fast[k]), truth, atol=1e-12)
 
 
 def test_frozen_com_reduces_to_the_linear_variant_dynamics():
@@ -109,9 +107,9 @@ def test_frozen_com_reduces_to_the_linear_variant_dynamics():
     der = running_derivatives(ocp.running, x, u)
     np.testing.assert_allclose(der.fx, np.broadcast_to(a, der.fx.shape), atol=1e-15)
     np.testing.assert_allclose(der.fu, b, atol=1e-15)
-    fast = BatchedDDP._prepare_rollout(ocp)
+    fast = prepare_rollout(ocp)
     for k in (0, 7, 23):
-        np.testing.assert_allclose(_step_running_frozen(x[k].tolist(), u[k].tolist(), fast[k]), expected[k], atol=1e-12)
+        np.testing.assert_allclose(step_running_frozen(x[k].tolist(), u[k].tolist(), fast[k]), expected[k], atol=1e-12)
 
 
 @pytest.mark.parametrize("frozen", [False, True])

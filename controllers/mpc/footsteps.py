@@ -23,17 +23,12 @@ import logging
 import numpy as np
 
 from controllers.config import N_LEGS, MPCConfig, PlannerConfig
+from controllers.mpc.action_models import X_FEET, FeetCosts, step_dynamics
 from controllers.mpc.base import CentroidalBody, MPCProblem
-from controllers.mpc.centroidal_models import (
-    X_FEET,
-    CentroidalOCP,
-    DDPResult,
-    FeetCosts,
-    FootstepsMPCConfig,
-    build_ocp,
-    step_dynamics,
-)
+from controllers.mpc.ddp import DDPResult
+from controllers.mpc.ddp_config import FootstepsMPCConfig
 from controllers.mpc.nonlinear import NonlinearMPC
+from controllers.mpc.ocp import CentroidalOCP, build_ocp
 
 logger = logging.getLogger(__name__)
 

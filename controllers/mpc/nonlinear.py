@@ -4,7 +4,7 @@ Same problem as the linear variant (state, costs, weights, output) except that t
 node k is Σ (r_i* - p_k) × f_i with p_k the CoM the solver predicts, not the reference one, so
 the dynamics are bilinear in state and forces and the friction cone and force bounds become
 squared barriers (eq. 20). Solved by DDP, at most 10 iterations, warm-started from the previous
-solution shifted by one node (SPEC §7). Models and solvers: :mod:`controllers.mpc.centroidal_models`.
+solution shifted by one node (SPEC §7). Models: :mod:`controllers.mpc.action_models`, solver: :mod:`controllers.mpc.ddp`.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.mpc.action_models import YAW
 from controllers.mpc.base import (
     FORCE_DIM,
     STATE_DIM,
@@ -27,21 +28,16 @@ from controllers.mpc.base import (
     failed_solution,
     problem_is_finite,
 )
-from controllers.mpc.centroidal_models import (
-    BACKENDS,
-    YAW,
-    BatchedDDP,
-    CentroidalOCP,
-    DDPResult,
-    NonlinearMPCConfig,
-    build_ocp,
-    solve_with_crocoddyl,
-)
+from controllers.mpc.crocoddyl_models import solve_with_crocoddyl
+from controllers.mpc.ddp import BatchedDDP, DDPResult
+from controllers.mpc.ddp_config import NonlinearMPCConfig
+from controllers.mpc.ocp import CentroidalOCP, build_ocp
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
 
+BACKENDS = ("numpy", "crocoddyl")  # BatchedDDP, or crocoddyl's SolverDDP on Python action models
 # Statuses after which the solution is not applied.
 FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "regularisation limit"})
 
