@@ -49,6 +49,7 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.config import CONTROL_TICK, GRAVITY, N_JOINTS, N_LEGS, TICKS_PER_MPC, EstimatorConfig
+from controllers.errors import ControllerError
 from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, V_BASE_ANG, V_JOINTS, RobotModel
 
@@ -100,6 +101,18 @@ def _rotation_from_quat(name: str, quat_xyzw: np.ndarray) -> np.ndarray:
     if not norm_sq > 1e-12:  # also catches NaN
         raise ValueError(f"{name}: expected a non-zero finite quaternion (x y z w), got {quat}")
     return pin.Quaternion(quat).normalized().matrix()
+
+
+def _raise_non_finite(measurement: Measurement, vwx: float, vwy: float, vwz: float, height: float) -> None:
+    """Raise for a filter state that is no longer finite: ValueError if the measurement was, else ControllerError."""
+    for name, value in zip(measurement._fields, measurement, strict=True):
+        array = np.asarray(value, dtype=float)
+        if not np.isfinite(array).all():
+            raise ValueError(f"measurement.{name}: expected finite values, got {array.tolist()}")
+    raise ControllerError(
+        f"estimator state is not finite after a finite measurement: velocity ({vwx}, {vwy}, {vwz}) m/s, "
+        f"height {height} m"
+    )
 
 
 class Estimator:
@@ -199,6 +212,10 @@ class Estimator:
             contacts: (4,) bool, planned stance of each foot (FL FR HL HR) at this tick.
             ground_truth: simulator truth (see :class:`GroundTruth`); required, and returned
                 formatted, when ``config.ground_truth`` is set; ignored otherwise.
+
+        Raises:
+            ValueError: a reading has the wrong shape or is not finite.
+            ControllerError: the filter state is not finite after finite readings.
         """
         if not self._is_reset:
             raise RuntimeError("Estimator.update called before reset(measurement)")
@@ -274,6 +291,8 @@ class Estimator:
             vwz = alpha * vwz + beta * (r20 * kx + r21 * ky + r22 * kz)
         else:
             alpha = 1.0
+        if not math.isfinite(vwx + vwy + vwz + self._height):
+            _raise_non_finite(measurement, vwx, vwy, vwz, self._height)
         self._alpha = alpha
         self._vel_world = [vwx, vwy, vwz]
 
@@ -361,12 +380,16 @@ class Estimator:
                 f"base_angvel_b), got {len(ground_truth)}"
             )
         pos, quat, linvel_world, angvel_b = ground_truth
-        return (
+        truth = (
             _vector("ground_truth.base_pos_world", pos, 3),
             _rotation_from_quat("ground_truth.base_quat_xyzw", quat),
             _vector("ground_truth.base_linvel_world", linvel_world, 3),
             _vector("ground_truth.base_angvel_b", angvel_b, 3),
         )
+        for name, value in zip(GroundTruth._fields, truth, strict=True):
+            if not np.isfinite(value).all():
+                raise ValueError(f"ground_truth.{name}: expected finite values, got {value.tolist()}")
+        return truth
 
     def _format_truth(
         self, truth: tuple[np.ndarray, ...], q_joints: np.ndarray, v_joints: np.ndarray

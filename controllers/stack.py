@@ -181,6 +181,10 @@ class ControlStack:
 
         ``command`` = (vx, vy, wz) reference in h (metres/second, radians/second).
         ``ground_truth`` is passed to the estimator (used only in its ground-truth mode).
+
+        Raises ValueError (or TypeError) for malformed input, including non-finite readings, and
+        :class:`~controllers.errors.ControllerError` only for a numerical breakdown of the stack
+        itself (estimator or WBC); an MPC or QP failure takes its fallback instead.
         """
         cfg = self.config
         n = self.tick_index

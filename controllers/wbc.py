@@ -65,7 +65,8 @@ solve only updates A's values and the bounds in place.
 
 A failed QP never raises: δq̈_base = 0 and the forces are f0 clipped into the pyramid (zero
 for swing feet), the OSQP iterate is cold-started, ``qp_success`` is False and
-``n_qp_failures`` counts it.
+``n_qp_failures`` counts it. What has no fallback — the IK or compensation solve breaking down,
+non-finite torques from finite inputs — raises :class:`~controllers.errors.ControllerError`.
 """
 
 from __future__ import annotations
@@ -83,6 +84,7 @@ import scipy.sparse as sp
 from scipy.linalg import lapack
 
 from controllers.config import N_JOINTS, N_LEGS, WBCConfig
+from controllers.errors import ControllerError
 from controllers.geometry import friction_pyramid
 from controllers.robot import (
     Q_BASE_POS,
@@ -196,17 +198,31 @@ def _as_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
+def _raise_non_finite(inputs: dict[str, np.ndarray]) -> None:
+    """Raise for a non-finite IK right-hand side: ValueError naming a non-finite input, else ControllerError."""
+    for name, value in inputs.items():
+        if not np.isfinite(value).all():
+            raise ValueError(f"non-finite input to WholeBodyController.compute: {name} = {value.tolist()}")
+    raise ControllerError(
+        "WBC: the IK right-hand side is not finite for finite inputs (the pinocchio terms overflowed)"
+    )
+
+
 def _pyramid(mu: float) -> np.ndarray:
     """Return the (5, 3) rows of one foot's pyramid: ±fx - μ fz ≤ 0, ±fy - μ fz ≤ 0, fz."""
     return np.vstack([friction_pyramid(mu), [[0.0, 0.0, 1.0]]])
 
 
-def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve a x = b for a symmetric positive-definite (LAPACK potrf/potrs); a is overwritten."""
+def _spd_solve(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
+    """Solve a x = b for a symmetric positive-definite (LAPACK potrf/potrs); a is overwritten.
+
+    Raises ControllerError if ``a`` is not positive definite: the damping makes it so for finite
+    data, so a failure means a numerical breakdown, and there is no fallback for ``what``.
+    """
     # a.T is the same matrix in Fortran order: LAPACK then takes it without a copy.
     _, x, info = lapack.dposv(a.T, b, overwrite_a=1)
     if info != 0:
-        raise np.linalg.LinAlgError(f"dposv failed (info={info}): matrix not positive definite or not finite")
+        raise ControllerError(f"WBC {what}: Cholesky solve failed (LAPACK dposv info={info}), matrix not finite")
     return x
 
 
@@ -426,6 +442,8 @@ class WholeBodyController:
 
         Raises:
             ValueError: an input has the wrong shape or is not finite.
+            ControllerError: a numerical breakdown from finite inputs (a non-finite IK
+                right-hand side, a failed Cholesky solve, non-finite torques); no fallback exists.
         """
         t_start = time.perf_counter()
         cfg = self.config
@@ -465,15 +483,22 @@ class WholeBodyController:
         rhs[:, 1] = xd_des
         rhs[:, 2] = cfg.kp * err + cfg.kd * (xd_des - jac.dot(v)) + xdd_des - self._drift
         if not (np.isfinite(rhs).all() and np.isfinite(f_mpc).all()):
-            raise ValueError(
-                "non-finite input to WholeBodyController.compute: "
-                f"rpy={base_rpy}, linvel={base_linvel_b}, angvel={base_angvel_b}, "
-                f"feet targets or f_mpc={f_mpc}"
+            _raise_non_finite(
+                {
+                    "base_rpy[:2]": base_rpy[:2],  # the yaw is ignored
+                    "base_linvel_b": base_linvel_b,
+                    "base_angvel_b": base_angvel_b,
+                    "feet_pos_h": feet_pos_h,
+                    "feet_vel_h": feet_vel_h,
+                    "feet_acc_h": feet_acc_h,
+                    "base_vel_ref": base_vel_ref,
+                    "f_mpc": f_mpc,
+                }
             )
         # Damped pseudo-inverse Jᵀ(JJᵀ + λI)⁻¹, the three right-hand sides in one factorisation.
         gram = jac.dot(jac.T)
         gram += self._damp_tasks
-        sol = jac.T.dot(_spd_solve(gram, rhs))
+        sol = jac.T.dot(_spd_solve(gram, rhs, "damped pseudo-inverse of the IK"))
         qdd_ik = sol[:, 2]
         t_ik = time.perf_counter()
 
@@ -488,7 +513,7 @@ class WholeBodyController:
         if cfg.compensation:
             gravity = pin.computeGeneralizedGravity(self._model, self._data_gravity, self._q)
             b_comp = nle[V_BASE] - gravity[V_BASE] + mass[V_BASE, V_JOINTS].dot(qdd_ik[V_JOINTS])
-            f_comp = jcb.dot(_spd_solve(jtj + self._damp_base, b_comp))
+            f_comp = jcb.dot(_spd_solve(jtj + self._damp_base, b_comp, "compensation (eq. 9)"))
             f0 += f_comp
         else:
             f_comp = np.zeros(FORCE_DIM)
@@ -503,6 +528,8 @@ class WholeBodyController:
         qddot = qdd_ik.copy()
         qddot[V_BASE] += dqdd_base
         tau_ff = mass[V_JOINTS].dot(qddot) + nle[V_JOINTS] - self._Jc[:, V_JOINTS].T.dot(f_total)
+        if not np.isfinite(tau_ff).all():
+            raise ControllerError(f"WBC feed-forward torques are not finite: {tau_ff.tolist()}")
         self._q[Q_JOINTS] += sol[V_JOINTS, 0]
         self._v[V_JOINTS] = sol[V_JOINTS, 1]
         t_end = time.perf_counter()

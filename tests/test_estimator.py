@@ -18,6 +18,7 @@ import pinocchio as pin
 import pytest
 
 from controllers.config import GRAVITY, N_JOINTS, N_LEGS, EstimatorConfig, GaitConfig
+from controllers.errors import ControllerError
 from controllers.estimator import EstimatedState, Estimator, matrix_to_rpy, rpy_to_matrix
 from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, RobotModel
@@ -528,3 +529,22 @@ def test_rpy_helpers_round_trip():
         matrix_to_rpy(np.eye(3).ravel())
     with pytest.raises(ValueError, match=r"rpy: expected shape \(3,\), got \(2,\)"):
         rpy_to_matrix(np.zeros(2))
+
+
+def test_non_finite_readings_are_bad_input_but_a_broken_filter_state_is_a_controller_error():
+    truth = stand_truth()
+    estimator = Estimator(robot(), PointFeet(), dt=DT)
+    estimator.reset(truth.measurement(0))
+    nan_acc = truth.measurement(1)._replace(imu_acc_b=np.array([0.0, np.nan, 9.81]))
+    with pytest.raises(ValueError, match=r"measurement\.imu_acc_b: expected finite values"):
+        estimator.update(nan_acc, truth.contacts[1])
+    # Finite readings whose rotated sum overflows: the filter state, not the input, broke down.
+    tilt = np.array([np.sin(np.pi / 8), 0.0, 0.0, np.cos(np.pi / 8)])  # 45° about x
+    huge = truth.measurement(1)._replace(imu_quat_xyzw=tilt, imu_acc_b=np.full(3, 1.7e308))
+    with pytest.raises(ControllerError, match="estimator state is not finite after a finite measurement"):
+        estimator.update(huge, truth.contacts[1])
+    gt = Estimator(robot(), PointFeet(ground_truth=True), dt=DT)
+    gt.reset(truth.measurement(0))
+    bad = truth.ground_truth(1)._replace(base_linvel_world=np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match=r"ground_truth\.base_linvel_world: expected finite values"):
+        gt.update(truth.measurement(1), truth.contacts[1], bad)

@@ -12,6 +12,7 @@ from gymnasium.utils.env_checker import check_env
 
 import solo_gym  # noqa: F401  (registers the env)
 from controllers.config import EstimatorConfig, GaitConfig, MPCConfig, StackConfig
+from controllers.errors import ControllerError
 from controllers.robot import RobotModel
 from controllers.stack import ControlStack
 from solo_gym.conversions import measurement_from_physics
@@ -176,6 +177,25 @@ def test_solver_failure_keeps_previous_solution_and_never_raises():
     assert info["mpc_failures"] == info["mpc_solves"] > 0
     assert info["mpc_status"] != "solved"
     assert info["mpc_solution_age"] == -1  # nothing ever applied: the fallback forces m g / n
+
+
+def test_only_a_numerical_breakdown_of_the_stack_is_a_controller_error():
+    env = _stack_on_floor("linear")
+    stack, physics = env.stack, env.physics
+    measurement = measurement_from_physics(physics)
+    for _ in range(30):  # past the first solve: every block has run
+        out = stack.tick(measurement_from_physics(physics), np.zeros(3))
+        physics.step_pd(out.q_des, out.v_des, out.tau_ff)
+    # A non-finite reading is the caller's bad input ...
+    with pytest.raises(ValueError, match="finite"):
+        stack.tick(measurement._replace(imu_gyro_b=np.array([np.nan, 0.0, 0.0])), np.zeros(3))
+    # ... finite readings the filters cannot carry are the controller's failure.
+    tilt = np.array([np.sin(np.pi / 8), 0.0, 0.0, np.cos(np.pi / 8)])  # 45° about x
+    huge = measurement._replace(imu_quat_xyzw=tilt, imu_acc_b=np.full(3, 1.7e308))
+    with pytest.raises(ControllerError, match="estimator state is not finite"):
+        stack.tick(huge, np.zeros(3))
+    with pytest.raises(ValueError, match=r"shape \(12,\)"):  # a shape bug stays a ValueError
+        stack.tick(measurement._replace(q_joints=np.zeros(3)), np.zeros(3))
 
 
 def test_out_of_range_command_is_clipped_with_a_warning(caplog):

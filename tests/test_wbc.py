@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 from controllers.config import GRAVITY, N_LEGS, WBCConfig
+from controllers.errors import ControllerError
 from controllers.robot import Q_JOINTS, V_BASE, V_JOINTS, RobotModel
 from controllers.wbc import (
     TASK_BASE_ANG,
@@ -338,6 +339,18 @@ def test_invalid_inputs_raise_value_error():
         WholeBodyController(robot(), WBCConfig(fz_max=-1.0))
     with pytest.raises(ValueError, match="q_joints"):
         wbc.reset(np.zeros(3))
+
+
+def test_a_numerical_breakdown_is_a_controller_error_and_bad_input_a_value_error():
+    wbc = WholeBodyController(robot())
+    feet = robot().foot_pos_base_init
+    zeros = np.zeros((N_LEGS, 3))
+    f_mpc = weight_share(ALL_STANCE)
+    with pytest.raises(ValueError, match=r"non-finite input to WholeBodyController.compute: base_angvel_b"):
+        wbc.compute(ZERO3, ZERO3, np.array([0.0, np.nan, 0.0]), ALL_STANCE, feet, zeros, zeros, ZERO3, f_mpc)
+    # Finite but absurd rates: the centripetal terms of the feet overflow inside pinocchio.
+    with pytest.raises(ControllerError, match="IK right-hand side is not finite for finite inputs"):
+        wbc.compute(ZERO3, ZERO3, np.full(3, 1e200), ALL_STANCE, feet, zeros, zeros, ZERO3, f_mpc)
 
 
 # ---------------------------------------------------------------------- script

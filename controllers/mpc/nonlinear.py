@@ -4,7 +4,8 @@ Same problem as the linear variant (state, costs, weights, output) except that t
 node k is Σ (r_i* - p_k) × f_i with p_k the CoM the solver predicts, not the reference one, so
 the dynamics are bilinear in state and forces and the friction cone and force bounds become
 squared barriers (eq. 20). Solved by DDP, at most 10 iterations, warm-started from the previous
-solution shifted by one node (SPEC §7). Models: :mod:`controllers.mpc.action_models`, solver: :mod:`controllers.mpc.ddp`.
+solution shifted by one node (paper §IV-B, the authors' code). Models:
+:mod:`controllers.mpc.action_models`; problem: :mod:`controllers.mpc.ocp`; solver: :mod:`controllers.mpc.ddp`.
 """
 
 from __future__ import annotations
