@@ -1,7 +1,8 @@
 """Every number of the paper's control stack, in frozen dataclasses.
 
 Section and equation numbers refer to Léziart et al., RA-L 2022 ("the paper"); numbers
-marked "authors' code" were read from their paper-era controller (see SPEC §7).
+marked "authors' code" were read from their paper-era controller (quadruped-reactive-walking,
+late 2021, and its action-model library quadruped-walkgen).
 """
 
 from __future__ import annotations

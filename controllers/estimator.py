@@ -1,4 +1,4 @@
-"""State estimator: complementary filters fusing the IMU and leg kinematics (paper [20], SPEC §4, §7).
+"""State estimator: complementary filters fusing the IMU and leg kinematics (paper §II and [20], authors' code).
 
 Frames. ``world`` below is the world frame with the yaw measured at :meth:`Estimator.reset`
 removed (z up, gravity along -z): the robot starts with yaw 0 in it. ``base`` is the trunk
@@ -123,7 +123,7 @@ class Estimator:
         config: filter parameters.
         dt: seconds between two :meth:`update` calls.
         switch_window: ticks after a contact switch during which the velocity filter uses the
-            IMU only (one MPC period, SPEC §7).
+            IMU only (one MPC period in the authors' code; the stack passes its own).
     """
 
     def __init__(

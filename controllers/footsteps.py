@@ -1,4 +1,4 @@
-"""Raibert footstep heuristic (paper eq. 11) and the footholds over the MPC horizon (SPEC §4).
+"""Raibert footstep heuristic (paper eq. 11) and the footholds over the MPC horizon (paper §IV-A).
 
 Frames: h = horizontal frame of the base now (origin at the base, yaw only). Velocities
 v_avg and v_ref are in h. Touchdown targets are ground points in h.

@@ -1,4 +1,4 @@
-"""Contact schedule: a table of rows, one per MPC period, rolled as time goes on (SPEC §4)."""
+"""Contact schedule: a table of rows, one per MPC period, rolled as time goes on (paper §V-A: a trot)."""
 
 from __future__ import annotations
 

@@ -255,7 +255,7 @@ class ControlStack:
 
     # ------------------------------------------------------------------ pieces
     def _filter_mpc_input(self, est: EstimatedState, v_ref: np.ndarray) -> None:
-        """First-order low-pass of the MPC inputs (SPEC §7)."""
+        """First-order low-pass of the MPC inputs (authors' code: 15 Hz, ``mpc_input_cutoff``)."""
         h_R_base = pin.rpy.rpyToMatrix(est.base_rpy[0], est.base_rpy[1], 0.0)
         sample = np.concatenate(
             [[est.base_height], est.base_rpy[:2], est.base_linvel_h, h_R_base @ est.base_angvel_b, v_ref]
@@ -266,7 +266,7 @@ class ControlStack:
             self.mpc_input += self._lp_alpha * (sample - self.mpc_input)
 
     def _mpc_problem(self, est: EstimatedState) -> tuple[MPCProblem, np.ndarray]:
-        """Build the MPC problem in h at the ground: footholds at z = 0 (SPEC §7)."""
+        """Build the MPC problem in h at the ground: footholds at z = 0 (authors' code, paper §IV)."""
         cfg = self.config
         n_nodes = cfg.mpc.horizon
         height, roll, pitch = self.mpc_input[0:3]
@@ -298,7 +298,7 @@ class ControlStack:
         self.last_mpc_solve_time = solution.solve_time
         self.last_footholds = solution.footholds
         if not solution.success:
-            # Keep applying the previous solution (STYLE habit 6); counted for info. The
+            # Keep applying the previous solution; counted for info. The
             # footsteps variant falls back to the heuristic touchdowns.
             self.mpc_failures += 1
             if self.optimises_footsteps and self._opt_valid.any():
@@ -347,7 +347,11 @@ class ControlStack:
         return -1 if self._applied is None else self.tick_index - self._applied.solve_tick
 
     def _forces_now(self, n: int, contacts: np.ndarray) -> np.ndarray:
-        """Forces (12,) in h for this tick: the node of the applied solution matching now (SPEC §7)."""
+        """Forces (12,) in h for this tick: the node of the applied solution matching now (authors' code).
+
+        If the contact row now is the one the applied solve predicted for this node, its forces;
+        otherwise (or before the first solve) m g / n_contacts on each stance foot.
+        """
         applied = self._applied
         if applied is not None:
             node = (n - applied.solve_tick) // self.config.mpc_every

@@ -1,4 +1,4 @@
-"""Swing-foot trajectories (SPEC §4, §7): a quintic in xy re-planned every tick, a bump in z.
+"""Swing-foot trajectories (paper §II, authors' code): a quintic in xy re-planned every tick, a bump in z.
 
 Feet are tracked in the odometry frame o (the world as the reference velocity moves the
 robot): stance feet stay still there, swing feet travel to targets given there.

@@ -4,7 +4,7 @@ One :meth:`WholeBodyController.compute` call per 1 ms control tick turns the MPC
 the feet trajectories into joint targets (q_des, v_des) for the motor-board PD and
 feed-forward torques tau_ff.
 
-Frames (SPEC §4, §7). ``h`` is the horizontal frame: origin at the base, rotated from the
+Frames (paper §III-A). ``h`` is the horizontal frame: origin at the base, rotated from the
 world by the yaw only (z up, gravity along -z). The IK runs on a pinocchio configuration with
 the base at position (0, 0, 0) and orientation R(roll, pitch, 0) from the estimated attitude,
 so pinocchio's world frame *is* h at this instant and the base position error is zero by
@@ -25,7 +25,7 @@ target *position* in h moves backward as the base advances. The base target's ac
 is wz_ref ẑ × (vx_ref, vy_ref, 0), the reference being constant in h over a tick.
 
 The IK works on the *commanded* joint state (the previous q_des, v_des, kept here) with the
-estimated base velocity (SPEC §7). Eq. 2 is a position-level step, q_cmd += J⁺(x_des - x),
+estimated base velocity (authors' code). Eq. 2 is a position-level step, q_cmd += J⁺(x_des - x),
 so the tick length does not enter it; eq. 3 gives v_cmd = J⁺ ẋ_des and eq. 4-5 give
 q̈_IK = J⁺(Kp (x_des - x) + Kd (ẋ_des - ẋ) + ẍ_des - J̇q̇). J⁺ is the damped pseudo-inverse
 Jᵀ(J Jᵀ + λ I)⁻¹ (paper [21]). Dynamics terms (M, h = C + g, J̇q̇) are evaluated at that
@@ -41,8 +41,8 @@ z = [δq̈_base (6), δf (12)], cost δq̈ᵀ Q1 δq̈ + δfᵀ Q2 δf, subject 
 * per stance foot on f = f0 + δf: |fx| ≤ μ fz, |fy| ≤ μ fz, 0 ≤ fz ≤ fz_max (5 rows, the
   pyramid K of eq. 7). Swing feet apply no force: their columns of J_c are zero and their
   pyramid has fz_max = 0 (so f = 0; the result is then set to exactly 0). The MPC forces of
-  swing feet are ignored. (Leaving those rows free, with infinite bounds, made every OSQP
-  iteration ≈5x slower during some gait phases in scripts/bench_wbc.py; cause not pinned down.)
+  swing feet are ignored. (Leaving those rows free, with infinite bounds, made OSQP's
+  iterations markedly slower during some gait phases; cause not pinned down.)
 
 Compensation (eq. 9): f_comp = (J_c,uᵀ)⁺ (C_u + M_u q̈_IK,a), with J_c,u the base columns of
 J_c (stance feet only), C_u the 6 underactuated rows of the Coriolis-centrifugal vector
@@ -58,8 +58,8 @@ Solving. The equality-constrained optimum has a closed form (P is diagonal):
 z = P⁻¹Aᵀ(A P⁻¹ Aᵀ)⁻¹ b, a 6 x 6 solve. When it satisfies every pyramid row it *is* the QP's
 solution (the problem is convex and no inequality is active), so by default it is taken as is
 (``qp_iterations`` = 0) and OSQP runs only when a pyramid row is violated. This saves the
-OSQP update + solve (≈30 µs in OSQP, ≈55 µs with its Python wrapper) on most ticks;
-``WBCSolverSettings(closed_form_when_inactive=False)`` runs OSQP on every tick. The OSQP
+OSQP update and solve on most ticks; ``WBCSolverSettings(closed_form_when_inactive=False)``
+runs OSQP on every tick (``scripts/bench_wbc.py`` times both). The OSQP
 workspace is set up once per episode (in :meth:`reset`) with a fixed sparsity pattern; each
 solve only updates A's values and the bounds in place.
 

@@ -7,7 +7,10 @@ landed; future footholds follow a Raibert-style heuristic on the reference veloc
 problem is written in the horizontal frame of its solve instant (base xy at the origin),
 as the stack does.
 
-Usage: ``python scripts/bench_mpc.py [--solves 200] [--speed 0.5] [--preset paper fast]``.
+Usage: ``python scripts/bench_mpc.py [--solves 200] [--speed 0.5] [--preset paper fast]
+[--accuracy] [--osqp KEY=VALUE ...]``. ``--osqp`` overrides OSQP settings on top of
+``DEFAULT_OSQP_SETTINGS`` (e.g. ``--osqp scaling=10`` or ``--osqp check_dualgap=true``), to
+time the choices documented there against the defaults.
 """
 
 from __future__ import annotations
@@ -26,9 +29,9 @@ from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, MPCProble
 from controllers.mpc.linear import DEFAULT_OSQP_SETTINGS, LinearMPC
 from controllers.robot import RobotModel
 
-# SPEC §8 reports that a force regularisation of 0.03 instead of the paper's 5e-5 converged in
-# ~25 OSQP iterations for the same tracking in a full-stack prototype. It is measured here only
-# as a comparison; the library default (and "paper") is MPCConfig(), the paper's weights.
+# A force regularisation of 0.03 instead of the paper's 5e-5 conditions the QP far better (fewer
+# OSQP iterations for about the same tracking). It is measured here only as a comparison; the
+# library default (and "paper") is MPCConfig(), the paper's weights.
 FAST_FORCE_WEIGHT = 0.03
 PRESETS = {
     "paper": MPCConfig,
@@ -110,6 +113,7 @@ def run(
     noise: float,
     seed: int,
     accuracy: bool = False,
+    solver_settings: dict | None = None,
 ) -> dict:
     """Run ``solves`` receding-horizon solves; return timing, iteration and tracking figures.
 
@@ -117,7 +121,7 @@ def run(
     ones the WBC applies) are compared with it.
     """
     rng = np.random.default_rng(seed)
-    mpc = LinearMPC(config, robot.mass, robot.inertia_init)
+    mpc = LinearMPC(config, robot.mass, robot.inertia_init, solver_settings=solver_settings)
     exact = None
     if accuracy:
         exact_config = dataclasses.replace(config, eps_abs=1e-9, eps_rel=1e-9, max_iter=200_000)
@@ -177,6 +181,23 @@ def run(
     }
 
 
+def _osqp_setting(item: str) -> tuple[str, bool | int | float]:
+    """Parse KEY=VALUE into an OSQP setting: true/false, an integer or a float."""
+    key, sep, text = item.partition("=")
+    if not sep or not key:
+        raise ValueError(f"--osqp expects KEY=VALUE, got {item!r}")
+    if text.lower() in ("true", "false"):
+        return key, text.lower() == "true"
+    try:
+        return key, int(text)
+    except ValueError:
+        pass
+    try:
+        return key, float(text)
+    except ValueError:
+        raise ValueError(f"--osqp {key}: expected true, false or a number, got {text!r}") from None
+
+
 def main(argv: list[str] | None = None) -> dict[str, dict]:
     """Parse arguments, run the benchmark of each preset and print a summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -194,23 +215,34 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
         nargs="+",
         choices=sorted(PRESETS),
         default=["paper", "fast"],
-        help="paper = MPCConfig() (the default); fast = force weight 0.03 (SPEC §8, opt-in)",
+        help="paper = MPCConfig() (the default); fast = force weight 0.03 (opt-in)",
+    )
+    parser.add_argument(
+        "--osqp",
+        nargs="+",
+        default=[],
+        metavar="KEY=VALUE",
+        help="OSQP settings to override, e.g. scaling=10 polishing=true",
     )
     args = parser.parse_args(argv)
     if args.solves < 2:
         parser.error(f"--solves must be >= 2, got {args.solves}")
+    try:
+        overrides = dict(_osqp_setting(item) for item in args.osqp)
+    except ValueError as err:
+        parser.error(str(err))
 
     robot = RobotModel.load()
     print(
         f"linear OSQP MPC, {args.solves} solves, trot at {args.speed} m/s; "
         f"osqp {osqp.__version__}, {platform.platform()}"
     )
-    print(f"OSQP settings: {dict(DEFAULT_OSQP_SETTINGS)}")
+    print(f"OSQP settings: {dict(DEFAULT_OSQP_SETTINGS)}" + (f", overridden: {overrides}" if overrides else ""))
     results = {}
     for name in args.preset:
         config = PRESETS[name]()
         start = time.perf_counter()
-        res = run(config, robot, args.solves, args.speed, args.noise, args.seed, args.accuracy)
+        res = run(config, robot, args.solves, args.speed, args.noise, args.seed, args.accuracy, overrides)
         wall = time.perf_counter() - start
         results[name] = res
         print(

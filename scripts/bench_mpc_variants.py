@@ -192,6 +192,12 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
                     f"max shoulder-foot distance {res['shoulder_distance_max']:.3f} m"
                 )
             print(line)
+        if {"numpy", "crocoddyl"} <= set(args.backend):
+            fast, slow = results[f"{variant}/numpy"], results[f"{variant}/crocoddyl"]
+            print(
+                f"    crocoddyl/numpy median solve time: x{slow['median_ms'] / fast['median_ms']:.1f} "
+                f"(iterations {slow['iter_median']:.0f} vs {fast['iter_median']:.0f})"
+            )
     return results
 
 

@@ -18,7 +18,7 @@ def robot() -> RobotModel:
 
 
 def trot_problem(phase: int = 0, v_ref=(0.5, 0.0, 0.0), v0=(0.3, 0.0, 0.0), n: int = 24) -> MPCProblem:
-    """Return a trot problem in the horizontal frame, built like the stack does (SPEC §4, §7)."""
+    """Return a trot problem in the horizontal frame, built like ``ControlStack._mpc_problem`` does."""
     off = robot().com_offset_init
     contacts = np.roll(np.array(GaitConfig().pattern, dtype=bool), -phase, axis=0)[:n]
     v_ref = np.asarray(v_ref, dtype=float)

@@ -100,7 +100,7 @@ def reference_states(
 
     Position = the base displacement along the reference arc plus the CoM offset (body frame,
     xy) turned by the reference yaw, at ``com_height``; roll = pitch = 0, yaw = wz t; velocity =
-    v_ref turned by that yaw (SPEC §7).
+    v_ref turned by that yaw (authors' code).
     """
     v_ref = np.asarray(v_ref, dtype=float)
     disp, yaw = base_displacement(v_ref, dt * np.arange(1, n_nodes + 1))

@@ -1,6 +1,6 @@
 """A DDP for the centroidal OCP (crocoddyl's ``SolverDDP`` algorithm, batched in numpy).
 
-Warm start (paper §IV-B; the authors' code): controls shifted by one node and the previous
+Warm start (the authors' code): controls shifted by one node and the previous
 predicted states shifted likewise as an *infeasible* initial guess (``is_feasible=False`` in
 crocoddyl): measured, starting instead from the rollout of the shifted controls lets the first
 solves after a start hit the 10-iteration limit (the rollout of poor forces tumbles and

@@ -16,7 +16,7 @@ class NonlinearMPCConfig:
     # counts from 10 to 1e5 (the force regularisation of 5e-5 is so weak that the barriers win
     # easily). 1e3 keeps a margin for harder states.
     friction_weight: float = 1e3
-    # DDP iterations at most (paper §IV-B; the authors' code calls crocoddyl's SolverDDP with 10).
+    # DDP iterations at most (the authors' code calls crocoddyl's SolverDDP with 10; paper §V-A: Crocoddyl).
     max_iter: int = 10
     # Stop after a step whose predicted decrease (full step) was below this, cost units.
     stop_tol: float = 1e-6
@@ -31,7 +31,7 @@ class NonlinearMPCConfig:
 class FootstepsMPCConfig(NonlinearMPCConfig):
     """Numbers of the footsteps variant (paper eq. 14, 17, 21, 22)."""
 
-    # Shoulder-to-foot limit of eq. 21, metres (paper §IV-C: 80 % of the leg reach; authors' code).
+    # Shoulder-to-foot limit of eq. 21, metres (paper §IV-C: 80 % of the leg limit; authors' code).
     d_lim: float = 0.235
     kinematic_weight: float = 1.5  # eq. 21 (authors' code)
     # Eq. 22. The authors' code set the footstep regularisation weights to 0. Without

@@ -26,7 +26,7 @@ multiplied by A^-1 (an invertible row operation, so the feasible set and the opt
 unchanged): p_{k+1} - dt v_{k+1} - p_k = 0, rpy_{k+1} - dt w_{k+1} - rpy_k = 0, v_{k+1} - v_k
 - dt/m sum f = -dt g e_z, w_{k+1} - w_k - dt I_k^-1 sum [r_i* - p*_k]x f_i = 0. Only the
 velocity rows then touch the forces (12 entries per foot instead of 24 in B_k = A B_v,k): half
-the force entries, a smaller KKT factor and a slightly faster solve (~10 % here).
+the force entries, a smaller KKT factor and a faster solve.
 :meth:`LinearMPC.dynamics_matrices` returns the explicit (A, B_k, c) of eq. 16.
 
 The sparsity pattern is the same for every contact pattern (every B entry and every pyramid
@@ -91,8 +91,9 @@ DEFAULT_OSQP_SETTINGS: Mapping[str, Any] = MappingProxyType(
         "check_dualgap": False,
         "check_termination": 5,  # iterations between checks (default 25 wastes up to 24)
         # Ruiz passes. OSQP recomputes the scaling at every matrix update, i.e. every solve:
-        # 10 passes (default) cost ~0.16 ms here; 5 are as accurate (first-node force error
-        # p95 0.49 N vs 0.47 N) for ~0.08 ms less; 1 pass lets that error grow to 2.2 N.
+        # 5 are as accurate as the default 10 (first-node force error p95 0.49 N vs 0.47 N) and
+        # cheaper; 1 pass lets that error grow to 2.2 N (scripts/bench_mpc.py --accuracy
+        # --osqp scaling=10 measures both).
         "scaling": 5,
         # adaptive_rho stays on (OSQP's default): without it a solve takes ~2600 iterations.
     }
@@ -237,7 +238,7 @@ class LinearMPC:
         # [0, fz_max], not [0, 0]: its force is already cut off (zero column in the dynamics) and
         # its own sub-problem (regularised toward 0 inside the pyramid) has the optimum f = 0.
         # An equality row would flip OSQP's row type (and its rho vector) at every gait shift and
-        # cost an extra KKT refactorisation per solve (~0.1 ms here, scripts/bench_mpc.py).
+        # cost an extra KKT refactorisation per solve.
         self._fz_lower = np.array([0.0, config.fz_min])
         self._fz_upper = np.array([config.fz_max, config.fz_max])
 
@@ -316,7 +317,7 @@ class LinearMPC:
 
         ``solve_time`` is the wall clock of this whole call (data update + OSQP). On a failure
         the returned arrays hold OSQP's last iterate (NaN if it has none) and must not be
-        applied: the caller keeps its previous solution (SPEC §4, STYLE 6). Raises
+        applied: the caller keeps its previous solution (as the stack does). Raises
         ``ValueError`` only for malformed or non-finite input.
         """
         start = time.perf_counter()

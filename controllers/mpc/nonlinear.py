@@ -4,7 +4,7 @@ Same problem as the linear variant (state, costs, weights, output) except that t
 node k is Σ (r_i* - p_k) × f_i with p_k the CoM the solver predicts, not the reference one, so
 the dynamics are bilinear in state and forces and the friction cone and force bounds become
 squared barriers (eq. 20). Solved by DDP, at most 10 iterations, warm-started from the previous
-solution shifted by one node (paper §IV-B, the authors' code). Models:
+solution shifted by one node (the authors' code; paper §V-A: Crocoddyl). Models:
 :mod:`controllers.mpc.action_models`; problem: :mod:`controllers.mpc.ocp`; solver: :mod:`controllers.mpc.ddp`.
 """
 
@@ -46,9 +46,10 @@ FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "re
 class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
-    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the batched DDP of
-    ``centroidal_models``, the default: crocoddyl's algorithm, ≈5x faster here) or "crocoddyl"
-    (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum.
+    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the default:
+    :class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy) or
+    "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum
+    (``scripts/bench_mpc_variants.py --backend numpy crocoddyl`` times them).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
@@ -117,7 +118,7 @@ class NonlinearMPC:
 
         Raises ``ValueError`` for malformed input (wrong shapes). Non-finite input is a failure
         (``success`` False, status "non-finite input"). On a failure the arrays are NaN and must
-        not be applied: the caller keeps its previous solution (STYLE 6); the warm start is kept.
+        not be applied: the caller keeps its previous solution (as the stack does); the warm start is kept.
         Statuses: "converged", "iteration limit" (``max_iter`` reached) and "line search failed"
         are successes (a dynamically consistent trajectory, its cost not above the warm start's);
         "non-finite input", "non-finite initial guess", "regularisation limit" and "non-finite
@@ -217,7 +218,7 @@ class NonlinearMPC:
     def _frame_shift(self, x0: np.ndarray) -> tuple[np.ndarray, float]:
         """Return (δxy (2,), δyaw) that carry the previous solution's frame to this problem's.
 
-        Each problem is written in the frame of its solve instant (SPEC §7), so last solve's
+        Each problem is written in the frame of its solve instant (as the stack does), so last solve's
         prediction of the current state (its x_shift) and this x0 differ by the frame change
         (plus disturbances); the warm start is translated by that difference (rotation by the
         small δyaw of one period is neglected).
