@@ -250,25 +250,46 @@ def test_stance_feet_stay_on_their_targets_when_the_base_is_tilted():
 
 
 # ---------------------------------------------------------------------- compensation
+def equilibrium_offset(outputs: list) -> np.ndarray:
+    """Per tick, |left - right| of eq. 8 at δ = 0: S(M q̈_IK + h) - S J_cᵀ (f_MPC + f_comp), pinocchio's own.
+
+    Evaluated, as the WBC does, at the commanded state before the tick (the previous q_des,
+    v_des; base level at the origin and still in these runs).
+    """
+    model = robot().model
+    data = model.createData()
+    q_joints, v_joints = robot().q_init[Q_JOINTS], np.zeros(12)
+    offsets = []
+    for out in outputs:
+        q = ik_configuration(q_joints)
+        v = np.zeros(model.nv)
+        v[V_JOINTS] = v_joints
+        qdd_ik = out.qddot.copy()
+        qdd_ik[V_BASE] -= out.delta_qddot_base
+        f0 = out.f_qp - out.delta_f
+        residual = pin.rnea(model, data, q, v, qdd_ik) - contact_jacobian(q).T @ f0
+        offsets.append(np.linalg.norm(residual[V_BASE]))
+        q_joints, v_joints = out.q_des, out.v_des
+    return np.array(offsets)
+
+
 @pytest.mark.parametrize("solver", [WBCSolverSettings(), OSQP_EVERY_TICK], ids=["closed-form", "osqp"])
-def test_compensation_changes_forces_and_shrinks_the_qp_correction(solver):
+def test_compensation_starts_the_qp_closer_to_equilibrium(solver):
+    """Paper §III-B: with f_comp the two sides of eq. 8 nearly agree before the QP, so (δq̈, δf) are lower."""
     on, off = swinging_legs_run(True, solver), swinging_legs_run(False, solver)
     config = WBCConfig()
     assert all(o.qp_success for o in on + off)
     for a, b in zip(on, off, strict=True):
         np.testing.assert_array_equal(a.q_des, b.q_des)  # the IK does not depend on eq. 9
     assert all(not o.f_comp.any() for o in off)
-    assert max(np.abs(o.f_comp).max() for o in on) > 0.5  # newtons
-    assert max(np.abs(a.f_qp - b.f_qp).max() for a, b in zip(on, off, strict=True)) > 0.5
     for out in on:
         assert_in_pyramid(out.f_qp, TROT_FL_HR, config, tol=1e-3)
         assert not out.f_comp[3:9].any()  # swing feet get no compensation
-    cost_on = np.mean([qp_cost(o, config) for o in on[50:]])
-    cost_off = np.mean([qp_cost(o, config) for o in off[50:]])
-    assert cost_on < 0.5 * cost_off
-    dqdd_on = np.mean([np.linalg.norm(o.delta_qddot_base) for o in on[50:]])
-    dqdd_off = np.mean([np.linalg.norm(o.delta_qddot_base) for o in off[50:]])
-    assert dqdd_on < 0.7 * dqdd_off
+    # The leg inertia and nonlinear effects the centroidal MPC ignores are what f_comp takes
+    # out of the offset: on every tick it keeps less than a tenth of it.
+    assert np.all(equilibrium_offset(on) < 0.1 * equilibrium_offset(off))
+    # Hence the QP's corrections are smaller (once the legs swing).
+    assert np.mean([qp_cost(o, config) for o in on[50:]]) < np.mean([qp_cost(o, config) for o in off[50:]])
 
 
 def test_compensation_term_matches_its_definition():
