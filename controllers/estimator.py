@@ -303,19 +303,7 @@ class Estimator:
                 r02 * vwx + r12 * vwy + r22 * vwz,
             ]
         )
-        c, s = math.cos(yaw), math.sin(yaw)
-        vh = (c * vwx + s * vwy, -s * vwx + c * vwy, vwz)
-        return EstimatedState(
-            base_rpy=rpy,
-            world_R_base=rotation,
-            base_linvel_b=base_linvel_b,
-            base_linvel_h=np.array(vh),
-            base_angvel_b=gyro.copy(),
-            base_height=self._height,
-            base_linvel_h_avg=self._push_average(vh),
-            q_joints=q_joints.copy(),
-            v_joints=v_joints.copy(),
-        )
+        return self._estimate(rpy, rotation, base_linvel_b, (vwx, vwy, vwz), gyro, self._height, q_joints, v_joints)
 
     # ----------------------------------------------------------------------------------------
     @property
@@ -401,19 +389,34 @@ class Estimator:
         rpy[2] = yaw
         rotation = pin.rpy.rpyToMatrix(rpy)
         base_linvel_b = rotation_true.T @ linvel_world
-        # Velocity in h: only the yaw-free part of the orientation matters, R_h = R_z(yaw).
-        c, s = math.cos(yaw), math.sin(yaw)
         vw = (rotation @ base_linvel_b).tolist()
-        vh = (c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2])
         self._alpha = 1.0
         self._vel_kin_b = None
+        return self._estimate(rpy, rotation, base_linvel_b, vw, angvel_b, float(pos[2]), q_joints, v_joints)
+
+    def _estimate(
+        self,
+        rpy: np.ndarray,
+        rotation: np.ndarray,
+        base_linvel_b: np.ndarray,
+        vel_world: tuple[float, float, float] | list[float],
+        angvel_b: np.ndarray,
+        height: float,
+        q_joints: np.ndarray,
+        v_joints: np.ndarray,
+    ) -> EstimatedState:
+        """Return the EstimatedState of this tick (copies) and push its velocity in h into the average."""
+        # Velocity in h: only the yaw-free part of the orientation matters, R_h = R_z(yaw).
+        c, s = math.cos(rpy[2]), math.sin(rpy[2])
+        vwx, vwy, vwz = vel_world
+        vh = (c * vwx + s * vwy, -s * vwx + c * vwy, vwz)
         return EstimatedState(
             base_rpy=rpy,
             world_R_base=rotation,
             base_linvel_b=base_linvel_b,
             base_linvel_h=np.array(vh),
             base_angvel_b=angvel_b.copy(),
-            base_height=float(pos[2]),
+            base_height=height,
             base_linvel_h_avg=self._push_average(vh),
             q_joints=q_joints.copy(),
             v_joints=v_joints.copy(),
