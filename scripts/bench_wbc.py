@@ -16,11 +16,11 @@ import time
 
 import numpy as np
 
-from controllers.config import GRAVITY, N_LEGS, WBCConfig
+from controllers.config import CONTROL_TICK, GRAVITY, N_LEGS, WBCConfig
 from controllers.robot import RobotModel
 from controllers.wbc import WBCSolverSettings, WholeBodyController
 
-TICK = 0.001  # seconds
+TICK = CONTROL_TICK  # seconds
 HALF_PERIOD = 0.24  # seconds of stance (= swing) per foot in the trot
 V_REF = np.array([0.5, 0.0, 0.0])  # vx m/s, vy m/s, wz rad/s in h
 STEP_HEIGHT = 0.05  # metres

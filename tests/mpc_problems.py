@@ -6,8 +6,9 @@ import functools
 
 import numpy as np
 
-from controllers.config import GaitConfig, PlannerConfig
+from controllers.config import MPC_PERIOD, GaitConfig, PlannerConfig
 from controllers.footsteps import FootstepPlanner
+from controllers.gait import Gait
 from controllers.mpc.base import MPCProblem, reference_states
 from controllers.robot import RobotModel
 
@@ -22,11 +23,11 @@ def trot_problem(phase: int = 0, v_ref=(0.5, 0.0, 0.0), v0=(0.3, 0.0, 0.0), n: i
     off = robot().com_offset_init
     contacts = np.roll(np.array(GaitConfig().pattern, dtype=bool), -phase, axis=0)[:n]
     v_ref = np.asarray(v_ref, dtype=float)
-    planner = FootstepPlanner(PlannerConfig(), np.full(4, 0.24))
+    planner = FootstepPlanner(PlannerConfig(), Gait(GaitConfig()).stance_duration)
     feet_xy = np.array(PlannerConfig().shoulders_xy)
-    footholds = planner.horizon_footholds(contacts, feet_xy, 0.02, np.asarray(v0), v_ref)
+    footholds = planner.horizon_footholds(contacts, feet_xy, MPC_PERIOD, np.asarray(v0), v_ref)
     height = PlannerConfig().h_ref + off[2]
-    x_ref = reference_states(v_ref, n, 0.02, off, height)
+    x_ref = reference_states(v_ref, n, MPC_PERIOD, off, height)
     x0 = np.zeros(12)
     x0[0:3] = [off[0], off[1], height]
     x0[6:9] = v0

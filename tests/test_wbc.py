@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from controllers.config import GRAVITY, N_LEGS, WBCConfig
+from controllers.config import CONTROL_TICK, GRAVITY, N_LEGS, WBCConfig
 from controllers.errors import ControllerError
 from controllers.robot import Q_JOINTS, V_BASE, V_JOINTS, RobotModel
 from controllers.wbc import (
@@ -21,7 +21,7 @@ from controllers.wbc import (
     WholeBodyController,
 )
 
-DT = 0.001  # seconds per control tick
+DT = CONTROL_TICK  # seconds per control tick
 FD_STEP = 1e-6  # first differences; error ≈ step² + eps/step ≈ 1e-10
 FD2_STEP = 1e-4  # second differences; error ≈ step² + eps/step² ≈ 1e-8
 ZERO3 = np.zeros(3)
