@@ -1,4 +1,8 @@
-"""Centroidal MPC variants of paper §IV (Table I), chosen by name."""
+"""Centroidal MPC variants of paper §IV (Table I), chosen by name from :data:`VARIANTS`.
+
+Each variant implements :class:`~controllers.mpc.base.MPCVariant` and is built by
+:func:`make_mpc` from a :class:`~controllers.mpc.base.CentroidalBody`.
+"""
 
 from __future__ import annotations
 
