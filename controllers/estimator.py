@@ -1,4 +1,4 @@
-"""State estimator: complementary filters fusing the IMU and leg kinematics (paper [20], SPEC §4, §7).
+"""State estimator: complementary filters fusing the IMU and leg kinematics (paper §II and [20], authors' code).
 
 Frames. ``world`` below is the world frame with the yaw measured at :meth:`Estimator.reset`
 removed (z up, gravity along -z): the robot starts with yaw 0 in it. ``base`` is the trunk
@@ -48,31 +48,13 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from controllers.config import GRAVITY, N_JOINTS, N_LEGS, EstimatorConfig, StackConfig
+from controllers.config import CONTROL_TICK, GRAVITY, N_JOINTS, N_LEGS, TICKS_PER_MPC, EstimatorConfig
+from controllers.errors import ControllerError
+from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS, Q_JOINTS, V_BASE_ANG, V_JOINTS, RobotModel
 
 _TWO_PI = 2.0 * math.pi
 _LWA = pin.LOCAL_WORLD_ALIGNED
-
-
-class Measurement(NamedTuple):
-    """What the robot's sensors give at one tick (the IMU at the base origin, axes along the base)."""
-
-    imu_quat_xyzw: np.ndarray  # (4,) orientation world_R_base of the base, quaternion x y z w
-    imu_gyro_b: np.ndarray  # (3,) angular velocity of the base, base frame, radians/second
-    # (3,) specific force, base frame, metres/second²: R^T (a - g), reads +9.81 along z at rest.
-    imu_acc_b: np.ndarray
-    q_joints: np.ndarray  # (12,) joint angles, radians, leg order FL FR HL HR (HAA HFE KFE)
-    v_joints: np.ndarray  # (12,) joint velocities, radians/second
-
-
-class GroundTruth(NamedTuple):
-    """Simulator truth accepted by :meth:`Estimator.update` in ground-truth mode (any 4-tuple)."""
-
-    base_pos_world: np.ndarray  # (3,) base origin in the world, metres (ground at z = 0)
-    base_quat_xyzw: np.ndarray  # (4,) world_R_base as a quaternion x y z w
-    base_linvel_world: np.ndarray  # (3,) base linear velocity in the world frame, metres/second
-    base_angvel_b: np.ndarray  # (3,) base angular velocity in the base frame, radians/second
 
 
 class EstimatedState(NamedTuple):
@@ -121,6 +103,18 @@ def _rotation_from_quat(name: str, quat_xyzw: np.ndarray) -> np.ndarray:
     return pin.Quaternion(quat).normalized().matrix()
 
 
+def _raise_non_finite(measurement: Measurement, vwx: float, vwy: float, vwz: float, height: float) -> None:
+    """Raise for a filter state that is no longer finite: ValueError if the measurement was, else ControllerError."""
+    for name, value in zip(measurement._fields, measurement, strict=True):
+        array = np.asarray(value, dtype=float)
+        if not np.isfinite(array).all():
+            raise ValueError(f"measurement.{name}: expected finite values, got {array.tolist()}")
+    raise ControllerError(
+        f"estimator state is not finite after a finite measurement: velocity ({vwx}, {vwy}, {vwz}) m/s, "
+        f"height {height} m"
+    )
+
+
 class Estimator:
     """Complementary-filter estimator of the base state (see the module docstring for the scheme).
 
@@ -129,15 +123,15 @@ class Estimator:
         config: filter parameters.
         dt: seconds between two :meth:`update` calls.
         switch_window: ticks after a contact switch during which the velocity filter uses the
-            IMU only (one MPC period, SPEC §7).
+            IMU only (one MPC period in the authors' code; the stack passes its own).
     """
 
     def __init__(
         self,
         robot: RobotModel,
         config: EstimatorConfig | None = None,
-        dt: float = StackConfig.tick,
-        switch_window: int = StackConfig.mpc_every,
+        dt: float = CONTROL_TICK,
+        switch_window: int = TICKS_PER_MPC,
     ) -> None:
         config = EstimatorConfig() if config is None else config
         if not 0.0 < config.alpha_velocity_min <= 1.0:
@@ -218,6 +212,10 @@ class Estimator:
             contacts: (4,) bool, planned stance of each foot (FL FR HL HR) at this tick.
             ground_truth: simulator truth (see :class:`GroundTruth`); required, and returned
                 formatted, when ``config.ground_truth`` is set; ignored otherwise.
+
+        Raises:
+            ValueError: a reading has the wrong shape or is not finite.
+            ControllerError: the filter state is not finite after finite readings.
         """
         if not self._is_reset:
             raise RuntimeError("Estimator.update called before reset(measurement)")
@@ -293,6 +291,8 @@ class Estimator:
             vwz = alpha * vwz + beta * (r20 * kx + r21 * ky + r22 * kz)
         else:
             alpha = 1.0
+        if not math.isfinite(vwx + vwy + vwz + self._height):
+            _raise_non_finite(measurement, vwx, vwy, vwz, self._height)
         self._alpha = alpha
         self._vel_world = [vwx, vwy, vwz]
 
@@ -303,19 +303,7 @@ class Estimator:
                 r02 * vwx + r12 * vwy + r22 * vwz,
             ]
         )
-        c, s = math.cos(yaw), math.sin(yaw)
-        vh = (c * vwx + s * vwy, -s * vwx + c * vwy, vwz)
-        return EstimatedState(
-            base_rpy=rpy,
-            world_R_base=rotation,
-            base_linvel_b=base_linvel_b,
-            base_linvel_h=np.array(vh),
-            base_angvel_b=gyro.copy(),
-            base_height=self._height,
-            base_linvel_h_avg=self._push_average(vh),
-            q_joints=q_joints.copy(),
-            v_joints=v_joints.copy(),
-        )
+        return self._estimate(rpy, rotation, base_linvel_b, (vwx, vwy, vwz), gyro, self._height, q_joints, v_joints)
 
     # ----------------------------------------------------------------------------------------
     @property
@@ -380,12 +368,16 @@ class Estimator:
                 f"base_angvel_b), got {len(ground_truth)}"
             )
         pos, quat, linvel_world, angvel_b = ground_truth
-        return (
+        truth = (
             _vector("ground_truth.base_pos_world", pos, 3),
             _rotation_from_quat("ground_truth.base_quat_xyzw", quat),
             _vector("ground_truth.base_linvel_world", linvel_world, 3),
             _vector("ground_truth.base_angvel_b", angvel_b, 3),
         )
+        for name, value in zip(GroundTruth._fields, truth, strict=True):
+            if not np.isfinite(value).all():
+                raise ValueError(f"ground_truth.{name}: expected finite values, got {value.tolist()}")
+        return truth
 
     def _format_truth(
         self, truth: tuple[np.ndarray, ...], q_joints: np.ndarray, v_joints: np.ndarray
@@ -397,19 +389,34 @@ class Estimator:
         rpy[2] = yaw
         rotation = pin.rpy.rpyToMatrix(rpy)
         base_linvel_b = rotation_true.T @ linvel_world
-        # Velocity in h: only the yaw-free part of the orientation matters, R_h = R_z(yaw).
-        c, s = math.cos(yaw), math.sin(yaw)
         vw = (rotation @ base_linvel_b).tolist()
-        vh = (c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], vw[2])
         self._alpha = 1.0
         self._vel_kin_b = None
+        return self._estimate(rpy, rotation, base_linvel_b, vw, angvel_b, float(pos[2]), q_joints, v_joints)
+
+    def _estimate(
+        self,
+        rpy: np.ndarray,
+        rotation: np.ndarray,
+        base_linvel_b: np.ndarray,
+        vel_world: tuple[float, float, float] | list[float],
+        angvel_b: np.ndarray,
+        height: float,
+        q_joints: np.ndarray,
+        v_joints: np.ndarray,
+    ) -> EstimatedState:
+        """Return the EstimatedState of this tick (copies) and push its velocity in h into the average."""
+        # Velocity in h: only the yaw-free part of the orientation matters, R_h = R_z(yaw).
+        c, s = math.cos(rpy[2]), math.sin(rpy[2])
+        vwx, vwy, vwz = vel_world
+        vh = (c * vwx + s * vwy, -s * vwx + c * vwy, vwz)
         return EstimatedState(
             base_rpy=rpy,
             world_R_base=rotation,
             base_linvel_b=base_linvel_b,
             base_linvel_h=np.array(vh),
             base_angvel_b=angvel_b.copy(),
-            base_height=float(pos[2]),
+            base_height=height,
             base_linvel_h_avg=self._push_average(vh),
             q_joints=q_joints.copy(),
             v_joints=v_joints.copy(),

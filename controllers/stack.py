@@ -21,24 +21,18 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
-from controllers.estimator import EstimatedState, Estimator, Measurement
+from controllers.estimator import EstimatedState, Estimator
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
+from controllers.geometry import rot2
+from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc import make_mpc
-from controllers.mpc.base import MPCProblem, MPCSolution, reference_states
+from controllers.mpc.base import CentroidalBody, MPCProblem, MPCSolution, MPCVariant, reference_states
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
 
 logger = logging.getLogger(__name__)
-
-
-class StackOutput(NamedTuple):
-    """Commands for the motor-board PD, one tick."""
-
-    q_des: np.ndarray  # (12,) radians
-    v_des: np.ndarray  # (12,) radians/second
-    tau_ff: np.ndarray  # (12,) newton-metres
 
 
 class _Pending(NamedTuple):
@@ -84,11 +78,6 @@ class StackSnapshot(NamedTuple):
     mpc_failures: int
 
 
-def _rot2(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s], [s, c]])
-
-
 class ControlStack:
     """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode."""
 
@@ -96,24 +85,17 @@ class ControlStack:
         self.robot = robot
         self.config = config or StackConfig()
         cfg = self.config
-        if cfg.latency_mode not in ("fixed", "measured"):
-            raise ValueError(f"latency_mode must be 'fixed' or 'measured', got {cfg.latency_mode!r}")
-        if abs(cfg.gait.dt - cfg.mpc_every * cfg.tick) > 1e-12 or abs(cfg.mpc.dt - cfg.gait.dt) > 1e-12:
-            raise ValueError(
-                f"gait row ({cfg.gait.dt} s), MPC node ({cfg.mpc.dt} s) and MPC period "
-                f"({cfg.mpc_every} x {cfg.tick} s) must be equal"
-            )
         self.variant = variant
-        options = {}
-        if variant == "footsteps":
-            options = {"shoulders_xy": cfg.planner.shoulders_xy, "com_offset": robot.com_offset_init}
-        self.mpc = make_mpc(variant, cfg.mpc, robot.mass, robot.inertia_init, **options)
-        # The footsteps variant optimises the touchdowns (paper eq. 14): they replace the
-        # heuristic ones of the swing feet, within this distance of the shoulders.
-        self.optimises_footsteps = variant == "footsteps"
-        self._d_lim = getattr(getattr(self.mpc, "solver_config", None), "d_lim", np.inf)
+        body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
+        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body)
+        # A variant that optimises the touchdowns (paper eq. 14): they replace the heuristic
+        # ones of the swing feet, if within ``mpc.reach_limit`` of their shoulders.
+        self.optimises_footsteps = bool(self.mpc.optimises_footsteps)
+        if variant not in cfg.latency:
+            raise ValueError(f"StackConfig.latency has no solve delay for variant {variant!r}: {dict(cfg.latency)}")
         self.latency_ticks = int(round(cfg.latency[variant] / cfg.tick))
-        self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick)
+        # The IMU-only window after a contact switch is one MPC period (authors' code).
+        self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick, switch_window=cfg.mpc_every)
         self.gait = Gait(cfg.gait)
         self.planner = FootstepPlanner(cfg.planner, self.gait.stance_duration)
         self.base_height_ref = robot.standing_height  # metres, base above the ground at q_init
@@ -144,7 +126,7 @@ class ControlStack:
         self.footstep_offset_sum = 0.0  # metres, optimised vs heuristic touchdowns
         self.footstep_offset_count = 0
 
-    def reset(self, measurement: Measurement, ground_truth=None) -> None:
+    def reset(self, measurement: Measurement, ground_truth: GroundTruth | None = None) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
         self.tick_index = 0
         self.estimator.reset(measurement)
@@ -192,11 +174,17 @@ class ControlStack:
         return clipped
 
     # ------------------------------------------------------------------ tick
-    def tick(self, measurement: Measurement, command: np.ndarray, ground_truth=None) -> StackOutput:
+    def tick(
+        self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None = None
+    ) -> StackOutput:
         """Run one 1 ms control tick and return the PD commands.
 
         ``command`` = (vx, vy, wz) reference in h (metres/second, radians/second).
         ``ground_truth`` is passed to the estimator (used only in its ground-truth mode).
+
+        Raises ValueError (or TypeError) for malformed input, including non-finite readings, and
+        :class:`~controllers.errors.ControllerError` only for a numerical breakdown of the stack
+        itself (estimator or WBC); an MPC or QP failure takes its fallback instead.
         """
         cfg = self.config
         n = self.tick_index
@@ -215,7 +203,7 @@ class ControlStack:
         # Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
         elapsed, duration = self.gait.phase((row_tick + 1) * cfg.tick)
         swing = ~contacts
-        rot = _rot2(self.odom_yaw)
+        rot = rot2(self.odom_yaw)
         if row_tick == 0:
             # Once per MPC period, like the MPC's footholds: in o, where the reference moves
             # the base, a touchdown point planned for a constant reference is the same world
@@ -267,7 +255,7 @@ class ControlStack:
 
     # ------------------------------------------------------------------ pieces
     def _filter_mpc_input(self, est: EstimatedState, v_ref: np.ndarray) -> None:
-        """First-order low-pass of the MPC inputs (SPEC §7)."""
+        """First-order low-pass of the MPC inputs (authors' code: 15 Hz, ``mpc_input_cutoff``)."""
         h_R_base = pin.rpy.rpyToMatrix(est.base_rpy[0], est.base_rpy[1], 0.0)
         sample = np.concatenate(
             [[est.base_height], est.base_rpy[:2], est.base_linvel_h, h_R_base @ est.base_angvel_b, v_ref]
@@ -278,7 +266,7 @@ class ControlStack:
             self.mpc_input += self._lp_alpha * (sample - self.mpc_input)
 
     def _mpc_problem(self, est: EstimatedState) -> tuple[MPCProblem, np.ndarray]:
-        """Build the MPC problem in h at the ground: footholds at z = 0 (SPEC §7)."""
+        """Build the MPC problem in h at the ground: footholds at z = 0 (authors' code, paper §IV)."""
         cfg = self.config
         n_nodes = cfg.mpc.horizon
         height, roll, pitch = self.mpc_input[0:3]
@@ -292,7 +280,7 @@ class ControlStack:
         )
 
         contacts = self.gait.horizon(n_nodes)
-        rot = _rot2(self.odom_yaw)
+        rot = rot2(self.odom_yaw)
         feet_xy_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot
         footholds = self.planner.horizon_footholds(
             contacts, feet_xy_h, cfg.mpc.dt, est.base_linvel_h_avg, v_ref, self._residual
@@ -310,7 +298,7 @@ class ControlStack:
         self.last_mpc_solve_time = solution.solve_time
         self.last_footholds = solution.footholds
         if not solution.success:
-            # Keep applying the previous solution (STYLE habit 6); counted for info. The
+            # Keep applying the previous solution; counted for info. The
             # footsteps variant falls back to the heuristic touchdowns.
             self.mpc_failures += 1
             if self.optimises_footsteps and self._opt_valid.any():
@@ -343,14 +331,14 @@ class ControlStack:
         lands = applied.contacts.argmax(axis=0) * self.config.mpc.dt
         shoulders = self.planner.shoulders_at(lands, applied.v_ref)
         reachable = np.isfinite(footholds).all(axis=1)
-        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self._d_lim
+        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self.mpc.reach_limit
         self.footstep_fallbacks += int((swing & ~reachable).sum())
         self._opt_valid = swing & reachable
         if self._opt_valid.any():
             moved = np.linalg.norm(footholds - applied.heuristic_xy, axis=1)[self._opt_valid]
             self.footstep_offset_sum += float(moved.sum())
             self.footstep_offset_count += int(moved.size)
-        self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ _rot2(applied.yaw_ref).T
+        self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ rot2(applied.yaw_ref).T
         self._opt_solve_tick = applied.solve_tick
 
     @property
@@ -359,13 +347,17 @@ class ControlStack:
         return -1 if self._applied is None else self.tick_index - self._applied.solve_tick
 
     def _forces_now(self, n: int, contacts: np.ndarray) -> np.ndarray:
-        """Forces (12,) in h for this tick: the node of the applied solution matching now (SPEC §7)."""
+        """Forces (12,) in h for this tick: the node of the applied solution matching now (authors' code).
+
+        If the contact row now is the one the applied solve predicted for this node, its forces;
+        otherwise (or before the first solve) m g / n_contacts on each stance foot.
+        """
         applied = self._applied
         if applied is not None:
             node = (n - applied.solve_tick) // self.config.mpc_every
             if node < applied.contacts.shape[0] and np.array_equal(applied.contacts[node], contacts):
                 f = applied.solution.forces[node].reshape(N_LEGS, 3)
-                rot = _rot2(applied.yaw_ref - self.odom_yaw)
+                rot = rot2(applied.yaw_ref - self.odom_yaw)
                 out = f.copy()
                 out[:, :2] = f[:, :2] @ rot.T
                 return out.ravel()
@@ -392,7 +384,7 @@ class ControlStack:
     @property
     def touchdown_targets_h(self) -> np.ndarray:
         """Heuristic touchdown points (4, 2) of the current period, in h now, metres."""
-        return (self._heuristic_targets_o - self.odom_xy) @ _rot2(self.odom_yaw)
+        return (self._heuristic_targets_o - self.odom_xy) @ rot2(self.odom_yaw)
 
     def block_times(self) -> dict[str, float]:
         """Return the wall-clock seconds of each block in the last tick (not deterministic)."""

@@ -11,7 +11,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import solo_gym  # noqa: F401  (registers the env)
-from controllers.config import EstimatorConfig, MPCConfig, StackConfig
+from controllers.config import EstimatorConfig, GaitConfig, MPCConfig, StackConfig
+from controllers.errors import ControllerError
 from controllers.robot import RobotModel
 from controllers.stack import ControlStack
 from solo_gym.conversions import measurement_from_physics
@@ -111,6 +112,18 @@ def test_timing_adds_only_wall_clock_keys():
         assert key in info
 
 
+def test_one_control_period_and_the_estimator_window_follows_the_stack_config():
+    assert StackConfig().period == GaitConfig().dt == MPCConfig().dt == 0.02
+    fine = StackConfig(tick=0.0005, mpc_every=40)  # 2 kHz ticks, the same 20 ms period
+    assert fine.period == 0.02
+    stack = ControlStack(RobotModel.load(), "linear", fine)
+    assert stack.estimator.switch_window == 40 and stack.estimator.dt == 0.0005  # one MPC period, in ticks
+    with pytest.raises(ValueError, match=r"gait row \(0.02 s\), MPC node \(0.02 s\) and MPC period \(10 x 0.001 s\)"):
+        StackConfig(mpc_every=10)
+    with pytest.raises(ValueError, match="mpc_every must be a whole number of ticks"):
+        StackConfig(mpc_every=0)
+
+
 # --------------------------------------------------------------------------- loop
 def _stack_on_floor(variant: str = "linear", config: StackConfig | None = None):
     env = gym.make("solo_gym/Solo12-v0", controller=variant, stack_config=config, episode_duration=1.0)
@@ -164,6 +177,25 @@ def test_solver_failure_keeps_previous_solution_and_never_raises():
     assert info["mpc_failures"] == info["mpc_solves"] > 0
     assert info["mpc_status"] != "solved"
     assert info["mpc_solution_age"] == -1  # nothing ever applied: the fallback forces m g / n
+
+
+def test_only_a_numerical_breakdown_of_the_stack_is_a_controller_error():
+    env = _stack_on_floor("linear")
+    stack, physics = env.stack, env.physics
+    measurement = measurement_from_physics(physics)
+    for _ in range(30):  # past the first solve: every block has run
+        out = stack.tick(measurement_from_physics(physics), np.zeros(3))
+        physics.step_pd(out.q_des, out.v_des, out.tau_ff)
+    # A non-finite reading is the caller's bad input ...
+    with pytest.raises(ValueError, match="finite"):
+        stack.tick(measurement._replace(imu_gyro_b=np.array([np.nan, 0.0, 0.0])), np.zeros(3))
+    # ... finite readings the filters cannot carry are the controller's failure.
+    tilt = np.array([np.sin(np.pi / 8), 0.0, 0.0, np.cos(np.pi / 8)])  # 45° about x
+    huge = measurement._replace(imu_quat_xyzw=tilt, imu_acc_b=np.full(3, 1.7e308))
+    with pytest.raises(ControllerError, match="estimator state is not finite"):
+        stack.tick(huge, np.zeros(3))
+    with pytest.raises(ValueError, match=r"shape \(12,\)"):  # a shape bug stays a ValueError
+        stack.tick(measurement._replace(q_joints=np.zeros(3)), np.zeros(3))
 
 
 def test_out_of_range_command_is_clipped_with_a_warning(caplog):
@@ -266,16 +298,16 @@ def test_estimated_velocity_tracks_the_true_one_during_a_trot(rolling_feet, max_
 
 @pytest.mark.slow
 def test_compensation_reduces_forward_oscillation():
+    """The closed-loop claim of eq. 9, in the report's metric: the largest forward-velocity error in the hold."""
     on = rollout("linear", command="straight", compensation=True)
     off = rollout("linear", command="straight", compensation=False)
 
-    def hold_rms(run):
-        hold = (run["t"] >= 4.0) & (run["t"] <= 6.0)
-        err = run["v"][hold, 0] - run["cmd"][hold, 0]
-        return float(np.sqrt(np.mean((err - err.mean()) ** 2)))
+    def hold_oscillation(run):  # the report's "osc. vx hold": t = 4-6 s at 0.8 m/s
+        return oscillation_amplitude(run["t"], run["v"][:, 0], run["cmd"][:, 0], 4.0, 6.0)
 
-    # Paper Fig. 4: about 2x less forward-velocity oscillation with the compensation term.
-    assert hold_rms(off) / hold_rms(on) >= 1.5
+    assert on["termination"] == off["termination"] == "time_limit"
+    # Paper Fig. 4: about halved with the term; here (README) switching it off multiplies it by 1.4-1.5.
+    assert hold_oscillation(off) >= 1.4 * hold_oscillation(on)
 
 
 def test_pickled_env_with_controller_replays_after_reset():

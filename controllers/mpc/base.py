@@ -1,4 +1,7 @@
-"""What every MPC variant takes and returns, and the centroidal model they share (paper eq. 10, 16).
+"""What every MPC variant is, takes and returns, and the centroidal model they share (paper eq. 10, 16).
+
+:class:`MPCVariant` is what the stack asks of a variant (what it optimises, how far its
+footholds may reach, reset, solve); each variant is built from a :class:`CentroidalBody`.
 
 All positions of one problem are in one common frame (the stack uses the horizontal
 frame h of the solve instant: z up, gravity along -z). State x (12,) = [CoM position (3),
@@ -10,12 +13,13 @@ leg order FL FR HL HR, in that frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from controllers.config import GRAVITY, N_LEGS
+from controllers.config import GRAVITY, N_LEGS, MPCConfig, PlannerConfig
 from controllers.footsteps import base_displacement
+from controllers.geometry import rot_z, rotate_xy, transform_xy
 
 STATE_DIM = 12
 FORCE_DIM = 3 * N_LEGS
@@ -51,6 +55,44 @@ class MPCSolution(NamedTuple):
     solve_time: float  # seconds, wall clock
 
 
+class CentroidalBody(NamedTuple):
+    """The single rigid body of the centroidal model (paper eq. 10) and where its shoulders are.
+
+    The stack passes the robot at its nominal stance: ``RobotModel.mass``, ``inertia_init``,
+    ``com_offset_init`` and ``PlannerConfig.shoulders_xy``.
+    """
+
+    mass: float  # kg
+    inertia: np.ndarray  # (3, 3) about the CoM, body frame, kg m²
+    com_offset: np.ndarray = (0.0, 0.0, 0.0)  # (3,) CoM in the base frame, metres
+    shoulders_xy: np.ndarray = PlannerConfig.shoulders_xy  # (4, 2) shoulder projections, base frame, metres
+
+
+@runtime_checkable
+class MPCVariant(Protocol):
+    """What the stack asks of a centroidal MPC variant (paper §IV, Table I)."""
+
+    #: Whether the touchdowns are decisions (paper eq. 14): then ``MPCSolution.footholds[0]``
+    #: holds the next optimised touchdown of each swing foot, to replace the heuristic one.
+    optimises_footsteps: bool
+    #: Largest distance, metres, of an optimised touchdown from its shoulder (eq. 21); inf if none.
+    reach_limit: float
+    horizon: int  # nodes
+
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> MPCVariant:
+        """Build the variant for ``body``; ``options`` are the variant's own keyword arguments."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the warm start: the next solve is a cold start (an episode reset)."""
+        ...
+
+    def solve(self, problem: MPCProblem) -> MPCSolution:
+        """Solve one problem; a solver failure returns ``success=False``, never raises."""
+        ...
+
+
 def reference_states(
     v_ref: np.ndarray, n_nodes: int, dt: float, com_offset: np.ndarray, com_height: float
 ) -> np.ndarray:
@@ -58,19 +100,16 @@ def reference_states(
 
     Position = the base displacement along the reference arc plus the CoM offset (body frame,
     xy) turned by the reference yaw, at ``com_height``; roll = pitch = 0, yaw = wz t; velocity =
-    v_ref turned by that yaw (SPEC §7).
+    v_ref turned by that yaw (authors' code).
     """
     v_ref = np.asarray(v_ref, dtype=float)
     disp, yaw = base_displacement(v_ref, dt * np.arange(1, n_nodes + 1))
-    c, s = np.cos(yaw), np.sin(yaw)
     off = np.asarray(com_offset, dtype=float)
     x_ref = np.zeros((n_nodes, STATE_DIM))
-    x_ref[:, 0] = disp[:, 0] + c * off[0] - s * off[1]
-    x_ref[:, 1] = disp[:, 1] + s * off[0] + c * off[1]
+    x_ref[:, 0:2] = transform_xy(disp, yaw, off[:2])
     x_ref[:, 2] = com_height
     x_ref[:, 5] = yaw
-    x_ref[:, 6] = c * v_ref[0] - s * v_ref[1]
-    x_ref[:, 7] = s * v_ref[0] + c * v_ref[1]
+    x_ref[:, 6:8] = rotate_xy(yaw, v_ref[:2])
     x_ref[:, 11] = v_ref[2]
     return x_ref
 
@@ -101,23 +140,6 @@ def failed_solution(problem: MPCProblem, horizon: int, status: str, iterations: 
     )
 
 
-def skew(v: np.ndarray) -> np.ndarray:
-    """Return the (3, 3) cross-product matrix of v (3,)."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
-def skew_batch(v: np.ndarray) -> np.ndarray:
-    """Return the cross-product matrices (..., 3, 3) of vectors v (..., 3)."""
-    s = np.zeros((*v.shape[:-1], 3, 3))
-    s[..., 0, 1] = -v[..., 2]
-    s[..., 0, 2] = v[..., 1]
-    s[..., 1, 0] = v[..., 2]
-    s[..., 1, 2] = -v[..., 0]
-    s[..., 2, 0] = -v[..., 1]
-    s[..., 2, 1] = v[..., 0]
-    return s
-
-
 def check_problem_shapes(problem: MPCProblem, horizon: int) -> None:
     """Raise ValueError naming the field, expected and received shape of a malformed problem."""
     expected = {
@@ -137,12 +159,6 @@ def problem_is_finite(problem: MPCProblem) -> bool:
     return all(
         np.isfinite(np.asarray(getattr(problem, name), dtype=float)).all() for name in ("x0", "x_ref", "footholds")
     )
-
-
-def yaw_rotation(yaw: float) -> np.ndarray:
-    """Return the (3, 3) rotation about z by ``yaw`` radians."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def centroidal_step(
@@ -165,7 +181,7 @@ def centroidal_step(
     f = forces.reshape(N_LEGS, 3) * contacts[:, None]
     total_force = f.sum(axis=0)
     torque = np.cross(footholds - lever_origin, f).sum(axis=0)
-    rot = yaw_rotation(yaw)
+    rot = rot_z(yaw)
     inertia_world = rot @ inertia_body @ rot.T
     lin_acc = total_force / mass - np.array([0.0, 0.0, GRAVITY])
     ang_acc = np.linalg.solve(inertia_world, torque)

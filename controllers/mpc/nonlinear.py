@@ -4,20 +4,24 @@ Same problem as the linear variant (state, costs, weights, output) except that t
 node k is Σ (r_i* - p_k) × f_i with p_k the CoM the solver predicts, not the reference one, so
 the dynamics are bilinear in state and forces and the friction cone and force bounds become
 squared barriers (eq. 20). Solved by DDP, at most 10 iterations, warm-started from the previous
-solution shifted by one node (SPEC §7). Models and solvers: :mod:`controllers.mpc.centroidal_models`.
+solution shifted by one node (the authors' code; paper §V-A: Crocoddyl). Models:
+:mod:`controllers.mpc.action_models`; problem: :mod:`controllers.mpc.ocp`; solver: :mod:`controllers.mpc.ddp`.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.mpc.action_models import YAW
 from controllers.mpc.base import (
     FORCE_DIM,
     STATE_DIM,
+    CentroidalBody,
     MPCProblem,
     MPCSolution,
     check_body,
@@ -25,21 +29,16 @@ from controllers.mpc.base import (
     failed_solution,
     problem_is_finite,
 )
-from controllers.mpc.centroidal_models import (
-    BACKENDS,
-    YAW,
-    BatchedDDP,
-    CentroidalOCP,
-    DDPResult,
-    NonlinearMPCConfig,
-    build_ocp,
-    solve_with_crocoddyl,
-)
+from controllers.mpc.crocoddyl_models import solve_with_crocoddyl
+from controllers.mpc.ddp import BatchedDDP, DDPResult
+from controllers.mpc.ddp_config import NonlinearMPCConfig
+from controllers.mpc.ocp import CentroidalOCP, build_ocp
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
 
+BACKENDS = ("numpy", "crocoddyl")  # BatchedDDP, or crocoddyl's SolverDDP on Python action models
 # Statuses after which the solution is not applied.
 FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "regularisation limit"})
 
@@ -47,11 +46,15 @@ FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "re
 class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
-    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the batched DDP of
-    ``centroidal_models``, the default: crocoddyl's algorithm, ≈5x faster here) or "crocoddyl"
-    (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum.
+    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the default:
+    :class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy) or
+    "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum
+    (``scripts/bench_mpc_variants.py --backend numpy crocoddyl`` times them).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
+
+    optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
+    reach_limit = math.inf
 
     def __init__(
         self,
@@ -95,6 +98,11 @@ class NonlinearMPC:
         self._prev_solve = 0  # index of the solve that produced the warm start
         self.last_result: DDPResult | None = None  # raw solver output of the last solve (for diagnostics)
 
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> NonlinearMPC:
+        """Build for the mass and inertia of ``body`` (the footholds come with each problem)."""
+        return cls(config, body.mass, body.inertia, **options)
+
     # ----------------------------------------------------------------------------- public
 
     def reset(self) -> None:
@@ -110,7 +118,7 @@ class NonlinearMPC:
 
         Raises ``ValueError`` for malformed input (wrong shapes). Non-finite input is a failure
         (``success`` False, status "non-finite input"). On a failure the arrays are NaN and must
-        not be applied: the caller keeps its previous solution (STYLE 6); the warm start is kept.
+        not be applied: the caller keeps its previous solution (as the stack does); the warm start is kept.
         Statuses: "converged", "iteration limit" (``max_iter`` reached) and "line search failed"
         are successes (a dynamically consistent trajectory, its cost not above the warm start's);
         "non-finite input", "non-finite initial guess", "regularisation limit" and "non-finite
@@ -210,7 +218,7 @@ class NonlinearMPC:
     def _frame_shift(self, x0: np.ndarray) -> tuple[np.ndarray, float]:
         """Return (δxy (2,), δyaw) that carry the previous solution's frame to this problem's.
 
-        Each problem is written in the frame of its solve instant (SPEC §7), so last solve's
+        Each problem is written in the frame of its solve instant (as the stack does), so last solve's
         prediction of the current state (its x_shift) and this x0 differ by the frame change
         (plus disturbances); the warm start is translated by that difference (rotation by the
         small δyaw of one period is neglected).
