@@ -64,11 +64,14 @@ import subprocess
 import tempfile
 import time
 import urllib.parse
+import warnings
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+
+from solo_gym import tether
 
 try:  # Optional extra: the env works without it.
     import rerun as rr
@@ -211,19 +214,25 @@ def _wait_listening(proc: subprocess.Popen, port: int, log_path: str, timeout: f
     raise RuntimeError(f"the rerun process did not listen on {LOCALHOST}:{port} within {timeout:.0f} s")
 
 
+def _rerun_env() -> dict[str, str]:
+    return {**os.environ, "RERUN_APP_ONLY": "true"}  # an app, not a user session: no analytics prompt
+
+
 def _start_rerun(args: list[str], port: int, detach: bool) -> subprocess.Popen:
     """Start ``rerun *args`` (bound to 127.0.0.1) and wait until it listens on ``port``."""
     log = tempfile.NamedTemporaryFile(prefix="solo_gym_rerun_", suffix=".log", delete=False)  # noqa: SIM115
-    env = {**os.environ, "RERUN_APP_ONLY": "true"}  # an app, not a user session: no analytics prompt
-    proc = subprocess.Popen(
-        [_rerun_executable(), "--bind", LOCALHOST, *args],
-        stdin=subprocess.DEVNULL,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=env,
-        # A spawned window outlives the run (as rr.spawn does); a web server dies with it.
-        start_new_session=detach,
-    )
+    cmd = [_rerun_executable(), "--bind", LOCALHOST, *args]
+    if detach:  # A spawned window outlives the run (as rr.spawn does).
+        proc = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=_rerun_env(),
+            start_new_session=True,
+        )
+    else:  # A web server dies with this process, however it ends.
+        proc = tether.popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=_rerun_env())
     log.close()
     _wait_listening(proc, port, log.name, VIEWER_START_TIMEOUT)
     return proc
@@ -240,17 +249,63 @@ def _web_url(web_port: int, grpc_url: str | None) -> str:
     return url
 
 
+def check_recording_path(path: str | os.PathLike) -> Path:
+    """Create the folder of a recording to write at ``path`` if needed; return the path.
+
+    Raises ValueError saying what is wrong (an empty path, a directory, a regular file in the
+    way, no permission, ...) before anything is recorded. An existing file is left unchanged.
+    """
+    text = os.fspath(path)
+    if not str(text).strip():
+        raise ValueError(f"expected a path to an .rrd file to write, got {text!r}")
+    file = Path(text)
+    if file.is_dir():
+        raise ValueError(f"expected a path to an .rrd file to write, got the directory {str(file)!r}")
+    existed = file.exists()
+    try:
+        file.parent.mkdir(parents=True, exist_ok=True)
+        with open(file, "ab"):  # appends nothing: an existing file stays as it is
+            pass
+    except OSError as err:
+        raise ValueError(f"cannot write a recording to {str(file)!r}: {err.strerror or err}") from err
+    if not existed:
+        file.unlink()
+    return file
+
+
+def check_recording(path: str | os.PathLike) -> None:
+    """Raise unless ``path`` is a Rerun recording with data that Rerun's own reader can read.
+
+    Raises FileNotFoundError when there is no file at ``path``, ValueError when it is not a
+    readable recording (another kind of file, empty, corrupt or cut short) or holds no data.
+    """
+    _require_rerun()
+    from rerun.chunk import RrdReader
+
+    file = Path(path)
+    if not file.is_file():
+        raise FileNotFoundError(f"expected an existing .rrd file, got {str(file)!r}")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the reader warns about files without an index footer: still readable
+        try:
+            reader = RrdReader(file)
+            has_data = bool(reader.recordings()) and next(iter(reader.stream()), None) is not None
+        except (RuntimeError, ValueError, OSError) as err:
+            raise ValueError(f"{str(file)!r} is not a readable Rerun recording: {err}") from err
+    if not has_data:
+        raise ValueError(f"{str(file)!r} is a Rerun file without recorded data: nothing to show")
+
+
 def view(path: str, *, web: bool = False) -> None:
     """Open a saved ``.rrd`` recording in the Rerun viewer; return when the viewer closes.
 
-    ``web=True`` serves it in the web viewer on 127.0.0.1 instead (until interrupted).
+    ``web=True`` serves it in the web viewer on 127.0.0.1 instead (until interrupted). The
+    viewer process ends with this one. Raises FileNotFoundError or ValueError (see
+    :func:`check_recording`) for a file the viewer could not show, before starting it.
     """
-    _require_rerun()
+    check_recording(path)
     file = Path(path)
-    if not file.is_file():
-        raise FileNotFoundError(f"no recording at {str(file)!r}")
     exe = _rerun_executable()
-    env = {**os.environ, "RERUN_APP_ONLY": "true"}
     if web:
         port, web_port = _free_port(), _free_port()
         cmd = [exe, "--bind", LOCALHOST, "--serve-web", "--port", str(port), "--web-viewer-port", str(web_port)]
@@ -263,12 +318,14 @@ def view(path: str, *, web: bool = False) -> None:
                 "(view(path, web=True)) and open the printed address in a browser"
             )
         cmd = [exe, "--bind", LOCALHOST, str(file)]
+    proc = tether.popen(cmd, env=_rerun_env())
     try:
-        result = subprocess.run(cmd, env=env, check=False)
+        code = proc.wait()
     except KeyboardInterrupt:
+        tether.stop(proc)
         return
-    if result.returncode != 0:
-        raise RuntimeError(f"the rerun viewer exited with code {result.returncode}")
+    if code != 0:
+        raise RuntimeError(f"the rerun viewer exited with code {code}")
 
 
 # --- blueprint -------------------------------------------------------------------------------------
@@ -342,7 +399,8 @@ class RerunRecorder(gym.Wrapper):
         path: save the recording to this ``.rrd`` file.
         spawn: stream to a native viewer window started now (needs a display).
         serve: stream to a web viewer served on 127.0.0.1 (address in :attr:`web_url`, logged).
-            The server belongs to this process and stops at :meth:`close`.
+            The server stops at :meth:`close`, and with this process however it ends (an
+            uncaught exception, SIGINT, SIGTERM, SIGKILL: see :mod:`solo_gym.tether`).
         app_id: Rerun application id (recordings of one id share the viewer's layout).
         every: log every ``every``-th env step (the last step of an episode always).
         flush_every: env steps buffered between sends (live viewers lag by at most that).
@@ -370,6 +428,8 @@ class RerunRecorder(gym.Wrapper):
         base = env.unwrapped
         if not hasattr(base, "physics") or not hasattr(base, "control_period"):
             raise TypeError(f"RerunRecorder wraps a solo_gym Solo12 env, got {type(base).__name__}")
+        if path is not None:
+            path = str(check_recording_path(path))
         if spawn and not _has_display():
             raise RuntimeError(
                 "spawn=True needs a display (DISPLAY/WAYLAND_DISPLAY unset); "
@@ -418,7 +478,6 @@ class RerunRecorder(gym.Wrapper):
         """Open the sinks: the file, a native viewer, a web viewer (viewers bound to 127.0.0.1)."""
         sinks: list[Any] = []
         if path:
-            Path(path).parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(path)))
         if spawn:
             port = _free_port()
@@ -435,12 +494,8 @@ class RerunRecorder(gym.Wrapper):
         self.recording.set_sinks(*sinks, default_blueprint=default_blueprint(self._has_stack))
 
     def _stop_server(self) -> None:
-        if self._server is not None and self._server.poll() is None:
-            self._server.terminate()
-            try:
-                self._server.wait(timeout=5.0)
-            except subprocess.TimeoutExpired:
-                self._server.kill()
+        if self._server is not None:
+            tether.stop(self._server)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import os
+import signal
 import subprocess
 import sys
 import urllib.request
@@ -11,6 +13,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from processes import alive, children, listening_addresses, wait_until  # tests/processes.py
 
 import solo_gym
 from controllers.robot import FOOT_FRAMES
@@ -251,17 +254,11 @@ def test_viewer_needs_a_display(tmp_path, monkeypatch):
             rec_mod.view(str(path))
 
 
-def _listening_addresses(port: int) -> set[str]:
-    """Return the local addresses (hex, /proc/net/tcp{,6} format) listening on ``port``."""
-    found = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        with open(table) as f:
-            for line in f.readlines()[1:]:
-                fields = line.split()
-                address, hex_port = fields[1].split(":")
-                if int(hex_port, 16) == port and fields[3] == "0A":  # LISTEN
-                    found.add(address)
-    return found
+def _ports(url: str) -> tuple[int, int]:
+    """Return the (web viewer, gRPC) ports of a web viewer address."""
+    web_port = int(url.split(":")[2].split("?")[0])
+    grpc_port = int(url.rsplit("%3A", 1)[1].split("%2F")[0])
+    return web_port, grpc_port
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/net/tcp")
@@ -272,15 +269,68 @@ def test_web_viewer_is_served_on_localhost_only(tmp_path):
         env.step(np.zeros(12))
         url = env.web_url
         assert url.startswith("http://127.0.0.1:")
-        web_port = int(url.split(":")[2].split("?")[0])
-        grpc_port = int(url.rsplit("%3A", 1)[1].split("%2F")[0])
-        for port in (web_port, grpc_port):
-            assert _listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
+        ports = _ports(url)
+        for port in ports:
+            assert listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
         with urllib.request.urlopen(url, timeout=10) as response:
             assert response.status == 200
     finally:
         env.close()
-    assert env._server.poll() is not None  # the server started here stops with the recorder
+    # The server started here stops with the recorder.
+    assert wait_until(lambda: not any(listening_addresses(port) for port in ports))
+
+
+# A process serving a recording, then ending as told (argv[1]); prints the address and the server's pid.
+SERVING = """
+import sys, time
+import gymnasium as gym
+import solo_gym
+from solo_gym.recorder import RerunRecorder
+env = RerunRecorder(gym.make(solo_gym.ENV_ID), serve=True)
+env.reset(seed=0)
+print(env.web_url, env._server.pid, flush=True)
+if sys.argv[1] == "exception":
+    sys.stdin.readline()
+    raise RuntimeError("an uncaught error, no close()")
+time.sleep(600)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM", "SIGINT", "exception"])
+def test_web_viewer_server_dies_with_the_process(how):
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SERVING, how],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+    servers: list[int] = []
+    try:
+        line = proc.stdout.readline().split()
+        assert len(line) == 2, proc.stderr.read()
+        url, tether_pid = line[0], int(line[1])
+        ports = _ports(url)
+        servers = [tether_pid, *children(tether_pid)]  # the tether and the rerun server under it
+        assert len(servers) == 2 and all(listening_addresses(port) for port in ports)
+        if how == "exception":
+            proc.stdin.write("\n")
+            proc.stdin.flush()
+        else:
+            proc.send_signal(getattr(signal, how))
+        proc.wait(timeout=60)
+        assert wait_until(lambda: not any(alive(pid) for pid in servers)), f"the server outlived the process ({how})"
+        assert not any(listening_addresses(port) for port in ports)
+    finally:
+        for pid in servers:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
 
 
 def test_bench_script_runs():
