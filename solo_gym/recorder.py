@@ -289,7 +289,10 @@ def check_recording(path: str | os.PathLike) -> None:
         warnings.simplefilter("ignore")  # the reader warns about files without an index footer: still readable
         try:
             reader = RrdReader(file)
-            has_data = bool(reader.recordings()) and next(iter(reader.stream()), None) is not None
+            # Rerun's own entities (/__properties: the recording's start time, ...) are not data.
+            has_data = bool(reader.recordings()) and any(
+                not chunk.entity_path.startswith("/__") for chunk in reader.stream()
+            )
         except (RuntimeError, ValueError, OSError) as err:
             raise ValueError(f"{str(file)!r} is not a readable Rerun recording: {err}") from err
     if not has_data:

@@ -26,14 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 N_STEPS = 40  # 0.8 s of the "straight" scenario at 50 Hz
 
 
-def _footsteps_available() -> bool:
-    try:
-        importlib.import_module("controllers.mpc.footsteps")
-    except ImportError:
-        return False
-    return True
-
-
 class Recording:
     """An .rrd read back with rerun.chunk.RrdReader: temporal rows and static values per entity."""
 
@@ -90,22 +82,15 @@ def run(path: Path, n_steps: int = N_STEPS, **kwargs):
 
 @pytest.fixture(scope="module")
 def controller_recording(tmp_path_factory):
-    """A short run of the footsteps variant (linear if footsteps is not importable) saved to .rrd."""
-    variant = "footsteps" if _footsteps_available() else "linear"
-    path = tmp_path_factory.mktemp("rrd") / f"{variant}.rrd"
-    env, info = run(path, controller=variant, command="straight")
+    """A short run of the footsteps variant saved to .rrd."""
+    path = tmp_path_factory.mktemp("rrd") / "footsteps.rrd"
+    env, info = run(path, controller="footsteps", command="straight")
     assert info["termination"] is None
-    return variant, Recording(path)
-
-
-def test_footsteps_variant_available():
-    if not _footsteps_available():
-        pytest.skip("controllers.mpc.footsteps does not import yet: the recording tests used the linear variant")
-    assert _footsteps_available()
+    return Recording(path)
 
 
 def test_saved_run_has_robot_meshes_and_poses(controller_recording):
-    _, rec = controller_recording
+    rec = controller_recording
     assert rec.blueprints, "the default blueprint must be saved with the recording"
     for body in ("base_link", "FL_UPPER_LEG", "HR_LOWER_LEG"):
         entity = f"world/robot/{body}"
@@ -122,13 +107,12 @@ def test_saved_run_has_robot_meshes_and_poses(controller_recording):
 
 
 def test_saved_run_has_plan_forces_and_prediction(controller_recording):
-    variant, rec = controller_recording
+    rec = controller_recording
     heuristic = rec.column("world/footholds/heuristic", "Points3D:positions")
     assert len(heuristic) == N_STEPS + 1 and all(len(row) == 4 for row in heuristic)
     assert rec.column("world/footholds/mpc", "Points3D:positions")[-1]
-    if variant == "footsteps":
-        assert "/world/footholds/optimised" in rec.entities
-        assert any(len(row) for row in rec.column("world/footholds/optimised", "Points3D:positions"))
+    # The footsteps variant optimises the touchdowns of the swing feet.
+    assert any(len(row) for row in rec.column("world/footholds/optimised", "Points3D:positions"))
     for entity in ("world/forces/mpc", "world/forces/wbc"):
         vectors = np.array(rec.column(entity, "Arrows3D:vectors")[-1])
         assert vectors.shape == (4, 3)
@@ -143,7 +127,7 @@ def test_saved_run_has_plan_forces_and_prediction(controller_recording):
 
 
 def test_footholds_and_desired_feet_are_drawn_at_the_feet(controller_recording):
-    _, rec = controller_recording
+    rec = controller_recording
     desired = np.array(rec.column("world/feet/desired", "Points3D:positions")[-1])
     feet = np.array([rec.single(f"world/robot/{name}", "Transform3D:translation")[-1] for name in FOOT_FRAMES])
     planned = np.array(rec.column("plots/contacts/planned", "Scalars:scalars")[-1])
@@ -154,7 +138,7 @@ def test_footholds_and_desired_feet_are_drawn_at_the_feet(controller_recording):
 
 
 def test_plots_have_the_time_series(controller_recording):
-    _, rec = controller_recording
+    rec = controller_recording
     for entity in ("plots/velocity/vx", "plots/velocity/vy", "plots/velocity/wz"):
         values = np.array(rec.column(entity, "Scalars:scalars"))
         assert values.shape == (N_STEPS + 1, 2)  # measured, reference
@@ -169,7 +153,7 @@ def test_plots_have_the_time_series(controller_recording):
 
 
 def test_paths_start_at_the_robot(controller_recording):
-    _, rec = controller_recording
+    rec = controller_recording
     base = np.array(rec.column("world/trajectory/base", "LineStrips3D:strips"))[:, 0]  # (rows, 2, 3)
     ref = np.array(rec.column("world/trajectory/reference", "LineStrips3D:strips"))[:, 0]
     start = rec.single("world/robot/base_link", "Transform3D:translation")[0]
@@ -240,18 +224,84 @@ def test_bad_arguments_are_rejected(tmp_path):
         rec_mod.RerunRecorder(gym.make("CartPole-v1"), path=str(tmp_path / "b.rrd"))
     with pytest.raises(FileNotFoundError):
         rec_mod.view(str(tmp_path / "missing.rrd"))
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    with pytest.raises(ValueError, match="cannot write a recording to .*a-file/run.rrd"):
+        rec_mod.RerunRecorder(env, path=str(blocker / "run.rrd"))
+    with pytest.raises(ValueError, match="got the directory"):
+        rec_mod.RerunRecorder(env, path=str(tmp_path))
+    with pytest.raises(ValueError, match="expected a path to an .rrd file"):
+        rec_mod.RerunRecorder(env, path="", serve=True)
+    assert list(tmp_path.iterdir()) == [blocker]  # nothing created
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a display is assumed elsewhere")
 def test_viewer_needs_a_display(tmp_path, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    if sys.platform.startswith("linux"):
-        with pytest.raises(RuntimeError, match="serve=True"):
-            rec_mod.RerunRecorder(gym.make(solo_gym.ENV_ID), spawn=True)
-        path = tmp_path / "x.rrd"
-        path.write_bytes(b"")
-        with pytest.raises(RuntimeError, match="web=True"):
-            rec_mod.view(str(path))
+    with pytest.raises(RuntimeError, match="serve=True"):
+        rec_mod.RerunRecorder(gym.make(solo_gym.ENV_ID), spawn=True)
+    path = _small_recording(tmp_path / "x.rrd")
+    with pytest.raises(RuntimeError, match="web=True"):
+        rec_mod.view(str(path))
+
+
+def _small_recording(path: Path) -> Path:
+    """Write a short valid recording (one point per frame) to ``path``."""
+    rec = rr.RecordingStream("solo_gym_test")
+    rec.save(str(path))
+    for i in range(20):
+        rec.set_time("frame", sequence=i)
+        rec.log("points", rr.Points3D([[0.0, 0.0, 0.01 * i]]))
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
+# A writer killed after its data reached the file: no closing footer, the data readable.
+KILLED_WRITER = """
+import os, sys
+import rerun as rr
+rec = rr.RecordingStream("solo_gym_test")
+rec.save(sys.argv[1])
+for i in range(20):
+    rec.set_time("frame", sequence=i)
+    rec.log("points", rr.Points3D([[0.0, 0.0, 0.01 * i]]))
+rec.flush()
+os.kill(os.getpid(), 9)
+"""
+
+
+def test_check_recording_accepts_what_the_viewer_can_show(tmp_path):
+    rec_mod.check_recording(_small_recording(tmp_path / "good.rrd"))
+    killed = tmp_path / "killed.rrd"
+    subprocess.run([sys.executable, "-c", KILLED_WRITER, str(killed)], check=False, timeout=120)
+    assert killed.stat().st_size > 0
+    rec_mod.check_recording(killed)
+
+
+def test_check_recording_refuses_files_the_viewer_would_show_empty(tmp_path):
+    good = _small_recording(tmp_path / "good.rrd").read_bytes()
+    empty_rec = rr.RecordingStream("solo_gym_test")
+    empty_rec.save(str(tmp_path / "nothing.rrd"))  # a recording nothing was logged to
+    empty_rec.flush()
+    empty_rec.disconnect()
+    bad = {
+        "empty.rrd": b"",
+        "text.rrd": b"not a recording\n" * 10,
+        "header-then-garbage.rrd": good[:16] + bytes(range(256)) * 8,
+        "cut.rrd": good[: len(good) // 2],
+    }
+    for name, content in bad.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(ValueError, match="is not a readable Rerun recording"):
+            rec_mod.check_recording(tmp_path / name)
+    with pytest.raises(ValueError, match="without recorded data"):
+        rec_mod.check_recording(tmp_path / "nothing.rrd")
+    with pytest.raises(FileNotFoundError, match="expected an existing .rrd file"):
+        rec_mod.check_recording(tmp_path / "missing.rrd")
+    with pytest.raises(ValueError, match="is not a readable Rerun recording"):
+        rec_mod.view(str(tmp_path / "text.rrd"), web=True)  # before any server starts
 
 
 def _ports(url: str) -> tuple[int, int]:
