@@ -7,9 +7,12 @@
     solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
     solo-gym demo
 
-Bad input (unknown names, ``--seeds 0``, an ``--out`` that cannot be written, ...) stops with
-exit code 2 and a message saying what was expected and what came, before any episode runs.
-A missing optional dependency or an unavailable variant stops with exit code 1.
+Bad input (unknown names, ``--seeds 0``, an empty ``--out`` or one that cannot be written, an
+``--rrd`` that cannot be written, a file that ``view`` cannot show, ...) stops with exit code 2
+and a message saying what was expected and what came, before any episode runs. A missing
+optional dependency, a missing display for ``--viewer`` or an unavailable variant stops with
+exit code 1. MuJoCo's warnings go to the log (``solo_gym.mujoco_log``), not to a
+``MUJOCO_LOG.TXT`` in the current directory.
 """
 
 from __future__ import annotations
@@ -33,10 +36,12 @@ from solo_gym.episodes import (
     push_case_name,
     scenario_cases,
 )
+from solo_gym.mujoco_log import route_mujoco_warnings
+from solo_gym.render import has_display
 
 VARIANT_NAMES = tuple(VARIANTS)  # linear, nonlinear, footsteps (paper Table I)
 DEMO_OUT = os.path.join("runs", "demo")
-DEMO_SCENARIOS = SCENARIO_NAMES  # all of them, one seed each: about 2-3 min on 2 cores
+DEMO_SCENARIOS = SCENARIO_NAMES  # all of them, one seed each (the README gives the demo's run time)
 DEMO_PUSH_FORCES = (25.0, 30.0, 35.0)  # newtons: around the survival limit of a 0.1 s lateral push
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
@@ -95,6 +100,20 @@ def force_list(text: str) -> tuple[float, ...]:
     return values
 
 
+def output_dir(text: str) -> str:
+    """Parse an output directory path (not empty: "" would mean the current directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a directory path, got {text!r}")
+    return text
+
+
+def recording_file(text: str) -> str:
+    """Parse the path of a recording to write (not empty)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a path to an .rrd file, got {text!r}")
+    return text
+
+
 def _scenario_help() -> str:
     return "; ".join(f"{name}: {text}" for name, text in SCENARIO_DESCRIPTIONS.items())
 
@@ -115,7 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--case", help="case of a multi-case scenario (push: e.g. 30N-phase3; compensation: on/off)")
     run.add_argument("--duration", type=positive_seconds, help="seconds (default: the scenario's own)")
     run.add_argument("--seed", type=non_negative_int, default=0, help="episode seed (default 0)")
-    run.add_argument("--rrd", metavar="FILE", help="record the episode to a Rerun .rrd file")
+    run.add_argument("--rrd", type=recording_file, metavar="FILE", help="record the episode to a Rerun .rrd file")
     run.add_argument("--viewer", action="store_true", help="stream the episode to a Rerun viewer window")
     run.add_argument("--no-timing", action="store_true", help="skip the wall-clock solve/tick times")
     run.set_defaults(handler=_cmd_run, subparser=run)
@@ -137,7 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--variants", default=",".join(VARIANT_NAMES), help=f"comma-separated: {', '.join(VARIANT_NAMES)}"
     )
     compare.add_argument("--seeds", type=positive_int, default=3, help="seeds per case, 0..N-1 (default 3)")
-    compare.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun resumes there)")
+    compare.add_argument(
+        "--out", required=True, type=output_dir, metavar="DIR", help="output directory (a rerun resumes there)"
+    )
     compare.add_argument(
         "--workers", type=positive_int, default=1, help="parallel worker processes (default 1; same numbers)"
     )
@@ -158,7 +179,9 @@ def build_parser() -> argparse.ArgumentParser:
         "demo",
         help="a short comparison of the available variants: every scenario, 1 seed, a 3-force push grid",
     )
-    demo.add_argument("--out", default=DEMO_OUT, metavar="DIR", help=f"output directory (default {DEMO_OUT})")
+    demo.add_argument(
+        "--out", default=DEMO_OUT, type=output_dir, metavar="DIR", help=f"output directory (default {DEMO_OUT})"
+    )
     demo.add_argument(
         "--workers", type=positive_int, default=max(1, os.cpu_count() or 1), help="worker processes (default: CPUs)"
     )
@@ -220,14 +243,21 @@ def _cmd_run(args, parser, argv) -> int:
         raise CLIError(problem[variant])
 
     wrap = None
-    if args.rrd or args.viewer:
-        try:
-            from solo_gym.recorder import RerunRecorder
-        except ImportError as err:
-            raise CLIError(f"recording needs the Rerun extra: {err}") from err
+    if args.rrd is not None or args.viewer:
+        from solo_gym import recorder
+
+        if args.rrd is not None:
+            try:
+                recorder.check_recording_path(args.rrd)
+            except ValueError as err:
+                parser.error(f"--rrd: {err}")
+        if recorder.rr is None:
+            raise CLIError(f"recording needs the Rerun extra: {recorder.INSTALL_HINT}")
+        if args.viewer and not has_display():
+            raise CLIError("--viewer needs a display (DISPLAY/WAYLAND_DISPLAY unset); record with --rrd FILE instead")
 
         def wrap(env):
-            return RerunRecorder(env, path=args.rrd, spawn=bool(args.viewer))
+            return recorder.RerunRecorder(env, path=args.rrd, spawn=bool(args.viewer))
 
     from solo_gym.episodes import run_episode
 
@@ -237,7 +267,7 @@ def _cmd_run(args, parser, argv) -> int:
     except (ImportError, RuntimeError) as err:  # the recorder's missing rerun / no display
         raise CLIError(str(err)) from err
     _print_metrics(result.spec, result.metrics, result.timing)
-    if args.rrd:
+    if args.rrd is not None:
         print(f"recording: {args.rrd}")
     return 0
 
@@ -261,6 +291,8 @@ def _cmd_view(args, parser, argv) -> int:
         raise CLIError(f"viewing needs the Rerun extra: {err}") from err
     try:
         view(args.file, web=args.web)
+    except ValueError as err:  # not a recording the viewer could show
+        parser.error(str(err))
     except (ImportError, RuntimeError, FileNotFoundError) as err:
         raise CLIError(str(err)) from err
     return 0
@@ -339,6 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
+    route_mujoco_warnings()  # to the log above, not to MUJOCO_LOG.TXT in the user's current directory
     try:
         return args.handler(args, args.subparser, argv)
     except CLIError as err:

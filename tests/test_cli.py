@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import subprocess
 import sys
+import urllib.request
 from pathlib import Path
 
 import pytest
+from processes import alive, children, listening_addresses, wait_until  # tests/processes.py
 
 import controllers.mpc
 import solo_gym.compare
 import solo_gym.episodes
 from solo_gym.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -61,18 +67,113 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
             "a push case is <force>N-phase<0-7>",
         ),
         (["run", "--controller", "linear", "--scenario", "compensation", "--case", "half"], "valid: on, off"),
+        (["compare", "--scenario", "all", "--out", ""], "--out: expected a directory path, got ''"),
+        (["demo", "--out", ""], "--out: expected a directory path, got ''"),
+        (["run", "--controller", "linear", "--scenario", "straight", "--rrd", ""], "--rrd: expected a path to an .rrd"),
+        (
+            ["run", "--controller", "linear", "--scenario", "straight", "--rrd", "{file}/run.rrd"],
+            "--rrd: cannot write a recording to",
+        ),
+        (
+            ["run", "--controller", "linear", "--scenario", "straight", "--rrd", "{file}/sub/run.rrd"],
+            "--rrd: cannot write a recording to",
+        ),
+        (["run", "--controller", "linear", "--scenario", "straight", "--rrd", "{cwd}"], "got the directory"),
         (["view", "{tmp}/missing.rrd"], "expected an existing .rrd file"),
+        (["view", "{file}"], "is not a readable Rerun recording"),
+        (["view", "--web", "{file}"], "is not a readable Rerun recording"),
+        (["view", "--web", "{text}"], "is not a readable Rerun recording"),
         (["fly"], "invalid choice: 'fly'"),
     ],
 )
-def test_bad_input_exits_2_with_a_clear_message(capsys, tmp_path, no_episodes, argv, message):
+def test_bad_input_exits_2_with_a_clear_message(capsys, tmp_path, monkeypatch, no_episodes, argv, message):
     blocker = tmp_path / "a-file"
     blocker.write_text("")
-    argv = [a.format(tmp=tmp_path / "out", file=blocker) for a in argv]
+    text = tmp_path / "notes.rrd"
+    text.write_text("not a recording\n")
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    argv = [a.format(tmp=tmp_path / "out", file=blocker, text=text, cwd=cwd) for a in argv]
     code, out, err = run_cli(capsys, *argv)
     assert code == 2
     assert message in err, err
     assert not (tmp_path / "out" / "results.jsonl").exists()
+    assert list(cwd.iterdir()) == []  # nothing written where the user stands
+    assert out == ""  # stopped before announcing any episode
+
+
+def _unwritable_dir(tmp_path: Path) -> Path:
+    """Return a directory where no file can be created (root writes anywhere except e.g. /sys)."""
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    for candidate in (locked, Path("/sys")):
+        probe = candidate / "solo_gym_probe"
+        try:
+            probe.touch()
+        except OSError:
+            return candidate
+        probe.unlink()
+    pytest.skip("no unwritable directory on this machine")
+
+
+def test_rrd_in_an_unwritable_place_exits_2_before_any_episode(capsys, tmp_path, no_episodes):
+    place = _unwritable_dir(tmp_path)
+    try:
+        for target in (place / "run.rrd", place / "sub" / "run.rrd"):
+            argv = ["run", "--controller", "linear", "--scenario", "straight", "--rrd", str(target)]
+            code, out, err = run_cli(capsys, *argv)
+            assert code == 2
+            assert f"--rrd: cannot write a recording to {str(target)!r}" in err, err
+            assert out == ""
+            assert not target.exists()
+    finally:
+        (tmp_path / "locked").chmod(0o700)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM"])
+def test_view_web_serves_a_recording_until_stopped(tmp_path, how):
+    """The real command: serves a valid recording on 127.0.0.1 until stopped, and leaves no server behind."""
+    import rerun as rr
+
+    path = tmp_path / "run.rrd"
+    rec = rr.RecordingStream("solo_gym_test")
+    rec.save(str(path))
+    rec.log("points", rr.Points3D([[0.0, 0.0, 0.1]]))
+    rec.flush()
+    rec.disconnect()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "solo_gym.cli", "-v", "view", "--web", str(path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    servers: list[int] = []
+    try:
+        line = proc.stderr.readline()
+        assert " at http://127.0.0.1:" in line, line + proc.stderr.read()
+        url = line.split(" at ", 1)[1].split()[0]
+        port = int(url.split(":")[2].split("?")[0])
+        assert wait_until(lambda: bool(listening_addresses(port)))
+        assert listening_addresses(port) == {"0100007F"}
+        with urllib.request.urlopen(url, timeout=10) as response:
+            assert response.status == 200
+        servers = [pid for tether in children(proc.pid) for pid in (tether, *children(tether))]
+        assert len(servers) == 2  # the tether and the rerun server under it
+        proc.send_signal(getattr(signal, how))  # to the PID only, not to its process group
+        assert proc.wait(timeout=60) == (0 if how == "SIGINT" else -signal.SIGTERM)
+        assert wait_until(lambda: not any(alive(pid) for pid in servers))
+        assert not listening_addresses(port)
+    finally:
+        for pid in servers:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
 
 
 def test_an_unavailable_variant_stops_compare_with_its_error(capsys, tmp_path, no_episodes, monkeypatch):
