@@ -50,7 +50,9 @@ the reference shows as a gap between the two paths, not between the robot and it
 
 Rerun is an optional extra: importing this module works without it; building a recorder then
 raises ``ImportError`` naming ``pip install 'solo-gym[viz]'``. Viewers (``spawn=True``: native
-window; ``serve=True``: web viewer) run as ``rerun`` processes bound to 127.0.0.1 only.
+window; ``serve=True``: web viewer) run as ``rerun`` processes bound to 127.0.0.1 only. A native
+window outlives the run; the web server ends with the recorder's ``close()`` or with this
+process, however it ends (:mod:`solo_gym.tether`), and so does the viewer of :func:`view`.
 """
 
 from __future__ import annotations
