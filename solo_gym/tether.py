@@ -30,7 +30,7 @@ from typing import Any
 
 GRACE = 5.0  # seconds between SIGTERM and SIGKILL when stopping the command
 _PR_SET_PDEATHSIG = 1  # from <linux/prctl.h>
-_STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+_STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP") if hasattr(signal, name))
 
 
 def popen(cmd: Sequence[str], **kwargs: Any) -> subprocess.Popen:
@@ -43,8 +43,8 @@ def popen(cmd: Sequence[str], **kwargs: Any) -> subprocess.Popen:
     """
     if "stdin" in kwargs:
         raise ValueError("popen() owns stdin (the pipe that tethers the command); do not pass it")
-    if not cmd:
-        raise ValueError("expected a command to run, got an empty one")
+    if isinstance(cmd, (str, bytes)) or not cmd:
+        raise ValueError(f"expected a command as a non-empty list of arguments, got {cmd!r}")
     # -I -S: isolated and without site-packages, the tether needs the standard library only.
     tether = [sys.executable, "-I", "-S", os.path.abspath(__file__)]
     return subprocess.Popen([*tether, *cmd], stdin=subprocess.PIPE, **kwargs)

@@ -117,7 +117,9 @@ def test_the_commands_own_exit_code_comes_through():
 
 
 def test_bad_arguments_are_rejected():
-    with pytest.raises(ValueError, match="empty"):
+    with pytest.raises(ValueError, match="non-empty list of arguments, got \\[\\]"):
         tether.popen([])
+    with pytest.raises(ValueError, match="list of arguments, got 'rerun --serve-web'"):
+        tether.popen("rerun --serve-web")
     with pytest.raises(ValueError, match="stdin"):
         tether.popen(SLEEPER, stdin=subprocess.DEVNULL)
