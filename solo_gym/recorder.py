@@ -263,6 +263,11 @@ def check_recording_path(path: str | os.PathLike) -> Path:
     file = Path(text)
     if file.is_dir():
         raise ValueError(f"expected a path to an .rrd file to write, got the directory {str(file)!r}")
+    for folder in (file.parent, *file.parent.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise ValueError(f"cannot write a recording to {str(file)!r}: {str(folder)!r} is a file, not a folder")
+            break
     existed = file.exists()
     try:
         file.parent.mkdir(parents=True, exist_ok=True)

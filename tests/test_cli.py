@@ -72,11 +72,11 @@ def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
         (["run", "--controller", "linear", "--scenario", "straight", "--rrd", ""], "--rrd: expected a path to an .rrd"),
         (
             ["run", "--controller", "linear", "--scenario", "straight", "--rrd", "{file}/run.rrd"],
-            "--rrd: cannot write a recording to",
+            "a-file' is a file, not a folder",
         ),
         (
             ["run", "--controller", "linear", "--scenario", "straight", "--rrd", "{file}/sub/run.rrd"],
-            "--rrd: cannot write a recording to",
+            "a-file' is a file, not a folder",
         ),
         (["run", "--controller", "linear", "--scenario", "straight", "--rrd", "{cwd}"], "got the directory"),
         (["view", "{tmp}/missing.rrd"], "expected an existing .rrd file"),

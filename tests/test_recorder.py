@@ -226,7 +226,7 @@ def test_bad_arguments_are_rejected(tmp_path):
         rec_mod.view(str(tmp_path / "missing.rrd"))
     blocker = tmp_path / "a-file"
     blocker.write_text("")
-    with pytest.raises(ValueError, match="cannot write a recording to .*a-file/run.rrd"):
+    with pytest.raises(ValueError, match="cannot write a recording to .*a-file/run.rrd.*is a file, not a folder"):
         rec_mod.RerunRecorder(env, path=str(blocker / "run.rrd"))
     with pytest.raises(ValueError, match="got the directory"):
         rec_mod.RerunRecorder(env, path=str(tmp_path))
