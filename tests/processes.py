@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
 DEATH_TIMEOUT = 30.0  # seconds a stopped process may take to disappear (generous: a loaded machine)
 
 
@@ -56,3 +61,26 @@ def wait_until(condition: Callable[[], bool], timeout: float = DEATH_TIMEOUT) ->
             return False
         time.sleep(0.1)
     return True
+
+
+def start_python(code: str, *args: str) -> subprocess.Popen:
+    """Start ``python -c code *args`` on this tree, with text pipes on stdin, stdout and stderr."""
+    return subprocess.Popen(
+        [sys.executable, "-c", code, *args],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )
+
+
+def clean_up(proc: subprocess.Popen, pids: Iterable[int] = ()) -> None:
+    """Kill what a test started and may have left running: the processes ``pids``, then ``proc``."""
+    for pid in pids:
+        if alive(pid):
+            os.kill(pid, signal.SIGKILL)
+    if proc.poll() is None:
+        proc.kill()
+    proc.communicate()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import signal
 import subprocess
@@ -11,7 +10,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from processes import alive, children, listening_addresses, wait_until  # tests/processes.py
+from processes import alive, children, clean_up, listening_addresses, wait_until  # tests/processes.py
 
 import controllers.mpc
 import solo_gym.compare
@@ -168,12 +167,7 @@ def test_view_web_serves_a_recording_until_stopped(tmp_path, how):
         assert wait_until(lambda: not any(alive(pid) for pid in servers))
         assert not listening_addresses(port)
     finally:
-        for pid in servers:
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate()
+        clean_up(proc, servers)
 
 
 def test_an_unavailable_variant_stops_compare_with_its_error(capsys, tmp_path, no_episodes, monkeypatch):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import os
 import signal
 import subprocess
 import sys
@@ -13,7 +12,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from processes import alive, children, listening_addresses, wait_until  # tests/processes.py
+from processes import alive, children, clean_up, listening_addresses, start_python, wait_until  # tests/processes.py
 
 import solo_gym
 from controllers.robot import FOOT_FRAMES
@@ -349,15 +348,7 @@ time.sleep(600)
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 @pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM", "SIGINT", "exception"])
 def test_web_viewer_server_dies_with_the_process(how):
-    proc = subprocess.Popen(
-        [sys.executable, "-c", SERVING, how],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
+    proc = start_python(SERVING, how)
     servers: list[int] = []
     try:
         line = proc.stdout.readline().split()
@@ -375,12 +366,7 @@ def test_web_viewer_server_dies_with_the_process(how):
         assert wait_until(lambda: not any(alive(pid) for pid in servers)), f"the server outlived the process ({how})"
         assert not any(listening_addresses(port) for port in ports)
     finally:
-        for pid in servers:
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
-        if proc.poll() is None:
-            proc.kill()
-        proc.communicate()
+        clean_up(proc, servers)
 
 
 def test_bench_script_runs():

@@ -7,16 +7,14 @@ import signal
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import pytest
-from processes import alive, wait_until  # tests/processes.py
+from processes import alive, clean_up, start_python, wait_until  # tests/processes.py
 
 from solo_gym import tether
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; prctl is Linux only")
 
-ROOT = Path(__file__).resolve().parents[1]
 # A command that reports its pid, then would run for 10 minutes.
 SLEEPER = [sys.executable, "-c", "import os, time; print(os.getpid(), flush=True); time.sleep(600)"]
 
@@ -40,16 +38,7 @@ PARENT = textwrap.dedent(
 
 
 def _start_parent(how: str) -> tuple[subprocess.Popen, int, int]:
-    script = PARENT.format(sleeper=SLEEPER)
-    parent = subprocess.Popen(
-        [sys.executable, "-c", script, how],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-    )
+    parent = start_python(PARENT.format(sleeper=SLEEPER), how)
     line = parent.stdout.readline().split()
     assert len(line) == 2, parent.stderr.read()
     tether_pid, command_pid = (int(v) for v in line)
@@ -70,12 +59,7 @@ def test_the_command_dies_with_the_starting_process(how):
         assert wait_until(lambda: not alive(command_pid)), f"the command outlived the parent ({how})"
         assert wait_until(lambda: not alive(tether_pid))
     finally:
-        for pid in (command_pid, tether_pid):
-            if alive(pid):
-                os.kill(pid, signal.SIGKILL)
-        if parent.poll() is None:
-            parent.kill()
-        parent.communicate()
+        clean_up(parent, (command_pid, tether_pid))
     if how == "exception":
         assert parent.returncode == 1
 
