@@ -207,3 +207,24 @@ def test_the_console_script_is_installed():
     )
     assert result.returncode == 2
     assert "--seeds: expected an integer >= 1, got '0'" in result.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a display is assumed elsewhere")
+def test_viewer_without_a_display_exits_1_before_any_episode(capsys, monkeypatch, no_episodes):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    code, out, err = run_cli(capsys, "run", "--controller", "linear", "--scenario", "straight", "--viewer")
+    assert code == 1
+    assert "--viewer needs a display" in err and "--rrd FILE" in err
+    assert out == ""
+
+
+def test_rrd_without_rerun_exits_1_before_any_episode(capsys, tmp_path, monkeypatch, no_episodes):
+    import solo_gym.recorder
+
+    monkeypatch.setattr(solo_gym.recorder, "rr", None)  # as without the viz extra
+    argv = ["run", "--controller", "linear", "--scenario", "straight", "--rrd", str(tmp_path / "run.rrd")]
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 1
+    assert "pip install 'solo-gym[viz]'" in err
+    assert out == "" and list(tmp_path.iterdir()) == []
