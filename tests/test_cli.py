@@ -28,7 +28,6 @@ def no_episodes(monkeypatch):
         raise AssertionError("an episode ran despite the bad input")
 
     monkeypatch.setattr(solo_gym.episodes, "run_episode", forbidden)
-    monkeypatch.setattr(solo_gym.compare, "run_episode", forbidden)
     monkeypatch.setattr(solo_gym.compare, "run_compare", forbidden)
 
 

@@ -35,10 +35,7 @@ from solo_gym.compare.plan import (
 from solo_gym.compare.report import REPORT_FILE, RunInfo, command_line, write_report
 from solo_gym.compare.run import CompareOutcome, run_compare, run_job
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, SeriesError, load_records, load_series
-
-# run_episode is still importable from here because tests/test_cli.py patches it; run_job looks it
-# up on solo_gym.episodes, so patching solo_gym.episodes.run_episode keeps episodes from running.
-from solo_gym.episodes import HOLD_WINDOWS, SCENARIO_NAMES, run_episode  # noqa: F401
+from solo_gym.episodes import HOLD_WINDOWS, SCENARIO_NAMES
 
 __all__ = [
     "ERRORS_FILE",
