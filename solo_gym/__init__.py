@@ -16,8 +16,18 @@ ENV_ID = "solo_gym/Solo12-v0"
 
 if ENV_ID not in gym.registry:
     # No max_episode_steps: the env truncates itself at the command's duration (11 s for the
-    # paper scenarios), which depends on the command and the control period.
-    gym.register(id=ENV_ID, entry_point="solo_gym.env:Solo12Env")
+    # paper scenarios), which depends on the command and the control period. A user's
+    # gym.make(..., max_episode_steps=N) adds a TimeLimit; the wrapper outside it names that
+    # ending in info["termination"] too.
+    gym.register(
+        id=ENV_ID,
+        entry_point="solo_gym.env:Solo12Env",
+        additional_wrappers=(
+            gym.envs.registration.WrapperSpec(
+                name="TimeLimitTermination", entry_point="solo_gym.env:TimeLimitTermination", kwargs={}
+            ),
+        ),
+    )
 
 __all__ = ["ENV_ID", "Solo12Env"]
 

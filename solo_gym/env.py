@@ -7,36 +7,57 @@ physics step: tau = clip(kp (q_des - q) + kd (0 - v), ±2.7 Nm).
 
 Default gains are kp = 6 Nm/rad, kd = 0.3 Nm s/rad, stiffer than the paper's kp = 3: without
 the whole-body controller's feed-forward torques the robot cannot stand on kp = 3 (it sags to
-~0.13 m), with kp = 6 it stands at ~0.241 m (SPEC §3).
+~0.13 m), with kp = 6 it stands at ~0.241 m (``tests/test_env.py`` checks both); the authors'
+put-on-floor phase used kp = 6 too (quadruped-reactive-walking).
 
 Observation (float64, layout in :data:`OBS_LAYOUT`): IMU orientation quaternion world_R_base
 wxyz (4), gyro in the base frame rad/s (3), joint positions rad (12), joint velocities rad/s
-(12), previous action (12), current command (vx m/s, vy m/s, wz rad/s) (3).
+(12), previous action (12), applied command (vx m/s, vy m/s, wz rad/s) (3).
 
 With ``controller="linear" | "nonlinear" | "footsteps"`` the paper's whole stack runs inside
 ``step`` (estimator, gait, footsteps, swing, MPC with its solve latency, IK + QP WBC, motor PD
-at kp = 3, kd = 0.3): one step is one MPC period (20 ticks of 1 ms). The action is then a
-residual on the footstep heuristic, Box(-1, 1, (8,)) = xy per foot (FL, FR, HL, HR) times
-``footstep_scale`` (default 0.05 m), in the base frame at touchdown; all-zero is the pure paper
-controller. The observation's ``prev_action`` slot then has 8 values (layout in
-``env.obs_layout``). ``info`` adds the solver statistics (``mpc_status``, ``mpc_iterations``,
-``mpc_failures``, ``mpc_solution_age`` in ticks, ``wbc_status``, ``wbc_failures``, ...), all
-deterministic; ``timing=True`` adds ``mpc_solve_time`` (s) and ``tick_time`` per block (s).
-Velocity commands beyond ±(1.0 m/s, 0.5 m/s, 1.2 rad/s) are clipped with a warning.
+at kp = 3, kd = 0.3): one step is one MPC period of the stack's config (``StackConfig``: 20 ticks
+of 1 ms by default). The action is then a residual on the footstep heuristic, Box(-1, 1, (8,)) =
+xy per foot (FL, FR, HL, HR) times ``footstep_scale`` (default 0.05 m), in the base frame at
+touchdown; all-zero is the pure paper controller. The observation's ``prev_action`` slot then has
+8 values (layout in ``env.obs_layout``). ``info`` adds the solver statistics (``mpc_status``,
+``mpc_iterations``, ``mpc_failures``, ``mpc_solution_age`` in ticks, ``wbc_status``,
+``wbc_failures``, ...), all deterministic; ``timing=True`` adds ``mpc_solve_time`` (s) and
+``tick_time`` per block (s).
+
+Commands: in both modes a velocity command beyond ``command_limits`` (default ±(1.0 m/s,
+0.5 m/s, 1.2 rad/s), the stack's ``StackConfig.command_limits``; the paper reached 1.0 m/s) is
+clipped, with a logged warning once per episode. The clipped command is the one applied: the
+stack tracks it, the observation holds it and the reward measures against it (``info["command"]``);
+``info["command_requested"]`` is what the command profile asked for, and
+``info["commands_clipped"]`` counts the control ticks (env steps without a controller) clipped.
+
+Perturbations of the simulated world (:mod:`solo_gym.perturbations`) are options too:
+``extra_masses`` (built into the MuJoCo model, unknown to the controller), ``pushes`` (forces on
+the base during chosen steps; ``info["push_force"]``, world frame N, while the episode has any) and,
+with a controller, ``sensor_noise`` on the readings the stack gets (observations stay clean).
 
 Episodes start with the robot standing on the floor at q_init plus a small uniform joint jitter
 (``reset_noise`` rad) drawn from ``np_random``; they end with ``truncated=True`` at the
 command's duration (11 s for the paper scenarios), ``terminated=True`` on a fall (base lower
-than 0.12 m, tilted more than 60°, or trunk on the floor) or when the simulation diverges.
+than 0.12 m, tilted more than 60°, or trunk on the floor), when the simulation diverges, or when
+the stack fails numerically (:class:`controllers.errors.ControllerError`, reason in
+``info["error"]``). Any other exception, e.g. from a ``measurement_hook``, propagates.
+
+A pickled or copied env continues where the original was, with a controller too: the stack
+(whose OSQP workspaces do not pickle) is rebuilt and replayed through the inputs it got since the
+last reset (:mod:`solo_gym.stack_replay`), so the copy's next steps equal the original's (with
+``latency="measured"`` the replay measures its solve delays again).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 import warnings
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, is_dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -44,18 +65,28 @@ import numpy as np
 from gymnasium import spaces
 
 from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
+from controllers.errors import ControllerError
 from controllers.estimator import Measurement
 from controllers.mpc import VARIANTS
+from controllers.robot import JOINT_NAMES
 from solo_gym import render as render_utils
-from solo_gym.commands import Command, KnotCommand, VelocityFn, make_command
+from solo_gym.commands import COMMAND_DIM, Command, KnotCommand, VelocityFn, make_command
 from solo_gym.conversions import ground_truth_from_physics, measurement_from_physics
 from solo_gym.model import (
+    JOINT_LIMITS,
+    OFFSCREEN_HEIGHT,
+    OFFSCREEN_WIDTH,
     TRACKING_CAMERA,
     ModelConfig,
     Physics,
     build_model,
     standing_qpos,
 )
+from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
+from solo_gym.stack_replay import StackInputLog
+from solo_gym.validation import check_bool, check_instances, check_int, check_number
+
+logger = logging.getLogger(__name__)
 
 
 def obs_layout(action_dim: int) -> dict[str, slice]:
@@ -66,7 +97,7 @@ def obs_layout(action_dim: int) -> dict[str, slice]:
         "joint_pos": slice(7, 19),  # rad, order controllers.robot.JOINT_NAMES
         "joint_vel": slice(19, 31),  # rad/s
         "prev_action": slice(31, 31 + action_dim),  # the last action applied, in [-1, 1]
-        "command": slice(31 + action_dim, 34 + action_dim),  # vx m/s, vy m/s (yaw frame), wz rad/s
+        "command": slice(31 + action_dim, 34 + action_dim),  # applied vx m/s, vy m/s (yaw frame), wz rad/s
     }
 
 
@@ -74,24 +105,32 @@ def obs_layout(action_dim: int) -> dict[str, slice]:
 OBS_LAYOUT: dict[str, slice] = obs_layout(N_JOINTS)
 OBS_DIM = 46
 
-# Controller variants of SPEC §2 (the paper's Table I names).
+# Controller variants (the paper's Table I names).
 CONTROLLER_NAMES = tuple(VARIANTS)
 FOOTSTEP_ACTION_DIM = 8  # xy per foot, FL FR HL HR
 ESTIMATOR_MODES = ("filter", "ground_truth")
+# The stack's configuration when none is given: its MPC period is the default env step (one
+# source for the control period: StackConfig's gait row = mpc_every ticks).
+DEFAULT_STACK_CONFIG = StackConfig()
+DEFAULT_CONTROL_PERIOD = DEFAULT_STACK_CONFIG.gait.dt  # seconds
+MAX_CONTROL_PERIOD = 1.0  # seconds per env step, sanity bound
+# Largest reset jitter that keeps every jittered joint inside its limits (radians).
+MAX_RESET_NOISE = min(JOINT_LIMITS[n.split("_")[1]] - abs(q) for n, q in zip(JOINT_NAMES, q_init_joints(), strict=True))
 # Start-up (controller mode): the robot settles on the floor under a stiff PD before the gait
-# starts, as the authors' put-on-floor phase did (SPEC §3).
+# starts, as the authors' put-on-floor phase did (quadruped-reactive-walking).
 SETTLE_TIME = 0.3  # seconds, not counted in the episode
 SETTLE_KP = 6.0  # Nm/rad
 TERMINATION_CONTROLLER = "controller_error"
 
 # Motor PD gains of the joint-target mode (no controller), Nm/rad and Nm s/rad. Stiffer than
-# the paper's kp = 3 (PDConfig), which needs the WBC's feed-forward torques to stand (SPEC §3).
+# the paper's kp = 3 (PDConfig), which needs the WBC's feed-forward torques to stand.
 JOINT_TARGET_KP = 6.0
 JOINT_TARGET_KD = 0.3
 
 TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
+RESET_OPTIONS = ("command", "pushes")
 
 
 @dataclass(frozen=True)
@@ -148,6 +187,16 @@ def action_rate(action: np.ndarray, prev_action: np.ndarray) -> float:
     return float(np.dot(diff, diff))
 
 
+def _command_limits(value: Any) -> tuple[float, float, float]:
+    """Return ``value`` as 3 positive finite limits (vx m/s, vy m/s, wz rad/s) or raise."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != COMMAND_DIM:
+        raise ValueError(f"command_limits must be 3 numbers (vx m/s, vy m/s, wz rad/s), got {value!r}")
+    names = ("vx", "vy", "wz")
+    return tuple(  # type: ignore[return-value]
+        check_number(v, f"command_limits {name}", low=0.0, low_open=True) for name, v in zip(names, value, strict=True)
+    )
+
+
 class Solo12Env(gym.Env):
     """Solo-12 quadruped in MuJoCo tracking a velocity command (see the module docstring).
 
@@ -157,7 +206,9 @@ class Solo12Env(gym.Env):
         command: ``"straight"``, ``"s-turn"``, ``"random"``, a :class:`Command`, or a callable
             ``f(t) -> (vx, vy, wz)`` (yaw frame, m/s and rad/s). ``reset(options={"command": ...})``
             overrides it for one episode.
-        control_period: seconds per env step, a multiple of ``physics_dt``.
+        control_period: seconds per env step, a multiple of ``physics_dt`` (and of the control
+            tick with a controller), at most 1 s; None: one MPC period of the stack's config
+            (``StackConfig().gait.dt``, 0.02 s by default) in both modes.
         render_mode: None, ``"rgb_array"`` (works headless) or ``"human"`` (needs a display).
         physics_dt: physics step, seconds (1 ms or an integer divisor of it).
         friction: floor sliding friction.
@@ -166,13 +217,15 @@ class Solo12Env(gym.Env):
         action_scale: radians per unit of action, scalar or (12,).
         reward: weights of the reward terms.
         termination: fall conditions.
-        reset_noise: half-width of the uniform joint jitter at reset, radians.
+        reset_noise: half-width of the uniform joint jitter at reset, radians, in
+            [0, :data:`MAX_RESET_NOISE`] (jittered joints stay inside their limits).
         episode_duration: seconds; overrides the command's own duration when given.
         timing: add wall-clock ``info["physics_time"]`` (s) — the only key that then differs
-            between identical runs.
-        width, height: size of ``rgb_array`` images, pixels.
+            between identical runs. True or False.
+        width, height: size of ``rgb_array`` images, pixels (at most 1280 x 960).
         visual_meshes: keep the robot's meshes in the model (False: primitives only).
-        compensation: with a controller, the contact-force compensation of paper eq. 9 on/off.
+        compensation: with a controller, the contact-force compensation of paper eq. 9 on/off
+            (True or False).
         estimator: with a controller, ``"filter"`` (IMU + kinematics complementary filters) or
             ``"ground_truth"`` (simulator base state).
         latency: with a controller, ``"fixed"`` (deterministic solve delay per variant, paper
@@ -183,17 +236,27 @@ class Solo12Env(gym.Env):
         terrain_height, terrain_seed: bumpy ground, metres and seed of the heightfield
             (:func:`solo_gym.model.bumpy_terrain`); 0 m: flat floor.
         measurement_hook: with a controller, ``f(physics, measurement) -> measurement`` called
-            at every control tick before the stack reads the sensors (evaluation tools: sensor
-            noise, per-tick logging); None: the sensors as simulated.
+            at every control tick before the stack reads the sensors, after ``sensor_noise``
+            (evaluation tools, e.g. per-tick logging); None: the sensors as simulated.
+        command_limits: largest |vx| (m/s), |vy| (m/s), |wz| (rad/s) applied; larger commands are
+            clipped. None: the stack config's (default (1.0, 0.5, 1.2)); given, it replaces them
+            in the stack config too, e.g. ``command_limits=(2.0, 0.5, 1.2)`` to try past 1 m/s.
+        extra_masses: :class:`~solo_gym.perturbations.ExtraMass` point masses fixed to the base,
+            built into the MuJoCo model (the controller's model does not know them).
+        pushes: :class:`~solo_gym.perturbations.BasePush` forces on the base, applied inside
+            ``step`` at their steps; ``reset(options={"pushes": ...})`` overrides them for one episode.
+        sensor_noise: with a controller, a :class:`~solo_gym.perturbations.SensorNoise` on the
+            IMU and encoder readings the stack gets (its stream restarts from its seed at every
+            reset); None: none.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
 
     def __init__(
         self,
         controller: str | None = None,
         command: str | Command | VelocityFn = "straight",
-        control_period: float = 0.02,
+        control_period: float | None = None,
         render_mode: str | None = None,
         physics_dt: float = 0.001,
         friction: float = 1.0,
@@ -216,6 +279,10 @@ class Solo12Env(gym.Env):
         terrain_height: float = 0.0,
         terrain_seed: int = 0,
         measurement_hook: Callable[[Physics, Measurement], Measurement] | None = None,
+        command_limits: Sequence[float] | None = None,
+        extra_masses: Sequence[ExtraMass] = (),
+        pushes: Sequence[BasePush] = (),
+        sensor_noise: SensorNoise | None = None,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -243,13 +310,16 @@ class Solo12Env(gym.Env):
             terrain_height=terrain_height,
             terrain_seed=terrain_seed,
             measurement_hook=measurement_hook,
+            command_limits=command_limits,
+            extra_masses=extra_masses,
+            pushes=pushes,
+            sensor_noise=sensor_noise,
         )
         if controller is not None and controller not in CONTROLLER_NAMES:
             raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
         if estimator not in ESTIMATOR_MODES:
             raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATOR_MODES)}")
-        if not (math.isfinite(footstep_scale) and footstep_scale >= 0):
-            raise ValueError(f"footstep_scale must be a finite number >= 0 (m), got {footstep_scale!r}")
+        self.footstep_scale = check_number(footstep_scale, "footstep_scale (m)", low=0.0)
         self.controller = controller
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -259,11 +329,25 @@ class Solo12Env(gym.Env):
             raise TypeError(f"reward must be a RewardConfig, got {type(reward).__name__}")
         if not isinstance(termination, TerminationConfig):
             raise TypeError(f"termination must be a TerminationConfig, got {type(termination).__name__}")
-        if not (math.isfinite(reset_noise) and reset_noise >= 0):
-            raise ValueError(f"reset_noise must be a finite number >= 0 (rad), got {reset_noise!r}")
+        if stack_config is not None and not isinstance(stack_config, StackConfig):
+            raise TypeError(f"stack_config must be a StackConfig or None, got {type(stack_config).__name__}")
+        self.reset_noise = check_number(reset_noise, "reset_noise (rad)", low=0.0, high=MAX_RESET_NOISE)
+        self.timing = check_bool(timing, "timing")
+        compensation = check_bool(compensation, "compensation")
+        visual_meshes = check_bool(visual_meshes, "visual_meshes")
+        self.width = check_int(width, "width (pixels)", low=1, high=OFFSCREEN_WIDTH)
+        self.height = check_int(height, "height (pixels)", low=1, high=OFFSCREEN_HEIGHT)
+        if episode_duration is not None:
+            episode_duration = check_number(episode_duration, "episode_duration (s)", low=0.0, low_open=True)
         # Fail early on a bad name or type ("random" is drawn at each reset, so not here).
         if not (isinstance(command, str) and command == "random"):
             make_command(command, duration=episode_duration)
+        self._pushes = check_instances(pushes, BasePush, "pushes")
+        if sensor_noise is not None and not isinstance(sensor_noise, SensorNoise):
+            raise TypeError(f"sensor_noise must be a SensorNoise or None, got {type(sensor_noise).__name__}")
+        if sensor_noise is not None and sensor_noise.active and controller is None:
+            raise ValueError("sensor_noise acts on the readings the stack gets: it needs a controller")
+        self._noise_hook = SensorNoiseHook(sensor_noise) if sensor_noise is not None and sensor_noise.active else None
 
         self.model_config = ModelConfig(
             physics_dt=physics_dt,
@@ -271,44 +355,50 @@ class Solo12Env(gym.Env):
             visual_meshes=visual_meshes,
             terrain_height=terrain_height,
             terrain_seed=terrain_seed,
+            extra_masses=extra_masses,
         )
         if measurement_hook is not None and not callable(measurement_hook):
             raise TypeError(f"measurement_hook must be callable or None, got {type(measurement_hook).__name__}")
         self.measurement_hook = measurement_hook
-        n_substeps = control_period / physics_dt if control_period > 0 else 0.0
-        if not (math.isfinite(n_substeps) and n_substeps >= 1 and abs(n_substeps - round(n_substeps)) < 1e-9):
+        if stack_config is None:
+            stack_config = StackConfig(
+                wbc=WBCConfig(compensation=compensation),
+                estimator=EstimatorConfig(ground_truth=estimator == "ground_truth"),
+                latency_mode=latency,
+            )
+        if command_limits is not None:
+            stack_config = replace(stack_config, command_limits=_command_limits(command_limits))
+        self.command_limits = np.asarray(_command_limits(stack_config.command_limits), dtype=float)
+        self.command_limits.setflags(write=False)
+        if control_period is None:
+            control_period = stack_config.gait.dt
+        control_period = check_number(
+            control_period, "control_period (s)", low=0.0, high=MAX_CONTROL_PERIOD, low_open=True
+        )
+        n_substeps = control_period / physics_dt
+        if not (n_substeps >= 1 and abs(n_substeps - round(n_substeps)) < 1e-9):
             raise ValueError(
                 f"control_period must be a positive multiple of physics_dt={physics_dt} s, got {control_period!r}"
             )
-        self.control_period = float(control_period)
+        self.control_period = control_period
         self.n_substeps = int(round(n_substeps))
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.control_period))}
         self.reward_config = reward
         self.termination_config = termination
         self._cos_max_tilt = math.cos(termination.max_tilt)
-        self.reset_noise = float(reset_noise)
-        self.timing = bool(timing)
-        self.width, self.height = int(width), int(height)
         self._command_spec = command
         self._episode_duration = episode_duration
         self.action_scale = self._per_joint(action_scale, "action_scale")
         self.stack = None
+        self._stack_config = stack_config
         if controller is None:
             default_kp, default_kd = JOINT_TARGET_KP, JOINT_TARGET_KD
             action_dim = N_JOINTS
         else:
-            if stack_config is None:
-                stack_config = StackConfig(
-                    wbc=WBCConfig(compensation=bool(compensation)),
-                    estimator=EstimatorConfig(ground_truth=estimator == "ground_truth"),
-                    latency_mode=latency,
-                )
             if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
                 raise ValueError(f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s")
-            self._stack_config = stack_config
             self.stack = _make_stack(controller, stack_config)
-            self.footstep_scale = float(footstep_scale)
             self.ticks_per_step = int(round(control_period / stack_config.tick))
             if abs(self.ticks_per_step * stack_config.tick - control_period) > 1e-12:
                 raise ValueError(
@@ -316,8 +406,10 @@ class Solo12Env(gym.Env):
                     f"got {control_period!r}"
                 )
             self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
+            self._tick_offsets = np.arange(self.ticks_per_step)
             default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
             action_dim = FOOTSTEP_ACTION_DIM
+        self._stack_log = StackInputLog(stack_config.estimator.ground_truth) if controller is not None else None
         self.kp = self._per_joint(default_kp if kp is None else kp, "kp")
         self.kd = self._per_joint(default_kd if kd is None else kd, "kd")
         self.action_dim = action_dim
@@ -341,17 +433,21 @@ class Solo12Env(gym.Env):
         self._build_physics()
         # Episode state (set by reset).
         self.command: Command | None = None
-        self._command_table: np.ndarray | None = None
         self._prev_action = np.zeros(action_dim)
         self._step_count = 0
         self._n_steps = 0
         self._physics_time = 0.0
-        self._tick_commands: np.ndarray | None = None
+        self._commands_clipped = 0
+        self._episode_pushes: tuple[tuple[BasePush, range], ...] = ()
+        self._push_world: dict[int, np.ndarray] = {}
 
     # --- construction helpers ------------------------------------------------------------
     @staticmethod
     def _per_joint(value: float | np.ndarray, name: str) -> np.ndarray:
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise TypeError(f"{name} must be a number or (12,) numbers, got {value!r}") from err
         if arr.shape not in ((), (N_JOINTS,)):
             raise ValueError(f"{name} must be a scalar or have shape ({N_JOINTS},), got shape {arr.shape}")
         if not (np.isfinite(arr).all() and (arr >= 0).all()):
@@ -370,50 +466,62 @@ class Solo12Env(gym.Env):
 
     # --- Gymnasium API -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
-        """Start an episode: robot standing at q_init (jittered), command drawn or overridden."""
-        super().reset(seed=seed)
+        """Start an episode: robot standing at q_init (jittered), command drawn or overridden.
+
+        ``options``: ``{"command": ...}`` (as the ``command`` argument) and ``{"pushes": ...}``
+        (a sequence of BasePush) override the env's for this episode.
+        """
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}: {options!r}")
         options = {} if options is None else dict(options)
-        unknown = set(options) - {"command"}
+        unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: 'command'")
+            raise ValueError(f"unknown reset options {sorted(unknown)}; valid: {', '.join(RESET_OPTIONS)}")
+        pushes = check_instances(options.get("pushes", self._pushes), BasePush, "pushes")
+        super().reset(seed=seed)
         spec = options.get("command", self._command_spec)
         self.command = make_command(spec, rng=self.np_random, duration=self._episode_duration)
         self._n_steps = max(1, int(round(self.command.duration / self.control_period)))
-        # Knot profiles are evaluated once per episode at every step time (a user callable is
-        # called live at each step instead: it may depend on anything).
-        self._command_table = (
-            self.command.evaluate(np.arange(self._n_steps + 1) * self.control_period)
-            if isinstance(self.command, KnotCommand)
-            else None
-        )
         self._step_count = 0
         self._prev_action = np.zeros(self.action_dim)
         self._physics_time = 0.0
+        self._commands_clipped = 0
+        self._episode_pushes = tuple((push, push.steps(self.control_period)) for push in pushes)
+        self._push_world = {}
 
         q_joints = self.q_init + self.np_random.uniform(-self.reset_noise, self.reset_noise, N_JOINTS)
         self.physics.reset()
         standing_qpos(q_joints, self.physics)
         self.physics.clear_divergence()
+        if self._noise_hook is not None:
+            self._noise_hook.reset()
         if self.stack is not None:
             self._reset_controller(q_joints)
 
-        command = self._command_now()
-        obs = self._get_obs(command)
-        info = self._get_info(command, self._base_velocity_h(), termination=None, reward_terms=None)
+        requested, applied = self._command_now()
+        obs = self._get_obs(applied)
+        info = self._get_info(requested, applied, self._base_velocity_h(), termination=None, reward_terms=None)
         if self.render_mode == "human":
             self.render()
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """Apply joint-position offsets for one control period; return the Gymnasium 5-tuple."""
+        """Run one control period under ``action``; return the Gymnasium 5-tuple."""
         if self.command is None:
             raise RuntimeError("call reset() before step()")
         action = self._validate_action(action)
+        push_force = self._push_force_now()
+        if push_force is not None:
+            self.physics.data.xfrc_applied[self.physics.base_body, :3] = push_force
+        extra, error = None, None
         if self.stack is not None:
-            return self._step_controller(action)
-        q_des = self.q_init + self.action_scale * action
-        self._simulate_period(q_des, self._zeros, self._zeros)
-        return self._finish_step(action)
+            extra, error = self._step_controller(action)
+        else:
+            q_des = self.q_init + self.action_scale * action
+            self._simulate_period(q_des, self._zeros, self._zeros)
+        if push_force is not None:
+            self.physics.data.xfrc_applied[self.physics.base_body, :3] = 0.0
+        return self._finish_step(action, extra, error, push_force)
 
     # --- controller mode -----------------------------------------------------------------
     def _reset_controller(self, q_joints: np.ndarray) -> None:
@@ -421,54 +529,123 @@ class Solo12Env(gym.Env):
         n_settle = int(round(SETTLE_TIME / self.physics.timestep))
         self.physics.step_pd(q_joints, self._zeros, self._zeros, kp=SETTLE_KP, kd=self.kd, n_substeps=n_settle)
         self.physics.set_gains(self.kp, self.kd)
-        self.stack.reset(self._measure())
-        tick = self.stack.config.tick
-        if isinstance(self.command, KnotCommand):
-            # The reference at every control tick of the episode, computed once.
-            self._tick_commands = self.command.evaluate(np.arange(self._n_steps * self.ticks_per_step + 1) * tick)
-        else:
-            self._tick_commands = None
+        measurement = self._measure()
+        self.stack.reset(measurement)
+        self._stack_log.start(measurement)
 
-    def _step_controller(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """Run the whole stack for one MPC period (``ticks_per_step`` ticks of 1 ms)."""
+    def _tick_commands(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return the requested and applied commands of this step's ticks: (ticks_per_step, 3), or (3,) held."""
+        if isinstance(self.command, KnotCommand):
+            # A profile is followed tick by tick (held at its end when stepping on past it).
+            last = self._n_steps * self.ticks_per_step
+            ticks = np.minimum(self._step_count * self.ticks_per_step + self._tick_offsets, last)
+            requested = self.command.evaluate(ticks * self.stack.config.tick)
+        else:
+            # A user callable is called once per step (it may depend on anything) and held.
+            requested = self.command(self._step_count * self.control_period)
+        return requested, self._clip_command(requested)
+
+    def _step_controller(self, action: np.ndarray) -> tuple[dict[str, Any], str | None]:
+        """Run the whole stack for one env step (``ticks_per_step`` control ticks).
+
+        Returns the stack's info and, if it failed numerically, the reason.
+        """
         stack, physics = self.stack, self.physics
-        stack.set_footstep_residual(action.reshape(N_LEGS, 2) * self.footstep_scale)
-        held = None if self._tick_commands is not None else np.asarray(self._command_now(), dtype=float)
+        residual = action.reshape(N_LEGS, 2) * self.footstep_scale
+        stack.set_footstep_residual(residual)
+        requested, applied = self._tick_commands()
+        log = self._stack_log
+        log.begin_step(residual, applied)
         ground_truth = stack.config.estimator.ground_truth
-        first_tick = self._step_count * self.ticks_per_step
         start = time.perf_counter() if self.timing else 0.0
+        held = applied.ndim == 1
         error = None
+        ticks_run = 0
         for k in range(self.ticks_per_step):
-            if held is None:
-                command = self._tick_commands[min(first_tick + k, len(self._tick_commands) - 1)]
-            else:
-                command = held
+            measurement = self._measure()  # outside the try: a hook's exception is the caller's
             truth = ground_truth_from_physics(physics) if ground_truth else None
+            ticks_run = k + 1
             try:
-                out = stack.tick(self._measure(), command, truth)
-            except (ValueError, np.linalg.LinAlgError, FloatingPointError) as err:
-                # Non-finite state (e.g. after a diverging simulation): end the episode cleanly.
+                out = stack.tick(measurement, applied if held else applied[k], truth)
+            except ControllerError as err:
+                log.record(k, measurement, truth)
                 error = f"{type(err).__name__}: {err}"
                 break
+            log.record(k, measurement, truth)
             physics.step_pd(out.q_des, out.v_des, out.tau_ff, n_substeps=self.substeps_per_tick)
             if physics.diverged():
                 break
         if self.timing:
             self._physics_time = time.perf_counter() - start
+        if held:
+            self._count_clipped(requested, applied, repeats=ticks_run)
+        else:
+            self._count_clipped(requested, applied, rows=ticks_run)
         extra = stack.info()
         if self.timing:
             extra["mpc_solve_time"] = stack.last_mpc_solve_time
             extra["tick_time"] = stack.block_times()
-        if error is not None:
-            return self._finish_step(action, extra, controller_error=error)
-        return self._finish_step(action, extra)
+        return extra, error
 
     def _measure(self) -> Measurement:
-        """Return the sensor readings for the stack, through ``measurement_hook`` if any."""
+        """Return the sensor readings for the stack, through sensor_noise and measurement_hook if any."""
         measurement = measurement_from_physics(self.physics)
+        if self._noise_hook is not None:
+            measurement = self._noise_hook(self.physics, measurement)
         if self.measurement_hook is not None:
             measurement = self.measurement_hook(self.physics, measurement)
         return measurement
+
+    # --- commands and pushes -------------------------------------------------------------
+    def _clip_command(self, command: np.ndarray) -> np.ndarray:
+        """Return ``command`` (..., 3) clipped to ``command_limits`` (itself when inside them)."""
+        limits = self.command_limits
+        if (np.abs(command) <= limits).all():
+            return command
+        return np.clip(command, -limits, limits)
+
+    def _count_clipped(
+        self, requested: np.ndarray, applied: np.ndarray, rows: int | None = None, repeats: int = 1
+    ) -> None:
+        """Count the clipped commands among the first ``rows`` of (n, 3) arrays, or a (3,) one used ``repeats`` times.
+
+        Logs a warning at the first clipped command of an episode.
+        """
+        if applied is requested:  # _clip_command returns its input when it is inside the limits
+            return
+        clipped = np.reshape(requested != applied, (-1, COMMAND_DIM))[:rows].any(axis=1)
+        n = int(np.count_nonzero(clipped)) * repeats
+        if n and self._commands_clipped == 0:
+            logger.warning(
+                "velocity command %s outside command_limits ±%s (vx, vy m/s, wz rad/s): clipped; "
+                "pass command_limits=(vx, vy, wz) to allow more",
+                np.round(np.reshape(requested, (-1, COMMAND_DIM))[clipped][0], 3).tolist(),
+                self.command_limits.tolist(),
+            )
+        self._commands_clipped += n
+
+    def _command_now(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return the requested and applied commands (3,) at the current step's time (do not modify them)."""
+        if isinstance(self.command, KnotCommand):
+            # Past the end (stepping on after truncation) the last value holds.
+            requested = self.command(min(self._step_count, self._n_steps) * self.control_period)
+        else:
+            requested = self.command(self._step_count * self.control_period)
+        return requested, self._clip_command(requested)
+
+    def _push_force_now(self) -> np.ndarray | None:
+        """Return the world force (3,) N of the pushes on the base during this step (None: no pushes)."""
+        if not self._episode_pushes:
+            return None
+        k = self._step_count
+        force = np.zeros(3)
+        for i, (push, steps) in enumerate(self._episode_pushes):
+            if k in steps:
+                if i not in self._push_world:  # fixed in the world at the onset
+                    angle = self._yaw() + math.radians(push.direction)
+                    self._push_world[i] = push.force * np.array([math.cos(angle), math.sin(angle), 0.0])
+                force += self._push_world[i]
+        return force
 
     # --- building blocks (reused by a controller-driven step) ----------------------------
     def _validate_action(self, action: Any) -> np.ndarray:
@@ -506,22 +683,18 @@ class Solo12Env(gym.Env):
         if self.timing:
             self._physics_time = time.perf_counter() - start
 
-    def _command_now(self) -> np.ndarray:
-        """Return the command (3,) at the current step's time (do not modify it)."""
-        if self._command_table is not None:
-            # Past the end (stepping on after truncation) the last value holds.
-            return self._command_table[min(self._step_count, self._n_steps)]
-        return self.command(self._step_count * self.control_period)
-
     def _finish_step(
         self,
         action: np.ndarray,
         extra_info: dict[str, Any] | None = None,
         controller_error: str | None = None,
+        push_force: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
         self._step_count += 1
-        command = self._command_now()
+        requested, applied = self._command_now()
+        if self.stack is None:  # without a controller, the command observed is the one to follow
+            self._count_clipped(requested, applied)
         diverged = self.physics.diverged()
         if diverged or controller_error is not None:
             termination: str | None = TERMINATION_DIVERGED if diverged else TERMINATION_CONTROLLER
@@ -532,7 +705,7 @@ class Solo12Env(gym.Env):
         else:
             base_vel_h = self._base_velocity_h()
             fell = self._fell()
-            terms = self._reward_terms(base_vel_h, command, action, alive=not fell)
+            terms = self._reward_terms(base_vel_h, applied, action, alive=not fell)
             reward = self._weighted_sum(terms)
             terminated = fell
             termination = TERMINATION_FALL if fell else None
@@ -540,12 +713,15 @@ class Solo12Env(gym.Env):
         if truncated:
             termination = TERMINATION_TIME_LIMIT
         self._prev_action = action.copy()
-        obs = self._get_obs(command)
+        obs = self._get_obs(applied)
         if termination in (TERMINATION_DIVERGED, TERMINATION_CONTROLLER):
             obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
-        info = self._get_info(command, base_vel_h, termination, terms)
+        info = self._get_info(requested, applied, base_vel_h, termination, terms)
         if extra_info:
             info.update(extra_info)
+        info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
+        if push_force is not None:
+            info["push_force"] = push_force
         if controller_error is not None:
             info["error"] = controller_error
         if self.render_mode == "human":
@@ -567,6 +743,11 @@ class Solo12Env(gym.Env):
             )
         )
 
+    def _yaw(self) -> float:
+        """Return the yaw of the base, radians (world frame)."""
+        rot = self.physics.xmat_base_view  # world_R_base, row-major (9,)
+        return math.atan2(rot[3], rot[0])
+
     def _base_velocity_h(self) -> np.ndarray:
         """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,)."""
         rot = self.physics.xmat_base_view.tolist()  # world_R_base, row-major (9,)
@@ -586,7 +767,7 @@ class Solo12Env(gym.Env):
         return cfg.trunk_contact and self.physics.trunk_touches_floor()
 
     def _reward_terms(self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool) -> dict:
-        """Return the unweighted reward terms, name -> value."""
+        """Return the unweighted reward terms, name -> value (``command``: the applied one)."""
         cfg = self.reward_config
         return {
             "lin_vel_tracking": lin_vel_tracking(base_vel_h, command, cfg.sigma_lin_vel),
@@ -602,13 +783,15 @@ class Solo12Env(gym.Env):
 
     def _get_info(
         self,
-        command: np.ndarray,
+        requested: np.ndarray,
+        applied: np.ndarray,
         base_vel_h: np.ndarray,
         termination: str | None,
         reward_terms: dict[str, float] | None,
     ) -> dict[str, Any]:
         info: dict[str, Any] = {
-            "command": np.array(command, dtype=float),
+            "command": np.array(applied, dtype=float),
+            "command_requested": np.array(requested, dtype=float),
             "base_velocity": base_vel_h,
             "time": self._step_count * self.control_period,
             "termination": termination,
@@ -649,8 +832,9 @@ class Solo12Env(gym.Env):
             self._viewer = None
 
     # --- pickling ------------------------------------------------------------------------
-    # The control stack holds solver workspaces (OSQP) that cannot be pickled: an env with a
-    # controller is pickled without it and rebuilds it, so it must be reset before stepping.
+    # The physics is rebuilt from the model config (extra masses included) and its state
+    # restored; the stack, whose OSQP workspaces do not pickle, is rebuilt and replayed through
+    # the logged inputs of the episode so far (solo_gym.stack_replay).
     _UNPICKLED = ("physics", "_renderer", "_viewer", "stack")
 
     def __getstate__(self) -> dict[str, Any]:
@@ -673,7 +857,8 @@ class Solo12Env(gym.Env):
         self.stack = None
         if has_stack:
             self.stack = _make_stack(self.controller, self._stack_config)
-            self.command = None  # step() then asks for reset(): the episode state of the stack is gone
+            if self.command is not None:  # an episode is under way: bring the new stack to its state
+                self._stack_log.replay(self.stack)
 
     # --- introspection -------------------------------------------------------------------
     @property
@@ -682,13 +867,34 @@ class Solo12Env(gym.Env):
         return self._step_count * self.control_period
 
     def config_dict(self) -> dict[str, Any]:
-        """Return the construction arguments (configs as dicts), e.g. for run reports."""
+        """Return the construction arguments (configs and perturbations as dicts), e.g. for run reports."""
         out = dict(self._init_kwargs)
-        out["reward"] = asdict(self.reward_config)
-        out["termination"] = asdict(self.termination_config)
+        for name, value in out.items():
+            if is_dataclass(value) and not isinstance(value, type):
+                out[name] = asdict(value)
+            elif name in ("extra_masses", "pushes"):
+                out[name] = [asdict(item) for item in value]
         if callable(out["command"]) and not isinstance(out["command"], str):
             out["command"] = getattr(out["command"], "name", repr(out["command"]))
         return out
+
+
+class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Name the ending of an episode truncated by an outer TimeLimit: ``info["termination"] = "time_limit"``.
+
+    ``gym.make(ENV_ID, max_episode_steps=N)`` puts a TimeLimit around the env, which truncates
+    without the env knowing; the registration adds this wrapper around it.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if truncated and not terminated and info.get("termination") is None:
+            info["termination"] = TERMINATION_TIME_LIMIT
+        return obs, reward, terminated, truncated, info
 
 
 def _make_stack(variant: str, config: StackConfig):

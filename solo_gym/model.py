@@ -22,6 +22,8 @@ import numpy as np
 
 from controllers.config import LEGS, N_JOINTS, PDConfig, q_init_joints
 from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, solo12_mesh_dir, solo12_urdf_path
+from solo_gym.perturbations import ExtraMass
+from solo_gym.validation import check_instances
 
 # --- Names of model elements (one place, mujoco_playground style) ---------------------------
 BASE_BODY = "base_link"
@@ -49,7 +51,7 @@ QVEL_BASE_LIN = slice(0, 3)  # metres/second, base origin, WORLD frame
 QVEL_BASE_ANG = slice(3, 6)  # radians/second, BASE frame
 QVEL_JOINTS = slice(6, NV)  # radians/second
 
-# Joint position limits |q| <= limit, radians (SPEC §3, authors' code); the URDF's are placeholders.
+# Joint position limits |q| <= limit, radians (authors' code, quadruped-reactive-walking); the URDF's are placeholders.
 JOINT_LIMITS = {"HAA": 1.2, "HFE": 1.3, "KFE": 3.0}
 
 # Robot geoms collide with the floor only (bit 0 of the floor's conaffinity): no foot-foot or
@@ -58,6 +60,8 @@ _FLOOR_BITS = (1, 1)  # contype, conaffinity
 _ROBOT_BITS = (2, 1)
 _VISUAL_GROUP = 1  # geom group of the URDF visual meshes
 _COLLISION_GROUP = 3  # geom group of the primitive contact geometry (hidden in the viewer by default)
+OFFSCREEN_WIDTH = 1280  # pixels, largest offscreen (rgb_array) image
+OFFSCREEN_HEIGHT = 960
 
 
 # Bumpy terrain (ModelConfig.terrain_height > 0): a heightfield over the area the scenarios walk
@@ -75,8 +79,8 @@ TERRAIN_MAX_HEIGHT = 0.1  # metres, sanity bound of terrain_height
 class ModelConfig:
     """What the MuJoCo model is built from. Frozen: build a new model to change it."""
 
-    physics_dt: float = 0.001  # seconds; 1 ms control tick or a divisor of it (SPEC §3)
-    friction: float = 1.0  # sliding friction of the floor, used for every foot contact (SPEC §3)
+    physics_dt: float = 0.001  # seconds; the 1 ms control tick or a divisor of it
+    friction: float = 1.0  # sliding friction of the floor, used for every foot contact (the authors simulated with 1.0)
     torque_limit: float = PDConfig.torque_limit  # Nm, saturation of the motor PD output
     visual_meshes: bool = True  # keep the URDF meshes as non-colliding visual geoms
     # Bumpy ground (outdoor scenario): a seeded heightfield of bumps up to terrain_height metres
@@ -88,8 +92,12 @@ class ModelConfig:
     # estimate by as much and makes the robot drift ≈1.3 cm/s when trotting in place; 0.005
     # leaves ≈0.5 mm (measured with the linear stack, zero command, 5 s).
     contact_timeconst: float = 0.005
+    # Point masses fixed to the base, merged into its mass, CoM and inertia (add_point_masses);
+    # the controller's pinocchio model does not know them.
+    extra_masses: tuple[ExtraMass, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "extra_masses", check_instances(self.extra_masses, ExtraMass, "extra_masses"))
         ticks = 0.001 / self.physics_dt if self.physics_dt > 0 else 0.0
         if not (self.physics_dt > 0 and abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1):
             raise ValueError(
@@ -166,7 +174,8 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
     bare = spec.compile()
     trunk_centre, trunk_half = _trunk_box(bare, mujoco.mj_name2id(bare, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY))
 
-    # Mesh collisions cost ~5x the step (SPEC §3): drop the URDF <collision> geoms.
+    # Mesh collisions make the step several times slower than the primitives added below: drop
+    # the URDF <collision> geoms.
     for geom in list(spec.geoms):
         if geom.group != _VISUAL_GROUP or not config.visual_meshes:
             spec.delete(geom)
@@ -179,8 +188,8 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
 
     spec.option.timestep = config.physics_dt
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_EULER  # explicit actuator forces, like the board
-    spec.visual.global_.offwidth = 1280
-    spec.visual.global_.offheight = 960
+    spec.visual.global_.offwidth = OFFSCREEN_WIDTH
+    spec.visual.global_.offheight = OFFSCREEN_HEIGHT
     spec.visual.quality.shadowsize = 4096
     spec.visual.headlight.diffuse = [0.4, 0.4, 0.4]
     spec.visual.headlight.ambient = [0.2, 0.2, 0.2]
@@ -379,7 +388,43 @@ def _add_terrain(spec: mujoco.MjSpec, config: ModelConfig) -> None:
 def _compiled(config: ModelConfig) -> mujoco.MjModel:
     model = build_spec(config).compile()
     _check_layout(model)
+    if config.extra_masses:
+        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+        add_point_masses(model, mujoco.MjData(model), base, config.extra_masses)
     return model
+
+
+def add_point_masses(model: mujoco.MjModel, data: mujoco.MjData, body: int, masses: tuple[ExtraMass, ...]) -> None:
+    """Merge point masses (positions in the body frame) into ``body``'s mass, CoM and inertia.
+
+    The body's inertia about its new CoM is the old one moved by the parallel-axis theorem plus
+    each point's m (|d|² I − d dᵀ); its principal axes and moments are written back to
+    ``body_iquat``/``body_inertia``. ``mj_setConst`` then updates the derived constants.
+    """
+    if not masses:
+        return
+    m0 = float(model.body_mass[body])
+    c0 = model.body_ipos[body].copy()
+    rot0 = np.empty(9)
+    mujoco.mju_quat2Mat(rot0, model.body_iquat[body])
+    inertia0 = rot0.reshape(3, 3) @ np.diag(model.body_inertia[body]) @ rot0.reshape(3, 3).T
+    points = [(m0, c0)] + [(m.mass, np.asarray(m.position, float)) for m in masses]
+    total = sum(mi for mi, _ in points)
+    com = sum(mi * pi for mi, pi in points) / total
+    inertia = inertia0.copy()
+    for mi, pi in points:
+        d = pi - com
+        inertia += mi * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+    moments, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 0] = -axes[:, 0]
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, axes.ravel())
+    model.body_mass[body] = total
+    model.body_ipos[body] = com
+    model.body_inertia[body] = moments
+    model.body_iquat[body] = quat
+    mujoco.mj_setConst(model, data)
 
 
 def build_model(config: ModelConfig = ModelConfig()) -> mujoco.MjModel:
@@ -606,7 +651,7 @@ class Physics:
 
     def trunk_touches_floor(self) -> bool:
         """Return whether the trunk box is in contact with the floor."""
-        # Reading MjData.contact costs several microseconds: look only when the box is close.
+        # Reading MjData.contact costs more than this check: look only when the box is close.
         if self.trunk_clearance() > _CONTACT_CHECK_CLEARANCE:
             return False
         ncon = self.data.ncon

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import multiprocessing
+import pickle
 from concurrent.futures import ProcessPoolExecutor
 
 import gymnasium as gym
@@ -12,6 +14,7 @@ import mujoco
 import numpy as np
 import pytest
 
+import solo_gym
 from solo_gym.compare import run_job
 from solo_gym.conversions import measurement_from_physics
 from solo_gym.episodes import (
@@ -21,19 +24,28 @@ from solo_gym.episodes import (
     PUSH_FORCES,
     ROWS_PER_PHASE,
     SCENARIO_NAMES,
+    STEP_DT,
     EpisodeSpec,
     ExtraMass,
     Push,
     SensorNoise,
     Terrain,
-    TickObserver,
-    add_point_masses,
     make_env,
     parse_push_case,
     run_episode,
     scenario_cases,
 )
-from solo_gym.model import BASE_BODY, FLOOR_GEOM, TERRAIN_GEOM, ModelConfig, Physics, build_model, build_spec
+from solo_gym.model import (
+    BASE_BODY,
+    FLOOR_GEOM,
+    TERRAIN_GEOM,
+    ModelConfig,
+    Physics,
+    add_point_masses,
+    build_model,
+    build_spec,
+)
+from solo_gym.perturbations import SensorNoiseHook
 
 SPEC = EpisodeSpec(
     seed=3,
@@ -46,10 +58,6 @@ SPEC = EpisodeSpec(
     noise=SensorNoise(gyro=0.01, encoder_pos=0.001, seed=4),
     compensation=False,
 )
-
-
-def wall_clock_free(metrics: dict) -> dict:
-    return dict(metrics)  # EpisodeResult.metrics holds no wall-clock value by construction
 
 
 # --- specs ----------------------------------------------------------------------------------
@@ -104,6 +112,8 @@ def test_push_timing_follows_the_gait():
     assert push.start_step == 2 * GAIT.n_rows + 5 * ROWS_PER_PHASE
     assert push.start_time == pytest.approx(2 * 0.48 + 5 * 0.06)
     assert push.n_steps == 5
+    # The env's push, timed in seconds, acts during the same env steps.
+    assert push.base_push().steps(STEP_DT) == range(push.start_step, push.start_step + push.n_steps)
 
 
 # --- scenarios ------------------------------------------------------------------------------
@@ -163,6 +173,11 @@ def test_extra_masses_match_welded_bodies():
     np.testing.assert_allclose(full[0], full[1], atol=1e-9)
     np.testing.assert_allclose(data.subtree_com[0], welded_data.subtree_com[0], atol=1e-12)
 
+    # ModelConfig.extra_masses builds the same model.
+    built = build_model(ModelConfig(visual_meshes=False, extra_masses=masses))
+    for name in ("body_mass", "body_ipos", "body_inertia", "body_iquat", "body_subtreemass"):
+        np.testing.assert_array_equal(getattr(built, name), getattr(model, name), err_msg=name)
+
 
 def test_make_env_applies_friction_terrain_and_masses():
     env = make_env(SPEC, "linear")
@@ -174,6 +189,26 @@ def test_make_env_applies_friction_terrain_and_masses():
     assert terrain >= 0 and model.geom_friction[terrain, 0] == pytest.approx(0.7)
     assert mujoco.mj_getTotalmass(model) == pytest.approx(2.5 + 0.1, abs=1e-3)
     env.close()
+
+
+def test_extra_masses_survive_pickling_copying_and_vector_envs():
+    bare = build_model(ModelConfig(visual_meshes=False))
+    base = mujoco.mj_name2id(bare, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+    with_batteries = float(bare.body_mass[base]) + 0.2  # the outdoor scenario's two 100 g batteries
+
+    def base_mass(env) -> float:
+        return float(env.unwrapped.physics.model.body_mass[base])
+
+    (outdoor,) = scenario_cases("outdoor", seed=0, duration=1.0)
+    env = make_env(outdoor.spec, "linear")
+    assert base_mass(env) == pytest.approx(with_batteries, abs=1e-12)
+    assert base_mass(pickle.loads(pickle.dumps(env))) == base_mass(env)
+    assert base_mass(copy.deepcopy(env)) == base_mass(env)
+    vec = gym.make_vec(
+        solo_gym.ENV_ID, num_envs=2, vectorization_mode="sync", extra_masses=OUTDOOR_BATTERIES, visual_meshes=False
+    )
+    assert [base_mass(e) for e in vec.envs] == [base_mass(env)] * 2
+    vec.close()
 
 
 def ground_heights(model: mujoco.MjModel, xy: np.ndarray) -> np.ndarray:
@@ -208,16 +243,15 @@ def test_bumpy_terrain_is_seeded_and_not_flat():
 
 
 class _PushProbe(gym.Wrapper):
-    """Record the force on the base during each step and the gait row of that step."""
+    """Record the force on the base during each step (info) and the gait row after it."""
 
     def __init__(self, env):
         super().__init__(env)
         self.forces, self.rows = [], []
 
     def step(self, action):
-        physics = self.env.unwrapped.physics
-        self.forces.append(physics.data.xfrc_applied[physics.base_body, :3].copy())
         out = self.env.step(action)
+        self.forces.append(out[4]["push_force"])
         self.rows.append(self.env.unwrapped.stack.gait.row)
         return out
 
@@ -254,8 +288,8 @@ def test_sensor_noise_has_the_requested_spread_and_is_seeded():
     physics.forward()
     clean = measurement_from_physics(physics)
     noise = SensorNoise(imu_orientation=0.01, gyro=0.02, accelerometer=0.1, encoder_pos=0.001, encoder_vel=0.05, seed=7)
-    observer = TickObserver(noise)
-    samples = [observer(physics, clean) for _ in range(3000)]
+    hook = SensorNoiseHook(noise)
+    samples = [hook(physics, clean) for _ in range(3000)]
     q = np.array([s.q_joints - clean.q_joints for s in samples])
     gyro = np.array([s.imu_gyro_b - clean.imu_gyro_b for s in samples])
     acc = np.array([s.imu_acc_b - clean.imu_acc_b for s in samples])
@@ -268,9 +302,9 @@ def test_sensor_noise_has_the_requested_spread_and_is_seeded():
     np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-12)
     angles = 2 * np.arccos(np.clip(np.abs(quats @ clean.imu_quat_xyzw), 0, 1))
     assert np.sqrt(np.mean(angles**2)) == pytest.approx(0.01 * math.sqrt(3), rel=0.05)
-    again = TickObserver(noise)
-    np.testing.assert_array_equal(again(physics, clean).q_joints, samples[0].q_joints)
-    assert TickObserver(SensorNoise())(physics, clean) is clean  # no noise: the reading untouched
+    hook.reset()  # the stream restarts from its seed
+    np.testing.assert_array_equal(hook(physics, clean).q_joints, samples[0].q_joints)
+    assert SensorNoiseHook(SensorNoise())(physics, clean) is clean  # no noise: the reading untouched
 
 
 # --- replay -----------------------------------------------------------------------------------
@@ -302,9 +336,36 @@ def test_an_episode_replays_identically_in_process_and_in_a_worker():
     assert 0 < m["slip_mean"] <= m["slip_max"]
 
 
-def test_noise_and_perturbations_change_the_episode():
-    base = EpisodeSpec(seed=3, command="straight", duration=1.0)
-    noisy = EpisodeSpec(seed=3, command="straight", duration=1.0, noise=SensorNoise(gyro=0.02, seed=1))
-    a = run_episode(base, "linear", keep_series=False).metrics
-    b = run_episode(noisy, "linear", keep_series=False).metrics
-    assert a["rmse_vx"] != b["rmse_vx"]
+def test_sensor_noise_reaches_the_stack_at_every_tick_and_spares_the_observation():
+    noise = SensorNoise(gyro=0.02, encoder_pos=0.001, seed=1)
+    seen = []
+
+    def hook(physics, measurement):
+        clean = measurement_from_physics(physics)
+        seen.append(np.r_[measurement.imu_gyro_b - clean.imu_gyro_b, measurement.q_joints - clean.q_joints])
+        return measurement
+
+    env = gym.make(
+        solo_gym.ENV_ID,
+        controller="linear",
+        sensor_noise=noise,
+        measurement_hook=hook,
+        episode_duration=0.2,
+        visual_meshes=False,
+    )
+    env.reset(seed=3)
+    assert len(seen) == 1  # the stack's reset reading
+    for _ in range(5):
+        obs, *_ = env.step(np.zeros(8))
+    assert len(seen) == 1 + 5 * env.unwrapped.ticks_per_step  # every control tick
+    errors = np.array(seen)
+    assert np.std(errors[:, :3]) == pytest.approx(0.02, rel=0.15)
+    assert np.std(errors[:, 3:]) == pytest.approx(0.001, rel=0.15)
+    physics = env.unwrapped.physics
+    np.testing.assert_array_equal(obs[env.unwrapped.obs_layout["joint_pos"]], physics.encoder_pos())
+    # Each reset restarts the stream: the same seed gives the same readings.
+    first = errors[0].copy()
+    seen.clear()
+    env.reset(seed=3)
+    np.testing.assert_array_equal(seen[0], first)
+    env.close()

@@ -278,23 +278,6 @@ def test_compensation_reduces_forward_oscillation():
     assert hold_rms(off) / hold_rms(on) >= 1.5
 
 
-def test_pickled_env_with_controller_replays_after_reset():
-    import pickle
-
-    env = gym.make("solo_gym/Solo12-v0", controller="linear", episode_duration=0.3).unwrapped
-    env.reset(seed=5)
-    env.step(np.zeros(8))
-    clone = pickle.loads(pickle.dumps(env))
-    with pytest.raises(RuntimeError, match="reset"):
-        clone.step(np.zeros(8))  # the stack's episode state does not travel
-    traces = []
-    for e in (env, clone):
-        e.reset(seed=5)
-        traces.append([e.step(np.full(8, 0.1))[0] for _ in range(5)])
-    for a, b in zip(*traces, strict=True):
-        np.testing.assert_array_equal(a, b)
-
-
 def test_measured_latency_mode_releases_after_the_real_solve_time():
     env = gym.make("solo_gym/Solo12-v0", controller="linear", latency="measured", episode_duration=0.5)
     env.reset(seed=0)

@@ -1,0 +1,160 @@
+"""Perturbations of the simulated world: extra masses, pushes on the base, sensor noise.
+
+Each is an option of the env, so it travels with the env through pickling, copying and vector
+envs, and works with plain ``gym.make``::
+
+    gym.make(ENV_ID, controller="linear",
+             extra_masses=(ExtraMass(0.1, (0.15, 0.0, 0.02)),),   # built into the MuJoCo model
+             pushes=(BasePush(25.0, direction=90.0, start=2.0, duration=0.1),),
+             sensor_noise=SensorNoise(gyro=0.01, seed=3))
+
+- extra masses: point masses merged into the base body's mass, CoM and inertia when the model is
+  built (:func:`solo_gym.model.add_point_masses`); the controller's pinocchio model does not know
+  them (an unmodelled payload, like the paper's outdoor batteries, §V-B);
+- pushes: a horizontal force on the base (``MjData.xfrc_applied``) during whole env steps;
+- sensor noise: white Gaussian noise on the IMU and encoder readings the stack gets at every
+  control tick (:class:`SensorNoiseHook`, the same stream for every episode of a given seed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from controllers.config import N_JOINTS
+from controllers.estimator import Measurement
+from solo_gym.validation import check_int, check_number
+
+
+@dataclass(frozen=True)
+class ExtraMass:
+    """A point mass fixed to the base that the controller does not know about."""
+
+    mass: float  # kilograms
+    position: tuple[float, float, float]  # metres, base frame
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mass", check_number(self.mass, "extra mass (kg)", low=0.0))  # floats: stable keys
+        try:
+            position = tuple(float(p) for p in self.position)
+        except (TypeError, ValueError):
+            position = ()
+        if len(position) != 3 or not all(math.isfinite(p) for p in position):
+            raise ValueError(f"extra mass position must be 3 finite numbers (m, base frame), got {self.position!r}")
+        object.__setattr__(self, "position", position)
+
+
+@dataclass(frozen=True)
+class BasePush:
+    """A horizontal force of ``force`` N on the base from ``start`` s for ``duration`` s.
+
+    Applied over whole env steps: from step round(start / control_period), for
+    max(1, round(duration / control_period)) steps. ``direction`` is an angle in the robot's yaw
+    frame at the onset (0: forward, 90: to the left), held fixed in the world during the push.
+    """
+
+    force: float  # newtons
+    direction: float = 90.0  # degrees
+    start: float = 0.0  # seconds after reset
+    duration: float = 0.1  # seconds
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "force", check_number(self.force, "push force (N)", low=0.0))
+        object.__setattr__(self, "direction", check_number(self.direction, "push direction (deg)"))
+        object.__setattr__(self, "start", check_number(self.start, "push start (s)", low=0.0))
+        object.__setattr__(self, "duration", check_number(self.duration, "push duration (s)", low=0.0, low_open=True))
+
+    def steps(self, control_period: float) -> range:
+        """Return the env steps under the force (step k runs from t = k·control_period)."""
+        first = int(round(self.start / control_period))
+        return range(first, first + max(1, int(round(self.duration / control_period))))
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Standard deviations of white Gaussian noise on the robot's sensors, per tick and axis."""
+
+    imu_orientation: float = 0.0  # radians, a random rotation of the IMU attitude
+    gyro: float = 0.0  # radians/second
+    accelerometer: float = 0.0  # metres/second²
+    encoder_pos: float = 0.0  # radians
+    encoder_vel: float = 0.0  # radians/second
+    seed: int = 0  # seed of the noise stream
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.name == "seed":
+                object.__setattr__(self, "seed", check_int(self.seed, "sensor noise seed"))
+            else:
+                value = check_number(getattr(self, f.name), f"sensor noise {f.name}", low=0.0)
+                object.__setattr__(self, f.name, value)
+
+    @property
+    def active(self) -> bool:
+        """Whether any standard deviation is non-zero."""
+        return any(getattr(self, f.name) > 0 for f in fields(self) if f.name != "seed")
+
+
+def _quat_mul_xyzw(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+class SensorNoiseHook:
+    """A ``measurement_hook`` adding :class:`SensorNoise` to the IMU and encoder readings.
+
+    The noise is drawn from ``np.random.default_rng(noise.seed)``, restarted by :meth:`reset`
+    (the env calls it at every reset, so an episode depends only on its seeds). The attitude noise
+    is a rotation by a random vector of that standard deviation per axis.
+    """
+
+    _NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS  # orientation, gyro, accelerometer, encoder pos, encoder vel
+
+    def __init__(self, noise: SensorNoise) -> None:
+        if not isinstance(noise, SensorNoise):
+            raise TypeError(f"noise must be a SensorNoise, got {type(noise).__name__}")
+        self.noise = noise
+        self._std = np.concatenate(
+            [
+                np.full(3, noise.imu_orientation),
+                np.full(3, noise.gyro),
+                np.full(3, noise.accelerometer),
+                np.full(N_JOINTS, noise.encoder_pos),
+                np.full(N_JOINTS, noise.encoder_vel),
+            ]
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the noise stream from its seed."""
+        self._rng = np.random.default_rng(self.noise.seed) if self.noise.active else None
+
+    def __call__(self, physics: object, m: Measurement) -> Measurement:
+        """Return the noisy reading (``m`` itself when every standard deviation is zero)."""
+        if self._rng is None:
+            return m
+        e = self._rng.standard_normal(self._NOISE_DIM) * self._std
+        quat = m.imu_quat_xyzw
+        delta = e[0:3]
+        angle = float(np.linalg.norm(delta))
+        if angle > 0:
+            axis = delta / angle
+            dq = np.concatenate([axis * math.sin(angle / 2), [math.cos(angle / 2)]])
+            quat = _quat_mul_xyzw(quat, dq)
+        return m._replace(
+            imu_quat_xyzw=quat,
+            imu_gyro_b=m.imu_gyro_b + e[3:6],
+            imu_acc_b=m.imu_acc_b + e[6:9],
+            q_joints=m.q_joints + e[9:21],
+            v_joints=m.v_joints + e[21:33],
+        )

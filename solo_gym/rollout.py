@@ -1,0 +1,281 @@
+"""Run one :class:`~solo_gym.episodes.EpisodeSpec` with an MPC variant and measure it.
+
+:func:`make_env` turns a spec into ``gym.make`` options — friction, terrain, extra masses,
+pushes, sensor noise and the compensation switch are all the env's own — so the episode's world
+is the env's, whoever builds it. :func:`run_episode` replays a spec with zero footstep residuals
+and returns ground-truth metrics (:mod:`solo_gym.metrics`); the same spec and variant give
+bit-identical metrics in any process. Wall-clock quantities (solve and tick times) are kept apart
+in ``EpisodeResult.timing``. :class:`EpisodeLogger` gathers what the metrics need: per control
+tick (as the env's ``measurement_hook``) the torque peak and foot slip, per env step the series.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+
+from controllers.estimator import Measurement
+from controllers.robot import FOOT_RADIUS
+from solo_gym.episodes import EpisodeSpec, episode_command
+from solo_gym.metrics import contact_slip_speed, percentile_summary, tracking_metrics
+
+SLIP_SETTLE_TICKS = 10  # ticks (1 ms) a foot must have been touching before its speed counts as slip
+PUSH_SURVIVAL_WINDOW = 1.0  # seconds after a push's onset over which its deviation is measured
+TERMINATION_OK = ("time_limit", None)
+
+
+class EpisodeResult(NamedTuple):
+    """What one episode gives: deterministic metrics, wall-clock timing, and its time series."""
+
+    spec: EpisodeSpec
+    variant: str
+    metrics: dict[str, Any]  # deterministic: identical for the same spec and variant
+    timing: dict[str, float | None]  # wall clock (s, ms): differs between runs
+    series: dict[str, np.ndarray] | None  # per env step, see SERIES_FIELDS
+
+
+# Per-step time series (row k = after step k): name -> columns.
+SERIES_FIELDS = {
+    "time": 1,  # s
+    "command": 3,  # applied vx, vy m/s (yaw frame), wz rad/s
+    "velocity": 3,  # true vx, vy m/s (yaw frame), wz rad/s
+    "position": 3,  # base origin, world, m
+    "linvel_world": 3,  # base origin linear velocity, world, m/s
+    "yaw": 1,  # rad
+    "torque_peak": 1,  # Nm, max |tau| over the step's physics steps
+    "slip_peak": 1,  # m/s, max contact-point speed of feet in contact over the step
+    "mpc_iterations": 1,
+    "mpc_solve_time": 1,  # s, wall clock (NaN without timing)
+    "tick_time": 1,  # s, wall clock of the step's last tick (NaN without timing)
+    "wbc_time": 1,  # s, IK + QP of the step's last tick (NaN without timing)
+}
+
+
+def env_options(spec: EpisodeSpec) -> dict[str, Any]:
+    """Return the ``gym.make`` options of the spec's world (all but the controller)."""
+    return {
+        "command": episode_command(spec),
+        "episode_duration": spec.duration,
+        "friction": spec.friction,
+        "compensation": spec.compensation,
+        "terrain_height": spec.terrain.height,
+        "terrain_seed": spec.terrain.seed,
+        "extra_masses": spec.masses,
+        "pushes": tuple(push.base_push() for push in spec.pushes),
+        "sensor_noise": spec.noise,
+    }
+
+
+def make_env(
+    spec: EpisodeSpec,
+    variant: str,
+    timing: bool = False,
+    visual_meshes: bool = False,
+    measurement_hook: Callable | None = None,
+) -> gym.Env:
+    """Return the env of the spec for ``variant`` (not yet reset)."""
+    from solo_gym import ENV_ID  # registers the env
+
+    return gym.make(
+        ENV_ID,
+        controller=variant,
+        timing=timing,
+        visual_meshes=visual_meshes,
+        measurement_hook=measurement_hook,
+        **env_options(spec),
+    )
+
+
+class EpisodeLogger:
+    """What one episode's metrics need: per tick torque and slip, per step the series.
+
+    Called as the env's ``measurement_hook`` at every control tick (1 kHz) it reads the physics
+    and passes the reading on untouched: peak |motor torque| of the last physics step, and for each
+    foot in contact for at least SLIP_SETTLE_TICKS ticks (the touchdown impact excluded) the
+    horizontal speed of its contact point (:func:`solo_gym.metrics.contact_slip_speed`).
+    :meth:`end_step` closes an env step and appends its row to the series (SERIES_FIELDS).
+    """
+
+    def __init__(self) -> None:
+        self._bound: Any = None
+        self.start()
+
+    def start(self) -> None:
+        """Forget everything gathered so far (e.g. during the env's settling at reset)."""
+        self._step_torque_peak = 0.0
+        self._step_slip_max = 0.0
+        self._contact_ticks = np.zeros(4, dtype=int)
+        self.slip_sum = 0.0
+        self.slip_count = 0
+        self.slip_max = 0.0
+        self.torque_peak = 0.0
+        self.rows: dict[str, list] = {name: [] for name in SERIES_FIELDS}
+
+    def _bind(self, physics) -> None:
+        model = physics.model
+        self._bound = physics
+        self._foot_bodies = model.site_bodyid[physics.foot_sites].copy()
+        self._roots = model.body_rootid[self._foot_bodies].copy()
+
+    def __call__(self, physics, measurement: Measurement) -> Measurement:
+        """Log one control tick; return ``measurement`` unchanged."""
+        if self._bound is not physics:
+            self._bind(physics)
+        data = physics.data
+        torque = float(np.max(np.abs(data.actuator_force)))
+        if torque > self._step_torque_peak:
+            self._step_torque_peak = torque
+        touching = physics.foot_contacts()
+        self._contact_ticks = np.where(touching, self._contact_ticks + 1, 0)
+        contacts = self._contact_ticks > SLIP_SETTLE_TICKS
+        if contacts.any():
+            bodies = self._foot_bodies[contacts]
+            cvel = data.cvel[bodies]  # (rot, lin) at the subtree CoM of the root, world axes
+            offset = data.site_xpos[physics.foot_sites[contacts]] - data.subtree_com[self._roots[contacts]]
+            lin = cvel[:, 3:] + np.cross(cvel[:, :3], offset)
+            speeds = contact_slip_speed(lin, cvel[:, :3], FOOT_RADIUS)
+            self.slip_sum += float(speeds.sum())
+            self.slip_count += int(speeds.size)
+            peak = float(speeds.max())
+            if peak > self._step_slip_max:
+                self._step_slip_max = peak
+        return measurement
+
+    def end_step(self, physics, info: dict[str, Any]) -> None:
+        """Close an env step: fold its peaks into the episode's and append its row (``info`` of the step)."""
+        torque, slip = self._step_torque_peak, self._step_slip_max
+        self.torque_peak = max(self.torque_peak, torque)
+        self.slip_max = max(self.slip_max, slip)
+        self._step_torque_peak = 0.0
+        self._step_slip_max = 0.0
+        rows = self.rows
+        rows["time"].append(info["time"])
+        rows["command"].append(info["command"])
+        rows["velocity"].append(info["base_velocity"])
+        rows["position"].append(physics.base_pos_world())
+        rows["linvel_world"].append(physics.base_linvel_world())
+        rot = physics.xmat_base_view
+        rows["yaw"].append(math.atan2(rot[3], rot[0]))
+        rows["torque_peak"].append(torque)
+        rows["slip_peak"].append(slip)
+        rows["mpc_iterations"].append(info.get("mpc_iterations", 0))
+        rows["mpc_solve_time"].append(info.get("mpc_solve_time", math.nan))
+        tick = info.get("tick_time") or {}
+        rows["tick_time"].append(tick.get("total", math.nan))
+        rows["wbc_time"].append(tick.get("ik", math.nan) + tick.get("qp", math.nan) if tick else math.nan)
+
+    def series(self) -> dict[str, np.ndarray]:
+        """Return the series so far, name -> array (steps,) or (steps, columns)."""
+        return {name: np.asarray(values, dtype=float) for name, values in self.rows.items()}
+
+    @property
+    def slip_mean(self) -> float:
+        """Mean contact-point speed of settled feet in contact over the episode, m/s."""
+        return self.slip_sum / self.slip_count if self.slip_count else 0.0
+
+
+def run_episode(
+    spec: EpisodeSpec,
+    variant: str,
+    timing: bool = False,
+    keep_series: bool = True,
+    wrap: Callable[[gym.Env], gym.Env] | None = None,
+    visual_meshes: bool = False,
+) -> EpisodeResult:
+    """Run ``spec`` with the MPC ``variant`` (zero footstep residuals) and return its result.
+
+    ``timing``: measure solve and tick wall-clock times (``EpisodeResult.timing``); ``wrap``:
+    wraps the env (e.g. a recorder) before the episode; ``visual_meshes``: keep the robot's
+    meshes (for recording; no effect on the physics).
+    """
+    logger = EpisodeLogger()
+    env = make_env(spec, variant, timing=timing, visual_meshes=visual_meshes, measurement_hook=logger)
+    if wrap is not None:
+        env = wrap(env)
+    try:
+        return _run(env, spec, variant, logger, timing, keep_series)
+    finally:
+        env.close()
+
+
+def _run(env, spec, variant, logger: EpisodeLogger, timing: bool, keep_series: bool) -> EpisodeResult:
+    physics = env.unwrapped.physics
+    wall_start = _time.perf_counter()
+    env.reset(seed=spec.seed)
+    logger.start()
+    action = np.zeros(env.action_space.shape, dtype=np.float32)
+    info: dict[str, Any] = {}
+    termination = None
+    while True:  # the env truncates at the spec's duration
+        _, _, terminated, truncated, info = env.step(action)
+        logger.end_step(physics, info)
+        if terminated or truncated:
+            termination = info["termination"]
+            break
+    wall = _time.perf_counter() - wall_start
+    series = logger.series()
+    metrics = _episode_metrics(spec, series, termination, info, logger)
+    timings = _timing_metrics(series, wall) if timing else {"wall_time": wall}
+    return EpisodeResult(spec, variant, metrics, timings, series if keep_series else None)
+
+
+def _episode_metrics(spec, series, termination, info, logger: EpisodeLogger) -> dict[str, Any]:
+    time = series["time"]
+    failed = termination not in TERMINATION_OK
+    out: dict[str, Any] = {
+        "duration": float(time[-1]) if time.size else 0.0,
+        "termination": termination,
+        "fell": bool(failed),
+        "fall_time": float(time[-1]) if failed else None,
+    }
+    out.update(tracking_metrics(time, series["velocity"], series["command"], spec.hold_window))
+    out["peak_torque"] = logger.torque_peak
+    out["slip_mean"] = logger.slip_mean
+    out["slip_max"] = logger.slip_max
+    iterations = series["mpc_iterations"]
+    out["mpc_iterations_mean"] = float(iterations.mean()) if iterations.size else 0.0
+    out["mpc_iterations_max"] = int(iterations.max()) if iterations.size else 0
+    out["mpc_failures"] = int(info.get("mpc_failures", 0))
+    out["wbc_failures"] = int(info.get("wbc_failures", 0))
+    out.update(_push_metrics(spec, series, failed))
+    return out
+
+
+def _push_metrics(spec: EpisodeSpec, series, failed: bool) -> dict[str, Any]:
+    """Return push_survived, push_deviation (m/s) and push_dv (m/s) of the first push (None without)."""
+    if not spec.pushes:
+        return {"push_survived": None, "push_deviation": None, "push_dv": None}
+    push = spec.pushes[0]
+    time = series["time"]
+    survived = not failed
+    window = (time > push.start_time) & (time <= push.start_time + PUSH_SURVIVAL_WINDOW)
+    error = series["velocity"][:, :2] - series["command"][:, :2]
+    deviation = float(np.max(np.hypot(error[window, 0], error[window, 1]))) if window.any() else None
+    # Velocity change along the push direction (world) from onset to the end of the force.
+    k0 = push.start_step - 1  # row of the state at the onset
+    k1 = min(push.start_step + push.n_steps - 1, time.size - 1)
+    dv = None
+    if 0 <= k0 < k1:
+        angle = series["yaw"][k0] + math.radians(push.direction)
+        direction = np.array([math.cos(angle), math.sin(angle)])
+        dv = float(np.dot(series["linvel_world"][k1, :2] - series["linvel_world"][k0, :2], direction))
+    return {"push_survived": survived, "push_deviation": deviation, "push_dv": dv}
+
+
+def _timing_metrics(series, wall: float) -> dict[str, float | None]:
+    out: dict[str, float | None] = {"wall_time": wall}
+    solve = series["mpc_solve_time"]
+    for name, value in percentile_summary(solve[np.isfinite(solve)], scale=1e3).items():
+        out[f"mpc_solve_{name}_ms"] = value
+    tick = series["tick_time"]
+    out["tick_median_ms"] = percentile_summary(tick[np.isfinite(tick)], 1e3)["median"]
+    wbc = series["wbc_time"]
+    out["wbc_median_ms"] = percentile_summary(wbc[np.isfinite(wbc)], 1e3)["median"]
+    simulated = float(series["time"][-1]) if series["time"].size else 0.0
+    out["realtime_factor"] = simulated / wall if wall > 0 else None
+    return out

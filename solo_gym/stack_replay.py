@@ -1,0 +1,78 @@
+"""The inputs the control stack got since its reset, so that a fresh stack can be brought to its state.
+
+The stack holds OSQP workspaces, which do not pickle. A pickled or copied env rebuilds its stack
+and feeds it the logged inputs again — the reset reading, then every tick's reading, command,
+footstep residual and (in the estimator's ground-truth mode) simulator state. The stack is
+deterministic in its fixed-latency mode, so the rebuilt one continues exactly as the original
+would; with ``latency="measured"`` its solve delays are measured again during the replay.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.config import N_LEGS
+from controllers.errors import ControllerError
+from controllers.estimator import GroundTruth, Measurement
+
+# Columns of one logged tick: what Measurement, the command, the residual and GroundTruth hold.
+_MEASUREMENT = (slice(0, 4), slice(4, 7), slice(7, 10), slice(10, 22), slice(22, 34))
+_COMMAND = slice(34, 37)  # vx, vy m/s, wz rad/s
+_RESIDUAL = slice(37, 37 + 2 * N_LEGS)  # metres, xy per foot
+_TRUTH = (slice(45, 48), slice(48, 52), slice(52, 55), slice(55, 58))
+_WIDTH = 45
+_WIDTH_TRUTH = 58
+
+
+def _pack(row: np.ndarray, values: tuple, columns: tuple[slice, ...]) -> None:
+    for column, value in zip(columns, values, strict=True):
+        row[column] = value
+
+
+def _unpack(row: np.ndarray, columns: tuple[slice, ...]) -> list[np.ndarray]:
+    return [row[column].copy() for column in columns]
+
+
+class StackInputLog:
+    """What one stack got since its last reset, tick by tick (float64, exact)."""
+
+    def __init__(self, ground_truth: bool) -> None:
+        self._width = _WIDTH_TRUTH if ground_truth else _WIDTH
+        self._reset_row = np.zeros(_MEASUREMENT[-1].stop)
+        self._steps: list[np.ndarray] = []  # one (ticks, width) block per env step
+        self._rows: list[int] = []  # ticks actually run in each block
+
+    def start(self, measurement: Measurement) -> None:
+        """Forget everything: the stack was reset with ``measurement``."""
+        _pack(self._reset_row, measurement, _MEASUREMENT)
+        self._steps.clear()
+        self._rows.clear()
+
+    def begin_step(self, residual_xy: np.ndarray, commands: np.ndarray) -> None:
+        """Open the block of one env step: residual (4, 2) m and the command of each tick (ticks, 3)."""
+        block = np.zeros((len(commands), self._width))
+        block[:, _COMMAND] = commands
+        block[:, _RESIDUAL] = residual_xy.reshape(-1)
+        self._steps.append(block)
+        self._rows.append(0)
+
+    def record(self, k: int, measurement: Measurement, truth: GroundTruth | None) -> None:
+        """Log tick ``k`` of the open step (call it once the stack has run the tick, even if it failed)."""
+        row = self._steps[-1][k]
+        _pack(row, measurement, _MEASUREMENT)
+        if truth is not None:
+            _pack(row, truth, _TRUTH)
+        self._rows[-1] = k + 1
+
+    def replay(self, stack) -> None:
+        """Reset ``stack`` and run it through every logged tick (a tick that failed fails again)."""
+        stack.reset(Measurement(*_unpack(self._reset_row, _MEASUREMENT)))
+        truth_logged = self._width == _WIDTH_TRUTH
+        for block, n in zip(self._steps, self._rows, strict=True):
+            stack.set_footstep_residual(block[0, _RESIDUAL].reshape(N_LEGS, 2))  # once per env step, as the env
+            for row in block[:n]:
+                truth = GroundTruth(*_unpack(row, _TRUTH)) if truth_logged else None
+                try:
+                    stack.tick(Measurement(*_unpack(row, _MEASUREMENT)), row[_COMMAND].copy(), truth)
+                except ControllerError:
+                    pass  # the original tick failed the same way and ended its step there
