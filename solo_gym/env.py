@@ -555,7 +555,7 @@ class Solo12Env(gym.Env):
         stack.set_footstep_residual(residual)
         requested, applied = self._tick_commands()
         log = self._stack_log
-        log.begin_step(residual, applied)
+        log.begin_step(self.ticks_per_step, residual, applied)
         ground_truth = stack.config.estimator.ground_truth
         start = time.perf_counter() if self.timing else 0.0
         held = applied.ndim == 1

@@ -747,18 +747,30 @@ class Physics:
 
     # --- pickling ------------------------------------------------------------------------
     def get_state(self) -> np.ndarray:
-        """Return the full integration state (time, qpos, qvel, act, warm start, ctrl, ...)."""
+        """Return the full integration state (time, qpos, qvel, act, warm start, ctrl, ...).
+
+        Appended: the sensor readings and actuator forces of the last physics step, which the
+        state does not determine (the accelerometer and the forces describe the step that led
+        here, see :meth:`step_pd`), so that a restored copy reads exactly what the original reads.
+        """
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
         state = np.empty(mujoco.mj_stateSize(self.model, spec))
         mujoco.mj_getState(self.model, self.data, state, spec)
-        return state
+        return np.concatenate([state, self.data.sensordata, self.data.actuator_force])
 
     def restore_state(self, state: np.ndarray) -> None:
         """Restore a state of :meth:`get_state` and recompute derived quantities, warm start kept."""
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        mujoco.mj_setState(self.model, self.data, state, spec)
+        n = mujoco.mj_stateSize(self.model, spec)
+        n_sensor, n_actuator = self.model.nsensordata, self.model.nu
+        state = np.asarray(state, dtype=float)
+        if state.shape != (n + n_sensor + n_actuator,):
+            raise ValueError(f"expected a state of shape ({n + n_sensor + n_actuator},), got {state.shape}")
+        mujoco.mj_setState(self.model, self.data, state[:n], spec)
         mujoco.mj_forward(self.model, self.data)
-        mujoco.mj_setState(self.model, self.data, state, spec)  # mj_forward may touch the warm start
+        mujoco.mj_setState(self.model, self.data, state[:n], spec)  # mj_forward may touch the warm start
+        self.data.sensordata[:] = state[n : n + n_sensor]
+        self.data.actuator_force[:] = state[n + n_sensor :]
 
 
 def standing_qpos(q_joints: np.ndarray | None = None, physics: Physics | None = None) -> np.ndarray:

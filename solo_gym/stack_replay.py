@@ -48,9 +48,9 @@ class StackInputLog:
         self._steps.clear()
         self._rows.clear()
 
-    def begin_step(self, residual_xy: np.ndarray, commands: np.ndarray) -> None:
-        """Open the block of one env step: residual (4, 2) m and the command of each tick (ticks, 3)."""
-        block = np.zeros((len(commands), self._width))
+    def begin_step(self, n_ticks: int, residual_xy: np.ndarray, commands: np.ndarray) -> None:
+        """Open the block of one env step: residual (4, 2) m, the commands (n_ticks, 3) or one held (3,)."""
+        block = np.zeros((n_ticks, self._width))
         block[:, _COMMAND] = commands
         block[:, _RESIDUAL] = residual_xy.reshape(-1)
         self._steps.append(block)

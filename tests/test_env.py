@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import logging
 import os
 import pickle
 import subprocess
@@ -10,13 +12,24 @@ import warnings
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 import solo_gym
-from solo_gym.env import OBS_DIM, OBS_LAYOUT, REWARD_TERMS, RewardConfig, Solo12Env
+from solo_gym.env import (
+    DEFAULT_CONTROL_PERIOD,
+    MAX_RESET_NOISE,
+    OBS_DIM,
+    OBS_LAYOUT,
+    REWARD_TERMS,
+    RewardConfig,
+    Solo12Env,
+    lin_vel_tracking,
+)
 from solo_gym.model import NV
+from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise
 from solo_gym.render import has_display
 
 STEPS_PER_SECOND = 50  # default control period 0.02 s
@@ -53,6 +66,7 @@ def assert_same_info(a: dict, b: dict) -> None:
 def test_registered_and_check_env_passes():
     env = make()
     assert isinstance(env.unwrapped, Solo12Env)
+    assert solo_gym.Solo12Env is Solo12Env  # the lazy attribute of the package
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*infinity.*")  # unbounded Box: deliberate
         warnings.filterwarnings("ignore", message=".*needs a display.*")  # check_env tries "human"
@@ -341,10 +355,16 @@ def test_rgb_array_renders_headless():
 
 
 def test_timing_adds_only_wall_clock_keys():
-    env = make(timing=True)
-    env.reset(seed=0)
-    _, _, _, _, info = env.step(np.zeros(12))
-    assert info["physics_time"] > 0
+    timed, plain = make(timing=True), make()
+    timed.reset(seed=0)
+    plain.reset(seed=0)
+    obs_t, reward_t, *_, info_t = timed.step(np.zeros(12))
+    obs_p, reward_p, *_, info_p = plain.step(np.zeros(12))
+    assert set(info_t) - set(info_p) == {"physics_time"} and info_t["physics_time"] > 0
+    del info_t["physics_time"]
+    assert_same_info(info_t, info_p)
+    np.testing.assert_array_equal(obs_t, obs_p)
+    assert reward_t == reward_p
 
 
 def test_physics_dt_divisor_and_friction():
@@ -421,7 +441,7 @@ def test_random_actions_never_raise():
 def test_random_actions_never_raise_many_settings():
     for kwargs in ({"physics_dt": 0.0005}, {"action_scale": 1.5, "kp": 20.0, "kd": 0.0}, {"friction": 0.2}):
         endings = _random_episodes(make(command="random", **kwargs), n_episodes=5, seed=7)
-        assert len(endings) == 5
+        assert set(endings) <= {"fall", "time_limit"}, (kwargs, endings)  # never a blown-up simulation
 
 
 @pytest.mark.skipif(has_display(), reason="would open a window")
@@ -435,8 +455,177 @@ def test_human_mode_without_display_warns_and_runs():
 
 
 def test_stepping_past_the_end_keeps_working():
-    env = Solo12Env(command="straight", episode_duration=0.04)
+    env = Solo12Env(command="s-turn", episode_duration=0.1)
     env.reset(seed=0)
-    results = [env.step(np.zeros(12)) for _ in range(4)]
-    assert [r[3] for r in results] == [False, True, True, True]
-    assert solo_gym.Solo12Env is Solo12Env
+    results = [env.step(np.zeros(12)) for _ in range(8)]
+    assert [r[3] for r in results] == [False] * 4 + [True] * 4
+    assert [r[4]["termination"] for r in results] == [None] * 4 + ["time_limit"] * 4
+    assert [r[4]["time"] for r in results] == pytest.approx([0.02 * (k + 1) for k in range(8)])  # time runs on
+    assert all(np.isfinite(r[0]).all() and not r[2] for r in results)
+    # The profile holds its value at the episode's end (s-turn is still turning up there).
+    end = env.command(0.1)
+    assert not np.array_equal(end, env.command(0.16))
+    for r in results[4:]:
+        np.testing.assert_array_equal(r[4]["command"], end)
+
+
+# --- flags, magnitudes and options ---------------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"compensation": "off"}, {"timing": "False"}, {"visual_meshes": 1}, {"compensation": None}],
+)
+def test_flags_must_be_bools(kwargs):
+    name = next(iter(kwargs))
+    with pytest.raises(TypeError, match=f"{name} must be True or False"):
+        Solo12Env(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"control_period": 1e9}, r"control_period \(s\) must be a finite number > 0 and <= 1"),
+        ({"control_period": -0.02}, "control_period"),
+        ({"reset_noise": 10.0}, r"reset_noise \(rad\) must be a finite number >= 0 and <= 0.53"),
+        ({"width": 0}, r"width \(pixels\) must be in 1..1280"),
+        ({"height": 5000}, r"height \(pixels\) must be in 1..960"),
+        ({"episode_duration": -1.0}, "episode_duration"),
+        ({"command_limits": (1.0, 0.0, 1.0)}, "command_limits vy must be a finite number > 0"),
+        ({"command_limits": (1.0, 0.5)}, "command_limits must be 3 numbers"),
+        ({"sensor_noise": SensorNoise(gyro=0.01)}, "needs a controller"),
+    ],
+)
+def test_out_of_range_magnitudes_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Solo12Env(**kwargs)
+    assert 0.5 < MAX_RESET_NOISE < 0.54  # HFE: 1.3 rad limit - 0.764 rad stance
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"width": 64.5}, "width .* must be an integer"),
+        ({"pushes": (25.0,)}, "pushes must be BasePush items"),
+        ({"extra_masses": (ExtraMass(0.1, (0.0, 0.0, 0.0)), 0.2)}, "extra_masses must be ExtraMass items"),
+        ({"sensor_noise": 0.01}, "sensor_noise must be a SensorNoise"),
+    ],
+)
+def test_wrong_kinds_are_refused(kwargs, match):
+    with pytest.raises(TypeError, match=match):
+        Solo12Env(**kwargs)
+
+
+def test_bad_reset_options_are_refused():
+    env = Solo12Env()
+    with pytest.raises(TypeError, match="reset options must be a dict or None, got int"):
+        env.reset(options=5)
+    with pytest.raises(ValueError, match="unknown reset options.*valid: command, pushes"):
+        env.reset(options={"push": ()})
+    with pytest.raises(TypeError, match="pushes must be BasePush items"):
+        env.reset(options={"pushes": [1.0]})
+
+
+def test_control_period_defaults_to_the_stacks_mpc_period():
+    env = Solo12Env()
+    assert env.control_period == DEFAULT_CONTROL_PERIOD == 0.02
+    assert env.metadata["render_fps"] == 50
+
+
+def test_max_episode_steps_of_gym_make_names_the_ending():
+    env = make(max_episode_steps=3)
+    env.reset(seed=0)
+    results = [env.step(np.zeros(12)) for _ in range(3)]
+    assert [r[3] for r in results] == [False, False, True]
+    assert [r[4]["termination"] for r in results] == [None, None, "time_limit"]
+
+
+# --- commands: requested and applied ---------------------------------------------------------
+def test_out_of_range_command_is_clipped_and_both_are_reported(caplog):
+    env = make(command=lambda t: (10.0, -0.1, -3.0))
+    with caplog.at_level(logging.WARNING, logger="solo_gym.env"):
+        obs, info = env.reset(seed=0)
+        results = [env.step(np.zeros(12)) for _ in range(3)]
+    np.testing.assert_array_equal(obs[OBS_LAYOUT["command"]], [1.0, -0.1, -1.2])
+    obs, reward, _, _, info = results[-1]
+    np.testing.assert_array_equal(info["command"], [1.0, -0.1, -1.2])
+    np.testing.assert_array_equal(info["command_requested"], [10.0, -0.1, -3.0])
+    np.testing.assert_array_equal(obs[OBS_LAYOUT["command"]], info["command"])
+    # The reward measures against the applied command (10 m/s would give exp(-400) ≈ 0).
+    expected = lin_vel_tracking(info["base_velocity"], np.array([1.0, -0.1, -1.2]), RewardConfig().sigma_lin_vel)
+    assert info["reward_terms"]["lin_vel_tracking"] == pytest.approx(expected, rel=1e-12)
+    assert info["reward_terms"]["lin_vel_tracking"] > 0.01
+    assert info["commands_clipped"] == 3  # one per step without a controller
+    assert caplog.text.count("outside command_limits") == 1  # once per episode
+
+
+def test_command_limits_option_raises_the_limits():
+    env = make(command=lambda t: (1.5, 0.0, 0.0), command_limits=(2.0, 0.5, 1.2))
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.zeros(12))
+    np.testing.assert_array_equal(info["command"], [1.5, 0.0, 0.0])
+    assert info["commands_clipped"] == 0
+    np.testing.assert_array_equal(env.unwrapped.command_limits, [2.0, 0.5, 1.2])
+
+
+# --- pushes ---------------------------------------------------------------------------------------
+def test_a_push_changes_the_momentum_by_its_impulse():
+    """In the air (no contact) a push of F newtons for one step changes the CoM velocity by F·Δt/m."""
+    yaw = 0.7
+    push = BasePush(force=25.0, direction=90.0, start=0.02, duration=0.02)  # step 1 only
+    env = make(pushes=(push,))
+    env.reset(seed=0)
+    physics = env.unwrapped.physics
+    qpos = physics.qpos()
+    qpos[2] += 1.0  # well above the floor: 1 s of free fall is 4.9 m
+    qpos[3:7] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
+    physics.set_state(qpos)
+    model, data = physics.model, physics.data
+    mass = mujoco.mj_getTotalmass(model)
+
+    def com_velocity() -> np.ndarray:
+        mujoco.mj_subtreeVel(model, data)
+        return data.subtree_linvel[physics.base_body].copy()
+
+    infos = []
+    before = None
+    for k in range(3):
+        if k == 1:
+            before = com_velocity()
+            rot = physics.world_R_base()
+            yaw = np.arctan2(rot[1, 0], rot[0, 0])  # at the onset
+        infos.append(env.step(np.zeros(12))[4])
+        if k == 1:
+            after = com_velocity()
+    np.testing.assert_array_equal(infos[0]["push_force"], 0.0)
+    np.testing.assert_array_equal(infos[2]["push_force"], 0.0)
+    force = infos[1]["push_force"]
+    assert np.linalg.norm(force) == pytest.approx(25.0)
+    # 90° in the yaw frame at the onset: to the robot's left.
+    np.testing.assert_allclose(force[:2] / 25.0, [np.cos(yaw + np.pi / 2), np.sin(yaw + np.pi / 2)], atol=1e-9)
+    dv = after - before
+    # Internal forces conserve momentum up to the discretisation (relative 1e-5 here).
+    np.testing.assert_allclose(dv[:2], force[:2] * env.unwrapped.control_period / mass, rtol=1e-3)
+    assert not data.xfrc_applied.any()  # nothing left on the base after the step
+
+
+def test_reset_option_pushes_override_for_one_episode():
+    env = make(pushes=(BasePush(10.0, start=0.0),))
+    env.reset(seed=0)
+    assert np.linalg.norm(env.step(np.zeros(12))[4]["push_force"]) == pytest.approx(10.0)
+    env.reset(seed=0, options={"pushes": ()})
+    assert "push_force" not in env.step(np.zeros(12))[4]
+    env.reset(seed=0)
+    assert np.linalg.norm(env.step(np.zeros(12))[4]["push_force"]) == pytest.approx(10.0)
+
+
+def test_pushes_and_masses_travel_with_a_copy():
+    env = make(pushes=(BasePush(20.0, start=0.1, duration=0.1),), extra_masses=(ExtraMass(0.3, (0.1, 0.0, 0.0)),))
+    env.reset(seed=2)
+    for _ in range(6):  # into the push
+        env.step(np.full(12, 0.1))
+    for clone in (pickle.loads(pickle.dumps(env)), copy.deepcopy(env)):
+        np.testing.assert_array_equal(clone.unwrapped.physics.model.body_mass, env.unwrapped.physics.model.body_mass)
+        a, b = copy.deepcopy(env), clone
+        for _ in range(6):
+            ra, rb = a.step(np.full(12, 0.1)), b.step(np.full(12, 0.1))
+            np.testing.assert_array_equal(ra[0], rb[0])
+            assert_same_info(ra[4], rb[4])

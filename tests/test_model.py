@@ -289,6 +289,9 @@ def test_state_restore_continues_identically():
     b = Physics.from_config()
     b.set_gains(6.0, 0.3)
     b.restore_state(state)
+    # The copy reads what the original reads, the accelerometer of the last step included.
+    np.testing.assert_array_equal(a.data.sensordata, b.data.sensordata)
+    np.testing.assert_array_equal(a.joint_torque(), b.joint_torque())
     for p in (a, b):
         p.step_pd(q_init_joints() + 0.2, zeros, zeros, n_substeps=100)
     np.testing.assert_array_equal(a.qpos(), b.qpos())
