@@ -2,7 +2,7 @@
 
 vx, vy in metres/second, wz in radians/second, t in seconds from the episode start.
 
-- ``"straight"``, ``"s-turn"``: the paper's two scenarios, with the knots of SPEC §5. Between
+- ``"straight"``, ``"s-turn"``: the paper's two scenarios (§V-B, Fig. 7), through the knots below. Between
   consecutive knots the profile follows a quintic smoothstep (zero slope and curvature at both
   knots), so it is continuous in velocity and acceleration (and jerk-free at the knots) and
   takes each knot's value exactly. Both last 11 s.
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-PAPER_DURATION = 11.0  # seconds, both paper scenarios (SPEC §5)
+PAPER_DURATION = 11.0  # seconds, both paper scenarios (§V-B)
 DEFAULT_CALLABLE_DURATION = 11.0  # seconds, for a user callable unless told otherwise
 COMMAND_DIM = 3  # (vx, vy, wz)
 
@@ -121,7 +121,7 @@ def _knots(times: list[float], vx: list[float], wz: list[float] | None = None) -
 
 
 def straight_command() -> KnotCommand:
-    """Return the paper's scenario 1: forward up to 0.8 m/s and back to rest (SPEC §5), 11 s."""
+    """Return the paper's scenario 1: forward up to 0.8 m/s and back to rest (§V-B), 11 s."""
     times, values = _knots(
         [0.0, 1.0, 2.0, 3.0, 4.0, 6.0, 7.0, 8.0, 9.0],
         [0.0, 0.0, 0.25, 0.5, 0.8, 0.8, 0.5, 0.25, 0.0],
@@ -130,7 +130,7 @@ def straight_command() -> KnotCommand:
 
 
 def s_turn_command() -> KnotCommand:
-    """Return the paper's scenario 2: 0.5 m/s with alternating ±0.8 rad/s turns (SPEC §5), 11 s."""
+    """Return the paper's scenario 2: 0.5 m/s with alternating ±0.8 rad/s turns (§V-B), 11 s."""
     times, values = _knots(
         [0.0, 1.0, 3.0, 4.0, 6.0, 7.0, 9.0, 10.0, 11.0],
         [0.0, 0.25, 0.5, 0.5, 0.5, 0.5, 0.5, 0.25, 0.0],

@@ -11,7 +11,7 @@ pinocchio (free flyer, ``controllers.robot``):
 
 Only the quaternion order and the frame of the linear velocity differ (v_lin = world_R_baseᵀ
 qvel_lin). Feeding MuJoCo's world-frame velocity to pinocchio as local passes straight-line
-walking and breaks turning (SPEC §8). Both sides order the joints as
+walking and breaks turning (the s-turn shows it). Both sides order the joints as
 ``controllers.robot.JOINT_NAMES``; ``solo_gym.model`` checks that when it builds the MjModel.
 
 Every function accepts a single state (19,)/(18,) or a batch (..., 19)/(..., 18) and returns

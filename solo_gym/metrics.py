@@ -1,4 +1,4 @@
-"""Metrics of one episode (SPEC §5) from simulator ground truth, and statistics across episodes.
+"""Metrics of one episode (the paper's §V-B quantities) from simulator ground truth, and statistics across episodes.
 
 Signals: ``time`` (T,) seconds; ``velocity`` and ``command`` (T, 3) = (vx, vy) in the robot's
 yaw frame, metres/second, and wz, radians/second. Every function takes plain arrays, so each can

@@ -18,7 +18,7 @@ from solo_gym.commands import (
     straight_command,
 )
 
-# SPEC §5.
+# The paper's scenarios (§V-B, Fig. 7).
 STRAIGHT_KNOTS = {
     "t": [0, 1, 2, 3, 4, 6, 7, 8, 9],
     "vx": [0, 0, 0.25, 0.5, 0.8, 0.8, 0.5, 0.25, 0],

@@ -195,7 +195,7 @@ def test_zero_action_stands_and_holds_height():
 
 
 def test_paper_gains_without_feed_forward_sag():
-    """Why the joint-target mode uses kp = 6: on kp = 3 without feed-forward the robot sags (SPEC §3)."""
+    """Why the joint-target mode uses kp = 6: on kp = 3 without feed-forward the robot sags."""
     env = make(kp=3.0, kd=0.3)
     env.reset(seed=0)
     for _ in range(3 * STEPS_PER_SECOND):
