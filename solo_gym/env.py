@@ -57,7 +57,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, is_dataclass, replace
+from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -131,6 +131,7 @@ TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
 RESET_OPTIONS = ("command", "pushes")
+_PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
 
 
 @dataclass(frozen=True)
@@ -368,7 +369,8 @@ class Solo12Env(gym.Env):
             )
         if command_limits is not None:
             stack_config = replace(stack_config, command_limits=_command_limits(command_limits))
-        self.command_limits = np.asarray(_command_limits(stack_config.command_limits), dtype=float)
+        self._limits = _command_limits(stack_config.command_limits)
+        self.command_limits = np.asarray(self._limits, dtype=float)  # vx, vy m/s, wz rad/s
         self.command_limits.setflags(write=False)
         if control_period is None:
             control_period = stack_config.gait.dt
@@ -438,6 +440,7 @@ class Solo12Env(gym.Env):
         self._n_steps = 0
         self._physics_time = 0.0
         self._commands_clipped = 0
+        self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0  # command profile rows from a step
         self._episode_pushes: tuple[tuple[BasePush, range], ...] = ()
         self._push_world: dict[int, np.ndarray] = {}
 
@@ -486,6 +489,7 @@ class Solo12Env(gym.Env):
         self._prev_action = np.zeros(self.action_dim)
         self._physics_time = 0.0
         self._commands_clipped = 0
+        self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0
         self._episode_pushes = tuple((push, push.steps(self.control_period)) for push in pushes)
         self._push_world = {}
 
@@ -598,11 +602,14 @@ class Solo12Env(gym.Env):
 
     # --- commands and pushes -------------------------------------------------------------
     def _clip_command(self, command: np.ndarray) -> np.ndarray:
-        """Return ``command`` (..., 3) clipped to ``command_limits`` (itself when inside them)."""
-        limits = self.command_limits
-        if (np.abs(command) <= limits).all():
+        """Return ``command`` (3,) or (n, 3) clipped to ``command_limits`` (itself when inside them)."""
+        if command.ndim == 1:  # once per step: the scalar test is the cheaper one
+            (lx, ly, lz), (x, y, z) = self._limits, command.tolist()
+            if -lx <= x <= lx and -ly <= y <= ly and -lz <= z <= lz:
+                return command
+        elif (np.abs(command) <= self.command_limits).all():
             return command
-        return np.clip(command, -limits, limits)
+        return np.clip(command, -self.command_limits, self.command_limits)
 
     def _count_clipped(
         self, requested: np.ndarray, applied: np.ndarray, rows: int | None = None, repeats: int = 1
@@ -627,10 +634,17 @@ class Solo12Env(gym.Env):
     def _command_now(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the requested and applied commands (3,) at the current step's time (do not modify them)."""
         if isinstance(self.command, KnotCommand):
-            # Past the end (stepping on after truncation) the last value holds.
-            requested = self.command(min(self._step_count, self._n_steps) * self.control_period)
+            # A profile is evaluated for many steps at once. Past the end (stepping on after
+            # truncation) the last value holds.
+            k = min(self._step_count, self._n_steps)
+            row = k - self._profile_start
+            if not 0 <= row < len(self._profile):
+                stop = min(k + _PROFILE_CHUNK, self._n_steps + 1)
+                self._profile = self.command.evaluate(np.arange(k, stop) * self.control_period)
+                self._profile_start, row = k, 0
+            requested = self._profile[row]
         else:
-            requested = self.command(self._step_count * self.control_period)
+            requested = self.command(self._step_count * self.control_period)  # may depend on anything
         return requested, self._clip_command(requested)
 
     def _push_force_now(self) -> np.ndarray | None:
@@ -867,16 +881,22 @@ class Solo12Env(gym.Env):
         return self._step_count * self.control_period
 
     def config_dict(self) -> dict[str, Any]:
-        """Return the construction arguments (configs and perturbations as dicts), e.g. for run reports."""
-        out = dict(self._init_kwargs)
-        for name, value in out.items():
-            if is_dataclass(value) and not isinstance(value, type):
-                out[name] = asdict(value)
-            elif name in ("extra_masses", "pushes"):
-                out[name] = [asdict(item) for item in value]
+        """Return the construction arguments (configs, perturbations as plain dicts and lists), e.g. for reports."""
+        out = {name: _plain(value) for name, value in self._init_kwargs.items()}
         if callable(out["command"]) and not isinstance(out["command"], str):
             out["command"] = getattr(out["command"], "name", repr(out["command"]))
         return out
+
+
+def _plain(value: Any) -> Any:
+    """Return dataclasses, mappings and sequences in ``value`` as dicts and lists (other values as they are)."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, Mapping):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    return value
 
 
 class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):

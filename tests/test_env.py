@@ -18,6 +18,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import solo_gym
+from controllers.config import StackConfig
 from solo_gym.env import (
     DEFAULT_CONTROL_PERIOD,
     MAX_RESET_NOISE,
@@ -629,3 +630,29 @@ def test_pushes_and_masses_travel_with_a_copy():
             ra, rb = a.step(np.full(12, 0.1)), b.step(np.full(12, 0.1))
             np.testing.assert_array_equal(ra[0], rb[0])
             assert_same_info(ra[4], rb[4])
+
+
+def test_a_long_profile_is_followed_step_by_step():
+    env = make(command="s-turn", episode_duration=25.0)  # more steps than one evaluated chunk
+    env.reset(seed=0)
+    for k in range(1, 1101):
+        _, _, _, truncated, info = env.step(np.zeros(12))
+        np.testing.assert_array_equal(info["command"], env.unwrapped.command(min(k * 0.02, 11.0)))
+        assert not truncated
+
+
+def test_config_dict_is_plain_data():
+    env = Solo12Env(
+        controller=None,
+        pushes=(BasePush(10.0),),
+        extra_masses=(ExtraMass(0.1, (0.0, 0.0, 0.0)),),
+        command_limits=(2.0, 0.5, 1.2),
+    )
+    config = env.config_dict()
+    assert config["pushes"] == [{"force": 10.0, "direction": 90.0, "start": 0.0, "duration": 0.1}]
+    assert config["extra_masses"] == [{"mass": 0.1, "position": [0.0, 0.0, 0.0]}]
+    assert config["reward"] == dict(RewardConfig().__dict__)
+    assert config["command_limits"] == [2.0, 0.5, 1.2]
+    stack = Solo12Env(stack_config=StackConfig()).config_dict()["stack_config"]
+    assert stack["latency"] == {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
+    assert stack["gait"]["dt"] == DEFAULT_CONTROL_PERIOD

@@ -110,12 +110,15 @@ def test_other_exceptions_propagate():
         env.step(np.zeros(8))
 
     # A shape bug reaching the stack is a bug, not a controller that lost the robot.
-    def truncate(physics, measurement):
-        return measurement._replace(q_joints=measurement.q_joints[:11])
+    readings = []
 
-    env = make(controller="linear", measurement_hook=truncate)
+    def truncate_later(physics, measurement):
+        readings.append(1)
+        return measurement if len(readings) < 3 else measurement._replace(q_joints=measurement.q_joints[:11])
+
+    env = make(controller="linear", measurement_hook=truncate_later)
+    env.reset(seed=0)
     with pytest.raises(ValueError, match=r"\(12,\)"):
-        env.reset(seed=0)
         env.step(np.zeros(8))
 
 
