@@ -882,9 +882,9 @@ class Solo12Env(gym.Env):
 
     def config_dict(self) -> dict[str, Any]:
         """Return the construction arguments (configs, perturbations as plain dicts and lists), e.g. for reports."""
-        out = {name: _plain(value) for name, value in self._init_kwargs.items()}
-        if callable(out["command"]) and not isinstance(out["command"], str):
-            out["command"] = getattr(out["command"], "name", repr(out["command"]))
+        out = {name: _plain(value) for name, value in self._init_kwargs.items() if name != "command"}
+        command = self._init_kwargs["command"]
+        out["command"] = command if isinstance(command, str) else getattr(command, "name", repr(command))
         return out
 
 

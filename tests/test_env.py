@@ -29,6 +29,7 @@ from solo_gym.env import (
     Solo12Env,
     lin_vel_tracking,
 )
+from solo_gym.episodes import EpisodeSpec, episode_command
 from solo_gym.model import NV
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise
 from solo_gym.render import has_display
@@ -653,6 +654,8 @@ def test_config_dict_is_plain_data():
     assert config["extra_masses"] == [{"mass": 0.1, "position": [0.0, 0.0, 0.0]}]
     assert config["reward"] == dict(RewardConfig().__dict__)
     assert config["command_limits"] == [2.0, 0.5, 1.2]
+    assert config["command"] == "straight"
+    assert Solo12Env(command=episode_command(EpisodeSpec(command="walk"))).config_dict()["command"] == "walk"
     stack = Solo12Env(stack_config=StackConfig()).config_dict()["stack_config"]
     assert stack["latency"] == {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
     assert stack["gait"]["dt"] == DEFAULT_CONTROL_PERIOD
