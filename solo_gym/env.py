@@ -400,13 +400,13 @@ class Solo12Env(gym.Env):
         else:
             if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
                 raise ValueError(f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s")
-            self.stack = _make_stack(controller, stack_config)
             self.ticks_per_step = int(round(control_period / stack_config.tick))
             if abs(self.ticks_per_step * stack_config.tick - control_period) > 1e-12:
                 raise ValueError(
                     f"control_period must be a multiple of the control tick {stack_config.tick} s, "
                     f"got {control_period!r}"
                 )
+            self.stack = _make_stack(controller, stack_config)
             self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
             self._tick_offsets = np.arange(self.ticks_per_step)
             default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
@@ -572,10 +572,10 @@ class Solo12Env(gym.Env):
             try:
                 out = stack.tick(measurement, applied if held else applied[k], truth)
             except ControllerError as err:
-                log.record(k, measurement, truth)
                 error = f"{type(err).__name__}: {err}"
+            log.record(k, measurement, truth)  # failed or not: a replay runs the tick again
+            if error is not None:
                 break
-            log.record(k, measurement, truth)
             physics.step_pd(out.q_des, out.v_des, out.tau_ff, n_substeps=self.substeps_per_tick)
             if physics.diverged():
                 break
