@@ -90,14 +90,6 @@ def pin_to_mj(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return qpos, qvel
 
 
-def yaw_from_wxyz(quat: np.ndarray) -> np.ndarray | float:
-    """Return the yaw (heading) angle, radians, of quaternions (..., 4) wxyz (ZYX convention)."""
-    quat = np.asarray(quat, dtype=float)
-    _check_last_dim(quat, 4, "quaternion")
-    w, x, y, z = np.moveaxis(quat, -1, 0)
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-
-
 def _check_last_dim(arr: np.ndarray, n: int, what: str) -> None:
     if arr.ndim == 0 or arr.shape[-1] != n:
         raise ValueError(f"{what} must have shape (..., {n}), got {arr.shape}")

@@ -22,8 +22,13 @@ import numpy as np
 
 from controllers.config import LEGS, N_JOINTS, PDConfig, q_init_joints
 from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, solo12_mesh_dir, solo12_urdf_path
+from solo_gym.mujoco_log import route_mujoco_warnings
 from solo_gym.perturbations import ExtraMass
 from solo_gym.validation import check_instances
+
+# MuJoCo's warnings go to logging, not to stdout and a MUJOCO_LOG.TXT in the user's directory
+# (also in compare's worker processes, which import this module but never run the CLI).
+route_mujoco_warnings()
 
 # --- Names of model elements (one place, mujoco_playground style) ---------------------------
 BASE_BODY = "base_link"

@@ -73,6 +73,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from controllers.config import LEGS, N_LEGS
+from controllers.geometry import rot2, yaw_from_quat_wxyz
 from solo_gym import tether
 
 try:  # Optional extra: the env works without it.
@@ -86,8 +88,6 @@ logger = logging.getLogger(__name__)
 
 INSTALL_HINT = "pip install 'solo-gym[viz]'"
 TIMELINE = "sim_time"  # seconds of simulated time
-LEGS = ("FL", "FR", "HL", "HR")
-N_LEGS = len(LEGS)
 
 # --- Entity paths (one place) -----------------------------------------------------------------
 WORLD = "world"
@@ -141,17 +141,6 @@ def _require_rerun() -> None:
         raise ImportError(f"Rerun is not installed: the recorder needs rerun-sdk, install it with {INSTALL_HINT}")
 
 
-# --- small geometry helpers ----------------------------------------------------------------------
-def _yaw_from_quat_wxyz(q: np.ndarray) -> float:
-    w, x, y, z = (float(v) for v in q)
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def _rot2(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
-
-
 class _GroundPose:
     """A planar pose (x, y, yaw) on the floor: maps frame coordinates to the world."""
 
@@ -159,7 +148,7 @@ class _GroundPose:
 
     def __init__(self, x: float, y: float, yaw: float) -> None:
         self.x, self.y, self.yaw = float(x), float(y), float(yaw)
-        self.rot = _rot2(self.yaw)
+        self.rot = rot2(self.yaw)
 
     def apply(self, poses: _Poses) -> np.ndarray:
         """Return the world xy (n, 2) of the origins of frame poses ``poses``."""
@@ -693,7 +682,7 @@ class RerunRecorder(gym.Wrapper):
     # ------------------------------------------------------------------ per step
     def _base_ground_pose(self) -> _GroundPose:
         qpos = self._physics.qpos_view
-        return _GroundPose(qpos[0], qpos[1], _yaw_from_quat_wxyz(qpos[3:7]))
+        return _GroundPose(qpos[0], qpos[1], float(yaw_from_quat_wxyz(qpos[3:7])))
 
     def _advance_reference(self) -> None:
         """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
@@ -777,7 +766,7 @@ class RerunRecorder(gym.Wrapper):
         for k, (_, name) in enumerate(self._bodies):
             send(f"{ROBOT}/{name}", rr.Transform3D.columns(translation=xpos[:, k], quaternion=xquat[:, k]))
         base = np.asarray(rows["base"])  # (n, 7) position, quaternion wxyz
-        base_pose = _Poses(base[:, 0], base[:, 1], _yaw_wxyz(base[:, 3:7]))  # h on the floor, per row
+        base_pose = _Poses(base[:, 0], base[:, 1], yaw_from_quat_wxyz(base[:, 3:7]))  # h on the floor, per row
         measured = np.stack([np.asarray(rows["velocity"]), np.asarray(rows["command"])], axis=2)  # (n, 3, 2)
         for k, entity in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
             send(entity, rr.Scalars.columns(scalars=measured[:, k]))
@@ -932,12 +921,6 @@ class _Poses:
 
     def select(self, mask: np.ndarray) -> _Poses:
         return _Poses(self.x[mask], self.y[mask], self.yaw[mask])
-
-
-def _yaw_wxyz(q: np.ndarray) -> np.ndarray:
-    """Return the yaw (n,) of quaternions (n, 4) wxyz."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def _foot_radius() -> float:

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 import gymnasium as gym
 import numpy as np
 
+from controllers.geometry import yaw_from_matrix
 from controllers.interface import Measurement
 from controllers.robot import FOOT_RADIUS
 from solo_gym.episodes import EpisodeSpec, episode_command
@@ -160,7 +161,7 @@ class EpisodeLogger:
         rows["position"].append(physics.base_pos_world())
         rows["linvel_world"].append(physics.base_linvel_world())
         rot = physics.xmat_base_view
-        rows["yaw"].append(math.atan2(rot[3], rot[0]))
+        rows["yaw"].append(float(yaw_from_matrix(rot.reshape(3, 3))))
         rows["torque_peak"].append(torque)
         rows["slip_peak"].append(slip)
         rows["mpc_iterations"].append(info.get("mpc_iterations", 0))

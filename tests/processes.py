@@ -84,3 +84,38 @@ def clean_up(proc: subprocess.Popen, pids: Iterable[int] = ()) -> None:
     if proc.poll() is None:
         proc.kill()
     proc.communicate()
+
+
+def read_line_containing(proc: subprocess.Popen, marker: str, timeout: float = 120.0) -> str:
+    """Return the first line of ``proc``'s stderr (text mode) that contains ``marker``.
+
+    Other lines (log noise) are skipped. Fails after ``timeout`` seconds, or when stderr closes,
+    with the lines seen; never blocks on a child that keeps running without printing the marker.
+    A daemon thread reads the pipe, so a silent child cannot hang the test.
+    """
+    import queue
+    import threading
+
+    lines: queue.Queue[str] = queue.Queue()
+
+    def pump() -> None:
+        for line in proc.stderr:
+            lines.put(line)
+            if marker in line:
+                return
+        lines.put("")  # end of stream
+
+    threading.Thread(target=pump, daemon=True).start()
+    seen: list[str] = []
+    deadline = time.monotonic() + timeout
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            line = lines.get(timeout=left)
+        except queue.Empty:
+            break
+        if marker in line:
+            return line
+        if not line:
+            break
+        seen.append(line)
+    raise AssertionError(f"no line with {marker!r} on stderr within {timeout} s; got:\n{''.join(seen)}")

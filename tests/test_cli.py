@@ -10,7 +10,14 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from processes import alive, children, clean_up, listening_addresses, wait_until  # tests/processes.py
+from processes import (  # tests/processes.py
+    alive,
+    children,
+    clean_up,
+    listening_addresses,
+    read_line_containing,
+    wait_until,
+)
 
 import controllers.mpc
 import solo_gym.compare
@@ -151,8 +158,7 @@ def test_view_web_serves_a_recording_until_stopped(tmp_path, how):
     )
     servers: list[int] = []
     try:
-        line = proc.stderr.readline()
-        assert " at http://127.0.0.1:" in line, line + proc.stderr.read()
+        line = read_line_containing(proc, " at http://127.0.0.1:")
         url = line.split(" at ", 1)[1].split()[0]
         port = int(url.split(":")[2].split("?")[0])
         assert wait_until(lambda: bool(listening_addresses(port)))

@@ -157,11 +157,14 @@ def test_push_grid_through_the_comparison(tmp_path):
 
 
 @pytest.mark.slow
-def test_compensation_reduces_the_forward_oscillation(tmp_path):
+def test_compensation_ablation_is_reported_as_its_episodes_measured(tmp_path):
+    # The closed-loop claim itself (eq. 9, Fig. 4) is tested once, in tests/test_stack.py; here the
+    # comparison must report the ratio its own two episodes give.
     run_compare(tmp_path, ["compensation"], ["linear"], seeds=1, progress=False)
     records = load_records(tmp_path)
     cells = stats.group_cells(plan_episodes(["compensation"], ["linear"], seeds=1))
     (effect,) = stats.compensation_effects(cells, records, ["linear"])
     assert effect.falls_off == 0 and not any(r["metrics"]["fell"] for r in records.values())
-    assert effect.ratios["osc_vx_hold"] > 1.2  # the paper: about halved by the compensation (Fig. 4)
+    by_switch = {r["spec"]["compensation"]: r["metrics"]["osc_vx_hold"] for r in records.values()}
+    assert effect.ratios["osc_vx_hold"] == pytest.approx(by_switch[False] / by_switch[True], rel=1e-12)
     assert f"×{effect.ratios['osc_vx_hold']:.2f}" in (tmp_path / "report.md").read_text()

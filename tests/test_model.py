@@ -8,6 +8,7 @@ import pinocchio as pin
 import pytest
 
 from controllers.config import PDConfig, q_init_joints
+from controllers.geometry import yaw_from_quat_wxyz
 from controllers.robot import FOOT_RADIUS, JOINT_NAMES, RobotModel
 from solo_gym import conversions
 from solo_gym.model import (
@@ -174,7 +175,7 @@ def test_conversion_rotation_matches_mujoco():
         mat = np.zeros(9)
         mujoco.mju_quat2Mat(mat, quat)
         np.testing.assert_allclose(conversions.rotation_from_wxyz(quat), mat.reshape(3, 3), atol=1e-14)
-        yaw = conversions.yaw_from_wxyz(quat)
+        yaw = yaw_from_quat_wxyz(quat)
         r = mat.reshape(3, 3)
         assert yaw == pytest.approx(np.arctan2(r[1, 0], r[0, 0]), abs=1e-12)
 

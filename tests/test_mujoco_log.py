@@ -82,3 +82,13 @@ def test_a_users_own_handler_is_kept(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "seen 1" in result.stdout
     assert list(tmp_path.iterdir()) == []
+
+
+def test_library_users_get_the_routing_without_the_cli(tmp_path):
+    # gym.make and compare's worker processes never run the CLI: importing the model routes them.
+    code = "import logging\nlogging.basicConfig(format='%(levelname)s %(name)s %(message)s')\n" + PROVOKE
+    result = _run(code, tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "counted 1" in result.stdout
+    assert f"WARNING solo_gym.mujoco_log MuJoCo warning: {UNSTABLE}" in result.stderr
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT

@@ -7,12 +7,12 @@ the compensation plot its Fig. 4 (Sec. III-B, eq. 9). Each plot takes arrays alr
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
+from controllers.geometry import rotate_xy
 from solo_gym.compare import stats
 from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS
 from solo_gym.compare.stats import Cell, CellKey, Records
@@ -66,8 +66,8 @@ def _reference_path(series: dict[str, np.ndarray]) -> np.ndarray:
     path = np.empty((dt.size, 2))
     for k, (vx, vy, wz) in enumerate(series["command"]):
         yaw += wz * dt[k]
-        x += (vx * math.cos(yaw) - vy * math.sin(yaw)) * dt[k]
-        y += (vx * math.sin(yaw) + vy * math.cos(yaw)) * dt[k]
+        dx, dy = rotate_xy(yaw, (vx, vy)) * dt[k]
+        x, y = x + dx, y + dy
         path[k] = (x, y)
     return path
 
