@@ -82,7 +82,10 @@ set(_src "${CMAKE_CURRENT_SOURCE_DIR}/controllers/native/src")
 add_library(solo_native_core STATIC
   "${_src}/robot_pinocchio.cpp"  # the only translation unit that includes pinocchio
   "${_src}/osqp_api.cpp"
-  "${_src}/wbc.cpp")
+  "${_src}/wbc.cpp"
+  "${_src}/estimator.cpp"
+  "${_src}/planning.cpp"
+  "${_src}/stack.cpp")
 target_include_directories(solo_native_core PUBLIC "${_src}")
 target_include_directories(solo_native_core SYSTEM PUBLIC "${_osqp_include}")
 target_link_libraries(solo_native_core PUBLIC Eigen3::Eigen PRIVATE pinocchio::pinocchio_default

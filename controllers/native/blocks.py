@@ -10,9 +10,20 @@ import functools
 
 import numpy as np
 
-from controllers.config import N_JOINTS, N_LEGS, WBCConfig
+from controllers.config import (
+    GRAVITY,
+    N_JOINTS,
+    N_LEGS,
+    EstimatorConfig,
+    GaitConfig,
+    PlannerConfig,
+    StackConfig,
+    SwingConfig,
+    WBCConfig,
+)
+from controllers.estimator import EstimatedState, Measurement
 from controllers.native import require_native
-from controllers.robot import FOOT_FRAMES, JOINT_NAMES, RobotModel, solo12_urdf_path
+from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, RobotModel, solo12_urdf_path
 from controllers.wbc import FORCE_DIM, NV, TaskKinematics, WBCOutput, WBCSolverSettings
 
 
@@ -113,3 +124,187 @@ class NativeWholeBodyController:
                 _array("f_mpc", f_mpc, (FORCE_DIM,)),
             )
         )
+
+
+class NativeEstimator:
+    """C++ :class:`controllers.estimator.Estimator` (same arguments, same outputs)."""
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        config: EstimatorConfig | None = None,
+        dt: float = StackConfig.tick,
+        switch_window: int = StackConfig.mpc_every,
+    ) -> None:
+        self.robot = robot
+        self.config = EstimatorConfig() if config is None else config
+        self.dt = float(dt)
+        self.switch_window = int(switch_window)
+        self._impl = require_native().Estimator(
+            native_robot(robot), self.config, FOOT_RADIUS, GRAVITY, self.dt, self.switch_window
+        )
+
+    def reset(self, measurement: Measurement) -> None:
+        """Start a new estimate: store the current yaw as offset, zero velocity, height from 4 feet."""
+        self._impl.reset(*_measurement(measurement))
+
+    def update(self, measurement: Measurement, contacts: np.ndarray, ground_truth=None) -> EstimatedState:
+        """Advance the filters by one tick and return the estimate (as the Python estimator's update)."""
+        truth = None
+        if self.config.ground_truth and ground_truth is not None:
+            if len(ground_truth) != 4:
+                raise ValueError(
+                    "ground_truth: expected 4 items (base_pos_world, base_quat_xyzw, base_linvel_world, "
+                    f"base_angvel_b), got {len(ground_truth)}"
+                )
+            names = ("base_pos_world", "base_quat_xyzw", "base_linvel_world", "base_angvel_b")
+            sizes = (3, 4, 3, 3)
+            truth = tuple(
+                _array(f"ground_truth.{n}", v, (s,)) for n, v, s in zip(names, ground_truth, sizes, strict=True)
+            )
+        return EstimatedState(*self._impl.update(*_measurement(measurement), _contacts(contacts), truth))
+
+    @property
+    def alpha_velocity(self) -> float:
+        """Weight on the IMU used by the last velocity update (1 = IMU only)."""
+        return self._impl.alpha_velocity
+
+    @property
+    def n_kinematic_feet(self) -> int:
+        """Number of feet that entered the kinematic estimates at the last update."""
+        return self._impl.n_kinematic_feet
+
+    @property
+    def base_linvel_kin_b(self) -> np.ndarray | None:
+        """Kinematic base velocity (3,) of the last update, base frame, m/s; None without feet."""
+        return self._impl.base_linvel_kin_b
+
+
+def _measurement(measurement: Measurement) -> tuple[np.ndarray, ...]:
+    """Return the five measurement arrays, checked as the Python estimator checks them."""
+    return (
+        _array("imu_quat_xyzw", measurement.imu_quat_xyzw, (4,)),
+        _array("imu_gyro_b", measurement.imu_gyro_b, (3,)),
+        _array("imu_acc_b", measurement.imu_acc_b, (3,)),
+        _array("q_joints", measurement.q_joints, (N_JOINTS,)),
+        _array("v_joints", measurement.v_joints, (N_JOINTS,)),
+    )
+
+
+class NativeGait:
+    """C++ :class:`controllers.gait.Gait` (the methods the stack uses)."""
+
+    def __init__(self, config: GaitConfig) -> None:
+        self.config = config
+        self._impl = require_native().Gait(config)
+
+    @property
+    def row(self) -> int:
+        return self._impl.row
+
+    def reset(self) -> None:
+        """Go back to the first row."""
+        self._impl.reset()
+
+    def advance(self) -> None:
+        """Roll the table by one row."""
+        self._impl.advance()
+
+    def contacts_now(self) -> np.ndarray:
+        """Return the stance flags (4,) of the current row."""
+        return np.array(self._impl.contacts_now(), dtype=bool)
+
+    def phase(self, time_in_row: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return (elapsed, duration) of each foot's current phase (4,), seconds."""
+        return self._impl.phase(float(time_in_row))
+
+    def rows_until_touchdown(self) -> np.ndarray:
+        """Return, per foot, the rows from the current one to the start of its next stance (4,)."""
+        return self._impl.rows_until_touchdown()
+
+    @property
+    def stance_duration(self) -> np.ndarray:
+        """Stance duration of each foot (4,), seconds."""
+        return self._impl.stance_duration
+
+
+class NativeFootstepPlanner:
+    """C++ :class:`controllers.footsteps.FootstepPlanner` (same methods)."""
+
+    def __init__(self, config: PlannerConfig, stance_duration: np.ndarray) -> None:
+        self.config = config
+        self._impl = require_native().FootstepPlanner(config, _array("stance_duration", stance_duration, (4,)), GRAVITY)
+
+    def heuristic_offsets(self, v_avg_h: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
+        """Return the clamped offsets (4, 2) from the shoulders of eq. 11, metres."""
+        return self._impl.heuristic_offsets(_vec3(v_avg_h), _array("v_ref", v_ref, (3,)))
+
+    def touchdown_targets(self, time_to_touchdown, v_avg_h, v_ref, residual_xy=None) -> np.ndarray:
+        """Return each foot's touchdown point xy (4, 2) in h."""
+        residual = None if residual_xy is None else _array("residual_xy", residual_xy, (N_LEGS, 2))
+        return self._impl.touchdown_targets(
+            _array("time_to_touchdown", time_to_touchdown, (N_LEGS,)),
+            _vec3(v_avg_h),
+            _array("v_ref", v_ref, (3,)),
+            residual,
+        )
+
+    def shoulders_at(self, t: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
+        """Return the shoulder projections xy (4, 2) in h where the reference puts the base t (4,) s from now."""
+        return self._impl.shoulders_at(_array("t", t, (N_LEGS,)), _array("v_ref", v_ref, (3,)))
+
+    def horizon_footholds(self, contacts, stance_feet_xy, node_dt, v_avg_h, v_ref, residual_xy=None) -> np.ndarray:
+        """Return the contact points (N, 4, 3) in h for MPC nodes starting now, ground at z = 0."""
+        contacts = np.ascontiguousarray(contacts, dtype=bool)
+        residual = None if residual_xy is None else _array("residual_xy", residual_xy, (N_LEGS, 2))
+        flat = self._impl.horizon_footholds(
+            contacts,
+            _array("stance_feet_xy", stance_feet_xy, (N_LEGS, 2)),
+            float(node_dt),
+            _vec3(v_avg_h),
+            _array("v_ref", v_ref, (3,)),
+            residual,
+        )
+        return flat.reshape(contacts.shape[0], N_LEGS, 3)
+
+
+def _vec3(v_avg_h) -> np.ndarray:
+    """The planner reads only v_avg_h[:2]; the native one takes the (3,) vector (z ignored)."""
+    v = np.zeros(3)
+    v[:2] = np.asarray(v_avg_h, dtype=float)[:2]
+    return v
+
+
+class NativeSwingTrajectories:
+    """C++ :class:`controllers.swing.SwingTrajectories` (same methods; pos, vel, acc are copies)."""
+
+    def __init__(self, config: SwingConfig, ground_z: float) -> None:
+        self.config = config
+        self.ground_z = ground_z
+        self._impl = require_native().SwingTrajectories(config, float(ground_z))
+
+    def reset(self, feet_xy: np.ndarray) -> None:
+        """Place the four feet on the ground at feet_xy (4, 2) in the odometry frame."""
+        self._impl.reset(_array("feet_xy", feet_xy, (N_LEGS, 2)))
+
+    def update(self, swing, elapsed, duration, targets_xy, dt: float) -> None:
+        """Advance the desired feet to this tick (as the Python update)."""
+        self._impl.update(
+            _contacts(swing),
+            _array("elapsed", elapsed, (N_LEGS,)),
+            _array("duration", duration, (N_LEGS,)),
+            _array("targets_xy", targets_xy, (N_LEGS, 2)),
+            float(dt),
+        )
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self._impl.pos
+
+    @property
+    def vel(self) -> np.ndarray:
+        return self._impl.vel
+
+    @property
+    def acc(self) -> np.ndarray:
+        return self._impl.acc

@@ -5,13 +5,19 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/array.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/shared_ptr.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include <optional>
+
+#include "estimator.hpp"
 #include "osqp_api.hpp"
+#include "planning.hpp"
 #include "robot.hpp"
+#include "stack.hpp"
 #include "wbc.hpp"
 
 namespace nb = nanobind;
@@ -52,6 +58,100 @@ Contacts contacts_of(const BoolArray4& a) {
   return c;
 }
 
+using Vec4 = Eigen::Vector4d;
+using TruthTuple = std::optional<std::tuple<Vec3, Vec4, Vec3, Vec3>>;
+
+Measurement measurement_of(const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v) {
+  return Measurement{quat, gyro, acc, q, v};
+}
+
+std::optional<GroundTruth> truth_of(const TruthTuple& t) {
+  if (!t) {
+    return std::nullopt;
+  }
+  return GroundTruth{std::get<0>(*t), std::get<1>(*t), std::get<2>(*t), std::get<3>(*t)};
+}
+
+const GroundTruth* ptr(const std::optional<GroundTruth>& t) { return t ? &*t : nullptr; }
+
+Contacts contacts_from_tuple(nb::handle row) {
+  std::vector<int> flags = nb::cast<std::vector<int>>(row);
+  if (flags.size() != N_LEGS) {
+    throw ValueError("gait pattern must have shape (rows, 4)");
+  }
+  Contacts c;
+  for (int i = 0; i < N_LEGS; ++i) {
+    c[i] = flags[i] != 0;
+  }
+  return c;
+}
+
+std::vector<Contacts> gait_pattern(nb::handle gait_config) {
+  std::vector<Contacts> pattern;
+  for (nb::handle row : gait_config.attr("pattern")) {
+    pattern.push_back(contacts_from_tuple(row));
+  }
+  return pattern;
+}
+
+EstimatorConfig estimator_config(nb::handle c, double foot_radius, double gravity) {
+  return EstimatorConfig{field<double>(c, "alpha_velocity_min"),
+                         field<double>(c, "alpha_height"),
+                         field<int>(c, "min_contact_ticks"),
+                         field<int>(c, "average_window"),
+                         field<bool>(c, "ground_truth"),
+                         field<bool>(c, "rolling_feet"),
+                         foot_radius,
+                         gravity};
+}
+
+PlannerConfig planner_config(nb::handle c, double gravity) {
+  PlannerConfig p{field<double>(c, "k_feedback"), field<double>(c, "max_offset"), Feet2::Zero(), field<double>(c, "h_ref"),
+                  gravity};
+  auto shoulders = nb::cast<std::vector<std::array<double, 2>>>(c.attr("shoulders_xy"));
+  if (shoulders.size() != N_LEGS) {
+    throw ValueError("shoulders_xy: expected 4 (x, y) pairs");
+  }
+  for (int i = 0; i < N_LEGS; ++i) {
+    p.shoulders_xy(i, 0) = shoulders[i][0];
+    p.shoulders_xy(i, 1) = shoulders[i][1];
+  }
+  return p;
+}
+
+SwingConfig swing_config(nb::handle c) {
+  return SwingConfig{field<double>(c, "apex_height"), field<double>(c, "horizontal_margin"),
+                     field<double>(c, "freeze_before_touchdown")};
+}
+
+nb::tuple estimate_tuple(const EstimatedState& e) {
+  // Order of the fields of controllers.estimator.EstimatedState.
+  return nb::make_tuple(e.base_rpy, e.world_R_base, e.base_linvel_b, e.base_linvel_h, e.base_angvel_b, e.base_height,
+                        e.base_linvel_h_avg, e.q_joints, e.v_joints);
+}
+
+Contacts contacts_of_list(const std::vector<bool>& flags) {
+  if (flags.size() != N_LEGS) {
+    throw ValueError("contacts: expected shape (4,)");
+  }
+  Contacts c;
+  for (int i = 0; i < N_LEGS; ++i) {
+    c[i] = flags[i];
+  }
+  return c;
+}
+
+using BoolRows = nb::ndarray<const bool, nb::shape<-1, N_LEGS>, nb::c_contig, nb::device::cpu>;
+std::vector<Contacts> contact_rows(const BoolRows& rows) {
+  std::vector<Contacts> out(rows.shape(0));
+  for (std::size_t k = 0; k < rows.shape(0); ++k) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      out[k][i] = rows(k, i);
+    }
+  }
+  return out;
+}
+
 nb::tuple wbc_output_tuple(const WBCOutput& o) {
   // Order of the fields of controllers.wbc.WBCOutput.
   return nb::make_tuple(o.q_des, o.v_des, o.tau_ff, o.f_qp, o.qddot, o.qp_success, o.qp_status, o.qp_iterations,
@@ -65,12 +165,15 @@ NB_MODULE(_native, m) {
   using namespace solo;
   m.doc() = "Native (C++) blocks of the control stack; use them through controllers.native.";
 
-  nb::exception<LinAlgError>(m, "NativeLinAlgError");  // re-raised as numpy.linalg.LinAlgError by the wrapper
+  // The exceptions of the Python blocks: ValueError (bad input) and numpy.linalg.LinAlgError.
+  static nb::object linalg_error = nb::module_::import_("numpy.linalg").attr("LinAlgError");
   nb::register_exception_translator([](const std::exception_ptr& p, void*) {
     try {
       std::rethrow_exception(p);
     } catch (const ValueError& e) {
       PyErr_SetString(PyExc_ValueError, e.what());
+    } catch (const LinAlgError& e) {
+      PyErr_SetString(linalg_error.ptr(), e.what());
     }
   });
 
@@ -116,4 +219,240 @@ NB_MODULE(_native, m) {
       .def_prop_ro("q_cmd", &WholeBodyController::q_cmd)
       .def_prop_ro("v_cmd", &WholeBodyController::v_cmd)
       .def_ro("n_qp_failures", &WholeBodyController::n_qp_failures);
+
+  nb::class_<Estimator>(m, "Estimator")
+      .def(
+          "__init__",
+          [](Estimator* self, std::shared_ptr<RobotModel> robot, nb::handle config, double foot_radius,
+             double gravity, double dt, int switch_window) {
+            new (self) Estimator(robot, estimator_config(config, foot_radius, gravity), dt, switch_window);
+          },
+          "robot"_a, "config"_a, "foot_radius"_a, "gravity"_a, "dt"_a, "switch_window"_a)
+      .def(
+          "reset",
+          [](Estimator& self, const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v) {
+            self.reset(measurement_of(quat, gyro, acc, q, v));
+          },
+          "imu_quat_xyzw"_a, "imu_gyro_b"_a, "imu_acc_b"_a, "q_joints"_a, "v_joints"_a)
+      .def(
+          "update",
+          [](Estimator& self, const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v,
+             const BoolArray4& contacts, const TruthTuple& truth) {
+            const auto gt = truth_of(truth);
+            return estimate_tuple(self.update(measurement_of(quat, gyro, acc, q, v), contacts_of(contacts), ptr(gt)));
+          },
+          "imu_quat_xyzw"_a, "imu_gyro_b"_a, "imu_acc_b"_a, "q_joints"_a, "v_joints"_a, "contacts"_a,
+          "ground_truth"_a.none())
+      .def_prop_ro("alpha_velocity", &Estimator::alpha_velocity)
+      .def_prop_ro("n_kinematic_feet", &Estimator::n_kinematic_feet)
+      .def_prop_ro("base_linvel_kin_b", [](const Estimator& self) -> std::optional<Vec3> {
+        if (!self.has_kinematic_velocity()) {
+          return std::nullopt;
+        }
+        return self.base_linvel_kin_b();
+      });
+
+  nb::class_<Gait>(m, "Gait")
+      .def(
+          "__init__", [](Gait* self, nb::handle config) { new (self) Gait(gait_pattern(config), field<double>(config, "dt")); },
+          "config"_a)
+      .def_rw("row", &Gait::row)
+      .def("reset", &Gait::reset)
+      .def("advance", &Gait::advance)
+      .def("contacts_now", [](const Gait& self) { return self.contacts_now(); })
+      .def(
+          "phase",
+          [](const Gait& self, double time_in_row) {
+            Eigen::Vector4d elapsed, duration;
+            self.phase(time_in_row, elapsed, duration);
+            return nb::make_tuple(elapsed, duration);
+          },
+          "time_in_row"_a)
+      .def("rows_until_touchdown", &Gait::rows_until_touchdown)
+      .def_prop_ro("stance_duration", &Gait::stance_duration);
+
+  nb::class_<FootstepPlanner>(m, "FootstepPlanner")
+      .def(
+          "__init__",
+          [](FootstepPlanner* self, nb::handle config, const Eigen::Vector4d& stance_duration, double gravity) {
+            new (self) FootstepPlanner(planner_config(config, gravity), stance_duration);
+          },
+          "config"_a, "stance_duration"_a, "gravity"_a)
+      .def("heuristic_offsets", &FootstepPlanner::heuristic_offsets, "v_avg_h"_a, "v_ref"_a)
+      .def(
+          "touchdown_targets",
+          [](const FootstepPlanner& self, const Eigen::Vector4d& t, const Vec3& v_avg_h, const Vec3& v_ref,
+             const std::optional<Feet2>& residual) {
+            return self.touchdown_targets(t, v_avg_h, v_ref, residual ? &*residual : nullptr);
+          },
+          "time_to_touchdown"_a, "v_avg_h"_a, "v_ref"_a, "residual_xy"_a.none())
+      .def("shoulders_at", &FootstepPlanner::shoulders_at, "t"_a, "v_ref"_a)
+      .def(
+          "horizon_footholds",
+          [](const FootstepPlanner& self, const BoolRows& contacts, const Feet2& stance_feet_xy, double node_dt,
+             const Vec3& v_avg_h, const Vec3& v_ref, const std::optional<Feet2>& residual) {
+            const std::vector<Contacts> rows = contact_rows(contacts);
+            Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> out(rows.size(), 3 * N_LEGS);
+            self.horizon_footholds(rows, stance_feet_xy, node_dt, v_avg_h, v_ref, residual ? &*residual : nullptr,
+                                   out.data());
+            return out;
+          },
+          "contacts"_a, "stance_feet_xy"_a, "node_dt"_a, "v_avg_h"_a, "v_ref"_a, "residual_xy"_a.none());
+
+  nb::class_<SwingTrajectories>(m, "SwingTrajectories")
+      .def(
+          "__init__",
+          [](SwingTrajectories* self, nb::handle config, double ground_z) {
+            new (self) SwingTrajectories(swing_config(config), ground_z);
+          },
+          "config"_a, "ground_z"_a)
+      .def("reset", &SwingTrajectories::reset, "feet_xy"_a)
+      .def(
+          "update",
+          [](SwingTrajectories& self, const BoolArray4& swing, const Eigen::Vector4d& elapsed,
+             const Eigen::Vector4d& duration, const Feet2& targets_xy, double dt) {
+            self.update(contacts_of(swing), elapsed, duration, targets_xy, dt);
+          },
+          "swing"_a, "elapsed"_a, "duration"_a, "targets_xy"_a, "dt"_a)
+      .def_prop_ro("pos", [](const SwingTrajectories& self) { return self.pos; })
+      .def_prop_ro("vel", [](const SwingTrajectories& self) { return self.vel; })
+      .def_prop_ro("acc", [](const SwingTrajectories& self) { return self.acc; });
+
+  nb::class_<ControlStack>(m, "ControlStack")
+      .def(
+          "__init__",
+          [](ControlStack* self, std::shared_ptr<RobotModel> robot, nb::handle p) {
+            const StackConfig config{field<double>(p, "tick"),
+                                     field<int>(p, "mpc_every"),
+                                     field<double>(p, "lp_alpha"),
+                                     field<Vec3>(p, "command_limits"),
+                                     field<double>(p, "mass"),
+                                     field<double>(p, "gravity"),
+                                     field<double>(p, "base_height_ref"),
+                                     field<Vec3>(p, "com_offset"),
+                                     field<Feet2>(p, "feet_xy_init"),
+                                     field<bool>(p, "optimises_footsteps"),
+                                     field<double>(p, "d_lim"),
+                                     field<double>(p, "mpc_dt")};
+            const double gravity = config.gravity, foot_radius = field<double>(p, "foot_radius");
+            new (self) ControlStack(robot, config, estimator_config(p.attr("estimator"), foot_radius, gravity),
+                                    gait_pattern(p.attr("gait")), planner_config(p.attr("planner"), gravity),
+                                    swing_config(p.attr("swing")), wbc_config(p.attr("wbc")),
+                                    wbc_solver_settings(p.attr("wbc_solver")), field<VecQ>(p, "q_init"), foot_radius);
+          },
+          "robot"_a, "params"_a)
+      .def(
+          "reset",
+          [](ControlStack& self, const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v) {
+            self.reset(measurement_of(quat, gyro, acc, q, v));
+          },
+          "imu_quat_xyzw"_a, "imu_gyro_b"_a, "imu_acc_b"_a, "q_joints"_a, "v_joints"_a)
+      .def("set_footstep_residual", &ControlStack::set_footstep_residual, "residual_xy"_a)
+      .def(
+          "tick_begin",
+          [](ControlStack& self, const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v,
+             const Vec3& command, const TruthTuple& truth) {
+            const auto gt = truth_of(truth);
+            return self.tick_begin(measurement_of(quat, gyro, acc, q, v), command, ptr(gt));
+          },
+          "imu_quat_xyzw"_a, "imu_gyro_b"_a, "imu_acc_b"_a, "q_joints"_a, "v_joints"_a, "command"_a,
+          "ground_truth"_a.none())
+      .def("tick_end",
+           [](ControlStack& self) {
+             const WBCOutput& o = self.tick_end();
+             return nb::make_tuple(o.q_des, o.v_des, o.tau_ff);
+           })
+      .def(
+          "tick",
+          [](ControlStack& self, const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v,
+             const Vec3& command, const TruthTuple& truth) {
+            const auto gt = truth_of(truth);
+            const WBCOutput& o = self.tick(measurement_of(quat, gyro, acc, q, v), command, ptr(gt));
+            return nb::make_tuple(o.q_des, o.v_des, o.tau_ff);
+          },
+          "imu_quat_xyzw"_a, "imu_gyro_b"_a, "imu_acc_b"_a, "q_joints"_a, "v_joints"_a, "command"_a,
+          "ground_truth"_a.none())
+      .def(
+          "run_ticks",
+          [](ControlStack& self, nb::capsule plant, const nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig,
+                                                                      nb::device::cpu>& commands) {
+            if (std::string(plant.name()) != "solo_gym.native.Plant") {
+              throw ValueError("run_ticks: expected a solo_gym.native.Plant capsule");
+            }
+            bool diverged = false;
+            const int ticks = self.run_ticks(*static_cast<const Plant*>(plant.data()), commands.data(),
+                                             static_cast<int>(commands.shape(0)), diverged);
+            return nb::make_tuple(ticks, diverged);
+          },
+          "plant"_a, "commands"_a)
+      .def_ro("last_run_ticks", &ControlStack::last_run_ticks)
+      .def(
+          "push_solution",
+          [](ControlStack& self, int release_tick, int solve_tick,
+             const nb::ndarray<const double, nb::shape<-1, FORCE_DIM>, nb::c_contig, nb::device::cpu>& forces,
+             const BoolRows& contacts, const Vec2& odom_xy, double yaw_ref, const Vec3& v_ref,
+             const Feet2& heuristic_xy, const std::optional<Feet2>& footholds_xy) {
+            Pending p;
+            p.release_tick = release_tick;
+            p.solve_tick = solve_tick;
+            for (std::size_t k = 0; k < forces.shape(0); ++k) {
+              p.forces.emplace_back(Eigen::Map<const Vec12>(forces.data() + FORCE_DIM * k));
+            }
+            p.contacts = contact_rows(contacts);
+            if (p.contacts.size() != p.forces.size()) {
+              throw ValueError("push_solution: forces and contacts must have the same number of nodes");
+            }
+            p.odom_xy = odom_xy;
+            p.yaw_ref = yaw_ref;
+            p.v_ref = v_ref;
+            p.heuristic_xy = heuristic_xy;
+            p.has_footholds = footholds_xy.has_value();
+            p.footholds_xy = footholds_xy ? *footholds_xy : Feet2::Zero();
+            self.push_solution(std::move(p));
+          },
+          "release_tick"_a, "solve_tick"_a, "forces"_a, "contacts"_a, "odom_xy"_a, "yaw_ref"_a, "v_ref"_a,
+          "heuristic_xy"_a, "footholds_xy"_a.none())
+      .def("drop_optimised_footholds", &ControlStack::drop_optimised_footholds)
+      .def_ro("tick_index", &ControlStack::tick_index)
+      .def("mpc_due", &ControlStack::mpc_due)
+      .def("mpc_state",
+           [](const ControlStack& self) {
+             // What ControlStack._mpc_problem reads: filtered inputs, gait row, odometry, feet, v_avg.
+             return nb::make_tuple(self.mpc_input, self.gait.row, self.odom_xy, self.odom_yaw, self.swing.pos,
+                                   self.estimator.estimate().base_linvel_h_avg);
+           })
+      .def("state",
+           [](const ControlStack& self) {
+             nb::dict d;
+             d["tick_index"] = self.tick_index;
+             d["odom_xy"] = self.odom_xy;
+             d["odom_yaw"] = self.odom_yaw;
+             d["gait_row"] = self.gait.row;
+             d["swing_pos"] = self.swing.pos;
+             d["heuristic_targets_o"] = self.heuristic_targets_o;
+             d["opt_targets_o"] = self.opt_targets_o;
+             d["opt_valid"] = self.opt_valid;
+             d["opt_solve_tick"] = self.opt_solve_tick;
+             d["last_forces"] = self.last_forces;
+             d["applied_solve_tick"] = self.applied_solve_tick;
+             d["wbc_failures"] = self.wbc_failures;
+             d["commands_clipped"] = self.commands_clipped;
+             d["last_clipped_command"] = self.last_clipped_command;
+             d["footstep_fallbacks"] = self.footstep_fallbacks;
+             d["footstep_offset_sum"] = self.footstep_offset_sum;
+             d["footstep_offset_count"] = self.footstep_offset_count;
+             d["last_wbc_status"] = self.last_wbc_status;
+             d["last_wbc_iterations"] = self.last_wbc_iterations;
+             d["has_mpc_input"] = self.has_mpc_input;
+             d["mpc_input"] = self.mpc_input;
+             return d;
+           })
+      .def("estimate", [](const ControlStack& self) { return estimate_tuple(self.estimator.estimate()); })
+      .def("wbc_output", [](const ControlStack& self) { return wbc_output_tuple(self.wbc.output()); })
+      .def("block_times",
+           [](const ControlStack& self) {
+             const BlockTimes& t = self.block_times;
+             return nb::make_tuple(t.estimator, t.planner_swing, t.mpc, t.ik, t.qp, t.total);
+           })
+      .def_prop_ro("wbc_qp_failures", [](const ControlStack& self) { return self.wbc.n_qp_failures; });
 }

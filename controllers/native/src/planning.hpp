@@ -1,0 +1,98 @@
+// Contact schedule, footstep heuristic and swing-foot trajectories; mirror controllers/gait.py,
+// controllers/footsteps.py and controllers/swing.py block for block (same names, same arithmetic).
+#pragma once
+
+#include <optional>
+#include <vector>
+
+#include "common.hpp"
+
+namespace solo {
+
+// ------------------------------------------------------------------ gait.py
+class Gait {
+ public:
+  // pattern: rows of stance flags (one per MPC period), columns FL FR HL HR; dt: seconds per row.
+  Gait(const std::vector<Contacts>& pattern, double dt);
+
+  void reset() { row = 0; }
+  void advance() { row = (row + 1) % n_rows(); }
+  const Contacts& contacts_now() const { return table_[row]; }
+  Contacts horizon_row(int k) const { return table_[(row + k) % n_rows()]; }
+  // (elapsed, duration) of each foot's current phase, seconds.
+  void phase(double time_in_row, Eigen::Vector4d& elapsed, Eigen::Vector4d& duration) const;
+  Eigen::Vector4i rows_until_touchdown() const;
+  Eigen::Vector4d stance_duration() const;
+  int n_rows() const { return static_cast<int>(table_.size()); }
+
+  int row = 0;
+
+ private:
+  std::vector<Contacts> table_;
+  std::vector<Eigen::Vector4i> rows_since_, rows_length_;
+  double dt_;
+};
+
+// ------------------------------------------------------------------ footsteps.py
+// controllers.config.PlannerConfig (+ GRAVITY of eq. 11).
+struct PlannerConfig {
+  double k_feedback, max_offset;
+  Feet2 shoulders_xy;
+  double h_ref;
+  double gravity;
+};
+
+// Base xy displacement and yaw after t seconds at v_ref = (vx, vy, wz) (an arc).
+void base_displacement(const Vec3& v_ref, double t, double& dx, double& dy, double& yaw);
+
+class FootstepPlanner {
+ public:
+  FootstepPlanner(const PlannerConfig& config, const Eigen::Vector4d& stance_duration);
+
+  Feet2 heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref) const;
+  // Touchdown points xy (4, 2) in h, landing time_to_touchdown (4,) seconds from now.
+  Feet2 touchdown_targets(const Eigen::Vector4d& time_to_touchdown, const Vec3& v_avg_h, const Vec3& v_ref,
+                          const Feet2* residual_xy) const;
+  Feet2 shoulders_at(const Eigen::Vector4d& t, const Vec3& v_ref) const;
+  // Contact points (N, 4, 3) in h for MPC nodes starting now, row-major into `out` (N * 12).
+  void horizon_footholds(const std::vector<Contacts>& contacts, const Feet2& stance_feet_xy, double node_dt,
+                         const Vec3& v_avg_h, const Vec3& v_ref, const Feet2* residual_xy, double* out) const;
+  const PlannerConfig& config() const { return config_; }
+
+ private:
+  Feet2 targets_at(const Eigen::Vector4d& t, const Feet2& offsets, const Vec3& v_ref) const;
+
+  PlannerConfig config_;
+  Eigen::Vector4d stance_duration_;
+  double centrifugal_gain_;
+};
+
+// ------------------------------------------------------------------ swing.py
+// controllers.config.SwingConfig
+struct SwingConfig {
+  double apex_height, horizontal_margin, freeze_before_touchdown;
+};
+
+using Quintic = std::array<double, 6>;
+Quintic quintic_coefficients(double p0, double v0, double a0, double pf, double tau);
+void quintic_eval(const Quintic& c, double s, double& p, double& v, double& a);
+void bump(double t, double duration, double height, double& z, double& dz, double& ddz);
+
+class SwingTrajectories {
+ public:
+  SwingTrajectories(const SwingConfig& config, double ground_z);
+
+  void reset(const Feet2& feet_xy);
+  void update(const Contacts& swing, const Eigen::Vector4d& elapsed, const Eigen::Vector4d& duration,
+              const Feet2& targets_xy, double dt);
+
+  Feet3 pos, vel, acc;  // odometry frame o
+
+ private:
+  SwingConfig config_;
+  double ground_z_;
+  std::array<std::optional<std::array<Quintic, 2>>, N_LEGS> coeffs_;
+  std::array<double, N_LEGS> coeff_t0_{};
+};
+
+}  // namespace solo

@@ -1,0 +1,384 @@
+#include "stack.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+namespace solo {
+
+namespace {
+
+double now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// _rot2(yaw) = [[c, -s], [s, c]]: h axes -> o axes.
+struct Rot2 {
+  explicit Rot2(double yaw) : c(std::cos(yaw)), s(std::sin(yaw)) {}
+  double c, s;
+  // rot @ (x, y)
+  void apply(double x, double y, double& ox, double& oy) const {
+    ox = c * x - s * y;
+    oy = s * x + c * y;
+  }
+  // (x, y) @ rot = rotᵀ (x, y)
+  void apply_transpose(double x, double y, double& ox, double& oy) const {
+    ox = x * c + y * s;
+    oy = -x * s + y * c;
+  }
+};
+
+double nan_to_num(double x) {
+  if (std::isnan(x)) {
+    return 0.0;
+  }
+  if (std::isinf(x)) {
+    return x > 0 ? std::numeric_limits<double>::max() : std::numeric_limits<double>::lowest();
+  }
+  return x;
+}
+
+}  // namespace
+
+ControlStack::ControlStack(std::shared_ptr<const RobotModel> robot, const StackConfig& config,
+                           const EstimatorConfig& estimator_config, const std::vector<Contacts>& gait_pattern,
+                           const PlannerConfig& planner_config, const SwingConfig& swing_config,
+                           const WBCConfig& wbc_config, const WBCSolverSettings& wbc_solver, const VecQ& q_init,
+                           double foot_radius)
+    : gait(gait_pattern, config.mpc_every * config.tick),
+      planner(planner_config, Gait(gait_pattern, config.mpc_every * config.tick).stance_duration()),
+      swing(swing_config, foot_radius),
+      estimator(robot, estimator_config, config.tick, config.mpc_every),
+      wbc(robot, wbc_config, wbc_solver, q_init),
+      config_(config) {
+  odom_xy.setZero();
+  mpc_input.setZero();
+  residual_.setZero();
+  heuristic_targets_o = config_.feet_xy_init;
+  opt_targets_o.setZero();
+  last_forces.setZero();
+  last_clipped_command.setZero();
+  v_ref_.setZero();
+}
+
+// ------------------------------------------------------------------ episode
+void ControlStack::reset(const Measurement& measurement) {
+  tick_index = 0;
+  estimator.reset(measurement);
+  gait.reset();
+  wbc.reset(measurement.q_joints);
+  odom_xy.setZero();
+  odom_yaw = 0.0;
+  swing.reset(config_.feet_xy_init);
+  pending_.clear();
+  has_applied = false;
+  applied_solve_tick = -1;
+  has_mpc_input = false;
+  residual_.setZero();
+  wbc_failures = commands_clipped = footstep_fallbacks = footstep_offset_count = 0;
+  footstep_offset_sum = 0.0;
+  last_wbc_status = "none";
+  last_wbc_iterations = 0;
+  heuristic_targets_o = config_.feet_xy_init;
+  last_forces.setZero();
+  for (int i = 0; i < N_LEGS; ++i) {
+    last_forces[3 * i + 2] = config_.mass * config_.gravity / N_LEGS;
+  }
+  opt_targets_o.setZero();
+  opt_valid.fill(false);
+  opt_solve_tick = 0;
+  block_times = BlockTimes();
+  in_tick_ = false;
+}
+
+Vec3 ControlStack::clip_command(const Vec3& command) {
+  const Vec3& limits = config_.command_limits;
+  bool inside = true;
+  for (int k = 0; k < 3; ++k) {
+    inside = inside && -limits[k] <= command[k] && command[k] <= limits[k];
+  }
+  if (inside) {
+    return command;
+  }
+  Vec3 clipped;
+  bool equal = true;
+  for (int k = 0; k < 3; ++k) {
+    clipped[k] = std::min(std::max(command[k], -limits[k]), limits[k]);
+    equal = equal && clipped[k] == command[k];
+  }
+  if (!equal) {
+    if (commands_clipped == 0) {
+      last_clipped_command = command;
+    }
+    ++commands_clipped;
+  }
+  return clipped;
+}
+
+// ------------------------------------------------------------------ tick
+bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& command, const GroundTruth* truth) {
+  const StackConfig& cfg = config_;
+  const int n = tick_index;
+  t_begin_ = now();
+  const Vec3 v_ref = clip_command(command);
+  const int row_tick = n % cfg.mpc_every;
+  if (row_tick == 0 && n > 0) {
+    gait.advance();
+  }
+  const Contacts contacts = gait.contacts_now();
+  const EstimatedState& est = estimator.update(measurement, contacts, truth);
+  filter_mpc_input(est, v_ref);
+  const double t1 = now();
+
+  // Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
+  Eigen::Vector4d elapsed, duration;
+  gait.phase((row_tick + 1) * cfg.tick, elapsed, duration);
+  Contacts in_swing;
+  for (int i = 0; i < N_LEGS; ++i) {
+    in_swing[i] = !contacts[i];
+  }
+  const Rot2 rot(odom_yaw);
+  if (row_tick == 0) {
+    // Once per MPC period, like the MPC's footholds (see controllers/stack.py).
+    Eigen::Vector4d time_to_touchdown;
+    for (int i = 0; i < N_LEGS; ++i) {
+      time_to_touchdown[i] = in_swing[i] ? duration[i] - elapsed[i] + cfg.tick : 0.0;
+    }
+    const Feet2 targets_h = planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, &residual_);
+    for (int i = 0; i < N_LEGS; ++i) {
+      double x, y;
+      rot.apply(targets_h(i, 0), targets_h(i, 1), x, y);
+      heuristic_targets_o(i, 0) = odom_xy[0] + x;
+      heuristic_targets_o(i, 1) = odom_xy[1] + y;
+    }
+  }
+  Feet2 targets_o = heuristic_targets_o;
+  if (cfg.optimises_footsteps) {
+    // The optimised touchdown of the latest solve made during this very swing.
+    for (int i = 0; i < N_LEGS; ++i) {
+      if (in_swing[i] && opt_valid[i] && (n - opt_solve_tick) < elapsed[i] / cfg.tick) {
+        double x, y;
+        rot.apply(residual_(i, 0), residual_(i, 1), x, y);
+        targets_o(i, 0) = opt_targets_o(i, 0) + x;
+        targets_o(i, 1) = opt_targets_o(i, 1) + y;
+      }
+    }
+  }
+  swing.update(in_swing, elapsed, duration, targets_o, cfg.tick);
+  t_swing_done_ = now();
+  block_times.estimator = t1 - t_begin_;
+  block_times.planner_swing = t_swing_done_ - t1;
+
+  v_ref_ = v_ref;
+  contacts_ = contacts;
+  row_tick_ = row_tick;
+  in_tick_ = true;
+  return row_tick == 0;
+}
+
+const WBCOutput& ControlStack::tick_end() {
+  if (!in_tick_) {
+    throw std::runtime_error("ControlStack.tick_end called without tick_begin");
+  }
+  in_tick_ = false;
+  const StackConfig& cfg = config_;
+  const int n = tick_index;
+  const double t_mpc = now();
+  release_solutions(n);
+  const Vec12 f_mpc = forces_now(n, contacts_);
+  const double t3 = now();
+
+  // Desired feet in h from the swing state in o (ControlStack._feet_in_h).
+  const Rot2 rot(odom_yaw);
+  Feet3 feet_pos_h, feet_vel_h, feet_acc_h;
+  for (int i = 0; i < N_LEGS; ++i) {
+    rot.apply_transpose(swing.pos(i, 0) - odom_xy[0], swing.pos(i, 1) - odom_xy[1], feet_pos_h(i, 0),
+                        feet_pos_h(i, 1));
+    feet_pos_h(i, 2) = swing.pos(i, 2) - cfg.base_height_ref;
+    rot.apply_transpose(swing.vel(i, 0), swing.vel(i, 1), feet_vel_h(i, 0), feet_vel_h(i, 1));
+    feet_vel_h(i, 2) = swing.vel(i, 2);
+    rot.apply_transpose(swing.acc(i, 0), swing.acc(i, 1), feet_acc_h(i, 0), feet_acc_h(i, 1));
+    feet_acc_h(i, 2) = swing.acc(i, 2);
+  }
+  const EstimatedState& est = estimator.estimate();
+  const WBCOutput& out = wbc.compute(est.base_rpy, est.base_linvel_b, est.base_angvel_b, contacts_, feet_pos_h,
+                                     feet_vel_h, feet_acc_h, v_ref_, f_mpc);
+  if (!out.qp_success) {
+    ++wbc_failures;
+  }
+  last_wbc_status = out.qp_status;
+  last_wbc_iterations = out.qp_iterations;
+  last_forces = f_mpc;
+
+  // The reference moves the robot in o (paper §III-A).
+  double dx, dy;
+  rot.apply(v_ref_[0], v_ref_[1], dx, dy);
+  odom_xy[0] += dx * cfg.tick;
+  odom_xy[1] += dy * cfg.tick;
+  odom_yaw += v_ref_[2] * cfg.tick;
+  tick_index = n + 1;
+  const double t4 = now();
+  // The MPC block runs from the end of the swing update (an MPC solve in Python included).
+  block_times.mpc = t3 - t_swing_done_;
+  block_times.ik = out.ik_time;
+  block_times.qp = out.qp_time;
+  block_times.total = t4 - t_begin_;
+  (void)t_mpc;
+  return out;
+}
+
+const WBCOutput& ControlStack::tick(const Measurement& measurement, const Vec3& command, const GroundTruth* truth) {
+  if (mpc_due()) {
+    throw std::runtime_error("ControlStack.tick: an MPC solve is due at this tick; use tick_begin/tick_end");
+  }
+  tick_begin(measurement, command, truth);
+  return tick_end();
+}
+
+int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, bool& diverged) {
+  const bool with_truth = estimator.config().ground_truth;
+  double meas[34];
+  double truth_values[13];
+  Measurement measurement;
+  GroundTruth truth;
+  diverged = false;
+  last_run_ticks = 0;
+  for (int k = 0; k < n; ++k) {
+    if (mpc_due()) {
+      break;
+    }
+    plant.measure(plant.self, meas, with_truth ? truth_values : nullptr);
+    measurement.imu_quat_xyzw = Eigen::Map<const Eigen::Vector4d>(meas);
+    measurement.imu_gyro_b = Eigen::Map<const Vec3>(meas + 4);
+    measurement.imu_acc_b = Eigen::Map<const Vec3>(meas + 7);
+    measurement.q_joints = Eigen::Map<const Vec12>(meas + 10);
+    measurement.v_joints = Eigen::Map<const Vec12>(meas + 22);
+    if (with_truth) {
+      truth.base_pos_world = Eigen::Map<const Vec3>(truth_values);
+      truth.base_quat_xyzw = Eigen::Map<const Eigen::Vector4d>(truth_values + 3);
+      truth.base_linvel_world = Eigen::Map<const Vec3>(truth_values + 7);
+      truth.base_angvel_b = Eigen::Map<const Vec3>(truth_values + 10);
+    }
+    const WBCOutput& out =
+        tick(measurement, Eigen::Map<const Vec3>(commands + 3 * k), with_truth ? &truth : nullptr);
+    last_run_ticks = k + 1;
+    if (plant.actuate(plant.self, out.q_des.data(), out.v_des.data(), out.tau_ff.data()) != 0) {
+      diverged = true;
+      break;
+    }
+  }
+  return last_run_ticks;
+}
+
+// ------------------------------------------------------------------ pieces
+void ControlStack::filter_mpc_input(const EstimatedState& est, const Vec3& v_ref) {
+  // First-order low-pass of the MPC inputs.
+  const Mat3 h_R_base = rpy_to_matrix(est.base_rpy[0], est.base_rpy[1], 0.0);
+  Eigen::Matrix<double, 12, 1> sample;
+  sample << est.base_height, est.base_rpy[0], est.base_rpy[1], est.base_linvel_h, h_R_base * est.base_angvel_b, v_ref;
+  if (!has_mpc_input) {
+    mpc_input = sample;
+    has_mpc_input = true;
+  } else {
+    mpc_input += config_.lp_alpha * (sample - mpc_input);
+  }
+}
+
+void ControlStack::release_solutions(int n) {
+  // Apply every pending solution whose latency has elapsed, in order.
+  while (!pending_.empty() && pending_.front().release_tick <= n) {
+    applied_ = std::move(pending_.front());
+    pending_.pop_front();
+    has_applied = true;
+    applied_solve_tick = applied_.solve_tick;
+    if (config_.optimises_footsteps) {
+      take_optimised_footholds(applied_);
+    }
+  }
+}
+
+void ControlStack::take_optimised_footholds(const Pending& applied) {
+  // Keep the solve's next touchdowns of the swing feet, if reachable (else the heuristic).
+  Eigen::Vector4d lands;  // when each swing foot lands
+  for (int i = 0; i < N_LEGS; ++i) {
+    int first = 0;  // argmax: the first stance node (0 when none)
+    for (int k = 0; k < static_cast<int>(applied.contacts.size()); ++k) {
+      if (applied.contacts[k][i]) {
+        first = k;
+        break;
+      }
+    }
+    lands[i] = first * config_.mpc_dt;
+  }
+  const Feet2 shoulders = planner.shoulders_at(lands, applied.v_ref);
+  const Rot2 rot(applied.yaw_ref);
+  for (int i = 0; i < N_LEGS; ++i) {
+    const bool in_swing = !applied.contacts[0][i];
+    const double fx = applied.footholds_xy(i, 0), fy = applied.footholds_xy(i, 1);
+    const double ex = nan_to_num(fx) - shoulders(i, 0), ey = nan_to_num(fy) - shoulders(i, 1);
+    const bool reachable = std::isfinite(fx) && std::isfinite(fy) && std::sqrt(ex * ex + ey * ey) <= config_.d_lim;
+    footstep_fallbacks += in_swing && !reachable;
+    opt_valid[i] = in_swing && reachable;
+    if (opt_valid[i]) {
+      const double mx = fx - applied.heuristic_xy(i, 0), my = fy - applied.heuristic_xy(i, 1);
+      footstep_offset_sum += std::sqrt(mx * mx + my * my);
+      ++footstep_offset_count;
+    }
+    double x, y;
+    rot.apply(nan_to_num(fx), nan_to_num(fy), x, y);
+    opt_targets_o(i, 0) = applied.odom_xy[0] + x;
+    opt_targets_o(i, 1) = applied.odom_xy[1] + y;
+  }
+  opt_solve_tick = applied.solve_tick;
+}
+
+void ControlStack::drop_optimised_footholds() {
+  int valid = 0;
+  for (bool v : opt_valid) {
+    valid += v;
+  }
+  if (config_.optimises_footsteps && valid > 0) {
+    footstep_fallbacks += valid;
+    opt_valid.fill(false);
+  }
+}
+
+Vec12 ControlStack::forces_now(int n, const Contacts& contacts) const {
+  // Forces (12,) in h for this tick: the node of the applied solution matching now.
+  if (has_applied) {
+    const int node = (n - applied_.solve_tick) / config_.mpc_every;
+    if (node < static_cast<int>(applied_.contacts.size()) && applied_.contacts[node] == contacts) {
+      const Vec12& f = applied_.forces[node];
+      const Rot2 rot(applied_.yaw_ref - odom_yaw);
+      Vec12 out = f;
+      for (int i = 0; i < N_LEGS; ++i) {
+        rot.apply(f[3 * i], f[3 * i + 1], out[3 * i], out[3 * i + 1]);
+      }
+      return out;
+    }
+  }
+  int n_contacts = 0;
+  for (bool c : contacts) {
+    n_contacts += c;
+  }
+  const double fz = config_.mass * config_.gravity / std::max(n_contacts, 1);
+  Vec12 f = Vec12::Zero();
+  for (int i = 0; i < N_LEGS; ++i) {
+    if (contacts[i]) {
+      f[3 * i + 2] = fz;
+    }
+  }
+  return f;
+}
+
+Feet2 ControlStack::touchdown_targets_h() const {
+  const Rot2 rot(odom_yaw);
+  Feet2 out;
+  for (int i = 0; i < N_LEGS; ++i) {
+    rot.apply_transpose(heuristic_targets_o(i, 0) - odom_xy[0], heuristic_targets_o(i, 1) - odom_xy[1], out(i, 0),
+                        out(i, 1));
+  }
+  return out;
+}
+
+}  // namespace solo

@@ -1,0 +1,140 @@
+// The per-tick part of the paper's control loop (Fig. 2); mirrors controllers/stack.py.
+//
+// The MPC stays in Python: a tick at the start of an MPC period is split in two calls,
+// tick_begin (estimator, footsteps, swing) and tick_end (latency queue, forces, WBC, odometry),
+// between which the Python stack builds and solves the MPC problem from this object's state and
+// queues the solution here (push_solution). Every other tick is one call (tick), and run_ticks
+// runs several ticks in one call against a plant (the simulator side, through Plant below).
+#pragma once
+
+#include <deque>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "estimator.hpp"
+#include "planning.hpp"
+#include "wbc.hpp"
+
+namespace solo {
+
+// What the stack needs from controllers.config.StackConfig and the Python ControlStack.
+struct StackConfig {
+  double tick;
+  int mpc_every;
+  double lp_alpha;              // first-order low-pass weight of the MPC inputs (ControlStack._lp_alpha)
+  Vec3 command_limits;          // vx, vy metres/second, wz radians/second
+  double mass;                  // kg
+  double gravity;               // metres/second²
+  double base_height_ref;       // metres
+  Vec3 com_offset;              // CoM in the base frame at q_init, metres
+  Feet2 feet_xy_init;           // feet in the base frame at q_init, metres
+  bool optimises_footsteps;     // footsteps variant
+  double d_lim;                 // metres: optimised touchdowns farther from the shoulders are not used
+  double mpc_dt;                // seconds between MPC nodes
+};
+
+// controllers.stack._Pending: a finished solve waiting for its latency to elapse.
+struct Pending {
+  int release_tick = 0;
+  int solve_tick = 0;
+  std::vector<Vec12> forces;        // (N, 12) in h at the solve
+  std::vector<Contacts> contacts;   // (N, 4) the contact rows the solve used
+  Vec2 odom_xy;                     // reference base position in o at the solve
+  double yaw_ref = 0.0;             // yaw of o→h at the solve
+  Vec3 v_ref;                       // the (filtered) reference velocity the solve used
+  Feet2 heuristic_xy;               // heuristic next touchdowns in h at the solve
+  bool has_footholds = false;
+  Feet2 footholds_xy;               // solution footholds of node 0, xy (footsteps variant)
+};
+
+// The simulator side of run_ticks, as plain C callbacks (the stack knows nothing of MuJoCo).
+struct Plant {
+  void* self;
+  // Fill the measurement (quat xyzw 4, gyro 3, acc 3, q 12, v 12 = 34 values) and, when truth is
+  // not null, the ground truth (pos 3, quat xyzw 4, linvel world 3, angvel base 3 = 13 values).
+  void (*measure)(void* self, double* measurement, double* truth);
+  // Apply the PD targets for one tick; return non-zero when the simulation diverged.
+  int (*actuate)(void* self, const double* q_des, const double* v_des, const double* tau_ff);
+};
+
+// Wall-clock seconds of the blocks of the last tick (ControlStack.block_times).
+struct BlockTimes {
+  double estimator = 0.0, planner_swing = 0.0, mpc = 0.0, ik = 0.0, qp = 0.0, total = 0.0;
+};
+
+class ControlStack {
+ public:
+  ControlStack(std::shared_ptr<const RobotModel> robot, const StackConfig& config, const EstimatorConfig& estimator,
+               const std::vector<Contacts>& gait_pattern, const PlannerConfig& planner, const SwingConfig& swing,
+               const WBCConfig& wbc, const WBCSolverSettings& wbc_solver, const VecQ& q_init, double foot_radius);
+
+  void reset(const Measurement& measurement);
+  void set_footstep_residual(const Feet2& residual_xy) { residual_ = residual_xy; }
+
+  // First half of a tick; returns whether an MPC solve is due now (the start of a period).
+  bool tick_begin(const Measurement& measurement, const Vec3& command, const GroundTruth* truth);
+  // Second half: apply released solutions, forces, WBC, odometry. Returns the WBC output.
+  const WBCOutput& tick_end();
+  // tick_begin + tick_end, for ticks without an MPC solve (throws if one is due).
+  const WBCOutput& tick(const Measurement& measurement, const Vec3& command, const GroundTruth* truth);
+  // Run up to n ticks against the plant, commands (n, 3) row-major; stops before a tick that
+  // needs an MPC solve, after a diverged actuation, or on an exception (rethrown after the
+  // tick count is recorded in last_run_ticks). Returns the ticks run and whether it diverged.
+  int run_ticks(const Plant& plant, const double* commands, int n, bool& diverged);
+  int last_run_ticks = 0;
+
+  // The MPC's solution to queue (from the Python stack, after tick_begin returned true).
+  void push_solution(Pending pending) { pending_.push_back(std::move(pending)); }
+  // A failed solve: the footsteps variant falls back to the heuristic touchdowns.
+  void drop_optimised_footholds();
+  bool mpc_due() const { return tick_index % config_.mpc_every == 0; }
+
+  // --- state read by the Python stack (frames as in controllers/stack.py)
+  int tick_index = 0;
+  Vec2 odom_xy;
+  double odom_yaw = 0.0;
+  bool has_mpc_input = false;
+  Eigen::Matrix<double, 12, 1> mpc_input;  // low-passed (height, roll, pitch, v_h(3), w_h(3), v_ref(3))
+  Feet2 heuristic_targets_o, opt_targets_o;
+  Contacts opt_valid{};
+  int opt_solve_tick = 0;
+  Vec12 last_forces;
+  bool has_applied = false;
+  int applied_solve_tick = -1;
+  // Counters of ControlStack.info().
+  int wbc_failures = 0, commands_clipped = 0, footstep_fallbacks = 0, footstep_offset_count = 0;
+  double footstep_offset_sum = 0.0;
+  std::string last_wbc_status = "none";
+  int last_wbc_iterations = 0;
+  Vec3 last_clipped_command;  // the command of the first clip (for the Python warning)
+  BlockTimes block_times;
+
+  Gait gait;
+  FootstepPlanner planner;
+  SwingTrajectories swing;
+  Estimator estimator;
+  WholeBodyController wbc;
+  const StackConfig& config() const { return config_; }
+  Feet2 touchdown_targets_h() const;
+
+ private:
+  Vec3 clip_command(const Vec3& command);
+  void filter_mpc_input(const EstimatedState& est, const Vec3& v_ref);
+  void release_solutions(int n);
+  void take_optimised_footholds(const Pending& applied);
+  Vec12 forces_now(int n, const Contacts& contacts) const;
+
+  StackConfig config_;
+  Feet2 residual_;
+  std::deque<Pending> pending_;
+  Pending applied_;
+  // Tick in progress (between tick_begin and tick_end).
+  Vec3 v_ref_;
+  Contacts contacts_{};
+  int row_tick_ = 0;
+  double t_begin_ = 0.0, t_swing_done_ = 0.0;
+  bool in_tick_ = false;
+};
+
+}  // namespace solo
