@@ -34,6 +34,8 @@ endif()
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+# No fused multiply-adds: the native blocks round like the numpy arithmetic they mirror.
+add_compile_options(-ffp-contract=off)
 message(STATUS "solo-gym: building the native backend (if it fails to compile, install without it: "
                "SOLO_GYM_NATIVE=0 pip install -e .)")
 
@@ -98,4 +100,18 @@ target_link_libraries(_native PRIVATE solo_native_core)
 # libpinocchio_* and friends live in the cmeel prefix of the same site-packages.
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
 install(TARGETS _native LIBRARY DESTINATION controllers/native)
+
+# --- the simulator side: solo_gym.native._plant (MuJoCo stepped from C++) ----------------------
+file(GLOB _mujoco_lib "${_mujoco_dir}/libmujoco.so.*")
+if(NOT _mujoco_lib OR NOT EXISTS "${_mujoco_dir}/include/mujoco/mujoco.h")
+  message(FATAL_ERROR "solo-gym native build: MuJoCo library or headers not found under ${_mujoco_dir} (mujoco wheel)")
+endif()
+list(GET _mujoco_lib 0 _mujoco_lib)
+nanobind_add_module(_plant NB_STATIC NOMINSIZE "${CMAKE_CURRENT_SOURCE_DIR}/solo_gym/native/src/mujoco_plant.cpp")
+target_include_directories(_plant PRIVATE "${_src}")  # plant.h: the interface to the stack
+target_include_directories(_plant SYSTEM PRIVATE "${_mujoco_dir}/include")
+target_link_libraries(_plant PRIVATE "${_mujoco_lib}")
+# libmujoco.so.* lives in the mujoco package of the same site-packages.
+set_target_properties(_plant PROPERTIES INSTALL_RPATH "$ORIGIN/../../mujoco" BUILD_WITH_INSTALL_RPATH ON)
+install(TARGETS _plant LIBRARY DESTINATION solo_gym/native)
 solo_write_build_info("built" "")

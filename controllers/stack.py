@@ -26,6 +26,7 @@ from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.mpc import make_mpc
 from controllers.mpc.base import MPCProblem, MPCSolution, reference_states
+from controllers.native import resolve_backend
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
@@ -90,9 +91,24 @@ def _rot2(yaw: float) -> np.ndarray:
 
 
 class ControlStack:
-    """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode."""
+    """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode.
 
-    def __init__(self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None) -> None:
+    ``backend``: "python" (this class) or "native" (:class:`controllers.native.stack.NativeControlStack`,
+    the same stack on the C++ tick); None picks the default of :func:`controllers.native.resolve_backend`.
+    """
+
+    backend = "python"
+
+    def __new__(cls, *args, backend: str | None = None, **kwargs):
+        if cls is ControlStack and resolve_backend(backend) == "native":
+            from controllers.native.stack import NativeControlStack
+
+            cls = NativeControlStack
+        return super().__new__(cls)
+
+    def __init__(
+        self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None, backend: str | None = None
+    ) -> None:
         self.robot = robot
         self.config = config or StackConfig()
         cfg = self.config

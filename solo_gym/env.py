@@ -185,6 +185,8 @@ class Solo12Env(gym.Env):
         measurement_hook: with a controller, ``f(physics, measurement) -> measurement`` called
             at every control tick before the stack reads the sensors (evaluation tools: sensor
             noise, per-tick logging); None: the sensors as simulated.
+        backend: with a controller, ``"python"`` or ``"native"`` (the C++ tick, see
+            :mod:`controllers.native`); None: native when built (``SOLO_GYM_BACKEND`` overrides).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -216,6 +218,7 @@ class Solo12Env(gym.Env):
         terrain_height: float = 0.0,
         terrain_seed: int = 0,
         measurement_hook: Callable[[Physics, Measurement], Measurement] | None = None,
+        backend: str | None = None,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -243,6 +246,7 @@ class Solo12Env(gym.Env):
             terrain_height=terrain_height,
             terrain_seed=terrain_seed,
             measurement_hook=measurement_hook,
+            backend=backend,
         )
         if controller is not None and controller not in CONTROLLER_NAMES:
             raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
@@ -307,7 +311,7 @@ class Solo12Env(gym.Env):
             if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
                 raise ValueError(f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s")
             self._stack_config = stack_config
-            self.stack = _make_stack(controller, stack_config)
+            self.stack = _make_stack(controller, stack_config, backend)
             self.footstep_scale = float(footstep_scale)
             self.ticks_per_step = int(round(control_period / stack_config.tick))
             if abs(self.ticks_per_step * stack_config.tick - control_period) > 1e-12:
@@ -431,6 +435,10 @@ class Solo12Env(gym.Env):
 
     def _step_controller(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Run the whole stack for one MPC period (``ticks_per_step`` ticks of 1 ms)."""
+        if self.stack.backend == "native" and self.measurement_hook is None:
+            from solo_gym.native.loop import step_controller  # the ticks in native calls
+
+            return step_controller(self, action)
         stack, physics = self.stack, self.physics
         stack.set_footstep_residual(action.reshape(N_LEGS, 2) * self.footstep_scale)
         held = None if self._tick_commands is not None else np.asarray(self._command_now(), dtype=float)
@@ -672,7 +680,7 @@ class Solo12Env(gym.Env):
         self.physics.clear_divergence()
         self.stack = None
         if has_stack:
-            self.stack = _make_stack(self.controller, self._stack_config)
+            self.stack = _make_stack(self.controller, self._stack_config, self._init_kwargs["backend"])
             self.command = None  # step() then asks for reset(): the episode state of the stack is gone
 
     # --- introspection -------------------------------------------------------------------
@@ -691,9 +699,9 @@ class Solo12Env(gym.Env):
         return out
 
 
-def _make_stack(variant: str, config: StackConfig):
+def _make_stack(variant: str, config: StackConfig, backend: str | None = None):
     """Build the control stack (imported here: the joint-target mode does not need it)."""
     from controllers.robot import RobotModel
     from controllers.stack import ControlStack
 
-    return ControlStack(RobotModel.load(), variant, config)
+    return ControlStack(RobotModel.load(), variant, config, backend=backend)

@@ -376,8 +376,8 @@ NB_MODULE(_native, m) {
           "run_ticks",
           [](ControlStack& self, nb::capsule plant, const nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig,
                                                                       nb::device::cpu>& commands) {
-            if (std::string(plant.name()) != "solo_gym.native.Plant") {
-              throw ValueError("run_ticks: expected a solo_gym.native.Plant capsule");
+            if (std::string(plant.name()) != SOLO_PLANT_CAPSULE) {
+              throw ValueError("run_ticks: expected a " SOLO_PLANT_CAPSULE " capsule");
             }
             bool diverged = false;
             const int ticks = self.run_ticks(*static_cast<const Plant*>(plant.data()), commands.data(),

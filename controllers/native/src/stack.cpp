@@ -183,7 +183,6 @@ const WBCOutput& ControlStack::tick_end() {
   in_tick_ = false;
   const StackConfig& cfg = config_;
   const int n = tick_index;
-  const double t_mpc = now();
   release_solutions(n);
   const Vec12 f_mpc = forces_now(n, contacts_);
   const double t3 = now();
@@ -223,7 +222,6 @@ const WBCOutput& ControlStack::tick_end() {
   block_times.ik = out.ik_time;
   block_times.qp = out.qp_time;
   block_times.total = t4 - t_begin_;
-  (void)t_mpc;
   return out;
 }
 
@@ -237,8 +235,8 @@ const WBCOutput& ControlStack::tick(const Measurement& measurement, const Vec3& 
 
 int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, bool& diverged) {
   const bool with_truth = estimator.config().ground_truth;
-  double meas[34];
-  double truth_values[13];
+  double meas[SOLO_PLANT_MEASUREMENT_SIZE];
+  double truth_values[SOLO_PLANT_TRUTH_SIZE];
   Measurement measurement;
   GroundTruth truth;
   diverged = false;

@@ -14,6 +14,7 @@
 
 #include "estimator.hpp"
 #include "planning.hpp"
+#include "plant.h"
 #include "wbc.hpp"
 
 namespace solo {
@@ -48,15 +49,8 @@ struct Pending {
   Feet2 footholds_xy;               // solution footholds of node 0, xy (footsteps variant)
 };
 
-// The simulator side of run_ticks, as plain C callbacks (the stack knows nothing of MuJoCo).
-struct Plant {
-  void* self;
-  // Fill the measurement (quat xyzw 4, gyro 3, acc 3, q 12, v 12 = 34 values) and, when truth is
-  // not null, the ground truth (pos 3, quat xyzw 4, linvel world 3, angvel base 3 = 13 values).
-  void (*measure)(void* self, double* measurement, double* truth);
-  // Apply the PD targets for one tick; return non-zero when the simulation diverged.
-  int (*actuate)(void* self, const double* q_des, const double* v_des, const double* tau_ff);
-};
+// The simulator side of run_ticks (plain C callbacks, plant.h).
+using Plant = solo_plant;
 
 // Wall-clock seconds of the blocks of the last tick (ControlStack.block_times).
 struct BlockTimes {

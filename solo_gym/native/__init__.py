@@ -1,0 +1,51 @@
+"""The simulator side of the native backend: MuJoCo stepped from C++ between native ticks.
+
+:class:`controllers.native.stack.NativeControlStack` runs the ticks of an env step in one call
+against the plant built here (:func:`mujoco_plant`), which reads the sensors and steps the
+physics exactly as :meth:`solo_gym.model.Physics.step_pd` and
+:func:`solo_gym.conversions.measurement_from_physics` do. Built with the native backend (see
+:mod:`controllers.native`); ``AVAILABLE`` says whether it is.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import mujoco
+
+from controllers import native as native_stack
+
+_plant = None
+IMPORT_ERROR: str | None = native_stack.IMPORT_ERROR
+if native_stack.AVAILABLE:
+    try:
+        _plant = importlib.import_module("solo_gym.native._plant")
+        if _plant.MUJOCO_VERSION != mujoco.mj_versionString():
+            raise ImportError(
+                f"built against MuJoCo {_plant.MUJOCO_VERSION}, running MuJoCo {mujoco.mj_versionString()}"
+            )
+    except ImportError as err:
+        _plant = None
+        IMPORT_ERROR = f"{type(err).__name__}: {err}"
+
+AVAILABLE = _plant is not None
+
+
+class MujocoPlant:
+    """The plant of one physics for one env step (keeps the physics alive while in use)."""
+
+    def __init__(self, physics, n_substeps: int) -> None:
+        from solo_gym.model import _DIVERGENCE_WARNINGS
+
+        sl = physics.sensor_slices
+        self.physics = physics
+        self._impl = _plant.MujocoPlant(
+            physics.model._address,
+            physics.data._address,
+            (sl.imu_quat.start, sl.imu_gyro.start, sl.imu_acc.start, sl.joint_pos.start, sl.joint_vel.start),
+            physics.kp,
+            physics.kd,
+            int(n_substeps),
+            _DIVERGENCE_WARNINGS,
+        )
+        self.capsule = self._impl.capsule()

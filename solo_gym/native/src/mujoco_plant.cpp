@@ -1,0 +1,130 @@
+// The simulator side of the native env step: MuJoCo stepped from C++ under the motor-board PD,
+// exactly as solo_gym.model.Physics.step_pd and solo_gym.conversions.measurement_from_physics do
+// from Python. The control stack sees it only through the Plant callbacks (controllers/native/src/
+// stack.hpp): the stack's native code knows nothing of MuJoCo.
+#include <mujoco/mujoco.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/array.h>
+
+#include <array>
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include "plant.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace {
+
+constexpr int N_JOINTS = 12;
+
+class MujocoPlant {
+ public:
+  // Sensor addresses in sensordata, quaternion first (wxyz), then gyro, accelerometer, encoders.
+  MujocoPlant(std::uintptr_t model_address, std::uintptr_t data_address, const std::array<int, 5>& sensor_adr,
+              const nb::ndarray<const double, nb::shape<N_JOINTS>, nb::c_contig, nb::device::cpu>& kp,
+              const nb::ndarray<const double, nb::shape<N_JOINTS>, nb::c_contig, nb::device::cpu>& kd,
+              int n_substeps, const std::array<int, 3>& divergence_warnings)
+      : model_(reinterpret_cast<const mjModel*>(model_address)),
+        data_(reinterpret_cast<mjData*>(data_address)),
+        sensor_adr_(sensor_adr),
+        n_substeps_(n_substeps),
+        warnings_(divergence_warnings) {
+    if (n_substeps < 1) {
+      throw std::invalid_argument("n_substeps must be a positive integer, got " + std::to_string(n_substeps));
+    }
+    if (model_->nu != N_JOINTS) {
+      throw std::invalid_argument("expected 12 actuators, got " + std::to_string(model_->nu));
+    }
+    for (int i = 0; i < N_JOINTS; ++i) {
+      kp_[i] = kp(i);
+      kd_[i] = kd(i);
+    }
+    baseline_ = warning_count();
+    plant_ = solo_plant{this, &MujocoPlant::measure, &MujocoPlant::actuate};
+  }
+
+  nb::capsule capsule() { return nb::capsule(&plant_, SOLO_PLANT_CAPSULE); }
+
+ private:
+  int warning_count() const {
+    return data_->warning[warnings_[0]].number + data_->warning[warnings_[1]].number +
+           data_->warning[warnings_[2]].number;
+  }
+
+  // solo_gym.conversions.measurement_from_physics (+ ground_truth_from_physics).
+  static void measure(void* self_ptr, double* m, double* truth) {
+    const MujocoPlant& self = *static_cast<const MujocoPlant*>(self_ptr);
+    const mjtNum* s = self.data_->sensordata;
+    const mjtNum* quat = s + self.sensor_adr_[0];  // wxyz
+    m[0] = quat[1];
+    m[1] = quat[2];
+    m[2] = quat[3];
+    m[3] = quat[0];
+    for (int k = 0; k < 3; ++k) {
+      m[4 + k] = s[self.sensor_adr_[1] + k];
+      m[7 + k] = s[self.sensor_adr_[2] + k];
+    }
+    for (int k = 0; k < N_JOINTS; ++k) {
+      m[10 + k] = s[self.sensor_adr_[3] + k];
+      m[22 + k] = s[self.sensor_adr_[4] + k];
+    }
+    if (truth != nullptr) {
+      const mjtNum* qpos = self.data_->qpos;
+      const mjtNum* qvel = self.data_->qvel;
+      truth[0] = qpos[0];
+      truth[1] = qpos[1];
+      truth[2] = qpos[2];
+      truth[3] = qpos[4];  // quaternion wxyz -> xyzw
+      truth[4] = qpos[5];
+      truth[5] = qpos[6];
+      truth[6] = qpos[3];
+      for (int k = 0; k < 3; ++k) {
+        truth[7 + k] = qvel[k];       // world frame (free joint)
+        truth[10 + k] = qvel[3 + k];  // base frame
+      }
+    }
+  }
+
+  // solo_gym.model.Physics.step_pd(q_des, v_des, tau_ff, n_substeps); then Physics.diverged().
+  static int actuate(void* self_ptr, const double* q_des, const double* v_des, const double* tau_ff) {
+    MujocoPlant& self = *static_cast<MujocoPlant*>(self_ptr);
+    mjData* d = self.data_;
+    for (int i = 0; i < N_JOINTS; ++i) {
+      d->ctrl[i] = self.kp_[i] * q_des[i] + self.kd_[i] * v_des[i] + tau_ff[i];
+    }
+    mj_step2(self.model_, d);
+    for (int k = 1; k < self.n_substeps_; ++k) {
+      mj_step(self.model_, d);
+    }
+    mj_step1(self.model_, d);
+    return self.warning_count() != self.baseline_;
+  }
+
+  const mjModel* model_;
+  mjData* data_;
+  std::array<int, 5> sensor_adr_;
+  int n_substeps_;
+  std::array<int, 3> warnings_;
+  std::array<double, N_JOINTS> kp_{}, kd_{};
+  int baseline_ = 0;
+  solo_plant plant_{};
+};
+
+}  // namespace
+
+NB_MODULE(_plant, m) {
+  m.doc() = "MuJoCo plant of the native env step; use it through solo_gym.native.";
+  m.attr("MUJOCO_VERSION") = mj_versionString();
+  nb::class_<MujocoPlant>(m, "MujocoPlant")
+      .def(nb::init<std::uintptr_t, std::uintptr_t, const std::array<int, 5>&,
+                    const nb::ndarray<const double, nb::shape<N_JOINTS>, nb::c_contig, nb::device::cpu>&,
+                    const nb::ndarray<const double, nb::shape<N_JOINTS>, nb::c_contig, nb::device::cpu>&, int,
+                    const std::array<int, 3>&>(),
+           "model_address"_a, "data_address"_a, "sensor_adr"_a, "kp"_a, "kd"_a, "n_substeps"_a,
+           "divergence_warnings"_a)
+      .def("capsule", &MujocoPlant::capsule);
+}
