@@ -1,0 +1,267 @@
+"""The native stack against the Python one: open-loop replays of recorded Python episodes, closed loops.
+
+Open loop: an episode is run on the Python stack in MuJoCo and every tick's inputs (measurement,
+command, ground truth, footstep residual) and every MPC solution are recorded; both stacks are
+then fed the same recording, the MPC replaying the recorded solutions, and every tick's outputs
+(q_des, v_des, tau_ff), feet targets, touchdowns and forces, and every MPC problem they build,
+are compared. Closed loop: same-seed episodes are bit-identical within the native backend, and
+the one-call env step (MuJoCo stepped from C++) equals the per-tick native loop exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from native_support import assert_close, require_native_or_skip, robot  # tests/native_support.py
+
+import solo_gym  # noqa: F401  (registers the env)
+from controllers.estimator import Measurement
+from controllers.stack import ControlStack
+
+require_native_or_skip()
+
+from controllers.native.stack import NativeControlStack  # noqa: E402
+
+VARIANTS = ("linear", "nonlinear", "footsteps")
+# Recorded inputs drive both stacks; only rounding separates them, and the filters and the
+# integrated joint targets carry it from tick to tick: compared relative to each field's scale.
+REPLAY_TOLERANCE = 1e-9
+SNAPSHOT_FIELDS = (
+    "odom_xy",
+    "touchdown_heuristic_h",
+    "touchdown_optimised_o",
+    "feet_desired_o",
+    "forces_mpc_h",
+    "forces_wbc_h",
+)
+
+
+def command(t: float) -> tuple[float, float, float]:
+    """Forward ramp with a sideways drift and a turn: every term of the planner and the odometry works."""
+    return (0.5 * min(t / 0.6, 1.0), 0.1, 0.6 * math.sin(2.0 * t))
+
+
+class SensorNoise:
+    """A measurement hook adding seeded Gaussian noise to the gyro, accelerometer and encoders."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, physics, m: Measurement) -> Measurement:
+        e = self.rng.standard_normal(30)
+        return m._replace(
+            imu_gyro_b=m.imu_gyro_b + 0.01 * e[0:3],
+            imu_acc_b=m.imu_acc_b + 0.1 * e[3:6],
+            q_joints=m.q_joints + 1e-3 * e[6:18],
+            v_joints=m.v_joints + 0.05 * e[18:30],
+        )
+
+
+class ReplayMPC:
+    """An MPC that returns recorded solutions in order and keeps the problems it is given."""
+
+    def __init__(self, solutions: list) -> None:
+        self.solutions = solutions
+        self.problems: list = []
+
+    def reset(self) -> None:
+        self.problems = []
+
+    def solve(self, problem):
+        self.problems.append(problem)
+        return self.solutions[len(self.problems) - 1]
+
+
+@dataclass
+class Recording:
+    config: object = None
+    reset_measurement: Measurement | None = None
+    events: list = field(default_factory=list)  # ("residual", (4, 2)) or ("tick", (m, command, truth, out))
+    solutions: list = field(default_factory=list)
+
+
+def record(variant: str, estimator: str = "filter", push: bool = False, noise: bool = False, seconds: float = 1.2):
+    """Run one Python-stack episode in MuJoCo (random footstep residuals) and record it."""
+    env = gym.make(
+        "solo_gym/Solo12-v0",
+        controller=variant,
+        command=command,
+        estimator=estimator,
+        episode_duration=seconds,
+        backend="python",
+        measurement_hook=SensorNoise(1) if noise else None,
+    )
+    physics, stack = env.unwrapped.physics, env.unwrapped.stack
+    rec = Recording(config=stack.config)
+    tick, solve, residual, reset = stack.tick, stack.mpc.solve, stack.set_footstep_residual, stack.reset
+
+    def recording_tick(m, c, truth=None):
+        out = tick(m, c, truth)
+        rec.events.append(("tick", (m, np.array(c, dtype=float), truth, out)))
+        return out
+
+    def recording_solve(problem):
+        solution = solve(problem)
+        rec.solutions.append(solution)
+        return solution
+
+    def recording_residual(r):
+        residual(r)
+        rec.events.append(("residual", np.array(r, dtype=float)))
+
+    def recording_reset(m, truth=None):
+        reset(m, truth)
+        rec.reset_measurement = m
+
+    stack.tick, stack.mpc.solve = recording_tick, recording_solve
+    stack.set_footstep_residual, stack.reset = recording_residual, recording_reset
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for k in range(int(round(seconds / 0.02))):
+        # A 30 N lateral push over 0.1 s in the middle of the episode.
+        physics.data.xfrc_applied[physics.base_body, 1] = 30.0 if push and 25 <= k < 30 else 0.0
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-0.5, 0.5, 8))
+        if terminated or truncated:
+            break
+    env.close()
+    return rec
+
+
+def replay(rec: Recording, variant: str, backend: str) -> tuple[ControlStack, list, list]:
+    """Feed a recording to a fresh stack of ``backend``; return it, its outputs and its snapshots."""
+    stack = ControlStack(robot(), variant, rec.config, backend=backend)
+    stack.mpc = ReplayMPC(rec.solutions)
+    stack.reset(rec.reset_measurement)
+    outputs, snapshots = [], []
+    for kind, item in rec.events:
+        if kind == "residual":
+            stack.set_footstep_residual(item)
+            continue
+        m, c, truth, _ = item
+        outputs.append(stack.tick(m, c, truth))
+        snapshots.append(stack.snapshot())
+    return stack, outputs, snapshots
+
+
+def assert_replays_agree(rec: Recording, variant: str) -> None:
+    python, out_py, snap_py = replay(rec, variant, "python")
+    native, out_nat, snap_nat = replay(rec, variant, "native")
+    assert isinstance(native, NativeControlStack) and not isinstance(python, NativeControlStack)
+    recorded = [item[3] for kind, item in rec.events if kind == "tick"]
+    assert len(out_py) == len(out_nat) == len(recorded) > 0
+    for k, (want, a, b, sa, sb) in enumerate(zip(recorded, out_py, out_nat, snap_py, snap_nat, strict=True)):
+        for name in ("q_des", "v_des", "tau_ff"):
+            # The Python replay is the recording itself (deterministic); the native one agrees to rounding.
+            np.testing.assert_array_equal(getattr(a, name), getattr(want, name))
+            assert_close(getattr(b, name), getattr(a, name), f"tick {k} {name}", REPLAY_TOLERANCE)
+        for name in SNAPSHOT_FIELDS:
+            if getattr(sa, name) is None:
+                assert getattr(sb, name) is None, (k, name)
+            else:
+                assert_close(getattr(sb, name), getattr(sa, name), f"tick {k} {name}", REPLAY_TOLERANCE)
+        np.testing.assert_array_equal(sb.contacts, sa.contacts)
+        np.testing.assert_array_equal(sb.touchdown_optimised_valid, sa.touchdown_optimised_valid)
+        assert (sb.tick, sb.solution_tick) == (sa.tick, sa.solution_tick)
+    # The MPC problems built from the native state are those of the Python stack.
+    assert len(native.mpc.problems) == len(python.mpc.problems) == len(rec.solutions)
+    for j, (pa, pb) in enumerate(zip(python.mpc.problems, native.mpc.problems, strict=True)):
+        for name in ("x0", "x_ref", "footholds"):
+            assert_close(getattr(pb, name), getattr(pa, name), f"solve {j} {name}", REPLAY_TOLERANCE)
+        np.testing.assert_array_equal(pb.contacts, pa.contacts)
+    info_py, info_nat = python.info(), native.info()
+    assert info_nat.keys() == info_py.keys()
+    for key, want in info_py.items():
+        if isinstance(want, float):
+            assert math.isclose(info_nat[key], want, rel_tol=REPLAY_TOLERANCE), key
+        else:
+            assert info_nat[key] == want, key
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_open_loop_replay_with_the_estimator(variant):
+    assert_replays_agree(record(variant), variant)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_open_loop_replay_with_ground_truth_a_push_and_noise(variant):
+    assert_replays_agree(record(variant, estimator="ground_truth", push=True, noise=True), variant)
+
+
+def test_open_loop_replay_with_the_estimator_a_push_and_noise():
+    assert_replays_agree(record("footsteps", push=True, noise=True), "footsteps")
+
+
+def rollout(backend: str, variant: str = "linear", seed: int = 3, steps: int = 30, **kwargs) -> list:
+    env = gym.make("solo_gym/Solo12-v0", controller=variant, command=command, backend=backend, **kwargs)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    trace = []
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 8))
+        trace.append((obs, reward, {k: v for k, v in info.items() if k != "tick_time"}))
+        if terminated or truncated:
+            break
+    env.close()
+    return trace
+
+
+def assert_same_trace(a: list, b: list) -> None:
+    assert len(a) == len(b)
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+        assert ia.keys() == ib.keys()
+        for key in ia:
+            np.testing.assert_array_equal(ia[key], ib[key], err_msg=key)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_native_episodes_are_bit_identical_for_the_same_seed(variant):
+    assert_same_trace(rollout("native", variant), rollout("native", variant))
+
+
+@pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
+def test_one_call_env_step_equals_the_per_tick_native_loop(estimator):
+    # A measurement hook makes the env run the native stack one tick at a time, MuJoCo stepped
+    # from Python; without it the non-MPC ticks of a step run in one call, MuJoCo stepped from C++.
+    def identity(physics, m):
+        return m
+
+    fast = rollout("native", "footsteps", estimator=estimator)
+    per_tick = rollout("native", "footsteps", estimator=estimator, measurement_hook=identity)
+    assert_same_trace(fast, per_tick)
+
+
+def test_closed_loop_backends_walk_alike():
+    # Contact makes closed loops drift apart by rounding; over 1.2 s they stay close.
+    python, native = rollout("python", steps=60), rollout("native", steps=60)
+    assert len(python) == len(native) == 60
+    v_py = np.array([info["base_velocity"] for _, _, info in python])
+    v_nat = np.array([info["base_velocity"] for _, _, info in native])
+    assert np.max(np.abs(v_py - v_nat)) < 1e-3
+
+
+def test_backend_option_and_its_errors():
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="python")
+    assert env.unwrapped.stack.backend == "python"
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native")
+    assert isinstance(env.unwrapped.stack, NativeControlStack) and env.unwrapped.stack.backend == "native"
+    with pytest.raises(ValueError, match="unknown backend 'fast'; valid: python, native"):
+        ControlStack(robot(), "linear", backend="fast")
+
+
+def test_native_stack_pickles_through_the_env():
+    import pickle
+
+    env = gym.make("solo_gym/Solo12-v0", controller="nonlinear", backend="native", episode_duration=0.2)
+    env.reset(seed=1)
+    env.step(np.zeros(8))
+    clone = pickle.loads(pickle.dumps(env.unwrapped))
+    assert clone.stack.backend == "native"
+    clone.reset(seed=1)
+    _, _, _, _, info = clone.step(np.zeros(8))
+    assert info["mpc_solves"] == 1
