@@ -1,15 +1,19 @@
-"""Benchmark the whole stack: per-block tick times, MPC solve times and real-time factor.
+"""Benchmark the whole stack on both backends: per-block tick times, MPC solve times, real-time factor.
 
-    python scripts/bench_stack.py [--variants linear,nonlinear,footsteps] [--duration 11]
+    python scripts/bench_stack.py [--variants linear,nonlinear,footsteps] [--duration 11] [--backends python,native]
 
-Runs the paper's "straight" scenario once per variant (estimator in the loop, zero action)
-and, in the same run, bare ``mj_step`` of the same model as the reference. Figures are
-medians / percentiles of wall-clock times on this machine: compare ratios, not absolutes.
+Runs the paper's "straight" scenario once per variant and backend (estimator in the loop, zero
+action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
+reference. Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick"
+is the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
+sensors, PD, MuJoCo and the Python around them). Figures are medians / percentiles of wall-clock
+times on this machine: compare ratios from one run, not absolutes.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import gymnasium as gym
@@ -17,9 +21,19 @@ import mujoco
 import numpy as np
 
 import solo_gym  # noqa: F401
+from controllers import native
 from solo_gym.model import Physics, standing_qpos
 
 BLOCKS = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
+
+
+def pin_to_one_core() -> int | None:
+    """Run on the first core this process may use (Linux); return it, or None where unsupported."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    core = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {core})
+    return core
 
 
 def bare_step_time(n: int = 5000) -> float:
@@ -34,56 +48,81 @@ def bare_step_time(n: int = 5000) -> float:
     return float(np.median(times))
 
 
-def run_variant(variant: str, duration: float) -> dict:
-    env = gym.make("solo_gym/Solo12-v0", controller=variant, command="straight", timing=True, episode_duration=duration)
+def run_variant(variant: str, backend: str, duration: float) -> dict:
+    env = gym.make(
+        "solo_gym/Solo12-v0",
+        controller=variant,
+        command="straight",
+        timing=True,
+        episode_duration=duration,
+        backend=backend,
+    )
     env.reset(seed=0)
+    ticks_per_step = env.unwrapped.ticks_per_step
     ticks = {b: [] for b in BLOCKS}
-    solves, iterations, steps = [], [], 0
+    solves, iterations, env_tick = [], [], []
     start = time.perf_counter()
     while True:
+        step_start = time.perf_counter()
         _, _, terminated, truncated, info = env.step(np.zeros(8))
-        steps += 1
+        step_wall = time.perf_counter() - step_start
         for b in BLOCKS:
             ticks[b].append(info["tick_time"][b])  # the last tick of the step (not an MPC tick)
         solves.append(info["mpc_solve_time"])
         iterations.append(info["mpc_iterations"])
+        env_tick.append((step_wall - info["mpc_solve_time"]) / ticks_per_step)
         if terminated or truncated:
             break
     wall = time.perf_counter() - start
+    env.close()
     return {
         "sim_time": info["time"],
         "wall": wall,
         "termination": info["termination"],
         "ticks": {b: np.array(v) for b, v in ticks.items()},
+        "env_tick": np.array(env_tick),
         "solve": np.array(solves),
         "iterations": np.array(iterations),
     }
 
 
+def _row(name: str, results: dict[str, dict], values, unit: float, fmt: str = "{:>9.1f}{:>9.1f}") -> str:
+    cells = []
+    for r in results.values():
+        v = np.asarray(values(r)) * unit
+        cells.append(fmt.format(np.median(v), np.percentile(v, 99)))
+    return f"  {name:<16}" + "".join(f"  {c}" for c in cells)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--variants", default="linear,nonlinear,footsteps")
+    parser.add_argument("--backends", default="python,native" if native.AVAILABLE else "python")
     parser.add_argument("--duration", type=float, default=11.0, help="seconds of the straight scenario")
     args = parser.parse_args()
+    backends = args.backends.split(",")
+    core = pin_to_one_core()
     bare = bare_step_time()
-    print(f"bare mj_step: {bare * 1e6:.1f} us median")
+    print(f"one core: {core if core is not None else 'not pinned'}; bare mj_step: {bare * 1e6:.1f} us median")
+    if not native.AVAILABLE:
+        print(f"native backend not available: {native.IMPORT_ERROR}")
     for variant in args.variants.split(","):
-        r = run_variant(variant, args.duration)
-        rtf = r["sim_time"] / r["wall"]
-        print(
-            f"\n== {variant}: {r['sim_time']:.1f} s simulated in {r['wall']:.1f} s -> real-time factor {rtf:.2f}"
-            f" ({r['termination']})"
-        )
-        print("  tick block      median us    p99 us")
+        results = {b: run_variant(variant, b, args.duration) for b in backends}
+        first = next(iter(results.values()))
+        print(f"\n== {variant}: {first['sim_time']:.1f} s simulated")
+        print(f"  {'':<16}" + "".join(f"  {b:>18}" for b in backends))
+        print(f"  {'tick block (us)':<16}" + "".join(f"  {'median':>9}{'p99':>9}" for _ in backends))
         for b in BLOCKS:
-            v = r["ticks"][b] * 1e6
-            print(f"  {b:<14}{np.median(v):>10.1f}{np.percentile(v, 99):>10.1f}")
-        total = np.median(r["ticks"]["total"])
-        print(f"  tick / bare mj_step: {total / bare:.1f}x")
-        s = r["solve"] * 1e3
+            print(_row(b, results, lambda r, b=b: r["ticks"][b], 1e6))
+        print(_row("env tick", results, lambda r: r["env_tick"], 1e6))
+        print(_row("env - mj_step", results, lambda r: r["env_tick"] - bare, 1e6))
+        print(_row("MPC solve (ms)", results, lambda r: r["solve"], 1e3, "{:>9.2f}{:>9.2f}"))
         print(
-            f"  MPC solve ms: median {np.median(s):.2f}  p95 {np.percentile(s, 95):.2f}  max {s.max():.2f};"
-            f" iterations median {np.median(r['iterations']):.0f} max {r['iterations'].max()}"
+            f"  {'real-time factor':<16}"
+            + "".join(f"  {r['sim_time'] / r['wall']:>18.2f}" for r in results.values())
+            + "   ("
+            + ", ".join(f"{b}: {r['termination']}" for b, r in results.items())
+            + ")"
         )
 
 

@@ -20,8 +20,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from controllers.config import GRAVITY, StackConfig
+from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, Measurement
+from controllers.mpc.base import MPCProblem
 from controllers.native import require_native
 from controllers.native.blocks import native_robot
 from controllers.robot import FOOT_RADIUS, RobotModel
@@ -93,6 +94,7 @@ class NativeControlStack(ControlStack):
             optimises_footsteps=bool(self.optimises_footsteps),
             d_lim=float(self._d_lim),
             mpc_dt=cfg.mpc.dt,
+            horizon=cfg.mpc.horizon,
             foot_radius=FOOT_RADIUS,
             estimator=cfg.estimator,
             gait=cfg.gait,
@@ -198,13 +200,28 @@ class NativeControlStack(ControlStack):
             self._impl.tick_begin(*meas, command, truth)
             self._n = n + 1
             self._dirty = True
-            self._solve_mpc(n, self.estimate)
+            self._solve_mpc(n, None)  # the native _mpc_problem reads the estimate itself
             q_des, v_des, tau_ff = self._impl.tick_end()
         else:
             q_des, v_des, tau_ff = self._impl.tick(*meas, command, truth)
             self._n = n + 1
         self._dirty = True
         return StackOutput(q_des, v_des, tau_ff)
+
+    def plant_tick(self, plant, command: np.ndarray) -> bool:
+        """Run one tick (an MPC one included) against a simulator plant; return whether it diverged.
+
+        As :meth:`tick` with the sensors read from and the targets applied to the plant natively.
+        """
+        n = self._n
+        due = self._impl.plant_tick_begin(plant, np.asarray(command, dtype=float))
+        self._n = n + 1
+        self._dirty = True
+        if due:
+            self._solve_mpc(n, None)
+        diverged = self._impl.plant_tick_end(plant)
+        self._dirty = True
+        return diverged
 
     def mpc_due(self) -> bool:
         """Whether the next tick starts an MPC period (it then needs :meth:`tick`, not :meth:`run_ticks`)."""
@@ -225,7 +242,13 @@ class NativeControlStack(ControlStack):
             self._dirty = True
         return ticks, diverged
 
-    def _solve_mpc(self, n: int, est: EstimatedState) -> None:
+    def _mpc_problem(self, est: EstimatedState | None) -> tuple[MPCProblem, np.ndarray]:
+        """Build the MPC problem in h at the ground natively (as ControlStack._mpc_problem)."""
+        x0, x_ref, contacts, footholds = self._impl.mpc_problem()
+        problem = MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds.reshape(-1, N_LEGS, 3))
+        return problem, contacts
+
+    def _solve_mpc(self, n: int, est: EstimatedState | None) -> None:
         """Solve the MPC with the Python code on the native state; queue the solution natively."""
         queued, failures = len(self._pending), self.mpc_failures
         super()._solve_mpc(n, est)

@@ -44,12 +44,16 @@ def step_controller(env, action: np.ndarray) -> tuple[np.ndarray, float, bool, b
     k, n = 0, len(commands)
     try:
         while k < n:
-            if plant is None or stack.mpc_due():
+            if plant is None:
                 truth = ground_truth_from_physics(physics) if truth_mode else None
                 out = stack.tick(env._measure(), commands[k], truth)
                 physics.step_pd(out.q_des, out.v_des, out.tau_ff, n_substeps=env.substeps_per_tick)
                 k += 1
                 if physics.diverged():
+                    break
+            elif stack.mpc_due():  # the MPC (in Python) between the two halves of the tick
+                k += 1
+                if stack.plant_tick(plant.capsule, commands[k - 1]):
                     break
             else:
                 ran, diverged = stack.run_ticks(plant.capsule, commands[k:])

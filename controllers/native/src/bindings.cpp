@@ -152,6 +152,13 @@ std::vector<Contacts> contact_rows(const BoolRows& rows) {
   return out;
 }
 
+const Plant& plant_of(nb::capsule plant) {
+  if (std::string(plant.name()) != SOLO_PLANT_CAPSULE) {
+    throw ValueError("expected a " SOLO_PLANT_CAPSULE " capsule");
+  }
+  return *static_cast<const Plant*>(plant.data());
+}
+
 nb::tuple wbc_output_tuple(const WBCOutput& o) {
   // Order of the fields of controllers.wbc.WBCOutput.
   return nb::make_tuple(o.q_des, o.v_des, o.tau_ff, o.f_qp, o.qddot, o.qp_success, o.qp_status, o.qp_iterations,
@@ -333,7 +340,8 @@ NB_MODULE(_native, m) {
                                      field<Feet2>(p, "feet_xy_init"),
                                      field<bool>(p, "optimises_footsteps"),
                                      field<double>(p, "d_lim"),
-                                     field<double>(p, "mpc_dt")};
+                                     field<double>(p, "mpc_dt"),
+                                     field<int>(p, "horizon")};
             const double gravity = config.gravity, foot_radius = field<double>(p, "foot_radius");
             new (self) ControlStack(robot, config, estimator_config(p.attr("estimator"), foot_radius, gravity),
                                     gait_pattern(p.attr("gait")), planner_config(p.attr("planner"), gravity),
@@ -376,16 +384,38 @@ NB_MODULE(_native, m) {
           "run_ticks",
           [](ControlStack& self, nb::capsule plant, const nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig,
                                                                       nb::device::cpu>& commands) {
-            if (std::string(plant.name()) != SOLO_PLANT_CAPSULE) {
-              throw ValueError("run_ticks: expected a " SOLO_PLANT_CAPSULE " capsule");
-            }
             bool diverged = false;
-            const int ticks = self.run_ticks(*static_cast<const Plant*>(plant.data()), commands.data(),
+            const int ticks = self.run_ticks(plant_of(plant), commands.data(),
                                              static_cast<int>(commands.shape(0)), diverged);
             return nb::make_tuple(ticks, diverged);
           },
           "plant"_a, "commands"_a)
       .def_ro("last_run_ticks", &ControlStack::last_run_ticks)
+      .def(
+          "plant_tick_begin",
+          [](ControlStack& self, nb::capsule plant, const Vec3& command) {
+            return self.plant_tick_begin(plant_of(plant), command);
+          },
+          "plant"_a, "command"_a)
+      .def(
+          "plant_tick_end", [](ControlStack& self, nb::capsule plant) { return self.plant_tick_end(plant_of(plant)); },
+          "plant"_a)
+      .def("mpc_problem",
+           [](const ControlStack& self) {
+             const int n = self.config().horizon;
+             Eigen::Matrix<double, 12, 1> x0;
+             Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> x_ref(n, 12);
+             Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> footholds(n, 3 * N_LEGS);
+             std::vector<Contacts> contacts;
+             self.mpc_problem(x0, x_ref.data(), contacts, footholds.data());
+             Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
+             for (int k = 0; k < n; ++k) {
+               for (int i = 0; i < N_LEGS; ++i) {
+                 flags(k, i) = contacts[k][i];
+               }
+             }
+             return nb::make_tuple(x0, x_ref, flags, footholds);
+           })
       .def(
           "push_solution",
           [](ControlStack& self, int release_tick, int solve_tick,

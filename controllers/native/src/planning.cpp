@@ -162,6 +162,26 @@ void FootstepPlanner::horizon_footholds(const std::vector<Contacts>& contacts, c
   }
 }
 
+void reference_states(const Vec3& v_ref, int n_nodes, double dt, const Vec3& com_offset, double com_height,
+                      double* out) {
+  // The base moved by v_ref along its arc, the CoM offset (body xy) turned by the reference yaw.
+  constexpr int STATE_DIM = 12;
+  for (int k = 0; k < n_nodes; ++k) {
+    double dx, dy, yaw;
+    base_displacement(v_ref, dt * (k + 1), dx, dy, yaw);
+    const double c = std::cos(yaw), s = std::sin(yaw);
+    double* x = out + STATE_DIM * k;
+    std::fill(x, x + STATE_DIM, 0.0);
+    x[0] = dx + c * com_offset[0] - s * com_offset[1];
+    x[1] = dy + s * com_offset[0] + c * com_offset[1];
+    x[2] = com_height;
+    x[5] = yaw;
+    x[6] = c * v_ref[0] - s * v_ref[1];
+    x[7] = s * v_ref[0] + c * v_ref[1];
+    x[11] = v_ref[2];
+  }
+}
+
 // ------------------------------------------------------------------ swing.py
 Quintic quintic_coefficients(double p0, double v0, double a0, double pf, double tau) {
   // p(s) = Σ c_k s^k going from (p0, v0, a0) to (pf, 0, 0) in tau seconds.

@@ -67,6 +67,10 @@ class FootstepPlanner {
   double centrifugal_gain_;
 };
 
+// controllers.mpc.base.reference_states: x_ref (n_nodes, 12) row-major into `out`, nodes 1..N in h.
+void reference_states(const Vec3& v_ref, int n_nodes, double dt, const Vec3& com_offset, double com_height,
+                      double* out);
+
 // ------------------------------------------------------------------ swing.py
 // controllers.config.SwingConfig
 struct SwingConfig {

@@ -233,10 +233,34 @@ const WBCOutput& ControlStack::tick(const Measurement& measurement, const Vec3& 
   return tick_end();
 }
 
-int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, bool& diverged) {
-  const bool with_truth = estimator.config().ground_truth;
+namespace {
+
+// The plant's sensors in the stack's types (layouts of plant.h).
+void measure(const Plant& plant, bool with_truth, Measurement& measurement, GroundTruth& truth) {
   double meas[SOLO_PLANT_MEASUREMENT_SIZE];
   double truth_values[SOLO_PLANT_TRUTH_SIZE];
+  plant.measure(plant.self, meas, with_truth ? truth_values : nullptr);
+  measurement.imu_quat_xyzw = Eigen::Map<const Eigen::Vector4d>(meas);
+  measurement.imu_gyro_b = Eigen::Map<const Vec3>(meas + 4);
+  measurement.imu_acc_b = Eigen::Map<const Vec3>(meas + 7);
+  measurement.q_joints = Eigen::Map<const Vec12>(meas + 10);
+  measurement.v_joints = Eigen::Map<const Vec12>(meas + 22);
+  if (with_truth) {
+    truth.base_pos_world = Eigen::Map<const Vec3>(truth_values);
+    truth.base_quat_xyzw = Eigen::Map<const Eigen::Vector4d>(truth_values + 3);
+    truth.base_linvel_world = Eigen::Map<const Vec3>(truth_values + 7);
+    truth.base_angvel_b = Eigen::Map<const Vec3>(truth_values + 10);
+  }
+}
+
+bool actuate(const Plant& plant, const WBCOutput& out) {
+  return plant.actuate(plant.self, out.q_des.data(), out.v_des.data(), out.tau_ff.data()) != 0;
+}
+
+}  // namespace
+
+int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, bool& diverged) {
+  const bool with_truth = estimator.config().ground_truth;
   Measurement measurement;
   GroundTruth truth;
   diverged = false;
@@ -245,27 +269,49 @@ int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, b
     if (mpc_due()) {
       break;
     }
-    plant.measure(plant.self, meas, with_truth ? truth_values : nullptr);
-    measurement.imu_quat_xyzw = Eigen::Map<const Eigen::Vector4d>(meas);
-    measurement.imu_gyro_b = Eigen::Map<const Vec3>(meas + 4);
-    measurement.imu_acc_b = Eigen::Map<const Vec3>(meas + 7);
-    measurement.q_joints = Eigen::Map<const Vec12>(meas + 10);
-    measurement.v_joints = Eigen::Map<const Vec12>(meas + 22);
-    if (with_truth) {
-      truth.base_pos_world = Eigen::Map<const Vec3>(truth_values);
-      truth.base_quat_xyzw = Eigen::Map<const Eigen::Vector4d>(truth_values + 3);
-      truth.base_linvel_world = Eigen::Map<const Vec3>(truth_values + 7);
-      truth.base_angvel_b = Eigen::Map<const Vec3>(truth_values + 10);
-    }
+    measure(plant, with_truth, measurement, truth);
     const WBCOutput& out =
         tick(measurement, Eigen::Map<const Vec3>(commands + 3 * k), with_truth ? &truth : nullptr);
     last_run_ticks = k + 1;
-    if (plant.actuate(plant.self, out.q_des.data(), out.v_des.data(), out.tau_ff.data()) != 0) {
+    if (actuate(plant, out)) {
       diverged = true;
       break;
     }
   }
   return last_run_ticks;
+}
+
+bool ControlStack::plant_tick_begin(const Plant& plant, const Vec3& command) {
+  const bool with_truth = estimator.config().ground_truth;
+  Measurement measurement;
+  GroundTruth truth;
+  measure(plant, with_truth, measurement, truth);
+  return tick_begin(measurement, command, with_truth ? &truth : nullptr);
+}
+
+bool ControlStack::plant_tick_end(const Plant& plant) { return actuate(plant, tick_end()); }
+
+void ControlStack::mpc_problem(Eigen::Matrix<double, 12, 1>& x0, double* x_ref, std::vector<Contacts>& contacts,
+                               double* footholds) const {
+  const StackConfig& cfg = config_;
+  const int n_nodes = cfg.horizon;
+  const double height = mpc_input[0], roll = mpc_input[1], pitch = mpc_input[2];
+  const Vec3 v_h = mpc_input.segment<3>(3), w_h = mpc_input.segment<3>(6), v_ref = mpc_input.segment<3>(9);
+  const Mat3 h_R_base = rpy_to_matrix(roll, pitch, 0.0);
+  const Vec3 com_h = h_R_base * cfg.com_offset;
+  x0 << com_h[0], com_h[1], height + com_h[2], roll, pitch, 0.0, v_h, w_h;
+  reference_states(v_ref, n_nodes, cfg.mpc_dt, cfg.com_offset, cfg.base_height_ref + cfg.com_offset[2], x_ref);
+  contacts.resize(n_nodes);
+  for (int k = 0; k < n_nodes; ++k) {
+    contacts[k] = gait.horizon_row(k);
+  }
+  const Rot2 rot(odom_yaw);
+  Feet2 feet_xy_h;
+  for (int i = 0; i < N_LEGS; ++i) {
+    rot.apply_transpose(swing.pos(i, 0) - odom_xy[0], swing.pos(i, 1) - odom_xy[1], feet_xy_h(i, 0), feet_xy_h(i, 1));
+  }
+  planner.horizon_footholds(contacts, feet_xy_h, cfg.mpc_dt, estimator.estimate().base_linvel_h_avg, v_ref, &residual_,
+                            footholds);
 }
 
 // ------------------------------------------------------------------ pieces

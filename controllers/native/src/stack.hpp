@@ -33,6 +33,7 @@ struct StackConfig {
   bool optimises_footsteps;     // footsteps variant
   double d_lim;                 // metres: optimised touchdowns farther from the shoulders are not used
   double mpc_dt;                // seconds between MPC nodes
+  int horizon;                  // MPC nodes
 };
 
 // controllers.stack._Pending: a finished solve waiting for its latency to elapse.
@@ -83,6 +84,14 @@ class ControlStack {
   // A failed solve: the footsteps variant falls back to the heuristic touchdowns.
   void drop_optimised_footholds();
   bool mpc_due() const { return tick_index % config_.mpc_every == 0; }
+  // ControlStack._mpc_problem after tick_begin: x0 (12), x_ref (N, 12), contacts (N), footholds
+  // (N, 4, 3) in h at the ground; x_ref and footholds row-major, N = config.horizon.
+  void mpc_problem(Eigen::Matrix<double, 12, 1>& x0, double* x_ref, std::vector<Contacts>& contacts,
+                   double* footholds) const;
+  // tick_begin / tick_end with the measurement taken from and the targets applied to a plant;
+  // plant_tick_end returns whether the simulation diverged.
+  bool plant_tick_begin(const Plant& plant, const Vec3& command);
+  bool plant_tick_end(const Plant& plant);
 
   // --- state read by the Python stack (frames as in controllers/stack.py)
   int tick_index = 0;
