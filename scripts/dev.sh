@@ -10,8 +10,19 @@ if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv"
   "$venv/bin/pip" install -q --upgrade pip
 fi
-# Re-install when pyproject.toml changed since the last install.
-stamp="$venv/.installed-$(cat pyproject.toml constraints.txt | sha1sum | cut -c1-12)"
+# The native backend compiles C++ (scikit-build-core brings cmake and ninja as wheels when the
+# machine has none): install g++ where missing. SOLO_GYM_NATIVE=0 installs without the extension.
+if [ "${SOLO_GYM_NATIVE:-1}" != 0 ] && ! command -v g++ >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    (apt-get update -qq && apt-get install -y -qq g++ >/dev/null) \
+      || echo "warning: could not install g++; the native backend will not build (SOLO_GYM_NATIVE=0 skips it)" >&2
+  else
+    echo "warning: g++ not found (Debian: apt-get install g++); SOLO_GYM_NATIVE=0 installs without the native backend" >&2
+  fi
+fi
+# Re-install when the project's build inputs changed since the last install.
+stamp="$venv/.installed-$(cat pyproject.toml constraints.txt CMakeLists.txt \
+  $(find controllers/native/src solo_gym/native/src -type f | sort) | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
   "$venv/bin/pip" install -q -c constraints.txt -e '.[dev,viz]'
   touch "$stamp"
