@@ -1,6 +1,7 @@
 """Benchmark the whole stack on both backends: per-block tick times, MPC solve times, real-time factor.
 
     python scripts/bench_stack.py [--variants linear,nonlinear,footsteps] [--duration 11] [--backends python,native]
+                                  [--rl] [--rl-steps 300]
 
 Runs the paper's "straight" scenario once per variant and backend (estimator in the loop, zero
 action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
@@ -8,11 +9,15 @@ reference. Tick blocks are those of the last tick of each env step (not an MPC t
 is the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
 sensors, PD, MuJoCo and the Python around them). Figures are medians / percentiles of wall-clock
 times on this machine: compare ratios from one run, not absolutes.
+
+``--rl`` adds the RL view first (before pinning): env steps/s of one env and of an
+``AsyncVectorEnv`` of one env per core, per backend (linear variant, random footstep residuals).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import time
 
@@ -86,6 +91,32 @@ def run_variant(variant: str, backend: str, duration: float) -> dict:
     }
 
 
+def rl_steps_per_second(backend: str, n_envs: int, steps: int, variant: str = "linear") -> float:
+    """Env steps/s (summed over envs) of random-residual episodes: one env, or a vector env of n_envs."""
+    make = functools.partial(
+        gym.make, "solo_gym/Solo12-v0", controller=variant, command="random", backend=backend, episode_duration=60.0
+    )
+    rng = np.random.default_rng(0)
+    if n_envs == 1:
+        env = make()
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 8))
+            if terminated or truncated:
+                env.reset()
+        rate = steps / (time.perf_counter() - start)
+    else:
+        env = gym.vector.AsyncVectorEnv([make] * n_envs)
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for _ in range(steps):
+            env.step(rng.uniform(-1, 1, (n_envs, 8)))  # finished episodes reset themselves
+        rate = n_envs * steps / (time.perf_counter() - start)
+    env.close()
+    return rate
+
+
 def _row(name: str, results: dict[str, dict], values, unit: float, fmt: str = "{:>9.1f}{:>9.1f}") -> str:
     cells = []
     for r in results.values():
@@ -99,8 +130,17 @@ def main() -> None:
     parser.add_argument("--variants", default="linear,nonlinear,footsteps")
     parser.add_argument("--backends", default="python,native" if native.AVAILABLE else "python")
     parser.add_argument("--duration", type=float, default=11.0, help="seconds of the straight scenario")
+    parser.add_argument("--rl", action="store_true", help="also the RL view: env steps/s, one env and a vector env")
+    parser.add_argument("--rl-steps", type=int, default=300, help="env steps per RL measurement")
     args = parser.parse_args()
     backends = args.backends.split(",")
+    if args.rl:
+        n_cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        print(f"RL view (linear, random residuals), env steps/s; vector env: {n_cores} envs on {n_cores} cores")
+        for backend in backends:
+            one = rl_steps_per_second(backend, 1, args.rl_steps)
+            vec = rl_steps_per_second(backend, n_cores, args.rl_steps)
+            print(f"  {backend:<8} one env {one:8.0f}   AsyncVectorEnv({n_cores}) {vec:8.0f}")
     core = pin_to_one_core()
     bare = bare_step_time()
     print(f"one core: {core if core is not None else 'not pinned'}; bare mj_step: {bare * 1e6:.1f} us median")

@@ -34,7 +34,8 @@ def _assert_same(name: str, got, want) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("record", _records(), ids=lambda r: f"{r['scenario']}-{r['case']}-{r['variant']}")
-def test_replayed_episode_gives_the_committed_metrics(record):
+def test_replayed_episode_gives_the_committed_metrics(record, monkeypatch):
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "python")  # the reference backend that wrote the report
     spec = EpisodeSpec.from_dict(record["spec"])
     result = run_episode(spec, record["variant"], keep_series=False)
     assert set(result.metrics) == set(record["metrics"])

@@ -27,6 +27,7 @@ require_native_or_skip()
 from controllers.native.stack import NativeControlStack  # noqa: E402
 
 VARIANTS = ("linear", "nonlinear", "footsteps")
+REPORT_CASES = (("outdoor", "default"), ("push", "25N-phase4"))
 # Recorded inputs drive both stacks; only rounding separates them, and the filters and the
 # integrated joint targets carry it from tick to tick: compared relative to each field's scale.
 REPLAY_TOLERANCE = 1e-9
@@ -265,3 +266,51 @@ def test_native_stack_pickles_through_the_env():
     clone.reset(seed=1)
     _, _, _, _, info = clone.step(np.zeros(8))
     assert info["mpc_solves"] == 1
+
+
+def test_bench_stack_script_smoke():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    args = ["--variants", "linear", "--duration", "0.2", "--backends", "python,native", "--rl", "--rl-steps", "2"]
+    run = subprocess.run(
+        [sys.executable, str(root / "scripts" / "bench_stack.py"), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    assert "real-time factor" in run.stdout and "AsyncVectorEnv" in run.stdout
+    assert "python" in run.stdout and "native" in run.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_native_closed_loop_gives_the_example_report_metrics(variant, monkeypatch):
+    # The committed report's outdoor and push episodes (seed 0), run on the native backend: the
+    # closed loop may drift from the Python one by rounding amplified at contacts, so the metrics
+    # are held to a tolerance, the outcomes (fall, survival) exactly.
+    import json
+    from pathlib import Path
+
+    from solo_gym.episodes import EpisodeSpec, run_episode
+
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "native")
+    results = Path(__file__).resolve().parents[1] / "scripts" / "example_report" / "results.jsonl"
+    records = [json.loads(line) for line in results.read_text().splitlines() if line.strip()]
+    chosen = [
+        r
+        for r in records
+        if r["variant"] == variant and r["spec"]["seed"] == 0 and (r["scenario"], r["case"]) in REPORT_CASES
+    ]
+    assert len(chosen) == len(REPORT_CASES)
+    for record in chosen:
+        result = run_episode(EpisodeSpec.from_dict(record["spec"]), variant, keep_series=False)
+        for name, want in record["metrics"].items():
+            got = result.metrics[name]
+            if isinstance(want, float) and isinstance(got, float):
+                assert math.isclose(got, want, rel_tol=1e-3, abs_tol=1e-6), (record["case"], name, got, want)
+            else:
+                assert got == want, (record["case"], name, got, want)
