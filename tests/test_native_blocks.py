@@ -8,6 +8,7 @@ import pytest
 from native_support import assert_close, assert_same_arrays, require_native_or_skip, robot  # tests/native_support.py
 
 from controllers.config import EstimatorConfig, GaitConfig, PlannerConfig, SwingConfig
+from controllers.errors import ControllerError
 from controllers.estimator import Estimator, GroundTruth, Measurement
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
@@ -107,6 +108,14 @@ def test_native_estimator_rejects_bad_input_like_python():
         native.update(m._replace(q_joints=np.zeros(11)), np.ones(4, dtype=bool))
     with pytest.raises(ValueError, match="alpha_height"):
         NativeEstimator(robot(), EstimatorConfig(alpha_height=1.0))
+    # A non-finite reading is bad input; a filter state blowing up from finite readings is a
+    # breakdown of the estimator (ControllerError, what ends an episode as "controller_error").
+    with pytest.raises(ValueError, match=r"measurement.imu_acc_b: expected finite values"):
+        native.update(m._replace(imu_acc_b=np.array([np.inf, 0.0, 0.0])), np.ones(4, dtype=bool))
+    for _ in range(20):  # the feet now count for the kinematic velocity
+        native.update(m, np.ones(4, dtype=bool))
+    with pytest.raises(ControllerError, match="estimator state is not finite"):
+        native.update(m._replace(v_joints=np.full(12, 1e308)), np.ones(4, dtype=bool))  # overflows
 
 
 @pytest.mark.parametrize("pattern", [GaitConfig().pattern, WALK, PINNED])

@@ -15,10 +15,13 @@ import time
 import numpy as np
 
 from controllers.config import N_LEGS
+from controllers.errors import ControllerError
 from solo_gym import native
 from solo_gym.conversions import ground_truth_from_physics
 
-_TICK_ERRORS = (ValueError, np.linalg.LinAlgError, FloatingPointError)
+# What ends an episode as "controller_error" in Solo12Env._step_controller (keep the two alike);
+# the native blocks raise ControllerError where the stack itself breaks down.
+_TICK_ERRORS = (ValueError, np.linalg.LinAlgError, FloatingPointError, ControllerError)
 
 
 def tick_commands(env) -> np.ndarray:

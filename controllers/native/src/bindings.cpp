@@ -172,15 +172,16 @@ NB_MODULE(_native, m) {
   using namespace solo;
   m.doc() = "Native (C++) blocks of the control stack; use them through controllers.native.";
 
-  // The exceptions of the Python blocks: ValueError (bad input) and numpy.linalg.LinAlgError.
-  static nb::object linalg_error = nb::module_::import_("numpy.linalg").attr("LinAlgError");
+  // The exceptions of the Python blocks: ValueError (bad input) and ControllerError (breakdown).
+  static PyObject* controller_error =
+      nb::object(nb::module_::import_("controllers.errors").attr("ControllerError")).release().ptr();
   nb::register_exception_translator([](const std::exception_ptr& p, void*) {
     try {
       std::rethrow_exception(p);
     } catch (const ValueError& e) {
       PyErr_SetString(PyExc_ValueError, e.what());
-    } catch (const LinAlgError& e) {
-      PyErr_SetString(linalg_error.ptr(), e.what());
+    } catch (const ControllerError& e) {
+      PyErr_SetString(controller_error, e.what());
     }
   });
 

@@ -36,8 +36,9 @@ struct ValueError : std::invalid_argument {
   using std::invalid_argument::invalid_argument;
 };
 
-// A factorisation failed (numpy.linalg.LinAlgError in Python, as scipy's dposv in the Python WBC).
-struct LinAlgError : std::runtime_error {
+// A numerical breakdown of the stack from finite inputs (controllers.errors.ControllerError in
+// Python): a failed Cholesky solve, a non-finite filter state or torque. No fallback exists.
+struct ControllerError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 

@@ -2,6 +2,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <utility>
 
 namespace solo {
 
@@ -143,6 +144,16 @@ const EstimatedState& Estimator::update(const Measurement& measurement, const Co
     }
     // Validated before the counters change: a bad call changes nothing.
     rotation_from_quat("ground_truth.base_quat_xyzw", ground_truth->base_quat_xyzw);
+    const std::pair<const char*, bool> finite[] = {
+        {"base_pos_world", ground_truth->base_pos_world.allFinite()},
+        {"base_quat_xyzw", ground_truth->base_quat_xyzw.allFinite()},
+        {"base_linvel_world", ground_truth->base_linvel_world.allFinite()},
+        {"base_angvel_b", ground_truth->base_angvel_b.allFinite()}};
+    for (const auto& [name, ok] : finite) {
+      if (!ok) {
+        throw ValueError(std::string("ground_truth.") + name + ": expected finite values");
+      }
+    }
     update_contact_counters(contacts);
     return format_truth(*ground_truth, measurement);
   }
@@ -219,6 +230,20 @@ const EstimatedState& Estimator::update(const Measurement& measurement, const Co
     vwx = alpha * vwx + beta * (r00 * kx + r01 * ky + r02 * kz);
     vwy = alpha * vwy + beta * (r10 * kx + r11 * ky + r12 * kz);
     vwz = alpha * vwz + beta * (r20 * kx + r21 * ky + r22 * kz);
+  }
+  if (!std::isfinite(vwx + vwy + vwz + height_)) {
+    // ValueError if a reading was not finite, else a breakdown of the filter itself.
+    const std::pair<const char*, bool> finite[] = {{"imu_quat_xyzw", measurement.imu_quat_xyzw.allFinite()},
+                                                   {"imu_gyro_b", measurement.imu_gyro_b.allFinite()},
+                                                   {"imu_acc_b", measurement.imu_acc_b.allFinite()},
+                                                   {"q_joints", measurement.q_joints.allFinite()},
+                                                   {"v_joints", measurement.v_joints.allFinite()}};
+    for (const auto& [name, ok] : finite) {
+      if (!ok) {
+        throw ValueError(std::string("measurement.") + name + ": expected finite values");
+      }
+    }
+    throw ControllerError("estimator state is not finite after a finite measurement");
   }
   alpha_ = alpha;
   vel_world_ = Vec3(vwx, vwy, vwz);

@@ -4,6 +4,7 @@
 #include <Eigen/Geometry>
 #include <chrono>
 #include <cmath>
+#include <utility>
 
 namespace solo {
 
@@ -20,14 +21,26 @@ Eigen::Matrix<double, CONE_ROWS_PER_FOOT, 3> pyramid(double mu) {
   return k;
 }
 
-// Solve a x = b for a symmetric positive-definite a (the Python _spd_solve, LAPACK dposv).
+// Solve a x = b for a symmetric positive-definite a (the Python _spd_solve, LAPACK dposv). The
+// damping makes a positive definite for finite data: a failure is a breakdown, with no fallback.
 template <typename MatA, typename MatB>
-MatB spd_solve(const MatA& a, const MatB& b) {
+MatB spd_solve(const MatA& a, const MatB& b, const char* what) {
   Eigen::LLT<MatA> llt(a);
   if (llt.info() != Eigen::Success) {
-    throw LinAlgError("Cholesky factorisation failed: matrix not positive definite or not finite");
+    throw ControllerError(std::string("WBC ") + what + ": Cholesky solve failed, matrix not finite");
   }
   return llt.solve(b);
+}
+
+// For a non-finite IK right-hand side: ValueError naming a non-finite input, else ControllerError.
+template <typename... Named>
+[[noreturn]] void raise_non_finite(const Named&... inputs) {
+  std::string bad;
+  ((bad.empty() && !inputs.second.allFinite() ? (bad = inputs.first, 0) : 0), ...);
+  if (!bad.empty()) {
+    throw ValueError("non-finite input to WholeBodyController.compute: " + bad);
+  }
+  throw ControllerError("WBC: the IK right-hand side is not finite for finite inputs (the pinocchio terms overflowed)");
 }
 
 }  // namespace
@@ -270,12 +283,15 @@ const WBCOutput& WholeBodyController::compute(const Vec3& base_rpy, const Vec3& 
   const VecTask jv = J_ * v_;
   rhs.col(2) = ((cfg.kp * err_ + cfg.kd * (xd_des_ - jv)) + xdd_des_) - drift_;
   if (!(rhs.allFinite() && f_mpc.allFinite())) {
-    throw ValueError("non-finite input to WholeBodyController.compute (estimate, feet targets or f_mpc)");
+    using In = std::pair<const char*, Eigen::MatrixXd>;
+    raise_non_finite(In{"base_rpy[:2]", base_rpy.head<2>()}, In{"base_linvel_b", base_linvel_b},
+                     In{"base_angvel_b", base_angvel_b}, In{"feet_pos_h", feet_pos_h}, In{"feet_vel_h", feet_vel_h},
+                     In{"feet_acc_h", feet_acc_h}, In{"base_vel_ref", base_vel_ref}, In{"f_mpc", f_mpc});
   }
   // Damped pseudo-inverse Jᵀ(JJᵀ + λI)⁻¹, the three right-hand sides in one factorisation.
   Eigen::Matrix<double, N_TASKS, N_TASKS> gram = J_ * J_.transpose();
   gram.diagonal().array() += cfg.damping;
-  const Eigen::Matrix<double, NV, 3> sol = J_.transpose() * spd_solve(gram, rhs);
+  const Eigen::Matrix<double, NV, 3> sol = J_.transpose() * spd_solve(gram, rhs, "damped pseudo-inverse of the IK");
   const VecV qdd_ik = sol.col(2);
   const double t_ik = now();
 
@@ -294,7 +310,7 @@ const WBCOutput& WholeBodyController::compute(const Vec3& base_rpy, const Vec3& 
     const Vec6 b_comp = nle.head<6>() - gravity.head<6>() + mass.block<6, N_JOINTS>(0, 6) * qdd_ik.tail<N_JOINTS>();
     Mat6 damped = jtj;
     damped.diagonal().array() += cfg.damping;
-    f_comp = jcb * spd_solve(damped, b_comp);
+    f_comp = jcb * spd_solve(damped, b_comp, "compensation (eq. 9)");
     f0 += f_comp;
   }
   // Underactuated rows: Y δq̈_base - J_c,uᵀ δf = J_c,uᵀ f0 - M_u-rows q̈_IK - h_u.
@@ -307,6 +323,9 @@ const WBCOutput& WholeBodyController::compute(const Vec3& base_rpy, const Vec3& 
   qddot.head<6>() += dqdd_base_;
   out_.tau_ff = mass.bottomRows<N_JOINTS>() * qddot + nle.tail<N_JOINTS>() -
                 J_.block<FORCE_DIM, N_JOINTS>(TASK_FEET, 6).transpose() * f_total;
+  if (!out_.tau_ff.allFinite()) {
+    throw ControllerError("WBC feed-forward torques are not finite");
+  }
   q_.tail<N_JOINTS>() += sol.col(0).tail<N_JOINTS>();
   v_.tail<N_JOINTS>() = sol.col(1).tail<N_JOINTS>();
   const double t_end = now();
