@@ -6,12 +6,11 @@
 cmake_minimum_required(VERSION 3.18...3.31)
 project(solo_gym_native LANGUAGES CXX)
 
-if(DEFINED ENV{SOLO_GYM_NATIVE} AND NOT DEFINED SOLO_GYM_NATIVE)
-  set(_native_default "$ENV{SOLO_GYM_NATIVE}")
-else()
-  set(_native_default ON)
+# The environment variable wins over a value cached by an earlier configure of the same build tree.
+if(DEFINED ENV{SOLO_GYM_NATIVE})
+  set(SOLO_GYM_NATIVE "$ENV{SOLO_GYM_NATIVE}" CACHE BOOL "Build the native backend of the control stack" FORCE)
 endif()
-option(SOLO_GYM_NATIVE "Build the native backend of the control stack" ${_native_default})
+option(SOLO_GYM_NATIVE "Build the native backend of the control stack" ON)
 
 # What the Python package reports about this build (controllers/native/_build.py).
 function(solo_write_build_info state reason)
