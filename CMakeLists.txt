@@ -4,7 +4,7 @@
 # Switch the extension off with the environment variable SOLO_GYM_NATIVE=0 (or
 # `pip install -e . -C cmake.define.SOLO_GYM_NATIVE=OFF`): the Python backend then runs alone.
 cmake_minimum_required(VERSION 3.18...3.31)
-project(solo_gym_native LANGUAGES CXX)
+project(solo_gym_native LANGUAGES NONE)  # C++ only when the extension is built
 
 # The environment variable wins over a value cached by an earlier configure of the same build tree.
 if(DEFINED ENV{SOLO_GYM_NATIVE})
@@ -27,6 +27,13 @@ if(NOT SOLO_GYM_NATIVE)
   return()
 endif()
 
+include(CheckLanguage)
+check_language(CXX)
+if(NOT CMAKE_CXX_COMPILER)
+  message(FATAL_ERROR "solo-gym native build: no C++ compiler found. Install g++ (Debian: apt-get install g++; "
+                      "scripts/dev.sh does it) or install without the native backend: SOLO_GYM_NATIVE=0 pip install -e .")
+endif()
+enable_language(CXX)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
