@@ -249,6 +249,8 @@ class Solo12Env(gym.Env):
         sensor_noise: with a controller, a :class:`~solo_gym.perturbations.SensorNoise` on the
             IMU and encoder readings the stack gets (its stream restarts from its seed at every
             reset); None: none.
+        backend: with a controller, ``"python"`` or ``"native"`` (the C++ tick, see
+            :mod:`controllers.native`); None: native when built (``SOLO_GYM_BACKEND`` overrides).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
@@ -284,6 +286,7 @@ class Solo12Env(gym.Env):
         extra_masses: Sequence[ExtraMass] = (),
         pushes: Sequence[BasePush] = (),
         sensor_noise: SensorNoise | None = None,
+        backend: str | None = None,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -315,6 +318,7 @@ class Solo12Env(gym.Env):
             extra_masses=extra_masses,
             pushes=pushes,
             sensor_noise=sensor_noise,
+            backend=backend,
         )
         if controller is not None and controller not in CONTROLLER_NAMES:
             raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
@@ -393,6 +397,7 @@ class Solo12Env(gym.Env):
         self._episode_duration = episode_duration
         self.action_scale = self._per_joint(action_scale, "action_scale")
         self.stack = None
+        self.backend: str | None = None  # the stack's, "python" or "native" (None without a controller)
         self._stack_config = stack_config
         if controller is None:
             default_kp, default_kd = JOINT_TARGET_KP, JOINT_TARGET_KD
@@ -406,7 +411,8 @@ class Solo12Env(gym.Env):
                     f"control_period must be a multiple of the control tick {stack_config.tick} s, "
                     f"got {control_period!r}"
                 )
-            self.stack = _make_stack(controller, stack_config)
+            self.stack = _make_stack(controller, stack_config, backend)
+            self.backend = self.stack.backend  # resolved once: a copy keeps it whatever its process's default
             self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
             self._tick_offsets = np.arange(self.ticks_per_step)
             default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
@@ -870,7 +876,7 @@ class Solo12Env(gym.Env):
         self.physics.clear_divergence()
         self.stack = None
         if has_stack:
-            self.stack = _make_stack(self.controller, self._stack_config)
+            self.stack = _make_stack(self.controller, self._stack_config, self.backend)
             if self.command is not None:  # an episode is under way: bring the new stack to its state
                 self._stack_log.replay(self.stack)
 
@@ -917,9 +923,9 @@ class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
-def _make_stack(variant: str, config: StackConfig):
+def _make_stack(variant: str, config: StackConfig, backend: str | None = None):
     """Build the control stack (imported here: the joint-target mode does not need it)."""
     from controllers.robot import RobotModel
     from controllers.stack import ControlStack
 
-    return ControlStack(RobotModel.load(), variant, config)
+    return ControlStack(RobotModel.load(), variant, config, backend=backend)
