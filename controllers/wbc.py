@@ -4,7 +4,7 @@ One :meth:`WholeBodyController.compute` call per 1 ms control tick turns the MPC
 the feet trajectories into joint targets (q_des, v_des) for the motor-board PD and
 feed-forward torques tau_ff.
 
-Frames (SPEC §4, §7). ``h`` is the horizontal frame: origin at the base, rotated from the
+Frames (paper §III-A). ``h`` is the horizontal frame: origin at the base, rotated from the
 world by the yaw only (z up, gravity along -z). The IK runs on a pinocchio configuration with
 the base at position (0, 0, 0) and orientation R(roll, pitch, 0) from the estimated attitude,
 so pinocchio's world frame *is* h at this instant and the base position error is zero by
@@ -25,7 +25,7 @@ target *position* in h moves backward as the base advances. The base target's ac
 is wz_ref ẑ × (vx_ref, vy_ref, 0), the reference being constant in h over a tick.
 
 The IK works on the *commanded* joint state (the previous q_des, v_des, kept here) with the
-estimated base velocity (SPEC §7). Eq. 2 is a position-level step, q_cmd += J⁺(x_des - x),
+estimated base velocity (authors' code). Eq. 2 is a position-level step, q_cmd += J⁺(x_des - x),
 so the tick length does not enter it; eq. 3 gives v_cmd = J⁺ ẋ_des and eq. 4-5 give
 q̈_IK = J⁺(Kp (x_des - x) + Kd (ẋ_des - ẋ) + ẍ_des - J̇q̇). J⁺ is the damped pseudo-inverse
 Jᵀ(J Jᵀ + λ I)⁻¹ (paper [21]). Dynamics terms (M, h = C + g, J̇q̇) are evaluated at that
@@ -41,8 +41,8 @@ z = [δq̈_base (6), δf (12)], cost δq̈ᵀ Q1 δq̈ + δfᵀ Q2 δf, subject 
 * per stance foot on f = f0 + δf: |fx| ≤ μ fz, |fy| ≤ μ fz, 0 ≤ fz ≤ fz_max (5 rows, the
   pyramid K of eq. 7). Swing feet apply no force: their columns of J_c are zero and their
   pyramid has fz_max = 0 (so f = 0; the result is then set to exactly 0). The MPC forces of
-  swing feet are ignored. (Leaving those rows free, with infinite bounds, made every OSQP
-  iteration ≈5x slower during some gait phases in scripts/bench_wbc.py; cause not pinned down.)
+  swing feet are ignored. (Leaving those rows free, with infinite bounds, made OSQP's
+  iterations markedly slower during some gait phases; cause not pinned down.)
 
 Compensation (eq. 9): f_comp = (J_c,uᵀ)⁺ (C_u + M_u q̈_IK,a), with J_c,u the base columns of
 J_c (stance feet only), C_u the 6 underactuated rows of the Coriolis-centrifugal vector
@@ -58,14 +58,15 @@ Solving. The equality-constrained optimum has a closed form (P is diagonal):
 z = P⁻¹Aᵀ(A P⁻¹ Aᵀ)⁻¹ b, a 6 x 6 solve. When it satisfies every pyramid row it *is* the QP's
 solution (the problem is convex and no inequality is active), so by default it is taken as is
 (``qp_iterations`` = 0) and OSQP runs only when a pyramid row is violated. This saves the
-OSQP update + solve (≈30 µs in OSQP, ≈55 µs with its Python wrapper) on most ticks;
-``WBCSolverSettings(closed_form_when_inactive=False)`` runs OSQP on every tick. The OSQP
+OSQP update and solve on most ticks; ``WBCSolverSettings(closed_form_when_inactive=False)``
+runs OSQP on every tick (``scripts/bench_wbc.py`` times both). The OSQP
 workspace is set up once per episode (in :meth:`reset`) with a fixed sparsity pattern; each
 solve only updates A's values and the bounds in place.
 
 A failed QP never raises: δq̈_base = 0 and the forces are f0 clipped into the pyramid (zero
 for swing feet), the OSQP iterate is cold-started, ``qp_success`` is False and
-``n_qp_failures`` counts it.
+``n_qp_failures`` counts it. What has no fallback — the IK or compensation solve breaking down,
+non-finite torques from finite inputs — raises :class:`~controllers.errors.ControllerError`.
 """
 
 from __future__ import annotations
@@ -83,6 +84,8 @@ import scipy.sparse as sp
 from scipy.linalg import lapack
 
 from controllers.config import N_JOINTS, N_LEGS, WBCConfig
+from controllers.errors import ControllerError
+from controllers.geometry import friction_pyramid
 from controllers.robot import (
     Q_BASE_POS,
     Q_BASE_QUAT,
@@ -195,25 +198,31 @@ def _as_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     return arr
 
 
-def _pyramid(mu: float) -> np.ndarray:
-    """Return the (5, 3) rows of one foot's pyramid: ±fx - μ fz ≤ 0, ±fy - μ fz ≤ 0, fz."""
-    return np.array(
-        [
-            [1.0, 0.0, -mu],
-            [-1.0, 0.0, -mu],
-            [0.0, 1.0, -mu],
-            [0.0, -1.0, -mu],
-            [0.0, 0.0, 1.0],
-        ]
+def _raise_non_finite(inputs: dict[str, np.ndarray]) -> None:
+    """Raise for a non-finite IK right-hand side: ValueError naming a non-finite input, else ControllerError."""
+    for name, value in inputs.items():
+        if not np.isfinite(value).all():
+            raise ValueError(f"non-finite input to WholeBodyController.compute: {name} = {value.tolist()}")
+    raise ControllerError(
+        "WBC: the IK right-hand side is not finite for finite inputs (the pinocchio terms overflowed)"
     )
 
 
-def _spd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve a x = b for a symmetric positive-definite (LAPACK potrf/potrs); a is overwritten."""
+def _pyramid(mu: float) -> np.ndarray:
+    """Return the (5, 3) rows of one foot's pyramid: ±fx - μ fz ≤ 0, ±fy - μ fz ≤ 0, fz."""
+    return np.vstack([friction_pyramid(mu), [[0.0, 0.0, 1.0]]])
+
+
+def _spd_solve(a: np.ndarray, b: np.ndarray, what: str) -> np.ndarray:
+    """Solve a x = b for a symmetric positive-definite (LAPACK potrf/potrs); a is overwritten.
+
+    Raises ControllerError if ``a`` is not positive definite: the damping makes it so for finite
+    data, so a failure means a numerical breakdown, and there is no fallback for ``what``.
+    """
     # a.T is the same matrix in Fortran order: LAPACK then takes it without a copy.
     _, x, info = lapack.dposv(a.T, b, overwrite_a=1)
     if info != 0:
-        raise np.linalg.LinAlgError(f"dposv failed (info={info}): matrix not positive definite or not finite")
+        raise ControllerError(f"WBC {what}: Cholesky solve failed (LAPACK dposv info={info}), matrix not finite")
     return x
 
 
@@ -433,6 +442,8 @@ class WholeBodyController:
 
         Raises:
             ValueError: an input has the wrong shape or is not finite.
+            ControllerError: a numerical breakdown from finite inputs (a non-finite IK
+                right-hand side, a failed Cholesky solve, non-finite torques); no fallback exists.
         """
         t_start = time.perf_counter()
         cfg = self.config
@@ -472,15 +483,22 @@ class WholeBodyController:
         rhs[:, 1] = xd_des
         rhs[:, 2] = cfg.kp * err + cfg.kd * (xd_des - jac.dot(v)) + xdd_des - self._drift
         if not (np.isfinite(rhs).all() and np.isfinite(f_mpc).all()):
-            raise ValueError(
-                "non-finite input to WholeBodyController.compute: "
-                f"rpy={base_rpy}, linvel={base_linvel_b}, angvel={base_angvel_b}, "
-                f"feet targets or f_mpc={f_mpc}"
+            _raise_non_finite(
+                {
+                    "base_rpy[:2]": base_rpy[:2],  # the yaw is ignored
+                    "base_linvel_b": base_linvel_b,
+                    "base_angvel_b": base_angvel_b,
+                    "feet_pos_h": feet_pos_h,
+                    "feet_vel_h": feet_vel_h,
+                    "feet_acc_h": feet_acc_h,
+                    "base_vel_ref": base_vel_ref,
+                    "f_mpc": f_mpc,
+                }
             )
         # Damped pseudo-inverse Jᵀ(JJᵀ + λI)⁻¹, the three right-hand sides in one factorisation.
         gram = jac.dot(jac.T)
         gram += self._damp_tasks
-        sol = jac.T.dot(_spd_solve(gram, rhs))
+        sol = jac.T.dot(_spd_solve(gram, rhs, "damped pseudo-inverse of the IK"))
         qdd_ik = sol[:, 2]
         t_ik = time.perf_counter()
 
@@ -495,7 +513,7 @@ class WholeBodyController:
         if cfg.compensation:
             gravity = pin.computeGeneralizedGravity(self._model, self._data_gravity, self._q)
             b_comp = nle[V_BASE] - gravity[V_BASE] + mass[V_BASE, V_JOINTS].dot(qdd_ik[V_JOINTS])
-            f_comp = jcb.dot(_spd_solve(jtj + self._damp_base, b_comp))
+            f_comp = jcb.dot(_spd_solve(jtj + self._damp_base, b_comp, "compensation (eq. 9)"))
             f0 += f_comp
         else:
             f_comp = np.zeros(FORCE_DIM)
@@ -510,6 +528,8 @@ class WholeBodyController:
         qddot = qdd_ik.copy()
         qddot[V_BASE] += dqdd_base
         tau_ff = mass[V_JOINTS].dot(qddot) + nle[V_JOINTS] - self._Jc[:, V_JOINTS].T.dot(f_total)
+        if not np.isfinite(tau_ff).all():
+            raise ControllerError(f"WBC feed-forward torques are not finite: {tau_ff.tolist()}")
         self._q[Q_JOINTS] += sol[V_JOINTS, 0]
         self._v[V_JOINTS] = sol[V_JOINTS, 1]
         t_end = time.perf_counter()

@@ -26,7 +26,7 @@ multiplied by A^-1 (an invertible row operation, so the feasible set and the opt
 unchanged): p_{k+1} - dt v_{k+1} - p_k = 0, rpy_{k+1} - dt w_{k+1} - rpy_k = 0, v_{k+1} - v_k
 - dt/m sum f = -dt g e_z, w_{k+1} - w_k - dt I_k^-1 sum [r_i* - p*_k]x f_i = 0. Only the
 velocity rows then touch the forces (12 entries per foot instead of 24 in B_k = A B_v,k): half
-the force entries, a smaller KKT factor and a slightly faster solve (~10 % here).
+the force entries, a smaller KKT factor and a faster solve.
 :meth:`LinearMPC.dynamics_matrices` returns the explicit (A, B_k, c) of eq. 16.
 
 The sparsity pattern is the same for every contact pattern (every B entry and every pyramid
@@ -43,6 +43,7 @@ the net wrench does not. ``scripts/bench_mpc.py --accuracy`` measures this.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Mapping
 from types import MappingProxyType
@@ -53,6 +54,7 @@ import osqp
 import scipy.sparse as sp
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.geometry import friction_pyramid, rot_z, skew
 from controllers.mpc.base import (
     FORCE_DIM,
     STATE_DIM,
@@ -60,21 +62,18 @@ from controllers.mpc.base import (
     X_LINVEL,
     X_POS,
     X_RPY,
+    CentroidalBody,
     MPCProblem,
     MPCSolution,
     check_body,
     check_problem_shapes,
     failed_solution,
     problem_is_finite,
-    skew_batch,
 )
 
 logger = logging.getLogger(__name__)
 
-# Pyramid rows per foot: sign * f[axis] - mu fz <= 0 for (+fx, -fx, +fy, -fy).
-_PYRAMID_AXIS = np.array([0, 0, 1, 1])
-_PYRAMID_SIGN = np.array([1.0, -1.0, 1.0, -1.0])
-N_PYRAMID_ROWS = 4  # per foot
+N_PYRAMID_ROWS = len(friction_pyramid(1.0))  # per foot: +fx, -fx, +fy, -fy against mu fz
 # Force entries of the velocity-form rows per foot and node: linear velocity (3, diagonal),
 # then angular velocity (3x3, row-major).
 _B_ENTRIES_PER_FOOT = 12
@@ -92,8 +91,9 @@ DEFAULT_OSQP_SETTINGS: Mapping[str, Any] = MappingProxyType(
         "check_dualgap": False,
         "check_termination": 5,  # iterations between checks (default 25 wastes up to 24)
         # Ruiz passes. OSQP recomputes the scaling at every matrix update, i.e. every solve:
-        # 10 passes (default) cost ~0.16 ms here; 5 are as accurate (first-node force error
-        # p95 0.49 N vs 0.47 N) for ~0.08 ms less; 1 pass lets that error grow to 2.2 N.
+        # 5 are as accurate as the default 10 (first-node force error p95 0.49 N vs 0.47 N) and
+        # cheaper; 1 pass lets that error grow to 2.2 N (scripts/bench_mpc.py --accuracy
+        # --osqp scaling=10 measures both).
         "scaling": 5,
         # adaptive_rho stays on (OSQP's default): without it a solve takes ~2600 iterations.
     }
@@ -120,6 +120,9 @@ class LinearMPC:
     Build once; call :meth:`solve` every MPC period. Warm-started from the previous solution
     shifted by one node; :meth:`reset` drops that warm start (e.g. at an episode reset).
     """
+
+    optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
+    reach_limit = math.inf
 
     def __init__(
         self,
@@ -181,12 +184,11 @@ class LinearMPC:
         cols.append(force_col[:, :, 2].ravel())
         vals.append(np.ones(n * N_LEGS))
         pyr_row = self._row_pyr + np.arange(n * N_LEGS * N_PYRAMID_ROWS).reshape(n, N_LEGS, N_PYRAMID_ROWS)
-        rows.append(pyr_row.ravel())  # ± fx or ± fy
-        cols.append(force_col[:, :, _PYRAMID_AXIS].ravel())
-        vals.append(np.tile(_PYRAMID_SIGN, n * N_LEGS))
-        rows.append(pyr_row.ravel())  # - mu fz
-        cols.append(np.repeat(force_col[:, :, 2:3], N_PYRAMID_ROWS, axis=2).ravel())
-        vals.append(np.full(pyr_row.size, -config.mu))
+        pyramid = friction_pyramid(config.mu)
+        pyr_r, pyr_c = np.nonzero(pyramid)  # per foot: ± fx or ± fy, and - mu fz, of each row
+        rows.append(pyr_row[:, :, pyr_r].ravel())
+        cols.append(force_col[:, :, pyr_c].ravel())
+        vals.append(np.tile(pyramid[pyr_r, pyr_c], n * N_LEGS))
         n_const = sum(r.size for r in rows)
         self._b_rows_local, self._b_cols_local = _b_block_pattern()
         b_rows = dyn_row[:, None, self._b_rows_local]  # (n, 1, 12), same rows for every foot
@@ -236,7 +238,7 @@ class LinearMPC:
         # [0, fz_max], not [0, 0]: its force is already cut off (zero column in the dynamics) and
         # its own sub-problem (regularised toward 0 inside the pyramid) has the optimum f = 0.
         # An equality row would flip OSQP's row type (and its rho vector) at every gait shift and
-        # cost an extra KKT refactorisation per solve (~0.1 ms here, scripts/bench_mpc.py).
+        # cost an extra KKT refactorisation per solve.
         self._fz_lower = np.array([0.0, config.fz_min])
         self._fz_upper = np.array([config.fz_max, config.fz_max])
 
@@ -257,6 +259,11 @@ class LinearMPC:
 
         self._warm_x: np.ndarray | None = None
         self._warm_y: np.ndarray | None = None
+
+    @classmethod
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> LinearMPC:
+        """Build for the mass and inertia of ``body`` (the linear model needs no more)."""
+        return cls(config, body.mass, body.inertia, **options)
 
     # ----------------------------------------------------------------------------- public
 
@@ -310,7 +317,7 @@ class LinearMPC:
 
         ``solve_time`` is the wall clock of this whole call (data update + OSQP). On a failure
         the returned arrays hold OSQP's last iterate (NaN if it has none) and must not be
-        applied: the caller keeps its previous solution (SPEC §4, STYLE 6). Raises
+        applied: the caller keeps its previous solution (as the stack does). Raises
         ``ValueError`` only for malformed or non-finite input.
         """
         start = time.perf_counter()
@@ -410,11 +417,9 @@ class LinearMPC:
     ) -> np.ndarray:
         """Return the B_v entries (N, 4, 12) in the order of :func:`_b_block_pattern`."""
         dt, m = self.config.dt, self.mass
-        c, s = np.cos(yaws), np.sin(yaws)
-        rot = np.zeros((yaws.size, 3, 3))
-        rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+        rot = rot_z(yaws)
         inertia_inv_world = rot @ self._inertia_body_inv @ rot.transpose(0, 2, 1)  # (N, 3, 3)
-        lever = skew_batch(footholds - origins[:, None, :])  # (N, 4, 3, 3)
+        lever = skew(footholds - origins[:, None, :])  # (N, 4, 3, 3)
         ang = np.einsum("kab,kibc->kiac", inertia_inv_world, lever).reshape(*contacts.shape, 9)
         mask = contacts[:, :, None].astype(float)
         values = np.empty((*contacts.shape, _B_ENTRIES_PER_FOOT))
