@@ -98,4 +98,9 @@ target_link_libraries(_native PRIVATE solo_native_core)
 # libpinocchio_* and friends live in the cmeel prefix of the same site-packages.
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
 install(TARGETS _native LIBRARY DESTINATION controllers/native)
+# --- the native DDP of the centroidal MPC: controllers.native._ddp (Eigen only) ---------------
+nanobind_add_module(_ddp NB_STATIC NOMINSIZE "${_src}/ddp_bindings.cpp" "${_src}/ddp.cpp" "${_src}/ddp_models.cpp")
+target_link_libraries(_ddp PRIVATE Eigen3::Eigen)
+target_compile_options(_ddp PRIVATE -Wall -Wextra -Wno-unused-parameter)
+install(TARGETS _ddp LIBRARY DESTINATION controllers/native)
 solo_write_build_info("built" "")

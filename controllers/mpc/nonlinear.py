@@ -38,7 +38,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
 
-BACKENDS = ("numpy", "crocoddyl")  # BatchedDDP, or crocoddyl's SolverDDP on Python action models
+BACKENDS = ("numpy", "crocoddyl", "native")  # BatchedDDP, crocoddyl's SolverDDP on Python models, BatchedDDP in C++
 # Statuses after which the solution is not applied.
 FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "regularisation limit"})
 
@@ -47,9 +47,10 @@ class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
     Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the default:
-    :class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy) or
-    "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum
-    (``scripts/bench_mpc_variants.py --backend numpy crocoddyl`` times them).
+    :class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy),
+    "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models) or "native" (the same
+    BatchedDDP in C++, :mod:`controllers.native.ddp`); all reach the same optimum
+    (``scripts/bench_mpc_variants.py --backend numpy native crocoddyl`` times them).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
@@ -91,7 +92,7 @@ class NonlinearMPC:
         self.horizon = config.horizon
         self.backend = backend
         self.frozen_com = bool(frozen_com)
-        self._ddp = BatchedDDP(solver_config)
+        self._ddp = BatchedDDP(solver_config) if backend != "native" else _native_ddp(solver_config)
         self._prev_forces: np.ndarray | None = None  # (N, 12) of the last successful solve
         self._prev_states: np.ndarray | None = None  # (N, 12) its predicted x_1..x_N
         self._solves = 0  # solve() calls so far: one per MPC period, the horizon moves one node each
@@ -135,7 +136,7 @@ class NonlinearMPC:
         u_step = self._initial_steps(ocp, problem)
         xs_init = self._initial_states(ocp, problem, u_step)
         with np.errstate(all="ignore"):  # divergence is reported through the status, not warnings
-            if self.backend == "numpy":
+            if self.backend != "crocoddyl":
                 result = self._ddp.solve(ocp, u_run, u_step, xs_init)
             else:
                 result = solve_with_crocoddyl(ocp, u_run, u_step, self.solver_config, xs_init)
@@ -258,3 +259,10 @@ class NonlinearMPC:
 
     def _failed(self, problem: MPCProblem, status: str, iterations: int, start: float) -> MPCSolution:
         return failed_solution(problem, self.horizon, status, iterations, time.perf_counter() - start)
+
+
+def _native_ddp(solver_config: NonlinearMPCConfig):
+    """Return the C++ BatchedDDP (ImportError saying why if the extension is not built)."""
+    from controllers.native.ddp import NativeDDP
+
+    return NativeDDP(solver_config)
