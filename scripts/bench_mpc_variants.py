@@ -8,7 +8,10 @@ footholds come from the stack's Raibert planner (paper eq. 11). Every problem is
 the horizontal frame of its solve instant (base xy at the origin, yaw 0), as the stack does.
 
 Usage: ``python scripts/bench_mpc_variants.py [--solves 100] [--speed 0.5] [--variants nonlinear
-footsteps] [--backend numpy crocoddyl]``. The first solve (cold start) is reported apart.
+footsteps] [--backend numpy native crocoddyl]``. The first solve (cold start) is reported apart;
+"ddp" is the solver call alone (the rest of a solve is the Python set-up: OCP, warm start). With
+more than one backend a table sets their medians side by side, as ratios to the first one
+(default: numpy and, when the extension is built, native).
 """
 
 from __future__ import annotations
@@ -26,11 +29,13 @@ from controllers.footsteps import FootstepPlanner, base_displacement
 from controllers.mpc import make_mpc
 from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, CentroidalBody, MPCProblem, centroidal_step
 from controllers.mpc.footsteps import FootstepsMPC
+from controllers.native import ddp as native_ddp
 from controllers.robot import RobotModel
 
 LINVEL_NOISE = 0.01  # metres/second, standard deviation per solve
 ANGVEL_NOISE = 0.02  # radians/second, standard deviation per solve
 VARIANTS = ("nonlinear", "footsteps")
+BACKENDS = ("numpy", "native", "crocoddyl")
 
 
 class ClosedLoopTrot:
@@ -95,6 +100,7 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     rng = np.random.default_rng(seed)
     body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
     mpc = make_mpc(variant, config, body, backend=backend)
+    ddp_times = _time_solver_calls(mpc)
     loop = ClosedLoopTrot(config, robot, speed)
     times, iterations, vx, moved, shoulder_dist = [], [], [], [], []
     statuses: dict[str, int] = {}
@@ -126,6 +132,7 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     half = len(vx) // 2
     out = {
         "cold_ms": times[0] * 1e3,
+        "ddp_median_ms": float(np.median(np.array(ddp_times[1:]) * 1e3)) if ddp_times else float("nan"),
         "cold_iter": iterations[0],
         "median_ms": float(np.median(warm_t)),
         "p95_ms": float(np.percentile(warm_t, 95)),
@@ -163,8 +170,10 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser.add_argument("--speed", type=float, default=0.5, help="forward velocity reference, m/s")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
-    parser.add_argument("--backend", nargs="+", choices=("numpy", "crocoddyl"), default=["numpy"])
+    parser.add_argument("--backend", nargs="+", choices=BACKENDS, default=None, help="default: numpy native")
     args = parser.parse_args(argv)
+    if args.backend is None:
+        args.backend = ["numpy", "native"] if native_ddp.AVAILABLE else ["numpy"]
     if args.solves < 2:
         parser.error(f"--solves must be >= 2, got {args.solves}")
     robot = RobotModel.load()
@@ -177,7 +186,8 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
             wall = time.perf_counter() - start
             results[f"{variant}/{backend}"] = res
             line = (
-                f"[{variant}/{backend}] solve ms: median {res['median_ms']:.2f}  p95 {res['p95_ms']:.2f}  "
+                f"[{variant}/{backend}] solve ms: median {res['median_ms']:.2f} (ddp {res['ddp_median_ms']:.2f})  "
+                f"p95 {res['p95_ms']:.2f}  "
                 f"max {res['max_ms']:.2f}  (cold {res['cold_ms']:.1f} ms, {res['cold_iter']} it)\n"
                 f"    iterations: median {res['iter_median']:.0f}  p95 {res['iter_p95']:.0f}  "
                 f"max {res['iter_max']}  statuses {res['statuses']}\n"
@@ -198,7 +208,44 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
                 f"    crocoddyl/numpy median solve time: x{slow['median_ms'] / fast['median_ms']:.1f} "
                 f"(iterations {slow['iter_median']:.0f} vs {fast['iter_median']:.0f})"
             )
+    if len(args.backend) > 1:
+        print(_side_by_side(results, args.variants, args.backend))
     return results
+
+
+def _side_by_side(results: dict[str, dict], variants: list[str], backends: list[str]) -> str:
+    """Return a table of the warm-solve medians (whole solve and DDP alone) per variant and backend."""
+    first = backends[0]
+    head = "".join(f"{b:>18}" for b in backends) + "".join(f"{first + '/' + b:>18}" for b in backends[1:])
+    lines = [f"median warm solve, ms (ddp alone){'':6}{head}"]
+    for variant in variants:
+        row = [results[f"{variant}/{b}"] for b in backends]
+        cells = "".join(f"{r['median_ms']:>10.3f} ({r['ddp_median_ms']:.3f})" for r in row)
+        ratios = "".join(
+            f"{'x' + format(row[0]['median_ms'] / r['median_ms'], '.1f'):>10} "
+            f"({'x' + format(row[0]['ddp_median_ms'] / r['ddp_median_ms'], '.1f')})"
+            for r in row[1:]
+        )
+        lines.append(f"{variant:<39}{cells}{ratios}")
+    return "\n".join(lines)
+
+
+def _time_solver_calls(mpc) -> list[float]:
+    """Record the wall clock of each call of the variant's DDP (numpy, native); empty for other backends."""
+    times: list[float] = []
+    solver = getattr(mpc, "_ddp", None)
+    if solver is None or mpc.backend == "crocoddyl":
+        return times
+    solve = solver.solve
+
+    def timed(*args, **kwargs):
+        start = time.perf_counter()
+        out = solve(*args, **kwargs)
+        times.append(time.perf_counter() - start)
+        return out
+
+    solver.solve = timed
+    return times
 
 
 if __name__ == "__main__":

@@ -11,8 +11,17 @@ namespace {
 // Quadratic model of one stage in the augmented layouts of StageBlocks (controllers/mpc/ddp.py):
 // x~ = [dx, 1]: x~_next = gx x~ + gu du, gx = [[Fx, gap], [0, 1]], gu = [[Fu], [0]]; the cost is
 // 1/2 du' Luu du + du' (hxu' x~) + 1/2 x~' hxx x~, hxu = [[Lxu], [Lu']], hxx = [[Lxx, Lx], [Lx', 0]].
+// gx - I and gu are mostly zeros (Fx = I + the dt and lever-arm blocks of eq. 16): they are kept
+// as lists of their nonzero entries, and the products of the sweep skip the zeros.
+struct Entry {
+  int row, col;
+  double value;
+};
+
 struct StageBlocks {
-  Mat gu, gx, luu, hxu, hxx;
+  std::vector<Entry> gx_minus_i, gu;
+  int nu = 0;
+  Mat luu, hxu, hxx;
   Derivatives der;
   Vec gap;
   // Backward-sweep work space and the gain sol = Quu^-1 [Qux, Qu] (nu, nx + 1).
@@ -20,15 +29,31 @@ struct StageBlocks {
   Eigen::LLT<Mat> llt;
 
   void set(int nx, bool feasible) {
-    const int nu = static_cast<int>(der.fu.cols());
-    gu.setZero(nx + 1, nu);
-    gu.topRows(nx) = der.fu;
-    gx.setZero(nx + 1, nx + 1);
-    gx.topLeftCorner(nx, nx) = der.fx;
-    if (!feasible) {
-      gx.col(nx).head(nx) = gap;
+    nu = static_cast<int>(der.fu.cols());
+    gx_minus_i.clear();
+    gu.clear();
+    for (int c = 0; c < nx; ++c) {
+      for (int r = 0; r < nx; ++r) {
+        const double v = der.fx(r, c) - (r == c ? 1.0 : 0.0);
+        if (v != 0.0) {
+          gx_minus_i.push_back({r, c, v});
+        }
+      }
     }
-    gx(nx, nx) = 1.0;
+    if (!feasible) {
+      for (int r = 0; r < nx; ++r) {
+        if (gap(r) != 0.0) {
+          gx_minus_i.push_back({r, nx, gap(r)});
+        }
+      }
+    }
+    for (int c = 0; c < nu; ++c) {
+      for (int r = 0; r < nx; ++r) {
+        if (der.fu(r, c) != 0.0) {
+          gu.push_back({r, c, der.fu(r, c)});
+        }
+      }
+    }
     hxu.resize(nx + 1, nu);
     hxu.topRows(nx) = der.lxu;
     hxu.row(nx) = der.lu.transpose();
@@ -37,6 +62,42 @@ struct StageBlocks {
     hxx.col(nx).head(nx) = der.lx;
     hxx.row(nx).head(nx) = der.lx.transpose();
     luu = der.luu;
+  }
+
+  // One stage of the backward sweep from the value model v (nx + 1)^2 into v_next; false if Quu
+  // (regularised by reg) is not positive definite. Adds Qu' Quu^-1 Qu to expected.
+  bool backward(const Mat& v, double reg, Mat& v_next, double& expected) {
+    const Eigen::Index n1 = v.rows();
+    vgu.setZero(n1, nu);  // V gu
+    for (const Entry& e : gu) {
+      vgu.col(e.col) += e.value * v.col(e.row);
+    }
+    quu = luu;  // gu' V gu + Luu + reg I
+    for (const Entry& e : gu) {
+      quu.row(e.col) += e.value * vgu.row(e.row);
+    }
+    quu.diagonal().array() += reg;
+    rhs_t = vgu + hxu;  // [Qxu; Qu'] = gx' V gu + hxu
+    for (const Entry& e : gx_minus_i) {
+      rhs_t.row(e.col) += e.value * vgu.row(e.row);
+    }
+    llt.compute(quu);
+    if (llt.info() != Eigen::Success || !llt.matrixLLT().diagonal().allFinite()) {
+      return false;
+    }
+    sol = rhs_t.transpose();
+    llt.solveInPlace(sol);
+    expected += rhs_t.row(n1 - 1).dot(sol.col(n1 - 1));
+    vgx = v;  // V gx
+    for (const Entry& e : gx_minus_i) {
+      vgx.col(e.col) += e.value * v.col(e.row);
+    }
+    v_next = vgx + hxx;  // gx' V gx + hxx - [Qxu; Qu'] sol
+    for (const Entry& e : gx_minus_i) {
+      v_next.row(e.col) += e.value * vgx.row(e.row);
+    }
+    v_next.noalias() -= rhs_t * sol;
+    return true;
   }
 };
 
@@ -165,25 +226,10 @@ DDPResult BatchedDDP::solve(const CentroidalOCP& ocp, std::vector<Vec> u_run, st
       expected = 0.0;
       v = v_term;
       for (int s = n_stages - 1; s >= 0; --s) {
-        StageBlocks& b = blocks[s];
-        b.vgu.noalias() = v * b.gu;
-        b.quu.noalias() = b.gu.transpose() * b.vgu;
-        b.quu += b.luu;
-        b.quu.diagonal().array() += reg;
-        b.rhs_t.noalias() = b.gx.transpose() * b.vgu;  // [Qxu; Qu'] (nx + 1, nu)
-        b.rhs_t += b.hxu;
-        b.llt.compute(b.quu);
-        if (b.llt.info() != Eigen::Success || !b.llt.matrixLLT().diagonal().allFinite()) {
+        if (!blocks[s].backward(v, reg, v_next, expected)) {
           ok = false;
           break;
         }
-        b.sol = b.llt.solve(b.rhs_t.transpose());
-        expected += b.rhs_t.row(nx).dot(b.sol.col(nx));
-        b.vgx.noalias() = v * b.gx;
-        b.qxx.noalias() = b.gx.transpose() * b.vgx;
-        b.qxx += b.hxx;
-        v_next = b.qxx;
-        v_next.noalias() -= b.rhs_t * b.sol;
         v.swap(v_next);
       }
       if (ok && std::isfinite(expected)) {
