@@ -21,17 +21,16 @@ struct Entry {
 struct StageBlocks {
   std::vector<Entry> gx_minus_i, gu;
   int nu = 0;
-  Mat luu, hxu, hxx;
   Derivatives der;
   Vec gap;
-  // Backward-sweep work space and the gain sol = Quu^-1 [Qux, Qu] (nu, nx + 1).
-  Mat vgu, quu, rhs_t, vgx, qxx, sol;
-  Eigen::LLT<Mat> llt;
+  Mat sol;  // the gain Quu^-1 [Qux, Qu] (nu, nx + 1) of the last sweep
 
   void set(int nx, bool feasible) {
     nu = static_cast<int>(der.fu.cols());
     gx_minus_i.clear();
     gu.clear();
+    gx_minus_i.reserve(static_cast<std::size_t>(nx) * (nx + 1));
+    gu.reserve(static_cast<std::size_t>(nx) * nu);
     for (int c = 0; c < nx; ++c) {
       for (int r = 0; r < nx; ++r) {
         const double v = der.fx(r, c) - (r == c ? 1.0 : 0.0);
@@ -54,52 +53,86 @@ struct StageBlocks {
         }
       }
     }
-    hxu.resize(nx + 1, nu);
-    hxu.topRows(nx) = der.lxu;
-    hxu.row(nx) = der.lu.transpose();
-    hxx.setZero(nx + 1, nx + 1);
-    hxx.topLeftCorner(nx, nx) = der.lxx;
-    hxx.col(nx).head(nx) = der.lx;
-    hxx.row(nx).head(nx) = der.lx.transpose();
-    luu = der.luu;
-  }
-
-  // One stage of the backward sweep from the value model v (nx + 1)^2 into v_next; false if Quu
-  // (regularised by reg) is not positive definite. Adds Qu' Quu^-1 Qu to expected.
-  bool backward(const Mat& v, double reg, Mat& v_next, double& expected) {
-    const Eigen::Index n1 = v.rows();
-    vgu.setZero(n1, nu);  // V gu
-    for (const Entry& e : gu) {
-      vgu.col(e.col) += e.value * v.col(e.row);
-    }
-    quu = luu;  // gu' V gu + Luu + reg I
-    for (const Entry& e : gu) {
-      quu.row(e.col) += e.value * vgu.row(e.row);
-    }
-    quu.diagonal().array() += reg;
-    rhs_t = vgu + hxu;  // [Qxu; Qu'] = gx' V gu + hxu
-    for (const Entry& e : gx_minus_i) {
-      rhs_t.row(e.col) += e.value * vgu.row(e.row);
-    }
-    llt.compute(quu);
-    if (llt.info() != Eigen::Success || !llt.matrixLLT().diagonal().allFinite()) {
-      return false;
-    }
-    sol = rhs_t.transpose();
-    llt.solveInPlace(sol);
-    expected += rhs_t.row(n1 - 1).dot(sol.col(n1 - 1));
-    vgx = v;  // V gx
-    for (const Entry& e : gx_minus_i) {
-      vgx.col(e.col) += e.value * v.col(e.row);
-    }
-    v_next = vgx + hxx;  // gx' V gx + hxx - [Qxu; Qu'] sol
-    for (const Entry& e : gx_minus_i) {
-      v_next.row(e.col) += e.value * vgx.row(e.row);
-    }
-    v_next.noalias() -= rhs_t * sol;
-    return true;
   }
 };
+
+// The backward sweep (_backward of controllers/mpc/ddp.py) on matrices of N1 = nx + 1 rows, fixed
+// at compile time for the two variants (13, 21) so that Eigen keeps them on the stack.
+template <int N1>
+class Sweep {
+ public:
+  using MatV = Eigen::Matrix<double, N1, N1>;
+  using MatXU = Eigen::Matrix<double, N1, Eigen::Dynamic, 0, N1, FORCE_DIM>;
+  using MatUX = Eigen::Matrix<double, Eigen::Dynamic, N1, 0, FORCE_DIM, N1>;
+  using MatUU = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, 0, FORCE_DIM, FORCE_DIM>;
+
+  // Return false if a Quu (regularised by reg) is not positive definite or the predicted
+  // decrease is not finite; else set each stage's gain and expected = sum Qu' Quu^-1 Qu.
+  bool run(std::vector<StageBlocks>& blocks, const Mat& v_term, double reg, double& expected) {
+    const int n1 = static_cast<int>(v_term.rows());
+    const int nx = n1 - 1;
+    v_ = v_term;
+    expected = 0.0;
+    for (int s = static_cast<int>(blocks.size()) - 1; s >= 0; --s) {
+      StageBlocks& b = blocks[s];
+      const Derivatives& d = b.der;
+      vgu_.setZero(n1, b.nu);  // V gu
+      for (const Entry& e : b.gu) {
+        vgu_.col(e.col) += e.value * v_.col(e.row);
+      }
+      quu_ = d.luu;  // gu' V gu + Luu + reg I
+      for (const Entry& e : b.gu) {
+        quu_.row(e.col) += e.value * vgu_.row(e.row);
+      }
+      quu_.diagonal().array() += reg;
+      rhs_t_ = vgu_;  // [Qxu; Qu'] = gx' V gu + hxu, hxu = [[Lxu], [Lu']]
+      rhs_t_.topRows(nx) += d.lxu;
+      rhs_t_.row(nx) += d.lu.transpose();
+      for (const Entry& e : b.gx_minus_i) {
+        rhs_t_.row(e.col) += e.value * vgu_.row(e.row);
+      }
+      llt_.compute(quu_);
+      if (llt_.info() != Eigen::Success || !llt_.matrixLLT().diagonal().allFinite()) {
+        return false;
+      }
+      sol_ = rhs_t_.transpose();
+      llt_.solveInPlace(sol_);
+      expected += rhs_t_.row(nx).dot(sol_.col(nx));
+      b.sol = sol_;
+      vgx_ = v_;  // V gx
+      for (const Entry& e : b.gx_minus_i) {
+        vgx_.col(e.col) += e.value * v_.col(e.row);
+      }
+      v_ = vgx_;  // gx' V gx + hxx - [Qxu; Qu'] sol, hxx = [[Lxx, Lx], [Lx', 0]]
+      for (const Entry& e : b.gx_minus_i) {
+        v_.row(e.col) += e.value * vgx_.row(e.row);
+      }
+      v_.topLeftCorner(nx, nx) += d.lxx;
+      v_.col(nx).head(nx) += d.lx;
+      v_.row(nx).head(nx) += d.lx.transpose();
+      v_.noalias() -= rhs_t_.lazyProduct(sol_);  // small: no packing for a blocked product
+    }
+    return std::isfinite(expected);
+  }
+
+ private:
+  MatV v_, vgx_;
+  MatXU vgu_, rhs_t_;
+  MatUU quu_;
+  MatUX sol_;
+  Eigen::LLT<MatUU> llt_;
+};
+
+bool backward(std::vector<StageBlocks>& blocks, const Mat& v_term, double reg, double& expected) {
+  switch (v_term.rows()) {
+    case STATE_DIM + 1:
+      return Sweep<STATE_DIM + 1>().run(blocks, v_term, reg, expected);
+    case AUG_STATE_DIM + 1:
+      return Sweep<AUG_STATE_DIM + 1>().run(blocks, v_term, reg, expected);
+    default:
+      return Sweep<Eigen::Dynamic>().run(blocks, v_term, reg, expected);
+  }
+}
 
 }  // namespace
 
@@ -184,7 +217,7 @@ DDPResult BatchedDDP::solve(const CentroidalOCP& ocp, std::vector<Vec> u_run, st
   }
 
   std::vector<StageBlocks> blocks(n_stages);
-  Mat v_term, v, v_next;
+  Mat v_term;
   Vec lx_t;
   Mat lxx_t;
   Vec x_next;
@@ -221,20 +254,7 @@ DDPResult BatchedDDP::solve(const CentroidalOCP& ocp, std::vector<Vec> u_run, st
 
     // Backward sweep; on a Quu that is not positive definite raise the regularisation and retry.
     double expected = 0.0;
-    for (;;) {
-      bool ok = true;
-      expected = 0.0;
-      v = v_term;
-      for (int s = n_stages - 1; s >= 0; --s) {
-        if (!blocks[s].backward(v, reg, v_next, expected)) {
-          ok = false;
-          break;
-        }
-        v.swap(v_next);
-      }
-      if (ok && std::isfinite(expected)) {
-        break;
-      }
+    while (!backward(blocks, v_term, reg, expected)) {
       reg *= cfg.reg_factor;
       if (reg > cfg.reg_max) {
         return finish(false, "regularisation limit", iterations);
