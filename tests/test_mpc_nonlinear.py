@@ -26,6 +26,7 @@ from controllers.mpc.linear import LinearMPC
 from controllers.mpc.nonlinear import NonlinearMPC, NonlinearMPCConfig
 from controllers.mpc.ocp import build_ocp
 from controllers.mpc.rollout import prepare_rollout, step_running_fixed, step_running_frozen
+from controllers.native import ddp as native_ddp
 
 FD_STEP = np.finfo(float).eps ** (1.0 / 3.0)  # central differences
 
@@ -267,7 +268,7 @@ def test_frozen_com_solve_gives_the_linear_variant_forces():
 def test_numpy_and_crocoddyl_backends_reach_the_same_optimum():
     problem = trot_problem(phase=7, v_ref=(0.3, 0.1, 0.5))
     tight = NonlinearMPCConfig(stop_tol=1e-12, max_iter=30)
-    ours = make(solver_config=tight).solve(problem)
+    ours = make(solver_config=tight, backend="numpy").solve(problem)
     theirs = make(solver_config=tight, backend="crocoddyl").solve(problem)
     assert ours.success and theirs.success
     np.testing.assert_allclose(ours.forces, theirs.forces, atol=1e-6)
@@ -328,6 +329,7 @@ def test_bench_script_smoke():
     finally:
         sys.path.remove(str(scripts))
     results = bench_mpc_variants.main(["--solves", "4"])
-    assert set(results) == {"nonlinear/numpy", "footsteps/numpy"}
+    backends = ["numpy", "native"] if native_ddp.AVAILABLE else ["numpy"]
+    assert set(results) == {f"{v}/{b}" for v in ("nonlinear", "footsteps") for b in backends}
     for res in results.values():
         assert res["median_ms"] > 0.0 and res["iter_max"] <= NonlinearMPCConfig().max_iter

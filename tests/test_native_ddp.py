@@ -167,23 +167,34 @@ def test_non_finite_guess_and_bad_input():
         solver.solve(ocp, u_run, [np.zeros(2)], None)
 
 
-def _use_native_ddp(env):
-    """Give the env's stack the same MPC variant with the native DDP (run_episode's ``wrap`` hook)."""
-    stack = env.unwrapped.stack
-    rob = stack.robot
-    body = CentroidalBody(rob.mass, rob.inertia_init, rob.com_offset_init, stack.config.planner.shoulders_xy)
-    stack.mpc = make_mpc(stack.variant, stack.config.mpc, body, backend="native")
-    return env
+def _with_ddp(backend: str):
+    """Return a ``wrap`` hook of run_episode giving the env's stack its MPC variant with this DDP backend."""
+
+    def wrap(env):
+        stack = env.unwrapped.stack
+        rob = stack.robot
+        body = CentroidalBody(rob.mass, rob.inertia_init, rob.com_offset_init, stack.config.planner.shoulders_xy)
+        stack.mpc = make_mpc(stack.variant, stack.config.mpc, body, backend=backend)
+        return env
+
+    return wrap
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
 def test_closed_loop_episode_walks_like_python(variant):
     """A short straight walk with the native DDP does not fall and tracks like the Python DDP."""
     spec = EpisodeSpec(seed=1, command="straight", duration=2.0)
-    python = run_episode(spec, variant, keep_series=False).metrics
-    native = run_episode(spec, variant, keep_series=False, wrap=_use_native_ddp).metrics
+    python = run_episode(spec, variant, keep_series=False, wrap=_with_ddp("numpy")).metrics
+    native = run_episode(spec, variant, keep_series=False, wrap=_with_ddp("native")).metrics
     assert not native["fell"] and native["termination"] == python["termination"]
     assert native["mpc_failures"] == python["mpc_failures"] == 0
     for key in ("rmse_vx", "rmse_vy", "rmse_wz"):
         assert native[key] == pytest.approx(python[key], rel=0.05, abs=2e-3), key
     assert native["mpc_iterations_mean"] == pytest.approx(python["mpc_iterations_mean"], abs=0.2)
+
+
+def test_default_backend_is_native_when_built(monkeypatch):
+    """backend=None picks the native DDP when it is built; SOLO_GYM_BACKEND=python picks the numpy one."""
+    assert make("nonlinear", None).backend == "native"
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "python")
+    assert make("footsteps", None).backend == "numpy"

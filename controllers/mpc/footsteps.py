@@ -54,7 +54,7 @@ class FootstepsMPC(NonlinearMPC):
         shoulders_xy: np.ndarray | None = None,
         com_offset: np.ndarray | None = None,
         solver_config: FootstepsMPCConfig | None = None,
-        backend: str = "numpy",
+        backend: str | None = None,
     ) -> None:
         """Set up as :class:`NonlinearMPC`, with the shoulders of the kinematic terms.
 

@@ -46,11 +46,14 @@ FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "re
 class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
-    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the default:
-    :class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy),
-    "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models) or "native" (the same
-    BatchedDDP in C++, :mod:`controllers.native.ddp`); all reach the same optimum
-    (``scripts/bench_mpc_variants.py --backend numpy native crocoddyl`` times them).
+    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy"
+    (:class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy, the
+    reference), "native" (the same BatchedDDP in C++, :mod:`controllers.native.ddp`: same
+    iterates to rounding) or "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); all
+    reach the same optimum (``scripts/bench_mpc_variants.py --backend numpy native crocoddyl``
+    times them). ``None`` (the default): "native" when the extension is built, else "numpy";
+    the environment variable ``SOLO_GYM_BACKEND=python`` picks "numpy" (see
+    :func:`controllers.native.resolve_backend`).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
@@ -64,7 +67,7 @@ class NonlinearMPC:
         inertia_body: np.ndarray,
         *,
         solver_config: NonlinearMPCConfig | None = None,
-        backend: str = "numpy",
+        backend: str | None = None,
         frozen_com: bool = False,
     ) -> None:
         """Set up for a body of ``mass`` kg and ``inertia_body`` (3, 3) kg m² (about the CoM, body frame).
@@ -79,6 +82,7 @@ class NonlinearMPC:
         if len(config.state_weights) != STATE_DIM:
             raise ValueError(f"state_weights must have {STATE_DIM} entries, got {len(config.state_weights)}")
         inertia_body = check_body(mass, inertia_body)
+        backend = default_backend() if backend is None else backend
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
         solver_config = self._default_solver_config() if solver_config is None else solver_config
@@ -259,6 +263,16 @@ class NonlinearMPC:
 
     def _failed(self, problem: MPCProblem, status: str, iterations: int, start: float) -> MPCSolution:
         return failed_solution(problem, self.horizon, status, iterations, time.perf_counter() - start)
+
+
+def default_backend() -> str:
+    """Return the backend of ``backend=None``: "native" if built (and SOLO_GYM_BACKEND is not python), else "numpy"."""
+    from controllers import native
+    from controllers.native import ddp as native_ddp
+
+    if native.resolve_backend(None) == "native" and native_ddp.AVAILABLE:
+        return "native"
+    return "numpy"
 
 
 def _native_ddp(solver_config: NonlinearMPCConfig):
