@@ -102,13 +102,16 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     mpc = make_mpc(variant, config, body, backend=backend)
     ddp_times = _time_solver_calls(mpc)
     loop = ClosedLoopTrot(config, robot, speed)
+    cpu: list[float] = []  # process CPU time per solve (less sensitive to other load on a shared machine)
     times, iterations, vx, moved, shoulder_dist = [], [], [], [], []
     statuses: dict[str, int] = {}
     fz_low, cone = 0.0, 0.0
     last = None
     for step in tqdm(range(solves), desc=f"{variant}/{backend}", leave=False):
         problem, origin = loop.problem(step)
+        cpu_start = time.process_time()
         sol = mpc.solve(problem)
+        cpu.append(time.process_time() - cpu_start)
         times.append(sol.solve_time)
         iterations.append(sol.iterations)
         statuses[sol.status] = statuses.get(sol.status, 0) + 1
@@ -132,6 +135,7 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     half = len(vx) // 2
     out = {
         "cold_ms": times[0] * 1e3,
+        "cpu_median_ms": float(np.median(np.array(cpu[1:]) * 1e3)),
         "ddp_median_ms": float(np.median(np.array(ddp_times[1:]) * 1e3)) if ddp_times else float("nan"),
         "cold_iter": iterations[0],
         "median_ms": float(np.median(warm_t)),
@@ -214,10 +218,13 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
 
 
 def _side_by_side(results: dict[str, dict], variants: list[str], backends: list[str]) -> str:
-    """Return a table of the warm-solve medians (whole solve and DDP alone) per variant and backend."""
+    """Return tables of the warm-solve medians per variant and backend, with ratios to the first backend.
+
+    Wall clock of the whole solve (and of the DDP alone), then process CPU time of the whole solve.
+    """
     first = backends[0]
     head = "".join(f"{b:>18}" for b in backends) + "".join(f"{first + '/' + b:>18}" for b in backends[1:])
-    lines = [f"median warm solve, ms (ddp alone){'':6}{head}"]
+    lines = [f"median warm solve, wall ms (ddp alone){'':1}{head}"]
     for variant in variants:
         row = [results[f"{variant}/{b}"] for b in backends]
         cells = "".join(f"{r['median_ms']:>10.3f} ({r['ddp_median_ms']:.3f})" for r in row)
@@ -226,6 +233,12 @@ def _side_by_side(results: dict[str, dict], variants: list[str], backends: list[
             f"({'x' + format(row[0]['ddp_median_ms'] / r['ddp_median_ms'], '.1f')})"
             for r in row[1:]
         )
+        lines.append(f"{variant:<39}{cells}{ratios}")
+    lines.append("median warm solve, CPU ms")
+    for variant in variants:
+        row = [results[f"{variant}/{b}"] for b in backends]
+        cells = "".join(f"{r['cpu_median_ms']:>18.3f}" for r in row)
+        ratios = "".join(f"{'x' + format(row[0]['cpu_median_ms'] / r['cpu_median_ms'], '.1f'):>18}" for r in row[1:])
         lines.append(f"{variant:<39}{cells}{ratios}")
     return "\n".join(lines)
 
