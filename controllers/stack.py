@@ -103,7 +103,7 @@ class ControlStack:
         cfg = self.config
         self.variant = variant
         body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
-        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body)
+        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body, stack_backend=self.backend)
         # A variant that optimises the touchdowns (paper eq. 14): they replace the heuristic
         # ones of the swing feet, if within ``mpc.reach_limit`` of their shoulders.
         self.optimises_footsteps = bool(self.mpc.optimises_footsteps)

@@ -560,15 +560,40 @@ class Solo12Env(gym.Env):
 
         Returns the stack's info and, if it failed numerically, the reason.
         """
-        stack, physics = self.stack, self.physics
+        stack = self.stack
         residual = action.reshape(N_LEGS, 2) * self.footstep_scale
         stack.set_footstep_residual(residual)
         requested, applied = self._tick_commands()
-        log = self._stack_log
-        log.begin_step(self.ticks_per_step, residual, applied)
-        ground_truth = stack.config.estimator.ground_truth
+        self._stack_log.begin_step(self.ticks_per_step, residual, applied)
         start = time.perf_counter() if self.timing else 0.0
         held = applied.ndim == 1
+        if self._native_ticks_apply():
+            from solo_gym.native.loop import run_ticks  # the ticks in native calls, MuJoCo stepped from C++
+
+            commands = np.tile(applied, (self.ticks_per_step, 1)) if held else applied
+            ticks_run, error = run_ticks(self, commands)
+        else:
+            ticks_run, error = self._run_ticks(applied, held)
+        if self.timing:
+            self._physics_time = time.perf_counter() - start
+        if held:
+            self._count_clipped(requested, applied, repeats=ticks_run)
+        else:
+            self._count_clipped(requested, applied, rows=ticks_run)
+        extra = stack.info()
+        if self.timing:
+            extra["mpc_solve_time"] = stack.last_mpc_solve_time
+            extra["tick_time"] = stack.block_times()
+        return extra, error
+
+    def _run_ticks(self, applied: np.ndarray, held: bool) -> tuple[int, str | None]:
+        """Run the step's ticks one by one: read (noise, hook), tick the stack, log, step the physics.
+
+        Stops after a tick whose stack raised :class:`ControllerError` (returned as the reason) or
+        whose physics diverged. Returns the ticks run, the failed one included.
+        """
+        stack, physics, log = self.stack, self.physics, self._stack_log
+        ground_truth = stack.config.estimator.ground_truth
         error = None
         ticks_run = 0
         for k in range(self.ticks_per_step):
@@ -585,17 +610,21 @@ class Solo12Env(gym.Env):
             physics.step_pd(out.q_des, out.v_des, out.tau_ff, n_substeps=self.substeps_per_tick)
             if physics.diverged():
                 break
-        if self.timing:
-            self._physics_time = time.perf_counter() - start
-        if held:
-            self._count_clipped(requested, applied, repeats=ticks_run)
-        else:
-            self._count_clipped(requested, applied, rows=ticks_run)
-        extra = stack.info()
-        if self.timing:
-            extra["mpc_solve_time"] = stack.last_mpc_solve_time
-            extra["tick_time"] = stack.block_times()
-        return extra, error
+        return ticks_run, error
+
+    def _native_ticks_apply(self) -> bool:
+        """Whether this step's ticks run in native calls (:func:`solo_gym.native.loop.run_ticks`).
+
+        They do on the native stack with the native plant built, when the stack reads the sensors
+        as simulated (no ``sensor_noise``, no ``measurement_hook``: those are Python per tick) and
+        the simulation has not diverged yet; otherwise :meth:`_run_ticks` runs them one by one
+        (on the native stack too), with the same results.
+        """
+        if self.backend != "native" or self._noise_hook is not None or self.measurement_hook is not None:
+            return False
+        from solo_gym import native
+
+        return native.AVAILABLE and not self.physics.diverged()
 
     def _measure(self) -> Measurement:
         """Return the sensor readings for the stack, through sensor_noise and measurement_hook if any."""

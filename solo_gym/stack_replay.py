@@ -64,6 +64,18 @@ class StackInputLog:
             _pack(row, truth, _TRUTH)
         self._rows[-1] = k + 1
 
+    def open_rows(self) -> tuple[np.ndarray, int]:
+        """Return the open step's block (ticks, width) and the first ground-truth column (-1: not logged).
+
+        For a writer that fills the readings in itself, tick after tick (the native plant,
+        :class:`solo_gym.native.MujocoPlant`); :meth:`set_recorded` then says how many it wrote.
+        """
+        return self._steps[-1], (_TRUTH[0].start if self._width == _WIDTH_TRUTH else -1)
+
+    def set_recorded(self, n_ticks: int) -> None:
+        """Mark the first ``n_ticks`` rows of the open step as logged (written through :meth:`open_rows`)."""
+        self._rows[-1] = int(n_ticks)
+
     def replay(self, stack) -> None:
         """Reset ``stack`` and run it through every logged tick (a tick that failed fails again)."""
         stack.reset(Measurement(*_unpack(self._reset_row, _MEASUREMENT)))

@@ -9,7 +9,8 @@ from native_support import assert_close, assert_same_arrays, require_native_or_s
 
 from controllers.config import EstimatorConfig, GaitConfig, PlannerConfig, SwingConfig
 from controllers.errors import ControllerError
-from controllers.estimator import Estimator, GroundTruth, Measurement
+from controllers.estimator import Estimator
+from controllers.interface import GroundTruth, Measurement
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.robot import FOOT_RADIUS

@@ -26,6 +26,7 @@ from controllers.mpc.ddp import BatchedDDP
 from controllers.mpc.footsteps import FootstepsMPC
 from controllers.mpc.nonlinear import NonlinearMPC
 from controllers.native import ddp as native_ddp
+from controllers.stack import ControlStack
 from solo_gym.episodes import EpisodeSpec, run_episode
 
 if native_ddp.native.BUILD_STATE == "off":
@@ -191,6 +192,14 @@ def test_closed_loop_episode_walks_like_python(variant):
     for key in ("rmse_vx", "rmse_vy", "rmse_wz"):
         assert native[key] == pytest.approx(python[key], rel=0.05, abs=2e-3), key
     assert native["mpc_iterations_mean"] == pytest.approx(python["mpc_iterations_mean"], abs=0.2)
+
+
+@pytest.mark.parametrize(("stack_backend", "ddp_backend"), [("python", "numpy"), ("native", "native")])
+def test_the_stack_backend_picks_the_ddp(stack_backend, ddp_backend, monkeypatch):
+    """The DDP variants of a stack run the DDP of its backend, whatever SOLO_GYM_BACKEND says."""
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "native" if stack_backend == "python" else "python")
+    for variant in ("nonlinear", "footsteps"):
+        assert ControlStack(robot(), variant, backend=stack_backend).mpc.backend == ddp_backend
 
 
 def test_default_backend_is_native_when_built(monkeypatch):

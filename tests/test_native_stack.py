@@ -11,6 +11,7 @@ the one-call env step (MuJoCo stepped from C++) equals the per-tick native loop 
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -19,8 +20,10 @@ import pytest
 from native_support import assert_close, require_native_or_skip, robot  # tests/native_support.py
 
 import solo_gym  # noqa: F401  (registers the env)
-from controllers.estimator import Measurement
+from controllers.errors import ControllerError
+from controllers.interface import Measurement
 from controllers.stack import ControlStack
+from solo_gym.perturbations import BasePush
 
 require_native_or_skip()
 
@@ -65,8 +68,9 @@ class SensorNoise:
 class ReplayMPC:
     """An MPC that returns recorded solutions in order and keeps the problems it is given."""
 
-    def __init__(self, solutions: list) -> None:
+    def __init__(self, solutions: list, mpc) -> None:
         self.solutions = solutions
+        self.optimises_footsteps, self.reach_limit = mpc.optimises_footsteps, mpc.reach_limit  # the variant's
         self.problems: list = []
 
     def reset(self) -> None:
@@ -135,7 +139,7 @@ def record(variant: str, estimator: str = "filter", push: bool = False, noise: b
 def replay(rec: Recording, variant: str, backend: str) -> tuple[ControlStack, list, list]:
     """Feed a recording to a fresh stack of ``backend``; return it, its outputs and its snapshots."""
     stack = ControlStack(robot(), variant, rec.config, backend=backend)
-    stack.mpc = ReplayMPC(rec.solutions)
+    stack.mpc = ReplayMPC(rec.solutions, stack.mpc)
     stack.reset(rec.reset_measurement)
     outputs, snapshots = [], []
     for kind, item in rec.events:
@@ -229,12 +233,57 @@ def test_native_episodes_are_bit_identical_for_the_same_seed(variant):
 def test_one_call_env_step_equals_the_per_tick_native_loop(estimator):
     # A measurement hook makes the env run the native stack one tick at a time, MuJoCo stepped
     # from Python; without it the non-MPC ticks of a step run in one call, MuJoCo stepped from C++.
+    # A push (the env's, inside step) acts on both alike.
     def identity(physics, m):
         return m
 
-    fast = rollout("native", "footsteps", estimator=estimator)
-    per_tick = rollout("native", "footsteps", estimator=estimator, measurement_hook=identity)
+    push = (BasePush(30.0, direction=90.0, start=0.2, duration=0.1),)
+    fast = rollout("native", "footsteps", estimator=estimator, pushes=push)
+    per_tick = rollout("native", "footsteps", estimator=estimator, pushes=push, measurement_hook=identity)
+    assert any("push_force" in info for _, _, info in fast)
     assert_same_trace(fast, per_tick)
+
+
+@pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
+def test_copied_native_env_continues_exactly(estimator):
+    # The plant logs the readings of the one-call ticks, so a copy's rebuilt native stack replays
+    # them and the copy steps on exactly as the original.
+    env = gym.make("solo_gym/Solo12-v0", controller="footsteps", command=command, estimator=estimator)
+    env.reset(seed=2)
+    rng = np.random.default_rng(2)
+    for _ in range(7):
+        env.step(rng.uniform(-1, 1, 8))
+    clone = pickle.loads(pickle.dumps(env.unwrapped))
+    assert clone.backend == clone.stack.backend == "native"
+    actions = rng.uniform(-1, 1, (8, 8))
+    for action in actions:
+        a, b = env.unwrapped.step(action), clone.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:4] == b[1:4]
+        for key in a[4]:
+            np.testing.assert_array_equal(a[4][key], b[4][key], err_msg=key)
+
+
+def test_native_env_ends_a_controller_error_with_its_reason(monkeypatch):
+    # Only ControllerError ends an episode as controller_error, on the one-call path as per tick.
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native")
+    env.reset(seed=0)
+    stack = env.unwrapped.stack
+
+    def breaks(*args, **kwargs):
+        raise ControllerError("WBC broke down")
+
+    def has_a_bug(*args, **kwargs):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(stack, "run_ticks", breaks)
+    _, reward, terminated, _, info = env.step(np.zeros(8))
+    assert terminated and reward == 0.0
+    assert info["termination"] == "controller_error" and info["error"] == "ControllerError: WBC broke down"
+    monkeypatch.setattr(stack, "run_ticks", has_a_bug)
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match="a bug"):
+        env.step(np.zeros(8))
 
 
 def test_closed_loop_backends_walk_alike():
@@ -253,19 +302,6 @@ def test_backend_option_and_its_errors():
     assert isinstance(env.unwrapped.stack, NativeControlStack) and env.unwrapped.stack.backend == "native"
     with pytest.raises(ValueError, match="unknown backend 'fast'; valid: python, native"):
         ControlStack(robot(), "linear", backend="fast")
-
-
-def test_native_stack_pickles_through_the_env():
-    import pickle
-
-    env = gym.make("solo_gym/Solo12-v0", controller="nonlinear", backend="native", episode_duration=0.2)
-    env.reset(seed=1)
-    env.step(np.zeros(8))
-    clone = pickle.loads(pickle.dumps(env.unwrapped))
-    assert clone.stack.backend == "native"
-    clone.reset(seed=1)
-    _, _, _, _, info = clone.step(np.zeros(8))
-    assert info["mpc_solves"] == 1
 
 
 def test_bench_stack_script_smoke():

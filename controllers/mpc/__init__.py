@@ -26,10 +26,21 @@ def check_variant(name: str) -> str:
     return name
 
 
-def make_mpc(name: str, config: MPCConfig, body: CentroidalBody, **options) -> MPCVariant:
+def make_mpc(
+    name: str, config: MPCConfig, body: CentroidalBody, stack_backend: str | None = None, **options
+) -> MPCVariant:
     """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps") for ``body``.
 
-    ``options`` go to the variant's constructor (e.g. ``backend`` for the DDP variants).
+    ``stack_backend``: the control stack's, "python" or "native"; a variant with solver backends
+    of its own (``STACK_BACKENDS``: the DDP variants' numpy or native DDP) takes the matching one
+    unless ``options`` name it. None: the variant's default. ``options`` go to the variant's
+    constructor (e.g. ``backend`` for the DDP variants).
     """
     module, cls = VARIANTS[check_variant(name)]
-    return getattr(importlib.import_module(module), cls).from_body(config, body, **options)
+    variant = getattr(importlib.import_module(module), cls)
+    backends = getattr(variant, "STACK_BACKENDS", None)
+    if stack_backend is not None and backends is not None and "backend" not in options:
+        if stack_backend not in backends:
+            raise ValueError(f"unknown stack backend {stack_backend!r}; valid: {', '.join(backends)}")
+        options["backend"] = backends[stack_backend]
+    return variant.from_body(config, body, **options)

@@ -58,6 +58,8 @@ class NonlinearMPC:
     """
 
     optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
+    # The DDP of each backend of the control stack (controllers.mpc.make_mpc).
+    STACK_BACKENDS = {"python": "numpy", "native": "native"}
     reach_limit = math.inf
 
     def __init__(

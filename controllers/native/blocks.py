@@ -21,7 +21,8 @@ from controllers.config import (
     SwingConfig,
     WBCConfig,
 )
-from controllers.estimator import EstimatedState, Measurement
+from controllers.estimator import EstimatedState
+from controllers.interface import Measurement
 from controllers.native import require_native
 from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, RobotModel, solo12_urdf_path
 from controllers.wbc import FORCE_DIM, NV, TaskKinematics, WBCOutput, WBCSolverSettings

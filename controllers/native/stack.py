@@ -21,12 +21,13 @@ from types import SimpleNamespace
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
-from controllers.estimator import EstimatedState, Measurement
+from controllers.estimator import EstimatedState
+from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc.base import MPCProblem
 from controllers.native import require_native
 from controllers.native.blocks import native_robot
 from controllers.robot import FOOT_RADIUS, RobotModel
-from controllers.stack import ControlStack, StackOutput
+from controllers.stack import ControlStack
 from controllers.wbc import WBCOutput
 
 logger = logging.getLogger("controllers.stack")
@@ -92,7 +93,7 @@ class NativeControlStack(ControlStack):
             com_offset=np.asarray(robot.com_offset_init, dtype=float),
             feet_xy_init=np.ascontiguousarray(robot.foot_pos_base_init[:, :2], dtype=float),
             optimises_footsteps=bool(self.optimises_footsteps),
-            d_lim=float(self._d_lim),
+            d_lim=float(self.mpc.reach_limit),
             mpc_dt=cfg.mpc.dt,
             horizon=cfg.mpc.horizon,
             foot_radius=FOOT_RADIUS,
@@ -176,7 +177,7 @@ class NativeControlStack(ControlStack):
         return self._cache["wbc_output"]
 
     # ------------------------------------------------------------------ episode
-    def reset(self, measurement: Measurement, ground_truth=None) -> None:
+    def reset(self, measurement: Measurement, ground_truth: GroundTruth | None = None) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
         super().reset(measurement, ground_truth)
         self._impl.reset(*_measurement(measurement))
@@ -190,7 +191,9 @@ class NativeControlStack(ControlStack):
         self._impl.set_footstep_residual(self._residual)
 
     # ------------------------------------------------------------------ tick
-    def tick(self, measurement: Measurement, command: np.ndarray, ground_truth=None) -> StackOutput:
+    def tick(
+        self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None = None
+    ) -> StackOutput:
         """Run one 1 ms control tick and return the PD commands (as :meth:`ControlStack.tick`)."""
         command = np.asarray(command, dtype=float)
         truth = _truth(ground_truth) if self._truth_mode else None
@@ -250,6 +253,9 @@ class NativeControlStack(ControlStack):
 
     def _solve_mpc(self, n: int, est: EstimatedState | None) -> None:
         """Solve the MPC with the Python code on the native state; queue the solution natively."""
+        # Reading the native state releases queued solutions from the Python queue (_refresh):
+        # release them before counting, or one released during the solve hides the new one.
+        self._refresh()
         queued, failures = len(self._pending), self.mpc_failures
         super()._solve_mpc(n, est)
         if len(self._pending) > queued:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib
 
 import mujoco
+import numpy as np
 
 from controllers import native as native_stack
 
@@ -49,3 +50,22 @@ class MujocoPlant:
             _DIVERGENCE_WARNINGS,
         )
         self.capsule = self._impl.capsule()
+        self._rows = None
+
+    def record(self, rows: np.ndarray, truth_column: int) -> None:
+        """Copy every reading handed to the stack into the next row of ``rows`` (n, width), float64.
+
+        Columns [0, 34): the measurement; from ``truth_column`` on (-1: none) the ground truth, as
+        :class:`solo_gym.stack_replay.StackInputLog` lays them out.
+        """
+        if rows.dtype != np.float64 or not rows.flags.c_contiguous:
+            raise ValueError(
+                f"rows: expected a C-contiguous float64 array, got {rows.dtype} (contiguous: {rows.flags.c_contiguous})"
+            )
+        self._rows = rows  # kept alive while the plant writes into it
+        self._impl.record(rows, int(truth_column))
+
+    @property
+    def recorded(self) -> int:
+        """Readings recorded since :meth:`record`."""
+        return self._impl.recorded

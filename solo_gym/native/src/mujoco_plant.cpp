@@ -7,7 +7,9 @@
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/array.h>
 
+#include <algorithm>
 #include <array>
+#include <cstddef>
 #include <cstdint>
 #include <stdexcept>
 #include <string>
@@ -49,6 +51,28 @@ class MujocoPlant {
 
   nb::capsule capsule() { return nb::capsule(&plant_, SOLO_PLANT_CAPSULE); }
 
+  // Copy every reading handed to the stack from now on into the rows of ``rows`` (n, width):
+  // the measurement in columns [0, 34), the ground truth (when read) from ``truth_column`` on,
+  // the layouts of plant.h (those of solo_gym.stack_replay.StackInputLog). The caller keeps
+  // ``rows`` alive while the plant is in use.
+  void record(nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu> rows, int truth_column) {
+    const int width = static_cast<int>(rows.shape(1));
+    if (width < SOLO_PLANT_MEASUREMENT_SIZE ||
+        (truth_column >= 0 && truth_column + SOLO_PLANT_TRUTH_SIZE > width)) {
+      throw std::invalid_argument("record: rows of " + std::to_string(width) +
+                                  " columns cannot hold the readings (truth from column " +
+                                  std::to_string(truth_column) + ")");
+    }
+    record_ = rows.data();
+    record_width_ = width;
+    record_capacity_ = static_cast<int>(rows.shape(0));
+    record_truth_ = truth_column;
+    recorded_ = 0;
+  }
+
+  // Readings recorded since record().
+  int recorded() const { return recorded_; }
+
  private:
   int warning_count() const {
     return data_->warning[warnings_[0]].number + data_->warning[warnings_[1]].number +
@@ -87,6 +111,19 @@ class MujocoPlant {
         truth[10 + k] = qvel[3 + k];  // base frame
       }
     }
+    MujocoPlant& log = *static_cast<MujocoPlant*>(self_ptr);
+    if (log.record_ != nullptr) {
+      // One reading per tick: the rows of record() hold the ticks of one env step.
+      if (log.recorded_ >= log.record_capacity_) {
+        return;
+      }
+      double* row = log.record_ + static_cast<std::ptrdiff_t>(log.recorded_) * log.record_width_;
+      std::copy(m, m + SOLO_PLANT_MEASUREMENT_SIZE, row);
+      if (truth != nullptr && log.record_truth_ >= 0) {
+        std::copy(truth, truth + SOLO_PLANT_TRUTH_SIZE, row + log.record_truth_);
+      }
+      ++log.recorded_;
+    }
   }
 
   // solo_gym.model.Physics.step_pd(q_des, v_des, tau_ff, n_substeps); then Physics.diverged().
@@ -111,6 +148,8 @@ class MujocoPlant {
   std::array<int, 3> warnings_;
   std::array<double, N_JOINTS> kp_{}, kd_{};
   int baseline_ = 0;
+  double* record_ = nullptr;  // rows of record(), or none
+  int record_width_ = 0, record_capacity_ = 0, record_truth_ = -1, recorded_ = 0;
   solo_plant plant_{};
 };
 
@@ -126,5 +165,7 @@ NB_MODULE(_plant, m) {
                     const std::array<int, 3>&>(),
            "model_address"_a, "data_address"_a, "sensor_adr"_a, "kp"_a, "kd"_a, "n_substeps"_a,
            "divergence_warnings"_a)
-      .def("capsule", &MujocoPlant::capsule);
+      .def("capsule", &MujocoPlant::capsule)
+      .def("record", &MujocoPlant::record, "rows"_a, "truth_column"_a)
+      .def_prop_ro("recorded", &MujocoPlant::recorded);
 }
