@@ -10,9 +10,9 @@ from native_support import assert_close, assert_same_arrays, require_native_or_s
 from controllers.config import EstimatorConfig, GaitConfig, PlannerConfig, SwingConfig
 from controllers.errors import ControllerError
 from controllers.estimator import Estimator
-from controllers.interface import GroundTruth, Measurement
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
+from controllers.interface import GroundTruth, Measurement
 from controllers.robot import FOOT_RADIUS
 from controllers.swing import SwingTrajectories
 
