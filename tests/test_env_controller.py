@@ -72,7 +72,8 @@ def test_a_copy_made_before_reset_asks_for_reset():
 
 # --- which errors end an episode ----------------------------------------------------------------
 def test_a_controller_error_in_the_stack_ends_the_episode_with_its_reason():
-    env = make(controller="linear", episode_duration=1.0)
+    # Python stack: its tick is the one replaced (the native one-call ticks: tests/test_native_stack.py).
+    env = make(controller="linear", episode_duration=1.0, backend="python")
     env.reset(seed=0)
     stack = env.unwrapped.stack
     real_tick, ticks = stack.tick, []

@@ -204,6 +204,7 @@ def test_the_stack_backend_picks_the_ddp(stack_backend, ddp_backend, monkeypatch
 
 def test_default_backend_is_native_when_built(monkeypatch):
     """backend=None picks the native DDP when it is built; SOLO_GYM_BACKEND=python picks the numpy one."""
+    monkeypatch.delenv("SOLO_GYM_BACKEND", raising=False)
     assert make("nonlinear", None).backend == "native"
     monkeypatch.setenv("SOLO_GYM_BACKEND", "python")
     assert make("footsteps", None).backend == "numpy"

@@ -248,7 +248,7 @@ def test_one_call_env_step_equals_the_per_tick_native_loop(estimator):
 def test_copied_native_env_continues_exactly(estimator):
     # The plant logs the readings of the one-call ticks, so a copy's rebuilt native stack replays
     # them and the copy steps on exactly as the original.
-    env = gym.make("solo_gym/Solo12-v0", controller="footsteps", command=command, estimator=estimator)
+    env = gym.make("solo_gym/Solo12-v0", controller="footsteps", command=command, estimator=estimator, backend="native")
     env.reset(seed=2)
     rng = np.random.default_rng(2)
     for _ in range(7):

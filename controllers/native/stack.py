@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
-from controllers.estimator import EstimatedState
+from controllers.estimator import EstimatedState, _vector
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc.base import MPCProblem
 from controllers.native import require_native
@@ -33,6 +33,7 @@ from controllers.wbc import WBCOutput
 logger = logging.getLogger("controllers.stack")
 _wbc_logger = logging.getLogger("controllers.wbc")
 
+_MEASUREMENT_SIZES = (4, 3, 3, 12, 12)  # the fields of Measurement
 _BLOCKS = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
 
 
@@ -284,12 +285,10 @@ class NativeControlStack(ControlStack):
 
 
 def _measurement(measurement: Measurement) -> tuple[np.ndarray, ...]:
-    return (
-        measurement.imu_quat_xyzw,
-        measurement.imu_gyro_b,
-        measurement.imu_acc_b,
-        measurement.q_joints,
-        measurement.v_joints,
+    """Return the readings as float arrays, or raise ValueError naming a reading of the wrong shape."""
+    return tuple(
+        _vector(f"measurement.{name}", value, size)
+        for name, value, size in zip(measurement._fields, measurement, _MEASUREMENT_SIZES, strict=True)
     )
 
 
