@@ -28,6 +28,7 @@ from controllers.geometry import rot2
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc import make_mpc
 from controllers.mpc.base import CentroidalBody, MPCProblem, MPCSolution, MPCVariant, reference_states
+from controllers.native import resolve_backend
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
@@ -79,15 +80,30 @@ class StackSnapshot(NamedTuple):
 
 
 class ControlStack:
-    """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode."""
+    """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode.
 
-    def __init__(self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None) -> None:
+    ``backend``: "python" (this class) or "native" (:class:`controllers.native.stack.NativeControlStack`,
+    the same stack on the C++ tick); None picks the default of :func:`controllers.native.resolve_backend`.
+    """
+
+    backend = "python"
+
+    def __new__(cls, *args, backend: str | None = None, **kwargs):
+        if cls is ControlStack and resolve_backend(backend) == "native":
+            from controllers.native.stack import NativeControlStack
+
+            cls = NativeControlStack
+        return super().__new__(cls)
+
+    def __init__(
+        self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None, backend: str | None = None
+    ) -> None:
         self.robot = robot
         self.config = config or StackConfig()
         cfg = self.config
         self.variant = variant
         body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
-        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body)
+        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body, stack_backend=self.backend)
         # A variant that optimises the touchdowns (paper eq. 14): they replace the heuristic
         # ones of the swing feet, if within ``mpc.reach_limit`` of their shoulders.
         self.optimises_footsteps = bool(self.mpc.optimises_footsteps)

@@ -38,7 +38,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
 
-BACKENDS = ("numpy", "crocoddyl")  # BatchedDDP, or crocoddyl's SolverDDP on Python action models
+BACKENDS = ("numpy", "crocoddyl", "native")  # BatchedDDP, crocoddyl's SolverDDP on Python models, BatchedDDP in C++
 # Statuses after which the solution is not applied.
 FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "regularisation limit"})
 
@@ -46,14 +46,20 @@ FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "re
 class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
-    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy" (the default:
-    :class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy) or
-    "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); both reach the same optimum
-    (``scripts/bench_mpc_variants.py --backend numpy crocoddyl`` times them).
+    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy"
+    (:class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy, the
+    reference), "native" (the same BatchedDDP in C++, :mod:`controllers.native.ddp`: same
+    iterates to rounding) or "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); all
+    reach the same optimum (``scripts/bench_mpc_variants.py --backend numpy native crocoddyl``
+    times them). ``None`` (the default): "native" when the extension is built, else "numpy";
+    the environment variable ``SOLO_GYM_BACKEND=python`` picks "numpy" (see
+    :func:`controllers.native.resolve_backend`).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
     optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
+    # The DDP of each backend of the control stack (controllers.mpc.make_mpc).
+    STACK_BACKENDS = {"python": "numpy", "native": "native"}
     reach_limit = math.inf
 
     def __init__(
@@ -63,7 +69,7 @@ class NonlinearMPC:
         inertia_body: np.ndarray,
         *,
         solver_config: NonlinearMPCConfig | None = None,
-        backend: str = "numpy",
+        backend: str | None = None,
         frozen_com: bool = False,
     ) -> None:
         """Set up for a body of ``mass`` kg and ``inertia_body`` (3, 3) kg m² (about the CoM, body frame).
@@ -78,6 +84,7 @@ class NonlinearMPC:
         if len(config.state_weights) != STATE_DIM:
             raise ValueError(f"state_weights must have {STATE_DIM} entries, got {len(config.state_weights)}")
         inertia_body = check_body(mass, inertia_body)
+        backend = default_backend() if backend is None else backend
         if backend not in BACKENDS:
             raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
         solver_config = self._default_solver_config() if solver_config is None else solver_config
@@ -91,7 +98,7 @@ class NonlinearMPC:
         self.horizon = config.horizon
         self.backend = backend
         self.frozen_com = bool(frozen_com)
-        self._ddp = BatchedDDP(solver_config)
+        self._ddp = BatchedDDP(solver_config) if backend != "native" else _native_ddp(solver_config)
         self._prev_forces: np.ndarray | None = None  # (N, 12) of the last successful solve
         self._prev_states: np.ndarray | None = None  # (N, 12) its predicted x_1..x_N
         self._solves = 0  # solve() calls so far: one per MPC period, the horizon moves one node each
@@ -135,7 +142,7 @@ class NonlinearMPC:
         u_step = self._initial_steps(ocp, problem)
         xs_init = self._initial_states(ocp, problem, u_step)
         with np.errstate(all="ignore"):  # divergence is reported through the status, not warnings
-            if self.backend == "numpy":
+            if self.backend != "crocoddyl":
                 result = self._ddp.solve(ocp, u_run, u_step, xs_init)
             else:
                 result = solve_with_crocoddyl(ocp, u_run, u_step, self.solver_config, xs_init)
@@ -258,3 +265,20 @@ class NonlinearMPC:
 
     def _failed(self, problem: MPCProblem, status: str, iterations: int, start: float) -> MPCSolution:
         return failed_solution(problem, self.horizon, status, iterations, time.perf_counter() - start)
+
+
+def default_backend() -> str:
+    """Return the backend of ``backend=None``: "native" if built (and SOLO_GYM_BACKEND is not python), else "numpy"."""
+    from controllers import native
+    from controllers.native import ddp as native_ddp
+
+    if native.resolve_backend(None) == "native" and native_ddp.AVAILABLE:
+        return "native"
+    return "numpy"
+
+
+def _native_ddp(solver_config: NonlinearMPCConfig):
+    """Return the C++ BatchedDDP (ImportError saying why if the extension is not built)."""
+    from controllers.native.ddp import NativeDDP
+
+    return NativeDDP(solver_config)
