@@ -66,6 +66,7 @@ from gymnasium import spaces
 
 from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
 from controllers.errors import ControllerError
+from controllers.geometry import rotate_xy, yaw_from_matrix
 from controllers.interface import Measurement
 from controllers.mpc import VARIANTS
 from controllers.robot import JOINT_NAMES
@@ -794,17 +795,15 @@ class Solo12Env(gym.Env):
 
     def _yaw(self) -> float:
         """Return the yaw of the base, radians (world frame)."""
-        rot = self.physics.xmat_base_view  # world_R_base, row-major (9,)
-        return math.atan2(rot[3], rot[0])
+        return float(yaw_from_matrix(self.physics.xmat_base_view.reshape(3, 3)))  # world_R_base
 
     def _base_velocity_h(self) -> np.ndarray:
         """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,)."""
         rot = self.physics.xmat_base_view.tolist()  # world_R_base, row-major (9,)
         vx, vy, _, wx, wy, wz = self.physics.qvel_view[:6].tolist()  # world linear, base angular
-        yaw = math.atan2(rot[3], rot[0])
-        c, s = math.cos(yaw), math.sin(yaw)
+        vx_h, vy_h = rotate_xy(-self._yaw(), (vx, vy)).tolist()  # world -> yaw frame
         yaw_rate = rot[6] * wx + rot[7] * wy + rot[8] * wz  # world z component of the base rate
-        return np.array([c * vx + s * vy, -s * vx + c * vy, yaw_rate])
+        return np.array([vx_h, vy_h, yaw_rate])
 
     def _fell(self) -> bool:
         """Return whether the robot has fallen (height, tilt or trunk contact)."""
