@@ -43,6 +43,8 @@ EPISODE_COMMANDS = (*COMMAND_NAMES, "walk")
 HOLD_WINDOWS: dict[str, tuple[float, float]] = {"straight": (4.0, 6.0)}
 
 TERRAIN_KINDS = ("flat", "bumpy")
+WALK_ACCELERATION = WALK_SPEED / (WALK_RAMP[1] - WALK_RAMP[0])  # m/s², the walk's ramp (faster walks ramp longer)
+OPTIONAL_FIELDS = ("speed", "latency", "k_feedback")  # EpisodeSpec fields left out of to_dict when None
 
 
 @dataclass(frozen=True)
@@ -129,6 +131,10 @@ class EpisodeSpec:
     pushes: tuple[Push, ...] = ()
     noise: SensorNoise = field(default_factory=SensorNoise)
     compensation: bool = True  # contact-force compensation of paper eq. 9
+    # Optional settings (None: the default; left out of to_dict then, so keys of existing specs stay):
+    speed: float | None = None  # m/s, plateau of the "walk" command (None: WALK_SPEED); lifts the vx clip
+    latency: float | None = None  # s, MPC solve delay of every variant (None: the stack's per variant)
+    k_feedback: float | None = None  # s, Raibert feedback gain k of paper eq. 11 (None: 0.03 s)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seed", check_int(self.seed, "seed"))
@@ -147,6 +153,14 @@ class EpisodeSpec:
         if not isinstance(self.terrain, Terrain) or not isinstance(self.noise, SensorNoise):
             raise TypeError("terrain must be a Terrain and noise a SensorNoise")
         check_bool(self.compensation, "compensation")
+        if self.speed is not None:
+            object.__setattr__(self, "speed", check_number(self.speed, "walk speed (m/s)", low=0.0, low_open=True))
+            if self.command != "walk":
+                raise ValueError(f"speed sets the plateau of the 'walk' command, got command {self.command!r}")
+        if self.latency is not None:
+            object.__setattr__(self, "latency", check_number(self.latency, "MPC solve latency (s)", low=0.0))
+        if self.k_feedback is not None:
+            object.__setattr__(self, "k_feedback", check_number(self.k_feedback, "k_feedback (s)", low=0.0))
 
     # --- serialisation -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -154,6 +168,9 @@ class EpisodeSpec:
         out = asdict(self)
         out["masses"] = [{"mass": m.mass, "position": list(m.position)} for m in self.masses]
         out["pushes"] = [asdict(p) for p in self.pushes]
+        for name in OPTIONAL_FIELDS:
+            if out[name] is None:
+                del out[name]
         return out
 
     @classmethod
@@ -188,18 +205,25 @@ class EpisodeSpec:
 
 
 # --- commands -----------------------------------------------------------------------------
-def walk_command(duration: float) -> KnotCommand:
-    """Return the push scenario's walk: at rest, a smooth ramp, then WALK_SPEED forward."""
-    times = np.array([0.0, WALK_RAMP[0], WALK_RAMP[1]])
+def walk_ramp_end(speed: float | None = None) -> float:
+    """Return when the walk reaches its plateau, s: WALK_RAMP's end, later for a faster walk (same acceleration)."""
+    if speed is None or speed <= WALK_SPEED:
+        return WALK_RAMP[1]
+    return WALK_RAMP[0] + speed / WALK_ACCELERATION
+
+
+def walk_command(duration: float, speed: float | None = None) -> KnotCommand:
+    """Return the push scenario's walk: at rest, a smooth ramp, then ``speed`` (default WALK_SPEED) forward."""
+    times = np.array([0.0, WALK_RAMP[0], walk_ramp_end(speed)])
     values = np.zeros((3, 3))
-    values[2, 0] = WALK_SPEED
+    values[2, 0] = WALK_SPEED if speed is None else speed
     return KnotCommand(name="walk", times=times, values=values, duration=float(duration))
 
 
 def episode_command(spec: EpisodeSpec):
     """Return the env ``command`` argument of the spec (a name, or a Command object)."""
     if spec.command == "walk":
-        return walk_command(spec.duration)
+        return walk_command(spec.duration, spec.speed)
     return spec.command
 
 

@@ -14,11 +14,13 @@ from __future__ import annotations
 import math
 import time as _time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 
+from controllers.config import StackConfig, WBCConfig
 from controllers.interface import Measurement
 from controllers.robot import FOOT_RADIUS
 from solo_gym.episodes import EpisodeSpec, episode_command
@@ -57,8 +59,13 @@ SERIES_FIELDS = {
 
 
 def env_options(spec: EpisodeSpec) -> dict[str, Any]:
-    """Return the ``gym.make`` options of the spec's world (all but the controller)."""
-    return {
+    """Return the ``gym.make`` options of the spec's world and stack settings (all but the controller).
+
+    A spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the paper's stack with that
+    solve delay for every variant, or that gain of eq. 11); a ``speed`` beyond the stack's vx clip
+    lifts the clip to it (``command_limits``).
+    """
+    options = {
         "command": episode_command(spec),
         "episode_duration": spec.duration,
         "friction": spec.friction,
@@ -69,6 +76,17 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
         "pushes": tuple(push.base_push() for push in spec.pushes),
         "sensor_noise": spec.noise,
     }
+    if spec.latency is not None or spec.k_feedback is not None:
+        config = StackConfig(wbc=WBCConfig(compensation=spec.compensation))
+        if spec.latency is not None:
+            config = replace(config, latency={variant: spec.latency for variant in config.latency})
+        if spec.k_feedback is not None:
+            config = replace(config, planner=replace(config.planner, k_feedback=spec.k_feedback))
+        options["stack_config"] = config
+    limits = StackConfig().command_limits
+    if spec.speed is not None and spec.speed > limits[0]:
+        options["command_limits"] = (spec.speed, *limits[1:])
+    return options
 
 
 def make_env(
