@@ -1,19 +1,18 @@
-"""Run the planned episodes, in-process or in a pool of worker processes, and store each as it ends."""
+"""Run the planned episodes on a backend (in-process, worker processes, Ray) and store each as it ends."""
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import time
 import traceback
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from solo_gym import episodes
+from solo_gym.backends import Backend, make_backend
 from solo_gym.compare.plan import PlannedEpisode, check_output_dir, keeps_series, plan_episodes
 from solo_gym.compare.report import RunInfo, write_report
 from solo_gym.compare.store import RESULTS_FILE, load_records, save_error, save_result
@@ -55,8 +54,20 @@ def _label(payload: dict[str, Any]) -> str:
     return f"{payload['scenario']}/{payload['case']} {payload['variant']}"
 
 
-def _worker_init() -> None:
-    logging.basicConfig(level=logging.WARNING)
+def lost_job(payload: dict[str, Any], why: str) -> dict[str, Any]:
+    """Return the error record of an episode given up by the backend (e.g. its worker kept dying)."""
+    return {**payload, "error": f"episode given up: {why}"}
+
+
+@dataclass
+class RunCounts:
+    """What :func:`run_planned` did."""
+
+    n_planned: int  # distinct episodes (spec x variant)
+    n_run: int
+    n_skipped: int  # already in results.jsonl
+    n_errors: int
+    wall_time: float  # seconds
 
 
 @dataclass
@@ -71,27 +82,19 @@ class CompareOutcome:
     wall_time: float  # seconds
 
 
-def run_compare(
-    out: str | os.PathLike,
-    scenarios: Sequence[str],
-    variants: Sequence[str],
-    seeds: int,
-    workers: int = 1,
-    duration: float | None = None,
-    push_forces: Sequence[float] | None = None,
+def run_planned(
+    out: Path,
+    planned: Sequence[PlannedEpisode],
+    backend: Backend,
     timing: bool = True,
     progress: bool = True,
-    command_line: str | None = None,
-) -> CompareOutcome:
-    """Run the comparison into ``out`` (skipping finished episodes), then write the report."""
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-    out = check_output_dir(out)
-    planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+    keep_series: Callable[[PlannedEpisode], bool] = keeps_series,
+) -> RunCounts:
+    """Run the planned episodes not yet in ``out/results.jsonl`` on ``backend``, storing each as it ends."""
     done = load_records(out)
     jobs: dict[str, dict[str, Any]] = {}
     for item in planned:
-        keep = keeps_series(item)
+        keep = keep_series(item)
         if item.key in jobs:
             jobs[item.key]["keep_series"] |= keep
         elif item.key not in done:
@@ -103,7 +106,7 @@ def run_compare(
     start = time.perf_counter()
     n_errors = 0
     todo = list(jobs.values())
-    for record in _execute(todo, workers, progress):
+    for record in _execute(todo, backend, progress):
         if "error" in record:
             n_errors += 1
             logger.error(
@@ -113,38 +116,45 @@ def run_compare(
         else:
             save_result(out, record)
     wall = time.perf_counter() - start
-    run = RunInfo(seeds, workers, wall, len(todo) - n_errors, n_skipped, command_line)
+    return RunCounts(len(distinct), len(todo) - n_errors, n_skipped, n_errors, wall)
+
+
+def run_compare(
+    out: str | os.PathLike,
+    scenarios: Sequence[str],
+    variants: Sequence[str],
+    seeds: int,
+    workers: int = 1,
+    duration: float | None = None,
+    push_forces: Sequence[float] | None = None,
+    timing: bool = True,
+    progress: bool = True,
+    command_line: str | None = None,
+    backend: str = "local",
+    address: str | None = None,
+) -> CompareOutcome:
+    """Run the comparison into ``out`` (skipping finished episodes), then write the report.
+
+    ``backend``: "local" (``workers`` processes) or "ray" (a local Ray instance of ``workers``
+    CPUs, or the cluster at ``address``); the records are the same (:mod:`solo_gym.backends`).
+    """
+    runner = make_backend(backend, workers, address)
+    out = check_output_dir(out)
+    planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+    counts = run_planned(out, planned, runner, timing, progress)
+    run = RunInfo(seeds, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line)
     report = write_report(out, planned, load_records(out), variants, run)
-    return CompareOutcome(report, len(distinct), len(todo) - n_errors, n_skipped, n_errors, wall)
+    return CompareOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)
 
 
-def _execute(todo: list[dict[str, Any]], workers: int, progress: bool) -> Iterable[dict[str, Any]]:
+def _execute(todo: list[dict[str, Any]], backend: Backend, progress: bool) -> Iterable[dict[str, Any]]:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), desc="episodes", unit="ep", disable=not progress or not todo, dynamic_ncols=True)
     try:
-        if workers == 1 or len(todo) <= 1:
-            for payload in todo:
-                bar.set_postfix_str(_label(payload), refresh=False)
-                yield run_job(payload)
-                bar.update()
-            return
-        # concurrent.futures rather than multiprocessing.Pool: a worker that dies (e.g. killed,
-        # or unable to import) raises BrokenProcessPool here instead of hanging the run.
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(
-            max_workers=min(workers, len(todo)), mp_context=context, initializer=_worker_init
-        ) as pool:
-            futures = [pool.submit(run_job, payload) for payload in todo]
-            try:
-                for future in as_completed(futures):
-                    record = future.result()
-                    bar.set_postfix_str(_label(record), refresh=False)
-                    yield record
-                    bar.update()
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
+        for record in backend.run(run_job, todo, lost_job):
+            bar.set_postfix_str(_label(record), refresh=False)
+            yield record
+            bar.update()
     finally:
         bar.close()

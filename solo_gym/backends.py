@@ -1,0 +1,182 @@
+"""Where the episodes of ``compare`` and ``sweep`` run: in-process, a local process pool, or Ray.
+
+A backend maps a job function over payloads (plain JSON-like dicts) and yields each result as it
+finishes, in completion order; the caller stores it at once, so an interrupted run loses only the
+episodes in flight. The job function must be importable (a module-level function) and deterministic
+in its payload: an episode gives the same record wherever it runs.
+
+- :class:`LocalBackend`: ``workers`` processes of the "spawn" context (one worker: in-process).
+  A worker that dies (killed, out of memory) breaks the pool; the episodes it took down are
+  resubmitted to a new pool, each at most :data:`MAX_ATTEMPTS` times in all.
+- :class:`RayBackend`: ``ray.remote`` tasks on a local Ray instance of ``workers`` CPUs, or on
+  the running cluster at ``address``. Ray resubmits a task whose worker died
+  (``max_retries``); its workers import this same source tree on a local instance (the driver's
+  ``sys.path`` is handed to them, as the spawn pool does), the installed package on a cluster.
+
+A payload given up on (its worker died every time) comes back as ``lost(payload, message)``.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any, Protocol
+
+logger = logging.getLogger(__name__)
+
+BACKEND_NAMES = ("local", "ray")
+MAX_ATTEMPTS = 3  # runs of one job whose worker died, before it is given up (recorded as an error)
+RAY_INSTALL_HINT = "pip install 'solo-gym[ray]'"
+
+Payload = dict[str, Any]
+Job = Callable[[Payload], Any]
+Lost = Callable[[Payload, str], Any]
+
+
+class Backend(Protocol):
+    """Runs jobs; yields their results as they finish."""
+
+    name: str
+    workers: int
+
+    def run(self, job: Job, payloads: Sequence[Payload], lost: Lost) -> Iterator[Any]:
+        """Yield ``job(p)`` for every payload, in completion order (``lost(p, why)`` for a job given up)."""
+        ...
+
+
+def _worker_init() -> None:
+    logging.basicConfig(level=logging.WARNING)
+
+
+class LocalBackend:
+    """Jobs in this process (one worker) or in a pool of spawned worker processes."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 1) -> None:
+        self.workers = _check_workers(workers)
+
+    def run(self, job: Job, payloads: Sequence[Payload], lost: Lost) -> Iterator[Any]:
+        """Yield ``job(p)`` for every payload, in completion order."""
+        if self.workers == 1 or len(payloads) <= 1:
+            for payload in payloads:
+                yield job(payload)
+            return
+        attempts = [0] * len(payloads)
+        pending = list(range(len(payloads)))
+        context = multiprocessing.get_context("spawn")
+        while pending:
+            retry: list[int] = []
+            # concurrent.futures rather than multiprocessing.Pool: a worker that dies raises
+            # BrokenProcessPool here instead of hanging the run.
+            with ProcessPoolExecutor(
+                max_workers=min(self.workers, len(pending)), mp_context=context, initializer=_worker_init
+            ) as pool:
+                futures: dict[Future, int] = {pool.submit(job, payloads[i]): i for i in pending}
+                try:
+                    for future in as_completed(futures):
+                        index = futures[future]
+                        try:
+                            result = future.result()
+                        except BrokenProcessPool:
+                            attempts[index] += 1
+                            if attempts[index] < MAX_ATTEMPTS:
+                                retry.append(index)
+                            else:
+                                yield lost(payloads[index], f"its worker process died {attempts[index]} times")
+                            continue
+                        yield result
+                except BaseException:
+                    for future in futures:
+                        future.cancel()
+                    raise
+            if retry:
+                logger.warning("a worker process died: resubmitting %d episode(s) to a new pool", len(retry))
+            pending = sorted(retry)
+
+
+def _check_workers(workers: int) -> int:
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    return workers
+
+
+def import_ray():
+    """Return the ``ray`` module, or raise ImportError saying how to install it."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ImportError(f"the Ray backend needs Ray: {RAY_INSTALL_HINT} ({err})") from err
+    return ray
+
+
+class RayBackend:
+    """Jobs as Ray tasks: on a local instance of ``workers`` CPUs, or on the cluster at ``address``."""
+
+    name = "ray"
+
+    def __init__(self, workers: int = 1, address: str | None = None) -> None:
+        self.workers = _check_workers(workers)
+        if address is not None and (not isinstance(address, str) or not address.strip()):
+            raise ValueError(f"--address must be a Ray address like 'auto' or 'ray://HOST:10001', got {address!r}")
+        self.address = address
+        self.ray = import_ray()
+
+    def _init(self) -> bool:
+        """Connect to (or start) Ray; return whether this call started it (and must shut it down)."""
+        ray = self.ray
+        if ray.is_initialized():
+            return False
+        if self.address is None:
+            paths = [p for p in sys.path if p and os.path.isdir(p)]
+            ray.init(
+                num_cpus=self.workers,
+                include_dashboard=False,
+                log_to_driver=False,
+                runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}},
+            )
+        else:
+            ray.init(address=self.address, log_to_driver=False)
+        return True
+
+    def run(self, job: Job, payloads: Sequence[Payload], lost: Lost) -> Iterator[Any]:
+        """Yield ``job(p)`` for every payload, in completion order (Ray retries dead workers)."""
+        if not payloads:
+            return
+        ray = self.ray
+        started = self._init()
+        try:
+            task = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1, retry_exceptions=False)(job)
+            refs = {task.remote(p): p for p in payloads}
+            try:
+                while refs:
+                    done, _ = ray.wait(list(refs), num_returns=1)
+                    for ref in done:
+                        payload = refs.pop(ref)
+                        try:
+                            yield ray.get(ref)
+                        except ray.exceptions.RayError as err:  # worker died every time, node lost, ...
+                            yield lost(payload, f"{type(err).__name__}: {err}")
+            except BaseException:
+                for ref in refs:
+                    ray.cancel(ref, force=True)
+                raise
+        finally:
+            if started:
+                ray.shutdown()
+
+
+def make_backend(name: str, workers: int = 1, address: str | None = None) -> Backend:
+    """Return the backend ``name`` ("local" or "ray"); ``address`` only with "ray"."""
+    if name not in BACKEND_NAMES:
+        raise ValueError(f"unknown backend {name!r}; valid: {', '.join(BACKEND_NAMES)}")
+    if name == "local":
+        if address is not None:
+            raise ValueError("--address names a Ray cluster; it needs --backend ray")
+        return LocalBackend(workers)
+    return RayBackend(workers, address)
