@@ -26,7 +26,8 @@ PLOTTED_ARRAYS = {
 }
 
 
-def _pyplot():
+def pyplot():
+    """Return matplotlib.pyplot on the Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,7 +50,7 @@ def _default_series(cells, series, scenario: str, variants) -> dict[str, dict[st
     return {v: s for v, s in data.items() if s is not None}
 
 
-def _save(plt, fig, out: Path, name: str, tight_layout: bool = True, **savefig) -> str:
+def save_figure(plt, fig, out: Path, name: str, tight_layout: bool = True, **savefig) -> str:
     """Save the figure as ``out/name`` (110 dpi), close it and return the name."""
     if tight_layout:
         fig.tight_layout()
@@ -84,7 +85,7 @@ def write_plots(
     ``series`` holds the time series by result key (:func:`~solo_gym.compare.store.load_all_series`
     with :data:`PLOTTED_ARRAYS`); ``records`` gives the push outcomes.
     """
-    plt = _pyplot()
+    plt = pyplot()
     scenarios = list(dict.fromkeys(scenario for scenario, _, _ in cells))
     tracking = [s for s in VELOCITY_PLOT_SCENARIOS if s in scenarios]
     written = [_plot_velocities(plt, out, cells, series, scenario, variants) for scenario in tracking]
@@ -117,7 +118,7 @@ def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
     axes[-1].set_xlabel("time (s)")
     grey = "; grey: the 0.8 m/s hold" if scenario in ("straight", "outdoor") else ""
     fig.suptitle(f"{scenario}: true base velocity vs reference (seed 0{grey})")
-    return _save(plt, fig, out, f"velocity_{scenario}.png")
+    return save_figure(plt, fig, out, f"velocity_{scenario}.png")
 
 
 def _plot_trajectories(plt, out, cells, series, scenarios, variants) -> str | None:
@@ -143,7 +144,7 @@ def _plot_trajectories(plt, out, cells, series, scenarios, variants) -> str | No
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8, loc="best")
     fig.suptitle("Top view of the base trajectory (seed 0)")
-    return _save(plt, fig, out, "trajectories.png")
+    return save_figure(plt, fig, out, "trajectories.png")
 
 
 def _plot_compensation(plt, out, cells, series, variants) -> str | None:
@@ -174,7 +175,7 @@ def _plot_compensation(plt, out, cells, series, variants) -> str | None:
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
     fig.suptitle("Forward velocity with and without the compensation term (paper Fig. 4; seed 0)")
-    return _save(plt, fig, out, "compensation.png")
+    return save_figure(plt, fig, out, "compensation.png")
 
 
 def _plot_push(plt, out, cells, records, variants) -> str | None:
@@ -201,7 +202,7 @@ def _plot_push(plt, out, cells, records, variants) -> str | None:
         ax.set_title(variant)
     fig.colorbar(image, ax=axes[0].tolist(), label="fraction survived", shrink=0.9)
     fig.suptitle("Lateral pushes (0.1 s, to the left) while walking at 0.3 m/s: survival by gait phase and force")
-    return _save(plt, fig, out, "push_survival.png", tight_layout=False, bbox_inches="tight")
+    return save_figure(plt, fig, out, "push_survival.png", tight_layout=False, bbox_inches="tight")
 
 
 def _plot_solve_times(plt, out, cells, series, variants) -> str | None:
@@ -248,4 +249,4 @@ def _plot_solve_times(plt, out, cells, series, variants) -> str | None:
                 va="center",
             )
     fig.suptitle("Wall-clock times over the plotted episodes (Python on this machine)")
-    return _save(plt, fig, out, "solve_times.png")
+    return save_figure(plt, fig, out, "solve_times.png")

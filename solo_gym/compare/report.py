@@ -164,7 +164,7 @@ def _mean_only(estimate: Estimate) -> Estimate:
     return Estimate(estimate.mean, math.nan, min(estimate.n, 1))
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return lines
@@ -214,8 +214,8 @@ def _variant_tables(cells, records, scenario: str, case: str, variants) -> list[
         head = [variant, _count(summary.finished, summary.planned), f"{summary.falls}"]
         rows_tracking.append(head + [_column_text(summary, c) for c in TRACKING_COLUMNS])
         rows_effort.append([variant] + [_column_text(summary, c) for c in EFFORT_COLUMNS])
-    lines = _table(["variant", "episodes", "falls"] + [c.title for c in TRACKING_COLUMNS], rows_tracking)
-    lines += [""] + _table(["variant"] + [c.title for c in EFFORT_COLUMNS], rows_effort) + [""]
+    lines = markdown_table(["variant", "episodes", "falls"] + [c.title for c in TRACKING_COLUMNS], rows_tracking)
+    lines += [""] + markdown_table(["variant"] + [c.title for c in EFFORT_COLUMNS], rows_effort) + [""]
     return lines
 
 
@@ -233,7 +233,7 @@ def _paired_table(cells, records, scenario: str, case: str, variants) -> list[st
         diffs = stats.paired_differences(cells, records, scenario, case, a, b, [c.name for c in PAIRED_COLUMNS])
         if diffs is not None:
             rows.append([f"{b} − {a}"] + [_fmt(diffs[c.name], PAIRED_DIGITS, star=True) for c in PAIRED_COLUMNS])
-    return ["Paired differences:", ""] + _table(["pair"] + [c.title for c in PAIRED_COLUMNS], rows) + [""]
+    return ["Paired differences:", ""] + markdown_table(["pair"] + [c.title for c in PAIRED_COLUMNS], rows) + [""]
 
 
 def _compensation_table(effects: Sequence[stats.CompensationEffect]) -> list[str]:
@@ -248,7 +248,9 @@ def _compensation_table(effects: Sequence[stats.CompensationEffect]) -> list[str
     for title in COMPENSATION_TITLES.values():
         header += [f"off − on: {title}", "off/on"]
     return (
-        ["Compensation off vs on (paired over seeds; off/on = ratio of the means):", ""] + _table(header, rows) + [""]
+        ["Compensation off vs on (paired over seeds; off/on = ratio of the means):", ""]
+        + markdown_table(header, rows)
+        + [""]
     )
 
 
@@ -265,18 +267,18 @@ def _push_section(cells, records, variants) -> list[str]:
             ]
             rows.append([f"{force:g} N"] + counts + [_count(grid.survived[i].sum(), grid.total[i].sum())])
         lines += [f"Survived pushes, {variant} (gait phase 0..7; phase p starts at gait row 3p):", ""]
-        lines += _table(["force"] + [str(p) for p in range(GAIT_PHASES)] + ["all"], rows) + [""]
+        lines += markdown_table(["force"] + [str(p) for p in range(GAIT_PHASES)] + ["all"], rows) + [""]
     rows = []
     for a, b in stats.variant_pairs(variants):
         outcomes = stats.paired_push_outcomes(cells, records, a, b)
         rows.append([f"{a} vs {b}"] + [str(n) for n in outcomes])
     if rows:
         lines += ["Paired push outcomes (same push, same seed):", ""]
-        lines += _table(["pair", "both survive", "only first", "only second", "both fall"], rows) + [""]
+        lines += markdown_table(["pair", "both survive", "only first", "only second", "both fall"], rows) + [""]
     deviations = [(v, stats.push_deviations(cells, records, v)) for v in variants]
     if deviations:
         forces = list(deviations[0][1])
         lines += ["Largest horizontal velocity error within 1 s of the onset, over the survived pushes (m/s):", ""]
         rows = [[v] + [_fmt(e, 3) for e in by_force.values()] for v, by_force in deviations]
-        lines += _table(["variant"] + [f"{f:g} N" for f in forces], rows) + [""]
+        lines += markdown_table(["variant"] + [f"{f:g} N" for f in forces], rows) + [""]
     return lines

@@ -1,0 +1,41 @@
+"""Sweep episode and controller parameters over grids and find where each MPC variant breaks.
+
+``solo-gym sweep --variants linear,footsteps --seeds 3 --param payload=0:3:0.5 --out runs/sw``
+runs every cell of the grid (a combination of parameter values) x seed x variant as paired
+episodes — the same seeded episode for every variant — and writes, like ``compare``::
+
+    DIR/results.jsonl     one line per finished episode, appended as it ends (a rerun resumes)
+    DIR/errors.jsonl      episodes that raised (retried by a rerun)
+    DIR/report.md         reading, per grid its maps, breaking points and cells
+    DIR/GRID_*.png        heat-maps: survival, tracking error, paired differences
+
+One trade per module: :mod:`~solo_gym.sweep.grid` (parameters, ``--param`` and TOML grids,
+checks), :mod:`~solo_gym.sweep.plan` (cells to episode specs), :mod:`~solo_gym.sweep.stats`
+(survival, tracking error, paired differences, breaking points), :mod:`~solo_gym.sweep.plots`,
+:mod:`~solo_gym.sweep.report`, :mod:`~solo_gym.sweep.run`. Running, storing and resuming are the
+comparison's (:func:`solo_gym.compare.run.run_planned`, :mod:`solo_gym.compare.store`), on a
+backend of :mod:`solo_gym.backends` (local processes or Ray).
+"""
+
+from solo_gym.sweep.grid import MAX_CELLS, PARAMETER_NAMES, PARAMETERS, Grid, build_grids, load_grid_file, parse_param
+from solo_gym.sweep.plan import SWEEP_SCENARIOS, cell_spec, plan_sweep
+from solo_gym.sweep.run import SweepOutcome, run_sweep
+from solo_gym.sweep.stats import BreakingPoint, breaking_point, breaking_points
+
+__all__ = [
+    "MAX_CELLS",
+    "PARAMETERS",
+    "PARAMETER_NAMES",
+    "SWEEP_SCENARIOS",
+    "BreakingPoint",
+    "Grid",
+    "SweepOutcome",
+    "breaking_point",
+    "breaking_points",
+    "build_grids",
+    "cell_spec",
+    "load_grid_file",
+    "parse_param",
+    "plan_sweep",
+    "run_sweep",
+]

@@ -1,0 +1,169 @@
+"""Heat-maps of a sweep (matplotlib, Agg): survival and tracking error per variant, paired differences.
+
+One figure per grid and quantity: a row of panels per variant (or per pair of variants), a panel
+per combination of the axes beyond the first two; x is the grid's first axis, y its second.
+Each square is annotated with its number (survived/finished for survival; ``*`` on a paired
+difference whose 95 % interval excludes 0).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from solo_gym.compare.plots import pyplot, save_figure
+from solo_gym.compare.stats import Cell, CellKey, Records
+from solo_gym.sweep import stats
+from solo_gym.sweep.grid import Grid, parameter
+
+MAX_PANELS = 12  # panels per row; further combinations of the extra axes are left out of the figure
+
+# A square of a map: its value (NaN: none) and its annotation, from the cell name.
+Square = Callable[[str], tuple[float, str]]
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    return f"{value:.{digits}g}" if math.isfinite(value) else ""
+
+
+def _squares(grid: Grid, panel: Mapping[str, float], square: Square) -> tuple[np.ndarray, list[list[str]]]:
+    names = stats.map_cell_names(grid, panel)
+    pairs = [[square(name) for name in row] for row in names]
+    return np.array([[v for v, _ in row] for row in pairs], dtype=float), [[t for _, t in row] for row in pairs]
+
+
+def _figure(
+    out: Path, name: str, grid: Grid, rows: Sequence[tuple[str, Square]], title: str, cmap: str, limits, colorbar: str
+) -> str | None:
+    """Draw a row of heat-maps per (label, square) and save the figure; return its name (None without axes)."""
+    x, y, panels = stats.map_shape(grid)
+    if x is None or not rows:
+        return None
+    plt = pyplot()
+    panels = panels[:MAX_PANELS]
+    xs, ys = grid.values(x), (grid.values(y) if y else ("",))
+    width, height = max(3.0, 0.6 * len(xs) + 1.5), max(1.9, 0.45 * len(ys) + 1.6)
+    fig, axes = plt.subplots(
+        len(rows), len(panels), figsize=(width * len(panels) + 1.5, height * len(rows)), squeeze=False
+    )
+    maps = [[_squares(grid, panel, square) for panel in panels] for _, square in rows]
+    vmin, vmax = limits(np.array([m[0] for row in maps for m in row]))
+    image = None
+    for r, (label, _) in enumerate(rows):
+        for c, panel in enumerate(panels):
+            ax = axes[r][c]
+            data, notes = maps[r][c]
+            image = ax.imshow(data, origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
+            for i, row in enumerate(notes):
+                for j, text in enumerate(row):
+                    ax.text(j, i, text, ha="center", va="center", fontsize=7)
+            ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{v:g}" if y else "" for v in ys], fontsize=7)
+            ax.set_xlabel(parameter(x).label, fontsize=8)
+            if c == 0:
+                ax.set_ylabel(f"{label}\n{parameter(y).label}" if y else label, fontsize=8)
+            if r == 0 and panel:
+                ax.set_title(", ".join(f"{k}={v:g}" for k, v in panel.items()), fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.colorbar(image, ax=axes, shrink=0.8, label=colorbar)
+    return save_figure(plt, fig, out, name, tight_layout=False, bbox_inches="tight")
+
+
+def _unit_range(data: np.ndarray) -> tuple[float, float]:
+    return 0.0, 1.0
+
+
+def _zero_to_max(data: np.ndarray) -> tuple[float, float | None]:
+    finite = data[np.isfinite(data)]
+    return 0.0, (float(finite.max()) if finite.size and finite.max() > 0 else None)
+
+
+def _symmetric(data: np.ndarray) -> tuple[float, float]:
+    finite = np.abs(data[np.isfinite(data)])
+    limit = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+    return -limit, limit
+
+
+def write_maps(
+    out: Path, cells: Mapping[CellKey, Cell], records: Records, grids: Sequence[Grid], variants: Sequence[str]
+) -> dict[str, list[str]]:
+    """Write the heat-maps of every grid; return the file names by grid."""
+    return {grid.name: _grid_maps(out, cells, records, grid, variants) for grid in grids}
+
+
+def _grid_maps(
+    out: Path, cells: Mapping[CellKey, Cell], records: Records, grid: Grid, variants: Sequence[str]
+) -> list[str]:
+    def cell_of(name: str, variant: str) -> stats.CellStats | None:
+        cell = cells.get((grid.name, name, variant))
+        return None if cell is None else stats.cell_stats(cell, records)
+
+    def survival(variant: str) -> Square:
+        def square(name: str) -> tuple[float, str]:
+            s = cell_of(name, variant)
+            if s is None or not s.survival.total:
+                return math.nan, ""
+            return s.survival.rate, f"{s.survival.survived}/{s.survival.total}"
+
+        return square
+
+    def tracking(variant: str) -> Square:
+        def square(name: str) -> tuple[float, str]:
+            s = cell_of(name, variant)
+            value = s.tracking.mean if s is not None and s.tracking.n else math.nan
+            return value, _fmt(value)
+
+        return square
+
+    def difference(a: str, b: str, field: str) -> Square:
+        def square(name: str) -> tuple[float, str]:
+            ca, cb = cells.get((grid.name, name, a)), cells.get((grid.name, name, b))
+            if ca is None or cb is None:
+                return math.nan, ""
+            e = getattr(stats.pair_stats(ca, cb, records), field)
+            if not e.n:
+                return math.nan, ""
+            return e.mean, _fmt(e.mean) + (" *" if e.excludes_zero else "")
+
+        return square
+
+    pairs = stats.variant_pairs(variants)
+    figures = [
+        ("survival", [(v, survival(v)) for v in variants], "survival rate", "RdYlGn", _unit_range, "survived"),
+        (
+            "tracking",
+            [(v, tracking(v)) for v in variants],
+            "velocity tracking error (episodes that did not fall)",
+            "viridis",
+            _zero_to_max,
+            "hypot(RMSE vx, RMSE vy), m/s",
+        ),
+    ]
+    if pairs:
+        figures += [
+            (
+                "diff_survival",
+                [(f"{b} − {a}", difference(a, b, "survival")) for a, b in pairs],
+                "paired survival difference (*: 95 % CI excludes 0)",
+                "coolwarm_r",
+                _symmetric,
+                "b − a, survived fraction",
+            ),
+            (
+                "diff_tracking",
+                [(f"{b} − {a}", difference(a, b, "tracking")) for a, b in pairs],
+                "paired tracking-error difference (*: 95 % CI excludes 0)",
+                "coolwarm",
+                _symmetric,
+                "b − a, m/s",
+            ),
+        ]
+    names = []
+    for suffix, rows, title, cmap, limits, bar in figures:
+        written = _figure(out, f"{grid.name}_{suffix}.png", grid, rows, f"{grid.name}: {title}", cmap, limits, bar)
+        if written:
+            names.append(written)
+    return names

@@ -1,0 +1,62 @@
+"""Run a sweep into its output folder (resuming there) on a backend, then write its report."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from solo_gym.backends import make_backend
+from solo_gym.compare.plan import check_output_dir
+from solo_gym.compare.run import run_planned
+from solo_gym.compare.store import load_records
+from solo_gym.sweep.grid import Grid
+from solo_gym.sweep.plan import plan_sweep
+from solo_gym.sweep.report import SweepRunInfo, write_sweep_report
+
+
+@dataclass
+class SweepOutcome:
+    """What :func:`run_sweep` did."""
+
+    report: Path
+    n_planned: int  # distinct episodes (spec x variant)
+    n_run: int
+    n_skipped: int  # already in results.jsonl
+    n_errors: int
+    wall_time: float  # seconds
+
+
+def _no_series(item: Any) -> bool:
+    return False
+
+
+def run_sweep(
+    out: str | os.PathLike,
+    grids: list[Grid],
+    variants: list[str],
+    seeds: int,
+    scenario: str = "walk",
+    duration: float | None = None,
+    workers: int = 1,
+    backend: str = "local",
+    address: str | None = None,
+    timing: bool = True,
+    progress: bool = True,
+    command_line: str | None = None,
+) -> SweepOutcome:
+    """Run every (grid cell, seed, variant) not yet in ``out/results.jsonl``, then write ``out/report.md``.
+
+    The episodes keep their metrics only (no time series). ``backend``: "local" (``workers``
+    processes) or "ray" (a local Ray instance of ``workers`` CPUs, or the cluster at ``address``).
+    """
+    runner = make_backend(backend, workers, address)
+    planned = plan_sweep(grids, variants, seeds, scenario, duration)
+    out = check_output_dir(out)
+    counts = run_planned(out, planned, runner, timing, progress, keep_series=_no_series)
+    run = SweepRunInfo(
+        scenario, seeds, backend, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line
+    )
+    report = write_sweep_report(out, grids, planned, load_records(out), variants, run)
+    return SweepOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)
