@@ -1,10 +1,13 @@
-"""The ``solo-gym`` command line: run one episode, view a recording, compare the MPC variants.
+"""The ``solo-gym`` command line: run one episode, view a recording, compare the MPC variants, sweep a grid.
 
 ::
 
     solo-gym run --controller linear --scenario straight [--duration 11] [--seed 0] [--rrd run.rrd] [--viewer]
     solo-gym view run.rrd [--web]
     solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
+                     [--backend local|ray] [--address ADDR]
+    solo-gym sweep --variants linear,footsteps --seeds 3 --out runs/sw --param payload=0:3:0.5 [--param ...]
+                   [--grid FILE.toml] [--scenario walk|straight|s-turn] [--workers W] [--backend local|ray]
     solo-gym demo
 
 Bad input (unknown names, ``--seeds 0``, an empty ``--out`` or one that cannot be written, an
@@ -125,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solo-12 in MuJoCo with the MPC + whole-body control stack of Léziart et al. (RA-L 2022).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,sweep,demo}")
     sub.required = True
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
@@ -172,8 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
         type=force_list,
         help=f"push grid in N (default {','.join(f'{f:g}' for f in PUSH_FORCES)})",
     )
+    _backend_options(compare)
     compare.epilog = "Scenarios — " + _scenario_help()
     compare.set_defaults(handler=_cmd_compare, subparser=compare)
+
+    _sweep_parser(sub)
 
     demo = sub.add_parser(
         "demo",
@@ -187,6 +193,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.set_defaults(handler=_cmd_demo, subparser=demo)
     return parser
+
+
+def _backend_options(sub: argparse.ArgumentParser) -> None:
+    from solo_gym.backends import BACKEND_NAMES
+
+    sub.add_argument(
+        "--backend",
+        choices=BACKEND_NAMES,
+        default="local",
+        help="local: --workers processes; ray: Ray tasks on a local instance of --workers CPUs or on --address",
+    )
+    sub.add_argument("--address", metavar="ADDR", help="address of a running Ray cluster (with --backend ray)")
+
+
+def _sweep_parser(sub) -> None:
+    from solo_gym.sweep.grid import MAX_CELLS, PARAMETERS
+    from solo_gym.sweep.plan import SWEEP_SCENARIOS
+
+    sweep = sub.add_parser(
+        "sweep", help="sweep episode/controller parameters over a grid; maps of survival and tracking, breaking points"
+    )
+    sweep.add_argument("--variants", required=True, help=f"comma-separated: {', '.join(VARIANT_NAMES)}")
+    sweep.add_argument("--seeds", type=positive_int, required=True, help="seeds per cell, 0..N-1")
+    sweep.add_argument(
+        "--out", required=True, type=output_dir, metavar="DIR", help="output directory (a rerun resumes there)"
+    )
+    sweep.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=v1,v2,...",
+        help="an axis of the grid: a list of values or start:stop:step (inclusive); repeatable",
+    )
+    sweep.add_argument("--grid", metavar="FILE.toml", help="grids in a TOML file (--param axes are added to each)")
+    sweep.add_argument(
+        "--scenario", default="walk", choices=SWEEP_SCENARIOS, help="the episode every cell changes (default walk)"
+    )
+    sweep.add_argument("--duration", type=positive_seconds, help="seconds per episode (default: the scenario's)")
+    sweep.add_argument("--workers", type=positive_int, default=1, help="parallel workers (default 1; same numbers)")
+    _backend_options(sweep)
+    sweep.add_argument("--yes", action="store_true", help=f"run a sweep of more than {MAX_CELLS} cells")
+    sweep.epilog = "Parameters — " + "; ".join(f"{p.label}: {p.description}" for p in PARAMETERS.values())
+    sweep.set_defaults(handler=_cmd_sweep, subparser=sweep)
 
 
 # --- commands -----------------------------------------------------------------------------
@@ -298,8 +347,31 @@ def _cmd_view(args, parser, argv) -> int:
     return 0
 
 
+def _check_backend(parser, backend: str, workers: int, address: str | None) -> None:
+    """Stop before any episode if the backend cannot be used (bad options: exit 2; Ray missing: exit 1)."""
+    from solo_gym.backends import make_backend
+
+    try:
+        make_backend(backend, workers, address)
+    except ValueError as err:
+        parser.error(str(err))
+    except ImportError as err:
+        raise CLIError(str(err)) from err
+
+
 def _compare(
-    parser, scenarios, variants, seeds, out, workers, duration, push_forces, argv, skip_unavailable=False
+    parser,
+    scenarios,
+    variants,
+    seeds,
+    out,
+    workers,
+    duration,
+    push_forces,
+    argv,
+    skip_unavailable=False,
+    backend="local",
+    address=None,
 ) -> int:
     from solo_gym.compare import check_output_dir, plan_episodes, run_compare
 
@@ -308,6 +380,7 @@ def _compare(
         check_output_dir(out)
     except ValueError as err:
         parser.error(str(err))
+    _check_backend(parser, backend, workers, address)
     problems = _unavailable(variants)
     if problems and skip_unavailable:
         for variant, message in problems.items():
@@ -334,6 +407,8 @@ def _compare(
         duration=duration,
         push_forces=push_forces,
         command_line=command_line(argv),
+        backend=backend,
+        address=address,
     )
     print(
         f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
@@ -346,8 +421,59 @@ def _cmd_compare(args, parser, argv) -> int:
     scenarios = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario", allow_all=True)
     variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
     return _compare(
-        parser, scenarios, variants, args.seeds, args.out, args.workers, args.duration, args.push_forces, argv
+        parser,
+        scenarios,
+        variants,
+        args.seeds,
+        args.out,
+        args.workers,
+        args.duration,
+        args.push_forces,
+        argv,
+        backend=args.backend,
+        address=args.address,
     )
+
+
+def _cmd_sweep(args, parser, argv) -> int:
+    from solo_gym.compare import check_output_dir, command_line
+    from solo_gym.sweep import build_grids, plan_sweep, run_sweep
+
+    variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
+    try:
+        grids = build_grids(args.param, args.grid, confirmed=args.yes)
+        planned = plan_sweep(grids, variants, args.seeds, args.scenario, args.duration)
+        check_output_dir(args.out)
+    except ValueError as err:
+        parser.error(str(err))
+    _check_backend(parser, args.backend, args.workers, args.address)
+    problems = _unavailable(variants)
+    if problems:
+        raise CLIError("\n".join(problems.values()))
+    cells = sum(g.n_cells for g in grids)
+    n = len({p.key for p in planned})
+    print(
+        f"{n} episodes ({cells} cells x {', '.join(variants)} x {args.seeds} seed(s), {args.scenario}) into {args.out}",
+        flush=True,
+    )
+    start = time.perf_counter()
+    outcome = run_sweep(
+        args.out,
+        grids,
+        variants,
+        args.seeds,
+        scenario=args.scenario,
+        duration=args.duration,
+        workers=args.workers,
+        backend=args.backend,
+        address=args.address,
+        command_line=command_line(argv),
+    )
+    print(
+        f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
+        f"({time.perf_counter() - start:.0f} s). Report: {outcome.report}"
+    )
+    return EXIT_FAILURE if outcome.n_errors else 0
 
 
 def _cmd_demo(args, parser, argv) -> int:
