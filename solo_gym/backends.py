@@ -6,8 +6,9 @@ episodes in flight. The job function must be importable (a module-level function
 in its payload: an episode gives the same record wherever it runs.
 
 - :class:`LocalBackend`: ``workers`` processes of the "spawn" context (one worker: in-process).
-  A worker that dies (killed, out of memory) breaks the pool; the episodes it took down are
-  resubmitted to a new pool, each at most :data:`MAX_ATTEMPTS` times in all.
+  At most ``workers`` jobs are in flight. A worker that dies (killed, out of memory) breaks the
+  pool: the jobs in flight then are rerun one at a time, each in a pool of its own (so the one
+  that kills its worker is found), up to :data:`MAX_ATTEMPTS` times; the others go on in a new pool.
 - :class:`RayBackend`: ``ray.remote`` tasks on a local Ray instance of ``workers`` CPUs, or on
   the running cluster at ``address``. Ray resubmits a task whose worker died
   (``max_retries``); its workers import this same source tree on a local instance (the driver's
@@ -22,8 +23,9 @@ import logging
 import multiprocessing
 import os
 import sys
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
@@ -67,37 +69,59 @@ class LocalBackend:
             for payload in payloads:
                 yield job(payload)
             return
-        attempts = [0] * len(payloads)
-        pending = list(range(len(payloads)))
-        context = multiprocessing.get_context("spawn")
-        while pending:
-            retry: list[int] = []
-            # concurrent.futures rather than multiprocessing.Pool: a worker that dies raises
-            # BrokenProcessPool here instead of hanging the run.
-            with ProcessPoolExecutor(
-                max_workers=min(self.workers, len(pending)), mp_context=context, initializer=_worker_init
-            ) as pool:
-                futures: dict[Future, int] = {pool.submit(job, payloads[i]): i for i in pending}
-                try:
-                    for future in as_completed(futures):
-                        index = futures[future]
+        queue = deque(payloads)
+        while queue:
+            suspects: list[Payload] = []
+            yield from self._pool_run(job, queue, suspects)
+            if suspects:
+                logger.warning("a worker process died: rerunning its %d episode(s) one at a time", len(suspects))
+            for payload in suspects:
+                yield self._alone(job, payload, lost)
+
+    def _pool_run(self, job: Job, queue: deque[Payload], suspects: list[Payload]) -> Iterator[Any]:
+        """Run jobs from ``queue`` (at most ``workers`` in flight) until it is empty or the pool breaks.
+
+        The jobs in flight when a worker died go to ``suspects``; the others stay queued.
+        """
+        # concurrent.futures rather than multiprocessing.Pool: a worker that dies raises
+        # BrokenProcessPool here instead of hanging the run.
+        with _pool(self.workers) as pool:
+            in_flight: dict[Future, Payload] = {}
+            try:
+                while queue or in_flight:
+                    while queue and len(in_flight) < self.workers and not suspects:
+                        payload = queue.popleft()
+                        in_flight[pool.submit(job, payload)] = payload
+                    if not in_flight:
+                        return
+                    done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        payload = in_flight.pop(future)
                         try:
                             result = future.result()
                         except BrokenProcessPool:
-                            attempts[index] += 1
-                            if attempts[index] < MAX_ATTEMPTS:
-                                retry.append(index)
-                            else:
-                                yield lost(payloads[index], f"its worker process died {attempts[index]} times")
+                            suspects.append(payload)
                             continue
                         yield result
-                except BaseException:
-                    for future in futures:
-                        future.cancel()
-                    raise
-            if retry:
-                logger.warning("a worker process died: resubmitting %d episode(s) to a new pool", len(retry))
-            pending = sorted(retry)
+            except BaseException:
+                for future in in_flight:
+                    future.cancel()
+                raise
+
+    def _alone(self, job: Job, payload: Payload, lost: Lost) -> Any:
+        """Run one job in a pool of its own, up to MAX_ATTEMPTS times while its worker dies."""
+        for _ in range(MAX_ATTEMPTS):
+            with _pool(1) as pool:
+                try:
+                    return pool.submit(job, payload).result()
+                except BrokenProcessPool:
+                    continue
+        return lost(payload, f"its worker process died each of {MAX_ATTEMPTS} times it ran alone")
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    context = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_init)
 
 
 def _check_workers(workers: int) -> int:
@@ -127,8 +151,8 @@ class RayBackend:
         self.address = address
         self.ray = import_ray()
 
-    def _init(self) -> bool:
-        """Connect to (or start) Ray; return whether this call started it (and must shut it down)."""
+    def connect(self) -> bool:
+        """Connect to (or start) Ray unless it already runs here; return whether this call did it."""
         ray = self.ray
         if ray.is_initialized():
             return False
@@ -149,7 +173,7 @@ class RayBackend:
         if not payloads:
             return
         ray = self.ray
-        started = self._init()
+        started = self.connect()
         try:
             task = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1, retry_exceptions=False)(job)
             refs = {task.remote(p): p for p in payloads}
