@@ -172,7 +172,8 @@ def test_breaking_point_of_synthetic_outcomes_with_a_bootstrap_interval():
     assert n == 8 and xs == tuple(values)
     assert rates[1] == 1.0 and rates[3:5] == (5 / 8, 3 / 8) and rates[-1] == 0.0
     assert estimate == pytest.approx(1.75)  # 5/8 at 1.5 kg, 3/8 at 2 kg: half-way
-    assert low < estimate < high and values[1] <= low and high <= values[-2]
+    assert low <= 1.5 and high >= 2.0  # at least the grid values around the crossing
+    assert values[1] <= low and high <= values[-2]
     # The same outcomes read as friction (smaller is harder) cross at the mirrored place.
     mirrored = breaking_point([-v for v in values], outcomes, harder=-1)
     assert mirrored[0] == pytest.approx(-estimate)
@@ -206,8 +207,9 @@ def test_report_of_synthetic_records_gives_maps_breaking_points_and_pairs(tmp_pa
     for png in ("grid_survival.png", "grid_tracking.png", "grid_diff_survival.png", "grid_diff_tracking.png"):
         assert (tmp_path / png).stat().st_size > 5_000 and f"]({png})" in report
     # payload breaks between 1 and 2 kg for linear, 2 and 3 for footsteps, in both phase slices.
-    assert "| payload (kg) | push_phase=0 | 1.5 | 2.5 |" in report
-    assert "| payload (kg) | push_phase=4 | 1.5 | 2.5 |" in report
+    # Every seed agrees, so the interval is the grid's resolution around the crossing.
+    assert "| payload (kg) | push_phase=0 | 1.5 [1, 2] | 2.5 [2, 3] |" in report
+    assert "| payload (kg) | push_phase=4 | 1.5 [1, 2] | 2.5 [2, 3] |" in report
     assert "farthest (ties count for each) — linear in 0, footsteps in 2 of 2" in report
     assert "linear 16/32" in report and "footsteps 24/32" in report
     assert "| payload=2,push_phase=0 | 0/4 [0.00, 0.49] | 4/4 [0.51, 1.00] |" in report

@@ -9,8 +9,9 @@ comparable).
 A *breaking point* along an axis whose larger (or, for friction, smaller) values are harder is
 the value where the survival rate falls through :data:`BREAK_RATE`, interpolated linearly
 between the two grid values around the crossing, for each combination of the other axes'
-values. Its 95 % interval comes from a bootstrap over seeds: whole seeds are resampled, so the
-episodes of one seed stay together along the axis. A variant surviving the whole range is
+values. Its 95 % interval comes from a bootstrap over seeds (whole seeds are resampled, so the
+episodes of one seed stay together along the axis), widened to at least the two grid values around
+the crossing: the grid resolves no finer. A variant surviving the whole range is
 censored above (">= the last value"), one failing already at the first value below.
 """
 
@@ -185,15 +186,22 @@ def crossing(values: Sequence[float], rates: Sequence[float], harder: int = +1, 
     below (it survives the hardest value), −``harder`` · inf if the first one already does.
     NaN rates (no episodes) are skipped.
     """
+    return _crossing(values, rates, harder, threshold)[0]
+
+
+def _crossing(
+    values: Sequence[float], rates: Sequence[float], harder: int, threshold: float = BREAK_RATE
+) -> tuple[float, tuple[float, float] | None]:
+    """Return the crossing and the two grid values around it (None when it lies beyond the grid)."""
     pairs = [(v, r) for v, r in zip(values, rates, strict=True) if not math.isnan(r)]
     if not pairs:
-        return math.nan
+        return math.nan, None
     if pairs[0][1] < threshold:
-        return -harder * math.inf
+        return -harder * math.inf, None
     for (v0, r0), (v1, r1) in zip(pairs, pairs[1:], strict=False):
         if r1 < threshold:
-            return v0 + (r0 - threshold) / (r0 - r1) * (v1 - v0)
-    return harder * math.inf
+            return v0 + (r0 - threshold) / (r0 - r1) * (v1 - v0), (v0, v1)
+    return harder * math.inf, None
 
 
 def breaking_point(
@@ -218,12 +226,14 @@ def breaking_point(
     if n == 0:
         return math.nan, math.nan, math.nan, xs, tuple(math.nan for _ in xs), 0
     rates = tuple(float(r) for r in data.mean(axis=1))
-    estimate = crossing(xs, rates, harder)
+    estimate, bracket = _crossing(xs, rates, harder)
     rng = np.random.default_rng(seed)
     boot = np.array([crossing(xs, data[:, rng.integers(0, n, n)].mean(axis=1), harder) for _ in range(samples)])
     tail = (1 - CONFIDENCE) / 2
     lo, hi = np.quantile(boot, [tail, 1 - tail], method="inverted_cdf")
     low, high = float(lo), float(hi)
+    if bracket is not None:  # the grid resolves no finer than the two values around the crossing
+        low, high = min(low, *bracket), max(high, *bracket)
     return estimate, low, high, xs, rates, n
 
 
