@@ -13,7 +13,7 @@ fi
 # Re-install when pyproject.toml changed since the last install.
 stamp="$venv/.installed-$(cat pyproject.toml constraints.txt | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
-  "$venv/bin/pip" install -q -c constraints.txt -e '.[dev,viz]'
+  "$venv/bin/pip" install -q -c constraints.txt -e '.[dev,viz,ray]'
   touch "$stamp"
 fi
 # Offscreen rendering (MuJoCo's EGL backend, chosen by solo_gym when there is no display)
