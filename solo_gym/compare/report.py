@@ -130,15 +130,7 @@ def write_report(
     if unreadable:
         lines += ["## Time series not used", ""] + [f"- {message}" for message in unreadable]
         lines += ["", "The metrics of these episodes are in the tables; only their plots are missing.", ""]
-    errors = load_errors(out, [k for k in keys if k not in records])
-    if errors:
-        lines += ["## Episodes that raised", ""]
-        lines += [
-            f"- {e['scenario']}/{e['case']} seed {e['spec']['seed']} {e['variant']}: "
-            f"`{e['error'].strip().splitlines()[-1]}`"
-            for e in errors
-        ]
-        lines += ["", f"Full tracebacks in `{ERRORS_FILE}`; a rerun retries them.", ""]
+    lines += errors_section(out, keys, records)
     lines += [
         "## Files",
         "",
@@ -153,6 +145,20 @@ def write_report(
 
 
 # --- Markdown -------------------------------------------------------------------------------
+def errors_section(out: Path, keys: Sequence[str], records: Records) -> list[str]:
+    """Return the section listing the unfinished ``keys`` that raised (their last line), or nothing."""
+    errors = load_errors(out, [k for k in keys if k not in records])
+    if not errors:
+        return []
+    lines = ["## Episodes that raised", ""]
+    lines += [
+        f"- {e['scenario']}/{e['case']} seed {e['spec']['seed']} {e['variant']}: "
+        f"`{e['error'].strip().splitlines()[-1]}`"
+        for e in errors
+    ]
+    return lines + ["", f"Full tracebacks in `{ERRORS_FILE}`; a rerun retries them.", ""]
+
+
 def _fmt(estimate: Estimate, digits: int = 3, star: bool = False) -> str:
     text = estimate.format(digits)
     if star and estimate.excludes_zero:

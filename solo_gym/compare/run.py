@@ -72,7 +72,7 @@ class RunCounts:
 
 @dataclass
 class CompareOutcome:
-    """What :func:`run_compare` did."""
+    """What :func:`run_compare` (or :func:`solo_gym.sweep.run_sweep`) did: its report and episode counts."""
 
     report: Path
     n_planned: int  # distinct episodes (spec x variant)

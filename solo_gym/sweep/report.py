@@ -9,9 +9,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from solo_gym.compare.plan import PlannedEpisode
-from solo_gym.compare.report import REPORT_FILE, markdown_table
+from solo_gym.compare.report import REPORT_FILE, errors_section, markdown_table
 from solo_gym.compare.stats import Cell, CellKey, Records, group_cells
-from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, load_errors
+from solo_gym.compare.store import RESULTS_FILE
 from solo_gym.sweep import plots, stats
 from solo_gym.sweep.grid import Grid, cell_name, parameter
 
@@ -76,15 +76,7 @@ def write_sweep_report(
     lines += [f"- {r}" for r in reading(cells, records, grids, variants, points)] + [""]
     for grid in grids:
         lines += _grid_section(cells, records, grid, variants, maps[grid.name], points[grid.name])
-    errors = load_errors(out, [k for k in keys if k not in records])
-    if errors:
-        lines += ["## Episodes that raised", ""]
-        lines += [
-            f"- {e['scenario']}/{e['case']} seed {e['spec']['seed']} {e['variant']}: "
-            f"`{e['error'].strip().splitlines()[-1]}`"
-            for e in errors
-        ]
-        lines += ["", f"Full tracebacks in `{ERRORS_FILE}`; a rerun retries them.", ""]
+    lines += errors_section(out, keys, records)
     figures = [name for names in maps.values() for name in names]
     lines += [
         "## Files",

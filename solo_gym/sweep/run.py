@@ -3,29 +3,17 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from solo_gym.backends import make_backend
 from solo_gym.compare.plan import check_output_dir
-from solo_gym.compare.run import run_planned
+from solo_gym.compare.run import CompareOutcome, run_planned
 from solo_gym.compare.store import load_records
 from solo_gym.sweep.grid import Grid
 from solo_gym.sweep.plan import plan_sweep
 from solo_gym.sweep.report import SweepRunInfo, write_sweep_report
 
-
-@dataclass
-class SweepOutcome:
-    """What :func:`run_sweep` did."""
-
-    report: Path
-    n_planned: int  # distinct episodes (spec x variant)
-    n_run: int
-    n_skipped: int  # already in results.jsonl
-    n_errors: int
-    wall_time: float  # seconds
+SweepOutcome = CompareOutcome  # what run_sweep did: its report and episode counts
 
 
 def _no_series(item: Any) -> bool:
