@@ -165,7 +165,10 @@ class RayBackend:
                 runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}},
             )
         else:
-            ray.init(address=self.address, log_to_driver=False)
+            try:
+                ray.init(address=self.address, log_to_driver=False)
+            except (ConnectionError, RuntimeError, ValueError) as err:
+                raise ConnectionError(f"cannot reach the Ray cluster at --address {self.address!r}: {err}") from err
         return True
 
     def run(self, job: Job, payloads: Sequence[Payload], lost: Lost) -> Iterator[Any]:
@@ -176,9 +179,16 @@ class RayBackend:
         started = self.connect()
         try:
             task = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1, retry_exceptions=False)(job)
-            refs = {task.remote(p): p for p in payloads}
+            # A window of tasks in flight (twice the cluster's CPUs): memory stays bounded on a
+            # large grid, and an interruption has little to cancel.
+            window = 2 * max(1, int(ray.cluster_resources().get("CPU", self.workers)))
+            queue = deque(payloads)
+            refs: dict[Any, Payload] = {}
             try:
-                while refs:
+                while queue or refs:
+                    while queue and len(refs) < window:
+                        payload = queue.popleft()
+                        refs[task.remote(payload)] = payload
                     done, _ = ray.wait(list(refs), num_returns=1)
                     for ref in done:
                         payload = refs.pop(ref)

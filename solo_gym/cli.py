@@ -398,18 +398,21 @@ def _compare(
     from solo_gym.compare import command_line
 
     start = time.perf_counter()
-    outcome = run_compare(
-        out,
-        scenarios,
-        variants,
-        seeds,
-        workers=workers,
-        duration=duration,
-        push_forces=push_forces,
-        command_line=command_line(argv),
-        backend=backend,
-        address=address,
-    )
+    try:
+        outcome = run_compare(
+            out,
+            scenarios,
+            variants,
+            seeds,
+            workers=workers,
+            duration=duration,
+            push_forces=push_forces,
+            command_line=command_line(argv),
+            backend=backend,
+            address=address,
+        )
+    except ConnectionError as err:  # a Ray cluster that cannot be reached
+        raise CLIError(str(err)) from err
     print(
         f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
         f"({time.perf_counter() - start:.0f} s). Report: {outcome.report}"
@@ -457,18 +460,21 @@ def _cmd_sweep(args, parser, argv) -> int:
         flush=True,
     )
     start = time.perf_counter()
-    outcome = run_sweep(
-        args.out,
-        grids,
-        variants,
-        args.seeds,
-        scenario=args.scenario,
-        duration=args.duration,
-        workers=args.workers,
-        backend=args.backend,
-        address=args.address,
-        command_line=command_line(argv),
-    )
+    try:
+        outcome = run_sweep(
+            args.out,
+            grids,
+            variants,
+            args.seeds,
+            scenario=args.scenario,
+            duration=args.duration,
+            workers=args.workers,
+            backend=args.backend,
+            address=args.address,
+            command_line=command_line(argv),
+        )
+    except ConnectionError as err:  # a Ray cluster that cannot be reached
+        raise CLIError(str(err)) from err
     print(
         f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
         f"({time.perf_counter() - start:.0f} s). Report: {outcome.report}"

@@ -213,3 +213,15 @@ def test_report_of_synthetic_records_gives_maps_breaking_points_and_pairs(tmp_pa
     assert "farthest (ties count for each) — linear in 0, footsteps in 2 of 2" in report
     assert "linear 16/32" in report and "footsteps 24/32" in report
     assert "| payload=2,push_phase=0 | 0/4 [0.00, 0.49] | 4/4 [0.51, 1.00] |" in report
+
+
+def test_compare_takes_the_backend_options(tmp_path, capsys, monkeypatch):
+    import solo_gym.compare.run as run
+
+    monkeypatch.setattr(run, "run_job", lambda payload: pytest.fail("an episode ran"))
+    with pytest.raises(SystemExit) as exit_:
+        main(["compare", "--scenario", "straight", "--out", str(tmp_path), "--address", "ray://head:10001"])
+    assert exit_.value.code == 2 and "needs --backend ray" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main(["compare", "--scenario", "straight", "--out", str(tmp_path), "--backend", "dask"])
+    assert exit_.value.code == 2 and "invalid choice: 'dask'" in capsys.readouterr().err
