@@ -47,7 +47,11 @@ def _figure(
     xs, ys = grid.values(x), (grid.values(y) if y else ("",))
     width, height = max(3.0, 0.6 * len(xs) + 1.5), max(1.9, 0.45 * len(ys) + 1.6)
     fig, axes = plt.subplots(
-        len(rows), len(panels), figsize=(width * len(panels) + 1.5, height * len(rows)), squeeze=False
+        len(rows),
+        len(panels),
+        figsize=(width * len(panels) + 1.5, height * len(rows)),
+        squeeze=False,
+        layout="constrained",
     )
     maps = [[_squares(grid, panel, square) for panel in panels] for _, square in rows]
     vmin, vmax = limits(np.array([m[0] for row in maps for m in row]))
