@@ -231,7 +231,9 @@ def _sweep_parser(sub) -> None:
         "--scenario", default="walk", choices=SWEEP_SCENARIOS, help="the episode every cell changes (default walk)"
     )
     sweep.add_argument("--duration", type=positive_seconds, help="seconds per episode (default: the scenario's)")
-    sweep.add_argument("--workers", type=positive_int, default=1, help="parallel workers (default 1; same numbers)")
+    sweep.add_argument(
+        "--workers", type=positive_int, default=1, help="parallel workers (default 1; same numbers; Ray: its CPUs)"
+    )
     _backend_options(sweep)
     sweep.add_argument("--yes", action="store_true", help=f"run a sweep of more than {MAX_CELLS} cells")
     sweep.epilog = "Parameters — " + "; ".join(f"{p.label}: {p.description}" for p in PARAMETERS.values())

@@ -132,3 +132,19 @@ def test_ray_retries_a_task_whose_worker_died(ray_instance, tmp_path):
     assert sorted(r["key"] for r in results) == ["dies-once", "fine"]
     assert not any("error" in r for r in results)
     assert (tmp_path / "once").exists()  # it did die once
+
+
+@pytest.mark.slow
+def test_bench_script_runs_both_backends():
+    pytest.importorskip("ray")
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "bench_sweep.py"), "--seeds", "1", "--duration", "0.2"],
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "local  6 episodes" in proc.stdout and "ray    6 episodes" in proc.stdout
+    assert "same records on both backends: yes" in proc.stdout

@@ -86,10 +86,22 @@ PARAMETERS: dict[str, Parameter] = {
         Parameter("friction", "", "floor sliding friction", low=0.0, low_open=True, high=10.0, harder=-1),
         Parameter("roughness", "m", "highest bump of a seeded bumpy ground (0: flat)", low=0.0, high=0.1, harder=+1),
         Parameter("push_force", "N", "lateral-by-default push on the base, 0.1 s (0: none)", low=0.0, harder=+1),
-        Parameter("push_direction", "deg", "push direction in the yaw frame (0 forward, 90 left)", -360.0, 360.0),
-        Parameter("push_phase", "", "gait phase of the push onset (0..7)", 0.0, GAIT_PHASES - 1.0, integer=True),
+        Parameter(
+            "push_direction", "deg", "push direction in the yaw frame (0 forward, 90 left)", low=-360.0, high=360.0
+        ),
+        Parameter(
+            "push_phase", "", "gait phase of the push onset (0..7)", low=0.0, high=GAIT_PHASES - 1.0, integer=True
+        ),
         Parameter("latency", "s", "MPC solve delay, every variant", low=0.0, high=1.0, harder=+1),
-        Parameter("speed", "m/s", "forward speed of the walk's plateau (walk scenario)", 0.0, 5.0, True, harder=+1),
+        Parameter(
+            "speed",
+            "m/s",
+            "forward speed of the walk's plateau (walk scenario)",
+            low=0.0,
+            high=5.0,
+            low_open=True,
+            harder=+1,
+        ),
         Parameter("k_feedback", "s", "Raibert feedback gain k of paper eq. 11 (paper: 0.03 s)", low=0.0, high=1.0),
     )
 }

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from solo_gym.compare.plots import pyplot, save_figure
-from solo_gym.compare.stats import Cell, CellKey, Records
+from solo_gym.compare.stats import Cell, CellKey, Records, variant_pairs
 from solo_gym.sweep import stats
 from solo_gym.sweep.grid import Grid, parameter
 
@@ -134,7 +134,7 @@ def _grid_maps(
 
         return square
 
-    pairs = stats.variant_pairs(variants)
+    pairs = variant_pairs(variants)
     figures = [
         ("survival", [(v, survival(v)) for v in variants], "survival rate", "RdYlGn", _unit_range, "survived"),
         (

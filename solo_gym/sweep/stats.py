@@ -25,7 +25,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy import stats as scipy_stats
 
-from solo_gym.compare.stats import Cell, CellKey, Records, metric, variant_pairs
+from solo_gym.compare.stats import Cell, CellKey, Records, metric
 from solo_gym.metrics import Estimate, mean_ci, paired_difference
 from solo_gym.sweep.grid import Grid, cell_name, parameter
 
@@ -33,8 +33,6 @@ BREAK_RATE = 0.5  # survival rate that defines a breaking point
 BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = 0  # the intervals are reproducible
 CONFIDENCE = 0.95
-
-__all__ = ["BREAK_RATE", "variant_pairs"]
 
 
 def survived(record: Mapping[str, Any]) -> bool:
