@@ -1,1 +1,10 @@
-"""Learning on top of the control stack: residual policies and imitation (extra ``rl``)."""
+"""Learning on top of the control stack: footstep policies by imitation and residual PPO (extra ``rl``).
+
+Loading and running a trained policy needs only numpy (:func:`load_policy`); training
+(``solo-gym imitate``, ``solo-gym train``) needs torch and stable-baselines3
+(``pip install 'solo-gym[rl]'``).
+"""
+
+from agents.policy import RL_INSTALL_HINT, Policy, load_policy, require_rl
+
+__all__ = ["RL_INSTALL_HINT", "Policy", "load_policy", "require_rl"]

@@ -54,6 +54,42 @@ class _Pending(NamedTuple):
     heuristic_xy: np.ndarray  # (4, 2) heuristic next touchdowns in h at the solve (swing feet)
 
 
+class FootstepFeatures(NamedTuple):
+    """What a footstep decision can use at the start of the next tick (see ``footstep_features``).
+
+    Frames as in the module docstring (h: the reference base now, yaw only). Estimated, never
+    simulator state: metres, radians, seconds.
+    """
+
+    base_linvel_h: np.ndarray  # (3,) estimated base velocity in h, m/s
+    base_linvel_h_avg: np.ndarray  # (3,) its mean over one gait period (eq. 11's v), m/s
+    base_rpy: np.ndarray  # (3,) estimated roll, pitch, yaw, rad
+    base_angvel_h: np.ndarray  # (3,) estimated angular velocity in h, rad/s
+    base_height: float  # estimated base height above the ground, m
+    command: np.ndarray  # (3,) the reference (vx, vy, wz) clipped to the command limits
+    gait_phase: float  # position in the gait cycle, [0, 1)
+    contacts_ahead: np.ndarray  # (rows, 4) bool, planned stance of the next gait rows (row 0: the next tick's)
+    time_to_touchdown: np.ndarray  # (4,) s until each foot's next touchdown
+    heuristic_h: np.ndarray  # (4, 2) heuristic touchdowns (eq. 11, no residual) at those times, h
+    feet_h: np.ndarray  # (4, 2) desired feet positions now, h
+
+
+class FootstepDecision(NamedTuple):
+    """A footsteps MPC's next touchdown of every foot, as a residual on the heuristic (eq. 11, 14).
+
+    ``residual_xy`` is in the base frame at touchdown (the env's residual action, metres): the
+    heuristic target plus it is the optimised touchdown. Zero where ``valid`` is False (no
+    touchdown in the horizon, a failed solve or an unreachable foothold: the footsteps stack then
+    keeps the heuristic).
+    """
+
+    residual_xy: np.ndarray  # (4, 2) metres
+    valid: np.ndarray  # (4,) bool
+    touchdown_h: np.ndarray  # (4, 2) optimised touchdowns, h at the solve (heuristic where not valid)
+    heuristic_h: np.ndarray  # (4, 2) heuristic touchdowns of the problem, h at the solve
+    landing_time: np.ndarray  # (4,) seconds from the solve to each touchdown (inf: none in the horizon)
+
+
 class StackSnapshot(NamedTuple):
     """Copies of the stack's plan after a tick, for logging and plots (read-only; frames as named).
 
@@ -126,6 +162,9 @@ class ControlStack:
         self.tick_index = 0
         self._pending: deque[_Pending] = deque()
         self._applied: _Pending | None = None
+        # Imitation (agents/): a footsteps MPC solved on every period's problem, zero residual.
+        self.footstep_expert = None
+        self.expert_decision: FootstepDecision | None = None
         self.reset_counters()
 
     # ------------------------------------------------------------------ episode
@@ -309,6 +348,8 @@ class ControlStack:
         self.last_mpc_iterations = solution.iterations
         self.last_mpc_solve_time = solution.solve_time
         self.last_footholds = solution.footholds
+        if self.footstep_expert is not None:
+            self.expert_decision = self._expert_decision(est, problem, contacts, solution)
         if not solution.success:
             # Keep applying the previous solution (STYLE habit 6); counted for info. The
             # footsteps variant falls back to the heuristic touchdowns.
@@ -352,6 +393,102 @@ class ControlStack:
             self.footstep_offset_count += int(moved.size)
         self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ _rot2(applied.yaw_ref).T
         self._opt_solve_tick = applied.solve_tick
+
+    # ------------------------------------------------------------------ learning (agents/)
+    def set_footstep_expert(self, mpc) -> None:
+        """Solve ``mpc`` (a footsteps MPC, reset here) on every period's problem; None: stop.
+
+        Its decision for the heuristic footholds (zero residual) lands in ``expert_decision``
+        at each solve. Passing the stack's own footsteps MPC reuses its solution (no second solve).
+        """
+        if mpc is not None:
+            if not hasattr(mpc, "solver_config") or not hasattr(mpc.solver_config, "d_lim"):
+                raise TypeError(f"the footstep expert must be a footsteps MPC, got {type(mpc).__name__}")
+            if mpc is not self.mpc:
+                mpc.reset()
+        self.footstep_expert = mpc
+        self.expert_decision = None
+
+    def _expert_decision(self, est: EstimatedState, problem: MPCProblem, contacts, solution) -> FootstepDecision:
+        expert = self.footstep_expert
+        v_ref = self.mpc_input[9:12].copy()
+        d_lim = expert.solver_config.d_lim
+        if expert is self.mpc and not self._residual.any():
+            return self.footstep_decision(problem, solution, v_ref, d_lim)
+        residual = self._residual.copy()
+        self._residual[:] = 0.0
+        try:
+            heuristic_problem, _ = self._mpc_problem(est)
+        finally:
+            self._residual[:] = residual
+        return self.footstep_decision(heuristic_problem, expert.solve(heuristic_problem), v_ref, d_lim)
+
+    def footstep_decision(
+        self, problem: MPCProblem, solution: MPCSolution, v_ref: np.ndarray, d_lim: float
+    ) -> FootstepDecision:
+        """Return a footsteps solution's next touchdowns as residuals on the problem's heuristic footholds.
+
+        Reachable = within ``d_lim`` of the shoulder where the reference puts it at landing, as the
+        stack requires of the swing feet (``_take_optimised_footholds``); ``v_ref`` = (vx, vy, wz)
+        the reference the problem was built for.
+        """
+        contacts = np.asarray(problem.contacts, dtype=bool)
+        starts = np.zeros_like(contacts)
+        starts[1:] = contacts[1:] & ~contacts[:-1]
+        has = starts.any(axis=0)
+        node = np.where(has, starts.argmax(axis=0), 0)
+        legs = np.arange(N_LEGS)
+        heuristic = problem.footholds[node, legs, :2].copy()
+        optimised = np.asarray(solution.footholds, dtype=float)[node, legs, :2]
+        landing = np.where(has, node * self.config.mpc.dt, np.inf)
+        shoulders = self.planner.shoulders_at(np.where(has, landing, 0.0), v_ref)
+        valid = has & bool(solution.success) & np.isfinite(optimised).all(axis=1)
+        valid &= np.linalg.norm(np.nan_to_num(optimised) - shoulders, axis=1) <= d_lim
+        touchdown = np.where(valid[:, None], np.nan_to_num(optimised), heuristic)
+        residual = np.zeros((N_LEGS, 2))
+        for i in np.flatnonzero(valid):
+            # Targets are shoulder + offset turned by the reference yaw at landing (eq. 11).
+            residual[i] = _rot2(v_ref[2] * landing[i]).T @ (touchdown[i] - heuristic[i])
+        return FootstepDecision(residual, valid, touchdown, heuristic, landing)
+
+    def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
+        """Return what a footstep policy may observe before the next tick (estimates, plan, command)."""
+        cfg = self.config
+        n = self.tick_index
+        table = self.gait.table
+        n_rows = table.shape[0]
+        row = self.gait.row
+        if n > 0 and n % cfg.mpc_every == 0:
+            row = (row + 1) % n_rows  # the next tick starts a new row
+        time_in_row = (n % cfg.mpc_every) * cfg.tick
+        ahead = table[(row + np.arange(2 * n_rows + 1)) % n_rows]
+        starts = ahead[1:] & ~ahead[:-1]
+        rows_to_land = np.where(starts.any(axis=0), starts.argmax(axis=0) + 1, 2 * n_rows)
+        time_to_touchdown = rows_to_land * cfg.gait.dt - time_in_row
+        v_ref = np.clip(np.asarray(command, dtype=float), -self._command_limits, self._command_limits)
+        est = getattr(self, "estimate", None) if n > 0 else None
+        if est is None:  # standing still at reset
+            linvel, linvel_avg, rpy, angvel_h = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+            height = self.base_height_ref
+        else:
+            linvel, linvel_avg, rpy = est.base_linvel_h.copy(), est.base_linvel_h_avg.copy(), est.base_rpy.copy()
+            angvel_h = pin.rpy.rpyToMatrix(rpy[0], rpy[1], 0.0) @ est.base_angvel_b
+            height = float(est.base_height)
+        heuristic = self.planner.touchdown_targets(time_to_touchdown, linvel_avg, v_ref)
+        feet_h = (self.swing.pos[:, :2] - self.odom_xy) @ _rot2(self.odom_yaw)
+        return FootstepFeatures(
+            base_linvel_h=linvel,
+            base_linvel_h_avg=linvel_avg,
+            base_rpy=rpy,
+            base_angvel_h=angvel_h,
+            base_height=height,
+            command=v_ref,
+            gait_phase=float(((row + time_in_row / cfg.gait.dt) / n_rows) % 1.0),
+            contacts_ahead=ahead[:n_rows].copy(),
+            time_to_touchdown=time_to_touchdown,
+            heuristic_h=heuristic,
+            feet_h=feet_h,
+        )
 
     @property
     def solution_age(self) -> int:

@@ -6,6 +6,7 @@
     solo-gym view run.rrd [--web]
     solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
     solo-gym demo
+    solo-gym imitate ... | solo-gym train ...   (agents/cli.py)
 
 Bad input (unknown names, ``--seeds 0``, an ``--out`` that cannot be written, ...) stops with
 exit code 2 and a message saying what was expected and what came, before any episode runs.
@@ -106,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solo-12 in MuJoCo with the MPC + whole-body control stack of Léziart et al. (RA-L 2022).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,demo,imitate,train}")
     sub.required = True
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
@@ -163,6 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=positive_int, default=max(1, os.cpu_count() or 1), help="worker processes (default: CPUs)"
     )
     demo.set_defaults(handler=_cmd_demo, subparser=demo)
+
+    from agents.cli import add_subcommands  # imitate, train (learning lives in agents/)
+
+    add_subcommands(sub, CLIError)
     return parser
 
 

@@ -49,6 +49,7 @@ from controllers.mpc import VARIANTS
 from solo_gym import render as render_utils
 from solo_gym.commands import Command, KnotCommand, VelocityFn, make_command
 from solo_gym.conversions import ground_truth_from_physics, measurement_from_physics
+from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, OBSERVATIONS, footstep_observation
 from solo_gym.model import (
     TRACKING_CAMERA,
     ModelConfig,
@@ -185,6 +186,8 @@ class Solo12Env(gym.Env):
         measurement_hook: with a controller, ``f(physics, measurement) -> measurement`` called
             at every control tick before the stack reads the sensors (evaluation tools: sensor
             noise, per-tick logging); None: the sensors as simulated.
+        observation: ``"default"`` (layout above) or, with a controller, ``"footstep"``: the
+            footstep-policy observation of :mod:`solo_gym.footstep_obs` (estimates and plan only).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
@@ -216,6 +219,7 @@ class Solo12Env(gym.Env):
         terrain_height: float = 0.0,
         terrain_seed: int = 0,
         measurement_hook: Callable[[Physics, Measurement], Measurement] | None = None,
+        observation: str = "default",
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -243,7 +247,14 @@ class Solo12Env(gym.Env):
             terrain_height=terrain_height,
             terrain_seed=terrain_seed,
             measurement_hook=measurement_hook,
+            observation=observation,
         )
+        if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
+            raise ValueError(
+                f"observation must be one of {', '.join(OBSERVATIONS)} ('footstep' needs a controller), "
+                f"got {observation!r} with controller={controller!r}"
+            )
+        self.observation = observation
         if controller is not None and controller not in CONTROLLER_NAMES:
             raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
         if estimator not in ESTIMATOR_MODES:
@@ -321,7 +332,7 @@ class Solo12Env(gym.Env):
         self.kp = self._per_joint(default_kp if kp is None else kp, "kp")
         self.kd = self._per_joint(default_kd if kd is None else kd, "kd")
         self.action_dim = action_dim
-        self.obs_layout = obs_layout(action_dim)
+        self.obs_layout = obs_layout(action_dim) if observation == "default" else dict(FOOTSTEP_OBS_LAYOUT)
         # "human" without a display shows nothing (with a warning) rather than failing, so the
         # same script runs on a workstation and on a headless machine.
         self._headless_human = render_mode == "human" and not render_utils.has_display()
@@ -333,7 +344,7 @@ class Solo12Env(gym.Env):
             )
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(action_dim,), dtype=np.float32)
-        obs_dim = self.obs_layout["command"].stop
+        obs_dim = max(sl.stop for sl in self.obs_layout.values())
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
 
         self.q_init = q_init_joints()
@@ -553,7 +564,9 @@ class Solo12Env(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def _get_obs(self, command: np.ndarray) -> np.ndarray:
-        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT."""
+        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT (or the footstep one)."""
+        if self.observation == "footstep":
+            return footstep_observation(self.stack, command, self._prev_action)
         sensordata = self.physics.sensordata_view
         sl = self.physics.sensor_slices
         return np.concatenate(

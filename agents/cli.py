@@ -1,0 +1,149 @@
+"""The learning subcommands of ``solo-gym``: ``imitate`` and ``train`` (registered by solo_gym.cli).
+
+::
+
+    solo-gym imitate --expert footsteps --controller linear --episodes N [--dagger R] --out DIR
+    solo-gym train --controller V --timesteps N --out DIR [--seed K] [--workers W] [--init PATH] [--resume]
+
+Both write ``DIR/policy.zip`` (load it with :func:`agents.load_policy`) and need the ``rl``
+extra (``pip install 'solo-gym[rl]'``): without it they stop with exit code 1 and that hint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+VARIANTS = ("linear", "nonlinear", "footsteps")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def add_subcommands(sub, cli_error: type[Exception]) -> None:
+    """Add ``imitate`` and ``train`` to the ``solo-gym`` subparsers ``sub``.
+
+    ``cli_error(message, code)`` is the CLI's exception for errors reported without a traceback.
+    """
+    imitate = sub.add_parser("imitate", help="learn the footsteps MPC's foothold decisions (BC + DAgger)")
+    imitate.add_argument("--expert", default="footsteps", choices=["footsteps"], help="the expert variant")
+    imitate.add_argument("--controller", default="linear", choices=["linear", "nonlinear"], help="the learner's base")
+    imitate.add_argument("--episodes", type=_positive_int, required=True, help="expert episodes (randomised)")
+    imitate.add_argument("--dagger", type=_non_negative_int, default=0, help="DAgger rounds (default 0)")
+    imitate.add_argument("--dagger-episodes", type=_positive_int, help="episodes per DAgger round (default N/2)")
+    imitate.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun reuses its data)")
+    imitate.add_argument("--seed", type=_non_negative_int, default=0, help="seed of the episodes and fit")
+    imitate.add_argument("--workers", type=_positive_int, default=1, help="collection processes (same data)")
+    imitate.add_argument("--epochs", type=_positive_int, default=60, help="fitting epochs per round")
+    imitate.set_defaults(handler=lambda a, p, argv: _cmd_imitate(a, argv, cli_error), subparser=imitate)
+
+    train = sub.add_parser("train", help="residual PPO on the footstep heuristic of an MPC variant")
+    train.add_argument("--controller", required=True, choices=list(VARIANTS), help="the base MPC variant")
+    train.add_argument("--timesteps", type=_positive_int, required=True, help="env steps (20 ms each) to train")
+    train.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    train.add_argument("--seed", type=_non_negative_int, default=0, help="seed (episodes, network, sampling)")
+    train.add_argument("--workers", type=_positive_int, default=1, help="env processes (SubprocVecEnv when > 1)")
+    train.add_argument("--init", metavar="PATH", help="start from this policy (e.g. the imitation one)")
+    train.add_argument("--resume", action="store_true", help="continue from DIR's latest checkpoint")
+    train.add_argument("--n-steps", type=_positive_int, default=512, help="PPO rollout steps per worker")
+    train.add_argument("--eval-every", type=_non_negative_int, default=20_000, help="steps between evaluations")
+    train.add_argument("--eval-episodes", type=_positive_int, default=4, help="held-out evaluation episodes")
+    train.add_argument("--checkpoint-every", type=_positive_int, default=10_000, help="steps between checkpoints")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(handler=lambda a, p, argv: _cmd_train(a, argv, cli_error), subparser=train)
+
+
+def _command_line(argv) -> str:
+    return " ".join(["solo-gym", *argv])
+
+
+def _cmd_imitate(args, argv, cli_error) -> int:
+    try:
+        from agents.imitation import ImitationConfig, imitate
+        from agents.policy import require_rl
+
+        require_rl()
+    except ImportError as err:
+        raise cli_error(str(err), 1) from None
+    config = ImitationConfig(
+        controller=args.controller,
+        expert=args.expert,
+        episodes=args.episodes,
+        dagger=args.dagger,
+        dagger_episodes=args.dagger_episodes,
+        seed=args.seed,
+        workers=args.workers,
+        epochs=args.epochs,
+    )
+    _writable(args.out, cli_error)
+    start = time.perf_counter()
+    summary = imitate(config, args.out)
+    summary["command_line"] = _command_line(argv)
+    with open(os.path.join(args.out, "imitate.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    last = summary["rounds"][-1]
+    print(
+        f"{last['states']} labelled states, R² on held-out states {last['r2_validation']:.3f} "
+        f"({time.perf_counter() - start:.0f} s). Policy: {os.path.join(args.out, 'policy.zip')}"
+    )
+    return 0
+
+
+def _cmd_train(args, argv, cli_error) -> int:
+    try:
+        from agents.policy import require_rl
+        from agents.ppo import TrainConfig, train
+
+        require_rl()
+    except ImportError as err:
+        raise cli_error(str(err), 1) from None
+    _writable(args.out, cli_error)
+    config = TrainConfig(
+        controller=args.controller,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        workers=args.workers,
+        init=args.init,
+        n_steps=args.n_steps,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        checkpoint_every=args.checkpoint_every,
+        progress=not args.no_progress,
+    )
+    try:
+        summary = train(config, args.out, resume=args.resume, command_line=_command_line(argv))
+    except (ValueError, FileNotFoundError) as err:
+        raise cli_error(str(err), 2) from None
+    print(
+        f"{summary['timesteps_done']} steps in {summary['wall_time_s']:.0f} s ({summary['fps']:.0f} steps/s). "
+        f"Policy: {os.path.join(args.out, 'policy.zip')}"
+    )
+    return 0
+
+
+def _writable(out: str, cli_error) -> None:
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as err:
+        raise cli_error(f"--out {out!r} cannot be created: {err}", 2) from None
+    if not os.access(out, os.W_OK):
+        raise cli_error(f"--out {out!r} is not writable", 2)

@@ -1,0 +1,360 @@
+"""Randomised training episodes and the one function that builds an env from an episode spec.
+
+A training episode is a :class:`solo_gym.episodes.EpisodeSpec` (seed, friction, unmodelled
+payload, pushes at gait phases, sensor noise) plus its own velocity profile (knots up to the
+policy's speed target) and the stack's command limits, all drawn from one seeded
+``np.random.Generator``: a training run is reproducible from its seed. Episode seeds are drawn
+at or above :data:`TRAINING_SEED_MIN`, so the evaluation seeds below it are never trained on.
+
+:func:`make_spec_env` is the only place that turns a spec into an env; :class:`SpecEnv` applies
+its pushes and payload inside ``step``/``reset`` (as :func:`solo_gym.episodes.run_episode`
+does) and :class:`RandomisedEnv` draws a new episode at every reset (for PPO).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from controllers.config import StackConfig
+from solo_gym.commands import KnotCommand, make_command
+from solo_gym.episodes import (
+    ENV_ID,
+    GAIT,
+    GAIT_PHASES,
+    ROWS_PER_PHASE,
+    STEP_DT,
+    EpisodeSpec,
+    ExtraMass,
+    Push,
+    SensorNoise,
+    TickObserver,
+    add_point_masses,
+    episode_command,
+)
+
+TRAINING_SEED_MIN = 1_000_000  # training episode seeds are >= this; evaluation uses seeds below it
+SPEED_TARGET = 1.2  # metres/second, the forward speed a policy is trained up to
+FRICTIONS = (0.5, 0.7, 1.0)  # floor friction values drawn (a few, so envs are reused)
+
+
+@dataclass(frozen=True)
+class RandomisationConfig:
+    """Ranges of the randomised training episodes (probabilities per episode)."""
+
+    duration: tuple[float, float] = (3.0, 6.0)  # seconds
+    speed_target: float = SPEED_TARGET  # largest forward command, m/s
+    p_fast: float = 0.2  # chance of a forward ramp to [0.8, speed_target] m/s
+    vx: tuple[float, float] = (-0.3, 0.8)  # m/s, other episodes
+    vy_max: float = 0.3  # m/s
+    wz_max: float = 0.8  # rad/s
+    p_payload: float = 0.5
+    payload_mass: tuple[float, float] = (0.05, 0.3)  # kg, at most 0.1 m / 0.05 m from the base centre
+    p_push: float = 0.6
+    push_force: tuple[float, float] = (10.0, 40.0)  # newtons, 0.1 s, any horizontal direction
+    p_second_push: float = 0.3
+    p_noise: float = 0.5
+
+
+@dataclass(frozen=True)
+class TrainingEpisode:
+    """An episode spec, its velocity profile and the command limits of the stack."""
+
+    spec: EpisodeSpec
+    command: KnotCommand | None = None  # None: the spec's named command
+    command_limits: tuple[float, float, float] = (SPEED_TARGET, 0.5, 1.2)
+
+
+def _command(rng: np.random.Generator, cfg: RandomisationConfig, duration: float) -> KnotCommand:
+    """Return at rest 0.5 s, then held velocities joined by smooth ramps (fast: one ramp to top speed)."""
+    times, values = [0.0, 0.5], [np.zeros(3), np.zeros(3)]
+    t = 0.5
+    if rng.uniform() < cfg.p_fast:
+        ramp = rng.uniform(1.5, 2.5)
+        target = np.array([rng.uniform(0.8, cfg.speed_target), 0.0, 0.0])
+        times.append(t + ramp)
+        values.append(target)
+        return KnotCommand(name="random", times=np.array(times), values=np.array(values), duration=duration)
+    while t < duration:
+        t += rng.uniform(0.5, 1.5)
+        target = np.array(
+            [rng.uniform(*cfg.vx), rng.uniform(-cfg.vy_max, cfg.vy_max), rng.uniform(-cfg.wz_max, cfg.wz_max)]
+        )
+        times.append(t)
+        values.append(target)
+        t += rng.uniform(1.0, 2.5)
+        times.append(t)
+        values.append(target)
+    return KnotCommand(name="random", times=np.array(times), values=np.array(values), duration=duration)
+
+
+def _push(rng: np.random.Generator, cfg: RandomisationConfig, duration: float) -> Push | None:
+    first, last = 2, int((duration - 0.8) / GAIT.period)  # whole gait cycles, at least 0.8 s to recover
+    if last < first:
+        return None
+    return Push(
+        force=float(rng.uniform(*cfg.push_force)),
+        direction=float(rng.uniform(0.0, 360.0)),
+        duration=0.1,
+        phase=int(rng.integers(GAIT_PHASES)),
+        cycle=int(rng.integers(first, last + 1)),
+    )
+
+
+def sample_episode(rng: np.random.Generator, cfg: RandomisationConfig = RandomisationConfig()) -> TrainingEpisode:
+    """Draw one randomised training episode from ``rng``."""
+    duration = round(float(rng.uniform(*cfg.duration)), 2)
+    seed = int(rng.integers(TRAINING_SEED_MIN, 2**31 - 1))
+    command = _command(rng, cfg, duration)
+    masses: tuple[ExtraMass, ...] = ()
+    if rng.uniform() < cfg.p_payload:
+        position = (rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), 0.02)
+        masses = (ExtraMass(float(rng.uniform(*cfg.payload_mass)), position),)
+    pushes = []
+    if rng.uniform() < cfg.p_push:
+        for _ in range(2 if rng.uniform() < cfg.p_second_push else 1):
+            push = _push(rng, cfg, duration)
+            if push is not None and all(p.start_step != push.start_step for p in pushes):
+                pushes.append(push)
+    noise = SensorNoise()
+    if rng.uniform() < cfg.p_noise:
+        scale = rng.uniform(0.5, 1.5)
+        noise = SensorNoise(
+            imu_orientation=0.002 * scale,
+            gyro=0.01 * scale,
+            accelerometer=0.05 * scale,
+            encoder_pos=0.001 * scale,
+            encoder_vel=0.05 * scale,
+            seed=int(rng.integers(2**31 - 1)),
+        )
+    spec = EpisodeSpec(
+        seed=seed,
+        command="random",  # the profile is the episode's own knots (TrainingEpisode.command)
+        duration=duration,
+        friction=float(FRICTIONS[int(rng.integers(len(FRICTIONS)))]),
+        masses=masses,
+        pushes=tuple(sorted(pushes, key=lambda p: p.start_step)),
+        noise=noise,
+    )
+    limits = (max(1.0, cfg.speed_target), 0.5, 1.2)
+    return TrainingEpisode(spec, command, limits)
+
+
+def _episode_command(episode: TrainingEpisode) -> KnotCommand:
+    """Return the episode's velocity profile, lasting the spec's duration."""
+    if episode.command is not None:
+        return episode.command
+    spec = episode.spec
+    command = episode_command(spec)
+    if isinstance(command, str):
+        # Named profiles with the spec's duration; "random" drawn from the spec's seed.
+        command = make_command(command, rng=np.random.default_rng(spec.seed), duration=spec.duration)
+    return command
+
+
+class _Hook:
+    """The env's measurement hook: forwards to the current episode's TickObserver."""
+
+    def __init__(self) -> None:
+        self.observer = TickObserver(SensorNoise())
+
+    def __call__(self, physics, measurement):
+        return self.observer(physics, measurement)
+
+
+class SpecEnv(gym.Wrapper):
+    """Plays one episode spec at a time: payload and sensor noise at reset, pushes during steps.
+
+    ``reset(options={"episode": TrainingEpisode | EpisodeSpec})`` switches the episode (same
+    friction and terrain as the one the env was built for); the reset seed is the spec's.
+    """
+
+    def __init__(self, env: gym.Env, episode: TrainingEpisode, hook: _Hook) -> None:
+        super().__init__(env)
+        self.episode = episode
+        self._hook = hook
+        physics = env.unwrapped.physics
+        body = physics.base_body
+        model = physics.model
+        self._base_inertial = (
+            float(model.body_mass[body]),
+            model.body_ipos[body].copy(),
+            model.body_inertia[body].copy(),
+            model.body_iquat[body].copy(),
+        )
+        self._push_force: dict[int, np.ndarray] = {}
+        self._step = 0
+
+    def _apply_masses(self, masses: tuple[ExtraMass, ...]) -> None:
+        physics = self.env.unwrapped.physics
+        model, body = physics.model, physics.base_body
+        mass, ipos, inertia, iquat = self._base_inertial
+        model.body_mass[body] = mass
+        model.body_ipos[body] = ipos
+        model.body_inertia[body] = inertia
+        model.body_iquat[body] = iquat
+        import mujoco
+
+        mujoco.mj_setConst(model, physics.data)
+        add_point_masses(model, physics.data, body, masses)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        options = dict(options or {})
+        episode = options.pop("episode", self.episode)
+        if isinstance(episode, EpisodeSpec):
+            episode = TrainingEpisode(episode)
+        key = (episode.spec.friction, episode.spec.terrain, episode.command_limits)
+        mine = (self.episode.spec.friction, self.episode.spec.terrain, self.episode.command_limits)
+        if key != mine:
+            raise ValueError(f"this env was built for friction/terrain/limits {mine}, the episode needs {key}")
+        self.episode = episode
+        spec = episode.spec
+        self._apply_masses(spec.masses)
+        self._hook.observer = TickObserver(spec.noise)
+        options["command"] = _episode_command(episode)
+        obs, info = self.env.reset(seed=spec.seed if seed is None else seed, options=options)
+        self._hook.observer.reset_episode()
+        self._push_force = {}
+        self._step = 0
+        return obs, info
+
+    def step(self, action):
+        physics = self.env.unwrapped.physics
+        k = self._step
+        force = np.zeros(3)
+        for i, push in enumerate(self.episode.spec.pushes):
+            if push.start_step <= k < push.start_step + push.n_steps:
+                if i not in self._push_force:
+                    rot = physics.xmat_base_view
+                    angle = math.atan2(rot[3], rot[0]) + math.radians(push.direction)
+                    self._push_force[i] = push.force * np.array([math.cos(angle), math.sin(angle), 0.0])
+                force += self._push_force[i]
+        physics.data.xfrc_applied[physics.base_body, :3] = force
+        try:
+            out = self.env.step(action)
+        finally:
+            physics.data.xfrc_applied[physics.base_body, :3] = 0.0
+        self._hook.observer.end_step()
+        self._step = k + 1
+        return out
+
+    @property
+    def observer(self) -> TickObserver:
+        """The current episode's tick observer (torque and slip peaks, sensor noise)."""
+        return self._hook.observer
+
+
+def make_spec_env(
+    episode: TrainingEpisode | EpisodeSpec, variant: str, observation: str = "footstep", **env_kwargs: Any
+) -> SpecEnv:
+    """Return the env of ``episode`` for the MPC ``variant`` (the one place a spec becomes an env).
+
+    Friction, terrain, compensation and the command limits are fixed at construction; payload,
+    noise and pushes follow each reset's episode (:class:`SpecEnv`).
+    """
+    import solo_gym  # noqa: F401  (registers the env)
+
+    if isinstance(episode, EpisodeSpec):
+        episode = TrainingEpisode(episode, None, StackConfig().command_limits)
+    spec = episode.spec
+    hook = _Hook()
+    stack_config = StackConfig(command_limits=tuple(episode.command_limits))
+    stack_config = replace(stack_config, wbc=replace(stack_config.wbc, compensation=spec.compensation))
+    command = _episode_command(episode)
+    env = gym.make(
+        ENV_ID,
+        controller=variant,
+        command=command,
+        episode_duration=None,
+        friction=spec.friction,
+        visual_meshes=False,
+        terrain_height=spec.terrain.height,
+        terrain_seed=spec.terrain.seed,
+        measurement_hook=hook,
+        stack_config=stack_config,
+        observation=observation,
+        disable_env_checker=True,
+        **env_kwargs,
+    )
+    return SpecEnv(env, episode, hook)
+
+
+class RandomisedEnv(gym.Env):
+    """A new randomised training episode at every reset, drawn from a generator seeded once.
+
+    Envs are built once per (friction, terrain, limits) and reused. ``info["episode_spec"]`` at
+    reset holds the spec's JSON.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        variant: str,
+        seed: int = 0,
+        config: RandomisationConfig = RandomisationConfig(),
+        reward=None,
+    ) -> None:
+        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+        self.variant = variant
+        self.config = config
+        self.reward = reward
+        self._rng = np.random.default_rng(seed)
+        self._envs: dict[tuple, SpecEnv] = {}
+        self._current: SpecEnv | None = None
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        episode = sample_episode(self._rng, self.config)
+        key = (episode.spec.friction, episode.spec.terrain, episode.command_limits)
+        env = self._envs.get(key)
+        if env is None:
+            env = self._envs[key] = make_spec_env(episode, self.variant)
+        self._current = env
+        obs, info = env.reset(options={"episode": episode})
+        if self.reward is not None:
+            self.reward.reset(env)
+        info["episode_spec"] = episode.spec.to_json()
+        return obs, info
+
+    def step(self, action):
+        if self._current is None:
+            raise RuntimeError("call reset() before step()")
+        obs, reward, terminated, truncated, info = self._current.step(action)
+        if self.reward is not None:
+            reward, terms = self.reward(self._current, np.asarray(action, dtype=float), info, terminated)
+            info["agent_reward_terms"] = terms
+        return obs, float(reward), terminated, truncated, info
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+def episode_seeds_held_out(seeds) -> None:
+    """Raise ValueError if an evaluation seed could be a training one (>= TRAINING_SEED_MIN)."""
+    bad = [s for s in seeds if s >= TRAINING_SEED_MIN]
+    if bad:
+        raise ValueError(f"evaluation seeds must be < {TRAINING_SEED_MIN} (training draws above), got {bad}")
+
+
+__all__ = [
+    "FRICTIONS",
+    "ROWS_PER_PHASE",
+    "STEP_DT",
+    "RandomisationConfig",
+    "RandomisedEnv",
+    "SpecEnv",
+    "TrainingEpisode",
+    "make_spec_env",
+    "sample_episode",
+]

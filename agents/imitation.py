@@ -1,0 +1,368 @@
+"""Imitation of the footsteps MPC: labelled states, behaviour cloning, DAgger (``solo-gym imitate``).
+
+A label is the footsteps MPC's next touchdown of each foot minus the heuristic one (paper eq. 11
+vs eq. 14), in residual action units (``ControlStack.footstep_decision``, divided by the env's
+``footstep_scale``), for the observation the policy had just before that MPC period. Feet
+without a reachable optimised touchdown are labelled 0 (the footsteps stack keeps the heuristic
+there) and marked invalid; the loss uses the valid ones.
+
+- Round 0 (behaviour cloning): the footsteps stack drives, its own solves are the labels; the
+  observation's ``prev_action`` slot holds the previous label (what the learner will have fed back).
+- DAgger rounds: the learner drives the base stack (``linear``); a separate footsteps MPC is
+  solved on every period's problem (heuristic footholds) and labels the states the learner visits.
+
+The policy is an SB3 PPO actor (tanh MLP) fitted by least squares on the action mean, so PPO
+can start from it (``solo-gym train --init``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+
+from agents.envs import RandomisationConfig, TrainingEpisode, make_spec_env, sample_episode
+from agents.policy import POLICY_FILE, Policy, require_rl, save_policy
+from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, footstep_observation
+
+logger = logging.getLogger(__name__)
+
+NET_ARCH = (64, 64)  # hidden units of the actor (and of PPO's critic)
+OBS_VAR_FLOOR = 1e-4  # variance floor of the normalisation (constant features stay bounded)
+EXPERT = "footsteps"
+
+
+@dataclass
+class Dataset:
+    """Labelled states: obs (n, D), labels (n, 8) in action units, valid (n, 8) per action value."""
+
+    obs: np.ndarray
+    labels: np.ndarray
+    valid: np.ndarray
+    episode: np.ndarray  # (n,) episode index within its collection
+
+    @classmethod
+    def empty(cls) -> Dataset:
+        return cls(np.zeros((0, FOOTSTEP_OBS_DIM)), np.zeros((0, 8)), np.zeros((0, 8), bool), np.zeros(0, int))
+
+    @classmethod
+    def concat(cls, parts: list[Dataset]) -> Dataset:
+        parts = [p for p in parts if len(p)] or [cls.empty()]
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("obs", "labels", "valid", "episode")))
+
+    def __len__(self) -> int:
+        return int(self.obs.shape[0])
+
+    def save(self, path: str) -> None:
+        np.savez_compressed(path, obs=self.obs, labels=self.labels, valid=self.valid, episode=self.episode)
+
+    @classmethod
+    def load(cls, path: str) -> Dataset:
+        with np.load(path) as data:
+            return cls(data["obs"], data["labels"], data["valid"], data["episode"])
+
+
+def _expert_mpc(stack):
+    from controllers.mpc import make_mpc
+
+    cfg = stack.config
+    return make_mpc(
+        EXPERT,
+        cfg.mpc,
+        stack.robot.mass,
+        stack.robot.inertia_init,
+        shoulders_xy=cfg.planner.shoulders_xy,
+        com_offset=stack.robot.com_offset_init,
+    )
+
+
+_ENVS: dict[tuple, Any] = {}
+
+
+def _env_for(episode: TrainingEpisode, variant: str):
+    """Return a cached env of this process for the episode's friction, terrain and limits."""
+    key = (variant, episode.spec.friction, episode.spec.terrain, episode.command_limits)
+    env = _ENVS.get(key)
+    if env is None:
+        env = _ENVS[key] = make_spec_env(episode, variant)
+    return env
+
+
+def collect_episode(episode: TrainingEpisode, base: str, policy: Policy | None = None, index: int = 0) -> Dataset:
+    """Run one episode and return its labelled states.
+
+    ``policy`` None: the footsteps stack drives (``base`` must be "footsteps"); else the policy
+    drives ``base`` and a separate footsteps MPC labels every period.
+    """
+    if policy is None and base != EXPERT:
+        raise ValueError(f"expert-driven collection runs the {EXPERT!r} stack, got base {base!r}")
+    env = _env_for(episode, base)
+    stack = env.unwrapped.stack
+    scale = env.unwrapped.footstep_scale
+    obs, info = env.reset(options={"episode": episode})
+    stack.set_footstep_expert(stack.mpc if policy is None else _expert_mpc(stack))
+    rows_obs, rows_label, rows_valid = [], [], []
+    prev = np.zeros(8)
+    while True:
+        if policy is None:
+            obs = footstep_observation(stack, info["command"], prev)
+            action = np.zeros(8)
+        else:
+            action = policy(obs)
+        obs_before = obs
+        obs, _, terminated, truncated, info = env.step(action)
+        decision = stack.expert_decision
+        if decision is not None and info.get("termination") in (None, "time_limit"):
+            label = np.clip(decision.residual_xy.ravel() / scale, -1.0, 1.0)
+            rows_obs.append(obs_before)
+            rows_label.append(label)
+            rows_valid.append(np.repeat(decision.valid, 2))
+            prev = label
+        if terminated or truncated:
+            break
+    stack.set_footstep_expert(None)
+    n = len(rows_obs)
+    if n == 0:
+        return Dataset.empty()
+    return Dataset(np.array(rows_obs), np.array(rows_label), np.array(rows_valid, bool), np.full(n, index))
+
+
+def _collect_chunk(args) -> Dataset:
+    episodes, base, policy, first = args
+    return Dataset.concat([collect_episode(ep, base, policy, first + i) for i, ep in enumerate(episodes)])
+
+
+def collect(
+    episodes: list[TrainingEpisode], base: str, policy: Policy | None = None, workers: int = 1, chunk: int = 4
+) -> Dataset:
+    """Collect labelled states of ``episodes`` (in order; workers give the same data)."""
+    jobs = [(episodes[i : i + chunk], base, policy, i) for i in range(0, len(episodes), chunk)]
+    if workers <= 1 or len(jobs) <= 1:
+        return Dataset.concat([_collect_chunk(job) for job in jobs])
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        return Dataset.concat(list(pool.map(_collect_chunk, jobs)))
+
+
+# --- fitting ---------------------------------------------------------------------------------
+class _SpacesEnv:
+    """Just the spaces of the footstep env, to build an SB3 model without simulating."""
+
+    def __init__(self, obs_dim: int) -> None:
+        import gymnasium as gym
+
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+
+
+def new_model(seed: int, obs_dim: int = FOOTSTEP_OBS_DIM, log_std_init: float = -1.6, **ppo_kwargs):
+    """Return an untrained SB3 PPO model with the footstep actor/critic architecture (no env attached)."""
+    import gymnasium as gym
+
+    _, sb3 = require_rl()
+    from stable_baselines3.common.env_util import make_vec_env
+
+    spaces = _SpacesEnv(obs_dim)
+
+    class _Dummy(gym.Env):
+        observation_space = spaces.observation_space
+        action_space = spaces.action_space
+
+        def reset(self, *, seed=None, options=None):
+            return np.zeros(obs_dim), {}
+
+        def step(self, action):
+            return np.zeros(obs_dim), 0.0, True, False, {}
+
+    policy_kwargs = {"net_arch": {"pi": list(NET_ARCH), "vf": list(NET_ARCH)}, "log_std_init": log_std_init}
+    return sb3.PPO(
+        "MlpPolicy", make_vec_env(_Dummy, 1), seed=seed, policy_kwargs=policy_kwargs, device="cpu", **ppo_kwargs
+    )
+
+
+def normalisation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Return the observation mean and (floored) variance of a data set."""
+    return obs.mean(axis=0), np.maximum(obs.var(axis=0), OBS_VAR_FLOOR)
+
+
+def fit_actor(
+    model,
+    data: Dataset,
+    obs_mean: np.ndarray,
+    obs_var: np.ndarray,
+    epochs: int = 60,
+    batch: int = 256,
+    lr: float = 1e-3,
+    seed: int = 0,
+) -> list[float]:
+    """Fit the actor mean of ``model`` to the valid labels by least squares (Adam); return the epoch losses."""
+    torch, _ = require_rl()
+    if len(data) == 0:
+        raise ValueError("no labelled states to fit")
+    torch.manual_seed(seed)
+    generator = np.random.default_rng(seed)
+    policy = model.policy
+    x = np.clip((data.obs - obs_mean) / np.sqrt(obs_var + 1e-8), -10.0, 10.0)
+    xs = torch.as_tensor(x, dtype=torch.float32)
+    ys = torch.as_tensor(data.labels, dtype=torch.float32)
+    ms = torch.as_tensor(data.valid, dtype=torch.float32)
+    params = [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters()]
+    optimiser = torch.optim.Adam(params, lr=lr)
+    losses = []
+    n = len(data)
+    for _ in range(epochs):
+        order = generator.permutation(n)
+        total = 0.0
+        for start in range(0, n, batch):
+            idx = torch.as_tensor(order[start : start + batch])
+            mean = policy.action_net(policy.mlp_extractor.forward_actor(xs[idx]))
+            err = (mean - ys[idx]) ** 2 * ms[idx]
+            loss = err.sum() / ms[idx].sum().clamp(min=1.0)
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            total += float(loss) * len(idx)
+        losses.append(total / n)
+    return losses
+
+
+def r_squared(policy: Policy, data: Dataset) -> float:
+    """Return R² of the policy's actions against the valid labels (pooled over the 8 values)."""
+    if len(data) == 0:
+        return float("nan")
+    pred = np.array([policy(o) for o in data.obs])
+    mask = data.valid
+    sse, sst = 0.0, 0.0
+    for j in range(data.labels.shape[1]):
+        m = mask[:, j]
+        if not m.any():
+            continue
+        y = data.labels[m, j]
+        sse += float(np.sum((pred[m, j] - y) ** 2))
+        sst += float(np.sum((y - y.mean()) ** 2))
+    return 1.0 - sse / sst if sst > 0 else float("nan")
+
+
+# --- the imitate command ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class ImitationConfig:
+    """Settings of ``solo-gym imitate``."""
+
+    controller: str = "linear"
+    expert: str = EXPERT
+    episodes: int = 200
+    dagger: int = 0  # rounds
+    dagger_episodes: int | None = None  # per round (None: episodes // 2, at least 1)
+    validation_episodes: int | None = None  # held-out episodes for R² (None: episodes // 10, at least 1)
+    seed: int = 0
+    workers: int = 1
+    epochs: int = 60
+
+
+def _episodes(seed: int, n: int, stream: int) -> list[TrainingEpisode]:
+    rng = np.random.default_rng([seed, stream])
+    cfg = RandomisationConfig()
+    return [sample_episode(rng, cfg) for _ in range(n)]
+
+
+def _dataset(path: str, make) -> Dataset:
+    """Load a collected data set from ``path`` or collect it with ``make()`` and save it there."""
+    if os.path.isfile(path):
+        logger.info("reusing %s", path)
+        return Dataset.load(path)
+    data = make()
+    data.save(path)
+    return data
+
+
+def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
+    """Run behaviour cloning (+ DAgger rounds) into ``out``; return the summary (also ``out/imitate.json``).
+
+    Collected data sets are kept in ``out`` (``data_round<k>.npz``): a rerun reuses them.
+    """
+    require_rl()
+    if config.expert != EXPERT:
+        raise ValueError(f"the expert must be {EXPERT!r} (the variant that optimises footsteps), got {config.expert!r}")
+    if config.controller == EXPERT:
+        raise ValueError(f"the learner's base must not be the expert itself ({EXPERT!r}); use linear or nonlinear")
+    os.makedirs(out, exist_ok=True)
+    start = time.perf_counter()
+    n_val = config.validation_episodes or max(1, config.episodes // 10)
+    n_dagger = config.dagger_episodes or max(1, config.episodes // 2)
+    timings: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    rounds = [
+        _dataset(
+            os.path.join(out, "data_round0.npz"),
+            lambda: collect(_episodes(config.seed, config.episodes, 0), EXPERT, None, config.workers),
+        )
+    ]
+    validation = _dataset(
+        os.path.join(out, "data_validation.npz"),
+        lambda: collect(_episodes(config.seed, n_val, 1), EXPERT, None, config.workers),
+    )
+    timings["collect_expert_s"] = time.perf_counter() - t0
+    obs_mean, obs_var = normalisation(rounds[0].obs)
+    history = []
+    policy = None
+    fit_time = 0.0
+    for r in range(config.dagger + 1):
+        if r > 0:
+            t0 = time.perf_counter()
+            rounds.append(
+                _dataset(
+                    os.path.join(out, f"data_round{r}.npz"),
+                    lambda r=r: collect(
+                        _episodes(config.seed, n_dagger, 1 + r), config.controller, policy, config.workers
+                    ),
+                )
+            )
+            timings[f"collect_dagger{r}_s"] = time.perf_counter() - t0
+            dagger_r2 = r_squared(policy, rounds[-1])  # the previous policy on the states it visited
+        t0 = time.perf_counter()
+        model = new_model(config.seed)
+        data = Dataset.concat(rounds)
+        losses = fit_actor(model, data, obs_mean, obs_var, epochs=config.epochs, seed=config.seed)
+        fit_time += time.perf_counter() - t0
+        meta = {
+            "kind": "bc" if r == 0 else "dagger",
+            "controller": config.controller,
+            "expert": config.expert,
+            "observation": "footstep",
+            "obs_dim": int(data.obs.shape[1]),
+            "action_dim": 8,
+            "obs_mean": obs_mean,
+            "obs_var": obs_var,
+            "footstep_scale": 0.05,
+            "config": asdict(config),
+        }
+        policy = save_policy(model, os.path.join(out, POLICY_FILE), meta)
+        entry = {
+            "round": r,
+            "states": len(data),
+            "final_loss": losses[-1],
+            "r2_validation": r_squared(policy, validation),
+            "r2_train": r_squared(policy, data),
+        }
+        if r > 0:
+            entry["r2_previous_policy_on_its_states"] = dagger_r2
+        history.append(entry)
+        logger.info("round %d: %s", r, entry)
+    timings["fit_s"] = fit_time
+    summary = {
+        "config": asdict(config),
+        "rounds": history,
+        "timings": timings,
+        "wall_time_s": time.perf_counter() - start,
+        "validation_states": len(validation),
+    }
+    with open(os.path.join(out, "imitate.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    return summary
