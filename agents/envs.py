@@ -313,7 +313,9 @@ class RandomisedEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        episode = sample_episode(self._rng, self.config)
+        return self._reset_episode(sample_episode(self._rng, self.config))
+
+    def _reset_episode(self, episode: TrainingEpisode):
         key = (episode.spec.friction, episode.spec.terrain, episode.command_limits)
         env = self._envs.get(key)
         if env is None:

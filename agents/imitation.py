@@ -319,7 +319,7 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             rounds.append(
                 _dataset(
                     os.path.join(out, f"data_round{r}.npz"),
-                    lambda r=r: collect(
+                    lambda r=r, policy=policy: collect(
                         _episodes(config.seed, n_dagger, 1 + r), config.controller, policy, config.workers
                     ),
                 )

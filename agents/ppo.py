@@ -1,0 +1,340 @@
+"""Residual PPO on the footstep heuristic of any MPC variant (``solo-gym train``), stable-baselines3.
+
+Each worker plays randomised training episodes (:class:`agents.envs.RandomisedEnv`, seeded
+``seed + 1000 · worker``) with the footstep observation and the named reward terms of
+:mod:`agents.rewards`, under ``Monitor``; ``VecNormalize`` normalises observations and rewards
+(``SubprocVecEnv`` over ``workers`` processes, ``DummyVecEnv`` for one). An ``EvalCallback``
+plays fixed held-out episodes (their own seed stream); checkpoints (model + normalisation) every
+``checkpoint_every`` steps let ``--resume`` continue; logs go to CSV and TensorBoard
+(``DIR/logs``), with the mean of each reward term per rollout (``reward_terms/<name>``).
+``--init PATH`` starts the actor (and normalisation) from a policy, e.g. the imitation one.
+At the end: ``DIR/policy.zip`` (:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``,
+``DIR/train.json`` and the learning curve ``DIR/learning_curve.png``.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import logging
+import os
+import re
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.envs import RandomisationConfig, RandomisedEnv, sample_episode
+from agents.imitation import NET_ARCH
+from agents.policy import POLICY_FILE, read_meta, require_rl, save_policy
+from agents.rewards import REWARD_TERMS, ResidualReward
+from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+logger = logging.getLogger(__name__)
+
+EVAL_STREAM = 7_777  # seed stream of the held-out evaluation episodes
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Settings of ``solo-gym train`` (PPO hyper-parameters included)."""
+
+    controller: str = "linear"
+    timesteps: int = 100_000
+    seed: int = 0
+    workers: int = 1
+    init: str | None = None
+    n_steps: int = 512  # rollout steps per worker
+    batch_size: int = 128
+    n_epochs: int = 5
+    learning_rate: float = 3e-4
+    gamma: float = 0.98  # one step = 20 ms: a horizon of about 1 s
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    log_std_init: float = -1.6  # σ ≈ 0.2 action units = 1 cm of foothold
+    eval_every: int = 20_000
+    eval_episodes: int = 4
+    checkpoint_every: int = 10_000
+    progress: bool = True
+
+
+class FixedEpisodesEnv(RandomisedEnv):
+    """Plays a fixed list of episodes in turn (the held-out evaluation of EvalCallback)."""
+
+    def __init__(self, variant: str, episodes: list, reward=None) -> None:
+        super().__init__(variant, seed=0, reward=reward)
+        self.episodes = list(episodes)
+        self._next = 0
+
+    def reset(self, *, seed=None, options=None):
+        episode = self.episodes[self._next % len(self.episodes)]
+        self._next += 1
+        return self._reset_episode(episode)
+
+
+def evaluation_episodes(seed: int, n: int) -> list:
+    """Return the ``n`` held-out evaluation episodes of a run (their own seed stream)."""
+    rng = np.random.default_rng([seed, EVAL_STREAM])
+    return [sample_episode(rng, RandomisationConfig()) for _ in range(n)]
+
+
+def _make_train_env(variant: str, seed: int, monitor_file: str | None):
+    def build():
+        from stable_baselines3.common.monitor import Monitor
+
+        return Monitor(RandomisedEnv(variant, seed=seed, reward=ResidualReward()), filename=monitor_file)
+
+    return build
+
+
+def _make_eval_env(variant: str, seed: int, n: int):
+    def build():
+        from stable_baselines3.common.monitor import Monitor
+
+        return Monitor(FixedEpisodesEnv(variant, evaluation_episodes(seed, n), reward=ResidualReward()))
+
+    return build
+
+
+def _latest_checkpoint(out: str) -> tuple[str, str, int] | None:
+    best = None
+    for path in glob.glob(os.path.join(out, "checkpoints", "ppo_*_steps.zip")):
+        match = re.search(r"ppo_(\d+)_steps\.zip$", path)
+        if match:
+            steps = int(match.group(1))
+            norm = os.path.join(out, "checkpoints", f"ppo_vecnormalize_{steps}_steps.pkl")
+            if os.path.isfile(norm) and (best is None or steps > best[2]):
+                best = (path, norm, steps)
+    return best
+
+
+def _reward_term_callback():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class RewardTerms(BaseCallback):
+        """Log the mean of each named reward term over the rollout."""
+
+        def _on_rollout_start(self) -> None:
+            self._sums = dict.fromkeys(REWARD_TERMS, 0.0)
+            self._n = 0
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", ()):
+                terms = info.get("agent_reward_terms")
+                if terms:
+                    for name in REWARD_TERMS:
+                        self._sums[name] += terms[name]
+                    self._n += 1
+            return True
+
+        def _on_rollout_end(self) -> None:
+            for name in REWARD_TERMS:
+                self.logger.record(f"reward_terms/{name}", self._sums[name] / max(self._n, 1))
+
+    return RewardTerms()
+
+
+def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
+    """Return a new PPO model for ``venv`` with the footstep actor/critic."""
+    _, sb3 = require_rl()
+    policy_kwargs = {"net_arch": {"pi": list(NET_ARCH), "vf": list(NET_ARCH)}, "log_std_init": config.log_std_init}
+    return sb3.PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=config.n_steps,
+        batch_size=min(config.batch_size, config.n_steps * config.workers),
+        n_epochs=config.n_epochs,
+        learning_rate=config.learning_rate,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        clip_range=config.clip_range,
+        policy_kwargs=policy_kwargs,
+        seed=config.seed,
+        device="cpu",
+        verbose=0,
+        tensorboard_log=tensorboard_log,
+    )
+
+
+def _init_from(model, venv, path: str, controller: str) -> None:
+    """Copy the actor (and the observation normalisation) of the policy at ``path``."""
+    from stable_baselines3 import PPO
+
+    from agents.policy import policy_path
+
+    meta = read_meta(path)
+    if meta["controller"] != controller or int(meta["obs_dim"]) != FOOTSTEP_OBS_DIM:
+        raise ValueError(
+            f"--init {path!r} was trained for the {meta['controller']!r} base with {meta['obs_dim']} observations; "
+            f"this run needs {controller!r} with {FOOTSTEP_OBS_DIM}"
+        )
+    source = PPO.load(policy_path(path), device="cpu")
+    state = {
+        k: v for k, v in source.policy.state_dict().items() if not k.startswith(("value_net", "mlp_extractor.value"))
+    }
+    model.policy.load_state_dict(state, strict=False)
+    venv.obs_rms.mean = np.asarray(meta["obs_mean"], dtype=float)
+    venv.obs_rms.var = np.asarray(meta["obs_var"], dtype=float)
+    venv.obs_rms.count = 1e4
+
+
+def learning_curve(out: str, path: str) -> None:
+    """Plot the episode returns of the monitors and the evaluations against timesteps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    rows = []
+    for file in sorted(glob.glob(os.path.join(out, "monitor", "*.monitor.csv"))):
+        with open(file) as f:
+            lines = f.read().splitlines()[2:]
+        for line in lines:
+            r, length, t = line.split(",")[:3]
+            rows.append((float(t), float(r), int(length)))
+    if rows:
+        rows.sort()
+        returns = np.array([r for _, r, _ in rows])
+        steps = np.cumsum([n for _, _, n in rows])
+        window = max(1, min(50, len(returns) // 5))
+        smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+        ax.plot(steps, returns, ".", alpha=0.2, label="training episodes")
+        ax.plot(steps[window - 1 :], smooth, label=f"mean of {window}")
+    evaluations = os.path.join(out, "eval", "evaluations.npz")
+    if os.path.isfile(evaluations):
+        with np.load(evaluations) as data:
+            ax.errorbar(
+                data["timesteps"], data["results"].mean(axis=1), data["results"].std(axis=1), fmt="o-", label="held-out"
+            )
+    ax.set_xlabel("env steps (20 ms)")
+    ax.set_ylabel("episode return")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def train(config: TrainConfig, out: str, resume: bool = False, command_line: str = "") -> dict[str, Any]:
+    """Train (or resume) residual PPO into ``out``; return the summary (also ``out/train.json``)."""
+    require_rl()
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    if config.controller not in ("linear", "nonlinear", "footsteps"):
+        raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
+    os.makedirs(os.path.join(out, "monitor"), exist_ok=True)
+    config_path = os.path.join(out, "train_config.json")
+    checkpoint = _latest_checkpoint(out) if resume else None
+    if resume and checkpoint is None:
+        raise FileNotFoundError(f"--resume: no checkpoint in {os.path.join(out, 'checkpoints')!r}")
+    if resume and os.path.isfile(config_path):
+        with open(config_path) as f:
+            saved = json.load(f)
+        if saved["controller"] != config.controller or saved["seed"] != config.seed:
+            raise ValueError(f"--resume: {out!r} trains {saved['controller']!r} seed {saved['seed']}, not this run")
+    with open(config_path, "w") as f:
+        json.dump(asdict(config), f, indent=1)
+
+    run_tag = f"{done_before_tag(checkpoint)}"
+    builders = [
+        _make_train_env(config.controller, config.seed + 1000 * i, os.path.join(out, "monitor", f"{run_tag}w{i}"))
+        for i in range(config.workers)
+    ]
+    if config.workers > 1:
+        raw = SubprocVecEnv(builders, start_method="spawn")
+    else:
+        raw = DummyVecEnv(builders)
+    eval_raw = DummyVecEnv([_make_eval_env(config.controller, config.seed, config.eval_episodes)])
+    if checkpoint is not None:
+        venv = VecNormalize.load(checkpoint[1], raw)
+        model = PPO.load(checkpoint[0], env=venv, device="cpu")
+        done_before = checkpoint[2]
+        logger.info("resuming from %s (%d steps)", checkpoint[0], done_before)
+    else:
+        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=config.gamma)
+        model = build_model(config, venv)
+        done_before = 0
+        if config.init:
+            _init_from(model, venv, config.init, config.controller)
+    eval_env = VecNormalize(eval_raw, norm_obs=True, norm_reward=False, training=False, clip_obs=10.0)
+    model.set_logger(configure(os.path.join(out, "logs"), ["csv", "tensorboard"]))
+    n = config.workers
+    callbacks = [
+        _reward_term_callback(),
+        CheckpointCallback(
+            save_freq=max(1, config.checkpoint_every // n),
+            save_path=os.path.join(out, "checkpoints"),
+            name_prefix="ppo",
+            save_vecnormalize=True,
+        ),
+    ]
+    if config.eval_every > 0:
+        callbacks.append(
+            EvalCallback(
+                eval_env,
+                n_eval_episodes=config.eval_episodes,
+                eval_freq=max(1, config.eval_every // n),
+                log_path=os.path.join(out, "eval"),
+                best_model_save_path=os.path.join(out, "eval"),
+                deterministic=True,
+            )
+        )
+    remaining = max(0, config.timesteps - done_before)
+    progress = config.progress and _has_progress_bar()
+    start = time.perf_counter()
+    model.learn(
+        remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None, progress_bar=progress
+    )
+    wall = time.perf_counter() - start
+    venv.save(os.path.join(out, "vecnormalize.pkl"))
+    meta = {
+        "kind": "ppo",
+        "controller": config.controller,
+        "observation": "footstep",
+        "obs_dim": FOOTSTEP_OBS_DIM,
+        "action_dim": 8,
+        "obs_mean": venv.obs_rms.mean,
+        "obs_var": venv.obs_rms.var,
+        "epsilon": float(venv.epsilon),
+        "clip_obs": float(venv.clip_obs),
+        "footstep_scale": 0.05,
+        "config": asdict(config),
+        "timesteps": int(model.num_timesteps),
+    }
+    save_policy(model, os.path.join(out, POLICY_FILE), meta)
+    try:
+        learning_curve(out, os.path.join(out, "learning_curve.png"))
+    except (OSError, ValueError) as err:  # a plot is not worth failing a finished run
+        logger.warning("learning curve not drawn: %s", err)
+    summary = {
+        "config": asdict(config),
+        "command_line": command_line,
+        "timesteps_done": int(model.num_timesteps),
+        "wall_time_s": wall,
+        "fps": remaining / wall if wall > 0 else 0.0,
+        "resumed_from": None if checkpoint is None else checkpoint[2],
+    }
+    with open(os.path.join(out, "train.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    venv.close()
+    eval_env.close()
+    return summary
+
+
+def done_before_tag(checkpoint) -> str:
+    """Return the monitor file prefix of a run segment (resumed segments do not overwrite)."""
+    return "r0_" if checkpoint is None else f"r{checkpoint[2]}_"
+
+
+def _has_progress_bar() -> bool:
+    try:
+        import rich  # noqa: F401
+        import tqdm  # noqa: F401
+    except ImportError:
+        return False
+    return True
