@@ -135,15 +135,32 @@ def collect_episode(episode: TrainingEpisode, base: str, policy: Policy | None =
 
 
 def _collect_chunk(args) -> Dataset:
-    episodes, base, policy, first = args
-    return Dataset.concat([collect_episode(ep, base, policy, first + i) for i, ep in enumerate(episodes)])
+    episodes, base, policy, first, cache = args
+    if cache is not None and os.path.isfile(cache):
+        return Dataset.load(cache)
+    data = Dataset.concat([collect_episode(ep, base, policy, first + i) for i, ep in enumerate(episodes)])
+    if cache is not None:
+        data.save(cache)
+    return data
 
 
 def collect(
-    episodes: list[TrainingEpisode], base: str, policy: Policy | None = None, workers: int = 1, chunk: int = 4
+    episodes: list[TrainingEpisode],
+    base: str,
+    policy: Policy | None = None,
+    workers: int = 1,
+    chunk: int = 4,
+    cache: str | None = None,
 ) -> Dataset:
-    """Collect labelled states of ``episodes`` (in order; workers give the same data)."""
-    jobs = [(episodes[i : i + chunk], base, policy, i) for i in range(0, len(episodes), chunk)]
+    """Collect labelled states of ``episodes`` (in order; workers give the same data).
+
+    ``cache``: a path prefix; each chunk of episodes is saved as ``<cache>_part<i>.npz`` and
+    reused by a rerun (an interrupted collection loses at most one chunk per worker).
+    """
+    jobs = [
+        (episodes[i : i + chunk], base, policy, i, None if cache is None else f"{cache}_part{i // chunk:04d}.npz")
+        for i in range(0, len(episodes), chunk)
+    ]
     if workers <= 1 or len(jobs) <= 1:
         return Dataset.concat([_collect_chunk(job) for job in jobs])
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
@@ -205,6 +222,7 @@ def fit_actor(
     torch, _ = require_rl()
     if len(data) == 0:
         raise ValueError("no labelled states to fit")
+    torch.set_num_threads(1)  # a small MLP: more threads only contend on a shared machine
     torch.manual_seed(seed)
     generator = np.random.default_rng(seed)
     policy = model.policy
@@ -227,7 +245,7 @@ def fit_actor(
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(idx)
+            total += float(loss.detach()) * len(idx)
         losses.append(total / n)
     return losses
 
@@ -296,17 +314,23 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
     n_val = config.validation_episodes or max(1, config.episodes // 10)
     n_dagger = config.dagger_episodes or max(1, config.episodes // 2)
     timings: dict[str, float] = {}
+    os.makedirs(os.path.join(out, "parts"), exist_ok=True)
+
+    def parts(name: str) -> str:
+        return os.path.join(out, "parts", name)
 
     t0 = time.perf_counter()
     rounds = [
         _dataset(
             os.path.join(out, "data_round0.npz"),
-            lambda: collect(_episodes(config.seed, config.episodes, 0), EXPERT, None, config.workers),
+            lambda: collect(
+                _episodes(config.seed, config.episodes, 0), EXPERT, None, config.workers, cache=parts("round0")
+            ),
         )
     ]
     validation = _dataset(
         os.path.join(out, "data_validation.npz"),
-        lambda: collect(_episodes(config.seed, n_val, 1), EXPERT, None, config.workers),
+        lambda: collect(_episodes(config.seed, n_val, 1), EXPERT, None, config.workers, cache=parts("validation")),
     )
     timings["collect_expert_s"] = time.perf_counter() - t0
     obs_mean, obs_var = normalisation(rounds[0].obs)
@@ -320,7 +344,11 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
                 _dataset(
                     os.path.join(out, f"data_round{r}.npz"),
                     lambda r=r, policy=policy: collect(
-                        _episodes(config.seed, n_dagger, 1 + r), config.controller, policy, config.workers
+                        _episodes(config.seed, n_dagger, 1 + r),
+                        config.controller,
+                        policy,
+                        config.workers,
+                        cache=parts(f"round{r}"),
                     ),
                 )
             )

@@ -219,7 +219,8 @@ def learning_curve(out: str, path: str) -> None:
 
 def train(config: TrainConfig, out: str, resume: bool = False, command_line: str = "") -> dict[str, Any]:
     """Train (or resume) residual PPO into ``out``; return the summary (also ``out/train.json``)."""
-    require_rl()
+    torch, _ = require_rl()
+    torch.set_num_threads(1)  # a small MLP: more threads only contend with the simulation
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.logger import configure

@@ -470,6 +470,7 @@ def make_env(
     timing: bool = False,
     visual_meshes: bool = False,
     measurement_hook: Callable | None = None,
+    observation: str = "default",
 ) -> gym.Env:
     """Return the env of the spec for ``variant``, extra masses applied (not yet reset)."""
     import solo_gym  # noqa: F401  (registers the env)
@@ -486,6 +487,7 @@ def make_env(
         terrain_height=spec.terrain.height,
         terrain_seed=spec.terrain.seed,
         measurement_hook=measurement_hook,
+        observation=observation,
     )
     physics = env.unwrapped.physics
     add_point_masses(physics.model, physics.data, physics.base_body, spec.masses)
@@ -504,28 +506,40 @@ def run_episode(
     keep_series: bool = True,
     wrap: Callable[[gym.Env], gym.Env] | None = None,
     visual_meshes: bool = False,
+    policy=None,
 ) -> EpisodeResult:
     """Run ``spec`` with the MPC ``variant`` (zero footstep residuals) and return its result.
 
     ``timing``: measure solve and tick wall-clock times (``EpisodeResult.timing``); ``wrap``:
     wraps the env (e.g. a recorder) before the episode; ``visual_meshes``: keep the robot's
-    meshes (for recording; no effect on the physics).
+    meshes (for recording; no effect on the physics); ``policy``: a footstep policy (a path or
+    an :class:`agents.Policy` trained on ``variant``) that sets the residuals at every step.
     """
     observer = TickObserver(spec.noise)
-    env = make_env(spec, variant, timing=timing, visual_meshes=visual_meshes, measurement_hook=observer)
+    observation = "default"
+    if policy is not None:
+        from agents import load_policy  # learning lives in agents/
+        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+        policy = load_policy(policy)
+        policy.check_env(variant, FOOTSTEP_OBS_DIM)
+        observation = policy.observation
+    env = make_env(
+        spec, variant, timing=timing, visual_meshes=visual_meshes, measurement_hook=observer, observation=observation
+    )
     if wrap is not None:
         env = wrap(env)
     try:
-        return _run(env, spec, variant, observer, timing, keep_series)
+        return _run(env, spec, variant, observer, timing, keep_series, policy)
     finally:
         env.close()
 
 
-def _run(env, spec, variant, observer: TickObserver, timing: bool, keep_series: bool) -> EpisodeResult:
+def _run(env, spec, variant, observer: TickObserver, timing: bool, keep_series: bool, policy=None) -> EpisodeResult:
     physics = env.unwrapped.physics
     base = physics.base_body
     wall_start = _time.perf_counter()
-    env.reset(seed=spec.seed)
+    obs, _ = env.reset(seed=spec.seed)
     observer.reset_episode()
     action = np.zeros(env.action_space.shape, dtype=np.float32)
     n_steps = int(round(spec.duration / STEP_DT))
@@ -542,7 +556,9 @@ def _run(env, spec, variant, observer: TickObserver, timing: bool, keep_series: 
                     push_force[i] = push.force * np.array([math.cos(angle), math.sin(angle), 0.0])
                 force += push_force[i]
         physics.data.xfrc_applied[base, :3] = force
-        _, _, terminated, truncated, info = env.step(action)
+        if policy is not None:
+            action = policy(obs)
+        obs, _, terminated, truncated, info = env.step(action)
         physics.data.xfrc_applied[base, :3] = 0.0
         torque_peak, slip_peak = observer.end_step()
         rows["time"].append(info["time"])
