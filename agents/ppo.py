@@ -210,7 +210,8 @@ def learning_curve(out: str, path: str) -> None:
             )
     ax.set_xlabel("env steps (20 ms)")
     ax.set_ylabel("episode return")
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=90)

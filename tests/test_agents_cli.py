@@ -1,0 +1,86 @@
+"""``solo-gym imitate`` and ``solo-gym train`` end to end on tiny budgets, and the rl extra missing."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from solo_gym.cli import main
+from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+
+from agents import load_policy  # noqa: E402
+
+
+def _train(out, *extra: str) -> int:
+    return main(
+        ["train", "--controller", "linear", "--out", str(out), "--n-steps", "32", "--eval-every", "0"]
+        + ["--checkpoint-every", "32", "--no-progress", *extra]
+    )
+
+
+def test_imitate_end_to_end_writes_a_loadable_policy(tmp_path, capsys):
+    out = tmp_path / "bc"
+    args = ["imitate", "--expert", "footsteps", "--controller", "linear", "--episodes", "1", "--dagger", "1"]
+    assert main([*args, "--dagger-episodes", "1", "--epochs", "3", "--out", str(out)]) == 0
+    assert "R² on held-out states" in capsys.readouterr().out
+    summary = json.loads((out / "imitate.json").read_text())
+    assert [r["round"] for r in summary["rounds"]] == [0, 1]
+    assert summary["rounds"][1]["states"] > summary["rounds"][0]["states"] > 100
+    policy = load_policy(out)
+    assert policy.controller == "linear" and policy.meta["kind"] == "dagger"
+    action = policy(np.zeros(FOOTSTEP_OBS_DIM))
+    assert action.shape == (8,) and np.abs(action).max() <= 1.0
+
+
+def test_train_is_reproducible_and_resumes(tmp_path):
+    assert _train(tmp_path / "a", "--timesteps", "32", "--seed", "4") == 0
+    assert _train(tmp_path / "b", "--timesteps", "32", "--seed", "4") == 0
+    a, b = load_policy(tmp_path / "a"), load_policy(tmp_path / "b")
+    assert a.meta["timesteps"] == 32
+    for (wa, ba), (wb, bb) in zip(a.layers, b.layers, strict=True):
+        np.testing.assert_array_equal(wa, wb)
+        np.testing.assert_array_equal(ba, bb)
+    np.testing.assert_array_equal(a.meta["obs_mean"], b.meta["obs_mean"])
+    # The first update moved the actor away from its initialisation.
+    c = tmp_path / "c"
+    assert _train(c, "--timesteps", "32", "--seed", "5") == 0
+    assert not np.array_equal(load_policy(c).layers[0][0], a.layers[0][0])
+    # --resume continues from the checkpoint to the new budget.
+    assert _train(tmp_path / "a", "--timesteps", "64", "--seed", "4", "--resume") == 0
+    summary = json.loads((tmp_path / "a" / "train.json").read_text())
+    assert summary["timesteps_done"] == 64 and summary["resumed_from"] == 32
+    assert (tmp_path / "a" / "learning_curve.png").stat().st_size > 0
+    assert (tmp_path / "a" / "logs" / "progress.csv").read_text().count("reward_terms/tracking") == 1
+
+
+def test_train_refuses_an_init_policy_of_another_base(tmp_path, capsys):
+    assert _train(tmp_path / "f", "--timesteps", "32", "--controller", "footsteps") == 0
+    code = _train(tmp_path / "g", "--timesteps", "32", "--init", str(tmp_path / "f"))
+    assert code == 2
+    assert "trained for the 'footsteps' base" in capsys.readouterr().err
+
+
+def test_without_torch_training_says_how_to_install_and_the_env_still_works(tmp_path, monkeypatch, capsys):
+    from agents.policy import require_rl
+
+    zero = tmp_path / "p"
+    assert _train(zero, "--timesteps", "32") == 0
+    monkeypatch.setitem(sys.modules, "torch", None)
+    monkeypatch.setitem(sys.modules, "stable_baselines3", None)
+    with pytest.raises(ImportError, match=r"pip install 'solo-gym\[rl\]'"):
+        require_rl()
+    code = main(["imitate", "--episodes", "1", "--out", str(tmp_path / "x")])
+    assert code == 1 and "pip install 'solo-gym[rl]'" in capsys.readouterr().err
+    policy = load_policy(zero)  # running a trained policy needs numpy only
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", observation="footstep", visual_meshes=False)
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, _, terminated, _, _ = env.step(policy(obs))
+    assert not terminated
