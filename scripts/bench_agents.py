@@ -1,0 +1,131 @@
+"""Benchmark of the learning side, in one run: env steps/s, policy inference, BC fit time, PPO fps.
+
+- env steps/s of the joint-target env (no controller), the residual env (linear stack, default
+  observation) and the residual env with the footstep observation and a policy choosing the
+  residuals (what ``linear + bc`` costs), each the fastest of ``--repeats`` runs of ``--steps``;
+- the policy's inference time per call and the footstep observation's build time (µs; one call
+  per MPC period);
+- behaviour-cloning fit time on a data set (``--data``, an imitation ``data_round0.npz``; else
+  synthetic states of the same size);
+- PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each.
+
+The machine it runs on is shared and noisy: compare ratios from one run.
+
+Usage: python scripts/bench_agents.py [--policy DIR] [--data FILE] [--steps N] [--repeats R] [--ppo-steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import solo_gym  # noqa: F401
+from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, footstep_observation
+
+
+def env_rate(steps: int, repeats: int, policy=None, **kwargs) -> float:
+    """Return the best env steps/s over ``repeats`` runs of ``steps`` (episode restarts included)."""
+    env = gym.make("solo_gym/Solo12-v0", visual_meshes=False, disable_env_checker=True, **kwargs)
+    best = 0.0
+    for r in range(repeats):
+        obs, _ = env.reset(seed=r)
+        zero = np.zeros(env.action_space.shape)
+        start = time.perf_counter()
+        for _ in range(steps):
+            action = policy(obs) if policy is not None else zero
+            obs, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                obs, _ = env.reset(seed=r)
+        best = max(best, steps / (time.perf_counter() - start))
+    env.close()
+    return best
+
+
+def per_call_us(fn, n: int) -> float:
+    """Return the fastest of 5 runs of n calls, microseconds per call."""
+    best = np.inf
+    for _ in range(5):
+        start = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - start) / n)
+    return best * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--policy", help="a policy to run (default: an untrained one of the same shape)")
+    parser.add_argument("--data", help="an imitation data set (.npz) to time the BC fit on")
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--ppo-steps", type=int, default=1024)
+    parser.add_argument("--epochs", type=int, default=60)
+    args = parser.parse_args()
+
+    from agents import load_policy
+    from agents.imitation import Dataset, fit_actor, new_model, normalisation
+    from agents.policy import save_policy
+
+    tmp = tempfile.mkdtemp(prefix="bench_agents_")
+    if args.policy:
+        policy = load_policy(args.policy)
+    else:
+        model = new_model(seed=0)
+        meta = {"kind": "untrained", "controller": "linear", "observation": "footstep", "obs_dim": FOOTSTEP_OBS_DIM}
+        meta |= {"action_dim": 8, "obs_mean": np.zeros(FOOTSTEP_OBS_DIM), "obs_var": np.ones(FOOTSTEP_OBS_DIM)}
+        policy = save_policy(model, f"{tmp}/policy.zip", meta)
+    out: dict[str, float] = {}
+    out["joint_target_env_steps_per_s"] = env_rate(args.steps, args.repeats)
+    out["residual_env_steps_per_s"] = env_rate(args.steps, args.repeats, controller="linear")
+    out["residual_env_footstep_obs_policy_steps_per_s"] = env_rate(
+        args.steps, args.repeats, policy, controller="linear", observation="footstep"
+    )
+
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", observation="footstep", visual_meshes=False)
+    obs, _ = env.reset(seed=0)
+    for _ in range(30):
+        obs, *_ = env.step(np.zeros(8))
+    stack, command = env.unwrapped.stack, np.array([0.3, 0.0, 0.0])
+    out["policy_inference_us"] = per_call_us(lambda: policy(obs), 2000)
+    out["footstep_observation_us"] = per_call_us(lambda: footstep_observation(stack, command, np.zeros(8)), 2000)
+    env.close()
+
+    if args.data:
+        data = Dataset.load(args.data)
+    else:
+        rng = np.random.default_rng(0)
+        n = 30_000
+        data = Dataset(
+            rng.normal(size=(n, FOOTSTEP_OBS_DIM)), rng.uniform(-1, 1, (n, 8)), np.ones((n, 8), bool), np.zeros(n, int)
+        )
+    mean, var = normalisation(data.obs)
+    start = time.perf_counter()
+    fit_actor(new_model(seed=0), data, mean, var, epochs=args.epochs)
+    out["bc_fit_s"] = time.perf_counter() - start
+    out["bc_fit_states"] = len(data)
+    out["bc_fit_epochs"] = args.epochs
+
+    from agents.ppo import TrainConfig, train
+
+    for workers in (1, 2):
+        config = TrainConfig(
+            controller="linear",
+            timesteps=args.ppo_steps,
+            workers=workers,
+            n_steps=max(32, args.ppo_steps // (2 * workers)),
+            eval_every=0,
+            checkpoint_every=10**9,
+            progress=False,
+        )
+        summary = train(config, f"{tmp}/ppo{workers}")
+        out[f"ppo_steps_per_s_{workers}_workers"] = summary["fps"]
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
