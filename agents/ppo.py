@@ -135,6 +135,25 @@ def _reward_term_callback():
     return RewardTerms()
 
 
+def _progress_callback(total: int):
+    """A tqdm bar over the env steps of this run (tqdm is a core dependency; SB3's bar needs rich)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    class Progress(BaseCallback):
+        def _on_training_start(self) -> None:
+            self._bar = tqdm(total=total, unit="step", desc="PPO", smoothing=0.05)
+
+        def _on_step(self) -> bool:
+            self._bar.update(self.training_env.num_envs)
+            return True
+
+        def _on_training_end(self) -> None:
+            self._bar.close()
+
+    return Progress()
+
+
 def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
     """Return a new PPO model for ``venv`` with the footstep actor/critic."""
     _, sb3 = require_rl()
@@ -287,11 +306,10 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
             )
         )
     remaining = max(0, config.timesteps - done_before)
-    progress = config.progress and _has_progress_bar()
+    if config.progress:
+        callbacks.append(_progress_callback(remaining))
     start = time.perf_counter()
-    model.learn(
-        remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None, progress_bar=progress
-    )
+    model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
     wall = time.perf_counter() - start
     venv.save(os.path.join(out, "vecnormalize.pkl"))
     meta = {
@@ -331,12 +349,3 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
 def done_before_tag(checkpoint) -> str:
     """Return the monitor file prefix of a run segment (resumed segments do not overwrite)."""
     return "r0_" if checkpoint is None else f"r{checkpoint[2]}_"
-
-
-def _has_progress_bar() -> bool:
-    try:
-        import rich  # noqa: F401
-        import tqdm  # noqa: F401
-    except ImportError:
-        return False
-    return True
