@@ -1,0 +1,55 @@
+"""Randomised training episodes: reproducible from a seed, and played as run_episode plays a spec."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents.envs import TRAINING_SEED_MIN, RandomisedEnv, make_spec_env, sample_episode
+from solo_gym.episodes import EpisodeSpec, ExtraMass, Push, SensorNoise, run_episode
+
+
+def test_training_episodes_are_reproducible_varied_and_never_evaluation_seeds():
+    rng_a, rng_b = np.random.default_rng(11), np.random.default_rng(11)
+    a = [sample_episode(rng_a) for _ in range(40)]
+    b = [sample_episode(rng_b) for _ in range(40)]
+    assert [e.spec.to_json() for e in a] == [e.spec.to_json() for e in b]
+    assert all(np.array_equal(x.command.values, y.command.values) for x, y in zip(a, b, strict=True))
+    assert all(e.spec.seed >= TRAINING_SEED_MIN for e in a)
+    assert any(e.spec.pushes for e in a) and any(e.spec.masses for e in a) and any(e.spec.noise.active for e in a)
+    assert len({e.spec.friction for e in a}) > 1
+    top = max(float(e.command.values[:, 0].max()) for e in a)
+    assert 1.0 < top <= 1.2 and all(e.command_limits[0] >= 1.2 for e in a)
+
+
+def test_a_spec_env_plays_a_spec_as_run_episode_does():
+    spec = EpisodeSpec(
+        seed=2,
+        command="walk",
+        duration=1.4,
+        masses=(ExtraMass(0.2, (0.05, 0.0, 0.02)),),
+        pushes=(Push(force=30.0, direction=120.0, phase=3, cycle=1),),
+        noise=SensorNoise(gyro=0.01, encoder_pos=0.001, seed=4),
+    )
+    reference = run_episode(spec, "linear")
+    env = make_spec_env(spec, "linear", observation="default")
+    env.reset()
+    velocities = []
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(8))
+        velocities.append(info["base_velocity"])
+        if terminated or truncated:
+            break
+    np.testing.assert_array_equal(np.array(velocities), reference.series["velocity"])
+    assert env.observer.torque_peak == reference.metrics["peak_torque"]
+
+
+def test_randomised_env_reuses_envs_and_reports_the_spec():
+    env = RandomisedEnv("linear", seed=3)
+    specs = set()
+    for _ in range(3):
+        obs, info = env.reset()
+        specs.add(info["episode_spec"])
+        assert obs.shape == env.observation_space.shape
+        env.step(np.zeros(8))
+    assert len(specs) == 3 and len(env._envs) <= 3
+    env.close()
