@@ -226,6 +226,34 @@ def speed_hold(row: str, target: float = 1.2, seed: int = 0, k: float | None = N
     return {"row": label, "target": target, "seed": seed, "fall_time": fall, "hold_vx_rmse": rmse}
 
 
+def gain_fit(obs: np.ndarray, actions: np.ndarray, valid: np.ndarray | None = None, scale: float = 0.05) -> dict:
+    """Fit residual offsets (m) against the velocity error v - v_ref (m/s): is it only a feedback gain?
+
+    Pools the x and y offsets of every foot (valid entries only) and fits offset = k · error + c
+    by least squares, for the instantaneous estimated velocity and for its gait-period mean
+    (eq. 11's v). Returns k (s, to compare with eq. 11's k), c and the R² of each fit.
+    """
+    from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT as L
+
+    command = obs[:, L["command"]][:, :2]
+    out = {}
+    for name, velocity in (("instant", obs[:, L["base_linvel"]][:, :2]), ("gait_mean", obs[:, L["base_linvel_avg"]])):
+        error = velocity - command
+        xs, ys = [], []
+        for axis in (0, 1):
+            offsets = actions[:, axis::2] * scale  # (n, 4) this axis of every foot
+            mask = np.ones_like(offsets, bool) if valid is None else valid[:, axis::2]
+            xs.append(np.broadcast_to(error[:, axis : axis + 1], offsets.shape)[mask])
+            ys.append(offsets[mask])
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        design = np.stack([x, np.ones_like(x)], axis=1)
+        (k, c), *_ = np.linalg.lstsq(design, y, rcond=None)
+        residual = y - design @ np.array([k, c])
+        r2 = 1.0 - float(residual @ residual) / float(((y - y.mean()) ** 2).sum())
+        out[name] = {"k": float(k), "c": float(c), "r2": r2}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--row", action="append", default=[], help="LABEL=POLICY_PATH or a variant name")

@@ -113,3 +113,16 @@ def test_a_policy_for_another_base_or_observation_size_is_refused(tmp_path):
         run_episode(PUSH_SPEC, "linear", policy=small)
     with pytest.raises(ValueError, match="observation of 30 values"):
         small(np.zeros(FOOTSTEP_OBS_DIM))
+
+
+def test_gain_fit_recovers_a_pure_feedback_gain():
+    from agents.evaluate import gain_fit
+    from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT as L
+
+    rng = np.random.default_rng(0)
+    obs = rng.normal(scale=0.2, size=(300, FOOTSTEP_OBS_DIM))
+    error = obs[:, L["base_linvel"]][:, :2] - obs[:, L["command"]][:, :2]
+    actions = np.tile(0.16 * error / 0.05, 4)  # x, y per foot: k = 0.16 s on the instantaneous error
+    fit = gain_fit(obs, actions)
+    assert fit["instant"]["k"] == pytest.approx(0.16) and fit["instant"]["r2"] == pytest.approx(1.0)
+    assert fit["gait_mean"]["r2"] < 0.5
