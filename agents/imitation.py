@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -302,7 +303,8 @@ def _dataset(path: str, make) -> Dataset:
 def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
     """Run behaviour cloning (+ DAgger rounds) into ``out``; return the summary (also ``out/imitate.json``).
 
-    Collected data sets are kept in ``out`` (``data_round<k>.npz``): a rerun reuses them.
+    Collected data sets are kept in ``out`` (``data_round<k>.npz``, chunks in ``parts/``): a rerun
+reuses them. ``policy.zip`` is the last round's policy; ``policy_round<k>.zip`` each round's.
     """
     require_rl()
     if config.expert != EXPERT:
@@ -372,6 +374,7 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             "config": asdict(config),
         }
         policy = save_policy(model, os.path.join(out, POLICY_FILE), meta)
+        shutil.copyfile(os.path.join(out, POLICY_FILE), os.path.join(out, f"policy_round{r}.zip"))
         entry = {
             "round": r,
             "states": len(data),
