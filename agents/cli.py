@@ -65,6 +65,7 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument("--init", metavar="PATH", help="start from this policy (e.g. the imitation one)")
     train.add_argument("--resume", action="store_true", help="continue from DIR's latest checkpoint")
     train.add_argument("--n-steps", type=_positive_int, default=512, help="PPO rollout steps per worker")
+    train.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step size (default 3e-4)")
     train.add_argument("--eval-every", type=_non_negative_int, default=20_000, help="steps between evaluations")
     train.add_argument("--eval-episodes", type=_positive_int, default=4, help="held-out evaluation episodes")
     train.add_argument("--checkpoint-every", type=_positive_int, default=10_000, help="steps between checkpoints")
@@ -124,6 +125,7 @@ def _cmd_train(args, argv, cli_error) -> int:
         workers=args.workers,
         init=args.init,
         n_steps=args.n_steps,
+        learning_rate=args.learning_rate,
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
         checkpoint_every=args.checkpoint_every,
