@@ -70,11 +70,16 @@ class Policy:
                 f"this policy expects a {self.observation!r} observation of {self.obs_dim} values "
                 f"(trained on the {self.controller!r} base), got shape {obs.shape}"
             )
-        x = np.clip((obs - self._mean) * self._inv_std, -self._clip, self._clip)
+        x = (obs - self._mean) * self._inv_std
+        np.minimum(x, self._clip, out=x)  # in place: cheaper than np.clip on one small vector
+        np.maximum(x, -self._clip, out=x)
         for w, b in self.layers[:-1]:
             x = np.tanh(w @ x + b)
         w, b = self.layers[-1]
-        return np.clip(w @ x + b, -1.0, 1.0)
+        y = w @ x + b
+        np.minimum(y, 1.0, out=y)
+        np.maximum(y, -1.0, out=y)
+        return y
 
     def check_env(self, controller: str, obs_dim: int) -> None:
         """Raise ValueError unless the policy fits an env of ``controller`` with ``obs_dim`` observations."""
