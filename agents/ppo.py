@@ -309,7 +309,12 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     if config.progress:
         callbacks.append(_progress_callback(remaining))
     start = time.perf_counter()
-    model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
+    interrupted = False
+    try:
+        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
+    except KeyboardInterrupt:  # Ctrl-C / SIGINT: keep what was learnt (the policy of the last update)
+        interrupted = True
+        logger.warning("interrupted at %d steps: saving the current policy", model.num_timesteps)
     wall = time.perf_counter() - start
     venv.save(os.path.join(out, "vecnormalize.pkl"))
     meta = {
@@ -336,7 +341,8 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         "command_line": command_line,
         "timesteps_done": int(model.num_timesteps),
         "wall_time_s": wall,
-        "fps": remaining / wall if wall > 0 else 0.0,
+        "fps": (model.num_timesteps - done_before) / wall if wall > 0 else 0.0,
+        "interrupted": interrupted,
         "resumed_from": None if checkpoint is None else checkpoint[2],
     }
     with open(os.path.join(out, "train.json"), "w") as f:
