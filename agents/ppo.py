@@ -8,7 +8,7 @@ plays fixed held-out episodes (their own seed stream); checkpoints (model + norm
 ``checkpoint_every`` steps let ``--resume`` continue; logs go to CSV and TensorBoard
 (``DIR/logs``), with the mean of each reward term per rollout (``reward_terms/<name>``).
 ``--init PATH`` starts the actor (and normalisation) from a policy, e.g. the imitation one.
-At the end: ``DIR/policy.zip`` (:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``,
+Ctrl-C (SIGINT) stops early and still writes the outputs. At the end: ``DIR/policy.zip`` (:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``,
 ``DIR/train.json`` and the learning curve ``DIR/learning_curve.png``.
 """
 
