@@ -3,8 +3,8 @@
 - env steps/s of the joint-target env (no controller), the residual env (linear stack, default
   observation) and the residual env with the footstep observation and a policy choosing the
   residuals (what ``linear + bc`` costs), each the fastest of ``--repeats`` runs of ``--steps``;
-- the policy's inference time per call and the footstep observation's build time (µs; one call
-  per MPC period);
+- the policy's inference time per call and the footstep observation's build time (µs, wall clock
+  and this process's CPU time; one call per MPC period);
 - behaviour-cloning fit time on a data set (``--data``, an imitation ``data_round0.npz``; else
   synthetic states of the same size);
 - PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each.
@@ -46,14 +46,14 @@ def env_rate(steps: int, repeats: int, policy=None, **kwargs) -> float:
     return best
 
 
-def per_call_us(fn, n: int) -> float:
-    """Return the fastest of 5 runs of n calls, microseconds per call."""
+def per_call_us(fn, n: int, clock=time.perf_counter) -> float:
+    """Return the fastest of 5 runs of n calls, microseconds per call (``clock``: wall or CPU time)."""
     best = np.inf
     for _ in range(5):
-        start = time.perf_counter()
+        start = clock()
         for _ in range(n):
             fn()
-        best = min(best, (time.perf_counter() - start) / n)
+        best = min(best, (clock() - start) / n)
     return best * 1e6
 
 
@@ -93,6 +93,11 @@ def main() -> None:
     stack, command = env.unwrapped.stack, np.array([0.3, 0.0, 0.0])
     out["policy_inference_us"] = per_call_us(lambda: policy(obs), 2000)
     out["footstep_observation_us"] = per_call_us(lambda: footstep_observation(stack, command, np.zeros(8)), 2000)
+    # CPU time of this process only: what a call costs when the machine is shared.
+    out["policy_inference_cpu_us"] = per_call_us(lambda: policy(obs), 2000, time.process_time)
+    out["footstep_observation_cpu_us"] = per_call_us(
+        lambda: footstep_observation(stack, command, np.zeros(8)), 2000, time.process_time
+    )
     env.close()
 
     if args.data:
