@@ -303,8 +303,8 @@ def _dataset(path: str, make) -> Dataset:
 def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
     """Run behaviour cloning (+ DAgger rounds) into ``out``; return the summary (also ``out/imitate.json``).
 
-    Collected data sets are kept in ``out`` (``data_round<k>.npz``, chunks in ``parts/``): a rerun
-reuses them. ``policy.zip`` is the last round's policy; ``policy_round<k>.zip`` each round's.
+        Collected data sets are kept in ``out`` (``data_round<k>.npz``, chunks in ``parts/``): a rerun
+    reuses them. ``policy.zip`` is the last round's policy; ``policy_round<k>.zip`` each round's.
     """
     require_rl()
     if config.expert != EXPERT:

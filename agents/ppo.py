@@ -8,8 +8,9 @@ plays fixed held-out episodes (their own seed stream); checkpoints (model + norm
 ``checkpoint_every`` steps let ``--resume`` continue; logs go to CSV and TensorBoard
 (``DIR/logs``), with the mean of each reward term per rollout (``reward_terms/<name>``).
 ``--init PATH`` starts the actor (and normalisation) from a policy, e.g. the imitation one.
-Ctrl-C (SIGINT) stops early and still writes the outputs. At the end: ``DIR/policy.zip`` (:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``,
-``DIR/train.json`` and the learning curve ``DIR/learning_curve.png``.
+Ctrl-C (SIGINT) stops early and still writes the outputs. At the end: ``DIR/policy.zip``
+(:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``, ``DIR/train.json`` and the learning
+curve ``DIR/learning_curve.png``; a resumed segment logs to ``DIR/logs/resumed_<steps>``.
 """
 
 from __future__ import annotations
@@ -283,7 +284,9 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         if config.init:
             _init_from(model, venv, config.init, config.controller)
     eval_env = VecNormalize(eval_raw, norm_obs=True, norm_reward=False, training=False, clip_obs=10.0)
-    model.set_logger(configure(os.path.join(out, "logs"), ["csv", "tensorboard"]))
+    # A resumed segment logs beside the first one (SB3 would truncate progress.csv).
+    log_dir = os.path.join(out, "logs", *(() if checkpoint is None else (f"resumed_{checkpoint[2]}",)))
+    model.set_logger(configure(log_dir, ["csv", "tensorboard"]))
     n = config.workers
     callbacks = [
         _reward_term_callback(),
