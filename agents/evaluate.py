@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from collections import defaultdict
@@ -138,6 +139,15 @@ def _rows_of(files: list[str]) -> dict[str, list[dict]]:
     return out
 
 
+def mcnemar_p(b: int, c: int) -> float:
+    """Return the two-sided exact McNemar p-value of b vs c discordant pairs (binomial, p = 1/2)."""
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2**n
+    return min(1.0, 2.0 * tail)
+
+
 def summary(files: list[str], reference: str | None = None, seeds: list[int] | None = None) -> str:
     """Return a markdown table per row: push survival, tracking RMSE per scenario, paired diffs."""
     rows = _rows_of(files)
@@ -169,7 +179,10 @@ def summary(files: list[str], reference: str | None = None, seeds: list[int] | N
         )
     if reference is not None and reference in by_case:
         lines += ["", f"Paired against {reference} (same cases and seeds):", ""]
-        lines += ["| row | push: both survive | only row | only ref | neither |", "| --- | --- | --- | --- | --- |"]
+        lines += [
+            "| row | push: both survive | only row | only ref | neither | McNemar exact p |",
+            "| --- | --- | --- | --- | --- | --- |",
+        ]
         ref = by_case[reference]
         for label in sorted(by_case):
             if label == reference:
@@ -180,7 +193,8 @@ def summary(files: list[str], reference: str | None = None, seeds: list[int] | N
                 a, b = not by_case[label][c]["fell"], not ref[c]["fell"]
                 counts[0 if a and b else 1 if a else 2 if b else 3] += 1
             if common:
-                lines.append(f"| {label} | {counts[0]} | {counts[1]} | {counts[2]} | {counts[3]} |")
+                p = mcnemar_p(counts[1], counts[2])
+                lines.append(f"| {label} | {counts[0]} | {counts[1]} | {counts[2]} | {counts[3]} | {p:.3g} |")
     return "\n".join(lines)
 
 

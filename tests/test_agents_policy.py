@@ -126,3 +126,11 @@ def test_gain_fit_recovers_a_pure_feedback_gain():
     fit = gain_fit(obs, actions)
     assert fit["instant"]["k"] == pytest.approx(0.16) and fit["instant"]["r2"] == pytest.approx(1.0)
     assert fit["gait_mean"]["r2"] < 0.5
+
+
+def test_mcnemar_exact_p_values():
+    from agents.evaluate import mcnemar_p
+
+    assert mcnemar_p(0, 11) == pytest.approx(2 / 2**11)
+    assert mcnemar_p(5, 2) == pytest.approx(58 / 128)
+    assert mcnemar_p(3, 3) == 1.0 and mcnemar_p(0, 0) == 1.0
