@@ -9,6 +9,7 @@
     solo-gym sweep --variants linear,footsteps --seeds 3 --out runs/sw --param payload=0:3:0.5 [--param ...]
                    [--grid FILE.toml] [--scenario walk|straight|s-turn] [--workers W] [--backend local|ray]
     solo-gym demo
+    solo-gym imitate ... | solo-gym train ...   (agents/cli.py)
 
 Bad input (unknown names, ``--seeds 0``, an empty ``--out`` or one that cannot be written, an
 ``--rrd`` that cannot be written, a file that ``view`` cannot show, ...) stops with exit code 2
@@ -128,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solo-12 in MuJoCo with the MPC + whole-body control stack of Léziart et al. (RA-L 2022).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,sweep,demo}")
+    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,sweep,demo,imitate,train}")
     sub.required = True
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
@@ -192,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=positive_int, default=max(1, os.cpu_count() or 1), help="worker processes (default: CPUs)"
     )
     demo.set_defaults(handler=_cmd_demo, subparser=demo)
+
+    from agents.cli import add_subcommands  # imitate, train (learning lives in agents/)
+
+    add_subcommands(sub, CLIError)
     return parser
 
 

@@ -73,6 +73,7 @@ from controllers.robot import JOINT_NAMES
 from solo_gym import render as render_utils
 from solo_gym.commands import COMMAND_DIM, Command, KnotCommand, VelocityFn, make_command
 from solo_gym.conversions import ground_truth_from_physics, measurement_from_physics
+from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, OBSERVATIONS, footstep_observation
 from solo_gym.model import (
     JOINT_LIMITS,
     OFFSCREEN_HEIGHT,
@@ -252,6 +253,8 @@ class Solo12Env(gym.Env):
             reset); None: none.
         backend: with a controller, ``"python"`` or ``"native"`` (the C++ tick, see
             :mod:`controllers.native`); None: native when built (``SOLO_GYM_BACKEND`` overrides).
+        observation: ``"default"`` (layout above) or, with a controller, ``"footstep"``: the
+            footstep-policy observation of :mod:`solo_gym.footstep_obs` (estimates and plan only).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
@@ -288,6 +291,7 @@ class Solo12Env(gym.Env):
         pushes: Sequence[BasePush] = (),
         sensor_noise: SensorNoise | None = None,
         backend: str | None = None,
+        observation: str = "default",
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -320,7 +324,14 @@ class Solo12Env(gym.Env):
             pushes=pushes,
             sensor_noise=sensor_noise,
             backend=backend,
+            observation=observation,
         )
+        if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
+            raise ValueError(
+                f"observation must be one of {', '.join(OBSERVATIONS)} ('footstep' needs a controller), "
+                f"got {observation!r} with controller={controller!r}"
+            )
+        self.observation = observation
         if controller is not None and controller not in CONTROLLER_NAMES:
             raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
         if estimator not in ESTIMATOR_MODES:
@@ -422,7 +433,7 @@ class Solo12Env(gym.Env):
         self.kp = self._per_joint(default_kp if kp is None else kp, "kp")
         self.kd = self._per_joint(default_kd if kd is None else kd, "kd")
         self.action_dim = action_dim
-        self.obs_layout = obs_layout(action_dim)
+        self.obs_layout = obs_layout(action_dim) if observation == "default" else dict(FOOTSTEP_OBS_LAYOUT)
         # "human" without a display shows nothing (with a warning) rather than failing, so the
         # same script runs on a workstation and on a headless machine.
         self._headless_human = render_mode == "human" and not render_utils.has_display()
@@ -434,7 +445,7 @@ class Solo12Env(gym.Env):
             )
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(action_dim,), dtype=np.float32)
-        obs_dim = self.obs_layout["command"].stop
+        obs_dim = max(sl.stop for sl in self.obs_layout.values())
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
 
         self.q_init = q_init_joints()
@@ -779,7 +790,9 @@ class Solo12Env(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def _get_obs(self, command: np.ndarray) -> np.ndarray:
-        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT."""
+        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT (or the footstep one)."""
+        if self.observation == "footstep":
+            return footstep_observation(self.stack, command, self._prev_action)
         sensordata = self.physics.sensordata_view
         sl = self.physics.sensor_slices
         return np.concatenate(

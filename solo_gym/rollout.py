@@ -96,8 +96,9 @@ def make_env(
     timing: bool = False,
     visual_meshes: bool = False,
     measurement_hook: Callable | None = None,
+    observation: str = "default",
 ) -> gym.Env:
-    """Return the env of the spec for ``variant`` (not yet reset)."""
+    """Return the env of the spec for ``variant`` (not yet reset); ``observation`` as the env's option."""
     from solo_gym import ENV_ID  # registers the env
 
     return gym.make(
@@ -106,6 +107,7 @@ def make_env(
         timing=timing,
         visual_meshes=visual_meshes,
         measurement_hook=measurement_hook,
+        observation=observation,
         **env_options(spec),
     )
 
@@ -205,33 +207,48 @@ def run_episode(
     keep_series: bool = True,
     wrap: Callable[[gym.Env], gym.Env] | None = None,
     visual_meshes: bool = False,
+    policy=None,
 ) -> EpisodeResult:
-    """Run ``spec`` with the MPC ``variant`` (zero footstep residuals) and return its result.
+    """Run ``spec`` with the MPC ``variant`` and return its result.
 
     ``timing``: measure solve and tick wall-clock times (``EpisodeResult.timing``); ``wrap``:
     wraps the env (e.g. a recorder) before the episode; ``visual_meshes``: keep the robot's
-    meshes (for recording; no effect on the physics).
+    meshes (for recording; no effect on the physics); ``policy``: a footstep policy (a path or
+    an :class:`agents.Policy` trained on ``variant``) that sets the residuals at every step
+    (default: zero residuals, the pure MPC).
     """
+    observation = "default"
+    if policy is not None:
+        from agents import load_policy  # learning lives in agents/
+        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+        policy = load_policy(policy)
+        policy.check_env(variant, FOOTSTEP_OBS_DIM)
+        observation = policy.observation
     logger = EpisodeLogger()
-    env = make_env(spec, variant, timing=timing, visual_meshes=visual_meshes, measurement_hook=logger)
+    env = make_env(
+        spec, variant, timing=timing, visual_meshes=visual_meshes, measurement_hook=logger, observation=observation
+    )
     if wrap is not None:
         env = wrap(env)
     try:
-        return _run(env, spec, variant, logger, timing, keep_series)
+        return _run(env, spec, variant, logger, timing, keep_series, policy)
     finally:
         env.close()
 
 
-def _run(env, spec, variant, logger: EpisodeLogger, timing: bool, keep_series: bool) -> EpisodeResult:
+def _run(env, spec, variant, logger: EpisodeLogger, timing: bool, keep_series: bool, policy=None) -> EpisodeResult:
     physics = env.unwrapped.physics
     wall_start = _time.perf_counter()
-    env.reset(seed=spec.seed)
+    obs, _ = env.reset(seed=spec.seed)
     logger.start()
     action = np.zeros(env.action_space.shape, dtype=np.float32)
     info: dict[str, Any] = {}
     termination = None
     while True:  # the env truncates at the spec's duration
-        _, _, terminated, truncated, info = env.step(action)
+        if policy is not None:
+            action = policy(obs)
+        obs, _, terminated, truncated, info = env.step(action)
         logger.end_step(physics, info)
         if terminated or truncated:
             termination = info["termination"]

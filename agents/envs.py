@@ -1,0 +1,286 @@
+"""Randomised training episodes and the one function that builds an env from an episode spec.
+
+A training episode is a :class:`solo_gym.episodes.EpisodeSpec` (seed, friction, unmodelled
+payload, pushes at gait phases, sensor noise) plus its own velocity profile (knots up to the
+policy's speed target) and the stack's command limits, all drawn from one seeded
+``np.random.Generator``: a training run is reproducible from its seed. Episode seeds are drawn
+at or above :data:`TRAINING_SEED_MIN`, so the evaluation seeds below it are never trained on.
+
+:func:`make_spec_env` is the only place that turns a spec into an env; :class:`SpecEnv` applies
+its pushes and payload inside ``step``/``reset`` (as :func:`solo_gym.episodes.run_episode`
+does) and :class:`RandomisedEnv` draws a new episode at every reset (for PPO).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from controllers.config import StackConfig
+from solo_gym.commands import KnotCommand, make_command
+from solo_gym.episodes import (
+    GAIT,
+    GAIT_PHASES,
+    ROWS_PER_PHASE,
+    STEP_DT,
+    EpisodeSpec,
+    ExtraMass,
+    Push,
+    SensorNoise,
+    episode_command,
+)
+
+TRAINING_SEED_MIN = 1_000_000  # training episode seeds are >= this; evaluation uses seeds below it
+SPEED_TARGET = 1.2  # metres/second, the forward speed a policy is trained up to
+FRICTIONS = (0.5, 0.7, 1.0)  # floor friction values drawn (a few, so envs are reused)
+
+
+@dataclass(frozen=True)
+class RandomisationConfig:
+    """Ranges of the randomised training episodes (probabilities per episode)."""
+
+    duration: tuple[float, float] = (3.0, 6.0)  # seconds
+    speed_target: float = SPEED_TARGET  # largest forward command, m/s
+    p_fast: float = 0.2  # chance of a forward ramp to [0.8, speed_target] m/s
+    vx: tuple[float, float] = (-0.3, 0.8)  # m/s, other episodes
+    vy_max: float = 0.3  # m/s
+    wz_max: float = 0.8  # rad/s
+    p_payload: float = 0.5
+    payload_mass: tuple[float, float] = (0.05, 0.3)  # kg, at most 0.1 m / 0.05 m from the base centre
+    p_push: float = 0.6
+    push_force: tuple[float, float] = (10.0, 40.0)  # newtons, 0.1 s, any horizontal direction
+    p_second_push: float = 0.3
+    p_noise: float = 0.5
+
+
+@dataclass(frozen=True)
+class TrainingEpisode:
+    """An episode spec, its velocity profile and the command limits of the stack."""
+
+    spec: EpisodeSpec
+    command: KnotCommand | None = None  # None: the spec's named command
+    command_limits: tuple[float, float, float] = (SPEED_TARGET, 0.5, 1.2)
+
+
+def _command(rng: np.random.Generator, cfg: RandomisationConfig, duration: float) -> KnotCommand:
+    """Return at rest 0.5 s, then held velocities joined by smooth ramps (fast: one ramp to top speed)."""
+    times, values = [0.0, 0.5], [np.zeros(3), np.zeros(3)]
+    t = 0.5
+    if rng.uniform() < cfg.p_fast:
+        ramp = rng.uniform(1.5, 2.5)
+        target = np.array([rng.uniform(0.8, cfg.speed_target), 0.0, 0.0])
+        times.append(t + ramp)
+        values.append(target)
+        return KnotCommand(name="random", times=np.array(times), values=np.array(values), duration=duration)
+    while t < duration:
+        t += rng.uniform(0.5, 1.5)
+        target = np.array(
+            [rng.uniform(*cfg.vx), rng.uniform(-cfg.vy_max, cfg.vy_max), rng.uniform(-cfg.wz_max, cfg.wz_max)]
+        )
+        times.append(t)
+        values.append(target)
+        t += rng.uniform(1.0, 2.5)
+        times.append(t)
+        values.append(target)
+    return KnotCommand(name="random", times=np.array(times), values=np.array(values), duration=duration)
+
+
+def _push(rng: np.random.Generator, cfg: RandomisationConfig, duration: float) -> Push | None:
+    first, last = 2, int((duration - 0.8) / GAIT.period)  # whole gait cycles, at least 0.8 s to recover
+    if last < first:
+        return None
+    return Push(
+        force=float(rng.uniform(*cfg.push_force)),
+        direction=float(rng.uniform(0.0, 360.0)),
+        duration=0.1,
+        phase=int(rng.integers(GAIT_PHASES)),
+        cycle=int(rng.integers(first, last + 1)),
+    )
+
+
+def sample_episode(rng: np.random.Generator, cfg: RandomisationConfig = RandomisationConfig()) -> TrainingEpisode:
+    """Draw one randomised training episode from ``rng``."""
+    duration = round(float(rng.uniform(*cfg.duration)), 2)
+    seed = int(rng.integers(TRAINING_SEED_MIN, 2**31 - 1))
+    command = _command(rng, cfg, duration)
+    masses: tuple[ExtraMass, ...] = ()
+    if rng.uniform() < cfg.p_payload:
+        position = (rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), 0.02)
+        masses = (ExtraMass(float(rng.uniform(*cfg.payload_mass)), position),)
+    pushes = []
+    if rng.uniform() < cfg.p_push:
+        for _ in range(2 if rng.uniform() < cfg.p_second_push else 1):
+            push = _push(rng, cfg, duration)
+            if push is not None and all(p.start_step != push.start_step for p in pushes):
+                pushes.append(push)
+    noise = SensorNoise()
+    if rng.uniform() < cfg.p_noise:
+        scale = rng.uniform(0.5, 1.5)
+        noise = SensorNoise(
+            imu_orientation=0.002 * scale,
+            gyro=0.01 * scale,
+            accelerometer=0.05 * scale,
+            encoder_pos=0.001 * scale,
+            encoder_vel=0.05 * scale,
+            seed=int(rng.integers(2**31 - 1)),
+        )
+    spec = EpisodeSpec(
+        seed=seed,
+        command="random",  # the profile is the episode's own knots (TrainingEpisode.command)
+        duration=duration,
+        friction=float(FRICTIONS[int(rng.integers(len(FRICTIONS)))]),
+        masses=masses,
+        pushes=tuple(sorted(pushes, key=lambda p: p.start_step)),
+        noise=noise,
+    )
+    limits = (max(1.0, cfg.speed_target), 0.5, 1.2)
+    return TrainingEpisode(spec, command, limits)
+
+
+def _episode_command(episode: TrainingEpisode) -> KnotCommand:
+    """Return the episode's velocity profile, lasting the spec's duration."""
+    if episode.command is not None:
+        return episode.command
+    spec = episode.spec
+    command = episode_command(spec)
+    if isinstance(command, str):
+        # Named profiles with the spec's duration; "random" drawn from the spec's seed.
+        command = make_command(command, rng=np.random.default_rng(spec.seed), duration=spec.duration)
+    return command
+
+
+def _world_key(episode: TrainingEpisode) -> tuple:
+    """What an env is built with (not changeable at reset): friction, terrain, limits, payload, noise."""
+    spec = episode.spec
+    return (spec.friction, spec.terrain, tuple(episode.command_limits), spec.masses, spec.noise, spec.compensation)
+
+
+class SpecEnv(gym.Wrapper):
+    """Plays episode specs that share one world (:func:`_world_key`): command and pushes per reset.
+
+    ``reset(options={"episode": TrainingEpisode | EpisodeSpec})`` switches the episode; the reset
+    seed is the spec's. Payload, sensor noise, friction and terrain are the env's own options,
+    fixed when it was built (:func:`make_spec_env`); the pushes go to the env's ``pushes`` reset option.
+    """
+
+    def __init__(self, env: gym.Env, episode: TrainingEpisode) -> None:
+        super().__init__(env)
+        self.episode = episode
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        options = dict(options or {})
+        episode = options.pop("episode", self.episode)
+        if isinstance(episode, EpisodeSpec):
+            episode = TrainingEpisode(episode)
+        if _world_key(episode) != _world_key(self.episode):
+            raise ValueError(
+                f"this env was built for the world {_world_key(self.episode)}, the episode needs {_world_key(episode)}"
+            )
+        self.episode = episode
+        spec = episode.spec
+        options["command"] = _episode_command(episode)
+        options["pushes"] = tuple(push.base_push() for push in spec.pushes)
+        return self.env.reset(seed=spec.seed if seed is None else seed, options=options)
+
+
+def make_spec_env(
+    episode: TrainingEpisode | EpisodeSpec, variant: str, observation: str = "footstep", **env_kwargs: Any
+) -> SpecEnv:
+    """Return the env of ``episode`` for the MPC ``variant`` (the one place a spec becomes an env).
+
+    The world comes from :func:`solo_gym.rollout.env_options` (the same as ``run_episode``'s), the
+    command limits from the episode; :class:`SpecEnv` switches command and pushes at each reset.
+    """
+    from solo_gym import ENV_ID  # registers the env
+    from solo_gym.rollout import env_options
+
+    if isinstance(episode, EpisodeSpec):
+        episode = TrainingEpisode(episode, None, StackConfig().command_limits)
+    options = env_options(episode.spec)
+    options.update(command=_episode_command(episode), command_limits=tuple(episode.command_limits))
+    options.update(env_kwargs)
+    env = gym.make(ENV_ID, controller=variant, observation=observation, disable_env_checker=True, **options)
+    return SpecEnv(env, episode)
+
+
+class RandomisedEnv(gym.Env):
+    """A new randomised training episode at every reset, drawn from a generator seeded once.
+
+    Envs are built once per (friction, terrain, limits) and reused. ``info["episode_spec"]`` at
+    reset holds the spec's JSON.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        variant: str,
+        seed: int = 0,
+        config: RandomisationConfig = RandomisationConfig(),
+        reward=None,
+    ) -> None:
+        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+        self.variant = variant
+        self.config = config
+        self.reward = reward
+        self._rng = np.random.default_rng(seed)
+        self._envs: dict[tuple, SpecEnv] = {}
+        self._current: SpecEnv | None = None
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        return self._reset_episode(sample_episode(self._rng, self.config))
+
+    def _reset_episode(self, episode: TrainingEpisode):
+        key = _world_key(episode)
+        env = self._envs.get(key)
+        if env is None:  # a new world: build its env, drop the previous one (payloads rarely repeat)
+            self.close()
+            env = self._envs[key] = make_spec_env(episode, self.variant)
+        self._current = env
+        obs, info = env.reset(options={"episode": episode})
+        if self.reward is not None:
+            self.reward.reset(env)
+        info["episode_spec"] = episode.spec.to_json()
+        return obs, info
+
+    def step(self, action):
+        if self._current is None:
+            raise RuntimeError("call reset() before step()")
+        obs, reward, terminated, truncated, info = self._current.step(action)
+        if self.reward is not None:
+            reward, terms = self.reward(self._current, np.asarray(action, dtype=float), info, terminated)
+            info["agent_reward_terms"] = terms
+        return obs, float(reward), terminated, truncated, info
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+        self._envs.clear()
+
+
+def episode_seeds_held_out(seeds) -> None:
+    """Raise ValueError if an evaluation seed could be a training one (>= TRAINING_SEED_MIN)."""
+    bad = [s for s in seeds if s >= TRAINING_SEED_MIN]
+    if bad:
+        raise ValueError(f"evaluation seeds must be < {TRAINING_SEED_MIN} (training draws above), got {bad}")
+
+
+__all__ = [
+    "FRICTIONS",
+    "ROWS_PER_PHASE",
+    "STEP_DT",
+    "RandomisationConfig",
+    "RandomisedEnv",
+    "SpecEnv",
+    "TrainingEpisode",
+    "make_spec_env",
+    "sample_episode",
+]
