@@ -415,6 +415,11 @@ def _compare(
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached
         raise CLIError(str(err)) from err
+    return _summary(outcome, start)
+
+
+def _summary(outcome, start: float) -> int:
+    """Print what a compare or sweep run did; return its exit code (1 if an episode failed)."""
     print(
         f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
         f"({time.perf_counter() - start:.0f} s). Report: {outcome.report}"
@@ -477,11 +482,7 @@ def _cmd_sweep(args, parser, argv) -> int:
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached
         raise CLIError(str(err)) from err
-    print(
-        f"{outcome.n_run} episodes run, {outcome.n_skipped} already done, {outcome.n_errors} failed "
-        f"({time.perf_counter() - start:.0f} s). Report: {outcome.report}"
-    )
-    return EXIT_FAILURE if outcome.n_errors else 0
+    return _summary(outcome, start)
 
 
 def _cmd_demo(args, parser, argv) -> int:

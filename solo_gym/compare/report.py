@@ -139,12 +139,17 @@ def write_report(
         "- " + ", ".join(f"`{p}`" for p in plots_written) + ": the plots above.",
         "",
     ]
+    return save_report(out, lines)
+
+
+# --- Markdown -------------------------------------------------------------------------------
+def save_report(out: Path, lines: Sequence[str]) -> Path:
+    """Write the report's lines to ``out/report.md``; return its path."""
     path = out / REPORT_FILE
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
 
 
-# --- Markdown -------------------------------------------------------------------------------
 def errors_section(out: Path, keys: Sequence[str], records: Records) -> list[str]:
     """Return the section listing the unfinished ``keys`` that raised (their last line), or nothing."""
     errors = load_errors(out, [k for k in keys if k not in records])

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from solo_gym.compare.plan import PlannedEpisode
-from solo_gym.compare.report import REPORT_FILE, errors_section, markdown_table
+from solo_gym.compare.report import errors_section, markdown_table, save_report
 from solo_gym.compare.stats import Cell, CellKey, Records, group_cells
 from solo_gym.compare.store import RESULTS_FILE
 from solo_gym.sweep import plots, stats
@@ -85,9 +85,7 @@ def write_sweep_report(
         "- " + ", ".join(f"`{p}`" for p in figures) + ": the maps above.",
         "",
     ]
-    path = out / REPORT_FILE
-    path.write_text("\n".join(lines), encoding="utf-8")
-    return path
+    return save_report(out, lines)
 
 
 def _slice_text(others: Mapping[str, float]) -> str:
