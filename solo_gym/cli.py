@@ -5,7 +5,7 @@
     solo-gym run --controller linear --scenario straight [--duration 11] [--seed 0] [--rrd run.rrd] [--viewer]
     solo-gym view run.rrd [--web]
     solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
-                     [--backend local|ray] [--address ADDR]
+                     [--backend local|ray] [--address ADDR] [--policy PATH[,PATH...]]
     solo-gym sweep --variants linear,footsteps --seeds 3 --out runs/sw --param payload=0:3:0.5 [--param ...]
                    [--grid FILE.toml] [--scenario walk|straight|s-turn] [--workers W] [--backend local|ray]
     solo-gym demo
@@ -175,6 +175,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--push-forces",
         type=force_list,
         help=f"push grid in N (default {','.join(f'{f:g}' for f in PUSH_FORCES)})",
+    )
+    compare.add_argument(
+        "--policy",
+        metavar="PATH[,PATH...]",
+        help="footstep policies (policy.zip or its folder): one row each, e.g. linear+bc_footsteps, on its base variant",
     )
     _backend_options(compare)
     compare.epilog = "Scenarios — " + _scenario_help()
@@ -379,16 +384,17 @@ def _compare(
     skip_unavailable=False,
     backend="local",
     address=None,
+    policies=(),
 ) -> int:
     from solo_gym.compare import check_output_dir, plan_episodes, run_compare
 
     try:
-        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies)
         check_output_dir(out)
     except ValueError as err:
         parser.error(str(err))
     _check_backend(parser, backend, workers, address)
-    problems = _unavailable(variants)
+    problems = _unavailable(list(dict.fromkeys([*variants, *(row.base for row in policies)])))
     if problems and skip_unavailable:
         for variant, message in problems.items():
             print(f"skipping {variant}: {message}", file=sys.stderr)
@@ -401,8 +407,12 @@ def _compare(
         hint = f"; compare the others with --variants {','.join(others)}" if others else ""
         raise CLIError("\n".join(problems.values()) + hint)
     n = len({p.key for p in planned})
-    print(f"{n} episodes ({', '.join(scenarios)} x {', '.join(variants)} x {seeds} seed(s)) into {out}", flush=True)
-    from solo_gym.compare import command_line
+    rows = [*variants, *(row.label for row in policies)]
+    print(f"{n} episodes ({', '.join(scenarios)} x {', '.join(rows)} x {seeds} seed(s)) into {out}", flush=True)
+    from solo_gym.compare import command_line, policy_pairing
+
+    for row in policies:
+        print(f"{row.label}: {policy_pairing(row, rows)}", flush=True)
 
     start = time.perf_counter()
     try:
@@ -417,6 +427,7 @@ def _compare(
             command_line=command_line(argv),
             backend=backend,
             address=address,
+            policies=policies,
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached
         raise CLIError(str(err)) from err
@@ -435,6 +446,7 @@ def _summary(outcome, start: float) -> int:
 def _cmd_compare(args, parser, argv) -> int:
     scenarios = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario", allow_all=True)
     variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
+    policies = _policy_rows(parser, args.policy)
     return _compare(
         parser,
         scenarios,
@@ -447,7 +459,23 @@ def _cmd_compare(args, parser, argv) -> int:
         argv,
         backend=args.backend,
         address=args.address,
+        policies=policies,
     )
+
+
+def _policy_rows(parser: argparse.ArgumentParser, text: str | None) -> list:
+    """Return the policy rows of ``--policy`` (exit 2, before any episode, if one cannot run)."""
+    if text is None:
+        return []
+    from solo_gym.compare import policy_rows
+
+    paths = [p.strip() for p in text.split(",") if p.strip()]
+    if not paths:
+        parser.error("--policy: no path given; expected PATH[,PATH...] of policy.zip files or their folders")
+    try:
+        return policy_rows(paths)
+    except ValueError as err:
+        parser.error(str(err))
 
 
 def _cmd_sweep(args, parser, argv) -> int:

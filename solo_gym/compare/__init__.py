@@ -27,12 +27,15 @@ One trade per module, in the order of a run:
 from solo_gym.compare.plan import (
     VARIANT_NAMES,
     PlannedEpisode,
+    PolicyRow,
     check_output_dir,
     check_variant_available,
     parse_names,
     plan_episodes,
+    policy_label,
+    policy_rows,
 )
-from solo_gym.compare.report import REPORT_FILE, RunInfo, command_line, write_report
+from solo_gym.compare.report import REPORT_FILE, RunInfo, command_line, policy_pairing, write_report
 from solo_gym.compare.run import CompareOutcome, run_compare, run_job
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, SeriesError, load_records, load_series
 from solo_gym.episodes import HOLD_WINDOWS, SCENARIO_NAMES
@@ -47,6 +50,7 @@ __all__ = [
     "VARIANT_NAMES",
     "CompareOutcome",
     "PlannedEpisode",
+    "PolicyRow",
     "RunInfo",
     "SeriesError",
     "check_output_dir",
@@ -56,6 +60,9 @@ __all__ = [
     "load_series",
     "parse_names",
     "plan_episodes",
+    "policy_label",
+    "policy_pairing",
+    "policy_rows",
     "run_compare",
     "run_job",
     "write_report",

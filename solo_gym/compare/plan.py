@@ -25,6 +25,54 @@ VELOCITY_PLOT_SCENARIOS = ("straight", "s-turn", "outdoor")  # scenarios that tr
 
 
 @dataclass(frozen=True)
+class PolicyRow:
+    """A learned footstep policy run as a row of the comparison, on its base variant's stack."""
+
+    label: str  # e.g. "linear+bc_footsteps": the record's variant, never an MPC variant's name
+    base: str  # the MPC variant it was trained on (``agents.load_policy(path).controller``)
+    path: str  # the policy.zip, or the directory holding one
+
+
+def policy_label(path: str | os.PathLike, base: str) -> str:
+    """Return "<base>+<name>", the name being the policy's directory (or its file's stem)."""
+    path = Path(path)
+    name = path.name if path.is_dir() else (path.parent.name if path.stem == "policy" else path.stem)
+    return f"{base}+{name or path.stem}"
+
+
+def policy_rows(paths: Sequence[str | os.PathLike]) -> list[PolicyRow]:
+    """Load each footstep policy and return its row; ValueError if one cannot run in a comparison.
+
+    A policy must load (``agents.load_policy``), observe the footstep observation of the env
+    (:mod:`solo_gym.footstep_obs`) and have a label unlike every other row's.
+    """
+    from agents import load_policy  # learning lives in agents/
+    from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+    rows: list[PolicyRow] = []
+    for path in paths:
+        try:
+            policy = load_policy(path)
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(f"--policy {str(path)!r}: {err}") from err
+        if policy.controller not in VARIANT_NAMES:
+            raise ValueError(
+                f"--policy {str(path)!r} was trained on the base {policy.controller!r}; "
+                f"expected one of {', '.join(VARIANT_NAMES)}"
+            )
+        if policy.obs_dim != FOOTSTEP_OBS_DIM:
+            raise ValueError(
+                f"--policy {str(path)!r} expects {policy.obs_dim} observation values; the env's footstep "
+                f"observation has {FOOTSTEP_OBS_DIM}: it was trained on another observation"
+            )
+        row = PolicyRow(policy_label(path, policy.controller), policy.controller, str(path))
+        if any(r.label == row.label for r in rows):
+            raise ValueError(f"two policies have the row label {row.label!r}: rename one of the folders or files")
+        rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
 class PlannedEpisode:
     """One planned episode: a scenario case, a seed and a variant."""
 
@@ -32,7 +80,8 @@ class PlannedEpisode:
     case: str
     seed: int
     spec: EpisodeSpec
-    variant: str
+    variant: str  # an MPC variant, or the label of a policy row
+    policy: PolicyRow | None = None
 
     @property
     def key(self) -> str:
@@ -61,8 +110,9 @@ def plan_episodes(
     seeds: int,
     duration: float | None = None,
     push_forces: Sequence[float] | None = None,
+    policies: Sequence[PolicyRow] = (),
 ) -> list[PlannedEpisode]:
-    """Return every (scenario case, seed, variant) of a comparison; seeds are 0..seeds-1."""
+    """Return every (scenario case, seed, variant) of a comparison, then the policy rows; seeds are 0..seeds-1."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"the number of seeds must be an integer >= 1, got {seeds!r}")
     forces = None if push_forces is None else tuple(float(f) for f in push_forces)
@@ -73,6 +123,8 @@ def plan_episodes(
             for case in scenario_cases(scenario, seed, duration=duration, push_forces=forces):
                 for variant in variants:
                     planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, variant))
+                for row in policies:
+                    planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, row.label, row))
     return planned
 
 

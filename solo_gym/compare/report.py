@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from solo_gym.compare import plots, stats
-from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS, PlannedEpisode
+from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS, PlannedEpisode, PolicyRow
 from solo_gym.compare.reading import reading
 from solo_gym.compare.stats import Cell, CellKey, Records
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, load_all_series, load_errors
@@ -34,6 +34,7 @@ class RunInfo:
     n_run: int  # episodes run now
     n_skipped: int  # episodes taken from earlier runs
     command_line: str | None = None
+    policies: tuple[PolicyRow, ...] = ()  # footstep-policy rows, after the variants
 
 
 @dataclass(frozen=True)
@@ -117,9 +118,9 @@ def write_report(
         f"Episodes: {sum(k in records for k in keys)} of {len(keys)} finished ({run.n_run} run now in "
         f"{run.wall_time:.0f} s with {run.workers} worker(s), {run.n_skipped} taken from earlier runs).",
         "",
-        METHODS,
-        "",
     ]
+    lines += _policy_lines(run.policies, variants)
+    lines += [METHODS, ""]
     lines += ["## Reading", ""] + [f"- {r}" for r in reading(cells, records, variants, scenarios)] + [""]
     for scenario in scenarios:
         lines += _scenario_section(cells, records, planned, scenario, variants)
@@ -212,6 +213,25 @@ def _scenario_section(
     if scenario in VELOCITY_PLOT_SCENARIOS:
         lines += ["", f"![velocities {scenario}](velocity_{scenario}.png)", ""]
     return lines
+
+
+def policy_pairing(row: PolicyRow, rows: Sequence[str]) -> str:
+    """Return which row a policy row is paired against: its base variant if compared, else say so."""
+    if row.base in rows:
+        return f"paired against its base variant {row.base}"
+    others = [r for r in rows if r != row.label]
+    against = f"paired against {', '.join(others)} only" if others else "paired against no other row"
+    return f"its base variant {row.base} is not compared: {against}"
+
+
+def _policy_lines(policies: Sequence[PolicyRow], rows: Sequence[str]) -> list[str]:
+    """Return the header lines naming each policy row: its policy file, base stack and pairing."""
+    if not policies:
+        return []
+    lines = ["Policy rows (learned footstep residuals on a variant's stack, on the same episodes):", ""]
+    for row in policies:
+        lines.append(f"- {row.label}: policy `{row.path}` on the {row.base} stack; {policy_pairing(row, rows)}.")
+    return lines + [""]
 
 
 def _variant_tables(cells, records, scenario: str, case: str, variants) -> list[str]:

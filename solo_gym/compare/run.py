@@ -13,7 +13,7 @@ from typing import Any
 
 from solo_gym import episodes
 from solo_gym.backends import Backend, make_backend
-from solo_gym.compare.plan import PlannedEpisode, check_output_dir, keeps_series, plan_episodes
+from solo_gym.compare.plan import PlannedEpisode, PolicyRow, check_output_dir, keeps_series, plan_episodes
 from solo_gym.compare.report import RunInfo, write_report
 from solo_gym.compare.store import RESULTS_FILE, load_records, save_error, save_result
 from solo_gym.episodes import EpisodeSpec
@@ -22,7 +22,7 @@ logger = logging.getLogger(__name__)
 
 
 def _job_payload(item: PlannedEpisode, keep_series: bool, timing: bool) -> dict[str, Any]:
-    return {
+    payload = {
         "key": item.key,
         "spec": item.spec.to_dict(),
         "variant": item.variant,
@@ -31,6 +31,9 @@ def _job_payload(item: PlannedEpisode, keep_series: bool, timing: bool) -> dict[
         "keep_series": keep_series,
         "timed": timing,
     }
+    if item.policy is not None:  # a policy row: its label is the variant, run on the base's stack
+        payload |= {"policy": item.policy.path, "base_variant": item.policy.base}
+    return payload
 
 
 def run_job(payload: dict[str, Any]) -> dict[str, Any]:
@@ -38,7 +41,11 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
     spec = EpisodeSpec.from_dict(payload["spec"])
     try:
         result = episodes.run_episode(
-            spec, payload["variant"], timing=payload["timed"], keep_series=payload["keep_series"]
+            spec,
+            payload.get("base_variant", payload["variant"]),
+            timing=payload["timed"],
+            keep_series=payload["keep_series"],
+            policy=payload.get("policy"),
         )
     except Exception:  # one failing episode must not lose the others: recorded, reported, retried
         return {**payload, "error": traceback.format_exc()}
@@ -132,18 +139,23 @@ def run_compare(
     command_line: str | None = None,
     backend: str = "local",
     address: str | None = None,
+    policies: Sequence[PolicyRow] = (),
 ) -> CompareOutcome:
     """Run the comparison into ``out`` (skipping finished episodes), then write the report.
+
+    ``policies``: footstep-policy rows (:func:`~solo_gym.compare.plan.policy_rows`), run on the
+    same episodes as the variants and reported as rows of their own, next to their base variant.
 
     ``backend``: "local" (``workers`` processes) or "ray" (a local Ray instance of ``workers``
     CPUs, or the cluster at ``address``); the records are the same (:mod:`solo_gym.backends`).
     """
     runner = make_backend(backend, workers, address)
     out = check_output_dir(out)
-    planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+    planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies)
     counts = run_planned(out, planned, runner, timing, progress)
-    run = RunInfo(seeds, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line)
-    report = write_report(out, planned, load_records(out), variants, run)
+    run = RunInfo(seeds, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line, tuple(policies))
+    rows = [*variants, *(row.label for row in policies)]
+    report = write_report(out, planned, load_records(out), rows, run)
     return CompareOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)
 
 
