@@ -179,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument(
         "--policy",
         metavar="PATH[,PATH...]",
-        help="footstep policies (policy.zip or its folder): one row each, e.g. linear+bc_footsteps, on its base variant",
+        help="footstep policies (policy.zip or its folder): a row each (e.g. linear+bc_footsteps) on its base variant",
     )
     _backend_options(compare)
     compare.epilog = "Scenarios — " + _scenario_help()
