@@ -24,7 +24,7 @@ fi
 stamp="$venv/.installed-$(cat pyproject.toml constraints.txt CMakeLists.txt \
   $(find controllers/native/src solo_gym/native/src -type f | sort) | sha1sum | cut -c1-12)"
 if [ ! -f "$stamp" ]; then
-  "$venv/bin/pip" install -q -c constraints.txt -e '.[dev,viz,ray]'
+  "$venv/bin/pip" install -q -c constraints.txt -e '.[dev,viz,ray,rl]'
   touch "$stamp"
 fi
 # Offscreen rendering (MuJoCo's EGL backend, chosen by solo_gym when there is no display)
