@@ -11,32 +11,12 @@ extra (``pip install 'solo-gym[rl]'``): without it they stop with exit code 1 an
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
 
-VARIANTS = ("linear", "nonlinear", "footsteps")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
+from controllers.mpc import VARIANTS
+from solo_gym.cli import non_negative_int, positive_int
 
 
 def add_subcommands(sub, cli_error: type[Exception]) -> None:
@@ -47,28 +27,28 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     imitate = sub.add_parser("imitate", help="learn the footsteps MPC's foothold decisions (BC + DAgger)")
     imitate.add_argument("--expert", default="footsteps", choices=["footsteps"], help="the expert variant")
     imitate.add_argument("--controller", default="linear", choices=["linear", "nonlinear"], help="the learner's base")
-    imitate.add_argument("--episodes", type=_positive_int, required=True, help="expert episodes (randomised)")
-    imitate.add_argument("--dagger", type=_non_negative_int, default=0, help="DAgger rounds (default 0)")
-    imitate.add_argument("--dagger-episodes", type=_positive_int, help="episodes per DAgger round (default N/2)")
+    imitate.add_argument("--episodes", type=positive_int, required=True, help="expert episodes (randomised)")
+    imitate.add_argument("--dagger", type=non_negative_int, default=0, help="DAgger rounds (default 0)")
+    imitate.add_argument("--dagger-episodes", type=positive_int, help="episodes per DAgger round (default N/2)")
     imitate.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun reuses its data)")
-    imitate.add_argument("--seed", type=_non_negative_int, default=0, help="seed of the episodes and fit")
-    imitate.add_argument("--workers", type=_positive_int, default=1, help="collection processes (same data)")
-    imitate.add_argument("--epochs", type=_positive_int, default=60, help="fitting epochs per round")
+    imitate.add_argument("--seed", type=non_negative_int, default=0, help="seed of the episodes and fit")
+    imitate.add_argument("--workers", type=positive_int, default=1, help="collection processes (same data)")
+    imitate.add_argument("--epochs", type=positive_int, default=60, help="fitting epochs per round")
     imitate.set_defaults(handler=lambda a, p, argv: _cmd_imitate(a, argv, cli_error), subparser=imitate)
 
     train = sub.add_parser("train", help="residual PPO on the footstep heuristic of an MPC variant")
     train.add_argument("--controller", required=True, choices=list(VARIANTS), help="the base MPC variant")
-    train.add_argument("--timesteps", type=_positive_int, required=True, help="env steps (20 ms each) to train")
+    train.add_argument("--timesteps", type=positive_int, required=True, help="env steps (20 ms each) to train")
     train.add_argument("--out", required=True, metavar="DIR", help="output directory")
-    train.add_argument("--seed", type=_non_negative_int, default=0, help="seed (episodes, network, sampling)")
-    train.add_argument("--workers", type=_positive_int, default=1, help="env processes (SubprocVecEnv when > 1)")
+    train.add_argument("--seed", type=non_negative_int, default=0, help="seed (episodes, network, sampling)")
+    train.add_argument("--workers", type=positive_int, default=1, help="env processes (SubprocVecEnv when > 1)")
     train.add_argument("--init", metavar="PATH", help="start from this policy (e.g. the imitation one)")
     train.add_argument("--resume", action="store_true", help="continue from DIR's latest checkpoint")
-    train.add_argument("--n-steps", type=_positive_int, default=512, help="PPO rollout steps per worker")
+    train.add_argument("--n-steps", type=positive_int, default=512, help="PPO rollout steps per worker")
     train.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step size (default 3e-4)")
-    train.add_argument("--eval-every", type=_non_negative_int, default=20_000, help="steps between evaluations")
-    train.add_argument("--eval-episodes", type=_positive_int, default=4, help="held-out evaluation episodes")
-    train.add_argument("--checkpoint-every", type=_positive_int, default=10_000, help="steps between checkpoints")
+    train.add_argument("--eval-every", type=non_negative_int, default=20_000, help="steps between evaluations")
+    train.add_argument("--eval-episodes", type=positive_int, default=4, help="held-out evaluation episodes")
+    train.add_argument("--checkpoint-every", type=positive_int, default=10_000, help="steps between checkpoints")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(handler=lambda a, p, argv: _cmd_train(a, argv, cli_error), subparser=train)
 

@@ -115,6 +115,21 @@ def _raise_non_finite(measurement: Measurement, vwx: float, vwy: float, vwz: flo
     )
 
 
+def ground_truth_items(ground_truth: GroundTruth | tuple | None) -> tuple:
+    """Return the four items of the simulator truth given in ground-truth mode, or raise ValueError."""
+    if ground_truth is None:
+        raise ValueError(
+            "ground_truth: expected (base_pos_world, base_quat_xyzw, base_linvel_world, "
+            "base_angvel_b) since config.ground_truth is set, got None"
+        )
+    if len(ground_truth) != 4:
+        raise ValueError(
+            "ground_truth: expected 4 items (base_pos_world, base_quat_xyzw, base_linvel_world, "
+            f"base_angvel_b), got {len(ground_truth)}"
+        )
+    return tuple(ground_truth)
+
+
 class Estimator:
     """Complementary-filter estimator of the base state (see the module docstring for the scheme).
 
@@ -357,17 +372,7 @@ class Estimator:
     @staticmethod
     def _check_truth(ground_truth: GroundTruth | tuple | None) -> tuple[np.ndarray, ...]:
         """Return (base_pos_world, world_R_base, base_linvel_world, base_angvel_b) or raise ValueError."""
-        if ground_truth is None:
-            raise ValueError(
-                "ground_truth: expected (base_pos_world, base_quat_xyzw, base_linvel_world, "
-                "base_angvel_b) since config.ground_truth is set, got None"
-            )
-        if len(ground_truth) != 4:
-            raise ValueError(
-                "ground_truth: expected 4 items (base_pos_world, base_quat_xyzw, base_linvel_world, "
-                f"base_angvel_b), got {len(ground_truth)}"
-            )
-        pos, quat, linvel_world, angvel_b = ground_truth
+        pos, quat, linvel_world, angvel_b = ground_truth_items(ground_truth)
         truth = (
             _vector("ground_truth.base_pos_world", pos, 3),
             _rotation_from_quat("ground_truth.base_quat_xyzw", quat),

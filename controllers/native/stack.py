@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
-from controllers.estimator import EstimatedState, _vector
+from controllers.estimator import EstimatedState, _vector, ground_truth_items
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc.base import MPCProblem
 from controllers.native import require_native
@@ -197,7 +197,7 @@ class NativeControlStack(ControlStack):
     ) -> StackOutput:
         """Run one 1 ms control tick and return the PD commands (as :meth:`ControlStack.tick`)."""
         command = np.asarray(command, dtype=float)
-        truth = _truth(ground_truth) if self._truth_mode else None
+        truth = ground_truth_items(ground_truth) if self._truth_mode else None
         meas = _measurement(measurement)
         n = self._n
         if n % self.config.mpc_every == 0:
@@ -290,17 +290,3 @@ def _measurement(measurement: Measurement) -> tuple[np.ndarray, ...]:
         _vector(f"measurement.{name}", value, size)
         for name, value, size in zip(measurement._fields, measurement, _MEASUREMENT_SIZES, strict=True)
     )
-
-
-def _truth(ground_truth) -> tuple[np.ndarray, ...]:
-    if ground_truth is None:
-        raise ValueError(
-            "ground_truth: expected (base_pos_world, base_quat_xyzw, base_linvel_world, "
-            "base_angvel_b) since config.ground_truth is set, got None"
-        )
-    if len(ground_truth) != 4:
-        raise ValueError(
-            "ground_truth: expected 4 items (base_pos_world, base_quat_xyzw, base_linvel_world, "
-            f"base_angvel_b), got {len(ground_truth)}"
-        )
-    return tuple(ground_truth)
