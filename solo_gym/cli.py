@@ -181,6 +181,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PATH[,PATH...]",
         help="footstep policies (policy.zip or its folder): a row each (e.g. linear+bc_footsteps) on its base variant",
     )
+    compare.add_argument(
+        "--tuned",
+        action="append",
+        default=[],
+        metavar="VARIANT@NAME=VALUE[,...]",
+        help="a variant with changed stack settings as a row of its own, e.g. linear@k_feedback=0.16 "
+        "(the Raibert gain of eq. 11, s) or footsteps@latency=0.01 (solve delay, s); repeatable",
+    )
+    _sensors_option(compare)
     _backend_options(compare)
     compare.epilog = "Scenarios — " + _scenario_help()
     compare.set_defaults(handler=_cmd_compare, subparser=compare)
@@ -203,6 +212,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_subcommands(sub, CLIError)
     return parser
+
+
+def _sensors_option(sub: argparse.ArgumentParser) -> None:
+    from solo_gym.episodes import SENSOR_MODELS
+
+    sub.add_argument(
+        "--sensors",
+        choices=SENSOR_MODELS,
+        default=SENSOR_MODELS[0],
+        help="solo12 (default): Solo-12's sensor noise and an IMU mounting error, drawn from each episode's "
+        "seed; ideal: the simulator's sensors exactly",
+    )
 
 
 def _backend_options(sub: argparse.ArgumentParser) -> None:
@@ -244,6 +265,7 @@ def _sweep_parser(sub) -> None:
     sweep.add_argument(
         "--workers", type=positive_int, default=1, help="parallel workers (default 1; same numbers; Ray: its CPUs)"
     )
+    _sensors_option(sweep)
     _backend_options(sweep)
     sweep.add_argument("--yes", action="store_true", help=f"run a sweep of more than {MAX_CELLS} cells")
     sweep.epilog = "Parameters — " + "; ".join(f"{p.label}: {p.description}" for p in PARAMETERS.values())
@@ -385,29 +407,31 @@ def _compare(
     backend="local",
     address=None,
     policies=(),
+    sensors="solo12",
+    tuned=(),
 ) -> int:
     from solo_gym.compare import check_output_dir, plan_episodes, run_compare
 
     try:
-        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies)
+        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies, sensors, tuned)
         check_output_dir(out)
     except ValueError as err:
         parser.error(str(err))
     _check_backend(parser, backend, workers, address)
-    problems = _unavailable(list(dict.fromkeys([*variants, *(row.base for row in policies)])))
+    problems = _unavailable(list(dict.fromkeys([*variants, *(row.base for row in (*tuned, *policies))])))
     if problems and skip_unavailable:
         for variant, message in problems.items():
             print(f"skipping {variant}: {message}", file=sys.stderr)
         variants = [v for v in variants if v not in problems]
         if not variants:
             raise CLIError("no MPC variant is available")
-        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces)
+        planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, sensors=sensors)
     elif problems:
         others = [v for v in variants if v not in problems]
         hint = f"; compare the others with --variants {','.join(others)}" if others else ""
         raise CLIError("\n".join(problems.values()) + hint)
     n = len({p.key for p in planned})
-    rows = [*variants, *(row.label for row in policies)]
+    rows = [*variants, *(row.label for row in tuned), *(row.label for row in policies)]
     print(f"{n} episodes ({', '.join(scenarios)} x {', '.join(rows)} x {seeds} seed(s)) into {out}", flush=True)
     from solo_gym.compare import command_line, policy_pairing
 
@@ -428,6 +452,8 @@ def _compare(
             backend=backend,
             address=address,
             policies=policies,
+            sensors=sensors,
+            tuned=tuned,
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached
         raise CLIError(str(err)) from err
@@ -447,6 +473,12 @@ def _cmd_compare(args, parser, argv) -> int:
     scenarios = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario", allow_all=True)
     variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
     policies = _policy_rows(parser, args.policy)
+    from solo_gym.compare import tuned_row
+
+    try:
+        tuned = [tuned_row(text) for text in args.tuned]
+    except ValueError as err:
+        parser.error(str(err))
     return _compare(
         parser,
         scenarios,
@@ -460,6 +492,8 @@ def _cmd_compare(args, parser, argv) -> int:
         backend=args.backend,
         address=args.address,
         policies=policies,
+        sensors=args.sensors,
+        tuned=tuned,
     )
 
 
@@ -485,7 +519,7 @@ def _cmd_sweep(args, parser, argv) -> int:
     variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
     try:
         grids = build_grids(args.param, args.grid, confirmed=args.yes)
-        planned = plan_sweep(grids, variants, args.seeds, args.scenario, args.duration)
+        planned = plan_sweep(grids, variants, args.seeds, args.scenario, args.duration, args.sensors)
         check_output_dir(args.out)
     except ValueError as err:
         parser.error(str(err))
@@ -512,6 +546,7 @@ def _cmd_sweep(args, parser, argv) -> int:
             backend=args.backend,
             address=args.address,
             command_line=command_line(argv),
+            sensors=args.sensors,
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached
         raise CLIError(str(err)) from err

@@ -112,6 +112,60 @@ class KnotCommand(Command):
     __hash__ = None  # type: ignore[assignment]
 
 
+def _smoothstep5_integral(a: np.ndarray) -> np.ndarray:
+    """Return the integral of smoothstep5 from 0 to a in [0, 1] (2.5a⁴ - 3a⁵ + a⁶; 1/2 at a = 1)."""
+    return a**4 * (2.5 + a * (-3.0 + a))
+
+
+@dataclass(frozen=True, eq=False)
+class RampCommand(Command):
+    """Forward speed rising at a constant acceleration from rest to ``top`` (m/s), then held.
+
+    At rest until ``start`` (s); the acceleration then rises to ``acceleration`` (m/s²) along a
+    quintic smoothstep over ``blend`` s, stays constant, and falls back to 0 over the last
+    ``blend`` s before ``top``: continuous in velocity and acceleration, the speed at a time a
+    known straight line in between (``top`` reached at :attr:`end`).
+    """
+
+    name: str
+    top: float
+    acceleration: float
+    start: float
+    duration: float
+    blend: float = 1.0
+
+    def __post_init__(self) -> None:
+        for what, value in (("top", self.top), ("acceleration", self.acceleration), ("blend", self.blend)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"ramp {what} must be a positive number, got {value!r}")
+        if not (math.isfinite(self.start) and self.start >= 0):
+            raise ValueError(f"ramp start must be a number of seconds >= 0, got {self.start!r}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds, got {self.duration!r}")
+
+    @property
+    def end(self) -> float:
+        """Return when the ramp reaches ``top``, s."""
+        return self.start + self.top / self.acceleration + self.blend
+
+    def evaluate(self, t: np.ndarray) -> np.ndarray:
+        """Return (vx, 0, 0) for each time in t (n,) as an array (n, 3)."""
+        tau = np.clip(np.asarray(t, dtype=float).reshape(-1) - self.start, 0.0, self.end - self.start)
+        a, b, total = self.acceleration, self.blend, self.end - self.start
+        vx = np.where(
+            tau < b,
+            a * b * _smoothstep5_integral(np.clip(tau / b, 0.0, 1.0)),
+            np.where(
+                tau > total - b,
+                self.top - a * b * _smoothstep5_integral(np.clip((total - tau) / b, 0.0, 1.0)),
+                a * (tau - b / 2),
+            ),
+        )
+        out = np.zeros((vx.size, COMMAND_DIM))
+        out[:, 0] = vx
+        return out
+
+
 def _knots(times: list[float], vx: list[float], wz: list[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     values = np.zeros((len(times), COMMAND_DIM))
     values[:, 0] = vx

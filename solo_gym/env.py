@@ -238,6 +238,11 @@ class Solo12Env(gym.Env):
             options above it when given).
         terrain_height, terrain_seed: bumpy ground, metres and seed of the heightfield
             (:func:`solo_gym.model.bumpy_terrain`); 0 m: flat floor.
+        terrain_friction_spread: friction patches on the bumpy ground, each 0.5 m square with
+            friction ``friction * (1 + spread * u)``, u uniform in [-1, 1] from the terrain seed
+            (:func:`solo_gym.model.friction_patches`); 0: one friction.
+        imu_tilt: (roll, pitch) radians, the IMU's mounting error in the base; the stack takes
+            the IMU as aligned, so its attitude estimate is off by as much.
         measurement_hook: with a controller, ``f(physics, measurement) -> measurement`` called
             at every control tick before the stack reads the sensors, after ``sensor_noise``
             (evaluation tools, e.g. per-tick logging); None: the sensors as simulated.
@@ -285,6 +290,8 @@ class Solo12Env(gym.Env):
         stack_config: StackConfig | None = None,
         terrain_height: float = 0.0,
         terrain_seed: int = 0,
+        terrain_friction_spread: float = 0.0,
+        imu_tilt: Sequence[float] = (0.0, 0.0),
         measurement_hook: Callable[[Physics, Measurement], Measurement] | None = None,
         command_limits: Sequence[float] | None = None,
         extra_masses: Sequence[ExtraMass] = (),
@@ -318,6 +325,8 @@ class Solo12Env(gym.Env):
             stack_config=stack_config,
             terrain_height=terrain_height,
             terrain_seed=terrain_seed,
+            terrain_friction_spread=terrain_friction_spread,
+            imu_tilt=imu_tilt,
             measurement_hook=measurement_hook,
             command_limits=command_limits,
             extra_masses=extra_masses,
@@ -372,6 +381,8 @@ class Solo12Env(gym.Env):
             visual_meshes=visual_meshes,
             terrain_height=terrain_height,
             terrain_seed=terrain_seed,
+            terrain_friction_spread=terrain_friction_spread,
+            imu_tilt=imu_tilt,
             extra_masses=extra_masses,
         )
         if measurement_hook is not None and not callable(measurement_hook):

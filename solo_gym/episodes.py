@@ -19,14 +19,14 @@ import hashlib
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
 
 from controllers.config import StackConfig
-from solo_gym.commands import COMMAND_NAMES, KnotCommand
-from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise
+from solo_gym.commands import COMMAND_NAMES, KnotCommand, RampCommand
+from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, solo12_imu_tilt
 from solo_gym.validation import check_bool, check_instances, check_int, check_number
 
 _STACK = StackConfig()  # the paper's stack, whose MPC period is the env's default step
@@ -38,22 +38,31 @@ ROWS_PER_PHASE = GAIT.n_rows // GAIT_PHASES  # 3 rows: one phase every 3 MPC per
 # Commands an episode may use: the env's named ones and a constant-speed walk for pushes.
 WALK_SPEED = 0.3  # metres/second, forward, the "walk" command's plateau
 WALK_RAMP = (0.5, 1.2)  # seconds: at rest, then a smooth ramp to WALK_SPEED between these times
-EPISODE_COMMANDS = (*COMMAND_NAMES, "walk")
+EPISODE_COMMANDS = (*COMMAND_NAMES, "walk", "ramp")
+# The top-speed ramp: at rest, then forward speed rising at RAMP_ACCELERATION up to its speed.
+RAMP_START = 0.5  # seconds at rest
+RAMP_ACCELERATION = 0.1  # m/s², slow enough that the speed at a fall is the speed the gait lost
+RAMP_SPEED = 1.6  # m/s, the ramp's default top (beyond every variant's fall so far)
 # The constant-velocity hold where the oscillation amplitude is read (paper: 0.8 m/s, t = 4-6 s).
 HOLD_WINDOWS: dict[str, tuple[float, float]] = {"straight": (4.0, 6.0)}
 
 TERRAIN_KINDS = ("flat", "bumpy")
 WALK_ACCELERATION = WALK_SPEED / (WALK_RAMP[1] - WALK_RAMP[0])  # m/s², the walk's ramp (faster walks ramp longer)
-OPTIONAL_FIELDS = ("speed", "latency", "k_feedback")  # EpisodeSpec fields left out of to_dict when None
+OPTIONAL_FIELDS = ("speed", "latency", "k_feedback", "imu_tilt")  # EpisodeSpec fields left out of to_dict when None
 
 
 @dataclass(frozen=True)
 class Terrain:
-    """The ground: ``"flat"`` or ``"bumpy"`` (a seeded heightfield, bumps up to ``amplitude`` m)."""
+    """The ground: ``"flat"`` or ``"bumpy"`` (a seeded heightfield, bumps up to ``amplitude`` m).
+
+    Bumpy ground may carry friction patches: 0.5 m squares whose friction is the spec's times
+    ``1 + friction_spread * u``, u uniform in [-1, 1] from the terrain seed.
+    """
 
     kind: str = "flat"
     seed: int = 0
     amplitude: float = 0.0  # metres, highest bump above the floor plane
+    friction_spread: float = 0.0  # relative spread of the patches' friction (0: none; left out of to_dict then)
 
     def __post_init__(self) -> None:
         if self.kind not in TERRAIN_KINDS:
@@ -62,6 +71,10 @@ class Terrain:
         object.__setattr__(self, "amplitude", check_number(self.amplitude, "terrain amplitude (m)", low=0.0))
         if self.kind == "bumpy" and self.amplitude <= 0:
             raise ValueError(f"bumpy terrain needs an amplitude > 0 m, got {self.amplitude!r}")
+        spread = check_number(self.friction_spread, "terrain friction spread", low=0.0, high=0.9)
+        object.__setattr__(self, "friction_spread", spread)
+        if spread > 0 and self.kind != "bumpy":
+            raise ValueError("friction patches are parts of bumpy ground: friction_spread needs kind 'bumpy'")
 
     @property
     def height(self) -> float:
@@ -132,9 +145,12 @@ class EpisodeSpec:
     noise: SensorNoise = field(default_factory=SensorNoise)
     compensation: bool = True  # contact-force compensation of paper eq. 9
     # Optional settings (None: the default; left out of to_dict then, so keys of existing specs stay):
-    speed: float | None = None  # m/s, plateau of the "walk" command (None: WALK_SPEED); lifts the vx clip
+    speed: float | None = (
+        None  # m/s, top of the "walk" or "ramp" command (None: WALK_SPEED / RAMP_SPEED); lifts the vx clip
+    )
     latency: float | None = None  # s, MPC solve delay of every variant (None: the stack's per variant)
     k_feedback: float | None = None  # s, Raibert feedback gain k of paper eq. 11 (None: 0.03 s)
+    imu_tilt: tuple[float, float] | None = None  # rad, roll and pitch of the IMU in the base (None: aligned)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seed", check_int(self.seed, "seed"))
@@ -155,12 +171,19 @@ class EpisodeSpec:
         check_bool(self.compensation, "compensation")
         if self.speed is not None:
             object.__setattr__(self, "speed", check_number(self.speed, "walk speed (m/s)", low=0.0, low_open=True))
-            if self.command != "walk":
-                raise ValueError(f"speed sets the plateau of the 'walk' command, got command {self.command!r}")
+            if self.command not in ("walk", "ramp"):
+                raise ValueError(f"speed sets the top of the 'walk' or 'ramp' command, got command {self.command!r}")
         if self.latency is not None:
             object.__setattr__(self, "latency", check_number(self.latency, "MPC solve latency (s)", low=0.0))
         if self.k_feedback is not None:
             object.__setattr__(self, "k_feedback", check_number(self.k_feedback, "k_feedback (s)", low=0.0))
+        if self.imu_tilt is not None:
+            tilt = tuple(self.imu_tilt) if isinstance(self.imu_tilt, (tuple, list)) else ()
+            if len(tilt) != 2:
+                raise ValueError(f"imu_tilt must be (roll, pitch) in radians, got {self.imu_tilt!r}")
+            object.__setattr__(
+                self, "imu_tilt", tuple(check_number(a, "IMU tilt (rad)", low=-0.1, high=0.1) for a in tilt)
+            )
 
     # --- serialisation -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -168,6 +191,8 @@ class EpisodeSpec:
         out = asdict(self)
         out["masses"] = [{"mass": m.mass, "position": list(m.position)} for m in self.masses]
         out["pushes"] = [asdict(p) for p in self.pushes]
+        if not self.terrain.friction_spread:
+            del out["terrain"]["friction_spread"]  # keys of specs without patches stay as they were
         for name in OPTIONAL_FIELDS:
             if out[name] is None:
                 del out[name]
@@ -183,6 +208,8 @@ class EpisodeSpec:
         data = dict(data)
         data["masses"] = tuple(ExtraMass(m["mass"], tuple(m["position"])) for m in data.get("masses", ()))
         data["pushes"] = tuple(Push(**p) for p in data.get("pushes", ()))
+        if data.get("imu_tilt") is not None:
+            data["imu_tilt"] = tuple(data["imu_tilt"])
         if "terrain" in data:
             data["terrain"] = Terrain(**data["terrain"])
         if "noise" in data:
@@ -220,10 +247,32 @@ def walk_command(duration: float, speed: float | None = None) -> KnotCommand:
     return KnotCommand(name="walk", times=times, values=values, duration=float(duration))
 
 
+def ramp_command(duration: float, speed: float | None = None) -> RampCommand:
+    """Return the top-speed ramp: at rest for RAMP_START s, then forward at RAMP_ACCELERATION up to ``speed``."""
+    top = RAMP_SPEED if speed is None else speed
+    return RampCommand(name="ramp", top=top, acceleration=RAMP_ACCELERATION, start=RAMP_START, duration=float(duration))
+
+
+def ramp_end(speed: float | None = None) -> float:
+    """Return when the ramp reaches its top, s."""
+    return ramp_command(1.0, speed).end
+
+
+def command_top_speed(spec: EpisodeSpec) -> float | None:
+    """Return the forward speed the spec's command reaches (m/s) for "walk" and "ramp", else None."""
+    if spec.command == "walk":
+        return WALK_SPEED if spec.speed is None else spec.speed
+    if spec.command == "ramp":
+        return RAMP_SPEED if spec.speed is None else spec.speed
+    return None
+
+
 def episode_command(spec: EpisodeSpec):
     """Return the env ``command`` argument of the spec (a name, or a Command object)."""
     if spec.command == "walk":
         return walk_command(spec.duration, spec.speed)
+    if spec.command == "ramp":
+        return ramp_command(spec.duration, spec.speed)
     return spec.command
 
 
@@ -250,6 +299,15 @@ PUSH_CYCLE = 4  # gait cycle of the push (t = 1.92 s + phase · 0.06 s, walking 
 PUSH_RECOVERY = 1.5  # seconds simulated after the latest push ends
 PUSH_EPISODE = (PUSH_CYCLE * GAIT.n_rows + (GAIT_PHASES - 1) * ROWS_PER_PHASE) * STEP_DT + PUSH_DURATION + PUSH_RECOVERY
 PAPER_DURATION = 11.0
+ROUGH_BUMPS = 0.04  # metres, highest bump: four times outdoor's
+ROUGH_FRICTION = 0.6  # mean friction of the patches (outdoor's wet grass)
+ROUGH_FRICTION_SPREAD = 0.5  # patches of friction 0.3 to 0.9
+TOP_SPEED_HOLD = 1.0  # seconds simulated at the ramp's top
+LATENCIES = (0.0, 0.005, 0.010, 0.015, 0.020, 0.030)  # seconds, the latency scenario's solve delays
+# Sensors of the named scenarios: "solo12" (the default) gives every episode Solo-12's sensor noise
+# and an IMU mounting error, both drawn from the episode's seed (SensorNoise.solo12,
+# solo12_imu_tilt); "ideal" reads the simulator's sensors exactly.
+SENSOR_MODELS = ("solo12", "ideal")
 
 
 def _straight(seed: int, duration: float | None, **_) -> list[Case]:
@@ -272,6 +330,41 @@ def _outdoor(seed: int, duration: float | None, **_) -> list[Case]:
         terrain=Terrain("bumpy", seed=seed, amplitude=OUTDOOR_BUMPS),
     )
     return [Case("outdoor", "default", spec)]
+
+
+def _rough(seed: int, duration: float | None, **_) -> list[Case]:
+    spec = EpisodeSpec(
+        seed=seed,
+        command="straight",
+        duration=duration or PAPER_DURATION,
+        friction=ROUGH_FRICTION,
+        masses=OUTDOOR_BATTERIES,
+        terrain=Terrain("bumpy", seed=seed, amplitude=ROUGH_BUMPS, friction_spread=ROUGH_FRICTION_SPREAD),
+    )
+    return [Case("rough", "default", spec)]
+
+
+def _top_speed(seed: int, duration: float | None, **_) -> list[Case]:
+    # The ramp sets the length (its top reached, then TOP_SPEED_HOLD s): a shorter one would not reach it.
+    del duration
+    spec = EpisodeSpec(seed=seed, command="ramp", duration=round(ramp_end() + TOP_SPEED_HOLD, 6))
+    return [Case("top-speed", "default", spec)]
+
+
+def latency_case_name(latency: float) -> str:
+    """Return the case name of a solve delay of ``latency`` s, e.g. "10ms"."""
+    return f"{latency * 1000:g}ms"
+
+
+def _latency(seed: int, duration: float | None, **_) -> list[Case]:
+    return [
+        Case(
+            "latency",
+            latency_case_name(latency),
+            EpisodeSpec(seed=seed, command="straight", duration=duration or PAPER_DURATION, latency=latency),
+        )
+        for latency in LATENCIES
+    ]
 
 
 def _compensation(seed: int, duration: float | None, **_) -> list[Case]:
@@ -319,6 +412,9 @@ SCENARIOS: dict[str, Callable[..., list[Case]]] = {
     "outdoor": _outdoor,
     "push": _push,
     "compensation": _compensation,
+    "rough": _rough,
+    "top-speed": _top_speed,
+    "latency": _latency,
 }
 SCENARIO_NAMES = tuple(SCENARIOS)
 SCENARIO_DESCRIPTIONS = {
@@ -333,6 +429,19 @@ SCENARIO_DESCRIPTIONS = {
         f"{GAIT_PHASES} gait phases of cycle {PUSH_CYCLE}, for each force of the grid"
     ),
     "compensation": "'straight' with the compensation term of eq. 9 on and off (paper Fig. 4)",
+    "rough": (
+        f"'outdoor' on rougher ground: bumps up to {ROUGH_BUMPS * 100:g} cm and 0.5 m patches of friction "
+        f"{ROUGH_FRICTION * (1 - ROUGH_FRICTION_SPREAD):g} to {ROUGH_FRICTION * (1 + ROUGH_FRICTION_SPREAD):g}"
+    ),
+    "top-speed": (
+        f"from rest, forward speed rising at {RAMP_ACCELERATION:g} m/s² (command clip lifted) up to "
+        f"{RAMP_SPEED:g} m/s, held {TOP_SPEED_HOLD:g} s: the command at a fall is the variant's top speed"
+    ),
+    "latency": (
+        "'straight' with the MPC solve delay of every variant set to "
+        + ", ".join(latency_case_name(t) for t in LATENCIES)
+        + " (default: 2 ms, 6 ms for footsteps)"
+    ),
 }
 
 
@@ -343,15 +452,36 @@ def check_scenario(name: str) -> str:
     return name
 
 
+def check_sensors(sensors: str) -> str:
+    """Return ``sensors`` if it is one of SENSOR_MODELS, else raise ValueError listing them."""
+    if sensors not in SENSOR_MODELS:
+        raise ValueError(f"unknown sensors {sensors!r}; valid: {', '.join(SENSOR_MODELS)}")
+    return sensors
+
+
+def with_sensors(spec: EpisodeSpec, sensors: str = "solo12") -> EpisodeSpec:
+    """Return ``spec`` read through ``sensors``: "solo12" adds the noise and IMU tilt of its seed, "ideal" none."""
+    if check_sensors(sensors) == "ideal":
+        return replace(spec, noise=SensorNoise(), imu_tilt=None)
+    return replace(spec, noise=SensorNoise.solo12(spec.seed), imu_tilt=solo12_imu_tilt(spec.seed))
+
+
 def scenario_cases(
-    name: str, seed: int = 0, duration: float | None = None, push_forces: tuple[float, ...] | None = None
+    name: str,
+    seed: int = 0,
+    duration: float | None = None,
+    push_forces: tuple[float, ...] | None = None,
+    sensors: str = "solo12",
 ) -> list[Case]:
     """Return the cases (episodes) of scenario ``name`` for one seed.
 
-    ``duration`` (s) replaces the duration of the command-profile scenarios (all but "push",
-    whose episodes end PUSH_RECOVERY s after the latest push); ``push_forces`` (N) the push grid.
+    ``duration`` (s) replaces the duration of the command-profile scenarios (all but "push" and
+    "top-speed", whose episodes have their own length); ``push_forces`` (N) the push grid;
+    ``sensors`` one of SENSOR_MODELS (default "solo12": seeded noise and IMU tilt).
     """
-    return SCENARIOS[check_scenario(name)](seed, duration, push_forces=push_forces)
+    check_sensors(sensors)
+    cases = SCENARIOS[check_scenario(name)](seed, duration, push_forces=push_forces)
+    return [replace(case, spec=with_sensors(case.spec, sensors)) for case in cases]
 
 
 def __getattr__(name: str) -> Any:

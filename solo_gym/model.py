@@ -78,6 +78,10 @@ TERRAIN_SPACING = 0.025  # metres between grid points
 TERRAIN_BUMP_WIDTH = 0.05  # metres, standard deviation of the Gaussian smoothing of white noise
 TERRAIN_FLAT_RADIUS = (0.4, 0.8)  # metres: flat within the first radius of the origin, full bumps beyond the second
 TERRAIN_MAX_HEIGHT = 0.1  # metres, sanity bound of terrain_height
+# Friction patches (ModelConfig.terrain_friction_spread > 0): the heightfield is cut into square
+# patches, each its own heightfield geom with its own seeded friction (see friction_patches).
+TERRAIN_PATCH = 0.5  # metres, side of a friction patch (a multiple of TERRAIN_SPACING)
+IMU_MAX_TILT = 0.1  # radians, sanity bound of imu_tilt
 
 
 @dataclass(frozen=True)
@@ -92,6 +96,12 @@ class ModelConfig:
     # above the floor plane, flat near the start (see bumpy_terrain). 0: flat floor only.
     terrain_height: float = 0.0  # metres
     terrain_seed: int = 0
+    # Friction patches on the bumpy ground: each TERRAIN_PATCH square gets the friction
+    # friction * (1 + spread * u), u uniform in [-1, 1] from terrain_seed. 0: one friction.
+    terrain_friction_spread: float = 0.0
+    # Mounting error of the IMU: roll and pitch (radians) of the IMU frame in the base frame. The
+    # stack takes the IMU as aligned with the base, so its attitude estimate is off by as much.
+    imu_tilt: tuple[float, float] = (0.0, 0.0)
     # Contact stiffness of the floor (MuJoCo solref time constant, seconds; ≥ 2 physics steps).
     # MuJoCo's default 0.02 lets the loaded feet sink ≈5 mm, which biases the kinematic height
     # estimate by as much and makes the robot drift ≈1.3 cm/s when trotting in place; 0.005
@@ -125,6 +135,22 @@ class ModelConfig:
             or self.terrain_seed < 0
         ):
             raise ValueError(f"terrain_seed must be an integer >= 0, got {self.terrain_seed!r}")
+        spread = self.terrain_friction_spread
+        if not (isinstance(spread, (int, float)) and math.isfinite(spread) and 0.0 <= spread < 1.0):
+            raise ValueError(f"terrain_friction_spread must be in [0, 1), got {spread!r}")
+        if spread > 0 and self.terrain_height <= 0:
+            raise ValueError(
+                "terrain_friction_spread needs bumpy ground (terrain_height > 0): the patches are its parts"
+            )
+        try:
+            tilt = tuple(float(a) for a in self.imu_tilt)
+        except (TypeError, ValueError):
+            tilt = ()
+        if len(tilt) != 2 or not all(math.isfinite(a) and abs(a) <= IMU_MAX_TILT for a in tilt):
+            raise ValueError(
+                f"imu_tilt must be (roll, pitch) in radians, each within ±{IMU_MAX_TILT}, got {self.imu_tilt!r}"
+            )
+        object.__setattr__(self, "imu_tilt", tilt)
 
 
 def _urdf_text() -> str:
@@ -154,6 +180,13 @@ def _look_at_quat(offset: np.ndarray) -> np.ndarray:
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.column_stack([x_cam, y_cam, z_cam]).ravel())
     return quat
+
+
+def _roll_pitch_quat(roll: float, pitch: float) -> list[float]:
+    """Return the wxyz quaternion of R = Ry(pitch) Rx(roll) (roll about x first, then pitch about y)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    return [cp * cr, cp * sr, sp * cr, -sp * sr]
 
 
 def _trunk_box(model: mujoco.MjModel, base_id: int) -> tuple[np.ndarray, np.ndarray]:
@@ -264,7 +297,8 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
         specular=[0.2, 0.2, 0.2],
         castshadow=True,
     )
-    base.add_site(name=IMU_SITE, pos=[0.0, 0.0, 0.0])  # IMU at the base origin, axes of the base
+    # IMU at the base origin, axes of the base up to the mounting error imu_tilt.
+    base.add_site(name=IMU_SITE, pos=[0.0, 0.0, 0.0], quat=_roll_pitch_quat(*config.imu_tilt))
     cam_offset = np.array([0.7, -1.0, 0.45])  # metres from the base, world axes
     base.add_camera(
         name=TRACKING_CAMERA,
@@ -364,23 +398,72 @@ def bumpy_terrain(seed: int) -> np.ndarray:
     return heights / heights.max()
 
 
+def friction_patches(config: ModelConfig) -> np.ndarray:
+    """Return the friction of each TERRAIN_PATCH square (rows along y, columns along x).
+
+    ``config.friction * (1 + spread * u)`` with u uniform in [-1, 1] drawn from
+    ``np.random.default_rng([terrain_seed, 1])`` (a stream apart from the bumps'); all equal to
+    ``config.friction`` without spread.
+    """
+    n = int(round(2 * TERRAIN_HALF_SIZE[0] / TERRAIN_PATCH)), int(round(2 * TERRAIN_HALF_SIZE[1] / TERRAIN_PATCH))
+    if config.terrain_friction_spread <= 0:
+        return np.full((n[1], n[0]), config.friction)
+    u = np.random.default_rng([config.terrain_seed, 1]).uniform(-1.0, 1.0, size=(n[1], n[0]))
+    return config.friction * (1.0 + config.terrain_friction_spread * u)
+
+
 def _add_terrain(spec: mujoco.MjSpec, config: ModelConfig) -> None:
-    """Add the bumpy heightfield on the floor plane (same friction and priority as the floor)."""
+    """Add the bumpy heightfield on the floor plane (same priority as the floor).
+
+    Without friction patches one heightfield geom with the floor's friction; with them one
+    heightfield geom per patch, cut from the same heights (neighbours share their edge points, so
+    the ground is seamless), each with its patch's friction.
+    """
     heights = bumpy_terrain(config.terrain_seed)
+    if config.terrain_friction_spread <= 0:
+        _add_hfield_geom(spec, config, TERRAIN_GEOM, heights, TERRAIN_CENTRE, TERRAIN_HALF_SIZE, config.friction)
+        return
+    frictions = friction_patches(config)
+    step = int(round(TERRAIN_PATCH / TERRAIN_SPACING))  # grid intervals per patch side
+    x0 = TERRAIN_CENTRE[0] - TERRAIN_HALF_SIZE[0]
+    y0 = TERRAIN_CENTRE[1] - TERRAIN_HALF_SIZE[1]
+    half = (TERRAIN_PATCH / 2, TERRAIN_PATCH / 2)
+    for i, j in np.ndindex(frictions.shape):
+        patch = heights[i * step : (i + 1) * step + 1, j * step : (j + 1) * step + 1]
+        centre = (x0 + (j + 0.5) * TERRAIN_PATCH, y0 + (i + 0.5) * TERRAIN_PATCH)
+        _add_hfield_geom(spec, config, f"{TERRAIN_GEOM}_{i}_{j}", patch, centre, half, float(frictions[i, j]))
+
+
+def _add_hfield_geom(
+    spec: mujoco.MjSpec,
+    config: ModelConfig,
+    name: str,
+    heights: np.ndarray,
+    centre: tuple[float, float],
+    half_size: tuple[float, float],
+    friction: float,
+) -> None:
+    """Add heightfield ``name`` of normalised ``heights`` (scaled by terrain_height) and its geom.
+
+    MuJoCo spans a heightfield's data over [0, elevation]; a patch is given its own span and is
+    raised to its lowest point, so every patch keeps the heights of the whole field.
+    """
+    low, high = float(heights.min()), float(heights.max())
+    span = max(high - low, 1e-6)
     nrow, ncol = heights.shape
     spec.add_hfield(
-        name=TERRAIN_GEOM,
-        size=[TERRAIN_HALF_SIZE[0], TERRAIN_HALF_SIZE[1], config.terrain_height, 0.05],
+        name=name,
+        size=[half_size[0], half_size[1], config.terrain_height * span, 0.05],
         nrow=nrow,
         ncol=ncol,
-        userdata=heights.astype(np.float32).ravel().tolist(),
+        userdata=((heights - low) / span).astype(np.float32).ravel().tolist(),
     )
     spec.worldbody.add_geom(
-        name=TERRAIN_GEOM,
+        name=name,
         type=mujoco.mjtGeom.mjGEOM_HFIELD,
-        hfieldname=TERRAIN_GEOM,
-        pos=[TERRAIN_CENTRE[0], TERRAIN_CENTRE[1], 0.0],
-        friction=[config.friction, 0.005, 0.0001],
+        hfieldname=name,
+        pos=[centre[0], centre[1], config.terrain_height * low],
+        friction=[friction, 0.005, 0.0001],
         solref=[config.contact_timeconst, 1.0],
         priority=1,
         contype=_FLOOR_BITS[0],

@@ -13,7 +13,9 @@ envs, and works with plain ``gym.make``::
   them (an unmodelled payload, like the paper's outdoor batteries, §V-B);
 - pushes: a horizontal force on the base (``MjData.xfrc_applied``) during whole env steps;
 - sensor noise: white Gaussian noise on the IMU and encoder readings the stack gets at every
-  control tick (:class:`SensorNoiseHook`, the same stream for every episode of a given seed).
+  control tick (:class:`SensorNoiseHook`, the same stream for every episode of a given seed);
+  :meth:`SensorNoise.solo12` has the magnitudes of Solo-12's sensors, and :func:`solo12_imu_tilt`
+  a seeded mounting error of its IMU (the env's ``imu_tilt`` option, built into the model).
 """
 
 from __future__ import annotations
@@ -72,6 +74,31 @@ class BasePush:
         return range(first, first + max(1, int(round(self.duration / control_period))))
 
 
+# Solo-12's sensors (Grimminger et al., "An Open Torque-Controlled Modular Robot Architecture for
+# Legged Locomotion Research", RA-L 2020): a VectorNav VN-100 IMU read at 1 kHz, and optical
+# encoders (Avago AEDT-9810, 5000 counts per revolution, read in quadrature) on the motors behind
+# the 9:1 joint reduction. Per-tick standard deviations, from the VN-100 datasheet's noise
+# densities taken over the 500 Hz band of a 1 kHz reading, and from the encoders' resolution:
+SOLO12_GYRO_NOISE = math.radians(0.0035) * math.sqrt(500.0)  # 0.0035 °/s/√Hz -> 1.4e-3 rad/s
+SOLO12_ACC_NOISE = 0.14e-3 * 9.80665 * math.sqrt(500.0)  # 0.14 mg/√Hz -> 0.031 m/s²
+SOLO12_ATTITUDE_NOISE = math.radians(0.05)  # the VN-100's attitude resolution (< 0.05°), as jitter
+SOLO12_ENCODER_STEP = 2.0 * math.pi / (5000 * 4 * 9)  # rad per count at the joint: 3.5e-5 rad
+SOLO12_ENCODER_NOISE = SOLO12_ENCODER_STEP / math.sqrt(12.0)  # rounding to a count: 1.0e-5 rad
+SOLO12_ENCODER_VEL_NOISE = SOLO12_ENCODER_STEP / 0.001 / math.sqrt(12.0)  # one count per 1 ms tick: 0.010 rad/s
+# The VN-100's roll/pitch accuracy (0.5° RMS, static) is an error that drifts slowly rather than
+# white noise: drawn once per episode as a mounting error of the IMU (solo12_imu_tilt).
+SOLO12_IMU_TILT = math.radians(0.5)  # radians, standard deviation per axis
+
+
+def solo12_imu_tilt(seed: int) -> tuple[float, float]:
+    """Return a seeded (roll, pitch) IMU mounting error, radians: Gaussian, SOLO12_IMU_TILT per axis.
+
+    Drawn from ``np.random.default_rng([seed, 2])`` (a stream apart from the noise's own).
+    """
+    roll, pitch = np.random.default_rng([check_int(seed, "IMU tilt seed"), 2]).normal(0.0, SOLO12_IMU_TILT, 2)
+    return float(roll), float(pitch)
+
+
 @dataclass(frozen=True)
 class SensorNoise:
     """Standard deviations of white Gaussian noise on the robot's sensors, per tick and axis."""
@@ -90,6 +117,18 @@ class SensorNoise:
             else:
                 value = check_number(getattr(self, f.name), f"sensor noise {f.name}", low=0.0)
                 object.__setattr__(self, f.name, value)
+
+    @classmethod
+    def solo12(cls, seed: int = 0) -> SensorNoise:
+        """Return the white noise of Solo-12's sensors (module constants SOLO12_*), stream ``seed``."""
+        return cls(
+            imu_orientation=SOLO12_ATTITUDE_NOISE,
+            gyro=SOLO12_GYRO_NOISE,
+            accelerometer=SOLO12_ACC_NOISE,
+            encoder_pos=SOLO12_ENCODER_NOISE,
+            encoder_vel=SOLO12_ENCODER_VEL_NOISE,
+            seed=seed,
+        )
 
     @property
     def active(self) -> bool:

@@ -24,7 +24,7 @@ from controllers.config import StackConfig, WBCConfig
 from controllers.geometry import yaw_from_matrix
 from controllers.interface import Measurement
 from controllers.robot import FOOT_RADIUS
-from solo_gym.episodes import EpisodeSpec, episode_command
+from solo_gym.episodes import GAIT, EpisodeSpec, command_top_speed, episode_command
 from solo_gym.metrics import contact_slip_speed, percentile_summary, tracking_metrics
 
 SLIP_SETTLE_TICKS = 10  # ticks (1 ms) a foot must have been touching before its speed counts as slip
@@ -40,6 +40,7 @@ class EpisodeResult(NamedTuple):
     metrics: dict[str, Any]  # deterministic: identical for the same spec and variant
     timing: dict[str, float | None]  # wall clock (s, ms): differs between runs
     series: dict[str, np.ndarray] | None  # per env step, see SERIES_FIELDS
+    backend: str | None = None  # the stack's backend that ran it, "python" or "native"
 
 
 # Per-step time series (row k = after step k): name -> columns.
@@ -63,8 +64,8 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
     """Return the ``gym.make`` options of the spec's world and stack settings (all but the controller).
 
     A spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the paper's stack with that
-    solve delay for every variant, or that gain of eq. 11); a ``speed`` beyond the stack's vx clip
-    lifts the clip to it (``command_limits``).
+    solve delay for every variant, or that gain of eq. 11); a "walk" or "ramp" command faster than
+    the stack's vx clip lifts the clip to its top speed (``command_limits``).
     """
     options = {
         "command": episode_command(spec),
@@ -73,6 +74,7 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
         "compensation": spec.compensation,
         "terrain_height": spec.terrain.height,
         "terrain_seed": spec.terrain.seed,
+        "terrain_friction_spread": spec.terrain.friction_spread,
         "extra_masses": spec.masses,
         "pushes": tuple(push.base_push() for push in spec.pushes),
         "sensor_noise": spec.noise,
@@ -84,9 +86,12 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
         if spec.k_feedback is not None:
             config = replace(config, planner=replace(config.planner, k_feedback=spec.k_feedback))
         options["stack_config"] = config
+    if spec.imu_tilt is not None:
+        options["imu_tilt"] = spec.imu_tilt
     limits = StackConfig().command_limits
-    if spec.speed is not None and spec.speed > limits[0]:
-        options["command_limits"] = (spec.speed, *limits[1:])
+    top = command_top_speed(spec)
+    if top is not None and top > limits[0]:
+        options["command_limits"] = (top, *limits[1:])
     return options
 
 
@@ -257,7 +262,8 @@ def _run(env, spec, variant, logger: EpisodeLogger, timing: bool, keep_series: b
     series = logger.series()
     metrics = _episode_metrics(spec, series, termination, info, logger)
     timings = _timing_metrics(series, wall) if timing else {"wall_time": wall}
-    return EpisodeResult(spec, variant, metrics, timings, series if keep_series else None)
+    backend = env.unwrapped.backend
+    return EpisodeResult(spec, variant, metrics, timings, series if keep_series else None, backend)
 
 
 def _episode_metrics(spec, series, termination, info, logger: EpisodeLogger) -> dict[str, Any]:
@@ -270,6 +276,7 @@ def _episode_metrics(spec, series, termination, info, logger: EpisodeLogger) -> 
         "fall_time": float(time[-1]) if failed else None,
     }
     out.update(tracking_metrics(time, series["velocity"], series["command"], spec.hold_window))
+    out.update(_speed_metrics(series))
     out["peak_torque"] = logger.torque_peak
     out["slip_mean"] = logger.slip_mean
     out["slip_max"] = logger.slip_max
@@ -280,6 +287,18 @@ def _episode_metrics(spec, series, termination, info, logger: EpisodeLogger) -> 
     out["wbc_failures"] = int(info.get("wbc_failures", 0))
     out.update(_push_metrics(spec, series, failed))
     return out
+
+
+def _speed_metrics(series) -> dict[str, float | None]:
+    """Return final_command_vx (m/s, the applied command at the end or the fall) and vx_top (m/s).
+
+    ``vx_top`` is the largest forward velocity averaged over one gait period (the trot's own
+    oscillation averaged out), None if the episode is shorter than a period.
+    """
+    command, vx = series["command"], series["velocity"][:, 0] if series["velocity"].size else np.zeros(0)
+    period = GAIT.n_rows  # env steps per gait period
+    top = float(np.convolve(vx, np.full(period, 1.0 / period), mode="valid").max()) if vx.size >= period else None
+    return {"final_command_vx": float(command[-1, 0]) if command.size else 0.0, "vx_top": top}
 
 
 def _push_metrics(spec: EpisodeSpec, series, failed: bool) -> dict[str, Any]:

@@ -181,3 +181,42 @@ def test_the_report_renders_the_statistics(tmp_path, planned, records, cells):
     # Without time series only the push plot can be drawn.
     assert sorted(p.name for p in tmp_path.glob("*.png")) == ["push_survival.png"]
     assert "## Time series not used" not in report
+
+
+# --- top speed and latency: their own synthetic episodes ----------------------------------------
+def ramp_and_delay_metrics(item) -> dict:
+    """linear falls on the ramp at 1.30/1.32/1.34 m/s; nonlinear holds seed 0 and falls at 1.4/1.5.
+
+    On the latency grid linear falls from 20 ms on, nonlinear only at 30 ms on seed 0; the RMSE of
+    vx is 0.03 m/s plus the delay in seconds.
+    """
+    seed, nonlinear = item.seed, item.variant == "nonlinear"
+    if item.scenario == "top-speed":
+        fell = not (nonlinear and seed == 0)
+        final = (1.3 + 0.1 * seed if nonlinear else 1.30 + 0.02 * seed) if fell else 1.6
+        return {"fell": fell, "final_command_vx": final, "vx_top": final - 0.1, "rmse_vx": 0.1}
+    latency = item.spec.latency
+    fell = (latency >= 0.03 and seed == 0) if nonlinear else latency >= 0.02
+    return {"fell": fell, "rmse_vx": 0.03 + latency, "final_command_vx": 0.0, "vx_top": 0.8}
+
+
+def test_top_speed_and_latency_tolerance(tmp_path):
+    planned = plan_episodes(["top-speed", "latency"], VARIANTS, SEEDS)
+    records = {i.key: {"key": i.key, "metrics": ramp_and_delay_metrics(i), "timing_metrics": {}} for i in planned}
+    cells = stats.group_cells(planned)
+    linear, nonlinear = stats.top_speeds(cells, records, VARIANTS)
+    assert (linear.falls, linear.finished, linear.ramp_top) == (3, 3, None)
+    assert linear.at_fall.mean == pytest.approx(1.32)
+    assert linear.at_fall.half_width == pytest.approx(T_2 * 0.02 / math.sqrt(3))
+    assert (nonlinear.falls, nonlinear.ramp_top) == (2, 1.6) and nonlinear.at_fall.mean == pytest.approx(1.45)
+    rows = {r.variant: r for r in stats.latency_rows(cells, records, VARIANTS)}
+    assert rows["linear"].tolerated == pytest.approx(0.015) and rows["nonlinear"].tolerated == pytest.approx(0.02)
+    assert rows["linear"].falls == [0, 0, 0, 0, 3, 3] and rows["nonlinear"].falls == [0, 0, 0, 0, 0, 1]
+    assert rows["nonlinear"].rmse_vx[5].n == 2 and rows["nonlinear"].rmse_vx[5].mean == pytest.approx(0.06)
+    assert stats.falls_outside_push(cells, records) == []  # these scenarios measure falls
+    run = RunInfo(seeds=SEEDS, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records))
+    report = write_report(tmp_path, planned, records, VARIANTS, run).read_text()
+    assert f"| linear | 3/3 | {linear.at_fall.format(3)} | – |" in report
+    assert "linear walks up to 15 ms and falls at 20 ms (3/3)" in report
+    assert "nonlinear walks up to 20 ms and falls at 30 ms (1/3)" in report
+    assert "| nonlinear | 3/3, 0.030 | 3/3, 0.035 | 3/3, 0.040 | 3/3, 0.045 | 3/3, 0.050 | 2/3, 0.060 | 20 |" in report

@@ -20,6 +20,7 @@ from solo_gym.conversions import measurement_from_physics
 from solo_gym.episodes import (
     GAIT,
     GAIT_PHASES,
+    LATENCIES,
     OUTDOOR_BATTERIES,
     PUSH_FORCES,
     ROWS_PER_PHASE,
@@ -32,18 +33,24 @@ from solo_gym.episodes import (
     Terrain,
     make_env,
     parse_push_case,
+    ramp_end,
     run_episode,
     scenario_cases,
+    with_sensors,
 )
 from solo_gym.model import (
     BASE_BODY,
     FLOOR_GEOM,
+    TERRAIN_CENTRE,
     TERRAIN_GEOM,
+    TERRAIN_HALF_SIZE,
+    TERRAIN_PATCH,
     ModelConfig,
     Physics,
     add_point_masses,
     build_model,
     build_spec,
+    friction_patches,
 )
 from solo_gym.perturbations import SensorNoiseHook
 
@@ -118,14 +125,16 @@ def test_push_timing_follows_the_gait():
 
 # --- scenarios ------------------------------------------------------------------------------
 def test_named_scenarios():
-    assert set(SCENARIO_NAMES) == {"straight", "s-turn", "outdoor", "push", "compensation"}
-    (straight,) = scenario_cases("straight", seed=1)
+    assert set(SCENARIO_NAMES) == {
+        "straight", "s-turn", "outdoor", "push", "compensation", "rough", "top-speed", "latency"
+    }  # fmt: skip
+    (straight,) = scenario_cases("straight", seed=1, sensors="ideal")
     assert straight.spec == EpisodeSpec(seed=1, command="straight", duration=11.0)
     (outdoor,) = scenario_cases("outdoor", seed=2, duration=7.0)
     assert outdoor.spec.duration == 7.0 and outdoor.spec.friction == pytest.approx(0.6)
     assert outdoor.spec.masses == OUTDOOR_BATTERIES and sum(m.mass for m in outdoor.spec.masses) == pytest.approx(0.2)
     assert outdoor.spec.terrain.kind == "bumpy" and outdoor.spec.terrain.seed == 2
-    on, off = scenario_cases("compensation", seed=0)
+    on, off = scenario_cases("compensation", seed=1, sensors="ideal")
     assert (on.name, off.name) == ("on", "off")
     assert on.spec == straight.spec.__class__(**{**on.spec.__dict__, "compensation": True})
     assert off.spec.compensation is False and on.spec.compensation is True
@@ -137,6 +146,25 @@ def test_named_scenarios():
     assert parse_push_case("default") is None
     with pytest.raises(ValueError, match="unknown scenario 'stairs'"):
         scenario_cases("stairs")
+    (rough,) = scenario_cases("rough", seed=3)
+    assert rough.spec.terrain.amplitude > outdoor.spec.terrain.amplitude and rough.spec.terrain.friction_spread > 0
+    (ramp,) = scenario_cases("top-speed", seed=0, duration=3.0)  # the ramp keeps its own length
+    assert ramp.spec.command == "ramp" and ramp.spec.duration == pytest.approx(ramp_end() + 1.0)
+    delays = scenario_cases("latency", seed=0)
+    assert [c.spec.latency for c in delays] == list(LATENCIES) and delays[2].name == "10ms"
+
+
+def test_scenarios_read_solo12_sensors_drawn_from_the_seed():
+    (a,) = scenario_cases("straight", seed=4)
+    (b,) = scenario_cases("outdoor", seed=4)
+    (c,) = scenario_cases("straight", seed=5)
+    assert a.spec.noise == SensorNoise.solo12(seed=4) and a.spec.noise.active
+    assert a.spec.imu_tilt == b.spec.imu_tilt != c.spec.imu_tilt
+    assert all(0 < abs(x) < 5 * math.radians(0.5) for x in a.spec.imu_tilt + c.spec.imu_tilt)
+    assert with_sensors(a.spec, "ideal") == EpisodeSpec(seed=4, command="straight", duration=11.0)
+    assert EpisodeSpec.from_dict(json.loads(a.spec.to_json())) == a.spec
+    with pytest.raises(ValueError, match="unknown sensors 'perfect'; valid: solo12, ideal"):
+        scenario_cases("straight", sensors="perfect")
 
 
 # --- perturbations act on the simulation ----------------------------------------------------
@@ -240,6 +268,75 @@ def test_bumpy_terrain_is_seeded_and_not_flat():
     assert np.abs(ground_heights(other, far) - heights).max() > 0.003
     flat = build_model(ModelConfig(visual_meshes=False))
     np.testing.assert_allclose(ground_heights(flat, far), 0.0, atol=1e-9)
+
+
+def test_friction_patches_keep_the_ground_and_set_each_contact_friction():
+    rng = np.random.default_rng(1)
+    xy = np.column_stack([rng.uniform(-2.0, 7.0, 400), rng.uniform(-4.0, 4.0, 400)])
+    plain = ModelConfig(visual_meshes=False, friction=0.6, terrain_height=0.04, terrain_seed=3)
+    patched = ModelConfig(**{**plain.__dict__, "terrain_friction_spread": 0.5})
+    one, many = build_model(plain), build_model(patched)
+    np.testing.assert_allclose(ground_heights(many, xy), ground_heights(one, xy), atol=1e-7)  # seamless
+    frictions = friction_patches(patched)
+    assert frictions.min() >= 0.3 - 1e-12 and frictions.max() <= 0.9 + 1e-12 and frictions.std() > 0.1
+    np.testing.assert_array_equal(friction_patches(patched), frictions)  # seeded
+    # Walking on it: every foot contact takes the friction of the patch under the foot.
+    spec = EpisodeSpec(
+        seed=3, command="straight", duration=3.0, friction=0.6,
+        terrain=Terrain("bumpy", seed=3, amplitude=0.04, friction_spread=0.5),
+    )  # fmt: skip
+    env = make_env(spec, "linear")
+    env.reset(seed=3)
+    model, data, seen = env.unwrapped.physics.model, env.unwrapped.physics.data, set()
+    x0, y0 = TERRAIN_CENTRE[0] - TERRAIN_HALF_SIZE[0], TERRAIN_CENTRE[1] - TERRAIN_HALF_SIZE[1]
+    for _ in range(100):
+        env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        for c in data.contact[: data.ncon]:
+            names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in c.geom]
+            patch = [n for n in names if n.startswith(TERRAIN_GEOM + "_")]
+            if not patch:
+                continue  # the floor plane around the terrain (and under its flat start)
+            i, j = (int(k) for k in patch[0].split("_")[1:])
+            assert c.friction[0] == pytest.approx(frictions[i, j])
+            cell = (c.pos[0] - x0) / TERRAIN_PATCH - j, (c.pos[1] - y0) / TERRAIN_PATCH - i
+            assert -0.05 < cell[0] < 1.05 and -0.05 < cell[1] < 1.05  # the patch under the foot
+            seen.add((i, j))
+    env.close()
+    assert len({round(frictions[p], 6) for p in seen}) >= 2  # the feet walked over patches of different friction
+    with pytest.raises(ValueError, match="needs bumpy ground"):
+        ModelConfig(terrain_friction_spread=0.3)
+    with pytest.raises(ValueError, match="friction_spread needs kind 'bumpy'"):
+        Terrain("flat", friction_spread=0.3)
+
+
+def test_imu_tilt_rotates_the_readings_the_stack_gets():
+    tilt = (0.01, -0.02)
+    physics = Physics.from_config(ModelConfig(visual_meshes=False, imu_tilt=tilt))
+    physics.forward()
+    R_imu = np.zeros(9)
+    mujoco.mju_quat2Mat(R_imu, physics.imu_quat_wxyz())
+    base_R_imu = physics.world_R_base().T @ R_imu.reshape(3, 3)
+    expected = np.array(  # Ry(pitch) Rx(roll)
+        [[math.cos(tilt[1]), 0, math.sin(tilt[1])], [0, 1, 0], [-math.sin(tilt[1]), 0, math.cos(tilt[1])]]
+    ) @ np.array([[1, 0, 0], [0, math.cos(tilt[0]), -math.sin(tilt[0])], [0, math.sin(tilt[0]), math.cos(tilt[0])]])
+    np.testing.assert_allclose(base_R_imu, expected, atol=1e-12)
+    # At rest the accelerometer sees gravity tilted by the mounting error.
+    acc = physics.imu_accelerometer()
+    np.testing.assert_allclose(acc / np.linalg.norm(acc), expected.T @ physics.world_R_base().T @ [0, 0, 1], atol=1e-9)
+    with pytest.raises(ValueError, match="imu_tilt must be"):
+        ModelConfig(imu_tilt=(0.5, 0.0))
+
+
+@pytest.mark.slow
+def test_the_stack_walks_scenario_1_with_solo12_sensors_and_seeds_then_differ():
+    results = {}
+    for sensors, seed in (("ideal", 0), ("solo12", 0), ("solo12", 1)):
+        (case,) = scenario_cases("straight", seed=seed, duration=6.0, sensors=sensors)
+        results[sensors, seed] = run_episode(case.spec, "linear", keep_series=False).metrics
+    assert not any(m["fell"] for m in results.values())
+    ideal, noisy = results["ideal", 0]["rmse_vx"], results["solo12", 0]["rmse_vx"]
+    assert noisy < 1.25 * ideal  # the sensors of the real robot cost little tracking
+    assert noisy != ideal and results["solo12", 1]["rmse_vx"] != noisy
 
 
 class _PushProbe(gym.Wrapper):

@@ -10,7 +10,7 @@ import pytest
 
 from solo_gym.cli import main
 from solo_gym.compare.store import RESULTS_FILE
-from solo_gym.episodes import PUSH_CYCLE, EpisodeSpec
+from solo_gym.episodes import PUSH_CYCLE, EpisodeSpec, with_sensors
 from solo_gym.rollout import env_options
 from solo_gym.sweep import MAX_CELLS, breaking_point, build_grids, cell_spec, load_grid_file, parse_param, plan_sweep
 from solo_gym.sweep.report import SweepRunInfo, write_sweep_report
@@ -118,8 +118,9 @@ def test_cli_rejects_bad_grids_before_any_episode(tmp_path, capsys, monkeypatch)
 
 # --- cells to specs --------------------------------------------------------------------------------
 def test_a_cell_changes_only_what_it_names():
-    base = cell_spec("walk", {}, seed=3)
+    base = cell_spec("walk", {}, seed=3, sensors="ideal")
     assert base == EpisodeSpec(seed=3, command="walk", duration=base.duration)
+    assert cell_spec("walk", {}, seed=3) == with_sensors(base, "solo12")  # Solo-12's sensors by default
     spec = cell_spec(
         "walk",
         {"payload": 1.5, "payload_x": 0.1, "friction": 0.5, "roughness": 0.02, "push_force": 30, "push_phase": 5},

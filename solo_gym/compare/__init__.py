@@ -28,12 +28,14 @@ from solo_gym.compare.plan import (
     VARIANT_NAMES,
     PlannedEpisode,
     PolicyRow,
+    TunedRow,
     check_output_dir,
     check_variant_available,
     parse_names,
     plan_episodes,
     policy_label,
     policy_rows,
+    tuned_row,
 )
 from solo_gym.compare.report import REPORT_FILE, RunInfo, command_line, policy_pairing, write_report
 from solo_gym.compare.run import CompareOutcome, run_compare, run_job
@@ -51,6 +53,7 @@ __all__ = [
     "CompareOutcome",
     "PlannedEpisode",
     "PolicyRow",
+    "TunedRow",
     "RunInfo",
     "SeriesError",
     "check_output_dir",
@@ -65,5 +68,6 @@ __all__ = [
     "policy_rows",
     "run_compare",
     "run_job",
+    "tuned_row",
     "write_report",
 ]

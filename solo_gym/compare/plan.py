@@ -11,17 +11,24 @@ from __future__ import annotations
 import importlib
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from solo_gym.episodes import EpisodeSpec, check_scenario, scenario_cases
+from solo_gym.episodes import OPTIONAL_FIELDS, EpisodeSpec, check_scenario, check_sensors, scenario_cases
 
 VARIANT_NAMES = ("linear", "nonlinear", "footsteps")
 # Scenarios whose seed-0 episodes keep their time series (for the velocity, trajectory and
 # compensation plots, and the solve-time distributions); push episodes keep metrics only.
-SERIES_SCENARIOS = ("straight", "s-turn", "outdoor", "compensation")
+SERIES_SCENARIOS = ("straight", "s-turn", "outdoor", "rough", "top-speed", "compensation")
 PLOTTED_SEED = 0
-VELOCITY_PLOT_SCENARIOS = ("straight", "s-turn", "outdoor")  # scenarios that track a velocity command
+VELOCITY_PLOT_SCENARIOS = (
+    "straight",
+    "s-turn",
+    "outdoor",
+    "rough",
+    "top-speed",
+)  # scenarios plotted against their command
+TUNABLE = ("k_feedback", "latency")  # stack settings a tuned row may change (EpisodeSpec fields)
 
 
 @dataclass(frozen=True)
@@ -73,6 +80,47 @@ def policy_rows(paths: Sequence[str | os.PathLike]) -> list[PolicyRow]:
 
 
 @dataclass(frozen=True)
+class TunedRow:
+    """An MPC variant with changed stack settings, run as a row of the comparison.
+
+    ``overrides`` are (name, value) pairs of :data:`TUNABLE` EpisodeSpec fields, e.g.
+    (("k_feedback", 0.16),): the heuristic gain of eq. 11 at 0.16 s instead of 0.03 s. They replace
+    the scenario's own value (a tuned latency replaces the latency scenario's grid).
+    """
+
+    label: str  # e.g. "linear@k_feedback=0.16"
+    base: str  # the MPC variant
+    overrides: tuple[tuple[str, float], ...]
+
+
+def tuned_row(text: str) -> TunedRow:
+    """Parse "VARIANT@NAME=VALUE[,NAME=VALUE...]" (NAME in TUNABLE) into a row; ValueError saying what is wrong."""
+    base, sep, rest = text.strip().partition("@")
+    expected = f"expected VARIANT@NAME=VALUE[,NAME=VALUE...] with NAME one of {', '.join(TUNABLE)}"
+    if not sep or base not in VARIANT_NAMES or not rest:
+        raise ValueError(f"--tuned {text!r}: {expected} and VARIANT one of {', '.join(VARIANT_NAMES)}")
+    overrides: dict[str, float] = {}
+    for item in rest.split(","):
+        name, eq, value = item.strip().partition("=")
+        if not eq or name not in TUNABLE:
+            raise ValueError(f"--tuned {text!r}: unknown setting {name!r}; {expected}")
+        try:
+            number = float(value)
+        except ValueError:
+            raise ValueError(f"--tuned {text!r}: {name} must be a number (seconds), got {value!r}") from None
+        try:  # the spec's own check: finite, >= 0
+            EpisodeSpec(**{name: number})
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"--tuned {text!r}: {err}") from None
+        overrides[name] = number
+    label = f"{base}@" + ",".join(f"{k}={v:g}" for k, v in overrides.items())
+    return TunedRow(label, base, tuple(overrides.items()))
+
+
+assert set(TUNABLE) <= set(OPTIONAL_FIELDS)
+
+
+@dataclass(frozen=True)
 class PlannedEpisode:
     """One planned episode: a scenario case, a seed and a variant."""
 
@@ -80,8 +128,9 @@ class PlannedEpisode:
     case: str
     seed: int
     spec: EpisodeSpec
-    variant: str  # an MPC variant, or the label of a policy row
+    variant: str  # an MPC variant, or the label of a tuned or policy row
     policy: PolicyRow | None = None
+    base_variant: str | None = None  # the MPC variant a tuned or policy row runs on (None: ``variant``)
 
     @property
     def key(self) -> str:
@@ -111,20 +160,32 @@ def plan_episodes(
     duration: float | None = None,
     push_forces: Sequence[float] | None = None,
     policies: Sequence[PolicyRow] = (),
+    sensors: str = "solo12",
+    tuned: Sequence[TunedRow] = (),
 ) -> list[PlannedEpisode]:
-    """Return every (scenario case, seed, variant) of a comparison, then the policy rows; seeds are 0..seeds-1."""
+    """Return every (scenario case, seed, variant) of a comparison, then the tuned and policy rows.
+
+    Seeds are 0..seeds-1; ``sensors`` as :func:`solo_gym.episodes.scenario_cases`.
+    """
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"the number of seeds must be an integer >= 1, got {seeds!r}")
+    check_sensors(sensors)
+    labels = [*variants, *(r.label for r in tuned), *(r.label for r in policies)]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"two rows of the comparison have the same label: {labels}")
     forces = None if push_forces is None else tuple(float(f) for f in push_forces)
     planned = []
     for scenario in scenarios:
         check_scenario(scenario)
         for seed in range(seeds):
-            for case in scenario_cases(scenario, seed, duration=duration, push_forces=forces):
+            for case in scenario_cases(scenario, seed, duration=duration, push_forces=forces, sensors=sensors):
                 for variant in variants:
                     planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, variant))
+                for row in tuned:
+                    spec = replace(case.spec, **dict(row.overrides))
+                    planned.append(PlannedEpisode(scenario, case.name, seed, spec, row.label, base_variant=row.base))
                 for row in policies:
-                    planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, row.label, row))
+                    planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, row.label, row, row.base))
     return planned
 
 

@@ -19,6 +19,15 @@ from solo_gym.compare.stats import Cell, CellKey, Records
 from solo_gym.episodes import GAIT_PHASES, HOLD_WINDOWS, SERIES_FIELDS
 
 VARIANT_COLORS = {"linear": "tab:blue", "nonlinear": "tab:orange", "footsteps": "tab:green"}
+# Tuned and policy rows (labels other than a variant's): these colours in the order of the rows.
+ROW_COLORS = ("tab:purple", "tab:red", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+
+
+def row_colors(rows: Sequence[str]) -> dict[str, str]:
+    """Return a colour per row: a variant's own, then ROW_COLORS in row order for the others (cycling)."""
+    others = [r for r in rows if r not in VARIANT_COLORS]
+    colours = {r: ROW_COLORS[i % len(ROW_COLORS)] for i, r in enumerate(others)}
+    return {r: VARIANT_COLORS.get(r) or colours[r] for r in rows}
 # The arrays the plots read from a time series, with their columns (see SERIES_FIELDS).
 PLOTTED_ARRAYS = {
     name: SERIES_FIELDS[name]
@@ -108,7 +117,7 @@ def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
     for k, ax in enumerate(axes):
         ax.plot(ref["time"], ref["command"][:, k], "k--", lw=1.2, label="reference")
         for variant, arrays in data.items():
-            ax.plot(arrays["time"], arrays["velocity"][:, k], color=VARIANT_COLORS.get(variant), lw=1.0, label=variant)
+            ax.plot(arrays["time"], arrays["velocity"][:, k], color=row_colors(variants)[variant], lw=1.0, label=variant)
         ax.set_ylabel(labels[k])
         ax.grid(alpha=0.3)
         window = HOLD_WINDOWS.get("straight") if scenario in ("straight", "outdoor") else None
@@ -135,8 +144,8 @@ def _plot_trajectories(plt, out, cells, series, scenarios, variants) -> str | No
         ax.plot(ref[:, 0], ref[:, 1], "k--", lw=1.2, label="reference (integrated)")
         for variant, arrays in data.items():
             pos = arrays["position"]
-            ax.plot(pos[:, 0], pos[:, 1], color=VARIANT_COLORS.get(variant), lw=1.2, label=variant)
-            ax.plot(pos[-1, 0], pos[-1, 1], "o", color=VARIANT_COLORS.get(variant), ms=4)
+            ax.plot(pos[:, 0], pos[:, 1], color=row_colors(variants)[variant], lw=1.2, label=variant)
+            ax.plot(pos[-1, 0], pos[-1, 1], "o", color=row_colors(variants)[variant], ms=4)
         ax.set_title(scenario)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
@@ -228,7 +237,7 @@ def _plot_solve_times(plt, out, cells, series, variants) -> str | None:
         values = [np.concatenate(data[v]) for v in names]
         parts = ax.violinplot([np.log10(np.maximum(x, 1e-3)) for x in values], showmedians=True)
         for body, v in zip(parts["bodies"], names, strict=True):
-            body.set_facecolor(VARIANT_COLORS.get(v, "0.5"))
+            body.set_facecolor(row_colors(variants)[v])
         ax.set_xticks(range(1, len(names) + 1))
         ax.set_xticklabels(names)
         ticks = np.arange(-2, 3)

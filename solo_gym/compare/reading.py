@@ -10,10 +10,10 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from solo_gym.compare import stats
-from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS
 from solo_gym.compare.stats import Cell, CellKey, Records
 
 _TRACKING_LABELS = {"rmse_vx": ("vx", "m/s"), "rmse_vy": ("vy", "m/s"), "rmse_wz": ("wz", "rad/s")}
+TRACKING_SCENARIOS = ("straight", "s-turn", "outdoor", "rough")  # whose RMSEs are compared across variants
 _OUTDOOR_LABELS = {"rmse_vx": "RMSE vx", "osc_vx_hold": "osc. vx", "rmse_vy": "RMSE vy"}
 
 
@@ -30,12 +30,17 @@ def reading(
     ]
     out.append("Falls outside the push grid: " + (", ".join(falls) if falls else "none") + ".")
     out += _similarity(cells, records, variants, scenarios)
-    if "outdoor" in scenarios and "straight" in scenarios:
-        out += _outdoor(stats.outdoor_effects(cells, records, variants))
+    for ground in ("outdoor", "rough"):
+        if ground in scenarios and "straight" in scenarios:
+            out += _outdoor(stats.outdoor_effects(cells, records, variants, ground), ground)
     if "compensation" in scenarios:
         out += _compensation(stats.compensation_effects(cells, records, variants))
     if "push" in scenarios:
         out += _pushes([(v, stats.push_grid(cells, records, v)) for v in variants])
+    if "top-speed" in scenarios:
+        out += _top_speed(stats.top_speeds(cells, records, variants))
+    if "latency" in scenarios:
+        out += _latency(stats.latency_rows(cells, records, variants))
     if "straight" in scenarios:
         out += _paper(cells, records, variants)
     return out
@@ -46,7 +51,7 @@ def _similarity(cells, records, variants, scenarios) -> list[str]:
     out = []
     if len(variants) < 2:
         return out
-    for scenario in (s for s in scenarios if s in VELOCITY_PLOT_SCENARIOS):
+    for scenario in (s for s in scenarios if s in TRACKING_SCENARIOS):
         alike, apart = [], []
         for name in stats.TRACKING_METRICS:
             spread = stats.tracking_spread(cells, records, scenario, variants, name)
@@ -72,8 +77,8 @@ def _similarity(cells, records, variants, scenarios) -> list[str]:
     return out
 
 
-def _outdoor(effects: Sequence[stats.OutdoorEffect]) -> list[str]:
-    """Outdoor against straight on the same seeds (same command): what the perturbations changed."""
+def _outdoor(effects: Sequence[stats.OutdoorEffect], ground: str = "outdoor") -> list[str]:
+    """Outdoor (or rough) against straight on the same seeds (same command): what the ground changed."""
     parts = []
     for effect in effects:
         ratios = [f"{_OUTDOOR_LABELS[n]} ×{r:.2f}" for n, r in effect.ratios.items() if r is not None]
@@ -83,7 +88,7 @@ def _outdoor(effects: Sequence[stats.OutdoorEffect]) -> list[str]:
             parts.append(f"{effect.variant} " + ", ".join(ratios))
     if not parts:
         return []
-    return ["Outdoor vs straight (same seeds and command; outdoor/straight): " + "; ".join(parts) + "."]
+    return [f"{ground.capitalize()} vs straight (same seeds and command; {ground}/straight): " + "; ".join(parts) + "."]
 
 
 def _compensation(effects: Sequence[stats.CompensationEffect]) -> list[str]:
@@ -133,6 +138,54 @@ def _pushes(grids: Sequence[tuple[str, stats.PushGrid]]) -> list[str]:
             text += "; no phase dependence at this grid"
         out.append("Pushes: " + text + ".")
     return out
+
+
+def _top_speed(results: Sequence[stats.TopSpeed]) -> list[str]:
+    """Who runs fastest on the ramp: the command at the fall, and the speed actually reached."""
+    parts = []
+    for r in results:
+        if not r.finished:
+            continue
+        if r.falls == r.finished:
+            text = f"{r.variant} falls at {r.at_fall.format(3)} m/s"
+        elif r.falls:
+            text = f"{r.variant} falls in {r.falls}/{r.finished} seeds (at {r.at_fall.format(3)} m/s)"
+            text += f", holds {r.ramp_top:g} m/s in the others"
+        else:
+            text = f"{r.variant} holds the whole ramp ({r.ramp_top:g} m/s)"
+        if r.vx_top.n:
+            text += f", measured {r.vx_top.format(3)} m/s at best"
+        parts.append(text)
+    if not parts:
+        return []
+    return [
+        "Top speed (command ramp at 0.1 m/s², clip lifted; mean ± CI over seeds): "
+        + "; ".join(parts)
+        + " (paper: 1.0 m/s on hardware; the authors name the legs' singularities as the limit)."
+    ]
+
+
+def _latency(rows: Sequence[stats.LatencyRow]) -> list[str]:
+    """The longest solve delay each variant walks the paper's scenario 1 with, and its cost in tracking."""
+    parts = []
+    for row in rows:
+        tolerated = row.tolerated
+        if tolerated is None:
+            parts.append(f"{row.variant} falls already at {row.latencies[0] * 1000:g} ms")
+            continue
+        text = f"{row.variant} walks up to {tolerated * 1000:g} ms"
+        i = row.latencies.index(tolerated)
+        if i + 1 < len(row.latencies):
+            text += f" and falls at {row.latencies[i + 1] * 1000:g} ms ({row.falls[i + 1]}/{row.finished[i + 1]})"
+        else:
+            text += " (the longest delay of the grid) without a fall"
+        first, last = row.rmse_vx[0], row.rmse_vx[i]
+        if first.n and last.n and i > 0:
+            text += f"; RMSE vx {first.mean:.3f} → {last.mean:.3f} m/s"
+        parts.append(text)
+    if not parts:
+        return []
+    return ["Latency (scenario 1 with every solve delayed): " + "; ".join(parts) + "."]
 
 
 def _paper(cells, records, variants) -> list[str]:

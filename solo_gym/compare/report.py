@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from solo_gym.compare import plots, stats
-from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS, PlannedEpisode, PolicyRow
+from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS, PlannedEpisode, PolicyRow, TunedRow
 from solo_gym.compare.reading import reading
 from solo_gym.compare.stats import Cell, CellKey, Records
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, load_all_series, load_errors
@@ -35,6 +35,8 @@ class RunInfo:
     n_skipped: int  # episodes taken from earlier runs
     command_line: str | None = None
     policies: tuple[PolicyRow, ...] = ()  # footstep-policy rows, after the variants
+    sensors: str = "solo12"  # the episodes' sensors (solo_gym.episodes.SENSOR_MODELS)
+    tuned: tuple[TunedRow, ...] = ()  # variants with changed stack settings, after the variants
 
 
 @dataclass(frozen=True)
@@ -84,14 +86,26 @@ METHODS = (
     "(t = 4–6 s at 0.8 m/s in 'straight', as in the paper) or over the command's constant phases; "
     "*nRMSE* = RMSE / max |measured|; peak τ over all 1 kHz physics steps; slip = horizontal speed "
     "of the contact point of feet in established contact. Cells give mean ± 95 % CI half-width "
-    "(Student t over seeds; no CI with one seed). Seeds change the initial joint jitter (±0.02 rad) "
-    "and, outdoors, the terrain; on flat ground the motions of two seeds converge, so intervals are "
-    "narrow and small differences can be 'significant' without mattering. "
+    "(Student t over seeds; no CI with one seed). "
     "Paired differences 'b − a' are the mean over seeds "
     "of (b's value − a's value) on the same episode, ± its 95 % CI; `*` marks an interval that excludes 0. "
-    "Solve and tick times are wall clock on this machine (Python; the paper's C++ solves took ≈2 ms, "
+    "Solve and tick times are wall clock on this machine (the paper's C++ solves took ≈2 ms, "
     "≈6 ms for footsteps), means over seeds without intervals."
 )
+SENSORS_TEXT = {
+    "solo12": (
+        "Sensors: Solo-12's, simulated — white noise on the IMU (VN-100 datasheet: gyro 1.4e-3 rad/s, "
+        "accelerometer 0.031 m/s², attitude 0.05°) and the encoders (one count: 1e-5 rad, 0.01 rad/s) at "
+        "every 1 kHz tick, and an IMU mounting error of 0.5° RMS in roll and pitch, all drawn from the "
+        "episode's seed; a seed also sets the initial joint jitter (±0.02 rad) and the terrain. "
+        "`--sensors ideal` reads the simulator's sensors exactly."
+    ),
+    "ideal": (
+        "Sensors: ideal (`--sensors ideal`): the stack reads the simulator's sensors exactly; seeds change "
+        "only the initial joint jitter (±0.02 rad) and the terrain, and on flat ground the motions of two "
+        "seeds converge, so intervals are narrow and small differences can be 'significant' without mattering."
+    ),
+}
 
 
 def command_line(argv: Sequence[str]) -> str:
@@ -119,8 +133,13 @@ def write_report(
         f"{run.wall_time:.0f} s with {run.workers} worker(s), {run.n_skipped} taken from earlier runs).",
         "",
     ]
+    lines += _tuned_lines(run.tuned)
     lines += _policy_lines(run.policies, variants)
-    lines += [METHODS, ""]
+    backends = sorted(
+        {str(records[k].get("stack_backend")) for k in keys if k in records and records[k].get("stack_backend")}
+    )
+    ran_on = f" Stack backend: {', '.join(backends)}." if backends else ""
+    lines += [METHODS + ran_on, "", SENSORS_TEXT[run.sensors], ""]
     lines += ["## Reading", ""] + [f"- {r}" for r in reading(cells, records, variants, scenarios)] + [""]
     for scenario in scenarios:
         lines += _scenario_section(cells, records, planned, scenario, variants)
@@ -197,6 +216,11 @@ def _scenario_section(
     lines = [f"## {scenario}", "", SCENARIO_DESCRIPTIONS[scenario] + ".", ""]
     if scenario == "push":
         return lines + _push_section(cells, records, variants) + ["", "![push survival](push_survival.png)", ""]
+    if scenario == "latency":
+        return lines + _latency_section(stats.latency_rows(cells, records, variants))
+    if scenario == "top-speed":
+        lines += _top_speed_section(stats.top_speeds(cells, records, variants))
+        return lines + ["", "![velocities top-speed](velocity_top-speed.png)", ""]
     cases = list(dict.fromkeys(i.case for i in planned if i.scenario == scenario))
     for case in cases:
         if len(cases) > 1:
@@ -222,6 +246,17 @@ def policy_pairing(row: PolicyRow, rows: Sequence[str]) -> str:
     others = [r for r in rows if r != row.label]
     against = f"paired against {', '.join(others)} only" if others else "paired against no other row"
     return f"its base variant {row.base} is not compared: {against}"
+
+
+def _tuned_lines(tuned: Sequence[TunedRow]) -> list[str]:
+    """Return the header lines naming each tuned row: its base variant and changed settings."""
+    if not tuned:
+        return []
+    lines = ["Tuned rows (an MPC variant with changed stack settings, on the same episodes):", ""]
+    for row in tuned:
+        changes = ", ".join(f"{name} = {value:g} s" for name, value in row.overrides)
+        lines.append(f"- {row.label}: the {row.base} stack with {changes}; paired against every other row.")
+    return lines + [""]
 
 
 def _policy_lines(policies: Sequence[PolicyRow], rows: Sequence[str]) -> list[str]:
@@ -313,3 +348,31 @@ def _push_section(cells, records, variants) -> list[str]:
         rows = [[v] + [_fmt(e, 3) for e in by_force.values()] for v, by_force in deviations]
         lines += markdown_table(["variant"] + [f"{f:g} N" for f in forces], rows) + [""]
     return lines
+
+
+def _top_speed_section(results: Sequence[stats.TopSpeed]) -> list[str]:
+    rows = []
+    for r in results:
+        held = "–" if r.ramp_top is None else f"{r.ramp_top:g}"
+        rows.append([r.variant, _count(r.falls, r.finished), _fmt(r.at_fall, 3), held, _fmt(r.vx_top, 3)])
+    header = ["variant", "falls", "command at the fall (m/s)", "held to (m/s)", "measured vx, best gait period (m/s)"]
+    return markdown_table(header, rows) + [""]
+
+
+def _latency_section(rows: Sequence[stats.LatencyRow]) -> list[str]:
+    if not rows:
+        return []
+    latencies = rows[0].latencies
+    table = []
+    for row in rows:
+        cells = []
+        for falls, finished, rmse in zip(row.falls, row.finished, row.rmse_vx, strict=True):
+            text = f"{finished - falls}/{finished}"
+            if rmse.n:
+                text += f", {rmse.mean:.3f}"
+            cells.append(text)
+        tolerated = "–" if row.tolerated is None else f"{row.tolerated * 1000:g}"
+        table.append([row.variant, *cells, tolerated])
+    header = ["variant", *(f"{t * 1000:g} ms" for t in latencies), "walks up to (ms)"]
+    lines = ["Episodes walked to the end and RMSE vx (m/s, mean over those) per solve delay:", ""]
+    return lines + markdown_table(header, table) + [""]

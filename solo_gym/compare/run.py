@@ -13,7 +13,7 @@ from typing import Any
 
 from solo_gym import episodes
 from solo_gym.backends import Backend, make_backend
-from solo_gym.compare.plan import PlannedEpisode, PolicyRow, check_output_dir, keeps_series, plan_episodes
+from solo_gym.compare.plan import PlannedEpisode, PolicyRow, TunedRow, check_output_dir, keeps_series, plan_episodes
 from solo_gym.compare.report import RunInfo, write_report
 from solo_gym.compare.store import RESULTS_FILE, load_records, save_error, save_result
 from solo_gym.episodes import EpisodeSpec
@@ -31,8 +31,10 @@ def _job_payload(item: PlannedEpisode, keep_series: bool, timing: bool) -> dict[
         "keep_series": keep_series,
         "timed": timing,
     }
-    if item.policy is not None:  # a policy row: its label is the variant, run on the base's stack
-        payload |= {"policy": item.policy.path, "base_variant": item.policy.base}
+    if item.base_variant is not None:  # a tuned or policy row: its label is the variant, run on the base's stack
+        payload["base_variant"] = item.base_variant
+    if item.policy is not None:
+        payload["policy"] = item.policy.path
     return payload
 
 
@@ -51,6 +53,7 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
         return {**payload, "error": traceback.format_exc()}
     return {
         **payload,
+        "stack_backend": result.backend,
         "metrics": result.metrics,
         "timing_metrics": result.timing,
         "series_arrays": result.series,
@@ -140,21 +143,35 @@ def run_compare(
     backend: str = "local",
     address: str | None = None,
     policies: Sequence[PolicyRow] = (),
+    sensors: str = "solo12",
+    tuned: Sequence[TunedRow] = (),
 ) -> CompareOutcome:
     """Run the comparison into ``out`` (skipping finished episodes), then write the report.
 
     ``policies``: footstep-policy rows (:func:`~solo_gym.compare.plan.policy_rows`), run on the
-    same episodes as the variants and reported as rows of their own, next to their base variant.
+    same episodes as the variants and reported as rows of their own, next to their base variant;
+    ``tuned``: variants with changed stack settings (:func:`~solo_gym.compare.plan.tuned_row`),
+    rows of their own too. ``sensors``: "solo12" (seeded noise and IMU tilt) or "ideal".
 
     ``backend``: "local" (``workers`` processes) or "ray" (a local Ray instance of ``workers``
     CPUs, or the cluster at ``address``); the records are the same (:mod:`solo_gym.backends`).
     """
     runner = make_backend(backend, workers, address)
     out = check_output_dir(out)
-    planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies)
+    planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies, sensors, tuned)
     counts = run_planned(out, planned, runner, timing, progress)
-    run = RunInfo(seeds, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line, tuple(policies))
-    rows = [*variants, *(row.label for row in policies)]
+    run = RunInfo(
+        seeds,
+        workers,
+        counts.wall_time,
+        counts.n_run,
+        counts.n_skipped,
+        command_line,
+        tuple(policies),
+        sensors,
+        tuple(tuned),
+    )
+    rows = [*variants, *(row.label for row in tuned), *(row.label for row in policies)]
     report = write_report(out, planned, load_records(out), rows, run)
     return CompareOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)
 

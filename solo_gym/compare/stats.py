@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from solo_gym.compare.plan import PlannedEpisode
-from solo_gym.episodes import GAIT_PHASES, parse_push_case
+from solo_gym.episodes import GAIT_PHASES, LATENCIES, latency_case_name, parse_push_case
 from solo_gym.metrics import Estimate, mean_ci, paired_difference
 
 CellKey = tuple[str, str, str]  # (scenario, case, variant)
@@ -26,6 +26,7 @@ SIMILAR_SPREAD = 0.25  # relative RMSE spread under which variants count as trac
 TRACKING_METRICS = ("rmse_vx", "rmse_vy", "rmse_wz")
 OUTDOOR_METRICS = ("rmse_vx", "osc_vx_hold", "rmse_vy")  # outdoor / straight ratios
 COMPENSATION_METRICS = ("osc_vx_hold", "rmse_vx", "osc_vy_hold")  # off against on (paper Fig. 4)
+FALL_SCENARIOS = ("push", "top-speed", "latency")  # scenarios that measure falls (read on their own)
 
 
 def metric(record: Mapping[str, Any], name: str) -> Any:
@@ -137,9 +138,9 @@ class FallCount(NamedTuple):
 
 
 def falls_outside_push(cells: Mapping[CellKey, Cell], records: Records) -> list[FallCount]:
-    """Return the cells outside the push grid with at least one fall."""
+    """Return the cells with at least one fall, outside the scenarios that measure falls (FALL_SCENARIOS)."""
     counts = (FallCount(*key, cell.falls(records), cell.finished(records)) for key, cell in cells.items())
-    return [c for c in counts if c.scenario != "push" and c.falls]
+    return [c for c in counts if c.scenario not in FALL_SCENARIOS and c.falls]
 
 
 # --- tracking: do the variants track alike? -------------------------------------------------
@@ -189,11 +190,13 @@ class OutdoorEffect(NamedTuple):
     falls: int  # outdoors
 
 
-def outdoor_effects(cells: Mapping[CellKey, Cell], records: Records, variants: Sequence[str]) -> list[OutdoorEffect]:
-    """Return the outdoor/straight ratios of each variant that ran both."""
+def outdoor_effects(
+    cells: Mapping[CellKey, Cell], records: Records, variants: Sequence[str], scenario: str = "outdoor"
+) -> list[OutdoorEffect]:
+    """Return the ``scenario``/straight ratios ("outdoor" or "rough") of each variant that ran both."""
     out = []
     for variant in variants:
-        indoor, outdoor = cells.get(("straight", "default", variant)), cells.get(("outdoor", "default", variant))
+        indoor, outdoor = cells.get(("straight", "default", variant)), cells.get((scenario, "default", variant))
         if indoor is None or outdoor is None:
             continue
         ratios = {n: mean_ratio(outdoor.values(records, n), indoor.values(records, n)) for n in OUTDOOR_METRICS}
@@ -345,4 +348,92 @@ def push_deviations(cells: Mapping[CellKey, Cell], records: Records, variant: st
             if k in records and _survived(records[k])
         ]
         out[force] = mean_ci(values)
+    return out
+
+
+# --- top speed and latency --------------------------------------------------------------------
+class TopSpeed(NamedTuple):
+    """One variant on the top-speed ramp."""
+
+    variant: str
+    falls: int
+    finished: int
+    at_fall: Estimate  # the applied forward command at the fall, m/s, over the seeds that fell
+    vx_top: Estimate  # largest gait-period mean of the measured forward velocity, m/s, over all seeds
+    ramp_top: float | None  # the ramp's top (the command at the end of an episode that held), m/s
+
+
+def top_speeds(cells: Mapping[CellKey, Cell], records: Records, variants: Sequence[str]) -> list[TopSpeed]:
+    """Return the top-speed ramp's outcome for each variant that ran it."""
+    out = []
+    for variant in variants:
+        cell = cells.get(("top-speed", "default", variant))
+        if cell is None:
+            continue
+        done = [records[k] for k in cell.keys if k in records]
+        fell = [float(r["metrics"]["final_command_vx"]) for r in done if r["metrics"]["fell"]]
+        held = [float(r["metrics"]["final_command_vx"]) for r in done if not r["metrics"]["fell"]]
+        out.append(
+            TopSpeed(
+                variant,
+                len(fell),
+                len(done),
+                mean_ci(fell),
+                mean_ci(cell.values(records, "vx_top")),
+                max(held) if held else None,
+            )
+        )
+    return out
+
+
+class LatencyRow(NamedTuple):
+    """One variant over the latency grid."""
+
+    variant: str
+    latencies: list[float]  # s, the grid's delays that ran
+    falls: list[int]
+    finished: list[int]
+    rmse_vx: list[Estimate]  # over the seeds that did not fall
+
+    @property
+    def tolerated(self) -> float | None:
+        """Return the longest delay below which no episode fell (None if the shortest already fell)."""
+        best = None
+        for latency, falls, finished in zip(self.latencies, self.falls, self.finished, strict=True):
+            if not finished:
+                continue
+            if falls:
+                break
+            best = latency
+        return best
+
+
+def latency_rows(cells: Mapping[CellKey, Cell], records: Records, variants: Sequence[str]) -> list[LatencyRow]:
+    """Return each variant's falls and forward tracking per delay of the latency scenario."""
+    out = []
+    for variant in variants:
+        found = [
+            (t, cells[("latency", latency_case_name(t), variant)])
+            for t in LATENCIES
+            if ("latency", latency_case_name(t), variant) in cells
+        ]
+        if not found:
+            continue
+        rmse = []
+        for _, cell in found:
+            values = [
+                _as_number(records[k]["metrics"]["rmse_vx"])
+                for k in cell.keys
+                if k in records and not records[k]["metrics"]["fell"]
+            ]
+            rmse.append(mean_ci(values))
+        out.append(
+            LatencyRow(
+                variant,
+                [t for t, _ in found],
+                [c.falls(records) for _, c in found],
+                [c.finished(records) for _, c in found],
+                rmse,
+            )
+        )
     return out

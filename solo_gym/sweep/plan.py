@@ -21,7 +21,9 @@ from solo_gym.episodes import (
     EpisodeSpec,
     Push,
     Terrain,
+    check_sensors,
     walk_ramp_end,
+    with_sensors,
 )
 from solo_gym.perturbations import ExtraMass
 from solo_gym.sweep.grid import Grid, cell_name
@@ -40,12 +42,15 @@ def _duration(scenario: str, cell: Mapping[str, float], duration: float | None) 
     return round(max(PUSH_EPISODE, walk_ramp_end(cell.get("speed")) + SPEED_HOLD), 6)
 
 
-def cell_spec(scenario: str, cell: Mapping[str, float], seed: int, duration: float | None = None) -> EpisodeSpec:
-    """Return the episode of ``scenario`` with the cell's parameters, for ``seed``.
+def cell_spec(
+    scenario: str, cell: Mapping[str, float], seed: int, duration: float | None = None, sensors: str = "solo12"
+) -> EpisodeSpec:
+    """Return the episode of ``scenario`` with the cell's parameters, for ``seed``, read through ``sensors``.
 
     ``duration`` (s) replaces the scenario's (walk: the push scenario's episode, longer for a
-    fast walk; straight, s-turn: 11 s). Raises ValueError for a combination the scenario cannot
-    run (e.g. ``speed`` outside the walk, a push after the episode's end).
+    fast walk; straight, s-turn: 11 s); ``sensors`` as :func:`solo_gym.episodes.with_sensors`.
+    Raises ValueError for a combination the scenario cannot run (e.g. ``speed`` outside the walk,
+    a push after the episode's end).
     """
     if scenario not in SWEEP_SCENARIOS:
         raise ValueError(f"unknown sweep scenario {scenario!r}; valid: {', '.join(SWEEP_SCENARIOS)}")
@@ -72,19 +77,25 @@ def cell_spec(scenario: str, cell: Mapping[str, float], seed: int, duration: flo
         if name in cell:
             changes[name] = cell[name]
     try:
-        return replace(spec, **changes)
+        return with_sensors(replace(spec, **changes), sensors)
     except ValueError as err:
         raise ValueError(f"cell {cell_name(cell)} of the {scenario!r} scenario: {err}") from None
 
 
 def plan_sweep(
-    grids: Sequence[Grid], variants: Sequence[str], seeds: int, scenario: str = "walk", duration: float | None = None
+    grids: Sequence[Grid],
+    variants: Sequence[str],
+    seeds: int,
+    scenario: str = "walk",
+    duration: float | None = None,
+    sensors: str = "solo12",
 ) -> list[PlannedEpisode]:
-    """Return every (grid, cell, seed, variant) of a sweep; seeds are 0..seeds-1."""
+    """Return every (grid, cell, seed, variant) of a sweep; seeds are 0..seeds-1; ``sensors`` as :func:`cell_spec`."""
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ValueError(f"the number of seeds must be an integer >= 1, got {seeds!r}")
     if not variants:
         raise ValueError("a sweep needs at least one variant")
+    check_sensors(sensors)
     names = [g.name for g in grids]
     if len(set(names)) != len(names):
         raise ValueError(f"grid names must differ, got {names}")
@@ -93,6 +104,6 @@ def plan_sweep(
         for cell in grid.cells():
             case = cell_name(cell)
             for seed in range(seeds):
-                spec = cell_spec(scenario, cell, seed, duration)
+                spec = cell_spec(scenario, cell, seed, duration, sensors)
                 planned.extend(PlannedEpisode(grid.name, case, seed, spec, v) for v in variants)
     return planned

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from solo_gym.compare.plan import PlannedEpisode
-from solo_gym.compare.report import errors_section, markdown_table, save_report
+from solo_gym.compare.report import SENSORS_TEXT, errors_section, markdown_table, save_report
 from solo_gym.compare.stats import Cell, CellKey, Records, group_cells
 from solo_gym.compare.store import RESULTS_FILE
 from solo_gym.sweep import plots, stats
@@ -24,9 +24,7 @@ METHODS = (
     "point* is where the survival rate falls through {rate:g} along an axis whose larger values "
     "(smaller for friction) are harder, interpolated between grid values, for each combination of "
     "the other axes; [low, high] is a 95 % bootstrap interval over seeds, '≥ v' survives the "
-    "hardest value v of the grid, '< v' fails at its easiest. Seeds change the initial joint "
-    "jitter (±0.02 rad) and the bumps of rough ground; on flat ground two seeds differ little, so "
-    "intervals from few seeds are narrow."
+    "hardest value v of the grid, '< v' fails at its easiest."
 )
 
 
@@ -42,6 +40,7 @@ class SweepRunInfo:
     n_run: int
     n_skipped: int
     command_line: str | None = None
+    sensors: str = "solo12"  # the episodes' sensors (solo_gym.episodes.SENSOR_MODELS)
 
 
 def write_sweep_report(
@@ -69,6 +68,8 @@ def write_sweep_report(
         f"{run.n_skipped} taken from earlier runs).",
         "",
         METHODS.format(rate=stats.BREAK_RATE),
+        "",
+        SENSORS_TEXT[run.sensors],
         "",
         "## Reading",
         "",

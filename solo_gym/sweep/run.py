@@ -33,18 +33,20 @@ def run_sweep(
     timing: bool = True,
     progress: bool = True,
     command_line: str | None = None,
+    sensors: str = "solo12",
 ) -> SweepOutcome:
     """Run every (grid cell, seed, variant) not yet in ``out/results.jsonl``, then write ``out/report.md``.
 
     The episodes keep their metrics only (no time series). ``backend``: "local" (``workers``
     processes) or "ray" (a local Ray instance of ``workers`` CPUs, or the cluster at ``address``).
+    ``sensors``: "solo12" (seeded noise and IMU tilt, the default) or "ideal".
     """
     runner = make_backend(backend, workers, address)
-    planned = plan_sweep(grids, variants, seeds, scenario, duration)
+    planned = plan_sweep(grids, variants, seeds, scenario, duration, sensors)
     out = check_output_dir(out)
     counts = run_planned(out, planned, runner, timing, progress, keep_series=_no_series)
     run = SweepRunInfo(
-        scenario, seeds, backend, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line
+        scenario, seeds, backend, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line, sensors
     )
     report = write_sweep_report(out, grids, planned, load_records(out), variants, run)
     return SweepOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)
