@@ -628,11 +628,12 @@ class Solo12Env(gym.Env):
         """Whether this step's ticks run in native calls (:func:`solo_gym.native.loop.run_ticks`).
 
         They do on the native stack with the native plant built, when the stack reads the sensors
-        as simulated (no ``sensor_noise``, no ``measurement_hook``: those are Python per tick) and
-        the simulation has not diverged yet; otherwise :meth:`_run_ticks` runs them one by one
-        (on the native stack too), with the same results.
+        as simulated or through ``sensor_noise`` (drawn for the whole step, added in C++), with no
+        ``measurement_hook`` (Python, per tick), and the simulation has not diverged yet;
+        otherwise :meth:`_run_ticks` runs them one by one (on the native stack too), with the same
+        results.
         """
-        if self.backend != "native" or self._noise_hook is not None or self.measurement_hook is not None:
+        if self.backend != "native" or self.measurement_hook is not None:
             return False
         from solo_gym import native
 

@@ -114,11 +114,17 @@ class SensorNoiseHook:
     """A ``measurement_hook`` adding :class:`SensorNoise` to the IMU and encoder readings.
 
     The noise is drawn from ``np.random.default_rng(noise.seed)``, restarted by :meth:`reset`
-    (the env calls it at every reset, so an episode depends only on its seeds). The attitude noise
-    is a rotation by a random vector of that standard deviation per axis.
+    (the env calls it at every reset, so an episode depends only on its seeds): per tick,
+    :data:`NOISE_DIM` standard normals scaled by the standard deviations, in the order
+    orientation (3), gyro (3), accelerometer (3), encoder positions (12), encoder velocities (12).
+    The attitude noise is a rotation by a random vector of that standard deviation per axis.
+
+    :meth:`draw` takes the noise of several ticks in one call (the same stream: numpy draws the
+    normals of a block one after the other), which the native env step applies in C++
+    (:class:`solo_gym.native.MujocoPlant`); :meth:`apply` is what a tick does with its row.
     """
 
-    _NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS  # orientation, gyro, accelerometer, encoder pos, encoder vel
+    NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS  # orientation, gyro, accelerometer, encoder pos, encoder vel
 
     def __init__(self, noise: SensorNoise) -> None:
         if not isinstance(noise, SensorNoise):
@@ -133,17 +139,45 @@ class SensorNoiseHook:
                 np.full(N_JOINTS, noise.encoder_vel),
             ]
         )
+        self._block_start: dict | None = None
         self.reset()
+
+    @property
+    def active(self) -> bool:
+        """Whether the hook adds any noise."""
+        return self._rng is not None
 
     def reset(self) -> None:
         """Restart the noise stream from its seed."""
         self._rng = np.random.default_rng(self.noise.seed) if self.noise.active else None
+        self._block_start = None
 
-    def __call__(self, physics: object, m: Measurement) -> Measurement:
-        """Return the noisy reading (``m`` itself when every standard deviation is zero)."""
+    def draw(self, n_ticks: int) -> np.ndarray:
+        """Return the scaled noise of the next ``n_ticks`` ticks, (n_ticks, NOISE_DIM) C-contiguous.
+
+        The rows are those the next ``n_ticks`` calls would add. If fewer ticks use them (an env
+        step that stopped early), :meth:`used` puts the stream back after the ones used.
+        """
         if self._rng is None:
-            return m
-        e = self._rng.standard_normal(self._NOISE_DIM) * self._std
+            raise RuntimeError("draw: this SensorNoise has no non-zero standard deviation")
+        self._block_start = self._rng.bit_generator.state
+        return self._rng.standard_normal((n_ticks, self.NOISE_DIM)) * self._std
+
+    def used(self, n_ticks: int, drawn: int) -> None:
+        """Say that only ``n_ticks`` of the ``drawn`` rows of the last :meth:`draw` were applied."""
+        if n_ticks == drawn:
+            self._block_start = None
+            return
+        if self._block_start is None or not 0 <= n_ticks <= drawn:
+            raise RuntimeError(f"used: {n_ticks} of {drawn} rows, without a matching draw")
+        self._rng.bit_generator.state = self._block_start
+        self._block_start = None
+        if n_ticks:
+            self._rng.standard_normal((n_ticks, self.NOISE_DIM))  # the rows applied
+
+    @staticmethod
+    def apply(m: Measurement, e: np.ndarray) -> Measurement:
+        """Return ``m`` with one tick's scaled noise ``e`` (NOISE_DIM,) added (attitude: rotated)."""
         quat = m.imu_quat_xyzw
         delta = e[0:3]
         angle = float(np.linalg.norm(delta))
@@ -158,3 +192,9 @@ class SensorNoiseHook:
             q_joints=m.q_joints + e[9:21],
             v_joints=m.v_joints + e[21:33],
         )
+
+    def __call__(self, physics: object, m: Measurement) -> Measurement:
+        """Return the noisy reading (``m`` itself when every standard deviation is zero)."""
+        if self._rng is None:
+            return m
+        return self.apply(m, self._rng.standard_normal(self.NOISE_DIM) * self._std)

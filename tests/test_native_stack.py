@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import pickle
 from dataclasses import dataclass, field
+from dataclasses import replace as dataclasses_replace
 
 import gymnasium as gym
 import numpy as np
@@ -23,7 +24,8 @@ import solo_gym  # noqa: F401  (registers the env)
 from controllers.errors import ControllerError
 from controllers.interface import Measurement
 from controllers.stack import ControlStack
-from solo_gym.perturbations import BasePush
+from solo_gym.perturbations import BasePush, SensorNoiseHook
+from solo_gym.perturbations import SensorNoise as EnvSensorNoise
 
 require_native_or_skip()
 
@@ -284,6 +286,102 @@ def test_native_env_ends_a_controller_error_with_its_reason(monkeypatch):
     env.reset(seed=0)
     with pytest.raises(RuntimeError, match="a bug"):
         env.step(np.zeros(8))
+
+
+# Realistic magnitudes on every sensor (the attitude rotation included).
+NOISE = EnvSensorNoise(imu_orientation=0.005, gyro=0.02, accelerometer=0.1, encoder_pos=1e-3, encoder_vel=0.05, seed=4)
+
+
+def test_noise_block_is_the_per_tick_stream():
+    # The native env step draws a step's noise in one call: the same values as tick by tick, and
+    # a step cut short puts the stream back after the ticks it used.
+    per_tick, block = SensorNoiseHook(NOISE), SensorNoiseHook(NOISE)
+    std = per_tick._std
+    ticks = [per_tick._rng.standard_normal(SensorNoiseHook.NOISE_DIM) * std for _ in range(27)]
+    np.testing.assert_array_equal(block.draw(20), ticks[:20])
+    block.used(20, 20)
+    np.testing.assert_array_equal(block.draw(20)[:7], ticks[20:27])
+    block.used(3, 20)
+    np.testing.assert_array_equal(block.draw(4), ticks[23:27])
+
+
+@pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
+def test_plant_adds_the_sensor_noise_of_the_hook(estimator):
+    # Per reading: the plant's noisy reading (C++) is SensorNoiseHook.apply on the clean one.
+    from solo_gym import native as native_plant
+    from solo_gym.conversions import measurement_from_physics
+
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", estimator=estimator, backend="native")
+    env.reset(seed=1)
+    physics = env.unwrapped.physics
+    plant = native_plant.MujocoPlant(physics, env.unwrapped.substeps_per_tick)
+    hook = SensorNoiseHook(dataclasses_replace(NOISE, imu_orientation=0.05))
+    noise = hook.draw(10)
+    plant.add_noise(noise)
+    rng = np.random.default_rng(0)
+    for k in range(10):
+        clean = measurement_from_physics(physics)
+        want = np.concatenate(SensorNoiseHook.apply(clean, noise[k]))
+        assert_close(plant.read(), want, f"reading {k}", 1e-12)
+        physics.step_pd(env.unwrapped.q_init + rng.uniform(-0.1, 0.1, 12), np.zeros(12), np.zeros(12), n_substeps=1)
+    assert plant.noise_used == 10
+    plant.read()  # past the rows: a clean reading, counted
+    assert plant.noise_used == 11
+
+
+@pytest.mark.parametrize(("variant", "estimator"), [("linear", "filter"), ("footsteps", "ground_truth")])
+def test_noisy_one_call_env_step_equals_the_per_tick_loop(variant, estimator):
+    # sensor_noise no longer sends the native env to the per-tick path: the noise drawn per step
+    # and added in C++ gives the episodes of the Python hook, tick by tick, exactly.
+    def identity(physics, m):
+        return m
+
+    fast = rollout("native", variant, estimator=estimator, sensor_noise=NOISE)
+    per_tick = rollout("native", variant, estimator=estimator, sensor_noise=NOISE, measurement_hook=identity)
+    assert_same_trace(fast, per_tick)
+    assert_same_trace(fast, rollout("native", variant, estimator=estimator, sensor_noise=NOISE))  # same seed
+
+
+def test_noisy_step_cut_short_leaves_the_stream_after_its_last_tick(monkeypatch):
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", sensor_noise=NOISE)
+    env.reset(seed=0)
+    env.step(np.zeros(8))
+    stack = env.unwrapped.stack
+    run_ticks = stack.run_ticks
+
+    def fails_after_five(plant, commands):
+        run_ticks(plant, commands[:5])
+        raise ControllerError("WBC broke down")
+
+    monkeypatch.setattr(stack, "run_ticks", fails_after_five)
+    _, _, terminated, _, info = env.step(np.zeros(8))
+    assert terminated and info["termination"] == "controller_error"
+    # Readings so far: the reset's, 20 of the first step, 1 + 5 of the second.
+    reference = SensorNoiseHook(NOISE)
+    reference._rng.standard_normal((1 + 20 + 6, SensorNoiseHook.NOISE_DIM))
+    np.testing.assert_array_equal(env.unwrapped._noise_hook.draw(3), reference.draw(3))
+
+
+def test_copied_noisy_native_env_continues_exactly():
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", command=command, backend="native", sensor_noise=NOISE)
+    env.reset(seed=2)
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, 8))
+    clone = pickle.loads(pickle.dumps(env.unwrapped))
+    for action in rng.uniform(-1, 1, (6, 8)):
+        a, b = env.unwrapped.step(action), clone.step(action)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1:4] == b[1:4]
+
+
+def test_noisy_closed_loop_backends_walk_alike():
+    python = rollout("python", steps=60, sensor_noise=NOISE)
+    native = rollout("native", steps=60, sensor_noise=NOISE)
+    assert len(python) == len(native) == 60
+    v_py = np.array([info["base_velocity"] for _, _, info in python])
+    v_nat = np.array([info["base_velocity"] for _, _, info in native])
+    assert np.max(np.abs(v_py - v_nat)) < 1e-3
 
 
 def test_closed_loop_backends_walk_alike():

@@ -51,6 +51,7 @@ class MujocoPlant:
         )
         self.capsule = self._impl.capsule()
         self._rows = None
+        self._noise = None
 
     def record(self, rows: np.ndarray, truth_column: int) -> None:
         """Copy every reading handed to the stack into the next row of ``rows`` (n, width), float64.
@@ -69,3 +70,25 @@ class MujocoPlant:
     def recorded(self) -> int:
         """Readings recorded since :meth:`record`."""
         return self._impl.recorded
+
+    def add_noise(self, noise: np.ndarray) -> None:
+        """Add row k of ``noise`` (n, 33), float64, to the k-th reading from now on, in C++.
+
+        The rows are :meth:`solo_gym.perturbations.SensorNoiseHook.draw`'s, applied as
+        :meth:`~solo_gym.perturbations.SensorNoiseHook.apply` does (before the reading is recorded).
+        """
+        if noise.dtype != np.float64 or not noise.flags.c_contiguous:
+            raise ValueError(
+                f"noise: expected a C-contiguous float64 array, got {noise.dtype} (contiguous: {noise.flags.c_contiguous})"
+            )
+        self._noise = noise  # kept alive while the plant reads it
+        self._impl.add_noise(noise)
+
+    @property
+    def noise_used(self) -> int:
+        """Readings taken since :meth:`add_noise` (each took one noise row)."""
+        return self._impl.noise_used
+
+    def read(self) -> np.ndarray:
+        """Return the reading (34,) the stack would get now, as a tick takes it (noise, record)."""
+        return self._impl.read()

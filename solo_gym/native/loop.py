@@ -8,7 +8,8 @@ other ticks of the period in one :meth:`NativeControlStack.run_ticks` call again
 (:class:`solo_gym.native.MujocoPlant`). The plant writes each reading it hands to the stack into
 the env's :class:`~solo_gym.stack_replay.StackInputLog`, so a copied env replays these ticks as
 it replays Python ones. Pushes act through the base's applied force, which the env sets for the
-whole step.
+whole step. Sensor noise (:class:`~solo_gym.perturbations.SensorNoiseHook`) is drawn in Python for
+the whole step, the same stream as tick by tick, and added to each reading by the plant.
 """
 
 from __future__ import annotations
@@ -31,6 +32,9 @@ def run_ticks(env, commands: np.ndarray) -> tuple[int, str | None]:
     plant.record(rows, truth_column)
     error = None
     k, n = 0, len(commands)
+    noise = env._noise_hook
+    if noise is not None:
+        plant.add_noise(noise.draw(n))
     try:
         while k < n:
             if stack.mpc_due():  # the MPC (in Python) between the two halves of the tick
@@ -46,4 +50,8 @@ def run_ticks(env, commands: np.ndarray) -> tuple[int, str | None]:
         error = f"{type(err).__name__}: {err}"
     ticks_run = plant.recorded  # one reading per tick begun, the failed one included
     log.set_recorded(ticks_run)
+    if noise is not None:
+        if plant.noise_used != ticks_run:
+            raise RuntimeError(f"internal error: {plant.noise_used} noisy readings in {ticks_run} ticks")
+        noise.used(ticks_run, n)  # a step cut short leaves the stream after its last tick
     return ticks_run, error

@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <stdexcept>
@@ -22,6 +23,9 @@ using namespace nb::literals;
 namespace {
 
 constexpr int N_JOINTS = 12;
+// One tick's sensor noise (solo_gym.perturbations.SensorNoiseHook.NOISE_DIM): orientation 3,
+// gyro 3, accelerometer 3, encoder positions 12, encoder velocities 12, already scaled.
+constexpr int NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS;
 
 class MujocoPlant {
  public:
@@ -73,6 +77,31 @@ class MujocoPlant {
   // Readings recorded since record().
   int recorded() const { return recorded_; }
 
+  // Add row k of ``noise`` (n, NOISE_DIM) to the k-th reading from now on, as
+  // SensorNoiseHook.apply does (SensorNoiseHook.draw makes the rows, one per tick); readings past
+  // the last row stay clean (noise_used() then exceeds the rows). The caller keeps ``noise`` alive.
+  void add_noise(nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu> noise) {
+    if (noise.shape(1) != NOISE_DIM) {
+      throw std::invalid_argument("add_noise: expected rows of " + std::to_string(NOISE_DIM) +
+                                  " noise values, got " + std::to_string(noise.shape(1)));
+    }
+    noise_ = noise.data();
+    noise_rows_ = static_cast<int>(noise.shape(0));
+    noise_used_ = 0;
+  }
+
+  // Readings since add_noise() (rows applied, unless more than the rows).
+  int noise_used() const { return noise_used_; }
+
+  // The reading the stack would get now (noise added and recorded as for a tick): (34,).
+  nb::ndarray<nb::numpy, double, nb::shape<SOLO_PLANT_MEASUREMENT_SIZE>> read() {
+    double* m = new double[SOLO_PLANT_MEASUREMENT_SIZE];
+    nb::capsule owner(m, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+    measure(this, m, nullptr);
+    return nb::ndarray<nb::numpy, double, nb::shape<SOLO_PLANT_MEASUREMENT_SIZE>>(m, {SOLO_PLANT_MEASUREMENT_SIZE},
+                                                                                  owner);
+  }
+
  private:
   int warning_count() const {
     return data_->warning[warnings_[0]].number + data_->warning[warnings_[1]].number +
@@ -96,6 +125,14 @@ class MujocoPlant {
       m[10 + k] = s[self.sensor_adr_[3] + k];
       m[22 + k] = s[self.sensor_adr_[4] + k];
     }
+    MujocoPlant& log = *static_cast<MujocoPlant*>(self_ptr);
+    if (log.noise_ != nullptr) {
+      // One row per tick; a reading past the last row stays clean and shows in noise_used().
+      if (log.noise_used_ < log.noise_rows_) {
+        apply_noise(m, log.noise_ + static_cast<std::ptrdiff_t>(log.noise_used_) * NOISE_DIM);
+      }
+      ++log.noise_used_;
+    }
     if (truth != nullptr) {
       const mjtNum* qpos = self.data_->qpos;
       const mjtNum* qvel = self.data_->qvel;
@@ -111,7 +148,6 @@ class MujocoPlant {
         truth[10 + k] = qvel[3 + k];  // base frame
       }
     }
-    MujocoPlant& log = *static_cast<MujocoPlant*>(self_ptr);
     if (log.record_ != nullptr) {
       // One reading per tick: the rows of record() hold the ticks of one env step.
       if (log.recorded_ >= log.record_capacity_) {
@@ -123,6 +159,24 @@ class MujocoPlant {
         std::copy(truth, truth + SOLO_PLANT_TRUTH_SIZE, row + log.record_truth_);
       }
       ++log.recorded_;
+    }
+  }
+
+  // SensorNoiseHook.apply(m, e): the attitude turned by the rotation vector e[0:3] (quaternion
+  // product q * dq, xyzw), then the other readings offset; the same operations in the same order.
+  static void apply_noise(double* m, const double* e) {
+    const double angle = std::sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    if (angle > 0) {
+      const double s = std::sin(angle / 2), c = std::cos(angle / 2);
+      const double bx = e[0] / angle * s, by = e[1] / angle * s, bz = e[2] / angle * s, bw = c;
+      const double ax = m[0], ay = m[1], az = m[2], aw = m[3];
+      m[0] = aw * bx + ax * bw + ay * bz - az * by;
+      m[1] = aw * by - ax * bz + ay * bw + az * bx;
+      m[2] = aw * bz + ax * by - ay * bx + az * bw;
+      m[3] = aw * bw - ax * bx - ay * by - az * bz;
+    }
+    for (int k = 3; k < NOISE_DIM; ++k) {
+      m[4 + (k - 3)] += e[k];  // gyro, accelerometer, encoder positions and velocities follow the quaternion
     }
   }
 
@@ -149,6 +203,8 @@ class MujocoPlant {
   std::array<double, N_JOINTS> kp_{}, kd_{};
   int baseline_ = 0;
   double* record_ = nullptr;  // rows of record(), or none
+  const double* noise_ = nullptr;  // rows of add_noise(), or none
+  int noise_rows_ = 0, noise_used_ = 0;
   int record_width_ = 0, record_capacity_ = 0, record_truth_ = -1, recorded_ = 0;
   solo_plant plant_{};
 };
@@ -167,5 +223,8 @@ NB_MODULE(_plant, m) {
            "divergence_warnings"_a)
       .def("capsule", &MujocoPlant::capsule)
       .def("record", &MujocoPlant::record, "rows"_a, "truth_column"_a)
+      .def("add_noise", &MujocoPlant::add_noise, "noise"_a)
+      .def_prop_ro("noise_used", &MujocoPlant::noise_used)
+      .def("read", &MujocoPlant::read)
       .def_prop_ro("recorded", &MujocoPlant::recorded);
 }
