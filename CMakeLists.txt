@@ -95,6 +95,7 @@ add_library(solo_native_core STATIC
   "${_src}/robot_pinocchio.cpp"  # the only translation unit that includes pinocchio
   "${_src}/osqp_api.cpp"
   "${_src}/wbc.cpp"
+  "${_src}/linear_mpc.cpp"
   "${_src}/estimator.cpp"
   "${_src}/planning.cpp"
   "${_src}/stack.cpp")
@@ -105,7 +106,7 @@ target_link_libraries(solo_native_core PUBLIC Eigen3::Eigen PRIVATE pinocchio::p
 target_compile_options(solo_native_core PRIVATE -Wall -Wextra -Wno-unused-parameter)
 
 # --- the Python module controllers.native._native ------------------------------------------
-nanobind_add_module(_native NB_STATIC NOMINSIZE "${_src}/bindings.cpp")
+nanobind_add_module(_native NB_STATIC NOMINSIZE "${_src}/bindings.cpp" "${_src}/linear_mpc_bindings.cpp")
 target_link_libraries(_native PRIVATE solo_native_core)
 # libpinocchio_* and friends live in the cmeel prefix of the same site-packages.
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)

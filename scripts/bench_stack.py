@@ -5,7 +5,9 @@
 
 Runs the paper's "straight" scenario once per variant and backend (estimator in the loop, zero
 action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
-reference. Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick"
+reference. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the native
+backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stack with the Python
+MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick"
 is the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
 sensors, PD, MuJoCo and the Python around them). Figures are medians / percentiles of wall-clock
 times on this machine: compare ratios from one run, not absolutes.
@@ -28,8 +30,18 @@ import numpy as np
 import solo_gym  # noqa: F401
 from controllers import native
 from solo_gym.model import Physics, standing_qpos
+from solo_gym.perturbations import SensorNoise
 
 BLOCKS = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
+# Sensor noise of the native-noise column: every reading perturbed (the attitude included).
+NOISE = SensorNoise(imu_orientation=0.005, gyro=0.02, accelerometer=0.1, encoder_pos=1e-3, encoder_vel=0.05, seed=0)
+# What each --backends name runs: the stack's backend, sensor noise, the Python linear MPC.
+SETUPS = {
+    "python": ("python", None, False),
+    "native": ("native", None, False),
+    "native-noise": ("native", NOISE, False),
+    "native-pympc": ("native", None, True),
+}
 
 
 def pin_to_one_core() -> int | None:
@@ -53,7 +65,8 @@ def bare_step_time(n: int = 5000) -> float:
     return float(np.median(times))
 
 
-def run_variant(variant: str, backend: str, duration: float) -> dict:
+def run_variant(variant: str, setup: str, duration: float) -> dict:
+    backend, noise, python_mpc = SETUPS[setup]
     env = gym.make(
         "solo_gym/Solo12-v0",
         controller=variant,
@@ -61,7 +74,13 @@ def run_variant(variant: str, backend: str, duration: float) -> dict:
         timing=True,
         episode_duration=duration,
         backend=backend,
+        sensor_noise=noise,
     )
+    if python_mpc and variant == "linear":
+        from controllers.mpc.linear import LinearMPC
+
+        stack = env.unwrapped.stack
+        stack.mpc = LinearMPC(stack.config.mpc, stack.mpc.mass, stack.mpc.inertia_body)
     env.reset(seed=0)
     ticks_per_step = env.unwrapped.ticks_per_step
     ticks = {b: [] for b in BLOCKS}
@@ -134,10 +153,13 @@ def main() -> None:
     parser.add_argument("--rl-steps", type=int, default=300, help="env steps per RL measurement")
     args = parser.parse_args()
     backends = args.backends.split(",")
+    unknown = [b for b in backends if b not in SETUPS]
+    if unknown:
+        parser.error(f"unknown --backends {unknown}; valid: {', '.join(SETUPS)}")
     if args.rl:
         n_cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
         print(f"RL view (linear, random residuals), env steps/s; vector env: {n_cores} envs on {n_cores} cores")
-        for backend in backends:
+        for backend in dict.fromkeys(SETUPS[b][0] for b in backends):
             one = rl_steps_per_second(backend, 1, args.rl_steps)
             vec = rl_steps_per_second(backend, n_cores, args.rl_steps)
             print(f"  {backend:<8} one env {one:8.0f}   AsyncVectorEnv({n_cores}) {vec:8.0f}")

@@ -123,6 +123,10 @@ class LinearMPC:
 
     optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
     reach_limit = math.inf
+    backend = "python"
+    # Where each backend of the control stack solves this QP (controllers.mpc.make_mpc): this
+    # class, or controllers.native.linear_mpc.NativeLinearMPC (the same QP, its per-solve part in C++).
+    STACK_BACKENDS = {"python": "python", "native": "native"}
 
     def __init__(
         self,
@@ -261,8 +265,17 @@ class LinearMPC:
         self._warm_y: np.ndarray | None = None
 
     @classmethod
-    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> LinearMPC:
-        """Build for the mass and inertia of ``body`` (the linear model needs no more)."""
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, backend: str = "python", **options) -> LinearMPC:
+        """Build for the mass and inertia of ``body`` (the linear model needs no more).
+
+        ``backend``: "python" (this class) or "native" (:class:`controllers.native.linear_mpc.NativeLinearMPC`).
+        """
+        if backend not in cls.STACK_BACKENDS:
+            raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(cls.STACK_BACKENDS)}")
+        if backend == "native":
+            from controllers.native.linear_mpc import NativeLinearMPC
+
+            return NativeLinearMPC(config, body.mass, body.inertia, **options)
         return cls(config, body.mass, body.inertia, **options)
 
     # ----------------------------------------------------------------------------- public
@@ -276,6 +289,42 @@ class LinearMPC:
     def n_constraints(self) -> int:
         """Number of QP constraint rows (32 N)."""
         return self._n_rows
+
+    def qp_data(self) -> dict[str, Any]:
+        """Return the QP as set up (CSC arrays of P and A, q, l, u, OSQP settings) and where each solve writes.
+
+        What another implementation of :meth:`solve` needs to solve the same QP
+        (:class:`controllers.native.linear_mpc.NativeLinearMPC`); copies, in the layout above.
+        """
+        p_mat, q, a_mat, lower, upper, settings = self._setup_args
+        return {
+            "horizon": self.horizon,
+            "dt": float(self.config.dt),
+            "mass": self.mass,
+            "gravity": GRAVITY,
+            "force_weight": float(self.config.force_weight),
+            "inertia_body_inv": self._inertia_body_inv.copy(),
+            "state_weights": self._state_weights.copy(),
+            "d": self._d.copy(),
+            "fz_lower": self._fz_lower.copy(),
+            "fz_upper": self._fz_upper.copy(),
+            "row_fz": self._row_fz,
+            "row_pyr": self._row_pyr,
+            "n_rows": self._n_rows,
+            "n_states": self._n_states,
+            "n_vars": self._n_vars,
+            "p_indptr": p_mat.indptr.copy(),
+            "p_indices": p_mat.indices.copy(),
+            "p_data": p_mat.data.copy(),
+            "a_indptr": a_mat.indptr.copy(),
+            "a_indices": a_mat.indices.copy(),
+            "a_data": a_mat.data.copy(),
+            "q": q.copy(),
+            "l": lower.copy(),
+            "u": upper.copy(),
+            "b_data_index": self._b_data_index.copy(),
+            "settings": dict(settings),
+        }
 
     def reset(self) -> None:
         """Drop the warm start and set the workspace up anew: the next solve is a cold start."""

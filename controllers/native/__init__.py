@@ -28,6 +28,8 @@ except ImportError:  # a source tree that pip never built (e.g. PYTHONPATH only)
 
 _native = None
 IMPORT_ERROR: str | None = None
+OSQP_LIBRARY: str | None = None  # the osqp package's extension module, whose C API the native solvers call
+OSQP_VERSION: str | None = None  # the version of that OSQP C library
 if BUILD_STATE == "built":
     try:
         # pinocchio's Python package loads libpinocchio_* (the extension links them); OSQP's C API
@@ -35,9 +37,11 @@ if BUILD_STATE == "built":
         importlib.import_module("pinocchio")
         osqp_ext = importlib.import_module("osqp.ext_builtin")
         _native = importlib.import_module("controllers.native._native")
-        _native.load_osqp(osqp_ext.__file__)
+        OSQP_VERSION = _native.load_osqp(osqp_ext.__file__)
+        OSQP_LIBRARY = osqp_ext.__file__
     except (ImportError, RuntimeError) as err:
         _native = None
+        OSQP_LIBRARY = OSQP_VERSION = None
         IMPORT_ERROR = f"{type(err).__name__}: {err}"
 else:
     IMPORT_ERROR = BUILD_REASON

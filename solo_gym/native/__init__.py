@@ -79,7 +79,8 @@ class MujocoPlant:
         """
         if noise.dtype != np.float64 or not noise.flags.c_contiguous:
             raise ValueError(
-                f"noise: expected a C-contiguous float64 array, got {noise.dtype} (contiguous: {noise.flags.c_contiguous})"
+                f"noise: expected a C-contiguous float64 array, got {noise.dtype} "
+                f"(contiguous: {noise.flags.c_contiguous})"
             )
         self._noise = noise  # kept alive while the plant reads it
         self._impl.add_noise(noise)

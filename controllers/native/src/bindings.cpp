@@ -24,6 +24,8 @@ namespace nb = nanobind;
 using namespace nb::literals;
 
 namespace solo {
+void bind_linear_mpc(nb::module_& m);  // linear_mpc_bindings.cpp
+
 namespace {
 
 template <typename T>
@@ -188,6 +190,7 @@ NB_MODULE(_native, m) {
   m.def(
       "load_osqp", [](const std::string& path) { return std::string(load_osqp(path).version()); }, "path"_a,
       "Resolve OSQP's C API from the osqp extension module at path; return OSQP's version.");
+  bind_linear_mpc(m);
 
   nb::class_<RobotModel>(m, "RobotModel")
       .def(nb::new_([](const std::string& urdf_path, const std::vector<std::string>& foot_frames,
