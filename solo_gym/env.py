@@ -86,6 +86,7 @@ from solo_gym.model import (
 )
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
 from solo_gym.stack_replay import StackInputLog
+from solo_gym.tick_stats import TickStats
 from solo_gym.validation import check_bool, check_instances, check_int, check_number
 
 logger = logging.getLogger(__name__)
@@ -258,6 +259,10 @@ class Solo12Env(gym.Env):
             reset); None: none.
         backend: with a controller, ``"python"`` or ``"native"`` (the C++ tick, see
             :mod:`controllers.native`); None: native when built (``SOLO_GYM_BACKEND`` overrides).
+        tick_stats: with a controller, report ``info["tick_stats"]`` at every step: the torque
+            peak and the feet's contact-point speeds over the step's control ticks
+            (:class:`solo_gym.tick_stats.TickStats`; what :func:`solo_gym.rollout.run_episode`
+            measures). True or False.
         observation: ``"default"`` (layout above) or, with a controller, ``"footstep"``: the
             footstep-policy observation of :mod:`solo_gym.footstep_obs` (estimates and plan only).
     """
@@ -299,6 +304,7 @@ class Solo12Env(gym.Env):
         sensor_noise: SensorNoise | None = None,
         backend: str | None = None,
         observation: str = "default",
+        tick_stats: bool = False,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -334,6 +340,7 @@ class Solo12Env(gym.Env):
             sensor_noise=sensor_noise,
             backend=backend,
             observation=observation,
+            tick_stats=tick_stats,
         )
         if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
             raise ValueError(
@@ -462,6 +469,9 @@ class Solo12Env(gym.Env):
         self.q_init = q_init_joints()
         self._zeros = np.zeros(N_JOINTS)
         self._build_physics()
+        if check_bool(tick_stats, "tick_stats") and controller is None:
+            raise ValueError("tick_stats are taken at the stack's control ticks: they need a controller")
+        self._tick_stats = TickStats(self.physics) if tick_stats else None
         # Episode state (set by reset).
         self.command: Command | None = None
         self._prev_action = np.zeros(action_dim)
@@ -530,6 +540,8 @@ class Solo12Env(gym.Env):
             self._noise_hook.reset()
         if self.stack is not None:
             self._reset_controller(q_joints)
+        if self._tick_stats is not None:
+            self._tick_stats.reset()
 
         requested, applied = self._command_now()
         obs = self._get_obs(applied)
@@ -652,6 +664,8 @@ class Solo12Env(gym.Env):
 
     def _measure(self) -> Measurement:
         """Return the sensor readings for the stack, through sensor_noise and measurement_hook if any."""
+        if self._tick_stats is not None:
+            self._tick_stats.observe(self.physics)
         measurement = measurement_from_physics(self.physics)
         if self._noise_hook is not None:
             measurement = self._noise_hook(self.physics, measurement)
@@ -793,6 +807,8 @@ class Solo12Env(gym.Env):
         if extra_info:
             info.update(extra_info)
         info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
+        if self._tick_stats is not None:
+            info["tick_stats"] = self._tick_stats.take_step()
         if push_force is not None:
             info["push_force"] = push_force
         if controller_error is not None:

@@ -5,8 +5,9 @@ pushes, sensor noise and the compensation switch are all the env's own — so th
 is the env's, whoever builds it. :func:`run_episode` replays a spec with zero footstep residuals
 and returns ground-truth metrics (:mod:`solo_gym.metrics`); the same spec and variant give
 bit-identical metrics in any process. Wall-clock quantities (solve and tick times) are kept apart
-in ``EpisodeResult.timing``. :class:`EpisodeLogger` gathers what the metrics need: per control
-tick (as the env's ``measurement_hook``) the torque peak and foot slip, per env step the series.
+in ``EpisodeResult.timing``. :class:`EpisodeLogger` gathers what the metrics need per env step:
+the series, and the torque peak and foot slip the env measures at its control ticks
+(``tick_stats=True``, :mod:`solo_gym.tick_stats`).
 """
 
 from __future__ import annotations
@@ -22,12 +23,9 @@ import numpy as np
 
 from controllers.config import StackConfig, WBCConfig
 from controllers.geometry import yaw_from_matrix
-from controllers.interface import Measurement
-from controllers.robot import FOOT_RADIUS
 from solo_gym.episodes import GAIT, EpisodeSpec, command_top_speed, episode_command
-from solo_gym.metrics import contact_slip_speed, percentile_summary, tracking_metrics
+from solo_gym.metrics import percentile_summary, tracking_metrics
 
-SLIP_SETTLE_TICKS = 10  # ticks (1 ms) a foot must have been touching before its speed counts as slip
 PUSH_SURVIVAL_WINDOW = 1.0  # seconds after a push's onset over which its deviation is measured
 TERMINATION_OK = ("time_limit", None)
 
@@ -102,8 +100,9 @@ def make_env(
     visual_meshes: bool = False,
     measurement_hook: Callable | None = None,
     observation: str = "default",
+    tick_stats: bool = False,
 ) -> gym.Env:
-    """Return the env of the spec for ``variant`` (not yet reset); ``observation`` as the env's option."""
+    """Return the env of the spec for ``variant`` (not reset); ``observation``, ``tick_stats``: the env's options."""
     from solo_gym import ENV_ID  # registers the env
 
     return gym.make(
@@ -113,72 +112,39 @@ def make_env(
         visual_meshes=visual_meshes,
         measurement_hook=measurement_hook,
         observation=observation,
+        tick_stats=tick_stats,
         **env_options(spec),
     )
 
 
 class EpisodeLogger:
-    """What one episode's metrics need: per tick torque and slip, per step the series.
+    """What one episode's metrics need, per env step: the series, the torque peak and foot slip.
 
-    Called as the env's ``measurement_hook`` at every control tick (1 kHz) it reads the physics
-    and passes the reading on untouched: peak |motor torque| of the last physics step, and for each
-    foot in contact for at least SLIP_SETTLE_TICKS ticks (the touchdown impact excluded) the
-    horizontal speed of its contact point (:func:`solo_gym.metrics.contact_slip_speed`).
-    :meth:`end_step` closes an env step and appends its row to the series (SERIES_FIELDS).
+    :meth:`end_step` closes an env step from its ``info``: it appends the step's row to the
+    series (SERIES_FIELDS) and folds in the step's ``info["tick_stats"]`` (an env made with
+    ``tick_stats=True``, :class:`solo_gym.tick_stats.TickStats`): peak |motor torque| and the
+    contact-point speed of settled feet over the step's control ticks.
     """
 
     def __init__(self) -> None:
-        self._bound: Any = None
         self.start()
 
     def start(self) -> None:
-        """Forget everything gathered so far (e.g. during the env's settling at reset)."""
-        self._step_torque_peak = 0.0
-        self._step_slip_max = 0.0
-        self._contact_ticks = np.zeros(4, dtype=int)
+        """Forget everything gathered so far."""
         self.slip_sum = 0.0
         self.slip_count = 0
         self.slip_max = 0.0
         self.torque_peak = 0.0
         self.rows: dict[str, list] = {name: [] for name in SERIES_FIELDS}
 
-    def _bind(self, physics) -> None:
-        model = physics.model
-        self._bound = physics
-        self._foot_bodies = model.site_bodyid[physics.foot_sites].copy()
-        self._roots = model.body_rootid[self._foot_bodies].copy()
-
-    def __call__(self, physics, measurement: Measurement) -> Measurement:
-        """Log one control tick; return ``measurement`` unchanged."""
-        if self._bound is not physics:
-            self._bind(physics)
-        data = physics.data
-        torque = float(np.max(np.abs(data.actuator_force)))
-        if torque > self._step_torque_peak:
-            self._step_torque_peak = torque
-        touching = physics.foot_contacts()
-        self._contact_ticks = np.where(touching, self._contact_ticks + 1, 0)
-        contacts = self._contact_ticks > SLIP_SETTLE_TICKS
-        if contacts.any():
-            bodies = self._foot_bodies[contacts]
-            cvel = data.cvel[bodies]  # (rot, lin) at the subtree CoM of the root, world axes
-            offset = data.site_xpos[physics.foot_sites[contacts]] - data.subtree_com[self._roots[contacts]]
-            lin = cvel[:, 3:] + np.cross(cvel[:, :3], offset)
-            speeds = contact_slip_speed(lin, cvel[:, :3], FOOT_RADIUS)
-            self.slip_sum += float(speeds.sum())
-            self.slip_count += int(speeds.size)
-            peak = float(speeds.max())
-            if peak > self._step_slip_max:
-                self._step_slip_max = peak
-        return measurement
-
     def end_step(self, physics, info: dict[str, Any]) -> None:
         """Close an env step: fold its peaks into the episode's and append its row (``info`` of the step)."""
-        torque, slip = self._step_torque_peak, self._step_slip_max
+        stats = info["tick_stats"]
+        torque, slip = stats["torque_peak"], stats["slip_max"]
         self.torque_peak = max(self.torque_peak, torque)
         self.slip_max = max(self.slip_max, slip)
-        self._step_torque_peak = 0.0
-        self._step_slip_max = 0.0
+        self.slip_sum += stats["slip_sum"]
+        self.slip_count += stats["slip_count"]
         rows = self.rows
         rows["time"].append(info["time"])
         rows["command"].append(info["command"])
@@ -231,9 +197,7 @@ def run_episode(
         policy.check_env(variant, FOOTSTEP_OBS_DIM)
         observation = policy.observation
     logger = EpisodeLogger()
-    env = make_env(
-        spec, variant, timing=timing, visual_meshes=visual_meshes, measurement_hook=logger, observation=observation
-    )
+    env = make_env(spec, variant, timing=timing, visual_meshes=visual_meshes, observation=observation, tick_stats=True)
     if wrap is not None:
         env = wrap(env)
     try:

@@ -1,7 +1,8 @@
 """The committed example report stays reproducible: replaying some of its episodes gives its metrics.
 
-``scripts/example_report/results.jsonl`` holds each episode's spec and deterministic metrics. Any
-change that alters what the simulation or the stack computes shows up here as a metric that moved.
+``scripts/example_report/results.jsonl`` holds each episode's spec, the stack backend that ran it
+and its deterministic metrics. Any change that alters what the simulation or the stack computes
+shows up here as a metric that moved (regenerate the report with the command at its top).
 """
 
 from __future__ import annotations
@@ -13,10 +14,12 @@ from pathlib import Path
 import pytest
 
 from solo_gym.episodes import EpisodeSpec, run_episode
+from tests.native_support import require_native_or_skip
 
 RESULTS = Path(__file__).resolve().parents[1] / "scripts" / "example_report" / "results.jsonl"
-# One outdoor run (extra masses, friction, terrain) and one push per variant, seed 0.
-REPLAYED = [("outdoor", "default"), ("push", "25N-phase4")]
+# Per variant, seed 0: rough ground (masses, friction patches, bumps, Solo-12 sensors), a push
+# and a tuned row's push (if the report has one).
+REPLAYED = [("rough", "default"), ("push", "25N-phase4")]
 
 
 def _records() -> list[dict]:
@@ -35,9 +38,12 @@ def _assert_same(name: str, got, want) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("record", _records(), ids=lambda r: f"{r['scenario']}-{r['case']}-{r['variant']}")
 def test_replayed_episode_gives_the_committed_metrics(record, monkeypatch):
-    monkeypatch.setenv("SOLO_GYM_BACKEND", "python")  # the reference backend that wrote the report
+    backend = record["stack_backend"]
+    if backend == "native":
+        require_native_or_skip()
+    monkeypatch.setenv("SOLO_GYM_BACKEND", backend)  # the backend that wrote the report
     spec = EpisodeSpec.from_dict(record["spec"])
-    result = run_episode(spec, record["variant"], keep_series=False)
+    result = run_episode(spec, record.get("base_variant", record["variant"]), keep_series=False)
     assert set(result.metrics) == set(record["metrics"])
     for name, want in record["metrics"].items():
         _assert_same(name, result.metrics[name], want)

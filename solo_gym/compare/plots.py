@@ -28,6 +28,8 @@ def row_colors(rows: Sequence[str]) -> dict[str, str]:
     others = [r for r in rows if r not in VARIANT_COLORS]
     colours = {r: ROW_COLORS[i % len(ROW_COLORS)] for i, r in enumerate(others)}
     return {r: VARIANT_COLORS.get(r) or colours[r] for r in rows}
+
+
 # The arrays the plots read from a time series, with their columns (see SERIES_FIELDS).
 PLOTTED_ARRAYS = {
     name: SERIES_FIELDS[name]
@@ -117,7 +119,9 @@ def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
     for k, ax in enumerate(axes):
         ax.plot(ref["time"], ref["command"][:, k], "k--", lw=1.2, label="reference")
         for variant, arrays in data.items():
-            ax.plot(arrays["time"], arrays["velocity"][:, k], color=row_colors(variants)[variant], lw=1.0, label=variant)
+            ax.plot(
+                arrays["time"], arrays["velocity"][:, k], color=row_colors(variants)[variant], lw=1.0, label=variant
+            )
         ax.set_ylabel(labels[k])
         ax.grid(alpha=0.3)
         window = HOLD_WINDOWS.get("straight") if scenario in ("straight", "outdoor") else None

@@ -90,6 +90,30 @@ class MujocoPlant:
         """Readings taken since :meth:`add_noise` (each took one noise row)."""
         return self._impl.noise_used
 
+    def observe(self, stats) -> None:
+        """Take :meth:`solo_gym.tick_stats.TickStats.observe` at every reading from now on, in C++.
+
+        ``stats.contact_ticks`` is updated in place; :meth:`tick_stats` gives the rest, for
+        :meth:`~solo_gym.tick_stats.TickStats.add`.
+        """
+        from controllers.robot import FOOT_RADIUS
+        from solo_gym.tick_stats import SLIP_SETTLE_TICKS
+
+        self._stats = stats  # its counter is written by the plant
+        self._impl.observe(
+            stats.contact_ticks,
+            tuple(int(i) for i in stats.foot_geoms),
+            tuple(int(i) for i in stats.foot_sites),
+            tuple(int(i) for i in stats.foot_bodies),
+            tuple(int(i) for i in stats.roots),
+            float(FOOT_RADIUS),
+            SLIP_SETTLE_TICKS,
+        )
+
+    def tick_stats(self) -> tuple[float, float, float, int]:
+        """Return (torque_peak, slip_max, slip_sum, slip_count) of the readings since :meth:`observe`."""
+        return self._impl.tick_stats()
+
     def read(self) -> np.ndarray:
         """Return the reading (34,) the stack would get now, as a tick takes it (noise, record)."""
         return self._impl.read()

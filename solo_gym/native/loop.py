@@ -9,7 +9,8 @@ other ticks of the period in one :meth:`NativeControlStack.run_ticks` call again
 the env's :class:`~solo_gym.stack_replay.StackInputLog`, so a copied env replays these ticks as
 it replays Python ones. Pushes act through the base's applied force, which the env sets for the
 whole step. Sensor noise (:class:`~solo_gym.perturbations.SensorNoiseHook`) is drawn in Python for
-the whole step, the same stream as tick by tick, and added to each reading by the plant.
+the whole step, the same stream as tick by tick, and added to each reading by the plant; the env's
+tick statistics (:mod:`solo_gym.tick_stats`) are taken by the plant in C++ at every reading.
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ def run_ticks(env, commands: np.ndarray) -> tuple[int, str | None]:
     noise = env._noise_hook
     if noise is not None:
         plant.add_noise(noise.draw(n))
+    stats = env._tick_stats
+    if stats is not None:
+        plant.observe(stats)
     try:
         while k < n:
             if stack.mpc_due():  # the MPC (in Python) between the two halves of the tick
@@ -50,6 +54,8 @@ def run_ticks(env, commands: np.ndarray) -> tuple[int, str | None]:
         error = f"{type(err).__name__}: {err}"
     ticks_run = plant.recorded  # one reading per tick begun, the failed one included
     log.set_recorded(ticks_run)
+    if stats is not None:
+        stats.add(*plant.tick_stats())
     if noise is not None:
         if plant.noise_used != ticks_run:
             raise RuntimeError(f"internal error: {plant.noise_used} noisy readings in {ticks_run} ticks")

@@ -6,6 +6,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/array.h>
+#include <nanobind/stl/tuple.h>
 
 #include <algorithm>
 #include <array>
@@ -14,6 +15,7 @@
 #include <cstdint>
 #include <stdexcept>
 #include <string>
+#include <tuple>
 
 #include "plant.h"
 
@@ -90,6 +92,36 @@ class MujocoPlant {
     noise_used_ = 0;
   }
 
+  // Take solo_gym.tick_stats.TickStats.observe at every reading from now on: the torque peak of
+  // the last physics step and the contact-point speed of each foot touching the ground for more
+  // than ``settle_ticks`` ticks. ``contact_ticks`` (4,) is the TickStats' own counter, updated in
+  // place; the caller keeps it alive. tick_stats() returns what the readings gave.
+  void observe(nb::ndarray<int32_t, nb::shape<4>, nb::c_contig, nb::device::cpu> contact_ticks,
+               const std::array<int, 4>& foot_geoms, const std::array<int, 4>& foot_sites,
+               const std::array<int, 4>& foot_bodies, const std::array<int, 4>& roots, double radius,
+               int settle_ticks) {
+    for (int f = 0; f < 4; ++f) {
+      if (foot_geoms[f] < 0 || foot_geoms[f] >= model_->ngeom || foot_sites[f] < 0 || foot_sites[f] >= model_->nsite ||
+          foot_bodies[f] < 0 || foot_bodies[f] >= model_->nbody || roots[f] < 0 || roots[f] >= model_->nbody) {
+        throw std::invalid_argument("observe: a foot geom, site or body id is out of the model's range");
+      }
+    }
+    contact_ticks_ = contact_ticks.data();
+    foot_geoms_ = foot_geoms;
+    foot_sites_ = foot_sites;
+    foot_bodies_ = foot_bodies;
+    roots_ = roots;
+    radius_ = radius;
+    settle_ticks_ = settle_ticks;
+    torque_peak_ = slip_max_ = slip_sum_ = 0.0;
+    slip_count_ = 0;
+  }
+
+  // (torque_peak Nm, slip_max m/s, slip_sum m/s, slip_count) of the readings since observe().
+  std::tuple<double, double, double, int> tick_stats() const {
+    return {torque_peak_, slip_max_, slip_sum_, slip_count_};
+  }
+
   // Readings since add_noise() (rows applied, unless more than the rows).
   int noise_used() const { return noise_used_; }
 
@@ -111,6 +143,9 @@ class MujocoPlant {
   // solo_gym.conversions.measurement_from_physics (+ ground_truth_from_physics).
   static void measure(void* self_ptr, double* m, double* truth) {
     const MujocoPlant& self = *static_cast<const MujocoPlant*>(self_ptr);
+    if (self.contact_ticks_ != nullptr) {
+      static_cast<MujocoPlant*>(self_ptr)->observe_tick();
+    }
     const mjtNum* s = self.data_->sensordata;
     const mjtNum* quat = s + self.sensor_adr_[0];  // wxyz
     m[0] = quat[1];
@@ -162,6 +197,41 @@ class MujocoPlant {
     }
   }
 
+  // solo_gym.tick_stats.TickStats.observe: the same quantities, in the same order.
+  void observe_tick() {
+    const mjData* d = data_;
+    double torque = 0.0;
+    for (int i = 0; i < model_->nu; ++i) {
+      torque = std::max(torque, std::fabs(d->actuator_force[i]));
+    }
+    torque_peak_ = std::max(torque_peak_, torque);
+    bool touching[4] = {false, false, false, false};
+    for (int c = 0; c < d->ncon; ++c) {
+      for (int f = 0; f < 4; ++f) {
+        if (d->contact[c].geom[0] == foot_geoms_[f] || d->contact[c].geom[1] == foot_geoms_[f]) {
+          touching[f] = true;
+        }
+      }
+    }
+    for (int f = 0; f < 4; ++f) {
+      contact_ticks_[f] = touching[f] ? contact_ticks_[f] + 1 : 0;
+      if (contact_ticks_[f] <= settle_ticks_) {
+        continue;
+      }
+      const mjtNum* rot = d->cvel + 6 * foot_bodies_[f];  // (rot, lin) at the subtree CoM of the root
+      const mjtNum* lin = rot + 3;
+      const mjtNum* site = d->site_xpos + 3 * foot_sites_[f];
+      const mjtNum* com = d->subtree_com + 3 * roots_[f];
+      const double o0 = site[0] - com[0], o1 = site[1] - com[1], o2 = site[2] - com[2];
+      const double v0 = lin[0] + (rot[1] * o2 - rot[2] * o1);
+      const double v1 = lin[1] + (rot[2] * o0 - rot[0] * o2);
+      const double speed = std::hypot(v0 - radius_ * rot[1], v1 + radius_ * rot[0]);
+      slip_sum_ += speed;
+      slip_max_ = std::max(slip_max_, speed);
+      ++slip_count_;
+    }
+  }
+
   // SensorNoiseHook.apply(m, e): the attitude turned by the rotation vector e[0:3] (quaternion
   // product q * dq, xyzw), then the other readings offset; the same operations in the same order.
   static void apply_noise(double* m, const double* e) {
@@ -204,6 +274,12 @@ class MujocoPlant {
   int baseline_ = 0;
   double* record_ = nullptr;  // rows of record(), or none
   const double* noise_ = nullptr;  // rows of add_noise(), or none
+  int32_t* contact_ticks_ = nullptr;  // TickStats.contact_ticks of observe(), or none
+  std::array<int, 4> foot_geoms_{}, foot_sites_{}, foot_bodies_{}, roots_{};
+  double radius_ = 0.0;
+  int settle_ticks_ = 0;
+  double torque_peak_ = 0.0, slip_max_ = 0.0, slip_sum_ = 0.0;
+  int slip_count_ = 0;
   int noise_rows_ = 0, noise_used_ = 0;
   int record_width_ = 0, record_capacity_ = 0, record_truth_ = -1, recorded_ = 0;
   solo_plant plant_{};
@@ -224,6 +300,9 @@ NB_MODULE(_plant, m) {
       .def("capsule", &MujocoPlant::capsule)
       .def("record", &MujocoPlant::record, "rows"_a, "truth_column"_a)
       .def("add_noise", &MujocoPlant::add_noise, "noise"_a)
+      .def("observe", &MujocoPlant::observe, "contact_ticks"_a, "foot_geoms"_a, "foot_sites"_a, "foot_bodies"_a,
+           "roots"_a, "radius"_a, "settle_ticks"_a)
+      .def("tick_stats", &MujocoPlant::tick_stats)
       .def_prop_ro("noise_used", &MujocoPlant::noise_used)
       .def("read", &MujocoPlant::read)
       .def_prop_ro("recorded", &MujocoPlant::recorded);
