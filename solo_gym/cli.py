@@ -141,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--rrd", type=recording_file, metavar="FILE", help="record the episode to a Rerun .rrd file")
     run.add_argument("--viewer", action="store_true", help="stream the episode to a Rerun viewer window")
     run.add_argument("--no-timing", action="store_true", help="skip the wall-clock solve/tick times")
+    _sensors_option(run)
     run.set_defaults(handler=_cmd_run, subparser=run)
 
     view = sub.add_parser("view", help="open a Rerun recording (.rrd)")
@@ -311,7 +312,7 @@ def _cmd_run(args, parser, argv) -> int:
             )
         forces = (push[0],)
     try:
-        cases = scenario_cases(scenario[0], args.seed, duration=args.duration, push_forces=forces)
+        cases = scenario_cases(scenario[0], args.seed, duration=args.duration, push_forces=forces, sensors=args.sensors)
     except ValueError as err:
         parser.error(str(err))
     names = [c.name for c in cases]
