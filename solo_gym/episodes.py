@@ -303,7 +303,7 @@ ROUGH_BUMPS = 0.04  # metres, highest bump: four times outdoor's
 ROUGH_FRICTION = 0.6  # mean friction of the patches (outdoor's wet grass)
 ROUGH_FRICTION_SPREAD = 0.5  # patches of friction 0.3 to 0.9
 TOP_SPEED_HOLD = 1.0  # seconds simulated at the ramp's top
-LATENCIES = (0.0, 0.005, 0.010, 0.015, 0.020, 0.030)  # seconds, the latency scenario's solve delays
+LATENCIES = (0.0, 0.02, 0.05, 0.1, 0.2, 0.4)  # seconds, the latency scenario's solve delays (the MPC horizon: 0.48 s)
 # Sensors of the named scenarios: "solo12" (the default) gives every episode Solo-12's sensor noise
 # and an IMU mounting error, both drawn from the episode's seed (SensorNoise.solo12,
 # solo12_imu_tilt); "ideal" reads the simulator's sensors exactly.
@@ -439,8 +439,8 @@ SCENARIO_DESCRIPTIONS = {
     ),
     "latency": (
         "'straight' with the MPC solve delay of every variant set to "
-        + ", ".join(latency_case_name(t) for t in LATENCIES)
-        + " (default: 2 ms, 6 ms for footsteps)"
+        + ", ".join(f"{t * 1000:g}" for t in LATENCIES)
+        + " ms (default: 2 ms, 6 ms for footsteps); a late solution is applied from its node for the current time"
     ),
 }
 

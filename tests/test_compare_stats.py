@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from solo_gym.compare import RunInfo, plan_episodes, stats, write_report
+from solo_gym.episodes import LATENCIES
 
 VARIANTS = ["linear", "nonlinear"]
 SEEDS = 3
@@ -187,8 +188,8 @@ def test_the_report_renders_the_statistics(tmp_path, planned, records, cells):
 def ramp_and_delay_metrics(item) -> dict:
     """linear falls on the ramp at 1.30/1.32/1.34 m/s; nonlinear holds seed 0 and falls at 1.4/1.5.
 
-    On the latency grid linear falls from 20 ms on, nonlinear only at 30 ms on seed 0; the RMSE of
-    vx is 0.03 m/s plus the delay in seconds.
+    On the latency grid linear falls from its fifth delay on, nonlinear only at the sixth on seed 0;
+    the RMSE of vx is 0.03 m/s plus the delay in seconds.
     """
     seed, nonlinear = item.seed, item.variant == "nonlinear"
     if item.scenario == "top-speed":
@@ -196,7 +197,7 @@ def ramp_and_delay_metrics(item) -> dict:
         final = (1.3 + 0.1 * seed if nonlinear else 1.30 + 0.02 * seed) if fell else 1.6
         return {"fell": fell, "final_command_vx": final, "vx_top": final - 0.1, "rmse_vx": 0.1}
     latency = item.spec.latency
-    fell = (latency >= 0.03 and seed == 0) if nonlinear else latency >= 0.02
+    fell = (latency >= LATENCIES[5] and seed == 0) if nonlinear else latency >= LATENCIES[4]
     return {"fell": fell, "rmse_vx": 0.03 + latency, "final_command_vx": 0.0, "vx_top": 0.8}
 
 
@@ -210,13 +211,15 @@ def test_top_speed_and_latency_tolerance(tmp_path):
     assert linear.at_fall.half_width == pytest.approx(T_2 * 0.02 / math.sqrt(3))
     assert (nonlinear.falls, nonlinear.ramp_top) == (2, 1.6) and nonlinear.at_fall.mean == pytest.approx(1.45)
     rows = {r.variant: r for r in stats.latency_rows(cells, records, VARIANTS)}
-    assert rows["linear"].tolerated == pytest.approx(0.015) and rows["nonlinear"].tolerated == pytest.approx(0.02)
+    assert rows["linear"].tolerated == LATENCIES[3] and rows["nonlinear"].tolerated == LATENCIES[4]
     assert rows["linear"].falls == [0, 0, 0, 0, 3, 3] and rows["nonlinear"].falls == [0, 0, 0, 0, 0, 1]
-    assert rows["nonlinear"].rmse_vx[5].n == 2 and rows["nonlinear"].rmse_vx[5].mean == pytest.approx(0.06)
+    assert rows["nonlinear"].rmse_vx[5].n == 2 and rows["nonlinear"].rmse_vx[5].mean == pytest.approx(0.03 + LATENCIES[5])
     assert stats.falls_outside_push(cells, records) == []  # these scenarios measure falls
     run = RunInfo(seeds=SEEDS, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records))
     report = write_report(tmp_path, planned, records, VARIANTS, run).read_text()
     assert f"| linear | 3/3 | {linear.at_fall.format(3)} | – |" in report
-    assert "linear walks up to 15 ms and falls at 20 ms (3/3)" in report
-    assert "nonlinear walks up to 20 ms and falls at 30 ms (1/3)" in report
-    assert "| nonlinear | 3/3, 0.030 | 3/3, 0.035 | 3/3, 0.040 | 3/3, 0.045 | 3/3, 0.050 | 2/3, 0.060 | 20 |" in report
+    ms = [f"{t * 1000:g}" for t in LATENCIES]
+    assert f"linear walks up to {ms[3]} ms and falls at {ms[4]} ms (3/3)" in report
+    assert f"nonlinear walks up to {ms[4]} ms and falls at {ms[5]} ms (1/3)" in report
+    cells_text = " | ".join(f"3/3, {0.03 + t:.3f}" for t in LATENCIES[:5])
+    assert f"| nonlinear | {cells_text} | 2/3, {0.03 + LATENCIES[5]:.3f} | {ms[4]} |" in report

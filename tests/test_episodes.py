@@ -151,7 +151,7 @@ def test_named_scenarios():
     (ramp,) = scenario_cases("top-speed", seed=0, duration=3.0)  # the ramp keeps its own length
     assert ramp.spec.command == "ramp" and ramp.spec.duration == pytest.approx(ramp_end() + 1.0)
     delays = scenario_cases("latency", seed=0)
-    assert [c.spec.latency for c in delays] == list(LATENCIES) and delays[2].name == "10ms"
+    assert [c.spec.latency for c in delays] == list(LATENCIES) and delays[1].name == "20ms"
 
 
 def test_scenarios_read_solo12_sensors_drawn_from_the_seed():

@@ -10,7 +10,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from solo_gym.compare import stats
+from solo_gym.compare.plan import VARIANT_NAMES
 from solo_gym.compare.stats import Cell, CellKey, Records
+from solo_gym.metrics import paired_difference
 
 _TRACKING_LABELS = {"rmse_vx": ("vx", "m/s"), "rmse_vy": ("vy", "m/s"), "rmse_wz": ("wz", "rad/s")}
 TRACKING_SCENARIOS = ("straight", "s-turn", "outdoor", "rough")  # whose RMSEs are compared across variants
@@ -29,7 +31,9 @@ def reading(
         for c in stats.falls_outside_push(cells, records)
     ]
     out.append("Falls outside the push grid: " + (", ".join(falls) if falls else "none") + ".")
-    out += _similarity(cells, records, variants, scenarios)
+    mpc = [v for v in variants if v in VARIANT_NAMES]  # "the variants": the MPC variants among themselves
+    out += _similarity(cells, records, mpc, scenarios)
+    out += _against_base(cells, records, variants, scenarios)
     for ground in ("outdoor", "rough"):
         if ground in scenarios and "straight" in scenarios:
             out += _outdoor(stats.outdoor_effects(cells, records, variants, ground), ground)
@@ -74,6 +78,44 @@ def _similarity(cells, records, variants, scenarios) -> list[str]:
             if alike:
                 line += "; alike in " + "; ".join(alike)
             out.append(line + ".")
+    return out
+
+
+def row_base(label: str) -> str | None:
+    """Return the MPC variant a tuned ("linear@k_feedback=0.16") or policy ("linear+bc") row runs on."""
+    for sep in ("@", "+"):
+        base, found, _ = label.partition(sep)
+        if found and base in VARIANT_NAMES:
+            return base
+    return None
+
+
+def _against_base(cells, records, variants, scenarios) -> list[str]:
+    """One line per tuned or policy row: its tracking and push survival against its base variant."""
+    out = []
+    for row in variants:
+        base = row_base(row)
+        if base is None or base not in variants:
+            continue
+        parts = []
+        for scenario in (s for s in scenarios if s in TRACKING_SCENARIOS):
+            a, b = cells.get((scenario, "default", base)), cells.get((scenario, "default", row))
+            if a is None or b is None:
+                continue
+            ratio = stats.mean_ratio(b.values(records, "rmse_vx"), a.values(records, "rmse_vx"))
+            diff = paired_difference(a.values(records, "rmse_vx"), b.values(records, "rmse_vx"))
+            if ratio is not None:
+                parts.append(
+                    f"{scenario} RMSE vx ×{ratio:.2f}" + (" (paired CI excludes 0)" if diff.excludes_zero else "")
+                )
+        if "push" in scenarios:
+            mine, theirs = stats.push_grid(cells, records, row), stats.push_grid(cells, records, base)
+            if mine.n_total and theirs.n_total:
+                parts.append(
+                    f"pushes survived {mine.n_survived}/{mine.n_total} against {theirs.n_survived}/{theirs.n_total}"
+                )
+        if parts:
+            out.append(f"{row} against its base {base}: " + "; ".join(parts) + ".")
     return out
 
 
