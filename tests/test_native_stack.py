@@ -448,3 +448,27 @@ def test_native_closed_loop_gives_the_example_report_metrics(variant, monkeypatc
                 assert math.isclose(got, want, rel_tol=1e-3, abs_tol=1e-6), (record["case"], name, got, want)
             else:
                 assert got == want, (record["case"], name, got, want)
+
+
+def test_a_footstep_experts_decision_ignores_the_learners_residual_on_both_backends():
+    """DAgger's labels: the expert solves the heuristic problem, whatever residual the learner applies."""
+    from controllers.mpc import make_mpc
+    from controllers.mpc.base import CentroidalBody
+
+    decisions = {}
+    for backend in ("python", "native"):
+        for value in (0.0, 0.6):
+            env = gym.make("solo_gym/Solo12-v0", controller="linear", backend=backend, command="straight")
+            env.reset(seed=2)
+            stack = env.unwrapped.stack
+            cfg, robot = stack.config, stack.robot
+            body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
+            stack.set_footstep_expert(make_mpc("footsteps", cfg.mpc, body, stack_backend=stack.backend))
+            env.step(np.full(8, value, dtype=np.float32))  # the step's first tick solves: same state for any action
+            decisions[backend, value] = stack.expert_decision
+            env.close()
+    for backend in ("python", "native"):
+        np.testing.assert_allclose(
+            decisions[backend, 0.6].residual_xy, decisions[backend, 0.0].residual_xy, atol=1e-9, err_msg=backend
+        )
+    np.testing.assert_allclose(decisions["native", 0.0].residual_xy, decisions["python", 0.0].residual_xy, atol=1e-7)

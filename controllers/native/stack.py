@@ -182,6 +182,7 @@ class NativeControlStack(ControlStack):
         """Start an episode from the robot standing still at (about) q_init."""
         super().reset(measurement, ground_truth)
         self._impl.reset(*_measurement(measurement))
+        self._native_residual = self._residual.copy()  # both zero after a reset
         self._n = 0
         self._dirty = True
         self._warned_clip = self._warned_qp = False
@@ -190,6 +191,7 @@ class NativeControlStack(ControlStack):
         """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
         super().set_footstep_residual(residual_xy)
         self._impl.set_footstep_residual(self._residual)
+        self._native_residual = self._residual.copy()
 
     # ------------------------------------------------------------------ tick
     def tick(
@@ -247,8 +249,20 @@ class NativeControlStack(ControlStack):
         return ticks, diverged
 
     def _mpc_problem(self, est: EstimatedState | None) -> tuple[MPCProblem, np.ndarray]:
-        """Build the MPC problem in h at the ground natively (as ControlStack._mpc_problem)."""
-        x0, x_ref, contacts, footholds = self._impl.mpc_problem()
+        """Build the MPC problem in h at the ground natively (as ControlStack._mpc_problem).
+
+        With the stack's residual as it is now: a footstep expert's problem is built with none
+        (ControlStack._expert_decision), then the native stack gets its own back.
+        """
+        native = getattr(self, "_native_residual", None)
+        if native is not None and not np.array_equal(native, self._residual):
+            self._impl.set_footstep_residual(self._residual)
+            try:
+                x0, x_ref, contacts, footholds = self._impl.mpc_problem()
+            finally:
+                self._impl.set_footstep_residual(native)
+        else:
+            x0, x_ref, contacts, footholds = self._impl.mpc_problem()
         problem = MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds.reshape(-1, N_LEGS, 3))
         return problem, contacts
 
