@@ -213,7 +213,8 @@ def test_top_speed_and_latency_tolerance(tmp_path):
     rows = {r.variant: r for r in stats.latency_rows(cells, records, VARIANTS)}
     assert rows["linear"].tolerated == LATENCIES[3] and rows["nonlinear"].tolerated == LATENCIES[4]
     assert rows["linear"].falls == [0, 0, 0, 0, 3, 3] and rows["nonlinear"].falls == [0, 0, 0, 0, 0, 1]
-    assert rows["nonlinear"].rmse_vx[5].n == 2 and rows["nonlinear"].rmse_vx[5].mean == pytest.approx(0.03 + LATENCIES[5])
+    last = rows["nonlinear"].rmse_vx[5]
+    assert last.n == 2 and last.mean == pytest.approx(0.03 + LATENCIES[5])
     assert stats.falls_outside_push(cells, records) == []  # these scenarios measure falls
     run = RunInfo(seeds=SEEDS, workers=1, wall_time=0.0, n_run=0, n_skipped=len(records))
     report = write_report(tmp_path, planned, records, VARIANTS, run).read_text()
