@@ -7,13 +7,16 @@ Runs the paper's "straight" scenario once per variant and backend (estimator in 
 action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
 reference. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the native
 backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stack with the Python
-MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick"
-is the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
+MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native
+solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick" is
+the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
 sensors, PD, MuJoCo and the Python around them). Figures are medians / percentiles of wall-clock
 times on this machine: compare ratios from one run, not absolutes.
 
-``--rl`` adds the RL view first (before pinning): env steps/s of one env and of an
-``AsyncVectorEnv`` of one env per core, per backend (linear variant, random footstep residuals).
+``--rl`` adds the RL view first (before pinning), per backend (linear variant, random footstep
+residuals): env steps/s and CPU time per env step (all processes) of one env, of gymnasium's
+``AsyncVectorEnv`` and of :class:`solo_gym.vector.SubprocVectorEnv` with one env per core, each
+also with ``lean_info=True``, and of one independent process per core (the ceiling of a vector env).
 """
 
 from __future__ import annotations
@@ -110,30 +113,153 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
     }
 
 
-def rl_steps_per_second(backend: str, n_envs: int, steps: int, variant: str = "linear") -> float:
-    """Env steps/s (summed over envs) of random-residual episodes: one env, or a vector env of n_envs."""
-    make = functools.partial(
-        gym.make, "solo_gym/Solo12-v0", controller=variant, command="random", backend=backend, episode_duration=60.0
+class _CpuClock(gym.Wrapper):
+    """Reports its process's CPU seconds (``AsyncVectorEnv.call("cpu_seconds")`` reaches the workers')."""
+
+    def cpu_seconds(self) -> float:
+        return time.process_time()
+
+
+def _make_rl_env(backend: str, variant: str, lean_info: bool) -> gym.Env:
+    env = gym.make(
+        "solo_gym/Solo12-v0",
+        controller=variant,
+        command="random",
+        backend=backend,
+        episode_duration=60.0,
+        lean_info=lean_info,
     )
+    return _CpuClock(env)
+
+
+def _one_env_run(make, steps: int, queue=None) -> tuple[float, float]:
+    """Return (env steps/s, CPU seconds per step) of one env in this process."""
+    env = make()
+    env.reset(seed=0)
     rng = np.random.default_rng(0)
-    if n_envs == 1:
-        env = make()
-        env.reset(seed=0)
-        start = time.perf_counter()
-        for _ in range(steps):
-            _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 8))
-            if terminated or truncated:
-                env.reset()
-        rate = steps / (time.perf_counter() - start)
-    else:
-        env = gym.vector.AsyncVectorEnv([make] * n_envs)
-        env.reset(seed=0)
-        start = time.perf_counter()
-        for _ in range(steps):
-            env.step(rng.uniform(-1, 1, (n_envs, 8)))  # finished episodes reset themselves
-        rate = n_envs * steps / (time.perf_counter() - start)
+    env.step(rng.uniform(-1, 1, 8))
+    start, cpu = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 8))
+        if terminated or truncated:
+            env.reset()
+    result = (steps / (time.perf_counter() - start), (time.process_time() - cpu) / steps)
     env.close()
-    return rate
+    if queue is not None:
+        queue.put(result)
+    return result
+
+
+def rl_steps_per_second(
+    backend: str, mode: str, n_envs: int, steps: int, variant: str = "linear", lean_info: bool = False
+) -> tuple[float, float]:
+    """Return (env steps/s summed over envs, CPU seconds per env step of all processes).
+
+    ``mode``: "one" (one env here), "async" (gymnasium's ``AsyncVectorEnv`` of ``n_envs``; CPU =
+    this process + its workers), "subproc" (:class:`solo_gym.vector.SubprocVectorEnv`, likewise)
+    or "processes" (``n_envs`` independent processes with one env each).
+    """
+    make = functools.partial(_make_rl_env, backend, variant, lean_info)
+    if mode == "one":
+        return _one_env_run(make, steps)
+    if mode == "processes":
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("fork")
+        queue = ctx.Queue()
+        procs = [ctx.Process(target=_one_env_run, args=(make, steps, queue)) for _ in range(n_envs)]
+        for p in procs:
+            p.start()
+        results = [queue.get() for _ in procs]
+        for p in procs:
+            p.join()
+        return sum(r[0] for r in results), float(np.mean([r[1] for r in results]))
+    if mode == "async":
+        env = gym.vector.AsyncVectorEnv([make] * n_envs)
+    else:
+        from solo_gym.vector import SubprocVectorEnv
+
+        env = SubprocVectorEnv([make] * n_envs)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    env.step(rng.uniform(-1, 1, (n_envs, 8)))
+    workers = env.call("cpu_seconds")
+    start, cpu = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        env.step(rng.uniform(-1, 1, (n_envs, 8)))  # finished episodes reset themselves
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    cpu += sum(b - a for a, b in zip(workers, env.call("cpu_seconds"), strict=True))
+    env.close()
+    return n_envs * steps / wall, cpu / (n_envs * steps)
+
+
+class _ReplayEnv(gym.Env):
+    """An env that only returns one recorded step of the real env (obs, info): the vector machinery alone."""
+
+    def __init__(self, lean_info: bool) -> None:
+        real = _make_rl_env("native" if native.AVAILABLE else "python", "linear", lean_info)
+        self.observation_space, self.action_space = real.observation_space, real.action_space
+        real.reset(seed=0)
+        self._obs, _, _, _, self._info = real.step(np.zeros(real.action_space.shape))
+        real.close()
+
+    def reset(self, *, seed=None, options=None):
+        return self._obs.copy(), dict(self._info)
+
+    def step(self, action):
+        return self._obs.copy(), 0.0, False, False, dict(self._info)
+
+    def cpu_seconds(self) -> float:
+        return time.process_time()
+
+
+def vector_overhead(mode: str, n_envs: int, steps: int, lean_info: bool) -> tuple[float, float]:
+    """Return (wall, CPU of all processes) seconds per vector step of ``n_envs`` replay envs."""
+    make = functools.partial(_ReplayEnv, lean_info)
+    if mode == "async":
+        env = gym.vector.AsyncVectorEnv([make] * n_envs)
+    else:
+        from solo_gym.vector import SubprocVectorEnv
+
+        env = SubprocVectorEnv([make] * n_envs)
+    env.reset(seed=0)
+    actions = np.zeros((n_envs, *env.single_action_space.shape))
+    workers = env.call("cpu_seconds")
+    start, cpu = time.perf_counter(), time.process_time()
+    for _ in range(steps):
+        env.step(actions)
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    cpu += sum(b - a for a, b in zip(workers, env.call("cpu_seconds"), strict=True))
+    env.close()
+    return wall / steps, cpu / steps
+
+
+def rl_view(backends: list[str], steps: int) -> None:
+    """Print env steps/s and CPU per env step of one env, a vector env and independent processes."""
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    print(f"RL view (linear, random residuals): env steps/s and CPU us per env step (all processes); n = {n} cores")
+    rows = (
+        ("one env", "one", 1, False),
+        ("one env, lean_info", "one", 1, True),
+        (f"AsyncVectorEnv({n})", "async", n, False),
+        (f"AsyncVectorEnv({n}), lean_info", "async", n, True),
+        (f"SubprocVectorEnv({n})", "subproc", n, False),
+        (f"SubprocVectorEnv({n}), lean_info", "subproc", n, True),
+        (f"{n} processes", "processes", n, False),
+    )
+    for backend in backends:
+        for label, mode, n_envs, lean in rows:
+            rate, cpu = rl_steps_per_second(backend, mode, n_envs, steps, lean_info=lean)
+            print(f"  {backend:<8} {label:<30} {rate:8.0f} steps/s  {cpu * 1e6:8.0f} us CPU/step")
+    print(f"  the vector machinery alone ({n} envs replaying one recorded step): per vector step")
+    for label, mode, lean in (
+        ("AsyncVectorEnv", "async", False),
+        ("AsyncVectorEnv, lean_info", "async", True),
+        ("SubprocVectorEnv", "subproc", False),
+        ("SubprocVectorEnv, lean_info", "subproc", True),
+    ):
+        wall, cpu = vector_overhead(mode, n, 5 * steps, lean)
+        print(f"           {label:<30} {wall * 1e6:8.0f} us wall     {cpu * 1e6:8.0f} us CPU")
 
 
 def _row(name: str, results: dict[str, dict], values, unit: float, fmt: str = "{:>9.1f}{:>9.1f}") -> str:
@@ -157,12 +283,7 @@ def main() -> None:
     if unknown:
         parser.error(f"unknown --backends {unknown}; valid: {', '.join(SETUPS)}")
     if args.rl:
-        n_cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-        print(f"RL view (linear, random residuals), env steps/s; vector env: {n_cores} envs on {n_cores} cores")
-        for backend in dict.fromkeys(SETUPS[b][0] for b in backends):
-            one = rl_steps_per_second(backend, 1, args.rl_steps)
-            vec = rl_steps_per_second(backend, n_cores, args.rl_steps)
-            print(f"  {backend:<8} one env {one:8.0f}   AsyncVectorEnv({n_cores}) {vec:8.0f}")
+        rl_view(list(dict.fromkeys(SETUPS[b][0] for b in backends)), args.rl_steps)
     core = pin_to_one_core()
     bare = bare_step_time()
     print(f"one core: {core if core is not None else 'not pinned'}; bare mj_step: {bare * 1e6:.1f} us median")

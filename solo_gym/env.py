@@ -23,7 +23,8 @@ touchdown; all-zero is the pure paper controller. The observation's ``prev_actio
 8 values (layout in ``env.obs_layout``). ``info`` adds the solver statistics (``mpc_status``,
 ``mpc_iterations``, ``mpc_failures``, ``mpc_solution_age`` in ticks, ``wbc_status``,
 ``wbc_failures``, ...), all deterministic; ``timing=True`` adds ``mpc_solve_time`` (s) and
-``tick_time`` per block (s).
+``tick_time`` per block (s). ``lean_info=True`` keeps only :data:`LEAN_INFO_KEYS` (and the keys of
+events: ``error``, ``push_force``), for vector envs, where every key is pickled and merged per step.
 
 Commands: in both modes a velocity command beyond ``command_limits`` (default ±(1.0 m/s,
 0.5 m/s, 1.2 rad/s), the stack's ``StackConfig.command_limits``; the paper reached 1.0 m/s) is
@@ -133,6 +134,8 @@ TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
 RESET_OPTIONS = ("command", "pushes")
+# What info holds with lean_info=True (besides the keys of events: error, push_force).
+LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
 _PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
 
 
@@ -255,6 +258,10 @@ class Solo12Env(gym.Env):
             :mod:`controllers.native`); None: native when built (``SOLO_GYM_BACKEND`` overrides).
         observation: ``"default"`` (layout above) or, with a controller, ``"footstep"``: the
             footstep-policy observation of :mod:`solo_gym.footstep_obs` (estimates and plan only).
+        lean_info: True: ``info`` holds only :data:`LEAN_INFO_KEYS`, plus ``error`` and
+            ``push_force`` when they occur and ``physics_time`` with ``timing`` (no solver
+            statistics, reward terms or requested command: cheaper to build, and to pickle and
+            merge in a vector env); False: all of them.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
@@ -292,6 +299,7 @@ class Solo12Env(gym.Env):
         sensor_noise: SensorNoise | None = None,
         backend: str | None = None,
         observation: str = "default",
+        lean_info: bool = False,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -325,6 +333,7 @@ class Solo12Env(gym.Env):
             sensor_noise=sensor_noise,
             backend=backend,
             observation=observation,
+            lean_info=lean_info,
         )
         if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
             raise ValueError(
@@ -350,6 +359,7 @@ class Solo12Env(gym.Env):
             raise TypeError(f"stack_config must be a StackConfig or None, got {type(stack_config).__name__}")
         self.reset_noise = check_number(reset_noise, "reset_noise (rad)", low=0.0, high=MAX_RESET_NOISE)
         self.timing = check_bool(timing, "timing")
+        self.lean_info = check_bool(lean_info, "lean_info")
         compensation = check_bool(compensation, "compensation")
         visual_meshes = check_bool(visual_meshes, "visual_meshes")
         self.width = check_int(width, "width (pixels)", low=1, high=OFFSCREEN_WIDTH)
@@ -592,6 +602,8 @@ class Solo12Env(gym.Env):
             self._count_clipped(requested, applied, repeats=ticks_run)
         else:
             self._count_clipped(requested, applied, rows=ticks_run)
+        if self.lean_info:
+            return None, error
         extra = stack.info()
         if self.timing:
             extra["mpc_solve_time"] = stack.last_mpc_solve_time
@@ -781,7 +793,8 @@ class Solo12Env(gym.Env):
         info = self._get_info(requested, applied, base_vel_h, termination, terms)
         if extra_info:
             info.update(extra_info)
-        info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
+        if not self.lean_info:
+            info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
         if push_force is not None:
             info["push_force"] = push_force
         if controller_error is not None:
@@ -851,7 +864,17 @@ class Solo12Env(gym.Env):
         termination: str | None,
         reward_terms: dict[str, float] | None,
     ) -> dict[str, Any]:
-        info: dict[str, Any] = {
+        if self.lean_info:
+            info: dict[str, Any] = {
+                "command": np.array(applied, dtype=float),
+                "base_velocity": base_vel_h,
+                "time": self._step_count * self.control_period,
+                "termination": termination,
+            }
+            if self.timing:
+                info["physics_time"] = self._physics_time
+            return info
+        info = {
             "command": np.array(applied, dtype=float),
             "command_requested": np.array(requested, dtype=float),
             "base_velocity": base_vel_h,
