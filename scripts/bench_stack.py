@@ -1,11 +1,12 @@
 """Benchmark the whole stack on both backends: per-block tick times, MPC solve times, real-time factor.
 
     python scripts/bench_stack.py [--variants linear,nonlinear,footsteps] [--duration 11] [--backends python,native]
-                                  [--rl] [--rl-steps 300]
+                                  [--rl] [--rl-steps 300] [--repeats 1]
 
 Runs the paper's "straight" scenario once per variant and backend (estimator in the loop, zero
 action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
-reference. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the native
+reference; ``--repeats R`` runs R interleaved rounds and keeps the fastest episode of each, which
+filters out other processes' load. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the native
 backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stack with the Python
 MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native
 solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick" is
@@ -234,7 +235,7 @@ def vector_overhead(mode: str, n_envs: int, steps: int, lean_info: bool) -> tupl
     return wall / steps, cpu / steps
 
 
-def rl_view(backends: list[str], steps: int) -> None:
+def rl_view(backends: list[str], steps: int, repeats: int = 1) -> None:
     """Print env steps/s and CPU per env step of one env, a vector env and independent processes."""
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"RL view (linear, random residuals): env steps/s and CPU us per env step (all processes); n = {n} cores")
@@ -247,9 +248,16 @@ def rl_view(backends: list[str], steps: int) -> None:
         (f"SubprocVectorEnv({n}), lean_info", "subproc", n, True),
         (f"{n} processes", "processes", n, False),
     )
+    best: dict[tuple, tuple[float, float]] = {}
+    for _ in range(repeats):  # interleaved rounds, the fastest of each kept
+        for backend in backends:
+            for label, mode, n_envs, lean in rows:
+                rate, cpu = rl_steps_per_second(backend, mode, n_envs, steps, lean_info=lean)
+                if (backend, label) not in best or rate > best[backend, label][0]:
+                    best[backend, label] = (rate, cpu)
     for backend in backends:
-        for label, mode, n_envs, lean in rows:
-            rate, cpu = rl_steps_per_second(backend, mode, n_envs, steps, lean_info=lean)
+        for label, *_ in rows:
+            rate, cpu = best[backend, label]
             print(f"  {backend:<8} {label:<30} {rate:8.0f} steps/s  {cpu * 1e6:8.0f} us CPU/step")
     print(f"  the vector machinery alone ({n} envs replaying one recorded step): per vector step")
     for label, mode, lean in (
@@ -258,7 +266,7 @@ def rl_view(backends: list[str], steps: int) -> None:
         ("SubprocVectorEnv", "subproc", False),
         ("SubprocVectorEnv, lean_info", "subproc", True),
     ):
-        wall, cpu = vector_overhead(mode, n, 5 * steps, lean)
+        wall, cpu = min(vector_overhead(mode, n, 5 * steps, lean) for _ in range(repeats))
         print(f"           {label:<30} {wall * 1e6:8.0f} us wall     {cpu * 1e6:8.0f} us CPU")
 
 
@@ -277,22 +285,35 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=11.0, help="seconds of the straight scenario")
     parser.add_argument("--rl", action="store_true", help="also the RL view: env steps/s, one env and a vector env")
     parser.add_argument("--rl-steps", type=int, default=300, help="env steps per RL measurement")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        help="interleaved rounds of every measurement, the fastest kept (filters other processes' load)",
+    )
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be a positive integer, got {args.repeats}")
     backends = args.backends.split(",")
     unknown = [b for b in backends if b not in SETUPS]
     if unknown:
         parser.error(f"unknown --backends {unknown}; valid: {', '.join(SETUPS)}")
     if args.rl:
-        rl_view(list(dict.fromkeys(SETUPS[b][0] for b in backends)), args.rl_steps)
+        rl_view(list(dict.fromkeys(SETUPS[b][0] for b in backends)), args.rl_steps, args.repeats)
     core = pin_to_one_core()
     bare = bare_step_time()
     print(f"one core: {core if core is not None else 'not pinned'}; bare mj_step: {bare * 1e6:.1f} us median")
     if not native.AVAILABLE:
         print(f"native backend not available: {native.IMPORT_ERROR}")
     for variant in args.variants.split(","):
-        results = {b: run_variant(variant, b, args.duration) for b in backends}
+        results: dict[str, dict] = {}
+        for _ in range(args.repeats):  # interleaved; the fastest episode of each backend kept
+            for b in backends:
+                r = run_variant(variant, b, args.duration)
+                if b not in results or r["wall"] < results[b]["wall"]:
+                    results[b] = r
         first = next(iter(results.values()))
-        print(f"\n== {variant}: {first['sim_time']:.1f} s simulated")
+        print(f"\n== {variant}: {first['sim_time']:.1f} s simulated (fastest of {args.repeats})")
         print(f"  {'':<16}" + "".join(f"  {b:>18}" for b in backends))
         print(f"  {'tick block (us)':<16}" + "".join(f"  {'median':>9}{'p99':>9}" for _ in backends))
         for b in BLOCKS:
