@@ -137,6 +137,7 @@ RESET_OPTIONS = ("command", "pushes")
 # What info holds with lean_info=True (besides the keys of events: error, push_force).
 LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
 _PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
+_TICK_PROFILE_CHUNK = 64  # env steps of a command profile evaluated at once tick by tick (with a controller)
 
 
 @dataclass(frozen=True)
@@ -436,7 +437,6 @@ class Solo12Env(gym.Env):
             self.stack = _make_stack(controller, stack_config, backend)
             self.backend = self.stack.backend  # resolved once: a copy keeps it whatever its process's default
             self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
-            self._tick_offsets = np.arange(self.ticks_per_step)
             default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
             action_dim = FOOTSTEP_ACTION_DIM
         self._stack_log = StackInputLog(stack_config.estimator.ground_truth) if controller is not None else None
@@ -469,6 +469,7 @@ class Solo12Env(gym.Env):
         self._physics_time = 0.0
         self._commands_clipped = 0
         self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0  # command profile rows from a step
+        self._tick_profile = None  # (first tick, requested, applied) of the profile's ticks from a step
         self._episode_pushes: tuple[tuple[BasePush, range], ...] = ()
         self._push_world: dict[int, np.ndarray] = {}
 
@@ -518,6 +519,7 @@ class Solo12Env(gym.Env):
         self._physics_time = 0.0
         self._commands_clipped = 0
         self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0
+        self._tick_profile = None
         self._episode_pushes = tuple((push, push.steps(self.control_period)) for push in pushes)
         self._push_world = {}
 
@@ -568,13 +570,21 @@ class Solo12Env(gym.Env):
     def _tick_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the requested and applied commands of this step's ticks: (ticks_per_step, 3), or (3,) held."""
         if isinstance(self.command, KnotCommand):
-            # A profile is followed tick by tick (held at its end when stepping on past it).
-            last = self._n_steps * self.ticks_per_step
-            ticks = np.minimum(self._step_count * self.ticks_per_step + self._tick_offsets, last)
-            requested = self.command.evaluate(ticks * self.stack.config.tick)
-        else:
-            # A user callable is called once per step (it may depend on anything) and held.
-            requested = self.command(self._step_count * self.control_period)
+            # A profile is followed tick by tick (held at its end when stepping on past it),
+            # evaluated and clipped for many steps at once (the same numbers: row by row).
+            # The rows returned are views of that block: do not modify them.
+            n = self.ticks_per_step
+            first = self._step_count * n
+            cached = self._tick_profile
+            if cached is None or not 0 <= first - cached[0] <= len(cached[1]) - n:
+                last = self._n_steps * n
+                ticks = np.minimum(first + np.arange(_TICK_PROFILE_CHUNK * n), last)
+                requested = self.command.evaluate(ticks * self.stack.config.tick)
+                cached = self._tick_profile = (first, requested, self._clip_command(requested))
+            row = first - cached[0]
+            return cached[1][row : row + n], cached[2][row : row + n]
+        # A user callable is called once per step (it may depend on anything) and held.
+        requested = self.command(self._step_count * self.control_period)
         return requested, self._clip_command(requested)
 
     def _step_controller(self, action: np.ndarray) -> tuple[dict[str, Any], str | None]:
