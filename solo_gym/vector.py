@@ -1,8 +1,8 @@
 """A vector env of Solo12Env workers with a lean per-step protocol: one process per env, shared-memory batches.
 
-``gymnasium.vector.AsyncVectorEnv`` costs about as much CPU per step as a native env step itself
-(measured by ``scripts/bench_stack.py --rl``): its workers and the main process run generic
-bookkeeping around every step. :class:`SubprocVectorEnv` keeps the same API and results
+``gymnasium.vector.AsyncVectorEnv`` runs generic bookkeeping in its workers and main process
+around every step, on the critical path of each vector step (``scripts/bench_stack.py --rl``
+measures it alone). :class:`SubprocVectorEnv` keeps the same API and results
 (``gymnasium.vector.VectorEnv``, autoreset on the step after an episode ends, sub-env ``i`` seeded
 ``seed + i``) with less of it: actions, observations, rewards and the episode flags live in shared
 memory, and a step sends one small message each way per env (the step command, then the env's
