@@ -23,7 +23,8 @@ touchdown; all-zero is the pure paper controller. The observation's ``prev_actio
 8 values (layout in ``env.obs_layout``). ``info`` adds the solver statistics (``mpc_status``,
 ``mpc_iterations``, ``mpc_failures``, ``mpc_solution_age`` in ticks, ``wbc_status``,
 ``wbc_failures``, ...), all deterministic; ``timing=True`` adds ``mpc_solve_time`` (s) and
-``tick_time`` per block (s).
+``tick_time`` per block (s). ``lean_info=True`` keeps only :data:`LEAN_INFO_KEYS` (and the keys of
+events: ``error``, ``push_force``), for vector envs, where every key is pickled and merged per step.
 
 Commands: in both modes a velocity command beyond ``command_limits`` (default ±(1.0 m/s,
 0.5 m/s, 1.2 rad/s), the stack's ``StackConfig.command_limits``; the paper reached 1.0 m/s) is
@@ -134,7 +135,10 @@ TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
 RESET_OPTIONS = ("command", "pushes")
+# What info holds with lean_info=True (besides the keys of events: error, push_force).
+LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
 _PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
+_TICK_PROFILE_CHUNK = 64  # env steps of a command profile evaluated at once tick by tick (with a controller)
 
 
 @dataclass(frozen=True)
@@ -265,6 +269,10 @@ class Solo12Env(gym.Env):
             measures). True or False.
         observation: ``"default"`` (layout above) or, with a controller, ``"footstep"``: the
             footstep-policy observation of :mod:`solo_gym.footstep_obs` (estimates and plan only).
+        lean_info: True: ``info`` holds only :data:`LEAN_INFO_KEYS`, plus ``error`` and
+            ``push_force`` when they occur and ``physics_time`` with ``timing`` (no solver
+            statistics, reward terms or requested command: cheaper to build, and to pickle and
+            merge in a vector env); False: all of them.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
@@ -305,6 +313,7 @@ class Solo12Env(gym.Env):
         backend: str | None = None,
         observation: str = "default",
         tick_stats: bool = False,
+        lean_info: bool = False,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -341,6 +350,7 @@ class Solo12Env(gym.Env):
             backend=backend,
             observation=observation,
             tick_stats=tick_stats,
+            lean_info=lean_info,
         )
         if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
             raise ValueError(
@@ -366,6 +376,7 @@ class Solo12Env(gym.Env):
             raise TypeError(f"stack_config must be a StackConfig or None, got {type(stack_config).__name__}")
         self.reset_noise = check_number(reset_noise, "reset_noise (rad)", low=0.0, high=MAX_RESET_NOISE)
         self.timing = check_bool(timing, "timing")
+        self.lean_info = check_bool(lean_info, "lean_info")
         compensation = check_bool(compensation, "compensation")
         visual_meshes = check_bool(visual_meshes, "visual_meshes")
         self.width = check_int(width, "width (pixels)", low=1, high=OFFSCREEN_WIDTH)
@@ -444,7 +455,6 @@ class Solo12Env(gym.Env):
             self.stack = _make_stack(controller, stack_config, backend)
             self.backend = self.stack.backend  # resolved once: a copy keeps it whatever its process's default
             self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
-            self._tick_offsets = np.arange(self.ticks_per_step)
             default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
             action_dim = FOOTSTEP_ACTION_DIM
         self._stack_log = StackInputLog(stack_config.estimator.ground_truth) if controller is not None else None
@@ -480,6 +490,7 @@ class Solo12Env(gym.Env):
         self._physics_time = 0.0
         self._commands_clipped = 0
         self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0  # command profile rows from a step
+        self._tick_profile = None  # (first tick, requested, applied) of the profile's ticks from a step
         self._episode_pushes: tuple[tuple[BasePush, range], ...] = ()
         self._push_world: dict[int, np.ndarray] = {}
 
@@ -529,6 +540,7 @@ class Solo12Env(gym.Env):
         self._physics_time = 0.0
         self._commands_clipped = 0
         self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0
+        self._tick_profile = None
         self._episode_pushes = tuple((push, push.steps(self.control_period)) for push in pushes)
         self._push_world = {}
 
@@ -581,13 +593,21 @@ class Solo12Env(gym.Env):
     def _tick_commands(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the requested and applied commands of this step's ticks: (ticks_per_step, 3), or (3,) held."""
         if isinstance(self.command, KnotCommand):
-            # A profile is followed tick by tick (held at its end when stepping on past it).
-            last = self._n_steps * self.ticks_per_step
-            ticks = np.minimum(self._step_count * self.ticks_per_step + self._tick_offsets, last)
-            requested = self.command.evaluate(ticks * self.stack.config.tick)
-        else:
-            # A user callable is called once per step (it may depend on anything) and held.
-            requested = self.command(self._step_count * self.control_period)
+            # A profile is followed tick by tick (held at its end when stepping on past it),
+            # evaluated and clipped for many steps at once (the same numbers: row by row).
+            # The rows returned are views of that block: do not modify them.
+            n = self.ticks_per_step
+            first = self._step_count * n
+            cached = self._tick_profile
+            if cached is None or not 0 <= first - cached[0] <= len(cached[1]) - n:
+                last = self._n_steps * n
+                ticks = np.minimum(first + np.arange(_TICK_PROFILE_CHUNK * n), last)
+                requested = self.command.evaluate(ticks * self.stack.config.tick)
+                cached = self._tick_profile = (first, requested, self._clip_command(requested))
+            row = first - cached[0]
+            return cached[1][row : row + n], cached[2][row : row + n]
+        # A user callable is called once per step (it may depend on anything) and held.
+        requested = self.command(self._step_count * self.control_period)
         return requested, self._clip_command(requested)
 
     def _step_controller(self, action: np.ndarray) -> tuple[dict[str, Any], str | None]:
@@ -615,6 +635,8 @@ class Solo12Env(gym.Env):
             self._count_clipped(requested, applied, repeats=ticks_run)
         else:
             self._count_clipped(requested, applied, rows=ticks_run)
+        if self.lean_info:
+            return None, error
         extra = stack.info()
         if self.timing:
             extra["mpc_solve_time"] = stack.last_mpc_solve_time
@@ -806,8 +828,9 @@ class Solo12Env(gym.Env):
         info = self._get_info(requested, applied, base_vel_h, termination, terms)
         if extra_info:
             info.update(extra_info)
-        info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
-        if self._tick_stats is not None:
+        if not self.lean_info:
+            info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
+        if self._tick_stats is not None:  # asked for: kept in a lean info too
             info["tick_stats"] = self._tick_stats.take_step()
         if push_force is not None:
             info["push_force"] = push_force
@@ -878,7 +901,17 @@ class Solo12Env(gym.Env):
         termination: str | None,
         reward_terms: dict[str, float] | None,
     ) -> dict[str, Any]:
-        info: dict[str, Any] = {
+        if self.lean_info:
+            info: dict[str, Any] = {
+                "command": np.array(applied, dtype=float),
+                "base_velocity": base_vel_h,
+                "time": self._step_count * self.control_period,
+                "termination": termination,
+            }
+            if self.timing:
+                info["physics_time"] = self._physics_time
+            return info
+        info = {
             "command": np.array(applied, dtype=float),
             "command_requested": np.array(requested, dtype=float),
             "base_velocity": base_vel_h,
