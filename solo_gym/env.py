@@ -270,9 +270,9 @@ class Solo12Env(gym.Env):
         observation: ``"default"`` (layout above) or, with a controller, ``"footstep"``: the
             footstep-policy observation of :mod:`solo_gym.footstep_obs` (estimates and plan only).
         lean_info: True: ``info`` holds only :data:`LEAN_INFO_KEYS`, plus ``error`` and
-            ``push_force`` when they occur and ``physics_time`` with ``timing`` (no solver
-            statistics, reward terms or requested command: cheaper to build, and to pickle and
-            merge in a vector env); False: all of them.
+            ``push_force`` when they occur, ``physics_time`` with ``timing`` and ``tick_stats``
+            when asked (no solver statistics, reward terms or requested command: cheaper to
+            build, and to pickle and merge in a vector env); False: all of them.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
