@@ -20,6 +20,14 @@ from solo_gym.compare.stats import Cell, CellKey, Records
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, load_all_series, load_errors
 from solo_gym.episodes import GAIT_PHASES, SCENARIO_DESCRIPTIONS
 from solo_gym.metrics import Estimate
+from solo_gym.perturbations import (
+    SOLO12_ACC_NOISE,
+    SOLO12_ATTITUDE_NOISE,
+    SOLO12_ENCODER_NOISE,
+    SOLO12_ENCODER_VEL_NOISE,
+    SOLO12_GYRO_NOISE,
+    SOLO12_IMU_TILT,
+)
 
 REPORT_FILE = "report.md"
 
@@ -92,13 +100,23 @@ METHODS = (
     "Solve and tick times are wall clock on this machine (the paper's C++ solves took ≈2 ms, "
     "≈6 ms for footsteps), means over seeds without intervals."
 )
+
+
+def _sci(value: float, digits: int) -> str:
+    """Return ``value`` in scientific notation without the exponent's leading zero (1.4e-3)."""
+    mantissa, exponent = f"{value:.{digits}e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
 SENSORS_TEXT = {
     "solo12": (
-        "Sensors: Solo-12's, simulated — white noise on the IMU (VN-100 datasheet: gyro 1.4e-3 rad/s, "
-        "accelerometer 0.031 m/s², attitude 0.05°) and the encoders (one count: 1e-5 rad, 0.01 rad/s) at "
-        "every 1 kHz tick, and an IMU mounting error of 0.5° RMS in roll and pitch, all drawn from the "
-        "episode's seed; a seed also sets the initial joint jitter (±0.02 rad) and the terrain. "
-        "`--sensors ideal` reads the simulator's sensors exactly."
+        "Sensors: Solo-12's, simulated — white noise on the IMU (VN-100 datasheet: gyro "
+        f"{_sci(SOLO12_GYRO_NOISE, 1)} rad/s, accelerometer {SOLO12_ACC_NOISE:.2g} m/s², attitude "
+        f"{math.degrees(SOLO12_ATTITUDE_NOISE):g}°) and the encoders (one count: {_sci(SOLO12_ENCODER_NOISE, 0)} rad, "
+        f"{SOLO12_ENCODER_VEL_NOISE:.2g} rad/s) at every 1 kHz tick, and an IMU mounting error of "
+        f"{math.degrees(SOLO12_IMU_TILT):g}° RMS in roll and pitch, all drawn from the episode's seed; a seed also "
+        "sets the initial joint jitter (±0.02 rad) and the terrain. `--sensors ideal` reads the simulator's "
+        "sensors exactly."
     ),
     "ideal": (
         "Sensors: ideal (`--sensors ideal`): the stack reads the simulator's sensors exactly; seeds change "
