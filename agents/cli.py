@@ -15,6 +15,8 @@ import json
 import os
 import time
 
+from agents.envs import RANDOMISATIONS
+from agents.rewards import REWARDS
 from controllers.mpc import VARIANTS
 from solo_gym.cli import non_negative_int, positive_int
 
@@ -49,6 +51,15 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument("--eval-every", type=non_negative_int, default=20_000, help="steps between evaluations")
     train.add_argument("--eval-episodes", type=positive_int, default=4, help="held-out evaluation episodes")
     train.add_argument("--checkpoint-every", type=positive_int, default=10_000, help="steps between checkpoints")
+    train.add_argument("--batch-size", type=positive_int, default=128, help="PPO minibatch (default 128)")
+    train.add_argument(
+        "--randomisation", default="default", choices=list(RANDOMISATIONS), help="training distribution (agents/envs.py)"
+    )
+    train.add_argument("--reward", default="default", choices=list(REWARDS), help="reward weights (agents/rewards.py)")
+    train.add_argument(
+        "--critic-warmup", type=non_negative_int, default=0, help="first steps with the actor frozen (warm starts)"
+    )
+    train.add_argument("--target-kl", type=float, help="stop an update's epochs past this KL (default: none)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(handler=lambda a, p, argv: _cmd_train(a, argv, cli_error), subparser=train)
 
@@ -110,6 +121,11 @@ def _cmd_train(args, argv, cli_error) -> int:
         eval_episodes=args.eval_episodes,
         checkpoint_every=args.checkpoint_every,
         progress=not args.no_progress,
+        batch_size=args.batch_size,
+        randomisation=args.randomisation,
+        reward=args.reward,
+        critic_warmup=args.critic_warmup,
+        target_kl=args.target_kl,
     )
     try:
         summary = train(config, args.out, resume=args.resume, command_line=_command_line(argv))

@@ -54,6 +54,35 @@ class RandomisationConfig:
     push_force: tuple[float, float] = (10.0, 40.0)  # newtons, 0.1 s, any horizontal direction
     p_second_push: float = 0.3
     p_noise: float = 0.5
+    # Fast episodes (forward ramp to top speed): ramp length, and a hold at the top speed that
+    # lengthens the episode (None: the episode keeps its drawn duration, as the imitation data).
+    fast_ramp: tuple[float, float] = (1.5, 2.5)  # seconds
+    fast_hold: tuple[float, float] | None = None  # seconds at the top speed
+
+
+# Named training distributions (``solo-gym train --randomisation NAME``). "default" is the
+# imitation data's; "robust" aims PPO at the issue's targets: most episodes pushed, harder and
+# more often (up to 45 N, the push grid's 20–35 N inside), and a third of the episodes ramping
+# slowly to 0.8–1.3 m/s and holding it 2–4 s (the 1.2 m/s hold inside the range).
+RANDOMISATIONS: dict[str, RandomisationConfig] = {
+    "default": RandomisationConfig(),
+    "robust": RandomisationConfig(
+        speed_target=1.3,
+        p_fast=0.3,
+        fast_ramp=(2.0, 5.0),
+        fast_hold=(2.0, 4.0),
+        p_push=0.85,
+        push_force=(15.0, 45.0),
+        p_second_push=0.4,
+    ),
+}
+
+
+def randomisation(name: str) -> RandomisationConfig:
+    """Return the named training distribution of :data:`RANDOMISATIONS` (ValueError naming the valid ones)."""
+    if name not in RANDOMISATIONS:
+        raise ValueError(f"unknown randomisation {name!r}; valid: {', '.join(RANDOMISATIONS)}")
+    return RANDOMISATIONS[name]
 
 
 @dataclass(frozen=True)
@@ -66,14 +95,20 @@ class TrainingEpisode:
 
 
 def _command(rng: np.random.Generator, cfg: RandomisationConfig, duration: float) -> KnotCommand:
-    """Return at rest 0.5 s, then held velocities joined by smooth ramps (fast: one ramp to top speed)."""
+    """Return at rest 0.5 s, then held velocities joined by smooth ramps (fast: one ramp to top speed).
+
+    A fast episode with ``cfg.fast_hold`` lasts at least its ramp plus the drawn hold (the
+    command's ``duration`` is then longer than the one given).
+    """
     times, values = [0.0, 0.5], [np.zeros(3), np.zeros(3)]
     t = 0.5
     if rng.uniform() < cfg.p_fast:
-        ramp = rng.uniform(1.5, 2.5)
+        ramp = rng.uniform(*cfg.fast_ramp)
         target = np.array([rng.uniform(0.8, cfg.speed_target), 0.0, 0.0])
         times.append(t + ramp)
         values.append(target)
+        if cfg.fast_hold is not None:
+            duration = max(duration, round(float(t + ramp + rng.uniform(*cfg.fast_hold)), 2))
         return KnotCommand(name="random", times=np.array(times), values=np.array(values), duration=duration)
     while t < duration:
         t += rng.uniform(0.5, 1.5)
@@ -106,6 +141,7 @@ def sample_episode(rng: np.random.Generator, cfg: RandomisationConfig = Randomis
     duration = round(float(rng.uniform(*cfg.duration)), 2)
     seed = int(rng.integers(TRAINING_SEED_MIN, 2**31 - 1))
     command = _command(rng, cfg, duration)
+    duration = command.duration  # a fast episode may hold its top speed longer
     masses: tuple[ExtraMass, ...] = ()
     if rng.uniform() < cfg.p_payload:
         position = (rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), 0.02)
@@ -277,10 +313,12 @@ __all__ = [
     "FRICTIONS",
     "ROWS_PER_PHASE",
     "STEP_DT",
+    "RANDOMISATIONS",
     "RandomisationConfig",
     "RandomisedEnv",
     "SpecEnv",
     "TrainingEpisode",
     "make_spec_env",
+    "randomisation",
     "sample_episode",
 ]

@@ -7,12 +7,21 @@
     python -m agents.evaluate --row linear --row footsteps ... (a plain variant)
     python -m agents.evaluate --summary runs/eval_bc.jsonl scripts/example_report/results.jsonl
 
-A row is ``LABEL=POLICY_PATH`` (a policy on its base variant) or a variant name (zero residual);
-``--k K`` overrides the heuristic's feedback gain of eq. 11 (the tuned-heuristic baseline, its
-label gets ``@k=K``). Every finished episode is appended to ``--out`` (a JSON line with its
-metrics); a rerun skips the done ones. Seeds must be held out (below
-:data:`agents.envs.TRAINING_SEED_MIN`). ``--summary`` prints per row: push survival, tracking
-RMSE per scenario and the paired difference against a reference row.
+A row is ``LABEL=POLICY_PATH`` (a policy on its base variant), a variant name (zero residual)
+or ``VARIANT@k=K``: the heuristic's feedback gain of eq. 11 set to K s (the tuned-heuristic
+baseline; ``--k K`` does the same for every row). Besides the named scenarios, ``top-speed`` is
+the flat-ground ramp (1 → 6 s) to ``--top-speed`` m/s (default 1.2) held 3 s, with the command
+limit raised (:func:`speed_hold`). Every finished episode is appended to ``--out`` (a JSON line
+with its spec and metrics); a rerun skips the done ones. Seeds must be held out (below
+:data:`agents.envs.TRAINING_SEED_MIN`).
+
+``--summary`` prints per row: push survival, tracking RMSE per scenario and McNemar pairs
+against ``--reference``; ``--paired`` prints the paired statistics over seeds instead: per row
+the mean ± 95 % Student-t interval over seeds of each metric, and, against each reference row,
+the paired difference per seed with its interval (:func:`solo_gym.metrics.paired_difference`,
+the compare report's) and for the pushes the exact McNemar p over the same cases::
+
+    python -m agents.evaluate --paired runs/eval.jsonl --reference linear,footsteps --seeds 0,1,2,3,4
 """
 
 from __future__ import annotations
@@ -34,13 +43,20 @@ from agents.envs import episode_seeds_held_out
 from solo_gym.episodes import run_episode, scenario_cases
 
 
+TOP_SPEED = "top-speed"  # the ramp-and-hold pseudo-scenario of speed_hold
+TOP_SPEED_RAMP = (1.0, 6.0)  # seconds: at rest, then a smooth ramp to the target between these times
+TOP_SPEED_HOLD = 3.0  # seconds held at the target
+
+
 def _episode(job) -> dict[str, Any]:
     label, variant, policy, k, scenario, case, spec_json, seed = job
     from solo_gym.episodes import EpisodeSpec
 
     spec = EpisodeSpec.from_dict(json.loads(spec_json))
     start = time.perf_counter()
-    if k is None:
+    if scenario == TOP_SPEED:
+        metrics = _speed_hold_metrics(spec, variant, policy, float(case.split("=")[1]))
+    elif k is None:
         result = run_episode(spec, variant, keep_series=False, policy=policy)
         metrics = result.metrics
     else:
@@ -53,7 +69,8 @@ def _episode(job) -> dict[str, Any]:
         "scenario": scenario,
         "case": case,
         "seed": seed,
-        "key": spec.key(label),
+        "key": _key(spec, label, scenario, case),
+        "spec": json.loads(spec_json),
         "metrics": metrics,
         "wall_time": time.perf_counter() - start,
     }
@@ -64,20 +81,71 @@ def _episode_with_gain(spec, variant: str, policy, k: float) -> dict[str, Any]:
     return run_episode(replace(spec, k_feedback=float(k)), variant, keep_series=False, policy=policy).metrics
 
 
-def parse_row(text: str, k: float | None) -> tuple[str, str, str | None]:
-    """Return (label, variant, policy path) of a ``--row``."""
-    if "=" in text:
+def _key(spec, label: str, scenario: str, case: str) -> str:
+    return spec.key(label) if scenario != TOP_SPEED else spec.key(f"{label}|{case}")
+
+
+def parse_row(text: str, k: float | None = None) -> tuple[str, str, str | None, float | None]:
+    """Return (label, variant, policy path, heuristic gain k or None) of a ``--row``.
+
+    ``VARIANT@k=K`` sets the gain of that row (``k``, the ``--k`` option, is the default of every row).
+    """
+    if "=" in text and not text.split("=", 1)[0].endswith("@k"):
         label, path = text.split("=", 1)
         from agents import load_policy
 
         variant = load_policy(path).controller
-        return label + ("" if k is None else f"@k={k:g}"), variant, path
-    if text not in ("linear", "nonlinear", "footsteps"):
-        raise ValueError(f"a row is LABEL=POLICY_PATH or a variant (linear, nonlinear, footsteps), got {text!r}")
-    return text + ("" if k is None else f"@k={k:g}"), text, None
+        return label + ("" if k is None else f"@k={k:g}"), variant, path, k
+    name = text
+    if "@k=" in text:
+        name, value = text.split("@k=", 1)
+        try:
+            k = float(value)
+        except ValueError:
+            raise ValueError(f"a row's gain is VARIANT@k=SECONDS, got {text!r}") from None
+    if name not in ("linear", "nonlinear", "footsteps"):
+        raise ValueError(
+            f"a row is LABEL=POLICY_PATH, a variant (linear, nonlinear, footsteps) or VARIANT@k=K, got {text!r}"
+        )
+    return name + ("" if k is None else f"@k={k:g}"), name, None, k
 
 
-def run(rows: list[str], scenarios: list[str], seeds: list[int], out: str, workers: int, k: float | None) -> int:
+def top_speed_spec(seed: int, target: float, k: float | None = None):
+    """Return the spec of the top-speed episode (its command is :func:`top_speed_command`)."""
+    from solo_gym.episodes import EpisodeSpec
+
+    duration = TOP_SPEED_RAMP[1] + TOP_SPEED_HOLD
+    return EpisodeSpec(seed=seed, command="random", duration=duration, k_feedback=None if k is None else float(k))
+
+
+def top_speed_command(target: float):
+    """Return the top-speed profile: at rest until 1 s, a smooth ramp to ``target`` m/s at 6 s, held 3 s."""
+    from solo_gym.commands import KnotCommand
+
+    return KnotCommand(
+        name="ramp",
+        times=np.array([0.0, *TOP_SPEED_RAMP]),
+        values=np.array([[0, 0, 0], [0, 0, 0], [target, 0, 0]], dtype=float),
+        duration=TOP_SPEED_RAMP[1] + TOP_SPEED_HOLD,
+    )
+
+
+def _cases(scenario: str, seed: int, k: float | None, top_speed: float) -> list[tuple[str, Any]]:
+    """Return (case name, spec) of a scenario's episodes for one seed (top-speed: one ramp)."""
+    if scenario == TOP_SPEED:
+        return [(f"target={top_speed:g}", top_speed_spec(seed, top_speed, k))]
+    return [(case.name, case.spec) for case in scenario_cases(scenario, seed=seed)]
+
+
+def run(
+    rows: list[str],
+    scenarios: list[str],
+    seeds: list[int],
+    out: str,
+    workers: int,
+    k: float | None = None,
+    top_speed: float = 1.2,
+) -> int:
     """Run every (row, case, seed) not yet in ``out``; return how many ran."""
     episode_seeds_held_out(seeds)
     done = set()
@@ -85,13 +153,13 @@ def run(rows: list[str], scenarios: list[str], seeds: list[int], out: str, worke
         with open(out) as f:
             done = {json.loads(line)["key"] for line in f if line.strip()}
     jobs = []
-    for text in rows:
-        label, variant, policy = parse_row(text, k)
-        for scenario in scenarios:
-            for seed in seeds:
-                for case in scenario_cases(scenario, seed=seed):
-                    if case.spec.key(label) not in done:
-                        jobs.append((label, variant, policy, k, scenario, case.name, case.spec.to_json(), seed))
+    parsed = [parse_row(text, k) for text in rows]
+    for scenario in scenarios:  # scenario by scenario: a stopped run has whole scenarios for every row
+        for seed in seeds:
+            for label, variant, policy, row_k in parsed:
+                for name, spec in _cases(scenario, seed, row_k, top_speed):
+                    if _key(spec, label, scenario, name) not in done:
+                        jobs.append((label, variant, policy, row_k, scenario, name, spec.to_json(), seed))
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, "a") as f:
         if workers <= 1:
@@ -185,44 +253,140 @@ def summary(files: list[str], reference: str | None = None, seeds: list[int] | N
     return "\n".join(lines)
 
 
-def speed_hold(row: str, target: float = 1.2, seed: int = 0, k: float | None = None) -> dict[str, Any]:
-    """Ramp (1 -> 6 s) to ``target`` m/s forward on flat ground, hold 3 s; return when it fell (None: held).
+# --- paired statistics over seeds ------------------------------------------------------------
+# (scenario, metric, column title); push survival is counted per seed, top-speed survival in s.
+PAIRED_COLUMNS = (
+    ("push", "survived", "push survived / seed (of 32)"),
+    ("straight", "rmse_vx", "straight vx RMSE"),
+    ("straight", "osc_vx_hold", "straight 0.8 m/s osc"),
+    ("s-turn", "rmse_vx", "s-turn vx RMSE"),
+    ("s-turn", "rmse_wz", "s-turn wz RMSE"),
+    ("outdoor", "rmse_vx", "outdoor vx RMSE"),
+    (TOP_SPEED, "survived_time", "top-speed time standing (s, of 9)"),
+)
 
-    The stack's command limit is raised to the target (``StackConfig.command_limits``).
+
+def per_seed(records: list[dict], scenario: str, name: str, seeds: list[int]) -> list[float | None]:
+    """Return one value per seed of a row's records: the metric's mean over the seed's cases.
+
+    ``survived`` counts the seed's episodes that did not fall (pushes: ``push_survived``).
     """
+    out: list[float | None] = []
+    for seed in seeds:
+        cases = [r["metrics"] for r in records if r["scenario"] == scenario and r["seed"] == seed]
+        if not cases:
+            out.append(None)
+        elif name == "survived":
+            out.append(float(sum(bool(m.get("push_survived", not m["fell"])) for m in cases)))
+        else:
+            values = [m.get(name) for m in cases if m.get(name) is not None]
+            out.append(float(np.mean(values)) if values else None)
+    return out
+
+
+def _paired_push(a: list[dict], b: list[dict], seeds: list[int]) -> tuple[int, int, int, int]:
+    """Return (both, only a, only b, neither) survived over the push cases both rows ran."""
+    survived_a = {(r["case"], r["seed"]): r["metrics"]["push_survived"] for r in a if r["scenario"] == "push"}
+    counts = [0, 0, 0, 0]
+    for r in b:
+        key = (r["case"], r["seed"])
+        if r["scenario"] == "push" and r["seed"] in seeds and key in survived_a:
+            x, y = bool(survived_a[key]), bool(r["metrics"]["push_survived"])
+            counts[0 if x and y else 1 if x else 2 if y else 3] += 1
+    return counts[0], counts[1], counts[2], counts[3]
+
+
+def paired_summary(files: list[str], references: list[str], seeds: list[int]) -> str:
+    """Return markdown: per row the mean ± 95 % CI over seeds, then paired differences per reference.
+
+    Intervals are Student-t over the seeds (:func:`solo_gym.metrics.mean_ci` and
+    :func:`solo_gym.metrics.paired_difference`, as in the compare report); the push pairs also
+    get the exact McNemar p over the same (case, seed) episodes.
+    """
+    from solo_gym.metrics import mean_ci, paired_difference
+
+    rows = {label: [r for r in recs if r["seed"] in seeds] for label, recs in _rows_of(files).items()}
+    rows = {label: recs for label, recs in rows.items() if recs}
+    def present(scenario: str, name: str) -> bool:
+        return any(
+            r["scenario"] == scenario and (name == "survived" or name in r["metrics"]) for v in rows.values() for r in v
+        )
+
+    columns = [(s, n, t) for s, n, t in PAIRED_COLUMNS if present(s, n)]
+    head = "| row | " + " | ".join(t for _, _, t in columns) + " |"
+    rule = "| --- |" + " --- |" * len(columns)
+    lines = [f"Seeds {','.join(map(str, seeds))}: mean ± 95 % CI over seeds.", "", head, rule]
+    for label in sorted(rows):
+        cells = [mean_ci(per_seed(rows[label], s, n, seeds)).format(3) for s, n, _ in columns]
+        held = [r for r in rows[label] if r["scenario"] == TOP_SPEED]
+        if held and columns[-1][0] == TOP_SPEED:
+            cells[-1] += f" (held {sum(not r['metrics']['fell'] for r in held)}/{len(held)})"
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    for reference in references:
+        if reference not in rows:
+            continue
+        lines += ["", f"Paired against {reference}: row − {reference} per seed, mean ± 95 % CI (relative to "
+                  f"{reference}'s mean); pushes: both / only row / only {reference} / neither, exact McNemar p.", ""]
+        lines += [head + " push pairs (McNemar p) |", rule + " --- |"]
+        ref = rows[reference]
+        for label in sorted(rows):
+            if label == reference:
+                continue
+            cells = []
+            for s, n, _ in columns:
+                a, b = per_seed(ref, s, n, seeds), per_seed(rows[label], s, n, seeds)
+                diff = paired_difference(a, b)
+                base = mean_ci(a).mean
+                rel = f" ({100 * diff.mean / base:+.0f} %)" if diff.n and base and n != "survived" else ""
+                star = " *" if diff.excludes_zero else ""
+                cells.append(diff.format(3) + rel + star)
+            both, only_row, only_ref, neither = _paired_push(rows[label], ref, seeds)
+            pairs = f"{both}/{only_row}/{only_ref}/{neither} (p = {mcnemar_p(only_row, only_ref):.2g})"
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {pairs} |")
+    lines += ["", "\\* the interval excludes 0."]
+    return "\n".join(lines)
+
+
+def _speed_hold_metrics(spec, variant: str, policy, target: float) -> dict[str, Any]:
+    """Play the top-speed spec; return fell, fall_time (s, None: held), survived_time and hold_vx_rmse."""
     from agents import load_policy
     from agents.envs import TrainingEpisode, make_spec_env
-    from solo_gym.commands import KnotCommand
-    from solo_gym.episodes import EpisodeSpec
 
-    episode_seeds_held_out([seed])
-    label, variant, path = parse_row(row, k)
-    policy = None if path is None else load_policy(path)
-    duration = 9.0
-    command = KnotCommand(
-        name="ramp",
-        times=np.array([0.0, 1.0, 6.0]),
-        values=np.array([[0, 0, 0], [0, 0, 0], [target, 0, 0]]),
-        duration=duration,
-    )
-    spec = EpisodeSpec(seed=seed, command="random", duration=duration, k_feedback=None if k is None else float(k))
-    env = make_spec_env(TrainingEpisode(spec, command, (max(target, 1.0), 0.5, 1.2)), variant)
+    if isinstance(policy, str):
+        policy = load_policy(policy)
+    env = make_spec_env(TrainingEpisode(spec, top_speed_command(target), (max(target, 1.0), 0.5, 1.2)), variant)
     obs, info = env.reset()
     errors = []
     fall = None
     while True:
         action = policy(obs) if policy is not None else np.zeros(8)
         obs, _, terminated, truncated, info = env.step(action)
-        if info["time"] >= 6.0:
+        if info["time"] >= TOP_SPEED_RAMP[1]:
             errors.append(info["base_velocity"][0] - info["command"][0])
         if terminated:
-            fall = info["time"]
+            fall = float(info["time"])
             break
         if truncated:
             break
     env.close()
     rmse = float(np.sqrt(np.mean(np.square(errors)))) if errors else None
-    return {"row": label, "target": target, "seed": seed, "fall_time": fall, "hold_vx_rmse": rmse}
+    return {
+        "fell": fall is not None,
+        "fall_time": fall,
+        "survived_time": spec.duration if fall is None else fall,
+        "hold_vx_rmse": rmse,
+    }
+
+
+def speed_hold(row: str, target: float = 1.2, seed: int = 0, k: float | None = None) -> dict[str, Any]:
+    """Ramp (1 -> 6 s) to ``target`` m/s forward on flat ground, hold 3 s; return when it fell (None: held).
+
+    The stack's command limit is raised to the target (``StackConfig.command_limits``).
+    """
+    episode_seeds_held_out([seed])
+    label, variant, path, k = parse_row(row, k)
+    metrics = _speed_hold_metrics(top_speed_spec(seed, target, k), variant, path, target)
+    return {"row": label, "target": target, "seed": seed, **metrics}
 
 
 def gain_fit(obs: np.ndarray, actions: np.ndarray, valid: np.ndarray | None = None, scale: float = 0.05) -> dict:
@@ -262,12 +426,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--k", type=float, help="heuristic feedback gain of eq. 11 (s) for these rows")
     parser.add_argument("--summary", nargs="+", metavar="JSONL", help="print the tables of these results")
-    parser.add_argument("--reference", help="row to pair against in the summary")
+    parser.add_argument("--reference", help="row(s) to pair against, comma-separated (--summary: the first)")
+    parser.add_argument("--paired", nargs="+", metavar="JSONL", help="print the paired statistics over seeds")
+    parser.add_argument("--top-speed", type=float, default=1.2, help="target of the top-speed scenario (m/s)")
     parser.add_argument("--speed", type=float, help="run the top-speed ramp to this speed (m/s) per row instead")
     args = parser.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s]
+    references = [r for r in (args.reference or "").split(",") if r]
+    if args.paired:
+        print(paired_summary(args.paired, references, seeds))
+        return 0
     if args.summary:
-        print(summary(args.summary, args.reference, seeds))
+        print(summary(args.summary, references[0] if references else None, seeds))
         return 0
     if args.speed is not None:
         for row in args.row:
@@ -280,7 +450,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if not args.row or not args.out:
         parser.error("give --row (one or more) and --out, or --summary")
-    n = run(args.row, [s for s in args.scenarios.split(",") if s], seeds, args.out, args.workers, args.k)
+    scenarios = [s for s in args.scenarios.split(",") if s]
+    n = run(args.row, scenarios, seeds, args.out, args.workers, args.k, args.top_speed)
     print(f"{n} episodes run into {args.out}")
     return 0
 

@@ -26,10 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from agents.envs import RandomisationConfig, RandomisedEnv, sample_episode
+from agents.envs import RandomisedEnv, randomisation, sample_episode
 from agents.imitation import NET_ARCH
 from agents.policy import POLICY_FILE, read_meta, require_rl, save_policy
-from agents.rewards import REWARD_TERMS, ResidualReward
+from agents.rewards import REWARD_TERMS, ResidualReward, reward_config
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
 
 logger = logging.getLogger(__name__)
@@ -58,6 +58,10 @@ class TrainConfig:
     eval_episodes: int = 4
     checkpoint_every: int = 10_000
     progress: bool = True
+    randomisation: str = "default"  # training distribution, agents.envs.RANDOMISATIONS
+    reward: str = "default"  # reward weighting, agents.rewards.REWARDS
+    critic_warmup: int = 0  # steps at the start during which only the critic learns (actor frozen)
+    target_kl: float | None = None  # stop an update's epochs early past this KL (SB3's target_kl)
 
 
 class FixedEpisodesEnv(RandomisedEnv):
@@ -74,28 +78,67 @@ class FixedEpisodesEnv(RandomisedEnv):
         return self._reset_episode(episode)
 
 
-def evaluation_episodes(seed: int, n: int) -> list:
+def evaluation_episodes(seed: int, n: int, distribution: str = "default") -> list:
     """Return the ``n`` held-out evaluation episodes of a run (their own seed stream)."""
     rng = np.random.default_rng([seed, EVAL_STREAM])
-    return [sample_episode(rng, RandomisationConfig()) for _ in range(n)]
+    cfg = randomisation(distribution)
+    return [sample_episode(rng, cfg) for _ in range(n)]
 
 
-def _make_train_env(variant: str, seed: int, monitor_file: str | None):
+def _make_train_env(config: TrainConfig, seed: int, monitor_file: str | None):
     def build():
         from stable_baselines3.common.monitor import Monitor
 
-        return Monitor(RandomisedEnv(variant, seed=seed, reward=ResidualReward()), filename=monitor_file)
+        reward = ResidualReward(reward_config(config.reward))
+        env = RandomisedEnv(config.controller, seed=seed, config=randomisation(config.randomisation), reward=reward)
+        return Monitor(env, filename=monitor_file)
 
     return build
 
 
-def _make_eval_env(variant: str, seed: int, n: int):
+def _make_eval_env(config: TrainConfig):
     def build():
         from stable_baselines3.common.monitor import Monitor
 
-        return Monitor(FixedEpisodesEnv(variant, evaluation_episodes(seed, n), reward=ResidualReward()))
+        episodes = evaluation_episodes(config.seed, config.eval_episodes, config.randomisation)
+        reward = ResidualReward(reward_config(config.reward))
+        return Monitor(FixedEpisodesEnv(config.controller, episodes, reward=reward))
 
     return build
+
+
+def _critic_warmup_callback(steps: int):
+    """Freeze the actor (mean network and log σ) for the first ``steps`` env steps of a run.
+
+    A warm-started actor meets a critic that knows nothing: the first advantages are noise and
+    would pull the imitation policy away. Frozen parameters get no gradient, so Adam leaves
+    them (and their moments) alone while the value network learns.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CriticWarmup(BaseCallback):
+        def _actor_parameters(self):
+            policy = self.model.policy
+            return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(), policy.log_std]
+
+        def _set_frozen(self, frozen: bool) -> None:
+            for p in self._actor_parameters():
+                p.requires_grad_(not frozen)
+
+        def _on_training_start(self) -> None:
+            self._frozen = self.model.num_timesteps <= steps
+            self._set_frozen(self._frozen)
+
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_rollout_end(self) -> None:  # before the update of this rollout
+            if self._frozen and self.model.num_timesteps > steps:
+                self._frozen = False
+                self._set_frozen(False)
+            self.logger.record("train/actor_frozen", float(self._frozen))
+
+    return CriticWarmup()
 
 
 def _latest_checkpoint(out: str) -> tuple[str, str, int] | None:
@@ -169,6 +212,7 @@ def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
         gamma=config.gamma,
         gae_lambda=config.gae_lambda,
         clip_range=config.clip_range,
+        target_kl=config.target_kl,
         policy_kwargs=policy_kwargs,
         seed=config.seed,
         device="cpu",
@@ -249,6 +293,8 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
 
     if config.controller not in ("linear", "nonlinear", "footsteps"):
         raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
+    randomisation(config.randomisation)  # unknown names: ValueError before any env is built
+    reward_config(config.reward)
     os.makedirs(os.path.join(out, "monitor"), exist_ok=True)
     config_path = os.path.join(out, "train_config.json")
     checkpoint = _latest_checkpoint(out) if resume else None
@@ -264,14 +310,14 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
 
     run_tag = f"{done_before_tag(checkpoint)}"
     builders = [
-        _make_train_env(config.controller, config.seed + 1000 * i, os.path.join(out, "monitor", f"{run_tag}w{i}"))
+        _make_train_env(config, config.seed + 1000 * i, os.path.join(out, "monitor", f"{run_tag}w{i}"))
         for i in range(config.workers)
     ]
     if config.workers > 1:
         raw = SubprocVecEnv(builders, start_method="spawn")
     else:
         raw = DummyVecEnv(builders)
-    eval_raw = DummyVecEnv([_make_eval_env(config.controller, config.seed, config.eval_episodes)])
+    eval_raw = DummyVecEnv([_make_eval_env(config)])
     if checkpoint is not None:
         venv = VecNormalize.load(checkpoint[1], raw)
         model = PPO.load(checkpoint[0], env=venv, device="cpu")
@@ -290,6 +336,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     n = config.workers
     callbacks = [
         _reward_term_callback(),
+        *([_critic_warmup_callback(config.critic_warmup)] if config.critic_warmup > 0 else []),
         CheckpointCallback(
             save_freq=max(1, config.checkpoint_every // n),
             save_path=os.path.join(out, "checkpoints"),

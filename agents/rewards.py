@@ -35,6 +35,22 @@ class ResidualRewardConfig:
     fall_penalty: float = -20.0  # survival term on a failing step
 
 
+# Named reward weightings (``solo-gym train --reward NAME``). "robust": a fall costs 2.5x more
+# (-50, i.e. -25 after the survival weight, about 15 steps of full tracking reward) and the
+# residual's penalty is halved, so recovering from a push by a larger foothold change pays.
+REWARDS: dict[str, ResidualRewardConfig] = {
+    "default": ResidualRewardConfig(),
+    "robust": ResidualRewardConfig(residual=-0.1, fall_penalty=-50.0),
+}
+
+
+def reward_config(name: str) -> ResidualRewardConfig:
+    """Return the named reward weighting of :data:`REWARDS` (ValueError naming the valid ones)."""
+    if name not in REWARDS:
+        raise ValueError(f"unknown reward {name!r}; valid: {', '.join(REWARDS)}")
+    return REWARDS[name]
+
+
 class ResidualReward:
     """Callable ``(env, action, info, terminated) -> (reward, terms)`` for :class:`agents.envs.RandomisedEnv`."""
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -16,6 +17,8 @@ pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from agents import load_policy  # noqa: E402
+
+BC_FOOTSTEPS = Path(__file__).resolve().parents[1] / "agents" / "policies" / "bc_footsteps"
 
 
 def _train(out, *extra: str) -> int:
@@ -85,3 +88,18 @@ def test_without_torch_training_says_how_to_install_and_the_env_still_works(tmp_
     for _ in range(5):
         obs, _, terminated, _, _ = env.step(policy(obs))
     assert not terminated
+
+
+def test_a_critic_warmup_keeps_the_initial_actor_and_names_are_checked(tmp_path, capsys):
+    init = load_policy(BC_FOOTSTEPS)
+    out = tmp_path / "w"
+    extra = ["--randomisation", "robust", "--reward", "robust", "--critic-warmup", "32"]
+    assert _train(out, "--timesteps", "32", "--init", str(BC_FOOTSTEPS), *extra) == 0
+    for (wa, ba), (wb, bb) in zip(load_policy(out).layers, init.layers, strict=True):
+        np.testing.assert_array_equal(wa, wb)  # one update, with the actor frozen
+        np.testing.assert_array_equal(ba, bb)
+    config = json.loads((out / "train_config.json").read_text())
+    assert config["randomisation"] == "robust" and config["critic_warmup"] == 32
+    with pytest.raises(SystemExit):  # argparse: not one of the named distributions
+        _train(tmp_path / "x", "--timesteps", "32", "--randomisation", "nope")
+    assert "invalid choice: 'nope'" in capsys.readouterr().err

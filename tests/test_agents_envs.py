@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from agents.envs import TRAINING_SEED_MIN, RandomisedEnv, make_spec_env, sample_episode
 from solo_gym.episodes import EpisodeSpec, ExtraMass, Push, SensorNoise, run_episode
@@ -53,3 +54,25 @@ def test_randomised_env_reuses_envs_and_reports_the_spec():
         env.step(np.zeros(8))
     assert len(specs) == 3 and len(env._envs) <= 3
     env.close()
+
+
+def test_the_robust_distribution_pushes_most_episodes_and_holds_top_speed():
+    from agents.envs import randomisation
+
+    cfg = randomisation("robust")
+    rng = np.random.default_rng(5)
+    episodes = [sample_episode(rng, cfg) for _ in range(60)]
+    assert sum(bool(e.spec.pushes) for e in episodes) >= 40
+    assert max(p.force for e in episodes for p in e.spec.pushes) > 40.0
+    fast = [e for e in episodes if e.command.values[-1, 0] >= 0.8 and len(e.command.times) == 3]
+    assert fast, "no fast episode drawn"
+    for e in fast:  # the ramp's end is followed by at least 2 s at the top speed
+        assert e.spec.duration - e.command.times[-1] >= 2.0 - 1e-9 and e.command.duration == e.spec.duration
+    assert max(float(e.command.values[:, 0].max()) for e in episodes) > 1.2
+    # The default distribution is unchanged by the new options (the imitation data's stream).
+    a, b = np.random.default_rng(11), np.random.default_rng(11)
+    assert [sample_episode(a).spec.to_json() for _ in range(20)] == [
+        sample_episode(b, randomisation("default")).spec.to_json() for _ in range(20)
+    ]
+    with pytest.raises(ValueError, match="unknown randomisation 'x'; valid: default, robust"):
+        randomisation("x")

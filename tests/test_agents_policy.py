@@ -134,3 +134,29 @@ def test_mcnemar_exact_p_values():
     assert mcnemar_p(0, 11) == pytest.approx(2 / 2**11)
     assert mcnemar_p(5, 2) == pytest.approx(58 / 128)
     assert mcnemar_p(3, 3) == 1.0 and mcnemar_p(0, 0) == 1.0
+
+
+def test_rows_with_a_gain_and_paired_statistics_over_seeds(tmp_path):
+    import json
+
+    from agents.evaluate import paired_summary, parse_row
+
+    assert parse_row("linear@k=0.16") == ("linear@k=0.16", "linear", None, 0.16)
+    assert parse_row("footsteps") == ("footsteps", "footsteps", None, None)
+    with pytest.raises(ValueError, match="VARIANT@k=SECONDS"):
+        parse_row("linear@k=fast")
+    # Two rows on the same 3 seeds: a push case each seed, and a straight RMSE 10 % higher for "b".
+    records = []
+    for seed in range(3):
+        for row, survived, rmse in (("a", seed > 0, 0.040 + 0.001 * seed), ("b", True, 0.044 + 0.0011 * seed)):
+            metrics = {"fell": not survived, "push_survived": survived}
+            records.append({"row": row, "scenario": "push", "case": "30N-phase0", "seed": seed, "metrics": metrics})
+            records.append(
+                {"row": row, "scenario": "straight", "case": "default", "seed": seed, "metrics": {"rmse_vx": rmse}}
+            )
+    path = tmp_path / "r.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in records))
+    text = paired_summary([str(path)], ["a"], [0, 1, 2])
+    assert "| a | 0.667 ± 1.4 | 0.041 ± 0.0025 |" in text
+    # b − a per seed: straight +0.004, +0.0041, +0.0042 (about +10 %); pushes: b survives one more.
+    assert "| b | 0.333 ± 1.4 | 0.0041 ± 0.00025 (+10 %) * | 2/1/0/0 (p = 1) |" in text
