@@ -36,6 +36,10 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     imitate.add_argument("--seed", type=non_negative_int, default=0, help="seed of the episodes and fit")
     imitate.add_argument("--workers", type=positive_int, default=1, help="collection processes (same data)")
     imitate.add_argument("--epochs", type=positive_int, default=60, help="fitting epochs per round")
+    imitate.add_argument("--init", metavar="PATH", help="continue DAgger from this policy (no expert round 0)")
+    imitate.add_argument(
+        "--randomisation", default="default", choices=list(RANDOMISATIONS), help="episodes of the DAgger rounds"
+    )
     imitate.set_defaults(handler=lambda a, p, argv: _cmd_imitate(a, argv, cli_error), subparser=imitate)
 
     train = sub.add_parser("train", help="residual PPO on the footstep heuristic of an MPC variant")
@@ -85,10 +89,15 @@ def _cmd_imitate(args, argv, cli_error) -> int:
         seed=args.seed,
         workers=args.workers,
         epochs=args.epochs,
+        init=args.init,
+        randomisation=args.randomisation,
     )
     _writable(args.out, cli_error)
     start = time.perf_counter()
-    summary = imitate(config, args.out)
+    try:
+        summary = imitate(config, args.out)
+    except (ValueError, FileNotFoundError) as err:
+        raise cli_error(str(err), 2) from None
     summary["command_line"] = _command_line(argv)
     with open(os.path.join(args.out, "imitate.json"), "w") as f:
         json.dump(summary, f, indent=1)

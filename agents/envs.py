@@ -58,12 +58,20 @@ class RandomisationConfig:
     # lengthens the episode (None: the episode keeps its drawn duration, as the imitation data).
     fast_ramp: tuple[float, float] = (1.5, 2.5)  # seconds
     fast_hold: tuple[float, float] | None = None  # seconds at the top speed
+    # Forward walks (vy = wz = 0): ramps of forward_ramp s between held speeds in [0, forward_max]
+    # m/s, each held forward_hold s — the shape of the paper's straight run, at other speeds.
+    p_forward: float = 0.0
+    forward_max: float = 1.0  # m/s
+    forward_ramp: tuple[float, float] = (1.0, 3.5)  # seconds
+    forward_hold: tuple[float, float] = (1.0, 2.5)  # seconds
 
 
 # Named training distributions (``solo-gym train --randomisation NAME``). "default" is the
 # imitation data's; "robust" aims PPO at the issue's targets: most episodes pushed, harder and
 # more often (up to 45 N, the push grid's 20–35 N inside), and a third of the episodes ramping
 # slowly to 0.8–1.3 m/s and holding it 2–4 s (the 1.2 m/s hold inside the range).
+# "forward-mix" (DAgger rounds of imitation): half the episodes are forward walks, ramping
+# between speeds and holding them, the rest as "default" but 4–9 s long.
 RANDOMISATIONS: dict[str, RandomisationConfig] = {
     "default": RandomisationConfig(),
     "robust": RandomisationConfig(
@@ -75,6 +83,7 @@ RANDOMISATIONS: dict[str, RandomisationConfig] = {
         push_force=(15.0, 45.0),
         p_second_push=0.4,
     ),
+    "forward-mix": RandomisationConfig(duration=(4.0, 9.0), p_forward=0.5),
 }
 
 
@@ -102,6 +111,16 @@ def _command(rng: np.random.Generator, cfg: RandomisationConfig, duration: float
     """
     times, values = [0.0, 0.5], [np.zeros(3), np.zeros(3)]
     t = 0.5
+    if cfg.p_forward > 0 and rng.uniform() < cfg.p_forward:  # no draw at all otherwise: streams unchanged
+        while t < duration:
+            t += rng.uniform(*cfg.forward_ramp)
+            target = np.array([rng.uniform(0.0, cfg.forward_max), 0.0, 0.0])
+            times.append(t)
+            values.append(target)
+            t += rng.uniform(*cfg.forward_hold)
+            times.append(t)
+            values.append(target)
+        return KnotCommand(name="random", times=np.array(times), values=np.array(values), duration=duration)
     if rng.uniform() < cfg.p_fast:
         ramp = rng.uniform(*cfg.fast_ramp)
         target = np.array([rng.uniform(0.8, cfg.speed_target), 0.0, 0.0])

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.envs import episode_seeds_held_out
+from agents.envs import TRAINING_SEED_MIN, episode_seeds_held_out
 from solo_gym.episodes import run_episode, scenario_cases
 
 
@@ -145,9 +145,18 @@ def run(
     workers: int,
     k: float | None = None,
     top_speed: float = 1.2,
+    validation: bool = False,
 ) -> int:
-    """Run every (row, case, seed) not yet in ``out``; return how many ran."""
-    episode_seeds_held_out(seeds)
+    """Run every (row, case, seed) not yet in ``out``; return how many ran.
+
+    ``validation``: the seeds are validation ones (choosing a checkpoint, diagnosing), which must
+    lie in the training range (>= TRAINING_SEED_MIN) so they never touch the evaluation seeds.
+    """
+    if validation:
+        if any(s < TRAINING_SEED_MIN for s in seeds):
+            raise ValueError(f"validation seeds must be >= {TRAINING_SEED_MIN} (evaluation seeds lie below), got {seeds}")
+    else:
+        episode_seeds_held_out(seeds)
     done = set()
     if os.path.isfile(out):
         with open(out) as f:
@@ -428,6 +437,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--summary", nargs="+", metavar="JSONL", help="print the tables of these results")
     parser.add_argument("--reference", help="row(s) to pair against, comma-separated (--summary: the first)")
     parser.add_argument("--paired", nargs="+", metavar="JSONL", help="print the paired statistics over seeds")
+    parser.add_argument(
+        "--validation", action="store_true", help="seeds >= 1e6: validation (model choice), never evaluation"
+    )
     parser.add_argument("--top-speed", type=float, default=1.2, help="target of the top-speed scenario (m/s)")
     parser.add_argument("--speed", type=float, help="run the top-speed ramp to this speed (m/s) per row instead")
     args = parser.parse_args(argv)
@@ -451,7 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.row or not args.out:
         parser.error("give --row (one or more) and --out, or --summary")
     scenarios = [s for s in args.scenarios.split(",") if s]
-    n = run(args.row, scenarios, seeds, args.out, args.workers, args.k, args.top_speed)
+    n = run(args.row, scenarios, seeds, args.out, args.workers, args.k, args.top_speed, args.validation)
     print(f"{n} episodes run into {args.out}")
     return 0
 

@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from agents.envs import RandomisationConfig, TrainingEpisode, _world_key, make_spec_env, sample_episode
-from agents.policy import POLICY_FILE, Policy, require_rl, save_policy
+from agents.envs import TrainingEpisode, _world_key, make_spec_env, randomisation, sample_episode
+from agents.policy import POLICY_FILE, Policy, load_policy, policy_path, read_meta, require_rl, save_policy
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, footstep_observation
 
 logger = logging.getLogger(__name__)
@@ -280,11 +280,13 @@ class ImitationConfig:
     seed: int = 0
     workers: int = 1
     epochs: int = 60
+    init: str | None = None  # continue DAgger from this policy (no expert-driven round 0)
+    randomisation: str = "default"  # distribution of the DAgger rounds' episodes (agents.envs.RANDOMISATIONS)
 
 
-def _episodes(seed: int, n: int, stream: int) -> list[TrainingEpisode]:
+def _episodes(seed: int, n: int, stream: int, distribution: str = "default") -> list[TrainingEpisode]:
     rng = np.random.default_rng([seed, stream])
-    cfg = RandomisationConfig()
+    cfg = randomisation(distribution)
     return [sample_episode(rng, cfg) for _ in range(n)]
 
 
@@ -301,14 +303,21 @@ def _dataset(path: str, make) -> Dataset:
 def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
     """Run behaviour cloning (+ DAgger rounds) into ``out``; return the summary (also ``out/imitate.json``).
 
-        Collected data sets are kept in ``out`` (``data_round<k>.npz``, chunks in ``parts/``): a rerun
+    Collected data sets are kept in ``out`` (``data_round<k>.npz``, chunks in ``parts/``): a rerun
     reuses them. ``policy.zip`` is the last round's policy; ``policy_round<k>.zip`` each round's.
+
+    With ``config.init`` the rounds continue from that policy instead: no expert-driven round 0,
+    its observation normalisation is kept, and each round refits its network (from its weights,
+    not from scratch) on the states the DAgger rounds collected; the held-out validation states
+    are the same expert-driven ones as without it.
     """
     require_rl()
     if config.expert != EXPERT:
         raise ValueError(f"the expert must be {EXPERT!r} (the variant that optimises footsteps), got {config.expert!r}")
     if config.controller == EXPERT:
         raise ValueError(f"the learner's base must not be the expert itself ({EXPERT!r}); use linear or nonlinear")
+    if config.init is not None and config.dagger < 1:
+        raise ValueError("continuing from --init needs at least one DAgger round (--dagger R, R >= 1)")
     os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
     n_val = config.validation_episodes or max(1, config.episodes // 10)
@@ -320,31 +329,44 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
         return os.path.join(out, "parts", name)
 
     t0 = time.perf_counter()
-    rounds = [
-        _dataset(
-            os.path.join(out, "data_round0.npz"),
-            lambda: collect(
-                _episodes(config.seed, config.episodes, 0), EXPERT, None, config.workers, cache=parts("round0")
-            ),
-        )
-    ]
     validation = _dataset(
         os.path.join(out, "data_validation.npz"),
         lambda: collect(_episodes(config.seed, n_val, 1), EXPERT, None, config.workers, cache=parts("validation")),
     )
-    timings["collect_expert_s"] = time.perf_counter() - t0
-    obs_mean, obs_var = normalisation(rounds[0].obs)
     history = []
     policy = None
+    if config.init is None:
+        rounds = [
+            _dataset(
+                os.path.join(out, "data_round0.npz"),
+                lambda: collect(
+                    _episodes(config.seed, config.episodes, 0), EXPERT, None, config.workers, cache=parts("round0")
+                ),
+            )
+        ]
+        obs_mean, obs_var = normalisation(rounds[0].obs)
+        first = 0
+    else:
+        policy = load_policy(config.init)
+        if policy.controller != config.controller or policy.obs_dim != FOOTSTEP_OBS_DIM:
+            raise ValueError(
+                f"--init {config.init!r} was trained for the {policy.controller!r} base with {policy.obs_dim} "
+                f"observations; this run needs {config.controller!r} with {FOOTSTEP_OBS_DIM}"
+            )
+        meta = read_meta(config.init)
+        obs_mean, obs_var = np.asarray(meta["obs_mean"], float), np.asarray(meta["obs_var"], float)
+        rounds, first = [], 1
+        history.append({"round": 0, "init": config.init, "r2_validation": r_squared(policy, validation)})
+    timings["collect_expert_s"] = time.perf_counter() - t0
     fit_time = 0.0
-    for r in range(config.dagger + 1):
+    for r in range(first, config.dagger + 1):
         if r > 0:
             t0 = time.perf_counter()
             rounds.append(
                 _dataset(
                     os.path.join(out, f"data_round{r}.npz"),
                     lambda r=r, policy=policy: collect(
-                        _episodes(config.seed, n_dagger, 1 + r),
+                        _episodes(config.seed, n_dagger, 1 + r, config.randomisation),
                         config.controller,
                         policy,
                         config.workers,
@@ -355,12 +377,18 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             timings[f"collect_dagger{r}_s"] = time.perf_counter() - t0
             dagger_r2 = r_squared(policy, rounds[-1])  # the previous policy on the states it visited
         t0 = time.perf_counter()
-        model = new_model(config.seed)
+        if config.init is None:
+            model = new_model(config.seed)
+        else:
+            from stable_baselines3 import PPO
+
+            model = PPO.load(policy_path(config.init), device="cpu")
         data = Dataset.concat(rounds)
         losses = fit_actor(model, data, obs_mean, obs_var, epochs=config.epochs, seed=config.seed)
         fit_time += time.perf_counter() - t0
         meta = {
             "kind": "bc" if r == 0 else "dagger",
+            **({"init": config.init} if config.init else {}),
             "controller": config.controller,
             "expert": config.expert,
             "observation": "footstep",

@@ -40,6 +40,16 @@ def test_imitate_end_to_end_writes_a_loadable_policy(tmp_path, capsys):
     assert policy.controller == "linear" and policy.meta["kind"] == "dagger"
     action = policy(np.zeros(FOOTSTEP_OBS_DIM))
     assert action.shape == (8,) and np.abs(action).max() <= 1.0
+    # More DAgger rounds from that policy, on forward walks: its normalisation kept, refitted.
+    more = tmp_path / "more"
+    args = ["imitate", "--episodes", "1", "--dagger", "1", "--dagger-episodes", "1", "--epochs", "2"]
+    assert main([*args, "--init", str(out), "--randomisation", "forward-mix", "--out", str(more)]) == 0
+    summary = json.loads((more / "imitate.json").read_text())
+    assert [r["round"] for r in summary["rounds"]] == [0, 1] and summary["rounds"][0]["init"] == str(out)
+    refit = load_policy(more)
+    assert refit.meta["init"] == str(out) and refit.meta["kind"] == "dagger"
+    np.testing.assert_array_equal(refit.meta["obs_mean"], policy.meta["obs_mean"])
+    assert not np.array_equal(refit.layers[0][0], policy.layers[0][0])
 
 
 def test_train_is_reproducible_and_resumes(tmp_path):

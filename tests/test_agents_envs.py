@@ -74,5 +74,9 @@ def test_the_robust_distribution_pushes_most_episodes_and_holds_top_speed():
     assert [sample_episode(a).spec.to_json() for _ in range(20)] == [
         sample_episode(b, randomisation("default")).spec.to_json() for _ in range(20)
     ]
+    rng = np.random.default_rng(6)
+    forward = [e for e in (sample_episode(rng, randomisation("forward-mix")) for _ in range(20)) if e.spec.pushes == ()]
+    walks = [e for e in forward if not e.command.values[:, 1:].any()]
+    assert any(len(e.command.times) >= 6 for e in walks)  # ramps between held forward speeds
     with pytest.raises(ValueError, match="unknown randomisation 'x'; valid: default, robust"):
         randomisation("x")
