@@ -80,17 +80,21 @@ def _expert_mpc(stack):
 
 
 _ENVS: dict[tuple, Any] = {}
+# DAgger labels come from the Python stack: the native one builds the separate expert's problem
+# from its own copy of the footholds, which carries the learner's residual, so its labels would
+# be the expert's offset from the learner's footholds instead of from the heuristic ones.
+DAGGER_BACKEND = "python"
 
 
-def _env_for(episode: TrainingEpisode, variant: str):
+def _env_for(episode: TrainingEpisode, variant: str, backend: str | None = None):
     """Return this process's env for the episode's world, rebuilt when the world changes."""
-    key = (variant, _world_key(episode))
+    key = (variant, backend, _world_key(episode))
     env = _ENVS.get(key)
     if env is None:
         for old in _ENVS.values():
             old.close()
         _ENVS.clear()
-        env = _ENVS[key] = make_spec_env(episode, variant)
+        env = _ENVS[key] = make_spec_env(episode, variant, **({} if backend is None else {"backend": backend}))
     return env
 
 
@@ -102,7 +106,7 @@ def collect_episode(episode: TrainingEpisode, base: str, policy: Policy | None =
     """
     if policy is None and base != EXPERT:
         raise ValueError(f"expert-driven collection runs the {EXPERT!r} stack, got base {base!r}")
-    env = _env_for(episode, base)
+    env = _env_for(episode, base, None if policy is None else DAGGER_BACKEND)
     stack = env.unwrapped.stack
     scale = env.unwrapped.footstep_scale
     obs, info = env.reset(options={"episode": episode})

@@ -99,3 +99,20 @@ def test_dagger_labels_equal_the_expert_driven_labels_when_the_states_are_the_sa
     keep[layout["prev_action"]] = False
     np.testing.assert_array_equal(dagger.obs[:, keep], expert_driven.obs[:, keep])
     np.testing.assert_array_equal(expert_driven.obs[1:, layout["prev_action"]], expert_driven.labels[:-1])
+
+
+def test_dagger_labels_do_not_depend_on_the_learners_own_residual():
+    """The expert labels the state, not the learner's footholds: at the first solve (same state
+    whatever the learner does) a learner pushing every foot 3 cm gets the same labels as a zero one."""
+    from agents.policy import Policy
+
+    def constant(value: float) -> Policy:
+        meta = {"controller": "linear", "observation": "footstep", "obs_dim": FOOTSTEP_OBS_DIM, "action_dim": 8}
+        meta |= {"obs_mean": [0.0] * FOOTSTEP_OBS_DIM, "obs_var": [1.0] * FOOTSTEP_OBS_DIM, "epsilon": 1e-8}
+        return Policy(meta | {"clip_obs": 10.0}, [(np.zeros((8, FOOTSTEP_OBS_DIM)), np.full(8, value))])
+
+    episode = TrainingEpisode(EpisodeSpec(seed=2, command="walk", duration=0.1), None, (1.0, 0.5, 1.2))
+    zero, pushed = collect_episode(episode, "linear", constant(0.0)), collect_episode(episode, "linear", constant(0.6))
+    assert len(zero) == len(pushed) > 0 and zero.valid[0].any()
+    np.testing.assert_array_equal(pushed.valid[0], zero.valid[0])
+    np.testing.assert_allclose(pushed.labels[0], zero.labels[0], atol=1e-9)
