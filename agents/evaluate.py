@@ -426,6 +426,34 @@ def gain_fit(obs: np.ndarray, actions: np.ndarray, valid: np.ndarray | None = No
     return out
 
 
+def fit_report(data_path: str, rows: list[str]) -> list[dict[str, Any]]:
+    """Per policy row: R² against the expert's labels of an imitation data set, and its gain fit.
+
+    ``data_path``: a ``data_*.npz`` of ``solo-gym imitate`` (e.g. its held-out validation states);
+    the expert's own labels get a gain fit too (row "expert").
+    """
+    from agents import load_policy
+    from agents.imitation import Dataset, r_squared
+
+    data = Dataset.load(data_path)
+    out = [{"row": "expert", "states": len(data), "gain_fit": gain_fit(data.obs, data.labels, data.valid)}]
+    for text in rows:
+        label, _, path, _ = parse_row(text)
+        if path is None:
+            continue
+        policy = load_policy(path)
+        actions = np.array([policy(o) for o in data.obs])
+        out.append(
+            {
+                "row": label,
+                "r2_vs_expert": r_squared(policy, data),
+                "gain_fit": gain_fit(data.obs, actions, data.valid),
+                "mean_abs_offset_cm": float(np.mean(np.abs(actions[data.valid])) * 5.0),
+            }
+        )
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--row", action="append", default=[], help="LABEL=POLICY_PATH or a variant name")
@@ -442,9 +470,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--top-speed", type=float, default=1.2, help="target of the top-speed scenario (m/s)")
     parser.add_argument("--speed", type=float, help="run the top-speed ramp to this speed (m/s) per row instead")
+    parser.add_argument("--gain-fit", metavar="NPZ", help="R² and gain fit of the rows' policies on imitation states")
     args = parser.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",") if s]
     references = [r for r in (args.reference or "").split(",") if r]
+    if args.gain_fit:
+        for entry in fit_report(args.gain_fit, args.row):
+            print(json.dumps(entry))
+        return 0
     if args.paired:
         print(paired_summary(args.paired, references, seeds))
         return 0
