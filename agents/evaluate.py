@@ -183,8 +183,12 @@ def run(
 
 
 def _rows_of(files: list[str]) -> dict[str, list[dict]]:
-    """Return row label -> records; the example report's records are keyed by their variant."""
+    """Return row label -> records; the example report's records are keyed by their variant.
+
+    An episode (row, scenario, case, seed) found in several files counts once (the first).
+    """
     out: dict[str, list[dict]] = defaultdict(list)
+    seen: set[tuple] = set()
     for file in files:
         with open(file) as f:
             for line in f:
@@ -199,7 +203,10 @@ def _rows_of(files: list[str]) -> dict[str, list[dict]]:
                         "seed": record["spec"]["seed"],
                         "metrics": record["metrics"],
                     }
-                out[record["row"]].append(record)
+                episode = (record["row"], record["scenario"], record["case"], record["seed"])
+                if episode not in seen:
+                    seen.add(episode)
+                    out[record["row"]].append(record)
     return out
 
 
@@ -350,7 +357,9 @@ def paired_summary(files: list[str], references: list[str], seeds: list[int]) ->
                 star = " *" if diff.excludes_zero else ""
                 cells.append(diff.format(3) + rel + star)
             both, only_row, only_ref, neither = _paired_push(rows[label], ref, seeds)
-            pairs = f"{both}/{only_row}/{only_ref}/{neither} (p = {mcnemar_p(only_row, only_ref):.2g})"
+            pairs = "–"
+            if both + only_row + only_ref + neither:
+                pairs = f"{both}/{only_row}/{only_ref}/{neither} (p = {mcnemar_p(only_row, only_ref):.2g})"
             lines.append(f"| {label} | " + " | ".join(cells) + f" | {pairs} |")
     lines += ["", "\\* the interval excludes 0."]
     return "\n".join(lines)
