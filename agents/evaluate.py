@@ -130,11 +130,17 @@ def top_speed_command(target: float):
     )
 
 
-def _cases(scenario: str, seed: int, k: float | None, top_speed: float) -> list[tuple[str, Any]]:
-    """Return (case name, spec) of a scenario's episodes for one seed (top-speed: one ramp)."""
+def _cases(
+    scenario: str, seed: int, k: float | None, top_speed: float, push_forces: tuple[float, ...] | None = None
+) -> list[tuple[str, Any]]:
+    """Return (case name, spec) of a scenario's episodes for one seed (top-speed: one ramp).
+
+    ``push_forces``: a part of the push grid (its cases are the full grid's, same specs).
+    """
     if scenario == TOP_SPEED:
         return [(f"target={top_speed:g}", top_speed_spec(seed, top_speed, k))]
-    return [(case.name, case.spec) for case in scenario_cases(scenario, seed=seed)]
+    cases = scenario_cases(scenario, seed=seed, push_forces=push_forces if scenario == "push" else None)
+    return [(case.name, case.spec) for case in cases]
 
 
 def run(
@@ -146,6 +152,7 @@ def run(
     k: float | None = None,
     top_speed: float = 1.2,
     validation: bool = False,
+    push_forces: tuple[float, ...] | None = None,
 ) -> int:
     """Run every (row, case, seed) not yet in ``out``; return how many ran.
 
@@ -166,7 +173,7 @@ def run(
     for scenario in scenarios:  # scenario by scenario: a stopped run has whole scenarios for every row
         for seed in seeds:
             for label, variant, policy, row_k in parsed:
-                for name, spec in _cases(scenario, seed, row_k, top_speed):
+                for name, spec in _cases(scenario, seed, row_k, top_speed, push_forces):
                     if _key(spec, label, scenario, name) not in done:
                         jobs.append((label, variant, policy, row_k, scenario, name, spec.to_json(), seed))
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
@@ -477,6 +484,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--validation", action="store_true", help="seeds >= 1e6: validation (model choice), never evaluation"
     )
+    parser.add_argument("--push-forces", help="forces (N) of the push grid to run, comma-separated (default: all)")
     parser.add_argument("--top-speed", type=float, default=1.2, help="target of the top-speed scenario (m/s)")
     parser.add_argument("--speed", type=float, help="run the top-speed ramp to this speed (m/s) per row instead")
     parser.add_argument("--gain-fit", metavar="NPZ", help="R² and gain fit of the rows' policies on imitation states")
@@ -505,7 +513,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.row or not args.out:
         parser.error("give --row (one or more) and --out, or --summary")
     scenarios = [s for s in args.scenarios.split(",") if s]
-    n = run(args.row, scenarios, seeds, args.out, args.workers, args.k, args.top_speed, args.validation)
+    forces = None if not args.push_forces else tuple(float(f) for f in args.push_forces.split(",") if f)
+    n = run(args.row, scenarios, seeds, args.out, args.workers, args.k, args.top_speed, args.validation, forces)
     print(f"{n} episodes run into {args.out}")
     return 0
 
