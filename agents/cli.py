@@ -57,7 +57,10 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument("--checkpoint-every", type=positive_int, default=10_000, help="steps between checkpoints")
     train.add_argument("--batch-size", type=positive_int, default=128, help="PPO minibatch (default 128)")
     train.add_argument(
-        "--randomisation", default="default", choices=list(RANDOMISATIONS), help="training distribution (agents/envs.py)"
+        "--randomisation",
+        default="default",
+        choices=list(RANDOMISATIONS),
+        help="training distribution (agents/envs.py)",
     )
     train.add_argument("--reward", default="default", choices=list(REWARDS), help="reward weights (agents/rewards.py)")
     train.add_argument(

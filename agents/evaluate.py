@@ -42,7 +42,6 @@ import numpy as np
 from agents.envs import TRAINING_SEED_MIN, episode_seeds_held_out
 from solo_gym.episodes import run_episode, scenario_cases
 
-
 TOP_SPEED = "top-speed"  # the ramp-and-hold pseudo-scenario of speed_hold
 TOP_SPEED_RAMP = (1.0, 6.0)  # seconds: at rest, then a smooth ramp to the target between these times
 TOP_SPEED_HOLD = 3.0  # seconds held at the target
@@ -161,7 +160,9 @@ def run(
     """
     if validation:
         if any(s < TRAINING_SEED_MIN for s in seeds):
-            raise ValueError(f"validation seeds must be >= {TRAINING_SEED_MIN} (evaluation seeds lie below), got {seeds}")
+            raise ValueError(
+                f"validation seeds must be >= {TRAINING_SEED_MIN} (evaluation seeds lie below), got {seeds}"
+            )
     else:
         episode_seeds_held_out(seeds)
     done = set()
@@ -279,7 +280,7 @@ def summary(files: list[str], reference: str | None = None, seeds: list[int] | N
 # --- paired statistics over seeds ------------------------------------------------------------
 # (scenario, metric, column title); push survival is counted per seed, top-speed survival in s.
 PAIRED_COLUMNS = (
-    ("push", "survived", "push survived / seed (of 32)"),
+    ("push", "survived", "push survived / seed"),
     ("straight", "rmse_vx", "straight vx RMSE"),
     ("straight", "osc_vx_hold", "straight 0.8 m/s osc"),
     ("s-turn", "rmse_vx", "s-turn vx RMSE"),
@@ -319,17 +320,26 @@ def _paired_push(a: list[dict], b: list[dict], seeds: list[int]) -> tuple[int, i
     return counts[0], counts[1], counts[2], counts[3]
 
 
-def paired_summary(files: list[str], references: list[str], seeds: list[int]) -> str:
+def paired_summary(
+    files: list[str], references: list[str], seeds: list[int], push_forces: tuple[float, ...] | None = None
+) -> str:
     """Return markdown: per row the mean ± 95 % CI over seeds, then paired differences per reference.
 
     Intervals are Student-t over the seeds (:func:`solo_gym.metrics.mean_ci` and
     :func:`solo_gym.metrics.paired_difference`, as in the compare report); the push pairs also
     get the exact McNemar p over the same (case, seed) episodes.
     """
+    from solo_gym.episodes import parse_push_case
     from solo_gym.metrics import mean_ci, paired_difference
 
-    rows = {label: [r for r in recs if r["seed"] in seeds] for label, recs in _rows_of(files).items()}
+    def kept(r: dict) -> bool:
+        if r["seed"] not in seeds:
+            return False
+        return r["scenario"] != "push" or push_forces is None or parse_push_case(r["case"])[0] in push_forces
+
+    rows = {label: [r for r in recs if kept(r)] for label, recs in _rows_of(files).items()}
     rows = {label: recs for label, recs in rows.items() if recs}
+
     def present(scenario: str, name: str) -> bool:
         return any(
             r["scenario"] == scenario and (name == "survived" or name in r["metrics"]) for v in rows.values() for r in v
@@ -338,7 +348,8 @@ def paired_summary(files: list[str], references: list[str], seeds: list[int]) ->
     columns = [(s, n, t) for s, n, t in PAIRED_COLUMNS if present(s, n)]
     head = "| row | " + " | ".join(t for _, _, t in columns) + " |"
     rule = "| --- |" + " --- |" * len(columns)
-    lines = [f"Seeds {','.join(map(str, seeds))}: mean ± 95 % CI over seeds.", "", head, rule]
+    grid = "" if push_forces is None else f"; pushes of {', '.join(f'{f:g}' for f in push_forces)} N only"
+    lines = [f"Seeds {','.join(map(str, seeds))}: mean ± 95 % CI over seeds{grid}.", "", head, rule]
     for label in sorted(rows):
         cells = [mean_ci(per_seed(rows[label], s, n, seeds)).format(3) for s, n, _ in columns]
         held = [r for r in rows[label] if r["scenario"] == TOP_SPEED]
@@ -348,8 +359,12 @@ def paired_summary(files: list[str], references: list[str], seeds: list[int]) ->
     for reference in references:
         if reference not in rows:
             continue
-        lines += ["", f"Paired against {reference}: row − {reference} per seed, mean ± 95 % CI (relative to "
-                  f"{reference}'s mean); pushes: both / only row / only {reference} / neither, exact McNemar p.", ""]
+        lines += [
+            "",
+            f"Paired against {reference}: row − {reference} per seed, mean ± 95 % CI (relative to "
+            f"{reference}'s mean); pushes: both / only row / only {reference} / neither, exact McNemar p.",
+            "",
+        ]
         lines += [head + " push pairs (McNemar p) |", rule + " --- |"]
         ref = rows[reference]
         for label in sorted(rows):
@@ -496,7 +511,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(entry))
         return 0
     if args.paired:
-        print(paired_summary(args.paired, references, seeds))
+        forces = None if not args.push_forces else tuple(float(f) for f in args.push_forces.split(",") if f)
+        print(paired_summary(args.paired, references, seeds, forces))
         return 0
     if args.summary:
         print(summary(args.summary, references[0] if references else None, seeds))

@@ -90,14 +90,16 @@ def test_dagger_labels_equal_the_expert_driven_labels_when_the_states_are_the_sa
     expert_driven = collect_episode(episode, "footsteps", None)
     dagger = collect_episode(episode, "footsteps", zero)
     assert len(expert_driven) == len(dagger) > 50
-    np.testing.assert_array_equal(dagger.labels, expert_driven.labels)
+    # DAgger runs on the Python stack (agents.imitation.DAGGER_BACKEND), the expert-driven round
+    # on the default one: the same numbers up to the backends' rounding.
+    np.testing.assert_allclose(dagger.labels, expert_driven.labels, atol=1e-8)
     np.testing.assert_array_equal(dagger.valid, expert_driven.valid)
     assert np.abs(expert_driven.labels).max() > 0.05  # the expert does move the feet
     # The observations differ only in prev_action (the previous label vs the zero action).
     layout = FOOTSTEP_OBS_LAYOUT
     keep = np.ones(FOOTSTEP_OBS_DIM, bool)
     keep[layout["prev_action"]] = False
-    np.testing.assert_array_equal(dagger.obs[:, keep], expert_driven.obs[:, keep])
+    np.testing.assert_allclose(dagger.obs[:, keep], expert_driven.obs[:, keep], atol=1e-8)
     np.testing.assert_array_equal(expert_driven.obs[1:, layout["prev_action"]], expert_driven.labels[:-1])
 
 
