@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -16,6 +17,8 @@ pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from agents import load_policy  # noqa: E402
+
+BC_FOOTSTEPS = Path(__file__).resolve().parents[1] / "agents" / "policies" / "bc_footsteps"
 
 
 def _train(out, *extra: str) -> int:
@@ -37,6 +40,16 @@ def test_imitate_end_to_end_writes_a_loadable_policy(tmp_path, capsys):
     assert policy.controller == "linear" and policy.meta["kind"] == "dagger"
     action = policy(np.zeros(FOOTSTEP_OBS_DIM))
     assert action.shape == (8,) and np.abs(action).max() <= 1.0
+    # More DAgger rounds from that policy, on forward walks: its normalisation kept, refitted.
+    more = tmp_path / "more"
+    args = ["imitate", "--episodes", "1", "--dagger", "1", "--dagger-episodes", "1", "--epochs", "2"]
+    assert main([*args, "--init", str(out), "--randomisation", "forward-mix", "--out", str(more)]) == 0
+    summary = json.loads((more / "imitate.json").read_text())
+    assert [r["round"] for r in summary["rounds"]] == [0, 1] and summary["rounds"][0]["init"] == str(out)
+    refit = load_policy(more)
+    assert refit.meta["init"] == str(out) and refit.meta["kind"] == "dagger"
+    np.testing.assert_array_equal(refit.meta["obs_mean"], policy.meta["obs_mean"])
+    assert not np.array_equal(refit.layers[0][0], policy.layers[0][0])
 
 
 def test_train_is_reproducible_and_resumes(tmp_path):
@@ -85,3 +98,18 @@ def test_without_torch_training_says_how_to_install_and_the_env_still_works(tmp_
     for _ in range(5):
         obs, _, terminated, _, _ = env.step(policy(obs))
     assert not terminated
+
+
+def test_a_critic_warmup_keeps_the_initial_actor_and_names_are_checked(tmp_path, capsys):
+    init = load_policy(BC_FOOTSTEPS)
+    out = tmp_path / "w"
+    extra = ["--randomisation", "robust", "--reward", "robust", "--critic-warmup", "32"]
+    assert _train(out, "--timesteps", "32", "--init", str(BC_FOOTSTEPS), *extra) == 0
+    for (wa, ba), (wb, bb) in zip(load_policy(out).layers, init.layers, strict=True):
+        np.testing.assert_array_equal(wa, wb)  # one update, with the actor frozen
+        np.testing.assert_array_equal(ba, bb)
+    config = json.loads((out / "train_config.json").read_text())
+    assert config["randomisation"] == "robust" and config["critic_warmup"] == 32
+    with pytest.raises(SystemExit):  # argparse: not one of the named distributions
+        _train(tmp_path / "x", "--timesteps", "32", "--randomisation", "nope")
+    assert "invalid choice: 'nope'" in capsys.readouterr().err

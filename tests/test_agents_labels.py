@@ -90,12 +90,31 @@ def test_dagger_labels_equal_the_expert_driven_labels_when_the_states_are_the_sa
     expert_driven = collect_episode(episode, "footsteps", None)
     dagger = collect_episode(episode, "footsteps", zero)
     assert len(expert_driven) == len(dagger) > 50
-    np.testing.assert_array_equal(dagger.labels, expert_driven.labels)
+    # DAgger runs on the Python stack (agents.imitation.DAGGER_BACKEND), the expert-driven round
+    # on the default one: the same numbers up to the backends' rounding.
+    np.testing.assert_allclose(dagger.labels, expert_driven.labels, atol=1e-8)
     np.testing.assert_array_equal(dagger.valid, expert_driven.valid)
     assert np.abs(expert_driven.labels).max() > 0.05  # the expert does move the feet
     # The observations differ only in prev_action (the previous label vs the zero action).
     layout = FOOTSTEP_OBS_LAYOUT
     keep = np.ones(FOOTSTEP_OBS_DIM, bool)
     keep[layout["prev_action"]] = False
-    np.testing.assert_array_equal(dagger.obs[:, keep], expert_driven.obs[:, keep])
+    np.testing.assert_allclose(dagger.obs[:, keep], expert_driven.obs[:, keep], atol=1e-8)
     np.testing.assert_array_equal(expert_driven.obs[1:, layout["prev_action"]], expert_driven.labels[:-1])
+
+
+def test_dagger_labels_do_not_depend_on_the_learners_own_residual():
+    """The expert labels the state, not the learner's footholds: at the first solve (same state
+    whatever the learner does) a learner pushing every foot 3 cm gets the same labels as a zero one."""
+    from agents.policy import Policy
+
+    def constant(value: float) -> Policy:
+        meta = {"controller": "linear", "observation": "footstep", "obs_dim": FOOTSTEP_OBS_DIM, "action_dim": 8}
+        meta |= {"obs_mean": [0.0] * FOOTSTEP_OBS_DIM, "obs_var": [1.0] * FOOTSTEP_OBS_DIM, "epsilon": 1e-8}
+        return Policy(meta | {"clip_obs": 10.0}, [(np.zeros((8, FOOTSTEP_OBS_DIM)), np.full(8, value))])
+
+    episode = TrainingEpisode(EpisodeSpec(seed=2, command="walk", duration=0.1), None, (1.0, 0.5, 1.2))
+    zero, pushed = collect_episode(episode, "linear", constant(0.0)), collect_episode(episode, "linear", constant(0.6))
+    assert len(zero) == len(pushed) > 0 and zero.valid[0].any()
+    np.testing.assert_array_equal(pushed.valid[0], zero.valid[0])
+    np.testing.assert_allclose(pushed.labels[0], zero.labels[0], atol=1e-9)
