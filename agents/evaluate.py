@@ -129,6 +129,12 @@ def top_speed_command(target: float):
     )
 
 
+# The sensors of the evaluation episodes: the model cards' tables were evaluated with the
+# simulator's sensors read exactly, before Solo-12's sensors became the scenarios' default
+# (solo_gym.episodes.SENSOR_MODELS); "ideal" keeps those tables reproducible.
+EVALUATION_SENSORS = "ideal"
+
+
 def _cases(
     scenario: str, seed: int, k: float | None, top_speed: float, push_forces: tuple[float, ...] | None = None
 ) -> list[tuple[str, Any]]:
@@ -138,7 +144,8 @@ def _cases(
     """
     if scenario == TOP_SPEED:
         return [(f"target={top_speed:g}", top_speed_spec(seed, top_speed, k))]
-    cases = scenario_cases(scenario, seed=seed, push_forces=push_forces if scenario == "push" else None)
+    forces = push_forces if scenario == "push" else None
+    cases = scenario_cases(scenario, seed=seed, push_forces=forces, sensors=EVALUATION_SENSORS)
     return [(case.name, case.spec) for case in cases]
 
 

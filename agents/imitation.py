@@ -80,10 +80,10 @@ def _expert_mpc(stack):
 
 
 _ENVS: dict[tuple, Any] = {}
-# DAgger labels come from the Python stack: the native one builds the separate expert's problem
-# from its own copy of the footholds, which carries the learner's residual, so its labels would
-# be the expert's offset from the learner's footholds instead of from the heuristic ones.
-DAGGER_BACKEND = "python"
+# The stack backend of DAgger rounds (None: the env's default). Both backends build the separate
+# expert's problem without the learner's residual (tests/test_agents_labels.py and
+# tests/test_native_stack.py check it), so the labels are offsets from the heuristic footholds.
+DAGGER_BACKEND: str | None = None
 
 
 def _env_for(episode: TrainingEpisode, variant: str, backend: str | None = None):

@@ -90,8 +90,8 @@ def test_dagger_labels_equal_the_expert_driven_labels_when_the_states_are_the_sa
     expert_driven = collect_episode(episode, "footsteps", None)
     dagger = collect_episode(episode, "footsteps", zero)
     assert len(expert_driven) == len(dagger) > 50
-    # DAgger runs on the Python stack (agents.imitation.DAGGER_BACKEND), the expert-driven round
-    # on the default one: the same numbers up to the backends' rounding.
+    # DAgger and the expert-driven round run on the same (default) backend: the same numbers up
+    # to rounding.
     np.testing.assert_allclose(dagger.labels, expert_driven.labels, atol=1e-8)
     np.testing.assert_array_equal(dagger.valid, expert_driven.valid)
     assert np.abs(expert_driven.labels).max() > 0.05  # the expert does move the feet
