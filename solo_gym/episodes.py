@@ -320,28 +320,26 @@ def _s_turn(seed: int, duration: float | None, **_) -> list[Case]:
     return [Case("s-turn", "default", spec)]
 
 
-def _outdoor(seed: int, duration: float | None, **_) -> list[Case]:
-    spec = EpisodeSpec(
+def _outdoor_spec(seed: int, duration: float | None, friction: float, terrain: Terrain) -> EpisodeSpec:
+    """Scenario 1 with the outdoor batteries unknown to the controller, on ``terrain`` of ``friction``."""
+    return EpisodeSpec(
         seed=seed,
         command="straight",
         duration=duration or PAPER_DURATION,
-        friction=OUTDOOR_FRICTION,
+        friction=friction,
         masses=OUTDOOR_BATTERIES,
-        terrain=Terrain("bumpy", seed=seed, amplitude=OUTDOOR_BUMPS),
+        terrain=terrain,
     )
-    return [Case("outdoor", "default", spec)]
+
+
+def _outdoor(seed: int, duration: float | None, **_) -> list[Case]:
+    terrain = Terrain("bumpy", seed=seed, amplitude=OUTDOOR_BUMPS)
+    return [Case("outdoor", "default", _outdoor_spec(seed, duration, OUTDOOR_FRICTION, terrain))]
 
 
 def _rough(seed: int, duration: float | None, **_) -> list[Case]:
-    spec = EpisodeSpec(
-        seed=seed,
-        command="straight",
-        duration=duration or PAPER_DURATION,
-        friction=ROUGH_FRICTION,
-        masses=OUTDOOR_BATTERIES,
-        terrain=Terrain("bumpy", seed=seed, amplitude=ROUGH_BUMPS, friction_spread=ROUGH_FRICTION_SPREAD),
-    )
-    return [Case("rough", "default", spec)]
+    terrain = Terrain("bumpy", seed=seed, amplitude=ROUGH_BUMPS, friction_spread=ROUGH_FRICTION_SPREAD)
+    return [Case("rough", "default", _outdoor_spec(seed, duration, ROUGH_FRICTION, terrain))]
 
 
 def _top_speed(seed: int, duration: float | None, **_) -> list[Case]:

@@ -259,10 +259,10 @@ def _speed_metrics(series) -> dict[str, float | None]:
     ``vx_top`` is the largest forward velocity averaged over one gait period (the trot's own
     oscillation averaged out), None if the episode is shorter than a period.
     """
-    command, vx = series["command"], series["velocity"][:, 0] if series["velocity"].size else np.zeros(0)
+    command, vx = series["command"].reshape(-1, 3), series["velocity"].reshape(-1, 3)[:, 0]
     period = GAIT.n_rows  # env steps per gait period
     top = float(np.convolve(vx, np.full(period, 1.0 / period), mode="valid").max()) if vx.size >= period else None
-    return {"final_command_vx": float(command[-1, 0]) if command.size else 0.0, "vx_top": top}
+    return {"final_command_vx": float(command[-1, 0]) if len(command) else 0.0, "vx_top": top}
 
 
 def _push_metrics(spec: EpisodeSpec, series, failed: bool) -> dict[str, Any]:

@@ -34,6 +34,10 @@ class TickStats:
         self.foot_sites = np.asarray(physics.foot_sites, dtype=np.int32)
         self.foot_bodies = model.site_bodyid[self.foot_sites].astype(np.int32)
         self.roots = model.body_rootid[self.foot_bodies].astype(np.int32)
+        # (geoms, sites, bodies, roots) as the plant takes them (solo_gym.native.MujocoPlant.observe)
+        self.plant_ids = tuple(
+            tuple(int(i) for i in ids) for ids in (self.foot_geoms, self.foot_sites, self.foot_bodies, self.roots)
+        )
         self.contact_ticks = np.zeros(len(self.foot_geoms), dtype=np.int32)  # written in place by the plant too
         self.reset()
 

@@ -11,10 +11,15 @@ import solo_gym.compare
 import solo_gym.episodes
 from solo_gym.cli import main
 from solo_gym.compare import load_records, plan_episodes, run_compare, tuned_row
-from solo_gym.episodes import scenario_cases
+from solo_gym.compare.plan import TUNABLE
+from solo_gym.episodes import OPTIONAL_FIELDS, scenario_cases
 from solo_gym.rollout import run_episode
 
 DURATION = 1.5  # seconds: enough steps for the Raibert gain of eq. 11 to move the footholds
+
+
+def test_tunable_settings_are_optional_spec_fields():
+    assert set(TUNABLE) <= set(OPTIONAL_FIELDS)  # left out of a spec's key when unset
 
 
 def test_a_tuned_row_runs_its_variant_with_the_changed_settings_and_is_reported(tmp_path):

@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from solo_gym.episodes import OPTIONAL_FIELDS, EpisodeSpec, check_scenario, check_sensors, scenario_cases
+from solo_gym.episodes import EpisodeSpec, check_scenario, check_sensors, scenario_cases
 
 VARIANT_NAMES = ("linear", "nonlinear", "footsteps")
 # Scenarios whose seed-0 episodes keep their time series (for the velocity, trajectory and
@@ -115,9 +115,6 @@ def tuned_row(text: str) -> TunedRow:
         overrides[name] = number
     label = f"{base}@" + ",".join(f"{k}={v:g}" for k, v in overrides.items())
     return TunedRow(label, base, tuple(overrides.items()))
-
-
-assert set(TUNABLE) <= set(OPTIONAL_FIELDS)
 
 
 @dataclass(frozen=True)

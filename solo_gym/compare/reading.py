@@ -81,20 +81,12 @@ def _similarity(cells, records, variants, scenarios) -> list[str]:
     return out
 
 
-def row_base(label: str) -> str | None:
-    """Return the MPC variant a tuned ("linear@k_feedback=0.16") or policy ("linear+bc") row runs on."""
-    for sep in ("@", "+"):
-        base, found, _ = label.partition(sep)
-        if found and base in VARIANT_NAMES:
-            return base
-    return None
-
-
 def _against_base(cells, records, variants, scenarios) -> list[str]:
     """One line per tuned or policy row: its tracking and push survival against its base variant."""
     out = []
+    bases = stats.row_bases(cells)
     for row in variants:
-        base = row_base(row)
+        base = bases.get(row)
         if base is None or base not in variants:
             continue
         parts = []

@@ -72,6 +72,11 @@ def group_cells(planned: Iterable[PlannedEpisode]) -> dict[CellKey, Cell]:
     return {k: Cell(v) for k, v in groups.items()}
 
 
+def row_bases(cells: Mapping[CellKey, Cell]) -> dict[str, str]:
+    """Return the base MPC variant of each tuned or policy row (as planned), by row label."""
+    return {v: c.items[0].base_variant for (_, _, v), c in cells.items() if c.items and c.items[0].base_variant}
+
+
 def seeds_per_case(cells: Mapping[CellKey, Cell]) -> int:
     """Return the largest number of seeds of a cell (0 without cells)."""
     return max((len(c.keys) for c in cells.values()), default=0)

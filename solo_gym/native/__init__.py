@@ -100,15 +100,7 @@ class MujocoPlant:
         from solo_gym.tick_stats import SLIP_SETTLE_TICKS
 
         self._stats = stats  # its counter is written by the plant
-        self._impl.observe(
-            stats.contact_ticks,
-            tuple(int(i) for i in stats.foot_geoms),
-            tuple(int(i) for i in stats.foot_sites),
-            tuple(int(i) for i in stats.foot_bodies),
-            tuple(int(i) for i in stats.roots),
-            float(FOOT_RADIUS),
-            SLIP_SETTLE_TICKS,
-        )
+        self._impl.observe(stats.contact_ticks, *stats.plant_ids, float(FOOT_RADIUS), SLIP_SETTLE_TICKS)
 
     def tick_stats(self) -> tuple[float, float, float, int]:
         """Return (torque_peak, slip_max, slip_sum, slip_count) of the readings since :meth:`observe`."""
