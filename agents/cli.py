@@ -49,6 +49,9 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument("--seed", type=non_negative_int, default=0, help="seed (episodes, network, sampling)")
     train.add_argument("--workers", type=positive_int, default=1, help="env processes (SubprocVecEnv when > 1)")
     train.add_argument("--init", metavar="PATH", help="start from this policy (e.g. the imitation one)")
+    train.add_argument(
+        "--base-policy", metavar="PATH", help="learn a correction of this policy's residuals (zero = that policy)"
+    )
     train.add_argument("--resume", action="store_true", help="continue from DIR's latest checkpoint")
     train.add_argument("--n-steps", type=positive_int, default=512, help="PPO rollout steps per worker")
     train.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step size (default 3e-4)")
@@ -138,6 +141,7 @@ def _cmd_train(args, argv, cli_error) -> int:
         reward=args.reward,
         critic_warmup=args.critic_warmup,
         target_kl=args.target_kl,
+        base_policy=args.base_policy,
     )
     try:
         summary = train(config, args.out, resume=args.resume, command_line=_command_line(argv))

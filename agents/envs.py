@@ -264,8 +264,11 @@ def make_spec_env(
 class RandomisedEnv(gym.Env):
     """A new randomised training episode at every reset, drawn from a generator seeded once.
 
-    Envs are built once per (friction, terrain, limits) and reused. ``info["episode_spec"]`` at
-    reset holds the spec's JSON.
+    Envs are built once per (friction, terrain, limits) and reused, with ``lean_info`` (the
+    reward needs only command, velocity and termination). ``info["episode_spec"]`` at reset
+    holds the spec's JSON. With ``base_policy`` (an :class:`agents.Policy`), an action corrects
+    that policy's residuals: the stack gets ``clip(base(obs) + clip(action))``, and the reward's
+    residual term measures the correction, so zero is the base policy.
     """
 
     metadata = {"render_modes": []}
@@ -276,12 +279,17 @@ class RandomisedEnv(gym.Env):
         seed: int = 0,
         config: RandomisationConfig = RandomisationConfig(),
         reward=None,
+        base_policy=None,
     ) -> None:
         from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
 
+        if base_policy is not None:
+            base_policy.check_env(variant, FOOTSTEP_OBS_DIM)
         self.variant = variant
         self.config = config
         self.reward = reward
+        self.base_policy = base_policy
+        self._obs: np.ndarray | None = None
         self._rng = np.random.default_rng(seed)
         self._envs: dict[tuple, SpecEnv] = {}
         self._current: SpecEnv | None = None
@@ -298,9 +306,10 @@ class RandomisedEnv(gym.Env):
         env = self._envs.get(key)
         if env is None:  # a new world: build its env, drop the previous one (payloads rarely repeat)
             self.close()
-            env = self._envs[key] = make_spec_env(episode, self.variant)
+            env = self._envs[key] = make_spec_env(episode, self.variant, lean_info=True)
         self._current = env
         obs, info = env.reset(options={"episode": episode})
+        self._obs = obs
         if self.reward is not None:
             self.reward.reset(env)
         info["episode_spec"] = episode.spec.to_json()
@@ -309,9 +318,12 @@ class RandomisedEnv(gym.Env):
     def step(self, action):
         if self._current is None:
             raise RuntimeError("call reset() before step()")
-        obs, reward, terminated, truncated, info = self._current.step(action)
+        action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        applied = action if self.base_policy is None else np.clip(self.base_policy(self._obs) + action, -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self._current.step(applied)
+        self._obs = obs
         if self.reward is not None:
-            reward, terms = self.reward(self._current, np.asarray(action, dtype=float), info, terminated)
+            reward, terms = self.reward(self._current, action, info, terminated)
             info["agent_reward_terms"] = terms
         return obs, float(reward), terminated, truncated, info
 

@@ -5,10 +5,15 @@ from it) with two more members that make it self-describing and loadable without
 
 - ``solo_gym_policy.json``: base variant (``controller``), observation name and size, action
   size and scale, the observation normalisation (mean, variance, clip), how it was trained;
-- ``solo_gym_actor.npz``: the actor's layers (the mean of the Gaussian policy), float64.
+- ``solo_gym_actor.npz``: the actor's layers (the mean of the Gaussian policy), float64;
+- for a policy trained on top of another one (``solo-gym train --base-policy``), that base
+  policy's two members under ``base/`` (and its own base under ``base/base/``, and so on): the
+  file carries everything it runs.
 
 ``Policy(obs)`` normalises the observation as the training's ``VecNormalize`` did, runs the MLP
-(tanh hidden layers, linear output) and clips to [-1, 1]: the same numbers at every call.
+(tanh hidden layers, linear output) and clips to [-1, 1]: the same numbers at every call. A
+policy with a base returns ``clip(base(obs) + own(obs))``: its network learnt a correction of the
+base's footstep residuals.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ RL_INSTALL_HINT = "pip install 'solo-gym[rl]'"
 META_NAME = "solo_gym_policy.json"
 ACTOR_NAME = "solo_gym_actor.npz"
 POLICY_FILE = "policy.zip"
+BASE_PREFIX = "base/"  # where a policy's base policy lies inside its file
 FORMAT_VERSION = 1
 
 
@@ -44,10 +50,13 @@ class Policy:
     """A deterministic footstep policy: ``policy(obs) -> action`` (8,) in [-1, 1].
 
     ``controller``: the MPC variant it was trained on; ``observation``/``obs_dim``: what it
-    expects; ``meta``: everything of ``solo_gym_policy.json``.
+    expects; ``meta``: everything of ``solo_gym_policy.json``; ``base``: the policy whose
+    actions this one corrects (None: it corrects the footstep heuristic itself).
     """
 
-    def __init__(self, meta: dict[str, Any], layers: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    def __init__(
+        self, meta: dict[str, Any], layers: list[tuple[np.ndarray, np.ndarray]], base: Policy | None = None
+    ) -> None:
         self.meta = dict(meta)
         self.controller: str = meta["controller"]
         self.observation: str = meta["observation"]
@@ -61,6 +70,9 @@ class Policy:
             raise ValueError(f"policy normalisation/weights do not match obs_dim={self.obs_dim}")
         if self.layers[-1][0].shape[0] != self.action_dim:
             raise ValueError(f"policy output has {self.layers[-1][0].shape[0]} values, expected {self.action_dim}")
+        if base is not None:
+            base.check_env(self.controller, self.obs_dim)
+        self.base = base
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """Return the action (action_dim,) for one observation (obs_dim,)."""
@@ -77,6 +89,10 @@ class Policy:
             x = np.tanh(w @ x + b)
         w, b = self.layers[-1]
         y = w @ x + b
+        if self.base is not None:
+            np.minimum(y, 1.0, out=y)  # the correction, clipped as the training env clipped it
+            np.maximum(y, -1.0, out=y)
+            y += self.base(obs)
         np.minimum(y, 1.0, out=y)
         np.maximum(y, -1.0, out=y)
         return y
@@ -92,7 +108,8 @@ class Policy:
             raise ValueError(f"the policy expects {self.obs_dim} observation values, the env gives {obs_dim}")
 
     def __repr__(self) -> str:
-        return f"Policy(controller={self.controller!r}, kind={self.meta.get('kind')!r}, obs_dim={self.obs_dim})"
+        on = "" if self.base is None else f", base={self.base!r}"
+        return f"Policy(controller={self.controller!r}, kind={self.meta.get('kind')!r}, obs_dim={self.obs_dim}{on})"
 
 
 def actor_layers(sb3_policy) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -106,25 +123,54 @@ def actor_layers(sb3_policy) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(m.weight.detach().double().numpy().copy(), m.bias.detach().double().numpy().copy()) for m in linears]
 
 
-def save_policy(model, path: str, meta: dict[str, Any]) -> Policy:
-    """Write the SB3 ``model`` and ``meta`` (with obs_mean, obs_var) to ``path`` (a .zip); return its Policy."""
+def _actor_bytes(layers: list[tuple[np.ndarray, np.ndarray]]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(
+        buffer, **{f"w{i}": w for i, (w, _) in enumerate(layers)}, **{f"b{i}": b for i, (_, b) in enumerate(layers)}
+    )
+    return buffer.getvalue()
+
+
+def _write_actor(archive: zipfile.ZipFile, prefix: str, policy: Policy) -> None:
+    """Write ``policy``'s meta and layers (and its bases, recursively) under ``prefix`` in ``archive``."""
+    archive.writestr(prefix + META_NAME, json.dumps(policy.meta, indent=1, sort_keys=True))
+    archive.writestr(prefix + ACTOR_NAME, _actor_bytes(policy.layers))
+    if policy.base is not None:
+        _write_actor(archive, prefix + BASE_PREFIX, policy.base)
+
+
+def _read_actor(archive: zipfile.ZipFile, prefix: str, file: str) -> Policy:
+    """Return the policy stored under ``prefix`` of ``archive`` (with its bases)."""
+    meta = json.loads(archive.read(prefix + META_NAME))
+    if meta.get("format") != FORMAT_VERSION:
+        raise ValueError(f"{file!r} has policy format {meta.get('format')!r}, this version reads {FORMAT_VERSION}")
+    arrays = np.load(io.BytesIO(archive.read(prefix + ACTOR_NAME)))
+    n = len([k for k in arrays.files if k.startswith("w")])
+    layers = [(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(n)]
+    base = None
+    if prefix + BASE_PREFIX + META_NAME in archive.namelist():
+        base = _read_actor(archive, prefix + BASE_PREFIX, file)
+    return Policy(meta, layers, base)
+
+
+def save_policy(model, path: str, meta: dict[str, Any], base: Policy | None = None) -> Policy:
+    """Write the SB3 ``model`` and ``meta`` (with obs_mean, obs_var) to ``path`` (a .zip); return its Policy.
+
+    ``base``: the policy whose actions ``model`` corrects; it is stored inside the file.
+    """
     meta = {"format": FORMAT_VERSION, "epsilon": 1e-8, "clip_obs": 10.0, **meta}
     for key in ("controller", "observation", "obs_dim", "action_dim", "obs_mean", "obs_var"):
         if key not in meta:
             raise ValueError(f"policy meta needs {key!r}")
     meta["obs_mean"] = [float(v) for v in meta["obs_mean"]]
     meta["obs_var"] = [float(v) for v in meta["obs_var"]]
-    layers = actor_layers(model.policy)
-    policy = Policy(meta, layers)
+    if base is not None:
+        meta["base_policy"] = {"kind": base.meta.get("kind"), "controller": base.controller}
+    policy = Policy(meta, actor_layers(model.policy), base)
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     model.save(path)
-    buffer = io.BytesIO()
-    np.savez(
-        buffer, **{f"w{i}": w for i, (w, _) in enumerate(layers)}, **{f"b{i}": b for i, (_, b) in enumerate(layers)}
-    )
     with zipfile.ZipFile(path, "a", compression=zipfile.ZIP_DEFLATED) as archive:
-        archive.writestr(META_NAME, json.dumps(meta, indent=1, sort_keys=True))
-        archive.writestr(ACTOR_NAME, buffer.getvalue())
+        _write_actor(archive, "", policy)
     return policy
 
 
@@ -152,11 +198,6 @@ def load_policy(path: str | os.PathLike | Policy) -> Policy:
     if isinstance(path, Policy):
         return path
     file = policy_path(path)
-    meta = read_meta(file)
-    if meta.get("format") != FORMAT_VERSION:
-        raise ValueError(f"{file!r} has policy format {meta.get('format')!r}, this version reads {FORMAT_VERSION}")
+    read_meta(file)  # a clear error for a zip that is not a footstep policy
     with zipfile.ZipFile(file) as archive:
-        arrays = np.load(io.BytesIO(archive.read(ACTOR_NAME)))
-        n = len([k for k in arrays.files if k.startswith("w")])
-        layers = [(arrays[f"w{i}"], arrays[f"b{i}"]) for i in range(n)]
-    return Policy(meta, layers)
+        return _read_actor(archive, "", file)

@@ -8,6 +8,11 @@ plays fixed held-out episodes (their own seed stream); checkpoints (model + norm
 ``checkpoint_every`` steps let ``--resume`` continue; logs go to CSV and TensorBoard
 (``DIR/logs``), with the mean of each reward term per rollout (``reward_terms/<name>``).
 ``--init PATH`` starts the actor (and normalisation) from a policy, e.g. the imitation one.
+``--base-policy PATH`` trains a correction of that policy instead: the env applies
+``clip(base(obs) + action)``, the residual penalty weighs the correction only, and the actor's
+output layer starts at zero, so training starts exactly at the base policy and is anchored
+there (a warm start of the actor itself is anchored at the plain heuristic, zero residual).
+The saved policy carries its base (:mod:`agents.policy`).
 Ctrl-C (SIGINT) stops early and still writes the outputs. At the end: ``DIR/policy.zip``
 (:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``, ``DIR/train.json`` and the learning
 curve ``DIR/learning_curve.png``; a resumed segment logs to ``DIR/logs/resumed_<steps>``.
@@ -62,13 +67,14 @@ class TrainConfig:
     reward: str = "default"  # reward weighting, agents.rewards.REWARDS
     critic_warmup: int = 0  # steps at the start during which only the critic learns (actor frozen)
     target_kl: float | None = None  # stop an update's epochs early past this KL (SB3's target_kl)
+    base_policy: str | None = None  # a policy whose actions this one corrects (None: the heuristic's)
 
 
 class FixedEpisodesEnv(RandomisedEnv):
     """Plays a fixed list of episodes in turn (the held-out evaluation of EvalCallback)."""
 
-    def __init__(self, variant: str, episodes: list, reward=None) -> None:
-        super().__init__(variant, seed=0, reward=reward)
+    def __init__(self, variant: str, episodes: list, reward=None, base_policy=None) -> None:
+        super().__init__(variant, seed=0, reward=reward, base_policy=base_policy)
         self.episodes = list(episodes)
         self._next = 0
 
@@ -85,12 +91,32 @@ def evaluation_episodes(seed: int, n: int, distribution: str = "default") -> lis
     return [sample_episode(rng, cfg) for _ in range(n)]
 
 
+def _base_policy(config: TrainConfig):
+    """Return the policy that ``config`` trains a correction of (None: the heuristic itself)."""
+    if config.base_policy is None:
+        return None
+    from agents.policy import load_policy
+
+    base = load_policy(config.base_policy)
+    try:
+        base.check_env(config.controller, FOOTSTEP_OBS_DIM)
+    except ValueError as err:
+        raise ValueError(f"--base-policy {config.base_policy!r}: {err}") from None
+    return base
+
+
 def _make_train_env(config: TrainConfig, seed: int, monitor_file: str | None):
     def build():
         from stable_baselines3.common.monitor import Monitor
 
         reward = ResidualReward(reward_config(config.reward))
-        env = RandomisedEnv(config.controller, seed=seed, config=randomisation(config.randomisation), reward=reward)
+        env = RandomisedEnv(
+            config.controller,
+            seed=seed,
+            config=randomisation(config.randomisation),
+            reward=reward,
+            base_policy=_base_policy(config),
+        )
         return Monitor(env, filename=monitor_file)
 
     return build
@@ -102,9 +128,21 @@ def _make_eval_env(config: TrainConfig):
 
         episodes = evaluation_episodes(config.seed, config.eval_episodes, config.randomisation)
         reward = ResidualReward(reward_config(config.reward))
-        return Monitor(FixedEpisodesEnv(config.controller, episodes, reward=reward))
+        return Monitor(FixedEpisodesEnv(config.controller, episodes, reward=reward, base_policy=_base_policy(config)))
 
     return build
+
+
+def _zero_correction(model, venv, base) -> None:
+    """Start a correction of ``base`` at zero: output layer zeroed, normalisation from the base."""
+    import torch
+
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()
+        model.policy.action_net.bias.zero_()
+    venv.obs_rms.mean = np.asarray(base.meta["obs_mean"], dtype=float)
+    venv.obs_rms.var = np.asarray(base.meta["obs_var"], dtype=float)
+    venv.obs_rms.count = 1e4
 
 
 def _critic_warmup_callback(steps: int):
@@ -295,6 +333,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
     randomisation(config.randomisation)  # unknown names: ValueError before any env is built
     reward_config(config.reward)
+    base = _base_policy(config)
     os.makedirs(os.path.join(out, "monitor"), exist_ok=True)
     config_path = os.path.join(out, "train_config.json")
     checkpoint = _latest_checkpoint(out) if resume else None
@@ -305,6 +344,16 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
             saved = json.load(f)
         if saved["controller"] != config.controller or saved["seed"] != config.seed:
             raise ValueError(f"--resume: {out!r} trains {saved['controller']!r} seed {saved['seed']}, not this run")
+        if saved.get("base_policy") != config.base_policy:
+            raise ValueError(
+                f"--resume: {out!r} trains a correction of {saved.get('base_policy')!r}, "
+                f"not of {config.base_policy!r} (--base-policy)"
+            )
+    if config.init and base is not None and "base_policy" not in read_meta(config.init):
+        raise ValueError(
+            f"--init {config.init!r} corrects the heuristic itself; with --base-policy it would count the base "
+            "twice: start from a policy trained with --base-policy, or drop --init"
+        )
     with open(config_path, "w") as f:
         json.dump(asdict(config), f, indent=1)
 
@@ -327,6 +376,8 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=config.gamma)
         model = build_model(config, venv)
         done_before = 0
+        if base is not None:
+            _zero_correction(model, venv, base)
         if config.init:
             _init_from(model, venv, config.init, config.controller)
     eval_env = VecNormalize(eval_raw, norm_obs=True, norm_reward=False, training=False, clip_obs=10.0)
@@ -381,7 +432,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         "config": asdict(config),
         "timesteps": int(model.num_timesteps),
     }
-    save_policy(model, os.path.join(out, POLICY_FILE), meta)
+    save_policy(model, os.path.join(out, POLICY_FILE), meta, base=base)
     try:
         learning_curve(out, os.path.join(out, "learning_curve.png"))
     except (OSError, ValueError) as err:  # a plot is not worth failing a finished run

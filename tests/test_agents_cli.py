@@ -19,6 +19,7 @@ pytest.importorskip("stable_baselines3")
 from agents import load_policy  # noqa: E402
 
 BC_FOOTSTEPS = Path(__file__).resolve().parents[1] / "agents" / "policies" / "bc_footsteps"
+DAGGER_FORWARD = Path(__file__).resolve().parents[1] / "agents" / "policies" / "dagger_forward"
 
 
 def _train(out, *extra: str) -> int:
@@ -113,3 +114,32 @@ def test_a_critic_warmup_keeps_the_initial_actor_and_names_are_checked(tmp_path,
     with pytest.raises(SystemExit):  # argparse: not one of the named distributions
         _train(tmp_path / "x", "--timesteps", "32", "--randomisation", "nope")
     assert "invalid choice: 'nope'" in capsys.readouterr().err
+
+
+def test_a_correction_of_a_base_policy_starts_at_it_carries_it_and_checks_it(tmp_path, capsys):
+    from agents.policy import Policy
+
+    base = load_policy(DAGGER_FORWARD)
+    states = np.random.default_rng(0).normal(size=(20, FOOTSTEP_OBS_DIM)) * np.sqrt(base.meta["obs_var"])
+    states += np.asarray(base.meta["obs_mean"])
+    frozen = tmp_path / "frozen"
+    assert _train(frozen, "--timesteps", "32", "--base-policy", str(DAGGER_FORWARD), "--critic-warmup", "32") == 0
+    policy = load_policy(frozen)  # one update with the actor frozen: the correction is still zero
+    assert policy.base is not None and policy.base.meta == base.meta
+    assert policy.meta["base_policy"] == {"kind": base.meta["kind"], "controller": "linear"}
+    for obs in states:
+        np.testing.assert_array_equal(policy(obs), base(obs))
+    moved = tmp_path / "moved"
+    assert _train(moved, "--timesteps", "32", "--base-policy", str(DAGGER_FORWARD), "--seed", "1") == 0
+    policy = load_policy(moved)
+    own = Policy(policy.meta, policy.layers)  # the correction alone
+    assert max(np.abs(own(obs)).max() for obs in states) > 0
+    for obs in states:
+        np.testing.assert_array_equal(policy(obs), np.clip(base(obs) + own(obs), -1.0, 1.0))
+    # Resuming with another base, or warm-starting a plain policy on a base, is refused.
+    code = _train(moved, "--timesteps", "64", "--seed", "1", "--resume")
+    assert code == 2 and "correction of" in capsys.readouterr().err
+    code = _train(tmp_path / "x", "--timesteps", "32", "--base-policy", str(DAGGER_FORWARD), "--init", str(BC_FOOTSTEPS))
+    assert code == 2 and "count the base twice" in capsys.readouterr().err
+    code = _train(tmp_path / "y", "--timesteps", "32", "--controller", "footsteps", "--base-policy", str(DAGGER_FORWARD))
+    assert code == 2 and "trained on the 'linear' base" in capsys.readouterr().err

@@ -56,6 +56,27 @@ def test_randomised_env_reuses_envs_and_reports_the_spec():
     env.close()
 
 
+def test_on_a_base_policy_an_action_corrects_its_residuals():
+    from pathlib import Path
+
+    from agents import load_policy
+    from agents.rewards import ResidualReward
+
+    base = load_policy(Path(__file__).resolve().parents[1] / "agents" / "policies" / "dagger_forward")
+    on_base = RandomisedEnv("linear", seed=4, reward=ResidualReward(), base_policy=base)
+    plain = RandomisedEnv("linear", seed=4, reward=ResidualReward())
+    obs_a, _ = on_base.reset()
+    obs_b, _ = plain.reset()
+    for _ in range(10):  # zero correction = the base policy driving the plain env
+        obs_a, _, _, _, info_a = on_base.step(np.zeros(8))
+        obs_b, _, _, _, info_b = plain.step(base(obs_b))
+        np.testing.assert_array_equal(obs_a, obs_b)
+        assert info_a["agent_reward_terms"]["residual"] == 0.0  # the penalty weighs the correction
+        assert info_b["agent_reward_terms"]["residual"] > 0.0
+    on_base.close()
+    plain.close()
+
+
 def test_the_robust_distribution_pushes_most_episodes_and_holds_top_speed():
     from agents.envs import randomisation
 
