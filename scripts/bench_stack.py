@@ -11,7 +11,9 @@ backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stac
 MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native
 solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick" is
 the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
-sensors, PD, MuJoCo and the Python around them). Figures are medians / percentiles of wall-clock
+sensors, PD, MuJoCo and the Python around them). "RTF ceiling" is the real-time factor of the bare
+``mj_step`` ticks plus the median MPC solve alone: what the episode would reach if everything
+else cost nothing. Figures are medians / percentiles of wall-clock
 times on this machine: compare ratios from one run, not absolutes.
 
 ``--rl`` adds the RL view first (before pinning), per backend (linear variant, random footstep
@@ -33,6 +35,7 @@ import numpy as np
 
 import solo_gym  # noqa: F401
 from controllers import native
+from controllers.config import StackConfig
 from solo_gym.model import Physics, standing_qpos
 from solo_gym.perturbations import SensorNoise
 
@@ -327,6 +330,17 @@ def main() -> None:
             + "   ("
             + ", ".join(f"{b}: {r['termination']}" for b, r in results.items())
             + ")"
+        )
+        # MuJoCo's ticks and the MPC solve (median: OSQP's, or the DDP's) per MPC period: their
+        # real-time factor is the ceiling of the episode's, reached only if everything else (the
+        # stack's ticks, sensors, PD, the Python around them) cost nothing.
+        period = StackConfig().mpc_every
+        print(
+            f"  {'RTF ceiling':<16}"
+            + "".join(
+                f"  {period * StackConfig().tick / (period * bare + np.median(r['solve'])):>18.2f}"
+                for r in results.values()
+            )
         )
 
 
