@@ -357,6 +357,11 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
                 f"--init {config.init!r} was trained for the {policy.controller!r} base with {policy.obs_dim} "
                 f"observations; this run needs {config.controller!r} with {FOOTSTEP_OBS_DIM}"
             )
+        if policy.base is not None:
+            raise ValueError(
+                f"--init {config.init!r} is a correction of a base policy (solo-gym train --base-policy); "
+                "imitation fits a whole policy: start from its base, or from an imitation policy"
+            )
         meta = read_meta(config.init)
         obs_mean, obs_var = np.asarray(meta["obs_mean"], float), np.asarray(meta["obs_var"], float)
         rounds, first = [], 1

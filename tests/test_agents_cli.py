@@ -143,3 +143,5 @@ def test_a_correction_of_a_base_policy_starts_at_it_carries_it_and_checks_it(tmp
     assert code == 2 and "count the base twice" in capsys.readouterr().err
     code = _train(tmp_path / "y", "--timesteps", "32", "--controller", "footsteps", "--base-policy", str(DAGGER_FORWARD))
     assert code == 2 and "trained on the 'linear' base" in capsys.readouterr().err
+    code = main(["imitate", "--episodes", "1", "--dagger", "1", "--init", str(frozen), "--out", str(tmp_path / "z")])
+    assert code == 2 and "is a correction of a base policy" in capsys.readouterr().err
