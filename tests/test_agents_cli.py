@@ -139,9 +139,13 @@ def test_a_correction_of_a_base_policy_starts_at_it_carries_it_and_checks_it(tmp
     # Resuming with another base, or warm-starting a plain policy on a base, is refused.
     code = _train(moved, "--timesteps", "64", "--seed", "1", "--resume")
     assert code == 2 and "correction of" in capsys.readouterr().err
-    code = _train(tmp_path / "x", "--timesteps", "32", "--base-policy", str(DAGGER_FORWARD), "--init", str(BC_FOOTSTEPS))
+    code = _train(
+        tmp_path / "x", "--timesteps", "32", "--base-policy", str(DAGGER_FORWARD), "--init", str(BC_FOOTSTEPS)
+    )
     assert code == 2 and "count the base twice" in capsys.readouterr().err
-    code = _train(tmp_path / "y", "--timesteps", "32", "--controller", "footsteps", "--base-policy", str(DAGGER_FORWARD))
+    code = _train(
+        tmp_path / "y", "--timesteps", "32", "--controller", "footsteps", "--base-policy", str(DAGGER_FORWARD)
+    )
     assert code == 2 and "trained on the 'linear' base" in capsys.readouterr().err
     code = main(["imitate", "--episodes", "1", "--dagger", "1", "--init", str(frozen), "--out", str(tmp_path / "z")])
     assert code == 2 and "is a correction of a base policy" in capsys.readouterr().err
