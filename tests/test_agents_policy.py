@@ -160,3 +160,23 @@ def test_rows_with_a_gain_and_paired_statistics_over_seeds(tmp_path):
     assert "| a | 0.667 ± 1.4 | 0.041 ± 0.0025 |" in text
     # b − a per seed: straight +0.004, +0.0041, +0.0042 (about +10 %); pushes: b survives one more.
     assert "| b | 0.333 ± 1.4 | 0.0041 ± 0.00025 (+10 %) * | 2/1/0/0 (p = 1) |" in text
+
+
+def test_the_committed_policies_load_and_ppo_linear_carries_its_base():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "agents" / "policies"
+    policies = {d.name: load_policy(d) for d in sorted(root.iterdir()) if (d / "policy.zip").is_file()}
+    assert {"bc_footsteps", "ppo_linear"} <= set(policies)
+    obs = np.asarray(policies["bc_footsteps"].meta["obs_mean"])
+    for name, policy in policies.items():
+        assert policy.controller == "linear" and policy.obs_dim == FOOTSTEP_OBS_DIM, name
+        assert (root / name / "MODEL_CARD.md").is_file() and (root / name / "policy.zip").stat().st_size < 2e6
+        action = policy(obs)
+        assert action.shape == (8,) and np.abs(action).max() <= 1.0
+    # ppo_linear corrects dagger_forward: the very network of that committed policy is inside its file.
+    base = policies["ppo_linear"].base
+    assert base is not None and base.meta == policies["dagger_forward"].meta
+    for (w, b), (w0, b0) in zip(base.layers, policies["dagger_forward"].layers, strict=True):
+        np.testing.assert_array_equal(w, w0)
+        np.testing.assert_array_equal(b, b0)
