@@ -44,7 +44,9 @@ def no_episodes(monkeypatch):
 
 def test_a_policy_row_runs_the_planned_episodes_on_its_base_variant_and_is_reported(tmp_path):
     rows = policy_rows([str(BC_FOOTSTEPS)])
-    assert [(r.label, r.base) for r in rows] == [("linear+bc_footsteps", "linear")]
+    assert [(r.label, r.base, r.kind) for r in rows] == [("linear+bc_footsteps", "linear", "bc")]
+    ppo = policy_rows([str(BC_FOOTSTEPS.parent / "ppo_linear")])[0]  # a correction of a policy says so
+    assert ppo.kind == "ppo, a correction of a dagger policy"
     run_compare(tmp_path, ["straight"], ["linear"], seeds=1, duration=DURATION, progress=False, policies=rows)
 
     records = {r["variant"]: r for r in load_records(tmp_path).values()}
@@ -58,7 +60,7 @@ def test_a_policy_row_runs_the_planned_episodes_on_its_base_variant_and_is_repor
     assert row["metrics"] != records["linear"]["metrics"]  # the residuals change the episode
 
     report = (tmp_path / "report.md").read_text()
-    assert "policy `" in report and "paired against its base variant linear" in report
+    assert "policy `" in report and "(bc) on the linear stack; paired against its base variant linear" in report
     assert "| linear+bc_footsteps |" in report  # its own row in the tables
     assert "linear+bc_footsteps − linear" in report  # paired against its base
 

@@ -38,6 +38,16 @@ class PolicyRow:
     label: str  # e.g. "linear+bc_footsteps": the record's variant, never an MPC variant's name
     base: str  # the MPC variant it was trained on (``agents.load_policy(path).controller``)
     path: str  # the policy.zip, or the directory holding one
+    kind: str = ""  # how it was trained, e.g. "ppo, a correction of a dagger policy" (the report says it)
+
+
+def policy_kind(policy) -> str:
+    """Return how ``policy`` (an ``agents.Policy``) was trained, and what it corrects, in words."""
+    kinds = []
+    while policy is not None:
+        kinds.append(str(policy.meta.get("kind", "unknown")))
+        policy = policy.base
+    return ", a correction of ".join(f"a {k} policy" if i else k for i, k in enumerate(kinds))
 
 
 def policy_label(path: str | os.PathLike, base: str) -> str:
@@ -72,7 +82,7 @@ def policy_rows(paths: Sequence[str | os.PathLike]) -> list[PolicyRow]:
                 f"--policy {str(path)!r} expects {policy.obs_dim} observation values; the env's footstep "
                 f"observation has {FOOTSTEP_OBS_DIM}: it was trained on another observation"
             )
-        row = PolicyRow(policy_label(path, policy.controller), policy.controller, str(path))
+        row = PolicyRow(policy_label(path, policy.controller), policy.controller, str(path), policy_kind(policy))
         if any(r.label == row.label for r in rows):
             raise ValueError(f"two policies have the row label {row.label!r}: rename one of the folders or files")
         rows.append(row)

@@ -283,7 +283,8 @@ def _policy_lines(policies: Sequence[PolicyRow], rows: Sequence[str]) -> list[st
         return []
     lines = ["Policy rows (learned footstep residuals on a variant's stack, on the same episodes):", ""]
     for row in policies:
-        lines.append(f"- {row.label}: policy `{row.path}` on the {row.base} stack; {policy_pairing(row, rows)}.")
+        kind = f" ({row.kind})" if row.kind else ""
+        lines.append(f"- {row.label}: policy `{row.path}`{kind} on the {row.base} stack; {policy_pairing(row, rows)}.")
     return lines + [""]
 
 
