@@ -20,6 +20,9 @@ times on this machine: compare ratios from one run, not absolutes.
 residuals): env steps/s and CPU time per env step (all processes) of one env, of gymnasium's
 ``AsyncVectorEnv`` and of :class:`solo_gym.vector.SubprocVectorEnv` with one env per core, each
 also with ``lean_info=True``, and of one independent process per core (the ceiling of a vector env).
+The "lockstep bound" is what a vector env of one env per core would reach if its machinery cost
+nothing: each vector step waits for the slowest env's step (one env's step times on as many
+seeds, timed in turn: n / mean of the per-step maximum).
 """
 
 from __future__ import annotations
@@ -134,6 +137,35 @@ def _make_rl_env(backend: str, variant: str, lean_info: bool) -> gym.Env:
         lean_info=lean_info,
     )
     return _CpuClock(env)
+
+
+def _step_times(make, steps: int, seed: int) -> np.ndarray:
+    """Return the wall time of each of ``steps`` env steps of one env in this process."""
+    env = make()
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    env.step(rng.uniform(-1, 1, 8))
+    times = np.empty(steps)
+    for i in range(steps):
+        action = rng.uniform(-1, 1, 8)
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        times[i] = time.perf_counter() - start
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return times
+
+
+def lockstep_bound(backend: str, n_envs: int, steps: int, variant: str = "linear") -> float:
+    """Return the env steps/s of ``n_envs`` envs stepped in lockstep if the vector machinery cost nothing.
+
+    A vector step lasts as long as its slowest env's step: ``n_envs`` envs (seeds 0 … n - 1) are
+    stepped one after the other here, each step timed, and the bound is n / mean(max over envs).
+    """
+    make = functools.partial(_make_rl_env, backend, variant, True)
+    times = np.stack([_step_times(make, steps, seed) for seed in range(n_envs)])
+    return n_envs / float(times.max(axis=0).mean())
 
 
 def _one_env_run(make, steps: int, queue=None) -> tuple[float, float]:
@@ -252,16 +284,19 @@ def rl_view(backends: list[str], steps: int, repeats: int = 1) -> None:
         (f"{n} processes", "processes", n, False),
     )
     best: dict[tuple, tuple[float, float]] = {}
+    bound: dict[str, float] = {}
     for _ in range(repeats):  # interleaved rounds, the fastest of each kept
         for backend in backends:
             for label, mode, n_envs, lean in rows:
                 rate, cpu = rl_steps_per_second(backend, mode, n_envs, steps, lean_info=lean)
                 if (backend, label) not in best or rate > best[backend, label][0]:
                     best[backend, label] = (rate, cpu)
+            bound[backend] = max(bound.get(backend, 0.0), lockstep_bound(backend, n, steps))
     for backend in backends:
         for label, *_ in rows:
             rate, cpu = best[backend, label]
             print(f"  {backend:<8} {label:<30} {rate:8.0f} steps/s  {cpu * 1e6:8.0f} us CPU/step")
+        print(f"  {backend:<8} {f'lockstep bound of {n} envs':<30} {bound[backend]:8.0f} steps/s  (free machinery)")
     print(f"  the vector machinery alone ({n} envs replaying one recorded step): per vector step")
     for label, mode, lean in (
         ("AsyncVectorEnv", "async", False),

@@ -416,7 +416,7 @@ def test_bench_stack_script_smoke():
         timeout=300,
         check=True,
     )
-    assert "real-time factor" in run.stdout and "AsyncVectorEnv" in run.stdout
+    assert "real-time factor" in run.stdout and "AsyncVectorEnv" in run.stdout and "lockstep bound" in run.stdout
     assert "python" in run.stdout and "native" in run.stdout
 
 
