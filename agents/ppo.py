@@ -122,6 +122,21 @@ def _make_train_env(config: TrainConfig, seed: int, monitor_file: str | None):
     return build
 
 
+def training_vec_env(config: TrainConfig, monitor_prefix: str | None = None):
+    """Return the SB3 vector env PPO trains on: ``config.workers`` randomised envs, worker i
+    seeded ``config.seed + 1000 i`` (``SubprocVecEnv`` for several, ``DummyVecEnv`` for one);
+    Monitor files ``{monitor_prefix}w{i}`` when a prefix is given."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    builders = [
+        _make_train_env(config, config.seed + 1000 * i, None if monitor_prefix is None else f"{monitor_prefix}w{i}")
+        for i in range(config.workers)
+    ]
+    if config.workers > 1:
+        return SubprocVecEnv(builders, start_method="spawn")
+    return DummyVecEnv(builders)
+
+
 def _make_eval_env(config: TrainConfig):
     def build():
         from stable_baselines3.common.monitor import Monitor
@@ -327,7 +342,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     if config.controller not in ("linear", "nonlinear", "footsteps"):
         raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
@@ -357,15 +372,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     with open(config_path, "w") as f:
         json.dump(asdict(config), f, indent=1)
 
-    run_tag = f"{done_before_tag(checkpoint)}"
-    builders = [
-        _make_train_env(config, config.seed + 1000 * i, os.path.join(out, "monitor", f"{run_tag}w{i}"))
-        for i in range(config.workers)
-    ]
-    if config.workers > 1:
-        raw = SubprocVecEnv(builders, start_method="spawn")
-    else:
-        raw = DummyVecEnv(builders)
+    raw = training_vec_env(config, os.path.join(out, "monitor", done_before_tag(checkpoint)))
     eval_raw = DummyVecEnv([_make_eval_env(config)])
     if checkpoint is not None:
         venv = VecNormalize.load(checkpoint[1], raw)

@@ -7,6 +7,8 @@
   and this process's CPU time; one call per MPC period);
 - behaviour-cloning fit time on a data set (``--data``, an imitation ``data_round0.npz``; else
   synthetic states of the same size);
+- PPO's vector env alone (random actions) on 1 and 2 workers, and the policy's torch forward
+  that PPO's main process runs between two vector steps (µs per call, a batch of 2);
 - PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each.
 
 The machine it runs on is shared and noisy: compare ratios from one run.
@@ -17,6 +19,7 @@ Usage: python scripts/bench_agents.py [--policy DIR] [--data FILE] [--steps N] [
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import tempfile
 import time
@@ -44,6 +47,18 @@ def env_rate(steps: int, repeats: int, policy=None, **kwargs) -> float:
         best = max(best, steps / (time.perf_counter() - start))
     env.close()
     return best
+
+
+def vec_env_rate(venv, steps: int) -> float:
+    """Return env steps/s of an SB3 vector env over ``steps`` vector steps of random actions."""
+    rng = np.random.default_rng(0)
+    venv.reset()
+    for _ in range(10):
+        venv.step(rng.uniform(-0.2, 0.2, (venv.num_envs, 8)))
+    start = time.perf_counter()
+    for _ in range(steps):
+        venv.step(rng.uniform(-0.2, 0.2, (venv.num_envs, 8)))
+    return steps * venv.num_envs / (time.perf_counter() - start)
 
 
 def per_call_us(fn, n: int, clock=time.perf_counter) -> float:
@@ -115,7 +130,22 @@ def main() -> None:
     out["bc_fit_states"] = len(data)
     out["bc_fit_epochs"] = args.epochs
 
-    from agents.ppo import TrainConfig, train
+    from agents.ppo import TrainConfig, build_model, train, training_vec_env
+
+    # What PPO's rollout is made of: its vector env alone (random actions), then the policy's
+    # torch forward that SB3's main process runs between two vector steps.
+    for workers in (1, 2):
+        venv = training_vec_env(TrainConfig(controller="linear", timesteps=1, workers=workers))
+        out[f"training_vec_env_steps_per_s_{workers}_workers"] = vec_env_rate(venv, max(50, args.ppo_steps // 8))
+        if workers == 2:
+            import torch
+
+            torch.set_num_threads(1)  # as in training
+            model = build_model(TrainConfig(controller="linear", timesteps=1), venv)
+            batch = torch.zeros((workers, FOOTSTEP_OBS_DIM))
+            with torch.no_grad():
+                out["ppo_policy_forward_us"] = per_call_us(functools.partial(model.policy, batch), 500)
+        venv.close()
 
     for workers in (1, 2):
         config = TrainConfig(

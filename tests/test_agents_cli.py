@@ -149,3 +149,22 @@ def test_a_correction_of_a_base_policy_starts_at_it_carries_it_and_checks_it(tmp
     assert code == 2 and "trained on the 'linear' base" in capsys.readouterr().err
     code = main(["imitate", "--episodes", "1", "--dagger", "1", "--init", str(frozen), "--out", str(tmp_path / "z")])
     assert code == 2 and "is a correction of a base policy" in capsys.readouterr().err
+
+
+def test_bench_agents_script_smoke():
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    args = ["--steps", "3", "--repeats", "1", "--ppo-steps", "64", "--epochs", "1"]
+    run = subprocess.run(
+        [sys.executable, str(root / "scripts" / "bench_agents.py"), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+    )
+    out = json.loads(run.stdout)
+    for workers in (1, 2):
+        assert out[f"training_vec_env_steps_per_s_{workers}_workers"] > 0
+        assert out[f"ppo_steps_per_s_{workers}_workers"] > 0
+    assert out["ppo_policy_forward_us"] > 0 and out["residual_env_steps_per_s"] > 0
