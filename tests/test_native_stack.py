@@ -138,25 +138,41 @@ def record(variant: str, estimator: str = "filter", push: bool = False, noise: b
     return rec
 
 
-def replay(rec: Recording, variant: str, backend: str) -> tuple[ControlStack, list, list]:
-    """Feed a recording to a fresh stack of ``backend``; return it, its outputs and its snapshots."""
+def replay(rec: Recording, variant: str, backend: str) -> tuple[ControlStack, list, list, list]:
+    """Feed a recording to a fresh stack of ``backend``; return it, its outputs, its snapshots and
+    the footstep features before each tick (for 3x the tick's command, so some are clipped)."""
     stack = ControlStack(robot(), variant, rec.config, backend=backend)
     stack.mpc = ReplayMPC(rec.solutions, stack.mpc)
     stack.reset(rec.reset_measurement)
-    outputs, snapshots = [], []
+    outputs, snapshots, features = [], [], []
     for kind, item in rec.events:
         if kind == "residual":
             stack.set_footstep_residual(item)
             continue
         m, c, truth, _ = item
+        features.append(stack.footstep_features(3.0 * c))
         outputs.append(stack.tick(m, c, truth))
         snapshots.append(stack.snapshot())
-    return stack, outputs, snapshots
+    return stack, outputs, snapshots, features
+
+
+def assert_same_features(a, b, where: str) -> None:
+    """Footstep features of both backends: the plan exactly, the estimates to rounding."""
+    for name in a._fields:
+        want, got = getattr(a, name), getattr(b, name)
+        if name == "contacts_ahead":
+            np.testing.assert_array_equal(got, want, err_msg=where)
+        else:
+            assert_close(got, want, f"{where} {name}", REPLAY_TOLERANCE)
 
 
 def assert_replays_agree(rec: Recording, variant: str) -> None:
-    python, out_py, snap_py = replay(rec, variant, "python")
-    native, out_nat, snap_nat = replay(rec, variant, "native")
+    python, out_py, snap_py, feat_py = replay(rec, variant, "python")
+    native, out_nat, snap_nat, feat_nat = replay(rec, variant, "native")
+    for k, (a, b) in enumerate(zip(feat_py, feat_nat, strict=True)):
+        assert_same_features(a, b, f"before tick {k}")
+    commands = [3.0 * item[1] for kind, item in rec.events if kind == "tick"]
+    assert any(np.any(f.command != c) for f, c in zip(feat_py, commands, strict=True)), "no command was clipped"
     assert isinstance(native, NativeControlStack) and not isinstance(python, NativeControlStack)
     recorded = [item[3] for kind, item in rec.events if kind == "tick"]
     assert len(out_py) == len(out_nat) == len(recorded) > 0

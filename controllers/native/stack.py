@@ -27,7 +27,7 @@ from controllers.mpc.base import MPCProblem
 from controllers.native import require_native
 from controllers.native.blocks import native_robot
 from controllers.robot import FOOT_RADIUS, RobotModel
-from controllers.stack import ControlStack
+from controllers.stack import ControlStack, FootstepFeatures
 from controllers.wbc import WBCOutput
 
 logger = logging.getLogger("controllers.stack")
@@ -168,6 +168,10 @@ class NativeControlStack(ControlStack):
         if "estimate" not in self._cache:
             self._cache["estimate"] = EstimatedState(*self._impl.estimate())
         return self._cache["estimate"]
+
+    def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
+        """As :meth:`ControlStack.footstep_features`, in one native call (no mirroring)."""
+        return FootstepFeatures(*self._impl.footstep_features(np.asarray(command, dtype=float)))
 
     @property
     def wbc_output(self) -> WBCOutput:

@@ -481,6 +481,22 @@ NB_MODULE(_native, m) {
              d["mpc_input"] = self.mpc_input;
              return d;
            })
+      .def(
+          "footstep_features",
+          [](const ControlStack& self, const Vec3& command) {
+            // The fields of controllers.stack.FootstepFeatures, in order.
+            const FootstepFeatures f = self.footstep_features(command);
+            const int rows = static_cast<int>(f.contacts_ahead.size());
+            Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> ahead(rows, N_LEGS);
+            for (int k = 0; k < rows; ++k) {
+              for (int i = 0; i < N_LEGS; ++i) {
+                ahead(k, i) = f.contacts_ahead[k][i];
+              }
+            }
+            return nb::make_tuple(f.base_linvel_h, f.base_linvel_h_avg, f.base_rpy, f.base_angvel_h, f.base_height,
+                                  f.command, f.gait_phase, ahead, f.time_to_touchdown, f.heuristic_h, f.feet_h);
+          },
+          "command"_a)
       .def("estimate", [](const ControlStack& self) { return estimate_tuple(self.estimator.estimate()); })
       .def("wbc_output", [](const ControlStack& self) { return wbc_output_tuple(self.wbc.output()); })
       .def("block_times",

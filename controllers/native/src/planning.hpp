@@ -24,6 +24,7 @@ class Gait {
   Eigen::Vector4i rows_until_touchdown() const;
   Eigen::Vector4d stance_duration() const;
   int n_rows() const { return static_cast<int>(table_.size()); }
+  double dt() const { return dt_; }
 
   int row = 0;
 

@@ -1,5 +1,6 @@
 #include "stack.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -423,6 +424,53 @@ Feet2 ControlStack::touchdown_targets_h() const {
                         out(i, 1));
   }
   return out;
+}
+
+FootstepFeatures ControlStack::footstep_features(const Vec3& command) const {
+  const StackConfig& cfg = config_;
+  const int n = tick_index, n_rows = gait.n_rows();
+  // The next tick starts a new gait row when it starts an MPC period (tick_begin advances it).
+  const int shift = (n > 0 && n % cfg.mpc_every == 0) ? 1 : 0;
+  const double time_in_row = (n % cfg.mpc_every) * cfg.tick;
+  FootstepFeatures f;
+  f.contacts_ahead.reserve(n_rows);
+  for (int k = 0; k < n_rows; ++k) {
+    f.contacts_ahead.push_back(gait.horizon_row(k + shift));
+  }
+  for (int i = 0; i < N_LEGS; ++i) {
+    int rows_to_land = 2 * n_rows;  // a foot that never lands within two cycles
+    for (int k = 1; k <= 2 * n_rows; ++k) {
+      if (gait.horizon_row(k + shift)[i] && !gait.horizon_row(k - 1 + shift)[i]) {
+        rows_to_land = k;
+        break;
+      }
+    }
+    f.time_to_touchdown[i] = rows_to_land * gait.dt() - time_in_row;
+  }
+  for (int j = 0; j < 3; ++j) {
+    f.command[j] = std::clamp(command[j], -cfg.command_limits[j], cfg.command_limits[j]);
+  }
+  if (n == 0) {  // standing still at reset
+    f.base_linvel_h.setZero();
+    f.base_linvel_h_avg.setZero();
+    f.base_rpy.setZero();
+    f.base_angvel_h.setZero();
+    f.base_height = cfg.base_height_ref;
+  } else {
+    const EstimatedState& est = estimator.estimate();
+    f.base_linvel_h = est.base_linvel_h;
+    f.base_linvel_h_avg = est.base_linvel_h_avg;
+    f.base_rpy = est.base_rpy;
+    f.base_angvel_h = rpy_to_matrix(est.base_rpy[0], est.base_rpy[1], 0.0) * est.base_angvel_b;
+    f.base_height = est.base_height;
+  }
+  f.gait_phase = std::fmod((((gait.row + shift) % n_rows) + time_in_row / gait.dt()) / n_rows, 1.0);
+  f.heuristic_h = planner.touchdown_targets(f.time_to_touchdown, f.base_linvel_h_avg, f.command, nullptr);
+  const Rot2 rot(odom_yaw);
+  for (int i = 0; i < N_LEGS; ++i) {
+    rot.apply_transpose(swing.pos(i, 0) - odom_xy[0], swing.pos(i, 1) - odom_xy[1], f.feet_h(i, 0), f.feet_h(i, 1));
+  }
+  return f;
 }
 
 }  // namespace solo

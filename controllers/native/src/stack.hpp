@@ -50,6 +50,17 @@ struct Pending {
   Feet2 footholds_xy;               // solution footholds of node 0, xy (footsteps variant)
 };
 
+// controllers.stack.FootstepFeatures: what a footstep policy may observe before the next tick.
+struct FootstepFeatures {
+  Vec3 base_linvel_h, base_linvel_h_avg, base_rpy, base_angvel_h;
+  double base_height = 0.0;
+  Vec3 command;                          // clipped to the command limits
+  double gait_phase = 0.0;               // [0, 1)
+  std::vector<Contacts> contacts_ahead;  // one gait cycle of rows, row 0 the next tick's
+  Eigen::Vector4d time_to_touchdown;     // seconds
+  Feet2 heuristic_h, feet_h;             // in h
+};
+
 // The simulator side of run_ticks (plain C callbacks, plant.h).
 using Plant = solo_plant;
 
@@ -120,6 +131,8 @@ class ControlStack {
   WholeBodyController wbc;
   const StackConfig& config() const { return config_; }
   Feet2 touchdown_targets_h() const;
+  // ControlStack.footstep_features: estimates, plan and the clipped command before the next tick.
+  FootstepFeatures footstep_features(const Vec3& command) const;
 
  private:
   Vec3 clip_command(const Vec3& command);
