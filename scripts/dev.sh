@@ -23,8 +23,20 @@ fi
 # Re-install when the project's build inputs changed since the last install.
 stamp="$venv/.installed-$(cat pyproject.toml constraints.txt CMakeLists.txt \
   $(find controllers/native/src solo_gym/native/src -type f | sort) | sha1sum | cut -c1-12)"
+# The build's own requirements go into the venv and the build runs there (--no-build-isolation),
+# so the build tree build/ stays valid and a rebuild compiles only what changed; where that fails,
+# pip's isolated build (a full compile).
+install() { "$venv/bin/pip" install -q -c constraints.txt "$@" -e '.[dev,viz,ray,rl]'; }
 if [ ! -f "$stamp" ]; then
-  "$venv/bin/pip" install -q -c constraints.txt -e '.[dev,viz,ray,rl]'
+  build_requires=$("$venv/bin/python" -c 'import tomllib
+print(" ".join(tomllib.load(open("pyproject.toml", "rb"))["build-system"]["requires"]))' 2>/dev/null || true)
+  if [ -n "$build_requires" ] && "$venv/bin/pip" install -q -c constraints.txt $build_requires \
+      && install --no-build-isolation; then
+    :
+  else
+    echo "note: installing with an isolated build (the native extension compiles from scratch)" >&2
+    install
+  fi
   touch "$stamp"
 fi
 # Offscreen rendering (MuJoCo's EGL backend, chosen by solo_gym when there is no display)
