@@ -1,4 +1,4 @@
-"""Process and socket checks on Linux (/proc), shared by the tether and recorder tests."""
+"""Process and socket checks on Linux (/proc), shared by the tether and recorder tests; running a script."""
 
 from __future__ import annotations
 
@@ -12,6 +12,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DEATH_TIMEOUT = 30.0  # seconds a stopped process may take to disappear (generous: a loaded machine)
+
+
+def run_script(name: str, *args: str, timeout: float = 300, **kwargs) -> subprocess.CompletedProcess:
+    """Run ``scripts/<name>`` with this interpreter; assert it succeeds (stderr in the message)."""
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / name), *args], capture_output=True, text=True, timeout=timeout, **kwargs
+    )
+    assert result.returncode == 0, result.stderr
+    return result
 
 
 def alive(pid: int) -> bool:

@@ -9,6 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from processes import run_script  # tests/processes.py
 
 from solo_gym.cli import main
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
@@ -152,17 +153,7 @@ def test_a_correction_of_a_base_policy_starts_at_it_carries_it_and_checks_it(tmp
 
 
 def test_bench_agents_script_smoke():
-    import subprocess
-
-    root = Path(__file__).resolve().parents[1]
-    args = ["--steps", "3", "--repeats", "1", "--ppo-steps", "64", "--epochs", "1"]
-    run = subprocess.run(
-        [sys.executable, str(root / "scripts" / "bench_agents.py"), *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=True,
-    )
+    run = run_script("bench_agents.py", "--steps", "3", "--repeats", "1", "--ppo-steps", "64", "--epochs", "1")
     out = json.loads(run.stdout)
     for workers in (1, 2):
         assert out[f"training_vec_env_steps_per_s_{workers}_workers"] > 0

@@ -9,13 +9,13 @@ import pickle
 import subprocess
 import sys
 import warnings
-from pathlib import Path
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from processes import run_script  # tests/processes.py
 
 import solo_gym
 from controllers.config import StackConfig
@@ -406,15 +406,7 @@ def test_rgb_array_works_headless_whatever_the_import_order():
 
 
 def test_bench_script_smoke():
-    script = Path(__file__).resolve().parents[1] / "scripts" / "bench_env.py"
-    result = subprocess.run(
-        [sys.executable, str(script), "--steps", "30", "--repeats", "1"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
-    assert result.returncode == 0, result.stderr
+    result = run_script("bench_env.py", "--steps", "30", "--repeats", "1")
     assert "steps/s" in result.stdout and "ratio env step / 20 bare mj_steps" in result.stdout
 
 

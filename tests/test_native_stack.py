@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from native_support import assert_close, require_native_or_skip, robot  # tests/native_support.py
+from processes import run_script  # tests/processes.py
 
 import solo_gym  # noqa: F401  (registers the env)
 from controllers.errors import ControllerError
@@ -419,19 +420,8 @@ def test_backend_option_and_its_errors():
 
 
 def test_bench_stack_script_smoke():
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
     args = ["--variants", "linear", "--duration", "0.2", "--backends", "python,native", "--rl", "--rl-steps", "2"]
-    run = subprocess.run(
-        [sys.executable, str(root / "scripts" / "bench_stack.py"), *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=True,
-    )
+    run = run_script("bench_stack.py", *args)
     assert "real-time factor" in run.stdout and "AsyncVectorEnv" in run.stdout and "lockstep bound" in run.stdout
     assert "python" in run.stdout and "native" in run.stdout
 

@@ -12,7 +12,15 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from processes import alive, children, clean_up, listening_addresses, start_python, wait_until  # tests/processes.py
+from processes import (  # tests/processes.py
+    alive,
+    children,
+    clean_up,
+    listening_addresses,
+    run_script,
+    start_python,
+    wait_until,
+)
 
 import solo_gym
 from controllers.robot import FOOT_FRAMES
@@ -370,11 +378,5 @@ def test_web_viewer_server_dies_with_the_process(how):
 
 
 def test_bench_script_runs():
-    result = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "bench_recorder.py"), "--controller", "none", "--steps", "10"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert result.returncode == 0, result.stderr
+    result = run_script("bench_recorder.py", "--controller", "none", "--steps", "10")
     assert "overhead" in result.stdout

@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from processes import ROOT, wait_until  # tests/processes.py
+from processes import ROOT, run_script, wait_until  # tests/processes.py
 
 from solo_gym.backends import MAX_ATTEMPTS, LocalBackend, RayBackend
 from solo_gym.compare.run import lost_job
@@ -137,14 +137,7 @@ def test_ray_retries_a_task_whose_worker_died(ray_instance, tmp_path):
 @pytest.mark.slow
 def test_bench_script_runs_both_backends():
     pytest.importorskip("ray")
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "bench_sweep.py"), "--seeds", "1", "--duration", "0.2"],
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, proc.stderr
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = run_script("bench_sweep.py", "--seeds", "1", "--duration", "0.2", cwd=ROOT, env=env, timeout=600)
     assert "local  6 episodes" in proc.stdout and "ray    6 episodes" in proc.stdout
     assert "same records on both backends: yes" in proc.stdout
