@@ -11,7 +11,10 @@ extra (``pip install 'solo-gym[rl]'``): without it they stop with exit code 1 an
 
 from __future__ import annotations
 
+import argparse
 import json
+import logging
+import math
 import os
 import time
 
@@ -19,6 +22,19 @@ from agents.envs import RANDOMISATIONS
 from agents.rewards import REWARDS
 from controllers.mpc import VARIANTS
 from solo_gym.cli import non_negative_int, positive_int
+
+logger = logging.getLogger(__name__)
+
+
+def positive_float(text: str) -> float:
+    """Parse a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
 
 
 def add_subcommands(sub, cli_error: type[Exception]) -> None:
@@ -40,6 +56,7 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     imitate.add_argument(
         "--randomisation", default="default", choices=list(RANDOMISATIONS), help="episodes of the DAgger rounds"
     )
+    imitate.add_argument("--no-progress", action="store_true", help="no progress bars")
     imitate.set_defaults(handler=lambda a, p, argv: _cmd_imitate(a, argv, cli_error), subparser=imitate)
 
     train = sub.add_parser("train", help="residual PPO on the footstep heuristic of an MPC variant")
@@ -54,11 +71,11 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     )
     train.add_argument("--resume", action="store_true", help="continue from DIR's latest checkpoint")
     train.add_argument("--n-steps", type=positive_int, default=512, help="PPO rollout steps per worker")
-    train.add_argument("--learning-rate", type=float, default=3e-4, help="Adam step size (default 3e-4)")
+    train.add_argument("--learning-rate", type=positive_float, default=3e-4, help="Adam step size (default 3e-4)")
     train.add_argument("--eval-every", type=non_negative_int, default=20_000, help="steps between evaluations")
     train.add_argument("--eval-episodes", type=positive_int, default=4, help="held-out evaluation episodes")
     train.add_argument("--checkpoint-every", type=positive_int, default=10_000, help="steps between checkpoints")
-    train.add_argument("--batch-size", type=positive_int, default=128, help="PPO minibatch (default 128)")
+    train.add_argument("--batch-size", type=positive_int, default=128, help="PPO minibatch, >= 2 (default 128)")
     train.add_argument(
         "--randomisation",
         default="default",
@@ -69,7 +86,9 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument(
         "--critic-warmup", type=non_negative_int, default=0, help="first steps with the actor frozen (warm starts)"
     )
-    train.add_argument("--target-kl", type=float, help="stop an update's epochs past this KL (default: none)")
+    train.add_argument(
+        "--target-kl", type=positive_float, help="stop an update's epochs past this KL > 0 (default: none)"
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(handler=lambda a, p, argv: _cmd_train(a, argv, cli_error), subparser=train)
 
@@ -97,7 +116,16 @@ def _cmd_imitate(args, argv, cli_error) -> int:
         epochs=args.epochs,
         init=args.init,
         randomisation=args.randomisation,
+        progress=not args.no_progress,
     )
+    _warn_workers(args.workers)
+    if args.init is not None:  # before minutes of collection
+        try:
+            from agents.policy import load_policy
+
+            load_policy(args.init)
+        except (ValueError, FileNotFoundError) as err:
+            raise cli_error(f"--init: {err}", 2) from None
     _writable(args.out, cli_error)
     start = time.perf_counter()
     try:
@@ -123,6 +151,18 @@ def _cmd_train(args, argv, cli_error) -> int:
         require_rl()
     except ImportError as err:
         raise cli_error(str(err), 1) from None
+    # SB3 normalises advantages over a minibatch and its rollout: one sample is no batch.
+    if args.batch_size < 2:
+        raise cli_error(
+            f"--batch-size must be >= 2 (advantages are normalised per minibatch), got {args.batch_size}", 2
+        )
+    if args.n_steps * args.workers < 2:
+        raise cli_error(
+            f"a rollout of --n-steps {args.n_steps} x --workers {args.workers} = {args.n_steps * args.workers} step "
+            "is too short: PPO needs at least 2 steps per rollout",
+            2,
+        )
+    _warn_workers(args.workers)
     _writable(args.out, cli_error)
     config = TrainConfig(
         controller=args.controller,
@@ -151,7 +191,20 @@ def _cmd_train(args, argv, cli_error) -> int:
         f"{summary['timesteps_done']} steps in {summary['wall_time_s']:.0f} s ({summary['fps']:.0f} steps/s). "
         f"Policy: {os.path.join(args.out, 'policy.zip')}"
     )
+    if summary["interrupted"]:  # the outputs are written; the exit code still says it stopped early
+        print("interrupted: the policy of the last update is saved; --resume continues from the last checkpoint")
+        return 130
     return 0
+
+
+def _warn_workers(workers: int) -> None:
+    cores = os.cpu_count() or 1
+    if workers > cores:
+        logger.warning(
+            "--workers %d is more than this machine's %d cores: the workers share them and run no faster",
+            workers,
+            cores,
+        )
 
 
 def _writable(out: str, cli_error) -> None:
