@@ -22,6 +22,7 @@ import logging
 import os
 import shutil
 import time
+import zipfile
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -62,12 +63,37 @@ class Dataset:
         return int(self.obs.shape[0])
 
     def save(self, path: str) -> None:
-        np.savez_compressed(path, obs=self.obs, labels=self.labels, valid=self.valid, episode=self.episode)
+        """Write the arrays to ``path`` (.npz) atomically: a killed run leaves the old file or none."""
+        tmp = f"{path}.tmp{os.getpid()}"
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, obs=self.obs, labels=self.labels, valid=self.valid, episode=self.episode)
+        os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: str) -> Dataset:
-        with np.load(path) as data:
-            return cls(data["obs"], data["labels"], data["valid"], data["episode"])
+        """Read a data set saved by :meth:`save`; a file that is not one raises ValueError naming it."""
+        try:
+            with np.load(path) as data:
+                dataset = cls(data["obs"], data["labels"], data["valid"], data["episode"])
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+            raise ValueError(f"{path!r} is not a readable data set of labelled states ({err})") from None
+        n = len(dataset)
+        if dataset.labels.shape != (n, 8) or dataset.valid.shape != (n, 8) or dataset.episode.shape != (n,):
+            raise ValueError(f"{path!r} holds arrays of mismatched shapes, not a data set of labelled states")
+        return dataset
+
+    @classmethod
+    def load_or_none(cls, path: str) -> Dataset | None:
+        """Return the data set at ``path``; None when there is none or it is unreadable (then it is removed
+        with a warning naming it, so the caller collects it again)."""
+        if not os.path.isfile(path):
+            return None
+        try:
+            return cls.load(path)
+        except ValueError as err:
+            logger.warning("%s; collecting it again", err)
+            os.remove(path)
+            return None
 
 
 def _expert_mpc(stack):
@@ -139,11 +165,11 @@ def collect_episode(episode: TrainingEpisode, base: str, policy: Policy | None =
 
 def _collect_chunk(args) -> Dataset:
     episodes, base, policy, first, cache = args
-    if cache is not None and os.path.isfile(cache):
-        return Dataset.load(cache)
-    data = Dataset.concat([collect_episode(ep, base, policy, first + i) for i, ep in enumerate(episodes)])
-    if cache is not None:
-        data.save(cache)
+    data = None if cache is None else Dataset.load_or_none(cache)
+    if data is None:
+        data = Dataset.concat([collect_episode(ep, base, policy, first + i) for i, ep in enumerate(episodes)])
+        if cache is not None:
+            data.save(cache)
     return data
 
 
@@ -154,20 +180,34 @@ def collect(
     workers: int = 1,
     chunk: int = 4,
     cache: str | None = None,
+    progress: str | None = None,
 ) -> Dataset:
     """Collect labelled states of ``episodes`` (in order; workers give the same data).
 
     ``cache``: a path prefix; each chunk of episodes is saved as ``<cache>_part<i>.npz`` and
-    reused by a rerun (an interrupted collection loses at most one chunk per worker).
+    reused by a rerun (an interrupted collection loses at most one chunk per worker; an unreadable
+    chunk, e.g. torn by a crash, is collected again). ``workers`` processes, at most one per chunk.
+    ``progress``: the label of a progress bar over the episodes (None: no bar).
     """
+    from tqdm import tqdm
+
     jobs = [
         (episodes[i : i + chunk], base, policy, i, None if cache is None else f"{cache}_part{i // chunk:04d}.npz")
         for i in range(0, len(episodes), chunk)
     ]
-    if workers <= 1 or len(jobs) <= 1:
-        return Dataset.concat([_collect_chunk(job) for job in jobs])
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        return Dataset.concat(list(pool.map(_collect_chunk, jobs)))
+    workers = min(workers, len(jobs))
+    parts: list[Dataset] = []
+    with tqdm(total=len(episodes), unit="episode", desc=progress, disable=progress is None) as bar:
+        if workers <= 1:
+            for job in jobs:
+                parts.append(_collect_chunk(job))
+                bar.update(len(job[0]))
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                for job, part in zip(jobs, pool.map(_collect_chunk, jobs), strict=True):
+                    parts.append(part)
+                    bar.update(len(job[0]))
+    return Dataset.concat(parts)
 
 
 # --- fitting ---------------------------------------------------------------------------------
@@ -286,6 +326,7 @@ class ImitationConfig:
     epochs: int = 60
     init: str | None = None  # continue DAgger from this policy (no expert-driven round 0)
     randomisation: str = "default"  # distribution of the DAgger rounds' episodes (agents.envs.RANDOMISATIONS)
+    progress: bool = True  # progress bars over the collected episodes
 
 
 def _episodes(seed: int, n: int, stream: int, distribution: str = "default") -> list[TrainingEpisode]:
@@ -296,9 +337,10 @@ def _episodes(seed: int, n: int, stream: int, distribution: str = "default") -> 
 
 def _dataset(path: str, make) -> Dataset:
     """Load a collected data set from ``path`` or collect it with ``make()`` and save it there."""
-    if os.path.isfile(path):
+    data = Dataset.load_or_none(path)
+    if data is not None:
         logger.info("reusing %s", path)
-        return Dataset.load(path)
+        return data
     data = make()
     data.save(path)
     return data
@@ -332,10 +374,20 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
     def parts(name: str) -> str:
         return os.path.join(out, "parts", name)
 
+    def bar(label: str) -> str | None:
+        return label if config.progress else None
+
     t0 = time.perf_counter()
     validation = _dataset(
         os.path.join(out, "data_validation.npz"),
-        lambda: collect(_episodes(config.seed, n_val, 1), EXPERT, None, config.workers, cache=parts("validation")),
+        lambda: collect(
+            _episodes(config.seed, n_val, 1),
+            EXPERT,
+            None,
+            config.workers,
+            cache=parts("validation"),
+            progress=bar("validation"),
+        ),
     )
     history = []
     policy = None
@@ -344,7 +396,12 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             _dataset(
                 os.path.join(out, "data_round0.npz"),
                 lambda: collect(
-                    _episodes(config.seed, config.episodes, 0), EXPERT, None, config.workers, cache=parts("round0")
+                    _episodes(config.seed, config.episodes, 0),
+                    EXPERT,
+                    None,
+                    config.workers,
+                    cache=parts("round0"),
+                    progress=bar("round 0 (expert)"),
                 ),
             )
         ]
@@ -380,6 +437,7 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
                         policy,
                         config.workers,
                         cache=parts(f"round{r}"),
+                        progress=bar(f"DAgger round {r}"),
                     ),
                 )
             )
