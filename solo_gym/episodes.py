@@ -27,6 +27,7 @@ import numpy as np
 from controllers.config import StackConfig
 from solo_gym.commands import COMMAND_NAMES, KnotCommand, RampCommand
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, solo12_imu_tilt
+from solo_gym.terrain import FIELD_KINDS, HEADLINE_GAPS, HEADLINE_STONES, FieldLayout, field_layout
 from solo_gym.validation import check_bool, check_instances, check_int, check_number
 
 _STACK = StackConfig()  # the paper's stack, whose MPC period is the env's default step
@@ -46,23 +47,38 @@ RAMP_SPEED = 1.6  # m/s, the ramp's default top (beyond every variant's fall so 
 # The constant-velocity hold where the oscillation amplitude is read (paper: 0.8 m/s, t = 4-6 s).
 HOLD_WINDOWS: dict[str, tuple[float, float]] = {"straight": (4.0, 6.0)}
 
-TERRAIN_KINDS = ("flat", "bumpy")
+TERRAIN_KINDS = ("flat", "bumpy", *FIELD_KINDS)
+# Per field kind, its parameters and their defaults (the issue's headline settings), metres.
+FIELD_PARAMS: dict[str, dict[str, float]] = {"gaps": HEADLINE_GAPS, "stones": HEADLINE_STONES}
 WALK_ACCELERATION = WALK_SPEED / (WALK_RAMP[1] - WALK_RAMP[0])  # m/s², the walk's ramp (faster walks ramp longer)
 OPTIONAL_FIELDS = ("speed", "latency", "k_feedback", "imu_tilt")  # EpisodeSpec fields left out of to_dict when None
 
 
 @dataclass(frozen=True)
 class Terrain:
-    """The ground: ``"flat"`` or ``"bumpy"`` (a seeded heightfield, bumps up to ``amplitude`` m).
+    """The ground: ``"flat"``, ``"bumpy"`` (a seeded heightfield, bumps up to ``amplitude`` m) or a field.
 
     Bumpy ground may carry friction patches: 0.5 m squares whose friction is the spec's times
     ``1 + friction_spread * u``, u uniform in [-1, 1] from the terrain seed.
+
+    Fields (:mod:`solo_gym.terrain`; tops at z = 0, pits below, solid start and end):
+    ``Terrain("gaps", seed, gap=, spacing=, length=)`` — transverse gaps of ``gap`` m every
+    ``spacing`` m (jittered ≤ 10 % by the seed) over ``length`` m; ``Terrain("stones", seed,
+    stone_size=, gap=, jitter=, length=)`` — square stones along the two foot tracks, ``gap``
+    between neighbours, each offset ≤ ``jitter`` m. Parameters left out take the headline
+    settings (FIELD_PARAMS); those of other kinds stay None and out of :meth:`EpisodeSpec.to_dict`.
     """
 
     kind: str = "flat"
     seed: int = 0
     amplitude: float = 0.0  # metres, highest bump above the floor plane
     friction_spread: float = 0.0  # relative spread of the patches' friction (0: none; left out of to_dict then)
+    # Field parameters, metres (None: not a parameter of this kind, or its default; left out of to_dict when None).
+    length: float | None = None  # along x, from solo_gym.terrain.FIELD.start_x
+    gap: float | None = None  # gaps: width of each gap; stones: free space between neighbours
+    spacing: float | None = None  # gaps: from one gap to the next
+    stone_size: float | None = None  # stones: side of a square top
+    jitter: float | None = None  # stones: largest offset of a stone in x and in y
 
     def __post_init__(self) -> None:
         if self.kind not in TERRAIN_KINDS:
@@ -75,11 +91,36 @@ class Terrain:
         object.__setattr__(self, "friction_spread", spread)
         if spread > 0 and self.kind != "bumpy":
             raise ValueError("friction patches are parts of bumpy ground: friction_spread needs kind 'bumpy'")
+        params = FIELD_PARAMS.get(self.kind, {})
+        for name in FIELD_PARAMETERS:
+            value = getattr(self, name)
+            if name not in params:
+                if value is not None:
+                    valid = ", ".join(k for k, p in FIELD_PARAMS.items() if name in p)
+                    raise ValueError(f"{name} is a parameter of terrain {valid}, not of {self.kind!r}")
+                continue
+            value = params[name] if value is None else check_number(value, f"{self.kind} {name} (m)")
+            object.__setattr__(self, name, value)
+        if params:
+            if self.amplitude > 0:
+                raise ValueError(
+                    f"a {self.kind} field has its tops at z = 0: amplitude must be 0, got {self.amplitude}"
+                )
+            self.layout()  # refuses what cannot be laid out, with the reason
 
     @property
     def height(self) -> float:
         """Heightfield height for the model, metres (0: flat)."""
         return self.amplitude if self.kind == "bumpy" else 0.0
+
+    def layout(self) -> FieldLayout | None:
+        """Return the field's tops (:class:`solo_gym.terrain.FieldLayout`), None for flat or bumpy ground."""
+        if self.kind not in FIELD_PARAMS:
+            return None
+        return field_layout(self.kind, self.seed, **{name: getattr(self, name) for name in FIELD_PARAMS[self.kind]})
+
+
+FIELD_PARAMETERS = ("length", "gap", "spacing", "stone_size", "jitter")  # Terrain fields of the field kinds
 
 
 @dataclass(frozen=True)
@@ -193,6 +234,9 @@ class EpisodeSpec:
         out["pushes"] = [asdict(p) for p in self.pushes]
         if not self.terrain.friction_spread:
             del out["terrain"]["friction_spread"]  # keys of specs without patches stay as they were
+        for name in FIELD_PARAMETERS:
+            if out["terrain"][name] is None:
+                del out["terrain"][name]  # keys of specs without a field stay as they were
         for name in OPTIONAL_FIELDS:
             if out[name] is None:
                 del out[name]
