@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import mujoco
@@ -24,6 +24,7 @@ from controllers.config import LEGS, N_JOINTS, PDConfig, q_init_joints
 from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, solo12_mesh_dir, solo12_urdf_path
 from solo_gym.mujoco_log import route_mujoco_warnings
 from solo_gym.perturbations import ExtraMass
+from solo_gym.terrain import FieldLayout, FootholdMap
 from solo_gym.validation import check_instances
 
 # MuJoCo's warnings go to logging, not to stdout and a MUJOCO_LOG.TXT in the user's directory
@@ -39,6 +40,9 @@ IMU_SITE = "imu"
 TRACKING_CAMERA = "track"
 FOOT_BODIES = FOOT_FRAMES  # URDF FOOT links, kept as bodies (fusestatic off): origin = FOOT frame
 FOOT_GEOMS = tuple(f"{leg}_foot" for leg in LEGS)
+SHANK_BODIES = tuple(f"{leg}_LOWER_LEG" for leg in LEGS)
+SHANK_GEOMS = tuple(f"{leg}_shank" for leg in LEGS)
+FIELD_BOX = "field_box"  # field_box_<i>: the pool of box geoms a field's tops are placed in
 FOOT_SITES = tuple(f"{leg}_foot" for leg in LEGS)
 SENSOR_IMU_QUAT = "imu_quat"
 SENSOR_IMU_GYRO = "imu_gyro"
@@ -82,6 +86,19 @@ TERRAIN_MAX_HEIGHT = 0.1  # metres, sanity bound of terrain_height
 # patches, each its own heightfield geom with its own seeded friction (see friction_patches).
 TERRAIN_PATCH = 0.5  # metres, side of a friction patch (a multiple of TERRAIN_SPACING)
 IMU_MAX_TILT = 0.1  # radians, sanity bound of imu_tilt
+# Shanks (lower legs) collide with the ground as capsules from the knee towards the foot, stopping
+# short of the foot sphere: on flat ground they cannot touch while the foot does (the capsule's
+# lowest point stays SHANK_FOOT_GAP·cos - SHANK_RADIUS + FOOT_RADIUS > 0 above it), so flat-ground
+# results do not change; over stones a shank can catch an edge.
+SHANK_RADIUS = 0.01  # metres (the lower leg is ≈2 cm wide)
+SHANK_FOOT_GAP = 0.02  # metres along the shank between the capsule's end and the foot-sphere centre
+# Fields (ModelConfig.field): the floor plane is lowered to the pit floor and every top is a box
+# geom of a pool, placed per field by place_field (no recompile): a pool compiled once serves
+# every field with as many tops (pool sizes are powers of two from FIELD_POOL_MIN).
+FIELD_POOL_MIN = 16
+FIELD_PARKED_Z = -10.0  # metres: where unused pool boxes wait (also disabled for collisions)
+FIELD_STONE_RGBA = (0.55, 0.5, 0.45, 1.0)
+LOCAL_GROUND_RADIUS = 0.5  # metres: tops within this of a point make its local ground (trunk half-length + slack)
 
 
 @dataclass(frozen=True)
@@ -110,9 +127,17 @@ class ModelConfig:
     # Point masses fixed to the base, merged into its mass, CoM and inertia (add_point_masses);
     # the controller's pinocchio model does not know them.
     extra_masses: tuple[ExtraMass, ...] = ()
+    # A field of stones or gaps (solo_gym.terrain): tops at z = 0 as boxes of a pool, the floor
+    # lowered to the pit floor. None: no field. Placed after compiling, so fields of the same
+    # pool size share one compiled model (see place_field).
+    field: FieldLayout | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "extra_masses", check_instances(self.extra_masses, ExtraMass, "extra_masses"))
+        if self.field is not None and not isinstance(self.field, FieldLayout):
+            raise TypeError(f"field must be a solo_gym.terrain.FieldLayout or None, got {type(self.field).__name__}")
+        if self.field is not None and self.terrain_height > 0:
+            raise ValueError("a field replaces the ground: it cannot go with bumpy terrain (terrain_height > 0)")
         ticks = 0.001 / self.physics_dt if self.physics_dt > 0 else 0.0
         if not (self.physics_dt > 0 and abs(ticks - round(ticks)) < 1e-9 and round(ticks) >= 1):
             raise ValueError(
@@ -203,8 +228,12 @@ def _trunk_box(model: mujoco.MjModel, base_id: int) -> tuple[np.ndarray, np.ndar
     raise RuntimeError(f"no mesh geom on body {BASE_BODY!r} in the URDF import")
 
 
-def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
-    """Return the MjSpec of Solo-12 on a floor, ready to compile."""
+def build_spec(config: ModelConfig = ModelConfig(), field_pool: int = 0) -> mujoco.MjSpec:
+    """Return the MjSpec of Solo-12 on a floor, ready to compile.
+
+    ``field_pool`` > 0 adds that many parked box geoms for a field's tops (:func:`place_field`
+    puts a layout in them); ``config.field`` itself is not built here.
+    """
     spec = mujoco.MjSpec.from_string(_urdf_text())
     spec.modelname = "solo12"
 
@@ -270,6 +299,8 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
 
     if config.terrain_height > 0:
         _add_terrain(spec, config)
+    if field_pool > 0:
+        _add_field_pool(spec, config, field_pool)
 
     base = spec.body(BASE_BODY)
     base.add_freejoint(name=FREE_JOINT)
@@ -322,6 +353,23 @@ def build_spec(config: ModelConfig = ModelConfig()) -> mujoco.MjSpec:
             rgba=[0.9, 0.5, 0.2, 0.5],
         )
         foot.add_site(name=site_name, size=[0.005, 0.0, 0.0])
+
+    for body_name, foot_name, geom_name in zip(SHANK_BODIES, FOOT_BODIES, SHANK_GEOMS, strict=True):
+        shank = spec.body(body_name)
+        foot_pos = np.asarray(spec.body(foot_name).pos, dtype=float)  # foot-sphere centre in the shank frame
+        end = foot_pos * (1.0 - SHANK_FOOT_GAP / float(np.linalg.norm(foot_pos)))
+        shank.add_geom(
+            name=geom_name,
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0.0, 0.0, 0.0, *end],
+            size=[SHANK_RADIUS, 0.0, 0.0],
+            density=0.0,  # inertias come from the URDF only
+            contype=_ROBOT_BITS[0],
+            conaffinity=_ROBOT_BITS[1],
+            condim=3,
+            group=_COLLISION_GROUP,
+            rgba=[0.9, 0.5, 0.2, 0.3],
+        )
 
     for name in JOINT_NAMES:
         joint = spec.joint(name)
@@ -472,9 +520,123 @@ def _add_hfield_geom(
     )
 
 
+def _add_field_pool(spec: mujoco.MjSpec, config: ModelConfig, n: int) -> None:
+    """Add ``n`` parked, non-colliding box geoms to the world for a field's tops (floor's friction and priority)."""
+    spec.add_material(name="stone", rgba=list(FIELD_STONE_RGBA), reflectance=0.05)
+    for i in range(n):
+        spec.worldbody.add_geom(
+            name=f"{FIELD_BOX}_{i}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[0.0, 0.0, FIELD_PARKED_Z],
+            size=[0.01, 0.01, 0.01],
+            friction=[config.friction, 0.005, 0.0001],
+            solref=[config.contact_timeconst, 1.0],
+            priority=1,
+            # Compiled as colliding so that MuJoCo's midphase tree holds them (it leaves out
+            # geoms that cannot collide); place_field disables the parked ones.
+            contype=_FLOOR_BITS[0],
+            conaffinity=_FLOOR_BITS[1],
+            material="stone",
+        )
+
+
+def field_pool_size(field: FieldLayout | None) -> int:
+    """Return the pool of box geoms a model needs for ``field`` (0 without): a power of two ≥ its tops."""
+    if field is None:
+        return 0
+    return max(FIELD_POOL_MIN, 1 << (len(field.tops) - 1).bit_length())
+
+
+def field_boxes(model: mujoco.MjModel) -> np.ndarray:
+    """Return the geom ids of the model's field pool, in order (empty without one)."""
+    ids = []
+    while (g := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{FIELD_BOX}_{len(ids)}")) >= 0:
+        ids.append(g)
+    return np.array(ids, dtype=int)
+
+
+def place_field(model: mujoco.MjModel, field: FieldLayout | None) -> None:
+    """Put ``field``'s tops in the model's box pool and lower the floor to its pit floor, in place.
+
+    Each top becomes a box from z = -depth to z = 0 (its top exactly at 0); unused boxes are
+    parked below the floor and disabled for collisions. ``None`` parks every box and puts the
+    floor back at z = 0. MuJoCo's midphase keeps a bounding-volume tree of the world body's geoms
+    built at compile time, so the tree's boxes are refitted here; nothing else caches the geoms'
+    placement but the "same frame" flags, cleared for the moved geoms. Raises ValueError if the
+    pool is smaller than the field.
+    """
+    boxes = field_boxes(model)
+    n_tops = 0 if field is None else len(field.tops)
+    if n_tops > len(boxes):
+        raise ValueError(f"the field has {n_tops} tops but the model's pool holds {len(boxes)} boxes")
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    # A geom compiled at its body's frame (the floor at the origin) is flagged "same frame" and
+    # its pos is then ignored by the kinematics: unflag the geoms moved here.
+    model.geom_sameframe[floor] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
+    model.geom_sameframe[boxes] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
+    model.geom_pos[floor, 2] = 0.0 if field is None else -field.depth
+    if n_tops:
+        rects = field.rects
+        half_z = field.depth / 2
+        centre = np.column_stack([(rects[:, 0] + rects[:, 2]) / 2, (rects[:, 1] + rects[:, 3]) / 2])
+        half = np.column_stack([(rects[:, 2] - rects[:, 0]) / 2, (rects[:, 3] - rects[:, 1]) / 2])
+        used = boxes[:n_tops]
+        model.geom_pos[used, 0:2] = centre
+        model.geom_pos[used, 2] = -half_z  # top at -half_z + half_z = 0 exactly
+        model.geom_size[used, 0:2] = half
+        model.geom_size[used, 2] = half_z
+        model.geom_contype[used], model.geom_conaffinity[used] = _FLOOR_BITS
+    parked = boxes[n_tops:]
+    model.geom_pos[parked] = (0.0, 0.0, FIELD_PARKED_Z)
+    model.geom_size[parked] = 0.01
+    model.geom_contype[parked] = 0
+    model.geom_conaffinity[parked] = 0
+    model.geom_rgba[parked, 3] = 0.0
+    model.geom_rgba[boxes[:n_tops], 3] = 1.0
+    model.geom_aabb[boxes, 0:3] = 0.0  # boxes' local bounding boxes: centred, half-sizes
+    model.geom_aabb[boxes, 3:6] = model.geom_size[boxes]
+    model.geom_rbound[boxes] = np.linalg.norm(model.geom_size[boxes], axis=1)
+    _refit_bvh(model, 0)
+
+
+def _refit_bvh(model: mujoco.MjModel, body: int) -> None:
+    """Recompute the boxes of ``body``'s bounding-volume tree (body frame) from its geoms' placement.
+
+    The tree's shape stays the compiled one; only the nodes' boxes change, each the union of its
+    children's, so the midphase stays exact for geoms moved after compiling (world body geoms:
+    identity orientation of the body; geom orientations are taken into account).
+    """
+    start, count = int(model.body_bvhadr[body]), int(model.body_bvhnum[body])
+    if count == 0:
+        return
+    child = model.bvh_child[start : start + count]
+    nodeid = model.bvh_nodeid[start : start + count]
+    aabb = model.bvh_aabb[start : start + count]
+    rot = np.empty(9)
+
+    def fit(node: int) -> tuple[np.ndarray, np.ndarray]:
+        g = int(nodeid[node])
+        if g >= 0:  # a leaf: the geom's local box turned into the body frame
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            r = rot.reshape(3, 3)
+            centre = model.geom_pos[g] + r @ model.geom_aabb[g, 0:3]
+            half = np.abs(r) @ model.geom_aabb[g, 3:6]
+            lo, hi = centre - half, centre + half
+        else:
+            lo_a, hi_a = fit(int(child[node, 0]))
+            lo_b, hi_b = fit(int(child[node, 1]))
+            lo, hi = np.minimum(lo_a, lo_b), np.maximum(hi_a, hi_b)
+        aabb[node, 0:3] = (lo + hi) / 2
+        aabb[node, 3:6] = (hi - lo) / 2
+        return lo, hi
+
+    fit(0)
+    model.bvh_aabb[start : start + count] = aabb
+
+
 @functools.lru_cache(maxsize=8)
-def _compiled(config: ModelConfig) -> mujoco.MjModel:
-    model = build_spec(config).compile()
+def _compiled(config: ModelConfig, field_pool: int = 0) -> mujoco.MjModel:
+    model = build_spec(config, field_pool).compile()
     _check_layout(model)
     if config.extra_masses:
         base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
@@ -516,10 +678,18 @@ def add_point_masses(model: mujoco.MjModel, data: mujoco.MjData, body: int, mass
 
 
 def build_model(config: ModelConfig = ModelConfig()) -> mujoco.MjModel:
-    """Return a fresh MjModel of Solo-12 (compiled once per config, then copied)."""
+    """Return a fresh MjModel of Solo-12 (compiled once per config, then copied).
+
+    With ``config.field`` the model is compiled once per pool size (:func:`field_pool_size`) and
+    the field placed in the copy (:func:`place_field`).
+    """
     if not isinstance(config, ModelConfig):
         raise TypeError(f"config must be a ModelConfig, got {type(config).__name__}")
-    return _compiled(config).__copy__()
+    if config.field is None:
+        return _compiled(config).__copy__()
+    model = _compiled(replace(config, field=None), field_pool_size(config.field)).__copy__()
+    place_field(model, config.field)
+    return model
 
 
 def _check_layout(model: mujoco.MjModel) -> None:
@@ -589,9 +759,12 @@ class Physics:
     names: ``*_world`` in the world frame, ``*_base`` in the base frame; metres, radians, seconds.
     """
 
-    def __init__(self, model: mujoco.MjModel) -> None:
+    def __init__(self, model: mujoco.MjModel, field: FieldLayout | None = None) -> None:
+        """Wrap ``model``; ``field``: the layout placed in its pool (:func:`place_field`), if any."""
         _check_layout(model)
         self.model = model
+        self.field = field
+        self.foothold_map = None if field is None else FootholdMap(field)
         self.data = mujoco.MjData(model)
         self.sensor_slices = SensorSlices(
             imu_quat=_sensor_slice(model, SENSOR_IMU_QUAT),
@@ -624,7 +797,14 @@ class Physics:
     @classmethod
     def from_config(cls, config: ModelConfig = ModelConfig()) -> Physics:
         """Build the model from ``config`` and wrap it."""
-        return cls(build_model(config))
+        return cls(build_model(config), config.field)
+
+    def set_field(self, field: FieldLayout | None) -> None:
+        """Place another field (or none) in the model's pool, without recompiling, and forward."""
+        place_field(self.model, field)
+        self.field = field
+        self.foothold_map = None if field is None else FootholdMap(field)
+        mujoco.mj_forward(self.model, self.data)
 
     # --- state ---------------------------------------------------------------------------
     @property
@@ -730,20 +910,53 @@ class Physics:
         geoms = self.data.contact.geom[:ncon]
         return np.isin(self.foot_geoms, geoms)
 
+    def ground_level(self, xy: np.ndarray | None = None) -> float:
+        """Return the local ground under ``xy`` (world, m; default: the base), metres.
+
+        The level the robot walks on, which fall and clearance checks measure from: z = 0 on flat
+        ground (bumps of a heightfield are not counted, as before) and on a field, where every top
+        is at 0 — over a pit too while a top lies within LOCAL_GROUND_RADIUS; farther from every
+        top, the pit floor. The lowered floor under a field is never the reference.
+        """
+        if self.foothold_map is None:
+            return 0.0
+        point = self.data.qpos[0:2] if xy is None else xy
+        return float(self.foothold_map.ground_height(point, LOCAL_GROUND_RADIUS))
+
+    def base_height(self) -> float:
+        """Return the base origin's height above the local ground (:meth:`ground_level`), metres."""
+        return float(self.qpos_view[2]) - self.ground_level()
+
     def trunk_clearance(self) -> float:
-        """Return the height of the trunk box's lowest point above the floor (z = 0), metres."""
+        """Return the height of the trunk box's lowest point above the local ground (z = 0 without a field), metres."""
         rot_z = self._trunk_xmat[6:9].tolist()  # world z row of world_R_trunk
         hx, hy, hz = self._trunk_half
         support = abs(rot_z[0]) * hx + abs(rot_z[1]) * hy + abs(rot_z[2]) * hz
-        return float(self._trunk_xpos[2]) - support
+        lowest = float(self._trunk_xpos[2]) - support
+        if self.foothold_map is None:
+            return lowest
+        return lowest - self.ground_level(self._trunk_xpos[0:2])
 
     def trunk_touches_floor(self) -> bool:
-        """Return whether the trunk box is in contact with the floor."""
+        """Return whether the trunk box is in contact with the ground (floor, heightfield or a field's boxes)."""
         # Reading MjData.contact costs more than this check: look only when the box is close.
         if self.trunk_clearance() > _CONTACT_CHECK_CLEARANCE:
             return False
         ncon = self.data.ncon
         return ncon > 0 and bool((self.data.contact.geom[:ncon] == self.trunk_geom).any())
+
+    def fell(self, min_base_height: float, cos_max_tilt: float, trunk_contact: bool = True) -> bool:
+        """Return whether the robot has fallen: base lower than ``min_base_height`` m above the local
+        ground, its z axis tilted beyond ``arccos(cos_max_tilt)``, or (``trunk_contact``) the trunk on the ground.
+
+        The env's termination check (``TerminationConfig``); on flat ground the same test as
+        comparing the base's world z with the height.
+        """
+        if self.base_height() < min_base_height:
+            return True
+        if self.xmat_base_view[8] < cos_max_tilt:  # base z axis · world z
+            return True
+        return trunk_contact and self.trunk_touches_floor()
 
     # --- actuation -----------------------------------------------------------------------
     def set_gains(self, kp: float | np.ndarray, kd: float | np.ndarray) -> None:

@@ -20,6 +20,7 @@ from solo_gym.model import (
     QVEL_BASE_ANG,
     QVEL_BASE_LIN,
     QVEL_JOINTS,
+    SHANK_GEOMS,
     TRUNK_GEOM,
     ModelConfig,
     Physics,
@@ -191,7 +192,7 @@ def test_only_primitives_collide(physics):
     model = physics.model
     colliding = [g for g in range(model.ngeom) if model.geom_contype[g] or model.geom_conaffinity[g]]
     names = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) for g in colliding}
-    assert names == {"floor", TRUNK_GEOM, *FOOT_GEOMS}
+    assert names == {"floor", TRUNK_GEOM, *FOOT_GEOMS, *SHANK_GEOMS}  # shanks: capsules, for stones and gaps
     for g in colliding:
         assert model.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH
     np.testing.assert_allclose(model.geom_size[physics.foot_geoms, 0], FOOT_RADIUS)
