@@ -493,6 +493,7 @@ def fit_report(data_path: str, rows: list[str]) -> list[dict[str, Any]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run ``python -m agents.evaluate``; return the exit code (2 for bad input, said without a traceback)."""
     parser = argparse.ArgumentParser(prog="python -m agents.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--row", action="append", default=[], help="LABEL=POLICY_PATH or a variant name")
     parser.add_argument("--scenarios", default="push,straight,s-turn")
@@ -511,6 +512,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speed", type=float, help="run the top-speed ramp to this speed (m/s) per row instead")
     parser.add_argument("--gain-fit", metavar="NPZ", help="R² and gain fit of the rows' policies on imitation states")
     args = parser.parse_args(argv)
+    try:
+        return _main(args, parser)
+    except (ValueError, FileNotFoundError) as err:  # bad input (a policy file, a row, seeds): no traceback
+        parser.exit(2, f"{parser.prog}: error: {err}\n")
+
+
+def _main(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """Run the command of the parsed ``args``; ValueError/FileNotFoundError for bad input."""
     seeds = [int(s) for s in args.seeds.split(",") if s]
     references = [r for r in (args.reference or "").split(",") if r]
     if args.gain_fit:

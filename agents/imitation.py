@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from agents.envs import TrainingEpisode, _world_key, make_spec_env, randomisation, sample_episode
-from agents.policy import POLICY_FILE, Policy, load_policy, policy_path, read_meta, require_rl, save_policy
+from agents.policy import POLICY_FILE, Policy, WarmStart, read_warm_start, require_rl, restore_warm_start, save_policy
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, footstep_observation
 
 logger = logging.getLogger(__name__)
@@ -335,6 +335,23 @@ def _episodes(seed: int, n: int, stream: int, distribution: str = "default") -> 
     return [sample_episode(rng, cfg) for _ in range(n)]
 
 
+def _read_init(config: ImitationConfig) -> WarmStart:
+    """Read the ``--init`` policy's arrays; ValueError unless it is a whole policy for this run's base."""
+    warm = read_warm_start(config.init)
+    policy = warm.policy
+    if policy.controller != config.controller or policy.obs_dim != FOOTSTEP_OBS_DIM:
+        raise ValueError(
+            f"--init {config.init!r} was trained for the {policy.controller!r} base with {policy.obs_dim} "
+            f"observations; this run needs {config.controller!r} with {FOOTSTEP_OBS_DIM}"
+        )
+    if policy.base is not None:
+        raise ValueError(
+            f"--init {config.init!r} is a correction of a base policy (solo-gym train --base-policy); "
+            "imitation fits a whole policy: start from its base, or from an imitation policy"
+        )
+    return warm
+
+
 def _dataset(path: str, make) -> Dataset:
     """Load a collected data set from ``path`` or collect it with ``make()`` and save it there."""
     data = Dataset.load_or_none(path)
@@ -355,7 +372,9 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
     With ``config.init`` the rounds continue from that policy instead: no expert-driven round 0,
     its observation normalisation is kept, and each round refits its network (from its weights,
     not from scratch) on the states the DAgger rounds collected; the held-out validation states
-    are the same expert-driven ones as without it.
+    are the same expert-driven ones as without it. The warm start reads the policy file's arrays
+    only (:func:`agents.policy.restore_warm_start`): its actor (mean network), ``log_std`` and
+    critic where present, and its observation normalisation statistics (``obs_mean``, ``obs_var``).
     """
     require_rl()
     if config.expert != EXPERT:
@@ -364,6 +383,7 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
         raise ValueError(f"the learner's base must not be the expert itself ({EXPERT!r}); use linear or nonlinear")
     if config.init is not None and config.dagger < 1:
         raise ValueError("continuing from --init needs at least one DAgger round (--dagger R, R >= 1)")
+    warm = _read_init(config) if config.init is not None else None  # before any episode is collected
     os.makedirs(out, exist_ok=True)
     start = time.perf_counter()
     n_val = config.validation_episodes or max(1, config.episodes // 10)
@@ -408,19 +428,8 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
         obs_mean, obs_var = normalisation(rounds[0].obs)
         first = 0
     else:
-        policy = load_policy(config.init)
-        if policy.controller != config.controller or policy.obs_dim != FOOTSTEP_OBS_DIM:
-            raise ValueError(
-                f"--init {config.init!r} was trained for the {policy.controller!r} base with {policy.obs_dim} "
-                f"observations; this run needs {config.controller!r} with {FOOTSTEP_OBS_DIM}"
-            )
-        if policy.base is not None:
-            raise ValueError(
-                f"--init {config.init!r} is a correction of a base policy (solo-gym train --base-policy); "
-                "imitation fits a whole policy: start from its base, or from an imitation policy"
-            )
-        meta = read_meta(config.init)
-        obs_mean, obs_var = np.asarray(meta["obs_mean"], float), np.asarray(meta["obs_var"], float)
+        policy = warm.policy
+        obs_mean, obs_var = np.asarray(policy.meta["obs_mean"], float), np.asarray(policy.meta["obs_var"], float)
         rounds, first = [], 1
         history.append({"round": 0, "init": config.init, "r2_validation": r_squared(policy, validation)})
     timings["collect_expert_s"] = time.perf_counter() - t0
@@ -444,12 +453,9 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             timings[f"collect_dagger{r}_s"] = time.perf_counter() - t0
             dagger_r2 = r_squared(policy, rounds[-1])  # the previous policy on the states it visited
         t0 = time.perf_counter()
-        if config.init is None:
-            model = new_model(config.seed)
-        else:
-            from stable_baselines3 import PPO
-
-            model = PPO.load(policy_path(config.init), device="cpu")
+        model = new_model(config.seed)
+        if warm is not None:
+            restore_warm_start(model, warm, critic=True)
         data = Dataset.concat(rounds)
         losses = fit_actor(model, data, obs_mean, obs_var, epochs=config.epochs, seed=config.seed)
         fit_time += time.perf_counter() - t0

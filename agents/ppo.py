@@ -4,18 +4,40 @@ Each worker plays randomised training episodes (:class:`agents.envs.RandomisedEn
 ``seed + 1000 · worker``) with the footstep observation and the named reward terms of
 :mod:`agents.rewards`, under ``Monitor``; ``VecNormalize`` normalises observations and rewards
 (``SubprocVecEnv`` over ``workers`` processes, ``DummyVecEnv`` for one). An ``EvalCallback``
-plays fixed held-out episodes (their own seed stream); checkpoints (model + normalisation) every
-``checkpoint_every`` steps let ``--resume`` continue; logs go to CSV and TensorBoard
-(``DIR/logs``), with the mean of each reward term per rollout (``reward_terms/<name>``).
-``--init PATH`` starts the actor (and normalisation) from a policy, e.g. the imitation one.
+plays fixed held-out episodes (their own seed stream); checkpoints every ``checkpoint_every``
+steps let ``--resume`` continue; logs go to CSV and TensorBoard (``DIR/logs``), with the mean of
+each reward term per rollout (``reward_terms/<name>``).
+``--init PATH`` starts from a policy, e.g. the imitation one: its actor (mean network), its
+``log_std`` and its observation normalisation statistics, read as arrays from the policy file
+(:func:`agents.policy.restore_warm_start`); the critic and the optimiser start fresh.
 ``--base-policy PATH`` trains a correction of that policy instead: the env applies
 ``clip(base(obs) + action)``, the residual penalty weighs the correction only, and the actor's
 output layer starts at zero, so training starts exactly at the base policy and is anchored
 there (a warm start of the actor itself is anchored at the plain heuristic, zero residual).
 The saved policy carries its base (:mod:`agents.policy`).
+
+A checkpoint (``DIR/checkpoints/checkpoint_<steps>_steps.zip``, :func:`save_checkpoint`) holds
+arrays and JSON only, so resuming unpickles nothing:
+
+- ``checkpoint.json``: format, ``num_timesteps``, ``n_updates``, the run's config, the Adam
+  hyper-parameters (``param_groups``, with parameter names) and step counts per parameter, the
+  ``VecNormalize`` settings (clip_obs, clip_reward, gamma, epsilon, norm_obs, norm_reward) and
+  the recent training episodes (``ep_info_buffer``: r, l, t, for the rollout logs);
+- ``policy.npz``: every parameter of the SB3 policy by state_dict name (actor, critic, ``log_std``);
+- ``optimizer.npz``: Adam's moments, ``exp_avg/<name>`` and ``exp_avg_sq/<name>``;
+- ``vecnormalize.npz``: ``obs_mean``, ``obs_var``, ``obs_count``, ``ret_mean``, ``ret_var``, ``ret_count``.
+
+Checkpoints are written to a temporary file and renamed; ``--resume`` takes the newest that
+reads whole (a damaged one is named in a warning and the previous one used), builds a new model
+with :func:`build_model` (this command's hyper-parameters) and loads those arrays into it; the
+random generators are seeded from the config's seed, as a new run's. The held-out evaluations
+of the segments before the checkpoint stay in ``DIR/eval/evaluations.npz``, and
+``DIR/eval/best_policy.zip`` (a policy file) is the best evaluated policy over the whole history.
+
 Ctrl-C (SIGINT) stops early and still writes the outputs. At the end: ``DIR/policy.zip``
-(:func:`agents.load_policy`), ``DIR/vecnormalize.pkl``, ``DIR/train.json`` and the learning
-curve ``DIR/learning_curve.png``; a resumed segment logs to ``DIR/logs/resumed_<steps>``.
+(:func:`agents.load_policy`; it holds the observation normalisation), a final checkpoint,
+``DIR/train.json`` and the learning curve ``DIR/learning_curve.png``; a resumed segment logs to
+``DIR/logs/resumed_<steps>``.
 """
 
 from __future__ import annotations
@@ -23,23 +45,45 @@ from __future__ import annotations
 import glob
 import json
 import logging
+import math
 import os
 import re
 import time
+import zipfile
+from collections import deque
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
 from agents.envs import RandomisedEnv, randomisation, sample_episode
 from agents.imitation import NET_ARCH
-from agents.policy import POLICY_FILE, read_meta, require_rl, save_policy
+from agents.policy import (
+    POLICY_FILE,
+    Policy,
+    WarmStart,
+    load_policy,
+    npz_bytes,
+    open_zip,
+    read_member,
+    read_npz,
+    read_warm_start,
+    require_rl,
+    restore_warm_start,
+    save_policy,
+    write_atomically,
+)
 from agents.rewards import REWARD_TERMS, ResidualReward, reward_config
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
 
 logger = logging.getLogger(__name__)
 
 EVAL_STREAM = 7_777  # seed stream of the held-out evaluation episodes
+CHECKPOINT_FORMAT = 1
+CHECKPOINT_KIND = "solo-gym PPO checkpoint"
+CHECKPOINT_MEMBERS = ("checkpoint.json", "policy.npz", "optimizer.npz", "vecnormalize.npz")
+_CHECKPOINT_RE = re.compile(r"checkpoint_(\d+)_steps\.zip$")
+BEST_POLICY = "best_policy.zip"  # in DIR/eval: the best held-out evaluation's policy
 
 
 @dataclass(frozen=True)
@@ -95,8 +139,6 @@ def _base_policy(config: TrainConfig):
     """Return the policy that ``config`` trains a correction of (None: the heuristic itself)."""
     if config.base_policy is None:
         return None
-    from agents.policy import load_policy
-
     base = load_policy(config.base_policy)
     try:
         base.check_env(config.controller, FOOTSTEP_OBS_DIM)
@@ -194,16 +236,273 @@ def _critic_warmup_callback(steps: int):
     return CriticWarmup()
 
 
-def _latest_checkpoint(out: str) -> tuple[str, str, int] | None:
-    best = None
-    for path in glob.glob(os.path.join(out, "checkpoints", "ppo_*_steps.zip")):
-        match = re.search(r"ppo_(\d+)_steps\.zip$", path)
+# --- checkpoints: arrays and JSON, nothing pickled ---------------------------------------------
+@dataclass
+class Checkpoint:
+    """A checkpoint as read from its file: ``meta`` (checkpoint.json) and its named arrays."""
+
+    path: str
+    meta: dict[str, Any]
+    policy: dict[str, np.ndarray]
+    optimizer: dict[str, np.ndarray]
+    vecnormalize: dict[str, np.ndarray]
+
+    @property
+    def num_timesteps(self) -> int:
+        return int(self.meta["num_timesteps"])
+
+
+def checkpoint_path(out: str, steps: int) -> str:
+    """Return the path of the checkpoint of ``out`` at ``steps`` env steps."""
+    return os.path.join(out, "checkpoints", f"checkpoint_{int(steps)}_steps.zip")
+
+
+def _json_value(value: Any) -> Any:
+    """Return an optimiser hyper-parameter as JSON (tuples as lists); ValueError if it is not plain."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (tuple, list)) and all(isinstance(v, (bool, int, float)) for v in value):
+        return list(value)
+    raise ValueError(f"cannot write an optimiser setting of type {type(value).__name__} to a checkpoint")
+
+
+def save_checkpoint(model, venv, config: TrainConfig, path: str) -> None:
+    """Write the training state of ``model`` and ``venv`` (a VecNormalize) to ``path``: arrays and JSON.
+
+    The file is written to a temporary file and renamed: a crash leaves the previous checkpoints whole.
+    """
+    import torch
+
+    policy = model.policy
+    arrays = {name: value.detach().cpu().numpy().copy() for name, value in policy.state_dict().items()}
+    name_of = {id(p): name for name, p in policy.named_parameters()}
+    optimiser = policy.optimizer
+    state = optimiser.state_dict()
+    groups, steps, moments = [], {}, {}
+    for group, saved in zip(optimiser.param_groups, state["param_groups"], strict=True):
+        names = [name_of[id(p)] for p in group["params"]]
+        groups.append({**{k: _json_value(v) for k, v in saved.items() if k != "params"}, "params": names})
+        for index, name in zip(saved["params"], names, strict=True):
+            for key, value in state["state"].get(index, {}).items():
+                if key == "step":
+                    steps[name] = float(value)
+                elif isinstance(value, torch.Tensor):
+                    moments[f"{key}/{name}"] = value.detach().cpu().numpy().copy()
+                else:
+                    raise ValueError(f"cannot write the optimiser state {key!r} of {name} to a checkpoint")
+    norm = {
+        "obs_mean": np.asarray(venv.obs_rms.mean, dtype=np.float64),
+        "obs_var": np.asarray(venv.obs_rms.var, dtype=np.float64),
+        "obs_count": np.asarray(venv.obs_rms.count, dtype=np.float64),
+        "ret_mean": np.asarray(venv.ret_rms.mean, dtype=np.float64),
+        "ret_var": np.asarray(venv.ret_rms.var, dtype=np.float64),
+        "ret_count": np.asarray(venv.ret_rms.count, dtype=np.float64),
+    }
+    episodes = [{k: float(v) for k, v in info.items() if k in ("r", "l", "t")} for info in (model.ep_info_buffer or ())]
+    meta = {
+        "format": CHECKPOINT_FORMAT,
+        "kind": CHECKPOINT_KIND,
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(getattr(model, "_n_updates", 0)),
+        "config": asdict(config),
+        "optimizer": {"class": type(optimiser).__name__, "param_groups": groups, "step": steps},
+        "vecnormalize": {
+            "norm_obs": bool(venv.norm_obs),
+            "norm_reward": bool(venv.norm_reward),
+            "clip_obs": float(venv.clip_obs),
+            "clip_reward": float(venv.clip_reward),
+            "gamma": float(venv.gamma),
+            "epsilon": float(venv.epsilon),
+        },
+        "ep_info_buffer": episodes,
+    }
+
+    def write(f: IO[bytes]) -> None:
+        with zipfile.ZipFile(f, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            archive.writestr("checkpoint.json", json.dumps(meta, indent=1))
+            archive.writestr("policy.npz", npz_bytes(arrays))
+            archive.writestr("optimizer.npz", npz_bytes(moments))
+            archive.writestr("vecnormalize.npz", npz_bytes(norm))
+
+    write_atomically(path, write)
+
+
+def _finite(arrays: dict[str, np.ndarray], what: str) -> None:
+    for name, value in arrays.items():
+        if not np.issubdtype(value.dtype, np.number) or not np.all(np.isfinite(value)):
+            raise ValueError(f"{what} array {name!r} is not finite numbers")
+
+
+def read_checkpoint(path: str) -> Checkpoint:
+    """Return the checkpoint at ``path`` (numpy only); ValueError saying what is wrong with a damaged one."""
+    what = "a solo-gym PPO checkpoint"
+    with open_zip(path, what) as archive:
+        data = {name: read_member(archive, name, path) for name in CHECKPOINT_MEMBERS}
+    try:
+        meta = json.loads(data["checkpoint.json"])
+    except (UnicodeDecodeError, ValueError) as err:
+        raise ValueError(f"{path!r}: checkpoint.json is not valid JSON ({err})") from None
+    if not isinstance(meta, dict) or meta.get("kind") != CHECKPOINT_KIND:
+        raise ValueError(f"{path!r} is not {what}")
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(
+            f"{path!r} has checkpoint format {meta.get('format')!r}, this version reads {CHECKPOINT_FORMAT}"
+        )
+    steps = meta.get("num_timesteps")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"{path!r}: num_timesteps must be an integer >= 0, got {steps!r}")
+    for key, kind in (("config", dict), ("optimizer", dict), ("vecnormalize", dict), ("ep_info_buffer", list)):
+        if not isinstance(meta.get(key), kind):
+            raise ValueError(f"{path!r}: checkpoint.json lacks {key!r} (a JSON {kind.__name__})")
+    arrays = {name[: -len(".npz")]: read_npz(data[name], f"{path!r}: {name}") for name in CHECKPOINT_MEMBERS[1:]}
+    for name, values in arrays.items():
+        _finite(values, f"{path!r}: {name}.npz")
+    norm = arrays["vecnormalize"]
+    for key in ("obs_mean", "obs_var", "obs_count", "ret_mean", "ret_var", "ret_count"):
+        if key not in norm:
+            raise ValueError(f"{path!r}: vecnormalize.npz lacks {key!r}")
+    for key in ("obs_var", "ret_var"):
+        if np.any(norm[key] < 0):
+            raise ValueError(f"{path!r}: vecnormalize.npz {key!r} is negative: it is a variance")
+    if norm["obs_mean"].shape != norm["obs_var"].shape:
+        raise ValueError(f"{path!r}: vecnormalize.npz obs_mean and obs_var differ in shape")
+    steps_of = meta["optimizer"].get("step", {})
+    if not isinstance(steps_of, dict) or not all(
+        isinstance(v, (int, float)) and math.isfinite(v) and v >= 0 for v in steps_of.values()
+    ):
+        raise ValueError(f"{path!r}: the optimiser's step counts must be numbers >= 0")
+    for info in meta["ep_info_buffer"]:
+        if not isinstance(info, dict) or not all(isinstance(v, (int, float)) for v in info.values()):
+            raise ValueError(f"{path!r}: ep_info_buffer must be a list of {{r, l, t}} numbers")
+    return Checkpoint(path, meta, arrays["policy"], arrays["optimizer"], arrays["vecnormalize"])
+
+
+def checkpoints(out: str) -> list[tuple[int, str]]:
+    """Return (steps, path) of the checkpoints in ``out/checkpoints``, newest first."""
+    found = []
+    for path in glob.glob(os.path.join(out, "checkpoints", "checkpoint_*_steps.zip")):
+        match = _CHECKPOINT_RE.search(path)
         if match:
-            steps = int(match.group(1))
-            norm = os.path.join(out, "checkpoints", f"ppo_vecnormalize_{steps}_steps.pkl")
-            if os.path.isfile(norm) and (best is None or steps > best[2]):
-                best = (path, norm, steps)
-    return best
+            found.append((int(match.group(1)), path))
+    return sorted(found, reverse=True)
+
+
+def latest_checkpoint(out: str) -> Checkpoint:
+    """Return the newest checkpoint of ``out`` that reads whole; a damaged one is named in a warning and skipped.
+
+    FileNotFoundError if there is none, ValueError if none reads.
+    """
+    folder = os.path.join(out, "checkpoints")
+    found = checkpoints(out)
+    if not found:
+        old = glob.glob(os.path.join(folder, "ppo_*_steps.zip")) + glob.glob(os.path.join(folder, "*.pkl"))
+        if old:
+            raise FileNotFoundError(
+                f"--resume: {folder!r} holds only stable-baselines3 checkpoints (ppo_<N>_steps.zip, *.pkl), which "
+                "are not read: loading them unpickles, which can run code; expected checkpoint_<N>_steps.zip"
+            )
+        raise FileNotFoundError(f"--resume: no checkpoint in {folder!r}")
+    problems = []
+    for _, path in found:
+        try:
+            return read_checkpoint(path)
+        except (ValueError, OSError) as err:
+            problems.append(str(err))
+            logger.warning("--resume: skipping the damaged checkpoint %s: %s", path, err)
+    raise ValueError(f"--resume: no checkpoint in {folder!r} reads whole: " + "; ".join(problems))
+
+
+def _fresh_optimiser_groups(model) -> list[tuple[list[str], dict[str, Any]]]:
+    name_of = {id(p): name for name, p in model.policy.named_parameters()}
+    return [([name_of[id(p)] for p in g["params"]], g) for g in model.policy.optimizer.param_groups]
+
+
+def restore_checkpoint(model, venv, checkpoint: Checkpoint) -> None:
+    """Load ``checkpoint`` into a new ``model`` (of :func:`build_model`) and its VecNormalize ``venv``.
+
+    Restored: every policy parameter (actor, critic, log_std), Adam's moments, step counts and
+    hyper-parameters, the VecNormalize statistics, ``num_timesteps``, the update count and the
+    recent training episodes. ValueError (nothing changed) if the arrays do not fit the model.
+    """
+    import torch
+
+    file = checkpoint.path
+    own = model.policy.state_dict()
+    if set(own) != set(checkpoint.policy):
+        raise ValueError(
+            f"{file!r} holds the parameters {sorted(checkpoint.policy)}, the model {sorted(own)}: another network"
+        )
+    for name, value in checkpoint.policy.items():
+        if tuple(own[name].shape) != value.shape:
+            raise ValueError(f"{file!r}: {name} has shape {value.shape}, the model {tuple(own[name].shape)}")
+    # The optimiser's state, by parameter name, in the layout torch's load_state_dict takes.
+    shapes = {name: tuple(p.shape) for name, p in model.policy.named_parameters()}
+    saved_groups = checkpoint.meta["optimizer"].get("param_groups", [])
+    fresh = _fresh_optimiser_groups(model)
+    if checkpoint.meta["optimizer"].get("class") != type(model.policy.optimizer).__name__ or len(saved_groups) != len(
+        fresh
+    ):
+        raise ValueError(f"{file!r}: its optimiser is not this model's ({type(model.policy.optimizer).__name__})")
+    scalar = torch.float64 if torch.get_default_dtype() == torch.float64 else torch.float32
+    steps = checkpoint.meta["optimizer"].get("step", {})
+    groups, state, index = [], {}, 0
+    for saved, (names, group) in zip(saved_groups, fresh, strict=True):
+        if not isinstance(saved, dict) or saved.get("params") != names:
+            raise ValueError(f"{file!r}: its optimiser's parameters are not this model's")
+        settings = {k: (tuple(v) if isinstance(group[k], tuple) else v) for k, v in saved.items() if k in group}
+        groups.append({**{k: v for k, v in group.items() if k != "params"}, **settings})
+        groups[-1]["params"] = list(range(index, index + len(names)))
+        for i, name in enumerate(names):
+            entry = {
+                key.split("/", 1)[0]: value
+                for key, value in checkpoint.optimizer.items()
+                if key.split("/", 1)[1:] == [name]
+            }
+            if name in steps:
+                if not {"exp_avg", "exp_avg_sq"} <= set(entry):
+                    raise ValueError(f"{file!r}: optimizer.npz lacks Adam's moments of {name}")
+                for key, value in entry.items():
+                    if value.shape != shapes[name]:
+                        raise ValueError(f"{file!r}: optimiser {key} of {name} has shape {value.shape}")
+                state[index + i] = {
+                    "step": torch.tensor(float(steps[name]), dtype=scalar),
+                    **{key: torch.from_numpy(value.copy()) for key, value in entry.items()},
+                }
+        index += len(names)
+    norm = checkpoint.vecnormalize
+    if norm["obs_mean"].shape != np.shape(venv.obs_rms.mean) or norm["ret_mean"].shape != np.shape(venv.ret_rms.mean):
+        raise ValueError(f"{file!r}: its normalisation has {norm['obs_mean'].shape} observations, the env another size")
+    with torch.no_grad():
+        for name, value in checkpoint.policy.items():
+            own[name].copy_(torch.from_numpy(value.copy()).to(own[name].dtype))
+    try:
+        model.policy.optimizer.load_state_dict({"state": state, "param_groups": groups})
+    except (ValueError, KeyError, RuntimeError) as err:
+        raise ValueError(f"{file!r}: its optimiser state does not fit this model ({err})") from None
+    venv.obs_rms.mean, venv.obs_rms.var = norm["obs_mean"].copy(), norm["obs_var"].copy()
+    venv.obs_rms.count = float(norm["obs_count"])
+    venv.ret_rms.mean, venv.ret_rms.var = norm["ret_mean"].copy(), norm["ret_var"].copy()
+    venv.ret_rms.count = float(norm["ret_count"])
+    model.num_timesteps = checkpoint.num_timesteps
+    model._n_updates = int(checkpoint.meta.get("n_updates", 0))
+    model.ep_info_buffer = deque(checkpoint.meta["ep_info_buffer"], maxlen=model._stats_window_size)
+    model.ep_success_buffer = deque(maxlen=model._stats_window_size)
+
+
+def _checkpoint_callback(config: TrainConfig, out: str):
+    """Write a checkpoint (:func:`save_checkpoint`) every ``config.checkpoint_every`` env steps."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    every = max(1, config.checkpoint_every // config.workers)
+
+    class Checkpoints(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.n_calls % every == 0:
+                path = checkpoint_path(out, self.model.num_timesteps)
+                save_checkpoint(self.model, self.model.get_vec_normalize_env(), config, path)
+            return True
+
+    return Checkpoints()
 
 
 def _reward_term_callback():
@@ -274,158 +573,34 @@ def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
     )
 
 
-def _init_from(model, venv, path: str, controller: str) -> None:
-    """Copy the actor (and the observation normalisation) of the policy at ``path``."""
-    from stable_baselines3 import PPO
-
-    from agents.policy import policy_path
-
-    meta = read_meta(path)
-    if meta["controller"] != controller or int(meta["obs_dim"]) != FOOTSTEP_OBS_DIM:
+def _read_init(config: TrainConfig) -> WarmStart:
+    """Read the ``--init`` policy's arrays and check it fits this run (before any env is built)."""
+    warm = read_warm_start(config.init)
+    meta = warm.policy.meta
+    if warm.policy.controller != config.controller or warm.policy.obs_dim != FOOTSTEP_OBS_DIM:
         raise ValueError(
-            f"--init {path!r} was trained for the {meta['controller']!r} base with {meta['obs_dim']} observations; "
-            f"this run needs {controller!r} with {FOOTSTEP_OBS_DIM}"
+            f"--init {config.init!r} was trained for the {meta['controller']!r} base with {meta['obs_dim']} "
+            f"observations; this run needs {config.controller!r} with {FOOTSTEP_OBS_DIM}"
         )
-    source = PPO.load(policy_path(path), device="cpu")
-    state = {
-        k: v for k, v in source.policy.state_dict().items() if not k.startswith(("value_net", "mlp_extractor.value"))
-    }
-    model.policy.load_state_dict(state, strict=False)
-    venv.obs_rms.mean = np.asarray(meta["obs_mean"], dtype=float)
-    venv.obs_rms.var = np.asarray(meta["obs_var"], dtype=float)
+    return warm
+
+
+def _init_from(model, venv, warm: WarmStart) -> None:
+    """Warm-start ``model`` from a policy file: its actor (mean network) and ``log_std``, and
+    ``venv``'s observation normalisation from its ``obs_mean``/``obs_var``; all read as arrays.
+
+    The critic is not copied (it was fitted to another run's returns, or never trained for an
+    imitation policy): it starts fresh with this run's seed, as does the optimiser.
+    """
+    restore_warm_start(model, warm, critic=False)
+    venv.obs_rms.mean = np.asarray(warm.policy.meta["obs_mean"], dtype=float)
+    venv.obs_rms.var = np.asarray(warm.policy.meta["obs_var"], dtype=float)
     venv.obs_rms.count = 1e4
 
 
-def learning_curve(out: str, path: str) -> None:
-    """Plot the episode returns of the monitors and the evaluations against timesteps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
-    rows = []
-    for file in sorted(glob.glob(os.path.join(out, "monitor", "*.monitor.csv"))):
-        with open(file) as f:
-            lines = f.read().splitlines()[2:]
-        for line in lines:
-            r, length, t = line.split(",")[:3]
-            rows.append((float(t), float(r), int(length)))
-    if rows:
-        rows.sort()
-        returns = np.array([r for _, r, _ in rows])
-        steps = np.cumsum([n for _, _, n in rows])
-        window = max(1, min(50, len(returns) // 5))
-        smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
-        ax.plot(steps, returns, ".", alpha=0.2, label="training episodes")
-        ax.plot(steps[window - 1 :], smooth, label=f"mean of {window}")
-    evaluations = os.path.join(out, "eval", "evaluations.npz")
-    if os.path.isfile(evaluations):
-        with np.load(evaluations) as data:
-            ax.errorbar(
-                data["timesteps"], data["results"].mean(axis=1), data["results"].std(axis=1), fmt="o-", label="held-out"
-            )
-    ax.set_xlabel("env steps (20 ms)")
-    ax.set_ylabel("episode return")
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-
-
-def train(config: TrainConfig, out: str, resume: bool = False, command_line: str = "") -> dict[str, Any]:
-    """Train (or resume) residual PPO into ``out``; return the summary (also ``out/train.json``)."""
-    torch, _ = require_rl()
-    torch.set_num_threads(1)  # a small MLP: more threads only contend with the simulation
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
-    from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    if config.controller not in ("linear", "nonlinear", "footsteps"):
-        raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
-    randomisation(config.randomisation)  # unknown names: ValueError before any env is built
-    reward_config(config.reward)
-    base = _base_policy(config)
-    os.makedirs(os.path.join(out, "monitor"), exist_ok=True)
-    config_path = os.path.join(out, "train_config.json")
-    checkpoint = _latest_checkpoint(out) if resume else None
-    if resume and checkpoint is None:
-        raise FileNotFoundError(f"--resume: no checkpoint in {os.path.join(out, 'checkpoints')!r}")
-    if resume and os.path.isfile(config_path):
-        with open(config_path) as f:
-            saved = json.load(f)
-        if saved["controller"] != config.controller or saved["seed"] != config.seed:
-            raise ValueError(f"--resume: {out!r} trains {saved['controller']!r} seed {saved['seed']}, not this run")
-        if saved.get("base_policy") != config.base_policy:
-            raise ValueError(
-                f"--resume: {out!r} trains a correction of {saved.get('base_policy')!r}, "
-                f"not of {config.base_policy!r} (--base-policy)"
-            )
-    if config.init and base is not None and "base_policy" not in read_meta(config.init):
-        raise ValueError(
-            f"--init {config.init!r} corrects the heuristic itself; with --base-policy it would count the base "
-            "twice: start from a policy trained with --base-policy, or drop --init"
-        )
-    with open(config_path, "w") as f:
-        json.dump(asdict(config), f, indent=1)
-
-    raw = training_vec_env(config, os.path.join(out, "monitor", done_before_tag(checkpoint)))
-    eval_raw = DummyVecEnv([_make_eval_env(config)])
-    if checkpoint is not None:
-        venv = VecNormalize.load(checkpoint[1], raw)
-        model = PPO.load(checkpoint[0], env=venv, device="cpu")
-        done_before = checkpoint[2]
-        logger.info("resuming from %s (%d steps)", checkpoint[0], done_before)
-    else:
-        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=config.gamma)
-        model = build_model(config, venv)
-        done_before = 0
-        if base is not None:
-            _zero_correction(model, venv, base)
-        if config.init:
-            _init_from(model, venv, config.init, config.controller)
-    eval_env = VecNormalize(eval_raw, norm_obs=True, norm_reward=False, training=False, clip_obs=10.0)
-    # A resumed segment logs beside the first one (SB3 would truncate progress.csv).
-    log_dir = os.path.join(out, "logs", *(() if checkpoint is None else (f"resumed_{checkpoint[2]}",)))
-    model.set_logger(configure(log_dir, ["csv", "tensorboard"]))
-    n = config.workers
-    callbacks = [
-        _reward_term_callback(),
-        *([_critic_warmup_callback(config.critic_warmup)] if config.critic_warmup > 0 else []),
-        CheckpointCallback(
-            save_freq=max(1, config.checkpoint_every // n),
-            save_path=os.path.join(out, "checkpoints"),
-            name_prefix="ppo",
-            save_vecnormalize=True,
-        ),
-    ]
-    if config.eval_every > 0:
-        callbacks.append(
-            EvalCallback(
-                eval_env,
-                n_eval_episodes=config.eval_episodes,
-                eval_freq=max(1, config.eval_every // n),
-                log_path=os.path.join(out, "eval"),
-                best_model_save_path=os.path.join(out, "eval"),
-                deterministic=True,
-            )
-        )
-    remaining = max(0, config.timesteps - done_before)
-    if config.progress:
-        callbacks.append(_progress_callback(remaining))
-    start = time.perf_counter()
-    interrupted = False
-    try:
-        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
-    except KeyboardInterrupt:  # Ctrl-C / SIGINT: keep what was learnt (the policy of the last update)
-        interrupted = True
-        logger.warning("interrupted at %d steps: saving the current policy", model.num_timesteps)
-    wall = time.perf_counter() - start
-    venv.save(os.path.join(out, "vecnormalize.pkl"))
-    meta = {
+def policy_meta(config: TrainConfig, venv, model) -> dict[str, Any]:
+    """Return the meta of the policy file of ``model`` trained under ``venv``'s normalisation."""
+    return {
         "kind": "ppo",
         "controller": config.controller,
         "observation": "footstep",
@@ -439,7 +614,276 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         "config": asdict(config),
         "timesteps": int(model.num_timesteps),
     }
-    save_policy(model, os.path.join(out, POLICY_FILE), meta, base=base)
+
+
+@dataclass
+class EvaluationHistory:
+    """The held-out evaluations of a run: timesteps (n,), results and ep_lengths (n, episodes)."""
+
+    timesteps: list[int]
+    results: list[list[float]]
+    ep_lengths: list[list[int]]
+
+    def best(self) -> float:
+        """Return the best mean return of the history (-inf when empty)."""
+        return max((float(np.mean(r)) for r in self.results), default=-np.inf)
+
+
+def evaluation_history(out: str, until: int, episodes: int) -> EvaluationHistory:
+    """Return the evaluations in ``out/eval/evaluations.npz`` up to step ``until`` (the resumed checkpoint).
+
+    Evaluations after it belong to the stretch of training the resume replays and are dropped.
+    An unreadable file is moved aside (named in a warning); ValueError if its evaluations played
+    another number of episodes than ``episodes`` (--eval-episodes).
+    """
+    path = os.path.join(out, "eval", "evaluations.npz")
+    empty = EvaluationHistory([], [], [])
+    if not os.path.isfile(path):
+        return empty
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            timesteps, results, lengths = (np.asarray(data[k]) for k in ("timesteps", "results", "ep_lengths"))
+        n = timesteps.shape[0]
+        if timesteps.ndim != 1 or results.shape[:1] != (n,) or lengths.shape != results.shape or results.ndim != 2:
+            raise ValueError(f"shapes timesteps {timesteps.shape}, results {results.shape}, lengths {lengths.shape}")
+        if not np.all(np.isfinite(results)):
+            raise ValueError("results hold NaN or infinite values")
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as err:
+        aside = os.path.join(out, "eval", "evaluations_unreadable.npz")
+        os.replace(path, aside)
+        logger.warning(
+            "--resume: %s is unreadable (%s): moved to %s; the evaluation history restarts", path, err, aside
+        )
+        return empty
+    if n and results.shape[1] != episodes:
+        raise ValueError(
+            f"--resume: the evaluations in {path!r} played {results.shape[1]} episodes each, this run "
+            f"--eval-episodes {episodes}: the learning curve would mix two measures; resume with "
+            f"--eval-episodes {results.shape[1]}"
+        )
+    keep = timesteps <= until
+    return EvaluationHistory(
+        [int(t) for t in timesteps[keep]],
+        [[float(r) for r in row] for row in results[keep]],
+        [[int(v) for v in row] for row in lengths[keep]],
+    )
+
+
+def _evaluation_callback(config: TrainConfig, out: str, eval_env, history: EvaluationHistory, base: Policy | None):
+    """Return the held-out EvalCallback of a run, continuing ``history`` (the segments before a resume).
+
+    ``eval/evaluations.npz`` holds the whole history (written to a temporary file and renamed);
+    when an evaluation beats every earlier one, its policy is written to ``eval/best_policy.zip``
+    (a policy file, :func:`agents.policy.save_policy`).
+    """
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    folder = os.path.join(out, "eval")
+    final = os.path.join(folder, "evaluations.npz")
+    best_path = os.path.join(folder, BEST_POLICY)
+
+    class HeldOutEvaluation(EvalCallback):
+        def __init__(self) -> None:
+            super().__init__(
+                eval_env,
+                n_eval_episodes=config.eval_episodes,
+                eval_freq=max(1, config.eval_every // config.workers),
+                log_path=folder,
+                best_model_save_path=None,  # SB3 would pickle it; _on_step writes a policy file instead
+                deterministic=True,
+            )
+            self.log_path = os.path.join(folder, ".evaluations.partial")  # SB3 adds .npz; renamed to final
+            self.evaluations_timesteps = list(history.timesteps)
+            self.evaluations_results = [list(r) for r in history.results]
+            self.evaluations_length = [list(v) for v in history.ep_lengths]
+            self.best_mean_reward = history.best()
+
+        def _on_step(self) -> bool:
+            done, best = len(self.evaluations_timesteps), self.best_mean_reward
+            go = super()._on_step()
+            if len(self.evaluations_timesteps) > done:
+                os.replace(self.log_path + ".npz", final)
+            if self.best_mean_reward > best:
+                venv = self.model.get_vec_normalize_env()
+                meta = {**policy_meta(config, venv, self.model), "eval_mean_reward": float(self.best_mean_reward)}
+                save_policy(self.model, best_path, meta, base=base)
+            return go
+
+    return HeldOutEvaluation()
+
+
+def _drop_stale_best(out: str, until: int) -> None:
+    """Remove ``eval/best_policy.zip`` if it was evaluated after step ``until`` (a stretch a resume replays)."""
+    path = os.path.join(out, "eval", BEST_POLICY)
+    if not os.path.isfile(path):
+        return
+    try:
+        steps = int(load_policy(path).meta.get("timesteps", 0))
+    except (ValueError, OSError) as err:
+        steps, reason = until + 1, f"it is unreadable ({err})"
+    else:
+        reason = f"it was evaluated at step {steps}, after the checkpoint"
+    if steps > until:
+        os.remove(path)
+        logger.warning("--resume: removed %s: %s (step %d)", path, reason, until)
+
+
+def _monitor_rows(out: str) -> list[tuple[int, float]]:
+    """Return (env step, return) of the training episodes, over the segments of a resumed run.
+
+    A segment's monitor files are ``r<steps>_w<i>``: its steps count from the checkpoint it
+    resumed; episodes a later segment replays (past its checkpoint) are left out.
+    """
+    segments: dict[int, list[tuple[float, float, int]]] = {}
+    for file in glob.glob(os.path.join(out, "monitor", "*.monitor.csv")):
+        match = re.match(r"r(\d+)_", os.path.basename(file))
+        start = int(match.group(1)) if match else 0
+        with open(file) as f:
+            lines = f.read().splitlines()[2:]
+        for line in lines:
+            r, length, t = line.split(",")[:3]
+            segments.setdefault(start, []).append((float(t), float(r), int(length)))
+    starts = sorted(segments)
+    points = []
+    for i, start in enumerate(starts):
+        end = starts[i + 1] if i + 1 < len(starts) else None
+        rows = sorted(segments[start])
+        steps = start + np.cumsum([n for _, _, n in rows])
+        points += [(int(s), r) for s, (_, r, _) in zip(steps, rows, strict=True) if end is None or s <= end]
+    return points
+
+
+def learning_curve(out: str, path: str) -> None:
+    """Plot the episode returns of the monitors and the evaluations against timesteps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    rows = _monitor_rows(out)
+    if rows:
+        steps = np.array([s for s, _ in rows])
+        returns = np.array([r for _, r in rows])
+        window = max(1, min(50, len(returns) // 5))
+        smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+        ax.plot(steps, returns, ".", alpha=0.2, label="training episodes")
+        ax.plot(steps[window - 1 :], smooth, label=f"mean of {window}")
+    evaluations = os.path.join(out, "eval", "evaluations.npz")
+    if os.path.isfile(evaluations):
+        with np.load(evaluations, allow_pickle=False) as data:
+            ax.errorbar(
+                data["timesteps"], data["results"].mean(axis=1), data["results"].std(axis=1), fmt="o-", label="held-out"
+            )
+    ax.set_xlabel("env steps (20 ms)")
+    ax.set_ylabel("episode return")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _check_resumed_run(config: TrainConfig, out: str, saved: dict[str, Any], where: str) -> None:
+    """Raise ValueError unless ``saved`` (a config of ``out``) trains the same run as ``config``."""
+    if saved.get("controller") != config.controller or saved.get("seed") != config.seed:
+        raise ValueError(
+            f"--resume: {out!r} trains {saved.get('controller')!r} seed {saved.get('seed')} ({where}), not this run"
+        )
+    if saved.get("base_policy") != config.base_policy:
+        raise ValueError(
+            f"--resume: {out!r} trains a correction of {saved.get('base_policy')!r} ({where}), "
+            f"not of {config.base_policy!r} (--base-policy)"
+        )
+
+
+def train(config: TrainConfig, out: str, resume: bool = False, command_line: str = "") -> dict[str, Any]:
+    """Train (or resume) residual PPO into ``out``; return the summary (also ``out/train.json``)."""
+    torch, _ = require_rl()
+    torch.set_num_threads(1)  # a small MLP: more threads only contend with the simulation
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    if config.controller not in ("linear", "nonlinear", "footsteps"):
+        raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
+    randomisation(config.randomisation)  # unknown names: ValueError before any env is built
+    reward_config(config.reward)
+    base = _base_policy(config)
+    os.makedirs(os.path.join(out, "monitor"), exist_ok=True)
+    config_path = os.path.join(out, "train_config.json")
+    checkpoint = latest_checkpoint(out) if resume else None
+    history = EvaluationHistory([], [], [])
+    if checkpoint is not None:
+        _check_resumed_run(config, out, checkpoint.meta["config"], os.path.basename(checkpoint.path))
+        if os.path.isfile(config_path):
+            with open(config_path) as f:
+                _check_resumed_run(config, out, json.load(f), "train_config.json")
+        history = evaluation_history(out, checkpoint.num_timesteps, config.eval_episodes)
+    warm = _read_init(config) if config.init else None
+    if warm is not None and base is not None and "base_policy" not in warm.policy.meta:
+        raise ValueError(
+            f"--init {config.init!r} corrects the heuristic itself; with --base-policy it would count the base "
+            "twice: start from a policy trained with --base-policy, or drop --init"
+        )
+    with open(config_path, "w") as f:
+        json.dump(asdict(config), f, indent=1)
+
+    done_before = 0 if checkpoint is None else checkpoint.num_timesteps
+    raw = training_vec_env(config, os.path.join(out, "monitor", done_before_tag(checkpoint)))
+    eval_raw = DummyVecEnv([_make_eval_env(config)])
+    if checkpoint is not None:
+        norm = checkpoint.meta["vecnormalize"]
+        venv = VecNormalize(
+            raw,
+            norm_obs=bool(norm.get("norm_obs", True)),
+            norm_reward=bool(norm.get("norm_reward", True)),
+            clip_obs=float(norm.get("clip_obs", 10.0)),
+            clip_reward=float(norm.get("clip_reward", 10.0)),
+            gamma=float(norm.get("gamma", config.gamma)),
+            epsilon=float(norm.get("epsilon", 1e-8)),
+        )
+        model = build_model(config, venv)
+        try:
+            restore_checkpoint(model, venv, checkpoint)
+        except ValueError:
+            venv.close()
+            eval_raw.close()
+            raise
+        _drop_stale_best(out, done_before)
+        logger.info("resuming from %s (%d steps)", checkpoint.path, done_before)
+    else:
+        venv = VecNormalize(raw, norm_obs=True, norm_reward=True, clip_obs=10.0, gamma=config.gamma)
+        model = build_model(config, venv)
+        if base is not None:
+            _zero_correction(model, venv, base)
+        if warm is not None:
+            _init_from(model, venv, warm)
+    eval_env = VecNormalize(eval_raw, norm_obs=True, norm_reward=False, training=False, clip_obs=10.0)
+    # A resumed segment logs beside the first one (SB3 would truncate progress.csv).
+    log_dir = os.path.join(out, "logs", *(() if checkpoint is None else (f"resumed_{done_before}",)))
+    model.set_logger(configure(log_dir, ["csv", "tensorboard"]))
+    callbacks = [
+        _reward_term_callback(),
+        *([_critic_warmup_callback(config.critic_warmup)] if config.critic_warmup > 0 else []),
+        _checkpoint_callback(config, out),
+    ]
+    if config.eval_every > 0:
+        callbacks.append(_evaluation_callback(config, out, eval_env, history, base))
+    remaining = max(0, config.timesteps - done_before)
+    if config.progress:
+        callbacks.append(_progress_callback(remaining))
+    start = time.perf_counter()
+    interrupted = False
+    try:
+        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
+    except KeyboardInterrupt:  # Ctrl-C / SIGINT: keep what was learnt (the policy of the last update)
+        interrupted = True
+        logger.warning("interrupted at %d steps: saving the current policy", model.num_timesteps)
+    wall = time.perf_counter() - start
+    save_checkpoint(model, venv, config, checkpoint_path(out, model.num_timesteps))
+    save_policy(model, os.path.join(out, POLICY_FILE), policy_meta(config, venv, model), base=base)
     try:
         learning_curve(out, os.path.join(out, "learning_curve.png"))
     except (OSError, ValueError) as err:  # a plot is not worth failing a finished run
@@ -451,7 +895,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         "wall_time_s": wall,
         "fps": (model.num_timesteps - done_before) / wall if wall > 0 else 0.0,
         "interrupted": interrupted,
-        "resumed_from": None if checkpoint is None else checkpoint[2],
+        "resumed_from": None if checkpoint is None else done_before,
     }
     with open(os.path.join(out, "train.json"), "w") as f:
         json.dump(summary, f, indent=1)
@@ -460,6 +904,6 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     return summary
 
 
-def done_before_tag(checkpoint) -> str:
+def done_before_tag(checkpoint: Checkpoint | None) -> str:
     """Return the monitor file prefix of a run segment (resumed segments do not overwrite)."""
-    return "r0_" if checkpoint is None else f"r{checkpoint[2]}_"
+    return "r0_" if checkpoint is None else f"r{checkpoint.num_timesteps}_"

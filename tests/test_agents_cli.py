@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import zipfile
 from pathlib import Path
 
 import gymnasium as gym
@@ -159,3 +160,149 @@ def test_bench_agents_script_smoke():
         assert out[f"training_vec_env_steps_per_s_{workers}_workers"] > 0
         assert out[f"ppo_steps_per_s_{workers}_workers"] > 0
     assert out["ppo_policy_forward_us"] > 0 and out["residual_env_steps_per_s"] > 0
+
+
+# --- checkpoints: arrays and JSON, atomic, a damaged newest one skipped ----------------------------
+def _zip_members(folder: Path) -> dict[str, set[str]]:
+    members = {}
+    for path in folder.rglob("*.zip"):
+        with zipfile.ZipFile(path) as archive:
+            members[str(path.relative_to(folder))] = set(archive.namelist())
+    return members
+
+
+def test_checkpoints_hold_no_pickle_and_a_torn_newest_one_falls_back_to_the_previous(tmp_path, caplog):
+    out = tmp_path / "a"
+    assert _train(out, "--timesteps", "64", "--seed", "2") == 0
+    assert not list(out.rglob("*.pkl")), "nothing pickled is written"
+    for name, members in _zip_members(out).items():
+        assert not members & {"data", "policy.pth", "policy.optimizer.pth", "pytorch_variables.pth"}, name
+    newest = sorted((out / "checkpoints").glob("*64_steps.zip"))
+    assert len(newest) == 1 and len(list((out / "checkpoints").glob("*32_steps.zip"))) == 1
+    with zipfile.ZipFile(newest[0]) as archive:
+        assert set(archive.namelist()) == {"checkpoint.json", "policy.npz", "optimizer.npz", "vecnormalize.npz"}
+    newest[0].write_bytes(newest[0].read_bytes()[:1000])  # a crash half-way through writing it
+    assert _train(out, "--timesteps", "96", "--seed", "2", "--resume") == 0
+    assert newest[0].name in caplog.text and "truncated or corrupt" in caplog.text
+    summary = json.loads((out / "train.json").read_text())
+    assert summary["resumed_from"] == 32 and summary["timesteps_done"] == 96
+
+
+def test_resume_refuses_the_former_pickled_checkpoints(tmp_path, capsys):
+    folder = tmp_path / "old" / "checkpoints"
+    folder.mkdir(parents=True)
+    (folder / "ppo_32_steps.zip").write_bytes(b"PK\x05\x06" + bytes(18))
+    (folder / "ppo_vecnormalize_32_steps.pkl").write_bytes(b"\x80\x04.")
+    assert _train(tmp_path / "old", "--timesteps", "64", "--resume") == 2
+    err = capsys.readouterr().err
+    assert "stable-baselines3 checkpoints" in err and "unpickles" in err and "Traceback" not in err
+
+
+def test_a_checkpoint_restores_the_whole_training_state(tmp_path):
+    import torch
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.ppo import (
+        TrainConfig,
+        build_model,
+        read_checkpoint,
+        restore_checkpoint,
+        save_checkpoint,
+        training_vec_env,
+    )
+
+    config = TrainConfig(n_steps=32, batch_size=32, progress=False, eval_every=0)
+    envs = [VecNormalize(training_vec_env(config), gamma=config.gamma) for _ in range(2)]
+    model = build_model(config, envs[0])
+    model.learn(64)  # two updates: Adam has moments and step counts
+    model.ep_info_buffer.append({"r": 1.5, "l": 20, "t": 0.25})
+    path = str(tmp_path / "checkpoint_64_steps.zip")
+    save_checkpoint(model, envs[0], config, path)
+    fresh = build_model(config, envs[1])
+    restore_checkpoint(fresh, envs[1], read_checkpoint(path))
+    for name, value in model.policy.state_dict().items():
+        assert torch.equal(fresh.policy.state_dict()[name], value), name
+    saved, restored = model.policy.optimizer.state_dict(), fresh.policy.optimizer.state_dict()
+    assert saved["param_groups"] == restored["param_groups"] and saved["state"].keys() == restored["state"].keys()
+    for index, state in saved["state"].items():
+        for key, value in state.items():
+            assert torch.equal(restored["state"][index][key], value), (index, key)
+    for a, b in ((envs[0].obs_rms, envs[1].obs_rms), (envs[0].ret_rms, envs[1].ret_rms)):
+        np.testing.assert_array_equal(a.mean, b.mean)
+        np.testing.assert_array_equal(a.var, b.var)
+        assert a.count == b.count
+    assert fresh.num_timesteps == 64 and fresh._n_updates == model._n_updates
+    assert list(fresh.ep_info_buffer) == [{"r": 1.5, "l": 20.0, "t": 0.25}]
+    for env in envs:
+        env.close()
+
+
+# --- the held-out evaluations over a resume ------------------------------------------------------
+def test_a_resumed_run_keeps_its_evaluation_history_and_the_best_policy_over_it(tmp_path):
+    out = tmp_path / "e"
+    extra = ["--eval-every", "32", "--eval-episodes", "1", "--seed", "6"]
+    assert _train(out, "--timesteps", "64", *extra) == 0
+    assert _train(out, "--timesteps", "128", "--resume", *extra) == 0
+    with np.load(out / "eval" / "evaluations.npz") as data:
+        timesteps, results = data["timesteps"].tolist(), data["results"]
+    assert timesteps == [32, 64, 96, 128]
+    best = load_policy(out / "eval" / "best_policy.zip")  # a policy file, not SB3's pickled best_model.zip
+    assert not (out / "eval" / "best_model.zip").exists()
+    means = results.mean(axis=1)
+    assert best.meta["eval_mean_reward"] == pytest.approx(means.max())
+    assert best.meta["timesteps"] == timesteps[int(np.argmax(means))]
+
+
+def test_evaluation_history_keeps_what_came_before_the_checkpoint(tmp_path):
+    from agents.ppo import evaluation_history
+
+    (tmp_path / "eval").mkdir()
+    results = np.array([[1.0, 2.0], [5.0, 6.0], [9.0, 9.0]])
+    np.savez(tmp_path / "eval" / "evaluations.npz", timesteps=[32, 64, 96], results=results, ep_lengths=[[3, 3]] * 3)
+    history = evaluation_history(str(tmp_path), until=64, episodes=2)
+    assert history.timesteps == [32, 64] and history.results == [[1.0, 2.0], [5.0, 6.0]] and history.best() == 5.5
+    with pytest.raises(ValueError, match="--eval-episodes 2"):
+        evaluation_history(str(tmp_path), until=64, episodes=4)
+
+
+def test_the_learning_curve_counts_a_resumed_segment_from_its_checkpoint(tmp_path):
+    from agents.ppo import _monitor_rows
+
+    (tmp_path / "monitor").mkdir()
+
+    def monitor(name: str, episodes: list[tuple[float, int, float]]) -> None:
+        rows = "".join(f"{r},{n},{t}\n" for r, n, t in episodes)
+        (tmp_path / "monitor" / f"{name}.monitor.csv").write_text('#{"t_start": 0}\nr,l,t\n' + rows)
+
+    monitor("r0_w0", [(1.0, 30, 1.0), (2.0, 30, 3.0), (3.0, 30, 5.0)])  # 30, 60, 90 steps: 90 is replayed
+    monitor("r64_w0", [(4.0, 20, 0.5), (5.0, 20, 2.0)])  # its clock starts again at 0
+    assert _monitor_rows(str(tmp_path)) == [(30, 1.0), (60, 2.0), (84, 4.0), (104, 5.0)]
+
+
+# --- a file that is not a policy: exit 2 naming it, no traceback ---------------------------------
+def test_a_file_that_is_not_a_policy_exits_2_in_every_command(tmp_path, capsys):
+    from agents.evaluate import main as evaluate_main
+
+    text = tmp_path / "notes.zip"
+    text.write_text("not a zip at all")
+    torn = tmp_path / "torn.zip"
+    torn.write_bytes((BC_FOOTSTEPS / "policy.zip").read_bytes()[:5000])
+    commands = [
+        (main, ["compare", "--scenario", "straight", "--variants", "linear", "--seeds", "1", "--policy", str(text)]),
+        (main, ["train", "--controller", "linear", "--timesteps", "32", "--init", str(text)]),
+        (main, ["train", "--controller", "linear", "--timesteps", "32", "--base-policy", str(torn)]),
+        (main, ["imitate", "--episodes", "1", "--dagger", "1", "--init", str(text)]),
+        (evaluate_main, ["--row", f"x={torn}", "--out", str(tmp_path / "e.jsonl")]),
+    ]
+    for run, argv in commands:
+        if run is main:
+            argv = [*argv, "--out", str(tmp_path / "out")]
+        try:
+            code = run(argv)
+        except SystemExit as exit_:
+            code = exit_.code
+        err = capsys.readouterr().err
+        assert code == 2, (argv, err)
+        expected = "is not a zip file" if str(text) in argv[-3:] or f"={text}" in argv else "truncated or corrupt zip"
+        assert expected in err and "Traceback" not in err, (argv, err)
+    assert not (tmp_path / "out" / "policy.zip").exists()

@@ -180,3 +180,140 @@ def test_the_committed_policies_load_and_ppo_linear_carries_its_base():
     for (w, b), (w0, b0) in zip(base.layers, policies["dagger_forward"].layers, strict=True):
         np.testing.assert_array_equal(w, w0)
         np.testing.assert_array_equal(b, b0)
+
+
+# --- the file holds arrays and JSON only; a broken one is refused with a clear error ----------------
+def _members(path) -> set[str]:
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        return set(archive.namelist())
+
+
+def test_a_policy_file_is_arrays_and_json_and_a_warm_start_restores_actor_log_std_and_critic(tmp_path):
+    import torch
+
+    from agents.policy import read_warm_start, restore_warm_start
+
+    data = _synthetic(200, 4)
+    model = new_model(seed=4)
+    mean, var = normalisation(data.obs)
+    fit_actor(model, data, mean, var, epochs=2, seed=4)
+    with torch.no_grad():
+        model.policy.log_std.fill_(-0.7)  # not the initial value: the warm start must carry it
+    path = tmp_path / "policy.zip"
+    save_policy(model, str(path), _meta(mean, var))
+    assert _members(path) == {"solo_gym_policy.json", "solo_gym_actor.npz", "solo_gym_warm_start.npz"}
+    warm = read_warm_start(path)
+    assert set(warm.extra) == {"log_std", *(k for k in model.policy.state_dict() if "value" in k)}
+    for critic in (True, False):
+        fresh = new_model(seed=5)
+        before = {k: v.clone() for k, v in fresh.policy.state_dict().items()}
+        restored = restore_warm_start(fresh, path, critic=critic)
+        assert ("value_net.weight" in restored) is critic and "log_std" in restored
+        for name, value in fresh.policy.state_dict().items():
+            expected = model.policy.state_dict()[name] if name in restored else before[name]
+            assert torch.equal(value, expected), name
+    np.testing.assert_array_equal(warm.policy.meta["obs_mean"], mean)
+
+
+def test_the_committed_policies_and_checkpoint_hold_no_pickle():
+    from pathlib import Path
+
+    from agents.policy import read_warm_start
+    from agents.ppo import read_checkpoint
+
+    root = Path(__file__).resolve().parents[1] / "agents" / "policies"
+    for folder in sorted(d for d in root.iterdir() if (d / "policy.zip").is_file()):
+        members = _members(folder / "policy.zip")
+        assert {"solo_gym_policy.json", "solo_gym_actor.npz", "solo_gym_warm_start.npz"} <= members, folder.name
+        assert all(m.startswith("solo_gym_") or m.startswith("base/solo_gym_") for m in members), members
+        assert set(read_warm_start(folder).extra) >= {"log_std", "value_net.weight"}
+    assert not list(root.rglob("*.pkl")) and not list(root.rglob("ppo_*_steps.zip"))
+    checkpoint = read_checkpoint(str(root / "ppo_linear" / "checkpoints" / "checkpoint_400000_steps.zip"))
+    assert checkpoint.num_timesteps == 400_000 and checkpoint.meta["config"]["base_policy"].endswith("dagger_forward")
+    # ppo_linear is that checkpoint's policy, exported: the same actor.
+    actor = load_policy(root / "ppo_linear").layers
+    names = ["mlp_extractor.policy_net.0.", "mlp_extractor.policy_net.2.", "action_net."]
+    for (w, b), name in zip(actor, names, strict=True):
+        np.testing.assert_array_equal(w, checkpoint.policy[name + "weight"])
+        np.testing.assert_array_equal(b, checkpoint.policy[name + "bias"])
+    assert {"exp_avg/log_std", "exp_avg_sq/value_net.bias"} <= set(checkpoint.optimizer)
+
+
+def _policy_bytes(tmp_path, **changes) -> bytes:
+    """A valid policy file's bytes, with ``changes`` to its meta or (w0=...) actor arrays."""
+    import io
+    import json
+    import zipfile
+
+    path = tmp_path / "valid.zip"
+    _zero_policy(path)
+    with zipfile.ZipFile(path) as archive:
+        meta = json.loads(archive.read("solo_gym_policy.json"))
+        actor = dict(np.load(io.BytesIO(archive.read("solo_gym_actor.npz"))))
+    for key, value in changes.items():
+        (actor if key in actor else meta)[key] = value
+    buffer, arrays = io.BytesIO(), io.BytesIO()
+    np.savez(arrays, **actor)
+    with zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("solo_gym_policy.json", json.dumps(meta))
+        archive.writestr("solo_gym_actor.npz", arrays.getvalue())
+    return buffer.getvalue()
+
+
+def _no_member(tmp_path) -> bytes:
+    import io
+    import zipfile
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(_policy_bytes(tmp_path))) as source, zipfile.ZipFile(buffer, "w") as archive:
+        archive.writestr("solo_gym_policy.json", source.read("solo_gym_policy.json"))
+    return buffer.getvalue()
+
+
+def _bad_weights():
+    w = np.zeros((64, FOOTSTEP_OBS_DIM))
+    w[3, 4] = np.nan
+    return w
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda tmp: b"this is a text file, not a policy", "is not a zip file"),
+        (lambda tmp: _policy_bytes(tmp)[:400], "truncated or corrupt zip"),
+        (lambda tmp: _policy_bytes(tmp, w0=_bad_weights()), "layer 0 weights holds NaN or infinite values"),
+        (lambda tmp: _policy_bytes(tmp, obs_mean=[float("inf")] * FOOTSTEP_OBS_DIM), "obs_mean holds NaN"),
+        (lambda tmp: _policy_bytes(tmp, obs_var=[-1.0] * FOOTSTEP_OBS_DIM), "obs_var must be >= 0"),
+        (lambda tmp: _policy_bytes(tmp, obs_var=[1.0] * 3), "obs_var has shape (3,)"),
+        (lambda tmp: _policy_bytes(tmp, clip_obs=float("nan")), "clip_obs must be a finite number"),
+        (_no_member, "lacks solo_gym_actor.npz"),
+    ],
+)
+def test_a_broken_policy_file_is_refused_naming_the_file_and_what_is_wrong(tmp_path, make, message):
+    from agents.policy import read_meta
+
+    path = tmp_path / "policy.zip"
+    path.write_bytes(make(tmp_path))
+    with pytest.raises(ValueError, match="policy.zip") as err:
+        load_policy(path)
+    assert message in str(err.value)
+    if message in ("is not a zip file", "truncated or corrupt zip"):
+        with pytest.raises(ValueError, match=message):
+            read_meta(tmp_path)
+
+
+def test_a_corrupt_member_is_named(tmp_path):
+    import zipfile
+
+    path = tmp_path / "policy.zip"
+    _zero_policy(path)
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo("solo_gym_actor.npz")
+    middle = info.header_offset + 30 + len(info.filename) + info.compress_size // 2
+    data[middle] ^= 0xFF  # one flipped byte inside the compressed actor
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"solo_gym_actor\.npz"):
+        load_policy(path)
