@@ -3,13 +3,17 @@
 Signals: ``time`` (T,) seconds; ``velocity`` and ``command`` (T, 3) = (vx, vy) in the robot's
 yaw frame, metres/second, and wz, radians/second. Every function takes plain arrays, so each can
 be checked on synthetic signals with known answers (``tests/test_metrics.py``).
+
+Fields of stones and gaps (:mod:`solo_gym.terrain`) add :func:`distance`, :func:`crossed` and
+:func:`missteps`, from the base position series (``position`` (T, 3), world, metres) and, for
+missteps, the feet's measured contacts and positions per env step (:func:`touchdowns`).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
 
 import numpy as np
 from scipy import stats
@@ -17,6 +21,8 @@ from scipy import stats
 VELOCITY_NAMES = ("vx", "vy", "wz")
 CONSTANT_PHASE_MIN_DURATION = 0.5  # seconds: shorter plateaus of the command are not phases
 CONSTANT_PHASE_TOLERANCE = 1e-9  # command units: changes below this count as constant
+CROSSED_PAST = 0.3  # metres: a field is crossed when the base gets this far past its end with no fall
+MISSTEP_HEIGHT_TOLERANCE = 0.005  # metres a landed foot centre may sit below (top + foot radius): contact sinks
 
 
 def rmse(measured: np.ndarray, reference: np.ndarray) -> float:
@@ -188,3 +194,85 @@ def paired_difference(a: Sequence[float | None], b: Sequence[float | None], conf
         if x is not None and y is not None and math.isfinite(x) and math.isfinite(y)
     ]
     return mean_ci(diffs, confidence)
+
+
+# --- fields of stones and gaps ----------------------------------------------------------------
+def _positions(position_world: np.ndarray) -> np.ndarray:
+    position = np.asarray(position_world, dtype=float)
+    if position.ndim != 2 or position.shape[1] < 2:
+        raise ValueError(f"position_world must be (T, 2) or (T, 3) in metres, got shape {position.shape}")
+    return position
+
+
+def distance(position_world: np.ndarray) -> float:
+    """Return how far forward (world +x, m) the base got before the episode's end or fall.
+
+    The farthest x reached minus the first row's, from the base series ``position_world`` (T, ≥2)
+    of an episode (which stops at a fall); 0 for an empty series.
+    """
+    position = _positions(position_world)
+    if position.shape[0] == 0:
+        return 0.0
+    return max(0.0, float(position[:, 0].max() - position[0, 0]))
+
+
+def crossed(position_world: np.ndarray, fell: bool, field_end_x: float, past: float = CROSSED_PAST) -> bool:
+    """Return whether the base got ``past`` m beyond the field's end (world x, m) in an episode with no fall."""
+    position = _positions(position_world)
+    if fell or position.shape[0] == 0:
+        return False
+    return bool(position[:, 0].max() >= field_end_x + past)
+
+
+class Touchdowns(NamedTuple):
+    """The touchdowns of an episode, in time order."""
+
+    step: np.ndarray  # (n,) row of the series where the foot is first in contact
+    foot: np.ndarray  # (n,) foot index, order FL FR HL HR
+    foot_pos_world: np.ndarray  # (n, 3) foot-sphere centre at that row, world, metres
+
+
+def touchdowns(foot_contact: np.ndarray, foot_pos_world: np.ndarray) -> Touchdowns:
+    """Return each foot's touchdowns: the rows where its measured contact turns on.
+
+    ``foot_contact`` (T, 4) bool: whether each foot sphere touches the ground after each env step
+    (MuJoCo's contacts, not the planned gait); ``foot_pos_world`` (T, 4, 3) or (T, 12): the
+    foot-sphere centres then. A foot already in contact in the first row stood there: no touchdown.
+    """
+    contact = np.asarray(foot_contact, dtype=bool)
+    pos = np.asarray(foot_pos_world, dtype=float)
+    if contact.ndim != 2:
+        raise ValueError(f"foot_contact must be (T, n_feet) bool, got shape {contact.shape}")
+    pos = pos.reshape(contact.shape[0], contact.shape[1], 3) if pos.size == contact.size * 3 else pos
+    if pos.shape != (*contact.shape, 3):
+        raise ValueError(f"foot_pos_world must be (T, n_feet, 3) for foot_contact {contact.shape}, got {pos.shape}")
+    rising = np.zeros_like(contact)
+    rising[1:] = contact[1:] & ~contact[:-1]
+    step, foot = np.nonzero(rising)  # row-major: time order, feet in order within a row
+    return Touchdowns(step, foot, pos[step, foot])
+
+
+class _TopMap(Protocol):
+    def safe(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray: ...
+
+
+def missteps(
+    foot_pos_world: np.ndarray,
+    foothold_map: _TopMap,
+    foot_radius: float,
+    tolerance: float = MISSTEP_HEIGHT_TOLERANCE,
+) -> int:
+    """Return how many touchdowns landed off a top: the contact on an edge, a side or a pit floor.
+
+    ``foot_pos_world`` (n, 3): the foot-sphere centres at touchdown (:func:`touchdowns`);
+    ``foothold_map``: a :class:`solo_gym.terrain.FootholdMap` (tops at z = 0). A sphere resting
+    on a top's face has its centre over the top and ``foot_radius`` above it; a centre outside
+    every top (the contact on an edge or a side) or lower than ``foot_radius - tolerance`` is a
+    misstep.
+    """
+    pos = np.asarray(foot_pos_world, dtype=float).reshape(-1, 3)
+    if pos.shape[0] == 0:
+        return 0
+    over_top = np.asarray(foothold_map.safe(pos[:, :2], 0.0), dtype=bool).reshape(-1)
+    seated = pos[:, 2] >= foot_radius - tolerance
+    return int(np.count_nonzero(~(over_top & seated)))
