@@ -51,7 +51,14 @@ TERRAIN_KINDS = ("flat", "bumpy", *FIELD_KINDS)
 # Per field kind, its parameters and their defaults (the headline settings), metres.
 FIELD_PARAMS: dict[str, dict[str, float]] = {"gaps": HEADLINE_GAPS, "stones": HEADLINE_STONES}
 WALK_ACCELERATION = WALK_SPEED / (WALK_RAMP[1] - WALK_RAMP[0])  # m/s², the walk's ramp (faster walks ramp longer)
-OPTIONAL_FIELDS = ("speed", "latency", "k_feedback", "imu_tilt")  # EpisodeSpec fields left out of to_dict when None
+OPTIONAL_FIELDS = (
+    "speed",
+    "latency",
+    "k_feedback",
+    "imu_tilt",
+    "foothold_map",
+    "map_error",
+)  # EpisodeSpec fields left out of to_dict when None
 
 
 @dataclass(frozen=True)
@@ -121,6 +128,7 @@ class Terrain:
 
 
 FIELD_PARAMETERS = ("length", "gap", "spacing", "stone_size", "jitter")  # Terrain fields of the field kinds
+MAX_MAP_ERROR = 0.2  # metres per axis, sanity bound of an episode's map_error
 
 
 @dataclass(frozen=True)
@@ -192,6 +200,10 @@ class EpisodeSpec:
     latency: float | None = None  # s, MPC solve delay of every variant (None: the stack's per variant)
     k_feedback: float | None = None  # s, Raibert feedback gain k of paper eq. 11 (None: 0.03 s)
     imu_tilt: tuple[float, float] | None = None  # rad, roll and pitch of the IMU in the base (None: aligned)
+    # The stack is handed the field's tops near the robot once per MPC period (solo_gym.terrain.FootholdMap)
+    # from the true base pose, shifted by map_error = (dx, dy) m in frame h (a perception error). None: no map.
+    foothold_map: bool | None = None
+    map_error: tuple[float, float] | None = None  # metres, frame h (None: (0, 0)); needs foothold_map
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seed", check_int(self.seed, "seed"))
@@ -225,6 +237,21 @@ class EpisodeSpec:
             object.__setattr__(
                 self, "imu_tilt", tuple(check_number(a, "IMU tilt (rad)", low=-0.1, high=0.1) for a in tilt)
             )
+        if self.foothold_map is not None:
+            check_bool(self.foothold_map, "foothold_map")
+            if self.foothold_map and self.terrain.layout() is None:
+                raise ValueError(f"foothold_map needs a field of stones or gaps, got terrain {self.terrain.kind!r}")
+        if self.map_error is not None:
+            error = tuple(self.map_error) if isinstance(self.map_error, (tuple, list)) else ()
+            if len(error) != 2:
+                raise ValueError(f"map_error must be (dx, dy) in metres, got {self.map_error!r}")
+            if not self.foothold_map:
+                raise ValueError("map_error shifts the foothold map: it needs foothold_map=True")
+            object.__setattr__(
+                self,
+                "map_error",
+                tuple(check_number(e, "map error (m)", low=-MAX_MAP_ERROR, high=MAX_MAP_ERROR) for e in error),
+            )
 
     # --- serialisation -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -254,6 +281,8 @@ class EpisodeSpec:
         data["pushes"] = tuple(Push(**p) for p in data.get("pushes", ()))
         if data.get("imu_tilt") is not None:
             data["imu_tilt"] = tuple(data["imu_tilt"])
+        if data.get("map_error") is not None:
+            data["map_error"] = tuple(data["map_error"])
         if "terrain" in data:
             data["terrain"] = Terrain(**data["terrain"])
         if "noise" in data:

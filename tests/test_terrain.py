@@ -197,3 +197,18 @@ def test_headline_regions_cover_the_feet_around_the_robot():
     assert all(_shoelace(r) > 0 for r in regions)
     with pytest.raises(ValueError, match="no field"):
         FootholdMap.from_terrain(Terrain())
+
+
+def test_spec_foothold_map_and_map_error():
+    stones = Terrain("stones", seed=1)
+    spec = EpisodeSpec(command="walk", terrain=stones, foothold_map=True, map_error=(0.02, -0.01))
+    assert spec.to_dict()["foothold_map"] is True and list(spec.to_dict()["map_error"]) == [0.02, -0.01]
+    assert EpisodeSpec.from_dict(spec.to_dict()) == spec
+    assert spec.key() != EpisodeSpec(command="walk", terrain=stones, foothold_map=True).key()
+    assert "foothold_map" not in EpisodeSpec(command="walk", terrain=stones).to_dict()
+    with pytest.raises(ValueError, match="needs a field"):
+        EpisodeSpec(foothold_map=True)
+    with pytest.raises(ValueError, match="needs foothold_map"):
+        EpisodeSpec(command="walk", terrain=stones, map_error=(0.02, 0.0))
+    with pytest.raises(ValueError, match=r"\(dx, dy\)"):
+        EpisodeSpec(command="walk", terrain=stones, foothold_map=True, map_error=(0.02,))
