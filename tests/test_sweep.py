@@ -13,6 +13,7 @@ from solo_gym.compare.store import RESULTS_FILE
 from solo_gym.episodes import PUSH_CYCLE, EpisodeSpec, with_sensors
 from solo_gym.rollout import env_options
 from solo_gym.sweep import MAX_CELLS, breaking_point, build_grids, cell_spec, load_grid_file, parse_param, plan_sweep
+from solo_gym.sweep.grid import parse_values
 from solo_gym.sweep.report import SweepRunInfo, write_sweep_report
 from solo_gym.sweep.stats import crossing, wilson
 
@@ -226,3 +227,74 @@ def test_compare_takes_the_backend_options(tmp_path, capsys, monkeypatch):
     with pytest.raises(SystemExit) as exit_:
         main(["compare", "--scenario", "straight", "--out", str(tmp_path), "--backend", "dask"])
     assert exit_.value.code == 2 and "invalid choice: 'dask'" in capsys.readouterr().err
+
+
+# --- names and sizes that must not reach the file system or memory --------------------------------
+@pytest.mark.parametrize("name", ["../../evil", "/tmp/x", "a/b", "..", ".", "x*y", "", "grid 2"])
+def test_grid_names_must_be_plain_names(tmp_path, name):
+    path = tmp_path / "grids.toml"
+    path.write_text(f'[grid."{name}"]\npayload = [0, 1]\n')
+    with pytest.raises(ValueError, match=r"a grid name must be a plain name .*got " + re.escape(repr(name))):
+        load_grid_file(path)
+
+
+def test_the_cli_refuses_a_grid_name_that_leaves_out_before_any_episode(tmp_path, capsys, monkeypatch):
+    import solo_gym.compare.run as run
+
+    monkeypatch.setattr(run, "run_job", lambda payload: pytest.fail("an episode ran"))
+    (tmp_path / "grids.toml").write_text('[grid."../../evil"]\npayload = [0, 1]\n[grid.ok-1.5_x]\npayload = [2]\n')
+    out = tmp_path / "a" / "b" / "out"
+    args = ["sweep", "--variants", "linear", "--seeds", "1", "--out", str(out), "--grid", str(tmp_path / "grids.toml")]
+    with pytest.raises(SystemExit) as exit_:
+        main(args)
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "a grid name must be a plain name" in err and "'../../evil'" in err and "Traceback" not in err
+    assert not list(tmp_path.rglob("*.png"))
+
+
+def test_plots_are_written_only_inside_the_output_folder(tmp_path):
+    """Defence in depth: a grid that reaches the report with a path for a name writes nothing outside."""
+    from solo_gym.sweep.grid import Grid
+
+    out = tmp_path / "out"
+    out.mkdir()
+    grids = [Grid("../escaped", (("payload", (0.0, 1.0)),))]
+    with pytest.raises(ValueError, match="a grid name must be a plain name"):
+        plan_sweep(grids, ["linear"], seeds=1)
+    planned = plan_sweep(build_grids(["payload=0,1"]), ["linear"], seeds=1)
+    records = {item.key: _record(item, False, 0.1) for item in planned}
+    run = SweepRunInfo("walk", 1, "local", 1, 0.0, 0, len(records), "solo-gym sweep ...")
+    with pytest.raises(ValueError, match="a plot's file name must be a plain name in the output folder"):
+        write_sweep_report(out, grids, planned, records, ["linear"], run)
+    assert not list(tmp_path.rglob("*.png"))
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ({"start": 0, "stop": 1, "num": 1e9}, "num = 1e+09 values; at most 10000"),
+        ({"start": 0, "stop": 1, "num": 10_001}, "num = 10001 values; at most 10000"),
+        ({"start": 0, "stop": 1, "num": float("inf")}, "num must be a whole number >= 1, got inf"),
+        ({"start": 0, "stop": 1, "num": float("nan")}, "num must be a whole number >= 1, got nan"),
+        ("0:1e308:1e-308", "has infinitely many values; at most 10000"),
+        ("0:1e20:1", "has about 1e+20 values; at most 10000"),
+        ("0:10000:0.5", "has 20001 values; at most 10000"),
+        ("-1e308:1e308:1e307", "finite bounds (their difference too)"),
+        ({"start": -1e308, "stop": 1e308, "num": 3}, "finite bounds (their difference too)"),
+    ],
+)
+def test_huge_or_overflowing_ranges_are_refused_before_any_value_is_made(spec, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        parse_values("payload", spec)
+
+
+def test_the_cli_refuses_a_huge_num_range_with_exit_2(tmp_path, capsys):
+    (tmp_path / "grid.toml").write_text("payload = {start = 0, stop = 1, num = 1e9}\n")
+    base = ["sweep", "--variants", "linear", "--seeds", "1", "--out", str(tmp_path / "out")]
+    with pytest.raises(SystemExit) as exit_:
+        main([*base, "--grid", str(tmp_path / "grid.toml")])
+    assert exit_.value.code == 2 and "at most 10000" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        main([*base, "--param", "payload=0:1e308:1e-308"])
+    assert exit_.value.code == 2 and "infinitely many values" in capsys.readouterr().err

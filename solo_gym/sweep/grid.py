@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from itertools import product
@@ -30,6 +31,8 @@ from solo_gym.episodes import GAIT_PHASES
 MAX_CELLS = 100_000  # cells of all grids together above which a sweep needs confirming (--yes)
 MAX_RANGE_VALUES = 10_000  # values one range may expand to
 DEFAULT_GRID = "grid"  # name of a grid given by --param or at the top level of a file
+# A grid's name starts the names of its plot files in --out: a plain file name, no folders.
+GRID_NAME = re.compile(r"[A-Za-z0-9_.-]+")
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,19 @@ class Grid:
         return dict(self.axes)[name]
 
 
+def check_grid_name(name: Any, where: str = "grid") -> str:
+    """Return ``name`` if it is a plain grid name (letters, digits, ``_ . -``; not ``.`` or ``..``).
+
+    Raises ValueError otherwise: the name starts the names of the grid's plot files.
+    """
+    if not isinstance(name, str) or not GRID_NAME.fullmatch(name) or name in (".", ".."):
+        raise ValueError(
+            f"{where}: a grid name must be a plain name of letters, digits, '_', '.' or '-' "
+            f"(it names the grid's plot files in the output folder), got {name!r}"
+        )
+    return name
+
+
 def cell_name(cell: Mapping[str, float]) -> str:
     """Return the case name of a cell, e.g. "payload=1.5,push_force=30" ("baseline" without axes)."""
     return ",".join(f"{k}={v:g}" for k, v in cell.items()) or "baseline"
@@ -160,26 +176,38 @@ def _number(text: Any, name: str, what: str) -> float:
 
 
 def expand_range(name: str, start: Any, stop: Any, step: Any = None, num: Any = None) -> list[float]:
-    """Return start, start+step, ... up to stop inclusive (or ``num`` evenly spaced values)."""
+    """Return start, start+step, ... up to stop inclusive (or ``num`` evenly spaced values).
+
+    At most :data:`MAX_RANGE_VALUES` values, checked before any is made.
+    """
     a, b = _number(start, name, "range start"), _number(stop, name, "range stop")
     if (step is None) == (num is None):
         raise ValueError(f"{name}: a range needs exactly one of step or num, e.g. {name}=0:2:0.5")
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(b - a)):
+        raise ValueError(f"{name}: a range needs finite bounds (their difference too), got start {a:g}, stop {b:g}")
     if num is not None:
         count = _number(num, name, "num")
-        if count != int(count) or count < 1:
+        if not math.isfinite(count) or count != int(count) or count < 1:
             raise ValueError(f"{name}: num must be a whole number >= 1, got {num!r}")
+        if count > MAX_RANGE_VALUES:
+            raise ValueError(f"{name}: a range of num = {count:g} values; at most {MAX_RANGE_VALUES}")
         count = int(count)
         if count == 1:
             return [a]
         return [a + (b - a) * i / (count - 1) for i in range(count)]
     d = _number(step, name, "range step")
-    if not d > 0 or not all(math.isfinite(x) for x in (a, b, d)):
+    if not (d > 0 and math.isfinite(d)):
         raise ValueError(f"{name}: a range needs finite bounds and a step > 0, got {start}:{stop}:{step}")
     if b < a:
         raise ValueError(f"{name}: empty range {a:g}:{b:g}:{d:g} (stop below start)")
-    count = int(math.floor((b - a) / d + 1e-9)) + 1
-    if count > MAX_RANGE_VALUES:
-        raise ValueError(f"{name}: the range {a:g}:{b:g}:{d:g} has {count} values; at most {MAX_RANGE_VALUES}")
+    steps = (b - a) / d  # inf for a tiny step: too many values, like any count over the limit
+    count = int(math.floor(steps + 1e-9)) + 1 if steps < MAX_RANGE_VALUES else None
+    if count is None or count > MAX_RANGE_VALUES:
+        if not math.isfinite(steps):
+            many = "infinitely many"
+        else:
+            many = f"{math.floor(steps + 1e-9) + 1}" if steps < 1e12 else f"about {steps:.3g}"
+        raise ValueError(f"{name}: the range {a:g}:{b:g}:{d:g} has {many} values; at most {MAX_RANGE_VALUES}")
     return [round(a + i * d, 12) for i in range(count)]
 
 
@@ -253,6 +281,7 @@ def load_grid_file(path: str | os.PathLike) -> list[Grid]:
         if not isinstance(tables, Mapping) or not all(isinstance(t, Mapping) for t in tables.values()):
             raise ValueError(f"{where}: [grid.NAME] sections must be tables of parameters")
         for name, table in tables.items():
+            check_grid_name(name, where)
             if name == DEFAULT_GRID and grids:
                 raise ValueError(f"{where}: a grid named {DEFAULT_GRID!r} clashes with the top-level parameters")
             grids.append(Grid(name, _file_axes(table, f"{where} [grid.{name}]")))

@@ -26,7 +26,7 @@ from solo_gym.episodes import (
     with_sensors,
 )
 from solo_gym.perturbations import ExtraMass
-from solo_gym.sweep.grid import Grid, cell_name
+from solo_gym.sweep.grid import Grid, cell_name, check_grid_name
 
 SWEEP_SCENARIOS = ("walk", "straight", "s-turn")
 SPEED_HOLD = 2.0  # seconds a swept walk speed is held after its ramp
@@ -96,7 +96,7 @@ def plan_sweep(
     if not variants:
         raise ValueError("a sweep needs at least one variant")
     check_sensors(sensors)
-    names = [g.name for g in grids]
+    names = [check_grid_name(g.name) for g in grids]
     if len(set(names)) != len(names):
         raise ValueError(f"grid names must differ, got {names}")
     planned = []
