@@ -48,7 +48,7 @@ RAMP_SPEED = 1.6  # m/s, the ramp's default top (beyond every variant's fall so 
 HOLD_WINDOWS: dict[str, tuple[float, float]] = {"straight": (4.0, 6.0)}
 
 TERRAIN_KINDS = ("flat", "bumpy", *FIELD_KINDS)
-# Per field kind, its parameters and their defaults (the headline settings), metres.
+# Per field kind, its parameters and their defaults (the headline settings of solo_gym.terrain), metres.
 FIELD_PARAMS: dict[str, dict[str, float]] = {"gaps": HEADLINE_GAPS, "stones": HEADLINE_STONES}
 WALK_ACCELERATION = WALK_SPEED / (WALK_RAMP[1] - WALK_RAMP[0])  # m/s², the walk's ramp (faster walks ramp longer)
 OPTIONAL_FIELDS = (

@@ -45,7 +45,7 @@ class FieldConfig:
     ground_half_width: float = 5.0  # metres, lateral half-width of the solid ground and the gaps
     pit_depth: float = 0.25  # metres below the tops: deeper than a leg reaches (0.32 m) from the standing base (0.24 m)
     track_y: float = 0.147  # metres, lateral position of the two foot tracks (shoulders_xy of the planner)
-    spacing_jitter: float = 0.1  # relative jitter of the gap spacing (the issue: ≤ 10 %)
+    spacing_jitter: float = 0.1  # relative jitter of the gap spacing (at most 10 %)
     foot_radius: float = FOOT_RADIUS  # metres, foot sphere
     # The controller's projection keeps the foot centre this far inside a top beyond the foot
     # radius (swing tracking error at touchdown, ≈1 cm measured on flat ground, plus slack);
@@ -59,7 +59,7 @@ class FieldConfig:
 
 
 FIELD = FieldConfig()
-# Headline settings (issue 20): gaps of 0.10 m every 0.40 m; stones of 0.20 m with 0.06 m gaps.
+# Headline settings (the README reports them): gaps of 0.10 m every 0.40 m; stones of 0.20 m, 0.06 m apart.
 HEADLINE_GAPS = {"gap": 0.10, "spacing": 0.40, "length": 2.0}  # metres
 HEADLINE_STONES = {"stone_size": 0.20, "gap": 0.06, "jitter": 0.02, "length": 2.0}  # metres
 NOMINAL_SPEED = 0.3  # m/s, the walk through the fields (traversability is checked at this speed)
