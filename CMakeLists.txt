@@ -106,16 +106,13 @@ target_link_libraries(solo_native_core PUBLIC Eigen3::Eigen PRIVATE pinocchio::p
 target_compile_options(solo_native_core PRIVATE -Wall -Wextra -Wno-unused-parameter)
 
 # --- the Python module controllers.native._native ------------------------------------------
-nanobind_add_module(_native NB_STATIC NOMINSIZE "${_src}/bindings.cpp" "${_src}/linear_mpc_bindings.cpp")
+# One extension module for the stack's blocks, its linear MPC and its DDP (controllers/native/__init__.py loads it).
+nanobind_add_module(_native NB_STATIC NOMINSIZE "${_src}/bindings.cpp" "${_src}/linear_mpc_bindings.cpp"
+                    "${_src}/ddp_bindings.cpp" "${_src}/ddp.cpp" "${_src}/ddp_models.cpp")
 target_link_libraries(_native PRIVATE solo_native_core)
 # libpinocchio_* and friends live in the cmeel prefix of the same site-packages.
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
 install(TARGETS _native LIBRARY DESTINATION controllers/native)
-# --- the native DDP of the centroidal MPC: controllers.native._ddp (Eigen only) ---------------
-nanobind_add_module(_ddp NB_STATIC NOMINSIZE "${_src}/ddp_bindings.cpp" "${_src}/ddp.cpp" "${_src}/ddp_models.cpp")
-target_link_libraries(_ddp PRIVATE Eigen3::Eigen)
-target_compile_options(_ddp PRIVATE -Wall -Wextra -Wno-unused-parameter)
-install(TARGETS _ddp LIBRARY DESTINATION controllers/native)
 
 # --- the simulator side: solo_gym.native._plant (MuJoCo stepped from C++) ----------------------
 file(GLOB _mujoco_lib "${_mujoco_dir}/libmujoco.so.*")

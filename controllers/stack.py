@@ -4,6 +4,15 @@ Data flows one way through a tick:
 measurement → estimator → gait/footsteps/swing → (MPC, every period, released after its
 latency) → WBC (IK + QP) → joint targets and feed-forward torques for the motor-board PD.
 
+:class:`ControlStack` is backend-neutral: the MPC period's Python part (problem, solve, latency,
+footstep expert), the per-period inputs (footstep residual, foothold regions), ``info()`` and
+``snapshot()``, over a *tick core* that runs the blocks of a tick and holds the one latency queue.
+The tick core has two implementations, chosen in :func:`controllers.backend.make_core`:
+:class:`PythonTickCore` here (the readable reference) and the C++ one
+(``controllers.native.stack.NativeTickCore``), which also solves the linear MPC itself, so that a
+whole env step is one native call. A plug-in MPC (any :class:`~controllers.mpc.base.MPCVariant`
+assigned to ``stack.mpc``) is solved in Python at each period on either core.
+
 Frames: o = odometry frame, where the reference velocity moves the robot (paper Fig. 3);
 h = horizontal frame of the base now (origin at the base, yaw only). The tasks never use
 an estimated base position (paper §III-A): the base is taken to be where the reference
@@ -15,20 +24,20 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import NamedTuple, Protocol
 
 import numpy as np
 import pinocchio as pin
 
+from controllers import backend as backends
 from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, Estimator
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.geometry import rot2
 from controllers.interface import GroundTruth, Measurement, StackOutput
-from controllers.mpc import make_mpc
 from controllers.mpc.base import CentroidalBody, MPCProblem, MPCSolution, MPCVariant, reference_states
-from controllers.native import resolve_backend
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
 from controllers.wbc import WholeBodyController
@@ -113,23 +122,95 @@ class StackSnapshot(NamedTuple):
     mpc_iterations: int
     mpc_solve_time: float  # wall clock of the last solve
     mpc_failures: int
+    foothold_regions: tuple[np.ndarray, ...] | None = None  # convex polygons (k_i, 2) in h, CCW, metres
+
+
+class AppliedSolution(NamedTuple):
+    """The MPC solution a tick core applies now (for snapshots; frames as in :class:`StackSnapshot`)."""
+
+    solve_tick: int
+    odom_xy: np.ndarray  # (2,) reference base position in o at the solve
+    yaw_ref: float  # reference yaw in o at the solve
+    states: np.ndarray  # (N, 12) predicted x_1..x_N, MPC frame
+    footholds: np.ndarray | None  # (N, 4, 3) contact points of the solution, MPC frame
+    contacts: np.ndarray  # (N, 4) bool, contact rows of the solution
+
+
+class CorePlan(NamedTuple):
+    """A tick core's plan after a tick (copies; what :meth:`ControlStack.snapshot` reports)."""
+
+    tick: int
+    odom_xy: np.ndarray
+    odom_yaw: float
+    contacts: np.ndarray  # (4,) bool, planned stance now
+    heuristic_targets_o: np.ndarray  # (4, 2)
+    opt_targets_o: np.ndarray  # (4, 2)
+    opt_valid: np.ndarray  # (4,) bool
+    feet_desired_o: np.ndarray  # (4, 3)
+    forces_mpc_h: np.ndarray  # (12,)
+    forces_wbc_h: np.ndarray | None  # (12,), None before a tick
+    applied: AppliedSolution | None
+
+
+class TickCore(Protocol):
+    """What :class:`ControlStack` asks of a tick core (:class:`PythonTickCore` or the native one).
+
+    A tick is :meth:`tick_begin` (estimator, gait, footsteps, swing) then :meth:`tick_end` (a
+    built-in MPC solve at a period's first tick, the latency queue, forces, WBC, odometry); when
+    :meth:`python_mpc_due`, the stack solves the MPC in Python between the two and hands the
+    result over (:meth:`record_solve`, :meth:`push_solution` or :meth:`drop_optimised_footholds`).
+    """
+
+    tick_index: int
+
+    def reset(self, measurement: Measurement) -> None: ...
+    def set_footstep_residual(self, residual_xy: np.ndarray) -> None: ...
+    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None: ...
+    def set_builtin_mpc(self, mpc: MPCVariant | None, latency_ticks: int, measured: bool) -> None: ...
+    def python_mpc_due(self) -> bool: ...
+    def tick(self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None) -> StackOutput: ...
+    def tick_begin(self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None) -> bool: ...
+    def tick_end(self) -> StackOutput: ...
+    def mpc_problem(self, residual_xy: np.ndarray) -> tuple[MPCProblem, np.ndarray]: ...
+    def record_solve(self, solution: MPCSolution) -> None: ...
+    def push_solution(self, pending: _Pending) -> None: ...
+    def drop_optimised_footholds(self) -> None: ...
+    def counters(self) -> dict: ...
+    def plan(self) -> CorePlan: ...
+    def footstep_features(self, command: np.ndarray) -> FootstepFeatures: ...
+    def block_times(self) -> tuple[float, ...]: ...
+
+
+def foothold_regions_array(regions) -> tuple[np.ndarray, ...] | None:
+    """Return foothold regions as read-only float arrays (k_i, 2), or None; raise ValueError if malformed.
+
+    ``regions``: None (no map) or a sequence of convex polygons, each (k_i >= 3, 2) vertices
+    counter-clockwise in h, metres.
+    """
+    if regions is None:
+        return None
+    if isinstance(regions, np.ndarray) or not isinstance(regions, Sequence):
+        raise ValueError(f"foothold regions must be None or a sequence of (k, 2) arrays, got {type(regions).__name__}")
+    out = []
+    for i, polygon in enumerate(regions):
+        arr = np.array(polygon, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 3:
+            raise ValueError(f"foothold region {i}: expected shape (k >= 3, 2), got {arr.shape}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"foothold region {i}: vertices must be finite")
+        arr.setflags(write=False)
+        out.append(arr)
+    return tuple(out)
 
 
 class ControlStack:
     """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode.
 
-    ``backend``: "python" (this class) or "native" (:class:`controllers.native.stack.NativeControlStack`,
-    the same stack on the C++ tick); None picks the default of :func:`controllers.native.resolve_backend`.
+    ``backend``: "python" (the reference tick core, :class:`PythonTickCore`, and the reference
+    MPC solvers) or "native" (the C++ tick core and solvers); None picks the default of
+    :func:`controllers.backend.resolve_backend`. Both have this interface and the same results
+    to rounding.
     """
-
-    backend = "python"
-
-    def __new__(cls, *args, backend: str | None = None, **kwargs):
-        if cls is ControlStack and resolve_backend(backend) == "native":
-            from controllers.native.stack import NativeControlStack
-
-            cls = NativeControlStack
-        return super().__new__(cls)
 
     def __init__(
         self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None, backend: str | None = None
@@ -138,14 +219,317 @@ class ControlStack:
         self.config = config or StackConfig()
         cfg = self.config
         self.variant = variant
+        self.backend = backends.resolve_backend(backend)
         body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
-        self.mpc: MPCVariant = make_mpc(variant, cfg.mpc, body, stack_backend=self.backend)
+        mpc = backends.make_mpc(variant, cfg.mpc, body, self.backend)
         # A variant that optimises the touchdowns (paper eq. 14): they replace the heuristic
         # ones of the swing feet, if within ``mpc.reach_limit`` of their shoulders.
-        self.optimises_footsteps = bool(self.mpc.optimises_footsteps)
+        self.optimises_footsteps = bool(mpc.optimises_footsteps)
         if variant not in cfg.latency:
             raise ValueError(f"StackConfig.latency has no solve delay for variant {variant!r}: {dict(cfg.latency)}")
         self.latency_ticks = int(round(cfg.latency[variant] / cfg.tick))
+        # Pure functions of the config (shoulders, heuristic): for footstep decisions and observations.
+        self.planner = FootstepPlanner(cfg.planner, Gait(cfg.gait).stance_duration)
+        self.base_height_ref = robot.standing_height  # metres, base above the ground at q_init
+        self.core: TickCore = backends.make_core(self.backend, robot, cfg, self.optimises_footsteps, mpc.reach_limit)
+        self._residual = np.zeros((N_LEGS, 2))
+        self.foothold_regions: tuple[np.ndarray, ...] | None = None
+        # Imitation (agents/): a footsteps MPC solved on every period's problem, zero residual.
+        self.footstep_expert = None
+        self.expert_decision: FootstepDecision | None = None
+        self._mpc: MPCVariant = mpc
+        self._route_mpc()
+
+    # ------------------------------------------------------------------ the MPC
+    @property
+    def mpc(self) -> MPCVariant:
+        """The MPC solved at every period; assign any :class:`MPCVariant` to plug one in (solved in Python)."""
+        return self._mpc
+
+    @mpc.setter
+    def mpc(self, mpc: MPCVariant) -> None:
+        self._mpc = mpc
+        self._route_mpc()
+
+    def _route_mpc(self) -> None:
+        """Let the core solve the MPC itself when it can (its own solver, no footstep expert)."""
+        builtin = self._mpc if self.footstep_expert is None else None
+        self.core.set_builtin_mpc(builtin, self.latency_ticks, self.config.latency_mode == "measured")
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, measurement: Measurement, ground_truth: GroundTruth | None = None) -> None:
+        """Start an episode from the robot standing still at (about) q_init."""
+        self._residual[:] = 0.0
+        self.mpc.reset()
+        self.core.reset(measurement)
+        self.set_foothold_regions(None)
+
+    def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
+        """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
+        residual_xy = np.asarray(residual_xy, dtype=float)
+        if residual_xy.shape != (N_LEGS, 2):
+            raise ValueError(f"footstep residual must have shape (4, 2), got {residual_xy.shape}")
+        self._residual[:] = residual_xy
+        self.core.set_footstep_residual(self._residual)
+
+    def set_foothold_regions(self, regions: Sequence[np.ndarray] | None) -> None:
+        """Hold the foothold regions of the coming MPC periods (None: no map) until replaced.
+
+        ``regions``: convex polygons, each (k_i, 2) vertices counter-clockwise in h (the frame of
+        :attr:`touchdown_targets_h`), metres; set once per MPC period before the tick that plans.
+        Both tick cores take and hold them (the footstep targets do not use them yet).
+        """
+        self.foothold_regions = foothold_regions_array(regions)
+        self.core.set_foothold_regions(self.foothold_regions)
+
+    # ------------------------------------------------------------------ tick
+    def tick(
+        self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None = None
+    ) -> StackOutput:
+        """Run one 1 ms control tick and return the PD commands.
+
+        ``command`` = (vx, vy, wz) reference in h (metres/second, radians/second).
+        ``ground_truth`` is passed to the estimator (used only in its ground-truth mode).
+
+        Raises ValueError (or TypeError) for malformed input, including non-finite readings, and
+        :class:`~controllers.errors.ControllerError` only for a numerical breakdown of the stack
+        itself (estimator or WBC); an MPC or QP failure takes its fallback instead.
+        """
+        core = self.core
+        if not core.python_mpc_due():
+            return core.tick(measurement, command, ground_truth)
+        core.tick_begin(measurement, command, ground_truth)
+        self._solve_mpc()
+        return core.tick_end()
+
+    def run_ticks(self, plant, commands: np.ndarray) -> tuple[int, bool]:
+        """Run ticks against a plant, one per row of ``commands`` (n, 3); return (ticks run, diverged).
+
+        ``plant`` gives each tick's reading and takes its PD commands (``solo_gym``'s plants):
+        ``plant.measure()`` → (Measurement, GroundTruth or None), ``plant.actuate(output)`` →
+        whether the simulation diverged; a plant with a ``capsule`` (MuJoCo stepped from C++)
+        runs on the native core in native calls. Stops after a diverged tick; errors of a tick
+        propagate as from :meth:`tick` (the plant counts the readings taken).
+        """
+        capsule = getattr(plant, "capsule", None)
+        if capsule is not None:
+            return self.core.run_plant_ticks(capsule, commands, self._solve_mpc)
+        ticks = 0
+        for command in commands:
+            measurement, truth = plant.measure()
+            ticks += 1
+            if plant.actuate(self.tick(measurement, command, truth)):
+                return ticks, True
+        return ticks, False
+
+    def _solve_mpc(self) -> None:
+        """The MPC period in Python, between the core's tick_begin and tick_end."""
+        core = self.core
+        n = core.tick_index
+        problem, contacts = core.mpc_problem(self._residual)
+        start = time.perf_counter()
+        solution = self.mpc.solve(problem)
+        wall = time.perf_counter() - start
+        core.record_solve(solution)
+        if self.footstep_expert is not None:
+            self.expert_decision = self._expert_decision(problem, solution)
+        if not solution.success:
+            # Keep applying the previous solution; counted for info. The
+            # footsteps variant falls back to the heuristic touchdowns.
+            core.drop_optimised_footholds()
+            logger.debug("MPC solve failed at tick %d: %s", n, solution.status)
+            return
+        if self.config.latency_mode == "fixed":
+            delay = self.latency_ticks
+        else:
+            delay = max(1, int(np.ceil(wall / self.config.tick)))
+        v_ref = core.mpc_input[9:12].copy()
+        heuristic = problem.footholds[contacts.argmax(axis=0), np.arange(N_LEGS), :2]
+        core.push_solution(
+            _Pending(n + delay, n, solution, contacts, core.odom_xy.copy(), core.odom_yaw, v_ref, heuristic)
+        )
+
+    # ------------------------------------------------------------------ learning (agents/)
+    def set_footstep_expert(self, mpc) -> None:
+        """Solve ``mpc`` (a footsteps MPC, reset here) on every period's problem; None: stop.
+
+        Its decision for the heuristic footholds (zero residual) lands in ``expert_decision``
+        at each solve. Passing the stack's own footsteps MPC reuses its solution (no second solve).
+        """
+        if mpc is not None:
+            if not hasattr(mpc, "solver_config") or not hasattr(mpc.solver_config, "d_lim"):
+                raise TypeError(f"the footstep expert must be a footsteps MPC, got {type(mpc).__name__}")
+            if mpc is not self.mpc:
+                mpc.reset()
+        self.footstep_expert = mpc
+        self.expert_decision = None
+        self._route_mpc()
+
+    def _expert_decision(self, problem: MPCProblem, solution: MPCSolution) -> FootstepDecision:
+        expert = self.footstep_expert
+        v_ref = self.core.mpc_input[9:12].copy()
+        d_lim = expert.solver_config.d_lim
+        if expert is self.mpc and not self._residual.any():
+            return self.footstep_decision(problem, solution, v_ref, d_lim)
+        heuristic_problem, _ = self.core.mpc_problem(np.zeros((N_LEGS, 2)))
+        return self.footstep_decision(heuristic_problem, expert.solve(heuristic_problem), v_ref, d_lim)
+
+    def footstep_decision(
+        self, problem: MPCProblem, solution: MPCSolution, v_ref: np.ndarray, d_lim: float
+    ) -> FootstepDecision:
+        """Return a footsteps solution's next touchdowns as residuals on the problem's heuristic footholds.
+
+        Reachable = within ``d_lim`` of the shoulder where the reference puts it at landing, as the
+        stack requires of the swing feet (``PythonTickCore._take_optimised_footholds``); ``v_ref`` =
+        (vx, vy, wz) the reference the problem was built for.
+        """
+        contacts = np.asarray(problem.contacts, dtype=bool)
+        starts = np.zeros_like(contacts)
+        starts[1:] = contacts[1:] & ~contacts[:-1]
+        has = starts.any(axis=0)
+        node = np.where(has, starts.argmax(axis=0), 0)
+        legs = np.arange(N_LEGS)
+        heuristic = problem.footholds[node, legs, :2].copy()
+        optimised = np.asarray(solution.footholds, dtype=float)[node, legs, :2]
+        landing = np.where(has, node * self.config.mpc.dt, np.inf)
+        shoulders = self.planner.shoulders_at(np.where(has, landing, 0.0), v_ref)
+        valid = has & bool(solution.success) & np.isfinite(optimised).all(axis=1)
+        valid &= np.linalg.norm(np.nan_to_num(optimised) - shoulders, axis=1) <= d_lim
+        touchdown = np.where(valid[:, None], np.nan_to_num(optimised), heuristic)
+        residual = np.zeros((N_LEGS, 2))
+        for i in np.flatnonzero(valid):
+            # Targets are shoulder + offset turned by the reference yaw at landing (eq. 11).
+            residual[i] = rot2(v_ref[2] * landing[i]).T @ (touchdown[i] - heuristic[i])
+        return FootstepDecision(residual, valid, touchdown, heuristic, landing)
+
+    def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
+        """Return what a footstep policy may observe before the next tick (estimates, plan, command)."""
+        return self.core.footstep_features(command)
+
+    # ------------------------------------------------------------------ state (read from the core)
+    @property
+    def tick_index(self) -> int:
+        """Ticks since reset."""
+        return self.core.tick_index
+
+    @property
+    def odom_xy(self) -> np.ndarray:
+        """(2,) reference base position in o, metres."""
+        return self.core.odom_xy
+
+    @property
+    def odom_yaw(self) -> float:
+        """Reference yaw in o, radians."""
+        return self.core.odom_yaw
+
+    @property
+    def mpc_input(self) -> np.ndarray | None:
+        """Low-passed MPC inputs (12,): height, roll, pitch, v_h (3), w_h (3), v_ref (3); None before a tick."""
+        return self.core.mpc_input
+
+    @property
+    def estimate(self) -> EstimatedState:
+        """The estimate of the last tick (the estimator's output)."""
+        return self.core.estimate
+
+    @property
+    def wbc_output(self):
+        """The WBC output of the last tick (:class:`controllers.wbc.WBCOutput`)."""
+        return self.core.wbc_output
+
+    @property
+    def gait(self):
+        """The gait of the core (``row``, ``table``)."""
+        return self.core.gait
+
+    @property
+    def mpc_solves(self) -> int:
+        return self.core.counters()["mpc_solves"]
+
+    @property
+    def mpc_failures(self) -> int:
+        return self.core.counters()["mpc_failures"]
+
+    @property
+    def last_mpc_solve_time(self) -> float:
+        """Wall clock of the last MPC solve, seconds."""
+        return self.core.counters()["mpc_solve_time"]
+
+    @property
+    def solution_age(self) -> int:
+        """Ticks since the state that the applied MPC solution was computed from (-1: none yet)."""
+        applied = self.core.applied_solve_tick
+        return -1 if applied < 0 else self.core.tick_index - applied
+
+    @property
+    def touchdown_targets_h(self) -> np.ndarray:
+        """Heuristic touchdown points (4, 2) of the current period, in h now, metres."""
+        plan = self.core.plan()
+        return (plan.heuristic_targets_o - plan.odom_xy) @ rot2(plan.odom_yaw)
+
+    def block_times(self) -> dict[str, float]:
+        """Return the wall-clock seconds of each block in the last tick (not deterministic)."""
+        names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
+        return dict(zip(names, self.core.block_times(), strict=True))
+
+    def info(self) -> dict:
+        """Return the deterministic solver statistics of the episode so far."""
+        c = self.core.counters()
+        applied = c["applied_solve_tick"]
+        return {
+            "mpc_status": c["mpc_status"],
+            "mpc_iterations": int(c["mpc_iterations"]),
+            "mpc_solves": int(c["mpc_solves"]),
+            "mpc_failures": int(c["mpc_failures"]),
+            "mpc_solution_age": -1 if applied < 0 else int(c["tick_index"] - applied),
+            "wbc_status": c["wbc_status"],
+            "wbc_iterations": int(c["wbc_iterations"]),
+            "wbc_failures": int(c["wbc_failures"]),
+            "commands_clipped": int(c["commands_clipped"]),
+            "footstep_fallbacks": int(c["footstep_fallbacks"]),
+            # Mean distance of the optimised touchdowns from the heuristic ones (footsteps variant), metres.
+            "footstep_offset_mean": c["footstep_offset_sum"] / max(c["footstep_offset_count"], 1),
+        }
+
+    def snapshot(self) -> StackSnapshot:
+        """Return copies of the current plan (targets, forces, applied MPC solution) for logging."""
+        plan = self.core.plan()
+        c = self.core.counters()
+        applied = plan.applied
+        optimised = self.optimises_footsteps
+        return StackSnapshot(
+            tick=int(plan.tick),
+            odom_xy=plan.odom_xy,
+            odom_yaw=float(plan.odom_yaw),
+            contacts=plan.contacts,
+            touchdown_heuristic_h=(plan.heuristic_targets_o - plan.odom_xy) @ rot2(plan.odom_yaw),
+            touchdown_optimised_o=plan.opt_targets_o if optimised else None,
+            touchdown_optimised_valid=plan.opt_valid if optimised else np.zeros(N_LEGS, dtype=bool),
+            feet_desired_o=plan.feet_desired_o,
+            forces_mpc_h=plan.forces_mpc_h,
+            forces_wbc_h=None if plan.tick == 0 else plan.forces_wbc_h,
+            solution_tick=-1 if applied is None else int(applied.solve_tick),
+            solution_odom_xy=None if applied is None else applied.odom_xy,
+            solution_yaw=0.0 if applied is None else float(applied.yaw_ref),
+            predicted_states=None if applied is None else applied.states,
+            solution_footholds=None if applied is None else applied.footholds,
+            solution_contacts=None if applied is None else applied.contacts,
+            mpc_status=str(c["mpc_status"]),
+            mpc_iterations=int(c["mpc_iterations"]),
+            mpc_solve_time=float(c["mpc_solve_time"]),
+            mpc_failures=int(c["mpc_failures"]),
+            foothold_regions=self.foothold_regions,
+        )
+
+
+class PythonTickCore:
+    """The reference tick core: the Python blocks of one tick and the latency queue (see :class:`TickCore`)."""
+
+    def __init__(self, robot: RobotModel, config: StackConfig, optimises_footsteps: bool, reach_limit: float) -> None:
+        cfg = self.config = config
+        self.robot = robot
+        self.optimises_footsteps = bool(optimises_footsteps)
+        self.reach_limit = float(reach_limit)
         # The IMU-only window after a contact switch is one MPC period (authors' code).
         self.estimator = Estimator(robot, cfg.estimator, dt=cfg.tick, switch_window=cfg.mpc_every)
         self.gait = Gait(cfg.gait)
@@ -157,12 +541,12 @@ class ControlStack:
         self._com_offset = np.asarray(robot.com_offset_init, dtype=float)
         self._residual = np.zeros((N_LEGS, 2))
         self._command_limits = np.asarray(cfg.command_limits, dtype=float)
+        self.foothold_regions: tuple[np.ndarray, ...] | None = None  # held; not used by the blocks yet
         self.tick_index = 0
         self._pending: deque[_Pending] = deque()
         self._applied: _Pending | None = None
-        # Imitation (agents/): a footsteps MPC solved on every period's problem, zero residual.
-        self.footstep_expert = None
-        self.expert_decision: FootstepDecision | None = None
+        self.estimate: EstimatedState | None = None
+        self.wbc_output = None
         self.reset_counters()
 
     # ------------------------------------------------------------------ episode
@@ -181,12 +565,11 @@ class ControlStack:
         self.footstep_offset_sum = 0.0  # metres, optimised vs heuristic touchdowns
         self.footstep_offset_count = 0
 
-    def reset(self, measurement: Measurement, ground_truth: GroundTruth | None = None) -> None:
+    def reset(self, measurement: Measurement) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
         self.tick_index = 0
         self.estimator.reset(measurement)
         self.gait.reset()
-        self.mpc.reset()
         self.wbc.reset(np.asarray(measurement.q_joints, dtype=float))
         self.odom_xy = np.zeros(2)  # reference base position in o, metres
         self.odom_yaw = 0.0  # reference yaw in o, radians
@@ -199,18 +582,27 @@ class ControlStack:
         self.reset_counters()
         self._heuristic_targets_o = feet_xy.copy()  # heuristic touchdowns in o, metres
         self.last_forces = np.tile([0.0, 0.0, self.robot.mass * GRAVITY / N_LEGS], N_LEGS)
-        self.last_footholds = None
         self._opt_targets_o = np.zeros((N_LEGS, 2))  # optimised touchdowns in o (footsteps variant)
         self._opt_valid = np.zeros(N_LEGS, dtype=bool)
         self._opt_solve_tick = 0
         self._block_times = (0.0,) * 6
+        self.estimate = None
+        self.wbc_output = None
 
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
         """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
-        residual_xy = np.asarray(residual_xy, dtype=float)
-        if residual_xy.shape != (N_LEGS, 2):
-            raise ValueError(f"footstep residual must have shape (4, 2), got {residual_xy.shape}")
         self._residual[:] = residual_xy
+
+    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None:
+        """Hold the foothold regions (convex polygons (k_i, 2) in h) until replaced."""
+        self.foothold_regions = regions
+
+    def set_builtin_mpc(self, mpc, latency_ticks: int, measured: bool) -> None:
+        """The reference core solves no MPC itself: the stack's Python MPC period does."""
+
+    def python_mpc_due(self) -> bool:
+        """Whether the next tick starts an MPC period (solved in Python between tick_begin and tick_end)."""
+        return self.tick_index % self.config.mpc_every == 0
 
     def clip_command(self, command: np.ndarray) -> np.ndarray:
         """Return the command clipped to ``config.command_limits``; warn when it had to be."""
@@ -232,15 +624,14 @@ class ControlStack:
     def tick(
         self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None = None
     ) -> StackOutput:
-        """Run one 1 ms control tick and return the PD commands.
+        """One tick without a Python MPC solve (tick_begin + tick_end)."""
+        self.tick_begin(measurement, command, ground_truth)
+        return self.tick_end()
 
-        ``command`` = (vx, vy, wz) reference in h (metres/second, radians/second).
-        ``ground_truth`` is passed to the estimator (used only in its ground-truth mode).
-
-        Raises ValueError (or TypeError) for malformed input, including non-finite readings, and
-        :class:`~controllers.errors.ControllerError` only for a numerical breakdown of the stack
-        itself (estimator or WBC); an MPC or QP failure takes its fallback instead.
-        """
+    def tick_begin(
+        self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None = None
+    ) -> bool:
+        """Estimator, gait, touchdown targets and swing; return whether the MPC is due now."""
         cfg = self.config
         n = self.tick_index
         clock = time.perf_counter
@@ -274,12 +665,18 @@ class ControlStack:
                 targets_o[use] = self._opt_targets_o[use] + self._residual[use] @ rot.T
         self.swing.update(swing, elapsed, duration, targets_o, cfg.tick)
         t2 = clock()
+        self._tick = (t0, t1, t2, v_ref, contacts, rot)
+        return row_tick == 0
 
-        if row_tick == 0:
-            self._solve_mpc(n, est)
+    def tick_end(self) -> StackOutput:
+        """Release solutions, forces, WBC, odometry; return the PD commands."""
+        cfg = self.config
+        n = self.tick_index
+        t0, t1, t2, v_ref, contacts, rot = self._tick
+        est = self.estimate
         self._release_solutions(n)
         f_mpc = self._forces_now(n, contacts)
-        t3 = clock()
+        t3 = time.perf_counter()
 
         feet_pos_h, feet_vel_h, feet_acc_h = self._feet_in_h(rot)
         out = self.wbc.compute(
@@ -304,11 +701,11 @@ class ControlStack:
         self.odom_xy += rot @ v_ref[:2] * cfg.tick
         self.odom_yaw += v_ref[2] * cfg.tick
         self.tick_index = n + 1
-        t4 = clock()
+        t4 = time.perf_counter()
         self._block_times = (t1 - t0, t2 - t1, t3 - t2, out.ik_time, out.qp_time, t4 - t0)
         return StackOutput(out.q_des, out.v_des, out.tau_ff)
 
-    # ------------------------------------------------------------------ pieces
+    # ------------------------------------------------------------------ the MPC period
     def _filter_mpc_input(self, est: EstimatedState, v_ref: np.ndarray) -> None:
         """First-order low-pass of the MPC inputs (authors' code: 15 Hz, ``mpc_input_cutoff``)."""
         h_R_base = pin.rpy.rpyToMatrix(est.base_rpy[0], est.base_rpy[1], 0.0)
@@ -320,8 +717,12 @@ class ControlStack:
         else:
             self.mpc_input += self._lp_alpha * (sample - self.mpc_input)
 
-    def _mpc_problem(self, est: EstimatedState) -> tuple[MPCProblem, np.ndarray]:
-        """Build the MPC problem in h at the ground: footholds at z = 0 (authors' code, paper §IV)."""
+    def mpc_problem(self, residual_xy: np.ndarray) -> tuple[MPCProblem, np.ndarray]:
+        """Build the MPC problem in h at the ground: footholds at z = 0 (authors' code, paper §IV).
+
+        ``residual_xy`` (4, 2): the footstep residual the footholds take (the stack's, or zero
+        for a footstep expert's heuristic problem).
+        """
         cfg = self.config
         n_nodes = cfg.mpc.horizon
         height, roll, pitch = self.mpc_input[0:3]
@@ -338,40 +739,27 @@ class ControlStack:
         rot = rot2(self.odom_yaw)
         feet_xy_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot
         footholds = self.planner.horizon_footholds(
-            contacts, feet_xy_h, cfg.mpc.dt, est.base_linvel_h_avg, v_ref, self._residual
+            contacts, feet_xy_h, cfg.mpc.dt, self.estimate.base_linvel_h_avg, v_ref, residual_xy
         )
         return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), contacts
 
-    def _solve_mpc(self, n: int, est: EstimatedState) -> None:
-        problem, contacts = self._mpc_problem(est)
-        start = time.perf_counter()
-        solution = self.mpc.solve(problem)
-        wall = time.perf_counter() - start
+    def record_solve(self, solution: MPCSolution) -> None:
+        """Count a solve made by the stack's MPC period (``info()``)."""
         self.mpc_solves += 1
+        self.mpc_failures += not solution.success
         self.last_mpc_status = solution.status
         self.last_mpc_iterations = solution.iterations
         self.last_mpc_solve_time = solution.solve_time
-        self.last_footholds = solution.footholds
-        if self.footstep_expert is not None:
-            self.expert_decision = self._expert_decision(est, problem, contacts, solution)
-        if not solution.success:
-            # Keep applying the previous solution; counted for info. The
-            # footsteps variant falls back to the heuristic touchdowns.
-            self.mpc_failures += 1
-            if self.optimises_footsteps and self._opt_valid.any():
-                self.footstep_fallbacks += int(self._opt_valid.sum())
-                self._opt_valid[:] = False
-            logger.debug("MPC solve failed at tick %d: %s", n, solution.status)
-            return
-        if self.config.latency_mode == "fixed":
-            delay = self.latency_ticks
-        else:
-            delay = max(1, int(np.ceil(wall / self.config.tick)))
-        v_ref = self.mpc_input[9:12].copy()
-        heuristic = problem.footholds[contacts.argmax(axis=0), np.arange(N_LEGS), :2]
-        self._pending.append(
-            _Pending(n + delay, n, solution, contacts, self.odom_xy.copy(), self.odom_yaw, v_ref, heuristic)
-        )
+
+    def push_solution(self, pending: _Pending) -> None:
+        """Queue a solution until its release tick."""
+        self._pending.append(pending)
+
+    def drop_optimised_footholds(self) -> None:
+        """A failed solve: the footsteps variant falls back to the heuristic touchdowns."""
+        if self.optimises_footsteps and self._opt_valid.any():
+            self.footstep_fallbacks += int(self._opt_valid.sum())
+            self._opt_valid[:] = False
 
     def _release_solutions(self, n: int) -> None:
         """Apply every pending solution whose latency has elapsed, in order."""
@@ -388,7 +776,7 @@ class ControlStack:
         lands = applied.contacts.argmax(axis=0) * self.config.mpc.dt
         shoulders = self.planner.shoulders_at(lands, applied.v_ref)
         reachable = np.isfinite(footholds).all(axis=1)
-        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self.mpc.reach_limit
+        reachable &= np.linalg.norm(np.nan_to_num(footholds) - shoulders, axis=1) <= self.reach_limit
         self.footstep_fallbacks += int((swing & ~reachable).sum())
         self._opt_valid = swing & reachable
         if self._opt_valid.any():
@@ -397,107 +785,6 @@ class ControlStack:
             self.footstep_offset_count += int(moved.size)
         self._opt_targets_o = applied.odom_xy + np.nan_to_num(footholds) @ rot2(applied.yaw_ref).T
         self._opt_solve_tick = applied.solve_tick
-
-    # ------------------------------------------------------------------ learning (agents/)
-    def set_footstep_expert(self, mpc) -> None:
-        """Solve ``mpc`` (a footsteps MPC, reset here) on every period's problem; None: stop.
-
-        Its decision for the heuristic footholds (zero residual) lands in ``expert_decision``
-        at each solve. Passing the stack's own footsteps MPC reuses its solution (no second solve).
-        """
-        if mpc is not None:
-            if not hasattr(mpc, "solver_config") or not hasattr(mpc.solver_config, "d_lim"):
-                raise TypeError(f"the footstep expert must be a footsteps MPC, got {type(mpc).__name__}")
-            if mpc is not self.mpc:
-                mpc.reset()
-        self.footstep_expert = mpc
-        self.expert_decision = None
-
-    def _expert_decision(self, est: EstimatedState, problem: MPCProblem, contacts, solution) -> FootstepDecision:
-        expert = self.footstep_expert
-        v_ref = self.mpc_input[9:12].copy()
-        d_lim = expert.solver_config.d_lim
-        if expert is self.mpc and not self._residual.any():
-            return self.footstep_decision(problem, solution, v_ref, d_lim)
-        residual = self._residual.copy()
-        self._residual[:] = 0.0
-        try:
-            heuristic_problem, _ = self._mpc_problem(est)
-        finally:
-            self._residual[:] = residual
-        return self.footstep_decision(heuristic_problem, expert.solve(heuristic_problem), v_ref, d_lim)
-
-    def footstep_decision(
-        self, problem: MPCProblem, solution: MPCSolution, v_ref: np.ndarray, d_lim: float
-    ) -> FootstepDecision:
-        """Return a footsteps solution's next touchdowns as residuals on the problem's heuristic footholds.
-
-        Reachable = within ``d_lim`` of the shoulder where the reference puts it at landing, as the
-        stack requires of the swing feet (``_take_optimised_footholds``); ``v_ref`` = (vx, vy, wz)
-        the reference the problem was built for.
-        """
-        contacts = np.asarray(problem.contacts, dtype=bool)
-        starts = np.zeros_like(contacts)
-        starts[1:] = contacts[1:] & ~contacts[:-1]
-        has = starts.any(axis=0)
-        node = np.where(has, starts.argmax(axis=0), 0)
-        legs = np.arange(N_LEGS)
-        heuristic = problem.footholds[node, legs, :2].copy()
-        optimised = np.asarray(solution.footholds, dtype=float)[node, legs, :2]
-        landing = np.where(has, node * self.config.mpc.dt, np.inf)
-        shoulders = self.planner.shoulders_at(np.where(has, landing, 0.0), v_ref)
-        valid = has & bool(solution.success) & np.isfinite(optimised).all(axis=1)
-        valid &= np.linalg.norm(np.nan_to_num(optimised) - shoulders, axis=1) <= d_lim
-        touchdown = np.where(valid[:, None], np.nan_to_num(optimised), heuristic)
-        residual = np.zeros((N_LEGS, 2))
-        for i in np.flatnonzero(valid):
-            # Targets are shoulder + offset turned by the reference yaw at landing (eq. 11).
-            residual[i] = rot2(v_ref[2] * landing[i]).T @ (touchdown[i] - heuristic[i])
-        return FootstepDecision(residual, valid, touchdown, heuristic, landing)
-
-    def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
-        """Return what a footstep policy may observe before the next tick (estimates, plan, command)."""
-        cfg = self.config
-        n = self.tick_index
-        table = self.gait.table
-        n_rows = table.shape[0]
-        row = self.gait.row
-        if n > 0 and n % cfg.mpc_every == 0:
-            row = (row + 1) % n_rows  # the next tick starts a new row
-        time_in_row = (n % cfg.mpc_every) * cfg.tick
-        ahead = table[(row + np.arange(2 * n_rows + 1)) % n_rows]
-        starts = ahead[1:] & ~ahead[:-1]
-        rows_to_land = np.where(starts.any(axis=0), starts.argmax(axis=0) + 1, 2 * n_rows)
-        time_to_touchdown = rows_to_land * cfg.gait.dt - time_in_row
-        v_ref = np.clip(np.asarray(command, dtype=float), -self._command_limits, self._command_limits)
-        est = getattr(self, "estimate", None) if n > 0 else None
-        if est is None:  # standing still at reset
-            linvel, linvel_avg, rpy, angvel_h = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
-            height = self.base_height_ref
-        else:
-            linvel, linvel_avg, rpy = est.base_linvel_h.copy(), est.base_linvel_h_avg.copy(), est.base_rpy.copy()
-            angvel_h = pin.rpy.rpyToMatrix(rpy[0], rpy[1], 0.0) @ est.base_angvel_b
-            height = float(est.base_height)
-        heuristic = self.planner.touchdown_targets(time_to_touchdown, linvel_avg, v_ref)
-        feet_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot2(self.odom_yaw)
-        return FootstepFeatures(
-            base_linvel_h=linvel,
-            base_linvel_h_avg=linvel_avg,
-            base_rpy=rpy,
-            base_angvel_h=angvel_h,
-            base_height=height,
-            command=v_ref,
-            gait_phase=float(((row + time_in_row / cfg.gait.dt) / n_rows) % 1.0),
-            contacts_ahead=ahead[:n_rows].copy(),
-            time_to_touchdown=time_to_touchdown,
-            heuristic_h=heuristic,
-            feet_h=feet_h,
-        )
-
-    @property
-    def solution_age(self) -> int:
-        """Ticks since the state that the applied MPC solution was computed from (-1: none yet)."""
-        return -1 if self._applied is None else self.tick_index - self._applied.solve_tick
 
     def _forces_now(self, n: int, contacts: np.ndarray) -> np.ndarray:
         """Forces (12,) in h for this tick: the node of the applied solution matching now (authors' code).
@@ -534,61 +821,101 @@ class ControlStack:
         acc[:, 2] = sw.acc[:, 2]
         return pos, vel, acc
 
+    # ------------------------------------------------------------------ reading the state
     @property
-    def touchdown_targets_h(self) -> np.ndarray:
-        """Heuristic touchdown points (4, 2) of the current period, in h now, metres."""
-        return (self._heuristic_targets_o - self.odom_xy) @ rot2(self.odom_yaw)
+    def applied_solve_tick(self) -> int:
+        """Tick of the applied solve, -1 before the first."""
+        return -1 if self._applied is None else self._applied.solve_tick
 
-    def block_times(self) -> dict[str, float]:
-        """Return the wall-clock seconds of each block in the last tick (not deterministic)."""
-        names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
-        return dict(zip(names, self._block_times, strict=True))
-
-    def info(self) -> dict:
-        """Return the deterministic solver statistics of the episode so far."""
+    def counters(self) -> dict:
+        """Return the solver statistics and the tick (``ControlStack.info()``)."""
         return {
+            "tick_index": self.tick_index,
+            "applied_solve_tick": self.applied_solve_tick,
             "mpc_status": self.last_mpc_status,
-            "mpc_iterations": int(self.last_mpc_iterations),
-            "mpc_solves": int(self.mpc_solves),
-            "mpc_failures": int(self.mpc_failures),
-            "mpc_solution_age": int(self.solution_age),
+            "mpc_iterations": self.last_mpc_iterations,
+            "mpc_solves": self.mpc_solves,
+            "mpc_failures": self.mpc_failures,
+            "mpc_solve_time": self.last_mpc_solve_time,
             "wbc_status": self.last_wbc_status,
-            "wbc_iterations": int(self.last_wbc_iterations),
-            "wbc_failures": int(self.wbc_failures),
-            "commands_clipped": int(self.commands_clipped),
-            "footstep_fallbacks": int(self.footstep_fallbacks),
-            # Mean distance of the optimised touchdowns from the heuristic ones (footsteps variant), metres.
-            "footstep_offset_mean": self.footstep_offset_sum / max(self.footstep_offset_count, 1),
+            "wbc_iterations": self.last_wbc_iterations,
+            "wbc_failures": self.wbc_failures,
+            "commands_clipped": self.commands_clipped,
+            "footstep_fallbacks": self.footstep_fallbacks,
+            "footstep_offset_sum": self.footstep_offset_sum,
+            "footstep_offset_count": self.footstep_offset_count,
         }
 
-    def snapshot(self) -> StackSnapshot:
-        """Return copies of the current plan (targets, forces, applied MPC solution) for logging."""
+    def plan(self) -> CorePlan:
+        """Return copies of the plan after the last tick."""
         applied = self._applied
-        wbc = getattr(self, "wbc_output", None)
-        optimised = self.optimises_footsteps
+        wbc = self.wbc_output
 
         def copy(a):
             return None if a is None else np.array(a, copy=True)
 
-        return StackSnapshot(
-            tick=int(self.tick_index),
+        return CorePlan(
+            tick=self.tick_index,
             odom_xy=self.odom_xy.copy(),
             odom_yaw=float(self.odom_yaw),
             contacts=self.gait.contacts_now().copy(),
-            touchdown_heuristic_h=self.touchdown_targets_h,
-            touchdown_optimised_o=self._opt_targets_o.copy() if optimised else None,
-            touchdown_optimised_valid=self._opt_valid.copy() if optimised else np.zeros(N_LEGS, dtype=bool),
+            heuristic_targets_o=self._heuristic_targets_o.copy(),
+            opt_targets_o=self._opt_targets_o.copy(),
+            opt_valid=self._opt_valid.copy(),
             feet_desired_o=self.swing.pos.copy(),
             forces_mpc_h=np.array(self.last_forces, copy=True),
-            forces_wbc_h=None if wbc is None or self.tick_index == 0 else wbc.f_qp.copy(),
-            solution_tick=-1 if applied is None else int(applied.solve_tick),
-            solution_odom_xy=None if applied is None else applied.odom_xy.copy(),
-            solution_yaw=0.0 if applied is None else float(applied.yaw_ref),
-            predicted_states=None if applied is None else copy(applied.solution.states),
-            solution_footholds=None if applied is None else copy(applied.solution.footholds),
-            solution_contacts=None if applied is None else copy(applied.contacts),
-            mpc_status=str(self.last_mpc_status),
-            mpc_iterations=int(self.last_mpc_iterations),
-            mpc_solve_time=float(self.last_mpc_solve_time),
-            mpc_failures=int(self.mpc_failures),
+            forces_wbc_h=None if wbc is None else wbc.f_qp.copy(),
+            applied=None
+            if applied is None
+            else AppliedSolution(
+                int(applied.solve_tick),
+                applied.odom_xy.copy(),
+                float(applied.yaw_ref),
+                copy(applied.solution.states),
+                copy(applied.solution.footholds),
+                copy(applied.contacts),
+            ),
+        )
+
+    def block_times(self) -> tuple[float, ...]:
+        """Wall-clock seconds of estimator, planner_swing, mpc, ik, qp and total in the last tick."""
+        return self._block_times
+
+    def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
+        """Return what a footstep policy may observe before the next tick (estimates, plan, command)."""
+        cfg = self.config
+        n = self.tick_index
+        table = self.gait.table
+        n_rows = table.shape[0]
+        row = self.gait.row
+        if n > 0 and n % cfg.mpc_every == 0:
+            row = (row + 1) % n_rows  # the next tick starts a new row
+        time_in_row = (n % cfg.mpc_every) * cfg.tick
+        ahead = table[(row + np.arange(2 * n_rows + 1)) % n_rows]
+        starts = ahead[1:] & ~ahead[:-1]
+        rows_to_land = np.where(starts.any(axis=0), starts.argmax(axis=0) + 1, 2 * n_rows)
+        time_to_touchdown = rows_to_land * cfg.gait.dt - time_in_row
+        v_ref = np.clip(np.asarray(command, dtype=float), -self._command_limits, self._command_limits)
+        est = self.estimate if n > 0 else None
+        if est is None:  # standing still at reset
+            linvel, linvel_avg, rpy, angvel_h = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+            height = self.base_height_ref
+        else:
+            linvel, linvel_avg, rpy = est.base_linvel_h.copy(), est.base_linvel_h_avg.copy(), est.base_rpy.copy()
+            angvel_h = pin.rpy.rpyToMatrix(rpy[0], rpy[1], 0.0) @ est.base_angvel_b
+            height = float(est.base_height)
+        heuristic = self.planner.touchdown_targets(time_to_touchdown, linvel_avg, v_ref)
+        feet_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot2(self.odom_yaw)
+        return FootstepFeatures(
+            base_linvel_h=linvel,
+            base_linvel_h_avg=linvel_avg,
+            base_rpy=rpy,
+            base_angvel_h=angvel_h,
+            base_height=height,
+            command=v_ref,
+            gait_phase=float(((row + time_in_row / cfg.gait.dt) / n_rows) % 1.0),
+            contacts_ahead=ahead[:n_rows].copy(),
+            time_to_touchdown=time_to_touchdown,
+            heuristic_h=heuristic,
+            feet_h=feet_h,
         )

@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -73,7 +74,7 @@ from controllers.mpc import VARIANTS
 from controllers.robot import JOINT_NAMES
 from solo_gym import render as render_utils
 from solo_gym.commands import COMMAND_DIM, Command, KnotCommand, VelocityFn, make_command
-from solo_gym.conversions import ground_truth_from_physics, measurement_from_physics
+from solo_gym.conversions import measurement_from_physics
 from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, OBSERVATIONS, footstep_observation
 from solo_gym.model import (
     JOINT_LIMITS,
@@ -86,11 +87,15 @@ from solo_gym.model import (
     standing_qpos,
 )
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
+from solo_gym.plant import make_plant
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.tick_stats import TickStats
 from solo_gym.validation import check_bool, check_instances, check_int, check_number
 
 logger = logging.getLogger(__name__)
+# The environment variable that overrides the stack's default backend, and its values.
+BACKEND_ENV = "SOLO_GYM_BACKEND"
+STACK_BACKENDS = ("python", "native")
 
 
 def obs_layout(action_dim: int) -> dict[str, slice]:
@@ -406,6 +411,10 @@ class Solo12Env(gym.Env):
         if measurement_hook is not None and not callable(measurement_hook):
             raise TypeError(f"measurement_hook must be callable or None, got {type(measurement_hook).__name__}")
         self.measurement_hook = measurement_hook
+        # Foothold regions of the stack's per-period input (ControlStack.set_foothold_regions):
+        # f(physics) -> convex polygons (k_i, 2) in the stack's frame h, or None, called before
+        # the first tick of every MPC period. None: no map (the stack gets none).
+        self.foothold_source: Callable[[Physics], Sequence[np.ndarray] | None] | None = None
         if stack_config is None:
             stack_config = StackConfig(
                 wbc=WBCConfig(compensation=compensation),
@@ -613,7 +622,9 @@ class Solo12Env(gym.Env):
     def _step_controller(self, action: np.ndarray) -> tuple[dict[str, Any], str | None]:
         """Run the whole stack for one env step (``ticks_per_step`` control ticks).
 
-        Returns the stack's info and, if it failed numerically, the reason.
+        The stack runs the ticks against the step's plant (:mod:`solo_gym.plant`: MuJoCo stepped
+        from C++ in native calls on the native backend, else from Python). Returns the stack's
+        info and, if it failed numerically, the reason.
         """
         stack = self.stack
         residual = action.reshape(N_LEGS, 2) * self.footstep_scale
@@ -622,13 +633,25 @@ class Solo12Env(gym.Env):
         self._stack_log.begin_step(self.ticks_per_step, residual, applied)
         start = time.perf_counter() if self.timing else 0.0
         held = applied.ndim == 1
-        if self._native_ticks_apply():
-            from solo_gym.native.loop import run_ticks  # the ticks in native calls, MuJoCo stepped from C++
-
-            commands = np.tile(applied, (self.ticks_per_step, 1)) if held else applied
-            ticks_run, error = run_ticks(self, commands)
-        else:
-            ticks_run, error = self._run_ticks(applied, held)
+        commands = np.tile(applied, (self.ticks_per_step, 1)) if held else applied
+        plant = make_plant(
+            self.backend,
+            self.physics,
+            self.substeps_per_tick,
+            self.ticks_per_step,
+            self._measure,
+            self._stack_log,
+            stack.config.estimator.ground_truth,
+            self._noise_hook,
+            self._tick_stats,
+            per_tick_hook=self.measurement_hook is not None,
+        )
+        error = None
+        try:
+            self._run_ticks(plant, commands)
+        except ControllerError as err:
+            error = f"{type(err).__name__}: {err}"
+        ticks_run = plant.finish()
         if self.timing:
             self._physics_time = time.perf_counter() - start
         if held:
@@ -643,46 +666,28 @@ class Solo12Env(gym.Env):
             extra["tick_time"] = stack.block_times()
         return extra, error
 
-    def _run_ticks(self, applied: np.ndarray, held: bool) -> tuple[int, str | None]:
-        """Run the step's ticks one by one: read (noise, hook), tick the stack, log, step the physics.
+    def _run_ticks(self, plant, commands: np.ndarray) -> None:
+        """Run the step's ticks on ``plant``, the foothold regions set before each MPC period's first tick.
 
-        Stops after a tick whose stack raised :class:`ControllerError` (returned as the reason) or
-        whose physics diverged. Returns the ticks run, the failed one included.
+        Without a ``foothold_source`` the whole step is one ``stack.run_ticks`` call; with one, one
+        call per MPC period (the regions come from the simulator at each period's start).
         """
-        stack, physics, log = self.stack, self.physics, self._stack_log
-        ground_truth = stack.config.estimator.ground_truth
-        error = None
-        ticks_run = 0
-        for k in range(self.ticks_per_step):
-            measurement = self._measure()  # outside the try: a hook's exception is the caller's
-            truth = ground_truth_from_physics(physics) if ground_truth else None
-            ticks_run = k + 1
-            try:
-                out = stack.tick(measurement, applied if held else applied[k], truth)
-            except ControllerError as err:
-                error = f"{type(err).__name__}: {err}"
-            log.record(k, measurement, truth)  # failed or not: a replay runs the tick again
-            if error is not None:
-                break
-            physics.step_pd(out.q_des, out.v_des, out.tau_ff, n_substeps=self.substeps_per_tick)
-            if physics.diverged():
-                break
-        return ticks_run, error
-
-    def _native_ticks_apply(self) -> bool:
-        """Whether this step's ticks run in native calls (:func:`solo_gym.native.loop.run_ticks`).
-
-        They do on the native stack with the native plant built, when the stack reads the sensors
-        as simulated or through ``sensor_noise`` (drawn for the whole step, added in C++), with no
-        ``measurement_hook`` (Python, per tick), and the simulation has not diverged yet;
-        otherwise :meth:`_run_ticks` runs them one by one (on the native stack too), with the same
-        results.
-        """
-        if self.backend != "native" or self.measurement_hook is not None:
-            return False
-        from solo_gym import native
-
-        return native.AVAILABLE and not self.physics.diverged()
+        stack = self.stack
+        source = self.foothold_source
+        if source is None:
+            stack.run_ticks(plant, commands)
+            return
+        every = stack.config.mpc_every
+        k, n = 0, len(commands)
+        while k < n:
+            stop = min(n, k + every - stack.tick_index % every)
+            if stack.tick_index % every == 0:
+                stack.set_foothold_regions(source(self.physics))
+                self._stack_log.set_foothold_regions(k, stack.foothold_regions)
+            ran, diverged = stack.run_ticks(plant, commands[k:stop])
+            k += ran
+            if diverged:
+                return
 
     def _measure(self) -> Measurement:
         """Return the sensor readings for the stack, through sensor_noise and measurement_hook if any."""
@@ -1025,9 +1030,27 @@ class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
+def check_backend_env() -> str | None:
+    """Return the stack backend the environment variable SOLO_GYM_BACKEND names (None: unset or empty).
+
+    Raises ValueError naming the variable and the valid values for any other value.
+    """
+    value = os.environ.get(BACKEND_ENV)
+    if not value:
+        return None
+    if value not in STACK_BACKENDS:
+        raise ValueError(
+            f"the environment variable {BACKEND_ENV}={value!r} names no control-stack backend; valid: "
+            f"{', '.join(STACK_BACKENDS)} (or unset it: native when built, else python)"
+        )
+    return value
+
+
 def _make_stack(variant: str, config: StackConfig, backend: str | None = None):
     """Build the control stack (imported here: the joint-target mode does not need it)."""
     from controllers.robot import RobotModel
     from controllers.stack import ControlStack
 
+    if backend is None:
+        check_backend_env()  # the stack reads it too, but its error would not name the variable
     return ControlStack(RobotModel.load(), variant, config, backend=backend)

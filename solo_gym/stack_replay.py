@@ -2,7 +2,8 @@
 
 The stack holds OSQP workspaces, which do not pickle. A pickled or copied env rebuilds its stack
 and feeds it the logged inputs again — the reset reading, then every tick's reading, command,
-footstep residual and (in the estimator's ground-truth mode) simulator state. The stack is
+footstep residual, the foothold regions set before a tick and (in the estimator's ground-truth
+mode) simulator state. The stack is
 deterministic in its fixed-latency mode, so the rebuilt one continues exactly as the original
 would; with ``latency="measured"`` its solve delays are measured again during the replay.
 """
@@ -41,12 +42,14 @@ class StackInputLog:
         self._reset_row = np.zeros(_MEASUREMENT[-1].stop)
         self._steps: list[np.ndarray] = []  # one (ticks, width) block per env step
         self._rows: list[int] = []  # ticks actually run in each block
+        self._regions: dict[tuple[int, int], tuple | None] = {}  # (step, tick in it) -> foothold regions set before it
 
     def start(self, measurement: Measurement) -> None:
         """Forget everything: the stack was reset with ``measurement``."""
         _pack(self._reset_row, measurement, _MEASUREMENT)
         self._steps.clear()
         self._rows.clear()
+        self._regions.clear()
 
     def begin_step(self, n_ticks: int, residual_xy: np.ndarray, commands: np.ndarray) -> None:
         """Open the block of one env step: residual (4, 2) m, the commands (n_ticks, 3) or one held (3,)."""
@@ -55,6 +58,10 @@ class StackInputLog:
         block[:, _RESIDUAL] = residual_xy.reshape(-1)
         self._steps.append(block)
         self._rows.append(0)
+
+    def set_foothold_regions(self, k: int, regions: tuple | None) -> None:
+        """Log the foothold regions (read-only (k_i, 2) arrays, or None) set before tick ``k`` of the open step."""
+        self._regions[len(self._steps) - 1, int(k)] = regions
 
     def record(self, k: int, measurement: Measurement, truth: GroundTruth | None) -> None:
         """Log tick ``k`` of the open step (call it once the stack has run the tick, even if it failed)."""
@@ -80,9 +87,12 @@ class StackInputLog:
         """Reset ``stack`` and run it through every logged tick (a tick that failed fails again)."""
         stack.reset(Measurement(*_unpack(self._reset_row, _MEASUREMENT)))
         truth_logged = self._width == _WIDTH_TRUTH
-        for block, n in zip(self._steps, self._rows, strict=True):
+        regions = self._regions
+        for step, (block, n) in enumerate(zip(self._steps, self._rows, strict=True)):
             stack.set_footstep_residual(block[0, _RESIDUAL].reshape(N_LEGS, 2))  # once per env step, as the env
-            for row in block[:n]:
+            for k, row in enumerate(block[:n]):
+                if regions and (step, k) in regions:
+                    stack.set_foothold_regions(regions[step, k])
                 truth = GroundTruth(*_unpack(row, _TRUTH)) if truth_logged else None
                 try:
                     stack.tick(Measurement(*_unpack(row, _MEASUREMENT)), row[_COMMAND].copy(), truth)

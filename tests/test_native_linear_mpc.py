@@ -122,7 +122,7 @@ def test_stack_backends_pick_their_linear_mpc():
     assert type(ControlStack(robot(), "linear", backend="native").mpc) is NativeLinearMPC
     assert type(ControlStack(robot(), "linear", backend="python").mpc) is LinearMPC
     with pytest.raises(ValueError, match="unknown backend 'gpu'; valid: python, native"):
-        LinearMPC.from_body(CONFIG, body, backend="gpu")
+        make_mpc("linear", CONFIG, body, stack_backend="gpu")
 
 
 @pytest.mark.parametrize("estimator", ["filter", "ground_truth"])

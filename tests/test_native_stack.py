@@ -30,7 +30,8 @@ from solo_gym.perturbations import SensorNoise as EnvSensorNoise
 
 require_native_or_skip()
 
-from controllers.native.stack import NativeControlStack  # noqa: E402
+from controllers.native.stack import NativeTickCore  # noqa: E402
+from controllers.stack import PythonTickCore  # noqa: E402
 
 VARIANTS = ("linear", "nonlinear", "footsteps")
 REPORT_CASES = (("outdoor", "default"), ("push", "25N-phase4"))
@@ -174,7 +175,7 @@ def assert_replays_agree(rec: Recording, variant: str) -> None:
         assert_same_features(a, b, f"before tick {k}")
     commands = [3.0 * item[1] for kind, item in rec.events if kind == "tick"]
     assert any(np.any(f.command != c) for f, c in zip(feat_py, commands, strict=True)), "no command was clipped"
-    assert isinstance(native, NativeControlStack) and not isinstance(python, NativeControlStack)
+    assert isinstance(native.core, NativeTickCore) and isinstance(python.core, PythonTickCore)
     recorded = [item[3] for kind, item in rec.events if kind == "tick"]
     assert len(out_py) == len(out_nat) == len(recorded) > 0
     for k, (want, a, b, sa, sb) in enumerate(zip(recorded, out_py, out_nat, snap_py, snap_nat, strict=True)):
@@ -373,9 +374,9 @@ def test_noisy_step_cut_short_leaves_the_stream_after_its_last_tick(monkeypatch)
     monkeypatch.setattr(stack, "run_ticks", fails_after_five)
     _, _, terminated, _, info = env.step(np.zeros(8))
     assert terminated and info["termination"] == "controller_error"
-    # Readings so far: the reset's, 20 of the first step, 1 + 5 of the second.
+    # Readings so far: the reset's, 20 of the first step, 5 of the second (one native call).
     reference = SensorNoiseHook(NOISE)
-    reference._rng.standard_normal((1 + 20 + 6, SensorNoiseHook.NOISE_DIM))
+    reference._rng.standard_normal((1 + 20 + 5, SensorNoiseHook.NOISE_DIM))
     np.testing.assert_array_equal(env.unwrapped._noise_hook.draw(3), reference.draw(3))
 
 
@@ -414,7 +415,8 @@ def test_backend_option_and_its_errors():
     env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="python")
     assert env.unwrapped.stack.backend == "python"
     env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native")
-    assert isinstance(env.unwrapped.stack, NativeControlStack) and env.unwrapped.stack.backend == "native"
+    stack = env.unwrapped.stack
+    assert isinstance(stack.core, NativeTickCore) and stack.backend == "native"
     with pytest.raises(ValueError, match="unknown backend 'fast'; valid: python, native"):
         ControlStack(robot(), "linear", backend="fast")
 
@@ -478,3 +480,79 @@ def test_a_footstep_experts_decision_ignores_the_learners_residual_on_both_backe
             decisions[backend, 0.6].residual_xy, decisions[backend, 0.0].residual_xy, atol=1e-9, err_msg=backend
         )
     np.testing.assert_allclose(decisions["native", 0.0].residual_xy, decisions["python", 0.0].residual_xy, atol=1e-7)
+
+
+class PluginMPC:
+    """The stack's own MPC handed in as a plug-in: the stack then solves it in Python at every period."""
+
+    def __init__(self, mpc) -> None:
+        self._mpc = mpc
+        self.optimises_footsteps, self.reach_limit, self.horizon = mpc.optimises_footsteps, mpc.reach_limit, mpc.horizon
+
+    def reset(self) -> None:
+        self._mpc.reset()
+
+    def solve(self, problem):
+        return self._mpc.solve(problem)
+
+
+@pytest.mark.parametrize(("estimator", "latency"), [("filter", "fixed"), ("ground_truth", "fixed")])
+def test_linear_mpc_solved_in_the_native_step_equals_the_python_mpc_period(estimator, latency):
+    # The native core solves the linear MPC itself (the whole env step in one native call); with
+    # the same solver plugged in, the stack solves it in Python between the two halves of the
+    # period's tick. Same problems, same solver: the same episode exactly, pushes and noise included.
+    push = (BasePush(30.0, direction=90.0, start=0.2, duration=0.1),)
+    kwargs = dict(estimator=estimator, pushes=push, sensor_noise=NOISE, latency=latency, command=command)
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", **kwargs)
+    plugged = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", **kwargs)
+    stack = plugged.unwrapped.stack
+    stack.mpc = PluginMPC(stack.mpc)
+    assert env.unwrapped.stack.core.solves_mpc and not stack.core.solves_mpc
+    traces = []
+    for e in (env, plugged):
+        e.reset(seed=5)
+        rng = np.random.default_rng(5)
+        trace = []
+        for _ in range(30):
+            obs, reward, terminated, truncated, info = e.step(rng.uniform(-1, 1, 8))
+            trace.append((obs, reward, {k: v for k, v in info.items() if k != "tick_time"}))
+        snap = e.unwrapped.stack.snapshot()
+        traces.append((trace, snap))
+    assert_same_trace(traces[0][0], traces[1][0])
+    a, b = traces[0][1], traces[1][1]
+    for name in ("solution_tick", "predicted_states", "solution_footholds", "solution_contacts", "forces_mpc_h"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert traces[0][0][-1][2]["mpc_solves"] == 30
+
+
+def test_a_footstep_expert_sends_the_native_linear_mpc_back_to_the_python_period():
+    stack = ControlStack(robot(), "linear", backend="native")
+    assert stack.core.solves_mpc
+    from controllers.mpc import make_mpc
+    from controllers.mpc.base import CentroidalBody
+
+    cfg = stack.config
+    body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
+    stack.set_footstep_expert(make_mpc("footsteps", cfg.mpc, body, stack_backend="native"))
+    assert not stack.core.solves_mpc
+    stack.set_footstep_expert(None)
+    assert stack.core.solves_mpc
+
+
+def test_mujoco_warnings_in_the_native_step_are_collected_and_logged_after_it(caplog):
+    # A diverging simulation inside the one-call step: MuJoCo's warning goes to the log after the
+    # call (no Python callback from inside it), the episode ends as diverged, and the process's
+    # warning handler is the one it was.
+    import logging
+
+    import mujoco
+
+    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native")
+    env.reset(seed=0)
+    handler = mujoco.get_mju_user_warning()
+    env.unwrapped.physics.data.qvel[:] = 1e12  # past MuJoCo's 1e10 bound: warned and reset at the next step
+    with caplog.at_level(logging.WARNING, logger="solo_gym.mujoco_log"):
+        _, reward, terminated, _, info = env.step(np.zeros(8))
+    assert terminated and reward == 0.0 and info["termination"] == "diverged"
+    assert any("MuJoCo warning" in r.getMessage() and "unstable" in r.getMessage() for r in caplog.records)
+    assert mujoco.get_mju_user_warning() is handler

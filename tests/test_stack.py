@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import functools
 import logging
+import pickle
 
 import gymnasium as gym
 import numpy as np
@@ -11,12 +13,14 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import solo_gym  # noqa: F401  (registers the env)
-from controllers.config import EstimatorConfig, GaitConfig, MPCConfig, StackConfig
+from controllers.backend import native_available
+from controllers.config import EstimatorConfig, GaitConfig, MPCConfig, StackConfig, q_init_joints
 from controllers.errors import ControllerError
 from controllers.robot import RobotModel
 from controllers.stack import ControlStack
 from solo_gym.conversions import measurement_from_physics
 from solo_gym.metrics import oscillation_amplitude, rmse
+from solo_gym.model import ModelConfig, Physics, build_model, standing_qpos
 
 VARIANTS = ("linear", "nonlinear", "footsteps")
 
@@ -116,8 +120,8 @@ def test_one_control_period_and_the_estimator_window_follows_the_stack_config():
     assert StackConfig().period == GaitConfig().dt == MPCConfig().dt == 0.02
     fine = StackConfig(tick=0.0005, mpc_every=40)  # 2 kHz ticks, the same 20 ms period
     assert fine.period == 0.02
-    stack = ControlStack(RobotModel.load(), "linear", fine)
-    assert stack.estimator.switch_window == 40 and stack.estimator.dt == 0.0005  # one MPC period, in ticks
+    core = ControlStack(RobotModel.load(), "linear", fine, backend="python").core  # the reference blocks
+    assert core.estimator.switch_window == 40 and core.estimator.dt == 0.0005  # one MPC period, in ticks
     with pytest.raises(ValueError, match=r"gait row \(0.02 s\), MPC node \(0.02 s\) and MPC period \(10 x 0.001 s\)"):
         StackConfig(mpc_every=10)
     with pytest.raises(ValueError, match="mpc_every must be a whole number of ticks"):
@@ -199,10 +203,10 @@ def test_only_a_numerical_breakdown_of_the_stack_is_a_controller_error():
 
 
 def test_out_of_range_command_is_clipped_with_a_warning(caplog):
-    stack = ControlStack(RobotModel.load(), "linear")
-    stack.reset_counters()
+    stack = ControlStack(RobotModel.load(), "linear", backend="python")
+    stack.core.reset_counters()
     with caplog.at_level(logging.WARNING, logger="controllers.stack"):
-        clipped = stack.clip_command(np.array([2.0, -0.1, -3.0]))
+        clipped = stack.core.clip_command(np.array([2.0, -0.1, -3.0]))
     np.testing.assert_allclose(clipped, [1.0, -0.1, -1.2])
     assert "outside the supported range" in caplog.text
     assert stack.info()["commands_clipped"] == 1
@@ -326,3 +330,91 @@ def test_measured_latency_mode_releases_after_the_real_solve_time():
     assert stack.mpc_solves == 5 and stack.mpc_failures == 0
     with pytest.raises(ValueError, match="latency_mode must be 'fixed' or 'measured'"):
         gym.make("solo_gym/Solo12-v0", controller="linear", latency="sometimes")
+
+
+# --------------------------------------------------------------------------- foothold regions
+BACKENDS = ("python", "native") if native_available() else ("python",)
+
+
+def square(x: float, y: float, half: float = 0.05) -> np.ndarray:
+    """A counter-clockwise square (4, 2) centred at (x, y), metres."""
+    return np.array([[x - half, y - half], [x + half, y - half], [x + half, y + half], [x - half, y + half]])
+
+
+def stones_ahead(physics) -> list[np.ndarray]:
+    """Foothold regions that move with the true base (a deterministic function of the simulator)."""
+    x = float(physics.qpos_view[0])
+    return [square(0.2 - x, 0.15), square(0.2 - x, -0.15), np.array([[-0.3, -0.2], [-0.1, -0.2], [-0.2, 0.1]])]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_foothold_regions_are_held_until_replaced_and_snapshotted(backend):
+    stack = ControlStack(RobotModel.load(), "linear", backend=backend)
+    physics = Physics(build_model(ModelConfig()))
+    standing_qpos(q_init_joints(), physics)
+    stack.reset(measurement_from_physics(physics))
+    assert stack.snapshot().foothold_regions is None
+    regions = [square(0.2, 0.15), square(0.2, -0.15, 0.08)]
+    stack.set_foothold_regions(regions)
+    for _ in range(25):  # across an MPC period: held
+        stack.tick(measurement_from_physics(physics), np.zeros(3))
+    held = stack.snapshot().foothold_regions
+    assert len(held) == 2 and all(np.array_equal(h, r) for h, r in zip(held, regions, strict=True))
+    if backend == "native":  # the C++ core holds the same input
+        got = stack.core.foothold_regions()
+        assert all(np.array_equal(h, r) for h, r in zip(got, regions, strict=True))
+    with pytest.raises(ValueError, match=r"foothold region 0: expected shape \(k >= 3, 2\)"):
+        stack.set_foothold_regions([np.zeros((2, 2))])
+    stack.set_foothold_regions(None)
+    assert stack.snapshot().foothold_regions is None
+    if backend == "native":
+        assert stack.core.foothold_regions() is None
+
+
+def rollout_trace(env, steps: int = 12) -> list:
+    rng = np.random.default_rng(3)
+    trace = []
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(rng.uniform(-1, 1, 8))
+        trace.append((obs, reward, {k: v for k, v in info.items() if k != "tick_time"}))
+    return trace
+
+
+def assert_traces_equal(a: list, b: list) -> None:
+    assert len(a) == len(b)
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb and ia.keys() == ib.keys()
+        for key in ia:
+            np.testing.assert_array_equal(ia[key], ib[key], err_msg=key)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_foothold_regions_survive_copy_and_pickle_and_none_changes_nothing(backend):
+    def make(source):
+        env = gym.make("solo_gym/Solo12-v0", controller="footsteps", backend=backend, command="straight")
+        env.unwrapped.foothold_source = source
+        env.reset(seed=4)
+        return env.unwrapped
+
+    plain = make(None)
+    no_map = make(lambda physics: None)
+    stones = make(stones_ahead)
+    trace = rollout_trace(plain)
+    assert_traces_equal(rollout_trace(no_map), trace)  # a map of None: bit-identical
+    assert_traces_equal(rollout_trace(stones), trace)  # the blocks do not use the regions yet
+    assert no_map.stack.snapshot().foothold_regions is None
+    regions = stones.stack.snapshot().foothold_regions
+    assert len(regions) == 3 and regions[0][0, 0] != square(0.2, 0.15)[0, 0]  # from the simulated base
+    clone = pickle.loads(pickle.dumps(stones))  # replayed: the regions of the last period included
+    held = clone.stack.snapshot().foothold_regions
+    assert all(np.array_equal(h, r) for h, r in zip(held, regions, strict=True))
+    if backend == "native":
+        assert all(np.array_equal(h, r) for h, r in zip(clone.stack.core.foothold_regions(), regions, strict=True))
+    copied = copy.deepcopy(stones)
+    after = rollout_trace(stones, 5)
+    assert_traces_equal(rollout_trace(clone, 5), after)
+    assert_traces_equal(rollout_trace(copied, 5), after)
+    for other in (clone, copied):
+        got = other.stack.snapshot().foothold_regions
+        assert all(np.array_equal(h, r) for h, r in zip(got, stones.stack.snapshot().foothold_regions, strict=True))

@@ -26,21 +26,26 @@ def check_variant(name: str) -> str:
     return name
 
 
+def build_variant(name: str, config: MPCConfig, body: CentroidalBody, **options) -> MPCVariant:
+    """Build the variant ``name`` with its reference solver; ``options`` go to its constructor."""
+    module, cls = VARIANTS[check_variant(name)]
+    variant = getattr(importlib.import_module(module), cls)
+    return variant.from_body(config, body, **options)
+
+
 def make_mpc(
     name: str, config: MPCConfig, body: CentroidalBody, stack_backend: str | None = None, **options
 ) -> MPCVariant:
     """Build the MPC variant ``name`` ("linear", "nonlinear" or "footsteps") for ``body``.
 
-    ``stack_backend``: the control stack's, "python" or "native"; a variant with solver backends
-    of its own (``STACK_BACKENDS``: the DDP variants' numpy or native DDP) takes the matching one
-    unless ``options`` name it. None: the variant's default. ``options`` go to the variant's
-    constructor (e.g. ``backend`` for the DDP variants).
+    ``stack_backend``: None builds the reference variant (:func:`build_variant`); "python" or
+    "native" the variant with that control-stack backend's solver, chosen by
+    :func:`controllers.backend.make_mpc`. ``options`` go to the variant's constructor (e.g.
+    ``backend`` for the DDP variants: "numpy", "crocoddyl" or "native").
     """
-    module, cls = VARIANTS[check_variant(name)]
-    variant = getattr(importlib.import_module(module), cls)
-    backends = getattr(variant, "STACK_BACKENDS", None)
-    if stack_backend is not None and backends is not None and "backend" not in options:
-        if stack_backend not in backends:
-            raise ValueError(f"unknown stack backend {stack_backend!r}; valid: {', '.join(backends)}")
-        options["backend"] = backends[stack_backend]
-    return variant.from_body(config, body, **options)
+    if stack_backend is None:
+        return build_variant(name, config, body, **options)
+    from controllers.backend import make_mpc as make_backend_mpc  # the one place that says "native"
+
+    check_variant(name)
+    return make_backend_mpc(name, config, body, stack_backend, **options)

@@ -123,10 +123,7 @@ class LinearMPC:
 
     optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
     reach_limit = math.inf
-    backend = "python"
-    # Where each backend of the control stack solves this QP (controllers.mpc.make_mpc): this
-    # class, or controllers.native.linear_mpc.NativeLinearMPC (the same QP, its per-solve part in C++).
-    STACK_BACKENDS = {"python": "python", "native": "native"}
+    backend = "python"  # the native backend's subclass solves the same QP in C++ (controllers.backend.make_mpc)
 
     def __init__(
         self,
@@ -265,17 +262,8 @@ class LinearMPC:
         self._warm_y: np.ndarray | None = None
 
     @classmethod
-    def from_body(cls, config: MPCConfig, body: CentroidalBody, backend: str = "python", **options) -> LinearMPC:
-        """Build for the mass and inertia of ``body`` (the linear model needs no more).
-
-        ``backend``: "python" (this class) or "native" (:class:`controllers.native.linear_mpc.NativeLinearMPC`).
-        """
-        if backend not in cls.STACK_BACKENDS:
-            raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(cls.STACK_BACKENDS)}")
-        if backend == "native":
-            from controllers.native.linear_mpc import NativeLinearMPC
-
-            return NativeLinearMPC(config, body.mass, body.inertia, **options)
+    def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> LinearMPC:
+        """Build for the mass and inertia of ``body`` (the linear model needs no more)."""
         return cls(config, body.mass, body.inertia, **options)
 
     # ----------------------------------------------------------------------------- public
@@ -294,7 +282,7 @@ class LinearMPC:
         """Return the QP as set up (CSC arrays of P and A, q, l, u, OSQP settings) and where each solve writes.
 
         What another implementation of :meth:`solve` needs to solve the same QP
-        (:class:`controllers.native.linear_mpc.NativeLinearMPC`); copies, in the layout above.
+        (the native backend's); copies, in the layout above.
         """
         p_mat, q, a_mat, lower, upper, settings = self._setup_args
         return {

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from controllers import backend as backends
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
 from controllers.mpc.action_models import YAW
 from controllers.mpc.base import (
@@ -48,18 +49,16 @@ class NonlinearMPC:
 
     Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy"
     (:class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy, the
-    reference), "native" (the same BatchedDDP in C++, :mod:`controllers.native.ddp`: same
-    iterates to rounding) or "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); all
+    reference), "native" (the same BatchedDDP in C++, built by :func:`controllers.backend.make_ddp`:
+    same iterates to rounding) or "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); all
     reach the same optimum (``scripts/bench_mpc_variants.py --backend numpy native crocoddyl``
     times them). ``None`` (the default): "native" when the extension is built, else "numpy";
     the environment variable ``SOLO_GYM_BACKEND=python`` picks "numpy" (see
-    :func:`controllers.native.resolve_backend`).
+    :func:`controllers.backend.resolve_backend`).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
     optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
-    # The DDP of each backend of the control stack (controllers.mpc.make_mpc).
-    STACK_BACKENDS = {"python": "numpy", "native": "native"}
     reach_limit = math.inf
 
     def __init__(
@@ -98,7 +97,7 @@ class NonlinearMPC:
         self.horizon = config.horizon
         self.backend = backend
         self.frozen_com = bool(frozen_com)
-        self._ddp = BatchedDDP(solver_config) if backend != "native" else _native_ddp(solver_config)
+        self._ddp = BatchedDDP(solver_config) if backend != "native" else backends.make_ddp(solver_config)
         self._prev_forces: np.ndarray | None = None  # (N, 12) of the last successful solve
         self._prev_states: np.ndarray | None = None  # (N, 12) its predicted x_1..x_N
         self._solves = 0  # solve() calls so far: one per MPC period, the horizon moves one node each
@@ -269,16 +268,4 @@ class NonlinearMPC:
 
 def default_backend() -> str:
     """Return the backend of ``backend=None``: "native" if built (and SOLO_GYM_BACKEND is not python), else "numpy"."""
-    from controllers import native
-    from controllers.native import ddp as native_ddp
-
-    if native.resolve_backend(None) == "native" and native_ddp.AVAILABLE:
-        return "native"
-    return "numpy"
-
-
-def _native_ddp(solver_config: NonlinearMPCConfig):
-    """Return the C++ BatchedDDP (ImportError saying why if the extension is not built)."""
-    from controllers.native.ddp import NativeDDP
-
-    return NativeDDP(solver_config)
+    return backends.default_ddp_backend()

@@ -10,8 +10,6 @@ the Python MPC builds and returns a :class:`~controllers.mpc.ddp.DDPResult`.
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
 from controllers import native
@@ -20,26 +18,13 @@ from controllers.mpc.ddp import DDPResult
 from controllers.mpc.ddp_config import NonlinearMPCConfig
 from controllers.mpc.ocp import CentroidalOCP
 
-_ddp = None
-IMPORT_ERROR: str | None = native.IMPORT_ERROR
-if native.BUILD_STATE == "built":
-    try:
-        _ddp = importlib.import_module("controllers.native._ddp")
-        IMPORT_ERROR = None
-    except ImportError as err:
-        IMPORT_ERROR = f"{type(err).__name__}: {err}"
-
-AVAILABLE = _ddp is not None
+AVAILABLE = native.AVAILABLE  # the DDP is a submodule of the one extension module
+IMPORT_ERROR = native.IMPORT_ERROR
 
 
 def require_ddp():
-    """Return the compiled DDP module, or raise ImportError saying why it is missing."""
-    if _ddp is None:
-        raise ImportError(
-            f"the native DDP is not available ({IMPORT_ERROR}); rebuild it with `pip install -e .` "
-            "(needs g++ and cmake) or use backend='numpy'"
-        )
-    return _ddp
+    """Return the compiled DDP module (``_native.ddp``), or raise ImportError saying why it is missing."""
+    return native.require_native().ddp
 
 
 class NativeDDP:

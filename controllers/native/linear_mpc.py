@@ -64,6 +64,11 @@ class NativeLinearMPC(LinearMPC):
         """Drop the warm start and set the workspace up anew: the next solve is a cold start."""
         self._impl.reset()
 
+    @property
+    def native_solver(self):
+        """The C++ solver (``_native.LinearMPC``) a native tick core runs at its MPC periods."""
+        return self._impl
+
     def solve(self, problem: MPCProblem) -> MPCSolution:
         """Solve ``problem`` as :meth:`LinearMPC.solve` does (same errors, never raises on a solver failure)."""
         start = time.perf_counter()

@@ -1,43 +1,45 @@
-"""The simulator side of the native backend: MuJoCo stepped from C++ between native ticks.
+"""The simulator side of the native backend: MuJoCo stepped from C++ inside the native stack's calls.
 
-:class:`controllers.native.stack.NativeControlStack` runs the ticks of an env step in one call
-against the plant built here (:func:`mujoco_plant`), which reads the sensors and steps the
-physics exactly as :meth:`solo_gym.model.Physics.step_pd` and
-:func:`solo_gym.conversions.measurement_from_physics` do. Built with the native backend (see
-:mod:`controllers.native`); ``AVAILABLE`` says whether it is.
+:class:`MujocoPlant` is the native plant of :mod:`solo_gym.plant`: the native tick core
+(:class:`controllers.native.stack.NativeTickCore`) runs the ticks of an env step against its
+``capsule`` in one call, and the plant reads the sensors and steps the physics exactly as
+:meth:`solo_gym.model.Physics.step_pd` and :func:`solo_gym.conversions.measurement_from_physics`
+do, adds the step's sensor noise, takes the tick statistics and writes each reading into the
+stack's input log. MuJoCo's warnings during the call are collected in C++ (no call back into
+Python) and logged after it. Built with the native backend (see :mod:`controllers.native`, whose
+loader loads it); ``AVAILABLE`` says whether it is.
 """
 
 from __future__ import annotations
 
-import importlib
+import logging
 
 import mujoco
 import numpy as np
 
-from controllers import native as native_stack
+from controllers.native import load_extension
 
-_plant = None
-IMPORT_ERROR: str | None = native_stack.IMPORT_ERROR
-if native_stack.AVAILABLE:
-    try:
-        _plant = importlib.import_module("solo_gym.native._plant")
-        if _plant.MUJOCO_VERSION != mujoco.mj_versionString():
-            raise ImportError(
-                f"built against MuJoCo {_plant.MUJOCO_VERSION}, running MuJoCo {mujoco.mj_versionString()}"
-            )
-    except ImportError as err:
-        _plant = None
-        IMPORT_ERROR = f"{type(err).__name__}: {err}"
+logger = logging.getLogger("solo_gym.mujoco_log")  # where MuJoCo's warnings go (solo_gym.mujoco_log)
 
+
+def _same_mujoco(module) -> None:
+    if module.MUJOCO_VERSION != mujoco.mj_versionString():
+        raise ImportError(f"built against MuJoCo {module.MUJOCO_VERSION}, running MuJoCo {mujoco.mj_versionString()}")
+
+
+_plant, IMPORT_ERROR = load_extension("solo_gym.native._plant", _same_mujoco)
+# The warnings whose count Physics.diverged() watches (MuJoCo resets MjData on each of them).
+DIVERGENCE_WARNINGS = tuple(
+    int(w)
+    for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+)
 AVAILABLE = _plant is not None
 
 
 class MujocoPlant:
-    """The plant of one physics for one env step (keeps the physics alive while in use)."""
+    """The native plant of one physics for one env step (keeps the physics alive while in use)."""
 
     def __init__(self, physics, n_substeps: int) -> None:
-        from solo_gym.model import _DIVERGENCE_WARNINGS
-
         sl = physics.sensor_slices
         self.physics = physics
         self._impl = _plant.MujocoPlant(
@@ -47,11 +49,50 @@ class MujocoPlant:
             physics.kp,
             physics.kd,
             int(n_substeps),
-            _DIVERGENCE_WARNINGS,
+            DIVERGENCE_WARNINGS,
         )
         self.capsule = self._impl.capsule()
         self._rows = None
         self._noise = None
+        self._log = self._noise_hook = self._stats = None
+        self._n_ticks = 0
+
+    @classmethod
+    def for_step(cls, physics, n_substeps: int, n_ticks: int, log, noise_hook=None, tick_stats=None) -> MujocoPlant:
+        """Return the plant of one env step of ``n_ticks`` ticks.
+
+        Its readings are logged in ``log``, ``noise_hook``'s noise added to them, ``tick_stats`` taken.
+        """
+        plant = cls(physics, n_substeps)
+        rows, truth_column = log.open_rows()
+        plant.record(rows, truth_column)
+        plant._log, plant._noise_hook, plant._n_ticks = log, noise_hook, int(n_ticks)
+        if noise_hook is not None:
+            plant.add_noise(noise_hook.draw(n_ticks))
+        if tick_stats is not None:
+            plant.observe(tick_stats)
+        return plant
+
+    def finish(self) -> int:
+        """Close the step and return the ticks begun.
+
+        Logs MuJoCo's warnings of the step, marks its readings logged, folds in the tick statistics.
+        """
+        messages, dropped = self._impl.take_warnings()
+        for message in messages:
+            logger.warning("MuJoCo warning: %s", message)
+        if dropped:
+            logger.warning("MuJoCo warning: %d more warnings in this step", dropped)
+        ticks = self.recorded  # one reading per tick begun, the failed one included
+        if self._log is not None:
+            self._log.set_recorded(ticks)
+        if self._stats is not None:
+            self._stats.add(*self.tick_stats())
+        if self._noise_hook is not None:
+            if self.noise_used != ticks:
+                raise RuntimeError(f"internal error: {self.noise_used} noisy readings in {ticks} ticks")
+            self._noise_hook.used(ticks, self._n_ticks)  # a step cut short leaves the stream after its last tick
+        return ticks
 
     def record(self, rows: np.ndarray, truth_column: int) -> None:
         """Copy every reading handed to the stack into the next row of ``rows`` (n, width), float64.

@@ -25,6 +25,7 @@ using namespace nb::literals;
 
 namespace solo {
 void bind_linear_mpc(nb::module_& m);  // linear_mpc_bindings.cpp
+void bind_ddp(nb::module_& m);         // ddp_bindings.cpp
 
 namespace {
 
@@ -61,6 +62,8 @@ Contacts contacts_of(const BoolArray4& a) {
 }
 
 using Vec4 = Eigen::Vector4d;
+using Doubles2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Doubles3 = nb::ndarray<const double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 using TruthTuple = std::optional<std::tuple<Vec3, Vec4, Vec3, Vec3>>;
 
 Measurement measurement_of(const Vec4& quat, const Vec3& gyro, const Vec3& acc, const Vec12& q, const Vec12& v) {
@@ -191,6 +194,8 @@ NB_MODULE(_native, m) {
       "load_osqp", [](const std::string& path) { return std::string(load_osqp(path).version()); }, "path"_a,
       "Resolve OSQP's C API from the osqp extension module at path; return OSQP's version.");
   bind_linear_mpc(m);
+  nb::module_ ddp = m.def_submodule("ddp", "the native DDP");
+  bind_ddp(ddp);
 
   nb::class_<RobotModel>(m, "RobotModel")
       .def(nb::new_([](const std::string& urdf_path, const std::vector<std::string>& foot_frames,
@@ -280,6 +285,19 @@ NB_MODULE(_native, m) {
           },
           "time_in_row"_a)
       .def("rows_until_touchdown", &Gait::rows_until_touchdown)
+      .def_prop_ro("table",
+                   [](const Gait& self) {
+                     // The contact pattern (rows, 4), row 0 the table's first (as controllers.gait.Gait.table).
+                     const int rows = self.n_rows();
+                     Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> t(rows, N_LEGS);
+                     for (int k = 0; k < rows; ++k) {
+                       const Contacts c = self.horizon_row(k - self.row + rows);
+                       for (int i = 0; i < N_LEGS; ++i) {
+                         t(k, i) = c[i];
+                       }
+                     }
+                     return t;
+                   })
       .def_prop_ro("stance_duration", &Gait::stance_duration);
 
   nb::class_<FootstepPlanner>(m, "FootstepPlanner")
@@ -404,6 +422,30 @@ NB_MODULE(_native, m) {
       .def(
           "plant_tick_end", [](ControlStack& self, nb::capsule plant) { return self.plant_tick_end(plant_of(plant)); },
           "plant"_a)
+      .def("events",
+           [](const ControlStack& self) { return nb::make_tuple(self.commands_clipped, self.wbc.n_qp_failures); })
+      .def(
+          "mpc_problem_with",
+          [](ControlStack& self, const Feet2& residual_xy) {
+            // mpc_problem with the footstep residual residual_xy (a footstep expert's: zero).
+            const Feet2 held = self.residual();
+            self.set_footstep_residual(residual_xy);
+            const int n = self.config().horizon;
+            Eigen::Matrix<double, 12, 1> x0;
+            Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> x_ref(n, 12);
+            Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> footholds(n, 3 * N_LEGS);
+            std::vector<Contacts> contacts;
+            self.mpc_problem(x0, x_ref.data(), contacts, footholds.data());
+            self.set_footstep_residual(held);
+            Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
+            for (int k = 0; k < n; ++k) {
+              for (int i = 0; i < N_LEGS; ++i) {
+                flags(k, i) = contacts[k][i];
+              }
+            }
+            return nb::make_tuple(x0, x_ref, flags, footholds);
+          },
+          "residual_xy"_a)
       .def("mpc_problem",
            [](const ControlStack& self) {
              const int n = self.config().horizon;
@@ -425,7 +467,8 @@ NB_MODULE(_native, m) {
           [](ControlStack& self, int release_tick, int solve_tick,
              const nb::ndarray<const double, nb::shape<-1, FORCE_DIM>, nb::c_contig, nb::device::cpu>& forces,
              const BoolRows& contacts, const Vec2& odom_xy, double yaw_ref, const Vec3& v_ref,
-             const Feet2& heuristic_xy, const std::optional<Feet2>& footholds_xy) {
+             const Feet2& heuristic_xy, const std::optional<Feet2>& footholds_xy, const Doubles2& states,
+             const std::optional<Doubles2>& solution_footholds) {
             Pending p;
             p.release_tick = release_tick;
             p.solve_tick = solve_tick;
@@ -442,10 +485,73 @@ NB_MODULE(_native, m) {
             p.heuristic_xy = heuristic_xy;
             p.has_footholds = footholds_xy.has_value();
             p.footholds_xy = footholds_xy ? *footholds_xy : Feet2::Zero();
+            p.states.assign(states.data(), states.data() + states.size());
+            if (solution_footholds) {
+              p.footholds.assign(solution_footholds->data(), solution_footholds->data() + solution_footholds->size());
+            }
             self.push_solution(std::move(p));
           },
           "release_tick"_a, "solve_tick"_a, "forces"_a, "contacts"_a, "odom_xy"_a, "yaw_ref"_a, "v_ref"_a,
-          "heuristic_xy"_a, "footholds_xy"_a.none())
+          "heuristic_xy"_a, "footholds_xy"_a.none(), "states"_a, "solution_footholds"_a.none())
+      .def("record_solve", &ControlStack::record_solve, "success"_a, "status"_a, "iterations"_a, "solve_time"_a)
+      .def(
+          "set_linear_mpc",
+          [](ControlStack& self, LinearMPC* mpc, int latency_ticks, bool latency_measured) {
+            self.set_linear_mpc(mpc, latency_ticks, latency_measured);
+          },
+          "mpc"_a.none(), "latency_ticks"_a, "latency_measured"_a, nb::keep_alive<1, 2>())
+      .def_prop_ro("solves_mpc", &ControlStack::solves_mpc)
+      .def("python_mpc_due", &ControlStack::python_mpc_due)
+      .def("applied",
+           [](const ControlStack& self) -> nb::object {
+             // The applied solution for snapshots: (solve_tick, odom_xy, yaw_ref, states, footholds, contacts).
+             const Pending* p = self.applied();
+             if (p == nullptr) {
+               return nb::none();
+             }
+             const int n = static_cast<int>(p->contacts.size());
+             Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> states(n, 12);
+             for (int k = 0; k < n * 12 && k < static_cast<int>(p->states.size()); ++k) {
+               states.data()[k] = p->states[k];
+             }
+             nb::object footholds = nb::none();
+             if (!p->footholds.empty()) {
+               Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> f(n, 3 * N_LEGS);
+               std::copy(p->footholds.begin(), p->footholds.end(), f.data());
+               footholds = nb::cast(f);
+             }
+             Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
+             for (int k = 0; k < n; ++k) {
+               for (int i = 0; i < N_LEGS; ++i) {
+                 flags(k, i) = p->contacts[k][i];
+               }
+             }
+             return nb::make_tuple(p->solve_tick, p->odom_xy, p->yaw_ref, states, footholds, flags);
+           })
+      .def(
+          "set_foothold_regions",
+          [](ControlStack& self, const std::optional<Doubles3>& vertices, const std::vector<int>& counts) {
+            if (!vertices) {
+              self.clear_foothold_regions();
+              return;
+            }
+            if (vertices->shape(2) != 2 || vertices->shape(0) != counts.size()) {
+              throw ValueError("set_foothold_regions: vertices (R, K, 2) and R counts expected");
+            }
+            self.set_foothold_regions(std::vector<double>(vertices->data(), vertices->data() + vertices->size()), counts,
+                                      static_cast<int>(vertices->shape(1)));
+          },
+          "vertices"_a.none(), "counts"_a)
+      .def("foothold_regions",
+           [](const ControlStack& self) -> nb::object {
+             if (!self.has_regions) {
+               return nb::none();
+             }
+             const int r = static_cast<int>(self.region_counts.size()), k = self.region_max_vertices;
+             Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> v(r, 2 * k);
+             std::copy(self.region_vertices.begin(), self.region_vertices.end(), v.data());
+             return nb::make_tuple(v, self.region_counts);
+           })
       .def("drop_optimised_footholds", &ControlStack::drop_optimised_footholds)
       .def_ro("tick_index", &ControlStack::tick_index)
       .def("mpc_due", &ControlStack::mpc_due)
@@ -478,6 +584,11 @@ NB_MODULE(_native, m) {
              d["last_wbc_status"] = self.last_wbc_status;
              d["last_wbc_iterations"] = self.last_wbc_iterations;
              d["has_mpc_input"] = self.has_mpc_input;
+             d["mpc_solves"] = self.mpc_solves;
+             d["mpc_failures"] = self.mpc_failures;
+             d["last_mpc_status"] = self.last_mpc_status;
+             d["last_mpc_iterations"] = self.last_mpc_iterations;
+             d["last_mpc_solve_time"] = self.last_mpc_solve_time;
              d["mpc_input"] = self.mpc_input;
              return d;
            })
@@ -504,5 +615,10 @@ NB_MODULE(_native, m) {
              const BlockTimes& t = self.block_times;
              return nb::make_tuple(t.estimator, t.planner_swing, t.mpc, t.ik, t.qp, t.total);
            })
-      .def_prop_ro("wbc_qp_failures", [](const ControlStack& self) { return self.wbc.n_qp_failures; });
+      .def_prop_ro("wbc_qp_failures", [](const ControlStack& self) { return self.wbc.n_qp_failures; })
+      .def_prop_ro(
+          "gait", [](ControlStack& self) -> Gait& { return self.gait; }, nb::rv_policy::reference_internal)
+      .def_prop_ro(
+          "swing", [](ControlStack& self) -> SwingTrajectories& { return self.swing; },
+          nb::rv_policy::reference_internal);
 }

@@ -142,7 +142,9 @@ const char* STAGE_DOC =
 }  // namespace
 }  // namespace solo::ddp
 
-NB_MODULE(_ddp, m) {
+namespace solo {
+// The submodule controllers.native._native.ddp (bound from bindings.cpp: one extension module).
+void bind_ddp(nb::module_& m) {
   using namespace solo::ddp;
   m.doc() = "Native (C++) DDP of the centroidal MPC variants; use it through controllers.native.ddp.";
 
@@ -232,3 +234,4 @@ NB_MODULE(_ddp, m) {
       },
       "ocp"_a, "x"_a, "gravity"_a, "Return (cost, lx, lxx) of the terminal state x of the CentroidalOCP ocp.");
 }
+}  // namespace solo

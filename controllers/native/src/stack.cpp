@@ -4,6 +4,8 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <memory>
+#include <string>
 
 namespace solo {
 
@@ -90,6 +92,49 @@ void ControlStack::reset(const Measurement& measurement) {
   opt_solve_tick = 0;
   block_times = BlockTimes();
   in_tick_ = false;
+  mpc_solves = mpc_failures = last_mpc_iterations = 0;
+  last_mpc_status = "none";
+  last_mpc_solve_time = 0.0;
+  clear_foothold_regions();
+}
+
+void ControlStack::set_linear_mpc(LinearMPC* mpc, int latency_ticks, bool latency_measured) {
+  if (mpc != nullptr && mpc->horizon() != config_.horizon) {
+    throw ValueError("set_linear_mpc: the MPC's horizon differs from the stack's");
+  }
+  mpc_ = mpc;
+  latency_ticks_ = latency_ticks;
+  latency_measured_ = latency_measured;
+}
+
+void ControlStack::record_solve(bool success, const std::string& status, int iterations, double solve_time) {
+  ++mpc_solves;
+  mpc_failures += !success;
+  last_mpc_status = status;
+  last_mpc_iterations = iterations;
+  last_mpc_solve_time = solve_time;
+}
+
+void ControlStack::set_foothold_regions(std::vector<double> vertices, std::vector<int> counts, int max_vertices) {
+  if (vertices.size() != counts.size() * static_cast<std::size_t>(max_vertices) * 2) {
+    throw ValueError("foothold regions: vertices must have shape (R, K, 2) for R counts");
+  }
+  for (int c : counts) {
+    if (c < 3 || c > max_vertices) {
+      throw ValueError("foothold regions: each polygon needs 3 to K vertices");
+    }
+  }
+  region_vertices = std::move(vertices);
+  region_counts = std::move(counts);
+  region_max_vertices = max_vertices;
+  has_regions = true;
+}
+
+void ControlStack::clear_foothold_regions() {
+  has_regions = false;
+  region_vertices.clear();
+  region_counts.clear();
+  region_max_vertices = 0;
 }
 
 Vec3 ControlStack::clip_command(const Vec3& command) {
@@ -174,7 +219,7 @@ bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& comman
   contacts_ = contacts;
   row_tick_ = row_tick;
   in_tick_ = true;
-  return row_tick == 0;
+  return row_tick == 0 && mpc_ == nullptr;
 }
 
 const WBCOutput& ControlStack::tick_end() {
@@ -184,6 +229,9 @@ const WBCOutput& ControlStack::tick_end() {
   in_tick_ = false;
   const StackConfig& cfg = config_;
   const int n = tick_index;
+  if (row_tick_ == 0 && mpc_ != nullptr) {
+    solve_mpc(n);
+  }
   release_solutions(n);
   const Vec12 f_mpc = forces_now(n, contacts_);
   const double t3 = now();
@@ -227,7 +275,7 @@ const WBCOutput& ControlStack::tick_end() {
 }
 
 const WBCOutput& ControlStack::tick(const Measurement& measurement, const Vec3& command, const GroundTruth* truth) {
-  if (mpc_due()) {
+  if (python_mpc_due()) {
     throw std::runtime_error("ControlStack.tick: an MPC solve is due at this tick; use tick_begin/tick_end");
   }
   tick_begin(measurement, command, truth);
@@ -267,7 +315,7 @@ int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, b
   diverged = false;
   last_run_ticks = 0;
   for (int k = 0; k < n; ++k) {
-    if (mpc_due()) {
+    if (python_mpc_due()) {
       break;
     }
     measure(plant, with_truth, measurement, truth);
@@ -313,6 +361,72 @@ void ControlStack::mpc_problem(Eigen::Matrix<double, 12, 1>& x0, double* x_ref, 
   }
   planner.horizon_footholds(contacts, feet_xy_h, cfg.mpc_dt, estimator.estimate().base_linvel_h_avg, v_ref, &residual_,
                             footholds);
+}
+
+void ControlStack::solve_mpc(int n) {
+  // ControlStack._solve_mpc with the built-in MPC: the problem, the solve, the latency model.
+  const int n_nodes = config_.horizon;
+  Eigen::Matrix<double, 12, 1> x0;
+  std::vector<double> x_ref(12 * n_nodes), footholds(3 * N_LEGS * n_nodes);
+  std::vector<Contacts> contacts;
+  mpc_problem(x0, x_ref.data(), contacts, footholds.data());
+  // LinearMPC._check_problem: non-finite input is the caller's error (the estimator keeps it finite).
+  auto check_finite = [](const char* name, const double* values, std::size_t size) {
+    std::size_t bad = 0;
+    for (std::size_t k = 0; k < size; ++k) {
+      bad += !std::isfinite(values[k]);
+    }
+    if (bad > 0) {
+      throw ValueError(std::string("MPCProblem.") + name + ": expected finite values, got " + std::to_string(bad) +
+                       " NaN or inf entries");
+    }
+  };
+  check_finite("x0", x0.data(), 12);
+  check_finite("x_ref", x_ref.data(), x_ref.size());
+  check_finite("footholds", footholds.data(), footholds.size());
+  std::unique_ptr<bool[]> flags(new bool[N_LEGS * n_nodes]);  // (N, 4) row-major
+  for (int k = 0; k < n_nodes; ++k) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      flags[N_LEGS * k + i] = contacts[k][i];
+    }
+  }
+  const double start = now();
+  LinearMPCResult result = mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data());
+  const double wall = now() - start;
+  record_solve(result.success, result.status, result.iterations, wall);
+  if (!result.success) {
+    // Keep applying the previous solution; the footsteps variant falls back to the heuristic.
+    drop_optimised_footholds();
+    return;
+  }
+  const int delay = latency_measured_ ? std::max(1, static_cast<int>(std::ceil(wall / config_.tick))) : latency_ticks_;
+  Pending p;
+  p.release_tick = n + delay;
+  p.solve_tick = n;
+  for (int k = 0; k < n_nodes; ++k) {
+    p.forces.emplace_back(Eigen::Map<const Vec12>(result.forces.data() + FORCE_DIM * k));
+  }
+  p.contacts = contacts;
+  p.odom_xy = odom_xy;
+  p.yaw_ref = odom_yaw;
+  p.v_ref = mpc_input.segment<3>(9);
+  for (int i = 0; i < N_LEGS; ++i) {
+    int first = 0;  // argmax: the first stance node (0 when none)
+    for (int k = 0; k < n_nodes; ++k) {
+      if (contacts[k][i]) {
+        first = k;
+        break;
+      }
+    }
+    p.heuristic_xy(i, 0) = footholds[3 * N_LEGS * first + 3 * i];
+    p.heuristic_xy(i, 1) = footholds[3 * N_LEGS * first + 3 * i + 1];
+    p.footholds_xy(i, 0) = footholds[3 * i];
+    p.footholds_xy(i, 1) = footholds[3 * i + 1];
+  }
+  p.has_footholds = true;
+  p.states = std::move(result.states);
+  p.footholds = std::move(footholds);
+  pending_.push_back(std::move(p));
 }
 
 // ------------------------------------------------------------------ pieces

@@ -1,10 +1,12 @@
-// The per-tick part of the paper's control loop (Fig. 2); mirrors controllers/stack.py.
+// The tick core of the paper's control loop (Fig. 2); mirrors controllers.stack.PythonTickCore.
 //
-// The MPC stays in Python: a tick at the start of an MPC period is split in two calls,
-// tick_begin (estimator, footsteps, swing) and tick_end (latency queue, forces, WBC, odometry),
-// between which the Python stack builds and solves the MPC problem from this object's state and
-// queues the solution here (push_solution). Every other tick is one call (tick), and run_ticks
-// runs several ticks in one call against a plant (the simulator side, through Plant below).
+// With a built-in MPC (set_linear_mpc: the linear variant's OSQP QP, linear_mpc.hpp) the MPC
+// period is solved here too, at the first tick of each period, with the stack's latency model
+// (fixed or measured), so run_ticks runs a whole env step in one call. Without one (a Python
+// MPC: the DDP variants, a plug-in variant, a footstep expert) a tick at the start of an MPC
+// period is split in two calls, tick_begin (estimator, footsteps, swing) and tick_end (latency
+// queue, forces, WBC, odometry), between which Python builds and solves the MPC problem from this
+// object's state and queues the solution here (push_solution, record_solve).
 #pragma once
 
 #include <deque>
@@ -13,6 +15,7 @@
 #include <vector>
 
 #include "estimator.hpp"
+#include "linear_mpc.hpp"
 #include "planning.hpp"
 #include "plant.h"
 #include "wbc.hpp"
@@ -48,6 +51,8 @@ struct Pending {
   Feet2 heuristic_xy;               // heuristic next touchdowns in h at the solve
   bool has_footholds = false;
   Feet2 footholds_xy;               // solution footholds of node 0, xy (footsteps variant)
+  std::vector<double> states;       // (N, 12) predicted x_1..x_N, MPC frame (for snapshots)
+  std::vector<double> footholds;    // (N, 4, 3) contact points of the solution, MPC frame (for snapshots)
 };
 
 // controllers.stack.FootstepFeatures: what a footstep policy may observe before the next tick.
@@ -77,24 +82,49 @@ class ControlStack {
 
   void reset(const Measurement& measurement);
   void set_footstep_residual(const Feet2& residual_xy) { residual_ = residual_xy; }
+  const Feet2& residual() const { return residual_; }
 
-  // First half of a tick; returns whether an MPC solve is due now (the start of a period).
+  // First half of a tick; returns whether Python has to solve the MPC now (the start of a period
+  // without a built-in MPC).
   bool tick_begin(const Measurement& measurement, const Vec3& command, const GroundTruth* truth);
   // Second half: apply released solutions, forces, WBC, odometry. Returns the WBC output.
   const WBCOutput& tick_end();
-  // tick_begin + tick_end, for ticks without an MPC solve (throws if one is due).
+  // tick_begin + tick_end, for ticks without a Python MPC solve (throws if one is due).
   const WBCOutput& tick(const Measurement& measurement, const Vec3& command, const GroundTruth* truth);
   // Run up to n ticks against the plant, commands (n, 3) row-major; stops before a tick that
-  // needs an MPC solve, after a diverged actuation, or on an exception (rethrown after the
+  // needs a Python MPC solve (python_mpc_due), after a diverged actuation, or on an exception (rethrown after the
   // tick count is recorded in last_run_ticks). Returns the ticks run and whether it diverged.
   int run_ticks(const Plant& plant, const double* commands, int n, bool& diverged);
   int last_run_ticks = 0;
 
   // The MPC's solution to queue (from the Python stack, after tick_begin returned true).
   void push_solution(Pending pending) { pending_.push_back(std::move(pending)); }
+  // The statistics of a solve made in Python (ControlStack.info()).
+  void record_solve(bool success, const std::string& status, int iterations, double solve_time);
+  // Solve the MPC here with ``mpc`` (kept alive by the caller; nullptr: the MPC is Python's).
+  // latency_ticks: the fixed delay; latency_measured: the delay is the solve's wall clock instead.
+  void set_linear_mpc(LinearMPC* mpc, int latency_ticks, bool latency_measured);
+  bool solves_mpc() const { return mpc_ != nullptr; }
+  // Whether the next tick starts an MPC period that Python has to solve (tick_begin/tick_end).
+  bool python_mpc_due() const { return mpc_ == nullptr && mpc_due(); }
+  // The solution applied now (nullptr before the first release).
+  const Pending* applied() const { return has_applied ? &applied_ : nullptr; }
+  // Foothold regions (convex polygons in h, counter-clockwise): vertices (R, K, 2) row-major,
+  // padded; counts (R) vertices of each. Held until replaced; none after a reset. The tick
+  // blocks do not use them yet (the stepping stones' projection and region constraint will).
+  void set_foothold_regions(std::vector<double> vertices, std::vector<int> counts, int max_vertices);
+  void clear_foothold_regions();
+  bool has_regions = false;
+  std::vector<double> region_vertices;
+  std::vector<int> region_counts;
+  int region_max_vertices = 0;
   // A failed solve: the footsteps variant falls back to the heuristic touchdowns.
   void drop_optimised_footholds();
   bool mpc_due() const { return tick_index % config_.mpc_every == 0; }
+  // MPC statistics (ControlStack.info()).
+  int mpc_solves = 0, mpc_failures = 0, last_mpc_iterations = 0;
+  std::string last_mpc_status = "none";
+  double last_mpc_solve_time = 0.0;  // seconds, wall clock
   // ControlStack._mpc_problem after tick_begin: x0 (12), x_ref (N, 12), contacts (N), footholds
   // (N, 4, 3) in h at the ground; x_ref and footholds row-major, N = config.horizon.
   void mpc_problem(Eigen::Matrix<double, 12, 1>& x0, double* x_ref, std::vector<Contacts>& contacts,
@@ -140,6 +170,7 @@ class ControlStack {
   void release_solutions(int n);
   void take_optimised_footholds(const Pending& applied);
   Vec12 forces_now(int n, const Contacts& contacts) const;
+  void solve_mpc(int n);
 
   StackConfig config_;
   Feet2 residual_;
@@ -151,6 +182,9 @@ class ControlStack {
   int row_tick_ = 0;
   double t_begin_ = 0.0, t_swing_done_ = 0.0;
   bool in_tick_ = false;
+  LinearMPC* mpc_ = nullptr;
+  int latency_ticks_ = 0;
+  bool latency_measured_ = false;
 };
 
 }  // namespace solo

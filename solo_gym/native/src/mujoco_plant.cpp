@@ -16,6 +16,10 @@
 #include <stdexcept>
 #include <string>
 #include <tuple>
+#include <mutex>
+#include <vector>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
 
 #include "plant.h"
 
@@ -28,6 +32,54 @@ constexpr int N_JOINTS = 12;
 // One tick's sensor noise (solo_gym.perturbations.SensorNoiseHook.NOISE_DIM): orientation 3,
 // gyro 3, accelerometer 3, encoder positions 12, encoder velocities 12, already scaled.
 constexpr int NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS;
+constexpr std::size_t MAX_WARNINGS = 16;  // kept per plant; the rest are counted
+
+// MuJoCo's warnings while the plant steps: collected here, not handed to the process's handler
+// (solo_gym.mujoco_log routes them to Python logging, a call into Python from inside the native
+// step); the plant's owner reports them after the call (MujocoPlant.take_warnings). The handler
+// is swapped in for each actuation, process-wide, while any thread is actuating.
+std::mutex warning_mutex;
+int actuating = 0;
+void (*saved_warning_handler)(const char*) = nullptr;
+thread_local std::vector<std::string>* warning_sink = nullptr;
+thread_local int* warning_overflow = nullptr;
+
+void collect_warning(const char* message) {
+  if (warning_sink == nullptr) {
+    return;  // another thread's MuJoCo call while a plant actuates: dropped
+  }
+  if (warning_sink->size() < MAX_WARNINGS) {
+    warning_sink->emplace_back(message);
+  } else {
+    ++*warning_overflow;
+  }
+}
+
+// Collect MuJoCo's warnings into ``sink`` for this object's lifetime (this thread).
+class CollectWarnings {
+ public:
+  CollectWarnings(std::vector<std::string>& sink, int& overflow) {
+    warning_sink = &sink;
+    warning_overflow = &overflow;
+    std::lock_guard<std::mutex> lock(warning_mutex);
+    if (actuating++ == 0) {
+      saved_warning_handler = mju_user_warning;
+      mju_user_warning = collect_warning;
+    }
+  }
+  ~CollectWarnings() {
+    {
+      std::lock_guard<std::mutex> lock(warning_mutex);
+      if (--actuating == 0) {
+        mju_user_warning = saved_warning_handler;
+      }
+    }
+    warning_sink = nullptr;
+    warning_overflow = nullptr;
+  }
+  CollectWarnings(const CollectWarnings&) = delete;
+  CollectWarnings& operator=(const CollectWarnings&) = delete;
+};
 
 class MujocoPlant {
  public:
@@ -257,6 +309,7 @@ class MujocoPlant {
     for (int i = 0; i < N_JOINTS; ++i) {
       d->ctrl[i] = self.kp_[i] * q_des[i] + self.kd_[i] * v_des[i] + tau_ff[i];
     }
+    const CollectWarnings collect(self.warning_messages_, self.warnings_dropped_);
     mj_step2(self.model_, d);
     for (int k = 1; k < self.n_substeps_; ++k) {
       mj_step(self.model_, d);
@@ -265,8 +318,21 @@ class MujocoPlant {
     return self.warning_count() != self.baseline_;
   }
 
+
+ public:
+  // MuJoCo's warnings of the actuations so far, and how many more there were; then cleared.
+  std::tuple<std::vector<std::string>, int> take_warnings() {
+    std::tuple<std::vector<std::string>, int> out{std::move(warning_messages_), warnings_dropped_};
+    warning_messages_.clear();
+    warnings_dropped_ = 0;
+    return out;
+  }
+
+ private:
   const mjModel* model_;
   mjData* data_;
+  std::vector<std::string> warning_messages_;
+  int warnings_dropped_ = 0;
   std::array<int, 5> sensor_adr_;
   int n_substeps_;
   std::array<int, 3> warnings_;
@@ -305,5 +371,6 @@ NB_MODULE(_plant, m) {
       .def("tick_stats", &MujocoPlant::tick_stats)
       .def_prop_ro("noise_used", &MujocoPlant::noise_used)
       .def("read", &MujocoPlant::read)
-      .def_prop_ro("recorded", &MujocoPlant::recorded);
+      .def_prop_ro("recorded", &MujocoPlant::recorded)
+      .def("take_warnings", &MujocoPlant::take_warnings);
 }
