@@ -117,6 +117,9 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         "env_tick": np.array(env_tick),
         "solve": np.array(solves),
         "iterations": np.array(iterations),
+        "steps": len(solves),
+        "ticks_per_step": ticks_per_step,
+        "substeps_per_tick": env.unwrapped.substeps_per_tick,
     }
 
 
@@ -377,6 +380,24 @@ def main() -> None:
                 for r in results.values()
             )
         )
+        # The work ceiling of an env step: its bare mj_steps, its tick blocks (median of the
+        # tick's total, MPC ticks aside) and its median MPC solve. ratio = that work / the step's
+        # mean wall clock; the rest of the step is glue (Python around the native calls, the
+        # plant's sensor reading and PD, info) -- the share the native seam is meant to remove.
+        work = {b: _work_per_step(r, bare) for b, r in results.items()}
+        step_wall = {b: r["wall"] / r["steps"] for b, r in results.items()}
+        print(
+            f"  {'work ceiling RTF':<16}"
+            + "".join(f"  {r['ticks_per_step'] * StackConfig().tick / work[b]:>18.2f}" for b, r in results.items())
+        )
+        print(f"  {'ratio to ceiling':<16}" + "".join(f"  {work[b] / step_wall[b]:>18.3f}" for b in results))
+        print(f"  {'glue share':<16}" + "".join(f"  {1 - work[b] / step_wall[b]:>17.1%} " for b in results))
+
+
+def _work_per_step(r: dict, bare: float) -> float:
+    """Seconds of unavoidable work per env step: bare mj_steps + median tick blocks + median MPC solve."""
+    n = r["ticks_per_step"]
+    return n * r["substeps_per_tick"] * bare + n * float(np.median(r["ticks"]["total"])) + float(np.median(r["solve"]))
 
 
 if __name__ == "__main__":
