@@ -590,6 +590,8 @@ class WholeBodyController:
         solver.update(Ax=self._ax, l=lower, u=upper)
         result = solver.solve(raise_error=False)
         info = result.info
+        if info.status_val == osqp.SolverStatus.OSQP_SIGINT:  # OSQP caught Ctrl-C: hand it on
+            raise KeyboardInterrupt
         status, iterations = str(info.status), int(info.iter)
         if info.status_val in _QP_OK:
             return result.x[QP_DQDD].copy(), result.x[QP_DF] * tables.mask, True, status, iterations

@@ -389,6 +389,8 @@ class LinearMPC:
             return self._failed(problem, f"osqp error {err.args}", 0, start)
 
         status_val = int(result.info.status_val)
+        if status_val == osqp.SolverStatus.OSQP_SIGINT:  # OSQP caught Ctrl-C: hand it on
+            raise KeyboardInterrupt
         status = str(result.info.status)
         iterations = int(result.info.iter)
         z = np.array(result.x, dtype=float, copy=True)

@@ -221,7 +221,7 @@ LinearMPCResult LinearMPC::solve(const double* x0, const double* x_ref, const bo
     reset();
     return failed("osqp error (" + std::to_string(code) + ",)", 0);
   }
-  osqp_.solve(solver_);
+  osqp_.solve_passing_interrupt(solver_);
   const OSQPInfo* info = solver_->info;
   const std::string status(info->status);
   const int iterations = static_cast<int>(info->iter);

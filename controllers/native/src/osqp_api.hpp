@@ -3,6 +3,7 @@
 // and settings, as the Python WBC, so both take the same iterations to the same iterate.
 #pragma once
 
+#include <csignal>
 #include <string>
 
 // Declarations only (headers of the osqp wheel, osqp/codegen/codegen_src/inc/public).
@@ -24,6 +25,17 @@ struct OsqpApi {
   decltype(&osqp_version) version = nullptr;
 
   bool loaded() const { return setup != nullptr; }
+
+  // osqp_solve, with Ctrl-C handed on: OSQP catches SIGINT during a solve (its status then says
+  // "interrupted") and puts the previous handler back after it; raising the signal again lets
+  // Python's handler see it, so Ctrl-C stops the program instead of ending as one failed solve.
+  OSQPInt solve_passing_interrupt(OSQPSolver* solver) const {
+    const OSQPInt code = solve(solver);
+    if (solver->info != nullptr && solver->info->status_val == OSQP_SIGINT) {
+      std::raise(SIGINT);
+    }
+    return code;
+  }
 };
 
 // Resolve the API from the shared object at `path` (osqp.ext_builtin.__file__, already loaded by

@@ -386,7 +386,7 @@ void WholeBodyController::solve_qp(const Mat6& y_base, const Eigen::Matrix<doubl
   const Eigen::Matrix<double, QP_N_ROWS, 1> upper = u_.cwiseMin(OSQP_INFTY);
   osqp_.update_data_vec(solver_, nullptr, lower.data(), upper.data());
   osqp_.update_data_mat(solver_, nullptr, nullptr, 0, ax_.data(), nullptr, static_cast<OSQPInt>(ax_.size()));
-  osqp_.solve(solver_);
+  osqp_.solve_passing_interrupt(solver_);
   const OSQPInfo* info = solver_->info;
   const std::string status(info->status);
   const int iterations = static_cast<int>(info->iter);
