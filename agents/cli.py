@@ -146,24 +146,12 @@ def _cmd_imitate(args, argv, cli_error) -> int:
 def _cmd_train(args, argv, cli_error) -> int:
     try:
         from agents.policy import require_rl
-        from agents.ppo import TrainConfig, train
+        from agents.ppo import TrainConfig, check_config, train
 
         require_rl()
     except ImportError as err:
         raise cli_error(str(err), 1) from None
-    # SB3 normalises advantages over a minibatch and its rollout: one sample is no batch.
-    if args.batch_size < 2:
-        raise cli_error(
-            f"--batch-size must be >= 2 (advantages are normalised per minibatch), got {args.batch_size}", 2
-        )
-    if args.n_steps * args.workers < 2:
-        raise cli_error(
-            f"a rollout of --n-steps {args.n_steps} x --workers {args.workers} = {args.n_steps * args.workers} step "
-            "is too short: PPO needs at least 2 steps per rollout",
-            2,
-        )
     _warn_workers(args.workers)
-    _writable(args.out, cli_error)
     config = TrainConfig(
         controller=args.controller,
         timesteps=args.timesteps,
@@ -183,6 +171,11 @@ def _cmd_train(args, argv, cli_error) -> int:
         target_kl=args.target_kl,
         base_policy=args.base_policy,
     )
+    try:
+        check_config(config)  # before --out is created
+    except ValueError as err:
+        raise cli_error(str(err), 2) from None
+    _writable(args.out, cli_error)
     try:
         summary = train(config, args.out, resume=args.resume, command_line=_command_line(argv))
     except (ValueError, FileNotFoundError) as err:

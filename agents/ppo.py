@@ -798,6 +798,48 @@ def _check_resumed_run(config: TrainConfig, out: str, saved: dict[str, Any], whe
         )
 
 
+def check_config(config: TrainConfig) -> None:
+    """Raise ValueError for settings PPO cannot run, naming the option and the value."""
+    if config.controller not in ("linear", "nonlinear", "footsteps"):
+        raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
+    for name, value in (("--learning-rate", config.learning_rate), ("--target-kl", config.target_kl)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    # SB3 normalises advantages over each minibatch: one sample is no batch.
+    if config.batch_size < 2:
+        raise ValueError(
+            f"--batch-size must be >= 2 (advantages are normalised per minibatch), got {config.batch_size}"
+        )
+    if config.n_steps * config.workers < 2:
+        raise ValueError(
+            f"a rollout of --n-steps {config.n_steps} x --workers {config.workers} = {config.n_steps * config.workers} "
+            "step is too short: PPO needs at least 2 steps per rollout"
+        )
+
+
+def steps_to_run(config: TrainConfig, done_before: int) -> int:
+    """Return the env steps this run trains: up to ``config.timesteps``, rounded up to whole rollouts.
+
+    PPO updates after each rollout of ``n_steps`` per worker, so a run stops at a whole number of
+    them; a total in between is rounded up, with a warning saying so.
+    """
+    remaining = max(0, config.timesteps - done_before)
+    rollout = config.n_steps * config.workers
+    rounded = -(-remaining // rollout) * rollout
+    if rounded != remaining:
+        logger.warning(
+            "--timesteps %d is not a whole number of rollouts of %d steps (--n-steps %d x %d workers): "
+            "training runs %d steps, to %d",
+            config.timesteps,
+            rollout,
+            config.n_steps,
+            config.workers,
+            rounded,
+            done_before + rounded,
+        )
+    return rounded
+
+
 def train(config: TrainConfig, out: str, resume: bool = False, command_line: str = "") -> dict[str, Any]:
     """Train (or resume) residual PPO into ``out``; return the summary (also ``out/train.json``)."""
     torch, _ = require_rl()
@@ -806,8 +848,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    if config.controller not in ("linear", "nonlinear", "footsteps"):
-        raise ValueError(f"unknown controller {config.controller!r}; valid: linear, nonlinear, footsteps")
+    check_config(config)
     randomisation(config.randomisation)  # unknown names: ValueError before any env is built
     reward_config(config.reward)
     base = _base_policy(config)
@@ -871,7 +912,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     ]
     if config.eval_every > 0:
         callbacks.append(_evaluation_callback(config, out, eval_env, history, base))
-    remaining = max(0, config.timesteps - done_before)
+    remaining = steps_to_run(config, done_before)
     if config.progress:
         callbacks.append(_progress_callback(remaining))
     start = time.perf_counter()

@@ -105,3 +105,15 @@ def test_train_interrupted_by_sigint_saves_its_outputs_and_exits_130(tmp_path):
     summary = json.loads((out / "train.json").read_text())
     assert summary["interrupted"] and 0 < summary["timesteps_done"] < 100_000
     assert (out / "policy.zip").is_file()
+
+
+def test_train_rounds_timesteps_up_to_whole_rollouts_and_says_so(tmp_path, caplog, capsys):
+    out = tmp_path / "t"
+    argv = ["train", "--controller", "linear", "--timesteps", "40", "--n-steps", "32", "--eval-every", "0"]
+    with caplog.at_level(logging.WARNING):
+        assert main([*argv, "--out", str(out)]) == 0
+    assert "--timesteps 40 is not a whole number of rollouts of 32 steps" in caplog.text
+    assert "training runs 64 steps" in caplog.text
+    assert json.loads((out / "train.json").read_text())["timesteps_done"] == 64
+    bar = capsys.readouterr().err
+    assert "64/64" in bar and "/40" not in bar  # the bar's total is what runs, and it ends there
