@@ -325,26 +325,29 @@ def test_noise_block_is_the_per_tick_stream():
 
 @pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
 def test_plant_adds_the_sensor_noise_of_the_hook(estimator):
-    # Per reading: the plant's noisy reading (C++) is SensorNoiseHook.apply on the clean one.
+    # Per reading: the plant's noisy reading (C++) is SensorNoiseHook.apply on the clean one, bit
+    # for bit: the attitude's rotation angle is numpy's norm, which differs from a plain sum of
+    # squares in the last bit for about one rotation vector in ten (enough readings to see it).
     from solo_gym import native as native_plant
     from solo_gym.conversions import measurement_from_physics
 
     env = gym.make("solo_gym/Solo12-v0", controller="linear", estimator=estimator, backend="native")
     env.reset(seed=1)
     physics = env.unwrapped.physics
+    readings = 100
     plant = native_plant.MujocoPlant(physics, env.unwrapped.substeps_per_tick)
     hook = SensorNoiseHook(dataclasses_replace(NOISE, imu_orientation=0.05))
-    noise = hook.draw(10)
+    noise = hook.draw(readings)
     plant.add_noise(noise)
     rng = np.random.default_rng(0)
-    for k in range(10):
+    for k in range(readings):
         clean = measurement_from_physics(physics)
         want = np.concatenate(SensorNoiseHook.apply(clean, noise[k]))
-        assert_close(plant.read(), want, f"reading {k}", 1e-12)
+        np.testing.assert_array_equal(plant.read(), want, err_msg=f"reading {k}")
         physics.step_pd(env.unwrapped.q_init + rng.uniform(-0.1, 0.1, 12), np.zeros(12), np.zeros(12), n_substeps=1)
-    assert plant.noise_used == 10
+    assert plant.noise_used == readings
     plant.read()  # past the rows: a clean reading, counted
-    assert plant.noise_used == 11
+    assert plant.noise_used == readings + 1
 
 
 @pytest.mark.parametrize(("variant", "estimator"), [("linear", "filter"), ("footsteps", "ground_truth")])

@@ -286,8 +286,12 @@ class MujocoPlant {
 
   // SensorNoiseHook.apply(m, e): the attitude turned by the rotation vector e[0:3] (quaternion
   // product q * dq, xyzw), then the other readings offset; the same operations in the same order.
+  // The angle is np.linalg.norm(e[0:3]), i.e. sqrt of numpy's dot product, which is OpenBLAS's
+  // ddot: on x86-64 with FMA (the kernel numpy's wheels dispatch to) it accumulates with fused
+  // multiply-adds, so the plain sum of squares differs from it in the last bit for about one
+  // rotation vector in ten -- enough to part the noisy episodes of the two paths.
   static void apply_noise(double* m, const double* e) {
-    const double angle = std::sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
+    const double angle = std::sqrt(std::fma(e[2], e[2], std::fma(e[1], e[1], e[0] * e[0])));
     if (angle > 0) {
       const double s = std::sin(angle / 2), c = std::cos(angle / 2);
       const double bx = e[0] / angle * s, by = e[1] / angle * s, bz = e[2] / angle * s, bw = c;
