@@ -30,6 +30,7 @@ import time
 from collections.abc import Sequence
 
 from controllers.mpc import VARIANTS
+from solo_gym.backends import BackendUnavailable, available_cores
 from solo_gym.episodes import (
     GAIT_PHASES,
     PUSH_FORCES,
@@ -205,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", default=DEMO_OUT, type=output_dir, metavar="DIR", help=f"output directory (default {DEMO_OUT})"
     )
     demo.add_argument(
-        "--workers", type=positive_int, default=max(1, os.cpu_count() or 1), help="worker processes (default: CPUs)"
+        "--workers", type=positive_int, default=available_cores(), help="worker processes (default: CPU cores)"
     )
     demo.set_defaults(handler=_cmd_demo, subparser=demo)
 
@@ -383,15 +384,29 @@ def _cmd_view(args, parser, argv) -> int:
 
 
 def _check_backend(parser, backend: str, workers: int, address: str | None) -> None:
-    """Stop before any episode if the backend cannot be used (bad options: exit 2; Ray missing: exit 1)."""
-    from solo_gym.backends import make_backend
+    """Stop before any episode if the backend cannot be used (bad options or an unreachable --address:
+    exit 2; Ray missing: exit 1); warn if ``workers`` exceeds this machine's cores."""
+    from solo_gym.backends import RayBackend, make_backend
 
     try:
-        make_backend(backend, workers, address)
+        chosen = make_backend(backend, workers, address)
     except ValueError as err:
         parser.error(str(err))
     except ImportError as err:
         raise CLIError(str(err)) from err
+    if isinstance(chosen, RayBackend):
+        try:
+            chosen.check_address()
+        except ConnectionError as err:
+            raise CLIError(str(err), EXIT_USAGE) from err
+    cores = available_cores()
+    if address is None and workers > cores:  # on a cluster, --workers does not start processes here
+        print(
+            f"warning: --workers {workers} is more than the {cores} CPU core(s) of this machine: the extra "
+            "worker processes share those cores (no faster, more memory); at most one process per episode starts",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def _compare(
@@ -456,7 +471,9 @@ def _compare(
             sensors=sensors,
             tuned=tuned,
         )
-    except ConnectionError as err:  # a Ray cluster that cannot be reached
+    except ConnectionError as err:  # a Ray cluster that cannot be reached: a bad --address
+        raise CLIError(str(err), EXIT_USAGE) from err
+    except BackendUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
         raise CLIError(str(err)) from err
     return _summary(outcome, start)
 
@@ -549,7 +566,9 @@ def _cmd_sweep(args, parser, argv) -> int:
             command_line=command_line(argv),
             sensors=args.sensors,
         )
-    except ConnectionError as err:  # a Ray cluster that cannot be reached
+    except ConnectionError as err:  # a Ray cluster that cannot be reached: a bad --address
+        raise CLIError(str(err), EXIT_USAGE) from err
+    except BackendUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
         raise CLIError(str(err)) from err
     return _summary(outcome, start)
 

@@ -49,6 +49,67 @@ def children(pid: int) -> list[int]:
     return found
 
 
+def descendants(pid: int) -> list[int]:
+    """Return the processes below ``pid``: its children, theirs, and so on."""
+    found, todo = [], [pid]
+    while todo:
+        below = children(todo.pop())
+        found += below
+        todo += below
+    return found
+
+
+def command_line(pid: int) -> str:
+    """Return the command line of process ``pid`` ("" once it ended)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode(errors="replace").strip()
+    except (FileNotFoundError, ProcessLookupError):
+        return ""
+
+
+def _address(hex_address: str) -> str:
+    """Return the IP address of a /proc/net/tcp{,6} local address in hex (little-endian 32-bit words)."""
+    import ipaddress
+
+    raw = bytes.fromhex(hex_address)
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
+    return str(ipaddress.ip_address(words))
+
+
+def listening_sockets(pid: int) -> set[tuple[str, int]]:
+    """Return the (address, port) of each TCP socket process ``pid`` listens on (IPv4 and IPv6)."""
+    inodes = set()
+    try:
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    except (FileNotFoundError, ProcessLookupError, PermissionError):
+        return set()
+    found = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for line in f.readlines()[1:]:
+                fields = line.split()
+                if fields[3] == "0A" and fields[9] in inodes:  # LISTEN
+                    address, hex_port = fields[1].rsplit(":", 1)
+                    found.add((_address(address), int(hex_port, 16)))
+    return found
+
+
+def is_loopback(address: str) -> bool:
+    """Return whether an IP address is a loopback one (127.0.0.0/8, ::1, or 127.x mapped into IPv6)."""
+    import ipaddress
+
+    ip = ipaddress.ip_address(address)
+    mapped = getattr(ip, "ipv4_mapped", None)
+    return ip.is_loopback or (mapped is not None and mapped.is_loopback)
+
+
 def listening_addresses(port: int) -> set[str]:
     """Return the local addresses (hex, /proc/net/tcp{,6} format) listening on TCP ``port``."""
     found = set()
