@@ -595,6 +595,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(message)s")
     route_mujoco_warnings()  # to the log above, not to MUJOCO_LOG.TXT in the user's current directory
+    if args.command != "view":  # every other command builds control stacks
+        from solo_gym.validation import check_backend_env
+
+        try:
+            check_backend_env()
+        except ValueError as err:
+            print(f"solo-gym {args.command}: error: {err}", file=sys.stderr)
+            return EXIT_USAGE
     try:
         return args.handler(args, args.subparser, argv)
     except CLIError as err:

@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -90,12 +89,9 @@ from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoise
 from solo_gym.plant import make_plant
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.tick_stats import TickStats
-from solo_gym.validation import check_bool, check_instances, check_int, check_number
+from solo_gym.validation import check_backend_env, check_bool, check_instances, check_int, check_number
 
 logger = logging.getLogger(__name__)
-# The environment variable that overrides the stack's default backend, and its values.
-BACKEND_ENV = "SOLO_GYM_BACKEND"
-STACK_BACKENDS = ("python", "native")
 
 
 def obs_layout(action_dim: int) -> dict[str, slice]:
@@ -255,7 +251,9 @@ class Solo12Env(gym.Env):
             the IMU as aligned, so its attitude estimate is off by as much.
         measurement_hook: with a controller, ``f(physics, measurement) -> measurement`` called
             at every control tick before the stack reads the sensors, after ``sensor_noise``
-            (evaluation tools, e.g. per-tick logging); None: the sensors as simulated.
+            (evaluation tools, e.g. per-tick logging); it must return a
+            :class:`~controllers.interface.Measurement` (TypeError otherwise); None: the sensors
+            as simulated.
         command_limits: largest |vx| (m/s), |vy| (m/s), |wz| (rad/s) applied; larger commands are
             clipped. None: the stack config's (default (1.0, 0.5, 1.2)); given, it replaces them
             in the stack config too, e.g. ``command_limits=(2.0, 0.5, 1.2)`` to try past 1 m/s.
@@ -697,7 +695,13 @@ class Solo12Env(gym.Env):
         if self._noise_hook is not None:
             measurement = self._noise_hook(self.physics, measurement)
         if self.measurement_hook is not None:
-            measurement = self.measurement_hook(self.physics, measurement)
+            returned = self.measurement_hook(self.physics, measurement)
+            if not isinstance(returned, Measurement):
+                raise TypeError(
+                    "measurement_hook must return the Measurement to give the stack (e.g. the one it was "
+                    f"given, or measurement._replace(...)), got {type(returned).__name__}: {returned!r:.80}"
+                )
+            measurement = returned
         return measurement
 
     # --- commands and pushes -------------------------------------------------------------
@@ -767,11 +771,14 @@ class Solo12Env(gym.Env):
         n = self.action_dim
         meaning = "joint offsets in [-1, 1]" if self.stack is None else "footstep residuals xy per foot in [-1, 1]"
         try:
-            arr = np.asarray(action, dtype=np.float64)
+            complex_values = np.iscomplexobj(action)  # float64 would drop their imaginary parts without a word
+            arr = np.empty(0) if complex_values else np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as err:
             raise TypeError(
                 f"action must be a numeric array of shape ({n},), got {type(action).__name__}: {action!r}"
             ) from err
+        if complex_values:
+            raise TypeError(f"action must be real numbers ({meaning}), got complex values: {action!r}")
         if arr.shape != (n,):
             raise ValueError(f"action must have shape ({n},) ({meaning}), got shape {arr.shape}")
         if not np.isfinite(arr).all():
@@ -1028,22 +1035,6 @@ class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if truncated and not terminated and info.get("termination") is None:
             info["termination"] = TERMINATION_TIME_LIMIT
         return obs, reward, terminated, truncated, info
-
-
-def check_backend_env() -> str | None:
-    """Return the stack backend the environment variable SOLO_GYM_BACKEND names (None: unset or empty).
-
-    Raises ValueError naming the variable and the valid values for any other value.
-    """
-    value = os.environ.get(BACKEND_ENV)
-    if not value:
-        return None
-    if value not in STACK_BACKENDS:
-        raise ValueError(
-            f"the environment variable {BACKEND_ENV}={value!r} names no control-stack backend; valid: "
-            f"{', '.join(STACK_BACKENDS)} (or unset it: native when built, else python)"
-        )
-    return value
 
 
 def _make_stack(variant: str, config: StackConfig, backend: str | None = None):

@@ -308,7 +308,7 @@ def view(path: str, *, web: bool = False) -> None:
     if web:
         port, web_port = _free_port(), _free_port()
         cmd = [exe, "--bind", LOCALHOST, "--serve-web", "--port", str(port), "--web-viewer-port", str(web_port)]
-        cmd.append(str(file))
+        cmd += ["--", str(file)]  # a file named like an option (--bind=...) stays a file
         logger.info("serving %s at %s (Ctrl-C to stop)", file, _web_url(web_port, _grpc_url(port)))
     else:
         if not _has_display():
@@ -316,7 +316,7 @@ def view(path: str, *, web: bool = False) -> None:
                 "no display (DISPLAY/WAYLAND_DISPLAY unset) for the native viewer; use `solo-gym view FILE --web` "
                 "(view(path, web=True)) and open the printed address in a browser"
             )
-        cmd = [exe, "--bind", LOCALHOST, str(file)]
+        cmd = [exe, "--bind", LOCALHOST, "--", str(file)]
     proc = tether.popen(cmd, env=_rerun_env())
     try:
         code = proc.wait()

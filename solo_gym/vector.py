@@ -177,6 +177,8 @@ class SubprocVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         """Step every env with its row of ``actions``; return batched (obs, rewards, terminated, truncated, infos)."""
+        if np.iscomplexobj(actions):  # the cast would drop their imaginary parts without a word
+            raise TypeError(f"actions must be real numbers, got complex values of dtype {np.asarray(actions).dtype}")
         actions = np.asarray(actions, dtype=self._arrays["actions"].dtype)
         expected = self._arrays["actions"].shape
         if actions.shape != expected:

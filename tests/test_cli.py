@@ -14,6 +14,7 @@ from processes import (  # tests/processes.py
     alive,
     children,
     clean_up,
+    command_line,
     listening_addresses,
     read_line_containing,
     wait_until,
@@ -173,6 +174,46 @@ def test_view_web_serves_a_recording_until_stopped(tmp_path, how):
         assert not listening_addresses(port)
     finally:
         clean_up(proc, servers)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_view_passes_a_file_named_like_an_option_as_a_file(tmp_path):
+    """A recording named ``--bind=0.0.0.0.rrd`` is shown on 127.0.0.1 only, not taken as rerun's option."""
+    import rerun as rr
+
+    name = "--bind=0.0.0.0.rrd"
+    rec = rr.RecordingStream("solo_gym_test")
+    rec.save(str(tmp_path / name))
+    rec.log("points", rr.Points3D([[0.0, 0.0, 0.1]]))
+    rec.flush()
+    rec.disconnect()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "solo_gym.cli", "-v", "view", "--web", "--", name],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    servers: list[int] = []
+    try:
+        line = read_line_containing(proc, " at http://127.0.0.1:")
+        port = int(line.split(" at ", 1)[1].split()[0].split(":")[2].split("?")[0])
+        assert wait_until(lambda: bool(listening_addresses(port)) or proc.poll() is not None)
+        assert listening_addresses(port) == {"0100007F"}, f"exit code {proc.poll()}"
+        servers = [pid for tether in children(proc.pid) for pid in (tether, *children(tether))]
+        rerun = [pid for pid in servers if "--serve-web" in command_line(pid)]
+        assert rerun and command_line(rerun[0]).endswith(f" -- {name}")
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=60) == 0
+    finally:
+        clean_up(proc, servers)
+
+
+def test_a_bad_backend_variable_exits_2_naming_it(capsys, monkeypatch, no_episodes):
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "fortran")
+    code, out, err = run_cli(capsys, "run", "--controller", "linear", "--scenario", "straight")
+    assert code == 2 and out == ""
+    assert "SOLO_GYM_BACKEND='fortran' names no control-stack backend; valid: python, native" in err
 
 
 def test_an_unavailable_variant_stops_compare_with_its_error(capsys, tmp_path, no_episodes, monkeypatch):

@@ -300,6 +300,8 @@ def test_divergence_ends_the_episode_cleanly():
         (np.r_[np.zeros(11), np.inf], ValueError, "action must be finite"),
         ("forward", TypeError, "numeric array of shape"),
         (None, ValueError, r"got shape \(\)"),
+        (np.full(12, 0.1 + 0.5j), TypeError, "action must be real numbers .* got complex values"),
+        ([0.2j] * 12, TypeError, "action must be real numbers .* got complex values"),
     ],
 )
 def test_bad_actions_are_rejected(action, error, match):

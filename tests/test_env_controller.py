@@ -123,6 +123,36 @@ def test_other_exceptions_propagate():
         env.step(np.zeros(8))
 
 
+@pytest.mark.parametrize("returned", [None, "no reading", ()])
+def test_a_measurement_hook_that_returns_no_measurement_is_a_clear_type_error(returned):
+    env = make(controller="linear", measurement_hook=lambda physics, measurement: returned)
+    with pytest.raises(
+        TypeError, match=rf"measurement_hook must return the Measurement .* got {type(returned).__name__}"
+    ):
+        env.reset(seed=0)  # the stack's first reading goes through the hook too
+    calls = []
+
+    def later(physics, measurement):
+        calls.append(1)
+        return measurement if len(calls) < 3 else returned
+
+    env = make(controller="linear", measurement_hook=later)
+    env.reset(seed=0)
+    with pytest.raises(
+        TypeError, match=rf"measurement_hook must return the Measurement .* got {type(returned).__name__}"
+    ):
+        env.step(np.zeros(8))
+
+
+def test_a_bad_backend_variable_is_named_with_the_valid_values(monkeypatch):
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "fortran")
+    with pytest.raises(
+        ValueError, match=r"SOLO_GYM_BACKEND='fortran' names no control-stack backend; valid: python, native"
+    ):
+        make(controller="linear")
+    make(controller="linear", backend="python")  # an explicit backend does not read it
+
+
 # --- commands: requested and applied --------------------------------------------------------------
 def test_the_stack_the_observation_and_the_reward_get_the_applied_command(caplog):
     fast = make(controller="linear", command=lambda t: (10.0, 0.0, 0.0), episode_duration=0.2)

@@ -106,6 +106,8 @@ def test_subproc_vector_env_errors():
         bad[1, 0] = np.nan
         with pytest.raises(ValueError, match="action"):  # the env's own error, raised again here
             vector.step(bad)
+        with pytest.raises(TypeError, match="actions must be real numbers, got complex values"):
+            vector.step(np.full((2, 12), 0.5j))  # not cast to 0 (the imaginary part dropped)
         vector.step(np.zeros((2, 12)))  # still usable
         with pytest.raises(ValueError, match="expected 2 seeds"):
             vector.reset(seed=[1])
