@@ -13,6 +13,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from controllers.footholds import FootholdConfig
+
 GRAVITY = 9.81  # metres/second², paper eq. 11
 
 # The control period, in one place: the stack ticks at 1 kHz and solves the MPC every 20 ticks
@@ -69,6 +71,8 @@ class PlannerConfig:
         (-0.21, -0.147),
     )
     h_ref: float = 0.244  # base-to-foot-sphere-centre height at q_init, metres (q_z in eq. 11)
+    # With a foothold map, targets are projected this far inside a region (foot radius + margin).
+    foothold: FootholdConfig = FootholdConfig()
 
 
 @dataclass(frozen=True)

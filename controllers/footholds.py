@@ -222,3 +222,63 @@ def region_penalty(
     active = (violation > 0.0).astype(float)
     hess = 2.0 * weight * np.einsum("...k,...ki,...kj->...ij", active, normals, normals)
     return value, grad, hess
+
+
+class RegionSet:
+    """A period's foothold regions, prepared once for projecting many targets (the planner's form).
+
+    ``regions``: convex counter-clockwise polygons (k_i, 2) in h, metres. Holds their half-planes
+    stacked (:func:`stack_halfspaces`) and the meeting points of every pair of edge lines of each
+    region shrunk by ``margin``; :meth:`project` gives what :func:`project_targets` gives, for
+    any number of points at once.
+    """
+
+    def __init__(self, regions: Sequence[np.ndarray], margin: float) -> None:
+        spaces = [halfspaces(r) for r in regions]
+        if not spaces:
+            raise ValueError("a RegionSet needs at least one region; use None for no map")
+        self.margin = float(margin)
+        self.spaces = stack_halfspaces(spaces)
+        normals, offsets = self.spaces
+        self._shrunk = offsets - self.margin  # (R, K)
+        k = normals.shape[1]
+        i, j = np.triu_indices(k, 1)
+        det = normals[:, i, 0] * normals[:, j, 1] - normals[:, i, 1] * normals[:, j, 0]  # (R, P)
+        ok = np.abs(det) > 1e-12
+        c = self._shrunk
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = (c[:, i] * normals[:, j, 1] - c[:, j] * normals[:, i, 1]) / det
+            y = (normals[:, i, 0] * c[:, j] - normals[:, j, 0] * c[:, i]) / det
+        corners = np.stack([x, y], axis=-1)  # (R, P, 2)
+        feasible = (np.einsum("rpj,rkj->rpk", np.nan_to_num(corners), normals) - c[:, None, :] <= _FEASIBLE_TOL).all(-1)
+        self._corners = np.where((ok & feasible)[..., None], corners, np.nan)
+
+    def project(self, points_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return each point (..., 2) moved to the nearest ``margin``-safe point of a region, and the region index.
+
+        A point safe in a region is kept and assigned the first such region; ties go to the
+        lowest index; a point no region can hold is kept, index -1.
+        """
+        p = np.asarray(points_h, dtype=float)
+        shape = p.shape[:-1]
+        p = p.reshape(-1, 2)
+        normals, _ = self.spaces
+        c = self._shrunk
+        slack = np.einsum("rkj,nj->nrk", normals, p) - c  # (n, R, K)
+        inside = (slack <= 0.0).all(axis=-1)  # (n, R)
+        edge = p[:, None, None, :] - slack[..., None] * normals[None]  # (n, R, K, 2)
+        edge_ok = (np.einsum("nrej,rkj->nrek", edge, normals) - c[None, :, None, :] <= _FEASIBLE_TOL).all(-1)
+        corners = np.broadcast_to(self._corners[None], (len(p), *self._corners.shape))
+        q = np.concatenate([np.where(edge_ok[..., None], edge, np.nan), corners], axis=2)  # (n, R, C, 2)
+        d = ((q - p[:, None, None, :]) ** 2).sum(axis=-1)
+        d = np.where(np.isnan(d), np.inf, d)
+        best = np.argmin(d, axis=-1)  # (n, R): first nearest candidate
+        q_best = np.take_along_axis(q, best[..., None, None], axis=2)[:, :, 0, :]
+        d_best = np.take_along_axis(d, best[..., None], axis=2)[..., 0]
+        q_best = np.where(inside[..., None], p[:, None, :], q_best)
+        d_best = np.where(inside, 0.0, d_best)
+        region = np.argmin(d_best, axis=-1)  # (n,): first nearest region
+        found = np.isfinite(d_best[np.arange(len(p)), region])
+        out = np.where(found[:, None], q_best[np.arange(len(p)), region], p)
+        index = np.where(found, region, -1)
+        return out.reshape(*shape, 2), index.reshape(shape)

@@ -2,6 +2,10 @@
 
 Frames: h = horizontal frame of the base now (origin at the base, yaw only). Velocities
 v_avg and v_ref are in h. Touchdown targets are ground points in h.
+
+With a foothold map (the stack's per-period foothold regions, :class:`controllers.footholds.RegionSet`)
+each target — heuristic + residual, clamped to the reach limit — is then moved to the nearest point
+of a region that keeps the foot ``PlannerConfig.foothold.inset`` m inside its edges.
 """
 
 from __future__ import annotations
@@ -9,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.config import GRAVITY, PlannerConfig
+from controllers.footholds import RegionSet
 from controllers.geometry import transform_xy
 
 
@@ -61,16 +66,21 @@ class FootstepPlanner:
         v_avg_h: np.ndarray,
         v_ref: np.ndarray,
         residual_xy: np.ndarray | None = None,
+        regions: RegionSet | None = None,
     ) -> np.ndarray:
         """Return each foot's touchdown point xy (4, 2) in h, landing ``time_to_touchdown`` (4,) s from now.
 
         ``residual_xy`` (4, 2), metres in the base frame at touchdown, is added to the heuristic
-        (the residual action of the env).
+        (the residual action of the env); ``regions``: the foothold map's regions in h, onto
+        which the targets are projected (None: no map).
         """
         offsets = self.heuristic_offsets(v_avg_h, v_ref)
         if residual_xy is not None:
             offsets = offsets + residual_xy
-        return self._targets_at(np.asarray(time_to_touchdown, dtype=float), offsets, v_ref)
+        targets = self._targets_at(np.asarray(time_to_touchdown, dtype=float), offsets, v_ref)
+        if regions is not None:
+            targets = regions.project(targets)[0]
+        return targets
 
     def shoulders_at(self, t: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
         """Return the shoulder projections xy (…, 4, 2) in h where the reference puts the base t (…, 4) s from now."""
@@ -89,12 +99,14 @@ class FootstepPlanner:
         v_avg_h: np.ndarray,
         v_ref: np.ndarray,
         residual_xy: np.ndarray | None = None,
+        regions: RegionSet | None = None,
     ) -> np.ndarray:
         """Return the contact points (N, 4, 3) in h for MPC nodes starting now, ground at z = 0.
 
         ``contacts`` (N, 4): stance flags of node k (node 0 = the current row);
         ``stance_feet_xy`` (4, 2): where the feet are now (used until their next touchdown).
-        A foot landing at node j uses the heuristic target for a touchdown j·node_dt from now.
+        A foot landing at node j uses the heuristic target for a touchdown j·node_dt from now,
+        projected onto ``regions`` when given (as :meth:`touchdown_targets`).
         """
         contacts = np.asarray(contacts, dtype=bool)
         n = contacts.shape[0]
@@ -106,6 +118,8 @@ class FootstepPlanner:
         if residual_xy is not None:
             offsets = offsets + residual_xy
         targets = self._targets_at(np.maximum(last_start, 0) * node_dt, offsets, v_ref)  # (N, 4, 2)
+        if regions is not None:
+            targets = regions.project(targets)[0]
         footholds = np.zeros((n, contacts.shape[1], 3))
         current = np.broadcast_to(np.asarray(stance_feet_xy, dtype=float), targets.shape)
         footholds[..., :2] = np.where((last_start < 0)[..., None], current, targets)

@@ -33,6 +33,7 @@ import pinocchio as pin
 from controllers import backend as backends
 from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, Estimator
+from controllers.footholds import RegionSet
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.geometry import rot2
@@ -541,7 +542,8 @@ class PythonTickCore:
         self._com_offset = np.asarray(robot.com_offset_init, dtype=float)
         self._residual = np.zeros((N_LEGS, 2))
         self._command_limits = np.asarray(cfg.command_limits, dtype=float)
-        self.foothold_regions: tuple[np.ndarray, ...] | None = None  # held; not used by the blocks yet
+        self.foothold_regions: tuple[np.ndarray, ...] | None = None  # held until replaced
+        self._regions: RegionSet | None = None  # the same, prepared for the planner's projection
         self.tick_index = 0
         self._pending: deque[_Pending] = deque()
         self._applied: _Pending | None = None
@@ -594,8 +596,9 @@ class PythonTickCore:
         self._residual[:] = residual_xy
 
     def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None:
-        """Hold the foothold regions (convex polygons (k_i, 2) in h) until replaced."""
+        """Hold the foothold regions (convex polygons (k_i, 2) in h) until replaced; the planner projects onto them."""
         self.foothold_regions = regions
+        self._regions = RegionSet(regions, self.config.planner.foothold.inset) if regions else None
 
     def set_builtin_mpc(self, mpc, latency_ticks: int, measured: bool) -> None:
         """The reference core solves no MPC itself: the stack's Python MPC period does."""
@@ -655,7 +658,9 @@ class PythonTickCore:
             # the base, a touchdown point planned for a constant reference is the same world
             # point whichever tick it is computed at.
             time_to_touchdown = np.where(swing, duration - elapsed + cfg.tick, 0.0)
-            targets_h = self.planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual)
+            targets_h = self.planner.touchdown_targets(
+                time_to_touchdown, est.base_linvel_h_avg, v_ref, self._residual, self._regions
+            )
             self._heuristic_targets_o = self.odom_xy + targets_h @ rot.T
         targets_o = self._heuristic_targets_o.copy()
         if self.optimises_footsteps:
@@ -739,7 +744,7 @@ class PythonTickCore:
         rot = rot2(self.odom_yaw)
         feet_xy_h = (self.swing.pos[:, :2] - self.odom_xy) @ rot
         footholds = self.planner.horizon_footholds(
-            contacts, feet_xy_h, cfg.mpc.dt, self.estimate.base_linvel_h_avg, v_ref, residual_xy
+            contacts, feet_xy_h, cfg.mpc.dt, self.estimate.base_linvel_h_avg, v_ref, residual_xy, self._regions
         )
         return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), contacts
 

@@ -82,12 +82,12 @@ from solo_gym.model import (
     TRACKING_CAMERA,
     ModelConfig,
     Physics,
-    build_model,
     standing_qpos,
 )
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
 from solo_gym.plant import make_plant
 from solo_gym.stack_replay import StackInputLog
+from solo_gym.terrain import FieldLayout, MapRegions
 from solo_gym.tick_stats import TickStats
 from solo_gym.validation import check_backend_env, check_bool, check_instances, check_int, check_number
 
@@ -196,6 +196,13 @@ def action_rate(action: np.ndarray, prev_action: np.ndarray) -> float:
     return float(np.dot(diff, diff))
 
 
+def _map_error(value: Any) -> tuple[float, float]:
+    """Return ``value`` as a finite (dx, dy) in metres or raise ValueError."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ValueError(f"map_error must be (dx, dy) in metres (frame h), got {value!r}")
+    return tuple(check_number(v, f"map_error {name} (m)") for name, v in zip("xy", value, strict=True))  # type: ignore[return-value]
+
+
 def _command_limits(value: Any) -> tuple[float, float, float]:
     """Return ``value`` as 3 positive finite limits (vx m/s, vy m/s, wz rad/s) or raise."""
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != COMMAND_DIM:
@@ -276,6 +283,15 @@ class Solo12Env(gym.Env):
             ``push_force`` when they occur, ``physics_time`` with ``timing`` and ``tick_stats``
             when asked (no solver statistics, reward terms or requested command: cheaper to
             build, and to pickle and merge in a vector env); False: all of them.
+        field: a field of stepping stones or gaps (:class:`solo_gym.terrain.FieldLayout`, e.g.
+            ``Terrain("stones", seed).layout()``): tops at z = 0, pits below; falls are then
+            measured from the local ground. None: no field.
+        foothold_map: with a controller and a field, hand the stack the field's tops near the
+            robot once per MPC period (convex polygons in frame h from the true base pose,
+            :class:`solo_gym.terrain.MapRegions`); its footstep targets are then projected onto
+            them. True or False.
+        map_error: (dx, dy) metres in frame h added to the map's regions (a perception error);
+            needs ``foothold_map`` when not zero.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
@@ -317,6 +333,9 @@ class Solo12Env(gym.Env):
         observation: str = "default",
         tick_stats: bool = False,
         lean_info: bool = False,
+        field: FieldLayout | None = None,
+        foothold_map: bool = False,
+        map_error: Sequence[float] = (0.0, 0.0),
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -354,6 +373,9 @@ class Solo12Env(gym.Env):
             observation=observation,
             tick_stats=tick_stats,
             lean_info=lean_info,
+            field=field,
+            foothold_map=foothold_map,
+            map_error=map_error,
         )
         if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
             raise ValueError(
@@ -405,6 +427,7 @@ class Solo12Env(gym.Env):
             terrain_friction_spread=terrain_friction_spread,
             imu_tilt=imu_tilt,
             extra_masses=extra_masses,
+            field=field,
         )
         if measurement_hook is not None and not callable(measurement_hook):
             raise TypeError(f"measurement_hook must be callable or None, got {type(measurement_hook).__name__}")
@@ -413,6 +436,16 @@ class Solo12Env(gym.Env):
         # f(physics) -> convex polygons (k_i, 2) in the stack's frame h, or None, called before
         # the first tick of every MPC period. None: no map (the stack gets none).
         self.foothold_source: Callable[[Physics], Sequence[np.ndarray] | None] | None = None
+        self.map_error = _map_error(map_error)
+        if check_bool(foothold_map, "foothold_map"):
+            if field is None or controller is None:
+                raise ValueError(
+                    "foothold_map hands a field's tops to the stack: it needs a field and a controller, "
+                    f"got field={None if field is None else field.kind!r}, controller={controller!r}"
+                )
+            self.foothold_source = MapRegions(self.map_error)
+        elif any(self.map_error):
+            raise ValueError(f"map_error shifts the foothold map: it needs foothold_map=True, got {self.map_error}")
         if stack_config is None:
             stack_config = StackConfig(
                 wbc=WBCConfig(compensation=compensation),
@@ -518,7 +551,7 @@ class Solo12Env(gym.Env):
 
     def _build_physics(self) -> None:
         """Create the physics (and forget renderers) from the construction arguments."""
-        self.physics = Physics(build_model(self.model_config))
+        self.physics = Physics.from_config(self.model_config)
         self.physics.set_gains(self.kp, self.kd)
         self._renderer: Any = None
         self._viewer: Any = None
@@ -884,11 +917,7 @@ class Solo12Env(gym.Env):
     def _fell(self) -> bool:
         """Return whether the robot has fallen (height, tilt or trunk contact)."""
         cfg = self.termination_config
-        if self.physics.qpos_view[2] < cfg.min_base_height:
-            return True
-        if self.physics.xmat_base_view[8] < self._cos_max_tilt:  # base z axis · world z
-            return True
-        return cfg.trunk_contact and self.physics.trunk_touches_floor()
+        return self.physics.fell(cfg.min_base_height, self._cos_max_tilt, cfg.trunk_contact)  # from the local ground
 
     def _reward_terms(self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool) -> dict:
         """Return the unweighted reward terms, name -> value (``command``: the applied one)."""

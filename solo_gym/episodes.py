@@ -477,6 +477,39 @@ def _push(seed: int, duration: float | None, push_forces: tuple[float, ...] | No
     return cases
 
 
+# Fields (stones, gaps): walk at WALK_SPEED through the headline field (solo_gym.terrain), seeds
+# varying the layout, long enough for the base to get CROSSED_PAST beyond the field's end.
+FIELD_SLACK = 0.5  # seconds simulated beyond the time the command takes the base past the field
+
+
+def field_duration(layout: FieldLayout, speed: float = WALK_SPEED) -> float:
+    """Return the episode length (s) of a walk through ``layout``: the command's base past its end + CROSSED_PAST.
+
+    The walk ramps smoothly from rest over WALK_RAMP (covering about half its speed × the ramp's
+    length), then holds ``speed``; FIELD_SLACK s are added, the sum rounded up to whole env steps.
+    """
+    from solo_gym.metrics import CROSSED_PAST  # here: metrics loads scipy
+
+    ramp = WALK_RAMP[1] - WALK_RAMP[0]
+    target = layout.field_end + CROSSED_PAST
+    seconds = WALK_RAMP[1] + (target - 0.5 * speed * ramp) / speed + FIELD_SLACK
+    return round(math.ceil(seconds / STEP_DT - 1e-9) * STEP_DT, 6)
+
+
+def _field(kind: str, seed: int, duration: float | None) -> list[Case]:
+    terrain = Terrain(kind, seed=seed)
+    length = duration or field_duration(terrain.layout())
+    return [Case(kind, "default", EpisodeSpec(seed=seed, command="walk", duration=length, terrain=terrain))]
+
+
+def _stones(seed: int, duration: float | None, **_) -> list[Case]:
+    return _field("stones", seed, duration)
+
+
+def _gaps(seed: int, duration: float | None, **_) -> list[Case]:
+    return _field("gaps", seed, duration)
+
+
 SCENARIOS: dict[str, Callable[..., list[Case]]] = {
     "straight": _straight,
     "s-turn": _s_turn,
@@ -486,6 +519,8 @@ SCENARIOS: dict[str, Callable[..., list[Case]]] = {
     "rough": _rough,
     "top-speed": _top_speed,
     "latency": _latency,
+    "stones": _stones,
+    "gaps": _gaps,
 }
 SCENARIO_NAMES = tuple(SCENARIOS)
 SCENARIO_DESCRIPTIONS = {
@@ -512,6 +547,15 @@ SCENARIO_DESCRIPTIONS = {
         "'straight' with the MPC solve delay of every variant set to "
         + ", ".join(f"{t * 1000:g}" for t in LATENCIES)
         + " ms (default: 2 ms, 6 ms for footsteps); a late solution is applied from its node for the current time"
+    ),
+    "stones": (
+        f"walking at {WALK_SPEED} m/s over {HEADLINE_STONES['length']:g} m of stepping stones "
+        f"({HEADLINE_STONES['stone_size'] * 100:g} cm tops, {HEADLINE_STONES['gap'] * 100:g} cm apart, "
+        f"±{HEADLINE_STONES['jitter'] * 100:g} cm from the seed) along the foot tracks, pits between"
+    ),
+    "gaps": (
+        f"walking at {WALK_SPEED} m/s over {HEADLINE_GAPS['length']:g} m of ground cut by "
+        f"{HEADLINE_GAPS['gap'] * 100:g} cm gaps every {HEADLINE_GAPS['spacing'] * 100:g} cm (±10 % from the seed)"
     ),
 }
 

@@ -23,8 +23,10 @@ import numpy as np
 
 from controllers.config import StackConfig, WBCConfig
 from controllers.geometry import yaw_from_matrix
+from controllers.robot import FOOT_RADIUS
 from solo_gym.episodes import GAIT, EpisodeSpec, command_top_speed, episode_command
-from solo_gym.metrics import percentile_summary, tracking_metrics
+from solo_gym.metrics import crossed, distance, missteps, percentile_summary, touchdowns, tracking_metrics
+from solo_gym.terrain import FootholdMap
 
 PUSH_SURVIVAL_WINDOW = 1.0  # seconds after a push's onset over which its deviation is measured
 TERMINATION_OK = ("time_limit", None)
@@ -55,15 +57,20 @@ SERIES_FIELDS = {
     "mpc_solve_time": 1,  # s, wall clock (NaN without timing)
     "tick_time": 1,  # s, wall clock of the step's last tick (NaN without timing)
     "wbc_time": 1,  # s, IK + QP of the step's last tick (NaN without timing)
+    # On a field only (EpisodeLogger(feet=True)):
+    "foot_contact": 4,  # 1 where the foot sphere touches the ground after the step (MuJoCo contacts), FL FR HL HR
+    "foot_position": 12,  # foot-sphere centres after the step, world, m, (x, y, z) per foot FL FR HL HR
 }
+FOOT_SERIES = ("foot_contact", "foot_position")  # logged on a field only
 
 
 def env_options(spec: EpisodeSpec) -> dict[str, Any]:
     """Return the ``gym.make`` options of the spec's world and stack settings (all but the controller).
 
-    A spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the paper's stack with that
-    solve delay for every variant, or that gain of eq. 11); a "walk" or "ramp" command faster than
-    the stack's vx clip lifts the clip to its top speed (``command_limits``).
+    A field (stones or gaps) is the env's ``field`` (with ``foothold_map`` and ``map_error`` when
+    the spec has them); a spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the
+    paper's stack with that solve delay for every variant, or that gain of eq. 11); a "walk" or
+    "ramp" command faster than the stack's vx clip lifts the clip to its top speed (``command_limits``).
     """
     options = {
         "command": episode_command(spec),
@@ -86,6 +93,13 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
         options["stack_config"] = config
     if spec.imu_tilt is not None:
         options["imu_tilt"] = spec.imu_tilt
+    layout = spec.terrain.layout()
+    if layout is not None:
+        options["field"] = layout
+    if spec.foothold_map:
+        options["foothold_map"] = True
+        if spec.map_error is not None:
+            options["map_error"] = spec.map_error
     limits = StackConfig().command_limits
     top = command_top_speed(spec)
     if top is not None and top > limits[0]:
@@ -126,7 +140,8 @@ class EpisodeLogger:
     contact-point speed of settled feet over the step's control ticks.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, feet: bool = False) -> None:
+        self.feet = bool(feet)  # also log the feet's contacts and positions (FOOT_SERIES), for a field's missteps
         self.start()
 
     def start(self) -> None:
@@ -135,7 +150,7 @@ class EpisodeLogger:
         self.slip_count = 0
         self.slip_max = 0.0
         self.torque_peak = 0.0
-        self.rows: dict[str, list] = {name: [] for name in SERIES_FIELDS}
+        self.rows: dict[str, list] = {name: [] for name in SERIES_FIELDS if self.feet or name not in FOOT_SERIES}
 
     def end_step(self, physics, info: dict[str, Any]) -> None:
         """Close an env step: fold its peaks into the episode's and append its row (``info`` of the step)."""
@@ -160,6 +175,9 @@ class EpisodeLogger:
         tick = info.get("tick_time") or {}
         rows["tick_time"].append(tick.get("total", math.nan))
         rows["wbc_time"].append(tick.get("ik", math.nan) + tick.get("qp", math.nan) if tick else math.nan)
+        if self.feet:
+            rows["foot_contact"].append(physics.foot_contacts())
+            rows["foot_position"].append(physics.foot_pos_world().ravel())
 
     def series(self) -> dict[str, np.ndarray]:
         """Return the series so far, name -> array (steps,) or (steps, columns)."""
@@ -196,7 +214,7 @@ def run_episode(
         policy = load_policy(policy)
         policy.check_env(variant, FOOTSTEP_OBS_DIM)
         observation = policy.observation
-    logger = EpisodeLogger()
+    logger = EpisodeLogger(feet=spec.terrain.layout() is not None)
     env = make_env(spec, variant, timing=timing, visual_meshes=visual_meshes, observation=observation, tick_stats=True)
     if wrap is not None:
         env = wrap(env)
@@ -250,7 +268,22 @@ def _episode_metrics(spec, series, termination, info, logger: EpisodeLogger) -> 
     out["mpc_failures"] = int(info.get("mpc_failures", 0))
     out["wbc_failures"] = int(info.get("wbc_failures", 0))
     out.update(_push_metrics(spec, series, failed))
+    out.update(_field_metrics(spec, series, failed))
     return out
+
+
+def _field_metrics(spec: EpisodeSpec, series, failed: bool) -> dict[str, Any]:
+    """Return distance (m), crossed and missteps on a field of stones or gaps (nothing on other ground)."""
+    layout = spec.terrain.layout()
+    if layout is None:
+        return {}
+    position = series["position"].reshape(-1, 3)
+    landed = touchdowns(series["foot_contact"].reshape(-1, 4) > 0.5, series["foot_position"].reshape(-1, 4, 3))
+    return {
+        "distance": distance(position),
+        "crossed": crossed(position, failed, layout.field_end),
+        "missteps": missteps(landed.foot_pos_world, FootholdMap(layout), FOOT_RADIUS),
+    }
 
 
 def _speed_metrics(series) -> dict[str, float | None]:

@@ -350,8 +350,8 @@ class FootholdMap:
         The stack's per-period foothold input: the tops meeting the square window of half-side
         ``radius`` (default ``near_radius``) around the base, clipped to it (world axes), expressed
         in h (origin at the base, yaw ``base_yaw``) and shifted by ``map_error`` = (dx, dy) in h
-        (a perception error). Vertices counter-clockwise; order: the layout's. A sequence of
-        (4, 2) polygons, the form the stack's ``set_foothold_regions`` takes.
+        (a perception error). Vertices counter-clockwise; order: the layout's. As a tuple of (4, 2)
+        polygons, the stack's ``set_foothold_regions`` input (:class:`MapRegions`).
         """
         base = np.asarray(base_xy_world, dtype=float)
         error = np.asarray(map_error, dtype=float)
@@ -368,6 +368,26 @@ class FootholdMap:
         c, s = math.cos(base_yaw), math.sin(base_yaw)
         # x_h = R(-yaw) x: a rotation keeps the vertices counter-clockwise.
         return corners @ np.array([[c, -s], [s, c]]) + error
+
+
+@dataclass(frozen=True)
+class MapRegions:
+    """The env's foothold source: the map's tops near the *true* base pose, in frame h, shifted by ``map_error``.
+
+    Called with the env's :class:`solo_gym.model.Physics` before every MPC period; returns the
+    counter-clockwise polygons (4, 2) of :meth:`FootholdMap.regions_h` as a tuple (the stack's
+    ``set_foothold_regions`` input). Holds numbers only, so an env with it pickles and copies.
+    """
+
+    map_error: tuple[float, float] = (0.0, 0.0)  # metres, (dx, dy) in frame h: a perception error
+
+    def __call__(self, physics) -> tuple[np.ndarray, ...]:
+        fmap = physics.foothold_map
+        if fmap is None:
+            raise ValueError("the foothold map needs a field in the model (Physics.foothold_map is None)")
+        rot = physics.xmat_base_view  # world_R_base, row-major (9,)
+        yaw = math.atan2(float(rot[3]), float(rot[0]))
+        return tuple(fmap.regions_h(physics.qpos_view[0:2], yaw, self.map_error))
 
 
 # --- traversability ---------------------------------------------------------------------------

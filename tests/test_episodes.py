@@ -126,7 +126,7 @@ def test_push_timing_follows_the_gait():
 # --- scenarios ------------------------------------------------------------------------------
 def test_named_scenarios():
     assert set(SCENARIO_NAMES) == {
-        "straight", "s-turn", "outdoor", "push", "compensation", "rough", "top-speed", "latency"
+        "straight", "s-turn", "outdoor", "push", "compensation", "rough", "top-speed", "latency", "stones", "gaps"
     }  # fmt: skip
     (straight,) = scenario_cases("straight", seed=1, sensors="ideal")
     assert straight.spec == EpisodeSpec(seed=1, command="straight", duration=11.0)

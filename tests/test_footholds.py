@@ -14,6 +14,7 @@ import pytest
 from controllers.footholds import (
     FootholdConfig,
     Halfspaces,
+    RegionSet,
     assign_region,
     check_regions,
     halfspaces,
@@ -202,3 +203,38 @@ def test_projected_targets_on_a_headline_field_are_safe_on_the_map():
     world = out.targets @ np.array([[c, s], [-s, c]]) + base
     assert fmap.safe(world, FootholdConfig().inset - 1e-9).all()
     np.testing.assert_allclose(world, fmap.nearest_safe(targets_h @ np.array([[c, s], [-s, c]]) + base, FIELD.inset))
+
+
+def test_region_set_projects_as_project_targets_on_random_convex_regions():
+    # The planner's batched projection: the same regions and points as one by one (ties, margins too big).
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        regions = []
+        for _ in range(int(rng.integers(1, 7))):
+            angles = np.sort(rng.uniform(0.0, 2.0 * np.pi, int(rng.integers(3, 7))))
+            regions.append(rng.uniform(-0.5, 0.5, 2) + rng.uniform(0.02, 0.2) * np.c_[np.cos(angles), np.sin(angles)])
+        try:
+            check_regions(regions)
+        except ValueError:
+            continue  # a degenerate draw
+        points = rng.uniform(-0.8, 0.8, (15, 2))
+        got, index = RegionSet(regions, 0.03).project(points)
+        want = project_targets(points, regions, 0.03)
+        np.testing.assert_array_equal(index, want.region)
+        np.testing.assert_allclose(got, want.targets, rtol=0.0, atol=1e-12)
+
+
+def test_region_set_by_hand():
+    # Two unit squares side by side, 0.5 m apart; margin 0.1 m.
+    regions = [SQUARE, SQUARE + [1.5, 0.0]]
+    points = np.array([[[0.5, 0.5], [1.2, 0.5]], [[1.3, 0.5], [5.0, 5.0]]])  # any leading shape
+    got, index = RegionSet(regions, 0.1).project(points)
+    np.testing.assert_allclose(got, [[[0.5, 0.5], [0.9, 0.5]], [[1.6, 0.5], [2.4, 0.9]]], atol=1e-15)
+    np.testing.assert_array_equal(index, [[0, 0], [1, 1]])
+    # Equidistant: the lowest index; no region wide enough: kept, -1.
+    assert RegionSet(regions, 0.1).project(np.array([1.25, 0.5]))[1] == 0
+    kept, none = RegionSet(regions, 0.6).project(np.array([0.2, 0.3]))
+    np.testing.assert_array_equal(kept, [0.2, 0.3])
+    assert none == -1
+    with pytest.raises(ValueError, match="at least one region"):
+        RegionSet([], 0.1)

@@ -27,6 +27,7 @@ from controllers.interface import Measurement
 from controllers.stack import ControlStack
 from solo_gym.perturbations import BasePush, SensorNoiseHook
 from solo_gym.perturbations import SensorNoise as EnvSensorNoise
+from solo_gym.terrain import FieldLayout, FootholdMap
 
 require_native_or_skip()
 
@@ -34,6 +35,13 @@ from controllers.native.stack import NativeTickCore  # noqa: E402
 from controllers.stack import PythonTickCore  # noqa: E402
 
 VARIANTS = ("linear", "nonlinear", "footsteps")
+GRID_MAP = FootholdMap(
+    FieldLayout(
+        "stones",
+        tuple((0.2 * i, 0.2 * j, 0.2 * i + 0.16, 0.2 * j + 0.16) for i in range(-5, 10) for j in range(-5, 5)),
+        (-1.0, 2.0),
+    )
+)
 REPORT_CASES = (("outdoor", "default"), ("push", "25N-phase4"))
 # Recorded inputs drive both stacks; only rounding separates them, and the filters and the
 # integrated joint targets carry it from tick to tick: compared relative to each field's scale.
@@ -93,8 +101,24 @@ class Recording:
     solutions: list = field(default_factory=list)
 
 
-def record(variant: str, estimator: str = "filter", push: bool = False, noise: bool = False, seconds: float = 1.2):
-    """Run one Python-stack episode in MuJoCo (random footstep residuals) and record it."""
+def grid_map(physics) -> tuple:
+    """Foothold regions of a grid of 16 cm squares every 20 cm, fixed in the world, in h from the true base pose.
+
+    On flat ground the feet can land anywhere: the regions only move the targets (by up to ≈5 cm).
+    """
+    rot = physics.xmat_base_view
+    return tuple(GRID_MAP.regions_h(physics.qpos_view[0:2], math.atan2(rot[3], rot[0]), (0.0, 0.0), radius=0.6))
+
+
+def record(
+    variant: str,
+    estimator: str = "filter",
+    push: bool = False,
+    noise: bool = False,
+    seconds: float = 1.2,
+    foothold_map: bool = False,
+):
+    """Run one Python-stack episode in MuJoCo (random footstep residuals) and record it (``foothold_map``: grid_map)."""
     env = gym.make(
         "solo_gym/Solo12-v0",
         controller=variant,
@@ -107,6 +131,13 @@ def record(variant: str, estimator: str = "filter", push: bool = False, noise: b
     physics, stack = env.unwrapped.physics, env.unwrapped.stack
     rec = Recording(config=stack.config)
     tick, solve, residual, reset = stack.tick, stack.mpc.solve, stack.set_footstep_residual, stack.reset
+    set_regions = stack.set_foothold_regions
+    if foothold_map:
+        env.unwrapped.foothold_source = grid_map
+
+    def recording_regions(regions):
+        set_regions(regions)
+        rec.events.append(("regions", regions))
 
     def recording_tick(m, c, truth=None):
         out = tick(m, c, truth)
@@ -128,6 +159,7 @@ def record(variant: str, estimator: str = "filter", push: bool = False, noise: b
 
     stack.tick, stack.mpc.solve = recording_tick, recording_solve
     stack.set_footstep_residual, stack.reset = recording_residual, recording_reset
+    stack.set_foothold_regions = recording_regions
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     for k in range(int(round(seconds / 0.02))):
@@ -150,6 +182,9 @@ def replay(rec: Recording, variant: str, backend: str) -> tuple[ControlStack, li
     for kind, item in rec.events:
         if kind == "residual":
             stack.set_footstep_residual(item)
+            continue
+        if kind == "regions":
+            stack.set_foothold_regions(item)
             continue
         m, c, truth, _ = item
         features.append(stack.footstep_features(3.0 * c))
@@ -218,6 +253,18 @@ def test_open_loop_replay_with_ground_truth_a_push_and_noise(variant):
 
 def test_open_loop_replay_with_the_estimator_a_push_and_noise():
     assert_replays_agree(record("footsteps", push=True, noise=True), "footsteps")
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_open_loop_replay_with_the_foothold_map(variant):
+    # The targets and the MPC's footholds projected onto the map's regions, the same on both backends.
+    rec = record(variant, foothold_map=True)
+    assert sum(kind == "regions" for kind, _ in rec.events) >= 50  # once per MPC period
+    assert_replays_agree(rec, variant)
+    python, *_ = replay(rec, variant, "python")
+    held = python.core._regions
+    targets = python.snapshot().touchdown_heuristic_h
+    assert held is not None and (held.project(targets)[1] >= 0).all()  # every target on a square
 
 
 def rollout(backend: str, variant: str = "linear", seed: int = 3, steps: int = 30, **kwargs) -> list:

@@ -402,7 +402,8 @@ def test_foothold_regions_survive_copy_and_pickle_and_none_changes_nothing(backe
     stones = make(stones_ahead)
     trace = rollout_trace(plain)
     assert_traces_equal(rollout_trace(no_map), trace)  # a map of None: bit-identical
-    assert_traces_equal(rollout_trace(stones), trace)  # the blocks do not use the regions yet
+    moved = rollout_trace(stones)  # the planner projects its targets onto the regions
+    assert not all(np.array_equal(a[0], b[0]) for a, b in zip(moved, trace, strict=True))
     assert no_map.stack.snapshot().foothold_regions is None
     regions = stones.stack.snapshot().foothold_regions
     assert len(regions) == 3 and regions[0][0, 0] != square(0.2, 0.15)[0, 0]  # from the simulated base

@@ -112,7 +112,7 @@ EstimatorConfig estimator_config(nb::handle c, double foot_radius, double gravit
 
 PlannerConfig planner_config(nb::handle c, double gravity) {
   PlannerConfig p{field<double>(c, "k_feedback"), field<double>(c, "max_offset"), Feet2::Zero(), field<double>(c, "h_ref"),
-                  gravity};
+                  gravity, field<double>(c.attr("foothold"), "inset")};
   auto shoulders = nb::cast<std::vector<std::array<double, 2>>>(c.attr("shoulders_xy"));
   if (shoulders.size() != N_LEGS) {
     throw ValueError("shoulders_xy: expected 4 (x, y) pairs");

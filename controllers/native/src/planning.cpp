@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace solo {
 
@@ -69,6 +70,124 @@ Eigen::Vector4d Gait::stance_duration() const {
   return out;
 }
 
+// ------------------------------------------------------------------ footholds.py
+namespace {
+constexpr double FEASIBLE_TOL = 1e-12;  // metres (controllers.footholds._FEASIBLE_TOL)
+constexpr double PAD_OFFSET = 1e9;      // metres, offset of the padding half-planes (never active)
+}  // namespace
+
+RegionSet::RegionSet(const std::vector<double>& vertices, const std::vector<int>& counts, int max_vertices,
+                     double margin)
+    : n_regions_(static_cast<int>(counts.size())), k_(max_vertices) {
+  const int r_n = n_regions_, k = k_;
+  nx_.assign(r_n * k, 0.0);
+  ny_.assign(r_n * k, 0.0);
+  c_.assign(r_n * k, PAD_OFFSET - margin);
+  for (int r = 0; r < r_n; ++r) {
+    const double* v = vertices.data() + 2 * k * r;
+    const int m = counts[r];
+    for (int e = 0; e < m; ++e) {
+      // Edge e from vertex e to e + 1, turned by -90°: the outward normal of a counter-clockwise polygon.
+      const int f = (e + 1) % m;
+      const double ex = v[2 * f] - v[2 * e], ey = v[2 * f + 1] - v[2 * e + 1];
+      const double norm = std::sqrt(ey * ey + ex * ex);
+      const double nx = ey / norm, ny = -ex / norm;
+      nx_[r * k + e] = nx;
+      ny_[r * k + e] = ny;
+      c_[r * k + e] = (nx * v[2 * e] + ny * v[2 * e + 1]) - margin;
+    }
+  }
+  // Meeting points of every pair of edge lines (i < j), kept where they lie in the shrunk region.
+  n_pairs_ = k * (k - 1) / 2;
+  corner_x_.assign(r_n * n_pairs_, std::nan(""));
+  corner_y_.assign(r_n * n_pairs_, std::nan(""));
+  for (int r = 0; r < r_n; ++r) {
+    const double* nx = nx_.data() + r * k;
+    const double* ny = ny_.data() + r * k;
+    const double* c = c_.data() + r * k;
+    int pair = 0;
+    for (int i = 0; i < k; ++i) {
+      for (int j = i + 1; j < k; ++j, ++pair) {
+        const double det = nx[i] * ny[j] - ny[i] * nx[j];
+        if (!(std::fabs(det) > 1e-12)) {
+          continue;
+        }
+        const double x = (c[i] * ny[j] - c[j] * ny[i]) / det;
+        const double y = (nx[i] * c[j] - nx[j] * c[i]) / det;
+        bool feasible = true;
+        for (int e = 0; e < k && feasible; ++e) {
+          feasible = (x * nx[e] + y * ny[e]) - c[e] <= FEASIBLE_TOL;
+        }
+        if (feasible) {
+          corner_x_[r * n_pairs_ + pair] = x;
+          corner_y_[r * n_pairs_ + pair] = y;
+        }
+      }
+    }
+  }
+}
+
+int RegionSet::project(double& x, double& y) const {
+  const int k = k_;
+  int best_region = -1;
+  double best_d = std::numeric_limits<double>::infinity(), best_x = x, best_y = y;
+  for (int r = 0; r < n_regions_ && best_d > 0.0; ++r) {
+    const double* nx = nx_.data() + r * k;
+    const double* ny = ny_.data() + r * k;
+    const double* c = c_.data() + r * k;
+    bool inside = true;
+    for (int e = 0; e < k; ++e) {
+      inside = inside && (nx[e] * x + ny[e] * y) - c[e] <= 0.0;
+    }
+    double d = std::numeric_limits<double>::infinity(), qx = x, qy = y;
+    if (inside) {
+      d = 0.0;
+    } else {
+      // Projections onto each shrunk edge line, then the meeting points: the first nearest feasible one.
+      for (int e = 0; e < k; ++e) {
+        const double slack = (nx[e] * x + ny[e] * y) - c[e];
+        const double px = x - slack * nx[e], py = y - slack * ny[e];
+        bool feasible = true;
+        for (int f = 0; f < k && feasible; ++f) {
+          feasible = (px * nx[f] + py * ny[f]) - c[f] <= FEASIBLE_TOL;
+        }
+        if (!feasible) {
+          continue;
+        }
+        const double dx = px - x, dy = py - y, dd = dx * dx + dy * dy;
+        if (dd < d) {
+          d = dd;
+          qx = px;
+          qy = py;
+        }
+      }
+      for (int p = 0; p < n_pairs_; ++p) {
+        const double px = corner_x_[r * n_pairs_ + p], py = corner_y_[r * n_pairs_ + p];
+        if (std::isnan(px)) {
+          continue;
+        }
+        const double dx = px - x, dy = py - y, dd = dx * dx + dy * dy;
+        if (dd < d) {
+          d = dd;
+          qx = px;
+          qy = py;
+        }
+      }
+    }
+    if (d < best_d) {
+      best_d = d;
+      best_region = r;
+      best_x = qx;
+      best_y = qy;
+    }
+  }
+  if (best_region >= 0) {
+    x = best_x;
+    y = best_y;
+  }
+  return best_region;
+}
+
 // ------------------------------------------------------------------ footsteps.py
 void base_displacement(const Vec3& v_ref, double t, double& dx, double& dy, double& yaw) {
   // The reference velocity is constant in the moving base frame, so the base follows an arc.
@@ -121,12 +240,18 @@ Feet2 FootstepPlanner::targets_at(const Eigen::Vector4d& t, const Feet2& offsets
 }
 
 Feet2 FootstepPlanner::touchdown_targets(const Eigen::Vector4d& time_to_touchdown, const Vec3& v_avg_h,
-                                         const Vec3& v_ref, const Feet2* residual_xy) const {
+                                         const Vec3& v_ref, const Feet2* residual_xy, const RegionSet* regions) const {
   Feet2 offsets = heuristic_offsets(v_avg_h, v_ref);
   if (residual_xy != nullptr) {
     offsets += *residual_xy;
   }
-  return targets_at(time_to_touchdown, offsets, v_ref);
+  Feet2 targets = targets_at(time_to_touchdown, offsets, v_ref);
+  if (regions != nullptr && !regions->empty()) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      regions->project(targets(i, 0), targets(i, 1));
+    }
+  }
+  return targets;
 }
 
 Feet2 FootstepPlanner::shoulders_at(const Eigen::Vector4d& t, const Vec3& v_ref) const {
@@ -135,7 +260,7 @@ Feet2 FootstepPlanner::shoulders_at(const Eigen::Vector4d& t, const Vec3& v_ref)
 
 void FootstepPlanner::horizon_footholds(const std::vector<Contacts>& contacts, const Feet2& stance_feet_xy,
                                         double node_dt, const Vec3& v_avg_h, const Vec3& v_ref,
-                                        const Feet2* residual_xy, double* out) const {
+                                        const Feet2* residual_xy, double* out, const RegionSet* regions) const {
   Feet2 offsets = heuristic_offsets(v_avg_h, v_ref);
   if (residual_xy != nullptr) {
     offsets += *residual_xy;
@@ -152,8 +277,11 @@ void FootstepPlanner::horizon_footholds(const std::vector<Contacts>& contacts, c
     for (int i = 0; i < N_LEGS; ++i) {
       t[i] = std::max(last_start[i], 0) * node_dt;
     }
-    const Feet2 targets = targets_at(t, offsets, v_ref);
+    Feet2 targets = targets_at(t, offsets, v_ref);
     for (int i = 0; i < N_LEGS; ++i) {
+      if (regions != nullptr && !regions->empty() && last_start[i] >= 0) {
+        regions->project(targets(i, 0), targets(i, 1));
+      }
       double* point = out + 3 * (N_LEGS * k + i);
       point[0] = last_start[i] < 0 ? stance_feet_xy(i, 0) : targets(i, 0);
       point[1] = last_start[i] < 0 ? stance_feet_xy(i, 1) : targets(i, 1);

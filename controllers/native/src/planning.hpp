@@ -41,6 +41,26 @@ struct PlannerConfig {
   Feet2 shoulders_xy;
   double h_ref;
   double gravity;
+  double foothold_inset = 0.0;  // metres, PlannerConfig.foothold.inset: targets kept this far inside a region
+};
+
+// controllers.footholds.RegionSet: a period's foothold regions (convex, counter-clockwise, in h)
+// as half-planes n·p <= c - margin, padded to K edges, with the meeting points of each region's
+// edge lines that lie in it; project() moves a point to the nearest margin-safe point of a region.
+class RegionSet {
+ public:
+  RegionSet() = default;
+  // vertices (R, K, 2) row-major, padded; counts (R) vertices of each region; margin metres.
+  RegionSet(const std::vector<double>& vertices, const std::vector<int>& counts, int max_vertices, double margin);
+  bool empty() const { return n_regions_ == 0; }
+  // Moves (x, y) to the nearest margin-safe point (first nearest region, first nearest candidate);
+  // returns the region's index, or -1 (the point kept) when no region can hold it.
+  int project(double& x, double& y) const;
+
+ private:
+  int n_regions_ = 0, k_ = 0, n_pairs_ = 0;
+  std::vector<double> nx_, ny_, c_;  // (R * K) outward unit normals and shrunk offsets
+  std::vector<double> corner_x_, corner_y_;  // (R * P) feasible meeting points (NaN: none)
 };
 
 // Base xy displacement and yaw after t seconds at v_ref = (vx, vy, wz) (an arc).
@@ -52,12 +72,14 @@ class FootstepPlanner {
 
   Feet2 heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref) const;
   // Touchdown points xy (4, 2) in h, landing time_to_touchdown (4,) seconds from now.
+  // regions: the foothold map's (projected onto), or nullptr / empty for none.
   Feet2 touchdown_targets(const Eigen::Vector4d& time_to_touchdown, const Vec3& v_avg_h, const Vec3& v_ref,
-                          const Feet2* residual_xy) const;
+                          const Feet2* residual_xy, const RegionSet* regions = nullptr) const;
   Feet2 shoulders_at(const Eigen::Vector4d& t, const Vec3& v_ref) const;
   // Contact points (N, 4, 3) in h for MPC nodes starting now, row-major into `out` (N * 12).
   void horizon_footholds(const std::vector<Contacts>& contacts, const Feet2& stance_feet_xy, double node_dt,
-                         const Vec3& v_avg_h, const Vec3& v_ref, const Feet2* residual_xy, double* out) const;
+                         const Vec3& v_avg_h, const Vec3& v_ref, const Feet2* residual_xy, double* out,
+                         const RegionSet* regions = nullptr) const;
   const PlannerConfig& config() const { return config_; }
 
  private:

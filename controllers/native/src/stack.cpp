@@ -128,6 +128,7 @@ void ControlStack::set_foothold_regions(std::vector<double> vertices, std::vecto
   region_counts = std::move(counts);
   region_max_vertices = max_vertices;
   has_regions = true;
+  regions_ = RegionSet(region_vertices, region_counts, region_max_vertices, planner.config().foothold_inset);
 }
 
 void ControlStack::clear_foothold_regions() {
@@ -135,6 +136,7 @@ void ControlStack::clear_foothold_regions() {
   region_vertices.clear();
   region_counts.clear();
   region_max_vertices = 0;
+  regions_ = RegionSet();
 }
 
 Vec3 ControlStack::clip_command(const Vec3& command) {
@@ -190,7 +192,7 @@ bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& comman
     for (int i = 0; i < N_LEGS; ++i) {
       time_to_touchdown[i] = in_swing[i] ? duration[i] - elapsed[i] + cfg.tick : 0.0;
     }
-    const Feet2 targets_h = planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, &residual_);
+    const Feet2 targets_h = planner.touchdown_targets(time_to_touchdown, est.base_linvel_h_avg, v_ref, &residual_, &regions_);
     for (int i = 0; i < N_LEGS; ++i) {
       double x, y;
       rot.apply(targets_h(i, 0), targets_h(i, 1), x, y);
@@ -360,7 +362,7 @@ void ControlStack::mpc_problem(Eigen::Matrix<double, 12, 1>& x0, double* x_ref, 
     rot.apply_transpose(swing.pos(i, 0) - odom_xy[0], swing.pos(i, 1) - odom_xy[1], feet_xy_h(i, 0), feet_xy_h(i, 1));
   }
   planner.horizon_footholds(contacts, feet_xy_h, cfg.mpc_dt, estimator.estimate().base_linvel_h_avg, v_ref, &residual_,
-                            footholds);
+                            footholds, &regions_);
 }
 
 void ControlStack::solve_mpc(int n) {

@@ -110,14 +110,15 @@ class ControlStack {
   // The solution applied now (nullptr before the first release).
   const Pending* applied() const { return has_applied ? &applied_ : nullptr; }
   // Foothold regions (convex polygons in h, counter-clockwise): vertices (R, K, 2) row-major,
-  // padded; counts (R) vertices of each. Held until replaced; none after a reset. The tick
-  // blocks do not use them yet (the stepping stones' projection and region constraint will).
+  // padded; counts (R) vertices of each. Held until replaced; none after a reset. The planner
+  // projects the touchdown targets and the MPC's footholds onto them (regions_).
   void set_foothold_regions(std::vector<double> vertices, std::vector<int> counts, int max_vertices);
   void clear_foothold_regions();
   bool has_regions = false;
   std::vector<double> region_vertices;
   std::vector<int> region_counts;
   int region_max_vertices = 0;
+  RegionSet regions_;  // the same, prepared for the planner's projection (empty: no map)
   // A failed solve: the footsteps variant falls back to the heuristic touchdowns.
   void drop_optimised_footholds();
   bool mpc_due() const { return tick_index % config_.mpc_every == 0; }
