@@ -71,7 +71,9 @@ def make_mpc(variant: str, config: MPCConfig, body: CentroidalBody, backend: str
 
     "python": the reference solvers (OSQP through its Python wrapper, the numpy DDP);
     "native": the same QP and DDP in C++ (:class:`controllers.native.linear_mpc.NativeLinearMPC`,
-    :class:`controllers.native.ddp.NativeDDP`). ``options`` go to the variant's constructor.
+    :class:`controllers.native.nonlinear_mpc.NativeNonlinearMPC` and ``NativeFootstepsMPC``, whose
+    whole period a native tick core runs; a DDP variant given another ``backend`` option keeps
+    its Python period). ``options`` go to the variant's constructor.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
@@ -79,6 +81,11 @@ def make_mpc(variant: str, config: MPCConfig, body: CentroidalBody, backend: str
         from controllers.native.linear_mpc import NativeLinearMPC
 
         return NativeLinearMPC(config, body.mass, body.inertia, **options)
+    if backend == "native" and variant in ("nonlinear", "footsteps") and options.get("backend", "native") == "native":
+        from controllers.native.nonlinear_mpc import NativeFootstepsMPC, NativeNonlinearMPC
+
+        cls = NativeNonlinearMPC if variant == "nonlinear" else NativeFootstepsMPC
+        return cls.from_body(config, body, **options)
     if variant in ("nonlinear", "footsteps") and "backend" not in options:
         options["backend"] = "native" if backend == "native" else "numpy"
     return build_variant(variant, config, body, **options)

@@ -546,15 +546,17 @@ class PluginMPC:
         return self._mpc.solve(problem)
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize(("estimator", "latency"), [("filter", "fixed"), ("ground_truth", "fixed")])
-def test_linear_mpc_solved_in_the_native_step_equals_the_python_mpc_period(estimator, latency):
-    # The native core solves the linear MPC itself (the whole env step in one native call); with
-    # the same solver plugged in, the stack solves it in Python between the two halves of the
-    # period's tick. Same problems, same solver: the same episode exactly, pushes and noise included.
+def test_mpc_solved_in_the_native_step_equals_the_python_mpc_period(variant, estimator, latency):
+    # The native core solves the MPC itself (the linear QP, the DDP variants' OCP and solve: the
+    # whole env step in one native call); with the same solver plugged in, the stack solves it in
+    # Python between the two halves of the period's tick. Same problems, same solver: the same
+    # episode exactly, pushes and noise included.
     push = (BasePush(30.0, direction=90.0, start=0.2, duration=0.1),)
     kwargs = dict(estimator=estimator, pushes=push, sensor_noise=NOISE, latency=latency, command=command)
-    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", **kwargs)
-    plugged = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", **kwargs)
+    env = gym.make("solo_gym/Solo12-v0", controller=variant, backend="native", **kwargs)
+    plugged = gym.make("solo_gym/Solo12-v0", controller=variant, backend="native", **kwargs)
     stack = plugged.unwrapped.stack
     stack.mpc = PluginMPC(stack.mpc)
     assert env.unwrapped.stack.core.solves_mpc and not stack.core.solves_mpc

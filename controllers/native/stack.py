@@ -97,10 +97,16 @@ class NativeTickCore:
         return tuple(flat[i].reshape(-1, 2)[:c] for i, c in enumerate(counts))
 
     def set_builtin_mpc(self, mpc, latency_ticks: int, measured: bool) -> None:
-        """Solve ``mpc`` in C++ when it is a native linear MPC (else the stack's Python period solves)."""
+        """Solve ``mpc`` in C++ when it has a native solver (the linear QP or a DDP variant's period).
+
+        Else the stack's Python period solves it.
+        """
         solver = getattr(mpc, "native_solver", None)
         self._builtin = mpc if solver is not None else None
-        self._impl.set_linear_mpc(solver, int(latency_ticks), bool(measured))
+        if isinstance(solver, require_native().ddp.NonlinearMPC):
+            self._impl.set_ddp_mpc(solver, int(latency_ticks), bool(measured))
+        else:
+            self._impl.set_linear_mpc(solver, int(latency_ticks), bool(measured))
 
     @property
     def solves_mpc(self) -> bool:

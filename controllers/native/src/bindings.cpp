@@ -500,6 +500,12 @@ NB_MODULE(_native, m) {
             self.set_linear_mpc(mpc, latency_ticks, latency_measured);
           },
           "mpc"_a.none(), "latency_ticks"_a, "latency_measured"_a, nb::keep_alive<1, 2>())
+      .def(
+          "set_ddp_mpc",
+          [](ControlStack& self, ddp::NonlinearMPC* mpc, int latency_ticks, bool latency_measured) {
+            self.set_ddp_mpc(mpc, latency_ticks, latency_measured);
+          },
+          "mpc"_a.none(), "latency_ticks"_a, "latency_measured"_a, nb::keep_alive<1, 2>())
       .def_prop_ro("solves_mpc", &ControlStack::solves_mpc)
       .def("python_mpc_due", &ControlStack::python_mpc_due)
       .def("applied",

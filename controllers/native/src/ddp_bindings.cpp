@@ -13,6 +13,7 @@
 
 #include "ddp.hpp"
 #include "ddp_models.hpp"
+#include "nonlinear_mpc.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -233,5 +234,45 @@ void bind_ddp(nb::module_& m) {
         return nb::make_tuple(state_cost(ocp.terminal, 0, x), lx, RowMat(lxx));
       },
       "ocp"_a, "x"_a, "gravity"_a, "Return (cost, lx, lxx) of the terminal state x of the CentroidalOCP ocp.");
+
+  using Doubles = nb::ndarray<const double, nb::c_contig, nb::device::cpu>;
+  using Bools = nb::ndarray<const bool, nb::c_contig, nb::device::cpu>;
+  nb::class_<NonlinearMPC>(m, "NonlinearMPC")
+      .def(nb::new_([](nb::handle prototype, nb::handle config, const Mat3& inertia_body_inv, bool frozen_com,
+                       bool footsteps, double gravity) {
+             const CentroidalOCP ocp = centroidal_ocp(prototype, gravity);
+             const double step_weight = footsteps ? field<double>(config, "step_weight") : 0.0;
+             const double heuristic_weight = footsteps ? field<double>(config, "heuristic_weight") : 0.0;
+             return new NonlinearMPC(ocp, ddp_config(config), inertia_body_inv, frozen_com, footsteps, step_weight,
+                                     heuristic_weight);
+           }),
+           "prototype"_a, "config"_a, "inertia_body_inv"_a, "frozen_com"_a, "footsteps"_a, "gravity"_a,
+           "The per-solve part of NonlinearMPC / FootstepsMPC: the constant numbers from the CentroidalOCP "
+           "prototype the Python class built, the solver's from config (NonlinearMPCConfig).")
+      .def("reset", &NonlinearMPC::reset)
+      .def(
+          "solve",
+          [](NonlinearMPC& self, const Doubles& x0, const Doubles& x_ref, const Bools& contacts, const Doubles& footholds) {
+            const std::size_t n = static_cast<std::size_t>(self.horizon());
+            if (x0.size() != 12 || x_ref.size() != 12 * n || contacts.size() != 4 * n || footholds.size() != 12 * n) {
+              throw std::invalid_argument("NonlinearMPC.solve: expected x0 (12), x_ref (N, 12), contacts (N, 4), "
+                                          "footholds (N, 4, 3) for N = " + std::to_string(n));
+            }
+            NonlinearMPCResult r;
+            {
+              nb::gil_scoped_release release;
+              r = self.solve(x0.data(), x_ref.data(), contacts.data(), footholds.data());
+            }
+            auto array = [](std::vector<double>&& values) {
+              auto* owned = new std::vector<double>(std::move(values));
+              nb::capsule owner(owned, [](void* p) noexcept { delete static_cast<std::vector<double>*>(p); });
+              return nb::ndarray<nb::numpy, double>(owned->data(), {owned->size()}, owner);
+            };
+            return nb::make_tuple(array(std::move(r.forces)), array(std::move(r.states)), array(std::move(r.footholds)),
+                                  r.success, r.status, r.iterations);
+          },
+          "x0"_a, "x_ref"_a, "contacts"_a, "footholds"_a,
+          "One solve (NonlinearMPC.solve): (forces (N*12), states (N*12), footholds (N*4*3), success, status, "
+          "iterations).");
 }
 }  // namespace solo

@@ -103,6 +103,17 @@ void ControlStack::set_linear_mpc(LinearMPC* mpc, int latency_ticks, bool latenc
     throw ValueError("set_linear_mpc: the MPC's horizon differs from the stack's");
   }
   mpc_ = mpc;
+  ddp_mpc_ = nullptr;
+  latency_ticks_ = latency_ticks;
+  latency_measured_ = latency_measured;
+}
+
+void ControlStack::set_ddp_mpc(ddp::NonlinearMPC* mpc, int latency_ticks, bool latency_measured) {
+  if (mpc != nullptr && mpc->horizon() != config_.horizon) {
+    throw ValueError("set_ddp_mpc: the MPC's horizon differs from the stack's");
+  }
+  ddp_mpc_ = mpc;
+  mpc_ = nullptr;
   latency_ticks_ = latency_ticks;
   latency_measured_ = latency_measured;
 }
@@ -221,7 +232,7 @@ bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& comman
   contacts_ = contacts;
   row_tick_ = row_tick;
   in_tick_ = true;
-  return row_tick == 0 && mpc_ == nullptr;
+  return row_tick == 0 && !solves_mpc();
 }
 
 const WBCOutput& ControlStack::tick_end() {
@@ -231,7 +242,7 @@ const WBCOutput& ControlStack::tick_end() {
   in_tick_ = false;
   const StackConfig& cfg = config_;
   const int n = tick_index;
-  if (row_tick_ == 0 && mpc_ != nullptr) {
+  if (row_tick_ == 0 && solves_mpc()) {
     solve_mpc(n);
   }
   release_solutions(n);
@@ -372,20 +383,23 @@ void ControlStack::solve_mpc(int n) {
   std::vector<double> x_ref(12 * n_nodes), footholds(3 * N_LEGS * n_nodes);
   std::vector<Contacts> contacts;
   mpc_problem(x0, x_ref.data(), contacts, footholds.data());
-  // LinearMPC._check_problem: non-finite input is the caller's error (the estimator keeps it finite).
-  auto check_finite = [](const char* name, const double* values, std::size_t size) {
-    std::size_t bad = 0;
-    for (std::size_t k = 0; k < size; ++k) {
-      bad += !std::isfinite(values[k]);
-    }
-    if (bad > 0) {
-      throw ValueError(std::string("MPCProblem.") + name + ": expected finite values, got " + std::to_string(bad) +
-                       " NaN or inf entries");
-    }
-  };
-  check_finite("x0", x0.data(), 12);
-  check_finite("x_ref", x_ref.data(), x_ref.size());
-  check_finite("footholds", footholds.data(), footholds.size());
+  if (mpc_ != nullptr) {
+    // LinearMPC._check_problem: non-finite input is the caller's error (the estimator keeps it
+    // finite). The DDP variants report it as a failed solve instead (NonlinearMPC.solve).
+    auto check_finite = [](const char* name, const double* values, std::size_t size) {
+      std::size_t bad = 0;
+      for (std::size_t k = 0; k < size; ++k) {
+        bad += !std::isfinite(values[k]);
+      }
+      if (bad > 0) {
+        throw ValueError(std::string("MPCProblem.") + name + ": expected finite values, got " + std::to_string(bad) +
+                         " NaN or inf entries");
+      }
+    };
+    check_finite("x0", x0.data(), 12);
+    check_finite("x_ref", x_ref.data(), x_ref.size());
+    check_finite("footholds", footholds.data(), footholds.size());
+  }
   std::unique_ptr<bool[]> flags(new bool[N_LEGS * n_nodes]);  // (N, 4) row-major
   for (int k = 0; k < n_nodes; ++k) {
     for (int i = 0; i < N_LEGS; ++i) {
@@ -393,10 +407,30 @@ void ControlStack::solve_mpc(int n) {
     }
   }
   const double start = now();
-  LinearMPCResult result = mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data());
+  std::vector<double> forces, states, solution_footholds;
+  bool success;
+  std::string status;
+  int iterations;
+  if (mpc_ != nullptr) {
+    LinearMPCResult result = mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data());
+    forces = std::move(result.forces);
+    states = std::move(result.states);
+    solution_footholds = footholds;  // the linear variant's footholds are the problem's
+    success = result.success;
+    status = std::move(result.status);
+    iterations = result.iterations;
+  } else {
+    ddp::NonlinearMPCResult result = ddp_mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data());
+    forces = std::move(result.forces);
+    states = std::move(result.states);
+    solution_footholds = std::move(result.footholds);
+    success = result.success;
+    status = std::move(result.status);
+    iterations = result.iterations;
+  }
   const double wall = now() - start;
-  record_solve(result.success, result.status, result.iterations, wall);
-  if (!result.success) {
+  record_solve(success, status, iterations, wall);
+  if (!success) {
     // Keep applying the previous solution; the footsteps variant falls back to the heuristic.
     drop_optimised_footholds();
     return;
@@ -406,7 +440,7 @@ void ControlStack::solve_mpc(int n) {
   p.release_tick = n + delay;
   p.solve_tick = n;
   for (int k = 0; k < n_nodes; ++k) {
-    p.forces.emplace_back(Eigen::Map<const Vec12>(result.forces.data() + FORCE_DIM * k));
+    p.forces.emplace_back(Eigen::Map<const Vec12>(forces.data() + FORCE_DIM * k));
   }
   p.contacts = contacts;
   p.odom_xy = odom_xy;
@@ -422,12 +456,12 @@ void ControlStack::solve_mpc(int n) {
     }
     p.heuristic_xy(i, 0) = footholds[3 * N_LEGS * first + 3 * i];
     p.heuristic_xy(i, 1) = footholds[3 * N_LEGS * first + 3 * i + 1];
-    p.footholds_xy(i, 0) = footholds[3 * i];
-    p.footholds_xy(i, 1) = footholds[3 * i + 1];
+    p.footholds_xy(i, 0) = solution_footholds[3 * i];
+    p.footholds_xy(i, 1) = solution_footholds[3 * i + 1];
   }
   p.has_footholds = true;
-  p.states = std::move(result.states);
-  p.footholds = std::move(footholds);
+  p.states = std::move(states);
+  p.footholds = std::move(solution_footholds);
   pending_.push_back(std::move(p));
 }
 

@@ -1,9 +1,10 @@
 // The tick core of the paper's control loop (Fig. 2); mirrors controllers.stack.PythonTickCore.
 //
-// With a built-in MPC (set_linear_mpc: the linear variant's OSQP QP, linear_mpc.hpp) the MPC
-// period is solved here too, at the first tick of each period, with the stack's latency model
-// (fixed or measured), so run_ticks runs a whole env step in one call. Without one (a Python
-// MPC: the DDP variants, a plug-in variant, a footstep expert) a tick at the start of an MPC
+// With a built-in MPC (set_linear_mpc: the linear variant's OSQP QP, linear_mpc.hpp;
+// set_ddp_mpc: the DDP variants' OCP, warm start and solve, nonlinear_mpc.hpp) the MPC period
+// is solved here too, at the first tick of each period, with the stack's latency model (fixed
+// or measured), so run_ticks runs a whole env step in one call. Without one (a Python MPC: a
+// plug-in variant, a footstep expert) a tick at the start of an MPC
 // period is split in two calls, tick_begin (estimator, footsteps, swing) and tick_end (latency
 // queue, forces, WBC, odometry), between which Python builds and solves the MPC problem from this
 // object's state and queues the solution here (push_solution, record_solve).
@@ -16,6 +17,7 @@
 
 #include "estimator.hpp"
 #include "linear_mpc.hpp"
+#include "nonlinear_mpc.hpp"
 #include "planning.hpp"
 #include "plant.h"
 #include "wbc.hpp"
@@ -104,9 +106,11 @@ class ControlStack {
   // Solve the MPC here with ``mpc`` (kept alive by the caller; nullptr: the MPC is Python's).
   // latency_ticks: the fixed delay; latency_measured: the delay is the solve's wall clock instead.
   void set_linear_mpc(LinearMPC* mpc, int latency_ticks, bool latency_measured);
-  bool solves_mpc() const { return mpc_ != nullptr; }
+  // The same with a DDP variant's solver (replaces a linear one; nullptr: the MPC is Python's).
+  void set_ddp_mpc(ddp::NonlinearMPC* mpc, int latency_ticks, bool latency_measured);
+  bool solves_mpc() const { return mpc_ != nullptr || ddp_mpc_ != nullptr; }
   // Whether the next tick starts an MPC period that Python has to solve (tick_begin/tick_end).
-  bool python_mpc_due() const { return mpc_ == nullptr && mpc_due(); }
+  bool python_mpc_due() const { return !solves_mpc() && mpc_due(); }
   // The solution applied now (nullptr before the first release).
   const Pending* applied() const { return has_applied ? &applied_ : nullptr; }
   // Foothold regions (convex polygons in h, counter-clockwise): vertices (R, K, 2) row-major,
@@ -184,6 +188,7 @@ class ControlStack {
   double t_begin_ = 0.0, t_swing_done_ = 0.0;
   bool in_tick_ = false;
   LinearMPC* mpc_ = nullptr;
+  ddp::NonlinearMPC* ddp_mpc_ = nullptr;
   int latency_ticks_ = 0;
   bool latency_measured_ = false;
 };
