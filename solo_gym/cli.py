@@ -136,7 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run one episode and print its metrics")
     run.add_argument("--controller", required=True, help=f"MPC variant: {', '.join(VARIANT_NAMES)}")
     run.add_argument("--scenario", required=True, help=f"one of {', '.join(SCENARIO_NAMES)}")
-    run.add_argument("--case", help="case of a multi-case scenario (push: e.g. 30N-phase3; compensation: on/off)")
+    run.add_argument(
+        "--case",
+        help="case of a multi-case scenario, with or without its scenario's name (push: e.g. 30N-phase3 or "
+        "push/30N-phase3; compensation: on/off; default: its first case)",
+    )
     run.add_argument("--duration", type=positive_seconds, help="seconds (default: the scenario's own)")
     run.add_argument("--seed", type=non_negative_int, default=0, help="episode seed (default 0)")
     run.add_argument("--rrd", type=recording_file, metavar="FILE", help="record the episode to a Rerun .rrd file")
@@ -303,6 +307,8 @@ def _cmd_run(args, parser, argv) -> int:
     scenario = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario")
     if len(scenario) != 1:
         parser.error(f"--scenario takes one scenario, got {args.scenario!r}")
+    if args.case is not None:
+        args.case = args.case.removeprefix(f"{scenario[0]}/")  # push/30N-phase3 as 30N-phase3
     forces = None
     if scenario[0] == "push" and args.case is not None:
         push = parse_push_case(args.case)
@@ -319,6 +325,8 @@ def _cmd_run(args, parser, argv) -> int:
     names = [c.name for c in cases]
     if args.case is None:
         case = cases[0]
+        if len(cases) > 1:
+            print(_other_cases_hint(scenario[0], names), flush=True)
     elif args.case in names:
         case = cases[names.index(args.case)]
     else:
@@ -355,6 +363,16 @@ def _cmd_run(args, parser, argv) -> int:
     if args.rrd is not None:
         print(f"recording: {args.rrd}")
     return 0
+
+
+def _other_cases_hint(scenario: str, names: Sequence[str]) -> str:
+    """Return the line saying that a run takes a scenario's first case, and how to pick another."""
+    if scenario == "push":
+        example = f"{scenario}/{push_case_name(PUSH_FORCES[-1], 3)}"
+        pick = f"--case <force>N-phase<0-{GAIT_PHASES - 1}> (e.g. --case {example})"
+    else:
+        pick = "--case " + "|".join(names)
+    return f"{scenario} has {len(names)} cases; running the first, {names[0]} (pick another with {pick})"
 
 
 def _print_metrics(spec: EpisodeSpec, metrics: dict, timing: dict) -> None:

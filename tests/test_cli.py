@@ -234,6 +234,28 @@ def test_run_prints_the_metrics(capsys):
         assert name in out
 
 
+def test_run_of_a_multi_case_scenario_says_which_case_ran_and_how_to_pick_another(capsys):
+    argv = ["run", "--controller", "linear", "--scenario", "compensation", "--duration", "0.2", "--no-timing"]
+    code, out, _ = run_cli(capsys, *argv)
+    assert code == 0
+    assert "compensation has 2 cases; running the first, on (pick another with --case on|off)" in out
+    assert "compensation/on with linear, seed 0" in out
+    code, out, _ = run_cli(capsys, *argv, "--case", "compensation/off")  # the scenario's name may lead
+    assert code == 0 and "compensation/off with linear" in out and "running the first" not in out
+
+
+def test_run_of_push_names_its_cases_and_takes_one_by_name(capsys):
+    code, out, _ = run_cli(capsys, "run", "--controller", "linear", "--scenario", "push", "--no-timing")
+    assert code == 0
+    assert "push has 32 cases; running the first, 20N-phase0 (pick another with --case <force>N-phase<0-7>" in out
+    assert "e.g. --case push/35N-phase3" in out and "push/20N-phase0 with linear, seed 0" in out
+    argv = ["run", "--controller", "linear", "--scenario", "push", "--no-timing", "--case", "push/30N-phase3"]
+    code, out, _ = run_cli(capsys, *argv)
+    assert code == 0 and "push/30N-phase3 with linear, seed 0" in out and "running the first" not in out
+    code, _, err = run_cli(capsys, "run", "--controller", "linear", "--scenario", "push", "--case", "push/30N")
+    assert code == 2 and "a push case is <force>N-phase<0-7>" in err
+
+
 def test_compare_writes_the_report(capsys, tmp_path):
     code, out, _ = run_cli(
         capsys, "compare", "--scenario", "straight", "--variants", "linear", "--seeds", "1", "--duration", "0.4",

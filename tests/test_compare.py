@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import controllers.mpc
@@ -61,6 +62,31 @@ def test_compare_writes_report_plots_and_results(one_worker):
     for png in ("velocity_straight.png", "trajectories.png", "compensation.png", "solve_times.png"):
         assert (out / png).stat().st_size > 10_000, png
         assert f"]({png})" in report
+
+
+def test_the_report_states_a_shorter_duration_and_a_hold_the_episodes_never_reached(one_worker):
+    report = (one_worker / "report.md").read_text()
+    assert ", 11 s." not in report  # the scenario's own length, not these episodes'
+    assert "and back to rest; episodes of 1 s here (`--duration`; the scenario's own: 11 s)." in report
+    absent = "The 0.8 m/s hold (t = 4–6 s) is absent from these episodes: they end at 1 s, before it starts"
+    assert report.count(absent) == 2  # straight and compensation
+
+
+def test_a_hold_is_shaded_and_reported_only_as_far_as_the_episodes_reach():
+    from solo_gym.compare.plots import reached_window
+    from solo_gym.compare.report import _hold_lines
+
+    def ending_at(t_end: float) -> dict:
+        return {"time": np.linspace(0.0, t_end, 11)}
+
+    assert reached_window((4.0, 6.0), [ending_at(3.0)]) is None
+    assert reached_window((4.0, 6.0), [ending_at(3.0), ending_at(5.0)]) == (4.0, 5.0)
+    assert reached_window((4.0, 6.0), [ending_at(11.0)]) == (4.0, 6.0)
+    assert reached_window(None, [ending_at(11.0)]) is None
+    cut = _hold_lines(plan_episodes(["straight"], ["linear"], 1, 5.0), "straight")
+    assert cut[0].startswith("The 0.8 m/s hold (t = 4–6 s) is cut short: these episodes end at 5 s")
+    assert _hold_lines(plan_episodes(["straight"], ["linear"], 1, None), "straight") == []
+    assert _hold_lines(plan_episodes(["s-turn"], ["linear"], 1, 3.0), "s-turn") == []  # no hold to miss
 
 
 def test_a_rerun_skips_finished_episodes_and_resumes_an_interrupted_run(one_worker, tmp_path):

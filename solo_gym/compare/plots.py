@@ -7,7 +7,7 @@ the compensation plot its Fig. 4 (Sec. III-B, eq. 9). Each plot takes arrays alr
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +123,8 @@ def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     labels = ("forward vx (m/s)", "lateral vy (m/s)", "yaw rate wz (rad/s)")
     ref = next(iter(data.values()))
+    window = HOLD_WINDOWS.get("straight") if scenario in ("straight", "outdoor") else None
+    reached = reached_window(window, data.values())
     for k, ax in enumerate(axes):
         ax.plot(ref["time"], ref["command"][:, k], "k--", lw=1.2, label="reference")
         for variant, arrays in data.items():
@@ -131,14 +133,27 @@ def _plot_velocities(plt, out, cells, series, scenario, variants) -> str | None:
             )
         ax.set_ylabel(labels[k])
         ax.grid(alpha=0.3)
-        window = HOLD_WINDOWS.get("straight") if scenario in ("straight", "outdoor") else None
-        if window:
-            ax.axvspan(*window, color="0.9", zorder=0)
+        if reached:
+            ax.axvspan(*reached, color="0.9", zorder=0)
     axes[0].legend(loc="upper right", ncol=len(data) + 1, fontsize=8)
     axes[-1].set_xlabel("time (s)")
-    grey = "; grey: the 0.8 m/s hold" if scenario in ("straight", "outdoor") else ""
+    grey = ""
+    if reached:
+        grey = "; grey: the 0.8 m/s hold" + ("" if reached == window else f", cut at {reached[1]:g} s")
+    elif window:
+        grey = f"; the episodes end before the 0.8 m/s hold at {window[0]:g}–{window[1]:g} s"
     fig.suptitle(f"{scenario}: true base velocity vs reference (seed 0{grey})")
     return save_figure(plt, fig, out, f"velocity_{scenario}.png")
+
+
+def reached_window(
+    window: tuple[float, float] | None, series: Iterable[Mapping[str, np.ndarray]]
+) -> tuple[float, float] | None:
+    """Return the part of ``window`` (s) the longest of these episodes reaches (None: no part, or no window)."""
+    ends = [float(arrays["time"][-1]) for arrays in series if len(arrays["time"])]
+    if window is None or not ends or max(ends) <= window[0]:
+        return None
+    return window[0], min(window[1], max(ends))
 
 
 def _plot_trajectories(plt, out, cells, series, scenarios, variants) -> str | None:
@@ -178,6 +193,7 @@ def _plot_compensation(plt, out, cells, series, variants) -> str | None:
         return None
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.6 * len(rows) + 0.6), sharex=True, squeeze=False)
     window = HOLD_WINDOWS["straight"]
+    reached = reached_window(window, [a for _, on, off in rows for a in (on, off) if a is not None])
     for ax, (variant, on, off) in zip(axes[:, 0], rows, strict=True):
         ref = on if on is not None else off
         ax.plot(ref["time"], ref["command"][:, 0], "k--", lw=1.2, label="reference")
@@ -188,13 +204,15 @@ def _plot_compensation(plt, out, cells, series, variants) -> str | None:
             mask = (t >= window[0]) & (t <= window[1])
             amp = f", osc. {np.max(np.abs(err[mask])):.3f} m/s" if mask.any() else ""
             ax.plot(t, arrays["velocity"][:, 0], color=color, lw=1.0, label=label + amp)
-        ax.axvspan(*window, color="0.9", zorder=0)
+        if reached:
+            ax.axvspan(*reached, color="0.9", zorder=0)
         ax.set_ylabel("vx (m/s)")
         ax.set_title(variant, fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle("Forward velocity with and without the compensation term (paper Fig. 4; seed 0)")
+    absent = "" if reached else "; the episodes end before the 0.8 m/s hold"
+    fig.suptitle(f"Forward velocity with and without the compensation term (paper Fig. 4; seed 0{absent})")
     return save_figure(plt, fig, out, "compensation.png")
 
 

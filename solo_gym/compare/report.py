@@ -14,11 +14,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from solo_gym.compare import plots, stats
-from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS, PlannedEpisode, PolicyRow, TunedRow
+from solo_gym.compare.plan import (
+    VELOCITY_PLOT_SCENARIOS,
+    PlannedEpisode,
+    PolicyRow,
+    TunedRow,
+    describe_override,
+)
 from solo_gym.compare.reading import reading
 from solo_gym.compare.stats import Cell, CellKey, Records
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, load_all_series, load_errors
-from solo_gym.episodes import GAIT_PHASES, SCENARIO_DESCRIPTIONS
+from solo_gym.episodes import GAIT_PHASES, SCENARIO_DESCRIPTIONS, scenario_cases
 from solo_gym.metrics import Estimate
 from solo_gym.perturbations import (
     SOLO12_ACC_NOISE,
@@ -231,7 +237,8 @@ def _scenario_section(
     scenario: str,
     variants: Sequence[str],
 ) -> list[str]:
-    lines = [f"## {scenario}", "", SCENARIO_DESCRIPTIONS[scenario] + ".", ""]
+    lines = [f"## {scenario}", "", _description(planned, scenario) + ".", ""]
+    lines += _hold_lines(planned, scenario)
     if scenario == "push":
         return lines + _push_section(cells, records, variants) + ["", "![push survival](push_survival.png)", ""]
     if scenario == "latency":
@@ -257,6 +264,49 @@ def _scenario_section(
     return lines
 
 
+def _durations(planned: Sequence[PlannedEpisode], scenario: str) -> list[float]:
+    """Return the episode durations (s) of a scenario's planned episodes, shortest first."""
+    return sorted({item.spec.duration for item in planned if item.scenario == scenario})
+
+
+def _description(planned: Sequence[PlannedEpisode], scenario: str) -> str:
+    """Return the scenario's description, with the duration of these episodes where it is not its own."""
+    text = SCENARIO_DESCRIPTIONS[scenario]
+    own = sorted({case.spec.duration for case in scenario_cases(scenario)})
+    durations = _durations(planned, scenario)
+    if not durations or durations == own:
+        return text
+    these = " and ".join(f"{d:g} s" for d in durations)
+    if len(own) == 1 and text.endswith(f", {own[0]:g} s"):  # e.g. "..., 11 s"
+        text = text[: -len(f", {own[0]:g} s")]
+    own_text = " and ".join(f"{d:g} s" for d in own)
+    return f"{text}; episodes of {these} here (`--duration`; the scenario's own: {own_text})"
+
+
+def _hold_lines(planned: Sequence[PlannedEpisode], scenario: str) -> list[str]:
+    """Return a note when these episodes end before, or within, the constant-velocity hold."""
+    windows = {item.spec.hold_window for item in planned if item.scenario == scenario} - {None}
+    durations = _durations(planned, scenario)
+    if len(windows) != 1 or not durations:
+        return []
+    start, end = windows.pop()
+    hold = f"The 0.8 m/s hold (t = {start:g}–{end:g} s)"
+    ends = f"{durations[0]:g} s" if len(durations) == 1 else f"{durations[0]:g}–{durations[-1]:g} s"
+    if durations[-1] <= start:
+        return [
+            f"{hold} is absent from these episodes: they end at {ends}, before it starts, so the "
+            "osc. … hold columns are empty and the plots shade no hold.",
+            "",
+        ]
+    if durations[0] < end:
+        return [
+            f"{hold} is cut short: these episodes end at {ends}, so the osc. … hold columns read only "
+            "the part of the hold they reach.",
+            "",
+        ]
+    return []
+
+
 def policy_pairing(row: PolicyRow, rows: Sequence[str]) -> str:
     """Return which row a policy row is paired against: its base variant if compared, else say so."""
     if row.base in rows:
@@ -272,7 +322,7 @@ def _tuned_lines(tuned: Sequence[TunedRow]) -> list[str]:
         return []
     lines = ["Tuned rows (an MPC variant with changed stack settings, on the same episodes):", ""]
     for row in tuned:
-        changes = ", ".join(f"{name} = {value:g} s" for name, value in row.overrides)
+        changes = ", ".join(describe_override(name, value) for name, value in row.overrides)
         lines.append(f"- {row.label}: the {row.base} stack with {changes}; paired against every other row.")
     return lines + [""]
 
