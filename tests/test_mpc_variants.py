@@ -84,7 +84,7 @@ def test_the_stack_asks_the_variant_what_it_optimises_and_how_far_it_reaches(mon
     assert stack.mpc_failures == 0
     # Every optimised touchdown is farther than 1 cm from its shoulder: the near variant's
     # swing feet fall back to the heuristic; the footsteps variant's take the optimised ones.
-    assert (stack.footstep_fallbacks > 0) == fallbacks
+    assert (stack.info()["footstep_fallbacks"] > 0) == fallbacks
     assert stack.snapshot().touchdown_optimised_valid.any() != fallbacks
     with pytest.raises(ValueError, match="no solve delay for variant 'footsteps-near'"):
         ControlStack(robot(), "footsteps-near")
