@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from solo_gym import ENV_ID
+from solo_gym.compare import load_records, plan_episodes, run_compare, tuned_row
 from solo_gym.episodes import (
     HEADLINE_GAPS,
     HEADLINE_STONES,
@@ -127,3 +128,26 @@ def test_blind_the_walk_fails_to_cross_and_with_the_map_it_crosses(scenario):
     assert mapped["crossed"] and not mapped["fell"] and mapped["missteps"] == 0
     assert mapped["distance"] > blind["distance"]
     assert mapped["distance"] >= case.spec.terrain.layout().field_end + CROSSED_PAST - 0.1  # from x ≈ 0.1 at rest
+
+
+def test_the_foothold_map_row_of_compare_maps_the_fields_only():
+    row = tuned_row("footsteps@foothold_map=1")
+    assert (row.label, row.base, row.overrides) == ("footsteps@foothold_map=1", "footsteps", (("foothold_map", 1.0),))
+    planned = plan_episodes(["stones", "straight"], ["footsteps"], 2, tuned=[row])
+    mapped = {(p.scenario, p.seed): p.spec for p in planned if p.variant == row.label}
+    base = {(p.scenario, p.seed): p.spec for p in planned if p.variant == "footsteps"}
+    assert all(mapped[k] == replace(base[k], foothold_map=True) for k in base if k[0] == "stones")
+    assert all(mapped[k] == base[k] for k in base if k[0] == "straight")  # no field: nothing to map
+    for text in ("linear@foothold_map=2", "linear@foothold_map=yes", "linear@foothold_map=0.5"):
+        with pytest.raises(ValueError, match="foothold_map is a switch, 0 or 1"):
+            tuned_row(text)
+
+
+@pytest.mark.slow
+def test_compare_runs_the_map_row_through_the_stones(tmp_path):
+    row = tuned_row("linear@foothold_map=1")
+    run_compare(tmp_path, ["stones"], ["linear"], seeds=1, progress=False, tuned=[row])
+    records = {r["variant"]: r["metrics"] for r in load_records(tmp_path).values()}
+    assert not records["linear"]["crossed"] and records[row.label]["crossed"]
+    report = (tmp_path / "report.md").read_text()
+    assert "- linear@foothold_map=1: the linear stack with the foothold map (on fields)" in report

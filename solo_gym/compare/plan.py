@@ -28,7 +28,11 @@ VELOCITY_PLOT_SCENARIOS = (
     "rough",
     "top-speed",
 )  # scenarios plotted against their command
-TUNABLE = ("k_feedback", "latency")  # stack settings a tuned row may change (EpisodeSpec fields)
+# Stack settings a tuned row may change (EpisodeSpec fields): gains and delays in seconds, and
+# switches (0 or 1). foothold_map=1 hands the stack the field's foothold map on the scenarios
+# with a field (stones, gaps); on other ground there is nothing to map and the row runs as its base.
+TUNABLE = ("k_feedback", "latency", "foothold_map")
+SWITCHES = ("foothold_map",)
 
 
 @dataclass(frozen=True)
@@ -104,7 +108,10 @@ class TunedRow:
 
 
 def tuned_row(text: str) -> TunedRow:
-    """Parse "VARIANT@NAME=VALUE[,NAME=VALUE...]" (NAME in TUNABLE) into a row; ValueError saying what is wrong."""
+    """Parse "VARIANT@NAME=VALUE[,NAME=VALUE...]" (NAME in TUNABLE, a switch 0 or 1) into a row.
+
+    Raises ValueError saying what is wrong.
+    """
     base, sep, rest = text.strip().partition("@")
     expected = f"expected VARIANT@NAME=VALUE[,NAME=VALUE...] with NAME one of {', '.join(TUNABLE)}"
     if not sep or base not in VARIANT_NAMES or not rest:
@@ -114,6 +121,11 @@ def tuned_row(text: str) -> TunedRow:
         name, eq, value = item.strip().partition("=")
         if not eq or name not in TUNABLE:
             raise ValueError(f"--tuned {text!r}: unknown setting {name!r}; {expected}")
+        if name in SWITCHES:
+            if value.strip() not in ("0", "1"):
+                raise ValueError(f"--tuned {text!r}: {name} is a switch, 0 or 1, got {value!r}")
+            overrides[name] = float(value)
+            continue
         try:
             number = float(value)
         except ValueError:
@@ -125,6 +137,25 @@ def tuned_row(text: str) -> TunedRow:
         overrides[name] = number
     label = f"{base}@" + ",".join(f"{k}={v:g}" for k, v in overrides.items())
     return TunedRow(label, base, tuple(overrides.items()))
+
+
+def describe_override(name: str, value: float) -> str:
+    """Return a tuned setting in words for the report, e.g. "k_feedback = 0.16 s", "the foothold map"."""
+    if name == "foothold_map":
+        return "the foothold map (on fields)" if value else "no foothold map"
+    return f"{name} = {value:g} s"
+
+
+def tuned_spec(spec: EpisodeSpec, overrides: Sequence[tuple[str, float]]) -> EpisodeSpec:
+    """Return ``spec`` with a tuned row's settings: numbers as given, foothold_map=1 where the ground has a field."""
+    changes: dict[str, object] = {}
+    for name, value in overrides:
+        if name in SWITCHES:
+            if value and spec.terrain.layout() is not None:
+                changes[name] = True
+        else:
+            changes[name] = value
+    return replace(spec, **changes)
 
 
 @dataclass(frozen=True)
@@ -189,7 +220,7 @@ def plan_episodes(
                 for variant in variants:
                     planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, variant))
                 for row in tuned:
-                    spec = replace(case.spec, **dict(row.overrides))
+                    spec = tuned_spec(case.spec, row.overrides)
                     planned.append(PlannedEpisode(scenario, case.name, seed, spec, row.label, base_variant=row.base))
                 for row in policies:
                     planned.append(PlannedEpisode(scenario, case.name, seed, case.spec, row.label, row, row.base))

@@ -26,7 +26,7 @@ SIMILAR_SPREAD = 0.25  # relative RMSE spread under which variants count as trac
 TRACKING_METRICS = ("rmse_vx", "rmse_vy", "rmse_wz")
 OUTDOOR_METRICS = ("rmse_vx", "osc_vx_hold", "rmse_vy")  # outdoor / straight ratios
 COMPENSATION_METRICS = ("osc_vx_hold", "rmse_vx", "osc_vy_hold")  # off against on (paper Fig. 4)
-FALL_SCENARIOS = ("push", "top-speed", "latency")  # scenarios that measure falls (read on their own)
+FALL_SCENARIOS = ("push", "top-speed", "latency", "stones", "gaps")  # scenarios that measure falls (read on their own)
 
 
 def metric(record: Mapping[str, Any], name: str) -> Any:
