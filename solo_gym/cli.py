@@ -369,7 +369,7 @@ def _other_cases_hint(scenario: str, names: Sequence[str]) -> str:
     """Return the line saying that a run takes a scenario's first case, and how to pick another."""
     if scenario == "push":
         example = f"{scenario}/{push_case_name(PUSH_FORCES[-1], 3)}"
-        pick = f"--case <force>N-phase<0-{GAIT_PHASES - 1}> (e.g. --case {example})"
+        pick = f"--case <force>N-phase<0-{GAIT_PHASES - 1}>, e.g. --case {example}"
     else:
         pick = "--case " + "|".join(names)
     return f"{scenario} has {len(names)} cases; running the first, {names[0]} (pick another with {pick})"
