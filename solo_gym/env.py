@@ -645,7 +645,9 @@ class Solo12Env(gym.Env):
                 requested = self.command.evaluate(ticks * self.stack.config.tick)
                 cached = self._tick_profile = (first, requested, self._clip_command(requested))
             row = first - cached[0]
-            return cached[1][row : row + n], cached[2][row : row + n]
+            requested = cached[1][row : row + n]
+            # A block inside the limits is its own clipped block: the same rows (no clipped count).
+            return requested, requested if cached[2] is cached[1] else cached[2][row : row + n]
         # A user callable is called once per step (it may depend on anything) and held.
         requested = self.command(self._step_count * self.control_period)
         return requested, self._clip_command(requested)

@@ -32,6 +32,23 @@ logger = logging.getLogger("controllers.stack")
 _wbc_logger = logging.getLogger("controllers.wbc")
 
 _MEASUREMENT_SIZES = (4, 3, 3, 12, 12)  # the fields of Measurement
+# The order of the C++ ControlStack.counters() tuple.
+_COUNTER_NAMES = (
+    "tick_index",
+    "applied_solve_tick",
+    "mpc_status",
+    "mpc_iterations",
+    "mpc_solves",
+    "mpc_failures",
+    "mpc_solve_time",
+    "wbc_status",
+    "wbc_iterations",
+    "wbc_failures",
+    "commands_clipped",
+    "footstep_fallbacks",
+    "footstep_offset_sum",
+    "footstep_offset_count",
+)
 
 
 class NativeTickCore:
@@ -250,23 +267,8 @@ class NativeTickCore:
         return self._impl.state()["applied_solve_tick"]
 
     def counters(self) -> dict:
-        s = self._impl.state()
-        return {
-            "tick_index": s["tick_index"],
-            "applied_solve_tick": s["applied_solve_tick"],
-            "mpc_status": s["last_mpc_status"],
-            "mpc_iterations": s["last_mpc_iterations"],
-            "mpc_solves": s["mpc_solves"],
-            "mpc_failures": s["mpc_failures"],
-            "mpc_solve_time": s["last_mpc_solve_time"],
-            "wbc_status": s["last_wbc_status"],
-            "wbc_iterations": s["last_wbc_iterations"],
-            "wbc_failures": s["wbc_failures"],
-            "commands_clipped": s["commands_clipped"],
-            "footstep_fallbacks": s["footstep_fallbacks"],
-            "footstep_offset_sum": s["footstep_offset_sum"],
-            "footstep_offset_count": s["footstep_offset_count"],
-        }
+        # One native call for the counters alone (state() converts the whole C++ state).
+        return dict(zip(_COUNTER_NAMES, self._impl.counters(), strict=True))
 
     def plan(self) -> CorePlan:
         s = self._impl.state()

@@ -567,6 +567,15 @@ NB_MODULE(_native, m) {
              return nb::make_tuple(self.mpc_input, self.gait.row, self.odom_xy, self.odom_yaw, self.swing.pos,
                                    self.estimator.estimate().base_linvel_h_avg);
            })
+      .def("counters",
+           [](const ControlStack& self) {
+             // ControlStack.info()'s counters, without the rest of state() (read at every env step).
+             return nb::make_tuple(self.tick_index, self.applied_solve_tick, self.last_mpc_status,
+                                   self.last_mpc_iterations, self.mpc_solves, self.mpc_failures,
+                                   self.last_mpc_solve_time, self.last_wbc_status, self.last_wbc_iterations,
+                                   self.wbc_failures, self.commands_clipped, self.footstep_fallbacks,
+                                   self.footstep_offset_sum, self.footstep_offset_count);
+           })
       .def("state",
            [](const ControlStack& self) {
              nb::dict d;
