@@ -32,6 +32,22 @@ def native_available() -> bool:
     return native.AVAILABLE
 
 
+def backend_from_env() -> str | None:
+    """Return the backend the environment variable ``SOLO_GYM_BACKEND`` names (None: unset or empty).
+
+    Raises ValueError naming the variable and the valid values for any other value.
+    """
+    value = os.environ.get(BACKEND_ENV)
+    if not value:
+        return None
+    if value not in BACKENDS:
+        raise ValueError(
+            f"the environment variable {BACKEND_ENV}={value!r} names no control-stack backend; valid: "
+            f"{', '.join(BACKENDS)} (or unset it: native when built, else python)"
+        )
+    return value
+
+
 def resolve_backend(backend: str | None) -> str:
     """Return "python" or "native" for a requested backend (None: the default, see the module docstring).
 
@@ -39,7 +55,7 @@ def resolve_backend(backend: str | None) -> str:
     extension is not available.
     """
     if backend is None:
-        backend = os.environ.get(BACKEND_ENV) or ("native" if native_available() else "python")
+        backend = backend_from_env() or ("native" if native_available() else "python")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
     if backend == "native":

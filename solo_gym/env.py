@@ -89,7 +89,7 @@ from solo_gym.plant import make_plant
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.terrain import FieldLayout, MapRegions
 from solo_gym.tick_stats import TickStats
-from solo_gym.validation import check_backend_env, check_bool, check_instances, check_int, check_number
+from solo_gym.validation import check_bool, check_instances, check_int, check_number
 
 logger = logging.getLogger(__name__)
 
@@ -1073,6 +1073,4 @@ def _make_stack(variant: str, config: StackConfig, backend: str | None = None):
     from controllers.robot import RobotModel
     from controllers.stack import ControlStack
 
-    if backend is None:
-        check_backend_env()  # the stack reads it too, but its error would not name the variable
     return ControlStack(RobotModel.load(), variant, config, backend=backend)

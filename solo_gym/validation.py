@@ -7,14 +7,9 @@ message saying what was expected and what came.
 from __future__ import annotations
 
 import math
-import os
 from typing import Any
 
 import numpy as np
-
-# The environment variable that overrides the control stack's default backend, and its values.
-BACKEND_ENV = "SOLO_GYM_BACKEND"
-STACK_BACKENDS = ("python", "native")
 
 
 def check_number(
@@ -73,12 +68,6 @@ def check_backend_env() -> str | None:
 
     Raises ValueError naming the variable and the valid values for any other value.
     """
-    value = os.environ.get(BACKEND_ENV)
-    if not value:
-        return None
-    if value not in STACK_BACKENDS:
-        raise ValueError(
-            f"the environment variable {BACKEND_ENV}={value!r} names no control-stack backend; valid: "
-            f"{', '.join(STACK_BACKENDS)} (or unset it: native when built, else python)"
-        )
-    return value
+    from controllers.backend import backend_from_env
+
+    return backend_from_env()
