@@ -3,9 +3,11 @@
 ::
 
     solo-gym run --controller linear --scenario straight [--duration 11] [--seed 0] [--rrd run.rrd] [--viewer]
+                 [--tuned linear@k_feedback=0.16 | --policy PATH]
     solo-gym view run.rrd [--web]
     solo-gym compare --scenario all --variants linear,nonlinear,footsteps --seeds 3 --out runs/cmp [--workers 2]
                      [--backend local|ray] [--address ADDR] [--policy PATH[,PATH...]]
+                     [--record push/30N-phase3[,CASE...]]
     solo-gym sweep --variants linear,footsteps --seeds 3 --out runs/sw --param payload=0:3:0.5 [--param ...]
                    [--grid FILE.toml] [--scenario walk|straight|s-turn] [--workers W] [--backend local|ray]
     solo-gym demo
@@ -135,6 +137,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
     run.add_argument("--controller", required=True, help=f"MPC variant: {', '.join(VARIANT_NAMES)}")
+    run.add_argument(
+        "--tuned",
+        metavar="VARIANT@NAME=VALUE[,...]",
+        help="run the row of compare's --tuned instead: the variant with changed stack settings "
+        "(e.g. linear@k_feedback=0.16; VARIANT is --controller's)",
+    )
+    run.add_argument(
+        "--policy",
+        metavar="PATH",
+        help="run the row of compare's --policy instead: a footstep policy (policy.zip or its folder) "
+        "trained on --controller's variant, setting the residuals",
+    )
     run.add_argument("--scenario", required=True, help=f"one of {', '.join(SCENARIO_NAMES)}")
     run.add_argument(
         "--case",
@@ -194,6 +208,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="VARIANT@NAME=VALUE[,...]",
         help="a variant with changed stack settings as a row of its own, e.g. linear@k_feedback=0.16 "
         "(the Raibert gain of eq. 11, s) or footsteps@latency=0.01 (solve delay, s); repeatable",
+    )
+    compare.add_argument(
+        "--record",
+        metavar="CASE[,CASE...]",
+        help="after the comparison, re-run these cases (e.g. push/30N-phase3) into DIR/recordings/"
+        "SCENARIO/CASE_seedK.rrd: every row side by side in one Rerun recording per seed",
     )
     _sensors_option(compare)
     _backend_options(compare)
@@ -323,14 +343,42 @@ def _cmd_run(args, parser, argv) -> int:
     except ValueError as err:
         parser.error(str(err))
     names = [c.name for c in cases]
+    hint = None
     if args.case is None:
         case = cases[0]
         if len(cases) > 1:
-            print(_other_cases_hint(scenario[0], names), flush=True)
+            hint = _other_cases_hint(scenario[0], names)
     elif args.case in names:
         case = cases[names.index(args.case)]
     else:
         parser.error(f"unknown case {args.case!r} of scenario {scenario[0]!r}; valid: {', '.join(names)}")
+    spec, label, policy = case.spec, variant, None
+    if args.tuned is not None and args.policy is not None:
+        parser.error("--tuned and --policy are two kinds of row (VARIANT@... and VARIANT+POLICY); give one")
+    if args.tuned is not None:
+        from solo_gym.compare import tuned_row
+        from solo_gym.compare.plan import tuned_spec
+
+        try:
+            row = tuned_row(args.tuned)
+        except ValueError as err:
+            parser.error(str(err))
+        if row.base != variant:
+            parser.error(
+                f"--tuned {args.tuned!r} tunes {row.base!r}, not --controller {variant!r}; give the same variant"
+            )
+        spec, label = tuned_spec(spec, row.overrides), row.label
+    if args.policy is not None:
+        policy_row = _policy_rows(parser, args.policy)
+        if len(policy_row) != 1:
+            parser.error(f"--policy takes one policy in run, got {args.policy!r}")
+        policy_row = policy_row[0]
+        if policy_row.base != variant:
+            parser.error(
+                f"--policy {args.policy!r} was trained on {policy_row.base!r}, not on --controller {variant!r}; "
+                f"run it with --controller {policy_row.base}"
+            )
+        label, policy = policy_row.label, policy_row.path
     problem = _unavailable([variant])
     if problem:
         raise CLIError(problem[variant])
@@ -354,9 +402,13 @@ def _cmd_run(args, parser, argv) -> int:
 
     from solo_gym.episodes import run_episode
 
-    print(f"{scenario[0]}/{case.name} with {variant}, seed {args.seed}, {case.spec.duration:g} s ...", flush=True)
+    if hint is not None:
+        print(hint, flush=True)
+    print(f"{scenario[0]}/{case.name} with {label}, seed {args.seed}, {spec.duration:g} s ...", flush=True)
     try:
-        result = run_episode(case.spec, variant, timing=not args.no_timing, wrap=wrap, visual_meshes=wrap is not None)
+        result = run_episode(
+            spec, variant, timing=not args.no_timing, wrap=wrap, visual_meshes=wrap is not None, policy=policy
+        )
     except (ImportError, RuntimeError) as err:  # the recorder's missing rerun / no display
         raise CLIError(str(err)) from err
     _print_metrics(result.spec, result.metrics, result.timing)
@@ -443,14 +495,21 @@ def _compare(
     policies=(),
     sensors="solo12",
     tuned=(),
+    record=None,
 ) -> int:
-    from solo_gym.compare import check_output_dir, plan_episodes, run_compare
+    from solo_gym.compare import check_output_dir, parse_record_cases, plan_episodes, run_compare
 
     try:
         planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies, sensors, tuned)
+        recorded = [] if record is None else parse_record_cases(record, planned)
         check_output_dir(out)
     except ValueError as err:
         parser.error(str(err))
+    if recorded:
+        from solo_gym import recorder
+
+        if recorder.rr is None:
+            raise CLIError(f"--record needs the Rerun extra: {recorder.INSTALL_HINT}")
     _check_backend(parser, backend, workers, address)
     problems = _unavailable(list(dict.fromkeys([*variants, *(row.base for row in (*tuned, *policies))])))
     if problems and skip_unavailable:
@@ -493,7 +552,29 @@ def _compare(
         raise CLIError(str(err), EXIT_USAGE) from err
     except BackendUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
         raise CLIError(str(err)) from err
-    return _summary(outcome, start)
+    code = _summary(outcome, start)
+    if recorded:
+        code = max(code, _record(out, planned, recorded))
+    return code
+
+
+def _record(out: str, planned, cases) -> int:
+    """Re-run the recorded cases into paired recordings; return 1 if a row's metrics differ from the stored ones."""
+    from solo_gym.compare import record_cases
+
+    recorded = record_cases(out, planned, cases)
+    for path in recorded.recordings:
+        print(f"recording: {path} (solo-gym view {path})")
+    for name in recorded.unchecked:
+        print(f"warning: {name} has no stored result (its episode failed): recorded, not checked", file=sys.stderr)
+    if recorded.mismatched:
+        print(
+            "error: the recorded episodes differ from results.jsonl (not deterministic?): "
+            + "; ".join(recorded.mismatched),
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+    return 0
 
 
 def _summary(outcome, start: float) -> int:
@@ -530,6 +611,7 @@ def _cmd_compare(args, parser, argv) -> int:
         policies=policies,
         sensors=args.sensors,
         tuned=tuned,
+        record=args.record,
     )
 
 

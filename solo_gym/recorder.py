@@ -23,6 +23,14 @@ Entity paths (all 3D data in the world frame, z up, metres):
   distinct footholds of the applied MPC solution over its horizon (the heuristic ones for
   linear/nonlinear, the optimised ones for footsteps). Colours per foot (FL, FR, HL, HR) from
   the ``world`` annotation context.
+- ``world/footholds/heuristic_base``: the next touchdown of each foot by the heuristic alone
+  (eq. 11 without the residual: what a footstep policy observes before the step, the stack's
+  ``footstep_features``); ``world/footholds/residual``: the residual of the step (the policy's
+  offset, base frame at touchdown) as an arrow from it; ``world/footholds/touchdown``: where
+  each foot last landed (its first measured contact after a swing, MuJoCo), so the three read
+  as heuristic → offset → the touchdown that resulted. For a swinging foot the arrow's tip is
+  the stack's target (``world/footholds/heuristic``) within a few millimetres: the stack
+  recomputes it at the step's first tick, from an estimate one tick newer.
 - ``world/feet/desired``: the desired feet (swing trajectories); ``world/feet/desired_trail``:
   their last 0.3 s as line segments.
 - ``world/forces/mpc`` and ``world/forces/wbc``: contact forces as arrows from the feet' contact
@@ -31,7 +39,7 @@ Entity paths (all 3D data in the world frame, z up, metres):
 - ``world/mpc/predicted_com``: the CoM trajectory the applied MPC solution predicts over its
   horizon.
 - ``plots/velocity/{vx,vy,wz}``: measured (yaw frame) vs reference; ``plots/joint_torque``: the
-  12 motor torques (Nm); ``plots/base_height`` (m); ``plots/contacts/planned`` and
+  12 motor torques (Nm); ``plots/base_height`` (m, with the stack's reference height); ``plots/contacts/planned`` and
   ``plots/contacts/measured`` (per foot, stacked: foot k at k + 0.8 · in_contact);
   ``plots/mpc/solve_time_ms`` (wall clock), ``plots/mpc/iterations``, ``plots/mpc/success``,
   ``plots/mpc/failures``; ``log/mpc_status``: the MPC solver's status text when it changes.
@@ -48,6 +56,10 @@ runs at the first tick of a step when a step is one MPC period, the default), el
 one moved back by the odometry displacement since the solve. So drift between the robot and
 the reference shows as a gap between the two paths, not between the robot and its footholds.
 
+Several episodes can share one recording (:func:`paired_recording`): each recorder then logs
+under its own entity root (``<root>/world/...``, ``<root>/plots/...``), all on the same
+timeline from t = 0, and :func:`paired_blueprint` shows a 3D view per root over shared plots.
+
 Rerun is an optional extra: importing this module works without it; building a recorder then
 raises ``ImportError`` naming ``pip install 'solo-gym[viz]'``. Viewers (``spawn=True``: native
 window; ``serve=True``: web viewer) run as ``rerun`` processes bound to 127.0.0.1 only. A native
@@ -60,6 +72,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -67,6 +80,7 @@ import tempfile
 import time
 import urllib.parse
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +113,9 @@ FOOTHOLDS = "world/footholds"
 FOOTHOLDS_HEURISTIC = "world/footholds/heuristic"
 FOOTHOLDS_OPTIMISED = "world/footholds/optimised"
 FOOTHOLDS_MPC = "world/footholds/mpc"
+FOOTHOLDS_BASE = "world/footholds/heuristic_base"  # eq. 11 without the residual
+FOOTHOLDS_RESIDUAL = "world/footholds/residual"  # the residual as an arrow from it
+FOOTHOLDS_TOUCHDOWN = "world/footholds/touchdown"  # the measured touchdowns
 FEET_DESIRED = "world/feet/desired"
 FEET_TRAIL = "world/feet/desired_trail"
 FORCES_MPC = "world/forces/mpc"
@@ -130,6 +147,8 @@ WBC_FORCE_COLOR = (30, 160, 230)
 BASE_PATH_COLOR = (235, 235, 235)
 REFERENCE_PATH_COLOR = (220, 40, 160)
 PREDICTION_COLOR = (150, 60, 220)
+RESIDUAL_COLOR = (255, 230, 40)
+ROW_COLORS = ((235, 235, 235), (60, 200, 255), (255, 160, 40), (120, 230, 110), (250, 90, 170), (180, 140, 255))
 MESH_COLOR = (205, 205, 210)
 FLUSH_EVERY = 100  # env steps between sends (2 s of simulated time at 50 Hz)
 VIEWER_START_TIMEOUT = 30.0  # seconds to wait for a rerun process to listen
@@ -328,6 +347,79 @@ def view(path: str, *, web: bool = False) -> None:
 
 
 # --- blueprint -------------------------------------------------------------------------------------
+def entity(root: str, path: str) -> str:
+    """Return the entity path ``path`` under the entity root ``root`` ("" for none)."""
+    return f"{root}/{path}" if root else path
+
+
+def row_root(label: str, taken: Sequence[str] = ()) -> str:
+    """Return a plain entity root (letters, digits, _ - .) for the row ``label``, unlike those ``taken``."""
+    root = re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_") or "row"
+    unique, k = root, 2
+    while unique in taken:
+        unique, k = f"{root}_{k}", k + 1
+    return unique
+
+
+def paired_blueprint(rows: Sequence[tuple[str, str]]) -> Any:
+    """Return the layout of a paired recording: a 3D view per row over shared vx and base-height plots.
+
+    ``rows``: (entity root, label) of each row, in the order of the views (left to right).
+    """
+    _require_rerun()
+    since_start = rrb.VisibleTimeRanges(
+        timeline=TIMELINE, start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative()
+    )
+    views = []
+    for root, label in rows:
+        world = entity(root, WORLD)
+        views.append(
+            rrb.Spatial3DView(
+                origin=world,
+                name=label,
+                overrides={entity(root, TRAJ_BASE): since_start, entity(root, TRAJ_REFERENCE): since_start},
+                line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),
+                eye_controls=rrb.EyeControls3D(
+                    position=(0.45, -0.9, 0.45),
+                    look_target=(0.0, 0.0, 0.15),
+                    eye_up=(0.0, 0.0, 1.0),
+                    tracking_entity=entity(root, f"{ROBOT}/base_link"),
+                ),
+            )
+        )
+    plots = [
+        rrb.TimeSeriesView(origin="/", name=name, contents=[f"+ /{entity(root, path)}" for root, _ in rows])
+        for path, name in ((PLOT_VX, "vx (m/s): measured vs reference"), (PLOT_HEIGHT, "base height (m) vs reference"))
+    ]
+    return rrb.Blueprint(
+        rrb.Vertical(rrb.Horizontal(*views), rrb.Horizontal(*plots), row_shares=[2, 1]),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+    )
+
+
+def paired_recording(path: str | os.PathLike, rows: Sequence[tuple[str, str]], app_id: str = "solo_gym") -> Any:
+    """Return a recording stream saving to ``path`` with the :func:`paired_blueprint` of ``rows``.
+
+    Hand it to a :class:`RerunRecorder` per row (``recording=``, ``root=``); flush and
+    disconnect it when all rows are recorded (:func:`finish_recording`).
+    """
+    _require_rerun()
+    file = check_recording_path(path)
+    recording = rr.RecordingStream(app_id)
+    recording.set_log_time_enabled(False)  # simulated time only (same-seed recordings are the same)
+    recording.set_log_tick_enabled(False)
+    recording.set_sinks(rr.FileSink(str(file)), default_blueprint=paired_blueprint(rows))
+    return recording
+
+
+def finish_recording(recording: Any) -> None:
+    """Write out what ``recording`` buffers and close its sinks."""
+    recording.flush()
+    recording.disconnect()
+
+
 def default_blueprint(controller: bool = True) -> Any:
     """Return the default layout: 3D view and top view on the left, plots on the right."""
     _require_rerun()
@@ -355,7 +447,14 @@ def default_blueprint(controller: bool = True) -> Any:
     top = rrb.Spatial3DView(
         origin=WORLD,
         name="Top view: base vs reference path (paper Fig. 8)",
-        contents=[f"+ {TRAJECTORY}/**", f"+ {FOOTHOLDS_HEURISTIC}", f"+ {ROBOT}/**"],
+        contents=[
+            f"+ {TRAJECTORY}/**",
+            f"+ {FOOTHOLDS_HEURISTIC}",
+            f"+ {FOOTHOLDS_BASE}",
+            f"+ {FOOTHOLDS_RESIDUAL}",
+            f"+ {FOOTHOLDS_TOUCHDOWN}",
+            f"+ {ROBOT}/**",
+        ],
         overrides={TRAJ_BASE: since_start, TRAJ_REFERENCE: since_start},
         line_grid=rrb.LineGrid3D(visible=True, spacing=0.5),
         eye_controls=rrb.EyeControls3D(
@@ -403,8 +502,13 @@ class RerunRecorder(gym.Wrapper):
         app_id: Rerun application id (recordings of one id share the viewer's layout).
         every: log every ``every``-th env step (the last step of an episode always).
         flush_every: env steps buffered between sends (live viewers lag by at most that).
+        recording: log into this recording stream instead (e.g. :func:`paired_recording`); its
+            owner closes it, :meth:`close` only sends what is buffered.
+        root: the entity root of everything logged ("" for none: ``world/...``, ``plots/...``).
+        label: the row's name in front of its plot series' names (e.g. "linear vx measured").
+        color: RGB of its measured series in the plots (default light grey).
 
-    At least one of ``path``, ``spawn`` and ``serve`` is required; they combine.
+    At least one of ``path``, ``spawn``, ``serve`` and ``recording`` is required; the first three combine.
     """
 
     def __init__(
@@ -417,10 +521,18 @@ class RerunRecorder(gym.Wrapper):
         every: int = 1,
         *,
         flush_every: int = FLUSH_EVERY,
+        recording: Any = None,
+        root: str = "",
+        label: str | None = None,
+        color: tuple[int, int, int] = BASE_PATH_COLOR,
     ) -> None:
         _require_rerun()
-        if not (path or spawn or serve):
-            raise ValueError("RerunRecorder needs somewhere to send data: path='run.rrd', spawn=True or serve=True")
+        if recording is not None and (path or spawn or serve):
+            raise ValueError("RerunRecorder takes either recording= (a stream someone else owns) or path/spawn/serve")
+        if not (path or spawn or serve or recording is not None):
+            raise ValueError(
+                "RerunRecorder needs somewhere to send data: path='run.rrd', spawn=True, serve=True or recording="
+            )
         for name, value in (("every", every), ("flush_every", flush_every)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -443,16 +555,23 @@ class RerunRecorder(gym.Wrapper):
         self.viewer_process: subprocess.Popen | None = None  # the native viewer (spawn=True); outlives close()
         self._closed = False
         self._has_stack = getattr(base, "stack", None) is not None
+        self._root = str(root).strip("/")
+        self._label = label
+        self._color = tuple(color)
+        self._owns_recording = recording is None
 
-        self.recording = rr.RecordingStream(app_id)
-        # Simulated time only: wall-clock timelines would make same-seed recordings differ.
-        self.recording.set_log_time_enabled(False)
-        self.recording.set_log_tick_enabled(False)
-        try:
-            self._connect(path, spawn, serve)
-        except BaseException:
-            self._stop_server()
-            raise
+        if recording is None:
+            self.recording = rr.RecordingStream(app_id)
+            # Simulated time only: wall-clock timelines would make same-seed recordings differ.
+            self.recording.set_log_time_enabled(False)
+            self.recording.set_log_tick_enabled(False)
+            try:
+                self._connect(path, spawn, serve)
+            except BaseException:
+                self._stop_server()
+                raise
+        else:
+            self.recording = recording
 
         physics = base.physics
         self._physics = physics
@@ -471,7 +590,14 @@ class RerunRecorder(gym.Wrapper):
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
         self._foot_geoms = np.asarray(physics.foot_geoms)
+        self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
+        self._pending: tuple | None = None  # the heuristic and residual of the step under way
+        self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
+        self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
         self._clear_buffers()
+
+    def _at(self, path: str) -> str:
+        return entity(self._root, path)
 
     def _connect(self, path: str | None, spawn: bool, serve: bool) -> None:
         """Open the sinks: the file, a native viewer, a web viewer (viewers bound to 127.0.0.1)."""
@@ -511,7 +637,12 @@ class RerunRecorder(gym.Wrapper):
         self._last_status = None
         self._failures_seen = 0
         self._prev_point = {}
+        self._pending = None
+        self._touchdowns[:] = np.nan
+        self._in_contact[:] = True
         self._record(info)
+        if self._has_stack:
+            self._in_contact = self._rows["measured"][-1].copy()  # standing feet have not landed
         return obs, info
 
     def step(self, action):
@@ -519,9 +650,16 @@ class RerunRecorder(gym.Wrapper):
         stack = self.env.unwrapped.stack if self._has_stack else None
         if stack is not None:
             # The MPC solves at the first tick of a step: keep the base pose it starts from.
-            self._solve_poses[int(stack.tick_index)] = self._base_ground_pose()
+            pose = self._base_ground_pose()
+            self._solve_poses[int(stack.tick_index)] = pose
             if len(self._solve_poses) > 4:
                 del self._solve_poses[min(self._solve_poses)]
+            # The heuristic alone, as a footstep policy sees it before the step (h of the base now),
+            # and the residual the env will add to it (clipped like the env's action).
+            features = stack.footstep_features(self._last_command)
+            residual = np.clip(np.asarray(action, dtype=float).reshape(N_LEGS, 2), -1.0, 1.0) * self._footstep_scale
+            turn = float(features.command[2]) * features.time_to_touchdown  # base yaw at touchdown, from now
+            self._pending = (pose.x, pose.y, pose.yaw, features.heuristic_h.copy(), residual, turn)
         if stack is None:
             self._advance_reference()
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -534,12 +672,13 @@ class RerunRecorder(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
     def close(self) -> None:
-        """Send what is buffered, finish the recording and stop the web server started here."""
+        """Send what is buffered, finish the recording (if it is this recorder's) and stop its web server."""
         if not self._closed:
             self._closed = True
             self._flush()
-            self.recording.flush()
-            self.recording.disconnect()
+            if self._owns_recording:
+                self.recording.flush()
+                self.recording.disconnect()
             self._stop_server()
         super().close()
 
@@ -554,57 +693,71 @@ class RerunRecorder(gym.Wrapper):
 
     def _log_static(self, model) -> None:
         """Send once: axes, foot classes, series styles and the robot's meshes in body frames."""
-        rec = self.recording
-        rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        rec.log(
+        recording = self.recording
+
+        def log(path: str, *args: Any, **kwargs: Any) -> None:
+            recording.log(self._at(path), *args, **kwargs)
+
+        named = "" if self._label is None else f"{self._label} "
+        log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        log(
             WORLD,
             rr.AnnotationContext(
                 [rr.AnnotationInfo(id=k, label=leg, color=FOOT_COLORS[k]) for k, leg in enumerate(LEGS)]
             ),
             static=True,
         )
-        for entity, name in ((PLOT_VX, "vx"), (PLOT_VY, "vy"), (PLOT_WZ, "wz")):
-            rec.log(
-                entity,
+        for path, name in ((PLOT_VX, "vx"), (PLOT_VY, "vy"), (PLOT_WZ, "wz")):
+            log(
+                path,
                 rr.SeriesLines(
-                    names=[f"{name} measured", f"{name} reference"], colors=[BASE_PATH_COLOR, REFERENCE_PATH_COLOR]
+                    names=[f"{named}{name} measured", f"{named}{name} reference"],
+                    colors=[self._color, REFERENCE_PATH_COLOR],
                 ),
                 static=True,
             )
         from controllers.robot import JOINT_NAMES
 
-        rec.log(PLOT_TORQUE, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
-        rec.log(PLOT_HEIGHT, rr.SeriesLines(names=["base height"]), static=True)
-        rec.log(TRAJ_BASE, rr.LineStrips3D.from_fields(colors=[BASE_PATH_COLOR], radii=[0.006]), static=True)
-        rec.log(TRAJ_REFERENCE, rr.LineStrips3D.from_fields(colors=[REFERENCE_PATH_COLOR], radii=[0.004]), static=True)
+        log(PLOT_TORQUE, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
+        heights = [f"{named}base height"] + ([f"{named}reference height"] if self._has_stack else [])
+        log(
+            PLOT_HEIGHT,
+            rr.SeriesLines(names=heights, colors=[self._color, REFERENCE_PATH_COLOR][: len(heights)]),
+            static=True,
+        )
+        log(TRAJ_BASE, rr.LineStrips3D.from_fields(colors=[BASE_PATH_COLOR], radii=[0.006]), static=True)
+        log(TRAJ_REFERENCE, rr.LineStrips3D.from_fields(colors=[REFERENCE_PATH_COLOR], radii=[0.004]), static=True)
         if self._has_stack:
-            for entity, kind, width in (
+            for path, kind, width in (
                 (PLOT_CONTACTS_PLANNED, "planned", 4.0),
                 (PLOT_CONTACTS_MEASURED, "measured", 1.5),
             ):
-                rec.log(
-                    entity,
+                log(
+                    path,
                     rr.SeriesLines(
                         names=[f"{leg} {kind}" for leg in LEGS], colors=list(FOOT_COLORS), widths=[width] * N_LEGS
                     ),
                     static=True,
                 )
-            for entity, name in (
+            for path, name in (
                 (PLOT_MPC_SOLVE_TIME, "solve time (ms, wall clock)"),
                 (PLOT_MPC_ITERATIONS, "iterations"),
                 (PLOT_MPC_SUCCESS, "success (1) / failure (0)"),
                 (PLOT_MPC_FAILURES, "failures (episode)"),
             ):
-                rec.log(entity, rr.SeriesLines(names=[name]), static=True)
-            rec.log(FOOTHOLDS_HEURISTIC, rr.Points3D.from_fields(radii=[0.012], show_labels=False), static=True)
+                log(path, rr.SeriesLines(names=[name]), static=True)
+            log(FOOTHOLDS_HEURISTIC, rr.Points3D.from_fields(radii=[0.012], show_labels=False), static=True)
             if getattr(self.env.unwrapped.stack, "optimises_footsteps", False):
-                rec.log(FOOTHOLDS_OPTIMISED, rr.Points3D.from_fields(radii=[0.017], show_labels=False), static=True)
-            rec.log(FOOTHOLDS_MPC, rr.Points3D.from_fields(radii=[0.006], show_labels=False), static=True)
-            rec.log(FEET_DESIRED, rr.Points3D.from_fields(radii=[0.008], show_labels=False), static=True)
-            rec.log(FEET_TRAIL, rr.LineStrips3D.from_fields(radii=[0.003], show_labels=False), static=True)
-            rec.log(FORCES_MPC, rr.Arrows3D.from_fields(colors=[MPC_FORCE_COLOR], radii=[0.004]), static=True)
-            rec.log(FORCES_WBC, rr.Arrows3D.from_fields(colors=[WBC_FORCE_COLOR], radii=[0.004]), static=True)
-            rec.log(MPC_PREDICTION, rr.LineStrips3D.from_fields(colors=[PREDICTION_COLOR], radii=[0.004]), static=True)
+                log(FOOTHOLDS_OPTIMISED, rr.Points3D.from_fields(radii=[0.017], show_labels=False), static=True)
+            log(FOOTHOLDS_MPC, rr.Points3D.from_fields(radii=[0.006], show_labels=False), static=True)
+            log(FEET_DESIRED, rr.Points3D.from_fields(radii=[0.008], show_labels=False), static=True)
+            log(FEET_TRAIL, rr.LineStrips3D.from_fields(radii=[0.003], show_labels=False), static=True)
+            log(FORCES_MPC, rr.Arrows3D.from_fields(colors=[MPC_FORCE_COLOR], radii=[0.004]), static=True)
+            log(FORCES_WBC, rr.Arrows3D.from_fields(colors=[WBC_FORCE_COLOR], radii=[0.004]), static=True)
+            log(MPC_PREDICTION, rr.LineStrips3D.from_fields(colors=[PREDICTION_COLOR], radii=[0.004]), static=True)
+            log(FOOTHOLDS_BASE, rr.Points3D.from_fields(radii=[0.010], show_labels=False), static=True)
+            log(FOOTHOLDS_RESIDUAL, rr.Arrows3D.from_fields(colors=[RESIDUAL_COLOR], radii=[0.003]), static=True)
+            log(FOOTHOLDS_TOUCHDOWN, rr.Points3D.from_fields(radii=[0.014], show_labels=False), static=True)
         self._log_meshes(model)
 
     def _log_meshes(self, model) -> None:
@@ -619,7 +772,7 @@ class RerunRecorder(gym.Wrapper):
         has_meshes = bool((model.geom_type == mesh_type).any())
         rot = np.empty(9)
         for body, name in self._bodies:
-            entity = f"{ROBOT}/{name}"
+            body_path = self._at(f"{ROBOT}/{name}")
             positions, normals, triangles = [], [], []
             offset = 0
             for g in np.flatnonzero(model.geom_bodyid == body):
@@ -646,7 +799,7 @@ class RerunRecorder(gym.Wrapper):
                     offset += verts.shape[0]
                 elif not has_meshes and model.geom_type[g] == box_type:
                     self.recording.log(
-                        f"{entity}/box_{g}",
+                        f"{body_path}/box_{g}",
                         rr.Boxes3D(
                             centers=[model.geom_pos[g]],
                             half_sizes=[model.geom_size[g]],
@@ -658,7 +811,7 @@ class RerunRecorder(gym.Wrapper):
                     )
                 elif not has_meshes and model.geom_type[g] == sphere_type:
                     self.recording.log(
-                        f"{entity}/sphere_{g}",
+                        f"{body_path}/sphere_{g}",
                         rr.Ellipsoids3D(
                             centers=[model.geom_pos[g]],
                             half_sizes=[[model.geom_size[g][0]] * 3],
@@ -669,7 +822,7 @@ class RerunRecorder(gym.Wrapper):
                     )
             if positions:
                 self.recording.log(
-                    entity,
+                    body_path,
                     rr.Mesh3D(
                         vertex_positions=np.concatenate(positions).astype(np.float32),
                         vertex_normals=np.concatenate(normals).astype(np.float32),
@@ -728,7 +881,15 @@ class RerunRecorder(gym.Wrapper):
         put("feet", data.site_xpos[self._physics.foot_sites].copy())
         ncon = data.ncon
         geoms = data.contact.geom[:ncon].ravel() if ncon else np.empty(0, dtype=int)
-        put("measured", (geoms[:, None] == self._foot_geoms).any(axis=0))
+        measured = (geoms[:, None] == self._foot_geoms).any(axis=0)
+        put("measured", measured)
+        landed = measured & ~self._in_contact  # first contact after a swing: a touchdown
+        if landed.any():
+            self._touchdowns[landed] = data.site_xpos[self._physics.foot_sites][landed]
+            self._touchdowns[landed, 2] -= _foot_radius()  # the ground point under the foot sphere
+        self._in_contact = measured
+        put("touchdowns", self._touchdowns.copy())
+        put("pending", self._pending)
         if snap.mpc_status != self._last_status:
             self._last_status = snap.mpc_status
             self._status_log.append((t, f"MPC status: {snap.mpc_status}"))
@@ -758,8 +919,8 @@ class RerunRecorder(gym.Wrapper):
         rows = self._rows
         index = [rr.TimeColumn(TIMELINE, duration=np.asarray(self._times))]
 
-        def send(entity: str, columns) -> None:
-            rec.send_columns(entity, indexes=index, columns=columns)
+        def send(path: str, columns) -> None:
+            rec.send_columns(self._at(path), indexes=index, columns=columns)
 
         xpos = np.asarray(rows["xpos"])  # (n, bodies, 3)
         xquat = np.asarray(rows["xquat"])[:, :, [1, 2, 3, 0]]  # wxyz -> xyzw
@@ -771,7 +932,11 @@ class RerunRecorder(gym.Wrapper):
         for k, entity in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
             send(entity, rr.Scalars.columns(scalars=measured[:, k]))
         send(PLOT_TORQUE, rr.Scalars.columns(scalars=np.asarray(rows["torque"])))
-        send(PLOT_HEIGHT, rr.Scalars.columns(scalars=base[:, 2]))
+        if self._has_stack:
+            height = np.column_stack([base[:, 2], np.full(n, float(self.env.unwrapped.stack.base_height_ref))])
+        else:
+            height = base[:, 2]
+        send(PLOT_HEIGHT, rr.Scalars.columns(scalars=height))
         send(TRAJ_BASE, rr.LineStrips3D.columns(strips=self._path_segments(base[:, :2], "base")))
 
         if not self._has_stack:
@@ -865,6 +1030,8 @@ class RerunRecorder(gym.Wrapper):
             lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(picked))
             send(FOOTHOLDS_MPC, rr.Points3D.columns(positions=world, class_ids=foot).partition(lengths.tolist()))
 
+        self._flush_residual(send, n)
+
         legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
         planned = np.stack([s.contacts for s in snaps])
         send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * planned))
@@ -876,9 +1043,48 @@ class RerunRecorder(gym.Wrapper):
         if self._status_log:
             times, texts = zip(*self._status_log, strict=True)
             self.recording.send_columns(
-                LOG_MPC_STATUS,
+                self._at(LOG_MPC_STATUS),
                 indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times))],
                 columns=rr.TextLog.columns(text=list(texts), level=["INFO"] * len(texts)),
+            )
+
+    def _flush_residual(self, send, n: int) -> None:
+        """Send the heuristic alone, the residual as arrows from it, and the measured touchdowns."""
+        rows = self._rows
+        pending = rows["pending"]
+        has = np.array([p is not None for p in pending])
+        lengths = np.where(has, N_LEGS, 0).tolist()
+        if has.any():
+            picked = [p for p in pending if p is not None]
+            pose = _Poses(*(np.array([p[i] for p in picked]) for i in range(3)))  # base ground pose before the step
+            heuristic = pose.transform(np.stack([p[3] for p in picked]))  # (k, 4, 3) on the floor
+            residual = np.zeros((len(picked), N_LEGS, 3))
+            residual[..., :2] = np.stack([p[4] for p in picked])
+            turn = np.stack([p[5] for p in picked])  # (k, 4) base yaw at touchdown, from the step's start
+            c, s = np.cos(pose.yaw[:, None] + turn), np.sin(pose.yaw[:, None] + turn)
+            vectors = residual.copy()
+            vectors[..., 0] = c * residual[..., 0] - s * residual[..., 1]
+            vectors[..., 1] = s * residual[..., 0] + c * residual[..., 1]
+            feet = np.tile(np.arange(N_LEGS), len(picked))
+            send(
+                FOOTHOLDS_BASE,
+                rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=feet).partition(lengths),
+            )
+            send(
+                FOOTHOLDS_RESIDUAL,
+                rr.Arrows3D.columns(
+                    origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3), class_ids=feet
+                ).partition(lengths),
+            )
+        touchdowns = np.stack(rows["touchdowns"])  # (n, 4, 3), NaN before a foot's first landing
+        landed = ~np.isnan(touchdowns[..., 0])
+        if landed.any():
+            foot = np.nonzero(landed)[1]
+            send(
+                FOOTHOLDS_TOUCHDOWN,
+                rr.Points3D.columns(positions=touchdowns[landed], class_ids=foot).partition(
+                    landed.sum(axis=1).tolist()
+                ),
             )
 
 

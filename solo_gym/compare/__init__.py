@@ -9,6 +9,8 @@ Layout of an output directory::
     DIR/series/KEY.npz    per-step time series of the episodes the plots need
     DIR/report.md         tables per scenario and variant, paired differences, a short reading
     DIR/*.png             the plots the report shows
+    DIR/recordings/SCENARIO/CASE_seedK.rrd
+                          with ``--record``: every row of a case and seed in one Rerun recording
 
 Episodes are paired: every variant runs the same :class:`~solo_gym.episodes.EpisodeSpec` list,
 so the statistics compare variants on identical seeds (paired differences). Workers are
@@ -21,7 +23,8 @@ One trade per module, in the order of a run:
 - :mod:`~solo_gym.compare.store`: ``results.jsonl``, ``errors.jsonl``, ``series/*.npz``;
 - :mod:`~solo_gym.compare.stats`: the numbers (estimates, paired differences, push survival);
 - :mod:`~solo_gym.compare.report`, :mod:`~solo_gym.compare.reading`: the Markdown and its prose;
-- :mod:`~solo_gym.compare.plots`: the figures.
+- :mod:`~solo_gym.compare.plots`: the figures;
+- :mod:`~solo_gym.compare.record`: chosen cases re-run into paired Rerun recordings.
 """
 
 from solo_gym.compare.plan import (
@@ -37,6 +40,7 @@ from solo_gym.compare.plan import (
     policy_rows,
     tuned_row,
 )
+from solo_gym.compare.record import RECORDINGS_DIR, RecordOutcome, parse_record_cases, record_cases
 from solo_gym.compare.report import REPORT_FILE, RunInfo, command_line, policy_pairing, write_report
 from solo_gym.compare.run import CompareOutcome, run_compare, run_job
 from solo_gym.compare.store import ERRORS_FILE, RESULTS_FILE, SERIES_DIR, SeriesError, load_records, load_series
@@ -45,6 +49,7 @@ from solo_gym.episodes import HOLD_WINDOWS, SCENARIO_NAMES
 __all__ = [
     "ERRORS_FILE",
     "HOLD_WINDOWS",
+    "RECORDINGS_DIR",
     "REPORT_FILE",
     "RESULTS_FILE",
     "SCENARIO_NAMES",
@@ -53,6 +58,7 @@ __all__ = [
     "CompareOutcome",
     "PlannedEpisode",
     "PolicyRow",
+    "RecordOutcome",
     "TunedRow",
     "RunInfo",
     "SeriesError",
@@ -62,10 +68,12 @@ __all__ = [
     "load_records",
     "load_series",
     "parse_names",
+    "parse_record_cases",
     "plan_episodes",
     "policy_label",
     "policy_pairing",
     "policy_rows",
+    "record_cases",
     "run_compare",
     "run_job",
     "tuned_row",
