@@ -392,12 +392,16 @@ def main() -> None:
         )
         print(f"  {'ratio to ceiling':<16}" + "".join(f"  {work[b] / step_wall[b]:>18.3f}" for b in results))
         print(f"  {'glue share':<16}" + "".join(f"  {1 - work[b] / step_wall[b]:>17.1%} " for b in results))
+        # The same with the mean MPC solve: a solve's iterations vary (the footsteps DDP's most), so
+        # its mean exceeds its median by solver work, not glue; this ratio counts that work as work.
+        work_mean = {b: _work_per_step(r, bare, np.mean) for b, r in results.items()}
+        print(f"  {'ratio, mean solve':<16}" + "".join(f"  {work_mean[b] / step_wall[b]:>18.3f}" for b in results))
 
 
-def _work_per_step(r: dict, bare: float) -> float:
-    """Seconds of unavoidable work per env step: bare mj_steps + median tick blocks + median MPC solve."""
+def _work_per_step(r: dict, bare: float, solve_stat=np.median) -> float:
+    """Seconds of unavoidable work per env step: bare mj_steps + median tick blocks + ``solve_stat`` MPC solve."""
     n = r["ticks_per_step"]
-    return n * r["substeps_per_tick"] * bare + n * float(np.median(r["ticks"]["total"])) + float(np.median(r["solve"]))
+    return n * r["substeps_per_tick"] * bare + n * float(np.median(r["ticks"]["total"])) + float(solve_stat(r["solve"]))
 
 
 if __name__ == "__main__":
