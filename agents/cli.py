@@ -89,6 +89,21 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument(
         "--target-kl", type=positive_float, help="stop an update's epochs past this KL > 0 (default: none)"
     )
+    train.add_argument(
+        "--record-every",
+        type=non_negative_int,
+        default=0,
+        metavar="N",
+        help="every N env steps, record a held-out episode (push/30N-phase3) with the current policy to "
+        "DIR/recordings/step_<steps>.rrd for the Rerun viewer (default 0: none)",
+    )
+    train.add_argument(
+        "--record-keep",
+        type=positive_int,
+        default=5,
+        metavar="K",
+        help="recordings kept, the oldest removed (default 5)",
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.set_defaults(handler=lambda a, p, argv: _cmd_train(a, argv, cli_error), subparser=train)
 
@@ -170,11 +185,18 @@ def _cmd_train(args, argv, cli_error) -> int:
         critic_warmup=args.critic_warmup,
         target_kl=args.target_kl,
         base_policy=args.base_policy,
+        record_every=args.record_every,
+        record_keep=args.record_keep,
     )
     try:
         check_config(config)  # before --out is created
     except ValueError as err:
         raise cli_error(str(err), 2) from None
+    if config.record_every:
+        from solo_gym import recorder
+
+        if recorder.rr is None:
+            raise cli_error(f"--record-every needs the Rerun extra: {recorder.INSTALL_HINT}", 1)
     _writable(args.out, cli_error)
     try:
         summary = train(config, args.out, resume=args.resume, command_line=_command_line(argv))

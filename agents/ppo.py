@@ -34,6 +34,10 @@ random generators are seeded from the config's seed, as a new run's. The held-ou
 of the segments before the checkpoint stay in ``DIR/eval/evaluations.npz``, and
 ``DIR/eval/best_policy.zip`` (a policy file) is the best evaluated policy over the whole history.
 
+``--record-every N`` records one held-out episode (:data:`RECORD_CASE`, seed 0) with the
+current policy every N env steps for the Rerun viewer, ``DIR/recordings/step_<steps>.rrd``,
+keeping the newest ``--record-keep`` files (:func:`_record_callback`).
+
 Ctrl-C (SIGINT) stops early and still writes the outputs. At the end: ``DIR/policy.zip``
 (:func:`agents.load_policy`; it holds the observation normalisation), a final checkpoint,
 ``DIR/train.json`` and the learning curve ``DIR/learning_curve.png``; a resumed segment logs to
@@ -83,6 +87,9 @@ CHECKPOINT_FORMAT = 1
 CHECKPOINT_KIND = "solo-gym PPO checkpoint"
 CHECKPOINT_MEMBERS = ("checkpoint.json", "policy.npz", "optimizer.npz", "vecnormalize.npz")
 _CHECKPOINT_RE = re.compile(r"checkpoint_(\d+)_steps\.zip$")
+RECORDINGS_DIR = "recordings"
+RECORD_CASE = ("push", "30N-phase3")  # the held-out episode recorded during training: walking, pushed
+_RECORDING_RE = re.compile(r"step_(\d+)\.rrd$")
 BEST_POLICY = "best_policy.zip"  # in DIR/eval: the best held-out evaluation's policy
 
 
@@ -112,6 +119,8 @@ class TrainConfig:
     critic_warmup: int = 0  # steps at the start during which only the critic learns (actor frozen)
     target_kl: float | None = None  # stop an update's epochs early past this KL (SB3's target_kl)
     base_policy: str | None = None  # a policy whose actions this one corrects (None: the heuristic's)
+    record_every: int = 0  # env steps between recorded evaluation episodes (0: none)
+    record_keep: int = 5  # recordings kept in DIR/recordings (the oldest removed)
 
 
 class FixedEpisodesEnv(RandomisedEnv):
@@ -505,6 +514,76 @@ def _checkpoint_callback(config: TrainConfig, out: str):
     return Checkpoints()
 
 
+def recording_spec():
+    """Return the held-out episode that ``--record-every`` records (:data:`RECORD_CASE`, seed 0)."""
+    from solo_gym.episodes import parse_push_case, scenario_cases
+
+    scenario, case = RECORD_CASE
+    force, _ = parse_push_case(case)
+    return next(c.spec for c in scenario_cases(scenario, 0, push_forces=(force,)) if c.name == case)
+
+
+def recordings(out: str) -> list[tuple[int, str]]:
+    """Return the training recordings of ``out`` as (steps, path), oldest first."""
+    folder = os.path.join(out, RECORDINGS_DIR)
+    found = []
+    for name in os.listdir(folder) if os.path.isdir(folder) else ():
+        match = _RECORDING_RE.fullmatch(name)
+        if match:
+            found.append((int(match.group(1)), os.path.join(folder, name)))
+    return sorted(found)
+
+
+def _record_callback(config: TrainConfig, out: str, base: Policy | None):
+    """Record the held-out episode with the current policy every ``config.record_every`` env steps.
+
+    The policy is the one a ``policy.zip`` saved now would hold (actor and observation
+    normalisation); the episode is :func:`recording_spec`, the same at every step. Files are
+    written under a temporary name and renamed; beyond ``config.record_keep`` the oldest go.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from agents.policy import actor_layers, policy_meta_defaults
+    from solo_gym import recorder
+    from solo_gym.rollout import run_episode
+
+    spec = recording_spec()
+    folder = os.path.join(out, RECORDINGS_DIR)
+
+    class Recordings(BaseCallback):
+        def _on_training_start(self) -> None:
+            self._done = self.model.num_timesteps // config.record_every  # a resumed run goes on from there
+
+        def _on_step(self) -> bool:
+            if self.model.num_timesteps // config.record_every > self._done:
+                self._done = self.model.num_timesteps // config.record_every
+                self._record(self.model.num_timesteps)
+            return True
+
+        def _record(self, steps: int) -> None:
+            venv = self.model.get_vec_normalize_env()
+            meta = policy_meta_defaults(policy_meta(config, venv, self.model), base)
+            policy = Policy(meta, actor_layers(self.model.policy), base)
+            os.makedirs(folder, exist_ok=True)
+            path = os.path.join(folder, f"step_{steps}.rrd")
+            partial = path + ".part"
+
+            def wrap(env):
+                return recorder.RerunRecorder(env, path=partial, app_id=f"solo_gym_train_step_{steps}")
+
+            result = run_episode(
+                spec, config.controller, keep_series=False, wrap=wrap, visual_meshes=True, policy=policy
+            )
+            os.replace(partial, path)
+            logger.info(
+                "recorded %s at %d steps (%s): %s", "/".join(RECORD_CASE), steps, result.metrics["termination"], path
+            )
+            for _, old in recordings(out)[: -config.record_keep]:
+                os.remove(old)
+
+    return Recordings()
+
+
 def _reward_term_callback():
     from stable_baselines3.common.callbacks import BaseCallback
 
@@ -810,6 +889,10 @@ def check_config(config: TrainConfig) -> None:
         raise ValueError(
             f"--batch-size must be >= 2 (advantages are normalised per minibatch), got {config.batch_size}"
         )
+    if config.record_every < 0 or config.record_keep < 1:
+        raise ValueError(
+            f"--record-every must be >= 0 and --record-keep >= 1, got {config.record_every} and {config.record_keep}"
+        )
     if config.n_steps * config.workers < 2:
         raise ValueError(
             f"a rollout of --n-steps {config.n_steps} x --workers {config.workers} = {config.n_steps * config.workers} "
@@ -909,6 +992,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         _reward_term_callback(),
         *([_critic_warmup_callback(config.critic_warmup)] if config.critic_warmup > 0 else []),
         _checkpoint_callback(config, out),
+        *([_record_callback(config, out, base)] if config.record_every > 0 else []),
     ]
     if config.eval_every > 0:
         callbacks.append(_evaluation_callback(config, out, eval_env, history, base))

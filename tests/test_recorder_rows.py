@@ -219,3 +219,37 @@ def test_compare_record_refuses_an_unknown_case_before_any_episode(capsys, no_ep
     code, _, err = run_cli(capsys, *args, "--out", str(out), "--record", "straight")
     assert code == 2 and "runs no case 'straight'" in err
     assert not (out / RESULTS_FILE).exists()
+
+
+def test_train_records_the_held_out_episode_every_n_steps_and_keeps_the_newest(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3", reason="the rl extra is not installed")
+    from agents.ppo import recording_spec, recordings
+
+    out = tmp_path / "train"
+    code, _, err = run_cli(
+        capsys,
+        *("train", "--controller", "linear", "--out", str(out), "--timesteps", "96", "--n-steps", "32"),
+        *("--eval-every", "0", "--no-progress", "--record-every", "32", "--record-keep", "2"),
+    )
+    assert code == 0, err
+    kept = recordings(str(out))
+    assert [steps for steps, _ in kept] == [64, 96]  # step 32's was the oldest of three: removed
+    assert sorted(p.name for p in (out / "recordings").iterdir()) == ["step_64.rrd", "step_96.rrd"]
+    for _, path in kept:
+        recorder.check_recording(path)
+        rec = Recording(Path(path))
+        # The held-out push episode, played by the policy of that step (its residuals drawn) to its
+        # end or to a fall (a policy of 64 steps may well fall).
+        times = rec.times("plots/velocity/vx")
+        assert times[0] == 0.0 and 0.5 < times[-1] <= recording_spec().duration + 1e-9
+        assert "/world/footholds/residual" in rec.entities
+
+
+def test_train_refuses_a_bad_record_keep(tmp_path, capsys):
+    code, _, err = run_cli(
+        capsys,
+        *("train", "--controller", "linear", "--out", str(tmp_path / "t"), "--timesteps", "32"),
+        *("--record-every", "32", "--record-keep", "0"),
+    )
+    assert code == 2 and "--record-keep" in err
+    assert not (tmp_path / "t").exists()
