@@ -1,28 +1,33 @@
-"""Benchmark: cost of the Rerun recorder, env steps/s with and without it, in one run.
+"""Benchmark: the Rerun recorder's cost as a share of an episode's wall time, in one run.
 
-Two identical envs (same arguments, same seed, zero actions) run the same steps, alternating
-step by step so both see the same machine load; the fastest of ``--repeats`` rounds is kept.
-The recorded one saves to a temporary ``.rrd``; its step time includes the buffering and the
-column sends (every ``flush_every`` steps and at each reset). Two figures: the ratio of the
-step times (which also feels Rerun's background encoding/writing threads competing for the
-cores), and the recorder's own time measured directly (recorded step minus its inner step).
+The same seeded episode (``solo_gym.rollout.run_episode``: a scenario's first case, an MPC
+variant, zero residuals or a policy) runs with and without a :class:`solo_gym.recorder.RerunRecorder`
+saving to a temporary ``.rrd``, alternating, ``--repeats`` times; each figure is the median over
+the rounds of the recorded round against the plain one next to it (robust to a machine whose
+load changes while it runs).
+Two shares are printed: of the whole call (env construction, the episode, the recorder's static
+meshes and its final flush at close), and of the episode loop alone (``timing["wall_time"]``:
+the per-step buffering and the column sends every ``flush_every`` steps). Both include Rerun's
+background encoding and writing threads competing for the cores; a third figure, the
+recorder's own work measured inside (its step minus the env step it wraps), does not. The stack runs on the native
+backend unless ``--backend python`` (the variable ``SOLO_GYM_BACKEND`` is set for this process).
+The target: at most 5 % of the episode.
 
-Usage: python scripts/bench_recorder.py [--controller linear|nonlinear|footsteps|none]
-       [--steps N] [--repeats R] [--every K]
+Usage: python scripts/bench_recorder.py [--controller linear|nonlinear|footsteps] [--scenario straight]
+       [--duration S] [--repeats R] [--backend native|python] [--policy PATH] [--every K]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 
 import gymnasium as gym
-import numpy as np
 
-import solo_gym
-from solo_gym.recorder import RerunRecorder
+TARGET_SHARE = 0.05  # the recorder's cost, share of an episode's wall time
 
 
 class _Timed(gym.Wrapper):
@@ -45,83 +50,74 @@ class _Timed(gym.Wrapper):
         return out
 
 
-def interleaved(plain: gym.Env, recorded: gym.Env, timed: _Timed, n_steps: int) -> tuple[float, float, float]:
-    """Run the same seeded rollout (zero actions) in both envs, alternating step by step.
-
-    Return the wall times (s) of the plain env, of the recorded env and of the recorder's own
-    work (the recorded env minus its inner env), resets included. Alternating single steps
-    exposes both envs to the same machine load.
-    """
-    clock = time.perf_counter
-    timed.seconds = 0.0
-    t_plain = t_recorded = 0.0
-    action = np.zeros(plain.action_space.shape)
-    for env in (plain, recorded):
-        start = clock()
-        env.reset(seed=0)
-        if env is plain:
-            t_plain += clock() - start
-        else:
-            t_recorded += clock() - start
-    for _ in range(n_steps):
-        start = clock()
-        _, _, terminated, truncated, _ = plain.step(action)
-        if terminated or truncated:
-            plain.reset()
-        middle = clock()
-        _, _, terminated, truncated, _ = recorded.step(action)
-        if terminated or truncated:
-            recorded.reset()
-        t_plain += middle - start
-        t_recorded += clock() - middle
-    return t_plain, t_recorded, t_recorded - timed.seconds
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--controller", default="linear", help="linear, nonlinear, footsteps or none")
-    parser.add_argument("--command", default="straight", help="scenario (default straight)")
-    parser.add_argument("--steps", type=int, default=250, help="env steps per round (default 250 = 5 s)")
-    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds, fastest kept (default 3)")
-    parser.add_argument("--every", type=int, default=1, help="recorder logs every K-th step (default 1)")
+    parser.add_argument("--controller", default="linear", help="MPC variant (default linear)")
+    parser.add_argument("--scenario", default="straight", help="scenario, its first case (default straight)")
+    parser.add_argument("--duration", type=float, default=5.0, help="seconds of simulated time (default 5)")
+    parser.add_argument("--repeats", type=int, default=5, help="alternating rounds, median kept (default 5)")
+    parser.add_argument("--backend", default="native", choices=("native", "python"), help="stack backend")
+    parser.add_argument("--policy", help="a footstep policy setting the residuals (default: none)")
+    parser.add_argument("--every", type=int, default=1, help="the recorder logs every K-th step (default 1)")
     args = parser.parse_args()
-    controller = None if args.controller == "none" else args.controller
+    os.environ["SOLO_GYM_BACKEND"] = args.backend  # before any stack is built
 
-    def make() -> gym.Env:
-        return gym.make(solo_gym.ENV_ID, controller=controller, command=args.command)
+    from solo_gym.episodes import scenario_cases
+    from solo_gym.recorder import RerunRecorder
+    from solo_gym.rollout import run_episode
 
+    spec = scenario_cases(args.scenario, 0, duration=args.duration)[0].spec
+    rounds: list[dict[str, tuple[float, float, float]]] = []  # per round: name -> (call, loop, loop outside env)
+    size = 0
+    backend = None
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.rrd")
-        plain = make()
-        timed = _Timed(make())
-        recorded = RerunRecorder(timed, path=path, every=args.every)
-        best_plain = best_recorded = best_own = float("inf")
-        for _ in range(args.repeats):
-            t_plain, t_recorded, t_own = interleaved(plain, recorded, timed, args.steps)
-            best_plain, best_recorded, best_own = (
-                min(best_plain, t_plain),
-                min(best_recorded, t_recorded),
-                min(best_own, t_own),
-            )
-        start = time.perf_counter()
-        recorded.close()  # the last flush
-        closing = time.perf_counter() - start
-        size = os.path.getsize(path)
-        plain.close()
+        timed: list[_Timed] = []
 
-    n = args.steps
-    step_plain, step_recorded = best_plain / n, best_recorded / n
-    own = best_own / n
-    print(f"controller={args.controller} command={args.command} steps={n} repeats={args.repeats} every={args.every}")
-    print(f"{'env step without recorder':<36} {step_plain * 1e3:8.3f} ms = {1 / step_plain:7.1f} steps/s")
-    print(f"{'env step with recorder':<36} {step_recorded * 1e3:8.3f} ms = {1 / step_recorded:7.1f} steps/s")
-    print(f"{'ratio with / without':<36} {step_recorded / step_plain:8.3f}")
+        def plain(env):
+            timed.append(_Timed(env))
+            return timed[-1]
+
+        def recorded(env):
+            return RerunRecorder(plain(env), path=path, every=args.every)
+
+        for _ in range(args.repeats):
+            this = {}
+            for name, wrapper in (("plain", plain), ("recorded", recorded)):
+                start = time.perf_counter()
+                result = run_episode(
+                    spec, args.controller, keep_series=False, wrap=wrapper, visual_meshes=True, policy=args.policy
+                )
+                call = time.perf_counter() - start
+                loop = result.timing["wall_time"]
+                this[name] = (call, loop, loop - timed[-1].seconds)
+                backend = result.backend
+            rounds.append(this)
+            size = os.path.getsize(path)
+            os.remove(path)
+
+    def median(values) -> float:
+        return float(statistics.median(values))
+
+    share_call = median(r["recorded"][0] / r["plain"][0] - 1.0 for r in rounds)
+    share_loop = median(r["recorded"][1] / r["plain"][1] - 1.0 for r in rounds)
+    own = [(r["recorded"][2] - r["plain"][2]) for r in rounds]  # the recorder's own seconds in the loop
+    share_own = median(o / r["plain"][1] for o, r in zip(own, rounds, strict=True))
+    steps = round(spec.duration / 0.02)
     print(
-        f"{'recorder overhead, measured inside':<36} {own * 1e3:8.3f} ms per step = {own / step_plain:6.1%} of a step"
+        f"controller={args.controller} scenario={args.scenario} duration={spec.duration:g} s ({steps} steps) "
+        f"backend={backend} repeats={args.repeats} every={args.every} policy={args.policy or 'none'}"
     )
-    print(f"{'final flush at close':<36} {closing * 1e3:8.3f} ms")
-    seconds_simulated = args.repeats * n * 0.02
-    print(f"{'.rrd size':<36} {size / 1e6:8.2f} MB = {size / 1e3 / seconds_simulated:6.1f} kB per simulated second")
+    print(f"{'episode loop without recorder':<36} {median(r['plain'][1] for r in rounds):8.3f} s (median)")
+    print(f"{'episode loop with recorder':<36} {median(r['recorded'][1] for r in rounds):8.3f} s")
+    print(f"{'whole call without recorder':<36} {median(r['plain'][0] for r in rounds):8.3f} s (construction, close)")
+    print(f"{'whole call with recorder':<36} {median(r['recorded'][0] for r in rounds):8.3f} s")
+    print(f"{'recorder share of the episode loop':<36} {share_loop:8.1%}")
+    print(
+        f"{'recorder work measured inside':<36} {share_own:8.1%} of the loop = {median(own) / steps * 1e6:.0f} us/step"
+    )
+    print(f"{'recorder share of the whole call':<36} {share_call:8.1%} (target <= {TARGET_SHARE:.0%})")
+    print(f"{'.rrd size':<36} {size / 1e6:8.2f} MB = {size / 1e3 / spec.duration:6.1f} kB per simulated second")
 
 
 if __name__ == "__main__":

@@ -150,7 +150,8 @@ PREDICTION_COLOR = (150, 60, 220)
 RESIDUAL_COLOR = (255, 230, 40)
 ROW_COLORS = ((235, 235, 235), (60, 200, 255), (255, 160, 40), (120, 230, 110), (250, 90, 170), (180, 140, 255))
 MESH_COLOR = (205, 205, 210)
-FLUSH_EVERY = 100  # env steps between sends (2 s of simulated time at 50 Hz)
+FLUSH_EVERY = 100  # env steps between sends to a live viewer (2 s of simulated time at 50 Hz)
+FLUSH_EVERY_FILE = 500  # env steps between sends to a file only (fewer, larger sends cost less per step)
 VIEWER_START_TIMEOUT = 30.0  # seconds to wait for a rerun process to listen
 LOCALHOST = "127.0.0.1"
 
@@ -163,11 +164,15 @@ def _require_rerun() -> None:
 class _GroundPose:
     """A planar pose (x, y, yaw) on the floor: maps frame coordinates to the world."""
 
-    __slots__ = ("rot", "x", "y", "yaw")
+    __slots__ = ("x", "y", "yaw")
 
     def __init__(self, x: float, y: float, yaw: float) -> None:
         self.x, self.y, self.yaw = float(x), float(y), float(yaw)
-        self.rot = rot2(self.yaw)
+
+    @property
+    def rot(self) -> np.ndarray:
+        """The rotation (2, 2) of the frame in the world."""
+        return rot2(self.yaw)
 
     def apply(self, poses: _Poses) -> np.ndarray:
         """Return the world xy (n, 2) of the origins of frame poses ``poses``."""
@@ -501,7 +506,8 @@ class RerunRecorder(gym.Wrapper):
             uncaught exception, SIGINT, SIGTERM, SIGKILL: see :mod:`solo_gym.tether`).
         app_id: Rerun application id (recordings of one id share the viewer's layout).
         every: log every ``every``-th env step (the last step of an episode always).
-        flush_every: env steps buffered between sends (live viewers lag by at most that).
+        flush_every: env steps buffered between sends (live viewers lag by at most that; default
+            ``FLUSH_EVERY`` with a viewer, ``FLUSH_EVERY_FILE`` to a file or a stream only).
         recording: log into this recording stream instead (e.g. :func:`paired_recording`); its
             owner closes it, :meth:`close` only sends what is buffered.
         root: the entity root of everything logged ("" for none: ``world/...``, ``plots/...``).
@@ -520,7 +526,7 @@ class RerunRecorder(gym.Wrapper):
         app_id: str = "solo_gym",
         every: int = 1,
         *,
-        flush_every: int = FLUSH_EVERY,
+        flush_every: int | None = None,
         recording: Any = None,
         root: str = "",
         label: str | None = None,
@@ -533,6 +539,8 @@ class RerunRecorder(gym.Wrapper):
             raise ValueError(
                 "RerunRecorder needs somewhere to send data: path='run.rrd', spawn=True, serve=True or recording="
             )
+        if flush_every is None:
+            flush_every = FLUSH_EVERY if spawn or serve else FLUSH_EVERY_FILE
         for name, value in (("every", every), ("flush_every", flush_every)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -574,6 +582,7 @@ class RerunRecorder(gym.Wrapper):
             self.recording = recording
 
         physics = base.physics
+        self._base_env = base  # the unwrapped env (``env.unwrapped`` walks the wrappers at every call)
         self._physics = physics
         self._control_period = float(base.control_period)
         self._bodies = self._body_list(physics.model)
@@ -647,13 +656,15 @@ class RerunRecorder(gym.Wrapper):
 
     def step(self, action):
         """Step the env and log the step (every ``every``-th one and each episode's last)."""
-        stack = self.env.unwrapped.stack if self._has_stack else None
+        stack = self._base_env.stack if self._has_stack else None
         if stack is not None:
             # The MPC solves at the first tick of a step: keep the base pose it starts from.
             pose = self._base_ground_pose()
             self._solve_poses[int(stack.tick_index)] = pose
             if len(self._solve_poses) > 4:
                 del self._solve_poses[min(self._solve_poses)]
+        self._pending = None
+        if stack is not None and (self._global_step + 1) % self.every == 0:  # a step to log (an episode's last too)
             # The heuristic alone, as a footstep policy sees it before the step (h of the base now),
             # and the residual the env will add to it (clipped like the env's action).
             features = stack.footstep_features(self._last_command)
@@ -834,8 +845,9 @@ class RerunRecorder(gym.Wrapper):
 
     # ------------------------------------------------------------------ per step
     def _base_ground_pose(self) -> _GroundPose:
-        qpos = self._physics.qpos_view
-        return _GroundPose(qpos[0], qpos[1], float(yaw_from_quat_wxyz(qpos[3:7])))
+        # Per step: the scalar yaw_from_quat_wxyz in plain floats (a numpy call on 4 numbers costs more).
+        x, y, _, w, qx, qy, qz = self._physics.qpos_view[0:7].tolist()
+        return _GroundPose(x, y, math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
 
     def _advance_reference(self) -> None:
         """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
@@ -869,7 +881,7 @@ class RerunRecorder(gym.Wrapper):
         put("velocity", np.asarray(info.get("base_velocity", np.zeros(3)), dtype=float))
         put("command", np.asarray(info.get("command", np.zeros(3)), dtype=float))
         put("torque", data.actuator_force.copy())
-        stack = self.env.unwrapped.stack if self._has_stack else None
+        stack = self._base_env.stack if self._has_stack else None
         if stack is None:
             pose = self._ref_pose
             put("ref_pose", (pose.x, pose.y, pose.yaw))

@@ -378,5 +378,6 @@ def test_web_viewer_server_dies_with_the_process(how):
 
 
 def test_bench_script_runs():
-    result = run_script("bench_recorder.py", "--controller", "none", "--steps", "10")
-    assert "overhead" in result.stdout
+    result = run_script("bench_recorder.py", "--duration", "0.2", "--repeats", "1")
+    assert "backend=native" in result.stdout
+    assert "recorder share of the whole call" in result.stdout
