@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 _FEASIBLE_TOL = 1e-12  # metres: a candidate point this far outside a shrunk edge still counts as on it
-_PAD_OFFSET = 1e9  # metres: offset of the padding half-planes of a batch (never active)
+PAD_OFFSET = 1e9  # metres: offset of the padding half-planes of a batch (never active)
 
 
 @dataclass(frozen=True)
@@ -193,7 +193,7 @@ def stack_halfspaces(spaces: Sequence[Halfspaces], n_edges: int | None = None) -
     """
     k_max = max(len(s.offsets) for s in spaces) if n_edges is None else int(n_edges)
     normals = np.zeros((len(spaces), k_max, 2))
-    offsets = np.full((len(spaces), k_max), _PAD_OFFSET)
+    offsets = np.full((len(spaces), k_max), PAD_OFFSET)
     for i, (n, c) in enumerate(spaces):
         if len(c) > k_max:
             raise ValueError(f"region {i} has {len(c)} edges, more than the batch's {k_max}")
@@ -241,6 +241,7 @@ class RegionSet:
         self.spaces = stack_halfspaces(spaces)
         normals, offsets = self.spaces
         self._shrunk = offsets - self.margin  # (R, K)
+        self.shrunk = Halfspaces(normals, self._shrunk)  # the regions shrunk by the margin (padded: never active)
         k = normals.shape[1]
         i, j = np.triu_indices(k, 1)
         det = normals[:, i, 0] * normals[:, j, 1] - normals[:, i, 1] * normals[:, j, 0]  # (R, P)

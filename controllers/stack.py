@@ -253,8 +253,14 @@ class ControlStack:
         self._route_mpc()
 
     def _route_mpc(self) -> None:
-        """Let the core solve the MPC itself when it can (its own solver, no footstep expert)."""
-        builtin = self._mpc if self.footstep_expert is None else None
+        """Let the core solve the MPC itself when it can (its own solver, no footstep expert).
+
+        A footsteps MPC with foothold regions is solved in the Python period: the region cost is
+        in the reference OCP (the C++ period's OCP has none yet).
+        """
+        mapped = self._mapped_footsteps()
+        builtin = self._mpc if self.footstep_expert is None and not mapped else None
+        self._routed_mapped = mapped
         self.core.set_builtin_mpc(builtin, self.latency_ticks, self.config.latency_mode == "measured")
 
     # ------------------------------------------------------------------ episode
@@ -278,10 +284,17 @@ class ControlStack:
 
         ``regions``: convex polygons, each (k_i, 2) vertices counter-clockwise in h (the frame of
         :attr:`touchdown_targets_h`), metres; set once per MPC period before the tick that plans.
-        Both tick cores take and hold them (the footstep targets do not use them yet).
+        Both tick cores take and hold them; the footstep targets and the MPC's footholds are
+        projected onto them, and the footsteps MPC keeps its touchdowns in their regions.
         """
         self.foothold_regions = foothold_regions_array(regions)
         self.core.set_foothold_regions(self.foothold_regions)
+        if self._mapped_footsteps() != self._routed_mapped:
+            self._route_mpc()
+
+    def _mapped_footsteps(self) -> bool:
+        """Whether a footsteps MPC has foothold regions to keep its touchdowns in."""
+        return getattr(self, "foothold_regions", None) is not None and getattr(self._mpc, "optimises_footsteps", False)
 
     # ------------------------------------------------------------------ tick
     def tick(
@@ -746,7 +759,8 @@ class PythonTickCore:
         footholds = self.planner.horizon_footholds(
             contacts, feet_xy_h, cfg.mpc.dt, self.estimate.base_linvel_h_avg, v_ref, residual_xy, self._regions
         )
-        return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), contacts
+        problem = MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds, regions=self._regions)
+        return problem, contacts
 
     def record_solve(self, solution: MPCSolution) -> None:
         """Count a solve made by the stack's MPC period (``info()``)."""

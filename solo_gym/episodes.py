@@ -479,7 +479,7 @@ def _push(seed: int, duration: float | None, push_forces: tuple[float, ...] | No
 
 # Fields (stones, gaps): walk at WALK_SPEED through the headline field (solo_gym.terrain), seeds
 # varying the layout, long enough for the base to get CROSSED_PAST beyond the field's end.
-FIELD_SLACK = 0.5  # seconds simulated beyond the time the command takes the base past the field
+FIELD_SLACK = 1.0  # seconds beyond the time the command takes the base past the field (for a lagging walk)
 
 
 def field_duration(layout: FieldLayout, speed: float = WALK_SPEED) -> float:

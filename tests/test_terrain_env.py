@@ -119,11 +119,13 @@ def test_stones_and_gaps_scenarios_walk_through_the_headline_fields():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("variant", ["linear", "footsteps"])
 @pytest.mark.parametrize("scenario", ["stones", "gaps"])
-def test_blind_the_walk_fails_to_cross_and_with_the_map_it_crosses(scenario):
+def test_blind_the_walk_fails_to_cross_and_with_the_map_it_crosses(scenario, variant):
+    # The projected heuristic (linear) and the footsteps MPC keeping its touchdowns in their regions.
     (case,) = scenario_cases(scenario, seed=0)
-    blind = run_episode(case.spec, "linear", keep_series=False).metrics
-    mapped = run_episode(replace(case.spec, foothold_map=True), "linear", keep_series=False).metrics
+    blind = run_episode(case.spec, variant, keep_series=False).metrics
+    mapped = run_episode(replace(case.spec, foothold_map=True), variant, keep_series=False).metrics
     assert not blind["crossed"] and blind["missteps"] > 0
     assert mapped["crossed"] and not mapped["fell"] and mapped["missteps"] == 0
     assert mapped["distance"] > blind["distance"]

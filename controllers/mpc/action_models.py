@@ -25,7 +25,11 @@ Costs (no 1/2 factor, like the linear variant: ℓ = Σ w e²):
   ``shoulder_weight`` ||sh_i - r_i||² (eq. 22), with sh_i = p_xy + R(yaw) o_i the predicted
   shoulder projection (o_i: shoulder offset from the CoM in the base frame); on the step node an
   optional ``step_weight`` ||Δr||² and ``heuristic_weight`` ||r + Δr - r*||² (paper [18]; 0 in
-  the paper, used here for cross-checks).
+  the paper, used here for cross-checks);
+- footsteps variant with a foothold map: each stance foot kept in its assigned region by the
+  squared hinge ``region_weight`` Σ ((n·r - c')⁺)² of the region's edges shrunk by the margin
+  (:func:`controllers.footholds.region_penalty`, the same kind of penalised inequality as eq. 21;
+  exact Gauss-Newton Hessian: the inequality is linear in r).
 
 Every cost depends on either the state or the control, never both, so Lxu = 0 on running
 nodes. The derivatives are analytic (tested against finite differences); the Hessians are
@@ -44,6 +48,7 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS
+from controllers.footholds import Halfspaces, region_penalty
 from controllers.geometry import friction_pyramid, rotate_xy, skew
 from controllers.mpc.base import FORCE_DIM, STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, X_RPY
 
@@ -99,6 +104,12 @@ class RunningNodes:
     # (n, 3) fixed lever-arm origins: the reference CoM p* of eq. 12 (the linear variant's model,
     # for cross-checks); None = the predicted CoM x[0:3] (eq. 13, 14).
     lever_origin: np.ndarray | None = None
+    # Footsteps with a foothold map: per node and foot the half-planes n·r <= c' of its assigned
+    # region shrunk by the margin, normals (n, 4, K, 2) and offsets c' (n, 4, K), metres; feet
+    # without a region (swing, or none could hold them) get never-active half-planes. None: no map.
+    region_normals: np.ndarray | None = None
+    region_offsets: np.ndarray | None = None
+    region_weight: float = 0.0  # per m², on each node
 
     @property
     def n(self) -> int:
@@ -127,6 +138,9 @@ class RunningNodes:
             friction_c=self.friction_c,
             feet=self.feet,
             lever_origin=None if self.lever_origin is None else self.lever_origin[idx],
+            region_normals=None if self.region_normals is None else self.region_normals[idx],
+            region_offsets=None if self.region_offsets is None else self.region_offsets[idx],
+            region_weight=self.region_weight,
         )
 
 
@@ -208,7 +222,15 @@ def state_cost(nodes: RunningNodes, x: np.ndarray) -> np.ndarray:
         g_act = g * active
         cost += feet.kinematic_weight * (g_act * g_act).sum(axis=1)
         cost += feet.shoulder_weight * (nodes.contacts * (g + feet.d_lim**2)).sum(axis=1)
+        if nodes.region_normals is not None:
+            cost += _region_terms(nodes, x)[0].sum(axis=1)
     return cost
+
+
+def _region_terms(nodes: RunningNodes, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the region penalty of each foot (n, 4), its gradient in r (n, 4, 2) and Hessian (n, 4, 2, 2)."""
+    r = x[:, X_FEET].reshape(-1, N_LEGS, 2)
+    return region_penalty(r, Halfspaces(nodes.region_normals, nodes.region_offsets), 0.0, nodes.region_weight)
 
 
 def control_cost(nodes: RunningNodes, u: np.ndarray) -> np.ndarray:
@@ -265,6 +287,12 @@ def state_cost_derivatives(
     for i in range(N_LEGS):
         block[:, 5 * i : 5 * i + 5, 5 * i : 5 * i + 5] = hess[:, i]
     lxx += _FOOT_SELECT_T @ block @ _FOOT_SELECT
+    if nodes.region_normals is not None:
+        _, r_grad, r_hess = _region_terms(nodes, x)
+        lx[:, X_FEET] += r_grad.reshape(n, FEET_XY_DIM)
+        for i in range(N_LEGS):
+            foot = slice(STATE_DIM + 2 * i, STATE_DIM + 2 * i + 2)
+            lxx[:, foot, foot] += r_hess[:, i]
     return lx, lxx
 
 

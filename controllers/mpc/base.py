@@ -18,6 +18,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig, PlannerConfig
+from controllers.footholds import RegionSet
 from controllers.footsteps import base_displacement
 from controllers.geometry import rot_z, rotate_xy, transform_xy
 
@@ -41,6 +42,10 @@ class MPCProblem:
     x_ref: np.ndarray  # (N, 12) reference for x_1..x_N
     contacts: np.ndarray  # (N, 4) bool, stance of each foot at node k
     footholds: np.ndarray  # (N, 4, 3) contact points r_i used at node k, metres
+    # The foothold map's regions in h (controllers.footholds.RegionSet), None: no map. The
+    # footholds are already projected onto them; the footsteps variant keeps its optimised
+    # touchdowns inside the region assigned to each; the other variants ignore them.
+    regions: RegionSet | None = None
 
 
 class MPCSolution(NamedTuple):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from controllers.footholds import FootholdConfig
+
 
 @dataclass(frozen=True)
 class NonlinearMPCConfig:
@@ -46,3 +48,6 @@ class FootstepsMPCConfig(NonlinearMPCConfig):
     shoulder_weight: float = 0.5
     step_weight: float = 0.0  # ||Δr||² on the step node (authors' code: 0)
     heuristic_weight: float = 0.0  # ||r - r*||² toward the heuristic (paper [18]; 0 = heuristic-free)
+    # With a foothold map: the squared hinge of each stance foot's assigned region, per m² per node
+    # (controllers.footholds.FootholdConfig.region_weight).
+    region_weight: float = FootholdConfig().region_weight

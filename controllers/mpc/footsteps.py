@@ -6,7 +6,9 @@ inserted at every touchdown of the horizon (after node 0) moves the landing feet
 control Δr (eq. 17). The footholds of the feet in stance at node 0 are data
 (``problem.footholds[0]``); the heuristic footholds of the problem are only the initial guess
 of the future ones (and the target of the optional ``heuristic_weight``, 0 by default: the
-paper's variant is heuristic-free). Costs: those of the nonlinear variant, plus the kinematic
+paper's variant is heuristic-free). With the foothold map (``problem.regions``) every touchdown is
+kept in the region its heuristic foothold was projected into (the region penalty of
+:mod:`controllers.mpc.action_models`). Costs: those of the nonlinear variant, plus the kinematic
 barrier (eq. 21) and the shoulder regularisation (eq. 22) on the stance feet of every node,
 around the *predicted* shoulder projections sh_i = p_xy + R(yaw) o_i, where p is the predicted
 CoM and o_i = shoulder - CoM offset in the base frame (the state holds the CoM, not the base).
@@ -112,7 +114,22 @@ class FootstepsMPC(NonlinearMPC):
         return FootstepsMPCConfig()
 
     def _build_ocp(self, problem: MPCProblem) -> CentroidalOCP:
-        return build_ocp(problem, self.config, self.solver_config, self.mass, self._inertia_body_inv, self.feet)
+        regions = getattr(problem, "regions", None)
+        if regions is not None and self.backend == "crocoddyl":
+            raise ValueError(
+                "the crocoddyl backend has no foothold-region cost: with foothold regions use the "
+                "footsteps MPC's backend 'numpy' or 'native'"
+            )
+        return build_ocp(
+            problem,
+            self.config,
+            self.solver_config,
+            self.mass,
+            self._inertia_body_inv,
+            self.feet,
+            regions=regions,
+            region_weight=self.solver_config.region_weight,
+        )
 
     def _initial_steps(self, ocp: CentroidalOCP, problem: MPCProblem) -> list[np.ndarray]:
         """Return the initial Δr of each step node: to last solve's touchdown, else to the heuristic one."""

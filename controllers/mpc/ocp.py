@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, MPCConfig
+from controllers.footholds import PAD_OFFSET, RegionSet
 from controllers.geometry import rot_z
 from controllers.mpc.action_models import (
     YAW,
@@ -73,6 +74,8 @@ def build_ocp(
     feet: FeetCosts | None = None,
     targets_xy: np.ndarray | None = None,
     frozen_com: bool = False,
+    regions: RegionSet | None = None,
+    region_weight: float = 0.0,
 ) -> CentroidalOCP:
     """Build the OCP of a validated ``problem``.
 
@@ -82,7 +85,9 @@ def build_ocp(
     ``problem.footholds[0]``, and a step node is inserted at every touchdown after node 0;
     ``targets_xy`` (N, 4, 2) are the step nodes' heuristic targets (default: the problem's).
     ``frozen_com`` starts the lever arms from the reference CoM of each node (eq. 12, the
-    linear variant's model) instead of the predicted one.
+    linear variant's model) instead of the predicted one. With ``feet`` and ``regions`` (the
+    foothold map), each stance foot of each node is assigned the region its problem foothold is
+    projected into and kept in it by the region penalty (``region_weight``, per m²).
     """
     n = config.horizon
     x0 = np.asarray(problem.x0, dtype=float)
@@ -149,5 +154,28 @@ def build_ocp(
                 )
             )
             step_before.append(k)
+    if regions is not None:
+        normals, offsets = assigned_regions(regions, footholds[:, :, 0:2], contacts)
+        for nodes, rows in ((running, slice(None)), (terminal, slice(-1, None))):
+            nodes.region_normals, nodes.region_offsets = normals[rows], offsets[rows]
+            nodes.region_weight = float(region_weight)
     x0_aug = np.concatenate([x0, footholds[0, :, 0:2].ravel()])
     return CentroidalOCP(x0_aug, running, terminal, steps, step_before)
+
+
+def assigned_regions(
+    regions: RegionSet, footholds_xy: np.ndarray, contacts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return the half-planes (N, 4, K, 2), (N, 4, K) of the region assigned to each stance foot of each node.
+
+    The region a foothold (N, 4, 2) is projected into (:meth:`RegionSet.project`), shrunk by the
+    margin; swing feet and footholds no region can hold get never-active half-planes.
+    """
+    index = regions.project(footholds_xy)[1]
+    assigned = np.asarray(contacts, dtype=bool) & (index >= 0)
+    normals, offsets = regions.shrunk
+    out_n = np.zeros((*index.shape, normals.shape[1], 2))
+    out_c = np.full((*index.shape, normals.shape[1]), PAD_OFFSET)
+    out_n[assigned] = normals[index[assigned]]
+    out_c[assigned] = offsets[index[assigned]]
+    return out_n, out_c

@@ -56,6 +56,9 @@ class _NativeSolve:
 
     def solve(self, problem: MPCProblem) -> MPCSolution:
         """Solve ``problem`` as the reference class does (same errors; never raises on a solver failure)."""
+        if getattr(problem, "regions", None) is not None and self.optimises_footsteps:
+            # Foothold regions: the reference OCP, which has their cost, on the C++ DDP (NativeDDP).
+            return super().solve(problem)
         start = time.perf_counter()
         self._check_problem(problem)
         n = self.horizon

@@ -20,6 +20,7 @@ import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, _vector, ground_truth_items
+from controllers.footholds import RegionSet
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc.base import MPCProblem, MPCSolution
 from controllers.native import require_native
@@ -57,6 +58,7 @@ class NativeTickCore:
     def __init__(self, robot: RobotModel, config: StackConfig, optimises_footsteps: bool, reach_limit: float) -> None:
         cfg = self.config = config
         self.robot = robot
+        self._regions: RegionSet | None = None  # the foothold regions held, prepared for the MPC problems
         params = SimpleNamespace(
             tick=cfg.tick,
             mpc_every=cfg.mpc_every,
@@ -89,6 +91,7 @@ class NativeTickCore:
     def reset(self, measurement: Measurement) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
         self._impl.reset(*_measurement(measurement))
+        self._regions = None  # the C++ core drops its regions at a reset too
         self._warned_clip = self._warned_qp = False
 
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
@@ -96,6 +99,8 @@ class NativeTickCore:
 
     def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None:
         """Hand the regions over as a padded (R, K, 2) array and R vertex counts (held by the C++ core)."""
+        # The same regions for the MPC problems built here (the footsteps variant's region cost).
+        self._regions = RegionSet(regions, self.config.planner.foothold.inset) if regions else None
         if regions is None:
             self._impl.set_foothold_regions(None, [])
             return
@@ -203,7 +208,9 @@ class NativeTickCore:
     def mpc_problem(self, residual_xy: np.ndarray) -> tuple[MPCProblem, np.ndarray]:
         """Build the MPC problem in h at the ground in C++ with the footstep residual ``residual_xy``."""
         x0, x_ref, contacts, footholds = self._impl.mpc_problem_with(np.asarray(residual_xy, dtype=float))
-        problem = MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds.reshape(-1, N_LEGS, 3))
+        problem = MPCProblem(
+            x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds.reshape(-1, N_LEGS, 3), regions=self._regions
+        )
         return problem, contacts
 
     def record_solve(self, solution: MPCSolution) -> None:

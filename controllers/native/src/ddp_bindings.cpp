@@ -83,6 +83,17 @@ RunningNodes running_nodes(nb::handle py, double gravity) {
   if (!origin.is_none()) {
     nodes.lever_origin = rows_of<Vec3>(origin, n, "lever_origin");
   }
+  nb::object region_offsets = py.attr("region_offsets");
+  if (!region_offsets.is_none()) {
+    const int k = nb::cast<int>(region_offsets.attr("shape")[2]);
+    const std::size_t size = static_cast<std::size_t>(n) * N_LEGS * k;
+    Array c = flat(region_offsets, size, "region_offsets");
+    Array normals = flat(py.attr("region_normals"), 2 * size, "region_normals");
+    nodes.region_edges = k;
+    nodes.region_offsets.assign(c.data(), c.data() + size);
+    nodes.region_normals.assign(normals.data(), normals.data() + 2 * size);
+    nodes.region_weight = field<double>(py, "region_weight");
+  }
   return nodes;
 }
 

@@ -136,6 +136,24 @@ double state_cost(const RunningNodes& nodes, int k, const Vec& x) {
   }
   cost += feet.kinematic_weight * barrier;
   cost += feet.shoulder_weight * shoulder;
+  if (nodes.region_edges > 0) {
+    // _region_terms: w Σ ((n·r - c')⁺)² per foot (controllers.footholds.region_penalty, margin 0).
+    const int K = nodes.region_edges;
+    double region = 0.0;
+    for (int i = 0; i < N_LEGS; ++i) {
+      const double rx = x(X_FEET + 2 * i), ry = x(X_FEET + 2 * i + 1);
+      double sum = 0.0;
+      for (int e = 0; e < K; ++e) {
+        const int j = (k * N_LEGS + i) * K + e;
+        const double v = std::max((nodes.region_normals[2 * j] * rx + nodes.region_normals[2 * j + 1] * ry) -
+                                      nodes.region_offsets[j] + 0.0,
+                                  0.0);
+        sum += v * v;
+      }
+      region += nodes.region_weight * sum;
+    }
+    cost += region;
+  }
   return cost;
 }
 
@@ -197,6 +215,34 @@ void state_cost_derivatives(const RunningNodes& nodes, int k, const Vec& x, Vec&
       for (int c = 0; c < 5; ++c) {
         lxx(local[r], local[c]) += hess(r, c);
       }
+    }
+  }
+  if (nodes.region_edges > 0) {
+    // Region penalty: gradient 2 w Σ v⁺ n, Gauss-Newton (exact) Hessian 2 w Σ_{v > 0} n nᵀ.
+    const int K = nodes.region_edges;
+    const double w2 = 2.0 * nodes.region_weight;
+    for (int i = 0; i < N_LEGS; ++i) {
+      const int ix = X_FEET + 2 * i, iy = ix + 1;
+      const double rx = x(ix), ry = x(iy);
+      double gx = 0.0, gy = 0.0, hxx = 0.0, hxy = 0.0, hyy = 0.0;
+      for (int e = 0; e < K; ++e) {
+        const int j = (k * N_LEGS + i) * K + e;
+        const double nx = nodes.region_normals[2 * j], ny = nodes.region_normals[2 * j + 1];
+        const double v = std::max((nx * rx + ny * ry) - nodes.region_offsets[j] + 0.0, 0.0);
+        gx += v * nx;
+        gy += v * ny;
+        if (v > 0.0) {
+          hxx += nx * nx;
+          hxy += nx * ny;
+          hyy += ny * ny;
+        }
+      }
+      lx(ix) += w2 * gx;
+      lx(iy) += w2 * gy;
+      lxx(ix, ix) += w2 * hxx;
+      lxx(ix, iy) += w2 * hxy;
+      lxx(iy, ix) += w2 * hxy;
+      lxx(iy, iy) += w2 * hyy;
     }
   }
 }

@@ -58,6 +58,12 @@ struct RunningNodes {
   Vec6 friction_c = Vec6::Zero();
   std::optional<FeetCosts> feet;
   std::optional<std::vector<Vec3>> lever_origin;  // fixed lever-arm origins (eq. 12), else the predicted CoM
+  // Footsteps with a foothold map (RunningNodes.region_normals/offsets/weight): per node, foot and
+  // edge k of its assigned region shrunk by the margin, n·r <= c'; region_edges = 0: no map.
+  int region_edges = 0;
+  std::vector<double> region_normals;  // (n, 4, K, 2) row-major
+  std::vector<double> region_offsets;  // (n, 4, K)
+  double region_weight = 0.0;
 
   int n() const { return static_cast<int>(contacts.size()); }
   int nx() const { return feet ? AUG_STATE_DIM : STATE_DIM; }
