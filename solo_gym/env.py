@@ -41,9 +41,15 @@ with a controller, ``sensor_noise`` on the readings the stack gets (observations
 Episodes start with the robot standing on the floor at q_init plus a small uniform joint jitter
 (``reset_noise`` rad) drawn from ``np_random``; they end with ``truncated=True`` at the
 command's duration (11 s for the paper scenarios), ``terminated=True`` on a fall (base lower
-than 0.12 m, tilted more than 60°, or trunk on the floor), when the simulation diverges, or when
-the stack fails numerically (:class:`controllers.errors.ControllerError`, reason in
-``info["error"]``). Any other exception, e.g. from a ``measurement_hook``, propagates.
+than 0.12 m above the local ground, tilted more than 60°, or trunk on the ground), when the
+simulation diverges, or when the stack fails numerically (:class:`controllers.errors.ControllerError`,
+reason in ``info["error"]``). Any other exception, e.g. from a ``measurement_hook``, propagates.
+
+Fields of stepping stones or gaps (``field``, :mod:`solo_gym.terrain`) put the tops at z = 0 and
+pits below; the local ground is then the tops around the robot. With ``foothold_map=True`` the
+stack is handed, before every MPC period, the tops near the robot as convex regions in its frame
+h (from the true base pose, shifted by ``map_error``): its footstep targets are projected onto
+them and the footsteps MPC keeps its touchdowns inside them.
 
 A pickled or copied env continues where the original was, with a controller too: the stack
 (whose OSQP workspaces do not pickle) is rebuilt and replayed through the inputs it got since the
