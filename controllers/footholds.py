@@ -224,6 +224,42 @@ def region_penalty(
     return value, grad, hess
 
 
+def _stacked_halfspaces(regions: Sequence[np.ndarray]) -> Halfspaces:
+    """Return :func:`stack_halfspaces` of the regions' :func:`halfspaces`, computed for all at once.
+
+    The same numbers as region by region (the same operations per edge), and the same errors
+    (:func:`check_polygon` names the first bad region).
+    """
+    polygons = [np.asarray(r, dtype=float) for r in regions]
+    if not polygons:
+        raise ValueError("a RegionSet needs at least one region; use None for no map")
+    for i, poly in enumerate(polygons):
+        if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3 or not np.isfinite(poly).all():
+            check_polygon(poly, f"foothold region {i}")  # raises, saying what was expected
+    counts = np.array([len(p) for p in polygons])
+    k = int(counts.max())
+    vertices = np.zeros((len(polygons), k, 2))
+    for i, poly in enumerate(polygons):
+        vertices[i, : len(poly)] = poly
+    index = np.arange(k)
+    valid = index[None, :] < counts[:, None]  # (R, K)
+    rows = np.arange(len(polygons))[:, None]
+    edges = vertices[rows, (index[None, :] + 1) % counts[:, None]] - vertices  # edge i: vertex i to i + 1
+    following = edges[rows, (index[None, :] + 1) % counts[:, None]]
+    turns = edges[..., 0] * following[..., 1] - edges[..., 1] * following[..., 0]
+    scale = np.where(valid, np.abs(edges).max(axis=-1), 0.0).max(axis=1) ** 2
+    bad = np.flatnonzero(~np.where(valid, turns > 1e-12 * scale[:, None], True).all(axis=1))
+    if bad.size:
+        check_polygon(polygons[bad[0]], f"foothold region {bad[0]}")  # raises, saying what was expected
+    normals = np.stack([edges[..., 1], -edges[..., 0]], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normals = normals / np.sqrt((normals * normals).sum(axis=-1, keepdims=True))
+    offsets = (normals * vertices).sum(axis=-1)
+    normals = np.where(valid[..., None], normals, 0.0)
+    offsets = np.where(valid, offsets, PAD_OFFSET)
+    return Halfspaces(normals, offsets)
+
+
 class RegionSet:
     """A period's foothold regions, prepared once for projecting many targets (the planner's form).
 
@@ -234,11 +270,8 @@ class RegionSet:
     """
 
     def __init__(self, regions: Sequence[np.ndarray], margin: float) -> None:
-        spaces = [halfspaces(r) for r in regions]
-        if not spaces:
-            raise ValueError("a RegionSet needs at least one region; use None for no map")
         self.margin = float(margin)
-        self.spaces = stack_halfspaces(spaces)
+        self.spaces = _stacked_halfspaces(regions)
         normals, offsets = self.spaces
         self._shrunk = offsets - self.margin  # (R, K)
         self.shrunk = Halfspaces(normals, self._shrunk)  # the regions shrunk by the margin (padded: never active)

@@ -238,3 +238,19 @@ def test_region_set_by_hand():
     assert none == -1
     with pytest.raises(ValueError, match="at least one region"):
         RegionSet([], 0.1)
+
+
+def test_region_set_half_planes_are_halfspaces_stacked_bit_for_bit():
+    rng = np.random.default_rng(11)
+    regions = [TRIANGLE, SQUARE + [2.0, 0.0]]
+    for _ in range(5):
+        angles = np.sort(rng.uniform(0.0, 2.0 * np.pi, int(rng.integers(3, 8))))
+        regions.append(rng.uniform(-1, 1, 2) + 0.2 * np.c_[np.cos(angles), np.sin(angles)])
+    got = RegionSet(regions, 0.0).spaces
+    want = stack_halfspaces([halfspaces(r) for r in regions])
+    np.testing.assert_array_equal(got.normals, want.normals)
+    np.testing.assert_array_equal(got.offsets, want.offsets)
+    with pytest.raises(ValueError, match="foothold region 1 must be convex"):
+        RegionSet([SQUARE, SQUARE[::-1]], 0.0)  # clockwise
+    with pytest.raises(ValueError, match=r"foothold region 0 must be a polygon \(k, 2\)"):
+        RegionSet([np.zeros((2, 2))], 0.0)
