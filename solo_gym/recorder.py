@@ -385,7 +385,7 @@ def paired_blueprint(rows: Sequence[tuple[str, str]]) -> Any:
                 overrides={entity(root, TRAJ_BASE): since_start, entity(root, TRAJ_REFERENCE): since_start},
                 line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),
                 eye_controls=rrb.EyeControls3D(
-                    position=(0.45, -0.9, 0.45),
+                    position=(0.55, -0.75, 0.5),
                     look_target=(0.0, 0.0, 0.15),
                     eye_up=(0.0, 0.0, 1.0),
                     tracking_entity=entity(root, f"{ROBOT}/base_link"),
@@ -767,7 +767,11 @@ class RerunRecorder(gym.Wrapper):
             log(FORCES_WBC, rr.Arrows3D.from_fields(colors=[WBC_FORCE_COLOR], radii=[0.004]), static=True)
             log(MPC_PREDICTION, rr.LineStrips3D.from_fields(colors=[PREDICTION_COLOR], radii=[0.004]), static=True)
             log(FOOTHOLDS_BASE, rr.Points3D.from_fields(radii=[0.010], show_labels=False), static=True)
-            log(FOOTHOLDS_RESIDUAL, rr.Arrows3D.from_fields(colors=[RESIDUAL_COLOR], radii=[0.003]), static=True)
+            log(
+                FOOTHOLDS_RESIDUAL,
+                rr.Arrows3D.from_fields(colors=[RESIDUAL_COLOR], radii=[0.003], show_labels=False),
+                static=True,
+            )
             log(FOOTHOLDS_TOUCHDOWN, rr.Points3D.from_fields(radii=[0.014], show_labels=False), static=True)
         self._log_meshes(model)
 
@@ -1084,9 +1088,9 @@ class RerunRecorder(gym.Wrapper):
             )
             send(
                 FOOTHOLDS_RESIDUAL,
-                rr.Arrows3D.columns(
-                    origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3), class_ids=feet
-                ).partition(lengths),
+                rr.Arrows3D.columns(origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3)).partition(
+                    lengths
+                ),
             )
         touchdowns = np.stack(rows["touchdowns"])  # (n, 4, 3), NaN before a foot's first landing
         landed = ~np.isnan(touchdowns[..., 0])
