@@ -253,3 +253,18 @@ def test_train_refuses_a_bad_record_keep(tmp_path, capsys):
     )
     assert code == 2 and "--record-keep" in err
     assert not (tmp_path / "t").exists()
+
+
+def test_compare_record_from_the_command_line(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    code, stdout, err = run_cli(
+        capsys,
+        *("compare", "--scenario", "push", "--push-forces", "30", "--variants", "linear", "--seeds", "1"),
+        *("--policy", str(BC_FOOTSTEPS), "--out", str(out), "--record", PUSH),
+    )
+    assert code == 0, err
+    path = out / "recordings" / "push" / "30N-phase3_seed0.rrd"
+    assert f"recording: {path}" in stdout
+    recorder.check_recording(path)
+    roots = {e.split("/")[1] for e in Recording(path).entities if not e.startswith("/__")}
+    assert roots == {"linear", "linear_bc_footsteps"}
