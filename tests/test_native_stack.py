@@ -410,6 +410,37 @@ def test_noisy_one_call_env_step_equals_the_per_tick_loop(variant, estimator):
     assert_same_trace(fast, rollout("native", variant, estimator=estimator, sensor_noise=NOISE))  # same seed
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_one_call_env_step_equals_the_per_tick_loop_with_every_perturbation(variant):
+    # Pushes, sensor noise, a payload unknown to the stack and the estimator in the loop: the
+    # whole env step in one native call (MPC period included) is the per-tick loop (MuJoCo stepped
+    # from Python, the noise added by the Python hook), tick by tick, exactly; and the Python
+    # reference loop to rounding over these 0.6 s (measured: base velocity within 3e-10 m/s).
+    from solo_gym.perturbations import ExtraMass
+
+    def identity(physics, m):
+        return m
+
+    kwargs = dict(
+        estimator="filter",
+        pushes=(BasePush(30.0, direction=90.0, start=0.2, duration=0.1),),
+        sensor_noise=NOISE,
+        extra_masses=(ExtraMass(0.5, (0.05, 0.02, 0.0)),),
+    )
+    fast = rollout("native", variant, **kwargs)
+    assert any("push_force" in info for _, _, info in fast) and fast[-1][2]["mpc_solves"] == len(fast)
+    assert_same_trace(fast, rollout("native", variant, measurement_hook=identity, **kwargs))
+    python = rollout("python", variant, **kwargs)
+    assert len(python) == len(fast)
+    for k, ((obs_py, _, info_py), (obs_nat, _, info_nat)) in enumerate(zip(python, fast, strict=True)):
+        assert_close(info_nat["base_velocity"], info_py["base_velocity"], f"step {k} base velocity", 1e-7)
+        assert_close(obs_nat, obs_py, f"step {k} observation", 1e-7)
+        assert (info_nat["mpc_status"], info_nat["mpc_iterations"]) == (
+            info_py["mpc_status"],
+            info_py["mpc_iterations"],
+        )
+
+
 def test_noisy_step_cut_short_leaves_the_stream_after_its_last_tick(monkeypatch):
     env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", sensor_noise=NOISE)
     env.reset(seed=0)
