@@ -9,8 +9,8 @@ footstep expert), the per-period inputs (footstep residual, foothold regions), `
 ``snapshot()``, over a *tick core* that runs the blocks of a tick and holds the one latency queue.
 The tick core has two implementations, chosen in :func:`controllers.backend.make_core`:
 :class:`PythonTickCore` here (the readable reference) and the C++ one
-(``controllers.native.stack.NativeTickCore``), which also solves the linear MPC itself, so that a
-whole env step is one native call. A plug-in MPC (any :class:`~controllers.mpc.base.MPCVariant`
+(``controllers.native.stack.NativeTickCore``), which also solves the built-in MPCs itself (the
+linear QP, the DDP variants' period), so that a whole env step is one native call. A plug-in MPC (any :class:`~controllers.mpc.base.MPCVariant`
 assigned to ``stack.mpc``) is solved in Python at each period on either core.
 
 Frames: o = odometry frame, where the reference velocity moves the robot (paper Fig. 3);

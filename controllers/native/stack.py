@@ -1,11 +1,12 @@
 """The C++ tick core of :class:`controllers.stack.ControlStack` (mirrors :class:`controllers.stack.PythonTickCore`).
 
 ``controllers/native/src/stack.cpp`` runs the blocks of a tick (estimator, gait, footsteps,
-swing, latency queue, forces, WBC, odometry) and holds the one latency queue. With the linear
-variant's own solver (:class:`controllers.native.linear_mpc.NativeLinearMPC`) it also builds and
+swing, latency queue, forces, WBC, odometry) and holds the one latency queue. With a built-in
+variant's native solver (the linear QP, :class:`controllers.native.linear_mpc.NativeLinearMPC`;
+the DDP variants' whole period, :mod:`controllers.native.nonlinear_mpc`) it also builds and
 solves the MPC problem at the first tick of each period, with the stack's latency model, so
 :meth:`NativeTickCore.run_plant_ticks` runs a whole env step against a simulator plant in one
-native call. With any other MPC (the DDP variants, a plug-in variant, a footstep expert) the
+native call. With any other MPC (a plug-in variant, a footstep expert) the
 period's first tick is split in two calls, between which :class:`~controllers.stack.ControlStack`
 solves the MPC in Python and hands the result over. The state is read from C++ when asked for;
 nothing is mirrored.
