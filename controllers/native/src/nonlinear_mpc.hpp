@@ -6,7 +6,9 @@
 // The numbers that do not change between solves (weights, friction rows, the footsteps costs,
 // the solver settings) come from a CentroidalOCP the Python class built once, so no number of
 // the MPC lives here; only the per-node data (contacts, footholds, inertia, references, steps)
-// is written per solve.
+// is written per solve. Foothold regions (MPCProblem.regions, the foothold map) are not among
+// them yet: a region cost added to build_ocp has to be written in build_ocp here too, with the
+// regions ControlStack::solve_mpc holds (regions_), or the native footsteps period ignores the map.
 #pragma once
 
 #include <map>
