@@ -9,11 +9,15 @@
   synthetic states of the same size);
 - PPO's vector env alone (random actions) on 1 and 2 workers, and the policy's torch forward
   that PPO's main process runs between two vector steps (µs per call, a batch of 2);
-- PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each.
+- PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each;
+- ``--native-vector`` (alone): env steps/s of ``solo_gym.vector.NativeVectorEnv`` (8 envs, linear,
+  footstep observation, lean info, random residuals) on T threads against T independent
+  single-env processes of the same configuration running at once, T = 1, 2, and the ratio.
 
 The machine it runs on is shared and noisy: compare ratios from one run.
 
 Usage: python scripts/bench_agents.py [--policy DIR] [--data FILE] [--steps N] [--repeats R] [--ppo-steps N]
+       python scripts/bench_agents.py --native-vector [--steps N]
 """
 
 from __future__ import annotations
@@ -61,6 +65,59 @@ def vec_env_rate(venv, steps: int) -> float:
     return steps * venv.num_envs / (time.perf_counter() - start)
 
 
+# The configuration of the NativeVectorEnv rows: PPO's residual env without its randomised worlds.
+VECTOR_ENV = dict(controller="linear", observation="footstep", lean_info=True, visual_meshes=False)
+VECTOR_N = 8
+
+
+def _single_env_steps(args: tuple[int, int, object]) -> float:
+    """Run ``steps`` native single-env steps of random residuals after ``barrier``; return the seconds."""
+    seed, steps, barrier = args
+    env = gym.make("solo_gym/Solo12-v0", backend="native", disable_env_checker=True, **VECTOR_ENV)
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    for _ in range(10):
+        env.step(rng.uniform(-0.2, 0.2, 8))
+    barrier.wait()
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(rng.uniform(-0.2, 0.2, 8))
+        if terminated or truncated:
+            env.reset()
+    return time.perf_counter() - start
+
+
+def native_vector_rates(steps: int) -> dict[str, float]:
+    """NativeVectorEnv on T threads against T single-env processes at once (env steps/s), T = 1, 2."""
+    import multiprocessing
+
+    from solo_gym.vector import NativeVectorEnv
+
+    out: dict[str, float] = {}
+    ctx = multiprocessing.get_context("spawn")
+    for threads in (1, 2):
+        with ctx.Manager() as manager:
+            barrier = manager.Barrier(threads)
+            with ctx.Pool(threads) as pool:
+                seconds = pool.map(_single_env_steps, [(i, steps, barrier) for i in range(threads)])
+        processes = threads * steps / max(seconds)
+        venv = NativeVectorEnv(VECTOR_N, threads=threads, **VECTOR_ENV)
+        rng = np.random.default_rng(0)
+        venv.reset(seed=0)
+        for _ in range(10):
+            venv.step(rng.uniform(-0.2, 0.2, venv.action_space.shape))
+        n_steps = max(1, threads * steps // VECTOR_N)
+        start = time.perf_counter()
+        for _ in range(n_steps):
+            venv.step(rng.uniform(-0.2, 0.2, venv.action_space.shape))
+        vector = n_steps * VECTOR_N / (time.perf_counter() - start)
+        venv.close()
+        out[f"single_env_processes_steps_per_s_{threads}"] = processes
+        out[f"native_vector_env_{VECTOR_N}_envs_steps_per_s_{threads}_threads"] = vector
+        out[f"native_vector_over_processes_{threads}"] = vector / processes
+    return out
+
+
 def per_call_us(fn, n: int, clock=time.perf_counter) -> float:
     """Return the fastest of 5 runs of n calls, microseconds per call (``clock``: wall or CPU time)."""
     best = np.inf
@@ -80,7 +137,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--ppo-steps", type=int, default=1024)
     parser.add_argument("--epochs", type=int, default=60)
+    parser.add_argument("--native-vector", action="store_true", help="only the NativeVectorEnv rows (see above)")
     args = parser.parse_args()
+    if args.native_vector:
+        print(json.dumps(native_vector_rates(args.steps), indent=1))
+        return
 
     from agents import load_policy
     from agents.imitation import Dataset, fit_actor, new_model, normalisation

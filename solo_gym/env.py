@@ -65,7 +65,7 @@ import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -146,6 +146,24 @@ RESET_OPTIONS = ("command", "pushes")
 LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
 _PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
 _TICK_PROFILE_CHUNK = 64  # env steps of a command profile evaluated at once tick by tick (with a controller)
+
+
+class _PendingStep(NamedTuple):
+    """One env step between Solo12Env._begin_step and _end_step."""
+
+    action: np.ndarray  # validated, clipped
+    push_force: np.ndarray | None  # world N on the base during the step
+    ticks: _StepTicks | None  # the stack's ticks to run (None: joint targets, already simulated)
+
+
+class _StepTicks(NamedTuple):
+    """The ticks of one controller step, between Solo12Env._begin_ticks and _end_ticks."""
+
+    plant: Any  # solo_gym.plant: the native MujocoPlant (a capsule) or the PythonPlant
+    commands: np.ndarray  # (ticks_per_step, 3) applied commands, one row per tick
+    requested: np.ndarray  # (3,) held or (ticks_per_step, 3)
+    applied: np.ndarray
+    start: float  # perf_counter at the start (timing)
 
 
 @dataclass(frozen=True)
@@ -610,21 +628,37 @@ class Solo12Env(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Run one control period under ``action``; return the Gymnasium 5-tuple."""
+        pending = self._begin_step(action)
+        extra, error = None, None
+        if pending.ticks is not None:
+            extra, error = self._step_controller(pending.ticks)
+        return self._end_step(pending, extra, error)
+
+    # The step in two halves around the stack's ticks: ``solo_gym.vector.NativeVectorEnv`` runs
+    # the ticks of many envs in one native call between them (the same numbers as step()).
+    def _begin_step(self, action: Any) -> _PendingStep:
+        """Validate ``action``, apply the step's push and open the stack's ticks (joint targets: simulate)."""
         if self.command is None:
             raise RuntimeError("call reset() before step()")
         action = self._validate_action(action)
         push_force = self._push_force_now()
         if push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = push_force
-        extra, error = None, None
+        ticks = None
         if self.stack is not None:
-            extra, error = self._step_controller(action)
+            ticks = self._begin_ticks(action)
         else:
             q_des = self.q_init + self.action_scale * action
             self._simulate_period(q_des, self._zeros, self._zeros)
-        if push_force is not None:
+        return _PendingStep(action, push_force, ticks)
+
+    def _end_step(
+        self, pending: _PendingStep, extra: dict[str, Any] | None, error: str | None
+    ) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Lift the push and build the Gymnasium 5-tuple (``extra``, ``error``: of :meth:`_end_ticks`)."""
+        if pending.push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = 0.0
-        return self._finish_step(action, extra, error, push_force)
+        return self._finish_step(pending.action, extra, error, pending.push_force)
 
     # --- controller mode -----------------------------------------------------------------
     def _reset_controller(self, q_joints: np.ndarray) -> None:
@@ -658,12 +692,25 @@ class Solo12Env(gym.Env):
         requested = self.command(self._step_count * self.control_period)
         return requested, self._clip_command(requested)
 
-    def _step_controller(self, action: np.ndarray) -> tuple[dict[str, Any], str | None]:
+    def _step_controller(self, ticks: _StepTicks) -> tuple[dict[str, Any] | None, str | None]:
         """Run the whole stack for one env step (``ticks_per_step`` control ticks).
 
         The stack runs the ticks against the step's plant (:mod:`solo_gym.plant`: MuJoCo stepped
         from C++ in native calls on the native backend, else from Python). Returns the stack's
         info and, if it failed numerically, the reason.
+        """
+        error = None
+        try:
+            self._run_ticks(ticks.plant, ticks.commands)
+        except ControllerError as err:
+            error = f"{type(err).__name__}: {err}"
+        return self._end_ticks(ticks, error)
+
+    def _begin_ticks(self, action: np.ndarray) -> _StepTicks:
+        """Hand the stack the step's residual and open its plant: what the step's ticks run on.
+
+        :meth:`_step_controller` runs them; ``solo_gym.vector.NativeVectorEnv`` runs many envs'
+        ticks in one native call between this and :meth:`_end_ticks`.
         """
         stack = self.stack
         residual = action.reshape(N_LEGS, 2) * self.footstep_scale
@@ -685,15 +732,16 @@ class Solo12Env(gym.Env):
             self._tick_stats,
             per_tick_hook=self.measurement_hook is not None,
         )
-        error = None
-        try:
-            self._run_ticks(plant, commands)
-        except ControllerError as err:
-            error = f"{type(err).__name__}: {err}"
-        ticks_run = plant.finish()
+        return _StepTicks(plant, commands, requested, applied, start)
+
+    def _end_ticks(self, ticks: _StepTicks, error: str | None) -> tuple[dict[str, Any] | None, str | None]:
+        """Close the step's plant after its ticks ran; return the stack's info (None if lean) and ``error``."""
+        stack = self.stack
+        requested, applied = ticks.requested, ticks.applied
+        ticks_run = ticks.plant.finish()
         if self.timing:
-            self._physics_time = time.perf_counter() - start
-        if held:
+            self._physics_time = time.perf_counter() - ticks.start
+        if applied.ndim == 1:
             self._count_clipped(requested, applied, repeats=ticks_run)
         else:
             self._count_clipped(requested, applied, rows=ticks_run)

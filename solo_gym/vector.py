@@ -18,8 +18,9 @@ Linux default, needs nothing). An exception in a worker is raised again in the c
 from __future__ import annotations
 
 import multiprocessing
+import os
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -27,7 +28,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
+from controllers.errors import ControllerError
+
 _STEP, _RESET, _CALL, _CLOSE = "step", "reset", "call", "close"
+# Error kinds of controllers.native.stack.StepPool.run_plant_ticks.
+_NO_ERROR, _VALUE_ERROR, _CONTROLLER_ERROR = 0, 1, 2
 
 
 def _shared(ctx, shape: tuple[int, ...], dtype: np.dtype):
@@ -234,3 +239,225 @@ class SubprocVectorEnv(gym.vector.VectorEnv):
         for index, info in enumerate(self._replies(messages)):
             infos = self._add_info(infos, info, index)
         return infos
+
+
+class NativeVectorEnv(gym.vector.VectorEnv):
+    """``n_envs`` native Solo12Envs in this process, their stacks' ticks run in one native call per step.
+
+    Each vector step validates every row of ``actions`` (a bad row: ``ValueError`` naming the
+    env, nothing stepped), opens each env's step in Python (push, residual, commands, plant),
+    runs all their ticks -- physics, tick blocks and the MPC period, linear or DDP -- on a C++
+    thread pool of ``threads`` threads with the GIL released (``controllers.native.stack.
+    StepPool``), then closes each env's step in Python (observation, reward, ``info``). An env
+    whose step is not one native call (a ``measurement_hook``, a ``foothold_map``, a plug-in MPC
+    variant) steps in Python in the same call, before the pool runs the others.
+
+    Thread safety: every env owns its MuJoCo data (``Physics``), its stack's pinocchio data and
+    OSQP/DDP workspaces; the pinocchio model they share is immutable, and no pool thread touches
+    a Python object. A numerical breakdown of one env's stack ends that env's episode
+    (``info["error"]``, termination ``"controller_error"``) while the others go on; a ValueError
+    raised inside env ``i``'s step is raised after the call as ``ValueError("env i: ...")``.
+    The vector env itself is not thread-safe: step it from one thread at a time.
+
+    ``common`` are Solo12Env options for every env (a controller is required; ``backend`` is
+    ``"native"``), ``env_kwargs`` (a list of ``n_envs`` dicts) per env on top of them. Env ``i``
+    is seeded ``seed + i`` by ``reset(seed=seed)``; autoreset is Gymnasium's default (the step
+    after an episode ends resets that env and returns its first observation, reward 0).
+    ``threads``: None takes ``min(n_envs, os.cpu_count())``; more threads than cores are allowed.
+    ``num_envs`` is ``n_envs`` under the name a Gymnasium vector entry point receives.
+
+    Needs the native build (``pip install -e .``); :class:`SubprocVectorEnv` works without it.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        n_envs: int | None = None,
+        threads: int | None = None,
+        env_kwargs: Sequence[dict[str, Any]] | None = None,
+        *,
+        num_envs: int | None = None,
+        **common: Any,
+    ) -> None:
+        self.closed = True  # until built (a failed construction has nothing to close)
+        self._pool = None
+        from controllers.native import stack as native_stack
+        from solo_gym import native
+
+        if not native.AVAILABLE:
+            raise ImportError(
+                f"NativeVectorEnv needs the native backend, which is not built ({native.IMPORT_ERROR}); build it "
+                "with `pip install -e .` (needs g++ and cmake; scripts/dev.sh does it), or use "
+                "solo_gym.vector.SubprocVectorEnv, which works without it"
+            )
+        from solo_gym.env import Solo12Env
+        from solo_gym.validation import check_int
+
+        if n_envs is None or num_envs is not None:  # gym.make_vec passes num_envs
+            if n_envs is not None and n_envs != num_envs:
+                raise ValueError(f"n_envs={n_envs} and num_envs={num_envs}: give one (the same)")
+            n_envs = num_envs
+        if n_envs is None:
+            raise TypeError("NativeVectorEnv needs n_envs (or num_envs)")
+        n_envs = check_int(n_envs, "n_envs", low=1)
+        if threads is None:
+            threads = min(n_envs, os.cpu_count() or 1)
+        threads = check_int(threads, "threads", low=1)
+        if env_kwargs is None:
+            env_kwargs = [{}] * n_envs
+        env_kwargs = list(env_kwargs)
+        if len(env_kwargs) != n_envs or not all(isinstance(kw, Mapping) for kw in env_kwargs):
+            raise ValueError(f"env_kwargs: expected a list of {n_envs} dicts (one per env), got {env_kwargs!r:.200}")
+        self.envs = []
+        for i, kw in enumerate(env_kwargs):
+            options = {**common, **kw}
+            if options.get("backend", "native") != "native":
+                raise ValueError(
+                    f"env {i}: NativeVectorEnv runs backend='native' envs, got backend={options['backend']!r}"
+                )
+            if options.get("controller") is None:
+                raise ValueError(f"env {i}: NativeVectorEnv needs a controller (one of the MPC variants), got none")
+            options["backend"] = "native"
+            self.envs.append(Solo12Env(**options))
+        first = self.envs[0]
+        for i, env in enumerate(self.envs):
+            if env.observation_space != first.observation_space or env.action_space != first.action_space:
+                raise ValueError(f"env {i}: its spaces differ from env 0's (observation or footstep options)")
+        self.num_envs = n_envs
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, n_envs)
+        self.action_space = batch_space(self.single_action_space, n_envs)
+        self.metadata = {**first.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.render_mode = None
+        self._autoreset = np.zeros(n_envs, dtype=bool)
+        self._pool = native_stack.StepPool(threads)
+        self._runs = native_stack.StepPool.runs
+        self.closed = False
+
+    @property
+    def threads(self) -> int:
+        """Threads of the pool."""
+        return self._pool.threads
+
+    # ------------------------------------------------------------------ the VectorEnv API
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
+        """Reset every env (env ``i`` with ``seed + i``, or ``seed[i]``); return (observations, infos)."""
+        self._check_open()
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: expected {self.num_envs} seeds (one per env), got {len(seeds)}")
+        obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
+        infos: dict = {}
+        for i, env in enumerate(self.envs):
+            obs[i], info = env.reset(seed=seeds[i], options=options)
+            infos = self._add_info(infos, info, i)
+        self._autoreset[:] = False
+        return obs, infos
+
+    def step(self, actions):
+        """Step every env with its row of ``actions``; return batched (obs, rewards, terminated, truncated, infos)."""
+        self._check_open()
+        actions = self._check_actions(actions)
+        n = self.num_envs
+        pending: list = [None] * n
+        errors: list[str | None] = [None] * n
+        for i, env in enumerate(self.envs):
+            if not self._autoreset[i]:
+                pending[i] = env._begin_step(actions[i])
+        # The pool's tasks: the envs whose whole step is one native call.
+        batch = [
+            i
+            for i, p in enumerate(pending)
+            if p is not None
+            and p.ticks is not None
+            and getattr(p.ticks.plant, "capsule", None) is not None
+            and self.envs[i].foothold_source is None
+            and self._runs(self.envs[i].stack.core)
+        ]
+        in_batch = set(batch)
+        for i, p in enumerate(pending):  # the others step in Python, one by one
+            if p is not None and p.ticks is not None and i not in in_batch:
+                try:
+                    self.envs[i]._run_ticks(p.ticks.plant, p.ticks.commands)
+                except ControllerError as err:
+                    errors[i] = f"{type(err).__name__}: {err}"
+                except ValueError as err:
+                    raise ValueError(f"env {i}: {err}") from err
+        raised = None
+        if batch:
+            results = self._pool.run_plant_ticks(
+                [self.envs[i].stack.core for i in batch],
+                [pending[i].ticks.plant.capsule for i in batch],
+                [pending[i].ticks.commands for i in batch],
+            )
+            for i, (_, _, kind, message) in zip(batch, results, strict=True):
+                if kind == _CONTROLLER_ERROR:
+                    errors[i] = f"ControllerError: {message}"
+                elif kind != _NO_ERROR and raised is None:
+                    cls = ValueError if kind == _VALUE_ERROR else RuntimeError
+                    raised = cls(f"env {i}: {message}")
+        obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
+        rewards = np.zeros(n, dtype=np.float64)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        infos: dict = {}
+        for i, env in enumerate(self.envs):
+            if pending[i] is None:  # the step after an episode ended starts the next one
+                obs[i], info = env.reset()
+            else:
+                extra, error = None, errors[i]
+                if pending[i].ticks is not None:
+                    extra, error = env._end_ticks(pending[i].ticks, error)
+                obs[i], rewards[i], terminated[i], truncated[i], info = env._end_step(pending[i], extra, error)
+            infos = self._add_info(infos, info, i)
+        self._autoreset = terminated | truncated
+        if raised is not None:
+            raise raised
+        return obs, rewards, terminated, truncated, infos
+
+    def call(self, name: str, *args, **kwargs) -> tuple:
+        """Return each env's ``name(*args, **kwargs)`` (or attribute ``name``), in env order."""
+        self._check_open()
+        out = []
+        for env in self.envs:
+            attr = getattr(env, name)
+            out.append(attr(*args, **kwargs) if callable(attr) else attr)
+        return tuple(out)
+
+    def close_extras(self, **kwargs) -> None:
+        """Close the envs and join the pool's threads."""
+        if self._pool is not None:
+            self._pool.close()
+        for env in getattr(self, "envs", ()):
+            env.close()
+
+    # ------------------------------------------------------------------ helpers
+    def _check_open(self) -> None:
+        if self.closed:
+            raise RuntimeError("NativeVectorEnv is closed")
+
+    def _check_actions(self, actions) -> np.ndarray:
+        """Return ``actions`` (n_envs, action_dim) float64, or raise ValueError naming the first bad env."""
+        shape = self.action_space.shape
+        try:
+            complex_values = np.iscomplexobj(actions)
+            arr = np.asarray(actions) if complex_values else np.asarray(actions, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(
+                f"actions: expected a numeric array of shape {shape}, got {type(actions).__name__}"
+            ) from err
+        if arr.ndim != len(shape) or arr.shape[0] != shape[0]:
+            raise ValueError(f"actions: expected shape {shape} (one row per env), got {arr.shape}")
+        for i in range(shape[0]):
+            if complex_values:  # the cast to float64 would drop imaginary parts without a word
+                raise ValueError(f"env {i}: action must be real numbers, got complex values: {arr[i]!r}")
+            if arr[i].shape != shape[1:]:
+                raise ValueError(f"env {i}: action must have shape {shape[1:]}, got {arr[i].shape}")
+            if not np.isfinite(arr[i]).all():
+                raise ValueError(f"env {i}: action must be finite, got {arr[i].tolist()}")
+        return arr

@@ -323,3 +323,44 @@ def _measurement(measurement: Measurement) -> tuple[np.ndarray, ...]:
         _vector(f"measurement.{name}", value, size)
         for name, value, size in zip(measurement._fields, measurement, _MEASUREMENT_SIZES, strict=True)
     )
+
+
+class StepPool:
+    """A fixed set of C++ threads running many native cores' ticks in one call, the GIL released.
+
+    Each core runs against its own native plant (``solo_gym.native.MujocoPlant.capsule``): the
+    cores own their pinocchio data and OSQP/DDP workspaces, the plants their MuJoCo data, so the
+    tasks share nothing mutable (``solo_gym.vector.NativeVectorEnv``). Only cores that solve
+    their MPC themselves (:attr:`NativeTickCore.solves_mpc`) run here.
+    """
+
+    def __init__(self, threads: int) -> None:
+        self._impl = require_native().StepPool(int(threads))
+
+    @property
+    def threads(self) -> int:
+        return self._impl.threads
+
+    @staticmethod
+    def runs(core) -> bool:
+        """Whether ``core`` runs a whole env step in one native call (then it can run here)."""
+        return isinstance(core, NativeTickCore) and core.solves_mpc
+
+    def run_plant_ticks(
+        self, cores: list[NativeTickCore], capsules: list, commands: list[np.ndarray]
+    ) -> list[tuple[int, bool, int, str]]:
+        """Run ``cores[i]``'s ticks against ``capsules[i]``, one per row of ``commands[i]`` (n, 3), for all i.
+
+        Returns one (ticks run, diverged, error kind, message) per core: kind 0 none, 1 ValueError,
+        2 ControllerError, 3 another C++ exception (the ticks before it ran).
+        """
+        commands = [np.ascontiguousarray(c, dtype=float) for c in commands]
+        try:
+            return self._impl.run_ticks([core._impl for core in cores], capsules, commands)
+        finally:
+            for core in cores:
+                core._log_new_events()
+
+    def close(self) -> None:
+        """Join the threads (again: nothing)."""
+        self._impl.close()

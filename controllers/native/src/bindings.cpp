@@ -26,6 +26,7 @@ using namespace nb::literals;
 namespace solo {
 void bind_linear_mpc(nb::module_& m);  // linear_mpc_bindings.cpp
 void bind_ddp(nb::module_& m);         // ddp_bindings.cpp
+void bind_batch(nb::module_& m);       // batch.cpp
 
 namespace {
 
@@ -196,6 +197,7 @@ NB_MODULE(_native, m) {
   bind_linear_mpc(m);
   nb::module_ ddp = m.def_submodule("ddp", "the native DDP");
   bind_ddp(ddp);
+  bind_batch(m);
 
   nb::class_<RobotModel>(m, "RobotModel")
       .def(nb::new_([](const std::string& urdf_path, const std::vector<std::string>& foot_frames,

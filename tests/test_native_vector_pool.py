@@ -1,0 +1,152 @@
+"""NativeVectorEnv: many native envs stepped in one call on a C++ thread pool (solo_gym.vector)."""
+
+from __future__ import annotations
+
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import solo_gym
+from solo_gym import native
+from solo_gym.perturbations import BasePush, SensorNoise
+
+pytestmark = pytest.mark.skipif(not native.AVAILABLE, reason="the native backend is not built")
+
+# Short episodes (1 s), the footstep observation of the learning code, a lean info.
+COMMON = dict(controller="linear", observation="footstep", lean_info=True, episode_duration=1.0)
+
+
+def _vector(n: int, threads: int = 2, env_kwargs=None, **common):
+    from solo_gym.vector import NativeVectorEnv
+
+    return NativeVectorEnv(n, threads=threads, env_kwargs=env_kwargs, **{**COMMON, **common})
+
+
+def _step_alike(vec, singles, steps: int, rng) -> int:
+    """Step ``vec`` and the single envs with the same actions; assert equal results; return the resets seen."""
+    n = vec.num_envs
+    autoreset = [False] * n
+    resets = 0
+    for k in range(steps):
+        actions = rng.uniform(-1.0, 1.0, vec.action_space.shape)
+        obs, rewards, terminated, truncated, _ = vec.step(actions)
+        for i, env in enumerate(singles):
+            if autoreset[i]:
+                single_obs, _ = env.reset()
+                single = (0.0, False, False)
+                resets += 1
+            else:
+                single_obs, *single, _ = env.step(actions[i])
+            autoreset[i] = single[1] or single[2]
+            # Bit for bit: each env runs the same C++ code on its own state, whatever the thread.
+            assert np.array_equal(single_obs, obs[i]), (k, i)
+            assert (single[0], single[1], single[2]) == (rewards[i], terminated[i], truncated[i]), (k, i)
+    return resets
+
+
+@pytest.mark.parametrize("variant", ["linear", "nonlinear"])
+def test_env_i_seeded_s_is_the_single_native_env_seeded_s_through_resets(variant):
+    # Per-env options (a push, sensor noise) and autoresets; more envs than threads.
+    per_env = [{}, {"pushes": (BasePush(25.0, start=0.2),)}, {"sensor_noise": SensorNoise(seed=3)}]
+    common = {**COMMON, "controller": variant}
+    # 0.02-s env steps: episodes of 15 (linear) and 10 (DDP) steps, ended by their time limit.
+    common["episode_duration"] = 0.3 if variant == "linear" else 0.2
+    steps = 40 if variant == "linear" else 25
+    vec = _vector(3, threads=2, env_kwargs=per_env, controller=variant, episode_duration=common["episode_duration"])
+    singles = [gym.make(solo_gym.ENV_ID, backend="native", **common, **kw) for kw in per_env]
+    try:
+        obs, _ = vec.reset(seed=7)
+        assert np.array_equal(obs, np.stack([env.reset(seed=7 + i)[0] for i, env in enumerate(singles)]))
+        assert _step_alike(vec, singles, steps, np.random.default_rng(0)) >= 3
+    finally:
+        vec.close()
+        for env in singles:
+            env.close()
+
+
+def test_num_envs_is_n_envs_and_the_spaces_are_batched():
+    from solo_gym.vector import NativeVectorEnv
+
+    vec = NativeVectorEnv(num_envs=2, **COMMON)  # as gym.make_vec's vector entry point passes it
+    try:
+        assert vec.num_envs == 2 and vec.threads == min(2, os.cpu_count() or 1)
+        obs, _ = vec.reset(seed=0)
+        assert obs.shape == (2, *vec.single_observation_space.shape) == vec.observation_space.shape
+        obs, rewards, terminated, truncated, infos = vec.step(np.zeros(vec.action_space.shape))
+        assert rewards.shape == terminated.shape == truncated.shape == (2,)
+        assert infos["termination"].tolist() == [None, None]
+    finally:
+        vec.close()
+    with pytest.raises(ValueError, match="n_envs=3 and num_envs=2"):
+        NativeVectorEnv(3, num_envs=2, **COMMON)
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (lambda a: a.__setitem__((1, 3), np.nan), "env 1: action must be finite"),
+        (lambda a: a.__setitem__((2, 0), np.inf), "env 2: action must be finite"),
+    ],
+)
+def test_a_bad_row_names_its_env_and_steps_nothing(bad, message):
+    vec = _vector(3)
+    try:
+        vec.reset(seed=0)
+        times = vec.call("time")
+        actions = np.zeros(vec.action_space.shape)
+        bad(actions)
+        with pytest.raises(ValueError, match=message):
+            vec.step(actions)
+        assert vec.call("time") == times  # nothing stepped
+        with pytest.raises(ValueError, match=r"env 0: action must be real numbers"):
+            vec.step(np.zeros(vec.action_space.shape, dtype=complex))
+        with pytest.raises(ValueError, match=r"expected shape \(3, 8\)"):
+            vec.step(np.zeros((2, 8)))
+        with pytest.raises(ValueError, match=r"env 0: action must have shape \(8,\)"):
+            vec.step(np.zeros((3, 7)))
+        with pytest.raises(ValueError, match="numeric array"):
+            vec.step([["a"] * 8] * 3)
+        assert vec.call("time") == times
+        vec.step(np.zeros(vec.action_space.shape))  # still usable
+    finally:
+        vec.close()
+
+
+def test_a_diverged_env_ends_its_episode_while_the_others_go_on():
+    per_env = [{}, {"pushes": (BasePush(1e12, start=0.1),)}, {}]  # a push no simulation survives
+    vec = _vector(3, env_kwargs=per_env, observation="default")
+    try:
+        vec.reset(seed=0)
+        for _ in range(12):
+            obs, _, terminated, _, infos = vec.step(np.zeros(vec.action_space.shape))
+            if terminated.any():
+                break
+        assert terminated.tolist() == [False, True, False]
+        assert infos["termination"][1] == "diverged" and np.isfinite(obs).all()
+        obs, rewards, terminated, _, _ = vec.step(np.zeros(vec.action_space.shape))  # env 1 starts again
+        assert rewards[1] == 0.0 and not terminated.any()
+    finally:
+        vec.close()
+
+
+def test_threads_options_and_closing_twice():
+    from solo_gym.vector import NativeVectorEnv
+
+    with pytest.raises(ValueError, match="threads"):
+        NativeVectorEnv(2, threads=0, **COMMON)
+    with pytest.raises(TypeError, match="threads"):
+        NativeVectorEnv(2, threads=1.5, **COMMON)
+    with pytest.raises(ValueError, match="backend='native'"):
+        NativeVectorEnv(2, backend="python", **COMMON)
+    with pytest.raises(ValueError, match="env_kwargs"):
+        NativeVectorEnv(2, env_kwargs=[{}], **COMMON)
+    vec = NativeVectorEnv(2, threads=16, **COMMON)  # more threads than cores: allowed
+    assert vec.threads == 16
+    vec.reset(seed=0)
+    vec.step(np.zeros(vec.action_space.shape))
+    vec.close()
+    vec.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        vec.step(np.zeros(vec.action_space.shape))
