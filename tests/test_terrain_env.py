@@ -153,3 +153,5 @@ def test_compare_runs_the_map_row_through_the_stones(tmp_path):
     assert not records["linear"]["crossed"] and records[row.label]["crossed"]
     report = (tmp_path / "report.md").read_text()
     assert "- linear@foothold_map=1: the linear stack with the foothold map (on fields)" in report
+    assert "Crossing the field: *crossed*" in report
+    assert "| linear | 0/1 |" in report and "| linear@foothold_map=1 | 1/1 | 3." in report  # distance ≈ 3.5 m

@@ -92,6 +92,9 @@ PAIRED_COLUMNS = (
     Column("slip_mean", "Δ slip mean"),
 )
 PAIRED_DIGITS = 2
+# Scenarios over a field of stones or gaps: how far each row got and whether it crossed.
+FIELD_SCENARIOS = ("stones", "gaps")
+FIELD_COLUMNS = (Column("distance", "distance (m)", 3), Column("missteps", "missteps", 2))
 COMPENSATION_TITLES = {"osc_vx_hold": "osc. vx hold", "rmse_vx": "RMSE vx", "osc_vy_hold": "osc. vy hold"}
 
 METHODS = (
@@ -254,6 +257,8 @@ def _scenario_section(
         if same:
             label = f"'{same[0]}'" if same[1] == "default" else f"'{same[0]}/{same[1]}'"
             lines += [f"(The same episodes as {label}.)", ""]
+        if scenario in FIELD_SCENARIOS:
+            lines += _field_table(cells, records, scenario, case, variants)
         lines += _variant_tables(cells, records, scenario, case, variants)
         lines += _paired_table(cells, records, scenario, case, variants)
     if scenario == "compensation":
@@ -336,6 +341,24 @@ def _policy_lines(policies: Sequence[PolicyRow], rows: Sequence[str]) -> list[st
         kind = f" ({row.kind})" if row.kind else ""
         lines.append(f"- {row.label}: policy `{row.path}`{kind} on the {row.base} stack; {policy_pairing(row, rows)}.")
     return lines + [""]
+
+
+def _field_table(cells, records, scenario: str, case: str, variants) -> list[str]:
+    """Return the field table: per row the episodes that crossed, the distance and the missteps."""
+    rows = []
+    for variant in variants:
+        cell = cells.get((scenario, case, variant))
+        if cell is None:
+            continue
+        summary = stats.summarise(cell, records, [c.name for c in FIELD_COLUMNS])
+        crossed = sum(1 for v in cell.values(records, "crossed") if v)
+        rows.append([variant, f"{crossed}/{summary.finished}"] + [_column_text(summary, c) for c in FIELD_COLUMNS])
+    intro = (
+        "Crossing the field: *crossed* = the base 0.3 m past its end with no fall; *distance* = how far "
+        "forward the base got; *missteps* = touchdowns whose contact is off a top (an edge, a side or a pit)."
+    )
+    header = ["variant", "crossed", *(c.title for c in FIELD_COLUMNS)]
+    return [intro, ""] + markdown_table(header, rows) + [""]
 
 
 def _variant_tables(cells, records, scenario: str, case: str, variants) -> list[str]:
