@@ -3,7 +3,8 @@
 ::
 
     solo-gym imitate --expert footsteps --controller linear --episodes N [--dagger R] --out DIR
-    solo-gym train --controller V --timesteps N --out DIR [--seed K] [--workers W] [--init PATH] [--resume]
+    solo-gym train --controller V --timesteps N --out DIR [--seed K] [--workers W | --envs N [--threads T]]
+                   [--init PATH] [--resume]
 
 Both write ``DIR/policy.zip`` (load it with :func:`agents.load_policy`) and need the ``rl``
 extra (``pip install 'solo-gym[rl]'``): without it they stop with exit code 1 and that hint.
@@ -65,6 +66,15 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument("--out", required=True, metavar="DIR", help="output directory")
     train.add_argument("--seed", type=non_negative_int, default=0, help="seed (episodes, network, sampling)")
     train.add_argument("--workers", type=positive_int, default=1, help="env processes (SubprocVecEnv when > 1)")
+    train.add_argument(
+        "--envs",
+        type=positive_int,
+        default=None,
+        help="envs in one batched native vector env, stepped in one call per step (instead of --workers)",
+    )
+    train.add_argument(
+        "--threads", type=positive_int, default=None, help="C++ threads of --envs (default: cores, at most envs)"
+    )
     train.add_argument("--init", metavar="PATH", help="start from this policy (e.g. the imitation one)")
     train.add_argument(
         "--base-policy", metavar="PATH", help="learn a correction of this policy's residuals (zero = that policy)"
@@ -172,6 +182,8 @@ def _cmd_train(args, argv, cli_error) -> int:
         timesteps=args.timesteps,
         seed=args.seed,
         workers=args.workers,
+        envs=args.envs or 0,
+        threads=args.threads,
         init=args.init,
         n_steps=args.n_steps,
         learning_rate=args.learning_rate,

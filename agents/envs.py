@@ -235,10 +235,8 @@ class SpecEnv(gym.Wrapper):
                 f"this env was built for the world {_world_key(self.episode)}, the episode needs {_world_key(episode)}"
             )
         self.episode = episode
-        spec = episode.spec
-        options["command"] = _episode_command(episode)
-        options["pushes"] = tuple(push.base_push() for push in spec.pushes)
-        return self.env.reset(seed=spec.seed if seed is None else seed, options=options)
+        options.update(_episode_reset_options(episode))
+        return self.env.reset(seed=episode.spec.seed if seed is None else seed, options=options)
 
 
 def make_spec_env(
@@ -250,15 +248,27 @@ def make_spec_env(
     command limits from the episode; :class:`SpecEnv` switches command and pushes at each reset.
     """
     from solo_gym import ENV_ID  # registers the env
-    from solo_gym.rollout import env_options
 
     if isinstance(episode, EpisodeSpec):
         episode = TrainingEpisode(episode, None, StackConfig().command_limits)
-    options = env_options(episode.spec)
-    options.update(command=_episode_command(episode), command_limits=tuple(episode.command_limits))
+    options = _world_options(episode)
     options.update(env_kwargs)
     env = gym.make(ENV_ID, controller=variant, observation=observation, disable_env_checker=True, **options)
     return SpecEnv(env, episode)
+
+
+def _world_options(episode: TrainingEpisode) -> dict[str, Any]:
+    """Return the env options of the episode's world (those of :func:`_world_key`) and its command."""
+    from solo_gym.rollout import env_options
+
+    options = env_options(episode.spec)
+    options.update(command=_episode_command(episode), command_limits=tuple(episode.command_limits))
+    return options
+
+
+def _episode_reset_options(episode: TrainingEpisode) -> dict[str, Any]:
+    """Return the reset options of an episode in its world's env (what :class:`SpecEnv` hands on)."""
+    return {"command": _episode_command(episode), "pushes": tuple(push.base_push() for push in episode.spec.pushes)}
 
 
 class RandomisedEnv(gym.Env):

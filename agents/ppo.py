@@ -101,8 +101,12 @@ class TrainConfig:
     timesteps: int = 100_000
     seed: int = 0
     workers: int = 1
+    # envs > 0: that many envs in one batched native vector env (agents.native_vec), stepped on
+    # ``threads`` C++ threads (None: one per core, at most envs), instead of one process per worker.
+    envs: int = 0
+    threads: int | None = None
     init: str | None = None
-    n_steps: int = 512  # rollout steps per worker
+    n_steps: int = 512  # rollout steps per worker (per env with envs)
     batch_size: int = 128
     n_epochs: int = 5
     learning_rate: float = 3e-4
@@ -121,6 +125,11 @@ class TrainConfig:
     base_policy: str | None = None  # a policy whose actions this one corrects (None: the heuristic's)
     record_every: int = 0  # env steps between recorded evaluation episodes (0: none)
     record_keep: int = 5  # recordings kept in DIR/recordings (the oldest removed)
+
+    @property
+    def n_envs(self) -> int:
+        """Envs a rollout steps at once: ``envs`` when given, else one per worker."""
+        return self.envs or self.workers
 
 
 class FixedEpisodesEnv(RandomisedEnv):
@@ -176,8 +185,25 @@ def _make_train_env(config: TrainConfig, seed: int, monitor_file: str | None):
 def training_vec_env(config: TrainConfig, monitor_prefix: str | None = None):
     """Return the SB3 vector env PPO trains on: ``config.workers`` randomised envs, worker i
     seeded ``config.seed + 1000 i`` (``SubprocVecEnv`` for several, ``DummyVecEnv`` for one);
-    Monitor files ``{monitor_prefix}w{i}`` when a prefix is given."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    Monitor files ``{monitor_prefix}w{i}`` when a prefix is given.
+
+    With ``config.envs``: that many envs seeded the same way (env i as worker i) in one
+    :class:`agents.native_vec.RandomisedVecEnv` (one native call per vector step), under a
+    ``VecMonitor`` writing ``{monitor_prefix}envs``."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
+
+    if config.envs:
+        from agents.native_vec import RandomisedVecEnv
+
+        venv = RandomisedVecEnv(
+            config.controller,
+            [config.seed + 1000 * i for i in range(config.envs)],
+            randomisation(config.randomisation),
+            reward_factory=lambda: ResidualReward(reward_config(config.reward)),
+            base_policy=_base_policy(config),
+            threads=config.threads,
+        )
+        return VecMonitor(venv, filename=None if monitor_prefix is None else f"{monitor_prefix}envs")
 
     builders = [
         _make_train_env(config, config.seed + 1000 * i, None if monitor_prefix is None else f"{monitor_prefix}w{i}")
@@ -502,7 +528,7 @@ def _checkpoint_callback(config: TrainConfig, out: str):
     """Write a checkpoint (:func:`save_checkpoint`) every ``config.checkpoint_every`` env steps."""
     from stable_baselines3.common.callbacks import BaseCallback
 
-    every = max(1, config.checkpoint_every // config.workers)
+    every = max(1, config.checkpoint_every // config.n_envs)
 
     class Checkpoints(BaseCallback):
         def _on_step(self) -> bool:
@@ -637,7 +663,7 @@ def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
         "MlpPolicy",
         venv,
         n_steps=config.n_steps,
-        batch_size=min(config.batch_size, config.n_steps * config.workers),
+        batch_size=min(config.batch_size, config.n_steps * config.n_envs),
         n_epochs=config.n_epochs,
         learning_rate=config.learning_rate,
         gamma=config.gamma,
@@ -766,7 +792,7 @@ def _evaluation_callback(config: TrainConfig, out: str, eval_env, history: Evalu
             super().__init__(
                 eval_env,
                 n_eval_episodes=config.eval_episodes,
-                eval_freq=max(1, config.eval_every // config.workers),
+                eval_freq=max(1, config.eval_every // config.n_envs),
                 log_path=folder,
                 best_model_save_path=None,  # SB3 would pickle it; _on_step writes a policy file instead
                 deterministic=True,
@@ -893,9 +919,16 @@ def check_config(config: TrainConfig) -> None:
         raise ValueError(
             f"--record-every must be >= 0 and --record-keep >= 1, got {config.record_every} and {config.record_keep}"
         )
-    if config.n_steps * config.workers < 2:
+    if config.envs < 0 or (config.envs and config.workers != 1):
         raise ValueError(
-            f"a rollout of --n-steps {config.n_steps} x --workers {config.workers} = {config.n_steps * config.workers} "
+            f"--envs must be >= 0 and runs in one process (--workers 1), got --envs {config.envs} "
+            f"--workers {config.workers}"
+        )
+    if config.threads is not None and config.threads < 1:
+        raise ValueError(f"--threads must be >= 1, got {config.threads}")
+    if config.n_steps * config.n_envs < 2:
+        raise ValueError(
+            f"a rollout of --n-steps {config.n_steps} x {config.n_envs} envs = {config.n_steps * config.n_envs} "
             "step is too short: PPO needs at least 2 steps per rollout"
         )
 
@@ -907,16 +940,16 @@ def steps_to_run(config: TrainConfig, done_before: int) -> int:
     them; a total in between is rounded up, with a warning saying so.
     """
     remaining = max(0, config.timesteps - done_before)
-    rollout = config.n_steps * config.workers
+    rollout = config.n_steps * config.n_envs
     rounded = -(-remaining // rollout) * rollout
     if rounded != remaining:
         logger.warning(
-            "--timesteps %d is not a whole number of rollouts of %d steps (--n-steps %d x %d workers): "
+            "--timesteps %d is not a whole number of rollouts of %d steps (--n-steps %d x %d envs): "
             "training runs %d steps, to %d",
             config.timesteps,
             rollout,
             config.n_steps,
-            config.workers,
+            config.n_envs,
             rounded,
             done_before + rounded,
         )

@@ -262,7 +262,9 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     ``common`` are Solo12Env options for every env (a controller is required; ``backend`` is
     ``"native"``), ``env_kwargs`` (a list of ``n_envs`` dicts) per env on top of them. Env ``i``
     is seeded ``seed + i`` by ``reset(seed=seed)``; autoreset is Gymnasium's default (the step
-    after an episode ends resets that env and returns its first observation, reward 0).
+    after an episode ends resets that env and returns its first observation, reward 0);
+    ``autoreset_mode="disabled"``: never (the caller restarts an ended env with :meth:`reset_at`,
+    e.g. with a new world: SB3's same-step reset in ``agents.native_vec``).
     ``threads``: None takes ``min(n_envs, os.cpu_count())``; more threads than cores are allowed.
     ``num_envs`` is ``n_envs`` under the name a Gymnasium vector entry point receives.
 
@@ -278,6 +280,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         env_kwargs: Sequence[dict[str, Any]] | None = None,
         *,
         num_envs: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **common: Any,
     ) -> None:
         self.closed = True  # until built (a failed construction has nothing to close)
@@ -301,6 +304,13 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         if n_envs is None:
             raise TypeError("NativeVectorEnv needs n_envs (or num_envs)")
         n_envs = check_int(n_envs, "n_envs", low=1)
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED)
+        given = autoreset_mode
+        if isinstance(given, str):  # "NextStep" / "next_step", "Disabled" / "disabled"
+            autoreset_mode = {m.value.lower(): m for m in modes} | {m.name.lower(): m for m in modes}
+            autoreset_mode = autoreset_mode.get(given.lower())
+        if autoreset_mode not in modes:
+            raise ValueError(f"autoreset_mode: expected one of {[m.value for m in modes]}, got {given!r}")
         if threads is None:
             threads = min(n_envs, os.cpu_count() or 1)
         threads = check_int(threads, "threads", low=1)
@@ -309,29 +319,21 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         env_kwargs = list(env_kwargs)
         if len(env_kwargs) != n_envs or not all(isinstance(kw, Mapping) for kw in env_kwargs):
             raise ValueError(f"env_kwargs: expected a list of {n_envs} dicts (one per env), got {env_kwargs!r:.200}")
-        self.envs = []
-        for i, kw in enumerate(env_kwargs):
-            options = {**common, **kw}
-            if options.get("backend", "native") != "native":
-                raise ValueError(
-                    f"env {i}: NativeVectorEnv runs backend='native' envs, got backend={options['backend']!r}"
-                )
-            if options.get("controller") is None:
-                raise ValueError(f"env {i}: NativeVectorEnv needs a controller (one of the MPC variants), got none")
-            options["backend"] = "native"
-            self.envs.append(Solo12Env(**options))
+        self._common = dict(common)
+        self._make = Solo12Env
+        self.envs = [self._build(i, kw) for i, kw in enumerate(env_kwargs)]
         first = self.envs[0]
         for i, env in enumerate(self.envs):
-            if env.observation_space != first.observation_space or env.action_space != first.action_space:
-                raise ValueError(f"env {i}: its spaces differ from env 0's (observation or footstep options)")
+            self._check_spaces(i, env, first)
         self.num_envs = n_envs
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, n_envs)
         self.action_space = batch_space(self.single_action_space, n_envs)
-        self.metadata = {**first.metadata, "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.metadata = {**first.metadata, "autoreset_mode": autoreset_mode}
         self.render_mode = None
         self._autoreset = np.zeros(n_envs, dtype=bool)
+        self._resets = autoreset_mode == AutoresetMode.NEXT_STEP
         self._pool = native_stack.StepPool(threads)
         self._runs = native_stack.StepPool.runs
         self.closed = False
@@ -415,10 +417,37 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                     extra, error = env._end_ticks(pending[i].ticks, error)
                 obs[i], rewards[i], terminated[i], truncated[i], info = env._end_step(pending[i], extra, error)
             infos = self._add_info(infos, info, i)
-        self._autoreset = terminated | truncated
+        if self._resets:
+            self._autoreset = terminated | truncated
         if raised is not None:
             raise raised
         return obs, rewards, terminated, truncated, infos
+
+    def reset_at(
+        self,
+        index: int,
+        *,
+        seed: int | None = None,
+        options: dict[str, Any] | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict]:
+        """Reset env ``index`` alone (``Solo12Env.reset(seed=, options=)``); return its (observation, info).
+
+        ``env_kwargs``: first rebuild it with ``common`` and these options instead of its own (a
+        new world: friction, payload, noise, limits), the spaces unchanged. With
+        ``autoreset_mode="disabled"`` this is how an ended episode restarts.
+        """
+        self._check_open()
+        index = int(index)
+        if not 0 <= index < self.num_envs:
+            raise ValueError(f"index: expected an env index in [0, {self.num_envs}), got {index}")
+        if env_kwargs is not None:
+            env = self._build(index, env_kwargs)
+            self._check_spaces(index, env, self.envs[index])
+            self.envs[index].close()
+            self.envs[index] = env
+        self._autoreset[index] = False
+        return self.envs[index].reset(seed=seed, options=options)
 
     def call(self, name: str, *args, **kwargs) -> tuple:
         """Return each env's ``name(*args, **kwargs)`` (or attribute ``name``), in env order."""
@@ -437,6 +466,21 @@ class NativeVectorEnv(gym.vector.VectorEnv):
             env.close()
 
     # ------------------------------------------------------------------ helpers
+    def _build(self, i: int, kwargs: Mapping[str, Any]):
+        options = {**self._common, **kwargs}
+        if options.get("backend", "native") != "native":
+            got = options["backend"]
+            raise ValueError(f"env {i}: NativeVectorEnv runs backend='native' envs, got backend={got!r}")
+        if options.get("controller") is None:
+            raise ValueError(f"env {i}: NativeVectorEnv needs a controller (one of the MPC variants), got none")
+        options["backend"] = "native"
+        return self._make(**options)
+
+    @staticmethod
+    def _check_spaces(i: int, env, first) -> None:
+        if env.observation_space != first.observation_space or env.action_space != first.action_space:
+            raise ValueError(f"env {i}: its spaces differ from the other envs' (observation or footstep options)")
+
     def _check_open(self) -> None:
         if self.closed:
             raise RuntimeError("NativeVectorEnv is closed")

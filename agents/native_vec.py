@@ -1,0 +1,164 @@
+"""SB3 on the batched native env: :class:`RandomisedVecEnv`, PPO's randomised episodes in one native call per step.
+
+``solo-gym train --envs N --threads T`` trains on it (``agents.ppo.training_vec_env``); it
+needs the native build and stable-baselines3 (the ``rl`` extra).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from agents.envs import (
+    RandomisationConfig,
+    _episode_reset_options,
+    _world_key,
+    _world_options,
+    sample_episode,
+)
+
+
+class RandomisedVecEnv(VecEnv):
+    """:class:`RandomisedEnv` ``n_envs`` times over one ``solo_gym.vector.NativeVectorEnv``, as an SB3 ``VecEnv``.
+
+    Env ``i`` draws its episodes as ``RandomisedEnv(variant, seeds[i], ...)`` does (reseeded by
+    SB3's ``seed()`` the same way), and gives the same observations, rewards, episode ends and
+    infos: ``DummyVecEnv([RandomisedEnv])`` for one env, the same numbers. All envs step in one
+    native call per vector step on ``threads`` C++ threads; SB3's semantics: an ended episode
+    restarts in the same step, its last observation in ``infos[i]["terminal_observation"]``. A
+    new world (friction, payload, noise, limits) rebuilds that env at its reset.
+    """
+
+    def __init__(
+        self,
+        variant: str,
+        seeds: list[int],
+        config: RandomisationConfig = RandomisationConfig(),  # noqa: B008  (frozen, as RandomisedEnv)
+        reward_factory=None,
+        base_policy=None,
+        threads: int | None = None,
+    ) -> None:
+        from solo_gym import native
+        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+        if not native.AVAILABLE:
+            raise ImportError(
+                f"--envs needs the native backend, which is not built ({native.IMPORT_ERROR}): build it with "
+                "`pip install -e .`, or train on processes (--workers)"
+            )
+        if base_policy is not None:
+            base_policy.check_env(variant, FOOTSTEP_OBS_DIM)
+        self.variant = variant
+        self.config = config
+        self.base_policy = base_policy
+        self.render_mode = None
+        self.rewards = [None if reward_factory is None else reward_factory() for _ in seeds]
+        self._rngs = [np.random.default_rng(seed) for seed in seeds]
+        self._threads = threads
+        self._vec = None  # built at the first reset, from the first episodes' worlds
+        self._keys: list[tuple | None] = [None] * len(seeds)
+        self._last_obs = np.zeros((len(seeds), FOOTSTEP_OBS_DIM))
+        self._actions = None
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+        super().__init__(len(seeds), observation_space, action_space)
+
+    # ------------------------------------------------------------------ episodes
+    def _restart(self, i: int) -> tuple[np.ndarray, dict]:
+        """Draw env i's next episode and start it (its world's env rebuilt when the world changes)."""
+        episode = sample_episode(self._rngs[i], self.config)
+        key = _world_key(episode)
+        rebuild = None
+        if key != self._keys[i]:
+            rebuild = _world_options(episode)
+            self._keys[i] = key
+        obs, info = self._vec.reset_at(
+            i, seed=episode.spec.seed, options=_episode_reset_options(episode), env_kwargs=rebuild
+        )
+        if self.rewards[i] is not None:
+            self.rewards[i].reset(self._vec.envs[i])
+        info["episode_spec"] = episode.spec.to_json()
+        self._last_obs[i] = obs
+        return obs, info
+
+    def _build(self) -> None:
+        from solo_gym.vector import NativeVectorEnv
+
+        episodes = [sample_episode(np.random.default_rng(0), self.config)] * self.num_envs  # replaced at reset
+        self._vec = NativeVectorEnv(
+            self.num_envs,
+            threads=self._threads,
+            env_kwargs=[_world_options(e) for e in episodes],
+            autoreset_mode="disabled",
+            controller=self.variant,
+            observation="footstep",
+            lean_info=True,
+        )
+
+    # ------------------------------------------------------------------ SB3's VecEnv
+    def reset(self):
+        if self._vec is None:
+            self._build()
+        for i, seed in enumerate(self._seeds):
+            if seed is not None:
+                self._rngs[i] = np.random.default_rng(seed)
+        infos = [self._restart(i)[1] for i in range(self.num_envs)]
+        self.reset_infos = infos
+        self._reset_seeds()
+        self._reset_options()
+        return self._last_obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        n = self.num_envs
+        actions = np.clip(np.asarray(self._actions, dtype=float).reshape(n, -1), -1.0, 1.0)
+        applied = actions
+        if self.base_policy is not None:
+            applied = np.stack([np.clip(self.base_policy(self._last_obs[i]) + actions[i], -1.0, 1.0) for i in range(n)])
+        obs, _, terminated, truncated, vec_infos = self._vec.step(applied)
+        rewards = np.zeros(n, dtype=np.float32)
+        dones = np.zeros(n, dtype=bool)
+        infos = []
+        for i in range(n):
+            info = {
+                key: values[i]
+                for key, values in vec_infos.items()
+                if not key.startswith("_") and vec_infos[f"_{key}"][i]
+            }
+            reward = 0.0
+            if self.rewards[i] is not None:
+                reward, terms = self.rewards[i](self._vec.envs[i], actions[i], info, bool(terminated[i]))
+                info["agent_reward_terms"] = terms
+            rewards[i] = float(reward)
+            dones[i] = terminated[i] or truncated[i]
+            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            self._last_obs[i] = obs[i]
+            if dones[i]:
+                info["terminal_observation"] = obs[i].copy()
+                _, self.reset_infos[i] = self._restart(i)
+            infos.append(info)
+        return self._last_obs.copy(), rewards, dones, infos
+
+    def close(self) -> None:
+        if self._vec is not None:
+            self._vec.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
+        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)

@@ -1,0 +1,89 @@
+"""SB3 on the batched native env: agents.native_vec.RandomisedVecEnv and ``solo-gym train --envs``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solo_gym import native
+from solo_gym.cli import main
+
+pytest.importorskip("torch")
+pytest.importorskip("stable_baselines3")
+pytestmark = pytest.mark.skipif(not native.AVAILABLE, reason="the native backend is not built")
+
+from agents import load_policy  # noqa: E402
+
+DAGGER_FORWARD = Path(__file__).resolve().parents[1] / "agents" / "policies" / "dagger_forward"
+
+
+def test_the_batched_env_gives_the_episodes_of_the_process_path_through_resets_and_new_worlds():
+    # ppo_linear's configuration: "robust" episodes, its reward, its base policy; env i as worker i.
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.envs import RandomisedEnv, randomisation
+    from agents.native_vec import RandomisedVecEnv
+    from agents.rewards import ResidualReward, reward_config
+
+    cfg, base = randomisation("robust"), load_policy(DAGGER_FORWARD)
+    seeds = [3, 1003]
+
+    def reward():
+        return ResidualReward(reward_config("robust"))
+
+    def one(seed):
+        return lambda: RandomisedEnv("linear", seed=seed, config=cfg, reward=reward(), base_policy=base)
+
+    ref = DummyVecEnv([one(s) for s in seeds])
+    new = RandomisedVecEnv("linear", seeds, cfg, reward_factory=reward, base_policy=base, threads=2)
+    try:
+        ref.seed(7)
+        new.seed(7)  # as PPO(seed=7) does: env i's generator reseeded with 7 + i at the first reset
+        np.testing.assert_array_equal(ref.reset(), new.reset())
+        assert [i["episode_spec"] for i in ref.reset_infos] == [i["episode_spec"] for i in new.reset_infos]
+        rng = np.random.default_rng(0)
+        ends = 0
+        for k in range(300):
+            actions = rng.uniform(-1, 1, (2, 8)).astype(np.float32)
+            (obs_r, rew_r, done_r, info_r), (obs_n, rew_n, done_n, info_n) = ref.step(actions), new.step(actions)
+            np.testing.assert_array_equal(obs_r, obs_n, err_msg=str(k))
+            np.testing.assert_array_equal(rew_r, rew_n, err_msg=str(k))
+            np.testing.assert_array_equal(done_r, done_n, err_msg=str(k))
+            for a, b in zip(info_r, info_n, strict=True):
+                assert a.keys() == b.keys() and a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
+                assert a["agent_reward_terms"] == b["agent_reward_terms"]
+                if "terminal_observation" in a:
+                    np.testing.assert_array_equal(a["terminal_observation"], b["terminal_observation"])
+            ends += int(done_r.sum())
+        assert ends >= 2  # restarts (with new worlds) inside the comparison
+    finally:
+        ref.close()
+        new.close()
+
+
+def _train(out, *extra: str) -> int:
+    return main(
+        ["train", "--controller", "linear", "--out", str(out), "--n-steps", "32", "--eval-every", "0"]
+        + ["--checkpoint-every", "32", "--no-progress", "--timesteps", "32", "--seed", "4", *extra]
+    )
+
+
+def test_train_on_one_batched_env_makes_the_first_update_of_one_worker(tmp_path):
+    assert _train(tmp_path / "workers") == 0
+    assert _train(tmp_path / "envs", "--envs", "1", "--threads", "1") == 0
+    a, b = load_policy(tmp_path / "workers"), load_policy(tmp_path / "envs")
+    for (wa, ba), (wb, bb) in zip(a.layers, b.layers, strict=True):
+        np.testing.assert_array_equal(wa, wb)
+        np.testing.assert_array_equal(ba, bb)
+    np.testing.assert_array_equal(a.meta["obs_mean"], b.meta["obs_mean"])
+    config = json.loads((tmp_path / "envs" / "train_config.json").read_text())
+    assert config["envs"] == 1 and config["threads"] == 1
+    assert list((tmp_path / "envs" / "monitor").glob("*envs.monitor.csv"))
+
+
+def test_train_refuses_envs_with_several_workers(tmp_path, capsys):
+    assert _train(tmp_path / "x", "--envs", "2", "--workers", "2") == 2
+    assert "--envs" in capsys.readouterr().err
