@@ -10,9 +10,10 @@
 - PPO's vector env alone (random actions) on 1 and 2 workers, and the policy's torch forward
   that PPO's main process runs between two vector steps (µs per call, a batch of 2);
 - PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each;
-- ``--native-vector`` (alone): env steps/s of ``solo_gym.vector.NativeVectorEnv`` (8 envs, linear,
-  footstep observation, lean info, random residuals) on T threads against T independent
-  single-env processes of the same configuration running at once, T = 1, 2, and the ratio.
+- ``--native-vector`` (alone), in the committed ``ppo_linear`` training configuration (robust
+  episodes, its reward and base policy): env steps/s of PPO's batched native vector env
+  (``train --envs 8 --threads T``, random actions) against T independent one-worker training
+  envs in as many processes at once, and PPO training steps/s on it (``--ppo-steps``), T = 1, 2.
 
 The machine it runs on is shared and noisy: compare ratios from one run.
 
@@ -65,56 +66,76 @@ def vec_env_rate(venv, steps: int) -> float:
     return steps * venv.num_envs / (time.perf_counter() - start)
 
 
-# The configuration of the NativeVectorEnv rows: PPO's residual env without its randomised worlds.
-VECTOR_ENV = dict(controller="linear", observation="footstep", lean_info=True, visual_meshes=False)
+# The NativeVectorEnv rows: the committed ppo_linear training configuration (robust episodes,
+# its reward and base policy; agents/policies/ppo_linear/train_config.json), 8 envs.
 VECTOR_N = 8
+PPO_LINEAR = dict(
+    controller="linear",
+    randomisation="robust",
+    reward="robust",
+    base_policy="agents/policies/dagger_forward",
+    gamma=0.98,
+    learning_rate=1e-4,
+    n_epochs=5,
+    target_kl=0.03,
+)
 
 
-def _single_env_steps(args: tuple[int, int, object]) -> float:
-    """Run ``steps`` native single-env steps of random residuals after ``barrier``; return the seconds."""
+def _training_env_steps(args: tuple[int, int, object]) -> float:
+    """Run ``steps`` steps of PPO's one-worker training env (random actions) after ``barrier``; return the seconds."""
+    from agents.ppo import TrainConfig, training_vec_env
+
     seed, steps, barrier = args
-    env = gym.make("solo_gym/Solo12-v0", backend="native", disable_env_checker=True, **VECTOR_ENV)
+    venv = training_vec_env(TrainConfig(timesteps=1, seed=seed, **PPO_LINEAR))
     rng = np.random.default_rng(seed)
-    env.reset(seed=seed)
+    venv.reset()
     for _ in range(10):
-        env.step(rng.uniform(-0.2, 0.2, 8))
+        venv.step(rng.uniform(-0.2, 0.2, (1, 8)))
     barrier.wait()
     start = time.perf_counter()
     for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(rng.uniform(-0.2, 0.2, 8))
-        if terminated or truncated:
-            env.reset()
-    return time.perf_counter() - start
+        venv.step(rng.uniform(-0.2, 0.2, (1, 8)))
+    seconds = time.perf_counter() - start
+    venv.close()
+    return seconds
 
 
-def native_vector_rates(steps: int) -> dict[str, float]:
-    """NativeVectorEnv on T threads against T single-env processes at once (env steps/s), T = 1, 2."""
+def native_vector_rates(steps: int, ppo_steps: int) -> dict[str, float]:
+    """The batched env on T threads against T training-env processes at once, and PPO on it (env steps/s)."""
     import multiprocessing
 
-    from solo_gym.vector import NativeVectorEnv
+    from agents.ppo import TrainConfig, train, training_vec_env
 
     out: dict[str, float] = {}
     ctx = multiprocessing.get_context("spawn")
+    tmp = tempfile.mkdtemp(prefix="bench_native_vector_")
     for threads in (1, 2):
         with ctx.Manager() as manager:
             barrier = manager.Barrier(threads)
             with ctx.Pool(threads) as pool:
-                seconds = pool.map(_single_env_steps, [(i, steps, barrier) for i in range(threads)])
+                seconds = pool.map(_training_env_steps, [(1000 * i, steps, barrier) for i in range(threads)])
         processes = threads * steps / max(seconds)
-        venv = NativeVectorEnv(VECTOR_N, threads=threads, **VECTOR_ENV)
-        rng = np.random.default_rng(0)
-        venv.reset(seed=0)
-        for _ in range(10):
-            venv.step(rng.uniform(-0.2, 0.2, venv.action_space.shape))
-        n_steps = max(1, threads * steps // VECTOR_N)
-        start = time.perf_counter()
-        for _ in range(n_steps):
-            venv.step(rng.uniform(-0.2, 0.2, venv.action_space.shape))
-        vector = n_steps * VECTOR_N / (time.perf_counter() - start)
+        venv = training_vec_env(TrainConfig(timesteps=1, envs=VECTOR_N, threads=threads, **PPO_LINEAR))
+        vector = vec_env_rate(venv, max(10, threads * steps // VECTOR_N))
         venv.close()
-        out[f"single_env_processes_steps_per_s_{threads}"] = processes
+        n_steps = max(16, ppo_steps // VECTOR_N)
+        config = TrainConfig(
+            timesteps=n_steps * VECTOR_N,
+            envs=VECTOR_N,
+            threads=threads,
+            n_steps=n_steps,
+            batch_size=min(256, n_steps * VECTOR_N),
+            eval_every=0,
+            checkpoint_every=10**9,
+            progress=False,
+            **PPO_LINEAR,
+        )
+        ppo = train(config, f"{tmp}/ppo{threads}")["fps"]
+        out[f"training_env_processes_steps_per_s_{threads}"] = processes
         out[f"native_vector_env_{VECTOR_N}_envs_steps_per_s_{threads}_threads"] = vector
         out[f"native_vector_over_processes_{threads}"] = vector / processes
+        out[f"ppo_on_native_vector_steps_per_s_{threads}_threads"] = ppo
+        out[f"ppo_over_native_vector_{threads}"] = ppo / vector
     return out
 
 
@@ -140,7 +161,7 @@ def main() -> None:
     parser.add_argument("--native-vector", action="store_true", help="only the NativeVectorEnv rows (see above)")
     args = parser.parse_args()
     if args.native_vector:
-        print(json.dumps(native_vector_rates(args.steps), indent=1))
+        print(json.dumps(native_vector_rates(args.steps, args.ppo_steps), indent=1))
         return
 
     from agents import load_policy

@@ -87,3 +87,14 @@ def test_train_on_one_batched_env_makes_the_first_update_of_one_worker(tmp_path)
 def test_train_refuses_envs_with_several_workers(tmp_path, capsys):
     assert _train(tmp_path / "x", "--envs", "2", "--workers", "2") == 2
     assert "--envs" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_agents_native_vector_smoke():
+    from processes import run_script  # tests/processes.py
+
+    run = run_script("bench_agents.py", "--native-vector", "--steps", "3", "--ppo-steps", "128")
+    out = json.loads(run.stdout)
+    for threads in (1, 2):
+        assert out[f"native_vector_over_processes_{threads}"] > 0
+        assert out[f"ppo_over_native_vector_{threads}"] > 0
