@@ -208,17 +208,28 @@ def _episode_command(episode: TrainingEpisode) -> KnotCommand:
 
 
 def _world_key(episode: TrainingEpisode) -> tuple:
-    """What an env is built with (not changeable at reset): friction, terrain, limits, payload, noise."""
+    """The episode's world: friction, terrain, limits, payload, noise, compensation."""
     spec = episode.spec
     return (spec.friction, spec.terrain, tuple(episode.command_limits), spec.masses, spec.noise, spec.compensation)
 
 
+def _build_key(episode: TrainingEpisode) -> tuple:
+    """What an env is built with (not changeable at reset): terrain, limits, compensation.
+
+    Friction, payload and sensor noise change at a reset, in place (``Solo12Env.reset``'s world
+    options: no model compile, the episode of an env built with them).
+    """
+    spec = episode.spec
+    return (spec.terrain, tuple(episode.command_limits), spec.compensation)
+
+
 class SpecEnv(gym.Wrapper):
-    """Plays episode specs that share one world (:func:`_world_key`): command and pushes per reset.
+    """Plays episode specs that share one ground and limits (:func:`_build_key`): the rest per reset.
 
     ``reset(options={"episode": TrainingEpisode | EpisodeSpec})`` switches the episode; the reset
-    seed is the spec's. Payload, sensor noise, friction and terrain are the env's own options,
-    fixed when it was built (:func:`make_spec_env`); the pushes go to the env's ``pushes`` reset option.
+    seed is the spec's. Terrain, command limits and compensation are the env's own options,
+    fixed when it was built (:func:`make_spec_env`); command, pushes, friction, payload and sensor
+    noise go to the env's reset options.
     """
 
     def __init__(self, env: gym.Env, episode: TrainingEpisode) -> None:
@@ -230,9 +241,10 @@ class SpecEnv(gym.Wrapper):
         episode = options.pop("episode", self.episode)
         if isinstance(episode, EpisodeSpec):
             episode = TrainingEpisode(episode)
-        if _world_key(episode) != _world_key(self.episode):
+        if _build_key(episode) != _build_key(self.episode):
             raise ValueError(
-                f"this env was built for the world {_world_key(self.episode)}, the episode needs {_world_key(episode)}"
+                f"this env was built for the ground and limits {_build_key(self.episode)}, the episode needs "
+                f"{_build_key(episode)}"
             )
         self.episode = episode
         options.update(_episode_reset_options(episode))
@@ -267,14 +279,22 @@ def _world_options(episode: TrainingEpisode) -> dict[str, Any]:
 
 
 def _episode_reset_options(episode: TrainingEpisode) -> dict[str, Any]:
-    """Return the reset options of an episode in its world's env (what :class:`SpecEnv` hands on)."""
-    return {"command": _episode_command(episode), "pushes": tuple(push.base_push() for push in episode.spec.pushes)}
+    """Return the reset options of an episode in an env of its ground (what :class:`SpecEnv` hands on)."""
+    spec = episode.spec
+    return {
+        "command": _episode_command(episode),
+        "pushes": tuple(push.base_push() for push in spec.pushes),
+        "friction": spec.friction,
+        "extra_masses": spec.masses,
+        "sensor_noise": spec.noise,
+    }
 
 
 class RandomisedEnv(gym.Env):
     """A new randomised training episode at every reset, drawn from a generator seeded once.
 
-    Envs are built once per (friction, terrain, limits) and reused, with ``lean_info`` (the
+    Envs are built once per (terrain, limits) and reused, friction, payload and noise changed in
+    place at a reset (no model compile), with ``lean_info`` (the
     reward needs only command, velocity and termination). ``info["episode_spec"]`` at reset
     holds the spec's JSON. With ``base_policy`` (an :class:`agents.Policy`), an action corrects
     that policy's residuals: the stack gets ``clip(base(obs) + clip(action))``, and the reward's
@@ -312,7 +332,7 @@ class RandomisedEnv(gym.Env):
         return self._reset_episode(sample_episode(self._rng, self.config))
 
     def _reset_episode(self, episode: TrainingEpisode):
-        key = _world_key(episode)
+        key = _build_key(episode)
         env = self._envs.get(key)
         if env is None:  # a new world: build its env, drop the previous one (payloads rarely repeat)
             self.close()

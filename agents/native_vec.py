@@ -12,8 +12,8 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from agents.envs import (
     RandomisationConfig,
+    _build_key,
     _episode_reset_options,
-    _world_key,
     _world_options,
     sample_episode,
 )
@@ -68,7 +68,7 @@ class RandomisedVecEnv(VecEnv):
     def _restart(self, i: int) -> tuple[np.ndarray, dict]:
         """Draw env i's next episode and start it (its world's env rebuilt when the world changes)."""
         episode = sample_episode(self._rngs[i], self.config)
-        key = _world_key(episode)
+        key = _build_key(episode)
         rebuild = None
         if key != self._keys[i]:
             rebuild = _world_options(episode)

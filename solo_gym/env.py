@@ -141,7 +141,8 @@ JOINT_TARGET_KD = 0.3
 TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
-RESET_OPTIONS = ("command", "pushes")
+RESET_OPTIONS = ("command", "pushes", "friction", "extra_masses", "sensor_noise")
+_WORLD_OPTIONS = ("friction", "extra_masses", "sensor_noise")  # a new world at a reset, no compile
 # What info holds with lean_info=True (besides the keys of events: error, push_force).
 LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
 _PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
@@ -586,7 +587,10 @@ class Solo12Env(gym.Env):
         """Start an episode: robot standing at q_init (jittered), command drawn or overridden.
 
         ``options``: ``{"command": ...}`` (as the ``command`` argument) and ``{"pushes": ...}``
-        (a sequence of BasePush) override the env's for this episode.
+        (a sequence of BasePush) override the env's for this episode. ``"friction"``,
+        ``"extra_masses"`` and ``"sensor_noise"`` (as the arguments) change the env's world from
+        this episode on, in place (no model compile: :func:`solo_gym.model.set_world`); the
+        episode is then the one of an env built with them.
         """
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}: {options!r}")
@@ -595,6 +599,8 @@ class Solo12Env(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; valid: {', '.join(RESET_OPTIONS)}")
         pushes = check_instances(options.get("pushes", self._pushes), BasePush, "pushes")
+        if any(name in options for name in _WORLD_OPTIONS):
+            self._set_world(options)
         super().reset(seed=seed)
         spec = options.get("command", self._command_spec)
         self.command = make_command(spec, rng=self.np_random, duration=self._episode_duration)
@@ -659,6 +665,22 @@ class Solo12Env(gym.Env):
         if pending.push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = 0.0
         return self._finish_step(pending.action, extra, error, pending.push_force)
+
+    def _set_world(self, options: Mapping[str, Any]) -> None:
+        """Take the reset's friction, extra masses and sensor noise (validated as the constructor does)."""
+        config = self.model_config
+        masses = check_instances(options.get("extra_masses", config.extra_masses), ExtraMass, "extra_masses")
+        world = replace(config, friction=options.get("friction", config.friction), extra_masses=masses)
+        if "sensor_noise" in options:
+            noise = options["sensor_noise"]
+            if noise is not None and not isinstance(noise, SensorNoise):
+                raise TypeError(f"sensor_noise must be a SensorNoise or None, got {type(noise).__name__}")
+            if noise is not None and noise.active and self.stack is None:
+                raise ValueError("sensor_noise acts on the readings the stack gets: it needs a controller")
+            self._noise_hook = SensorNoiseHook(noise) if noise is not None and noise.active else None
+        if world != config:
+            self.physics.set_world(world)
+            self.model_config = world
 
     # --- controller mode -----------------------------------------------------------------
     def _reset_controller(self, q_joints: np.ndarray) -> None:

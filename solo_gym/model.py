@@ -677,6 +677,42 @@ def add_point_masses(model: mujoco.MjModel, data: mujoco.MjData, body: int, mass
     mujoco.mj_setConst(model, data)
 
 
+def set_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -> None:
+    """Give ``model`` the friction and extra masses of ``config`` in place, without compiling.
+
+    ``model`` is :func:`build_model`'s of a config that differs from ``config`` at most in
+    ``friction`` and ``extra_masses``: the ground's geoms (floor, heightfield patches, field
+    pool) get the friction as :func:`build_spec` gives it, the base its compiled mass, CoM and
+    inertia with the point masses merged as :func:`add_point_masses` does (``mj_setConst``
+    then, which uses ``data`` as scratch: reset it after). The same arrays as compiling
+    ``config``, so the same simulation.
+    """
+    names = [FLOOR_GEOM] + [f"{FIELD_BOX}_{i}" for i in range(model.ngeom)]
+    for name in names:
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if g < 0 and name != FLOOR_GEOM:
+            break  # the pool's boxes are numbered from 0
+        model.geom_friction[g, 0] = config.friction
+    if config.terrain_height > 0:
+        if config.terrain_friction_spread <= 0:
+            model.geom_friction[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TERRAIN_GEOM), 0] = config.friction
+        else:
+            frictions = friction_patches(config)
+            for i, j in np.ndindex(frictions.shape):
+                g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{TERRAIN_GEOM}_{i}_{j}")
+                model.geom_friction[g, 0] = float(frictions[i, j])
+    bare_config = replace(config, extra_masses=(), friction=1.0)
+    pool = 0 if config.field is None else field_pool_size(config.field)
+    bare = _compiled(replace(bare_config, field=None), pool)  # cached: one compile per ground
+    base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+    for name in ("body_mass", "body_ipos", "body_inertia", "body_iquat"):
+        getattr(model, name)[base] = getattr(bare, name)[base]
+    if config.extra_masses:
+        add_point_masses(model, data, base, config.extra_masses)
+    else:
+        mujoco.mj_setConst(model, data)
+
+
 def build_model(config: ModelConfig = ModelConfig()) -> mujoco.MjModel:
     """Return a fresh MjModel of Solo-12 (compiled once per config, then copied).
 
@@ -798,6 +834,10 @@ class Physics:
     def from_config(cls, config: ModelConfig = ModelConfig()) -> Physics:
         """Build the model from ``config`` and wrap it."""
         return cls(build_model(config), config.field)
+
+    def set_world(self, config: ModelConfig) -> None:
+        """Take ``config``'s friction and extra masses without recompiling (:func:`set_world`); reset after."""
+        set_world(self.model, self.data, config)
 
     def set_field(self, field: FieldLayout | None) -> None:
         """Place another field (or none) in the model's pool, without recompiling, and forward."""
