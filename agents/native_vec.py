@@ -65,9 +65,10 @@ class RandomisedVecEnv(VecEnv):
         super().__init__(len(seeds), observation_space, action_space)
 
     # ------------------------------------------------------------------ episodes
-    def _restart(self, i: int) -> tuple[np.ndarray, dict]:
-        """Draw env i's next episode and start it (its world's env rebuilt when the world changes)."""
-        episode = sample_episode(self._rngs[i], self.config)
+    def _restart(self, i: int, episode=None) -> tuple[np.ndarray, dict]:
+        """Start env i's next episode (drawn here unless given); its env rebuilt for another ground or limits."""
+        if episode is None:
+            episode = sample_episode(self._rngs[i], self.config)
         key = _build_key(episode)
         rebuild = None
         if key != self._keys[i]:
@@ -82,10 +83,11 @@ class RandomisedVecEnv(VecEnv):
         self._last_obs[i] = obs
         return obs, info
 
-    def _build(self) -> None:
+    def _build(self, episodes: list) -> None:
+        """Build the envs for the first episodes (their grounds and limits)."""
         from solo_gym.vector import NativeVectorEnv
 
-        episodes = [sample_episode(np.random.default_rng(0), self.config)] * self.num_envs  # replaced at reset
+        self._keys = [_build_key(e) for e in episodes]
         self._vec = NativeVectorEnv(
             self.num_envs,
             threads=self._threads,
@@ -98,12 +100,13 @@ class RandomisedVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ SB3's VecEnv
     def reset(self):
-        if self._vec is None:
-            self._build()
         for i, seed in enumerate(self._seeds):
             if seed is not None:
                 self._rngs[i] = np.random.default_rng(seed)
-        infos = [self._restart(i)[1] for i in range(self.num_envs)]
+        episodes = [sample_episode(rng, self.config) for rng in self._rngs]
+        if self._vec is None:
+            self._build(episodes)
+        infos = [self._restart(i, episode)[1] for i, episode in enumerate(episodes)]
         self.reset_infos = infos
         self._reset_seeds()
         self._reset_options()
