@@ -279,29 +279,29 @@ class NativeTickCore:
         return dict(zip(_COUNTER_NAMES, self._impl.counters(), strict=True))
 
     def plan(self) -> CorePlan:
-        s = self._impl.state()
-        applied = self._impl.applied()
+        """Return the plan after a tick in one native call (copies)."""
+        tick, odom_xy, odom_yaw, contacts, heuristic, optimised, valid, feet, forces, f_qp, applied = self._impl.plan()
         if applied is not None:
-            solve_tick, odom_xy, yaw_ref, states, footholds, contacts = applied
+            solve_tick, solve_xy, yaw_ref, states, footholds, solve_contacts = applied
             applied = AppliedSolution(
                 int(solve_tick),
-                odom_xy,
+                solve_xy,
                 float(yaw_ref),
                 states,
                 None if footholds is None else footholds.reshape(-1, N_LEGS, 3),
-                contacts,
+                solve_contacts,
             )
         return CorePlan(
-            tick=s["tick_index"],
-            odom_xy=s["odom_xy"],
-            odom_yaw=float(s["odom_yaw"]),
-            contacts=np.array(self._impl.gait.contacts_now(), dtype=bool),
-            heuristic_targets_o=s["heuristic_targets_o"],
-            opt_targets_o=s["opt_targets_o"],
-            opt_valid=np.array(s["opt_valid"], dtype=bool),
-            feet_desired_o=s["swing_pos"],
-            forces_mpc_h=s["last_forces"],
-            forces_wbc_h=self.wbc_output.f_qp if s["tick_index"] > 0 else None,
+            tick=tick,
+            odom_xy=odom_xy,
+            odom_yaw=float(odom_yaw),
+            contacts=contacts,
+            heuristic_targets_o=heuristic,
+            opt_targets_o=optimised,
+            opt_valid=valid,
+            feet_desired_o=feet,
+            forces_mpc_h=forces,
+            forces_wbc_h=f_qp,
             applied=applied,
         )
 

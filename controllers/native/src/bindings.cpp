@@ -171,6 +171,32 @@ nb::tuple wbc_output_tuple(const WBCOutput& o) {
                         o.f_comp, o.delta_qddot_base, o.delta_f, o.ik_time, o.qp_time);
 }
 
+nb::object applied_tuple(const ControlStack& self) {
+  // The applied solution for snapshots: (solve_tick, odom_xy, yaw_ref, states, footholds, contacts).
+  const Pending* p = self.applied();
+  if (p == nullptr) {
+    return nb::none();
+  }
+  const int n = static_cast<int>(p->contacts.size());
+  Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> states(n, 12);
+  for (int k = 0; k < n * 12 && k < static_cast<int>(p->states.size()); ++k) {
+    states.data()[k] = p->states[k];
+  }
+  nb::object footholds = nb::none();
+  if (!p->footholds.empty()) {
+    Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> f(n, 3 * N_LEGS);
+    std::copy(p->footholds.begin(), p->footholds.end(), f.data());
+    footholds = nb::cast(f);
+  }
+  Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
+  for (int k = 0; k < n; ++k) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      flags(k, i) = p->contacts[k][i];
+    }
+  }
+  return nb::make_tuple(p->solve_tick, p->odom_xy, p->yaw_ref, states, footholds, flags);
+}
+
 }  // namespace
 }  // namespace solo
 
@@ -510,31 +536,23 @@ NB_MODULE(_native, m) {
           "mpc"_a.none(), "latency_ticks"_a, "latency_measured"_a, nb::keep_alive<1, 2>())
       .def_prop_ro("solves_mpc", &ControlStack::solves_mpc)
       .def("python_mpc_due", &ControlStack::python_mpc_due)
-      .def("applied",
-           [](const ControlStack& self) -> nb::object {
-             // The applied solution for snapshots: (solve_tick, odom_xy, yaw_ref, states, footholds, contacts).
-             const Pending* p = self.applied();
-             if (p == nullptr) {
-               return nb::none();
+      .def("applied", [](const ControlStack& self) { return applied_tuple(self); })
+      .def("plan",
+           [](const ControlStack& self) {
+             // The fields of controllers.stack.CorePlan in one call (snapshots read them every logged step):
+             // (tick, odom_xy, odom_yaw, contacts, heuristic_targets_o, opt_targets_o, opt_valid,
+             // feet_desired_o, forces_mpc_h, forces_wbc_h or None before a tick, applied or None).
+             const Contacts& now = self.gait.contacts_now();
+             const Eigen::Matrix<bool, N_LEGS, 1> contacts = Eigen::Map<const Eigen::Matrix<bool, N_LEGS, 1>>(now.data());
+             const Eigen::Matrix<bool, N_LEGS, 1> valid =
+                 Eigen::Map<const Eigen::Matrix<bool, N_LEGS, 1>>(self.opt_valid.data());
+             nb::object f_qp = nb::none();
+             if (self.tick_index > 0) {
+               f_qp = nb::cast(Vec12(self.wbc.output().f_qp));
              }
-             const int n = static_cast<int>(p->contacts.size());
-             Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> states(n, 12);
-             for (int k = 0; k < n * 12 && k < static_cast<int>(p->states.size()); ++k) {
-               states.data()[k] = p->states[k];
-             }
-             nb::object footholds = nb::none();
-             if (!p->footholds.empty()) {
-               Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> f(n, 3 * N_LEGS);
-               std::copy(p->footholds.begin(), p->footholds.end(), f.data());
-               footholds = nb::cast(f);
-             }
-             Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
-             for (int k = 0; k < n; ++k) {
-               for (int i = 0; i < N_LEGS; ++i) {
-                 flags(k, i) = p->contacts[k][i];
-               }
-             }
-             return nb::make_tuple(p->solve_tick, p->odom_xy, p->yaw_ref, states, footholds, flags);
+             return nb::make_tuple(self.tick_index, self.odom_xy, self.odom_yaw, contacts, self.heuristic_targets_o,
+                                   self.opt_targets_o, valid, self.swing.pos, self.last_forces, f_qp,
+                                   applied_tuple(self));
            })
       .def(
           "set_foothold_regions",
