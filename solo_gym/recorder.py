@@ -59,6 +59,10 @@ the reference shows as a gap between the two paths, not between the robot and it
 Several episodes can share one recording (:func:`paired_recording`): each recorder then logs
 under its own entity root (``<root>/world/...``, ``<root>/plots/...``), all on the same
 timeline from t = 0, and :func:`paired_blueprint` shows a 3D view per root over shared plots.
+The rows run the same case, so they share one reference: its series (vx, vy, wz and the
+reference height) are logged once under ``reference/plots/...`` (by the rows in turn, each
+adding the times past those already sent, so it spans the longest row), and each row's plots
+hold its measured series alone.
 
 Rerun is an optional extra: importing this module works without it; building a recorder then
 raises ``ImportError`` naming ``pip install 'solo-gym[viz]'``. Viewers (``spawn=True``: native
@@ -80,6 +84,7 @@ import tempfile
 import time
 import urllib.parse
 import warnings
+import weakref
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -134,6 +139,7 @@ PLOT_MPC_ITERATIONS = "plots/mpc/iterations"
 PLOT_MPC_SUCCESS = "plots/mpc/success"
 PLOT_MPC_FAILURES = "plots/mpc/failures"
 LOG_MPC_STATUS = "log/mpc_status"
+REFERENCE_ROOT = "reference"  # a paired recording's one reference (vx, vy, wz, height), shared by its rows
 
 # --- Drawing constants -------------------------------------------------------------------------
 FORCE_SCALE = 0.01  # metres of arrow per newton (m g / 2 ≈ 12 N → 12 cm)
@@ -151,9 +157,13 @@ RESIDUAL_COLOR = (255, 230, 40)
 ROW_COLORS = ((235, 235, 235), (60, 200, 255), (255, 160, 40), (120, 230, 110), (250, 90, 170), (180, 140, 255))
 MESH_COLOR = (205, 205, 210)
 FLUSH_EVERY = 100  # env steps between sends to a live viewer (2 s of simulated time at 50 Hz)
-FLUSH_EVERY_FILE = 500  # env steps between sends to a file only (fewer, larger sends cost less per step)
+FLUSH_EVERY_FILE = 2500  # env steps between sends to a file only (50 s: fewer, larger sends cost less per step)
 VIEWER_START_TIMEOUT = 30.0  # seconds to wait for a rerun process to listen
 LOCALHOST = "127.0.0.1"
+
+
+# Per recording stream: the last time of the shared reference sent (paired recordings' rows, one after another).
+_REFERENCE_SENT: weakref.WeakKeyDictionary[Any, dict[str, float]] = weakref.WeakKeyDictionary()
 
 
 def _require_rerun() -> None:
@@ -358,16 +368,21 @@ def entity(root: str, path: str) -> str:
 
 
 def row_root(label: str, taken: Sequence[str] = ()) -> str:
-    """Return a plain entity root (letters, digits, _ - .) for the row ``label``, unlike those ``taken``."""
+    """Return a plain entity root (letters, digits, _ - .) for the row ``label``, unlike those ``taken``.
+
+    Never ``REFERENCE_ROOT`` (the reference the rows of a paired recording share).
+    """
     root = re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_") or "row"
     unique, k = root, 2
-    while unique in taken:
+    while unique in taken or unique == REFERENCE_ROOT:
         unique, k = f"{root}_{k}", k + 1
     return unique
 
 
 def paired_blueprint(rows: Sequence[tuple[str, str]]) -> Any:
     """Return the layout of a paired recording: a 3D view per row over shared vx and base-height plots.
+
+    The plots draw each row's measured series and the one reference the rows share (``REFERENCE_ROOT``).
 
     ``rows``: (entity root, label) of each row, in the order of the views (left to right).
     """
@@ -393,7 +408,11 @@ def paired_blueprint(rows: Sequence[tuple[str, str]]) -> Any:
             )
         )
     plots = [
-        rrb.TimeSeriesView(origin="/", name=name, contents=[f"+ /{entity(root, path)}" for root, _ in rows])
+        rrb.TimeSeriesView(
+            origin="/",
+            name=name,
+            contents=[f"+ /{entity(root, path)}" for root, _ in rows] + [f"+ /{entity(REFERENCE_ROOT, path)}"],
+        )
         for path, name in ((PLOT_VX, "vx (m/s): measured vs reference"), (PLOT_HEIGHT, "base height (m) vs reference"))
     ]
     return rrb.Blueprint(
@@ -513,6 +532,9 @@ class RerunRecorder(gym.Wrapper):
         root: the entity root of everything logged ("" for none: ``world/...``, ``plots/...``).
         label: the row's name in front of its plot series' names (e.g. "linear vx measured").
         color: RGB of its measured series in the plots (default light grey).
+        shared_reference: log the reference series once for all rows of the recording, under
+            ``REFERENCE_ROOT``, instead of beside each row's measured ones (default: with
+            ``recording=`` and a ``root``, the rows of a :func:`paired_recording`).
 
     At least one of ``path``, ``spawn``, ``serve`` and ``recording`` is required; the first three combine.
     """
@@ -531,6 +553,7 @@ class RerunRecorder(gym.Wrapper):
         root: str = "",
         label: str | None = None,
         color: tuple[int, int, int] = BASE_PATH_COLOR,
+        shared_reference: bool | None = None,
     ) -> None:
         _require_rerun()
         if recording is not None and (path or spawn or serve):
@@ -567,6 +590,9 @@ class RerunRecorder(gym.Wrapper):
         self._label = label
         self._color = tuple(color)
         self._owns_recording = recording is None
+        if shared_reference is None:
+            shared_reference = recording is not None and bool(self._root)
+        self._shared_reference = bool(shared_reference)
 
         if recording is None:
             self.recording = rr.RecordingStream(app_id)
@@ -651,7 +677,7 @@ class RerunRecorder(gym.Wrapper):
         self._in_contact[:] = True
         self._record(info)
         if self._has_stack:
-            self._in_contact = self._rows["measured"][-1].copy()  # standing feet have not landed
+            self._in_contact = self._rows.measured[self._rows.n - 1].copy()  # standing feet have not landed
         return obs, info
 
     def step(self, action):
@@ -678,7 +704,7 @@ class RerunRecorder(gym.Wrapper):
         self._last_command = np.asarray(info.get("command", self._last_command), dtype=float)
         if self._global_step % self.every == 0 or terminated or truncated:
             self._record(info)
-        if len(self._times) >= self.flush_every:
+        if self._rows.n >= self.flush_every:
             self._flush()
         return obs, reward, terminated, truncated, info
 
@@ -718,7 +744,16 @@ class RerunRecorder(gym.Wrapper):
             ),
             static=True,
         )
+        shared = self._shared_reference
         for path, name in ((PLOT_VX, "vx"), (PLOT_VY, "vy"), (PLOT_WZ, "wz")):
+            if shared:
+                log(path, rr.SeriesLines(names=[f"{named}{name} measured"], colors=[self._color]), static=True)
+                recording.log(
+                    entity(REFERENCE_ROOT, path),
+                    rr.SeriesLines(names=[f"{name} reference"], colors=[REFERENCE_PATH_COLOR]),
+                    static=True,
+                )
+                continue
             log(
                 path,
                 rr.SeriesLines(
@@ -730,7 +765,13 @@ class RerunRecorder(gym.Wrapper):
         from controllers.robot import JOINT_NAMES
 
         log(PLOT_TORQUE, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
-        heights = [f"{named}base height"] + ([f"{named}reference height"] if self._has_stack else [])
+        heights = [f"{named}base height"] + ([f"{named}reference height"] if self._has_stack and not shared else [])
+        if shared and self._has_stack:
+            recording.log(
+                entity(REFERENCE_ROOT, PLOT_HEIGHT),
+                rr.SeriesLines(names=["reference height"], colors=[REFERENCE_PATH_COLOR]),
+                static=True,
+            )
         log(
             PLOT_HEIGHT,
             rr.SeriesLines(names=heights, colors=[self._color, REFERENCE_PATH_COLOR][: len(heights)]),
@@ -862,54 +903,56 @@ class RerunRecorder(gym.Wrapper):
         self._ref_pose = _GroundPose(pose.x + dx, pose.y + dy, pose.yaw + wz * dt)
 
     def _clear_buffers(self) -> None:
-        self._times: list[float] = []
-        self._rows: dict[str, list] = {}
+        """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""
+        if not hasattr(self, "_rows"):
+            model = self._physics.model
+            self._rows = _Rows(self.flush_every, len(self._bodies), model.nu)
+        self._rows.n = 0
         self._status_log: list[tuple[float, str]] = []
 
-    def _put(self, key: str, value: Any) -> None:
-        self._rows.setdefault(key, []).append(value)
-
     def _record(self, info: dict[str, Any]) -> None:
-        """Buffer the raw state of this step (the env has just been reset or stepped).
+        """Copy the raw state of this step into the next buffer row (the env has just been reset or stepped).
 
         Only copies here; frame conversions run vectorised over all rows at the next flush.
         """
         data = self._physics.data
         t = self._time_offset + float(info.get("time", 0.0))
         self._last_time = t
-        self._times.append(t)
-        put = self._put
-        put("xpos", data.xpos[1:].copy())
-        put("xquat", data.xquat[1:].copy())
-        put("base", data.qpos[0:7].copy())
-        put("velocity", np.asarray(info.get("base_velocity", np.zeros(3)), dtype=float))
-        put("command", np.asarray(info.get("command", np.zeros(3)), dtype=float))
-        put("torque", data.actuator_force.copy())
+        rows = self._rows
+        i = rows.next_row()
+        rows.time[i] = t
+        rows.xpos[i] = data.xpos[1:]
+        rows.xquat[i] = data.xquat[1:]
+        rows.base[i] = data.qpos[0:7]
+        rows.velocity[i] = info.get("base_velocity", 0.0)
+        rows.command[i] = info.get("command", 0.0)
+        rows.torque[i] = data.actuator_force
         stack = self._base_env.stack if self._has_stack else None
         if stack is None:
             pose = self._ref_pose
-            put("ref_pose", (pose.x, pose.y, pose.yaw))
+            rows.ref_pose[i] = (pose.x, pose.y, pose.yaw)
             return
         snap = stack.snapshot()
-        put("snap", snap)
+        rows.snaps.append(snap)
         pose = self._solve_poses.get(snap.solution_tick)
-        put("solve_pose", None if pose is None else (pose.x, pose.y, pose.yaw))
-        put("feet", data.site_xpos[self._physics.foot_sites].copy())
+        rows.solve_poses.append(None if pose is None else (pose.x, pose.y, pose.yaw))
+        feet = data.site_xpos[self._physics.foot_sites]
+        rows.feet[i] = feet
         ncon = data.ncon
         geoms = data.contact.geom[:ncon].ravel() if ncon else np.empty(0, dtype=int)
         measured = (geoms[:, None] == self._foot_geoms).any(axis=0)
-        put("measured", measured)
+        rows.measured[i] = measured
         landed = measured & ~self._in_contact  # first contact after a swing: a touchdown
         if landed.any():
-            self._touchdowns[landed] = data.site_xpos[self._physics.foot_sites][landed]
+            self._touchdowns[landed] = feet[landed]
             self._touchdowns[landed, 2] -= _foot_radius()  # the ground point under the foot sphere
         self._in_contact = measured
-        put("touchdowns", self._touchdowns.copy())
-        put("pending", self._pending)
+        rows.touchdowns[i] = self._touchdowns
+        rows.pending.append(self._pending)
         if snap.mpc_status != self._last_status:
             self._last_status = snap.mpc_status
             self._status_log.append((t, f"MPC status: {snap.mpc_status}"))
-        put("failed", snap.mpc_failures > self._failures_seen)  # a failure since the last logged step
+        rows.failed[i] = snap.mpc_failures > self._failures_seen  # a failure since the last logged step
         self._failures_seen = snap.mpc_failures
 
     # ------------------------------------------------------------------ sending
@@ -928,44 +971,67 @@ class RerunRecorder(gym.Wrapper):
 
     def _flush(self) -> None:
         """Convert the buffered rows to the world and send them as columns, one call per entity."""
-        n = len(self._times)
+        rows = self._rows
+        n = rows.n
         if n == 0:
             return
         rec = self.recording
-        rows = self._rows
-        index = [rr.TimeColumn(TIMELINE, duration=np.asarray(self._times))]
+        index = [rr.TimeColumn(TIMELINE, duration=rows.time[:n].copy())]
 
         def send(path: str, columns) -> None:
             rec.send_columns(self._at(path), indexes=index, columns=columns)
 
-        xpos = np.asarray(rows["xpos"])  # (n, bodies, 3)
-        xquat = np.asarray(rows["xquat"])[:, :, [1, 2, 3, 0]]  # wxyz -> xyzw
+        xpos = rows.xpos[:n]  # (n, bodies, 3)
+        xquat = rows.xquat[:n][:, :, [1, 2, 3, 0]]  # wxyz -> xyzw
         for k, (_, name) in enumerate(self._bodies):
             send(f"{ROBOT}/{name}", rr.Transform3D.columns(translation=xpos[:, k], quaternion=xquat[:, k]))
-        base = np.asarray(rows["base"])  # (n, 7) position, quaternion wxyz
+        base = rows.base[:n]  # (n, 7) position, quaternion wxyz
         base_pose = _Poses(base[:, 0], base[:, 1], yaw_from_quat_wxyz(base[:, 3:7]))  # h on the floor, per row
-        measured = np.stack([np.asarray(rows["velocity"]), np.asarray(rows["command"])], axis=2)  # (n, 3, 2)
-        for k, entity in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
-            send(entity, rr.Scalars.columns(scalars=measured[:, k]))
-        send(PLOT_TORQUE, rr.Scalars.columns(scalars=np.asarray(rows["torque"])))
-        if self._has_stack:
-            height = np.column_stack([base[:, 2], np.full(n, float(self.env.unwrapped.stack.base_height_ref))])
+        velocity, command = rows.velocity[:n], rows.command[:n]
+        height_ref = np.full(n, float(self._base_env.stack.base_height_ref)) if self._has_stack else None
+        if self._shared_reference:
+            for k, path in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
+                send(path, rr.Scalars.columns(scalars=velocity[:, k]))
+            send(PLOT_HEIGHT, rr.Scalars.columns(scalars=base[:, 2]))
+            self._send_shared_reference(rows.time[:n], command, height_ref)
         else:
-            height = base[:, 2]
-        send(PLOT_HEIGHT, rr.Scalars.columns(scalars=height))
+            measured = np.stack([velocity, command], axis=2)  # (n, 3, 2)
+            for k, path in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
+                send(path, rr.Scalars.columns(scalars=measured[:, k]))
+            height = base[:, 2] if height_ref is None else np.column_stack([base[:, 2], height_ref])
+            send(PLOT_HEIGHT, rr.Scalars.columns(scalars=height))
+        send(PLOT_TORQUE, rr.Scalars.columns(scalars=rows.torque[:n]))
         send(TRAJ_BASE, rr.LineStrips3D.columns(strips=self._path_segments(base[:, :2], "base")))
 
         if not self._has_stack:
-            ref = np.asarray(rows["ref_pose"])
+            ref = rows.ref_pose[:n]
             send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(ref[:, :2], "ref")))
         else:
             self._flush_plan(send, n, base_pose)
         self._clear_buffers()
 
+    def _send_shared_reference(self, times: np.ndarray, command: np.ndarray, height_ref: np.ndarray | None) -> None:
+        """Send the reference rows later than those the recording's rows have sent (one series for all)."""
+        sent = _REFERENCE_SENT.setdefault(self.recording, {})
+        new = times > sent.get("until", -math.inf)
+        if not new.any():
+            return
+        sent["until"] = float(times[new][-1])
+        index = [rr.TimeColumn(TIMELINE, duration=times[new])]
+        paths = [PLOT_VX, PLOT_VY, PLOT_WZ]
+        for k, path in enumerate(paths):
+            self.recording.send_columns(
+                entity(REFERENCE_ROOT, path), indexes=index, columns=rr.Scalars.columns(scalars=command[new, k])
+            )
+        if height_ref is not None:
+            self.recording.send_columns(
+                entity(REFERENCE_ROOT, PLOT_HEIGHT), indexes=index, columns=rr.Scalars.columns(scalars=height_ref[new])
+            )
+
     def _flush_plan(self, send, n: int, h: _Poses) -> None:
         """Send the stack's plan of the buffered rows (frames: module docstring)."""
         rows = self._rows
-        snaps = rows["snap"]
+        snaps = rows.snaps
         odom = _Poses(
             np.array([s.odom_xy[0] for s in snaps]),
             np.array([s.odom_xy[1] for s in snaps]),
@@ -1002,7 +1068,7 @@ class RerunRecorder(gym.Wrapper):
         send(FEET_TRAIL, rr.LineStrips3D.columns(strips=trail.reshape(-1, 2, 3), class_ids=per_foot).partition(fours))
 
         # Forces at the feet' contact points, the two sets side by side along the base x axis.
-        contact_pts = np.asarray(rows["feet"]).copy()
+        contact_pts = rows.feet[:n].copy()
         contact_pts[:, :, 2] -= _foot_radius()
         side = np.zeros((n, 1, 3))
         side[:, 0, 0], side[:, 0, 1] = np.cos(h.yaw), np.sin(h.yaw)
@@ -1029,7 +1095,7 @@ class RerunRecorder(gym.Wrapper):
                 np.array([s.solution_yaw for s in picked]),
             )
             frame = world_from_o.select(has).compose(solve)  # the current base moved back by the odometry
-            cached = [p for p, ok in zip(rows["solve_pose"], has, strict=True) if ok]
+            cached = [p for p, ok in zip(rows.solve_poses, has, strict=True) if ok]
             known = np.array([p is not None for p in cached])
             if known.any():
                 exact = np.array([p for p in cached if p is not None])
@@ -1045,17 +1111,20 @@ class RerunRecorder(gym.Wrapper):
             lengths = np.zeros(n, dtype=int)
             lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(picked))
             send(FOOTHOLDS_MPC, rr.Points3D.columns(positions=world, class_ids=foot).partition(lengths.tolist()))
+        else:  # an empty row per step (as with rows to draw): the same rows whatever the batch
+            send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=np.empty((0, 2, 3))).partition([0] * n))
+            send(FOOTHOLDS_MPC, _no_points(n))
 
         self._flush_residual(send, n)
 
         legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
         planned = np.stack([s.contacts for s in snaps])
         send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * planned))
-        send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * np.asarray(rows["measured"])))
+        send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * rows.measured[:n]))
         send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=np.array([s.mpc_solve_time for s in snaps]) * 1e3))
         send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=np.array([s.mpc_iterations for s in snaps], float)))
         send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=np.array([s.mpc_failures for s in snaps], float)))
-        send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - np.asarray(rows["failed"], dtype=float)))
+        send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - rows.failed[:n]))
         if self._status_log:
             times, texts = zip(*self._status_log, strict=True)
             self.recording.send_columns(
@@ -1067,7 +1136,7 @@ class RerunRecorder(gym.Wrapper):
     def _flush_residual(self, send, n: int) -> None:
         """Send the heuristic alone, the residual as arrows from it, and the measured touchdowns."""
         rows = self._rows
-        pending = rows["pending"]
+        pending = rows.pending
         has = np.array([p is not None for p in pending])
         lengths = np.where(has, N_LEGS, 0).tolist()
         if has.any():
@@ -1092,16 +1161,71 @@ class RerunRecorder(gym.Wrapper):
                     lengths
                 ),
             )
-        touchdowns = np.stack(rows["touchdowns"])  # (n, 4, 3), NaN before a foot's first landing
-        landed = ~np.isnan(touchdowns[..., 0])
-        if landed.any():
-            foot = np.nonzero(landed)[1]
+        else:  # an empty row per step (as with rows to draw): the same rows whatever the batch
+            send(FOOTHOLDS_BASE, _no_points(n))
             send(
-                FOOTHOLDS_TOUCHDOWN,
-                rr.Points3D.columns(positions=touchdowns[landed], class_ids=foot).partition(
-                    landed.sum(axis=1).tolist()
-                ),
+                FOOTHOLDS_RESIDUAL,
+                rr.Arrows3D.columns(origins=np.empty((0, 3)), vectors=np.empty((0, 3))).partition([0] * n),
             )
+        touchdowns = rows.touchdowns[:n]  # (n, 4, 3), NaN before a foot's first landing
+        landed = ~np.isnan(touchdowns[..., 0])
+        foot = np.nonzero(landed)[1]
+        send(
+            FOOTHOLDS_TOUCHDOWN,
+            rr.Points3D.columns(positions=touchdowns[landed], class_ids=foot).partition(landed.sum(axis=1).tolist()),
+        )
+
+
+def _no_points(n: int) -> Any:
+    """Return Points3D columns of ``n`` empty rows."""
+    return rr.Points3D.columns(positions=np.empty((0, 3)), class_ids=np.empty(0, dtype=int)).partition([0] * n)
+
+
+class _Rows:
+    """The buffered steps: preallocated arrays (row k = the k-th logged step) and per-step objects.
+
+    Rows ``[:n]`` are valid; the arrays grow (doubled) if a buffer ever outgrows its capacity.
+    World frame and MuJoCo conventions as read (quaternions wxyz), SI units.
+    """
+
+    def __init__(self, capacity: int, n_bodies: int, n_actuators: int) -> None:
+        self.n = 0
+        self._shapes = {
+            "time": ((), float),  # sim_time, s
+            "xpos": ((n_bodies, 3), float),  # body positions, m
+            "xquat": ((n_bodies, 4), float),  # body orientations, wxyz
+            "base": ((7,), float),  # base position, quaternion wxyz
+            "velocity": ((3,), float),  # measured vx, vy (yaw frame), wz
+            "command": ((3,), float),  # reference vx, vy, wz
+            "torque": ((n_actuators,), float),  # Nm
+            "ref_pose": ((3,), float),  # reference x, y, yaw without a controller
+            "feet": ((N_LEGS, 3), float),  # foot-sphere centres, m
+            "measured": ((N_LEGS,), bool),  # measured contacts
+            "touchdowns": ((N_LEGS, 3), float),  # last touchdowns, NaN before a first one
+            "failed": ((), bool),  # an MPC failure since the previous logged step
+        }
+        self._allocate(capacity)
+
+    def _allocate(self, capacity: int) -> None:
+        old = {name: getattr(self, name) for name in self._shapes} if hasattr(self, "time") else {}
+        for name, (shape, dtype) in self._shapes.items():
+            array = np.empty((capacity, *shape), dtype=dtype)
+            if name in old:
+                array[: self.n] = old[name][: self.n]
+            setattr(self, name, array)
+        self.capacity = capacity
+
+    def next_row(self) -> int:
+        """Return the index of a new row (the object lists restart with an empty buffer)."""
+        i = self.n
+        if i == 0:
+            self.snaps: list = []  # the stack's snapshots
+            self.solve_poses: list = []  # the base ground pose before the applied solve, or None
+            self.pending: list = []  # (x, y, yaw, heuristic_h, residual, turn) of the step, or None
+        elif i == self.capacity:
+            self._allocate(2 * self.capacity)
+        self.n = i + 1
+        return i
 
 
 class _Poses:

@@ -31,6 +31,7 @@ from rerun.chunk import RrdReader  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 N_STEPS = 40  # 0.8 s of the "straight" scenario at 50 Hz
+ROW_ID = "rerun.controls.RowId"  # rerun's id of a row: unique to each send
 
 
 class Recording:
@@ -202,6 +203,53 @@ def test_without_controller_episodes_follow_each_other(tmp_path):
     ref = np.array(rec.column("world/trajectory/reference", "LineStrips3D:strips"))[:, 0]
     # The reference integrates the command: 0.3 m/s for 0.2 s, turning at 0.5 rad/s.
     assert 0.05 < np.linalg.norm(ref[5, 1, :2] - ref[0, 0, :2]) < 0.07
+
+
+def _record_with_state(path: Path, flush_every: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Record a seeded linear walk; return, after each step, the base position and the FL touchdown target.
+
+    Both read from the env itself (MuJoCo, the stack's snapshot), in the world: the target is the
+    snapshot's h target placed on the base's ground pose (x, y, yaw; z = 0 on the floor).
+    """
+    env = rec_mod.RerunRecorder(
+        gym.make(solo_gym.ENV_ID, controller="linear", command="straight"), path=str(path), flush_every=flush_every
+    )
+    env.reset(seed=3)
+    physics, stack = env.unwrapped.physics, env.unwrapped.stack
+    seen = []
+    for _ in range(N_STEPS):
+        env.step(np.zeros(env.action_space.shape))
+        x, y, _, w, qx, qy, qz = physics.data.qpos[0:7]
+        yaw = np.arctan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        c, s = np.cos(yaw), np.sin(yaw)
+        hx, hy = stack.snapshot().touchdown_heuristic_h[0]
+        seen.append((physics.data.xpos[1].copy(), np.array([x + c * hx - s * hy, y + s * hx + c * hy, 0.0])))
+    env.close()
+    return seen
+
+
+def test_columns_sent_at_once_hold_what_each_step_sends_alone(tmp_path):
+    """All rows in one columnar send (at close) = a send per step, value for value, and the env's values."""
+    seen = _record_with_state(tmp_path / "once.rrd", flush_every=10 * N_STEPS)
+    _record_with_state(tmp_path / "each.rrd", flush_every=1)
+    once, each = Recording(tmp_path / "once.rrd"), Recording(tmp_path / "each.rrd")
+    assert once.entities == each.entities
+    wall_clock = "/plots/mpc/solve_time_ms"  # the only value that differs between two runs
+    assert set(once.rows) == set(each.rows) and wall_clock in once.rows
+    for entity in once.rows:
+        if entity != "/log/mpc_status":  # a line when the status changes
+            assert len(once.rows[entity]) == N_STEPS + 1, entity  # the reset and every step
+        if entity != wall_clock:  # rows compared without rerun's own row ids
+            values = [
+                [{k: v for k, v in row.items() if k != ROW_ID} for row in rec.rows[entity]] for rec in (once, each)
+            ]
+            assert values[0] == values[1], entity
+    base = once.single("world/robot/base_link", "Transform3D:translation")
+    target = np.array(once.column("world/footholds/heuristic", "Points3D:positions"))[:, 0]  # FL
+    for step in (0, 7, 20, N_STEPS - 1):
+        row = step + 1  # row 0: the reset
+        np.testing.assert_allclose(base[row], seen[step][0], atol=1e-6)  # float32 in the recording
+        np.testing.assert_allclose(target[row], seen[step][1], atol=1e-6)
 
 
 def test_missing_rerun_gives_install_hint_and_env_still_works(monkeypatch):

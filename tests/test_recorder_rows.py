@@ -166,7 +166,7 @@ def test_compare_record_puts_every_row_of_a_case_on_one_timeline(paired):
     assert outcome.mismatched == [] and outcome.unchecked == []  # the re-run rows equal the stored ones
     assert (out / RESULTS_FILE).read_bytes() == before  # left untouched
     rec = Recording(path)
-    roots = {e.split("/")[1] for e in rec.entities if not e.startswith("/__")}
+    roots = {e.split("/")[1] for e in rec.entities if not e.startswith("/__")} - {recorder.REFERENCE_ROOT}
     assert roots == {"linear", "linear_k_feedback_0.16"}
     for root in roots:
         assert f"/{root}/world/robot/base_link" in rec.entities
@@ -177,7 +177,18 @@ def test_compare_record_puts_every_row_of_a_case_on_one_timeline(paired):
     n = min(len(t_plain), len(t_tuned))
     np.testing.assert_array_equal(t_plain[:n], t_tuned[:n])
     names = rec.static[("/linear_k_feedback_0.16/plots/base_height", "SeriesLines:names")][0]
-    assert names == ["linear@k_feedback=0.16 base height", "linear@k_feedback=0.16 reference height"]
+    assert names == ["linear@k_feedback=0.16 base height"]
+
+    # The rows share one reference: one series (one legend entry) spanning the longest row, each row's
+    # plots its measured series alone.
+    for root in roots:
+        assert np.array(rec.column(f"{root}/plots/velocity/vx", "Scalars:scalars")).shape[1] == 1
+    assert rec.static[("/reference/plots/velocity/vx", "SeriesLines:names")][0] == ["vx reference"]
+    assert rec.static[("/reference/plots/base_height", "SeriesLines:names")][0] == ["reference height"]
+    t_ref = rec.times("reference/plots/velocity/vx")
+    np.testing.assert_array_equal(t_ref, t_plain if len(t_plain) >= len(t_tuned) else t_tuned)  # no time twice
+    reference = np.array(rec.column("reference/plots/velocity/vx", "Scalars:scalars"))[:, 0]
+    assert reference.max() > 0.1  # the push case's walk command (m/s)
 
     # The blueprint: a 3D view per row (named by its label) and the two shared plots.
     reader = RrdReader(path)
@@ -267,4 +278,4 @@ def test_compare_record_from_the_command_line(tmp_path, capsys):
     assert f"recording: {path}" in stdout
     recorder.check_recording(path)
     roots = {e.split("/")[1] for e in Recording(path).entities if not e.startswith("/__")}
-    assert roots == {"linear", "linear_bc_footsteps"}
+    assert roots == {"linear", "linear_bc_footsteps", recorder.REFERENCE_ROOT}
