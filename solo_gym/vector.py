@@ -256,7 +256,8 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     OSQP/DDP workspaces; the pinocchio model they share is immutable, and no pool thread touches
     a Python object. A numerical breakdown of one env's stack ends that env's episode
     (``info["error"]``, termination ``"controller_error"``) while the others go on; a ValueError
-    raised inside env ``i``'s step is raised after the call as ``ValueError("env i: ...")``.
+    raised inside env ``i``'s step is raised after the call as ``ValueError("env i: ...")``, the
+    other envs' steps done and env ``i`` left mid-step (as its own ``step`` leaves it when it raises).
     The vector env itself is not thread-safe: step it from one thread at a time.
 
     ``common`` are Solo12Env options for every env (a controller is required; ``backend`` is
@@ -382,6 +383,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
             and self._runs(self.envs[i].stack.core)
         ]
         in_batch = set(batch)
+        raised, failed = None, set()
         for i, p in enumerate(pending):  # the others step in Python, one by one
             if p is not None and p.ticks is not None and i not in in_batch:
                 try:
@@ -389,8 +391,9 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                 except ControllerError as err:
                     errors[i] = f"{type(err).__name__}: {err}"
                 except ValueError as err:
-                    raise ValueError(f"env {i}: {err}") from err
-        raised = None
+                    failed.add(i)
+                    if raised is None:
+                        raised = ValueError(f"env {i}: {err}")
         if batch:
             results = self._pool.run_plant_ticks(
                 [self.envs[i].stack.core for i in batch],
@@ -400,15 +403,19 @@ class NativeVectorEnv(gym.vector.VectorEnv):
             for i, (_, _, kind, message) in zip(batch, results, strict=True):
                 if kind == _CONTROLLER_ERROR:
                     errors[i] = f"ControllerError: {message}"
-                elif kind != _NO_ERROR and raised is None:
-                    cls = ValueError if kind == _VALUE_ERROR else RuntimeError
-                    raised = cls(f"env {i}: {message}")
+                elif kind != _NO_ERROR:
+                    failed.add(i)  # left mid-step, as the single env's step leaves it when it raises
+                    if raised is None:
+                        cls = ValueError if kind == _VALUE_ERROR else RuntimeError
+                        raised = cls(f"env {i}: {message}")
         obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
         rewards = np.zeros(n, dtype=np.float64)
         terminated = np.zeros(n, dtype=bool)
         truncated = np.zeros(n, dtype=bool)
         infos: dict = {}
         for i, env in enumerate(self.envs):
+            if i in failed:
+                continue
             if pending[i] is None:  # the step after an episode ended starts the next one
                 obs[i], info = env.reset()
             else:

@@ -150,3 +150,41 @@ def test_threads_options_and_closing_twice():
     vec.close()
     with pytest.raises(RuntimeError, match="closed"):
         vec.step(np.zeros(vec.action_space.shape))
+
+
+def test_a_breakdown_in_a_pool_thread_ends_that_env_as_the_single_env_ends_it():
+    # Readings far past what the robot can do (finite): the WBC's torques overflow in C++.
+    from solo_gym.env import Solo12Env
+
+    vec = _vector(3, observation="default")
+    single = Solo12Env(backend="native", **{**COMMON, "observation": "default"})
+    try:
+        vec.reset(seed=0)
+        single.reset(seed=1)
+        for _ in range(3):
+            vec.step(np.zeros(vec.action_space.shape))
+            single.step(np.zeros(single.action_space.shape))
+        for physics in (vec.envs[1].physics, single.physics):
+            physics.data.sensordata[physics.sensor_slices.joint_vel] = 1e300
+        _, _, terminated, _, infos = vec.step(np.zeros(vec.action_space.shape))
+        *_, single_info = single.step(np.zeros(single.action_space.shape))
+        assert terminated.tolist() == [False, True, False]
+        assert infos["termination"][1] == single_info["termination"] == "controller_error"
+        assert infos["error"][1] == single_info["error"]
+        assert single_info["error"].startswith("ControllerError: ")
+    finally:
+        vec.close()
+
+
+def test_bad_input_inside_a_pool_thread_is_a_value_error_naming_the_env():
+    vec = _vector(3, observation="default")
+    try:
+        vec.reset(seed=0)
+        vec.step(np.zeros(vec.action_space.shape))
+        physics = vec.envs[2].physics
+        physics.data.sensordata[physics.sensor_slices.joint_vel] = np.nan
+        with pytest.raises(ValueError, match="env 2: measurement.v_joints: expected finite values"):
+            vec.step(np.zeros(vec.action_space.shape))
+        assert vec.call("time") == (0.04, 0.04, 0.02)  # the others stepped, env 2 left mid-step
+    finally:
+        vec.close()
