@@ -194,6 +194,9 @@ class TerminationConfig:
     min_base_height: float = 0.12  # metres, base origin above the floor (standing: ~0.241)
     max_tilt: float = math.radians(60.0)  # radians between the base z axis and the vertical
     trunk_contact: bool = True  # the trunk box touching the floor is a fall
+    # A lower leg on the ground is a fall: the robot kneels (a trotting robot touches the ground
+    # with its feet only; without this, a robot sinking under a payload rests on its shanks).
+    shank_contact: bool = True
 
 
 # --- reward terms (each a small named function) ---------------------------------------------
@@ -993,9 +996,11 @@ class Solo12Env(gym.Env):
         return np.array([vx_h, vy_h, yaw_rate])
 
     def _fell(self) -> bool:
-        """Return whether the robot has fallen (height, tilt or trunk contact)."""
+        """Return whether the robot has fallen (height, tilt, trunk or shank contact)."""
         cfg = self.termination_config
-        return self.physics.fell(cfg.min_base_height, self._cos_max_tilt, cfg.trunk_contact)  # from the local ground
+        return self.physics.fell(  # from the local ground
+            cfg.min_base_height, self._cos_max_tilt, cfg.trunk_contact, cfg.shank_contact
+        )
 
     def _reward_terms(self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool) -> dict:
         """Return the unweighted reward terms, name -> value (``command``: the applied one)."""

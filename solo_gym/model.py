@@ -812,6 +812,7 @@ class Physics:
         self.floor_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
         self.trunk_geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TRUNK_GEOM)
         self.foot_geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS])
+        self.shank_geoms = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in SHANK_GEOMS])
         self.foot_sites = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, n) for n in FOOT_SITES])
         self.base_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
         self.torque_limit = float(model.actuator_forcerange[0, 1])
@@ -985,9 +986,21 @@ class Physics:
         ncon = self.data.ncon
         return ncon > 0 and bool((self.data.contact.geom[:ncon] == self.trunk_geom).any())
 
-    def fell(self, min_base_height: float, cos_max_tilt: float, trunk_contact: bool = True) -> bool:
+    def shanks_touch_ground(self) -> bool:
+        """Return whether a lower leg (shank capsule) is in contact with the ground.
+
+        Robot geoms collide with the ground only, so any contact of a shank is with the floor,
+        a heightfield or a field's boxes.
+        """
+        ncon = self.data.ncon
+        return ncon > 0 and bool(np.isin(self.data.contact.geom[:ncon], self.shank_geoms).any())
+
+    def fell(
+        self, min_base_height: float, cos_max_tilt: float, trunk_contact: bool = True, shank_contact: bool = False
+    ) -> bool:
         """Return whether the robot has fallen: base lower than ``min_base_height`` m above the local
-        ground, its z axis tilted beyond ``arccos(cos_max_tilt)``, or (``trunk_contact``) the trunk on the ground.
+        ground, its z axis tilted beyond ``arccos(cos_max_tilt)``, (``trunk_contact``) the trunk on
+        the ground or (``shank_contact``) a lower leg on the ground — the robot kneels.
 
         The env's termination check (``TerminationConfig``); on flat ground the same test as
         comparing the base's world z with the height.
@@ -995,6 +1008,8 @@ class Physics:
         if self.base_height() < min_base_height:
             return True
         if self.xmat_base_view[8] < cos_max_tilt:  # base z axis · world z
+            return True
+        if shank_contact and self.shanks_touch_ground():
             return True
         return trunk_contact and self.trunk_touches_floor()
 
