@@ -4,7 +4,9 @@ The same seeded episode (``solo_gym.rollout.run_episode``: a scenario's first ca
 variant, zero residuals or a policy) runs with and without a :class:`solo_gym.recorder.RerunRecorder`
 saving to a temporary ``.rrd``, alternating, ``--repeats`` times; each figure is the median over
 the rounds of the recorded round against the plain one next to it (robust to a machine whose
-load changes while it runs).
+load changes while it runs). A first pair of rounds warms up and is not counted: the process's
+first env and first recorder pay one-time costs (imports, MuJoCo's and rerun's first calls) that
+no later episode pays.
 Two shares are printed: of the whole call (env construction, the episode, the recorder's static
 meshes and its final flush at close), and of the episode loop alone (``timing["wall_time"]``:
 the per-step buffering and the column sends every ``flush_every`` steps). Both include Rerun's
@@ -14,7 +16,7 @@ backend unless ``--backend python`` (the variable ``SOLO_GYM_BACKEND`` is set fo
 The target: at most 5 % of the episode.
 
 Usage: python scripts/bench_recorder.py [--controller linear|nonlinear|footsteps] [--scenario straight]
-       [--duration S] [--repeats R] [--backend native|python] [--policy PATH] [--every K]
+       [--duration S] [--repeats R] [--warmup W] [--backend native|python] [--policy PATH] [--every K]
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ def main() -> None:
     parser.add_argument("--backend", default="native", choices=("native", "python"), help="stack backend")
     parser.add_argument("--policy", help="a footstep policy setting the residuals (default: none)")
     parser.add_argument("--every", type=int, default=1, help="the recorder logs every K-th step (default 1)")
+    parser.add_argument("--warmup", type=int, default=1, help="pairs of rounds run first, not counted (default 1)")
     args = parser.parse_args()
     os.environ["SOLO_GYM_BACKEND"] = args.backend  # before any stack is built
 
@@ -81,7 +84,7 @@ def main() -> None:
         def recorded(env):
             return RerunRecorder(plain(env), path=path, every=args.every)
 
-        for _ in range(args.repeats):
+        for round_ in range(args.warmup + args.repeats):
             this = {}
             for name, wrapper in (("plain", plain), ("recorded", recorded)):
                 start = time.perf_counter()
@@ -92,7 +95,8 @@ def main() -> None:
                 loop = result.timing["wall_time"]
                 this[name] = (call, loop, loop - timed[-1].seconds)
                 backend = result.backend
-            rounds.append(this)
+            if round_ >= args.warmup:
+                rounds.append(this)
             size = os.path.getsize(path)
             os.remove(path)
 
@@ -106,7 +110,8 @@ def main() -> None:
     steps = round(spec.duration / 0.02)
     print(
         f"controller={args.controller} scenario={args.scenario} duration={spec.duration:g} s ({steps} steps) "
-        f"backend={backend} repeats={args.repeats} every={args.every} policy={args.policy or 'none'}"
+        f"backend={backend} repeats={args.repeats} (+{args.warmup} warm-up) every={args.every} "
+        f"policy={args.policy or 'none'}"
     )
     print(f"{'episode loop without recorder':<36} {median(r['plain'][1] for r in rounds):8.3f} s (median)")
     print(f"{'episode loop with recorder':<36} {median(r['recorded'][1] for r in rounds):8.3f} s")
