@@ -75,6 +75,13 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     train.add_argument(
         "--threads", type=positive_int, default=None, help="C++ threads of --envs (default: cores, at most envs)"
     )
+    train.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help="ray: rollouts on --workers Ray actors of --envs envs each, the learner here",
+    )
+    train.add_argument("--address", default=None, help="with --backend ray: the cluster (HOST:PORT, ray://..., auto)")
     train.add_argument("--init", metavar="PATH", help="start from this policy (e.g. the imitation one)")
     train.add_argument(
         "--base-policy", metavar="PATH", help="learn a correction of this policy's residuals (zero = that policy)"
@@ -184,6 +191,8 @@ def _cmd_train(args, argv, cli_error) -> int:
         workers=args.workers,
         envs=args.envs or 0,
         threads=args.threads,
+        backend=args.backend,
+        address=args.address,
         init=args.init,
         n_steps=args.n_steps,
         learning_rate=args.learning_rate,

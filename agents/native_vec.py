@@ -60,9 +60,21 @@ class RandomisedVecEnv(VecEnv):
         self._keys: list[tuple | None] = [None] * len(seeds)
         self._last_obs = np.zeros((len(seeds), FOOTSTEP_OBS_DIM))
         self._actions = None
+        super().__init__(len(seeds), *self.spaces())
+
+    @staticmethod
+    def spaces() -> tuple[gym.spaces.Box, gym.spaces.Box]:
+        """The observation and action space of one env (RandomisedEnv's)."""
+        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
         observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
-        action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
-        super().__init__(len(seeds), observation_space, action_space)
+        return observation_space, gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+
+    def set_seeds(self, seeds: list[int | None]) -> None:
+        """Reseed the envs' generators at the next reset, env i with ``seeds[i]`` (``seed()``, one seed per env)."""
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seeds: expected {self.num_envs} (one per env), got {len(seeds)}")
+        self._seeds = list(seeds)
 
     # ------------------------------------------------------------------ episodes
     def _restart(self, i: int, episode=None) -> tuple[np.ndarray, dict]:

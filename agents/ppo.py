@@ -105,6 +105,8 @@ class TrainConfig:
     # ``threads`` C++ threads (None: one per core, at most envs), instead of one process per worker.
     envs: int = 0
     threads: int | None = None
+    backend: str = "local"  # "ray": rollouts on Ray actors, workers x envs (agents.ray_vec)
+    address: str | None = None  # the Ray cluster (None: a local instance on 127.0.0.1)
     init: str | None = None
     n_steps: int = 512  # rollout steps per worker (per env with envs)
     batch_size: int = 128
@@ -129,6 +131,8 @@ class TrainConfig:
     @property
     def n_envs(self) -> int:
         """Envs a rollout steps at once: ``envs`` when given, else one per worker."""
+        if self.backend == "ray":
+            return self.envs * self.workers
         return self.envs or self.workers
 
 
@@ -192,17 +196,13 @@ def training_vec_env(config: TrainConfig, monitor_prefix: str | None = None):
     ``VecMonitor`` writing ``{monitor_prefix}envs``."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    if config.envs:
-        from agents.native_vec import RandomisedVecEnv
+    if config.envs and config.backend == "ray":
+        from agents.ray_vec import RayVecEnv
 
-        venv = RandomisedVecEnv(
-            config.controller,
-            [config.seed + 1000 * i for i in range(config.envs)],
-            randomisation(config.randomisation),
-            reward_factory=lambda: ResidualReward(reward_config(config.reward)),
-            base_policy=_base_policy(config),
-            threads=config.threads,
-        )
+        venv = RayVecEnv(config, config.workers, config.envs, config.address)
+        return VecMonitor(venv, filename=None if monitor_prefix is None else f"{monitor_prefix}envs")
+    if config.envs:
+        venv = batched_env(config, [config.seed + 1000 * i for i in range(config.envs)])
         return VecMonitor(venv, filename=None if monitor_prefix is None else f"{monitor_prefix}envs")
 
     builders = [
@@ -212,6 +212,20 @@ def training_vec_env(config: TrainConfig, monitor_prefix: str | None = None):
     if config.workers > 1:
         return SubprocVecEnv(builders, start_method="spawn")
     return DummyVecEnv(builders)
+
+
+def batched_env(config: TrainConfig, seeds: list[int]):
+    """Return the batched native training env of ``seeds`` (one env each), on ``config.threads`` threads."""
+    from agents.native_vec import RandomisedVecEnv
+
+    return RandomisedVecEnv(
+        config.controller,
+        list(seeds),
+        randomisation(config.randomisation),
+        reward_factory=lambda: ResidualReward(reward_config(config.reward)),
+        base_policy=_base_policy(config),
+        threads=config.threads,
+    )
 
 
 def _make_eval_env(config: TrainConfig):
@@ -919,7 +933,13 @@ def check_config(config: TrainConfig) -> None:
         raise ValueError(
             f"--record-every must be >= 0 and --record-keep >= 1, got {config.record_every} and {config.record_keep}"
         )
-    if config.envs < 0 or (config.envs and config.workers != 1):
+    if config.backend not in ("local", "ray"):
+        raise ValueError(f"--backend must be local or ray, got {config.backend!r}")
+    if config.backend == "ray" and config.envs < 1:
+        raise ValueError("--backend ray runs --workers actors of --envs envs each: give --envs (>= 1)")
+    if config.backend == "local" and config.address is not None:
+        raise ValueError("--address names a Ray cluster: it needs --backend ray")
+    if config.envs < 0 or (config.envs and config.workers != 1 and config.backend == "local"):
         raise ValueError(
             f"--envs must be >= 0 and runs in one process (--workers 1), got --envs {config.envs} "
             f"--workers {config.workers}"
