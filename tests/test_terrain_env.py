@@ -126,7 +126,8 @@ def test_blind_the_walk_fails_to_cross_and_with_the_map_it_crosses(scenario, var
     (case,) = scenario_cases(scenario, seed=0)
     blind = run_episode(case.spec, variant, keep_series=False).metrics
     mapped = run_episode(replace(case.spec, foothold_map=True), variant, keep_series=False).metrics
-    assert not blind["crossed"] and blind["missteps"] > 0
+    # Blind, a foot lands in a pit or a leg catches an edge (a shank on the ground is a fall).
+    assert not blind["crossed"] and blind["fell"]
     assert mapped["crossed"] and not mapped["fell"] and mapped["missteps"] == 0
     assert mapped["distance"] > blind["distance"]
     assert mapped["distance"] >= case.spec.terrain.layout().field_end + CROSSED_PAST - 0.1  # from x ≈ 0.1 at rest
