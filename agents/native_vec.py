@@ -19,7 +19,29 @@ from agents.envs import (
 )
 
 
-class RandomisedVecEnv(VecEnv):
+class BatchVecEnv(VecEnv):
+    """SB3's per-env attribute calls on a vector env whose envs are one batch: they answer for the
+    batch, once per index asked (no sub-env objects to reach into)."""
+
+    def get_attr(self, attr_name: str, indices=None) -> list:
+        return [getattr(self, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value, indices=None) -> None:
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
+        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        return [indices] if isinstance(indices, int) else list(indices)
+
+
+class RandomisedVecEnv(BatchVecEnv):
     """:class:`RandomisedEnv` ``n_envs`` times over one ``solo_gym.vector.NativeVectorEnv``, as an SB3 ``VecEnv``.
 
     Env ``i`` draws its episodes as ``RandomisedEnv(variant, seeds[i], ...)`` does (reseeded by
@@ -160,20 +182,3 @@ class RandomisedVecEnv(VecEnv):
     def close(self) -> None:
         if self._vec is not None:
             self._vec.close()
-
-    def get_attr(self, attr_name: str, indices=None) -> list:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value, indices=None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def _indices(self, indices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)

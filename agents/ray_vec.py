@@ -17,7 +17,8 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv
+
+from agents.native_vec import BatchVecEnv
 
 logger = logging.getLogger(__name__)
 
@@ -51,7 +52,7 @@ class _Rollout:
         self.venv.close()
 
 
-class RayVecEnv(VecEnv):
+class RayVecEnv(BatchVecEnv):
     """``workers`` Ray actors of ``envs_per_worker`` envs each, stepped together (see the module docstring)."""
 
     def __init__(self, config, workers: int, envs_per_worker: int, address: str | None = None) -> None:
@@ -146,20 +147,3 @@ class RayVecEnv(VecEnv):
             ray.kill(actor)
         if self._started:
             ray.shutdown()
-
-    def get_attr(self, attr_name: str, indices=None) -> list:
-        return [getattr(self, attr_name) for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value, indices=None) -> None:
-        setattr(self, attr_name, value)
-
-    def env_method(self, method_name: str, *args, indices=None, **kwargs) -> list:
-        return [getattr(self, method_name)(*args, **kwargs) for _ in self._indices(indices)]
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def _indices(self, indices) -> list[int]:
-        if indices is None:
-            return list(range(self.num_envs))
-        return [indices] if isinstance(indices, int) else list(indices)

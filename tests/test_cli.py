@@ -10,6 +10,7 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from cli_support import run_cli  # tests/cli_support.py
 from processes import (  # tests/processes.py
     alive,
     children,
@@ -21,31 +22,8 @@ from processes import (  # tests/processes.py
 )
 
 import controllers.mpc
-import solo_gym.compare
-import solo_gym.episodes
-from solo_gym.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture
-def no_episodes(monkeypatch):
-    """Fail the test if an episode or a comparison starts."""
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("an episode ran despite the bad input")
-
-    monkeypatch.setattr(solo_gym.episodes, "run_episode", forbidden)
-    monkeypatch.setattr(solo_gym.compare, "run_compare", forbidden)
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exit_:  # argparse errors
-        code = exit_.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
 
 
 @pytest.mark.parametrize(

@@ -9,37 +9,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_support import run_cli  # tests/cli_support.py
 
-import solo_gym.compare
-import solo_gym.episodes
 from agents.policy import ACTOR_NAME, META_NAME, POLICY_FILE, read_meta
-from solo_gym.cli import main
 from solo_gym.compare import load_records, policy_rows, run_compare
 from solo_gym.episodes import scenario_cases
 from solo_gym.rollout import run_episode
 
 BC_FOOTSTEPS = Path(__file__).resolve().parents[1] / "agents" / "policies" / "bc_footsteps"
 DURATION = 1.0  # seconds per episode: a few steps, enough for the policy to move footholds
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exit_:  # argparse errors
-        code = exit_.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-@pytest.fixture
-def no_episodes(monkeypatch):
-    """Fail the test if an episode or a comparison starts."""
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("an episode ran despite the bad input")
-
-    monkeypatch.setattr(solo_gym.episodes, "run_episode", forbidden)
-    monkeypatch.setattr(solo_gym.compare, "run_compare", forbidden)
 
 
 def test_a_policy_row_runs_the_planned_episodes_on_its_base_variant_and_is_reported(tmp_path):

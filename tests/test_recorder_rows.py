@@ -8,13 +8,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from cli_support import run_cli  # tests/cli_support.py
 from test_recorder import Recording  # tests/test_recorder.py: an .rrd read back with rerun's RrdReader
 
 import solo_gym
 import solo_gym.compare
 import solo_gym.episodes
 from solo_gym import recorder
-from solo_gym.cli import main
 from solo_gym.compare import load_records, parse_record_cases, plan_episodes, record_cases, run_compare, tuned_row
 from solo_gym.compare.store import RESULTS_FILE
 
@@ -24,27 +24,6 @@ from rerun.chunk import RrdReader  # noqa: E402
 POLICIES = Path(__file__).resolve().parents[1] / "agents" / "policies"
 BC_FOOTSTEPS = POLICIES / "bc_footsteps"  # trained on linear
 PUSH = "push/30N-phase3"
-
-
-def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
-    try:
-        code = main(list(argv))
-    except SystemExit as exit_:  # argparse errors
-        code = exit_.code
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-@pytest.fixture
-def no_episodes(monkeypatch):
-    """Fail the test if an episode or a comparison starts."""
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("an episode ran despite the bad input")
-
-    monkeypatch.setattr(solo_gym.episodes, "run_episode", forbidden)
-    monkeypatch.setattr(solo_gym.compare, "run_compare", forbidden)
-    monkeypatch.setattr(solo_gym.compare, "record_cases", forbidden)
 
 
 def _landings(rec: Recording) -> list[tuple[int, int, np.ndarray]]:
