@@ -435,8 +435,16 @@ NB_MODULE(_native, m) {
           [](ControlStack& self, nb::capsule plant, const nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig,
                                                                       nb::device::cpu>& commands) {
             bool diverged = false;
-            const int ticks = self.run_ticks(plant_of(plant), commands.data(),
-                                             static_cast<int>(commands.shape(0)), diverged);
+            const Plant& target = plant_of(plant);
+            const double* rows = commands.data();
+            const int n = static_cast<int>(commands.shape(0));
+            int ticks = 0;
+            {
+              // The step touches no Python object (MuJoCo's warnings are collected in C++): other
+              // Python threads run meanwhile.
+              nb::gil_scoped_release release;
+              ticks = self.run_ticks(target, rows, n, diverged);
+            }
             return nb::make_tuple(ticks, diverged);
           },
           "plant"_a, "commands"_a)
