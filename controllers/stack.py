@@ -10,8 +10,9 @@ footstep expert), the per-period inputs (footstep residual, foothold regions), `
 The tick core has two implementations, chosen in :func:`controllers.backend.make_core`:
 :class:`PythonTickCore` here (the readable reference) and the C++ one
 (``controllers.native.stack.NativeTickCore``), which also solves the built-in MPCs itself (the
-linear QP, the DDP variants' period), so that a whole env step is one native call. A plug-in MPC (any :class:`~controllers.mpc.base.MPCVariant`
-assigned to ``stack.mpc``) is solved in Python at each period on either core.
+linear QP, the DDP variants' period), so that a whole env step is one native call. A plug-in MPC
+(any :class:`~controllers.mpc.base.MPCVariant` assigned to ``stack.mpc``) is solved in Python at
+each period on either core.
 
 Frames: o = odometry frame, where the reference velocity moves the robot (paper Fig. 3);
 h = horizontal frame of the base now (origin at the base, yaw only). The tasks never use
