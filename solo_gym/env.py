@@ -50,6 +50,9 @@ pits below; the local ground is then the tops around the robot. With ``foothold_
 stack is handed, before every MPC period, the tops near the robot as convex regions in its frame
 h (from the true base pose, shifted by ``map_error``): its footstep targets are projected onto
 them and the footsteps MPC keeps its touchdowns inside them.
+With ``steer`` an operator who sees the robot steers it along the x axis, as the paper's
+joystick did (:mod:`solo_gym.steering`): the applied command (the stack's, ``info["command"]``)
+is the clipped profile plus the operator's correction from the true base pose.
 
 A pickled or copied env continues where the original was, with a controller too: the stack
 (whose OSQP workspaces do not pickle) is rebuilt and replayed through the inputs it got since the
@@ -93,6 +96,7 @@ from solo_gym.model import (
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
 from solo_gym.plant import make_plant
 from solo_gym.stack_replay import StackInputLog
+from solo_gym.steering import SteerConfig, steer_correction
 from solo_gym.terrain import FieldLayout, MapRegions
 from solo_gym.tick_stats import TickStats
 from solo_gym.validation import check_bool, check_instances, check_int, check_number
@@ -320,6 +324,10 @@ class Solo12Env(gym.Env):
             them. True or False.
         map_error: (dx, dy) metres in frame h added to the map's regions (a perception error);
             needs ``foothold_map`` when not zero.
+        steer: with a controller, an operator steers the walk along the x axis (True, or the
+            gains as a :class:`solo_gym.steering.SteerConfig`): once per env step, from the true
+            base pose, the applied command gets a clipped proportional correction of the heading
+            (yaw rate) and of the lateral offset from y = 0 (lateral velocity). False: none.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
@@ -364,6 +372,7 @@ class Solo12Env(gym.Env):
         field: FieldLayout | None = None,
         foothold_map: bool = False,
         map_error: Sequence[float] = (0.0, 0.0),
+        steer: bool | SteerConfig = False,
     ) -> None:
         self._init_kwargs = dict(
             controller=controller,
@@ -404,6 +413,7 @@ class Solo12Env(gym.Env):
             field=field,
             foothold_map=foothold_map,
             map_error=map_error,
+            steer=steer,
         )
         if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
             raise ValueError(
@@ -474,6 +484,14 @@ class Solo12Env(gym.Env):
             self.foothold_source = MapRegions(self.map_error)
         elif any(self.map_error):
             raise ValueError(f"map_error shifts the foothold map: it needs foothold_map=True, got {self.map_error}")
+        # The operator's steering (solo_gym.steering): None, or the gains of its correction of the
+        # applied command from the true base pose, once per env step.
+        if isinstance(steer, SteerConfig):
+            self.steer: SteerConfig | None = steer
+        else:
+            self.steer = SteerConfig() if check_bool(steer, "steer") else None
+        if self.steer is not None and controller is None:
+            raise ValueError("steer corrects the command the stack tracks: it needs a controller")
         if stack_config is None:
             stack_config = StackConfig(
                 wbc=WBCConfig(compensation=compensation),
@@ -741,10 +759,11 @@ class Solo12Env(gym.Env):
         residual = action.reshape(N_LEGS, 2) * self.footstep_scale
         stack.set_footstep_residual(residual)
         requested, applied = self._tick_commands()
-        self._stack_log.begin_step(self.ticks_per_step, residual, applied)
+        steered = applied if self.steer is None else applied + self._steer_now()  # clipped count: of applied
+        self._stack_log.begin_step(self.ticks_per_step, residual, steered)
         start = time.perf_counter() if self.timing else 0.0
-        held = applied.ndim == 1
-        commands = np.tile(applied, (self.ticks_per_step, 1)) if held else applied
+        held = steered.ndim == 1
+        commands = np.tile(steered, (self.ticks_per_step, 1)) if held else steered
         plant = make_plant(
             self.backend,
             self.physics,
@@ -865,6 +884,10 @@ class Solo12Env(gym.Env):
             requested = self.command(self._step_count * self.control_period)  # may depend on anything
         return requested, self._clip_command(requested)
 
+    def _steer_now(self) -> np.ndarray:
+        """Return the operator's correction (3,) of the command from the true base pose (solo_gym.steering)."""
+        return steer_correction(self.steer, float(self.physics.qpos_view[1]), self._yaw())
+
     def _push_force_now(self) -> np.ndarray | None:
         """Return the world force (3,) N of the pushes on the base during this step (None: no pushes)."""
         if not self._episode_pushes:
@@ -928,6 +951,8 @@ class Solo12Env(gym.Env):
         """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
         self._step_count += 1
         requested, applied = self._command_now()
+        if self.steer is not None:  # the next step's command: the pose does not change before it
+            applied = applied + self._steer_now()
         if self.stack is None:  # without a controller, the command observed is the one to follow
             self._count_clipped(requested, applied)
         diverged = self.physics.diverged()

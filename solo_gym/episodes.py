@@ -58,6 +58,7 @@ OPTIONAL_FIELDS = (
     "imu_tilt",
     "foothold_map",
     "map_error",
+    "steer",
 )  # EpisodeSpec fields left out of to_dict when None
 
 
@@ -204,6 +205,9 @@ class EpisodeSpec:
     # from the true base pose, shifted by map_error = (dx, dy) m in frame h (a perception error). None: no map.
     foothold_map: bool | None = None
     map_error: tuple[float, float] | None = None  # metres, frame h (None: (0, 0)); needs foothold_map
+    # An operator steers the walk along the x axis from the true base pose (solo_gym.steering), as the
+    # paper's joystick did. None (False is taken as None, so existing specs keep their keys): no operator.
+    steer: bool | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seed", check_int(self.seed, "seed"))
@@ -252,6 +256,11 @@ class EpisodeSpec:
                 "map_error",
                 tuple(check_number(e, "map error (m)", low=-MAX_MAP_ERROR, high=MAX_MAP_ERROR) for e in error),
             )
+
+        if self.steer is not None:
+            check_bool(self.steer, "steer")
+            if not self.steer:
+                object.__setattr__(self, "steer", None)
 
     # --- serialisation -------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -499,7 +508,10 @@ def field_duration(layout: FieldLayout, speed: float = WALK_SPEED) -> float:
 def _field(kind: str, seed: int, duration: float | None) -> list[Case]:
     terrain = Terrain(kind, seed=seed)
     length = duration or field_duration(terrain.layout())
-    return [Case(kind, "default", EpisodeSpec(seed=seed, command="walk", duration=length, terrain=terrain))]
+    # The operator steers along the field's axis (the stone tracks are 0.3 m apart: a heading drift
+    # of the gyro walks the feet off them).
+    spec = EpisodeSpec(seed=seed, command="walk", duration=length, terrain=terrain, steer=True)
+    return [Case(kind, "default", spec)]
 
 
 def _stones(seed: int, duration: float | None, **_) -> list[Case]:

@@ -68,7 +68,7 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
     """Return the ``gym.make`` options of the spec's world and stack settings (all but the controller).
 
     A field (stones or gaps) is the env's ``field`` (with ``foothold_map`` and ``map_error`` when
-    the spec has them); a spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the
+    the spec has them); ``steer`` passes through; a spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the
     paper's stack with that solve delay for every variant, or that gain of eq. 11); a "walk" or
     "ramp" command faster than the stack's vx clip lifts the clip to its top speed (``command_limits``).
     """
@@ -100,6 +100,8 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
         options["foothold_map"] = True
         if spec.map_error is not None:
             options["map_error"] = spec.map_error
+    if spec.steer:
+        options["steer"] = True
     limits = StackConfig().command_limits
     top = command_top_speed(spec)
     if top is not None and top > limits[0]:
