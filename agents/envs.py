@@ -67,7 +67,7 @@ class RandomisationConfig:
 
 
 # Named training distributions (``solo-gym train --randomisation NAME``). "default" is the
-# imitation data's; "robust" aims PPO at the targets: most episodes pushed, harder and
+# imitation data's; "robust" aims PPO at push recovery and top speed: most episodes pushed, harder and
 # more often (up to 45 N, the push grid's 20–35 N inside), and a third of the episodes ramping
 # slowly to 0.8–1.3 m/s and holding it 2–4 s (the 1.2 m/s hold inside the range).
 # "forward-mix" (DAgger rounds of imitation): half the episodes are forward walks, ramping
