@@ -290,6 +290,22 @@ def _episode_reset_options(episode: TrainingEpisode) -> dict[str, Any]:
     }
 
 
+def footstep_spaces() -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """Return the observation and action spaces of a footstep-residual training env."""
+    from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
+    return observation_space, gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+
+
+def applied_action(base_policy, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+    """Return the residual the stack gets for a clipped ``action``: itself, or with a base policy
+    ``clip(base(obs) + action)`` (the action corrects the base's residuals)."""
+    if base_policy is None:
+        return action
+    return np.clip(base_policy(obs) + action, -1.0, 1.0)
+
+
 class RandomisedEnv(gym.Env):
     """A new randomised training episode at every reset, drawn from a generator seeded once.
 
@@ -323,8 +339,7 @@ class RandomisedEnv(gym.Env):
         self._rng = np.random.default_rng(seed)
         self._envs: dict[tuple, SpecEnv] = {}
         self._current: SpecEnv | None = None
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+        self.observation_space, self.action_space = footstep_spaces()
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
@@ -349,8 +364,9 @@ class RandomisedEnv(gym.Env):
         if self._current is None:
             raise RuntimeError("call reset() before step()")
         action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
-        applied = action if self.base_policy is None else np.clip(self.base_policy(self._obs) + action, -1.0, 1.0)
-        obs, reward, terminated, truncated, info = self._current.step(applied)
+        obs, reward, terminated, truncated, info = self._current.step(
+            applied_action(self.base_policy, self._obs, action)
+        )
         self._obs = obs
         if self.reward is not None:
             reward, terms = self.reward(self._current, action, info, terminated)

@@ -6,7 +6,6 @@ needs the native build and stable-baselines3 (the ``rl`` extra).
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -15,6 +14,8 @@ from agents.envs import (
     _build_key,
     _episode_reset_options,
     _world_options,
+    applied_action,
+    footstep_spaces,
     sample_episode,
 )
 
@@ -82,15 +83,7 @@ class RandomisedVecEnv(BatchVecEnv):
         self._keys: list[tuple | None] = [None] * len(seeds)
         self._last_obs = np.zeros((len(seeds), FOOTSTEP_OBS_DIM))
         self._actions = None
-        super().__init__(len(seeds), *self.spaces())
-
-    @staticmethod
-    def spaces() -> tuple[gym.spaces.Box, gym.spaces.Box]:
-        """The observation and action space of one env (RandomisedEnv's)."""
-        from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
-
-        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(FOOTSTEP_OBS_DIM,), dtype=np.float64)
-        return observation_space, gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+        super().__init__(len(seeds), *footstep_spaces())
 
     def set_seeds(self, seeds: list[int | None]) -> None:
         """Reseed the envs' generators at the next reset, env i with ``seeds[i]`` (``seed()``, one seed per env)."""
@@ -154,7 +147,7 @@ class RandomisedVecEnv(BatchVecEnv):
         actions = np.clip(np.asarray(self._actions, dtype=float).reshape(n, -1), -1.0, 1.0)
         applied = actions
         if self.base_policy is not None:
-            applied = np.stack([np.clip(self.base_policy(self._last_obs[i]) + actions[i], -1.0, 1.0) for i in range(n)])
+            applied = np.stack([applied_action(self.base_policy, self._last_obs[i], actions[i]) for i in range(n)])
         obs, _, terminated, truncated, vec_infos = self._vec.step(applied)
         rewards = np.zeros(n, dtype=np.float32)
         dones = np.zeros(n, dtype=bool)

@@ -68,9 +68,9 @@ class RayVecEnv(BatchVecEnv):
         self._actors = [self._new_actor(w) for w in range(workers)]
         self._futures = None
         self._last_obs = None
-        from agents.native_vec import RandomisedVecEnv
+        from agents.envs import footstep_spaces
 
-        spaces = RandomisedVecEnv.spaces()
+        spaces = footstep_spaces()
         self.render_mode = None
         super().__init__(workers * self._per, *spaces)
 

@@ -111,6 +111,16 @@ def _portable(err: Exception) -> Exception:
         return RuntimeError(f"{type(err).__name__}: {err}\n{text}")
 
 
+def reset_seeds(seed: int | Sequence[int | None] | None, n_envs: int) -> list[int | None]:
+    """Return each env's reset seed: ``seed + i`` for env ``i`` (None: unseeded), or ``seed[i]``."""
+    if seed is None or isinstance(seed, (int, np.integer)):
+        return [None if seed is None else int(seed) + i for i in range(n_envs)]
+    seeds = list(seed)
+    if len(seeds) != n_envs:
+        raise ValueError(f"seed: expected {n_envs} seeds (one per env), got {len(seeds)}")
+    return seeds
+
+
 class SubprocVectorEnv(gym.vector.VectorEnv):
     """``num_envs = len(env_fns)`` envs, each in its own process, stepped in parallel (see the module docstring)."""
 
@@ -171,12 +181,7 @@ class SubprocVectorEnv(gym.vector.VectorEnv):
     # ------------------------------------------------------------------ the VectorEnv API
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset every env (env ``i`` with ``seed + i``, or ``seed[i]``); return (observations, infos)."""
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed: expected {self.num_envs} seeds (one per env), got {len(seeds)}")
+        seeds = reset_seeds(seed, self.num_envs)
         infos = self._gather([(_RESET, (s, options)) for s in seeds])
         return self._arrays["observations"].copy(), infos
 
@@ -348,12 +353,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None):
         """Reset every env (env ``i`` with ``seed + i``, or ``seed[i]``); return (observations, infos)."""
         self._check_open()
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed: expected {self.num_envs} seeds (one per env), got {len(seeds)}")
+        seeds = reset_seeds(seed, self.num_envs)
         obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
         infos: dict = {}
         for i, env in enumerate(self.envs):

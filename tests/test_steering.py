@@ -5,14 +5,13 @@ the walk with the map crosses only steered.
 
 from __future__ import annotations
 
-import copy
 import math
-import pickle
 from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_support import assert_clones_continue, clones_mid_episode  # tests/env_support.py
 
 from solo_gym import ENV_ID
 from solo_gym.episodes import EpisodeSpec, Terrain, run_episode, scenario_cases, walk_command, with_sensors
@@ -67,19 +66,9 @@ def test_the_spec_option_is_left_out_when_off_and_refused_when_not_a_bool():
 
 def test_copies_and_pickles_of_a_steered_env_continue_exactly():
     env = _env(field=STONES, foothold_map=True, steer=True).unwrapped
-    env.reset(seed=2)
-    for _ in range(30):
-        env.step(np.zeros(8))
-    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    clones = clones_mid_episode(env)
     assert all(clone.steer == SteerConfig() for clone in clones)
-    rng = np.random.default_rng(0)
-    for _ in range(10):
-        action = rng.uniform(-1, 1, 8)
-        obs, reward, *_ = env.step(action)
-        for clone in clones:
-            got, got_reward, *_ = clone.step(action)
-            np.testing.assert_array_equal(got, obs)
-            assert got_reward == reward
+    assert_clones_continue(env, clones)
 
 
 def _walk_end(seed: int, steer: bool) -> tuple[float, float]:

@@ -5,14 +5,13 @@ and one seed per scenario where the blind walk fails and the walk with the map c
 
 from __future__ import annotations
 
-import copy
 import math
-import pickle
 from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from env_support import assert_clones_continue, clones_mid_episode  # tests/env_support.py
 
 from solo_gym import ENV_ID
 from solo_gym.compare import load_records, plan_episodes, run_compare, tuned_row
@@ -77,20 +76,10 @@ def test_the_map_hands_the_stack_the_tops_near_the_true_base_in_frame_h():
 
 def test_copies_and_pickles_of_an_env_on_a_field_with_the_map_continue_exactly():
     env = _env(field=STONES, foothold_map=True, map_error=(0.01, 0.0)).unwrapped
-    env.reset(seed=2)
-    for _ in range(30):
-        env.step(np.zeros(8))
-    clones = [pickle.loads(pickle.dumps(env)), copy.deepcopy(env)]
+    clones = clones_mid_episode(env)
     for clone in clones:
         assert clone.physics.field == STONES and clone.map_error == (0.01, 0.0)
-    rng = np.random.default_rng(0)
-    for _ in range(10):
-        action = rng.uniform(-1, 1, 8)
-        obs, reward, *_ = env.step(action)
-        for clone in clones:
-            got, got_reward, *_ = clone.step(action)
-            np.testing.assert_array_equal(got, obs)
-            assert got_reward == reward
+    assert_clones_continue(env, clones)
 
 
 def test_stones_and_gaps_scenarios_walk_through_the_headline_fields():

@@ -158,6 +158,23 @@ std::vector<Contacts> contact_rows(const BoolRows& rows) {
   return out;
 }
 
+// The MPC problem the stack would solve now: (x0, x_ref, contact flags, footholds), horizon rows.
+nb::tuple mpc_problem_tuple(const ControlStack& self) {
+  const int n = self.config().horizon;
+  Eigen::Matrix<double, 12, 1> x0;
+  Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> x_ref(n, 12);
+  Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> footholds(n, 3 * N_LEGS);
+  std::vector<Contacts> contacts;
+  self.mpc_problem(x0, x_ref.data(), contacts, footholds.data());
+  Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
+  for (int k = 0; k < n; ++k) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      flags(k, i) = contacts[k][i];
+    }
+  }
+  return nb::make_tuple(x0, x_ref, flags, footholds);
+}
+
 const Plant& plant_of(nb::capsule plant) {
   if (std::string(plant.name()) != SOLO_PLANT_CAPSULE) {
     throw ValueError("expected a " SOLO_PLANT_CAPSULE " capsule");
@@ -466,38 +483,12 @@ NB_MODULE(_native, m) {
             // mpc_problem with the footstep residual residual_xy (a footstep expert's: zero).
             const Feet2 held = self.residual();
             self.set_footstep_residual(residual_xy);
-            const int n = self.config().horizon;
-            Eigen::Matrix<double, 12, 1> x0;
-            Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> x_ref(n, 12);
-            Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> footholds(n, 3 * N_LEGS);
-            std::vector<Contacts> contacts;
-            self.mpc_problem(x0, x_ref.data(), contacts, footholds.data());
+            nb::tuple problem = mpc_problem_tuple(self);
             self.set_footstep_residual(held);
-            Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
-            for (int k = 0; k < n; ++k) {
-              for (int i = 0; i < N_LEGS; ++i) {
-                flags(k, i) = contacts[k][i];
-              }
-            }
-            return nb::make_tuple(x0, x_ref, flags, footholds);
+            return problem;
           },
           "residual_xy"_a)
-      .def("mpc_problem",
-           [](const ControlStack& self) {
-             const int n = self.config().horizon;
-             Eigen::Matrix<double, 12, 1> x0;
-             Eigen::Matrix<double, Eigen::Dynamic, 12, Eigen::RowMajor> x_ref(n, 12);
-             Eigen::Matrix<double, Eigen::Dynamic, 3 * N_LEGS, Eigen::RowMajor> footholds(n, 3 * N_LEGS);
-             std::vector<Contacts> contacts;
-             self.mpc_problem(x0, x_ref.data(), contacts, footholds.data());
-             Eigen::Matrix<bool, Eigen::Dynamic, N_LEGS, Eigen::RowMajor> flags(n, N_LEGS);
-             for (int k = 0; k < n; ++k) {
-               for (int i = 0; i < N_LEGS; ++i) {
-                 flags(k, i) = contacts[k][i];
-               }
-             }
-             return nb::make_tuple(x0, x_ref, flags, footholds);
-           })
+      .def("mpc_problem", [](const ControlStack& self) { return mpc_problem_tuple(self); })
       .def(
           "push_solution",
           [](ControlStack& self, int release_tick, int solve_tick,
