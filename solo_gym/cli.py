@@ -271,8 +271,16 @@ def _sweep_parser(sub) -> None:
     sweep = sub.add_parser(
         "sweep", help="sweep episode/controller parameters over a grid; maps of survival and tracking, breaking points"
     )
-    sweep.add_argument("--variants", required=True, help=f"comma-separated: {', '.join(VARIANT_NAMES)}")
-    sweep.add_argument("--seeds", type=positive_int, required=True, help="seeds per cell, 0..N-1")
+    sweep.add_argument("--variants", default="", help=f"comma-separated: {', '.join(VARIANT_NAMES)}")
+    sweep.add_argument(
+        "--tuned",
+        action="append",
+        default=[],
+        metavar="VARIANT@NAME=VALUE[,...]",
+        help="a row of a variant with changed stack settings, as compare's (e.g. linear@foothold_map=1); repeatable",
+    )
+    sweep.add_argument("--seeds", type=positive_int, required=True, help="seeds per cell, FIRST..FIRST+N-1")
+    sweep.add_argument("--first-seed", type=non_negative_int, default=0, help="the first seed (default 0)")
     sweep.add_argument(
         "--out", required=True, type=output_dir, metavar="DIR", help="output directory (a rerun resumes there)"
     )
@@ -631,24 +639,28 @@ def _policy_rows(parser: argparse.ArgumentParser, text: str | None) -> list:
 
 
 def _cmd_sweep(args, parser, argv) -> int:
-    from solo_gym.compare import check_output_dir, command_line
+    from solo_gym.compare import check_output_dir, command_line, tuned_row
     from solo_gym.sweep import build_grids, plan_sweep, run_sweep
 
-    variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
+    variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant") if args.variants or not args.tuned else []
     try:
+        tuned = [tuned_row(text) for text in args.tuned]
         grids = build_grids(args.param, args.grid, confirmed=args.yes)
-        planned = plan_sweep(grids, variants, args.seeds, args.scenario, args.duration, args.sensors)
+        planned = plan_sweep(
+            grids, variants, args.seeds, args.scenario, args.duration, args.sensors, tuned, args.first_seed
+        )
         check_output_dir(args.out)
     except ValueError as err:
         parser.error(str(err))
     _check_backend(parser, args.backend, args.workers, args.address)
-    problems = _unavailable(variants)
+    problems = _unavailable(list(dict.fromkeys([*variants, *(row.base for row in tuned)])))
     if problems:
         raise CLIError("\n".join(problems.values()))
     cells = sum(g.n_cells for g in grids)
     n = len({p.key for p in planned})
     print(
-        f"{n} episodes ({cells} cells x {', '.join(variants)} x {args.seeds} seed(s), {args.scenario}) into {args.out}",
+        f"{n} episodes ({cells} cells x {', '.join([*variants, *(r.label for r in tuned)])} x {args.seeds} "
+        f"seed(s), {args.scenario}) into {args.out}",
         flush=True,
     )
     start = time.perf_counter()
@@ -665,6 +677,8 @@ def _cmd_sweep(args, parser, argv) -> int:
             address=args.address,
             command_line=command_line(argv),
             sensors=args.sensors,
+            tuned=tuned,
+            first_seed=args.first_seed,
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached: a bad --address
         raise CLIError(str(err), EXIT_USAGE) from err

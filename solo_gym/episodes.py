@@ -494,24 +494,36 @@ FIELD_SLACK = 1.0  # seconds beyond the time the command takes the base past the
 def field_duration(layout: FieldLayout, speed: float = WALK_SPEED) -> float:
     """Return the episode length (s) of a walk through ``layout``: the command's base past its end + CROSSED_PAST.
 
-    The walk ramps smoothly from rest over WALK_RAMP (covering about half its speed × the ramp's
-    length), then holds ``speed``; FIELD_SLACK s are added, the sum rounded up to whole env steps.
+    The walk ramps smoothly from rest from WALK_RAMP[0] to :func:`walk_ramp_end` (covering about
+    half its speed × the ramp's length), then holds ``speed``; FIELD_SLACK s are added, the sum
+    rounded up to whole env steps.
     """
     from solo_gym.metrics import CROSSED_PAST  # here: metrics loads scipy
 
-    ramp = WALK_RAMP[1] - WALK_RAMP[0]
+    end = walk_ramp_end(speed)
     target = layout.field_end + CROSSED_PAST
-    seconds = WALK_RAMP[1] + (target - 0.5 * speed * ramp) / speed + FIELD_SLACK
+    seconds = end + (target - 0.5 * speed * (end - WALK_RAMP[0])) / speed + FIELD_SLACK
     return round(math.ceil(seconds / STEP_DT - 1e-9) * STEP_DT, 6)
 
 
-def _field(kind: str, seed: int, duration: float | None) -> list[Case]:
-    terrain = Terrain(kind, seed=seed)
-    length = duration or field_duration(terrain.layout())
+def field_spec(
+    kind: str, seed: int, duration: float | None = None, speed: float | None = None, **params: float
+) -> EpisodeSpec:
+    """Return the walk through a field of ``kind`` laid from ``seed``, steered by the operator.
+
+    ``params``: the field's parameters (FIELD_PARAMS; those left out take the headline settings);
+    ``speed``: the walk's plateau (None: WALK_SPEED); ``duration`` (s) replaces
+    :func:`field_duration`. Raises ValueError for a field that cannot be laid out.
+    """
+    terrain = Terrain(kind, seed=seed, **params)
+    length = duration or field_duration(terrain.layout(), WALK_SPEED if speed is None else speed)
     # The operator steers along the field's axis (the stone tracks are 0.3 m apart: a heading drift
     # of the gyro walks the feet off them).
-    spec = EpisodeSpec(seed=seed, command="walk", duration=length, terrain=terrain, steer=True)
-    return [Case(kind, "default", spec)]
+    return EpisodeSpec(seed=seed, command="walk", duration=length, terrain=terrain, steer=True, speed=speed)
+
+
+def _field(kind: str, seed: int, duration: float | None) -> list[Case]:
+    return [Case(kind, "default", field_spec(kind, seed, duration))]
 
 
 def _stones(seed: int, duration: float | None, **_) -> list[Case]:

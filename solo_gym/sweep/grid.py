@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from itertools import product
 from typing import Any
 
-from solo_gym.episodes import GAIT_PHASES
+from solo_gym.episodes import GAIT_PHASES, MAX_MAP_ERROR
 
 MAX_CELLS = 100_000  # cells of all grids together above which a sweep needs confirming (--yes)
 MAX_RANGE_VALUES = 10_000  # values one range may expand to
@@ -99,13 +99,29 @@ PARAMETERS: dict[str, Parameter] = {
         Parameter(
             "speed",
             "m/s",
-            "forward speed of the walk's plateau (walk scenario)",
+            "forward speed of the walk's plateau (walk, stones, gaps)",
             low=0.0,
             high=5.0,
             low_open=True,
             harder=+1,
         ),
         Parameter("k_feedback", "s", "Raibert feedback gain k of paper eq. 11 (paper: 0.03 s)", low=0.0, high=1.0),
+        # Fields (stones, gaps scenarios): the field's parameters (solo_gym.terrain checks what can be laid
+        # out) and the foothold map's error.
+        Parameter(
+            "gap", "m", "gaps: width of each gap; stones: free space between stones", low=0.0, low_open=True, harder=+1
+        ),
+        Parameter("spacing", "m", "gaps: from one gap to the next", low=0.0, low_open=True),
+        Parameter("stone_size", "m", "stones: side of a square top", low=0.0, low_open=True, harder=-1),
+        Parameter("jitter", "m", "stones: largest offset of a stone in x and in y", low=0.0, harder=+1),
+        Parameter(
+            "map_error",
+            "m",
+            "shift of the foothold map, in a direction drawn from the seed (rows with the map)",
+            low=0.0,
+            high=MAX_MAP_ERROR,
+            harder=+1,
+        ),
     )
 }
 PARAMETER_NAMES = tuple(PARAMETERS)

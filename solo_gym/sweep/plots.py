@@ -1,9 +1,11 @@
-"""Heat-maps of a sweep (matplotlib, Agg): survival and tracking error per variant, paired differences.
+"""Heat-maps of a sweep (matplotlib, Agg): outcome rate and tracking error per row, paired differences.
 
-One figure per grid and quantity: a row of panels per variant (or per pair of variants), a panel
-per combination of the axes beyond the first two; x is the grid's first axis, y its second.
-Each square is annotated with its number (survived/finished for survival; ``*`` on a paired
-difference whose 95 % interval excludes 0).
+One figure per grid and quantity: a row of panels per row of the sweep (or per pair of rows), a
+panel per combination of the axes beyond the first two; x is the grid's first axis, y its
+second. Each square is annotated with its number (succeeded/finished for the outcome — survived,
+or crossed on a field; ``*`` on a paired difference whose 95 % interval excludes 0). The
+outcome's maps are ``GRID_survival.png`` (``GRID_crossed.png`` on a field) and
+``GRID_diff_survival.png`` (``GRID_diff_crossed.png``).
 """
 
 from __future__ import annotations
@@ -92,25 +94,32 @@ def _symmetric(data: np.ndarray) -> tuple[float, float]:
 
 
 def write_maps(
-    out: Path, cells: Mapping[CellKey, Cell], records: Records, grids: Sequence[Grid], variants: Sequence[str]
+    out: Path,
+    cells: Mapping[CellKey, Cell],
+    records: Records,
+    grids: Sequence[Grid],
+    variants: Sequence[str],
+    outcome: str = "survived",
 ) -> dict[str, list[str]]:
-    """Write the heat-maps of every grid; return the file names by grid."""
-    return {grid.name: _grid_maps(out, cells, records, grid, variants) for grid in grids}
+    """Write the heat-maps of every grid (``outcome``: "survived" or "crossed"); return the file names by grid."""
+    return {grid.name: _grid_maps(out, cells, records, grid, variants, outcome) for grid in grids}
 
 
 def _grid_maps(
-    out: Path, cells: Mapping[CellKey, Cell], records: Records, grid: Grid, variants: Sequence[str]
+    out: Path, cells: Mapping[CellKey, Cell], records: Records, grid: Grid, variants: Sequence[str], outcome: str
 ) -> list[str]:
+    rate_word, file_word = stats.OUTCOME_WORDS[outcome]
+
     def cell_of(name: str, variant: str) -> stats.CellStats | None:
         cell = cells.get((grid.name, name, variant))
-        return None if cell is None else stats.cell_stats(cell, records)
+        return None if cell is None else stats.cell_stats(cell, records, outcome)
 
-    def survival(variant: str) -> Square:
+    def succeeded(variant: str) -> Square:
         def square(name: str) -> tuple[float, str]:
             s = cell_of(name, variant)
-            if s is None or not s.survival.total:
+            if s is None or not s.outcome.total:
                 return math.nan, ""
-            return s.survival.rate, f"{s.survival.survived}/{s.survival.total}"
+            return s.outcome.rate, f"{s.outcome.successes}/{s.outcome.total}"
 
         return square
 
@@ -127,7 +136,7 @@ def _grid_maps(
             ca, cb = cells.get((grid.name, name, a)), cells.get((grid.name, name, b))
             if ca is None or cb is None:
                 return math.nan, ""
-            e = getattr(stats.pair_stats(ca, cb, records), field)
+            e = getattr(stats.pair_stats(ca, cb, records, outcome), field)
             if not e.n:
                 return math.nan, ""
             return e.mean, _fmt(e.mean) + (" *" if e.excludes_zero else "")
@@ -136,7 +145,7 @@ def _grid_maps(
 
     pairs = variant_pairs(variants)
     figures = [
-        ("survival", [(v, survival(v)) for v in variants], "survival rate", "RdYlGn", _unit_range, "survived"),
+        (file_word, [(v, succeeded(v)) for v in variants], f"{rate_word} rate", "RdYlGn", _unit_range, outcome),
         (
             "tracking",
             [(v, tracking(v)) for v in variants],
@@ -149,12 +158,12 @@ def _grid_maps(
     if pairs:
         figures += [
             (
-                "diff_survival",
-                [(f"{b} − {a}", difference(a, b, "survival")) for a, b in pairs],
-                "paired survival difference (*: 95 % CI excludes 0)",
+                f"diff_{file_word}",
+                [(f"{b} − {a}", difference(a, b, "outcome")) for a, b in pairs],
+                f"paired {rate_word} difference (*: 95 % CI excludes 0)",
                 "coolwarm_r",
                 _symmetric,
-                "b − a, survived fraction",
+                f"b − a, {outcome} fraction",
             ),
             (
                 "diff_tracking",

@@ -6,7 +6,7 @@ import os
 from typing import Any
 
 from solo_gym.backends import make_backend
-from solo_gym.compare.plan import check_output_dir
+from solo_gym.compare.plan import TunedRow, check_output_dir, describe_override
 from solo_gym.compare.run import CompareOutcome, run_planned
 from solo_gym.compare.store import load_records
 from solo_gym.sweep.grid import Grid
@@ -34,19 +34,38 @@ def run_sweep(
     progress: bool = True,
     command_line: str | None = None,
     sensors: str = "solo12",
+    tuned: list[TunedRow] | tuple[TunedRow, ...] = (),
+    first_seed: int = 0,
 ) -> SweepOutcome:
-    """Run every (grid cell, seed, variant) not yet in ``out/results.jsonl``, then write ``out/report.md``.
+    """Run every (grid cell, seed, row) not yet in ``out/results.jsonl``, then write ``out/report.md``.
 
-    The episodes keep their metrics only (no time series). ``backend``: "local" (``workers``
-    processes) or "ray" (a local Ray instance of ``workers`` CPUs, or the cluster at ``address``).
-    ``sensors``: "solo12" (seeded noise and IMU tilt, the default) or "ideal".
+    Rows: the ``variants``, then the ``tuned`` rows (e.g. ``tuned_row("linear@foothold_map=1")``).
+    Seeds: first_seed..first_seed+seeds-1. The episodes keep their metrics only (no time series).
+    ``backend``: "local" (``workers`` processes) or "ray" (a local Ray instance of ``workers``
+    CPUs, or the cluster at ``address``). ``sensors``: "solo12" (seeded noise and IMU tilt, the
+    default) or "ideal".
     """
+    planned = plan_sweep(grids, variants, seeds, scenario, duration, sensors, tuned, first_seed)
     runner = make_backend(backend, workers, address)
-    planned = plan_sweep(grids, variants, seeds, scenario, duration, sensors)
     out = check_output_dir(out)
     counts = run_planned(out, planned, runner, timing, progress, keep_series=_no_series)
-    run = SweepRunInfo(
-        scenario, seeds, backend, workers, counts.wall_time, counts.n_run, counts.n_skipped, command_line, sensors
+    rows = [*variants, *(row.label for row in tuned)]
+    described = tuple(
+        f"{row.label}: the {row.base} stack with {', '.join(describe_override(n, v) for n, v in row.overrides)}."
+        for row in tuned
     )
-    report = write_sweep_report(out, grids, planned, load_records(out), variants, run)
+    run = SweepRunInfo(
+        scenario,
+        seeds,
+        backend,
+        workers,
+        counts.wall_time,
+        counts.n_run,
+        counts.n_skipped,
+        command_line,
+        sensors,
+        first_seed,
+        described,
+    )
+    report = write_sweep_report(out, grids, planned, load_records(out), rows, run)
     return SweepOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)

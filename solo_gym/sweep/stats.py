@@ -1,18 +1,23 @@
-"""Statistics of a sweep: survival and tracking error per cell, paired differences, breaking points.
+"""Statistics of a sweep: outcome rates and tracking error per cell, paired differences, breaking points.
 
-The cells of a sweep are :class:`~solo_gym.compare.stats.Cell` (one per grid, cell and variant,
-seeds in order), so a difference between two variants is paired over the same seeded episodes,
-as in a comparison. Survival rates carry a Wilson score interval; tracking errors a Student-t
-interval over the episodes that did not fall (a fall ends the episode, so its error is not
-comparable).
+The *outcome* of an episode is what the sweep counts: ``survived`` (ended without a fall) or, in
+the field scenarios, ``crossed`` (the base got past the field's end with no fall,
+:func:`solo_gym.metrics.crossed`); :func:`outcome_of` gives a scenario's. The cells of a sweep
+are :class:`~solo_gym.compare.stats.Cell` (one per grid, cell and row, seeds in order), so a
+difference between two rows is paired over the same seeded episodes, as in a comparison.
+Outcome rates carry a Wilson score interval; tracking errors a Student-t interval over the
+episodes that did not fall (a fall ends the episode, so its error is not comparable).
 
-A *breaking point* along an axis whose larger (or, for friction, smaller) values are harder is
-the value where the survival rate falls through :data:`BREAK_RATE`, interpolated linearly
-between the two grid values around the crossing, for each combination of the other axes'
-values. Its 95 % interval comes from a bootstrap over seeds (whole seeds are resampled, so the
-episodes of one seed stay together along the axis), widened to at least the two grid values around
-the crossing: the grid resolves no finer. A variant surviving the whole range is
-censored above (">= the last value"), one failing already at the first value below.
+A *breaking point* along an axis whose larger (or, for friction and stone size, smaller) values
+are harder is the value where the outcome rate falls through :data:`BREAK_RATE`, interpolated
+linearly between the two grid values around the crossing, for each combination of the other
+axes' values. Its 95 % interval comes from a bootstrap over seeds (whole seeds are resampled, so
+the episodes of one seed stay together along the axis), widened to at least the two grid values
+around the crossing: the grid resolves no finer. A row succeeding over the whole range is
+censored above (">= the last value"), one failing already at the first value below. Where the
+rate climbs back to BREAK_RATE at a harder value after its first fall the outcome is not
+monotonic in the value: the breaking point is that first failure's, and
+:attr:`BreakingPoint.recovered` holds the harder values passed again.
 """
 
 from __future__ import annotations
@@ -28,8 +33,9 @@ from scipy import stats as scipy_stats
 from solo_gym.compare.stats import Cell, CellKey, Records, metric
 from solo_gym.metrics import Estimate, mean_ci, paired_difference
 from solo_gym.sweep.grid import Grid, cell_name, parameter
+from solo_gym.terrain import FIELD_KINDS
 
-BREAK_RATE = 0.5  # survival rate that defines a breaking point
+BREAK_RATE = 0.5  # outcome rate that defines a breaking point
 BOOTSTRAP_SAMPLES = 2000
 BOOTSTRAP_SEED = 0  # the intervals are reproducible
 CONFIDENCE = 0.95
@@ -48,9 +54,31 @@ def tracking_error(record: Mapping[str, Any]) -> float | None:
     return None if vx is None or vy is None else math.hypot(vx, vy)
 
 
-def _outcomes(cell: Cell, records: Records) -> list[float | None]:
-    """Return 1.0 (survived) / 0.0 (fell) per seed, None where the episode has not finished."""
-    return [float(survived(records[k])) if k in records else None for k in cell.keys]
+def crossed(record: Mapping[str, Any]) -> bool:
+    """Return whether an episode crossed its field (False on ground without one)."""
+    return bool(metric(record, "crossed"))
+
+
+OUTCOMES = {"survived": survived, "crossed": crossed}  # what a sweep counts, by name
+# The outcome's name in the report's words: its rate, and its maps' file names.
+OUTCOME_WORDS = {"survived": ("survival", "survival"), "crossed": ("crossing", "crossed")}
+
+
+def outcome_of(scenario: str) -> str:
+    """Return the outcome a sweep of ``scenario`` counts: "crossed" on a field, else "survived"."""
+    return "crossed" if scenario in FIELD_KINDS else "survived"
+
+
+def _check_outcome(outcome: str) -> str:
+    if outcome not in OUTCOMES:
+        raise ValueError(f"unknown sweep outcome {outcome!r}; valid: {', '.join(OUTCOMES)}")
+    return outcome
+
+
+def _outcomes(cell: Cell, records: Records, outcome: str = "survived") -> list[float | None]:
+    """Return 1.0 (succeeded) / 0.0 (failed) per seed, None where the episode has not finished."""
+    test = OUTCOMES[_check_outcome(outcome)]
+    return [float(test(records[k])) if k in records else None for k in cell.keys]
 
 
 def _errors(cell: Cell, records: Records) -> list[float | None]:
@@ -58,23 +86,23 @@ def _errors(cell: Cell, records: Records) -> list[float | None]:
 
 
 class Rate(NamedTuple):
-    """A survival count with its Wilson score interval."""
+    """A count of successes (survived, crossed) with its Wilson score interval."""
 
-    survived: int
+    successes: int
     total: int
     low: float
     high: float
 
     @property
     def rate(self) -> float:
-        """Return the survived fraction (NaN without episodes)."""
-        return self.survived / self.total if self.total else math.nan
+        """Return the fraction of successes (NaN without episodes)."""
+        return self.successes / self.total if self.total else math.nan
 
     def format(self) -> str:
         """Return e.g. "3/4 [0.30, 0.95]"."""
         if not self.total:
             return "–"
-        return f"{self.survived}/{self.total} [{self.low:.2f}, {self.high:.2f}]"
+        return f"{self.successes}/{self.total} [{self.low:.2f}, {self.high:.2f}]"
 
 
 def wilson(successes: int, total: int, confidence: float = CONFIDENCE) -> Rate:
@@ -89,29 +117,29 @@ def wilson(successes: int, total: int, confidence: float = CONFIDENCE) -> Rate:
 
 
 class CellStats(NamedTuple):
-    """Survival and tracking error of one variant in one cell."""
+    """Outcome rate and tracking error of one row in one cell."""
 
-    survival: Rate
+    outcome: Rate  # survived or crossed, as the sweep counts
     tracking: Estimate  # m/s, over the episodes that did not fall
 
 
-def cell_stats(cell: Cell, records: Records) -> CellStats:
-    """Return the survival rate and tracking error of a cell."""
-    outcomes = [o for o in _outcomes(cell, records) if o is not None]
+def cell_stats(cell: Cell, records: Records, outcome: str = "survived") -> CellStats:
+    """Return the outcome rate (``outcome``: "survived" or "crossed") and tracking error of a cell."""
+    outcomes = [o for o in _outcomes(cell, records, outcome) if o is not None]
     return CellStats(wilson(int(sum(outcomes)), len(outcomes)), mean_ci(_errors(cell, records)))
 
 
 class PairStats(NamedTuple):
-    """Variant b against variant a in one cell, paired over seeds (b − a)."""
+    """Row b against row a in one cell, paired over seeds (b − a)."""
 
-    survival: Estimate  # difference of survival indicators (−1..1)
+    outcome: Estimate  # difference of the outcome's indicators (−1..1)
     tracking: Estimate  # m/s, over the seeds where neither fell
 
 
-def pair_stats(a: Cell, b: Cell, records: Records) -> PairStats:
-    """Return the paired differences b − a of survival and tracking error."""
+def pair_stats(a: Cell, b: Cell, records: Records, outcome: str = "survived") -> PairStats:
+    """Return the paired differences b − a of the outcome and the tracking error."""
     return PairStats(
-        paired_difference(_outcomes(a, records), _outcomes(b, records)),
+        paired_difference(_outcomes(a, records, outcome), _outcomes(b, records, outcome)),
         paired_difference(_errors(a, records), _errors(b, records)),
     )
 
@@ -144,17 +172,28 @@ def map_cell_names(grid: Grid, panel: Mapping[str, float]) -> list[list[str]]:
 
 # --- breaking points ----------------------------------------------------------------------------
 class BreakingPoint(NamedTuple):
-    """Where survival falls through BREAK_RATE along one axis, with its bootstrap interval."""
+    """Where the outcome rate falls through BREAK_RATE along one axis, with its bootstrap interval."""
 
     axis: str
     others: dict[str, float]  # the other axes' values (the slice)
     variant: str
     values: tuple[float, ...]  # the axis values, from easiest to hardest
-    rates: tuple[float, ...]  # survival rate at each (NaN: nothing finished)
-    estimate: float  # -inf: fails already at the easiest value; +inf: survives the hardest
+    rates: tuple[float, ...]  # outcome rate at each (NaN: nothing finished)
+    estimate: float  # -inf: fails already at the easiest value; +inf: succeeds at the hardest
     low: float
     high: float
     seeds: int  # seeds with every episode of the slice finished
+    recovered: tuple[float, ...] = ()  # harder values than the first failure passed again: not monotonic
+
+    @property
+    def monotonic(self) -> bool:
+        """Whether no value harder than the first failure is passed again."""
+        return not self.recovered
+
+    @property
+    def first_failure(self) -> float | None:
+        """Return the easiest value whose rate is below BREAK_RATE (None: no value is)."""
+        return first_failure(self.values, self.rates)
 
     def format(self, digits: int = 3) -> str:
         """Return e.g. "2.3 [1.9, 2.8]", "≥ 40" (survives the hardest value) or "< 0" (fails at the easiest)."""
@@ -187,6 +226,20 @@ def crossing(values: Sequence[float], rates: Sequence[float], harder: int = +1, 
     return _crossing(values, rates, harder, threshold)[0]
 
 
+def first_failure(values: Sequence[float], rates: Sequence[float], threshold: float = BREAK_RATE) -> float | None:
+    """Return the first of ``values`` (easiest to hardest) whose rate is below ``threshold`` (None: none is)."""
+    return next((v for v, r in zip(values, rates, strict=True) if not math.isnan(r) and r < threshold), None)
+
+
+def recovered(values: Sequence[float], rates: Sequence[float], threshold: float = BREAK_RATE) -> tuple[float, ...]:
+    """Return the values harder than the first failure whose rate is back at ``threshold`` or above."""
+    first = first_failure(values, rates, threshold)
+    if first is None:
+        return ()
+    later = list(zip(values, rates, strict=True))[list(values).index(first) + 1 :]
+    return tuple(v for v, r in later if not math.isnan(r) and r >= threshold)
+
+
 def _crossing(
     values: Sequence[float], rates: Sequence[float], harder: int, threshold: float = BREAK_RATE
 ) -> tuple[float, tuple[float, float] | None]:
@@ -211,7 +264,7 @@ def breaking_point(
 ) -> tuple[float, float, float, tuple[float, ...], tuple[float, ...], int]:
     """Return (estimate, low, high, ordered values, rates, seeds) of a breaking point.
 
-    ``outcomes``: (len(values), seeds) of 1 (survived), 0 (fell) or NaN (not finished); seeds with
+    ``outcomes``: (len(values), seeds) of 1 (succeeded), 0 (failed) or NaN (not finished); seeds with
     a NaN are left out. ``harder``: +1 when larger values are harder, -1 when smaller are.
     """
     if harder not in (-1, 1):
@@ -235,8 +288,13 @@ def breaking_point(
     return estimate, low, high, xs, rates, n
 
 
-def breaking_points(cells: Mapping[CellKey, Cell], records: Records, grid: Grid, variant: str) -> list[BreakingPoint]:
-    """Return the breaking points of a variant along each harder-is-worse axis, per slice of the others."""
+def breaking_points(
+    cells: Mapping[CellKey, Cell], records: Records, grid: Grid, variant: str, outcome: str = "survived"
+) -> list[BreakingPoint]:
+    """Return the breaking points of a row along each harder-is-worse axis, per slice of the others.
+
+    ``outcome``: what succeeds, "survived" or "crossed" (:func:`outcome_of`).
+    """
     out = []
     for axis in grid.names:
         harder = parameter(axis).harder
@@ -250,11 +308,12 @@ def breaking_points(cells: Mapping[CellKey, Cell], records: Records, grid: Grid,
             for v in values:
                 cell_values = {n: (v if n == axis else fixed[n]) for n in grid.names}
                 cell = cells.get((grid.name, cell_name(cell_values), variant))
-                rows.append([math.nan if o is None else o for o in _outcomes(cell, records)] if cell else [])
+                rows.append([math.nan if o is None else o for o in _outcomes(cell, records, outcome)] if cell else [])
             width = max((len(r) for r in rows), default=0)
             matrix = np.array([r + [math.nan] * (width - len(r)) for r in rows], dtype=float).reshape(len(rows), width)
             estimate, low, high, xs, rates, n = breaking_point(values, matrix, harder)
-            out.append(BreakingPoint(axis, fixed, variant, xs, rates, estimate, low, high, n))
+            again = recovered(xs, rates)
+            out.append(BreakingPoint(axis, fixed, variant, xs, rates, estimate, low, high, n, again))
     return out
 
 
