@@ -620,13 +620,14 @@ class RerunRecorder(gym.Wrapper):
         self._world_T_o = _GroundPose(0.0, 0.0, 0.0)
         self._ref_pose = _GroundPose(0.0, 0.0, 0.0)  # reference pose without a controller
         self._last_command = np.zeros(3)
-        self._solve_poses: dict[int, _GroundPose] = {}  # stack tick -> base ground pose before it
+        self._solve_poses: dict[int, tuple[float, float, float]] = {}  # stack tick -> base ground pose before it
         self._last_status: str | None = None
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
         self._foot_geoms = np.asarray(physics.foot_geoms)
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
-        self._pending: tuple | None = None  # the heuristic and residual of the step under way
+        self._optimised = self._has_stack and bool(getattr(base.stack, "optimises_footsteps", False))
+        self._action_size = int(np.prod(env.action_space.shape))
         self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
         self._clear_buffers()
@@ -672,9 +673,9 @@ class RerunRecorder(gym.Wrapper):
         self._last_status = None
         self._failures_seen = 0
         self._prev_point = {}
-        self._pending = None
         self._touchdowns[:] = np.nan
         self._in_contact[:] = True
+        self._rows.has_pending[self._rows.reserve()] = False  # no step before a reset's row
         self._record(info)
         if self._has_stack:
             self._in_contact = self._rows.measured[self._rows.n - 1].copy()  # standing feet have not landed
@@ -682,22 +683,9 @@ class RerunRecorder(gym.Wrapper):
 
     def step(self, action):
         """Step the env and log the step (every ``every``-th one and each episode's last)."""
-        stack = self._base_env.stack if self._has_stack else None
-        if stack is not None:
-            # The MPC solves at the first tick of a step: keep the base pose it starts from.
-            pose = self._base_ground_pose()
-            self._solve_poses[int(stack.tick_index)] = pose
-            if len(self._solve_poses) > 4:
-                del self._solve_poses[min(self._solve_poses)]
-        self._pending = None
-        if stack is not None and (self._global_step + 1) % self.every == 0:  # a step to log (an episode's last too)
-            # The heuristic alone, as a footstep policy sees it before the step (h of the base now),
-            # and the residual the env will add to it (clipped like the env's action).
-            features = stack.footstep_features(self._last_command)
-            residual = np.clip(np.asarray(action, dtype=float).reshape(N_LEGS, 2), -1.0, 1.0) * self._footstep_scale
-            turn = float(features.command[2]) * features.time_to_touchdown  # base yaw at touchdown, from now
-            self._pending = (pose.x, pose.y, pose.yaw, features.heuristic_h.copy(), residual, turn)
-        if stack is None:
+        if self._has_stack:
+            self._before_step(action)
+        else:
             self._advance_reference()
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._global_step += 1
@@ -890,9 +878,13 @@ class RerunRecorder(gym.Wrapper):
 
     # ------------------------------------------------------------------ per step
     def _base_ground_pose(self) -> _GroundPose:
+        return _GroundPose(*self._ground_pose_now())
+
+    def _ground_pose_now(self) -> tuple[float, float, float]:
+        """Return the base's ground pose (x, y, yaw) now, from MuJoCo."""
         # Per step: the scalar yaw_from_quat_wxyz in plain floats (a numpy call on 4 numbers costs more).
         x, y, _, w, qx, qy, qz = self._physics.qpos_view[0:7].tolist()
-        return _GroundPose(x, y, math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)))
+        return x, y, math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
     def _advance_reference(self) -> None:
         """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
@@ -902,12 +894,38 @@ class RerunRecorder(gym.Wrapper):
         dx, dy = pose.rot @ np.array([vx * dt, vy * dt])
         self._ref_pose = _GroundPose(pose.x + dx, pose.y + dy, pose.yaw + wz * dt)
 
+    def _before_step(self, action) -> None:
+        """Keep what the step's row needs from before the step (written ahead into the row it will fill).
+
+        The base's ground pose: the frame h of the solve the step runs (the MPC solves at the
+        first tick of a step) and of the foothold regions set then. On a step to log, the
+        heuristic alone as a footstep policy sees it before the step (h of the base now) and the
+        action the env turns into the residual.
+        """
+        stack = self._base_env.stack
+        pose = self._ground_pose_now()
+        solves = self._solve_poses
+        solves[stack.tick_index] = pose
+        if len(solves) > 4:
+            del solves[min(solves)]
+        rows = self._rows
+        i = rows.reserve()
+        rows.pre_pose[i] = pose
+        logged = (self._global_step + 1) % self.every == 0  # (an episode's last step is logged without it)
+        rows.has_pending[i] = logged
+        if logged:
+            features = stack.footstep_features(self._last_command)
+            rows.heuristic_base[i] = features.heuristic_h
+            rows.time_to_touchdown[i] = features.time_to_touchdown
+            rows.turn_rate[i] = features.command[2]
+            rows.action[i] = action
+
     def _clear_buffers(self) -> None:
         """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""
         if not hasattr(self, "_rows"):
             model = self._physics.model
-            self._rows = _Rows(self.flush_every, len(self._bodies), model.nu)
-        self._rows.n = 0
+            self._rows = _Rows(self.flush_every, len(self._bodies), model.nu, self._action_size)
+        self._rows.start()
         self._status_log: list[tuple[float, str]] = []
 
     def _record(self, info: dict[str, Any]) -> None:
@@ -927,15 +945,13 @@ class RerunRecorder(gym.Wrapper):
         rows.velocity[i] = info.get("base_velocity", 0.0)
         rows.command[i] = info.get("command", 0.0)
         rows.torque[i] = data.actuator_force
-        stack = self._base_env.stack if self._has_stack else None
-        if stack is None:
+        if not self._has_stack:
             pose = self._ref_pose
             rows.ref_pose[i] = (pose.x, pose.y, pose.yaw)
             return
-        snap = stack.snapshot()
-        rows.snaps.append(snap)
-        pose = self._solve_poses.get(snap.solution_tick)
-        rows.solve_poses.append(None if pose is None else (pose.x, pose.y, pose.yaw))
+        stack = self._base_env.stack
+        self._record_plan(i, t, stack.core)
+        rows.regions.append(stack.foothold_regions)
         feet = data.site_xpos[self._physics.foot_sites]
         rows.feet[i] = feet
         ncon = data.ncon
@@ -948,12 +964,44 @@ class RerunRecorder(gym.Wrapper):
             self._touchdowns[landed, 2] -= _foot_radius()  # the ground point under the foot sphere
         self._in_contact = measured
         rows.touchdowns[i] = self._touchdowns
-        rows.pending.append(self._pending)
-        if snap.mpc_status != self._last_status:
-            self._last_status = snap.mpc_status
-            self._status_log.append((t, f"MPC status: {snap.mpc_status}"))
-        rows.failed[i] = snap.mpc_failures > self._failures_seen  # a failure since the last logged step
-        self._failures_seen = snap.mpc_failures
+
+    def _record_plan(self, i: int, t: float, core) -> None:
+        """Copy the stack's plan after the step (its tick core's, as in ``ControlStack.snapshot``) into row ``i``."""
+        rows = self._rows
+        plan = core.plan()
+        rows.odom[i, 0:2] = plan.odom_xy
+        rows.odom[i, 2] = plan.odom_yaw
+        rows.contacts[i] = plan.contacts
+        rows.heuristic_o[i] = plan.heuristic_targets_o
+        if self._optimised:
+            rows.optimised_o[i] = plan.opt_targets_o
+            rows.optimised_valid[i] = plan.opt_valid
+        rows.feet_o[i] = plan.feet_desired_o
+        rows.forces_mpc[i] = plan.forces_mpc_h
+        rows.forces_wbc[i] = plan.forces_mpc_h if plan.tick == 0 or plan.forces_wbc_h is None else plan.forces_wbc_h
+        applied = plan.applied
+        if applied is None or applied.solve_tick < 0:
+            rows.solve_tick[i] = -1
+        else:
+            if rows.predicted is None:  # the horizon, known from the first solution
+                rows.add_solution(applied.states.shape[0])
+            rows.solve_tick[i] = applied.solve_tick
+            rows.solve_pose[i] = self._solve_poses.get(applied.solve_tick, _UNKNOWN_POSE)
+            rows.solve_odom[i, 0:2] = applied.odom_xy
+            rows.solve_odom[i, 2] = applied.yaw_ref
+            rows.predicted[i] = applied.states[:, 0:3]
+            rows.solution_footholds[i] = applied.footholds
+        counters = core.counters()
+        status = str(counters["mpc_status"])
+        if status != self._last_status:
+            self._last_status = status
+            self._status_log.append((t, f"MPC status: {status}"))
+        rows.mpc_iterations[i] = counters["mpc_iterations"]
+        rows.mpc_solve_time[i] = counters["mpc_solve_time"]
+        failures = int(counters["mpc_failures"])
+        rows.mpc_failures[i] = failures
+        rows.failed[i] = failures > self._failures_seen  # a failure since the last logged step
+        self._failures_seen = failures
 
     # ------------------------------------------------------------------ sending
     def _path_segments(self, xy: np.ndarray, key: str) -> np.ndarray:
@@ -1031,32 +1079,27 @@ class RerunRecorder(gym.Wrapper):
     def _flush_plan(self, send, n: int, h: _Poses) -> None:
         """Send the stack's plan of the buffered rows (frames: module docstring)."""
         rows = self._rows
-        snaps = rows.snaps
-        odom = _Poses(
-            np.array([s.odom_xy[0] for s in snaps]),
-            np.array([s.odom_xy[1] for s in snaps]),
-            np.array([s.odom_yaw for s in snaps]),
-        )
+        odom = _Poses(rows.odom[:n, 0], rows.odom[:n, 1], rows.odom[:n, 2])
         send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(self._world_T_o.apply(odom), "ref")))
         world_from_o = h.compose(odom.inverse())  # o → h through the odometry pose, then h → world
         per_foot = np.tile(np.arange(N_LEGS), n)
         fours = [N_LEGS] * n
 
-        heuristic = h.transform(np.stack([s.touchdown_heuristic_h for s in snaps]))
+        heuristic = world_from_o.transform(rows.heuristic_o[:n])
         send(
             FOOTHOLDS_HEURISTIC,
             rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=per_foot).partition(fours),
         )
-        if snaps[0].touchdown_optimised_o is not None:
-            optimised = world_from_o.transform(np.stack([s.touchdown_optimised_o for s in snaps]))
-            valid = np.stack([s.touchdown_optimised_valid for s in snaps])
+        if self._optimised:
+            optimised = world_from_o.transform(rows.optimised_o[:n])
+            valid = rows.optimised_valid[:n]
             send(
                 FOOTHOLDS_OPTIMISED,
                 rr.Points3D.columns(positions=optimised[valid], class_ids=per_foot[valid.ravel()]).partition(
                     valid.sum(axis=1).tolist()
                 ),
             )
-        feet_o = np.stack([s.feet_desired_o for s in snaps])  # (n, 4, 3)
+        feet_o = rows.feet_o[:n]  # (n, 4, 3)
         feet = world_from_o.transform(feet_o[:, :, :2], feet_o[:, :, 2])
         send(FEET_DESIRED, rr.Points3D.columns(positions=feet.reshape(-1, 3), class_ids=per_foot).partition(fours))
         prev = self._prev_point.get("feet")
@@ -1073,43 +1116,33 @@ class RerunRecorder(gym.Wrapper):
         side = np.zeros((n, 1, 3))
         side[:, 0, 0], side[:, 0, 1] = np.cos(h.yaw), np.sin(h.yaw)
         side *= FORCE_SIDE_OFFSET
-        for entity, forces, sign in (
-            (FORCES_MPC, [s.forces_mpc_h for s in snaps], -1.0),
-            (FORCES_WBC, [s.forces_mpc_h if s.forces_wbc_h is None else s.forces_wbc_h for s in snaps], 1.0),
-        ):
-            vectors = h.rotate(np.asarray(forces).reshape(n, N_LEGS, 3)) * FORCE_SCALE
+        for path, forces, sign in ((FORCES_MPC, rows.forces_mpc, -1.0), (FORCES_WBC, rows.forces_wbc, 1.0)):
+            vectors = h.rotate(forces[:n].reshape(n, N_LEGS, 3)) * FORCE_SCALE
             send(
-                entity,
+                path,
                 rr.Arrows3D.columns(
                     origins=(contact_pts + sign * side).reshape(-1, 3), vectors=vectors.reshape(-1, 3)
                 ).partition(fours),
             )
 
         # The applied MPC solution, from its frame (h on the floor at the solve) to the world.
-        has = np.array([s.predicted_states is not None and s.solution_tick >= 0 for s in snaps])
+        has = rows.solve_tick[:n] >= 0
         if has.any():
-            picked = [s for s, ok in zip(snaps, has, strict=True) if ok]
-            solve = _Poses(
-                np.array([s.solution_odom_xy[0] for s in picked]),
-                np.array([s.solution_odom_xy[1] for s in picked]),
-                np.array([s.solution_yaw for s in picked]),
-            )
+            solve = _Poses(*rows.solve_odom[:n][has].T)
             frame = world_from_o.select(has).compose(solve)  # the current base moved back by the odometry
-            cached = [p for p, ok in zip(rows.solve_poses, has, strict=True) if ok]
-            known = np.array([p is not None for p in cached])
-            if known.any():
-                exact = np.array([p for p in cached if p is not None])
-                frame.x[known], frame.y[known], frame.yaw[known] = exact[:, 0], exact[:, 1], exact[:, 2]
-            com = np.stack([s.predicted_states[:, 0:3] for s in picked])  # (k, N, 3)
+            exact = rows.solve_pose[:n][has]  # the base's ground pose before the step that ran the solve
+            known = ~np.isnan(exact[:, 0])
+            frame.x[known], frame.y[known], frame.yaw[known] = exact[known].T
+            com = rows.predicted[:n][has]  # (k, N, 3)
             prediction = frame.transform(com[:, :, :2], com[:, :, 2])
             send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=prediction).partition(has.astype(int).tolist()))
-            footholds = np.stack([s.solution_footholds for s in picked])  # (k, N, 4, 3)
+            footholds = rows.solution_footholds[:n][has]  # (k, N, 4, 3)
             changed = np.ones(footholds.shape[:3], dtype=bool)
             changed[:, 1:] = np.any(footholds[:, 1:] != footholds[:, :-1], axis=3)
             row, _, foot = np.nonzero(changed)
             world = frame.transform(footholds[..., :2], footholds[..., 2])[changed]
             lengths = np.zeros(n, dtype=int)
-            lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(picked))
+            lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(com))
             send(FOOTHOLDS_MPC, rr.Points3D.columns(positions=world, class_ids=foot).partition(lengths.tolist()))
         else:  # an empty row per step (as with rows to draw): the same rows whatever the batch
             send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=np.empty((0, 2, 3))).partition([0] * n))
@@ -1118,12 +1151,11 @@ class RerunRecorder(gym.Wrapper):
         self._flush_residual(send, n)
 
         legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
-        planned = np.stack([s.contacts for s in snaps])
-        send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * planned))
+        send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * rows.contacts[:n]))
         send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * rows.measured[:n]))
-        send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=np.array([s.mpc_solve_time for s in snaps]) * 1e3))
-        send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=np.array([s.mpc_iterations for s in snaps], float)))
-        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=np.array([s.mpc_failures for s in snaps], float)))
+        send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=rows.mpc_solve_time[:n] * 1e3))
+        send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=rows.mpc_iterations[:n]))
+        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=rows.mpc_failures[:n]))
         send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - rows.failed[:n]))
         if self._status_log:
             times, texts = zip(*self._status_log, strict=True)
@@ -1136,21 +1168,21 @@ class RerunRecorder(gym.Wrapper):
     def _flush_residual(self, send, n: int) -> None:
         """Send the heuristic alone, the residual as arrows from it, and the measured touchdowns."""
         rows = self._rows
-        pending = rows.pending
-        has = np.array([p is not None for p in pending])
+        has = rows.has_pending[:n]
         lengths = np.where(has, N_LEGS, 0).tolist()
         if has.any():
-            picked = [p for p in pending if p is not None]
-            pose = _Poses(*(np.array([p[i] for p in picked]) for i in range(3)))  # base ground pose before the step
-            heuristic = pose.transform(np.stack([p[3] for p in picked]))  # (k, 4, 3) on the floor
-            residual = np.zeros((len(picked), N_LEGS, 3))
-            residual[..., :2] = np.stack([p[4] for p in picked])
-            turn = np.stack([p[5] for p in picked])  # (k, 4) base yaw at touchdown, from the step's start
+            pose = _Poses(*rows.pre_pose[:n][has].T)  # base ground pose before the step
+            heuristic = pose.transform(rows.heuristic_base[:n][has])  # (k, 4, 3) on the floor
+            k = len(heuristic)
+            residual = np.zeros((k, N_LEGS, 3))
+            action = rows.action[:n][has].reshape(k, N_LEGS, 2)
+            residual[..., :2] = np.clip(action, -1.0, 1.0) * self._footstep_scale  # clipped like the env's action
+            turn = rows.turn_rate[:n][has, None] * rows.time_to_touchdown[:n][has]  # (k, 4) base yaw at touchdown
             c, s = np.cos(pose.yaw[:, None] + turn), np.sin(pose.yaw[:, None] + turn)
             vectors = residual.copy()
             vectors[..., 0] = c * residual[..., 0] - s * residual[..., 1]
             vectors[..., 1] = s * residual[..., 0] + c * residual[..., 1]
-            feet = np.tile(np.arange(N_LEGS), len(picked))
+            feet = np.tile(np.arange(N_LEGS), k)
             send(
                 FOOTHOLDS_BASE,
                 rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=feet).partition(lengths),
@@ -1181,16 +1213,21 @@ def _no_points(n: int) -> Any:
     return rr.Points3D.columns(positions=np.empty((0, 3)), class_ids=np.empty(0, dtype=int)).partition([0] * n)
 
 
+_UNKNOWN_POSE = (math.nan, math.nan, math.nan)
+
+
 class _Rows:
-    """The buffered steps: preallocated arrays (row k = the k-th logged step) and per-step objects.
+    """The buffered steps: preallocated arrays, row k = the k-th logged step.
 
     Rows ``[:n]`` are valid; the arrays grow (doubled) if a buffer ever outgrows its capacity.
-    World frame and MuJoCo conventions as read (quaternions wxyz), SI units.
+    World frame and MuJoCo conventions as read (quaternions wxyz), the stack's plan in its own
+    frames (o, h: module docstring), SI units. A row is written ahead by the step it logs (what
+    is read before the env step, at :meth:`reserve`'s index) and filled after it (:meth:`next_row`).
     """
 
-    def __init__(self, capacity: int, n_bodies: int, n_actuators: int) -> None:
+    def __init__(self, capacity: int, n_bodies: int, n_actuators: int, n_actions: int) -> None:
         self.n = 0
-        self._shapes = {
+        self._shapes: dict[str, tuple[tuple[int, ...], Any]] = {
             "time": ((), float),  # sim_time, s
             "xpos": ((n_bodies, 3), float),  # body positions, m
             "xquat": ((n_bodies, 4), float),  # body orientations, wxyz
@@ -1199,31 +1236,71 @@ class _Rows:
             "command": ((3,), float),  # reference vx, vy, wz
             "torque": ((n_actuators,), float),  # Nm
             "ref_pose": ((3,), float),  # reference x, y, yaw without a controller
+            # With a controller: the step's start (the base's ground pose, the heuristic and the action) ...
+            "pre_pose": ((3,), float),  # base ground pose x, y, yaw before the step
+            "has_pending": ((), bool),  # whether the heuristic and action below were read before the step
+            "heuristic_base": ((N_LEGS, 2), float),  # heuristic touchdowns alone, h before the step
+            "time_to_touchdown": ((N_LEGS,), float),  # s from the step's start to each foot's next touchdown
+            "turn_rate": ((), float),  # the clipped reference wz, rad/s
+            "action": ((n_actions,), float),  # the env's action (residuals in [-1, 1] before the clip)
+            # ... the stack's plan after it ...
+            "odom": ((3,), float),  # odometry pose x, y, yaw in o
+            "contacts": ((N_LEGS,), bool),  # planned stance
+            "heuristic_o": ((N_LEGS, 2), float),  # heuristic (+ residual) touchdowns, o
+            "optimised_o": ((N_LEGS, 2), float),  # optimised touchdowns, o (footsteps variant)
+            "optimised_valid": ((N_LEGS,), bool),  # which of them the swing uses
+            "feet_o": ((N_LEGS, 3), float),  # desired foot-sphere centres, o (z above the ground)
+            "forces_mpc": ((3 * N_LEGS,), float),  # MPC forces, h
+            "forces_wbc": ((3 * N_LEGS,), float),  # WBC QP forces, h (the MPC's before a first tick)
+            "solve_tick": ((), int),  # tick of the applied solve, -1 before the first
+            "solve_pose": ((3,), float),  # base ground pose before the step that ran it, NaN if not seen
+            "solve_odom": ((3,), float),  # reference pose in o at that solve
+            "mpc_iterations": ((), float),
+            "mpc_solve_time": ((), float),  # s, wall clock
+            "mpc_failures": ((), float),  # failures in the episode so far
+            "failed": ((), bool),  # an MPC failure since the previous logged step
+            # ... and the simulator's feet.
             "feet": ((N_LEGS, 3), float),  # foot-sphere centres, m
             "measured": ((N_LEGS,), bool),  # measured contacts
             "touchdowns": ((N_LEGS, 3), float),  # last touchdowns, NaN before a first one
-            "failed": ((), bool),  # an MPC failure since the previous logged step
         }
+        self.predicted: np.ndarray | None = None  # (capacity, N, 3) the solution's CoM, MPC frame
+        self.solution_footholds: np.ndarray | None = None  # (capacity, N, 4, 3) its contact points, MPC frame
+        self.capacity = 0
         self._allocate(capacity)
+        self.start()
+
+    def add_solution(self, horizon: int) -> None:
+        """Add the arrays of the applied MPC solution (``horizon`` nodes)."""
+        self._shapes["predicted"] = ((horizon, 3), float)
+        self._shapes["solution_footholds"] = ((horizon, N_LEGS, 3), float)
+        self._allocate(self.capacity)
 
     def _allocate(self, capacity: int) -> None:
-        old = {name: getattr(self, name) for name in self._shapes} if hasattr(self, "time") else {}
         for name, (shape, dtype) in self._shapes.items():
-            array = np.empty((capacity, *shape), dtype=dtype)
-            if name in old:
-                array[: self.n] = old[name][: self.n]
+            old = getattr(self, name, None)
+            if old is not None and old.shape[0] == capacity:
+                continue
+            array = np.zeros((capacity, *shape), dtype=dtype)
+            if old is not None:
+                array[: self.n] = old[: self.n]
             setattr(self, name, array)
         self.capacity = capacity
 
-    def next_row(self) -> int:
-        """Return the index of a new row (the object lists restart with an empty buffer)."""
-        i = self.n
-        if i == 0:
-            self.snaps: list = []  # the stack's snapshots
-            self.solve_poses: list = []  # the base ground pose before the applied solve, or None
-            self.pending: list = []  # (x, y, yaw, heuristic_h, residual, turn) of the step, or None
-        elif i == self.capacity:
+    def start(self) -> None:
+        """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""
+        self.n = 0
+        self.regions: list = []  # the foothold regions the stack held at each row (h, or None)
+
+    def reserve(self) -> int:
+        """Return the index of the next row, with room for it."""
+        if self.n == self.capacity:
             self._allocate(2 * self.capacity)
+        return self.n
+
+    def next_row(self) -> int:
+        """Return the index of a new row."""
+        i = self.reserve()
         self.n = i + 1
         return i
 
