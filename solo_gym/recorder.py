@@ -73,6 +73,8 @@ process, however it ends (:mod:`solo_gym.tether`), and so does the viewer of :fu
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import logging
 import math
 import os
@@ -586,6 +588,7 @@ class RerunRecorder(gym.Wrapper):
         self.viewer_process: subprocess.Popen | None = None  # the native viewer (spawn=True); outlives close()
         self._closed = False
         self._has_stack = getattr(base, "stack", None) is not None
+        self._optimised = self._has_stack and bool(getattr(base.stack, "optimises_footsteps", False))
         self._root = str(root).strip("/")
         self._label = label
         self._color = tuple(color)
@@ -626,7 +629,6 @@ class RerunRecorder(gym.Wrapper):
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
         self._foot_geoms = np.asarray(physics.foot_geoms)
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
-        self._optimised = self._has_stack and bool(getattr(base.stack, "optimises_footsteps", False))
         self._action_size = int(np.prod(env.action_space.shape))
         self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
@@ -719,162 +721,11 @@ class RerunRecorder(gym.Wrapper):
     def _log_static(self, model) -> None:
         """Send once: axes, foot classes, series styles and the robot's meshes in body frames."""
         recording = self.recording
-
-        def log(path: str, *args: Any, **kwargs: Any) -> None:
-            recording.log(self._at(path), *args, **kwargs)
-
-        named = "" if self._label is None else f"{self._label} "
-        log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        log(
-            WORLD,
-            rr.AnnotationContext(
-                [rr.AnnotationInfo(id=k, label=leg, color=FOOT_COLORS[k]) for k, leg in enumerate(LEGS)]
-            ),
-            static=True,
-        )
-        shared = self._shared_reference
-        for path, name in ((PLOT_VX, "vx"), (PLOT_VY, "vy"), (PLOT_WZ, "wz")):
-            if shared:
-                log(path, rr.SeriesLines(names=[f"{named}{name} measured"], colors=[self._color]), static=True)
-                recording.log(
-                    entity(REFERENCE_ROOT, path),
-                    rr.SeriesLines(names=[f"{name} reference"], colors=[REFERENCE_PATH_COLOR]),
-                    static=True,
-                )
-                continue
-            log(
-                path,
-                rr.SeriesLines(
-                    names=[f"{named}{name} measured", f"{named}{name} reference"],
-                    colors=[self._color, REFERENCE_PATH_COLOR],
-                ),
-                static=True,
-            )
-        from controllers.robot import JOINT_NAMES
-
-        log(PLOT_TORQUE, rr.SeriesLines(names=list(JOINT_NAMES)), static=True)
-        heights = [f"{named}base height"] + ([f"{named}reference height"] if self._has_stack and not shared else [])
-        if shared and self._has_stack:
-            recording.log(
-                entity(REFERENCE_ROOT, PLOT_HEIGHT),
-                rr.SeriesLines(names=["reference height"], colors=[REFERENCE_PATH_COLOR]),
-                static=True,
-            )
-        log(
-            PLOT_HEIGHT,
-            rr.SeriesLines(names=heights, colors=[self._color, REFERENCE_PATH_COLOR][: len(heights)]),
-            static=True,
-        )
-        log(TRAJ_BASE, rr.LineStrips3D.from_fields(colors=[BASE_PATH_COLOR], radii=[0.006]), static=True)
-        log(TRAJ_REFERENCE, rr.LineStrips3D.from_fields(colors=[REFERENCE_PATH_COLOR], radii=[0.004]), static=True)
-        if self._has_stack:
-            for path, kind, width in (
-                (PLOT_CONTACTS_PLANNED, "planned", 4.0),
-                (PLOT_CONTACTS_MEASURED, "measured", 1.5),
-            ):
-                log(
-                    path,
-                    rr.SeriesLines(
-                        names=[f"{leg} {kind}" for leg in LEGS], colors=list(FOOT_COLORS), widths=[width] * N_LEGS
-                    ),
-                    static=True,
-                )
-            for path, name in (
-                (PLOT_MPC_SOLVE_TIME, "solve time (ms, wall clock)"),
-                (PLOT_MPC_ITERATIONS, "iterations"),
-                (PLOT_MPC_SUCCESS, "success (1) / failure (0)"),
-                (PLOT_MPC_FAILURES, "failures (episode)"),
-            ):
-                log(path, rr.SeriesLines(names=[name]), static=True)
-            log(FOOTHOLDS_HEURISTIC, rr.Points3D.from_fields(radii=[0.012], show_labels=False), static=True)
-            if getattr(self.env.unwrapped.stack, "optimises_footsteps", False):
-                log(FOOTHOLDS_OPTIMISED, rr.Points3D.from_fields(radii=[0.017], show_labels=False), static=True)
-            log(FOOTHOLDS_MPC, rr.Points3D.from_fields(radii=[0.006], show_labels=False), static=True)
-            log(FEET_DESIRED, rr.Points3D.from_fields(radii=[0.008], show_labels=False), static=True)
-            log(FEET_TRAIL, rr.LineStrips3D.from_fields(radii=[0.003], show_labels=False), static=True)
-            log(FORCES_MPC, rr.Arrows3D.from_fields(colors=[MPC_FORCE_COLOR], radii=[0.004]), static=True)
-            log(FORCES_WBC, rr.Arrows3D.from_fields(colors=[WBC_FORCE_COLOR], radii=[0.004]), static=True)
-            log(MPC_PREDICTION, rr.LineStrips3D.from_fields(colors=[PREDICTION_COLOR], radii=[0.004]), static=True)
-            log(FOOTHOLDS_BASE, rr.Points3D.from_fields(radii=[0.010], show_labels=False), static=True)
-            log(
-                FOOTHOLDS_RESIDUAL,
-                rr.Arrows3D.from_fields(colors=[RESIDUAL_COLOR], radii=[0.003], show_labels=False),
-                static=True,
-            )
-            log(FOOTHOLDS_TOUCHDOWN, rr.Points3D.from_fields(radii=[0.014], show_labels=False), static=True)
-        self._log_meshes(model)
-
-    def _log_meshes(self, model) -> None:
-        """Log each body's visual meshes (or its primitives without meshes) in the body frame."""
-        import mujoco
-
-        mesh_type, box_type, sphere_type = (
-            mujoco.mjtGeom.mjGEOM_MESH,
-            mujoco.mjtGeom.mjGEOM_BOX,
-            mujoco.mjtGeom.mjGEOM_SPHERE,
-        )
-        has_meshes = bool((model.geom_type == mesh_type).any())
-        rot = np.empty(9)
-        for body, name in self._bodies:
-            body_path = self._at(f"{ROBOT}/{name}")
-            positions, normals, triangles = [], [], []
-            offset = 0
-            for g in np.flatnonzero(model.geom_bodyid == body):
-                rot_q = model.geom_quat[g]
-                mujoco.mju_quat2Mat(rot, rot_q)
-                geom_R = rot.reshape(3, 3)
-                if model.geom_type[g] == mesh_type:
-                    m = model.geom_dataid[g]
-                    v0, nv = model.mesh_vertadr[m], model.mesh_vertnum[m]
-                    f0, nf = model.mesh_faceadr[m], model.mesh_facenum[m]
-                    verts = model.mesh_vert[v0 : v0 + nv]
-                    faces = model.mesh_face[f0 : f0 + nf]
-                    n0, nn = model.mesh_normaladr[m], model.mesh_normalnum[m]
-                    face_normals = model.mesh_facenormal[f0 : f0 + nf]
-                    if nn == nv and np.array_equal(faces, face_normals):
-                        vn = model.mesh_normal[n0 : n0 + nn]  # one normal per vertex
-                    else:  # normals per face corner: unshare the vertices
-                        vn = model.mesh_normal[n0 : n0 + nn][face_normals.ravel()]
-                        verts = verts[faces.ravel()]
-                        faces = np.arange(3 * nf).reshape(nf, 3)
-                    positions.append(verts @ geom_R.T + model.geom_pos[g])
-                    normals.append(vn @ geom_R.T)
-                    triangles.append(faces + offset)
-                    offset += verts.shape[0]
-                elif not has_meshes and model.geom_type[g] == box_type:
-                    self.recording.log(
-                        f"{body_path}/box_{g}",
-                        rr.Boxes3D(
-                            centers=[model.geom_pos[g]],
-                            half_sizes=[model.geom_size[g]],
-                            quaternions=[rr.Quaternion(xyzw=np.roll(rot_q, -1))],
-                            colors=[MESH_COLOR],
-                            fill_mode="solid",
-                        ),
-                        static=True,
-                    )
-                elif not has_meshes and model.geom_type[g] == sphere_type:
-                    self.recording.log(
-                        f"{body_path}/sphere_{g}",
-                        rr.Ellipsoids3D(
-                            centers=[model.geom_pos[g]],
-                            half_sizes=[[model.geom_size[g][0]] * 3],
-                            colors=[MESH_COLOR],
-                            fill_mode="solid",
-                        ),
-                        static=True,
-                    )
-            if positions:
-                self.recording.log(
-                    body_path,
-                    rr.Mesh3D(
-                        vertex_positions=np.concatenate(positions).astype(np.float32),
-                        vertex_normals=np.concatenate(normals).astype(np.float32),
-                        triangle_indices=np.concatenate(triangles).astype(np.uint32),
-                        albedo_factor=MESH_COLOR,
-                    ),
-                    static=True,
-                )
+        styles = _static_styles(self._label, self._color, self._shared_reference, self._has_stack, self._optimised)
+        for shared, path, archetype in styles:
+            recording.log(entity(REFERENCE_ROOT, path) if shared else self._at(path), archetype, static=True)
+        for path, archetype in _mesh_entries(model, self._bodies):
+            recording.log(self._at(path), archetype, static=True)
 
     # ------------------------------------------------------------------ per step
     def _base_ground_pose(self) -> _GroundPose:
@@ -1206,6 +1057,215 @@ class RerunRecorder(gym.Wrapper):
             FOOTHOLDS_TOUCHDOWN,
             rr.Points3D.columns(positions=touchdowns[landed], class_ids=foot).partition(landed.sum(axis=1).tolist()),
         )
+
+
+@functools.lru_cache(maxsize=16)
+def _static_styles(
+    label: str | None, color: tuple[int, int, int], shared: bool, has_stack: bool, optimised: bool
+) -> tuple[tuple[bool, str, Any], ...]:
+    """Return the static entries of a recorder (axes, foot classes, series and drawing styles), built once.
+
+    Each entry: (under the shared reference's root, entity path, archetype); the archetypes are
+    built (converted to Arrow) once per process and logged by every recorder alike.
+    """
+    entries: list[tuple[bool, str, Any]] = []
+
+    def log(path: str, archetype: Any) -> None:
+        entries.append((False, path, archetype))
+
+    def log_reference(path: str, archetype: Any) -> None:
+        entries.append((True, path, archetype))
+
+    named = "" if label is None else f"{label} "
+    log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    log(
+        WORLD,
+        rr.AnnotationContext([rr.AnnotationInfo(id=k, label=leg, color=FOOT_COLORS[k]) for k, leg in enumerate(LEGS)]),
+    )
+    for path, name in ((PLOT_VX, "vx"), (PLOT_VY, "vy"), (PLOT_WZ, "wz")):
+        if shared:
+            log(path, rr.SeriesLines(names=[f"{named}{name} measured"], colors=[color]))
+            log_reference(
+                path,
+                rr.SeriesLines(names=[f"{name} reference"], colors=[REFERENCE_PATH_COLOR]),
+            )
+            continue
+        log(
+            path,
+            rr.SeriesLines(
+                names=[f"{named}{name} measured", f"{named}{name} reference"],
+                colors=[color, REFERENCE_PATH_COLOR],
+            ),
+        )
+    from controllers.robot import JOINT_NAMES
+
+    log(PLOT_TORQUE, rr.SeriesLines(names=list(JOINT_NAMES)))
+    heights = [f"{named}base height"] + ([f"{named}reference height"] if has_stack and not shared else [])
+    if shared and has_stack:
+        log_reference(
+            PLOT_HEIGHT,
+            rr.SeriesLines(names=["reference height"], colors=[REFERENCE_PATH_COLOR]),
+        )
+    log(
+        PLOT_HEIGHT,
+        rr.SeriesLines(names=heights, colors=[color, REFERENCE_PATH_COLOR][: len(heights)]),
+    )
+    log(TRAJ_BASE, rr.LineStrips3D.from_fields(colors=[BASE_PATH_COLOR], radii=[0.006]))
+    log(TRAJ_REFERENCE, rr.LineStrips3D.from_fields(colors=[REFERENCE_PATH_COLOR], radii=[0.004]))
+    if has_stack:
+        for path, kind, width in (
+            (PLOT_CONTACTS_PLANNED, "planned", 4.0),
+            (PLOT_CONTACTS_MEASURED, "measured", 1.5),
+        ):
+            log(
+                path,
+                rr.SeriesLines(
+                    names=[f"{leg} {kind}" for leg in LEGS], colors=list(FOOT_COLORS), widths=[width] * N_LEGS
+                ),
+            )
+        for path, name in (
+            (PLOT_MPC_SOLVE_TIME, "solve time (ms, wall clock)"),
+            (PLOT_MPC_ITERATIONS, "iterations"),
+            (PLOT_MPC_SUCCESS, "success (1) / failure (0)"),
+            (PLOT_MPC_FAILURES, "failures (episode)"),
+        ):
+            log(path, rr.SeriesLines(names=[name]))
+        log(FOOTHOLDS_HEURISTIC, rr.Points3D.from_fields(radii=[0.012], show_labels=False))
+        if optimised:
+            log(FOOTHOLDS_OPTIMISED, rr.Points3D.from_fields(radii=[0.017], show_labels=False))
+        log(FOOTHOLDS_MPC, rr.Points3D.from_fields(radii=[0.006], show_labels=False))
+        log(FEET_DESIRED, rr.Points3D.from_fields(radii=[0.008], show_labels=False))
+        log(FEET_TRAIL, rr.LineStrips3D.from_fields(radii=[0.003], show_labels=False))
+        log(FORCES_MPC, rr.Arrows3D.from_fields(colors=[MPC_FORCE_COLOR], radii=[0.004]))
+        log(FORCES_WBC, rr.Arrows3D.from_fields(colors=[WBC_FORCE_COLOR], radii=[0.004]))
+        log(MPC_PREDICTION, rr.LineStrips3D.from_fields(colors=[PREDICTION_COLOR], radii=[0.004]))
+        log(FOOTHOLDS_BASE, rr.Points3D.from_fields(radii=[0.010], show_labels=False))
+        log(
+            FOOTHOLDS_RESIDUAL,
+            rr.Arrows3D.from_fields(colors=[RESIDUAL_COLOR], radii=[0.003], show_labels=False),
+        )
+        log(FOOTHOLDS_TOUCHDOWN, rr.Points3D.from_fields(radii=[0.014], show_labels=False))
+    return tuple(entries)
+
+
+def _mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple[str, Any], ...]:
+    """Return each body's visual meshes (or its primitives without meshes) in the body frame: (entity path, archetype).
+
+    Built (converted to Arrow) once per process for each robot geometry: every recorder of the
+    same robot logs the same archetypes.
+    """
+    key = _geometry_key(model, bodies)
+    cached = _MESHES.get(key)
+    if cached is None:
+        cached = _MESHES[key] = _build_mesh_entries(model, bodies)
+        while len(_MESHES) > 4:
+            del _MESHES[next(iter(_MESHES))]
+    return cached
+
+
+def _geometry_key(model, bodies: Sequence[tuple[int, str]]) -> tuple:
+    """Return a key of what the meshes are built from (the bodies, their geoms, the mesh data)."""
+    digest = hashlib.blake2b(digest_size=16)
+    for array in (
+        model.geom_bodyid,
+        model.geom_type,
+        model.geom_dataid,
+        model.geom_pos,
+        model.geom_quat,
+        model.geom_size,
+        model.mesh_vertadr,
+        model.mesh_vertnum,
+        model.mesh_faceadr,
+        model.mesh_facenum,
+        model.mesh_normaladr,
+        model.mesh_normalnum,
+        model.mesh_vert,
+        model.mesh_face,
+        model.mesh_normal,
+        model.mesh_facenormal,
+    ):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return (tuple(bodies), digest.hexdigest())
+
+
+_MESHES: dict[tuple, tuple[tuple[str, Any], ...]] = {}  # the mesh entries of the last few robot geometries
+
+
+def _build_mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple[str, Any], ...]:
+    import mujoco
+
+    entries: list[tuple[str, Any]] = []
+    mesh_type, box_type, sphere_type = (
+        mujoco.mjtGeom.mjGEOM_MESH,
+        mujoco.mjtGeom.mjGEOM_BOX,
+        mujoco.mjtGeom.mjGEOM_SPHERE,
+    )
+    has_meshes = bool((model.geom_type == mesh_type).any())
+    rot = np.empty(9)
+    for body, name in bodies:
+        body_path = f"{ROBOT}/{name}"
+        positions, normals, triangles = [], [], []
+        offset = 0
+        for g in np.flatnonzero(model.geom_bodyid == body):
+            rot_q = model.geom_quat[g]
+            mujoco.mju_quat2Mat(rot, rot_q)
+            geom_R = rot.reshape(3, 3)
+            if model.geom_type[g] == mesh_type:
+                m = model.geom_dataid[g]
+                v0, nv = model.mesh_vertadr[m], model.mesh_vertnum[m]
+                f0, nf = model.mesh_faceadr[m], model.mesh_facenum[m]
+                verts = model.mesh_vert[v0 : v0 + nv]
+                faces = model.mesh_face[f0 : f0 + nf]
+                n0, nn = model.mesh_normaladr[m], model.mesh_normalnum[m]
+                face_normals = model.mesh_facenormal[f0 : f0 + nf]
+                if nn == nv and np.array_equal(faces, face_normals):
+                    vn = model.mesh_normal[n0 : n0 + nn]  # one normal per vertex
+                else:  # normals per face corner: unshare the vertices
+                    vn = model.mesh_normal[n0 : n0 + nn][face_normals.ravel()]
+                    verts = verts[faces.ravel()]
+                    faces = np.arange(3 * nf).reshape(nf, 3)
+                positions.append(verts @ geom_R.T + model.geom_pos[g])
+                normals.append(vn @ geom_R.T)
+                triangles.append(faces + offset)
+                offset += verts.shape[0]
+            elif not has_meshes and model.geom_type[g] == box_type:
+                entries.append(
+                    (
+                        f"{body_path}/box_{g}",
+                        rr.Boxes3D(
+                            centers=[model.geom_pos[g]],
+                            half_sizes=[model.geom_size[g]],
+                            quaternions=[rr.Quaternion(xyzw=np.roll(rot_q, -1))],
+                            colors=[MESH_COLOR],
+                            fill_mode="solid",
+                        ),
+                    )
+                )
+            elif not has_meshes and model.geom_type[g] == sphere_type:
+                entries.append(
+                    (
+                        f"{body_path}/sphere_{g}",
+                        rr.Ellipsoids3D(
+                            centers=[model.geom_pos[g]],
+                            half_sizes=[[model.geom_size[g][0]] * 3],
+                            colors=[MESH_COLOR],
+                            fill_mode="solid",
+                        ),
+                    )
+                )
+        if positions:
+            entries.append(
+                (
+                    body_path,
+                    rr.Mesh3D(
+                        vertex_positions=np.concatenate(positions).astype(np.float32),
+                        vertex_normals=np.concatenate(normals).astype(np.float32),
+                        triangle_indices=np.concatenate(triangles).astype(np.uint32),
+                        albedo_factor=MESH_COLOR,
+                    ),
+                )
+            )
+    return tuple(entries)
 
 
 def _no_points(n: int) -> Any:
