@@ -3,10 +3,11 @@
 :class:`RerunRecorder` wraps any ``solo_gym/Solo12-v0`` env (with or without a controller) and
 logs every ``every``-th env step on the timeline ``"sim_time"`` (seconds of simulated time,
 continuous over the episodes of one recording: each episode starts one control period after the
-previous one ended). Each step only copies raw state (MuJoCo poses, the stack's
-:meth:`~controllers.stack.ControlStack.snapshot`); frame conversions run vectorised over the
-buffered rows, which are sent in columns (``send_columns``) every ``flush_every`` steps, at each
-reset and at ``close()``; meshes and styles are sent once. Off (not wrapped) costs nothing.
+previous one ended). Each step only copies raw state into preallocated columns (MuJoCo poses,
+the stack's plan as :meth:`~controllers.stack.ControlStack.snapshot` reports it); frame
+conversions run vectorised over the buffered rows, which are sent in columns (``send_columns``)
+every ``flush_every`` steps, at each reset and at ``close()``; meshes and styles are sent once
+(and built once per process). Off (not wrapped) costs nothing.
 
 Entity paths (all 3D data in the world frame, z up, metres):
 
@@ -38,6 +39,15 @@ Entity paths (all 3D data in the world frame, z up, metres):
   f_MPC + f_comp + δf (blue) side by side (shifted ∓``FORCE_SIDE_OFFSET`` along the base x axis).
 - ``world/mpc/predicted_com``: the CoM trajectory the applied MPC solution predicts over its
   horizon.
+- On a field of stones or gaps (the env's ``field``): ``world/field/tops``, its tops as boxes
+  (static; tops at z = 0, the pits below). With the foothold map (``foothold_map=True``):
+  ``world/field/regions``, the convex regions the stack was handed (outlines in the world, drawn
+  from the base's ground pose before the step, which is the true pose the env cut them from;
+  logged when they change, every MPC period); per foot ``world/field/heuristic``, the heuristic
+  target (+ residual) of its next touchdown before the projection (the residual arrow's tip),
+  ``world/field/projected``, its projection onto the regions (``controllers.footholds.RegionSet``
+  with the stack's inset, as the planner projects), and ``world/field/projection``, an arrow from
+  the one to the other; the footsteps MPC's optimised touchdowns are ``world/footholds/optimised``.
 - ``plots/velocity/{vx,vy,wz}``: measured (yaw frame) vs reference; ``plots/joint_torque``: the
   12 motor torques (Nm); ``plots/base_height`` (m, with the stack's reference height); ``plots/contacts/planned`` and
   ``plots/contacts/measured`` (per foot, stacked: foot k at k + 0.8 · in_contact);
@@ -128,6 +138,12 @@ FEET_TRAIL = "world/feet/desired_trail"
 FORCES_MPC = "world/forces/mpc"
 FORCES_WBC = "world/forces/wbc"
 MPC_PREDICTION = "world/mpc/predicted_com"
+FIELD = "world/field"
+FIELD_TOPS = "world/field/tops"  # a field's tops (stepping stones, or the ground between gaps): static boxes
+FIELD_REGIONS = "world/field/regions"  # the foothold regions the stack was handed, logged when they change
+FIELD_HEURISTIC = "world/field/heuristic"  # each foot's heuristic target (+ residual), before the projection
+FIELD_PROJECTED = "world/field/projected"  # its projection onto the regions
+FIELD_PROJECTION = "world/field/projection"  # an arrow from the one to the other
 PLOT_VELOCITY = "plots/velocity"
 PLOT_VX, PLOT_VY, PLOT_WZ = "plots/velocity/vx", "plots/velocity/vy", "plots/velocity/wz"
 PLOT_TORQUE = "plots/joint_torque"
@@ -147,6 +163,7 @@ REFERENCE_ROOT = "reference"  # a paired recording's one reference (vx, vy, wz, 
 FORCE_SCALE = 0.01  # metres of arrow per newton (m g / 2 ≈ 12 N → 12 cm)
 FORCE_SIDE_OFFSET = 0.008  # metres; MPC arrows behind, WBC arrows ahead along the base x axis
 PATH_HEIGHT = 0.002  # metres above the floor for the base and reference paths
+REGION_HEIGHT = 0.003  # metres above the tops for the outlines of the foothold regions
 SWING_TRAIL = 0.3  # seconds of desired-feet history drawn
 CONTACT_BAR = 0.8  # height of an "in contact" bar in the stacked contact plots
 FOOT_COLORS = ((230, 60, 60), (60, 180, 75), (60, 110, 230), (240, 170, 30))  # FL FR HL HR
@@ -156,6 +173,9 @@ BASE_PATH_COLOR = (235, 235, 235)
 REFERENCE_PATH_COLOR = (220, 40, 160)
 PREDICTION_COLOR = (150, 60, 220)
 RESIDUAL_COLOR = (255, 230, 40)
+TOP_COLOR = (120, 110, 100)  # a field's tops
+REGION_COLOR = (40, 220, 200)  # the regions handed to the stack
+PROJECTION_COLOR = (40, 220, 200)
 ROW_COLORS = ((235, 235, 235), (60, 200, 255), (255, 160, 40), (120, 230, 110), (250, 90, 170), (180, 140, 255))
 MESH_COLOR = (205, 205, 210)
 FLUSH_EVERY = 100  # env steps between sends to a live viewer (2 s of simulated time at 50 Hz)
@@ -446,8 +466,12 @@ def finish_recording(recording: Any) -> None:
     recording.disconnect()
 
 
-def default_blueprint(controller: bool = True) -> Any:
-    """Return the default layout: 3D view and top view on the left, plots on the right."""
+def default_blueprint(controller: bool = True, field: bool = False) -> Any:
+    """Return the default layout: 3D view and top view on the left, plots on the right.
+
+    ``field``: the run has a field of stones or gaps; the top view then shows its tops, the
+    foothold regions and the targets on them (``world/field/...``) and the optimised touchdowns.
+    """
     _require_rerun()
     since_start = rrb.VisibleTimeRanges(
         timeline=TIMELINE, start=rr.TimeRangeBoundary.infinite(), end=rr.TimeRangeBoundary.cursor_relative()
@@ -480,6 +504,7 @@ def default_blueprint(controller: bool = True) -> Any:
             f"+ {FOOTHOLDS_RESIDUAL}",
             f"+ {FOOTHOLDS_TOUCHDOWN}",
             f"+ {ROBOT}/**",
+            *([f"+ {FIELD}/**", f"+ {FOOTHOLDS_OPTIMISED}"] if field else []),
         ],
         overrides={TRAJ_BASE: since_start, TRAJ_REFERENCE: since_start},
         line_grid=rrb.LineGrid3D(visible=True, spacing=0.5),
@@ -589,6 +614,9 @@ class RerunRecorder(gym.Wrapper):
         self._closed = False
         self._has_stack = getattr(base, "stack", None) is not None
         self._optimised = self._has_stack and bool(getattr(base.stack, "optimises_footsteps", False))
+        self._field = getattr(base.physics, "foothold_map", None)  # a field's map (FootholdMap), or None
+        # Whether the stack is handed foothold regions (the env's foothold_map option).
+        self._has_map = self._has_stack and getattr(base, "foothold_source", None) is not None
         self._root = str(root).strip("/")
         self._label = label
         self._color = tuple(color)
@@ -632,6 +660,7 @@ class RerunRecorder(gym.Wrapper):
         self._action_size = int(np.prod(env.action_space.shape))
         self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
+        self._last_regions: Any = None  # the foothold regions drawn last (the stack's object, h)
         self._clear_buffers()
 
     def _at(self, path: str) -> str:
@@ -654,7 +683,8 @@ class RerunRecorder(gym.Wrapper):
             sinks.append(rr.GrpcSink(_grpc_url(port)))
             self.web_url = _web_url(web_port, _grpc_url(port))
             logger.info("Rerun web viewer at %s", self.web_url)
-        self.recording.set_sinks(*sinks, default_blueprint=default_blueprint(self._has_stack))
+        blueprint = default_blueprint(self._has_stack, field=self._field is not None)
+        self.recording.set_sinks(*sinks, default_blueprint=blueprint)
 
     def _stop_server(self) -> None:
         if self._server is not None:
@@ -677,6 +707,7 @@ class RerunRecorder(gym.Wrapper):
         self._prev_point = {}
         self._touchdowns[:] = np.nan
         self._in_contact[:] = True
+        self._last_regions = None
         self._rows.has_pending[self._rows.reserve()] = False  # no step before a reset's row
         self._record(info)
         if self._has_stack:
@@ -721,11 +752,28 @@ class RerunRecorder(gym.Wrapper):
     def _log_static(self, model) -> None:
         """Send once: axes, foot classes, series styles and the robot's meshes in body frames."""
         recording = self.recording
-        styles = _static_styles(self._label, self._color, self._shared_reference, self._has_stack, self._optimised)
+        styles = _static_styles(
+            self._label, self._color, self._shared_reference, self._has_stack, self._optimised, self._has_map
+        )
         for shared, path, archetype in styles:
             recording.log(entity(REFERENCE_ROOT, path) if shared else self._at(path), archetype, static=True)
         for path, archetype in _mesh_entries(model, self._bodies):
             recording.log(self._at(path), archetype, static=True)
+        if self._field is not None:
+            layout = self._field.layout
+            rects, depth = layout.rects, layout.depth
+            centers = np.column_stack([(rects[:, 0] + rects[:, 2]) / 2, (rects[:, 1] + rects[:, 3]) / 2])
+            half = np.column_stack([(rects[:, 2] - rects[:, 0]) / 2, (rects[:, 3] - rects[:, 1]) / 2])
+            recording.log(
+                self._at(FIELD_TOPS),
+                rr.Boxes3D(
+                    centers=np.column_stack([centers, np.full(len(rects), -depth / 2)]),
+                    half_sizes=np.column_stack([half, np.full(len(rects), depth / 2)]),
+                    colors=[TOP_COLOR],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
 
     # ------------------------------------------------------------------ per step
     def _base_ground_pose(self) -> _GroundPose:
@@ -1017,39 +1065,29 @@ class RerunRecorder(gym.Wrapper):
             )
 
     def _flush_residual(self, send, n: int) -> None:
-        """Send the heuristic alone, the residual as arrows from it, and the measured touchdowns."""
+        """Send the heuristic alone, the residual as arrows from it, the measured touchdowns; on a map the field's."""
         rows = self._rows
         has = rows.has_pending[:n]
         lengths = np.where(has, N_LEGS, 0).tolist()
-        if has.any():
-            pose = _Poses(*rows.pre_pose[:n][has].T)  # base ground pose before the step
-            heuristic = pose.transform(rows.heuristic_base[:n][has])  # (k, 4, 3) on the floor
-            k = len(heuristic)
-            residual = np.zeros((k, N_LEGS, 3))
-            action = rows.action[:n][has].reshape(k, N_LEGS, 2)
-            residual[..., :2] = np.clip(action, -1.0, 1.0) * self._footstep_scale  # clipped like the env's action
-            turn = rows.turn_rate[:n][has, None] * rows.time_to_touchdown[:n][has]  # (k, 4) base yaw at touchdown
-            c, s = np.cos(pose.yaw[:, None] + turn), np.sin(pose.yaw[:, None] + turn)
-            vectors = residual.copy()
-            vectors[..., 0] = c * residual[..., 0] - s * residual[..., 1]
-            vectors[..., 1] = s * residual[..., 0] + c * residual[..., 1]
-            feet = np.tile(np.arange(N_LEGS), k)
-            send(
-                FOOTHOLDS_BASE,
-                rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=feet).partition(lengths),
-            )
-            send(
-                FOOTHOLDS_RESIDUAL,
-                rr.Arrows3D.columns(origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3)).partition(
-                    lengths
-                ),
-            )
-        else:  # an empty row per step (as with rows to draw): the same rows whatever the batch
-            send(FOOTHOLDS_BASE, _no_points(n))
-            send(
-                FOOTHOLDS_RESIDUAL,
-                rr.Arrows3D.columns(origins=np.empty((0, 3)), vectors=np.empty((0, 3))).partition([0] * n),
-            )
+        pose = _Poses(*rows.pre_pose[:n][has].T)  # base ground pose before the step
+        k = len(pose.x)
+        heuristic_h = rows.heuristic_base[:n][has]  # (k, 4, 2) h before the step
+        action = rows.action[:n][has].reshape(k, N_LEGS, 2)
+        residual = np.clip(action, -1.0, 1.0) * self._footstep_scale  # clipped like the env's action
+        turn = rows.turn_rate[:n][has, None] * rows.time_to_touchdown[:n][has]  # (k, 4) base yaw at touchdown
+        c, s = np.cos(turn), np.sin(turn)
+        residual_h = np.stack(
+            [c * residual[..., 0] - s * residual[..., 1], s * residual[..., 0] + c * residual[..., 1]], -1
+        )
+        heuristic = pose.transform(heuristic_h)  # (k, 4, 3) on the floor
+        vectors = np.zeros((k, N_LEGS, 3))
+        vectors[..., :2] = pose.rotate(residual_h)
+        feet = np.tile(np.arange(N_LEGS), k)
+        send(FOOTHOLDS_BASE, rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=feet).partition(lengths))
+        send(
+            FOOTHOLDS_RESIDUAL,
+            rr.Arrows3D.columns(origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3)).partition(lengths),
+        )
         touchdowns = rows.touchdowns[:n]  # (n, 4, 3), NaN before a foot's first landing
         landed = ~np.isnan(touchdowns[..., 0])
         foot = np.nonzero(landed)[1]
@@ -1057,11 +1095,69 @@ class RerunRecorder(gym.Wrapper):
             FOOTHOLDS_TOUCHDOWN,
             rr.Points3D.columns(positions=touchdowns[landed], class_ids=foot).partition(landed.sum(axis=1).tolist()),
         )
+        if self._has_map:
+            self._flush_field(send, n, has, pose, heuristic_h + residual_h)
+
+    def _flush_field(self, send, n: int, has: np.ndarray, pose: _Poses, targets_h: np.ndarray) -> None:
+        """Send the foothold regions where they changed, and each foot's target before and after the projection.
+
+        ``has``: the rows with the heuristic read before their step; ``pose``: the base's ground
+        pose (h) before those steps; ``targets_h`` (k, 4, 2): their heuristic targets + residual, in h.
+        The regions were set in h of the true base pose at the step's start (a step is one MPC period).
+        """
+        from controllers.footholds import RegionSet
+
+        rows = self._rows
+        regions = rows.regions[:n]
+        changed, strips, counts = [], [], []
+        for k, held in enumerate(regions):
+            if held is self._last_regions:
+                continue
+            self._last_regions = held
+            changed.append(k)
+            counts.append(0 if held is None else len(held))
+            if held is not None:
+                x, y, yaw = rows.pre_pose[k]
+                rot = rot2(yaw)
+                for polygon in held:
+                    outline = np.empty((len(polygon) + 1, 3))
+                    outline[:-1, :2] = polygon @ rot.T + (x, y)
+                    outline[-1] = outline[0]
+                    outline[:, 2] = REGION_HEIGHT
+                    strips.append(outline)
+        if changed:
+            self.recording.send_columns(
+                self._at(FIELD_REGIONS),
+                indexes=[rr.TimeColumn(TIMELINE, duration=rows.time[changed])],
+                columns=rr.LineStrips3D.columns(strips=strips).partition(counts),
+            )
+        inset = float(self._base_env.stack.config.planner.foothold.inset)
+        projected_h = targets_h.copy()
+        mapped = np.zeros(len(targets_h), dtype=bool)
+        prepared: tuple[Any, Any] = (None, None)  # the last regions and their RegionSet
+        for j, k in enumerate(np.flatnonzero(has)):
+            held = regions[k]
+            if held is None:
+                continue
+            if prepared[0] is not held:
+                prepared = (held, RegionSet(held, inset))
+            projected_h[j] = prepared[1].project(targets_h[j])[0]
+            mapped[j] = True
+        lengths = np.zeros(n, dtype=int)
+        lengths[np.flatnonzero(has)[mapped]] = N_LEGS
+        picked = pose.select(mapped)
+        before = picked.transform(targets_h[mapped]).reshape(-1, 3)
+        after = picked.transform(projected_h[mapped]).reshape(-1, 3)
+        feet = np.tile(np.arange(N_LEGS), int(mapped.sum()))
+        counts = lengths.tolist()
+        send(FIELD_HEURISTIC, rr.Points3D.columns(positions=before, class_ids=feet).partition(counts))
+        send(FIELD_PROJECTED, rr.Points3D.columns(positions=after, class_ids=feet).partition(counts))
+        send(FIELD_PROJECTION, rr.Arrows3D.columns(origins=before, vectors=after - before).partition(counts))
 
 
 @functools.lru_cache(maxsize=16)
 def _static_styles(
-    label: str | None, color: tuple[int, int, int], shared: bool, has_stack: bool, optimised: bool
+    label: str | None, color: tuple[int, int, int], shared: bool, has_stack: bool, optimised: bool, has_map: bool
 ) -> tuple[tuple[bool, str, Any], ...]:
     """Return the static entries of a recorder (axes, foot classes, series and drawing styles), built once.
 
@@ -1145,6 +1241,11 @@ def _static_styles(
             rr.Arrows3D.from_fields(colors=[RESIDUAL_COLOR], radii=[0.003], show_labels=False),
         )
         log(FOOTHOLDS_TOUCHDOWN, rr.Points3D.from_fields(radii=[0.014], show_labels=False))
+    if has_map:
+        log(FIELD_REGIONS, rr.LineStrips3D.from_fields(colors=[REGION_COLOR], radii=[0.003]))
+        log(FIELD_HEURISTIC, rr.Points3D.from_fields(radii=[0.009], show_labels=False))
+        log(FIELD_PROJECTED, rr.Points3D.from_fields(radii=[0.013], show_labels=False))
+        log(FIELD_PROJECTION, rr.Arrows3D.from_fields(colors=[PROJECTION_COLOR], radii=[0.003], show_labels=False))
     return tuple(entries)
 
 
