@@ -10,7 +10,10 @@
    stops it at the end.
 3. The PNG is scaled to ``--width`` pixels and quantised to a palette (small enough for the README).
 
+``--rrd FILE`` skips step 1 and screenshots that recording instead.
+
 Usage: python scripts/rerun_screenshot.py [--out scripts/images/rerun_push_paired.png] [--time 3.0]
+       [--rrd FILE] [--window 1600x900] [--width 1280] [--settle 8]
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASE = "push/30N-phase3"
 LOCALHOST = "127.0.0.1"
 LOAD_TIMEOUT = 60.0  # seconds for the viewer to listen and to load the recording
-TOAST_WAIT = 8.0  # seconds for the viewer's start-up notifications to fade
+TOAST_WAIT = 8.0  # seconds for the viewer's start-up notifications to fade (default --settle)
 
 
 def _free_port() -> int:
@@ -53,7 +56,7 @@ def _record(work: Path) -> Path:
     return out / "recordings" / scenario / f"{case}_seed0.rrd"
 
 
-def _screenshot(rrd: Path, at: float, size: tuple[int, int]) -> bytes:
+def _screenshot(rrd: Path, at: float, size: tuple[int, int], settle: float = TOAST_WAIT) -> bytes:
     """Open ``rrd`` in a headless viewer on 127.0.0.1, put the cursor at ``at`` s and return a PNG."""
     import rerun_cli
     from rerun.experimental import ViewerClient
@@ -82,7 +85,7 @@ def _screenshot(rrd: Path, at: float, size: tuple[int, int]) -> bytes:
                 sys.exit("the viewer did not load the recording in time")
             time.sleep(0.2)
         client.set_time("sim_time", duration=at, play_state="paused")
-        time.sleep(TOAST_WAIT)
+        time.sleep(settle)
         return client.take_screenshot()
     finally:
         proc.terminate()
@@ -100,12 +103,18 @@ def main() -> None:
     parser.add_argument("--work", help="folder for the comparison (default: a temporary one)")
     parser.add_argument("--window", default="1600x900", help="viewer size in points (default 1600x900)")
     parser.add_argument("--width", type=int, default=1280, help="width of the PNG in pixels (default 1280)")
+    parser.add_argument("--rrd", help="screenshot this recording instead of running the comparison")
+    parser.add_argument(
+        "--settle", type=float, default=TOAST_WAIT, help=f"seconds before the screenshot (default {TOAST_WAIT:g})"
+    )
     args = parser.parse_args()
     size = tuple(int(v) for v in args.window.split("x"))
+    if args.rrd is not None and not Path(args.rrd).is_file():
+        parser.error(f"--rrd: expected an existing .rrd file, got {args.rrd!r}")
 
     with tempfile.TemporaryDirectory() as tmp:
-        work = Path(args.work or tmp)
-        png = _screenshot(_record(work), args.time, size)
+        rrd = Path(args.rrd) if args.rrd else _record(Path(args.work or tmp))
+        png = _screenshot(rrd, args.time, size, args.settle)
 
     from PIL import Image
 
