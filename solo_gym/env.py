@@ -76,15 +76,16 @@ from gymnasium import spaces
 
 from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
 from controllers.errors import ControllerError
-from controllers.geometry import rotate_xy, yaw_from_matrix
+from controllers.geometry import yaw_from_matrix
 from controllers.interface import Measurement
-from controllers.mpc import VARIANTS
+from controllers.mpc import BUILTIN_VARIANTS, variant_names
 from controllers.robot import JOINT_NAMES
 from solo_gym import render as render_utils
 from solo_gym.commands import COMMAND_DIM, Command, KnotCommand, VelocityFn, make_command
 from solo_gym.conversions import measurement_from_physics
 from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, OBSERVATIONS, footstep_observation
 from solo_gym.model import (
+    _CONTACT_CHECK_CLEARANCE,
     JOINT_LIMITS,
     OFFSCREEN_HEIGHT,
     OFFSCREEN_WIDTH,
@@ -94,7 +95,7 @@ from solo_gym.model import (
     standing_qpos,
 )
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
-from solo_gym.plant import make_plant
+from solo_gym.plant import EnvPlants, Readout
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.steering import SteerConfig, steer_correction
 from solo_gym.terrain import FieldLayout, MapRegions
@@ -120,8 +121,8 @@ def obs_layout(action_dim: int) -> dict[str, slice]:
 OBS_LAYOUT: dict[str, slice] = obs_layout(N_JOINTS)
 OBS_DIM = 46
 
-# Controller variants (the paper's Table I names).
-CONTROLLER_NAMES = tuple(VARIANTS)
+# Controller variants: the paper's Table I names, and any registered one (controllers.mpc.variant_names).
+CONTROLLER_NAMES = BUILTIN_VARIANTS
 FOOTSTEP_ACTION_DIM = 8  # xy per foot, FL FR HL HR
 ESTIMATOR_MODES = ("filter", "ground_truth")
 # The stack's configuration when none is given: its MPC period is the default env step (one
@@ -421,8 +422,8 @@ class Solo12Env(gym.Env):
                 f"got {observation!r} with controller={controller!r}"
             )
         self.observation = observation
-        if controller is not None and controller not in CONTROLLER_NAMES:
-            raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(CONTROLLER_NAMES)}")
+        if controller is not None and controller not in variant_names():
+            raise ValueError(f"unknown controller {controller!r}; valid: None or one of {', '.join(variant_names())}")
         if estimator not in ESTIMATOR_MODES:
             raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATOR_MODES)}")
         self.footstep_scale = check_number(footstep_scale, "footstep_scale (m)", low=0.0)
@@ -599,6 +600,14 @@ class Solo12Env(gym.Env):
         """Create the physics (and forget renderers) from the construction arguments."""
         self.physics = Physics.from_config(self.model_config)
         self.physics.set_gains(self.kp, self.kd)
+        ground_truth = self.controller is not None and self._stack_config.estimator.ground_truth
+        self._plants = EnvPlants(
+            self.physics,
+            getattr(self, "substeps_per_tick", 1),
+            self._stack_log,
+            ground_truth,
+            native=self.backend == "native",
+        )
         self._renderer: Any = None
         self._viewer: Any = None
         self._last_render_wall = 0.0
@@ -647,8 +656,10 @@ class Solo12Env(gym.Env):
             self._tick_stats.reset()
 
         requested, applied = self._command_now()
-        obs = self._get_obs(applied)
-        info = self._get_info(requested, applied, self._base_velocity_h(), termination=None, reward_terms=None)
+        obs = np.empty(self.observation_space.shape[0]) if self.observation == "default" else None
+        state = self._plants.readout(obs)
+        obs = self._get_obs(applied, obs)
+        info = self._get_info(requested, applied, _base_velocity_h(state), termination=None, reward_terms=None)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -764,14 +775,9 @@ class Solo12Env(gym.Env):
         start = time.perf_counter() if self.timing else 0.0
         held = steered.ndim == 1
         commands = np.tile(steered, (self.ticks_per_step, 1)) if held else steered
-        plant = make_plant(
-            self.backend,
-            self.physics,
-            self.substeps_per_tick,
+        plant = self._plants.for_step(
             self.ticks_per_step,
             self._measure,
-            self._stack_log,
-            stack.config.estimator.ground_truth,
             self._noise_hook,
             self._tick_stats,
             per_tick_hook=self.measurement_hook is not None,
@@ -950,9 +956,11 @@ class Solo12Env(gym.Env):
     ) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
         self._step_count += 1
+        obs = np.empty(self.observation_space.shape[0]) if self.observation == "default" else None
+        state = self._plants.readout(obs)  # the observation's sensors into obs, the rest for the reward
         requested, applied = self._command_now()
         if self.steer is not None:  # the next step's command: the pose does not change before it
-            applied = applied + self._steer_now()
+            applied = applied + steer_correction(self.steer, state.y, _yaw(state))
         if self.stack is None:  # without a controller, the command observed is the one to follow
             self._count_clipped(requested, applied)
         diverged = self.physics.diverged()
@@ -963,8 +971,8 @@ class Solo12Env(gym.Env):
             reward = 0.0
             terminated = True
         else:
-            base_vel_h = self._base_velocity_h()
-            fell = self._fell()
+            base_vel_h = _base_velocity_h(state)
+            fell = self._fell(state)
             terms = self._reward_terms(base_vel_h, applied, action, alive=not fell)
             reward = self._weighted_sum(terms)
             terminated = fell
@@ -973,7 +981,7 @@ class Solo12Env(gym.Env):
         if truncated:
             termination = TERMINATION_TIME_LIMIT
         self._prev_action = action.copy()
-        obs = self._get_obs(applied)
+        obs = self._get_obs(applied, obs)
         if termination in (TERMINATION_DIVERGED, TERMINATION_CONTROLLER):
             obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)
         info = self._get_info(requested, applied, base_vel_h, termination, terms)
@@ -991,22 +999,22 @@ class Solo12Env(gym.Env):
             self.render()
         return obs, reward, terminated, truncated, info
 
-    def _get_obs(self, command: np.ndarray) -> np.ndarray:
-        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT (or the footstep one)."""
+    def _get_obs(self, command: np.ndarray, sensors: np.ndarray | None = None) -> np.ndarray:
+        """Return a new observation vector (OBS_DIM,), layout OBS_LAYOUT (or the footstep one).
+
+        ``sensors``: the new vector with its sensor values already read (:meth:`EnvPlants.readout`);
+        None: read them now.
+        """
         if self.observation == "footstep":
             return footstep_observation(self.stack, command, self._prev_action)
-        sensordata = self.physics.sensordata_view
-        sl = self.physics.sensor_slices
-        return np.concatenate(
-            (
-                sensordata[sl.imu_quat],
-                sensordata[sl.imu_gyro],
-                sensordata[sl.joint_pos],
-                sensordata[sl.joint_vel],
-                self._prev_action,
-                command,
-            )
-        )
+        obs = sensors
+        if obs is None:
+            obs = np.empty(self.observation_space.shape[0])
+            self._plants.readout(obs)
+        layout = self.obs_layout
+        obs[layout["prev_action"]] = self._prev_action
+        obs[layout["command"]] = command
+        return obs
 
     def _yaw(self) -> float:
         """Return the yaw of the base, radians (world frame)."""
@@ -1014,18 +1022,30 @@ class Solo12Env(gym.Env):
 
     def _base_velocity_h(self) -> np.ndarray:
         """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,)."""
-        rot = self.physics.xmat_base_view.tolist()  # world_R_base, row-major (9,)
-        vx, vy, _, wx, wy, wz = self.physics.qvel_view[:6].tolist()  # world linear, base angular
-        vx_h, vy_h = rotate_xy(-self._yaw(), (vx, vy)).tolist()  # world -> yaw frame
-        yaw_rate = rot[6] * wx + rot[7] * wy + rot[8] * wz  # world z component of the base rate
-        return np.array([vx_h, vy_h, yaw_rate])
+        return _base_velocity_h(self._plants.readout())
 
-    def _fell(self) -> bool:
-        """Return whether the robot has fallen (height, tilt, trunk or shank contact)."""
+    def _fell(self, state: Readout) -> bool:
+        """Return whether the robot has fallen (height, tilt, trunk or shank contact), from the local ground.
+
+        As :meth:`solo_gym.model.Physics.fell` with the env's :class:`TerminationConfig`, on the
+        numbers of ``state`` (the ground level is the field's where there is one).
+        """
         cfg = self.termination_config
-        return self.physics.fell(  # from the local ground
-            cfg.min_base_height, self._cos_max_tilt, cfg.trunk_contact, cfg.shank_contact
-        )
+        physics = self.physics
+        field = physics.foothold_map is not None
+        ground = physics.ground_level(np.array([state.x, state.y])) if field else 0.0
+        if state.z - ground < cfg.min_base_height:
+            return True
+        if state.rot_22 < self._cos_max_tilt:  # base z axis . world z
+            return True
+        if cfg.shank_contact and state.shank_contact:
+            return True
+        if not (cfg.trunk_contact and state.trunk_contact):
+            return False
+        clearance = state.trunk_lowest
+        if field:
+            clearance -= physics.ground_level(np.array([state.trunk_x, state.trunk_y]))
+        return not clearance > _CONTACT_CHECK_CLEARANCE
 
     def _reward_terms(self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool) -> dict:
         """Return the unweighted reward terms, name -> value (``command``: the applied one)."""
@@ -1106,7 +1126,7 @@ class Solo12Env(gym.Env):
     # The physics is rebuilt from the model config (extra masses included) and its state
     # restored; the stack, whose OSQP workspaces do not pickle, is rebuilt and replayed through
     # the logged inputs of the episode so far (solo_gym.stack_replay).
-    _UNPICKLED = ("physics", "_renderer", "_viewer", "stack")
+    _UNPICKLED = ("physics", "_plants", "_renderer", "_viewer", "stack")
 
     def __getstate__(self) -> dict[str, Any]:
         state = {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
@@ -1143,6 +1163,19 @@ class Solo12Env(gym.Env):
         command = self._init_kwargs["command"]
         out["command"] = command if isinstance(command, str) else getattr(command, "name", repr(command))
         return out
+
+
+def _yaw(state: Readout) -> float:
+    """Return the yaw of the base, radians (world frame), from a step's readout."""
+    return float(np.arctan2(state.rot_10, state.rot_00))  # as yaw_from_matrix(world_R_base)
+
+
+def _base_velocity_h(state: Readout) -> np.ndarray:
+    """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,), from a readout."""
+    yaw = _yaw(state)
+    c, s = np.cos(-yaw), np.sin(-yaw)  # world -> yaw frame, as rotate_xy(-yaw, (vx, vy))
+    vx, vy = state.vx, state.vy
+    return np.array([float(c * vx - s * vy), float(s * vx + c * vy), state.yaw_rate])
 
 
 def _plain(value: Any) -> Any:

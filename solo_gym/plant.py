@@ -12,12 +12,21 @@ the step (the stack's input log, tick statistics, sensor noise stream) and retur
 - :class:`solo_gym.native.MujocoPlant`: MuJoCo stepped from C++ inside the native stack's calls
   (the readings, the noise, the tick statistics and the log taken there); it has a ``capsule``.
 
-:func:`make_plant` picks one. Both give the same episodes exactly (``tests/test_native_stack.py``).
+:class:`EnvPlants` holds an env's plants for its physics and picks one per step (the native one
+is kept from step to step). Both give the same episodes exactly (``tests/test_native_stack.py``).
+
+After a step the env reads the state reached through :meth:`EnvPlants.readout`: the sensors of
+its observation and the numbers its reward and fall check need (:class:`Readout`), in C++ when
+the native backend is built (:meth:`solo_gym.native.MujocoPlant.readout`), else by
+:func:`python_readout`, which gives the same numbers.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
 
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from solo_gym.conversions import ground_truth_from_physics
@@ -62,28 +71,103 @@ class PythonPlant:
         return self.readings
 
 
-def make_plant(
-    backend: str,
-    physics,
-    substeps_per_tick: int,
-    n_ticks: int,
-    read: Callable[[], Measurement],
-    log: StackInputLog,
-    ground_truth: bool,
-    noise_hook=None,
-    tick_stats=None,
-    per_tick_hook: bool = False,
-):
-    """Return the plant of one env step of ``n_ticks`` ticks.
+class Readout(NamedTuple):
+    """What an env step reads of the state reached (world frame, metres, radians, seconds)."""
 
-    The native plant on the native backend (when built) unless ``per_tick_hook`` (a
-    ``measurement_hook``, Python per tick) or the simulation has already diverged; else the
-    Python plant, whose readings come from ``read`` (which applies ``noise_hook`` and
-    ``tick_stats`` itself).
+    rot_10: float  # world_R_base[1, 0]: yaw = atan2(rot_10, rot_00)
+    rot_00: float  # world_R_base[0, 0]
+    vx: float  # base linear velocity, world, m/s
+    vy: float
+    yaw_rate: float  # world z component of the base angular velocity, rad/s
+    x: float  # base origin, world, m
+    y: float
+    z: float
+    rot_22: float  # cosine of the base's tilt (base z axis . world z)
+    shank_contact: float  # 1.0 when a shank touches the ground, else 0.0
+    trunk_contact: float  # 1.0 when the trunk box touches the ground, else 0.0
+    trunk_lowest: float  # z of the trunk box's lowest point, world, m
+    trunk_x: float  # trunk box centre, world, m
+    trunk_y: float
+
+
+OBS_SENSORS = 31  # the observation's sensor values: IMU quaternion wxyz, gyro, encoder positions and velocities
+
+
+def python_readout(physics, obs: np.ndarray | None) -> list[float]:
+    """Return the :class:`Readout` values of ``physics`` as it is now; fill obs[0:31] when given (the reference)."""
+    data = physics.data
+    if obs is not None:
+        sensordata, sl = physics.sensordata_view, physics.sensor_slices
+        obs[0:4] = sensordata[sl.imu_quat]
+        obs[4:7] = sensordata[sl.imu_gyro]
+        obs[7:19] = sensordata[sl.joint_pos]
+        obs[19:31] = sensordata[sl.joint_vel]
+    rot = physics.xmat_base_view.tolist()  # world_R_base, row-major (9,)
+    vx, vy, _, wx, wy, wz = physics.qvel_view[:6].tolist()  # world linear, base angular
+    x, y, z = physics.qpos_view[:3].tolist()
+    ncon = data.ncon
+    geoms = data.contact.geom[:ncon]
+    shank = ncon > 0 and bool(np.isin(geoms, physics.shank_geoms).any())
+    trunk = ncon > 0 and bool((geoms == physics.trunk_geom).any())
+    trunk_rot_z = data.geom_xmat[physics.trunk_geom, 6:9].tolist()  # world z row of world_R_trunk
+    hx, hy, hz = physics.model.geom_size[physics.trunk_geom].tolist()
+    support = abs(trunk_rot_z[0]) * hx + abs(trunk_rot_z[1]) * hy + abs(trunk_rot_z[2]) * hz
+    tx, ty, tz = data.geom_xpos[physics.trunk_geom].tolist()
+    return [
+        rot[3],
+        rot[0],
+        vx,
+        vy,
+        rot[6] * wx + rot[7] * wy + rot[8] * wz,
+        x,
+        y,
+        z,
+        rot[8],
+        1.0 if shank else 0.0,
+        1.0 if trunk else 0.0,
+        tz - support,
+        tx,
+        ty,
+    ]
+
+
+class EnvPlants:
+    """The plants of one env's steps on one physics, and its readout of the state after a step.
+
+    ``native``: use the native plant (``solo_gym.native``, when built) for the steps it can run;
+    the readout is native whenever the extension is built (the same numbers either way).
     """
-    if backend == "native" and not per_tick_hook and not physics.diverged():
-        from solo_gym import native
 
-        if native.AVAILABLE:
-            return native.MujocoPlant.for_step(physics, substeps_per_tick, n_ticks, log, noise_hook, tick_stats)
-    return PythonPlant(physics, substeps_per_tick, read, log, ground_truth)
+    def __init__(self, physics, substeps_per_tick: int, log: StackInputLog | None, ground_truth: bool, native: bool):
+        from solo_gym import native as native_plant
+
+        self.physics = physics
+        self.substeps_per_tick = int(substeps_per_tick)
+        self._log = log
+        self._ground_truth = bool(ground_truth)
+        self._native = native_plant.MujocoPlant(physics, substeps_per_tick) if native_plant.AVAILABLE else None
+        self._native_steps = bool(native) and self._native is not None
+
+    def for_step(
+        self,
+        n_ticks: int,
+        read: Callable[[], Measurement],
+        noise_hook=None,
+        tick_stats=None,
+        per_tick_hook: bool = False,
+    ):
+        """Return the plant of one env step of ``n_ticks`` ticks.
+
+        The native plant unless ``per_tick_hook`` (a ``measurement_hook``, Python per tick) or the
+        simulation has already diverged; else a Python plant, whose readings come from ``read``
+        (which applies ``noise_hook`` and ``tick_stats`` itself).
+        """
+        if self._native_steps and not per_tick_hook and not self.physics.diverged():
+            return self._native.begin_step(n_ticks, self._log, noise_hook, tick_stats)
+        return PythonPlant(self.physics, self.substeps_per_tick, read, self._log, self._ground_truth)
+
+    def readout(self, obs: np.ndarray | None = None) -> Readout:
+        """Return what a step reads of the state now (:class:`Readout`); fill obs[0:31] with the sensors when given."""
+        if self._native is not None:
+            return Readout._make(self._native.readout(obs))
+        return Readout._make(python_readout(self.physics, obs))

@@ -5,8 +5,10 @@
 ``capsule`` in one call, and the plant reads the sensors and steps the physics exactly as
 :meth:`solo_gym.model.Physics.step_pd` and :func:`solo_gym.conversions.measurement_from_physics`
 do, adds the step's sensor noise, takes the tick statistics and writes each reading into the
-stack's input log. MuJoCo's warnings during the call are collected in C++ (no call back into
-Python) and logged after it. Built with the native backend (see :mod:`controllers.native`, whose
+stack's input log; one plant serves every step of its physics (:meth:`MujocoPlant.begin_step`).
+It also reads what the env's step needs of the state reached (:meth:`MujocoPlant.readout`).
+MuJoCo's warnings during the call are collected in C++ (no call back into Python) and logged
+after it. Built with the native backend (see :mod:`controllers.native`, whose
 loader loads it); ``AVAILABLE`` says whether it is.
 """
 
@@ -34,10 +36,11 @@ DIVERGENCE_WARNINGS = tuple(
     for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
 )
 AVAILABLE = _plant is not None
+READOUT_SIZE = 14  # the values of MujocoPlant.readout (solo_gym.plant.READOUT)
 
 
 class MujocoPlant:
-    """The native plant of one physics for one env step (keeps the physics alive while in use)."""
+    """The native plant of one physics, kept from env step to env step (keeps the physics alive)."""
 
     def __init__(self, physics, n_substeps: int) -> None:
         sl = physics.sensor_slices
@@ -51,27 +54,32 @@ class MujocoPlant:
             int(n_substeps),
             DIVERGENCE_WARNINGS,
         )
+        self._impl.set_readout_ids(
+            int(physics.base_body), int(physics.trunk_geom), tuple(int(g) for g in physics.shank_geoms)
+        )
         self.capsule = self._impl.capsule()
+        self._summary = np.empty(READOUT_SIZE)
         self._rows = None
         self._noise = None
         self._log = self._noise_hook = self._stats = None
+        self._observed = None  # the TickStats whose feet the plant was given
         self._n_ticks = 0
 
-    @classmethod
-    def for_step(cls, physics, n_substeps: int, n_ticks: int, log, noise_hook=None, tick_stats=None) -> MujocoPlant:
-        """Return the plant of one env step of ``n_ticks`` ticks.
+    def begin_step(self, n_ticks: int, log, noise_hook=None, tick_stats=None) -> MujocoPlant:
+        """Start an env step of ``n_ticks`` ticks and return the plant.
 
-        Its readings are logged in ``log``, ``noise_hook``'s noise added to them, ``tick_stats`` taken.
+        The PD gains are the physics' of now; the readings are logged in ``log`` (its open step,
+        :meth:`solo_gym.stack_replay.StackInputLog.open_rows`), ``noise_hook``'s noise added to
+        them, ``tick_stats`` taken.
         """
-        plant = cls(physics, n_substeps)
         rows, truth_column = log.open_rows()
-        plant.record(rows, truth_column)
-        plant._log, plant._noise_hook, plant._n_ticks = log, noise_hook, int(n_ticks)
-        if noise_hook is not None:
-            plant.add_noise(noise_hook.draw(n_ticks))
-        if tick_stats is not None:
-            plant.observe(tick_stats)
-        return plant
+        noise = None if noise_hook is None else noise_hook.draw(n_ticks)  # C-contiguous float64
+        if tick_stats is not None and tick_stats is not self._observed:
+            self.observe(tick_stats)
+        self._rows, self._noise = rows, noise  # kept alive while the plant writes and reads them
+        self._impl.begin_step(rows, int(truth_column), noise, tick_stats is not None)
+        self._log, self._noise_hook, self._stats, self._n_ticks = log, noise_hook, tick_stats, int(n_ticks)
+        return self
 
     def finish(self) -> int:
         """Close the step and return the ticks begun.
@@ -83,16 +91,27 @@ class MujocoPlant:
             logger.warning("MuJoCo warning: %s", message)
         if dropped:
             logger.warning("MuJoCo warning: %d more warnings in this step", dropped)
-        ticks = self.recorded  # one reading per tick begun, the failed one included
+        ticks = self._impl.recorded  # one reading per tick begun, the failed one included
         if self._log is not None:
             self._log.set_recorded(ticks)
         if self._stats is not None:
-            self._stats.add(*self.tick_stats())
+            self._stats.add(*self._impl.tick_stats())
         if self._noise_hook is not None:
-            if self.noise_used != ticks:
-                raise RuntimeError(f"internal error: {self.noise_used} noisy readings in {ticks} ticks")
+            noise_used = self._impl.noise_used
+            if noise_used != ticks:
+                raise RuntimeError(f"internal error: {noise_used} noisy readings in {ticks} ticks")
             self._noise_hook.used(ticks, self._n_ticks)  # a step cut short leaves the stream after its last tick
         return ticks
+
+    def readout(self, obs: np.ndarray | None) -> list[float]:
+        """Return what the env's step reads of the state (:data:`solo_gym.plant.READOUT`); fill obs[0:31].
+
+        ``obs``: None or a C-contiguous float64 array of at least 31 values, whose first 31 get
+        the observation's sensors (IMU quaternion wxyz, gyro, encoder positions and velocities).
+        The same numbers as :func:`solo_gym.plant.python_readout`, in C++.
+        """
+        self._impl.readout(obs, self._summary)
+        return self._summary.tolist()
 
     def record(self, rows: np.ndarray, truth_column: int) -> None:
         """Copy every reading handed to the stack into the next row of ``rows`` (n, width), float64.
@@ -140,7 +159,7 @@ class MujocoPlant:
         from controllers.robot import FOOT_RADIUS
         from solo_gym.tick_stats import SLIP_SETTLE_TICKS
 
-        self._stats = stats  # its counter is written by the plant
+        self._observed = self._stats = stats  # its counter is written by the plant
         self._impl.observe(stats.contact_ticks, *stats.plant_ids, float(FOOT_RADIUS), SLIP_SETTLE_TICKS)
 
     def tick_stats(self) -> tuple[float, float, float, int]:

@@ -6,6 +6,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/array.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/tuple.h>
 
 #include <algorithm>
@@ -17,6 +18,7 @@
 #include <string>
 #include <tuple>
 #include <mutex>
+#include <optional>
 #include <vector>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
@@ -33,6 +35,8 @@ constexpr int N_JOINTS = 12;
 // gyro 3, accelerometer 3, encoder positions 12, encoder velocities 12, already scaled.
 constexpr int NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS;
 constexpr std::size_t MAX_WARNINGS = 16;  // kept per plant; the rest are counted
+constexpr int OBS_SENSORS = 4 + 3 + N_JOINTS + N_JOINTS;  // quaternion, gyro, encoders of the observation
+constexpr int READOUT_SIZE = 14;  // solo_gym.plant.READOUT
 
 // MuJoCo's warnings while the plant steps: collected here, not handed to the process's handler
 // (solo_gym.mujoco_log routes them to Python logging, a call into Python from inside the native
@@ -109,6 +113,105 @@ class MujocoPlant {
 
   nb::capsule capsule() { return nb::capsule(&plant_, SOLO_PLANT_CAPSULE); }
 
+  // Start an env step on a plant kept from step to step: the PD gains as the model holds them now
+  // (solo_gym.model.Physics.set_gains writes biasprm = -kp, -kd), the divergence baseline of now,
+  // the readings recorded into ``rows`` (record()), ``noise`` added (add_noise(); None: clean
+  // readings) and, with ``observe``, the tick statistics taken (observe() named the feet before).
+  void begin_step(nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu> rows, int truth_column,
+                  std::optional<nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>> noise,
+                  bool observe) {
+    for (int i = 0; i < N_JOINTS; ++i) {
+      kp_[i] = -model_->actuator_biasprm[i * mjNBIAS + 1];
+      kd_[i] = -model_->actuator_biasprm[i * mjNBIAS + 2];
+    }
+    baseline_ = warning_count();
+    warning_messages_.clear();
+    warnings_dropped_ = 0;
+    record(rows, truth_column);
+    if (noise.has_value()) {
+      add_noise(*noise);
+    } else {
+      noise_ = nullptr;
+      noise_rows_ = noise_used_ = 0;
+    }
+    if (observe && contact_ticks_ == nullptr) {
+      throw std::invalid_argument("begin_step: observe needs the feet of observe() first");
+    }
+    observing_ = observe;
+    torque_peak_ = slip_max_ = slip_sum_ = 0.0;
+    slip_count_ = 0;
+  }
+
+  // What the env's step reads of the state reached (solo_gym.plant.READOUT, the same numbers as
+  // solo_gym.plant.python_readout): the sensors of the observation into obs[0:31] (when given)
+  // and into ``summary`` the base pose and velocity terms, the fall's contacts and the trunk's
+  // lowest point, each with the operations of the Python reference in its order.
+  void readout(std::optional<nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>> obs,
+               nb::ndarray<double, nb::shape<READOUT_SIZE>, nb::c_contig, nb::device::cpu> summary) const {
+    const mjData* d = data_;
+    if (obs.has_value()) {
+      if (obs->shape(0) < OBS_SENSORS) {
+        throw std::invalid_argument("readout: obs must hold at least " + std::to_string(OBS_SENSORS) + " values");
+      }
+      double* o = obs->data();
+      const mjtNum* s = d->sensordata;
+      const int starts[4] = {sensor_adr_[0], sensor_adr_[1], sensor_adr_[3], sensor_adr_[4]};
+      const int sizes[4] = {4, 3, N_JOINTS, N_JOINTS};
+      for (int b = 0, k = 0; b < 4; ++b) {
+        for (int i = 0; i < sizes[b]; ++i) {
+          o[k++] = s[starts[b] + i];
+        }
+      }
+    }
+    const mjtNum* rot = d->xmat + 9 * base_body_;  // world_R_base, row-major
+    const mjtNum* v = d->qvel;  // world linear, base angular
+    double* out = summary.data();
+    out[0] = rot[3];
+    out[1] = rot[0];
+    out[2] = v[0];
+    out[3] = v[1];
+    out[4] = rot[6] * v[3] + rot[7] * v[4] + rot[8] * v[5];  // yaw rate: world z of the base rate
+    out[5] = d->qpos[0];
+    out[6] = d->qpos[1];
+    out[7] = d->qpos[2];
+    out[8] = rot[8];  // base z axis . world z
+    bool shank = false, trunk = false;
+    for (int c = 0; c < d->ncon; ++c) {
+      for (int side = 0; side < 2; ++side) {
+        const int g = d->contact[c].geom[side];
+        trunk = trunk || g == trunk_geom_;
+        for (int f = 0; f < 4; ++f) {
+          shank = shank || g == shank_geoms_[f];
+        }
+      }
+    }
+    out[9] = shank ? 1.0 : 0.0;
+    out[10] = trunk ? 1.0 : 0.0;
+    const mjtNum* trunk_rot = d->geom_xmat + 9 * trunk_geom_;
+    const mjtNum* trunk_pos = d->geom_xpos + 3 * trunk_geom_;
+    const mjtNum* half = model_->geom_size + 3 * trunk_geom_;
+    const double support =
+        std::fabs(trunk_rot[6]) * half[0] + std::fabs(trunk_rot[7]) * half[1] + std::fabs(trunk_rot[8]) * half[2];
+    out[11] = trunk_pos[2] - support;
+    out[12] = trunk_pos[0];
+    out[13] = trunk_pos[1];
+  }
+
+  // The bodies and geoms readout() looks at: the base body, the trunk box and the four shanks.
+  void set_readout_ids(int base_body, int trunk_geom, const std::array<int, 4>& shank_geoms) {
+    if (base_body < 0 || base_body >= model_->nbody || trunk_geom < 0 || trunk_geom >= model_->ngeom) {
+      throw std::invalid_argument("set_readout_ids: the base body or trunk geom is out of the model's range");
+    }
+    for (int g : shank_geoms) {
+      if (g < 0 || g >= model_->ngeom) {
+        throw std::invalid_argument("set_readout_ids: a shank geom is out of the model's range");
+      }
+    }
+    base_body_ = base_body;
+    trunk_geom_ = trunk_geom;
+    shank_geoms_ = shank_geoms;
+  }
+
   // Copy every reading handed to the stack from now on into the rows of ``rows`` (n, width):
   // the measurement in columns [0, 34), the ground truth (when read) from ``truth_column`` on,
   // the layouts of plant.h (those of solo_gym.stack_replay.StackInputLog). The caller keeps
@@ -159,6 +262,7 @@ class MujocoPlant {
       }
     }
     contact_ticks_ = contact_ticks.data();
+    observing_ = true;
     foot_geoms_ = foot_geoms;
     foot_sites_ = foot_sites;
     foot_bodies_ = foot_bodies;
@@ -195,7 +299,7 @@ class MujocoPlant {
   // solo_gym.conversions.measurement_from_physics (+ ground_truth_from_physics).
   static void measure(void* self_ptr, double* m, double* truth) {
     const MujocoPlant& self = *static_cast<const MujocoPlant*>(self_ptr);
-    if (self.contact_ticks_ != nullptr) {
+    if (self.observing_) {
       static_cast<MujocoPlant*>(self_ptr)->observe_tick();
     }
     const mjtNum* s = self.data_->sensordata;
@@ -345,6 +449,9 @@ class MujocoPlant {
   double* record_ = nullptr;  // rows of record(), or none
   const double* noise_ = nullptr;  // rows of add_noise(), or none
   int32_t* contact_ticks_ = nullptr;  // TickStats.contact_ticks of observe(), or none
+  bool observing_ = false;  // take the tick statistics at each reading
+  int base_body_ = -1, trunk_geom_ = -1;  // of set_readout_ids()
+  std::array<int, 4> shank_geoms_{-1, -1, -1, -1};
   std::array<int, 4> foot_geoms_{}, foot_sites_{}, foot_bodies_{}, roots_{};
   double radius_ = 0.0;
   int settle_ticks_ = 0;
@@ -368,6 +475,9 @@ NB_MODULE(_plant, m) {
            "model_address"_a, "data_address"_a, "sensor_adr"_a, "kp"_a, "kd"_a, "n_substeps"_a,
            "divergence_warnings"_a)
       .def("capsule", &MujocoPlant::capsule)
+      .def("begin_step", &MujocoPlant::begin_step, "rows"_a, "truth_column"_a, "noise"_a.none(), "observe"_a)
+      .def("readout", &MujocoPlant::readout, "obs"_a.none(), "summary"_a)
+      .def("set_readout_ids", &MujocoPlant::set_readout_ids, "base_body"_a, "trunk_geom"_a, "shank_geoms"_a)
       .def("record", &MujocoPlant::record, "rows"_a, "truth_column"_a)
       .def("add_noise", &MujocoPlant::add_noise, "noise"_a)
       .def("observe", &MujocoPlant::observe, "contact_ticks"_a, "foot_geoms"_a, "foot_sites"_a, "foot_bodies"_a,
