@@ -1,4 +1,7 @@
-"""The learning subcommands of ``solo-gym``: ``imitate`` and ``train`` (registered by solo_gym.cli).
+"""The learning subcommands of ``solo-gym``: ``imitate`` and ``train``.
+
+:func:`add_subcommands` is the ``solo_gym.commands`` entry point ``learning`` (pyproject.toml):
+the command line finds it in the installed metadata and never imports this package by name.
 
 ::
 
@@ -6,36 +9,23 @@
     solo-gym train --controller V --timesteps N --out DIR [--seed K] [--workers W | --envs N [--threads T]]
                    [--init PATH] [--resume]
 
-Both write ``DIR/policy.zip`` (load it with :func:`agents.load_policy`) and need the ``rl``
+Both write ``DIR/policy.zip`` (load it with :func:`solo_gym.policy.load_policy`) and need the ``rl``
 extra (``pip install 'solo-gym[rl]'``): without it they stop with exit code 1 and that hint.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
-import math
 import os
 import time
 
 from agents.envs import RANDOMISATIONS
 from agents.rewards import REWARDS
-from controllers.mpc import VARIANTS
-from solo_gym.cli import non_negative_int, positive_int
+from controllers.mpc import variant_names
+from solo_gym.cli_args import non_negative_int, positive_float, positive_int
 
 logger = logging.getLogger(__name__)
-
-
-def positive_float(text: str) -> float:
-    """Parse a finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
 
 
 def add_subcommands(sub, cli_error: type[Exception]) -> None:
@@ -61,7 +51,7 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     imitate.set_defaults(handler=lambda a, p, argv: _cmd_imitate(a, argv, cli_error), subparser=imitate)
 
     train = sub.add_parser("train", help="residual PPO on the footstep heuristic of an MPC variant")
-    train.add_argument("--controller", required=True, choices=list(VARIANTS), help="the base MPC variant")
+    train.add_argument("--controller", required=True, choices=variant_names(), help="the base MPC variant")
     train.add_argument("--timesteps", type=positive_int, required=True, help="env steps (20 ms each) to train")
     train.add_argument("--out", required=True, metavar="DIR", help="output directory")
     train.add_argument("--seed", type=non_negative_int, default=0, help="seed (episodes, network, sampling)")

@@ -7,7 +7,7 @@ policy's speed target) and the stack's command limits, all drawn from one seeded
 at or above :data:`TRAINING_SEED_MIN`, so the evaluation seeds below it are never trained on.
 
 :func:`make_spec_env` is the only place that turns a spec into an env; :class:`SpecEnv` applies
-its pushes and payload inside ``step``/``reset`` (as :func:`solo_gym.episodes.run_episode`
+its pushes and payload inside ``step``/``reset`` (as :func:`solo_gym.rollout.run_episode`
 does) and :class:`RandomisedEnv` draws a new episode at every reset (for PPO).
 """
 

@@ -40,7 +40,8 @@ from typing import Any
 import numpy as np
 
 from agents.envs import TRAINING_SEED_MIN, episode_seeds_held_out
-from solo_gym.episodes import run_episode, scenario_cases
+from solo_gym.episodes import scenario_cases
+from solo_gym.rollout import run_episode
 
 TOP_SPEED = "top-speed"  # the ramp-and-hold pseudo-scenario of speed_hold
 TOP_SPEED_RAMP = (1.0, 6.0)  # seconds: at rest, then a smooth ramp to the target between these times

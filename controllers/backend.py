@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 
 from controllers.config import MPCConfig, StackConfig
-from controllers.mpc import build_variant
+from controllers.mpc import BUILTIN_VARIANTS, build_variant
 from controllers.mpc.base import CentroidalBody, MPCVariant
 from controllers.robot import RobotModel
 
@@ -89,10 +89,14 @@ def make_mpc(variant: str, config: MPCConfig, body: CentroidalBody, backend: str
     "native": the same QP and DDP in C++ (:class:`controllers.native.linear_mpc.NativeLinearMPC`,
     :class:`controllers.native.nonlinear_mpc.NativeNonlinearMPC` and ``NativeFootstepsMPC``, whose
     whole period a native tick core runs; a DDP variant given another ``backend`` option keeps
-    its Python period). ``options`` go to the variant's constructor.
+    its Python period). A registered variant (:func:`controllers.mpc.register`) is its own class
+    on both: the native tick core then leaves its period to the stack's Python period.
+    ``options`` go to the variant's constructor.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+    if variant not in BUILTIN_VARIANTS:  # a registered variant: its own class, its period in Python
+        return build_variant(variant, config, body, **options)
     if backend == "native" and variant == "linear":
         from controllers.native.linear_mpc import NativeLinearMPC
 

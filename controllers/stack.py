@@ -39,6 +39,7 @@ from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
 from controllers.geometry import rot2
 from controllers.interface import GroundTruth, Measurement, StackOutput
+from controllers.mpc import variant_stack_config
 from controllers.mpc.base import CentroidalBody, MPCProblem, MPCSolution, MPCVariant, reference_states
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.swing import SwingTrajectories
@@ -218,7 +219,8 @@ class ControlStack:
         self, robot: RobotModel, variant: str = "linear", config: StackConfig | None = None, backend: str | None = None
     ) -> None:
         self.robot = robot
-        self.config = config or StackConfig()
+        # A registered variant brings its declared solve delay and horizon (controllers.mpc.register).
+        self.config = variant_stack_config(variant, config or StackConfig())
         cfg = self.config
         self.variant = variant
         self.backend = backends.resolve_backend(backend)

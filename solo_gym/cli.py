@@ -11,7 +11,7 @@
     solo-gym sweep --variants linear,footsteps --seeds 3 --out runs/sw --param payload=0:3:0.5 [--param ...]
                    [--grid FILE.toml] [--scenario walk|straight|s-turn] [--workers W] [--backend local|ray]
     solo-gym demo
-    solo-gym imitate ... | solo-gym train ...   (agents/cli.py)
+    solo-gym imitate ... | solo-gym train ...   (agents/cli.py, through the solo_gym.commands entry points)
 
 Bad input (unknown names, ``--seeds 0``, an empty ``--out`` or one that cannot be written, an
 ``--rrd`` that cannot be written, a file that ``view`` cannot show, ...) stops with exit code 2
@@ -25,14 +25,24 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import os
 import sys
 import time
 from collections.abc import Sequence
 
-from controllers.mpc import VARIANTS
+from controllers.mpc import BUILTIN_VARIANTS, variant_names
 from solo_gym.backends import BackendUnavailable, available_cores
+from solo_gym.cli_args import (
+    EXIT_FAILURE,
+    EXIT_USAGE,
+    CLIError,
+    force_list,
+    non_negative_int,
+    output_dir,
+    positive_int,
+    positive_seconds,
+    recording_file,
+)
 from solo_gym.episodes import (
     GAIT_PHASES,
     PUSH_FORCES,
@@ -46,79 +56,12 @@ from solo_gym.episodes import (
 from solo_gym.mujoco_log import route_mujoco_warnings
 from solo_gym.render import has_display
 
-VARIANT_NAMES = tuple(VARIANTS)  # linear, nonlinear, footsteps (paper Table I)
 DEMO_OUT = os.path.join("runs", "demo")
 DEMO_SCENARIOS = SCENARIO_NAMES  # all of them, one seed each (the README gives the demo's run time)
 DEMO_PUSH_FORCES = (25.0, 30.0, 35.0)  # newtons: around the survival limit of a 0.1 s lateral push
-EXIT_USAGE = 2
-EXIT_FAILURE = 1
-
-
-class CLIError(Exception):
-    """An error to report without a traceback (exit code in ``code``)."""
-
-    def __init__(self, message: str, code: int = EXIT_FAILURE) -> None:
-        super().__init__(message)
-        self.code = code
-
-
-# --- argument types (argparse turns their ValueError/ArgumentTypeError into exit code 2) --------
-def positive_int(text: str) -> int:
-    """Parse an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    """Parse an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
-def positive_seconds(text: str) -> float:
-    """Parse a finite duration > 0 s."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}")
-    return value
-
-
-def force_list(text: str) -> tuple[float, ...]:
-    """Parse comma-separated push forces in newtons (> 0)."""
-    try:
-        values = tuple(float(t) for t in text.split(",") if t.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated forces in N (e.g. 20,30), got {text!r}") from None
-    if not values or not all(math.isfinite(v) and v > 0 for v in values):
-        raise argparse.ArgumentTypeError(f"expected comma-separated forces in N > 0 (e.g. 20,30), got {text!r}")
-    return values
-
-
-def output_dir(text: str) -> str:
-    """Parse an output directory path (not empty: "" would mean the current directory)."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"expected a directory path, got {text!r}")
-    return text
-
-
-def recording_file(text: str) -> str:
-    """Parse the path of a recording to write (not empty)."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"expected a path to an .rrd file, got {text!r}")
-    return text
+# Entry points of this group add subcommands: ``add(subparsers, CLIError)`` (e.g. agents.cli's
+# imitate and train, declared in pyproject.toml), so the command line never imports them by name.
+COMMANDS_GROUP = "solo_gym.commands"
 
 
 def _scenario_help() -> str:
@@ -132,11 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Solo-12 in MuJoCo with the MPC + whole-body control stack of Léziart et al. (RA-L 2022).",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", metavar="{run,view,compare,sweep,demo,imitate,train}")
+    sub = parser.add_subparsers(dest="command")
     sub.required = True
 
     run = sub.add_parser("run", help="run one episode and print its metrics")
-    run.add_argument("--controller", required=True, help=f"MPC variant: {', '.join(VARIANT_NAMES)}")
+    run.add_argument("--controller", required=True, help=f"MPC variant: {', '.join(variant_names())}")
     run.add_argument(
         "--tuned",
         metavar="VARIANT@NAME=VALUE[,...]",
@@ -177,7 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario", required=True, help=f"'all' or comma-separated names: {', '.join(SCENARIO_NAMES)}"
     )
     compare.add_argument(
-        "--variants", default=",".join(VARIANT_NAMES), help=f"comma-separated: {', '.join(VARIANT_NAMES)}"
+        "--variants", default=",".join(BUILTIN_VARIANTS), help=f"comma-separated: {', '.join(variant_names())}"
     )
     compare.add_argument("--seeds", type=positive_int, default=3, help="seeds per case, 0..N-1 (default 3)")
     compare.add_argument(
@@ -234,10 +177,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.set_defaults(handler=_cmd_demo, subparser=demo)
 
-    from agents.cli import add_subcommands  # imitate, train (learning lives in agents/)
-
-    add_subcommands(sub, CLIError)
+    _plugged_commands(sub)
+    sub.metavar = "{" + ",".join(sub.choices) + "}"
     return parser
+
+
+def _plugged_commands(sub) -> None:
+    """Add the subcommands of the installed ``solo_gym.commands`` entry points (a broken one: a warning)."""
+    from importlib.metadata import entry_points
+
+    for entry in sorted(entry_points(group=COMMANDS_GROUP), key=lambda e: e.name):
+        try:
+            add = entry.load()
+            add(sub, CLIError)
+        except (ImportError, AttributeError, TypeError, argparse.ArgumentError) as err:
+            logging.getLogger(__name__).warning(
+                "the %s entry point %r (%s) adds no subcommands: %s: %s",
+                COMMANDS_GROUP,
+                entry.name,
+                entry.value,
+                type(err).__name__,
+                err,
+            )
 
 
 def _sensors_option(sub: argparse.ArgumentParser) -> None:
@@ -271,7 +232,7 @@ def _sweep_parser(sub) -> None:
     sweep = sub.add_parser(
         "sweep", help="sweep episode/controller parameters over a grid; maps of survival and tracking, breaking points"
     )
-    sweep.add_argument("--variants", default="", help=f"comma-separated: {', '.join(VARIANT_NAMES)}")
+    sweep.add_argument("--variants", default="", help=f"comma-separated: {', '.join(variant_names())}")
     sweep.add_argument(
         "--tuned",
         action="append",
@@ -328,7 +289,7 @@ def _unavailable(variants: Sequence[str]) -> dict[str, str]:
 
 
 def _cmd_run(args, parser, argv) -> int:
-    variant = _check_names(parser, args.controller, VARIANT_NAMES, "controller")
+    variant = _check_names(parser, args.controller, variant_names(), "controller")
     if len(variant) != 1:
         parser.error(f"--controller takes one variant, got {args.controller!r}")
     variant = variant[0]
@@ -408,7 +369,7 @@ def _cmd_run(args, parser, argv) -> int:
         def wrap(env):
             return recorder.RerunRecorder(env, path=args.rrd, spawn=bool(args.viewer))
 
-    from solo_gym.episodes import run_episode
+    from solo_gym.rollout import run_episode
 
     if hint is not None:
         print(hint, flush=True)
@@ -596,7 +557,7 @@ def _summary(outcome, start: float) -> int:
 
 def _cmd_compare(args, parser, argv) -> int:
     scenarios = _check_names(parser, args.scenario, SCENARIO_NAMES, "scenario", allow_all=True)
-    variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant")
+    variants = _check_names(parser, args.variants, variant_names(), "variant")
     policies = _policy_rows(parser, args.policy)
     from solo_gym.compare import tuned_row
 
@@ -642,7 +603,9 @@ def _cmd_sweep(args, parser, argv) -> int:
     from solo_gym.compare import check_output_dir, command_line, tuned_row
     from solo_gym.sweep import build_grids, plan_sweep, run_sweep
 
-    variants = _check_names(parser, args.variants, VARIANT_NAMES, "variant") if args.variants or not args.tuned else []
+    variants = []
+    if args.variants or not args.tuned:
+        variants = _check_names(parser, args.variants, variant_names(), "variant")
     try:
         tuned = [tuned_row(text) for text in args.tuned]
         grids = build_grids(args.param, args.grid, confirmed=args.yes)
@@ -691,7 +654,7 @@ def _cmd_demo(args, parser, argv) -> int:
     return _compare(
         parser,
         list(DEMO_SCENARIOS),
-        list(VARIANT_NAMES),
+        list(BUILTIN_VARIANTS),
         1,
         args.out,
         args.workers,

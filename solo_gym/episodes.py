@@ -6,7 +6,7 @@ controller does not know about (the paper's outdoor batteries, §V-B), a seeded 
 heightfield, pushes at a chosen gait phase, sensor noise — plus the compensation switch of paper
 eq. 9. Every perturbation is an option of the env (:mod:`solo_gym.perturbations`), so a spec is
 turned into ``gym.make`` options (:func:`solo_gym.rollout.make_env`); all randomness is drawn from
-the spec's seeds. :func:`run_episode` (in :mod:`solo_gym.rollout`, importable from here too)
+the spec's seeds. :func:`solo_gym.rollout.run_episode`
 replays a spec with one MPC variant and returns its metrics.
 
 A :class:`Push` is timed by the gait: it starts with gait row 3·phase of gait cycle ``cycle``
@@ -621,13 +621,3 @@ def scenario_cases(
     check_sensors(sensors)
     cases = SCENARIOS[check_scenario(name)](seed, duration, push_forces=push_forces)
     return [replace(case, spec=with_sensors(case.spec, sensors)) for case in cases]
-
-
-def __getattr__(name: str) -> Any:
-    # Running an episode lives in solo_gym.rollout (which imports this module); its names stay
-    # importable from here, loaded on first use.
-    if name in ("run_episode", "make_env", "env_options", "EpisodeResult", "EpisodeLogger", "SERIES_FIELDS"):
-        from solo_gym import rollout
-
-        return getattr(rollout, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

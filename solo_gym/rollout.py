@@ -26,6 +26,7 @@ from controllers.geometry import yaw_from_matrix
 from controllers.robot import FOOT_RADIUS
 from solo_gym.episodes import GAIT, EpisodeSpec, command_top_speed, episode_command
 from solo_gym.metrics import crossed, distance, missteps, percentile_summary, touchdowns, tracking_metrics
+from solo_gym.policy import Policy, load_policy
 from solo_gym.terrain import FootholdMap
 
 PUSH_SURVIVAL_WINDOW = 1.0  # seconds after a push's onset over which its deviation is measured
@@ -64,13 +65,14 @@ SERIES_FIELDS = {
 FOOT_SERIES = ("foot_contact", "foot_position")  # logged on a field only
 
 
-def env_options(spec: EpisodeSpec) -> dict[str, Any]:
+def env_options(spec: EpisodeSpec, variant: str | None = None) -> dict[str, Any]:
     """Return the ``gym.make`` options of the spec's world and stack settings (all but the controller).
 
     A field (stones or gaps) is the env's ``field`` (with ``foothold_map`` and ``map_error`` when
-    the spec has them); ``steer`` passes through; a spec's ``latency`` or ``k_feedback`` gives a ``stack_config`` (the
-    paper's stack with that solve delay for every variant, or that gain of eq. 11); a "walk" or
-    "ramp" command faster than the stack's vx clip lifts the clip to its top speed (``command_limits``).
+    the spec has them); ``steer`` passes through; a spec's ``latency`` or ``k_feedback`` gives a
+    ``stack_config`` (the paper's stack with that solve delay for every variant, ``variant``
+    included, or that gain of eq. 11); a "walk" or "ramp" command faster than the stack's vx
+    clip lifts the clip to its top speed (``command_limits``).
     """
     options = {
         "command": episode_command(spec),
@@ -87,7 +89,8 @@ def env_options(spec: EpisodeSpec) -> dict[str, Any]:
     if spec.latency is not None or spec.k_feedback is not None:
         config = StackConfig(wbc=WBCConfig(compensation=spec.compensation))
         if spec.latency is not None:
-            config = replace(config, latency={variant: spec.latency for variant in config.latency})
+            names = [*config.latency, *([variant] if variant is not None and variant not in config.latency else [])]
+            config = replace(config, latency=dict.fromkeys(names, spec.latency))
         if spec.k_feedback is not None:
             config = replace(config, planner=replace(config.planner, k_feedback=spec.k_feedback))
         options["stack_config"] = config
@@ -117,10 +120,15 @@ def make_env(
     measurement_hook: Callable | None = None,
     observation: str = "default",
     tick_stats: bool = False,
+    footstep_scale: float | None = None,
 ) -> gym.Env:
-    """Return the env of the spec for ``variant`` (not reset); ``observation``, ``tick_stats``: the env's options."""
+    """Return the env of the spec for ``variant`` (not reset); ``observation``, ``tick_stats``,
+    ``footstep_scale`` (None: the env's default): the env's options."""
     from solo_gym import ENV_ID  # registers the env
 
+    options = env_options(spec, variant)
+    if footstep_scale is not None:
+        options["footstep_scale"] = footstep_scale
     return gym.make(
         ENV_ID,
         controller=variant,
@@ -129,8 +137,24 @@ def make_env(
         measurement_hook=measurement_hook,
         observation=observation,
         tick_stats=tick_stats,
-        **env_options(spec),
+        **options,
     )
+
+
+def policy_spec(spec: EpisodeSpec, policy: Policy) -> EpisodeSpec:
+    """Return ``spec`` with the settings ``policy`` was trained with where the spec leaves them unset.
+
+    A ``k_feedback`` the spec sets stays (e.g. an evaluation over gains); the foothold map is
+    switched on where the ground has a field to map (elsewhere there is nothing to map).
+    """
+    changes: dict[str, Any] = {}
+    for name, value in policy.spec_settings().items():
+        if name == "foothold_map":
+            if spec.terrain.layout() is not None and not spec.foothold_map:
+                changes[name] = True
+        elif getattr(spec, name) is None:
+            changes[name] = value
+    return replace(spec, **changes) if changes else spec
 
 
 class EpisodeLogger:
@@ -205,19 +229,28 @@ def run_episode(
     ``timing``: measure solve and tick wall-clock times (``EpisodeResult.timing``); ``wrap``:
     wraps the env (e.g. a recorder) before the episode; ``visual_meshes``: keep the robot's
     meshes (for recording; no effect on the physics); ``policy``: a footstep policy (a path or
-    an :class:`agents.Policy` trained on ``variant``) that sets the residuals at every step
-    (default: zero residuals, the pure MPC).
+    a :class:`solo_gym.policy.Policy` trained on ``variant``) that sets the residuals at every
+    step, in the env it was trained for (its observation, footstep scale and settings,
+    :func:`policy_spec`; default: zero residuals, the pure MPC).
     """
-    observation = "default"
+    observation, footstep_scale = "default", None
     if policy is not None:
-        from agents import load_policy  # learning lives in agents/
         from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
 
         policy = load_policy(policy)
         policy.check_env(variant, FOOTSTEP_OBS_DIM)
-        observation = policy.observation
+        spec = policy_spec(spec, policy)
+        observation, footstep_scale = policy.observation, policy.footstep_scale
     logger = EpisodeLogger(feet=spec.terrain.layout() is not None)
-    env = make_env(spec, variant, timing=timing, visual_meshes=visual_meshes, observation=observation, tick_stats=True)
+    env = make_env(
+        spec,
+        variant,
+        timing=timing,
+        visual_meshes=visual_meshes,
+        observation=observation,
+        tick_stats=True,
+        footstep_scale=footstep_scale,
+    )
     if wrap is not None:
         env = wrap(env)
     try:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 import solo_gym.compare
-import solo_gym.episodes
+import solo_gym.rollout
 
 
 @pytest.fixture
@@ -15,6 +15,6 @@ def no_episodes(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("an episode ran despite the bad input")
 
-    monkeypatch.setattr(solo_gym.episodes, "run_episode", forbidden)
+    monkeypatch.setattr(solo_gym.rollout, "run_episode", forbidden)
     monkeypatch.setattr(solo_gym.compare, "run_compare", forbidden)
     monkeypatch.setattr(solo_gym.compare, "record_cases", forbidden)

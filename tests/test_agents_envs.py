@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from agents.envs import TRAINING_SEED_MIN, RandomisedEnv, make_spec_env, sample_episode
-from solo_gym.episodes import EpisodeSpec, ExtraMass, Push, SensorNoise, run_episode
+from solo_gym.episodes import EpisodeSpec, ExtraMass, Push, SensorNoise
+from solo_gym.rollout import run_episode
 
 
 def test_training_episodes_are_reproducible_varied_and_never_evaluation_seeds():

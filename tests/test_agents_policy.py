@@ -11,8 +11,9 @@ pytest.importorskip("stable_baselines3")
 from agents import load_policy  # noqa: E402
 from agents.imitation import Dataset, fit_actor, new_model, normalisation, r_squared  # noqa: E402
 from agents.policy import save_policy  # noqa: E402
-from solo_gym.episodes import EpisodeSpec, Push, run_episode  # noqa: E402
+from solo_gym.episodes import EpisodeSpec, Push  # noqa: E402
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM  # noqa: E402
+from solo_gym.rollout import run_episode  # noqa: E402
 
 
 def _meta(obs_mean, obs_var, controller="linear", obs_dim=FOOTSTEP_OBS_DIM):

@@ -116,12 +116,12 @@ def test_two_workers_give_the_numbers_of_one(one_worker, tmp_path):
 
 
 def test_an_episode_that_raises_is_recorded_and_retried(tmp_path, monkeypatch):
-    import solo_gym.episodes
+    import solo_gym.rollout
 
     def boom(*args, **kwargs):
         raise RuntimeError("solver exploded")
 
-    monkeypatch.setattr(solo_gym.episodes, "run_episode", boom)
+    monkeypatch.setattr(solo_gym.rollout, "run_episode", boom)
     outcome = run_compare(tmp_path, ["straight"], ["linear"], seeds=1, duration=DURATION, progress=False)
     assert (outcome.n_run, outcome.n_errors) == (0, 1)
     assert "solver exploded" in (tmp_path / ERRORS_FILE).read_text()

@@ -7,8 +7,6 @@ from dataclasses import replace
 
 import pytest
 
-import solo_gym.compare
-import solo_gym.episodes
 from solo_gym.cli import main
 from solo_gym.compare import load_records, plan_episodes, run_compare, tuned_row
 from solo_gym.compare.plan import TUNABLE
@@ -51,12 +49,7 @@ def test_a_tuned_row_runs_its_variant_with_the_changed_settings_and_is_reported(
         ("linear@latency=-0.01", "MPC solve latency"),
     ],
 )
-def test_bad_tuned_rows_are_refused_before_any_episode(tmp_path, capsys, monkeypatch, text, message):
-    def forbidden(*args, **kwargs):
-        raise AssertionError("an episode ran despite the bad input")
-
-    monkeypatch.setattr(solo_gym.episodes, "run_episode", forbidden)
-    monkeypatch.setattr(solo_gym.compare, "run_compare", forbidden)
+def test_bad_tuned_rows_are_refused_before_any_episode(tmp_path, capsys, no_episodes, text, message):
     with pytest.raises(SystemExit) as exit_:
         main(["compare", "--scenario", "straight", "--seeds", "1", "--out", str(tmp_path), "--tuned", text])
     assert exit_.value.code == 2

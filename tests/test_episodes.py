@@ -31,10 +31,8 @@ from solo_gym.episodes import (
     Push,
     SensorNoise,
     Terrain,
-    make_env,
     parse_push_case,
     ramp_end,
-    run_episode,
     scenario_cases,
     with_sensors,
 )
@@ -53,6 +51,7 @@ from solo_gym.model import (
     friction_patches,
 )
 from solo_gym.perturbations import SensorNoiseHook
+from solo_gym.rollout import make_env, run_episode
 
 SPEC = EpisodeSpec(
     seed=3,

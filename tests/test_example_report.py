@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from solo_gym.episodes import EpisodeSpec, run_episode
+from solo_gym.episodes import EpisodeSpec
+from solo_gym.rollout import run_episode
 from tests.native_support import require_native_or_skip
 
 RESULTS = Path(__file__).resolve().parents[1] / "scripts" / "example_report" / "results.jsonl"

@@ -27,7 +27,8 @@ from controllers.mpc.footsteps import FootstepsMPC
 from controllers.mpc.nonlinear import NonlinearMPC
 from controllers.native import ddp as native_ddp
 from controllers.stack import ControlStack
-from solo_gym.episodes import EpisodeSpec, run_episode
+from solo_gym.episodes import EpisodeSpec
+from solo_gym.rollout import run_episode
 
 if native_ddp.native.BUILD_STATE == "off":
     pytest.skip(f"native backend not built: {native_ddp.native.BUILD_REASON}", allow_module_level=True)

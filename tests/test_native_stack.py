@@ -518,7 +518,8 @@ def test_native_closed_loop_gives_the_example_report_metrics(variant, monkeypatc
     import json
     from pathlib import Path
 
-    from solo_gym.episodes import EpisodeSpec, run_episode
+    from solo_gym.episodes import EpisodeSpec
+    from solo_gym.rollout import run_episode
 
     monkeypatch.setenv("SOLO_GYM_BACKEND", "native")
     results = Path(__file__).resolve().parents[1] / "scripts" / "example_report" / "results.jsonl"

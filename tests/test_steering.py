@@ -14,8 +14,8 @@ import pytest
 from env_support import assert_clones_continue, clones_mid_episode  # tests/env_support.py
 
 from solo_gym import ENV_ID
-from solo_gym.episodes import EpisodeSpec, Terrain, run_episode, scenario_cases, walk_command, with_sensors
-from solo_gym.rollout import env_options, make_env
+from solo_gym.episodes import EpisodeSpec, Terrain, scenario_cases, walk_command, with_sensors
+from solo_gym.rollout import env_options, make_env, run_episode
 from solo_gym.steering import SteerConfig, steer_correction
 
 STONES = Terrain("stones", seed=3).layout()

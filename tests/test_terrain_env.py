@@ -21,12 +21,11 @@ from solo_gym.episodes import (
     EpisodeSpec,
     Terrain,
     field_duration,
-    run_episode,
     scenario_cases,
     walk_command,
 )
 from solo_gym.metrics import CROSSED_PAST
-from solo_gym.rollout import env_options
+from solo_gym.rollout import env_options, run_episode
 from solo_gym.terrain import FootholdMap, MapRegions
 
 STONES = Terrain("stones", seed=3).layout()

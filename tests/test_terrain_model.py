@@ -169,7 +169,7 @@ def test_on_flat_ground_the_shanks_never_touch_while_walking():
 def test_a_robot_kneeling_on_its_shanks_under_a_heavy_payload_has_fallen():
     """Under 2.5 kg the linear stack sinks until its lower legs rest on the floor: that is a fall,
     as it was before the shanks collided (the trunk then reached the floor)."""
-    from solo_gym.episodes import run_episode
+    from solo_gym.rollout import run_episode
     from solo_gym.sweep.plan import cell_spec
 
     spec = cell_spec("walk", {"payload": 2.5}, seed=0, sensors="ideal")

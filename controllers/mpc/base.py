@@ -1,7 +1,9 @@
 """What every MPC variant is, takes and returns, and the centroidal model they share (paper eq. 10, 16).
 
 :class:`MPCVariant` is what the stack asks of a variant (what it optimises, how far its
-footholds may reach, reset, solve); each variant is built from a :class:`CentroidalBody`.
+footholds may reach, reset, solve); each variant is built from a :class:`CentroidalBody`. A
+registered variant's class declares the rest (:func:`variant_declaration`: its solve delay and
+horizon).
 
 All positions of one problem are in one common frame (the stack uses the horizontal
 frame h of the solve instant: z up, gravity along -z). State x (12,) = [CoM position (3),
@@ -12,6 +14,7 @@ leg order FL FR HL HR, in that frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol, runtime_checkable
 
@@ -83,6 +86,8 @@ class MPCVariant(Protocol):
     #: Largest distance, metres, of an optimised touchdown from its shoulder (eq. 21); inf if none.
     reach_limit: float
     horizon: int  # nodes
+    # A registered (plug-in) variant's class also declares ``solve_latency``, seconds (see
+    # :func:`variant_declaration`); the built-in variants' delays are StackConfig.latency's.
 
     @classmethod
     def from_body(cls, config: MPCConfig, body: CentroidalBody, **options) -> MPCVariant:
@@ -96,6 +101,46 @@ class MPCVariant(Protocol):
     def solve(self, problem: MPCProblem) -> MPCSolution:
         """Solve one problem; a solver failure returns ``success=False``, never raises."""
         ...
+
+
+class VariantDeclaration(NamedTuple):
+    """What a registered variant's class declares to the stack (class attributes of that name)."""
+
+    optimises_footsteps: bool  # whether its touchdowns are decisions (eq. 14; then it also has reach_limit)
+    solve_latency: float | None  # seconds from the state to the solution taking effect (fixed latency model)
+    horizon: int | None  # nodes of its problems; None: the stack's MPCConfig.horizon
+
+
+def variant_declaration(cls: type, where: str = "MPC variant") -> VariantDeclaration:
+    """Return what the variant class ``cls`` declares; TypeError (naming ``where``) if it is no MPC variant.
+
+    A variant class has the methods of :class:`MPCVariant` (``from_body``, ``reset``, ``solve``)
+    and the class attributes ``optimises_footsteps`` (bool), ``solve_latency`` (seconds >= 0; the
+    delay :class:`~controllers.config.StackConfig` ``latency`` gives the built-in variants; it may
+    be left out when the stack's config names the variant) and optionally ``horizon`` (nodes >= 1;
+    the stack then builds problems of that many nodes and passes it in ``MPCConfig.horizon``).
+    """
+    if not isinstance(cls, type):
+        raise TypeError(f"{where} must be a class, got {type(cls).__name__} {cls!r}")
+    missing = [m for m in ("from_body", "reset", "solve") if not callable(getattr(cls, m, None))]
+    if missing:
+        raise TypeError(f"{where}: {cls.__name__} is no MPC variant: it lacks {', '.join(missing)} (see MPCVariant)")
+    optimises = getattr(cls, "optimises_footsteps", None)
+    if not isinstance(optimises, bool):
+        raise TypeError(
+            f"{where}: {cls.__name__}.optimises_footsteps must be a class attribute True or False, got {optimises!r}"
+        )
+    latency = getattr(cls, "solve_latency", None)
+    if latency is not None and (
+        isinstance(latency, bool) or not isinstance(latency, (int, float)) or not 0.0 <= latency < math.inf
+    ):
+        raise TypeError(f"{where}: {cls.__name__}.solve_latency must be seconds >= 0, got {latency!r}")
+    horizon = getattr(cls, "horizon", None)
+    if isinstance(horizon, property):  # set per instance from the config: not a declaration
+        horizon = None
+    if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
+        raise TypeError(f"{where}: {cls.__name__}.horizon must be a number of nodes >= 1, got {horizon!r}")
+    return VariantDeclaration(optimises, None if latency is None else float(latency), horizon)
 
 
 def reference_states(

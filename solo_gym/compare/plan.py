@@ -8,15 +8,15 @@ and 2 and its outdoor test (Léziart et al., RA-L 2022, Sec. V-B), a grid of pus
 
 from __future__ import annotations
 
-import importlib
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from controllers.mpc import BUILTIN_VARIANTS, variant_names
 from solo_gym.episodes import EpisodeSpec, check_scenario, check_sensors, scenario_cases
 
-VARIANT_NAMES = ("linear", "nonlinear", "footsteps")
+VARIANT_NAMES = BUILTIN_VARIANTS  # the paper's; registered variants run too (controllers.mpc.variant_names)
 # Scenarios whose seed-0 episodes keep their time series (for the velocity, trajectory and
 # compensation plots, and the solve-time distributions); push episodes keep metrics only.
 SERIES_SCENARIOS = ("straight", "s-turn", "outdoor", "rough", "top-speed", "compensation")
@@ -40,13 +40,13 @@ class PolicyRow:
     """A learned footstep policy run as a row of the comparison, on its base variant's stack."""
 
     label: str  # e.g. "linear+bc_footsteps": the record's variant, never an MPC variant's name
-    base: str  # the MPC variant it was trained on (``agents.load_policy(path).controller``)
+    base: str  # the MPC variant it was trained on (``solo_gym.policy.load_policy(path).controller``)
     path: str  # the policy.zip, or the directory holding one
     kind: str = ""  # how it was trained, e.g. "ppo, a correction of a dagger policy" (the report says it)
 
 
 def policy_kind(policy) -> str:
-    """Return how ``policy`` (an ``agents.Policy``) was trained, and what it corrects, in words."""
+    """Return how ``policy`` (a :class:`solo_gym.policy.Policy`) was trained, and what it corrects, in words."""
     kinds = []
     while policy is not None:
         kinds.append(str(policy.meta.get("kind", "unknown")))
@@ -64,11 +64,11 @@ def policy_label(path: str | os.PathLike, base: str) -> str:
 def policy_rows(paths: Sequence[str | os.PathLike]) -> list[PolicyRow]:
     """Load each footstep policy and return its row; ValueError if one cannot run in a comparison.
 
-    A policy must load (``agents.load_policy``), observe the footstep observation of the env
+    A policy must load (:func:`solo_gym.policy.load_policy`), observe the footstep observation of the env
     (:mod:`solo_gym.footstep_obs`) and have a label unlike every other row's.
     """
-    from agents import load_policy  # learning lives in agents/
     from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+    from solo_gym.policy import load_policy
 
     rows: list[PolicyRow] = []
     for path in paths:
@@ -76,10 +76,10 @@ def policy_rows(paths: Sequence[str | os.PathLike]) -> list[PolicyRow]:
             policy = load_policy(path)
         except (OSError, ValueError, KeyError) as err:
             raise ValueError(f"--policy {str(path)!r}: {err}") from err
-        if policy.controller not in VARIANT_NAMES:
+        if policy.controller not in variant_names():
             raise ValueError(
                 f"--policy {str(path)!r} was trained on the base {policy.controller!r}; "
-                f"expected one of {', '.join(VARIANT_NAMES)}"
+                f"expected one of {', '.join(variant_names())}"
             )
         if policy.obs_dim != FOOTSTEP_OBS_DIM:
             raise ValueError(
@@ -114,8 +114,8 @@ def tuned_row(text: str) -> TunedRow:
     """
     base, sep, rest = text.strip().partition("@")
     expected = f"expected VARIANT@NAME=VALUE[,NAME=VALUE...] with NAME one of {', '.join(TUNABLE)}"
-    if not sep or base not in VARIANT_NAMES or not rest:
-        raise ValueError(f"--tuned {text!r}: {expected} and VARIANT one of {', '.join(VARIANT_NAMES)}")
+    if not sep or base not in variant_names() or not rest:
+        raise ValueError(f"--tuned {text!r}: {expected} and VARIANT one of {', '.join(variant_names())}")
     overrides: dict[str, float] = {}
     for item in rest.split(","):
         name, eq, value = item.strip().partition("=")
@@ -228,16 +228,13 @@ def plan_episodes(
 
 
 def check_variant_available(variant: str) -> str | None:
-    """Return None if ``variant`` can be built, else a message saying why not."""
-    from controllers.mpc import VARIANTS
+    """Return None if ``variant`` can be built, else a message saying why not (naming it)."""
+    from controllers.mpc import variant_class
 
-    if variant not in VARIANTS:
-        return f"unknown MPC variant {variant!r}; valid: {', '.join(VARIANTS)}"
-    module, cls = VARIANTS[variant]
     try:
-        getattr(importlib.import_module(module), cls)
-    except (ImportError, AttributeError, SyntaxError) as err:
-        return f"variant {variant!r} cannot be imported ({module}.{cls}): {type(err).__name__}: {err}"
+        variant_class(variant)
+    except (ValueError, ImportError, TypeError, SyntaxError) as err:  # unknown, broken or no MPC variant
+        return str(err)
     try:
         import gymnasium as gym
 

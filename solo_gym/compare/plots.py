@@ -16,7 +16,8 @@ from controllers.geometry import rotate_xy
 from solo_gym.compare import stats
 from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS
 from solo_gym.compare.stats import Cell, CellKey, Records
-from solo_gym.episodes import GAIT_PHASES, HOLD_WINDOWS, SERIES_FIELDS
+from solo_gym.episodes import GAIT_PHASES, HOLD_WINDOWS
+from solo_gym.rollout import SERIES_FIELDS
 
 VARIANT_COLORS = {"linear": "tab:blue", "nonlinear": "tab:orange", "footsteps": "tab:green"}
 # Tuned and policy rows (labels other than a variant's): these colours in the order of the rows.

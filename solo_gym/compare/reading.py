@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
+from controllers.mpc import variant_names
 from solo_gym.compare import stats
-from solo_gym.compare.plan import VARIANT_NAMES
 from solo_gym.compare.stats import Cell, CellKey, Records
 from solo_gym.metrics import paired_difference
 
@@ -31,7 +31,7 @@ def reading(
         for c in stats.falls_outside_push(cells, records)
     ]
     out.append("Falls outside the push grid: " + (", ".join(falls) if falls else "none") + ".")
-    mpc = [v for v in variants if v in VARIANT_NAMES]  # "the variants": the MPC variants among themselves
+    mpc = [v for v in variants if v in variant_names()]  # "the variants": the MPC variants among themselves
     out += _similarity(cells, records, mpc, scenarios)
     out += _against_base(cells, records, variants, scenarios)
     for ground in ("outdoor", "rough"):

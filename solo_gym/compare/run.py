@@ -11,7 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from solo_gym import episodes
+from controllers.mpc import register, registration
+from solo_gym import rollout
 from solo_gym.backends import Backend, make_backend
 from solo_gym.compare.plan import PlannedEpisode, PolicyRow, TunedRow, check_output_dir, keeps_series, plan_episodes
 from solo_gym.compare.report import RunInfo, write_report
@@ -35,6 +36,9 @@ def _job_payload(item: PlannedEpisode, keep_series: bool, timing: bool) -> dict[
         payload["base_variant"] = item.base_variant
     if item.policy is not None:
         payload["policy"] = item.policy.path
+    target = registration(item.base_variant or item.variant)
+    if target is not None:  # a registered variant: the worker registers it too (it may not find an entry point)
+        payload["mpc_variant"] = target
     return payload
 
 
@@ -42,7 +46,9 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
     """Run one episode of a comparison (in a worker or in-process) and return its record."""
     spec = EpisodeSpec.from_dict(payload["spec"])
     try:
-        result = episodes.run_episode(
+        if "mpc_variant" in payload:
+            register(payload.get("base_variant", payload["variant"]), payload["mpc_variant"])
+        result = rollout.run_episode(
             spec,
             payload.get("base_variant", payload["variant"]),
             timing=payload["timed"],
