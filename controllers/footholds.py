@@ -272,6 +272,11 @@ class RegionSet:
     def __init__(self, regions: Sequence[np.ndarray], margin: float) -> None:
         self.margin = float(margin)
         self.spaces = _stacked_halfspaces(regions)
+        self.counts = [len(r) for r in regions]  # vertices of each region
+        # The polygons padded to (R, K, 2) with zeros (the form the native blocks take).
+        self.vertices = np.zeros((len(regions), max(self.counts), 2))
+        for i, polygon in enumerate(regions):
+            self.vertices[i, : self.counts[i]] = polygon
         normals, offsets = self.spaces
         self._shrunk = offsets - self.margin  # (R, K)
         self.shrunk = Halfspaces(normals, self._shrunk)  # the regions shrunk by the margin (padded: never active)

@@ -256,14 +256,8 @@ class ControlStack:
         self._route_mpc()
 
     def _route_mpc(self) -> None:
-        """Let the core solve the MPC itself when it can (its own solver, no footstep expert).
-
-        A footsteps MPC with foothold regions is solved in the Python period: the region cost is
-        in the reference OCP (the C++ period's OCP has none yet).
-        """
-        mapped = self._mapped_footsteps()
-        builtin = self._mpc if self.footstep_expert is None and not mapped else None
-        self._routed_mapped = mapped
+        """Let the core solve the MPC itself when it can (its own solver, no footstep expert)."""
+        builtin = self._mpc if self.footstep_expert is None else None
         self.core.set_builtin_mpc(builtin, self.latency_ticks, self.config.latency_mode == "measured")
 
     # ------------------------------------------------------------------ episode
@@ -292,12 +286,6 @@ class ControlStack:
         """
         self.foothold_regions = foothold_regions_array(regions)
         self.core.set_foothold_regions(self.foothold_regions)
-        if self._mapped_footsteps() != self._routed_mapped:
-            self._route_mpc()
-
-    def _mapped_footsteps(self) -> bool:
-        """Whether a footsteps MPC has foothold regions to keep its touchdowns in."""
-        return getattr(self, "foothold_regions", None) is not None and getattr(self._mpc, "optimises_footsteps", False)
 
     # ------------------------------------------------------------------ tick
     def tick(

@@ -1,6 +1,6 @@
 """The footsteps MPC with foothold regions: each touchdown kept in its assigned region by the region
-penalty (numpy action models against finite differences, the native DDP against numpy), and the
-crocoddyl backend refusing regions.
+penalty (numpy action models against finite differences, the native DDP against numpy), the
+crocoddyl backend refusing regions, and the native stack keeping a mapped period in its step.
 """
 
 from __future__ import annotations
@@ -113,7 +113,7 @@ def test_crocoddyl_refuses_regions_with_the_reason():
         make("crocoddyl").solve(mapped(trot_problem()))
 
 
-def test_a_native_stack_solves_a_mapped_footsteps_period_through_the_reference_ocp():
+def test_a_native_stack_solves_a_mapped_footsteps_period_in_its_native_step():
     if native_ddp.native.BUILD_STATE == "off":
         pytest.skip("native backend not built")
     from controllers.stack import ControlStack
@@ -122,9 +122,7 @@ def test_a_native_stack_solves_a_mapped_footsteps_period_through_the_reference_o
     assert stack.core.solves_mpc  # the whole period in C++
     square = np.array([[0.0, -0.3], [0.5, -0.3], [0.5, 0.3], [0.0, 0.3]])
     stack.set_foothold_regions([square])
-    assert not stack.core.solves_mpc  # the region cost lives in the reference OCP: the Python period
-    stack.set_foothold_regions([square + 0.01])
-    assert not stack.core.solves_mpc
+    assert stack.core.solves_mpc  # the region cost is in the OCP the C++ period builds
     stack.set_foothold_regions(None)
     assert stack.core.solves_mpc
     linear = ControlStack(robot(), "linear", backend="native")

@@ -267,6 +267,123 @@ def test_open_loop_replay_with_the_foothold_map(variant):
     assert held is not None and (held.project(targets)[1] >= 0).all()  # every target on a square
 
 
+def mapped_problems(steps: int = 40) -> tuple[list, object, object]:
+    """Run a Python-stack footsteps episode on the grid map; return its MPC problems (with regions), body, config."""
+    from controllers.mpc.base import CentroidalBody
+
+    env = gym.make("solo_gym/Solo12-v0", controller="footsteps", command=command, backend="python")
+    env.unwrapped.foothold_source = grid_map
+    stack = env.unwrapped.stack
+    problems, solve = [], stack.mpc.solve
+
+    def recording(problem):
+        problems.append(problem)
+        return solve(problem)
+
+    stack.mpc.solve = recording
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        env.step(rng.uniform(-0.5, 0.5, 8))
+    env.close()
+    cfg = stack.config
+    body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
+    return problems, body, cfg.mpc
+
+
+def test_the_native_mapped_footsteps_period_solves_as_the_reference_classes():
+    # The footsteps period with foothold regions in C++ (region assignment and region cost in
+    # the OCP built there) against the reference class on its OCP built in Python, with the
+    # numpy DDP and with the same C++ DDP: same statuses and iterations, solutions to rounding.
+    from controllers.mpc import build_variant, make_mpc
+
+    problems, body, config = mapped_problems()
+    assert len(problems) == 40 and all(p.regions is not None for p in problems)
+    native = make_mpc("footsteps", config, body, stack_backend="native")
+    references = {name: build_variant("footsteps", config, body, backend=name) for name in ("numpy", "native")}
+    blind = make_mpc("footsteps", config, body, stack_backend="native")
+    iterations, moved = set(), []
+    for j, problem in enumerate(problems):
+        got = native.solve(problem)
+        assert got.success, j
+        iterations.add(got.iterations)
+        for name, reference in references.items():
+            want = reference.solve(problem)
+            where = f"solve {j} against the {name} DDP"
+            assert (got.success, got.status, got.iterations) == (want.success, want.status, want.iterations), where
+            for name in ("forces", "states", "footholds"):
+                assert_close(getattr(got, name), getattr(want, name), f"{where}: {name}", 1e-8)
+        free = blind.solve(dataclasses_replace(problem, regions=None))
+        moved.append(np.abs(free.footholds - got.footholds).max())
+    assert len(iterations) >= 3  # warm starts of several lengths
+    assert min(moved) > 0.01  # the regions hold the touchdowns: without them they land elsewhere (metres)
+
+
+def test_a_mapped_footsteps_episode_runs_its_mpc_in_the_native_step():
+    # With the map the footsteps MPC stays in the native step (one native call per period); the
+    # same episode with the reference class plugged in (its OCP built in Python, the same C++
+    # DDP; the stack's Python period) walks alike, to rounding.
+    from controllers.mpc import build_variant
+    from controllers.mpc.base import CentroidalBody
+
+    traces = []
+    for plugged in (False, True):
+        env = gym.make("solo_gym/Solo12-v0", controller="footsteps", command=command, backend="native")
+        env.unwrapped.foothold_source = grid_map
+        stack = env.unwrapped.stack
+        if plugged:
+            cfg = stack.config
+            body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
+            stack.mpc = build_variant("footsteps", cfg.mpc, body, backend="native")
+        env.reset(seed=4)
+        rng = np.random.default_rng(4)
+        trace = []
+        for _ in range(40):
+            obs, reward, terminated, _, info = env.step(rng.uniform(-0.3, 0.3, 8))
+            assert not terminated
+            assert stack.core.solves_mpc is not plugged
+            trace.append((obs, stack.snapshot().touchdown_optimised_o))
+        assert info["mpc_solves"] == 40 and info["mpc_failures"] == 0
+        traces.append(trace)
+    for k, ((obs_a, td_a), (obs_b, td_b)) in enumerate(zip(*traces, strict=True)):
+        # Rounding, amplified at the contacts to ≈1e-6 of the observation's scale (a solve near
+        # the stopping tolerance may take one iteration more or less: the same touchdowns).
+        assert_close(obs_a, obs_b, f"step {k} observation", 1e-5)
+        assert_close(td_a, td_b, f"step {k} optimised touchdowns", 1e-6)
+
+
+@pytest.mark.slow
+def test_a_stones_episode_with_the_map_crosses_as_with_the_python_period(monkeypatch):
+    # The stones scenario's episode (seed 0) with the foothold map, its footsteps MPC in the
+    # native step and, as before, in the stack's Python period (the reference class on the same
+    # C++ DDP): the same outcome, the metrics to rounding amplified over 13 s of walking.
+    from controllers.mpc import build_variant
+    from controllers.mpc.base import CentroidalBody
+    from solo_gym.episodes import scenario_cases
+    from solo_gym.rollout import run_episode
+
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "native")
+    (case,) = scenario_cases("stones", 0)
+    spec = dataclasses_replace(case.spec, foothold_map=True)
+
+    def python_period(env):
+        stack = env.unwrapped.stack
+        cfg = stack.config
+        body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
+        stack.mpc = build_variant("footsteps", cfg.mpc, body, backend="native")
+        return env
+
+    native = run_episode(spec, "footsteps", keep_series=False).metrics
+    before = run_episode(spec, "footsteps", keep_series=False, wrap=python_period).metrics
+    assert native["crossed"] and not native["fell"]
+    for name, want in before.items():
+        got = native[name]
+        if isinstance(want, float) and isinstance(got, float):
+            assert math.isclose(got, want, rel_tol=1e-3, abs_tol=1e-6), (name, got, want)
+        else:
+            assert got == want, (name, got, want)
+
+
 def rollout(backend: str, variant: str = "linear", seed: int = 3, steps: int = 30, **kwargs) -> list:
     env = gym.make("solo_gym/Solo12-v0", controller=variant, command=command, backend=backend, **kwargs)
     env.reset(seed=seed)

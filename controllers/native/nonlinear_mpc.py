@@ -5,7 +5,8 @@
 (same constructors, results to rounding).
 
 ``controllers/native/src/nonlinear_mpc.cpp`` mirrors :meth:`NonlinearMPC.solve` and the footsteps
-variant's hooks: the OCP of the problem (:func:`controllers.mpc.ocp.build_ocp`), the warm start
+variant's hooks: the OCP of the problem (:func:`controllers.mpc.ocp.build_ocp`, the footsteps
+variant's region cost with the problem's foothold regions included), the warm start
 shifted from the previous solve (forces, states, touchdowns), the C++ DDP
 (:class:`controllers.native.ddp.NativeDDP`'s solver) and the read-out, with the same statuses
 and failures. The numbers that do not change between solves come from an OCP the Python class
@@ -56,17 +57,17 @@ class _NativeSolve:
 
     def solve(self, problem: MPCProblem) -> MPCSolution:
         """Solve ``problem`` as the reference class does (same errors; never raises on a solver failure)."""
-        if getattr(problem, "regions", None) is not None and self.optimises_footsteps:
-            # Foothold regions: the reference OCP, which has their cost, on the C++ DDP (NativeDDP).
-            return super().solve(problem)
         start = time.perf_counter()
         self._check_problem(problem)
         n = self.horizon
+        regions = getattr(problem, "regions", None) if self.optimises_footsteps else None
+        mapped = () if regions is None else (regions.vertices, regions.counts, regions.margin)
         forces, states, footholds, success, status, iterations = self._impl.solve(
             np.ascontiguousarray(problem.x0, dtype=float),
             np.ascontiguousarray(problem.x_ref, dtype=float),
             np.ascontiguousarray(problem.contacts, dtype=bool),
             np.ascontiguousarray(problem.footholds, dtype=float),
+            *mapped,
         )
         return MPCSolution(
             forces=forces.reshape(n, FORCE_DIM),

@@ -105,11 +105,10 @@ class NativeTickCore:
         if regions is None:
             self._impl.set_foothold_regions(None, [])
             return
-        counts = [len(polygon) for polygon in regions]
-        vertices = np.zeros((len(regions), max(counts, default=0), 2))
-        for i, polygon in enumerate(regions):
-            vertices[i, : counts[i]] = polygon
-        self._impl.set_foothold_regions(vertices, counts)
+        if self._regions is None:  # an empty map: nothing to project onto
+            self._impl.set_foothold_regions(np.zeros((0, 0, 2)), [])
+            return
+        self._impl.set_foothold_regions(self._regions.vertices, self._regions.counts)
 
     def foothold_regions(self) -> tuple[np.ndarray, ...] | None:
         """Return the regions the C++ core holds (as set), or None."""

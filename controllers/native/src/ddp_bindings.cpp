@@ -254,8 +254,9 @@ void bind_ddp(nb::module_& m) {
              const CentroidalOCP ocp = centroidal_ocp(prototype, gravity);
              const double step_weight = footsteps ? field<double>(config, "step_weight") : 0.0;
              const double heuristic_weight = footsteps ? field<double>(config, "heuristic_weight") : 0.0;
+             const double region_weight = footsteps ? field<double>(config, "region_weight") : 0.0;
              return new NonlinearMPC(ocp, ddp_config(config), inertia_body_inv, frozen_com, footsteps, step_weight,
-                                     heuristic_weight);
+                                     heuristic_weight, region_weight);
            }),
            "prototype"_a, "config"_a, "inertia_body_inv"_a, "frozen_com"_a, "footsteps"_a, "gravity"_a,
            "The per-solve part of NonlinearMPC / FootstepsMPC: the constant numbers from the CentroidalOCP "
@@ -263,16 +264,33 @@ void bind_ddp(nb::module_& m) {
       .def("reset", &NonlinearMPC::reset)
       .def(
           "solve",
-          [](NonlinearMPC& self, const Doubles& x0, const Doubles& x_ref, const Bools& contacts, const Doubles& footholds) {
+          [](NonlinearMPC& self, const Doubles& x0, const Doubles& x_ref, const Bools& contacts, const Doubles& footholds,
+             const std::optional<Doubles>& vertices, const std::vector<int>& counts, double margin) {
             const std::size_t n = static_cast<std::size_t>(self.horizon());
             if (x0.size() != 12 || x_ref.size() != 12 * n || contacts.size() != 4 * n || footholds.size() != 12 * n) {
               throw std::invalid_argument("NonlinearMPC.solve: expected x0 (12), x_ref (N, 12), contacts (N, 4), "
                                           "footholds (N, 4, 3) for N = " + std::to_string(n));
             }
+            std::vector<double> region_vertices;
+            int max_vertices = 0;
+            if (vertices) {
+              if (vertices->ndim() != 3 || vertices->shape(2) != 2 || vertices->shape(0) != counts.size()) {
+                throw std::invalid_argument("NonlinearMPC.solve: regions expected as vertices (R, K, 2) and R counts");
+              }
+              max_vertices = static_cast<int>(vertices->shape(1));
+              for (const int c : counts) {
+                if (c < 3 || c > max_vertices) {
+                  throw std::invalid_argument("NonlinearMPC.solve: each region needs 3 to K vertices");
+                }
+              }
+              region_vertices.assign(vertices->data(), vertices->data() + vertices->size());
+            }
             NonlinearMPCResult r;
             {
               nb::gil_scoped_release release;
-              r = self.solve(x0.data(), x_ref.data(), contacts.data(), footholds.data());
+              r = vertices ? self.solve_mapped(x0.data(), x_ref.data(), contacts.data(), footholds.data(),
+                                               region_vertices, counts, max_vertices, margin)
+                           : self.solve(x0.data(), x_ref.data(), contacts.data(), footholds.data());
             }
             auto array = [](std::vector<double>&& values) {
               auto* owned = new std::vector<double>(std::move(values));
@@ -282,8 +300,10 @@ void bind_ddp(nb::module_& m) {
             return nb::make_tuple(array(std::move(r.forces)), array(std::move(r.states)), array(std::move(r.footholds)),
                                   r.success, r.status, r.iterations);
           },
-          "x0"_a, "x_ref"_a, "contacts"_a, "footholds"_a,
+          "x0"_a, "x_ref"_a, "contacts"_a, "footholds"_a, "vertices"_a.none() = nb::none(),
+          "counts"_a = std::vector<int>(), "margin"_a = 0.0,
           "One solve (NonlinearMPC.solve): (forces (N*12), states (N*12), footholds (N*4*3), success, status, "
-          "iterations).");
+          "iterations). Foothold regions (footsteps variant): vertices (R, K, 2) padded, R vertex counts, the "
+          "margin they are shrunk by (metres).");
 }
 }  // namespace solo

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 
+#include "planning.hpp"
+
 namespace solo::ddp {
 
 namespace {
@@ -38,7 +40,7 @@ bool failed_status(const std::string& status) {
 }  // namespace
 
 NonlinearMPC::NonlinearMPC(CentroidalOCP prototype, const DDPConfig& config, Mat3 inertia_body_inv, bool frozen_com,
-                           bool footsteps, double step_weight, double heuristic_weight)
+                           bool footsteps, double step_weight, double heuristic_weight, double region_weight)
     : prototype_(std::move(prototype)),
       ddp_(config),
       inertia_body_inv_(inertia_body_inv),
@@ -46,6 +48,7 @@ NonlinearMPC::NonlinearMPC(CentroidalOCP prototype, const DDPConfig& config, Mat
       footsteps_(footsteps),
       step_weight_(step_weight),
       heuristic_weight_(heuristic_weight),
+      region_weight_(region_weight),
       horizon_(prototype_.running.n()) {
   if (horizon_ < 2 || prototype_.terminal.n() != 1) {
     throw std::invalid_argument("NonlinearMPC: the prototype OCP needs >= 2 running nodes and one terminal node");
@@ -66,7 +69,7 @@ void NonlinearMPC::reset() {
 
 // build_ocp (controllers/mpc/ocp.py) of a validated problem.
 CentroidalOCP NonlinearMPC::build_ocp(const double* x0, const double* x_ref, const bool* contacts,
-                                      const double* footholds) const {
+                                      const double* footholds, const RegionSet* regions) const {
   const int n = horizon_;
   CentroidalOCP ocp;
   ocp.running = prototype_.running;
@@ -140,6 +143,9 @@ CentroidalOCP NonlinearMPC::build_ocp(const double* x0, const double* x_ref, con
     ocp.steps.push_back(std::move(node));
     ocp.step_before.push_back(k);
   }
+  if (regions != nullptr && !regions->empty()) {
+    assign_regions(run, term, contacts, *regions);
+  }
   ocp.x0.resize(AUG_STATE_DIM);
   ocp.x0.head<STATE_DIM>() = Eigen::Map<const Vec12>(x0);
   for (int i = 0; i < N_LEGS; ++i) {
@@ -147,6 +153,46 @@ CentroidalOCP NonlinearMPC::build_ocp(const double* x0, const double* x_ref, con
     ocp.x0(X_FEET + 2 * i + 1) = run.footholds[0](i, 1);
   }
   return ocp;
+}
+
+// assigned_regions (controllers/mpc/ocp.py): the half-planes of the region each stance foot's
+// foothold is projected into, per node (the same foothold all along a stance: projected once);
+// swing feet and footholds no region can hold get never-active half-planes.
+void NonlinearMPC::assign_regions(RunningNodes& run, RunningNodes& term, const bool* contacts,
+                                  const RegionSet& regions) const {
+  constexpr double never_active = 1e9;  // controllers.footholds.PAD_OFFSET
+  const int n = horizon_, k_edges = regions.edges();
+  run.region_edges = term.region_edges = k_edges;
+  run.region_weight = term.region_weight = region_weight_;
+  run.region_normals.assign(static_cast<std::size_t>(n) * N_LEGS * k_edges * 2, 0.0);
+  run.region_offsets.assign(static_cast<std::size_t>(n) * N_LEGS * k_edges, never_active);
+  int index[N_LEGS] = {-1, -1, -1, -1};
+  for (int k = 0; k < n; ++k) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      if (!contacts[N_LEGS * k + i]) {
+        continue;
+      }
+      const bool same = k > 0 && contacts[N_LEGS * (k - 1) + i] &&
+                        run.footholds[k](i, 0) == run.footholds[k - 1](i, 0) &&
+                        run.footholds[k](i, 1) == run.footholds[k - 1](i, 1);
+      if (!same) {
+        double x = run.footholds[k](i, 0), y = run.footholds[k](i, 1);
+        index[i] = regions.project(x, y);
+      }
+      if (index[i] < 0) {
+        continue;
+      }
+      for (int e = 0; e < k_edges; ++e) {
+        const std::size_t j = (static_cast<std::size_t>(k) * N_LEGS + i) * k_edges + e;
+        run.region_normals[2 * j] = regions.normal_x(index[i], e);
+        run.region_normals[2 * j + 1] = regions.normal_y(index[i], e);
+        run.region_offsets[j] = regions.shrunk_offset(index[i], e);
+      }
+    }
+  }
+  const std::size_t last = static_cast<std::size_t>(n - 1) * N_LEGS * k_edges;
+  term.region_normals.assign(run.region_normals.begin() + 2 * last, run.region_normals.end());
+  term.region_offsets.assign(run.region_offsets.begin() + last, run.region_offsets.end());
 }
 
 // NonlinearMPC._initial_forces: the previous forces shifted by one node (last copied), else
@@ -324,16 +370,23 @@ NonlinearMPCResult NonlinearMPC::failed(const std::string& status, int iteration
   return r;
 }
 
+NonlinearMPCResult NonlinearMPC::solve_mapped(const double* x0, const double* x_ref, const bool* contacts,
+                                              const double* footholds, const std::vector<double>& vertices,
+                                              const std::vector<int>& counts, int max_vertices, double margin) {
+  const RegionSet regions(vertices, counts, max_vertices, margin);
+  return solve(x0, x_ref, contacts, footholds, &regions);
+}
+
 // NonlinearMPC.solve (with FootstepsMPC's hooks when footsteps_).
 NonlinearMPCResult NonlinearMPC::solve(const double* x0, const double* x_ref, const bool* contacts,
-                                       const double* footholds) {
+                                       const double* footholds, const RegionSet* regions) {
   const int n = horizon_;
   ++solves_;
   if (!all_finite(x0, STATE_DIM) || !all_finite(x_ref, static_cast<std::size_t>(n) * STATE_DIM) ||
       !all_finite(footholds, static_cast<std::size_t>(n) * N_LEGS * 3)) {
     return failed("non-finite input", 0, footholds);
   }
-  const CentroidalOCP ocp = build_ocp(x0, x_ref, contacts, footholds);
+  const CentroidalOCP ocp = build_ocp(x0, x_ref, contacts, footholds, footsteps_ ? regions : nullptr);
   const std::vector<Stage> stages = ocp.stages();
   std::vector<Vec> u_run = initial_forces(contacts);
   std::vector<Vec> u_step = initial_steps(ocp, x0);

@@ -6,9 +6,9 @@
 // The numbers that do not change between solves (weights, friction rows, the footsteps costs,
 // the solver settings) come from a CentroidalOCP the Python class built once, so no number of
 // the MPC lives here; only the per-node data (contacts, footholds, inertia, references, steps)
-// is written per solve. Foothold regions (MPCProblem.regions, the foothold map) are not among
-// them yet: a region cost added to build_ocp has to be written in build_ocp here too, with the
-// regions ControlStack::solve_mpc holds (regions_), or the native footsteps period ignores the map.
+// is written per solve. With foothold regions (MPCProblem.regions, the foothold map; the regions
+// ControlStack::solve_mpc holds) the footsteps variant's OCP has the region cost of build_ocp:
+// each stance foot of each node kept in the region its problem foothold is projected into.
 #pragma once
 
 #include <map>
@@ -18,6 +18,10 @@
 
 #include "ddp.hpp"
 #include "ddp_models.hpp"
+
+namespace solo {
+class RegionSet;  // planning.hpp
+}
 
 namespace solo::ddp {
 
@@ -35,19 +39,29 @@ class NonlinearMPC {
   // ``prototype``: the OCP of any problem, built by the Python class (its constant numbers are
   // kept, its per-node data replaced at each solve); ``frozen_com``: NonlinearMPC.frozen_com;
   // the step nodes' weights come from the solver config (FootstepsMPCConfig) when ``footsteps``.
+  // ``region_weight``: FootstepsMPCConfig.region_weight, the region cost with foothold regions.
   NonlinearMPC(CentroidalOCP prototype, const DDPConfig& config, Mat3 inertia_body_inv, bool frozen_com,
-               bool footsteps, double step_weight, double heuristic_weight);
+               bool footsteps, double step_weight, double heuristic_weight, double region_weight = 0.0);
 
   // Drop the warm start (NonlinearMPC.reset).
   void reset();
   // One solve: x0 (12), x_ref (N, 12), contacts (N, 4), footholds (N, 4, 3), row-major. Never
-  // throws on a solver failure or non-finite input (status "non-finite input").
-  NonlinearMPCResult solve(const double* x0, const double* x_ref, const bool* contacts, const double* footholds);
+  // throws on a solver failure or non-finite input (status "non-finite input"). ``regions``: the
+  // foothold map's regions in h, shrunk by the foothold inset (nullptr or empty: none; the
+  // footsteps variant only).
+  NonlinearMPCResult solve(const double* x0, const double* x_ref, const bool* contacts, const double* footholds,
+                           const RegionSet* regions = nullptr);
+  // solve() with the regions given as polygons: vertices (R, K, 2) row-major, padded; counts (R)
+  // vertices of each; margin (metres) they are shrunk by (planning.hpp's RegionSet).
+  NonlinearMPCResult solve_mapped(const double* x0, const double* x_ref, const bool* contacts, const double* footholds,
+                                  const std::vector<double>& vertices, const std::vector<int>& counts, int max_vertices,
+                                  double margin);
   int horizon() const { return horizon_; }
 
  private:
-  CentroidalOCP build_ocp(const double* x0, const double* x_ref, const bool* contacts,
-                          const double* footholds) const;
+  CentroidalOCP build_ocp(const double* x0, const double* x_ref, const bool* contacts, const double* footholds,
+                          const RegionSet* regions) const;
+  void assign_regions(RunningNodes& run, RunningNodes& term, const bool* contacts, const RegionSet& regions) const;
   std::vector<Vec> initial_forces(const bool* contacts) const;
   void frame_shift(const double* x0, double& dx, double& dy, double& dyaw) const;
   std::vector<Vec> initial_base_states(const double* x0, const double* x_ref) const;
@@ -62,7 +76,7 @@ class NonlinearMPC {
   BatchedDDP ddp_;
   Mat3 inertia_body_inv_;
   bool frozen_com_, footsteps_;
-  double step_weight_, heuristic_weight_;
+  double step_weight_, heuristic_weight_, region_weight_;
   int horizon_;
   // Warm start: the last successful solve's forces and predicted states (N, 12) each, and its
   // touchdowns (node, leg) -> optimised xy (footsteps variant).

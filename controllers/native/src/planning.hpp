@@ -56,6 +56,12 @@ class RegionSet {
   // Moves (x, y) to the nearest margin-safe point (first nearest region, first nearest candidate);
   // returns the region's index, or -1 (the point kept) when no region can hold it.
   int project(double& x, double& y) const;
+  // Edges per region (K, padded) and the half-plane n·p <= c - margin of edge e of region r
+  // (padding edges: zero normal, a huge offset; never active).
+  int edges() const { return k_; }
+  double normal_x(int r, int e) const { return nx_[r * k_ + e]; }
+  double normal_y(int r, int e) const { return ny_[r * k_ + e]; }
+  double shrunk_offset(int r, int e) const { return c_[r * k_ + e]; }
 
  private:
   int n_regions_ = 0, k_ = 0, n_pairs_ = 0;

@@ -420,7 +420,7 @@ void ControlStack::solve_mpc(int n) {
     status = std::move(result.status);
     iterations = result.iterations;
   } else {
-    ddp::NonlinearMPCResult result = ddp_mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data());
+    ddp::NonlinearMPCResult result = ddp_mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data(), &regions_);
     forces = std::move(result.forces);
     states = std::move(result.states);
     solution_footholds = std::move(result.footholds);
