@@ -148,28 +148,25 @@ class RandomisedVecEnv(BatchVecEnv):
         applied = actions
         if self.base_policy is not None:
             applied = np.stack([applied_action(self.base_policy, self._last_obs[i], actions[i]) for i in range(n)])
-        obs, _, terminated, truncated, vec_infos = self._vec.step(applied)
         rewards = np.zeros(n, dtype=np.float32)
         dones = np.zeros(n, dtype=bool)
-        infos = []
-        for i in range(n):
-            info = {
-                key: values[i]
-                for key, values in vec_infos.items()
-                if not key.startswith("_") and vec_infos[f"_{key}"][i]
-            }
-            reward = 0.0
+        infos: list[dict | None] = [None] * n
+
+        def close(i: int, obs, _, terminated: bool, truncated: bool, info: dict) -> None:
+            # Env i's step is done while the pool runs the others': its reward, and a new episode
+            # (its settle overlapping their ticks) when this one ended.
             if self.rewards[i] is not None:
-                reward, terms = self.rewards[i](self._vec.envs[i], actions[i], info, bool(terminated[i]))
-                info["agent_reward_terms"] = terms
-            rewards[i] = float(reward)
-            dones[i] = terminated[i] or truncated[i]
-            info["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-            self._last_obs[i] = obs[i]
+                reward, info["agent_reward_terms"] = self.rewards[i](self._vec.envs[i], actions[i], info, terminated)
+                rewards[i] = reward
+            dones[i] = terminated or truncated
+            info["TimeLimit.truncated"] = truncated and not terminated
+            self._last_obs[i] = obs
             if dones[i]:
-                info["terminal_observation"] = obs[i].copy()
+                info["terminal_observation"] = obs
                 _, self.reset_infos[i] = self._restart(i)
-            infos.append(info)
+            infos[i] = info
+
+        self._vec.step_each(applied, close)
         return self._last_obs.copy(), rewards, dones, infos
 
     def close(self) -> None:

@@ -16,17 +16,16 @@ ENV_ID = "solo_gym/Solo12-v0"
 
 if ENV_ID not in gym.registry:
     # No max_episode_steps: the env truncates itself at the command's duration (11 s for the
-    # paper scenarios), which depends on the command and the control period. A user's
-    # gym.make(..., max_episode_steps=N) adds a TimeLimit; the wrapper outside it names that
-    # ending in info["termination"] too.
+    # paper scenarios; ``episode_duration=`` sets another), naming it info["termination"] =
+    # "time_limit". A user's gym.make(..., max_episode_steps=N) adds Gymnasium's TimeLimit, which
+    # only sets ``truncated`` (solo_gym.env.TimeLimitTermination names it too). The vector entry
+    # point, gym.make_vec's default mode once registered, is the batched native env
+    # (solo_gym.vector.NativeVectorEnv: a controller on the native backend); it takes
+    # max_episode_steps itself and names that ending. Other envs: vectorization_mode="sync" or "async".
     gym.register(
         id=ENV_ID,
         entry_point="solo_gym.env:Solo12Env",
-        additional_wrappers=(
-            gym.envs.registration.WrapperSpec(
-                name="TimeLimitTermination", entry_point="solo_gym.env:TimeLimitTermination", kwargs={}
-            ),
-        ),
+        vector_entry_point="solo_gym.vector:NativeVectorEnv",
     )
 
 __all__ = ["ENV_ID", "Solo12Env"]

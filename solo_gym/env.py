@@ -1193,7 +1193,7 @@ class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Name the ending of an episode truncated by an outer TimeLimit: ``info["termination"] = "time_limit"``.
 
     ``gym.make(ENV_ID, max_episode_steps=N)`` puts a TimeLimit around the env, which truncates
-    without the env knowing; the registration adds this wrapper around it.
+    without the env knowing: ``TimeLimitTermination(gym.make(ENV_ID, max_episode_steps=N))``.
     """
 
     def __init__(self, env: gym.Env) -> None:

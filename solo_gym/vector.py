@@ -272,7 +272,13 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     ``autoreset_mode="disabled"``: never (the caller restarts an ended env with :meth:`reset_at`,
     e.g. with a new world: SB3's same-step reset in ``agents.native_vec``).
     ``threads``: None takes ``min(n_envs, os.cpu_count())``; more threads than cores are allowed.
-    ``num_envs`` is ``n_envs`` under the name a Gymnasium vector entry point receives.
+    ``max_episode_steps``: each episode truncated after that many steps (as Gymnasium's TimeLimit
+    around each env), ``info["termination"] = "time_limit"`` unless it ended otherwise.
+
+    It is the registered vector entry point, what ``gym.make_vec(ENV_ID, num_envs=N,
+    controller=...)`` builds by default (``num_envs`` is ``n_envs`` under the name it passes);
+    ``vectorization_mode="sync"`` or ``"async"`` gives Gymnasium's vector envs of ``gym.make``
+    envs (joint targets, the Python backend, wrappers).
 
     Needs the native build (``pip install -e .``); :class:`SubprocVectorEnv` works without it.
     """
@@ -287,6 +293,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         *,
         num_envs: int | None = None,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
         **common: Any,
     ) -> None:
         self.closed = True  # until built (a failed construction has nothing to close)
@@ -298,7 +305,8 @@ class NativeVectorEnv(gym.vector.VectorEnv):
             raise ImportError(
                 f"NativeVectorEnv needs the native backend, which is not built ({native.IMPORT_ERROR}); build it "
                 "with `pip install -e .` (needs g++ and cmake; scripts/dev.sh does it), or use "
-                "solo_gym.vector.SubprocVectorEnv, which works without it"
+                'solo_gym.vector.SubprocVectorEnv or gym.make_vec(..., vectorization_mode="sync"), which work '
+                "without it"
             )
         from solo_gym.env import Solo12Env
         from solo_gym.validation import check_int
@@ -320,6 +328,10 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         if threads is None:
             threads = min(n_envs, os.cpu_count() or 1)
         threads = check_int(threads, "threads", low=1)
+        if max_episode_steps is not None:
+            max_episode_steps = check_int(max_episode_steps, "max_episode_steps", low=1)
+        self._max_steps = max_episode_steps
+        self._elapsed = np.zeros(n_envs, dtype=np.int64)
         if env_kwargs is None:
             env_kwargs = [{}] * n_envs
         env_kwargs = list(env_kwargs)
@@ -341,6 +353,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         self._autoreset = np.zeros(n_envs, dtype=bool)
         self._resets = autoreset_mode == AutoresetMode.NEXT_STEP
         self._pool = native_stack.StepPool(threads)
+        self._in_pool: set[int] = set()
         self._runs = native_stack.StepPool.runs
         self.closed = False
 
@@ -360,15 +373,50 @@ class NativeVectorEnv(gym.vector.VectorEnv):
             obs[i], info = env.reset(seed=seeds[i], options=options)
             infos = self._add_info(infos, info, i)
         self._autoreset[:] = False
+        self._elapsed[:] = 0
         return obs, infos
 
     def step(self, actions):
         """Step every env with its row of ``actions``; return batched (obs, rewards, terminated, truncated, infos)."""
+        n = self.num_envs
+        obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
+        rewards = np.zeros(n, dtype=np.float64)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        env_infos: list[dict | None] = [None] * n
+
+        def take(i: int, obs_i, reward, term, trunc, info) -> None:
+            obs[i], rewards[i], terminated[i], truncated[i], env_infos[i] = obs_i, reward, term, trunc, info
+
+        self.step_each(actions, take)
+        infos: dict = {}
+        for i, info in enumerate(env_infos):
+            if info is not None:
+                infos = self._add_info(infos, info, i)
+        return obs, rewards, terminated, truncated, infos
+
+    def step_each(self, actions, on_step: Callable[[int, np.ndarray, float, bool, bool, dict], None]) -> None:
+        """Step every env with its row of ``actions``, calling ``on_step(i, obs, reward, terminated, truncated, info)``
+        for each env as its step is done (in the order they finish, not by index).
+
+        ``on_step`` runs in Python while the pool's threads run the other envs' steps: it may
+        read env ``i`` and restart it with :meth:`reset_at` (the new episode's settle overlapping
+        the others' ticks), nothing else of the envs. :meth:`step` collects the calls in arrays.
+        An env whose step raised gets no call; the first error is raised after all others are done.
+        An error of ``on_step`` is raised once every step is closed (no more calls after it).
+        """
         self._check_open()
         actions = self._check_actions(actions)
-        n = self.num_envs
-        pending: list = [None] * n
-        errors: list[str | None] = [None] * n
+        failed_call: list[BaseException] = []
+
+        def hand(i: int, *result) -> None:
+            if not failed_call:
+                try:
+                    on_step(i, *result)
+                except BaseException as err:  # noqa: BLE001  (raised after the other envs' steps are closed)
+                    failed_call.append(err)
+
+        pending: list = [None] * self.num_envs
         for i, env in enumerate(self.envs):
             if not self._autoreset[i]:
                 pending[i] = env._begin_step(actions[i])
@@ -383,7 +431,8 @@ class NativeVectorEnv(gym.vector.VectorEnv):
             and self._runs(self.envs[i].stack.core)
         ]
         in_batch = set(batch)
-        raised, failed = None, set()
+        raised: list[Exception] = []
+        errors: dict[int, str] = {}
         for i, p in enumerate(pending):  # the others step in Python, one by one
             if p is not None and p.ticks is not None and i not in in_batch:
                 try:
@@ -391,44 +440,69 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                 except ControllerError as err:
                     errors[i] = f"{type(err).__name__}: {err}"
                 except ValueError as err:
-                    failed.add(i)
-                    if raised is None:
-                        raised = ValueError(f"env {i}: {err}")
+                    raised.append(ValueError(f"env {i}: {err}"))
+                    pending[i] = None  # left mid-step, as the single env's step leaves it when it raises
+                    in_batch.add(i)  # not reset either
         if batch:
-            results = self._pool.run_plant_ticks(
+            self._pool.start(
                 [self.envs[i].stack.core for i in batch],
                 [pending[i].ticks.plant.capsule for i in batch],
                 [pending[i].ticks.commands for i in batch],
             )
-            for i, (_, _, kind, message) in zip(batch, results, strict=True):
-                if kind == _CONTROLLER_ERROR:
-                    errors[i] = f"ControllerError: {message}"
-                elif kind != _NO_ERROR:
-                    failed.add(i)  # left mid-step, as the single env's step leaves it when it raises
-                    if raised is None:
+        self._in_pool = set(batch)
+        try:
+            # While the pool runs: the ended episodes restart (autoreset), the Python steps close.
+            for i in range(self.num_envs):
+                if i in in_batch:
+                    continue
+                if pending[i] is None:  # the step after an episode ended starts the next one
+                    obs_i, info = self.envs[i].reset()
+                    self._autoreset[i] = False
+                    self._elapsed[i] = 0
+                    hand(i, obs_i, 0.0, False, False, info)
+                else:
+                    self._close_step(i, pending[i], errors.get(i), hand)
+            while batch:
+                done = self._pool.wait()
+                if not done:
+                    break
+                for k, _, _, kind, message in done:
+                    i = batch[k]
+                    self._in_pool.discard(i)
+                    if kind == _CONTROLLER_ERROR:
+                        self._close_step(i, pending[i], f"ControllerError: {message}", hand)
+                    elif kind != _NO_ERROR:  # left mid-step, as the single env's step leaves it when it raises
                         cls = ValueError if kind == _VALUE_ERROR else RuntimeError
-                        raised = cls(f"env {i}: {message}")
-        obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
-        rewards = np.zeros(n, dtype=np.float64)
-        terminated = np.zeros(n, dtype=bool)
-        truncated = np.zeros(n, dtype=bool)
-        infos: dict = {}
-        for i, env in enumerate(self.envs):
-            if i in failed:
-                continue
-            if pending[i] is None:  # the step after an episode ended starts the next one
-                obs[i], info = env.reset()
-            else:
-                extra, error = None, errors[i]
-                if pending[i].ticks is not None:
-                    extra, error = env._end_ticks(pending[i].ticks, error)
-                obs[i], rewards[i], terminated[i], truncated[i], info = env._end_step(pending[i], extra, error)
-            infos = self._add_info(infos, info, i)
+                        raised.append(cls(f"env {i}: {message}"))
+                    else:
+                        self._close_step(i, pending[i], None, hand)
+        finally:
+            while batch and self._pool.wait():  # an error above: the pool's envs done before it goes up
+                pass
+            self._in_pool = set()
+        if failed_call:
+            raise failed_call[0]
+        if raised:
+            raise raised[0]
+
+    def _close_step(self, i: int, pending, error: str | None, on_step) -> None:
+        """Close env i's step after its ticks (observation, reward, info) and hand it to ``on_step``."""
+        env = self.envs[i]
+        extra = None
+        if pending.ticks is not None:
+            extra, error = env._end_ticks(pending.ticks, error)
+        obs, reward, terminated, truncated, info = env._end_step(pending, extra, error)
+        self._elapsed[i] += 1
+        if self._max_steps is not None and self._elapsed[i] >= self._max_steps:
+            # As Gymnasium's TimeLimit and solo_gym.env.TimeLimitTermination around the env.
+            from solo_gym.env import TERMINATION_TIME_LIMIT
+
+            if not (truncated or terminated) and info.get("termination") is None:
+                info["termination"] = TERMINATION_TIME_LIMIT
+            truncated = True
         if self._resets:
-            self._autoreset = terminated | truncated
-        if raised is not None:
-            raise raised
-        return obs, rewards, terminated, truncated, infos
+            self._autoreset[i] = terminated or truncated
+        on_step(i, obs, reward, terminated, truncated, info)
 
     def reset_at(
         self,
@@ -448,12 +522,15 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         index = int(index)
         if not 0 <= index < self.num_envs:
             raise ValueError(f"index: expected an env index in [0, {self.num_envs}), got {index}")
+        if index in self._in_pool:
+            raise RuntimeError(f"env {index} is stepping on the pool: reset it once its step is done (step_each)")
         if env_kwargs is not None:
             env = self._build(index, env_kwargs)
             self._check_spaces(index, env, self.envs[index])
             self.envs[index].close()
             self.envs[index] = env
         self._autoreset[index] = False
+        self._elapsed[index] = 0
         return self.envs[index].reset(seed=seed, options=options)
 
     def call(self, name: str, *args, **kwargs) -> tuple:
@@ -477,9 +554,15 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         options = {**self._common, **kwargs}
         if options.get("backend", "native") != "native":
             got = options["backend"]
-            raise ValueError(f"env {i}: NativeVectorEnv runs backend='native' envs, got backend={got!r}")
+            raise ValueError(
+                f"env {i}: NativeVectorEnv runs backend='native' envs, got backend={got!r}; other backends: "
+                'gym.make_vec(..., vectorization_mode="sync") or "async"'
+            )
         if options.get("controller") is None:
-            raise ValueError(f"env {i}: NativeVectorEnv needs a controller (one of the MPC variants), got none")
+            raise ValueError(
+                f"env {i}: NativeVectorEnv needs a controller (one of the MPC variants), got none; joint-target "
+                'envs: gym.make_vec(..., vectorization_mode="sync") or "async"'
+            )
         options["backend"] = "native"
         return self._make(**options)
 

@@ -27,6 +27,7 @@ from solo_gym.env import (
     REWARD_TERMS,
     RewardConfig,
     Solo12Env,
+    TimeLimitTermination,
     lin_vel_tracking,
 )
 from solo_gym.episodes import EpisodeSpec, episode_command
@@ -526,8 +527,8 @@ def test_control_period_defaults_to_the_stacks_mpc_period():
     assert env.metadata["render_fps"] == 50
 
 
-def test_max_episode_steps_of_gym_make_names_the_ending():
-    env = make(max_episode_steps=3)
+def test_max_episode_steps_of_gym_make_names_the_ending_through_time_limit_termination():
+    env = TimeLimitTermination(make(max_episode_steps=3))
     env.reset(seed=0)
     results = [env.step(np.zeros(12)) for _ in range(3)]
     assert [r[3] for r in results] == [False, False, True]

@@ -360,6 +360,24 @@ class StepPool:
             for core in cores:
                 core._log_new_events()
 
+    def start(self, cores: list[NativeTickCore], capsules: list, commands: list[np.ndarray]) -> None:
+        """Start :meth:`run_plant_ticks`'s tasks and return at once; :meth:`wait` collects them.
+
+        Meanwhile the caller may run Python, but not touch these cores and plants before
+        :meth:`wait` has returned them.
+        """
+        self._started = list(cores)
+        commands = [np.ascontiguousarray(c, dtype=float) for c in commands]
+        self._impl.start([core._impl for core in self._started], capsules, commands)
+
+    def wait(self) -> list[tuple[int, int, bool, int, str]]:
+        """Return (index, ticks run, diverged, error kind, message) of the started tasks done since the
+        last call, as they finish (waiting for one at least); [] once all were returned."""
+        done = self._impl.wait()
+        for index, *_ in done:
+            self._started[index]._log_new_events()
+        return done
+
     def close(self) -> None:
-        """Join the threads (again: nothing)."""
+        """Join the threads, after the batch under way if any (again: nothing)."""
         self._impl.close()

@@ -6,7 +6,9 @@
 // commands and the plant capsules are taken (and kept alive) by the caller before the release.
 //
 // Scheduling: the tasks are handed out by an atomic counter (an env step's cost varies: an MPC
-// period costs more than a plain tick block), the calling thread working as one of the threads.
+// period costs more than a plain tick block). start() returns at once and wait() reports the
+// tasks as they finish, so the caller closes finished env steps in Python (and resets ended
+// episodes) while the threads run the others; run_ticks is the two in one call.
 // Ctrl-C: OSQP swaps the SIGINT handler in and out around each solve through one static slot,
 // which two concurrent solves corrupt (the last one out can leave OSQP's handler installed for
 // good). The pool saves the handler before a batch and puts it back after, and raises SIGINT
@@ -80,7 +82,7 @@ class StepPool {
     if (threads < 1) {
       throw ValueError("threads must be a positive integer, got " + std::to_string(threads));
     }
-    for (int i = 1; i < threads; ++i) {  // the calling thread is the first
+    for (int i = 0; i < threads; ++i) {  // the caller works on Python while they run a batch
       workers_.emplace_back([this] { work(); });
     }
   }
@@ -89,13 +91,15 @@ class StepPool {
   StepPool& operator=(const StepPool&) = delete;
 
   int threads() const { return threads_; }
+  bool running() const { return tasks_ != nullptr; }
 
   void stop() {
     {
-      std::lock_guard<std::mutex> lock(mutex_);
+      std::unique_lock<std::mutex> lock(mutex_);
       if (stopping_) {
         return;
       }
+      done_.wait(lock, [this] { return pending_ == 0 && busy_ == 0; });  // a batch under way ends first
       stopping_ = true;
     }
     wake_.notify_all();
@@ -105,34 +109,64 @@ class StepPool {
     workers_.clear();
   }
 
-  // Run every task (GIL released by the caller); returns when all are done.
-  void run(std::vector<Task>& tasks) {
+  // Start every task on the threads and return (the caller holds the tasks until wait() says all are done).
+  void start(std::vector<Task>& tasks) {
     if (stopping_) {
       throw ValueError("the step pool is closed");
     }
-    struct sigaction saved {};
+    if (tasks_ != nullptr) {
+      throw ValueError("the step pool runs a batch already: wait for it first");
+    }
     struct sigaction mine {};
     mine.sa_handler = note_sigint;
     sigemptyset(&mine.sa_mask);
     sigint_seen.store(0);
-    sigaction(SIGINT, &mine, &saved);
+    sigaction(SIGINT, &mine, &saved_sigint_);
     {
       std::lock_guard<std::mutex> lock(mutex_);
       tasks_ = &tasks;
       next_.store(0);
       pending_ = static_cast<int>(tasks.size());
+      finished_.clear();
+      reported_ = 0;
       ++generation_;
     }
     wake_.notify_all();
-    drain();
+  }
+
+  // Block (GIL released by the caller) until a task not yet reported is done; return the indices
+  // of those done since the last call, in the order they finished. Empty: all were reported and the
+  // batch is over (the SIGINT handler back, a Ctrl-C of the batch raised again).
+  std::vector<int> wait() {
+    std::vector<int> out;
+    bool over = false;
     {
       std::unique_lock<std::mutex> lock(mutex_);
-      done_.wait(lock, [this] { return pending_ == 0 && busy_ == 0; });
-      tasks_ = nullptr;
+      if (tasks_ == nullptr) {
+        return out;
+      }
+      const std::size_t n = tasks_->size();
+      done_.wait(lock, [&] { return finished_.size() > reported_ || (reported_ == n && busy_ == 0); });
+      out.assign(finished_.begin() + static_cast<long>(reported_), finished_.end());
+      reported_ = finished_.size();
+      if (out.empty()) {
+        tasks_ = nullptr;
+        over = true;
+      }
     }
-    sigaction(SIGINT, &saved, nullptr);
-    if (sigint_seen.load() != 0) {
-      std::raise(SIGINT);  // to the handler the caller had (Python's: KeyboardInterrupt)
+    if (over) {
+      sigaction(SIGINT, &saved_sigint_, nullptr);
+      if (sigint_seen.load() != 0) {
+        std::raise(SIGINT);  // to the handler the caller had (Python's: KeyboardInterrupt)
+      }
+    }
+    return out;
+  }
+
+  // Run every task; return when all are done.
+  void run(std::vector<Task>& tasks) {
+    start(tasks);
+    while (!wait().empty()) {
     }
   }
 
@@ -140,14 +174,14 @@ class StepPool {
   void drain() {
     std::vector<Task>& tasks = *tasks_;
     const int n = static_cast<int>(tasks.size());
-    int finished = 0;
     for (int i = next_.fetch_add(1); i < n; i = next_.fetch_add(1)) {
       run_task(tasks[i]);
-      ++finished;
-    }
-    if (finished > 0) {
-      std::lock_guard<std::mutex> lock(mutex_);
-      pending_ -= finished;
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        finished_.push_back(i);
+        --pending_;
+      }
+      done_.notify_all();
     }
   }
 
@@ -179,8 +213,18 @@ class StepPool {
   std::vector<Task>* tasks_ = nullptr;
   std::atomic<int> next_{0};
   int pending_ = 0, busy_ = 0;
+  std::vector<int> finished_;
+  std::size_t reported_ = 0;
   long generation_ = 0;
   bool stopping_ = false;
+  struct sigaction saved_sigint_ {};
+};
+
+// A batch started with StepPool.start: the tasks and the Python objects they point into, kept
+// alive until the batch is over.
+struct Batch {
+  std::vector<Task> tasks;
+  std::vector<nb::object> keep;
 };
 
 const Plant& plant_from(nb::capsule plant) {
@@ -192,59 +236,120 @@ const Plant& plant_from(nb::capsule plant) {
 
 using Commands = nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
 
+// The tasks of stacks[i].run_ticks(plants[i], commands[i]), every stack and plant distinct; the
+// Python objects they point into appended to ``keep``.
+std::vector<Task> make_tasks(const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
+                             const std::vector<nb::object>& commands, std::vector<nb::object>& keep) {
+  const std::size_t n = stacks.size();
+  if (plants.size() != n || commands.size() != n) {
+    throw ValueError("run_ticks: expected as many plants and command arrays as stacks, got " + std::to_string(n) +
+                     " stacks, " + std::to_string(plants.size()) + " plants, " + std::to_string(commands.size()) +
+                     " command arrays");
+  }
+  std::vector<Task> tasks(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (stacks[i].is_none()) {
+      throw ValueError("run_ticks: stack " + std::to_string(i) + " is None");
+    }
+    tasks[i].stack = nb::cast<ControlStack*>(stacks[i]);
+    for (std::size_t j = 0; j < i; ++j) {
+      if (tasks[j].stack == tasks[i].stack) {  // two threads on one stack's state
+        throw ValueError("run_ticks: stack " + std::to_string(i) + " is also stack " + std::to_string(j));
+      }
+    }
+    tasks[i].plant = &plant_from(nb::cast<nb::capsule>(plants[i]));
+    for (std::size_t j = 0; j < i; ++j) {
+      if (tasks[j].plant->self == tasks[i].plant->self) {
+        throw ValueError("run_ticks: plant " + std::to_string(i) + " is also plant " + std::to_string(j));
+      }
+    }
+    Commands rows = nb::cast<Commands>(commands[i]);
+    tasks[i].commands = rows.data();
+    tasks[i].n = static_cast<int>(rows.shape(0));
+    keep.push_back(stacks[i]);
+    keep.push_back(plants[i]);
+    keep.push_back(commands[i]);
+  }
+  return tasks;
+}
+
+nb::tuple task_result(const Task& t) { return nb::make_tuple(t.ticks, t.diverged, t.error, t.message); }
+
+// The pool as Python holds it: the batch started by start() lives here until wait() ends it.
+struct PyStepPool : StepPool {
+  using StepPool::StepPool;
+  ~PyStepPool() { stop(); }  // the threads done with the batch before it goes
+  Batch batch;
+};
+
 }  // namespace
 
 void bind_batch(nb::module_& m) {
-  nb::class_<StepPool>(m, "StepPool",
-                       "A fixed set of threads running ControlStack.run_ticks of many stacks in one call.")
+  nb::class_<PyStepPool>(m, "StepPool",
+                         "A fixed set of threads running ControlStack.run_ticks of many stacks in one call.")
       .def(nb::init<int>(), "threads"_a)
-      .def_prop_ro("threads", &StepPool::threads)
-      .def("close", &StepPool::stop, "Join the threads (again: nothing).")
+      .def_prop_ro("threads", &PyStepPool::threads)
+      .def_prop_ro("running", &PyStepPool::running, "Whether a batch started by start() is not over.")
+      .def("close", &PyStepPool::stop, "Join the threads, after the batch under way if any (again: nothing).")
       .def(
           "run_ticks",
-          [](StepPool& self, const std::vector<ControlStack*>& stacks, const std::vector<nb::capsule>& plants,
-             const std::vector<Commands>& commands) {
-            const std::size_t n = stacks.size();
-            if (plants.size() != n || commands.size() != n) {
-              throw ValueError("run_ticks: expected as many plants and command arrays as stacks, got " +
-                               std::to_string(stacks.size()) + " stacks, " + std::to_string(plants.size()) +
-                               " plants, " + std::to_string(commands.size()) + " command arrays");
-            }
-            std::vector<Task> tasks(n);
-            for (std::size_t i = 0; i < n; ++i) {
-              if (stacks[i] == nullptr) {
-                throw ValueError("run_ticks: stack " + std::to_string(i) + " is None");
-              }
-              for (std::size_t j = 0; j < i; ++j) {
-                if (stacks[j] == stacks[i]) {  // two threads on one stack's state
-                  throw ValueError("run_ticks: stack " + std::to_string(i) + " is also stack " + std::to_string(j));
-                }
-              }
-              tasks[i].stack = stacks[i];
-              tasks[i].plant = &plant_from(plants[i]);
-              for (std::size_t j = 0; j < i; ++j) {
-                if (tasks[j].plant->self == tasks[i].plant->self) {
-                  throw ValueError("run_ticks: plant " + std::to_string(i) + " is also plant " + std::to_string(j));
-                }
-              }
-              tasks[i].commands = commands[i].data();
-              tasks[i].n = static_cast<int>(commands[i].shape(0));
-            }
+          [](PyStepPool& self, const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
+             const std::vector<nb::object>& commands) {
+            std::vector<nb::object> keep;
+            std::vector<Task> tasks = make_tasks(stacks, plants, commands, keep);
             {
               nb::gil_scoped_release release;
               self.run(tasks);
             }
             std::vector<nb::tuple> out;
-            out.reserve(n);
+            out.reserve(tasks.size());
             for (const Task& t : tasks) {
-              out.push_back(nb::make_tuple(t.ticks, t.diverged, t.error, t.message));
+              out.push_back(task_result(t));
             }
             return out;
           },
           "stacks"_a, "plants"_a, "commands"_a,
           "Run stacks[i].run_ticks(plants[i], commands[i]) for every i on the pool's threads, the GIL "
           "released; return one (ticks, diverged, error_kind, message) per stack (error_kind 0: none, "
-          "1: ValueError, 2: ControllerError, 3: another C++ exception).");
+          "1: ValueError, 2: ControllerError, 3: another C++ exception).")
+      .def(
+          "start",
+          [](PyStepPool& self, const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
+             const std::vector<nb::object>& commands) {
+            if (self.running()) {
+              throw ValueError("the step pool runs a batch already: wait() until it is over first");
+            }
+            std::vector<nb::object> keep;
+            self.batch.tasks = make_tasks(stacks, plants, commands, keep);
+            self.batch.keep = std::move(keep);
+            self.start(self.batch.tasks);
+          },
+          "stacks"_a, "plants"_a, "commands"_a,
+          "Start the tasks of run_ticks on the pool's threads and return at once: the caller goes on with "
+          "Python (touching none of these stacks and plants) and collects them with wait().")
+      .def(
+          "wait",
+          [](PyStepPool& self) {
+            std::vector<int> done;
+            {
+              nb::gil_scoped_release release;
+              done = self.wait();
+            }
+            std::vector<nb::tuple> out;
+            out.reserve(done.size());
+            for (int i : done) {
+              const Task& t = self.batch.tasks[static_cast<std::size_t>(i)];
+              out.push_back(nb::make_tuple(i, t.ticks, t.diverged, t.error, t.message));
+            }
+            if (done.empty()) {  // the batch is over
+              self.batch.tasks.clear();
+              self.batch.keep.clear();
+            }
+            return out;
+          },
+          "Wait (the GIL released) until tasks of the started batch are done; return (index, ticks, diverged, "
+          "error_kind, message) of each done since the last call, in the order they finished; [] once all "
+          "were returned (the batch is then over).");
 }
 
 }  // namespace solo
