@@ -22,6 +22,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from controllers.dimensions import FOOT_RADIUS
+
 _FEASIBLE_TOL = 1e-12  # metres: a candidate point this far outside a shrunk edge still counts as on it
 PAD_OFFSET = 1e9  # metres: offset of the padding half-planes of a batch (never active)
 
@@ -30,7 +32,7 @@ PAD_OFFSET = 1e9  # metres: offset of the padding half-planes of a batch (never 
 class FootholdConfig:
     """Numbers of the foothold blocks."""
 
-    foot_radius: float = 0.0155  # metres, the foot sphere (controllers.robot.FOOT_RADIUS)
+    foot_radius: float = FOOT_RADIUS  # metres, the foot sphere
     # Kept inside a region's edge beyond the foot radius: the swing foot lands within ≈1 cm of
     # its target on flat ground; the rest is slack. Tops narrower than twice the inset are
     # refused by the terrain (solo_gym.terrain.FieldConfig.projection_margin, the same number).

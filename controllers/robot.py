@@ -14,13 +14,11 @@ import numpy as np
 import pinocchio as pin
 
 from controllers.config import LEGS, N_JOINTS, q_init_joints
+from controllers.dimensions import FOOT_RADIUS
 
 URDF_SUBPATH = os.path.join("solo_description", "robots", "solo12.urdf")
 FOOT_FRAMES = tuple(f"{leg}_FOOT" for leg in LEGS)
 JOINT_NAMES = tuple(f"{leg}_{j}" for leg in LEGS for j in ("HAA", "HFE", "KFE"))
-# Metres. The URDF's FOOT frame is the foot-sphere centre, this far above the contact point:
-# stance heights, lever arms and h_ref must add it.
-FOOT_RADIUS = 0.0155
 
 # Slices of pinocchio vectors.
 Q_BASE_POS = slice(0, 3)

@@ -12,10 +12,10 @@ import math
 from pathlib import Path
 
 import pytest
+from native_support import require_native_or_skip  # tests/native_support.py
 
 from solo_gym.episodes import EpisodeSpec
 from solo_gym.rollout import run_episode
-from tests.native_support import require_native_or_skip
 
 RESULTS = Path(__file__).resolve().parents[1] / "scripts" / "example_report" / "results.jsonl"
 # Per variant, seed 0: rough ground (masses, friction patches, bumps, Solo-12 sensors), a push

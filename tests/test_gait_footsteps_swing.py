@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from controllers.config import GaitConfig, PlannerConfig, SwingConfig
+from controllers.dimensions import FOOT_RADIUS
 from controllers.footsteps import FootstepPlanner, base_displacement
 from controllers.gait import Gait
 from controllers.swing import SwingTrajectories, bump, quintic_coefficients, quintic_eval
@@ -98,7 +99,7 @@ def test_bump_has_apex_and_flat_ends():
 
 def test_swing_reaches_target_smoothly_and_freezes():
     cfg = SwingConfig()
-    swing = SwingTrajectories(cfg, ground_z=0.0155)
+    swing = SwingTrajectories(cfg, ground_z=FOOT_RADIUS)
     swing.reset(np.zeros((4, 2)))
     dt, T = 0.001, 0.24
     in_air = np.array([True, False, False, True])
@@ -111,10 +112,10 @@ def test_swing_reaches_target_smoothly_and_freezes():
         vel.append(swing.vel.copy())
         acc.append(swing.acc.copy())
     pos, vel, acc = np.array(pos), np.array(vel), np.array(acc)
-    np.testing.assert_allclose(pos[-1, 0], [0.10, 0.04, 0.0155], atol=1e-9)
+    np.testing.assert_allclose(pos[-1, 0], [0.10, 0.04, FOOT_RADIUS], atol=1e-9)
     np.testing.assert_allclose(vel[-1, 0], 0.0, atol=1e-9)
-    np.testing.assert_allclose(pos[:, 1], np.broadcast_to([0.0, 0.0, 0.0155], (240, 3)))  # stance foot still
-    assert pos[:, 0, 2].max() == pytest.approx(0.0155 + 0.05, abs=1e-4)
+    np.testing.assert_allclose(pos[:, 1], np.broadcast_to([0.0, 0.0, FOOT_RADIUS], (240, 3)))  # stance foot still
+    assert pos[:, 0, 2].max() == pytest.approx(FOOT_RADIUS + 0.05, abs=1e-4)
     # Continuity: velocity is the derivative of position, acceleration bounded.
     np.testing.assert_allclose(np.diff(pos[:, 0, 0]) / dt, vel[1:, 0, 0], atol=0.02)
     assert np.abs(acc[:, 0, :2]).max() < 30.0

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from controllers.dimensions import FOOT_RADIUS
 from solo_gym.metrics import (
     Estimate,
     constant_phases,
@@ -83,7 +84,7 @@ def test_tracking_metrics_on_known_errors():
 
 
 def test_contact_slip_speed_is_zero_for_rolling_and_the_speed_for_sliding():
-    r = 0.0155
+    r = FOOT_RADIUS
     omega = np.array([[0.0, 10.0, 0.0], [-4.0, 0.0, 0.0]])
     # Rolling without slipping: the centre moves at r·ω (forward for +ωy, +y for -ωx).
     rolling = np.array([[r * 10.0, 0.0, 0.0], [0.0, r * 4.0, 0.0]])

@@ -18,7 +18,7 @@ from controllers.swing import SwingTrajectories
 
 require_native_or_skip()
 
-from controllers.native.blocks import (  # noqa: E402
+from native_blocks import (  # noqa: E402  tests/native_blocks.py
     NativeEstimator,
     NativeFootstepPlanner,
     NativeGait,

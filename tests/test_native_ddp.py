@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 from mpc_problems import trot_problem  # tests/mpc_problems.py
-from native_support import assert_close, robot
+from native_support import assert_close, robot  # tests/native_support.py
 
 from controllers.config import MPCConfig
 from controllers.mpc import make_mpc

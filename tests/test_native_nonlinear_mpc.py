@@ -14,7 +14,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
-from native_support import assert_close, require_native_or_skip
+from native_support import assert_close, require_native_or_skip  # tests/native_support.py
 
 import solo_gym  # noqa: F401  (registers the env)
 from controllers.mpc import build_variant, make_mpc

@@ -11,7 +11,7 @@ from controllers.wbc import WBCSolverSettings, WholeBodyController
 
 require_native_or_skip()
 
-from controllers.native.blocks import NativeWholeBodyController  # noqa: E402
+from native_blocks import NativeWholeBodyController  # noqa: E402  tests/native_blocks.py
 
 ARRAYS = ("q_des", "v_des", "tau_ff", "f_qp", "qddot", "f_comp", "delta_qddot_base", "delta_f")
 PATTERNS = [np.array(c, dtype=bool) for c in ((1, 0, 0, 1), (0, 1, 1, 0), (1, 1, 1, 1), (1, 1, 0, 1))]

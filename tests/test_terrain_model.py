@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from controllers.config import q_init_joints
+from controllers.robot import FOOT_RADIUS
 from solo_gym import ENV_ID
 from solo_gym.episodes import Terrain, walk_command
 from solo_gym.model import (
@@ -126,7 +127,7 @@ def test_the_robot_stands_on_stones_and_a_foot_over_a_pit_falls_in():
     on_stones = _stand(FieldLayout("custom", stones, (-1.0, 1.0)))
     assert on_stones.base_height() > 0.23
     assert not on_stones.fell(0.12, COS_60)
-    np.testing.assert_allclose(on_stones.foot_pos_world()[:, 2], 0.0155, atol=2e-3)  # resting on the tops
+    np.testing.assert_allclose(on_stones.foot_pos_world()[:, 2], FOOT_RADIUS, atol=2e-3)  # resting on the tops
 
     without_fl = _stand(FieldLayout("custom", stones[1:], (-1.0, 1.0)))  # FL's stone taken away
     assert without_fl.foot_pos_world()[0, 2] < -0.05 or without_fl.base_height() < 0.12

@@ -13,11 +13,11 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from native_support import require_native_or_skip  # tests/native_support.py
 
 import solo_gym  # noqa: F401  (registers the env)
 from solo_gym.episodes import EpisodeSpec, Push, Terrain
 from solo_gym.rollout import env_options
-from tests.native_support import require_native_or_skip
 
 require_native_or_skip()
 

@@ -25,7 +25,7 @@ from controllers.footholds import RegionSet
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from controllers.mpc.base import MPCProblem, MPCSolution
 from controllers.native import require_native
-from controllers.native.blocks import native_robot
+from controllers.native.model import native_robot
 from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.stack import AppliedSolution, CorePlan, FootstepFeatures, _Pending
 from controllers.wbc import WBCOutput, WBCSolverSettings

@@ -1,12 +1,11 @@
-"""Native blocks with the interfaces of their Python references (same constructors, methods, returns).
+"""Test wrappers: the C++ blocks one by one, with the interfaces of their Python references.
 
-Each class here wraps one C++ block of ``controllers/native/src`` and is a drop-in for the Python
-class it mirrors; the tests hold them to each other on seeded inputs.
+Each class here wraps one C++ block of ``controllers/native/src`` (same constructors, methods and
+returns as the Python class it mirrors), so that the tests hold the two to each other on seeded
+inputs; the stack itself runs the C++ tick core whole (:mod:`controllers.native.stack`).
 """
 
 from __future__ import annotations
-
-import functools
 
 import numpy as np
 
@@ -24,7 +23,8 @@ from controllers.config import (
 from controllers.estimator import EstimatedState
 from controllers.interface import Measurement
 from controllers.native import require_native
-from controllers.robot import FOOT_FRAMES, FOOT_RADIUS, JOINT_NAMES, RobotModel, solo12_urdf_path
+from controllers.native.model import native_robot
+from controllers.robot import FOOT_RADIUS, RobotModel
 from controllers.wbc import FORCE_DIM, NV, TaskKinematics, WBCOutput, WBCSolverSettings
 
 
@@ -40,22 +40,6 @@ def _contacts(value) -> np.ndarray:
     if contacts.shape != (N_LEGS,):
         raise ValueError(f"contacts: expected shape ({N_LEGS},), got {contacts.shape}")
     return contacts
-
-
-@functools.cache
-def _native_model(urdf_path: str):
-    return require_native().RobotModel(urdf_path, list(FOOT_FRAMES), list(JOINT_NAMES))
-
-
-def native_robot(robot: RobotModel):
-    """Return the C++ model of ``robot`` (built once from the same URDF; frame ids checked)."""
-    model = _native_model(solo12_urdf_path())
-    if tuple(model.foot_frame_ids) != tuple(robot.foot_frame_ids):
-        raise RuntimeError(
-            f"native model foot frames {tuple(model.foot_frame_ids)} differ from the Python model's "
-            f"{tuple(robot.foot_frame_ids)}"
-        )
-    return model
 
 
 class NativeWholeBodyController:
