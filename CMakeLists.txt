@@ -111,7 +111,8 @@ target_compile_options(solo_native_core PRIVATE -Wall -Wextra -Wno-unused-parame
 # --- the Python module controllers.native._native ------------------------------------------
 # One extension module for the stack's blocks, its linear MPC and its DDP (controllers/native/__init__.py loads it).
 nanobind_add_module(_native NB_STATIC NOMINSIZE "${_src}/bindings.cpp" "${_src}/linear_mpc_bindings.cpp"
-                    "${_src}/ddp_bindings.cpp" "${_src}/batch.cpp")
+                    "${_src}/ddp_bindings.cpp" "${_src}/batch.cpp"
+                    "${_src}/recorder_row.cpp")
 target_link_libraries(_native PRIVATE solo_native_core)
 # libpinocchio_* and friends live in the cmeel prefix of the same site-packages.
 set_target_properties(_native PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)

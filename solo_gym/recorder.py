@@ -99,6 +99,7 @@ import warnings
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import gymnasium as gym
@@ -655,9 +656,11 @@ class RerunRecorder(gym.Wrapper):
         self._last_status: str | None = None
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
-        self._foot_geoms = np.asarray(physics.foot_geoms)
+        self._foot_geom_ids = [int(g) for g in physics.foot_geoms]
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
         self._action_size = int(np.prod(env.action_space.shape))
+        self._horizon = int(base.stack.config.mpc.horizon) if self._has_stack else 0
+        self._native_stack = self._native_handle(base.stack) if self._has_stack else None
         self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
         self._last_regions: Any = None  # the foothold regions drawn last (the stack's object, h)
@@ -785,6 +788,17 @@ class RerunRecorder(gym.Wrapper):
         x, y, _, w, qx, qy, qz = self._physics.qpos_view[0:7].tolist()
         return x, y, math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
+    @staticmethod
+    def _native_handle(stack) -> Any:
+        """Return the C++ stack of a native tick core when the extension writes recorder rows, else None."""
+        global _NATIVE
+        impl = getattr(stack.core, "_impl", None)  # controllers.native.stack.NativeTickCore's C++ stack
+        if impl is None:
+            return None
+        if _NATIVE is None:
+            _NATIVE = _native_module()
+        return impl if _NATIVE is not None else None
+
     def _advance_reference(self) -> None:
         """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
         vx, vy, wz = (float(v) for v in self._last_command)
@@ -813,17 +827,22 @@ class RerunRecorder(gym.Wrapper):
         logged = (self._global_step + 1) % self.every == 0  # (an episode's last step is logged without it)
         rows.has_pending[i] = logged
         if logged:
-            features = stack.footstep_features(self._last_command)
-            rows.heuristic_base[i] = features.heuristic_h
-            rows.time_to_touchdown[i] = features.time_to_touchdown
-            rows.turn_rate[i] = features.command[2]
+            impl = self._native_stack
+            if impl is not None:  # one native call writes the row
+                _NATIVE.recorder_heuristic_row(impl, self._last_command, rows.heuristic, i)
+            else:
+                features = stack.footstep_features(self._last_command)
+                row = rows.heuristic[i]
+                row[0:8] = features.heuristic_h.ravel()
+                row[8:12] = features.time_to_touchdown
+                row[12] = features.command[2]
             rows.action[i] = action
 
     def _clear_buffers(self) -> None:
         """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""
         if not hasattr(self, "_rows"):
             model = self._physics.model
-            self._rows = _Rows(self.flush_every, len(self._bodies), model.nu, self._action_size)
+            self._rows = _Rows(self.flush_every, len(self._bodies), model.nu, self._action_size, self._horizon)
         self._rows.start()
         self._status_log: list[tuple[float, str]] = []
 
@@ -854,51 +873,32 @@ class RerunRecorder(gym.Wrapper):
         feet = data.site_xpos[self._physics.foot_sites]
         rows.feet[i] = feet
         ncon = data.ncon
-        geoms = data.contact.geom[:ncon].ravel() if ncon else np.empty(0, dtype=int)
-        measured = (geoms[:, None] == self._foot_geoms).any(axis=0)
-        rows.measured[i] = measured
+        touching = set(data.contact.geom[:ncon].ravel().tolist()) if ncon else ()
+        measured = rows.measured[i]
+        measured[:] = [g in touching for g in self._foot_geom_ids]
         landed = measured & ~self._in_contact  # first contact after a swing: a touchdown
         if landed.any():
             self._touchdowns[landed] = feet[landed]
             self._touchdowns[landed, 2] -= _foot_radius()  # the ground point under the foot sphere
-        self._in_contact = measured
+        self._in_contact = measured.copy()
         rows.touchdowns[i] = self._touchdowns
 
     def _record_plan(self, i: int, t: float, core) -> None:
-        """Copy the stack's plan after the step (its tick core's, as in ``ControlStack.snapshot``) into row ``i``."""
+        """Copy the stack's plan after the step (as ``ControlStack.snapshot`` reports it) into row ``i``."""
         rows = self._rows
-        plan = core.plan()
-        rows.odom[i, 0:2] = plan.odom_xy
-        rows.odom[i, 2] = plan.odom_yaw
-        rows.contacts[i] = plan.contacts
-        rows.heuristic_o[i] = plan.heuristic_targets_o
-        if self._optimised:
-            rows.optimised_o[i] = plan.opt_targets_o
-            rows.optimised_valid[i] = plan.opt_valid
-        rows.feet_o[i] = plan.feet_desired_o
-        rows.forces_mpc[i] = plan.forces_mpc_h
-        rows.forces_wbc[i] = plan.forces_mpc_h if plan.tick == 0 or plan.forces_wbc_h is None else plan.forces_wbc_h
-        applied = plan.applied
-        if applied is None or applied.solve_tick < 0:
-            rows.solve_tick[i] = -1
+        row = rows.plan[i]
+        impl = self._native_stack
+        if impl is not None:  # one native call writes the row (PLAN_COLUMNS)
+            status = _NATIVE.recorder_plan_row(impl, rows.plan, i, self._horizon)
         else:
-            if rows.predicted is None:  # the horizon, known from the first solution
-                rows.add_solution(applied.states.shape[0])
-            rows.solve_tick[i] = applied.solve_tick
-            rows.solve_pose[i] = self._solve_poses.get(applied.solve_tick, _UNKNOWN_POSE)
-            rows.solve_odom[i, 0:2] = applied.odom_xy
-            rows.solve_odom[i, 2] = applied.yaw_ref
-            rows.predicted[i] = applied.states[:, 0:3]
-            rows.solution_footholds[i] = applied.footholds
-        counters = core.counters()
-        status = str(counters["mpc_status"])
+            status = _plan_row(core, row, self._horizon)
         if status != self._last_status:
             self._last_status = status
             self._status_log.append((t, f"MPC status: {status}"))
-        rows.mpc_iterations[i] = counters["mpc_iterations"]
-        rows.mpc_solve_time[i] = counters["mpc_solve_time"]
-        failures = int(counters["mpc_failures"])
-        rows.mpc_failures[i] = failures
+        solve_tick = int(row[_SOLVE_TICK])
+        if solve_tick >= 0:
+            rows.solve_pose[i] = self._solve_poses.get(solve_tick, _UNKNOWN_POSE)
+        failures = int(row[_MPC_FAILURES])
         rows.failed[i] = failures > self._failures_seen  # a failure since the last logged step
         self._failures_seen = failures
 
@@ -978,27 +978,28 @@ class RerunRecorder(gym.Wrapper):
     def _flush_plan(self, send, n: int, h: _Poses) -> None:
         """Send the stack's plan of the buffered rows (frames: module docstring)."""
         rows = self._rows
-        odom = _Poses(rows.odom[:n, 0], rows.odom[:n, 1], rows.odom[:n, 2])
+        plan = rows.columns(n, "plan")
+        odom = _Poses(plan.odom[:, 0], plan.odom[:, 1], plan.odom[:, 2])
         send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(self._world_T_o.apply(odom), "ref")))
         world_from_o = h.compose(odom.inverse())  # o → h through the odometry pose, then h → world
         per_foot = np.tile(np.arange(N_LEGS), n)
         fours = [N_LEGS] * n
 
-        heuristic = world_from_o.transform(rows.heuristic_o[:n])
+        heuristic = world_from_o.transform(plan.heuristic_o)
         send(
             FOOTHOLDS_HEURISTIC,
             rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=per_foot).partition(fours),
         )
         if self._optimised:
-            optimised = world_from_o.transform(rows.optimised_o[:n])
-            valid = rows.optimised_valid[:n]
+            optimised = world_from_o.transform(plan.optimised_o)
+            valid = plan.optimised_valid
             send(
                 FOOTHOLDS_OPTIMISED,
                 rr.Points3D.columns(positions=optimised[valid], class_ids=per_foot[valid.ravel()]).partition(
                     valid.sum(axis=1).tolist()
                 ),
             )
-        feet_o = rows.feet_o[:n]  # (n, 4, 3)
+        feet_o = plan.feet_o  # (n, 4, 3)
         feet = world_from_o.transform(feet_o[:, :, :2], feet_o[:, :, 2])
         send(FEET_DESIRED, rr.Points3D.columns(positions=feet.reshape(-1, 3), class_ids=per_foot).partition(fours))
         prev = self._prev_point.get("feet")
@@ -1015,8 +1016,8 @@ class RerunRecorder(gym.Wrapper):
         side = np.zeros((n, 1, 3))
         side[:, 0, 0], side[:, 0, 1] = np.cos(h.yaw), np.sin(h.yaw)
         side *= FORCE_SIDE_OFFSET
-        for path, forces, sign in ((FORCES_MPC, rows.forces_mpc, -1.0), (FORCES_WBC, rows.forces_wbc, 1.0)):
-            vectors = h.rotate(forces[:n].reshape(n, N_LEGS, 3)) * FORCE_SCALE
+        for path, forces, sign in ((FORCES_MPC, plan.forces_mpc, -1.0), (FORCES_WBC, plan.forces_wbc, 1.0)):
+            vectors = h.rotate(forces.reshape(n, N_LEGS, 3)) * FORCE_SCALE
             send(
                 path,
                 rr.Arrows3D.columns(
@@ -1025,17 +1026,17 @@ class RerunRecorder(gym.Wrapper):
             )
 
         # The applied MPC solution, from its frame (h on the floor at the solve) to the world.
-        has = rows.solve_tick[:n] >= 0
+        has = plan.solve_tick >= 0
         if has.any():
-            solve = _Poses(*rows.solve_odom[:n][has].T)
+            solve = _Poses(*plan.solve_odom[has].T)
             frame = world_from_o.select(has).compose(solve)  # the current base moved back by the odometry
             exact = rows.solve_pose[:n][has]  # the base's ground pose before the step that ran the solve
             known = ~np.isnan(exact[:, 0])
             frame.x[known], frame.y[known], frame.yaw[known] = exact[known].T
-            com = rows.predicted[:n][has]  # (k, N, 3)
+            com = plan.predicted[has]  # (k, N, 3)
             prediction = frame.transform(com[:, :, :2], com[:, :, 2])
             send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=prediction).partition(has.astype(int).tolist()))
-            footholds = rows.solution_footholds[:n][has]  # (k, N, 4, 3)
+            footholds = plan.solution_footholds[has]  # (k, N, 4, 3)
             changed = np.ones(footholds.shape[:3], dtype=bool)
             changed[:, 1:] = np.any(footholds[:, 1:] != footholds[:, :-1], axis=3)
             row, _, foot = np.nonzero(changed)
@@ -1050,11 +1051,11 @@ class RerunRecorder(gym.Wrapper):
         self._flush_residual(send, n)
 
         legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
-        send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * rows.contacts[:n]))
+        send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * plan.contacts))
         send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * rows.measured[:n]))
-        send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=rows.mpc_solve_time[:n] * 1e3))
-        send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=rows.mpc_iterations[:n]))
-        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=rows.mpc_failures[:n]))
+        send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=plan.mpc_solve_time * 1e3))
+        send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=plan.mpc_iterations))
+        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=plan.mpc_failures))
         send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - rows.failed[:n]))
         if self._status_log:
             times, texts = zip(*self._status_log, strict=True)
@@ -1067,14 +1068,17 @@ class RerunRecorder(gym.Wrapper):
     def _flush_residual(self, send, n: int) -> None:
         """Send the heuristic alone, the residual as arrows from it, the measured touchdowns; on a map the field's."""
         rows = self._rows
+        heuristic_columns = rows.columns(n, "heuristic")
         has = rows.has_pending[:n]
         lengths = np.where(has, N_LEGS, 0).tolist()
         pose = _Poses(*rows.pre_pose[:n][has].T)  # base ground pose before the step
         k = len(pose.x)
-        heuristic_h = rows.heuristic_base[:n][has]  # (k, 4, 2) h before the step
+        heuristic_h = heuristic_columns.heuristic_base[has]  # (k, 4, 2) h before the step
         action = rows.action[:n][has].reshape(k, N_LEGS, 2)
         residual = np.clip(action, -1.0, 1.0) * self._footstep_scale  # clipped like the env's action
-        turn = rows.turn_rate[:n][has, None] * rows.time_to_touchdown[:n][has]  # (k, 4) base yaw at touchdown
+        turn = (
+            heuristic_columns.turn_rate[has, None] * heuristic_columns.time_to_touchdown[has]
+        )  # (k, 4) base yaw at touchdown
         c, s = np.cos(turn), np.sin(turn)
         residual_h = np.stack(
             [c * residual[..., 0] - s * residual[..., 1], s * residual[..., 0] + c * residual[..., 1]], -1
@@ -1377,17 +1381,105 @@ def _no_points(n: int) -> Any:
 _UNKNOWN_POSE = (math.nan, math.nan, math.nan)
 
 
+# A logged step's plan in one float64 row (frames as in ``controllers.stack.StackSnapshot``): the
+# columns in order, (name, shape per row; N = the MPC horizon). The native backend's
+# ``recorder_plan_row`` (controllers/native/src/recorder_row.cpp) writes the same row.
+PLAN_COLUMNS = (
+    ("tick", ()),
+    ("odom", (3,)),  # odometry pose x, y, yaw in o
+    ("contacts", (N_LEGS,)),  # planned stance (1.0) now
+    ("heuristic_o", (N_LEGS, 2)),  # heuristic (+ residual) touchdowns, o
+    ("optimised_o", (N_LEGS, 2)),  # optimised touchdowns, o (footsteps variant)
+    ("optimised_valid", (N_LEGS,)),  # which of them the swing uses (1.0)
+    ("feet_o", (N_LEGS, 3)),  # desired foot-sphere centres, o (z above the ground)
+    ("forces_mpc", (3 * N_LEGS,)),  # MPC forces, h
+    ("forces_wbc", (3 * N_LEGS,)),  # WBC QP forces, h (the MPC's before a first tick)
+    ("solve_tick", ()),  # tick of the applied solve, -1 before the first
+    ("solve_odom", (3,)),  # reference pose x, y, yaw in o at that solve
+    ("mpc_iterations", ()),
+    ("mpc_solve_time", ()),  # s, wall clock of the last solve
+    ("mpc_failures", ()),  # failures in the episode so far
+    ("predicted", ("N", 3)),  # the applied solution's CoM x_1..x_N, MPC frame
+    ("solution_footholds", ("N", N_LEGS, 3)),  # its contact points, MPC frame
+)
+# What a logged step reads before the env step (``recorder_heuristic_row``): the heuristic
+# touchdowns alone (h before the step), s to each foot's next touchdown, the clipped reference wz.
+HEURISTIC_COLUMNS = (("heuristic_base", (N_LEGS, 2)), ("time_to_touchdown", (N_LEGS,)), ("turn_rate", ()))
+_FLAGS = ("contacts", "optimised_valid")
+
+
+def _layout(columns, horizon: int) -> dict[str, tuple[int, tuple[int, ...]]]:
+    """Return name -> (first column, shape) of a row layout."""
+    out, start = {}, 0
+    for name, shape in columns:
+        shape = tuple(horizon if d == "N" else d for d in shape)
+        out[name] = (start, shape)
+        start += math.prod(shape)
+    return out
+
+
+_SOLVE_TICK = _layout(PLAN_COLUMNS, 0)["solve_tick"][0]
+_MPC_FAILURES = _layout(PLAN_COLUMNS, 0)["mpc_failures"][0]
+
+
+def _plan_row(core, row: np.ndarray, horizon: int) -> str:
+    """Write a tick core's plan and counters into ``row`` (PLAN_COLUMNS); return the MPC status."""
+    plan = core.plan()
+    counters = core.counters()
+    forces_wbc = plan.forces_mpc_h if plan.tick == 0 or plan.forces_wbc_h is None else plan.forces_wbc_h
+    applied = plan.applied
+    has = applied is not None and applied.solve_tick >= 0
+    parts = [
+        [plan.tick, plan.odom_xy[0], plan.odom_xy[1], plan.odom_yaw],
+        plan.contacts,
+        plan.heuristic_targets_o,
+        plan.opt_targets_o,
+        plan.opt_valid,
+        plan.feet_desired_o,
+        plan.forces_mpc_h,
+        forces_wbc,
+        [applied.solve_tick, applied.odom_xy[0], applied.odom_xy[1], applied.yaw_ref] if has else [-1, 0, 0, 0],
+        [counters["mpc_iterations"], counters["mpc_solve_time"], counters["mpc_failures"]],
+    ]
+    if has:
+        if applied.states.shape[0] != horizon:
+            raise ValueError(
+                f"a solution of {horizon} nodes expected (the stack's horizon), got {applied.states.shape[0]}"
+            )
+        parts += [applied.states[:, 0:3], applied.footholds]
+    flat = np.concatenate([np.asarray(part, dtype=float).ravel() for part in parts])
+    row[: flat.size] = flat
+    return str(counters["mpc_status"])
+
+
+def _native_module():
+    """Return the native extension if it writes recorder rows (else None: the Python rows)."""
+    try:
+        from controllers.native import require_native
+
+        module = require_native()
+    except (ImportError, RuntimeError):
+        return None
+    return module if hasattr(module, "recorder_plan_row") else None
+
+
+_NATIVE: Any = None  # the native extension, set when a recorder wraps a native stack
+
+
 class _Rows:
     """The buffered steps: preallocated arrays, row k = the k-th logged step.
 
     Rows ``[:n]`` are valid; the arrays grow (doubled) if a buffer ever outgrows its capacity.
     World frame and MuJoCo conventions as read (quaternions wxyz), the stack's plan in its own
-    frames (o, h: module docstring), SI units. A row is written ahead by the step it logs (what
-    is read before the env step, at :meth:`reserve`'s index) and filled after it (:meth:`next_row`).
+    frames (o, h: module docstring) in ``plan`` (PLAN_COLUMNS), SI units. A row is written ahead
+    by the step it logs (what is read before the env step, at :meth:`reserve`'s index, e.g.
+    ``heuristic``: HEURISTIC_COLUMNS) and filled after it (:meth:`next_row`).
     """
 
-    def __init__(self, capacity: int, n_bodies: int, n_actuators: int, n_actions: int) -> None:
+    def __init__(self, capacity: int, n_bodies: int, n_actuators: int, n_actions: int, horizon: int) -> None:
         self.n = 0
+        self._plan = _layout(PLAN_COLUMNS, horizon)
+        self._heuristic = _layout(HEURISTIC_COLUMNS, horizon)
         self._shapes: dict[str, tuple[tuple[int, ...], Any]] = {
             "time": ((), float),  # sim_time, s
             "xpos": ((n_bodies, 3), float),  # body positions, m
@@ -1399,54 +1491,39 @@ class _Rows:
             "ref_pose": ((3,), float),  # reference x, y, yaw without a controller
             # With a controller: the step's start (the base's ground pose, the heuristic and the action) ...
             "pre_pose": ((3,), float),  # base ground pose x, y, yaw before the step
-            "has_pending": ((), bool),  # whether the heuristic and action below were read before the step
-            "heuristic_base": ((N_LEGS, 2), float),  # heuristic touchdowns alone, h before the step
-            "time_to_touchdown": ((N_LEGS,), float),  # s from the step's start to each foot's next touchdown
-            "turn_rate": ((), float),  # the clipped reference wz, rad/s
+            "has_pending": ((), bool),  # whether the heuristic and action were read before the step
+            "heuristic": ((sum(math.prod(shape) for _, shape in self._heuristic.values()),), float),
             "action": ((n_actions,), float),  # the env's action (residuals in [-1, 1] before the clip)
             # ... the stack's plan after it ...
-            "odom": ((3,), float),  # odometry pose x, y, yaw in o
-            "contacts": ((N_LEGS,), bool),  # planned stance
-            "heuristic_o": ((N_LEGS, 2), float),  # heuristic (+ residual) touchdowns, o
-            "optimised_o": ((N_LEGS, 2), float),  # optimised touchdowns, o (footsteps variant)
-            "optimised_valid": ((N_LEGS,), bool),  # which of them the swing uses
-            "feet_o": ((N_LEGS, 3), float),  # desired foot-sphere centres, o (z above the ground)
-            "forces_mpc": ((3 * N_LEGS,), float),  # MPC forces, h
-            "forces_wbc": ((3 * N_LEGS,), float),  # WBC QP forces, h (the MPC's before a first tick)
-            "solve_tick": ((), int),  # tick of the applied solve, -1 before the first
-            "solve_pose": ((3,), float),  # base ground pose before the step that ran it, NaN if not seen
-            "solve_odom": ((3,), float),  # reference pose in o at that solve
-            "mpc_iterations": ((), float),
-            "mpc_solve_time": ((), float),  # s, wall clock
-            "mpc_failures": ((), float),  # failures in the episode so far
+            "plan": ((sum(math.prod(shape) for _, shape in self._plan.values()),), float),
+            "solve_pose": ((3,), float),  # base ground pose before the step that ran the applied solve, NaN if not seen
             "failed": ((), bool),  # an MPC failure since the previous logged step
             # ... and the simulator's feet.
             "feet": ((N_LEGS, 3), float),  # foot-sphere centres, m
             "measured": ((N_LEGS,), bool),  # measured contacts
             "touchdowns": ((N_LEGS, 3), float),  # last touchdowns, NaN before a first one
         }
-        self.predicted: np.ndarray | None = None  # (capacity, N, 3) the solution's CoM, MPC frame
-        self.solution_footholds: np.ndarray | None = None  # (capacity, N, 4, 3) its contact points, MPC frame
         self.capacity = 0
         self._allocate(capacity)
         self.start()
 
-    def add_solution(self, horizon: int) -> None:
-        """Add the arrays of the applied MPC solution (``horizon`` nodes)."""
-        self._shapes["predicted"] = ((horizon, 3), float)
-        self._shapes["solution_footholds"] = ((horizon, N_LEGS, 3), float)
-        self._allocate(self.capacity)
-
     def _allocate(self, capacity: int) -> None:
         for name, (shape, dtype) in self._shapes.items():
             old = getattr(self, name, None)
-            if old is not None and old.shape[0] == capacity:
-                continue
             array = np.zeros((capacity, *shape), dtype=dtype)
             if old is not None:
                 array[: self.n] = old[: self.n]
             setattr(self, name, array)
         self.capacity = capacity
+
+    def columns(self, n: int, which: str) -> SimpleNamespace:
+        """Return the named columns of rows ``[:n]`` of ``plan`` or ``heuristic``, shaped (n, ...); flags as bool."""
+        layout, flat = (self._plan, self.plan) if which == "plan" else (self._heuristic, self.heuristic)
+        out = {}
+        for name, (start, shape) in layout.items():
+            view = flat[:n, start : start + math.prod(shape)].reshape(n, *shape)
+            out[name] = view > 0.5 if name in _FLAGS else view
+        return SimpleNamespace(**out)
 
     def start(self) -> None:
         """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""

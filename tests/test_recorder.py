@@ -228,6 +228,34 @@ def _record_with_state(path: Path, flush_every: int) -> list[tuple[np.ndarray, n
     return seen
 
 
+@pytest.mark.parametrize("variant", ["linear", "footsteps"])
+def test_native_rows_equal_the_rows_written_from_the_stack_plan(variant):
+    """The native stack's one-call rows (controllers/native/src/recorder_row.cpp) hold PLAN_COLUMNS and
+    HEURISTIC_COLUMNS in the recorder's order: equal to the rows written from its plan() in Python."""
+    native = rec_mod._native_module()
+    if native is None:
+        pytest.skip("the native backend is not built")
+    env = gym.make(solo_gym.ENV_ID, controller=variant, command="straight", backend="native")
+    env.reset(seed=1)
+    stack = env.unwrapped.stack
+    horizon = stack.config.mpc.horizon
+    width = rec_mod._layout(rec_mod.PLAN_COLUMNS, horizon)["solution_footholds"][0] + horizon * 12
+    plan, heuristic = np.full((2, width), np.nan), np.full((2, 13), np.nan)
+    command = np.array([0.3, 0.05, 0.2])
+    for step in range(12):  # standing, then walking with solutions applied
+        plan[:] = heuristic[:] = np.nan
+        assert native.recorder_plan_row(stack.core._impl, plan, 0, horizon) == rec_mod._plan_row(
+            stack.core, plan[1], horizon
+        )
+        np.testing.assert_array_equal(plan[0], plan[1], err_msg=f"step {step}")
+        native.recorder_heuristic_row(stack.core._impl, command, heuristic, 0)
+        features = stack.footstep_features(command)
+        heuristic[1] = np.concatenate([features.heuristic_h.ravel(), features.time_to_touchdown, [features.command[2]]])
+        np.testing.assert_array_equal(heuristic[0], heuristic[1], err_msg=f"step {step}")
+        env.step(np.zeros(env.action_space.shape))
+    env.close()
+
+
 def test_columns_sent_at_once_hold_what_each_step_sends_alone(tmp_path):
     """All rows in one columnar send (at close) = a send per step, value for value, and the env's values."""
     seen = _record_with_state(tmp_path / "once.rrd", flush_every=10 * N_STEPS)

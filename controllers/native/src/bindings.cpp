@@ -27,6 +27,7 @@ namespace solo {
 void bind_linear_mpc(nb::module_& m);  // linear_mpc_bindings.cpp
 void bind_ddp(nb::module_& m);         // ddp_bindings.cpp
 void bind_batch(nb::module_& m);       // batch.cpp
+void bind_recorder_row(nb::module_& m);  // recorder_row.cpp
 
 namespace {
 
@@ -241,6 +242,7 @@ NB_MODULE(_native, m) {
   nb::module_ ddp = m.def_submodule("ddp", "the native DDP");
   bind_ddp(ddp);
   bind_batch(m);
+  bind_recorder_row(m);
 
   nb::class_<RobotModel>(m, "RobotModel")
       .def(nb::new_([](const std::string& urdf_path, const std::vector<std::string>& foot_frames,
