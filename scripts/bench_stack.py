@@ -1,20 +1,26 @@
 """Benchmark the whole stack on both backends: per-block tick times, MPC solve times, real-time factor.
 
     python scripts/bench_stack.py [--variants linear,nonlinear,footsteps] [--duration 11] [--backends python,native]
-                                  [--rl] [--rl-steps 300] [--repeats 1]
+                                  [--rl] [--rl-steps 300] [--repeats 3] [--field]
 
 Runs the paper's "straight" scenario once per variant and backend (estimator in the loop, zero
 action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
-reference; ``--repeats R`` runs R interleaved rounds and keeps the fastest episode of each, which
-filters out other processes' load. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the native
-backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stack with the Python
-MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native
+reference. ``--repeats R`` (default 3) runs R interleaved rounds: the tables are the fastest
+episode's; the ratios to the work ceiling are the median of the rounds' (each from per-step
+medians and a bare ``mj_step`` measured just before its episode), which filters out other
+processes' load. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the
+native backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stack with the
+Python MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native
 solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick" is
 the wall clock of an env step per tick minus the MPC solve, i.e. the whole per-tick path (stack,
 sensors, PD, MuJoCo and the Python around them). "RTF ceiling" is the real-time factor of the bare
 ``mj_step`` ticks plus the median MPC solve alone: what the episode would reach if everything
-else cost nothing. Figures are medians / percentiles of wall-clock
-times on this machine: compare ratios from one run, not absolutes.
+else cost nothing. Figures are medians / percentiles of wall-clock times on this machine:
+compare ratios from one run, not absolutes.
+
+``--field`` adds the stepping stones with the foothold map (native backend, steered walk): the
+map's per-period work inside the step (the env's source of the tops near the robot, the stack
+taking and logging them; :func:`field_map_share`) per step and as a share of the step's wall clock.
 
 ``--rl`` adds the RL view first (before pinning), per backend (linear variant, random footstep
 residuals): env steps/s and CPU time per env step (all processes) of one env, of gymnasium's
@@ -63,15 +69,15 @@ def pin_to_one_core() -> int | None:
     return core
 
 
-def bare_step_time(n: int = 5000) -> float:
-    """Median seconds of one plain mj_step of the robot standing (batches of 100)."""
+def bare_step_time(n: int = 5000, clock=time.perf_counter) -> float:
+    """Median seconds of one plain mj_step of the robot standing (batches of 100), by ``clock``."""
     physics = Physics.from_config()
     standing_qpos(physics=physics)
     times = []
     for _ in range(n // 100):
-        start = time.perf_counter()
+        start = clock()
         mujoco.mj_step(physics.model, physics.data, 100)
-        times.append((time.perf_counter() - start) / 100)
+        times.append((clock() - start) / 100)
     return float(np.median(times))
 
 
@@ -94,17 +100,19 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
     env.reset(seed=0)
     ticks_per_step = env.unwrapped.ticks_per_step
     ticks = {b: [] for b in BLOCKS}
-    solves, iterations, env_tick = [], [], []
+    solves, iterations, env_tick, step_walls, step_cpus = [], [], [], [], []
     start = time.perf_counter()
     while True:
-        step_start = time.perf_counter()
+        step_start, step_cpu = time.perf_counter(), time.thread_time()
         _, _, terminated, truncated, info = env.step(np.zeros(8))
         step_wall = time.perf_counter() - step_start
+        step_cpus.append(time.thread_time() - step_cpu)
         for b in BLOCKS:
             ticks[b].append(info["tick_time"][b])  # the last tick of the step (not an MPC tick)
         solves.append(info["mpc_solve_time"])
         iterations.append(info["mpc_iterations"])
         env_tick.append((step_wall - info["mpc_solve_time"]) / ticks_per_step)
+        step_walls.append(step_wall)
         if terminated or truncated:
             break
     wall = time.perf_counter() - start
@@ -116,6 +124,8 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         "ticks": {b: np.array(v) for b, v in ticks.items()},
         "env_tick": np.array(env_tick),
         "solve": np.array(solves),
+        "step_wall": np.array(step_walls),
+        "step_cpu": np.array(step_cpus),
         "iterations": np.array(iterations),
         "steps": len(solves),
         "ticks_per_step": ticks_per_step,
@@ -311,6 +321,77 @@ def rl_view(backends: list[str], steps: int, repeats: int = 1) -> None:
         print(f"           {label:<30} {wall * 1e6:8.0f} us wall     {cpu * 1e6:8.0f} us CPU")
 
 
+class _Timed:
+    """Calls ``fn`` and adds its wall clock to ``clock[key]`` (a per-step account)."""
+
+    def __init__(self, fn, clock: dict, key: str) -> None:
+        self.fn, self.clock, self.key = fn, clock, key
+
+    def __call__(self, *args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return self.fn(*args, **kwargs)
+        finally:
+            self.clock[self.key] += time.perf_counter() - start
+
+
+def field_map_share(variant: str, duration: float, seed: int = 1) -> dict:
+    """Return the per-step wall clock of a native env step on stepping stones with the foothold map.
+
+    The map's per-period work, timed inside the step: the env's source (the field's tops near
+    the robot in frame h, :class:`solo_gym.terrain.MapRegions`) and the stack taking them
+    (``ControlStack.set_foothold_regions``, its core's included) and logging them. Steered walk
+    along the field (seed ``seed``), zero action. Returns arrays of seconds per step.
+    """
+    from solo_gym.episodes import Terrain
+
+    env = gym.make(
+        "solo_gym/Solo12-v0",
+        controller=variant,
+        command="straight",
+        episode_duration=duration,
+        backend="native",
+        field=Terrain("stones", seed).layout(),
+        foothold_map=True,
+        steer=True,
+    )
+    u = env.unwrapped
+    clock = {"source": 0.0, "stack": 0.0, "log": 0.0}
+    u.foothold_source = _Timed(u.foothold_source, clock, "source")
+    u.stack.set_foothold_regions = _Timed(u.stack.set_foothold_regions, clock, "stack")
+    u._stack_log.set_foothold_regions = _Timed(u._stack_log.set_foothold_regions, clock, "log")
+    env.reset(seed=0)
+    out = {"step": [], **{k: [] for k in clock}}
+    while True:
+        for k in clock:
+            clock[k] = 0.0
+        start = time.perf_counter()
+        _, _, terminated, truncated, info = env.step(np.zeros(8))
+        out["step"].append(time.perf_counter() - start)
+        for k, v in clock.items():
+            out[k].append(v)
+        if terminated or truncated:
+            break
+    env.close()
+    result = {k: np.array(v) for k, v in out.items()}
+    result["termination"] = info["termination"]
+    return result
+
+
+def print_field_share(variants: list[str], duration: float, repeats: int) -> None:
+    """Print the foothold map's per-period work as a share of the native env step (median of the rounds)."""
+    print(f"\n== stepping stones with the foothold map (native, {duration:g} s, median of {repeats} rounds)")
+    print(f"  {'':<12}{'step us':>9}{'source us':>11}{'stack us':>10}{'log us':>8}{'map share':>11}  ending")
+    for variant in variants:
+        rounds = [field_map_share(variant, duration) for _ in range(repeats)]
+        med = {k: float(np.median([np.median(r[k]) for r in rounds])) for k in ("step", "source", "stack", "log")}
+        share = np.median([np.median(r["source"] + r["stack"] + r["log"]) / np.median(r["step"]) for r in rounds])
+        print(
+            f"  {variant:<12}{med['step'] * 1e6:>9.0f}{med['source'] * 1e6:>11.1f}{med['stack'] * 1e6:>10.1f}"
+            f"{med['log'] * 1e6:>8.1f}{share:>11.1%}  {rounds[0]['termination']}"
+        )
+
+
 def _row(name: str, results: dict[str, dict], values, unit: float, fmt: str = "{:>9.1f}{:>9.1f}") -> str:
     cells = []
     for r in results.values():
@@ -327,10 +408,15 @@ def main() -> None:
     parser.add_argument("--rl", action="store_true", help="also the RL view: env steps/s, one env and a vector env")
     parser.add_argument("--rl-steps", type=int, default=300, help="env steps per RL measurement")
     parser.add_argument(
+        "--field",
+        action="store_true",
+        help="also the stepping-stone map's per-period work as a share of the native env step",
+    )
+    parser.add_argument(
         "--repeats",
         type=int,
-        default=1,
-        help="interleaved rounds of every measurement, the fastest kept (filters other processes' load)",
+        default=3,
+        help="interleaved rounds of every measurement: the fastest episode's tables, the rounds' median ratios",
     )
     args = parser.parse_args()
     if args.repeats < 1:
@@ -348,13 +434,16 @@ def main() -> None:
         print(f"native backend not available: {native.IMPORT_ERROR}")
     for variant in args.variants.split(","):
         results: dict[str, dict] = {}
+        ratios: dict[str, list[tuple[float, float]]] = {b: [] for b in backends}
         for _ in range(args.repeats):  # interleaved; the fastest episode of each backend kept
             for b in backends:
+                bare_now = bare_step_time(2000, time.thread_time)  # the machine's speed at this episode
                 r = run_variant(variant, b, args.duration)
+                ratios[b].append(ceiling_ratios(r, bare_now))
                 if b not in results or r["wall"] < results[b]["wall"]:
                     results[b] = r
         first = next(iter(results.values()))
-        print(f"\n== {variant}: {first['sim_time']:.1f} s simulated (fastest of {args.repeats})")
+        print(f"\n== {variant}: {first['sim_time']:.1f} s simulated (tables: fastest of {args.repeats})")
         print(f"  {'':<16}" + "".join(f"  {b:>18}" for b in backends))
         print(f"  {'tick block (us)':<16}" + "".join(f"  {'median':>9}{'p99':>9}" for _ in backends))
         for b in BLOCKS:
@@ -380,22 +469,43 @@ def main() -> None:
                 for r in results.values()
             )
         )
-        # The work ceiling of an env step: its bare mj_steps, its tick blocks (median of the
-        # tick's total, MPC ticks aside) and its median MPC solve. ratio = that work / the step's
-        # mean wall clock; the rest of the step is glue (Python around the native calls, the
-        # plant's sensor reading and PD, info) -- the share the native seam is meant to remove.
+        # The work ceiling of an env step (ceiling_ratios): the ratio of each round, their median
+        # printed, their range after it; the rest of the step is glue.
         work = {b: _work_per_step(r, bare) for b, r in results.items()}
-        step_wall = {b: r["wall"] / r["steps"] for b, r in results.items()}
         print(
             f"  {'work ceiling RTF':<16}"
             + "".join(f"  {r['ticks_per_step'] * StackConfig().tick / work[b]:>18.2f}" for b, r in results.items())
         )
-        print(f"  {'ratio to ceiling':<16}" + "".join(f"  {work[b] / step_wall[b]:>18.3f}" for b in results))
-        print(f"  {'glue share':<16}" + "".join(f"  {1 - work[b] / step_wall[b]:>17.1%} " for b in results))
-        # The same with the mean MPC solve: a solve's iterations vary (the footsteps DDP's most), so
-        # its mean exceeds its median by solver work, not glue; this ratio counts that work as work.
-        work_mean = {b: _work_per_step(r, bare, np.mean) for b, r in results.items()}
-        print(f"  {'ratio, mean solve':<16}" + "".join(f"  {work_mean[b] / step_wall[b]:>18.3f}" for b in results))
+        median = {b: np.median(np.array(v), axis=0) for b, v in ratios.items()}
+        print(f"  {'ratio to ceiling':<16}" + "".join(f"  {median[b][0]:>18.3f}" for b in backends))
+        print(
+            f"  {'  its range':<16}"
+            + "".join(f"  {min(v[0] for v in ratios[b]):>9.3f}{max(v[0] for v in ratios[b]):>9.3f}" for b in backends)
+        )
+        print(f"  {'glue share':<16}" + "".join(f"  {1 - median[b][0]:>17.1%} " for b in backends))
+        print(f"  {'ratio, mean solve':<16}" + "".join(f"  {median[b][1]:>18.3f}" for b in backends))
+    if args.field and native.AVAILABLE:
+        print_field_share(args.variants.split(","), args.duration, args.repeats)
+
+
+def ceiling_ratios(r: dict, bare: float) -> tuple[float, float]:
+    """Return an episode's ratio of its env step's work ceiling to its wall clock, with the median and the mean solve.
+
+    The work ceiling of an env step: its bare mj_steps (``bare`` s each, measured just before the
+    episode), its tick blocks (median of the tick's total, MPC ticks aside) and its MPC solve; the
+    rest of the step is glue (Python around the native calls, the plant's sensor reading and PD,
+    info) -- the share the native seam is meant to remove. The step's time is the median of
+    (step - its solve) plus the solve statistic, steps and bare mj_steps timed in this thread's CPU
+    time (the time other processes hold the core is not counted): robust to other processes'
+    load (its cache misses stay) and to the solve's spread (which is solver work, not glue). With
+    the mean solve, a solve's varying iterations (the footsteps DDP's most) count as work in both.
+    """
+    rest = float(np.median(r["step_cpu"] - r["solve"]))
+    out = []
+    for stat in (np.median, np.mean):
+        solve = float(stat(r["solve"]))
+        out.append(_work_per_step(r, bare, stat) / (rest + solve))
+    return out[0], out[1]
 
 
 def _work_per_step(r: dict, bare: float, solve_stat=np.median) -> float:
