@@ -194,6 +194,14 @@ def foothold_regions_array(regions) -> tuple[np.ndarray, ...] | None:
         return None
     if isinstance(regions, np.ndarray) or not isinstance(regions, Sequence):
         raise ValueError(f"foothold regions must be None or a sequence of (k, 2) arrays, got {type(regions).__name__}")
+    if regions and all(isinstance(polygon, np.ndarray) for polygon in regions):
+        # Polygons of one shape (a map's): checked and copied at once, read-only views of one array.
+        shape = regions[0].shape
+        if len(shape) == 2 and shape[0] >= 3 and shape[1] == 2 and all(p.shape == shape for p in regions):
+            stacked = np.array(regions, dtype=float)
+            if np.isfinite(stacked).all():
+                stacked.setflags(write=False)
+                return tuple(stacked)
     out = []
     for i, polygon in enumerate(regions):
         arr = np.array(polygon, dtype=float)

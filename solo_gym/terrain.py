@@ -21,6 +21,7 @@ x ≈ 0.18 m, so at least 1 m of solid start) and are followed by solid ground.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 from collections.abc import Sequence
@@ -224,6 +225,18 @@ def _cached_stones(seed: int, stone_size, gap, jitter, length) -> FieldLayout:
 
 
 # --- the foothold map -------------------------------------------------------------------------
+def _pair(xy: np.ndarray | Sequence[float]) -> tuple[float, float] | None:
+    """Return ``xy`` as two finite floats, or None when it is not a finite (2,)."""
+    if isinstance(xy, np.ndarray):
+        xy = xy.tolist() if xy.shape == (2,) else ()
+    elif not isinstance(xy, (list, tuple)):
+        xy = np.asarray(xy, dtype=float).tolist() if np.shape(xy) == (2,) else ()
+    if len(xy) != 2:
+        return None
+    x, y = (float(v) for v in xy)
+    return (x, y) if math.isfinite(x) and math.isfinite(y) else None
+
+
 def _points(xy: np.ndarray | Sequence[float], what: str = "xy") -> np.ndarray:
     points = np.asarray(xy, dtype=float)
     if points.ndim == 0 or points.shape[-1] != 2 or not np.isfinite(points).all():
@@ -232,6 +245,7 @@ def _points(xy: np.ndarray | Sequence[float], what: str = "xy") -> np.ndarray:
 
 
 _RECT_CORNERS = [0, 1, 2, 1, 2, 3, 0, 3]  # (x_min, y_min, x_max, y_max) -> 4 corners counter-clockwise
+_WIDE = 1.0  # metres: FootholdMap.regions_h checks the tops wider than this (solid ground) always
 
 
 def rect_polygon(rect: Sequence[float]) -> np.ndarray:
@@ -252,11 +266,19 @@ class FootholdMap:
     layout: FieldLayout
     near_radius: float = 0.8  # metres: regions_h hands the tops within this window of the base
     _rects: np.ndarray = field(init=False, repr=False, compare=False)
+    # regions_h's search (_by_x): the tops wider than _WIDE as (layout index, rect); the others
+    # as their x_min ascending, their (layout index, rect) in that order and the widest's width
+    _by_x: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.layout, FieldLayout):
             raise TypeError(f"layout must be a FieldLayout, got {type(self.layout).__name__}")
         object.__setattr__(self, "_rects", self.layout.rects)
+        tops = sorted(enumerate(self.layout.tops), key=lambda item: item[1][0])
+        wide = [(i, top) for i, top in tops if top[2] - top[0] > _WIDE]
+        narrow = [(i, top) for i, top in tops if top[2] - top[0] <= _WIDE]
+        widest = max((top[2] - top[0] for _, top in narrow), default=0.0)
+        object.__setattr__(self, "_by_x", (wide, [top[0] for _, top in narrow], narrow, widest))
 
     @classmethod
     def from_terrain(cls, terrain) -> FootholdMap:
@@ -353,21 +375,36 @@ class FootholdMap:
         (a perception error). Vertices counter-clockwise; order: the layout's. As a tuple of (4, 2)
         polygons, the stack's ``set_foothold_regions`` input (:class:`MapRegions`).
         """
-        base = np.asarray(base_xy_world, dtype=float)
-        error = np.asarray(map_error, dtype=float)
-        if base.shape != (2,) or error.shape != (2,) or not (np.isfinite(base).all() and np.isfinite(error).all()):
+        base = _pair(base_xy_world)
+        error = _pair(map_error)
+        if base is None or error is None:
             raise ValueError(
-                f"base_xy_world and map_error must be finite (2,) in metres, got shapes {base.shape}, {error.shape}"
+                f"base_xy_world and map_error must be finite (2,) in metres, got shapes "
+                f"{np.shape(base_xy_world)}, {np.shape(map_error)}"
             )
+        bx, by = base
         half = self.near_radius if radius is None else float(radius)
-        window = np.concatenate([base - half, base + half])
-        rects = self._rects
-        box = np.concatenate([np.maximum(rects[:, :2], window[:2]), np.minimum(rects[:, 2:], window[2:])], 1)
-        box = box[(box[:, 2] > box[:, 0]) & (box[:, 3] > box[:, 1])]
-        corners = box[:, _RECT_CORNERS].reshape(-1, 4, 2) - base  # counter-clockwise, like rect_polygon
+        lo_x, lo_y, hi_x, hi_y = bx - half, by - half, bx + half, by + half  # the window, world axes
+        # The tops meeting the window, clipped to it (max and min of each bound): the wide ones
+        # and, of the others in x_min order, those from the first whose x_min + the widest one's
+        # width reaches the window to the last whose x_min lies before its right edge.
+        wide, x_min, narrow, widest = self._by_x
+        first = bisect.bisect_left(x_min, lo_x - widest - 1e-9)
+        boxes = []
+        for index, (x0, y0, x1, y1) in wide + narrow[first : bisect.bisect_left(x_min, hi_x)]:
+            x0 = lo_x if lo_x > x0 else x0
+            y0 = lo_y if lo_y > y0 else y0
+            x1 = hi_x if hi_x < x1 else x1
+            y1 = hi_y if hi_y < y1 else y1
+            if x1 > x0 and y1 > y0:
+                # Counter-clockwise corners, like rect_polygon, relative to the base.
+                x0, y0, x1, y1 = x0 - bx, y0 - by, x1 - bx, y1 - by
+                boxes.append((index, (x0, y0, x1, y0, x1, y1, x0, y1)))
+        boxes.sort()  # the layout's order
+        corners = np.array([v for _, box in boxes for v in box]).reshape(-1, 4, 2)
         c, s = math.cos(base_yaw), math.sin(base_yaw)
         # x_h = R(-yaw) x: a rotation keeps the vertices counter-clockwise.
-        return corners @ np.array([[c, -s], [s, c]]) + error
+        return corners @ np.array([[c, -s], [s, c]]) + np.array(error)
 
 
 @dataclass(frozen=True)
@@ -387,7 +424,7 @@ class MapRegions:
             raise ValueError("the foothold map needs a field in the model (Physics.foothold_map is None)")
         rot = physics.xmat_base_view  # world_R_base, row-major (9,)
         yaw = math.atan2(float(rot[3]), float(rot[0]))
-        return tuple(fmap.regions_h(physics.qpos_view[0:2], yaw, self.map_error))
+        return tuple(fmap.regions_h(physics.qpos_view[0:2].tolist(), yaw, self.map_error))
 
 
 # --- traversability ---------------------------------------------------------------------------
