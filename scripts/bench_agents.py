@@ -13,12 +13,21 @@
 - ``--native-vector`` (alone), in the committed ``ppo_linear`` training configuration (robust
   episodes, its reward and base policy): env steps/s of PPO's batched native vector env
   (``train --envs 8 --threads T``, random actions) against T independent one-worker training
-  envs in as many processes at once, and PPO training steps/s on it (``--ppo-steps``), T = 1, 2.
+  envs in as many processes at once (``--steps`` each), and PPO training steps/s on it
+  (``--ppo-steps``, the batched env alone timed over as many), T = 1, 2, each the best of
+  ``--repeats`` interleaved rounds;
+- ``--step-times`` (alone): the distribution of that batched env's vector step time (median, p90,
+  p99, max, ms) over ``--steps`` vector steps on 2 threads, the steps with an episode restart (a
+  new world: friction, payload, noise, maybe a rebuilt env) apart from those without, the restart
+  overlapping the other envs' ticks, against the restarts run after the batch (as before the
+  pool reported its tasks as they finish); and the same for plain autoresets of
+  ``NativeVectorEnv`` (no world change).
 
 The machine it runs on is shared and noisy: compare ratios from one run.
 
 Usage: python scripts/bench_agents.py [--policy DIR] [--data FILE] [--steps N] [--repeats R] [--ppo-steps N]
-       python scripts/bench_agents.py --native-vector [--steps N]
+       python scripts/bench_agents.py --native-vector [--steps N] [--ppo-steps N] [--repeats R]
+       python scripts/bench_agents.py --step-times [--steps N]
 """
 
 from __future__ import annotations
@@ -100,42 +109,129 @@ def _training_env_steps(args: tuple[int, int, object]) -> float:
     return seconds
 
 
-def native_vector_rates(steps: int, ppo_steps: int) -> dict[str, float]:
-    """The batched env on T threads against T training-env processes at once, and PPO on it (env steps/s)."""
+def native_vector_rates(steps: int, ppo_steps: int, repeats: int = 1) -> dict[str, float]:
+    """The batched env on T threads against T training-env processes at once, and PPO on it (env steps/s).
+
+    Each the best of ``repeats`` rounds, the rounds interleaved (the machine's speed moves).
+    """
     import multiprocessing
 
     from agents.ppo import TrainConfig, train, training_vec_env
 
-    out: dict[str, float] = {}
+    best: dict[str, float] = {}
     ctx = multiprocessing.get_context("spawn")
     tmp = tempfile.mkdtemp(prefix="bench_native_vector_")
+    for r in range(repeats):
+        for threads in (1, 2):
+            with ctx.Manager() as manager:
+                barrier = manager.Barrier(threads)
+                with ctx.Pool(threads) as pool:
+                    seconds = pool.map(_training_env_steps, [(1000 * i, steps, barrier) for i in range(threads)])
+            processes = threads * steps / max(seconds)
+            venv = training_vec_env(TrainConfig(timesteps=1, envs=VECTOR_N, threads=threads, **PPO_LINEAR))
+            vector = vec_env_rate(venv, max(10, ppo_steps // VECTOR_N))  # as many steps as PPO's
+            venv.close()
+            n_steps = max(16, ppo_steps // VECTOR_N)
+            config = TrainConfig(
+                timesteps=n_steps * VECTOR_N,
+                envs=VECTOR_N,
+                threads=threads,
+                n_steps=n_steps,
+                batch_size=min(256, n_steps * VECTOR_N),
+                eval_every=0,
+                checkpoint_every=10**9,
+                progress=False,
+                **PPO_LINEAR,
+            )
+            ppo = train(config, f"{tmp}/ppo{threads}_{r}")["fps"]
+            for key, value in (
+                (f"training_env_processes_steps_per_s_{threads}", processes),
+                (f"native_vector_env_{VECTOR_N}_envs_steps_per_s_{threads}_threads", vector),
+                (f"ppo_on_native_vector_steps_per_s_{threads}_threads", ppo),
+            ):
+                best[key] = max(best.get(key, 0.0), value)
+    out: dict[str, float] = {"repeats": repeats}
     for threads in (1, 2):
-        with ctx.Manager() as manager:
-            barrier = manager.Barrier(threads)
-            with ctx.Pool(threads) as pool:
-                seconds = pool.map(_training_env_steps, [(1000 * i, steps, barrier) for i in range(threads)])
-        processes = threads * steps / max(seconds)
-        venv = training_vec_env(TrainConfig(timesteps=1, envs=VECTOR_N, threads=threads, **PPO_LINEAR))
-        vector = vec_env_rate(venv, max(10, threads * steps // VECTOR_N))
-        venv.close()
-        n_steps = max(16, ppo_steps // VECTOR_N)
-        config = TrainConfig(
-            timesteps=n_steps * VECTOR_N,
-            envs=VECTOR_N,
-            threads=threads,
-            n_steps=n_steps,
-            batch_size=min(256, n_steps * VECTOR_N),
-            eval_every=0,
-            checkpoint_every=10**9,
-            progress=False,
-            **PPO_LINEAR,
-        )
-        ppo = train(config, f"{tmp}/ppo{threads}")["fps"]
+        processes = best[f"training_env_processes_steps_per_s_{threads}"]
+        vector = best[f"native_vector_env_{VECTOR_N}_envs_steps_per_s_{threads}_threads"]
+        ppo = best[f"ppo_on_native_vector_steps_per_s_{threads}_threads"]
         out[f"training_env_processes_steps_per_s_{threads}"] = processes
         out[f"native_vector_env_{VECTOR_N}_envs_steps_per_s_{threads}_threads"] = vector
         out[f"native_vector_over_processes_{threads}"] = vector / processes
         out[f"ppo_on_native_vector_steps_per_s_{threads}_threads"] = ppo
         out[f"ppo_over_native_vector_{threads}"] = ppo / vector
+    return out
+
+
+def _percentiles(seconds: list[float]) -> dict[str, float]:
+    ms = np.asarray(seconds) * 1e3
+    if not len(ms):
+        return {"n": 0}
+    q = np.percentile(ms, [50, 90, 99])
+    return {"n": len(ms), "median": q[0], "p90": q[1], "p99": q[2], "max": float(ms.max())}
+
+
+def _timed_steps(step, n_envs: int, steps: int) -> dict[str, dict[str, float]]:
+    """Time ``steps`` calls of ``step(actions) -> restarts``; split them by whether the step restarted an env."""
+    rng = np.random.default_rng(0)
+    plain, restarting = [], []
+    for _ in range(steps):
+        actions = rng.uniform(-0.2, 0.2, (n_envs, 8))
+        start = time.perf_counter()
+        restarts = step(actions)
+        seconds = time.perf_counter() - start
+        (restarting if restarts else plain).append(seconds)
+    return {"no_restart": _percentiles(plain), "restart": _percentiles(restarting)}
+
+
+def step_time_distribution(steps: int, threads: int = 2) -> dict[str, object]:
+    """The batched env's vector step times (ms), with and without restarts (see the module docstring)."""
+    from agents.ppo import TrainConfig, batched_env
+    from solo_gym.vector import NativeVectorEnv
+
+    out: dict[str, object] = {"n_envs": VECTOR_N, "threads": threads}
+    config = TrainConfig(timesteps=1, envs=VECTOR_N, threads=threads, **PPO_LINEAR)
+    for name in ("new_world_restarts_overlapped", "new_world_restarts_after_batch"):
+        venv = batched_env(config, [1000 * i for i in range(VECTOR_N)])
+        venv.reset()
+        if name.endswith("after_batch"):
+            # The old order: every env's step closed first, then the ended ones restarted, one by
+            # one, the pool idle (the env's restart is deferred to after its step_wait).
+            restart, ended = venv._restart, []
+
+            def step(actions, venv=venv, restart=restart, ended=ended):
+                venv._restart = lambda i, episode=None: (ended.append(i), (venv._last_obs[i], {}))[1]
+                try:
+                    _, _, dones, _ = venv.step(actions)
+                finally:
+                    venv._restart = restart
+                for i in ended:
+                    _, venv.reset_infos[i] = restart(i)
+                ended.clear()
+                return dones.any()
+
+        else:
+
+            def step(actions, venv=venv):
+                return venv.step(actions)[2].any()
+
+        out[name] = _timed_steps(step, VECTOR_N, steps)
+        venv.close()
+    # Plain autoresets (the same world), episodes of 1 s to restart often.
+    vec = NativeVectorEnv(
+        VECTOR_N, threads=threads, controller="linear", observation="footstep", lean_info=True, episode_duration=1.0
+    )
+    vec.reset(seed=0)
+    ended = np.zeros(VECTOR_N, dtype=bool)  # the envs the next step restarts (Gymnasium's autoreset)
+
+    def step_plain(actions):
+        restarts = ended.any()
+        _, _, terminated, truncated, _ = vec.step(actions)
+        ended[:] = terminated | truncated
+        return restarts
+
+    out["same_world_autoresets"] = _timed_steps(step_plain, VECTOR_N, steps)
+    vec.close()
     return out
 
 
@@ -159,9 +255,13 @@ def main() -> None:
     parser.add_argument("--ppo-steps", type=int, default=1024)
     parser.add_argument("--epochs", type=int, default=60)
     parser.add_argument("--native-vector", action="store_true", help="only the NativeVectorEnv rows (see above)")
+    parser.add_argument("--step-times", action="store_true", help="only the vector step time distribution")
     args = parser.parse_args()
+    if args.step_times:
+        print(json.dumps(step_time_distribution(args.steps), indent=1))
+        return
     if args.native_vector:
-        print(json.dumps(native_vector_rates(args.steps, args.ppo_steps), indent=1))
+        print(json.dumps(native_vector_rates(args.steps, args.ppo_steps, args.repeats), indent=1))
         return
 
     from agents import load_policy

@@ -21,6 +21,7 @@ import multiprocessing
 import os
 import traceback
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
@@ -353,6 +354,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         self._autoreset = np.zeros(n_envs, dtype=bool)
         self._resets = autoreset_mode == AutoresetMode.NEXT_STEP
         self._pool = native_stack.StepPool(threads)
+        self._reset_threads: ThreadPoolExecutor | None = None
         self._in_pool: set[int] = set()
         self._runs = native_stack.StepPool.runs
         self.closed = False
@@ -369,8 +371,9 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         seeds = reset_seeds(seed, self.num_envs)
         obs = np.empty(self.observation_space.shape, dtype=self.single_observation_space.dtype)
         infos: dict = {}
-        for i, env in enumerate(self.envs):
-            obs[i], info = env.reset(seed=seeds[i], options=options)
+        resets = self._resets_of(range(self.num_envs), seeds, options)
+        for i in range(self.num_envs):
+            obs[i], info = resets[i].result()
             infos = self._add_info(infos, info, i)
         self._autoreset[:] = False
         self._elapsed[:] = 0
@@ -450,17 +453,14 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                 [pending[i].ticks.commands for i in batch],
             )
         self._in_pool = set(batch)
+        resets: dict[int, Future] = {}
         try:
-            # While the pool runs: the ended episodes restart (autoreset), the Python steps close.
+            # While the pool runs: the ended episodes restart (autoreset: the step after an
+            # episode ended starts the next one), the Python steps close.
+            restarting = [i for i in range(self.num_envs) if i not in in_batch and pending[i] is None]
+            resets = self._resets_of(restarting)
             for i in range(self.num_envs):
-                if i in in_batch:
-                    continue
-                if pending[i] is None:  # the step after an episode ended starts the next one
-                    obs_i, info = self.envs[i].reset()
-                    self._autoreset[i] = False
-                    self._elapsed[i] = 0
-                    hand(i, obs_i, 0.0, False, False, info)
-                else:
+                if i not in in_batch and pending[i] is not None:
                     self._close_step(i, pending[i], errors.get(i), hand)
             while batch:
                 done = self._pool.wait()
@@ -476,14 +476,44 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                         raised.append(cls(f"env {i}: {message}"))
                     else:
                         self._close_step(i, pending[i], None, hand)
+            for i in restarting:
+                obs_i, info = resets[i].result()
+                self._autoreset[i] = False
+                self._elapsed[i] = 0
+                hand(i, obs_i, 0.0, False, False, info)
         finally:
             while batch and self._pool.wait():  # an error above: the pool's envs done before it goes up
                 pass
+            for future in resets.values():  # and the resets
+                future.exception()
             self._in_pool = set()
         if failed_call:
             raise failed_call[0]
         if raised:
             raise raised[0]
+
+    def _resets_of(self, indices, seeds=None, options=None) -> dict[int, Future]:
+        """Start ``envs[i].reset(seed=seeds[i], options=options)`` for each i; return their futures.
+
+        Several run on ``threads`` Python threads: the settling before a gait starts is MuJoCo
+        stepping, which releases the GIL, so they run beside each other and the pool's ticks.
+        """
+        indices = list(indices)
+        seeds = [None] * self.num_envs if seeds is None else seeds
+        out: dict[int, Future] = {}
+        if len(indices) > 1 and self.threads > 1:
+            if self._reset_threads is None:
+                self._reset_threads = ThreadPoolExecutor(self.threads, thread_name_prefix="NativeVectorEnv-reset")
+            for i in indices:
+                out[i] = self._reset_threads.submit(self.envs[i].reset, seed=seeds[i], options=options)
+            return out
+        for i in indices:
+            out[i] = Future()
+            try:
+                out[i].set_result(self.envs[i].reset(seed=seeds[i], options=options))
+            except Exception as err:  # noqa: BLE001  (raised by result(), as a thread's)
+                out[i].set_exception(err)
+        return out
 
     def _close_step(self, i: int, pending, error: str | None, on_step) -> None:
         """Close env i's step after its ticks (observation, reward, info) and hand it to ``on_step``."""
@@ -546,6 +576,8 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         """Close the envs and join the pool's threads."""
         if self._pool is not None:
             self._pool.close()
+        if getattr(self, "_reset_threads", None) is not None:
+            self._reset_threads.shutdown()
         for env in getattr(self, "envs", ()):
             env.close()
 

@@ -93,8 +93,21 @@ def test_train_refuses_envs_with_several_workers(tmp_path, capsys):
 def test_bench_agents_native_vector_smoke():
     from processes import run_script  # tests/processes.py
 
-    run = run_script("bench_agents.py", "--native-vector", "--steps", "3", "--ppo-steps", "128")
+    run = run_script("bench_agents.py", "--native-vector", "--steps", "3", "--ppo-steps", "128", "--repeats", "1")
     out = json.loads(run.stdout)
     for threads in (1, 2):
         assert out[f"native_vector_over_processes_{threads}"] > 0
         assert out[f"ppo_over_native_vector_{threads}"] > 0
+
+
+@pytest.mark.slow
+def test_bench_agents_step_times_smoke():
+    from processes import run_script  # tests/processes.py
+
+    run = run_script("bench_agents.py", "--step-times", "--steps", "60")
+    out = json.loads(run.stdout)
+    autoresets = out["same_world_autoresets"]  # 1 s episodes: 50 steps, then every env restarts
+    assert autoresets["no_restart"]["n"] + autoresets["restart"]["n"] == 60 and autoresets["restart"]["n"] == 1
+    for name in ("new_world_restarts_overlapped", "new_world_restarts_after_batch"):
+        times = out[name]["no_restart"]
+        assert times["n"] > 0 and 0 < times["median"] <= times["p90"] <= times["p99"] <= times["max"]

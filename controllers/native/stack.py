@@ -371,8 +371,9 @@ class StepPool:
         self._impl.start([core._impl for core in self._started], capsules, commands)
 
     def wait(self) -> list[tuple[int, int, bool, int, str]]:
-        """Return (index, ticks run, diverged, error kind, message) of the started tasks done since the
-        last call, as they finish (waiting for one at least); [] once all were returned."""
+        """Run one started task not yet taken on this thread (else wait for one to finish); return
+        (index, ticks run, diverged, error kind, message) of those done since the last call, in the
+        order they finished; [] once all were returned (the batch over)."""
         done = self._impl.wait()
         for index, *_ in done:
             self._started[index]._log_new_events()

@@ -6,9 +6,11 @@
 // commands and the plant capsules are taken (and kept alive) by the caller before the release.
 //
 // Scheduling: the tasks are handed out by an atomic counter (an env step's cost varies: an MPC
-// period costs more than a plain tick block). start() returns at once and wait() reports the
-// tasks as they finish, so the caller closes finished env steps in Python (and resets ended
-// episodes) while the threads run the others; run_ticks is the two in one call.
+// period costs more than a plain tick block). start() hands them to the threads but the first
+// and returns; each wait() runs one more on the calling thread (the first of the threads) while
+// there are any and reports the tasks done so far, so the caller closes finished env steps in
+// Python (and resets ended episodes) between two of its tasks while the other threads run theirs;
+// run_ticks is the two in one call.
 // Ctrl-C: OSQP swaps the SIGINT handler in and out around each solve through one static slot,
 // which two concurrent solves corrupt (the last one out can leave OSQP's handler installed for
 // good). The pool saves the handler before a batch and puts it back after, and raises SIGINT
@@ -82,7 +84,7 @@ class StepPool {
     if (threads < 1) {
       throw ValueError("threads must be a positive integer, got " + std::to_string(threads));
     }
-    for (int i = 0; i < threads; ++i) {  // the caller works on Python while they run a batch
+    for (int i = 1; i < threads; ++i) {  // the calling thread is the first (in wait())
       workers_.emplace_back([this] { work(); });
     }
   }
@@ -134,18 +136,26 @@ class StepPool {
     wake_.notify_all();
   }
 
-  // Block (GIL released by the caller) until a task not yet reported is done; return the indices
-  // of those done since the last call, in the order they finished. Empty: all were reported and the
-  // batch is over (the SIGINT handler back, a Ctrl-C of the batch raised again).
+  // Run a task not yet taken, if any, on the calling thread (GIL released by the caller), else
+  // block until a task not yet reported is done; return the indices of those done since the last
+  // call, in the order they finished. Empty: all were reported and the batch is over (the SIGINT
+  // handler back, a Ctrl-C of the batch raised again).
   std::vector<int> wait() {
     std::vector<int> out;
     bool over = false;
+    if (tasks_ == nullptr) {
+      return out;
+    }
+    const std::size_t n = tasks_->size();
+    const int i = next_.fetch_add(1);
+    if (i < static_cast<int>(n)) {  // the calling thread works as one of the threads
+      run_task((*tasks_)[static_cast<std::size_t>(i)]);
+      std::lock_guard<std::mutex> lock(mutex_);
+      finished_.push_back(i);
+      --pending_;
+    }
     {
       std::unique_lock<std::mutex> lock(mutex_);
-      if (tasks_ == nullptr) {
-        return out;
-      }
-      const std::size_t n = tasks_->size();
       done_.wait(lock, [&] { return finished_.size() > reported_ || (reported_ == n && busy_ == 0); });
       out.assign(finished_.begin() + static_cast<long>(reported_), finished_.end());
       reported_ = finished_.size();
@@ -347,9 +357,9 @@ void bind_batch(nb::module_& m) {
             }
             return out;
           },
-          "Wait (the GIL released) until tasks of the started batch are done; return (index, ticks, diverged, "
-          "error_kind, message) of each done since the last call, in the order they finished; [] once all "
-          "were returned (the batch is then over).");
+          "Run one task of the started batch not yet taken on this thread, if any, else wait until one is done "
+          "(the GIL released); return (index, ticks, diverged, error_kind, message) of each done since the last "
+          "call, in the order they finished; [] once all were returned (the batch is then over).");
 }
 
 }  // namespace solo
