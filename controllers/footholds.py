@@ -299,27 +299,53 @@ class RegionSet:
 
         A point safe in a region is kept and assigned the first such region; ties go to the
         lowest index; a point no region can hold is kept, index -1.
+
+        A region's distance is at least its largest edge slack (the point's distance past that
+        edge line), so the candidates are searched only in the regions that bound does not rule
+        out against the region of the smallest bound: the same answer as searching them all.
         """
         p = np.asarray(points_h, dtype=float)
         shape = p.shape[:-1]
         p = p.reshape(-1, 2)
         normals, _ = self.spaces
-        c = self._shrunk
-        slack = np.einsum("rkj,nj->nrk", normals, p) - c  # (n, R, K)
+        slack = np.einsum("rkj,nj->nrk", normals, p) - self._shrunk  # (n, R, K)
         inside = (slack <= 0.0).all(axis=-1)  # (n, R)
-        edge = p[:, None, None, :] - slack[..., None] * normals[None]  # (n, R, K, 2)
-        edge_ok = (np.einsum("nrej,rkj->nrek", edge, normals) - c[None, :, None, :] <= _FEASIBLE_TOL).all(-1)
-        corners = np.broadcast_to(self._corners[None], (len(p), *self._corners.shape))
-        q = np.concatenate([np.where(edge_ok[..., None], edge, np.nan), corners], axis=2)  # (n, R, C, 2)
-        d = ((q - p[:, None, None, :]) ** 2).sum(axis=-1)
-        d = np.where(np.isnan(d), np.inf, d)
-        best = np.argmin(d, axis=-1)  # (n, R): first nearest candidate
-        q_best = np.take_along_axis(q, best[..., None, None], axis=2)[:, :, 0, :]
-        d_best = np.take_along_axis(d, best[..., None], axis=2)[..., 0]
-        q_best = np.where(inside[..., None], p[:, None, :], q_best)
-        d_best = np.where(inside, 0.0, d_best)
-        region = np.argmin(d_best, axis=-1)  # (n,): first nearest region
-        found = np.isfinite(d_best[np.arange(len(p)), region])
-        out = np.where(found[:, None], q_best[np.arange(len(p)), region], p)
+        bound = np.maximum(slack.max(axis=-1), 0.0) ** 2  # (n, R): at most the squared distance
+        rows = np.arange(len(p))
+        first = np.argmin(bound, axis=-1)  # (n,): the region of the smallest bound
+        d = np.full(bound.shape, np.inf)
+        q = np.zeros((*bound.shape, 2))
+        q[rows, first], d[rows, first] = self._nearest(p, first, slack[rows, first])
+        d = np.where(inside, 0.0, d)
+        # The other regions whose bound does not exceed that distance (usually none: the regions
+        # are apart).
+        maybe = bound <= d[rows, first][:, None]
+        maybe[rows, first] = False
+        if maybe.any():
+            pi, ri = np.nonzero(maybe)
+            q[pi, ri], d[pi, ri] = self._nearest(p[pi], ri, slack[pi, ri])
+            d = np.where(inside, 0.0, d)
+        q = np.where(inside[..., None], p[:, None, :], q)
+        region = np.argmin(d, axis=-1)  # (n,): first nearest region
+        found = np.isfinite(d[rows, region])
+        out = np.where(found[:, None], q[rows, region], p)
         index = np.where(found, region, -1)
         return out.reshape(*shape, 2), index.reshape(shape)
+
+    def _nearest(self, p: np.ndarray, region: np.ndarray, slack: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the nearest safe point (m, 2) of region ``region[i]`` (m,) to ``p[i]`` and its squared distance (m,).
+
+        ``slack`` (m, K): n·p - c' of the region's edges. The candidates: the projections onto
+        each shrunk edge line and the meeting points of two, the first nearest feasible one
+        (distance inf when none is feasible).
+        """
+        normals = self.spaces.normals[region]  # (m, K, 2)
+        c = self._shrunk[region]  # (m, K)
+        edge = p[:, None, :] - slack[..., None] * normals  # (m, K, 2)
+        edge_ok = (np.einsum("mej,mkj->mek", edge, normals) - c[:, None, :] <= _FEASIBLE_TOL).all(-1)
+        q = np.concatenate([np.where(edge_ok[..., None], edge, np.nan), self._corners[region]], axis=1)  # (m, C, 2)
+        d = ((q - p[:, None, :]) ** 2).sum(axis=-1)
+        d = np.where(np.isnan(d), np.inf, d)
+        best = np.argmin(d, axis=-1)  # first nearest candidate
+        rows = np.arange(len(p))
+        return q[rows, best], d[rows, best]

@@ -8,15 +8,24 @@ footholds come from the stack's Raibert planner (paper eq. 11). Every problem is
 the horizontal frame of its solve instant (base xy at the origin, yaw 0), as the stack does.
 
 Usage: ``python scripts/bench_mpc_variants.py [--solves 100] [--speed 0.5] [--variants nonlinear
-footsteps] [--backend numpy native crocoddyl]``. The first solve (cold start) is reported apart;
-"ddp" is the solver call alone (the rest of a solve is the Python set-up: OCP, warm start). With
-more than one backend a table sets their medians side by side, as ratios to the first one
-(default: numpy and, when the extension is built, native).
+footsteps] [--backend numpy native crocoddyl] [--regions]``. The first solve (cold start) is
+reported apart; "ddp" is the solver call alone (the rest of a solve is the Python set-up: OCP,
+warm start). With more than one backend a table sets their medians side by side, as ratios to
+the first one (default: numpy and, when the extension is built, native).
+
+``--regions`` times the footsteps MPC's foothold-region cost instead: the trot crosses a field of
+20 cm stones (6 cm gaps, the stones scenario's), its footholds projected onto the stones near the
+robot and each problem carrying them (the stack's foothold map); the problems of that walk are
+then solved twice per backend, with and without their regions (two MPCs, solves interleaved so
+that the machine's load falls on both alike), and the median solve times compared. There
+"native" is the stack's native footsteps MPC (the whole period in C++), numpy the reference
+class.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import sys
 import time
@@ -25,6 +34,7 @@ import numpy as np
 from tqdm import tqdm
 
 from controllers.config import GaitConfig, MPCConfig, PlannerConfig
+from controllers.footholds import RegionSet
 from controllers.footsteps import FootstepPlanner, base_displacement
 from controllers.mpc import make_mpc
 from controllers.mpc.base import STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, CentroidalBody, MPCProblem, centroidal_step
@@ -38,12 +48,36 @@ VARIANTS = ("nonlinear", "footsteps")
 BACKENDS = ("numpy", "native", "crocoddyl")
 
 
-class ClosedLoopTrot:
-    """A trot on the centroidal model, with the footholds of the feet that landed kept in the world."""
+STONE = 0.2  # metres, side of the stones of --regions
+STONE_GAP = 0.06  # metres between stones
+MAP_RADIUS = 0.6  # metres: the stones within this square window around the base are the regions
 
-    def __init__(self, config: MPCConfig, robot: RobotModel, speed: float) -> None:
+
+def stones_map():
+    """Return a field of square stones (STONE, STONE_GAP apart) around the trot's path, as a foothold map."""
+    from solo_gym.terrain import FieldLayout, FootholdMap
+
+    pitch = STONE + STONE_GAP
+    tops = tuple(
+        (pitch * i - STONE / 2, pitch * j - STONE / 2, pitch * i + STONE / 2, pitch * j + STONE / 2)
+        for i in range(-4, 60)
+        for j in range(-3, 4)
+    )
+    return FootholdMap(FieldLayout("stones", tops, (-1.0, 16.0)))
+
+
+class ClosedLoopTrot:
+    """A trot on the centroidal model, with the footholds of the feet that landed kept in the world.
+
+    ``field``: a foothold map (``--regions``): the footholds are projected onto its tops near the
+    robot and the problems carry them as regions.
+    """
+
+    def __init__(self, config: MPCConfig, robot: RobotModel, speed: float, field=None) -> None:
         self.config = config
         self.robot = robot
+        self.field = field
+        self.inset = PlannerConfig().foothold.inset
         self.pattern = np.array(GaitConfig().pattern, dtype=bool)
         self.v_ref = np.array([speed, 0.0, 0.0])
         self.height = PlannerConfig().h_ref + robot.com_offset_init[2]  # CoM height reference, metres
@@ -63,7 +97,10 @@ class ClosedLoopTrot:
         x0 = self.x_world.copy()
         x0[X_POS] -= origin
         feet_h = self.feet_world - origin[:2]
-        footholds = self.planner.horizon_footholds(contacts, feet_h, dt, x0[X_LINVEL], self.v_ref)
+        regions = None
+        if self.field is not None:
+            regions = RegionSet(self.field.regions_h(origin[:2], 0.0, radius=MAP_RADIUS), self.inset)
+        footholds = self.planner.horizon_footholds(contacts, feet_h, dt, x0[X_LINVEL], self.v_ref, regions=regions)
         disp, yaw = base_displacement(self.v_ref, dt * np.arange(1, n + 1))
         x_ref = np.zeros((n, STATE_DIM))
         x_ref[:, 0] = disp[:, 0] + com_off[0]
@@ -71,7 +108,7 @@ class ClosedLoopTrot:
         x_ref[:, 2] = self.height
         x_ref[:, 5] = yaw
         x_ref[:, X_LINVEL.start] = self.v_ref[0]
-        return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds), origin
+        return MPCProblem(x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds, regions=regions), origin
 
     def advance(self, problem: MPCProblem, origin: np.ndarray, forces: np.ndarray, footholds, rng) -> None:
         """Apply the first node's forces for one node; land the feet that touch down next."""
@@ -156,6 +193,81 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     return out
 
 
+def mapped_problems(solves: int, speed: float, seed: int, robot: RobotModel) -> list[MPCProblem]:
+    """Return the problems of a footsteps trot (numpy backend) across the stones of :func:`stones_map`."""
+    config = MPCConfig()
+    rng = np.random.default_rng(seed)
+    body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
+    mpc = make_mpc("footsteps", config, body, backend="numpy")
+    loop = ClosedLoopTrot(config, robot, speed, field=stones_map())
+    problems, last = [], None
+    for step in tqdm(range(solves), desc="stones walk", leave=False):
+        problem, origin = loop.problem(step)
+        problems.append(problem)
+        sol = mpc.solve(problem)
+        if sol.success:
+            last = (sol.forces, sol.footholds)
+        if last is None:
+            raise RuntimeError(f"footsteps on the stones: the first solve failed ({sol.status})")
+        loop.advance(problem, origin, last[0], last[1], rng)
+    return problems
+
+
+def run_regions(backend: str, problems: list[MPCProblem], robot: RobotModel) -> dict:
+    """Solve ``problems`` in sequence with and without their regions (two MPCs, interleaved); return the medians."""
+    body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
+    # "native": the stack's native solver (the whole period in C++: OCP, warm start, DDP); the
+    # others the reference class with that DDP.
+    options = {"stack_backend": "native"} if backend == "native" else {"backend": backend}
+    mpcs = {mode: make_mpc("footsteps", MPCConfig(), body, **options) for mode in ("without", "with")}
+    wall: dict[str, list[float]] = {"without": [], "with": []}
+    cpu: dict[str, list[float]] = {"without": [], "with": []}
+    iterations: dict[str, list[int]] = {"without": [], "with": []}
+    for problem in tqdm(problems, desc=f"regions/{backend}", leave=False):
+        for mode, mpc in mpcs.items():
+            p = problem if mode == "with" else dataclasses.replace(problem, regions=None)
+            start, cpu_start = time.perf_counter(), time.process_time()
+            sol = mpc.solve(p)
+            wall[mode].append(time.perf_counter() - start)
+            cpu[mode].append(time.process_time() - cpu_start)
+            iterations[mode].append(sol.iterations)
+    out = {}
+    for mode in wall:
+        out[mode] = {
+            "median_ms": float(np.median(np.array(wall[mode][1:]) * 1e3)),
+            "cpu_median_ms": float(np.median(np.array(cpu[mode][1:]) * 1e3)),
+            "iter_median": float(np.median(iterations[mode][1:])),
+            "iter_mean": float(np.mean(iterations[mode][1:])),
+        }
+    out["ratio"] = out["with"]["median_ms"] / out["without"]["median_ms"]
+    out["cpu_ratio"] = out["with"]["cpu_median_ms"] / out["without"]["cpu_median_ms"]
+    return out
+
+
+def main_regions(args, robot: RobotModel) -> dict[str, dict]:
+    """``--regions``: the footsteps MPC's solve with and without the foothold regions, per backend."""
+    print(
+        f"Footsteps MPC with and without foothold regions, {args.solves} problems of a trot at {args.speed} m/s "
+        f"across {100 * STONE:.0f} cm stones, {platform.processor()}"
+    )
+    problems = mapped_problems(args.solves, args.speed, args.seed, robot)
+    regions = [len(p.regions.counts) for p in problems]
+    print(f"    regions per problem: median {np.median(regions):.0f}, max {max(regions)}")
+    results = {}
+    for backend in args.backend:
+        if backend == "crocoddyl":
+            print("[crocoddyl] skipped: the crocoddyl backend has no foothold-region cost")
+            continue
+        res = results[backend] = run_regions(backend, problems, robot)
+        a, b = res["without"], res["with"]
+        print(
+            f"[footsteps/{backend}] median warm solve ms: without regions {a['median_ms']:.3f}, with "
+            f"{b['median_ms']:.3f}: x{res['ratio']:.2f} (CPU {a['cpu_median_ms']:.3f} vs {b['cpu_median_ms']:.3f}: "
+            f"x{res['cpu_ratio']:.2f}); iterations mean {a['iter_mean']:.2f} vs {b['iter_mean']:.2f}"
+        )
+    return results
+
+
 def _max_shoulder_distance(mpc: FootstepsMPC, sol, problem: MPCProblem) -> float:
     """Return the largest predicted shoulder-to-stance-foot distance of a footsteps solution, metres."""
     states = np.vstack([problem.x0[None], sol.states[:-1]])  # state each node starts from
@@ -175,12 +287,17 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
     parser.add_argument("--backend", nargs="+", choices=BACKENDS, default=None, help="default: numpy native")
+    parser.add_argument(
+        "--regions", action="store_true", help="time the footsteps MPC with and without foothold regions"
+    )
     args = parser.parse_args(argv)
     if args.backend is None:
         args.backend = ["numpy", "native"] if native_ddp.AVAILABLE else ["numpy"]
     if args.solves < 2:
         parser.error(f"--solves must be >= 2, got {args.solves}")
     robot = RobotModel.load()
+    if args.regions:
+        return main_regions(args, robot)
     print(f"DDP MPC variants, {args.solves} solves, trot at {args.speed} m/s, {platform.processor()}")
     results = {}
     for variant in args.variants:

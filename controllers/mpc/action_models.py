@@ -48,7 +48,6 @@ from typing import NamedTuple
 import numpy as np
 
 from controllers.config import GRAVITY, N_LEGS
-from controllers.footholds import Halfspaces, region_penalty
 from controllers.geometry import friction_pyramid, rotate_xy, skew
 from controllers.mpc.base import FORCE_DIM, STATE_DIM, X_ANGVEL, X_LINVEL, X_POS, X_RPY
 
@@ -223,14 +222,29 @@ def state_cost(nodes: RunningNodes, x: np.ndarray) -> np.ndarray:
         cost += feet.kinematic_weight * (g_act * g_act).sum(axis=1)
         cost += feet.shoulder_weight * (nodes.contacts * (g + feet.d_lim**2)).sum(axis=1)
         if nodes.region_normals is not None:
-            cost += _region_terms(nodes, x)[0].sum(axis=1)
+            v = _region_violations(nodes, x)
+            cost += nodes.region_weight * (v * v).sum(axis=(1, 2))
     return cost
 
 
-def _region_terms(nodes: RunningNodes, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return the region penalty of each foot (n, 4), its gradient in r (n, 4, 2) and Hessian (n, 4, 2, 2)."""
-    r = x[:, X_FEET].reshape(-1, N_LEGS, 2)
-    return region_penalty(r, Halfspaces(nodes.region_normals, nodes.region_offsets), 0.0, nodes.region_weight)
+# The foot coordinates' indices in the augmented state: x (4,) and y (4,) of FL FR HL HR; and
+# the rows and columns (16,) of the four 2 x 2 foot blocks (foot-major, row-major in a block).
+_FEET_X = STATE_DIM + 2 * np.arange(N_LEGS)
+_FEET_Y = _FEET_X + 1
+_FOOT_BLOCK_ROWS = np.repeat(STATE_DIM + np.arange(FEET_XY_DIM), 2)
+_FOOT_BLOCK_COLS = (STATE_DIM + 2 * np.arange(N_LEGS)[:, None, None] + np.array([[0, 1], [0, 1]])).ravel()
+
+
+def _region_violations(nodes: RunningNodes, x: np.ndarray) -> np.ndarray:
+    """Return the violations (n·r - c')⁺ (n, 4, K) of each foot's region edges at states x (n, nx).
+
+    :func:`controllers.footholds.region_penalty`'s hinge (margin 0: the offsets are shrunk),
+    written out for the two coordinates.
+    """
+    normals = nodes.region_normals
+    rx = x[:, _FEET_X, None]  # (n, 4, 1): broadcasts over the edges
+    ry = x[:, _FEET_Y, None]
+    return np.maximum(normals[..., 0] * rx + normals[..., 1] * ry - nodes.region_offsets, 0.0)
 
 
 def control_cost(nodes: RunningNodes, u: np.ndarray) -> np.ndarray:
@@ -288,11 +302,14 @@ def state_cost_derivatives(
         block[:, 5 * i : 5 * i + 5, 5 * i : 5 * i + 5] = hess[:, i]
     lxx += _FOOT_SELECT_T @ block @ _FOOT_SELECT
     if nodes.region_normals is not None:
-        _, r_grad, r_hess = _region_terms(nodes, x)
-        lx[:, X_FEET] += r_grad.reshape(n, FEET_XY_DIM)
-        for i in range(N_LEGS):
-            foot = slice(STATE_DIM + 2 * i, STATE_DIM + 2 * i + 2)
-            lxx[:, foot, foot] += r_hess[:, i]
+        # Gradient 2 w Σ v⁺ n, Gauss-Newton (exact) Hessian 2 w Σ_{v > 0} n nᵀ, per foot.
+        v = _region_violations(nodes, x)  # (n, 4, K)
+        w2 = 2.0 * nodes.region_weight
+        normals = nodes.region_normals  # (n, 4, K, 2)
+        lx[:, X_FEET] += (w2 * (v[..., None, :] @ normals)).reshape(n, FEET_XY_DIM)
+        active = (w2 * (v > 0.0))[..., None] * normals
+        hess = active.swapaxes(-1, -2) @ normals  # (n, 4, 2, 2)
+        lxx[:, _FOOT_BLOCK_ROWS, _FOOT_BLOCK_COLS] += hess.reshape(n, 4 * N_LEGS)
     return lx, lxx
 
 

@@ -169,10 +169,20 @@ def assigned_regions(
     """Return the half-planes (N, 4, K, 2), (N, 4, K) of the region assigned to each stance foot of each node.
 
     The region a foothold (N, 4, 2) is projected into (:meth:`RegionSet.project`), shrunk by the
-    margin; swing feet and footholds no region can hold get never-active half-planes.
+    margin; swing feet and footholds no region can hold get never-active half-planes. A foot
+    kept in stance on the same foothold keeps its node's region (projected once per stance).
     """
-    index = regions.project(footholds_xy)[1]
-    assigned = np.asarray(contacts, dtype=bool) & (index >= 0)
+    contacts = np.asarray(contacts, dtype=bool)
+    footholds_xy = np.asarray(footholds_xy, dtype=float)
+    same = np.zeros_like(contacts)
+    same[1:] = contacts[1:] & contacts[:-1] & (footholds_xy[1:] == footholds_xy[:-1]).all(axis=-1)
+    new = contacts & ~same  # (N, 4): the stance nodes whose foothold is projected
+    nodes = np.arange(len(contacts))[:, None]
+    first = np.maximum.accumulate(np.where(new, nodes, 0), axis=0)  # (N, 4): the node it was projected at
+    index = np.full(contacts.shape, -1)
+    index[new] = regions.project(footholds_xy[new])[1]
+    index = index[first, np.arange(contacts.shape[1])]
+    assigned = contacts & (index >= 0)
     normals, offsets = regions.shrunk
     out_n = np.zeros((*index.shape, normals.shape[1], 2))
     out_c = np.full((*index.shape, normals.shape[1]), PAD_OFFSET)
