@@ -333,3 +333,8 @@ def test_bench_script_smoke():
     assert set(results) == {f"{v}/{b}" for v in ("nonlinear", "footsteps") for b in backends}
     for res in results.values():
         assert res["median_ms"] > 0.0 and res["iter_max"] <= NonlinearMPCConfig().max_iter
+    # --regions: the footsteps MPC with and without the stones' regions, on the same problems.
+    mapped = bench_mpc_variants.main(["--solves", "4", "--regions"])
+    assert set(mapped) == set(backends)
+    for res in mapped.values():
+        assert res["with"]["median_ms"] > 0.0 and res["without"]["median_ms"] > 0.0 and res["ratio"] > 0.0
