@@ -485,11 +485,14 @@ class ControlStack:
         names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
         return dict(zip(names, self.core.block_times(), strict=True))
 
-    def info(self) -> dict:
-        """Return the deterministic solver statistics of the episode so far."""
+    def info(self, solve_time: bool = False) -> dict:
+        """Return the deterministic solver statistics of the episode so far.
+
+        ``solve_time``: add ``mpc_solve_time``, the wall clock of the last solve (s, not deterministic).
+        """
         c = self.core.counters()
         applied = c["applied_solve_tick"]
-        return {
+        info = {
             "mpc_status": c["mpc_status"],
             "mpc_iterations": int(c["mpc_iterations"]),
             "mpc_solves": int(c["mpc_solves"]),
@@ -503,6 +506,9 @@ class ControlStack:
             # Mean distance of the optimised touchdowns from the heuristic ones (footsteps variant), metres.
             "footstep_offset_mean": c["footstep_offset_sum"] / max(c["footstep_offset_count"], 1),
         }
+        if solve_time:
+            info["mpc_solve_time"] = c["mpc_solve_time"]
+        return info
 
     def snapshot(self) -> StackSnapshot:
         """Return copies of the current plan (targets, forces, applied MPC solution) for logging."""

@@ -561,6 +561,7 @@ class Solo12Env(gym.Env):
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(action_dim,), dtype=np.float32)
         obs_dim = max(sl.stop for sl in self.obs_layout.values())
+        self._obs_dim = obs_dim
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
 
         self.q_init = q_init_joints()
@@ -656,7 +657,7 @@ class Solo12Env(gym.Env):
             self._tick_stats.reset()
 
         requested, applied = self._command_now()
-        obs = np.empty(self.observation_space.shape[0]) if self.observation == "default" else None
+        obs = np.empty(self._obs_dim) if self.observation == "default" else None
         state = self._plants.readout(obs)
         obs = self._get_obs(applied, obs)
         info = self._get_info(requested, applied, _base_velocity_h(state), termination=None, reward_terms=None)
@@ -797,9 +798,8 @@ class Solo12Env(gym.Env):
             self._count_clipped(requested, applied, rows=ticks_run)
         if self.lean_info:
             return None, error
-        extra = stack.info()
+        extra = stack.info(solve_time=self.timing)
         if self.timing:
-            extra["mpc_solve_time"] = stack.last_mpc_solve_time
             extra["tick_time"] = stack.block_times()
         return extra, error
 
@@ -912,6 +912,11 @@ class Solo12Env(gym.Env):
     def _validate_action(self, action: Any) -> np.ndarray:
         """Return the action as a clipped float64 array, or raise TypeError/ValueError."""
         n = self.action_dim
+        if isinstance(action, np.ndarray) and action.dtype.kind == "f" and action.shape == (n,):  # the usual case
+            arr = action if action.dtype == np.float64 else action.astype(np.float64)
+            if np.isfinite(arr).all():
+                clipped = np.maximum(arr, -1.0)
+                return np.minimum(clipped, 1.0, out=clipped)  # arr.clip(-1.0, 1.0)
         meaning = "joint offsets in [-1, 1]" if self.stack is None else "footstep residuals xy per foot in [-1, 1]"
         try:
             complex_values = np.iscomplexobj(action)  # float64 would drop their imaginary parts without a word
@@ -956,7 +961,7 @@ class Solo12Env(gym.Env):
     ) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
         self._step_count += 1
-        obs = np.empty(self.observation_space.shape[0]) if self.observation == "default" else None
+        obs = np.empty(self._obs_dim) if self.observation == "default" else None
         state = self._plants.readout(obs)  # the observation's sensors into obs, the rest for the reward
         requested, applied = self._command_now()
         if self.steer is not None:  # the next step's command: the pose does not change before it
@@ -971,9 +976,10 @@ class Solo12Env(gym.Env):
             reward = 0.0
             terminated = True
         else:
-            base_vel_h = _base_velocity_h(state)
+            velocity = _velocity_h(state)
+            base_vel_h = np.array(velocity)
             fell = self._fell(state)
-            terms = self._reward_terms(base_vel_h, applied, action, alive=not fell)
+            terms = self._reward_terms(velocity, applied.tolist(), action, alive=not fell)
             reward = self._weighted_sum(terms)
             terminated = fell
             termination = TERMINATION_FALL if fell else None
@@ -1009,7 +1015,7 @@ class Solo12Env(gym.Env):
             return footstep_observation(self.stack, command, self._prev_action)
         obs = sensors
         if obs is None:
-            obs = np.empty(self.observation_space.shape[0])
+            obs = np.empty(self._obs_dim)
             self._plants.readout(obs)
         layout = self.obs_layout
         obs[layout["prev_action"]] = self._prev_action
@@ -1047,8 +1053,10 @@ class Solo12Env(gym.Env):
             clearance -= physics.ground_level(np.array([state.trunk_x, state.trunk_y]))
         return not clearance > _CONTACT_CHECK_CLEARANCE
 
-    def _reward_terms(self, base_vel_h: np.ndarray, command: np.ndarray, action: np.ndarray, alive: bool) -> dict:
-        """Return the unweighted reward terms, name -> value (``command``: the applied one)."""
+    def _reward_terms(
+        self, base_vel_h: Sequence[float], command: Sequence[float], action: np.ndarray, alive: bool
+    ) -> dict:
+        """Return the unweighted reward terms, name -> value (``command``: the applied one; both (3,) floats)."""
         cfg = self.reward_config
         return {
             "lin_vel_tracking": lin_vel_tracking(base_vel_h, command, cfg.sigma_lin_vel),
@@ -1059,8 +1067,15 @@ class Solo12Env(gym.Env):
         }
 
     def _weighted_sum(self, terms: dict[str, float]) -> float:
+        """Return Σ weight · term, summed in the order of the terms (from 0)."""
         cfg = self.reward_config
-        return float(sum(getattr(cfg, name) * value for name, value in terms.items()))
+        total = 0
+        total += cfg.lin_vel_tracking * terms["lin_vel_tracking"]
+        total += cfg.yaw_rate_tracking * terms["yaw_rate_tracking"]
+        total += cfg.torque * terms["torque"]
+        total += cfg.action_rate * terms["action_rate"]
+        total += cfg.alive * terms["alive"]
+        return float(total)
 
     def _get_info(
         self,
@@ -1170,12 +1185,17 @@ def _yaw(state: Readout) -> float:
     return float(np.arctan2(state.rot_10, state.rot_00))  # as yaw_from_matrix(world_R_base)
 
 
-def _base_velocity_h(state: Readout) -> np.ndarray:
-    """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,), from a readout."""
+def _velocity_h(state: Readout) -> tuple[float, float, float]:
+    """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s) from a readout."""
     yaw = _yaw(state)
     c, s = np.cos(-yaw), np.sin(-yaw)  # world -> yaw frame, as rotate_xy(-yaw, (vx, vy))
     vx, vy = state.vx, state.vy
-    return np.array([float(c * vx - s * vy), float(s * vx + c * vy), state.yaw_rate])
+    return float(c * vx - s * vy), float(s * vx + c * vy), state.yaw_rate
+
+
+def _base_velocity_h(state: Readout) -> np.ndarray:
+    """Return :func:`_velocity_h` as an array (3,)."""
+    return np.array(_velocity_h(state))
 
 
 def _plain(value: Any) -> Any:
