@@ -32,7 +32,7 @@ import numpy as np
 
 from agents.envs import TrainingEpisode, _world_key, make_spec_env, randomisation, sample_episode
 from agents.policy import POLICY_FILE, Policy, WarmStart, read_warm_start, require_rl, restore_warm_start, save_policy
-from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, footstep_observation
+from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, FOOTSTEP_SCALE, footstep_observation
 
 logger = logging.getLogger(__name__)
 
@@ -469,7 +469,7 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             "action_dim": 8,
             "obs_mean": obs_mean,
             "obs_var": obs_var,
-            "footstep_scale": 0.05,
+            "footstep_scale": FOOTSTEP_SCALE,  # the collection envs are made with the default
             "config": asdict(config),
         }
         policy = save_policy(model, os.path.join(out, POLICY_FILE), meta)

@@ -78,7 +78,7 @@ from agents.policy import (
     write_atomically,
 )
 from agents.rewards import REWARD_TERMS, ResidualReward, reward_config
-from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM
+from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, FOOTSTEP_SCALE
 
 logger = logging.getLogger(__name__)
 
@@ -729,7 +729,7 @@ def policy_meta(config: TrainConfig, venv, model) -> dict[str, Any]:
         "obs_var": venv.obs_rms.var,
         "epsilon": float(venv.epsilon),
         "clip_obs": float(venv.clip_obs),
-        "footstep_scale": 0.05,
+        "footstep_scale": FOOTSTEP_SCALE,  # the training envs are made with the default
         "config": asdict(config),
         "timesteps": int(model.num_timesteps),
     }

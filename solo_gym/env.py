@@ -83,7 +83,7 @@ from controllers.robot import JOINT_NAMES
 from solo_gym import render as render_utils
 from solo_gym.commands import COMMAND_DIM, Command, KnotCommand, VelocityFn, make_command
 from solo_gym.conversions import measurement_from_physics
-from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, OBSERVATIONS, footstep_observation
+from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, FOOTSTEP_SCALE, OBSERVATIONS, footstep_observation
 from solo_gym.model import (
     _CONTACT_CHECK_CLEARANCE,
     JOINT_LIMITS,
@@ -355,7 +355,7 @@ class Solo12Env(gym.Env):
         compensation: bool = True,
         estimator: str = "filter",
         latency: str = "fixed",
-        footstep_scale: float = 0.05,
+        footstep_scale: float = FOOTSTEP_SCALE,
         stack_config: StackConfig | None = None,
         terrain_height: float = 0.0,
         terrain_seed: int = 0,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+FOOTSTEP_SCALE = 0.05  # metres per unit of the footstep-residual action: the env's default
 CONTACT_ROWS_AHEAD = (0, 4, 8)  # gait rows (20 ms each) ahead whose contact flags are observed
 
 _SIZES = (

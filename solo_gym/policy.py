@@ -38,13 +38,15 @@ from typing import Any
 import numpy as np
 
 from controllers.config import PlannerConfig, StackConfig
+from solo_gym.footstep_obs import FOOTSTEP_SCALE
 
 META_NAME = "solo_gym_policy.json"
 ACTOR_NAME = "solo_gym_actor.npz"
 POLICY_FILE = "policy.zip"
 BASE_PREFIX = "base/"  # where a policy's base policy lies inside its file
 FORMAT_VERSION = 1
-DEFAULT_FOOTSTEP_SCALE = 0.05  # metres per action unit: the env's default, and that of files that predate the field
+# Metres per action unit of files that predate the field: the env's default, which they were trained with.
+DEFAULT_FOOTSTEP_SCALE = FOOTSTEP_SCALE
 # Stack settings a policy may have been trained with (its meta's "env"), as EpisodeSpec fields:
 # k_feedback, seconds, the Raibert gain of the footstep heuristic (paper eq. 11).
 POLICY_SETTINGS = ("k_feedback",)
