@@ -10,7 +10,8 @@ footstep expert), the per-period inputs (footstep residual, foothold regions), `
 The tick core has two implementations, chosen in :func:`controllers.backend.make_core`:
 :class:`PythonTickCore` here (the readable reference) and the C++ one
 (``controllers.native.stack.NativeTickCore``), which also solves the built-in MPCs itself (the
-linear QP, the DDP variants' period), so that a whole env step is one native call. A plug-in MPC
+linear QP, the DDP variants' period, and a native footstep expert beside them), so that a whole
+env step is one native call. A plug-in MPC
 (any :class:`~controllers.mpc.base.MPCVariant` assigned to ``stack.mpc``) is solved in Python at
 each period on either core.
 
@@ -170,6 +171,8 @@ class TickCore(Protocol):
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None: ...
     def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None: ...
     def set_builtin_mpc(self, mpc: MPCVariant | None, latency_ticks: int, measured: bool) -> None: ...
+    def set_footstep_expert(self, expert, mpc: MPCVariant) -> bool: ...
+    def expert_decision(self) -> FootstepDecision | None: ...
     def python_mpc_due(self) -> bool: ...
     def tick(self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None) -> StackOutput: ...
     def tick_begin(self, measurement: Measurement, command: np.ndarray, ground_truth: GroundTruth | None) -> bool: ...
@@ -248,7 +251,8 @@ class ControlStack:
         self.foothold_regions: tuple[np.ndarray, ...] | None = None
         # Imitation (agents/): a footsteps MPC solved on every period's problem, zero residual.
         self.footstep_expert = None
-        self.expert_decision: FootstepDecision | None = None
+        self._decision: FootstepDecision | None = None  # the expert's in the Python period
+        self._expert_in_core = False  # whether the core solves the expert at its periods
         self._mpc: MPCVariant = mpc
         self._route_mpc()
 
@@ -264,8 +268,10 @@ class ControlStack:
         self._route_mpc()
 
     def _route_mpc(self) -> None:
-        """Let the core solve the MPC itself when it can (its own solver, no footstep expert)."""
-        builtin = self._mpc if self.footstep_expert is None else None
+        """Let the core solve the MPC itself when it can (its own solver; the footstep expert too, if any)."""
+        expert = self.footstep_expert
+        self._expert_in_core = self.core.set_footstep_expert(expert, self._mpc) and expert is not None
+        builtin = self._mpc if expert is None or self._expert_in_core else None
         self.core.set_builtin_mpc(builtin, self.latency_ticks, self.config.latency_mode == "measured")
 
     # ------------------------------------------------------------------ episode
@@ -345,7 +351,7 @@ class ControlStack:
         wall = time.perf_counter() - start
         core.record_solve(solution)
         if self.footstep_expert is not None:
-            self.expert_decision = self._expert_decision(problem, solution)
+            self._decision = self._expert_decision(problem, solution)
         if not solution.success:
             # Keep applying the previous solution; counted for info. The
             # footsteps variant falls back to the heuristic touchdowns.
@@ -375,8 +381,13 @@ class ControlStack:
             if mpc is not self.mpc:
                 mpc.reset()
         self.footstep_expert = mpc
-        self.expert_decision = None
+        self._decision = None
         self._route_mpc()
+
+    @property
+    def expert_decision(self) -> FootstepDecision | None:
+        """The footstep expert's decision at the last MPC period (None before one, or without an expert)."""
+        return self.core.expert_decision() if self._expert_in_core else self._decision
 
     def _expert_decision(self, problem: MPCProblem, solution: MPCSolution) -> FootstepDecision:
         expert = self.footstep_expert
@@ -620,6 +631,13 @@ class PythonTickCore:
 
     def set_builtin_mpc(self, mpc, latency_ticks: int, measured: bool) -> None:
         """The reference core solves no MPC itself: the stack's Python MPC period does."""
+
+    def set_footstep_expert(self, expert, mpc) -> bool:
+        """The stack's Python MPC period solves the footstep expert: False."""
+        return False
+
+    def expert_decision(self) -> None:
+        return None
 
     def python_mpc_due(self) -> bool:
         """Whether the next tick starts an MPC period (solved in Python between tick_begin and tick_end)."""

@@ -319,6 +319,24 @@ def test_the_native_mapped_footsteps_period_solves_as_the_reference_classes():
     assert min(moved) > 0.01  # the regions hold the touchdowns: without them they land elsewhere (metres)
 
 
+def test_one_ddp_iteration_from_the_warm_start_equals_the_references():
+    # Stopped after one iteration, the solve still shows its initial guess (shifted forces, the
+    # nominal m g / n_c of the feet that land, the touchdowns): the footsteps variant converges to
+    # the same answer from nearby guesses, so its warm start is held here.
+    from controllers.mpc import build_variant, make_mpc
+    from controllers.mpc.ddp_config import FootstepsMPCConfig
+
+    problems, body, config = mapped_problems(steps=12)
+    one = FootstepsMPCConfig(max_iter=1)
+    native = make_mpc("footsteps", config, body, stack_backend="native", solver_config=one)
+    reference = build_variant("footsteps", config, body, backend="numpy", solver_config=one)
+    for j, problem in enumerate(problems):
+        got, want = native.solve(problem), reference.solve(problem)
+        assert (got.status, got.iterations) == (want.status, want.iterations) == ("iteration limit", 1), j
+        for name in ("forces", "states", "footholds"):
+            assert_close(getattr(got, name), getattr(want, name), f"solve {j}: {name}", 1e-8)
+
+
 def test_a_mapped_footsteps_episode_runs_its_mpc_in_the_native_step():
     # With the map the footsteps MPC stays in the native step (one native call per period); the
     # same episode with the reference class plugged in (its OCP built in Python, the same C++
@@ -726,18 +744,67 @@ def test_mpc_solved_in_the_native_step_equals_the_python_mpc_period(variant, est
     assert traces[0][0][-1][2]["mpc_solves"] == 30
 
 
-def test_a_footstep_expert_sends_the_native_linear_mpc_back_to_the_python_period():
-    stack = ControlStack(robot(), "linear", backend="native")
-    assert stack.core.solves_mpc
-    from controllers.mpc import make_mpc
+def test_a_native_footstep_expert_stays_in_the_native_step():
+    from controllers.mpc import build_variant, make_mpc
     from controllers.mpc.base import CentroidalBody
 
+    stack = ControlStack(robot(), "linear", backend="native")
+    assert stack.core.solves_mpc
     cfg = stack.config
     body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
     stack.set_footstep_expert(make_mpc("footsteps", cfg.mpc, body, stack_backend="native"))
-    assert not stack.core.solves_mpc
+    assert stack.core.solves_mpc  # the expert solved in the core's period too
+    stack.set_footstep_expert(build_variant("footsteps", cfg.mpc, body, backend="native"))
+    assert not stack.core.solves_mpc  # the reference class: the stack's Python period
     stack.set_footstep_expert(None)
     assert stack.core.solves_mpc
+
+
+@pytest.mark.parametrize(("variant", "own", "mapped"), [("linear", False, False), ("footsteps", True, True)])
+def test_the_native_footstep_expert_labels_as_in_the_python_period(variant, own, mapped):
+    # DAgger's labels with the expert solved in the native step against the stack's Python period
+    # (the stack's MPC plugged in, the expert solved from Python): the same solvers on the same
+    # problems, so the same decisions and the same episode exactly. A separate expert on the
+    # learner's residuals (its own problem without them), or the footsteps stack's own MPC (its
+    # solution reused at a zero residual) on the foothold map.
+    from controllers.mpc import make_mpc
+    from controllers.mpc.base import CentroidalBody
+
+    runs = []
+    for plugged in (False, True):
+        env = gym.make("solo_gym/Solo12-v0", controller=variant, backend="native", command=command)
+        if mapped:
+            env.unwrapped.foothold_source = grid_map
+        stack = env.unwrapped.stack
+        if plugged:
+            stack.mpc = PluginMPC(stack.mpc)
+        cfg = stack.config
+        body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
+        env.reset(seed=6)
+        if own and plugged:
+            stack.mpc.solver_config = stack.mpc._mpc.solver_config  # the plug-in as the expert
+        stack.set_footstep_expert(stack.mpc if own else make_mpc("footsteps", cfg.mpc, body, stack_backend="native"))
+        assert stack.core.solves_mpc is not plugged
+        rng = np.random.default_rng(6)
+        trace, decisions = [], []
+        for k in range(30):
+            action = np.zeros(8) if own and k % 2 else rng.uniform(-1, 1, 8)
+            obs, reward, terminated, _, info = env.step(action)
+            assert not terminated
+            trace.append((obs, reward, {k: v for k, v in info.items() if k != "tick_time"}))
+            decisions.append(stack.expert_decision)
+        runs.append((trace, decisions))
+        env.close()
+    assert_same_trace(runs[0][0], runs[1][0])
+    valid = 0
+    for k, (a, b) in enumerate(zip(runs[0][1], runs[1][1], strict=True)):
+        np.testing.assert_array_equal(a.valid, b.valid, err_msg=f"step {k}")
+        for name in ("residual_xy", "touchdown_h", "heuristic_h", "landing_time"):
+            # The residual's rotation into the base frame is written out in C++ (≈1e-16 apart).
+            want, got = getattr(b, name), getattr(a, name)
+            np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-15, err_msg=f"step {k} {name}")
+        valid += a.valid.sum()
+    assert valid >= 30  # the labels are the optimised touchdowns of reachable footholds
 
 
 def test_mujoco_warnings_in_the_native_step_are_collected_and_logged_after_it(caplog):

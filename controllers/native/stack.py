@@ -6,7 +6,8 @@ variant's native solver (the linear QP, :class:`controllers.native.linear_mpc.Na
 the DDP variants' whole period, :mod:`controllers.native.nonlinear_mpc`) it also builds and
 solves the MPC problem at the first tick of each period, with the stack's latency model, so
 :meth:`NativeTickCore.run_plant_ticks` runs a whole env step against a simulator plant in one
-native call. With any other MPC (a plug-in variant, a footstep expert) the
+native call; a footstep expert with its native solver (the footsteps variant's) is solved there
+too, beside the stack's MPC. With any other MPC or expert (a plug-in variant, a reference class) the
 period's first tick is split in two calls, between which :class:`~controllers.stack.ControlStack`
 solves the MPC in Python and hands the result over. The state is read from C++ when asked for;
 nothing is mirrored.
@@ -27,7 +28,7 @@ from controllers.mpc.base import MPCProblem, MPCSolution
 from controllers.native import require_native
 from controllers.native.model import native_robot
 from controllers.robot import FOOT_RADIUS, RobotModel
-from controllers.stack import AppliedSolution, CorePlan, FootstepFeatures, _Pending
+from controllers.stack import AppliedSolution, CorePlan, FootstepDecision, FootstepFeatures, _Pending
 from controllers.wbc import WBCOutput, WBCSolverSettings
 
 logger = logging.getLogger("controllers.stack")
@@ -86,6 +87,7 @@ class NativeTickCore:
         self._impl = require_native().ControlStack(native_robot(robot), params)
         self._truth_mode = bool(cfg.estimator.ground_truth)
         self._builtin = None  # the MPC object whose C++ solver the core runs (kept alive here)
+        self._expert = None  # the footstep expert whose C++ solver the core runs
         self._warned_clip = self._warned_qp = False
 
     # ------------------------------------------------------------------ episode
@@ -129,6 +131,27 @@ class NativeTickCore:
             self._impl.set_ddp_mpc(solver, int(latency_ticks), bool(measured))
         else:
             self._impl.set_linear_mpc(solver, int(latency_ticks), bool(measured))
+
+    def set_footstep_expert(self, expert, mpc) -> bool:
+        """Solve ``expert`` (a footsteps MPC) at the periods this core solves ``mpc``; return whether it does.
+
+        Both need their native solver (the expert a DDP variant's); else (or with no expert,
+        None) the core runs none and returns False.
+        """
+        solver = getattr(expert, "native_solver", None)
+        runs = (
+            isinstance(solver, require_native().ddp.NonlinearMPC)
+            and bool(getattr(expert, "optimises_footsteps", False))
+            and getattr(mpc, "native_solver", None) is not None
+        )
+        self._expert = expert if runs else None  # kept alive with its solver
+        self._impl.set_footstep_expert(solver if runs else None, float(expert.solver_config.d_lim) if runs else 0.0)
+        return runs
+
+    def expert_decision(self) -> FootstepDecision | None:
+        """The decision of the expert this core solved at its last period (None before one)."""
+        held = self._impl.expert_decision()
+        return None if held is None else FootstepDecision(*held)
 
     @property
     def solves_mpc(self) -> bool:

@@ -535,6 +535,20 @@ NB_MODULE(_native, m) {
             self.set_ddp_mpc(mpc, latency_ticks, latency_measured);
           },
           "mpc"_a.none(), "latency_ticks"_a, "latency_measured"_a, nb::keep_alive<1, 2>())
+      .def(
+          "set_footstep_expert",
+          [](ControlStack& self, ddp::NonlinearMPC* expert, double d_lim) { self.set_footstep_expert(expert, d_lim); },
+          "expert"_a.none(), "d_lim"_a, nb::keep_alive<1, 2>())
+      .def("expert_decision",
+           [](const ControlStack& self) -> nb::object {
+             // controllers.stack.FootstepDecision's fields, or None before the first decision.
+             if (!self.has_expert_decision) {
+               return nb::none();
+             }
+             const FootstepDecision& d = self.expert_decision;
+             const Eigen::Matrix<bool, N_LEGS, 1> valid = Eigen::Map<const Eigen::Matrix<bool, N_LEGS, 1>>(d.valid.data());
+             return nb::make_tuple(d.residual_xy, valid, d.touchdown_xy, d.heuristic_xy, d.landing);
+           })
       .def_prop_ro("solves_mpc", &ControlStack::solves_mpc)
       .def("python_mpc_due", &ControlStack::python_mpc_due)
       .def("applied", [](const ControlStack& self) { return applied_tuple(self); })

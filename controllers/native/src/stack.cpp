@@ -118,6 +118,15 @@ void ControlStack::set_ddp_mpc(ddp::NonlinearMPC* mpc, int latency_ticks, bool l
   latency_measured_ = latency_measured;
 }
 
+void ControlStack::set_footstep_expert(ddp::NonlinearMPC* expert, double d_lim) {
+  if (expert != nullptr && expert->horizon() != config_.horizon) {
+    throw ValueError("set_footstep_expert: the expert's horizon differs from the stack's");
+  }
+  expert_ = expert;
+  expert_d_lim_ = d_lim;
+  has_expert_decision = false;
+}
+
 void ControlStack::record_solve(bool success, const std::string& status, int iterations, double solve_time) {
   ++mpc_solves;
   mpc_failures += !success;
@@ -430,6 +439,27 @@ void ControlStack::solve_mpc(int n) {
   }
   const double wall = now() - start;
   record_solve(success, status, iterations, wall);
+  if (expert_ != nullptr) {
+    // ControlStack._expert_decision: the stack's own footsteps MPC without a residual gives its
+    // solution; else the expert solves the problem without the residual.
+    if (expert_ == ddp_mpc_ && residual_.isZero(0.0)) {
+      ddp::NonlinearMPCResult own;
+      own.success = success;
+      own.footholds = solution_footholds;
+      decide_footsteps(contacts, footholds.data(), own);
+    } else {
+      const Feet2 held = residual_;
+      residual_.setZero();
+      std::vector<double> h_ref(12 * n_nodes), h_footholds(3 * N_LEGS * n_nodes);
+      Eigen::Matrix<double, 12, 1> h_x0;
+      std::vector<Contacts> h_contacts;
+      mpc_problem(h_x0, h_ref.data(), h_contacts, h_footholds.data());
+      residual_ = held;
+      const ddp::NonlinearMPCResult decision =
+          expert_->solve(h_x0.data(), h_ref.data(), flags.get(), h_footholds.data(), &regions_);
+      decide_footsteps(h_contacts, h_footholds.data(), decision);
+    }
+  }
   if (!success) {
     // Keep applying the previous solution; the footsteps variant falls back to the heuristic.
     drop_optimised_footholds();
@@ -463,6 +493,50 @@ void ControlStack::solve_mpc(int n) {
   p.states = std::move(states);
   p.footholds = std::move(solution_footholds);
   pending_.push_back(std::move(p));
+}
+
+// ControlStack.footstep_decision: the next touchdown of each foot landing in the horizon, as a
+// residual on the problem's heuristic foothold if the solve gave a reachable one.
+void ControlStack::decide_footsteps(const std::vector<Contacts>& contacts, const double* footholds,
+                                    const ddp::NonlinearMPCResult& solution) {
+  const int n_nodes = static_cast<int>(contacts.size());
+  const Vec3 v_ref = mpc_input.segment<3>(9);
+  FootstepDecision& d = expert_decision;
+  Eigen::Vector4i node;
+  Contacts has{};
+  Eigen::Vector4d at;  // landing time, 0 where none (for the shoulders)
+  for (int i = 0; i < N_LEGS; ++i) {
+    node[i] = 0;
+    for (int k = 1; k < n_nodes; ++k) {
+      if (contacts[k][i] && !contacts[k - 1][i]) {
+        node[i] = k;
+        has[i] = true;
+        break;
+      }
+    }
+    d.landing[i] = has[i] ? node[i] * config_.mpc_dt : std::numeric_limits<double>::infinity();
+    at[i] = has[i] ? d.landing[i] : 0.0;
+  }
+  const Feet2 shoulders = planner.shoulders_at(at, v_ref);
+  for (int i = 0; i < N_LEGS; ++i) {
+    const std::size_t j = 3 * static_cast<std::size_t>(N_LEGS * node[i] + i);
+    d.heuristic_xy(i, 0) = footholds[j];
+    d.heuristic_xy(i, 1) = footholds[j + 1];
+    const double ox = solution.footholds[j], oy = solution.footholds[j + 1];
+    const double ex = nan_to_num(ox) - shoulders(i, 0), ey = nan_to_num(oy) - shoulders(i, 1);
+    d.valid[i] = has[i] && solution.success && std::isfinite(ox) && std::isfinite(oy) &&
+                 std::sqrt(ex * ex + ey * ey) <= expert_d_lim_;
+    d.touchdown_xy(i, 0) = d.valid[i] ? nan_to_num(ox) : d.heuristic_xy(i, 0);
+    d.touchdown_xy(i, 1) = d.valid[i] ? nan_to_num(oy) : d.heuristic_xy(i, 1);
+    d.residual_xy(i, 0) = d.residual_xy(i, 1) = 0.0;
+    if (d.valid[i]) {
+      // Targets are shoulder + offset turned by the reference yaw at landing (eq. 11).
+      const Rot2 rot(v_ref[2] * d.landing[i]);
+      rot.apply_transpose(d.touchdown_xy(i, 0) - d.heuristic_xy(i, 0), d.touchdown_xy(i, 1) - d.heuristic_xy(i, 1),
+                          d.residual_xy(i, 0), d.residual_xy(i, 1));
+    }
+  }
+  has_expert_decision = true;
 }
 
 // ------------------------------------------------------------------ pieces

@@ -3,8 +3,9 @@
 // With a built-in MPC (set_linear_mpc: the linear variant's OSQP QP, linear_mpc.hpp;
 // set_ddp_mpc: the DDP variants' OCP, warm start and solve, nonlinear_mpc.hpp) the MPC period
 // is solved here too, at the first tick of each period, with the stack's latency model (fixed
-// or measured), so run_ticks runs a whole env step in one call. Without one (a Python MPC: a
-// plug-in variant, a footstep expert) a tick at the start of an MPC
+// or measured), so run_ticks runs a whole env step in one call; a footstep expert with its native
+// solver (set_footstep_expert) is solved there too. Without one (a Python MPC: a plug-in variant,
+// or an expert without a native solver) a tick at the start of an MPC
 // period is split in two calls, tick_begin (estimator, footsteps, swing) and tick_end (latency
 // queue, forces, WBC, odometry), between which Python builds and solves the MPC problem from this
 // object's state and queues the solution here (push_solution, record_solve).
@@ -68,6 +69,16 @@ struct FootstepFeatures {
   Feet2 heuristic_h, feet_h;             // in h
 };
 
+// controllers.stack.FootstepDecision: a footstep expert's next touchdowns as residuals on the
+// heuristic footholds of its problem (zero residual), made at an MPC period.
+struct FootstepDecision {
+  Feet2 residual_xy;        // in the base frame at landing, metres (0 where not valid)
+  Contacts valid{};         // lands in the horizon, solved, finite, within d_lim of its shoulder
+  Feet2 touchdown_xy;       // the optimised touchdown (valid) or the heuristic one, in h
+  Feet2 heuristic_xy;       // the problem's foothold at the landing node, in h
+  Eigen::Vector4d landing;  // seconds from the solve to the touchdown (inf: none in the horizon)
+};
+
 // The simulator side of run_ticks (plain C callbacks, plant.h).
 using Plant = solo_plant;
 
@@ -109,6 +120,12 @@ class ControlStack {
   // The same with a DDP variant's solver (replaces a linear one; nullptr: the MPC is Python's).
   void set_ddp_mpc(ddp::NonlinearMPC* mpc, int latency_ticks, bool latency_measured);
   bool solves_mpc() const { return mpc_ != nullptr || ddp_mpc_ != nullptr; }
+  // A footsteps MPC solved at every period this core solves, on the problem without the footstep
+  // residual (ControlStack.set_footstep_expert; kept alive by the caller; nullptr: none), its
+  // touchdowns accepted within d_lim (metres) of their shoulders. Drops the last decision.
+  void set_footstep_expert(ddp::NonlinearMPC* expert, double d_lim);
+  bool has_expert_decision = false;
+  FootstepDecision expert_decision;  // of the last period (ControlStack.expert_decision)
   // Whether the next tick starts an MPC period that Python has to solve (tick_begin/tick_end).
   bool python_mpc_due() const { return !solves_mpc() && mpc_due(); }
   // The solution applied now (nullptr before the first release).
@@ -176,6 +193,8 @@ class ControlStack {
   void take_optimised_footholds(const Pending& applied);
   Vec12 forces_now(int n, const Contacts& contacts) const;
   void solve_mpc(int n);
+  void decide_footsteps(const std::vector<Contacts>& contacts, const double* footholds,
+                        const ddp::NonlinearMPCResult& solution);
 
   StackConfig config_;
   Feet2 residual_;
@@ -189,6 +208,8 @@ class ControlStack {
   bool in_tick_ = false;
   LinearMPC* mpc_ = nullptr;
   ddp::NonlinearMPC* ddp_mpc_ = nullptr;
+  ddp::NonlinearMPC* expert_ = nullptr;
+  double expert_d_lim_ = 0.0;
   int latency_ticks_ = 0;
   bool latency_measured_ = false;
 };
