@@ -657,6 +657,9 @@ class RerunRecorder(gym.Wrapper):
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
         self._foot_geom_ids = [int(g) for g in physics.foot_geoms]
+        sites = np.asarray(physics.foot_sites)
+        contiguous = bool((np.diff(sites) == 1).all())
+        self._foot_sites = slice(int(sites[0]), int(sites[-1]) + 1) if contiguous else sites  # a view when it can be
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
         self._action_size = int(np.prod(env.action_space.shape))
         self._horizon = int(base.stack.config.mpc.horizon) if self._has_stack else 0
@@ -870,8 +873,8 @@ class RerunRecorder(gym.Wrapper):
         stack = self._base_env.stack
         self._record_plan(i, t, stack.core)
         rows.regions.append(stack.foothold_regions)
-        feet = data.site_xpos[self._physics.foot_sites]
-        rows.feet[i] = feet
+        feet = rows.feet[i]
+        feet[:] = data.site_xpos[self._foot_sites]
         ncon = data.ncon
         touching = set(data.contact.geom[:ncon].ravel().tolist()) if ncon else ()
         measured = rows.measured[i]
@@ -928,10 +931,11 @@ class RerunRecorder(gym.Wrapper):
         def send(path: str, columns) -> None:
             rec.send_columns(self._at(path), indexes=index, columns=columns)
 
-        xpos = rows.xpos[:n]  # (n, bodies, 3)
-        xquat = rows.xquat[:n][:, :, [1, 2, 3, 0]]  # wxyz -> xyzw
+        # Per body (bodies, n, 3 or 4), in the float32 that Rerun stores: one conversion for all bodies.
+        xpos = np.ascontiguousarray(rows.xpos[:n].transpose(1, 0, 2), dtype=np.float32)
+        xquat = np.ascontiguousarray(rows.xquat[:n][:, :, [1, 2, 3, 0]].transpose(1, 0, 2), dtype=np.float32)  # xyzw
         for k, (_, name) in enumerate(self._bodies):
-            send(f"{ROBOT}/{name}", rr.Transform3D.columns(translation=xpos[:, k], quaternion=xquat[:, k]))
+            send(f"{ROBOT}/{name}", rr.Transform3D.columns(translation=xpos[k], quaternion=xquat[k]))
         base = rows.base[:n]  # (n, 7) position, quaternion wxyz
         base_pose = _Poses(base[:, 0], base[:, 1], yaw_from_quat_wxyz(base[:, 3:7]))  # h on the floor, per row
         velocity, command = rows.velocity[:n], rows.command[:n]
