@@ -654,3 +654,41 @@ def test_config_dict_is_plain_data():
     stack = Solo12Env(stack_config=StackConfig()).config_dict()["stack_config"]
     assert stack["latency"] == {"linear": 0.002, "nonlinear": 0.002, "footsteps": 0.006}
     assert stack["gait"]["dt"] == DEFAULT_CONTROL_PERIOD
+
+
+# --- the step's readout of the state -----------------------------------------------------------
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"controller": "footsteps", "pushes": (BasePush(60.0, direction=90.0, start=0.4, duration=0.2),)},
+    ],
+    ids=["joint targets", "footsteps pushed over"],
+)
+def test_readout_is_the_state_as_python_reads_it(kwargs):
+    # What a step reads of the state (C++ when built) equals the Python reference bit for bit at
+    # every step, feet and shanks on the ground and a fall included, and the observation's
+    # sensors are the simulator's readings.
+    from solo_gym.plant import python_readout
+
+    env = make(**kwargs).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    physics = env.physics
+    sl = physics.sensor_slices
+    for _ in range(60):
+        obs, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_dim))
+        assert list(env._plants.readout()) == python_readout(physics, None)
+        sensors = [physics.sensordata_view[s] for s in (sl.imu_quat, sl.imu_gyro, sl.joint_pos, sl.joint_vel)]
+        np.testing.assert_array_equal(obs[:31], np.concatenate(sensors))
+        yaw = np.arctan2(physics.xmat_base_view[3], physics.xmat_base_view[0])
+        np.testing.assert_allclose(info["base_velocity"][:2], rotate(-yaw, physics.qvel_view[:2]), atol=1e-12)
+        if terminated or truncated:
+            break
+    if kwargs:
+        assert info["termination"] == "fall"
+
+
+def rotate(yaw: float, xy: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([c * xy[0] - s * xy[1], s * xy[0] + c * xy[1]])

@@ -190,6 +190,26 @@ def test_regions_near_a_base_pose_in_frame_h_shifted_by_the_map_error():
         fmap.regions_h(base, yaw, map_error=(0.1,))
 
 
+@pytest.mark.parametrize("kind", ["stones", "gaps"])
+def test_regions_are_every_top_meeting_the_window_in_layout_order(kind):
+    # The search by x must find exactly the tops a plain test of every top finds, in the
+    # layout's order, clipped to the window, whatever the pose (before, on and after the field).
+    fmap = FootholdMap.from_terrain(Terrain(kind, seed=3))
+    rects = fmap.layout.rects
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        base = rng.uniform([-6.0, -1.5], [16.0, 1.5])
+        half = float(rng.choice([0.05, 0.3, 0.8, 3.0]))
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        lo, hi = base - half, base + half
+        box = np.concatenate([np.maximum(rects[:, :2], lo), np.minimum(rects[:, 2:], hi)], axis=1)
+        box = box[(box[:, 2] > box[:, 0]) & (box[:, 3] > box[:, 1])]
+        corners = box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) - base
+        c, s = np.cos(yaw), np.sin(yaw)
+        want = corners @ np.array([[c, -s], [s, c]]) + [0.01, -0.02]
+        np.testing.assert_array_equal(fmap.regions_h(base, yaw, (0.01, -0.02), radius=half), want)
+
+
 def test_headline_regions_cover_the_feet_around_the_robot():
     fmap = FootholdMap.from_terrain(Terrain("stones", seed=0))
     regions = fmap.regions_h([2.0, 0.0], 0.0)
