@@ -663,7 +663,8 @@ class RerunRecorder(gym.Wrapper):
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
         self._action_size = int(np.prod(env.action_space.shape))
         self._horizon = int(base.stack.config.mpc.horizon) if self._has_stack else 0
-        self._native_stack = self._native_handle(base.stack) if self._has_stack else None
+        self._stack_seen: Any = None  # the stack whose C++ handle _native_stack is (a copy's env rebuilds it)
+        self._native_stack: Any = None
         self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
         self._last_regions: Any = None  # the foothold regions drawn last (the stack's object, h)
@@ -791,16 +792,16 @@ class RerunRecorder(gym.Wrapper):
         x, y, _, w, qx, qy, qz = self._physics.qpos_view[0:7].tolist()
         return x, y, math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
-    @staticmethod
-    def _native_handle(stack) -> Any:
+    def _native_handle(self, stack) -> Any:
         """Return the C++ stack of a native tick core when the extension writes recorder rows, else None."""
         global _NATIVE
-        impl = getattr(stack.core, "_impl", None)  # controllers.native.stack.NativeTickCore's C++ stack
-        if impl is None:
-            return None
-        if _NATIVE is None:
-            _NATIVE = _native_module()
-        return impl if _NATIVE is not None else None
+        if stack is not self._stack_seen:
+            self._stack_seen = stack
+            impl = getattr(stack.core, "_impl", None)  # controllers.native.stack.NativeTickCore's C++ stack
+            if impl is not None and _NATIVE is None:
+                _NATIVE = _native_module()
+            self._native_stack = impl if _NATIVE is not None else None
+        return self._native_stack
 
     def _advance_reference(self) -> None:
         """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
@@ -830,7 +831,7 @@ class RerunRecorder(gym.Wrapper):
         logged = (self._global_step + 1) % self.every == 0  # (an episode's last step is logged without it)
         rows.has_pending[i] = logged
         if logged:
-            impl = self._native_stack
+            impl = self._native_handle(stack)
             if impl is not None:  # one native call writes the row
                 _NATIVE.recorder_heuristic_row(impl, self._last_command, rows.heuristic, i)
             else:
@@ -890,7 +891,7 @@ class RerunRecorder(gym.Wrapper):
         """Copy the stack's plan after the step (as ``ControlStack.snapshot`` reports it) into row ``i``."""
         rows = self._rows
         row = rows.plan[i]
-        impl = self._native_stack
+        impl = self._native_handle(self._base_env.stack)
         if impl is not None:  # one native call writes the row (PLAN_COLUMNS)
             status = _NATIVE.recorder_plan_row(impl, rows.plan, i, self._horizon)
         else:
