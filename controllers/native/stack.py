@@ -60,7 +60,9 @@ class NativeTickCore:
     def __init__(self, robot: RobotModel, config: StackConfig, optimises_footsteps: bool, reach_limit: float) -> None:
         cfg = self.config = config
         self.robot = robot
-        self._regions: RegionSet | None = None  # the foothold regions held, prepared for the MPC problems
+        # The foothold regions held (polygons), and prepared for the MPC problems built here (on demand).
+        self._polygons: tuple[np.ndarray, ...] | None = None
+        self._regions: RegionSet | None = None
         params = SimpleNamespace(
             tick=cfg.tick,
             mpc_every=cfg.mpc_every,
@@ -94,7 +96,7 @@ class NativeTickCore:
     def reset(self, measurement: Measurement) -> None:
         """Start an episode from the robot standing still at (about) q_init."""
         self._impl.reset(*_measurement(measurement))
-        self._regions = None  # the C++ core drops its regions at a reset too
+        self._polygons = self._regions = None  # the C++ core drops its regions at a reset too
         self._warned_clip = self._warned_qp = False
 
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
@@ -102,15 +104,17 @@ class NativeTickCore:
 
     def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None:
         """Hand the regions over as a padded (R, K, 2) array and R vertex counts (held by the C++ core)."""
-        # The same regions for the MPC problems built here (the footsteps variant's region cost).
-        self._regions = RegionSet(regions, self.config.planner.foothold.inset) if regions else None
+        # The same regions for the MPC problems built here (prepared when one is: the period in
+        # C++ needs none of it).
+        self._polygons, self._regions = regions or None, None
         if regions is None:
             self._impl.set_foothold_regions(None, [])
             return
-        if self._regions is None:  # an empty map: nothing to project onto
-            self._impl.set_foothold_regions(np.zeros((0, 0, 2)), [])
-            return
-        self._impl.set_foothold_regions(self._regions.vertices, self._regions.counts)
+        counts = [len(polygon) for polygon in regions]
+        vertices = np.zeros((len(regions), max(counts, default=0), 2))
+        for i, polygon in enumerate(regions):
+            vertices[i, : counts[i]] = polygon
+        self._impl.set_foothold_regions(vertices, counts)
 
     def foothold_regions(self) -> tuple[np.ndarray, ...] | None:
         """Return the regions the C++ core holds (as set), or None."""
@@ -232,9 +236,15 @@ class NativeTickCore:
         """Build the MPC problem in h at the ground in C++ with the footstep residual ``residual_xy``."""
         x0, x_ref, contacts, footholds = self._impl.mpc_problem_with(np.asarray(residual_xy, dtype=float))
         problem = MPCProblem(
-            x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds.reshape(-1, N_LEGS, 3), regions=self._regions
+            x0=x0, x_ref=x_ref, contacts=contacts, footholds=footholds.reshape(-1, N_LEGS, 3), regions=self._prepared()
         )
         return problem, contacts
+
+    def _prepared(self) -> RegionSet | None:
+        """The held regions prepared for an MPC problem (None: no map, or an empty one)."""
+        if self._regions is None and self._polygons is not None:
+            self._regions = RegionSet(self._polygons, self.config.planner.foothold.inset)
+        return self._regions
 
     def record_solve(self, solution: MPCSolution) -> None:
         self._impl.record_solve(
