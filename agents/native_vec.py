@@ -79,14 +79,11 @@ class RandomisedVecEnv(BatchVecEnv):
         self.rewards = [None if reward_factory is None else reward_factory() for _ in seeds]
         self._rngs = [np.random.default_rng(seed) for seed in seeds]
         self._threads = threads
-        self._vec = None
+        self._vec = None  # built at the first reset, from the first episodes' worlds
         self._keys: list[tuple | None] = [None] * len(seeds)
         self._last_obs = np.zeros((len(seeds), FOOTSTEP_OBS_DIM))
         self._actions = None
         super().__init__(len(seeds), *footstep_spaces())
-        # Built here (not inside the learner's first reset) for the first episodes the seeds draw
-        # (a reseed at reset rebuilds only the envs whose ground or limits then differ).
-        self._build([sample_episode(np.random.default_rng(seed), config) for seed in seeds])
 
     def set_seeds(self, seeds: list[int | None]) -> None:
         """Reseed the envs' generators at the next reset, env i with ``seeds[i]`` (``seed()``, one seed per env)."""
@@ -134,6 +131,8 @@ class RandomisedVecEnv(BatchVecEnv):
             if seed is not None:
                 self._rngs[i] = np.random.default_rng(seed)
         episodes = [sample_episode(rng, self.config) for rng in self._rngs]
+        if self._vec is None:
+            self._build(episodes)
         infos = [self._restart(i, episode)[1] for i, episode in enumerate(episodes)]
         self.reset_infos = infos
         self._reset_seeds()

@@ -669,6 +669,20 @@ def _progress_callback(total: int):
     return Progress()
 
 
+def _clock_callback(clock: dict):
+    """Note in ``clock["start"]`` when the learner starts collecting (its envs built and reset)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Clock(BaseCallback):
+        def _on_training_start(self) -> None:
+            clock["start"], clock["steps"] = time.perf_counter(), self.model.num_timesteps
+
+        def _on_step(self) -> bool:
+            return True
+
+    return Clock()
+
+
 def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
     """Return a new PPO model for ``venv`` with the footstep actor/critic."""
     _, sb3 = require_rl()
@@ -1041,7 +1055,9 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     # A resumed segment logs beside the first one (SB3 would truncate progress.csv).
     log_dir = os.path.join(out, "logs", *(() if checkpoint is None else (f"resumed_{done_before}",)))
     model.set_logger(configure(log_dir, ["csv", "tensorboard"]))
+    clock: dict = {}
     callbacks = [
+        _clock_callback(clock),
         _reward_term_callback(),
         *([_critic_warmup_callback(config.critic_warmup)] if config.critic_warmup > 0 else []),
         _checkpoint_callback(config, out),
@@ -1059,7 +1075,8 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     except KeyboardInterrupt:  # Ctrl-C / SIGINT: keep what was learnt (the policy of the last update)
         interrupted = True
         logger.warning("interrupted at %d steps: saving the current policy", model.num_timesteps)
-    wall = time.perf_counter() - start
+    end = time.perf_counter()
+    wall = end - start
     save_checkpoint(model, venv, config, checkpoint_path(out, model.num_timesteps))
     save_policy(model, os.path.join(out, POLICY_FILE), policy_meta(config, venv, model), base=base)
     try:
@@ -1072,6 +1089,8 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         "timesteps_done": int(model.num_timesteps),
         "wall_time_s": wall,
         "fps": (model.num_timesteps - done_before) / wall if wall > 0 else 0.0,
+        # From the first rollout on (the envs built and reset first: a one-time cost).
+        "fps_collecting": (model.num_timesteps - clock["steps"]) / (end - clock["start"]) if clock else 0.0,
         "interrupted": interrupted,
         "resumed_from": None if checkpoint is None else done_before,
     }

@@ -14,14 +14,16 @@
   episodes, its reward and base policy): env steps/s of PPO's batched native vector env
   (``train --envs 8 --threads T``, random actions) against T independent one-worker training
   envs in as many processes at once (``--steps`` each), and PPO training steps/s on it
-  (``--ppo-steps``, the batched env alone timed over as many), T = 1, 2, each the best of
+  (``--ppo-steps``, updates included, from the first rollout on: the envs built and reset first,
+  as the batched env alone, timed over as many steps), T = 1, 2, each the best of
   ``--repeats`` interleaved rounds;
 - ``--step-times`` (alone): the distribution of that batched env's vector step time (median, p90,
   p99, max, ms) over ``--steps`` vector steps on 2 threads, the steps with an episode restart (a
   new world: friction, payload, noise, maybe a rebuilt env) apart from those without, the restart
   overlapping the other envs' ticks, against the restarts run after the batch (as before the
-  pool reported its tasks as they finish); and the same for plain autoresets of
-  ``NativeVectorEnv`` (no world change).
+  pool reported its tasks as they finish; the same episodes, so the same steps restart: the
+  paired ratio of their times); the envs stepped in turn; and the same for plain autoresets of
+  ``NativeVectorEnv`` (no world change; episodes of 1 to 1.7 s, one env restarting at a time).
 
 The machine it runs on is shared and noisy: compare ratios from one run.
 
@@ -143,7 +145,8 @@ def native_vector_rates(steps: int, ppo_steps: int, repeats: int = 1) -> dict[st
                 progress=False,
                 **PPO_LINEAR,
             )
-            ppo = train(config, f"{tmp}/ppo{threads}_{r}")["fps"]
+            # From its first rollout on: the batched env alone is timed built and reset, as here.
+            ppo = train(config, f"{tmp}/ppo{threads}_{r}")["fps_collecting"]
             for key, value in (
                 (f"training_env_processes_steps_per_s_{threads}", processes),
                 (f"native_vector_env_{VECTOR_N}_envs_steps_per_s_{threads}_threads", vector),
@@ -171,17 +174,26 @@ def _percentiles(seconds: list[float]) -> dict[str, float]:
     return {"n": len(ms), "median": q[0], "p90": q[1], "p99": q[2], "max": float(ms.max())}
 
 
-def _timed_steps(step, n_envs: int, steps: int) -> dict[str, dict[str, float]]:
-    """Time ``steps`` calls of ``step(actions) -> restarts``; split them by whether the step restarted an env."""
+def _timed_steps(steppers: dict, n_envs: int, steps: int) -> dict[str, dict]:
+    """Time ``steps`` calls of each ``step(actions) -> restarted`` of ``steppers``, interleaved (each
+    vector step of one, then of the next, in turn: the machine's speed moves alike for all); return
+    each one's step times split by whether the step restarted an env, and the raw times."""
     rng = np.random.default_rng(0)
-    plain, restarting = [], []
-    for _ in range(steps):
+    names = list(steppers)
+    times = {name: [] for name in names}
+    restarted = {name: [] for name in names}
+    for k in range(steps):
         actions = rng.uniform(-0.2, 0.2, (n_envs, 8))
-        start = time.perf_counter()
-        restarts = step(actions)
-        seconds = time.perf_counter() - start
-        (restarting if restarts else plain).append(seconds)
-    return {"no_restart": _percentiles(plain), "restart": _percentiles(restarting)}
+        for name in names[k % len(names) :] + names[: k % len(names)]:
+            start = time.perf_counter()
+            restarts = steppers[name](actions)
+            times[name].append(time.perf_counter() - start)
+            restarted[name].append(bool(restarts))
+    out = {}
+    for name in names:
+        t, r = np.array(times[name]), np.array(restarted[name])
+        out[name] = {"no_restart": _percentiles(t[~r]), "restart": _percentiles(t[r]), "_times": t, "_restarted": r}
+    return out
 
 
 def step_time_distribution(steps: int, threads: int = 2) -> dict[str, object]:
@@ -189,49 +201,68 @@ def step_time_distribution(steps: int, threads: int = 2) -> dict[str, object]:
     from agents.ppo import TrainConfig, batched_env
     from solo_gym.vector import NativeVectorEnv
 
-    out: dict[str, object] = {"n_envs": VECTOR_N, "threads": threads}
     config = TrainConfig(timesteps=1, envs=VECTOR_N, threads=threads, **PPO_LINEAR)
-    for name in ("new_world_restarts_overlapped", "new_world_restarts_after_batch"):
-        venv = batched_env(config, [1000 * i for i in range(VECTOR_N)])
-        venv.reset()
-        if name.endswith("after_batch"):
-            # The old order: every env's step closed first, then the ended ones restarted, one by
-            # one, the pool idle (the env's restart is deferred to after its step_wait).
-            restart, ended = venv._restart, []
+    seeds = [1000 * i for i in range(VECTOR_N)]
+    overlapped, after = batched_env(config, seeds), batched_env(config, seeds)  # the same episodes
+    overlapped.reset()
+    after.reset()
+    # The old order: every env's step closed first, then the ended ones restarted one by one, the
+    # pool idle (the env's restart deferred to after its step_wait).
+    restart, ended = after._restart, []
 
-            def step(actions, venv=venv, restart=restart, ended=ended):
-                venv._restart = lambda i, episode=None: (ended.append(i), (venv._last_obs[i], {}))[1]
-                try:
-                    _, _, dones, _ = venv.step(actions)
-                finally:
-                    venv._restart = restart
-                for i in ended:
-                    _, venv.reset_infos[i] = restart(i)
-                ended.clear()
-                return dones.any()
+    def step_after(actions):
+        after._restart = lambda i, episode=None: (ended.append(i), (after._last_obs[i], {}))[1]
+        try:
+            _, _, dones, _ = after.step(actions)
+        finally:
+            after._restart = restart
+        for i in ended:
+            _, after.reset_infos[i] = restart(i)
+        ended.clear()
+        return dones.any()
 
-        else:
-
-            def step(actions, venv=venv):
-                return venv.step(actions)[2].any()
-
-        out[name] = _timed_steps(step, VECTOR_N, steps)
-        venv.close()
-    # Plain autoresets (the same world), episodes of 1 s to restart often.
+    # Plain autoresets (the same world), episodes of 1 to 1.7 s to restart often, one env at a time.
     vec = NativeVectorEnv(
-        VECTOR_N, threads=threads, controller="linear", observation="footstep", lean_info=True, episode_duration=1.0
+        VECTOR_N,
+        threads=threads,
+        env_kwargs=[{"episode_duration": 1.0 + 0.1 * i} for i in range(VECTOR_N)],
+        controller="linear",
+        observation="footstep",
+        lean_info=True,
     )
     vec.reset(seed=0)
-    ended = np.zeros(VECTOR_N, dtype=bool)  # the envs the next step restarts (Gymnasium's autoreset)
+    next_restarts = np.zeros(VECTOR_N, dtype=bool)  # Gymnasium's autoreset: the step after the end
 
     def step_plain(actions):
-        restarts = ended.any()
+        restarts = next_restarts.any()
         _, _, terminated, truncated, _ = vec.step(actions)
-        ended[:] = terminated | truncated
+        next_restarts[:] = terminated | truncated
         return restarts
 
-    out["same_world_autoresets"] = _timed_steps(step_plain, VECTOR_N, steps)
-    vec.close()
+    timed = _timed_steps(
+        {
+            "new_world_restarts_overlapped": lambda actions: overlapped.step(actions)[2].any(),
+            "new_world_restarts_after_batch": step_after,
+            "same_world_autoresets": step_plain,
+        },
+        VECTOR_N,
+        steps,
+    )
+    for env in (overlapped, after, vec):
+        env.close()
+    a, b = timed["new_world_restarts_overlapped"], timed["new_world_restarts_after_batch"]
+    if np.array_equal(a["_restarted"], b["_restarted"]):  # the same episodes: the same steps restart
+        ratio = a["_times"] / b["_times"]
+        r = a["_restarted"]
+        paired = {
+            "restart_steps_median": float(np.median(ratio[r])) if r.any() else None,
+            "no_restart_steps_median": float(np.median(ratio[~r])),
+        }
+    else:
+        paired = None
+    out: dict[str, object] = {"n_envs": VECTOR_N, "threads": threads}
+    out |= {name: {k: v for k, v in d.items() if not k.startswith("_")} for name, d in timed.items()}
+    out["overlapped_over_after_batch_paired"] = paired
     return out
 
 

@@ -254,9 +254,14 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     env, nothing stepped), opens each env's step in Python (push, residual, commands, plant),
     runs all their ticks -- physics, tick blocks and the MPC period, linear or DDP -- on a C++
     thread pool of ``threads`` threads with the GIL released (``controllers.native.stack.
-    StepPool``), then closes each env's step in Python (observation, reward, ``info``). An env
+    StepPool``), and closes each env's step in Python (observation, reward, ``info``) as soon as
+    its ticks are done, while the pool runs the others' (the calling thread is one of the pool's,
+    running ticks between two closings). The envs whose episode ended restart meanwhile: the
+    settling before a gait starts is MuJoCo stepping, which releases the GIL, so a reset runs
+    beside the others' ticks (several on ``threads`` Python threads), and :meth:`step_each` lets a
+    caller restart an env (:meth:`reset_at`, a new world) as soon as its step is closed. An env
     whose step is not one native call (a ``measurement_hook``, a ``foothold_map``, a plug-in MPC
-    variant) steps in Python in the same call, before the pool runs the others.
+    variant) steps in Python in the same call, before the pool starts the others.
 
     Thread safety: every env owns its MuJoCo data (``Physics``), its stack's pinocchio data and
     OSQP/DDP workspaces; the pinocchio model they share is immutable, and no pool thread touches

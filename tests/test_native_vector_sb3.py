@@ -106,8 +106,8 @@ def test_bench_agents_step_times_smoke():
 
     run = run_script("bench_agents.py", "--step-times", "--steps", "60")
     out = json.loads(run.stdout)
-    autoresets = out["same_world_autoresets"]  # 1 s episodes: 50 steps, then every env restarts
-    assert autoresets["no_restart"]["n"] + autoresets["restart"]["n"] == 60 and autoresets["restart"]["n"] == 1
+    autoresets = out["same_world_autoresets"]  # episodes of 50 + 5 i steps: env 0 restarts at step 51, env 1 at 56
+    assert autoresets["no_restart"]["n"] == 58 and autoresets["restart"]["n"] == 2
     for name in ("new_world_restarts_overlapped", "new_world_restarts_after_batch"):
         times = out[name]["no_restart"]
         assert times["n"] > 0 and 0 < times["median"] <= times["p90"] <= times["p99"] <= times["max"]
