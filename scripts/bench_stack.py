@@ -5,10 +5,12 @@
 
 Runs the paper's "straight" scenario once per variant and backend (estimator in the loop, zero
 action) pinned to one core, and, in the same run, bare ``mj_step`` of the same model as the
-reference. ``--repeats R`` (default 3) runs R interleaved rounds: the tables are the fastest
-episode's; the ratios to the work ceiling are the median of the rounds' (each from per-step
-medians and a bare ``mj_step`` measured just before its episode), which filters out other
-processes' load. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the
+reference; the ratios to the work ceiling take the episode's own mj_steps (timed from each
+step's start state after the episode: a trot's two stance feet make them cheaper than the
+standing robot's, whose ceiling is printed as "ratio, standing"). ``--repeats R`` (default 3)
+runs R interleaved rounds: the tables are the fastest episode's; the ratios are the median of
+the rounds' (each from per-step medians in thread CPU time), which filters out other processes'
+load. Besides ``python`` and ``native``, ``--backends`` takes ``native-noise`` (the
 native backend with :data:`NOISE` on the sensors) and ``native-pympc`` (the native stack with the
 Python MPC of the linear variant, :class:`controllers.mpc.linear.LinearMPC`, instead of its native
 solve). Tick blocks are those of the last tick of each env step (not an MPC tick); "env tick" is
@@ -81,6 +83,23 @@ def bare_step_time(n: int = 5000, clock=time.perf_counter) -> float:
     return float(np.median(times))
 
 
+def episode_step_time(model: mujoco.MjModel, states: list[np.ndarray], n: int, samples: int = 200) -> float:
+    """Median thread CPU seconds of one plain mj_step over ``n`` steps from each of (up to ``samples`` of) ``states``.
+
+    The bare physics of the episode itself: a trot has two feet on the ground, fewer contacts
+    than the standing robot of :func:`bare_step_time` (whose mj_step costs about a third more).
+    """
+    data = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    times = []
+    for state in states[:: max(1, len(states) // samples)]:
+        mujoco.mj_setState(model, data, state, spec)
+        start = time.thread_time()
+        mujoco.mj_step(model, data, n)
+        times.append((time.thread_time() - start) / n)
+    return float(np.median(times))
+
+
 def run_variant(variant: str, setup: str, duration: float) -> dict:
     backend, noise, python_mpc = SETUPS[setup]
     env = gym.make(
@@ -101,8 +120,17 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
     ticks_per_step = env.unwrapped.ticks_per_step
     ticks = {b: [] for b in BLOCKS}
     solves, iterations, env_tick, step_walls, step_cpus = [], [], [], [], []
+    physics = env.unwrapped.physics
+    spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    states = []  # each step's start state: its bare mj_steps are timed from it after the episode
+    aside = 0.0  # seconds spent taking them (not the episode's)
     start = time.perf_counter()
     while True:
+        taken = time.perf_counter()
+        state = np.empty(mujoco.mj_stateSize(physics.model, spec))
+        mujoco.mj_getState(physics.model, physics.data, state, spec)
+        states.append(state)
+        aside += time.perf_counter() - taken
         step_start, step_cpu = time.perf_counter(), time.thread_time()
         _, _, terminated, truncated, info = env.step(np.zeros(8))
         step_wall = time.perf_counter() - step_start
@@ -115,7 +143,9 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         step_walls.append(step_wall)
         if terminated or truncated:
             break
-    wall = time.perf_counter() - start
+    wall = time.perf_counter() - start - aside
+    n_physics = ticks_per_step * env.unwrapped.substeps_per_tick
+    bare_walk = episode_step_time(physics.model, states, n_physics)
     env.close()
     return {
         "sim_time": info["time"],
@@ -126,6 +156,7 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         "solve": np.array(solves),
         "step_wall": np.array(step_walls),
         "step_cpu": np.array(step_cpus),
+        "bare_walk": bare_walk,
         "iterations": np.array(iterations),
         "steps": len(solves),
         "ticks_per_step": ticks_per_step,
@@ -439,7 +470,7 @@ def main() -> None:
             for b in backends:
                 bare_now = bare_step_time(2000, time.thread_time)  # the machine's speed at this episode
                 r = run_variant(variant, b, args.duration)
-                ratios[b].append(ceiling_ratios(r, bare_now))
+                ratios[b].append((*ceiling_ratios(r, r["bare_walk"]), ceiling_ratios(r, bare_now)[0]))
                 if b not in results or r["wall"] < results[b]["wall"]:
                     results[b] = r
         first = next(iter(results.values()))
@@ -471,7 +502,7 @@ def main() -> None:
         )
         # The work ceiling of an env step (ceiling_ratios): the ratio of each round, their median
         # printed, their range after it; the rest of the step is glue.
-        work = {b: _work_per_step(r, bare) for b, r in results.items()}
+        work = {b: _work_per_step(r, r["bare_walk"]) for b, r in results.items()}
         print(
             f"  {'work ceiling RTF':<16}"
             + "".join(f"  {r['ticks_per_step'] * StackConfig().tick / work[b]:>18.2f}" for b, r in results.items())
@@ -484,6 +515,8 @@ def main() -> None:
         )
         print(f"  {'glue share':<16}" + "".join(f"  {1 - median[b][0]:>17.1%} " for b in backends))
         print(f"  {'ratio, mean solve':<16}" + "".join(f"  {median[b][1]:>18.3f}" for b in backends))
+        # With the standing robot's mj_step as the bare physics (the ceiling before the episode's own).
+        print(f"  {'ratio, standing':<16}" + "".join(f"  {median[b][2]:>18.3f}" for b in backends))
     if args.field and native.AVAILABLE:
         print_field_share(args.variants.split(","), args.duration, args.repeats)
 
@@ -491,14 +524,15 @@ def main() -> None:
 def ceiling_ratios(r: dict, bare: float) -> tuple[float, float]:
     """Return an episode's ratio of its env step's work ceiling to its wall clock, with the median and the mean solve.
 
-    The work ceiling of an env step: its bare mj_steps (``bare`` s each, measured just before the
-    episode), its tick blocks (median of the tick's total, MPC ticks aside) and its MPC solve; the
-    rest of the step is glue (Python around the native calls, the plant's sensor reading and PD,
-    info) -- the share the native seam is meant to remove. The step's time is the median of
-    (step - its solve) plus the solve statistic, steps and bare mj_steps timed in this thread's CPU
-    time (the time other processes hold the core is not counted): robust to other processes'
-    load (its cache misses stay) and to the solve's spread (which is solver work, not glue). With
-    the mean solve, a solve's varying iterations (the footsteps DDP's most) count as work in both.
+    The work ceiling of an env step: its bare mj_steps (``bare`` s each: the episode's own,
+    :func:`episode_step_time`, or the standing robot's measured just before it), its tick blocks
+    (median of the tick's total, MPC ticks aside) and its MPC solve; the rest of the step is glue
+    (Python around the native calls, the plant's sensor reading and PD, info) -- the share the
+    native seam is meant to remove. The step's time is the median of (step - its solve) plus the
+    solve statistic, steps and bare mj_steps timed in this thread's CPU time (the time other
+    processes hold the core is not counted): robust to other processes' load (its cache misses
+    stay) and to the solve's spread (which is solver work, not glue). With the mean solve, a
+    solve's varying iterations (the footsteps DDP's most) count as work in both.
     """
     rest = float(np.median(r["step_cpu"] - r["solve"]))
     out = []
