@@ -451,13 +451,17 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                     raised.append(ValueError(f"env {i}: {err}"))
                     pending[i] = None  # left mid-step, as the single env's step leaves it when it raises
                     in_batch.add(i)  # not reset either
-        if batch:
-            self._pool.start(
-                [self.envs[i].stack.core for i in batch],
-                [pending[i].ticks.plant.capsule for i in batch],
-                [pending[i].ticks.commands for i in batch],
-            )
-        self._in_pool = set(batch)
+        tasks = (
+            [self.envs[i].stack.core for i in batch],
+            [pending[i].ticks.plant.capsule for i in batch],
+            [pending[i].ticks.commands for i in batch],
+        )
+        finished = None
+        if batch and self.threads == 1:  # nothing to run beside: the whole batch in one call
+            finished = [(k, *result) for k, result in enumerate(self._pool.run_plant_ticks(*tasks))]
+        elif batch:
+            self._pool.start(*tasks)
+        self._in_pool = set(batch) if finished is None else set()
         resets: dict[int, Future] = {}
         try:
             # While the pool runs: the ended episodes restart (autoreset: the step after an
@@ -468,7 +472,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                 if i not in in_batch and pending[i] is not None:
                     self._close_step(i, pending[i], errors.get(i), hand)
             while batch:
-                done = self._pool.wait()
+                done = self._pool.wait() if finished is None else finished
                 if not done:
                     break
                 for k, _, _, kind, message in done:
@@ -481,13 +485,15 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                         raised.append(cls(f"env {i}: {message}"))
                     else:
                         self._close_step(i, pending[i], None, hand)
+                if finished is not None:
+                    break
             for i in restarting:
                 obs_i, info = resets[i].result()
                 self._autoreset[i] = False
                 self._elapsed[i] = 0
                 hand(i, obs_i, 0.0, False, False, info)
         finally:
-            while batch and self._pool.wait():  # an error above: the pool's envs done before it goes up
+            while batch and finished is None and self._pool.wait():  # an error above: the pool's envs done first
                 pass
             for future in resets.values():  # and the resets
                 future.exception()

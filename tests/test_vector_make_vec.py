@@ -85,10 +85,11 @@ def test_the_vector_entry_point_says_which_mode_vectorises_other_envs():
         )
 
 
-def test_step_each_restarts_an_env_in_its_callback_and_an_error_there_leaves_the_env_usable():
+@pytest.mark.parametrize("threads", [1, 2])  # 1: the batch in one call, then the callbacks
+def test_step_each_restarts_an_env_in_its_callback_and_an_error_there_leaves_the_env_usable(threads):
     from solo_gym.vector import NativeVectorEnv
 
-    vec = NativeVectorEnv(3, threads=2, autoreset_mode="disabled", **COMMON)
+    vec = NativeVectorEnv(3, threads=threads, autoreset_mode="disabled", **COMMON)
     single = gym.make(solo_gym.ENV_ID, **COMMON, friction=0.6)
     try:
         vec.reset(seed=0)
