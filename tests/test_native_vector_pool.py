@@ -46,15 +46,18 @@ def _step_alike(vec, singles, steps: int, rng) -> int:
     return resets
 
 
+@pytest.mark.parametrize("threads", [1, 2])  # 2: steps closed and resets run beside the others' ticks
 @pytest.mark.parametrize("variant", ["linear", "nonlinear"])
-def test_env_i_seeded_s_is_the_single_native_env_seeded_s_through_resets(variant):
+def test_env_i_seeded_s_is_the_single_native_env_seeded_s_through_resets(variant, threads):
     # Per-env options (a push, sensor noise) and autoresets; more envs than threads.
     per_env = [{}, {"pushes": (BasePush(25.0, start=0.2),)}, {"sensor_noise": SensorNoise(seed=3)}]
     common = {**COMMON, "controller": variant}
     # 0.02-s env steps: episodes of 15 (linear) and 10 (DDP) steps, ended by their time limit.
     common["episode_duration"] = 0.3 if variant == "linear" else 0.2
     steps = 40 if variant == "linear" else 25
-    vec = _vector(3, threads=2, env_kwargs=per_env, controller=variant, episode_duration=common["episode_duration"])
+    vec = _vector(
+        3, threads=threads, env_kwargs=per_env, controller=variant, episode_duration=common["episode_duration"]
+    )
     singles = [gym.make(solo_gym.ENV_ID, backend="native", **common, **kw) for kw in per_env]
     try:
         obs, _ = vec.reset(seed=7)
