@@ -88,7 +88,7 @@ def make_mpc(variant: str, config: MPCConfig, body: CentroidalBody, backend: str
     "python": the reference solvers (OSQP through its Python wrapper, the numpy DDP);
     "native": the same QP and DDP in C++ (:class:`controllers.native.linear_mpc.NativeLinearMPC`,
     :class:`controllers.native.nonlinear_mpc.NativeNonlinearMPC` and ``NativeFootstepsMPC``, whose
-    whole period a native tick core runs; a DDP variant given another ``backend`` option keeps
+    whole period a native tick core runs; a DDP variant given another ``solver`` option keeps
     its Python period). A registered variant (:func:`controllers.mpc.register`) is its own class
     on both: the native tick core then leaves its period to the stack's Python period.
     ``options`` go to the variant's constructor.
@@ -101,23 +101,23 @@ def make_mpc(variant: str, config: MPCConfig, body: CentroidalBody, backend: str
         from controllers.native.linear_mpc import NativeLinearMPC
 
         return NativeLinearMPC(config, body.mass, body.inertia, **options)
-    if backend == "native" and variant in ("nonlinear", "footsteps") and options.get("backend", "native") == "native":
+    if backend == "native" and variant in ("nonlinear", "footsteps") and options.get("solver", "native") == "native":
         from controllers.native.nonlinear_mpc import NativeFootstepsMPC, NativeNonlinearMPC
 
         cls = NativeNonlinearMPC if variant == "nonlinear" else NativeFootstepsMPC
         return cls.from_body(config, body, **options)
-    if variant in ("nonlinear", "footsteps") and "backend" not in options:
-        options["backend"] = "native" if backend == "native" else "numpy"
+    if variant in ("nonlinear", "footsteps") and "solver" not in options:
+        options["solver"] = "native" if backend == "native" else "numpy"
     return build_variant(variant, config, body, **options)
 
 
 def make_ddp(solver_config):
-    """Return the C++ DDP (:class:`controllers.native.ddp.NativeDDP`) for a DDP variant's ``backend="native"``."""
+    """Return the C++ DDP (:class:`controllers.native.ddp.NativeDDP`) for a DDP variant's ``solver="native"``."""
     from controllers.native.ddp import NativeDDP
 
     return NativeDDP(solver_config)
 
 
-def default_ddp_backend() -> str:
-    """Return the DDP of ``backend=None``: "native" when the default stack backend is, else "numpy"."""
+def default_ddp_solver() -> str:
+    """Return the DDP of ``solver=None``: "native" when the default stack backend is, else "numpy"."""
     return "native" if resolve_backend(None) == "native" else "numpy"

@@ -8,15 +8,15 @@ footholds come from the stack's Raibert planner (paper eq. 11). Every problem is
 the horizontal frame of its solve instant (base xy at the origin, yaw 0), as the stack does.
 
 Usage: ``python scripts/bench_mpc_variants.py [--solves 100] [--speed 0.5] [--variants nonlinear
-footsteps] [--backend numpy native crocoddyl] [--regions]``. The first solve (cold start) is
+footsteps] [--solver numpy native crocoddyl] [--regions]``. The first solve (cold start) is
 reported apart; "ddp" is the solver call alone (the rest of a solve is the Python set-up: OCP,
-warm start). With more than one backend a table sets their medians side by side, as ratios to
+warm start). With more than one solver a table sets their medians side by side, as ratios to
 the first one (default: numpy and, when the extension is built, native).
 
 ``--regions`` times the footsteps MPC's foothold-region cost instead: the trot crosses a field of
 20 cm stones (6 cm gaps, the stones scenario's), its footholds projected onto the stones near the
 robot and each problem carrying them (the stack's foothold map); the problems of that walk are
-then solved twice per backend, with and without their regions (two MPCs, solves interleaved so
+then solved twice per solver, with and without their regions (two MPCs, solves interleaved so
 that the machine's load falls on both alike), and the median solve times compared. There
 "native" is the stack's native footsteps MPC (the whole period in C++), numpy the reference
 class.
@@ -45,7 +45,7 @@ from controllers.robot import RobotModel
 LINVEL_NOISE = 0.01  # metres/second, standard deviation per solve
 ANGVEL_NOISE = 0.02  # radians/second, standard deviation per solve
 VARIANTS = ("nonlinear", "footsteps")
-BACKENDS = ("numpy", "native", "crocoddyl")
+SOLVERS = ("numpy", "native", "crocoddyl")
 
 
 STONE = 0.2  # metres, side of the stones of --regions
@@ -131,12 +131,12 @@ class ClosedLoopTrot:
         self.feet_world[landing] = footholds[1, landing, 0:2] + origin[:2]
 
 
-def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot: RobotModel) -> dict:
+def run(variant: str, solver: str, solves: int, speed: float, seed: int, robot: RobotModel) -> dict:
     """Run ``solves`` receding-horizon solves of ``variant``; return timing, iterations, tracking."""
     config = MPCConfig()
     rng = np.random.default_rng(seed)
     body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
-    mpc = make_mpc(variant, config, body, backend=backend)
+    mpc = make_mpc(variant, config, body, solver=solver)
     ddp_times = _time_solver_calls(mpc)
     loop = ClosedLoopTrot(config, robot, speed)
     cpu: list[float] = []  # process CPU time per solve (less sensitive to other load on a shared machine)
@@ -144,7 +144,7 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
     statuses: dict[str, int] = {}
     fz_low, cone = 0.0, 0.0
     last = None
-    for step in tqdm(range(solves), desc=f"{variant}/{backend}", leave=False):
+    for step in tqdm(range(solves), desc=f"{variant}/{solver}", leave=False):
         problem, origin = loop.problem(step)
         cpu_start = time.process_time()
         sol = mpc.solve(problem)
@@ -194,11 +194,11 @@ def run(variant: str, backend: str, solves: int, speed: float, seed: int, robot:
 
 
 def mapped_problems(solves: int, speed: float, seed: int, robot: RobotModel) -> list[MPCProblem]:
-    """Return the problems of a footsteps trot (numpy backend) across the stones of :func:`stones_map`."""
+    """Return the problems of a footsteps trot (numpy solver) across the stones of :func:`stones_map`."""
     config = MPCConfig()
     rng = np.random.default_rng(seed)
     body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
-    mpc = make_mpc("footsteps", config, body, backend="numpy")
+    mpc = make_mpc("footsteps", config, body, solver="numpy")
     loop = ClosedLoopTrot(config, robot, speed, field=stones_map())
     problems, last = [], None
     for step in tqdm(range(solves), desc="stones walk", leave=False):
@@ -213,17 +213,17 @@ def mapped_problems(solves: int, speed: float, seed: int, robot: RobotModel) -> 
     return problems
 
 
-def run_regions(backend: str, problems: list[MPCProblem], robot: RobotModel) -> dict:
+def run_regions(solver: str, problems: list[MPCProblem], robot: RobotModel) -> dict:
     """Solve ``problems`` in sequence with and without their regions (two MPCs, interleaved); return the medians."""
     body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, PlannerConfig().shoulders_xy)
     # "native": the stack's native solver (the whole period in C++: OCP, warm start, DDP); the
     # others the reference class with that DDP.
-    options = {"stack_backend": "native"} if backend == "native" else {"backend": backend}
+    options = {"stack_backend": "native"} if solver == "native" else {"solver": solver}
     mpcs = {mode: make_mpc("footsteps", MPCConfig(), body, **options) for mode in ("without", "with")}
     wall: dict[str, list[float]] = {"without": [], "with": []}
     cpu: dict[str, list[float]] = {"without": [], "with": []}
     iterations: dict[str, list[int]] = {"without": [], "with": []}
-    for problem in tqdm(problems, desc=f"regions/{backend}", leave=False):
+    for problem in tqdm(problems, desc=f"regions/{solver}", leave=False):
         for mode, mpc in mpcs.items():
             p = problem if mode == "with" else dataclasses.replace(problem, regions=None)
             start, cpu_start = time.perf_counter(), time.process_time()
@@ -245,7 +245,7 @@ def run_regions(backend: str, problems: list[MPCProblem], robot: RobotModel) -> 
 
 
 def main_regions(args, robot: RobotModel) -> dict[str, dict]:
-    """``--regions``: the footsteps MPC's solve with and without the foothold regions, per backend."""
+    """``--regions``: the footsteps MPC's solve with and without the foothold regions, per solver."""
     print(
         f"Footsteps MPC with and without foothold regions, {args.solves} problems of a trot at {args.speed} m/s "
         f"across {100 * STONE:.0f} cm stones, {platform.processor()}"
@@ -254,14 +254,14 @@ def main_regions(args, robot: RobotModel) -> dict[str, dict]:
     regions = [len(p.regions.counts) for p in problems]
     print(f"    regions per problem: median {np.median(regions):.0f}, max {max(regions)}")
     results = {}
-    for backend in args.backend:
-        if backend == "crocoddyl":
-            print("[crocoddyl] skipped: the crocoddyl backend has no foothold-region cost")
+    for solver in args.solver:
+        if solver == "crocoddyl":
+            print("[crocoddyl] skipped: the crocoddyl solver has no foothold-region cost")
             continue
-        res = results[backend] = run_regions(backend, problems, robot)
+        res = results[solver] = run_regions(solver, problems, robot)
         a, b = res["without"], res["with"]
         print(
-            f"[footsteps/{backend}] median warm solve ms: without regions {a['median_ms']:.3f}, with "
+            f"[footsteps/{solver}] median warm solve ms: without regions {a['median_ms']:.3f}, with "
             f"{b['median_ms']:.3f}: x{res['ratio']:.2f} (CPU {a['cpu_median_ms']:.3f} vs {b['cpu_median_ms']:.3f}: "
             f"x{res['cpu_ratio']:.2f}); iterations mean {a['iter_mean']:.2f} vs {b['iter_mean']:.2f}"
         )
@@ -280,19 +280,26 @@ def _max_shoulder_distance(mpc: FootstepsMPC, sol, problem: MPCProblem) -> float
 
 
 def main(argv: list[str] | None = None) -> dict[str, dict]:
-    """Parse arguments, run each variant and backend, print a summary."""
+    """Parse arguments, run each variant and solver, print a summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--solves", type=int, default=100, help="receding-horizon solves per variant")
     parser.add_argument("--speed", type=float, default=0.5, help="forward velocity reference, m/s")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
-    parser.add_argument("--backend", nargs="+", choices=BACKENDS, default=None, help="default: numpy native")
+    parser.add_argument(
+        "--solver",
+        "--backend",
+        nargs="+",
+        choices=SOLVERS,
+        default=None,
+        help="default: numpy native (--backend: the old spelling)",
+    )
     parser.add_argument(
         "--regions", action="store_true", help="time the footsteps MPC with and without foothold regions"
     )
     args = parser.parse_args(argv)
-    if args.backend is None:
-        args.backend = ["numpy", "native"] if native_ddp.AVAILABLE else ["numpy"]
+    if args.solver is None:
+        args.solver = ["numpy", "native"] if native_ddp.AVAILABLE else ["numpy"]
     if args.solves < 2:
         parser.error(f"--solves must be >= 2, got {args.solves}")
     robot = RobotModel.load()
@@ -301,13 +308,13 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
     print(f"DDP MPC variants, {args.solves} solves, trot at {args.speed} m/s, {platform.processor()}")
     results = {}
     for variant in args.variants:
-        for backend in args.backend:
+        for solver in args.solver:
             start = time.perf_counter()
-            res = run(variant, backend, args.solves, args.speed, args.seed, robot)
+            res = run(variant, solver, args.solves, args.speed, args.seed, robot)
             wall = time.perf_counter() - start
-            results[f"{variant}/{backend}"] = res
+            results[f"{variant}/{solver}"] = res
             line = (
-                f"[{variant}/{backend}] solve ms: median {res['median_ms']:.2f} (ddp {res['ddp_median_ms']:.2f})  "
+                f"[{variant}/{solver}] solve ms: median {res['median_ms']:.2f} (ddp {res['ddp_median_ms']:.2f})  "
                 f"p95 {res['p95_ms']:.2f}  "
                 f"max {res['max_ms']:.2f}  (cold {res['cold_ms']:.1f} ms, {res['cold_iter']} it)\n"
                 f"    iterations: median {res['iter_median']:.0f}  p95 {res['iter_p95']:.0f}  "
@@ -323,27 +330,27 @@ def main(argv: list[str] | None = None) -> dict[str, dict]:
                     f"max shoulder-foot distance {res['shoulder_distance_max']:.3f} m"
                 )
             print(line)
-        if {"numpy", "crocoddyl"} <= set(args.backend):
+        if {"numpy", "crocoddyl"} <= set(args.solver):
             fast, slow = results[f"{variant}/numpy"], results[f"{variant}/crocoddyl"]
             print(
                 f"    crocoddyl/numpy median solve time: x{slow['median_ms'] / fast['median_ms']:.1f} "
                 f"(iterations {slow['iter_median']:.0f} vs {fast['iter_median']:.0f})"
             )
-    if len(args.backend) > 1:
-        print(_side_by_side(results, args.variants, args.backend))
+    if len(args.solver) > 1:
+        print(_side_by_side(results, args.variants, args.solver))
     return results
 
 
-def _side_by_side(results: dict[str, dict], variants: list[str], backends: list[str]) -> str:
-    """Return tables of the warm-solve medians per variant and backend, with ratios to the first backend.
+def _side_by_side(results: dict[str, dict], variants: list[str], solvers: list[str]) -> str:
+    """Return tables of the warm-solve medians per variant and solver, with ratios to the first solver.
 
     Wall clock of the whole solve (and of the DDP alone), then process CPU time of the whole solve.
     """
-    first = backends[0]
-    head = "".join(f"{b:>18}" for b in backends) + "".join(f"{first + '/' + b:>18}" for b in backends[1:])
+    first = solvers[0]
+    head = "".join(f"{b:>18}" for b in solvers) + "".join(f"{first + '/' + b:>18}" for b in solvers[1:])
     lines = [f"median warm solve, wall ms (ddp alone){'':1}{head}"]
     for variant in variants:
-        row = [results[f"{variant}/{b}"] for b in backends]
+        row = [results[f"{variant}/{b}"] for b in solvers]
         cells = "".join(f"{r['median_ms']:>10.3f} ({r['ddp_median_ms']:.3f})" for r in row)
         ratios = "".join(
             f"{'x' + format(row[0]['median_ms'] / r['median_ms'], '.1f'):>10} "
@@ -353,7 +360,7 @@ def _side_by_side(results: dict[str, dict], variants: list[str], backends: list[
         lines.append(f"{variant:<39}{cells}{ratios}")
     lines.append("median warm solve, CPU ms")
     for variant in variants:
-        row = [results[f"{variant}/{b}"] for b in backends]
+        row = [results[f"{variant}/{b}"] for b in solvers]
         cells = "".join(f"{r['cpu_median_ms']:>18.3f}" for r in row)
         ratios = "".join(f"{'x' + format(row[0]['cpu_median_ms'] / r['cpu_median_ms'], '.1f'):>18}" for r in row[1:])
         lines.append(f"{variant:<39}{cells}{ratios}")
@@ -361,12 +368,12 @@ def _side_by_side(results: dict[str, dict], variants: list[str], backends: list[
 
 
 def _time_solver_calls(mpc) -> list[float]:
-    """Record the wall clock of each call of the variant's DDP (numpy, native); empty for other backends."""
+    """Record the wall clock of each call of the variant's DDP (numpy, native); empty for other solvers."""
     times: list[float] = []
-    solver = getattr(mpc, "_ddp", None)
-    if solver is None or mpc.backend == "crocoddyl":
+    ddp = getattr(mpc, "_ddp", None)
+    if ddp is None or mpc.solver == "crocoddyl":
         return times
-    solve = solver.solve
+    solve = ddp.solve
 
     def timed(*args, **kwargs):
         start = time.perf_counter()
@@ -374,7 +381,7 @@ def _time_solver_calls(mpc) -> list[float]:
         times.append(time.perf_counter() - start)
         return out
 
-    solver.solve = timed
+    ddp.solve = timed
     return times
 
 

@@ -1,6 +1,6 @@
 """The footsteps MPC with foothold regions: each touchdown kept in its assigned region by the region
 penalty (numpy action models against finite differences, the native DDP against numpy), the
-crocoddyl backend refusing regions, and the native stack keeping a mapped period in its step.
+crocoddyl solver refusing regions, and the native stack keeping a mapped period in its step.
 """
 
 from __future__ import annotations
@@ -33,9 +33,9 @@ def mapped(problem):
     return dataclasses.replace(problem, regions=RegionSet(squares_around(problem), INSET))
 
 
-def make(backend: str) -> FootstepsMPC:
+def make(solver: str) -> FootstepsMPC:
     rob = robot()
-    return FootstepsMPC(MPCConfig(), rob.mass, rob.inertia_init, com_offset=rob.com_offset_init, backend=backend)
+    return FootstepsMPC(MPCConfig(), rob.mass, rob.inertia_init, com_offset=rob.com_offset_init, solver=solver)
 
 
 def touchdowns(problem, solution) -> np.ndarray:
@@ -71,13 +71,13 @@ def test_region_cost_derivatives_against_finite_differences():
         np.testing.assert_allclose(lxx[:, 12:20, j], fd_h, rtol=1e-4, atol=1e-4 * (1 + np.abs(fd_h).max()))
 
 
-@pytest.mark.parametrize("backend", ["numpy", "native"])
-def test_the_touchdowns_stay_in_their_regions(backend):
-    if backend == "native" and native_ddp.native.BUILD_STATE == "off":
+@pytest.mark.parametrize("solver", ["numpy", "native"])
+def test_the_touchdowns_stay_in_their_regions(solver):
+    if solver == "native" and native_ddp.native.BUILD_STATE == "off":
         pytest.skip("native backend not built")
     problem = trot_problem(phase=2, v_ref=(0.5, 0.0, 0.2), v0=(0.3, 0.0, 0.0))
-    free = make(backend).solve(problem)
-    kept = make(backend).solve(mapped(problem))
+    free = make(solver).solve(problem)
+    kept = make(solver).solve(mapped(problem))
     assert free.success and kept.success
     heuristic = touchdowns(problem, problem)
     moved_free = np.abs(touchdowns(problem, free) - heuristic).max()
@@ -109,7 +109,7 @@ def test_native_ddp_with_regions_matches_numpy():
 
 def test_crocoddyl_refuses_regions_with_the_reason():
     pytest.importorskip("crocoddyl")
-    with pytest.raises(ValueError, match="crocoddyl backend has no foothold-region cost"):
+    with pytest.raises(ValueError, match="crocoddyl solver has no foothold-region cost"):
         make("crocoddyl").solve(mapped(trot_problem()))
 
 

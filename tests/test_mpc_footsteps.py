@@ -232,8 +232,8 @@ def test_kinematic_barrier_pulls_a_far_foothold_back():
 def test_numpy_and_crocoddyl_backends_reach_the_same_optimum():
     tight = FootstepsMPCConfig(stop_tol=1e-12, max_iter=30)
     problem = trot_problem(phase=6, v_ref=(0.3, 0.1, 0.4))
-    ours = make(tight, backend="numpy").solve(problem)
-    theirs = make(tight, backend="crocoddyl").solve(problem)
+    ours = make(tight, solver="numpy").solve(problem)
+    theirs = make(tight, solver="crocoddyl").solve(problem)
     assert ours.success and theirs.success
     np.testing.assert_allclose(ours.forces, theirs.forces, atol=1e-4)
     np.testing.assert_allclose(ours.footholds, theirs.footholds, atol=1e-6)

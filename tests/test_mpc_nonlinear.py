@@ -265,11 +265,30 @@ def test_frozen_com_solve_gives_the_linear_variant_forces():
     assert 1e-3 < np.abs(free.forces - ref.forces).max() < 5.0
 
 
+def test_the_old_backend_keyword_still_picks_the_solver_with_a_warning():
+    """``backend=`` (the DDP's old keyword) warns, naming ``solver=``, and solves as ``solver=`` does."""
+    from controllers.mpc import build_variant
+    from controllers.mpc.base import CentroidalBody
+
+    problem = trot_problem()
+    new = make(solver="numpy").solve(problem)
+    with pytest.warns(DeprecationWarning, match=r"backend='numpy'\) is deprecated.*solver="):
+        old = make(backend="numpy")
+    assert old.solver == "numpy"
+    np.testing.assert_array_equal(old.solve(problem).forces, new.forces)
+    rob = robot()
+    body = CentroidalBody(rob.mass, rob.inertia_init, rob.com_offset_init, PlannerConfig().shoulders_xy)
+    with pytest.warns(DeprecationWarning, match=r"FootstepsMPC\(backend='numpy'\) is deprecated"):
+        assert build_variant("footsteps", MPCConfig(), body, backend="numpy").solver == "numpy"
+    with pytest.raises(ValueError, match="disagree"), pytest.warns(DeprecationWarning):
+        make(solver="numpy", backend="crocoddyl")
+
+
 def test_numpy_and_crocoddyl_backends_reach_the_same_optimum():
     problem = trot_problem(phase=7, v_ref=(0.3, 0.1, 0.5))
     tight = NonlinearMPCConfig(stop_tol=1e-12, max_iter=30)
-    ours = make(solver_config=tight, backend="numpy").solve(problem)
-    theirs = make(solver_config=tight, backend="crocoddyl").solve(problem)
+    ours = make(solver_config=tight, solver="numpy").solve(problem)
+    theirs = make(solver_config=tight, solver="crocoddyl").solve(problem)
     assert ours.success and theirs.success
     np.testing.assert_allclose(ours.forces, theirs.forces, atol=1e-6)
     np.testing.assert_allclose(ours.states, theirs.states, atol=1e-8)
@@ -313,8 +332,8 @@ def test_bad_shapes_and_options_raise_value_error():
     problem.x_ref = problem.x_ref[:10]
     with pytest.raises(ValueError, match="x_ref"):
         mpc.solve(problem)
-    with pytest.raises(ValueError, match="backend"):
-        make(backend="casadi")
+    with pytest.raises(ValueError, match="unknown DDP solver 'casadi'"):
+        make(solver="casadi")
     with pytest.raises(ValueError, match="inertia"):
         NonlinearMPC(MPCConfig(), robot().mass, np.eye(2))
     with pytest.raises(ValueError, match="mass"):

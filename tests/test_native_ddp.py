@@ -38,10 +38,10 @@ SOLUTION_TOLERANCE = 1e-8  # iterates of two DDPs that differ only by rounding (
 VARIANTS = {"nonlinear": NonlinearMPC, "footsteps": FootstepsMPC}
 
 
-def make(variant: str, backend: str, **kwargs):
+def make(variant: str, solver: str, **kwargs):
     rob = robot()
     extra = {"com_offset": rob.com_offset_init} if variant == "footsteps" else {}
-    return VARIANTS[variant](MPCConfig(), rob.mass, rob.inertia_init, backend=backend, **extra, **kwargs)
+    return VARIANTS[variant](MPCConfig(), rob.mass, rob.inertia_init, solver=solver, **extra, **kwargs)
 
 
 @pytest.mark.parametrize("variant", list(VARIANTS))
@@ -169,14 +169,14 @@ def test_non_finite_guess_and_bad_input():
         solver.solve(ocp, u_run, [np.zeros(2)], None)
 
 
-def _with_ddp(backend: str):
-    """Return a ``wrap`` hook of run_episode giving the env's stack its MPC variant with this DDP backend."""
+def _with_ddp(solver: str):
+    """Return a ``wrap`` hook of run_episode giving the env's stack its MPC variant with this DDP solver."""
 
     def wrap(env):
         stack = env.unwrapped.stack
         rob = stack.robot
         body = CentroidalBody(rob.mass, rob.inertia_init, rob.com_offset_init, stack.config.planner.shoulders_xy)
-        stack.mpc = make_mpc(stack.variant, stack.config.mpc, body, backend=backend)
+        stack.mpc = make_mpc(stack.variant, stack.config.mpc, body, solver=solver)
         return env
 
     return wrap
@@ -195,17 +195,17 @@ def test_closed_loop_episode_walks_like_python(variant):
     assert native["mpc_iterations_mean"] == pytest.approx(python["mpc_iterations_mean"], abs=0.2)
 
 
-@pytest.mark.parametrize(("stack_backend", "ddp_backend"), [("python", "numpy"), ("native", "native")])
-def test_the_stack_backend_picks_the_ddp(stack_backend, ddp_backend, monkeypatch):
+@pytest.mark.parametrize(("stack_backend", "ddp_solver"), [("python", "numpy"), ("native", "native")])
+def test_the_stack_backend_picks_the_ddp(stack_backend, ddp_solver, monkeypatch):
     """The DDP variants of a stack run the DDP of its backend, whatever SOLO_GYM_BACKEND says."""
     monkeypatch.setenv("SOLO_GYM_BACKEND", "native" if stack_backend == "python" else "python")
     for variant in ("nonlinear", "footsteps"):
-        assert ControlStack(robot(), variant, backend=stack_backend).mpc.backend == ddp_backend
+        assert ControlStack(robot(), variant, backend=stack_backend).mpc.solver == ddp_solver
 
 
-def test_default_backend_is_native_when_built(monkeypatch):
-    """backend=None picks the native DDP when it is built; SOLO_GYM_BACKEND=python picks the numpy one."""
+def test_default_solver_is_native_when_built(monkeypatch):
+    """solver=None picks the native DDP when it is built; SOLO_GYM_BACKEND=python picks the numpy one."""
     monkeypatch.delenv("SOLO_GYM_BACKEND", raising=False)
-    assert make("nonlinear", None).backend == "native"
+    assert make("nonlinear", None).solver == "native"
     monkeypatch.setenv("SOLO_GYM_BACKEND", "python")
-    assert make("footsteps", None).backend == "numpy"
+    assert make("footsteps", None).solver == "numpy"

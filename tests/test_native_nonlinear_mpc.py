@@ -73,7 +73,7 @@ def test_the_native_period_solves_as_the_reference_classes(variant):
     problems.insert(12, non_finite(problems[12]))  # a failed solve: the warm start is kept across it
     native = make_mpc(variant, config, body, stack_backend="native")
     assert isinstance(native, NativeNonlinearMPC if variant == "nonlinear" else NativeFootstepsMPC)
-    references = {name: build_variant(variant, config, body, backend=name) for name in ("numpy", "native")}
+    references = {name: build_variant(variant, config, body, solver=name) for name in ("numpy", "native")}
     statuses = set()
     for j, problem in enumerate(problems):
         got = native.solve(problem)
@@ -98,7 +98,7 @@ def test_the_native_period_solves_as_the_reference_classes(variant):
 def test_bad_problem_shapes_raise_the_reference_errors():
     problems, body, config = recorded_problems("nonlinear", steps=2)
     native = make_mpc("nonlinear", config, body, stack_backend="native")
-    reference = build_variant("nonlinear", config, body, backend="numpy")
+    reference = build_variant("nonlinear", config, body, solver="numpy")
     bad = MPCProblem(
         x0=problems[0].x0[:6], x_ref=problems[0].x_ref, contacts=problems[0].contacts, footholds=problems[0].footholds
     )
@@ -120,7 +120,7 @@ def test_a_ddp_variant_with_another_solver_keeps_its_python_period(variant):
     robot, cfg = stack.robot, stack.config
     body = CentroidalBody(robot.mass, robot.inertia_init, robot.com_offset_init, cfg.planner.shoulders_xy)
     for solver in ("numpy", "native"):  # the reference class, with its Python period
-        stack.mpc = build_variant(variant, cfg.mpc, body, backend=solver)
+        stack.mpc = build_variant(variant, cfg.mpc, body, solver=solver)
         assert not stack.core.solves_mpc
     env.step(np.zeros(8))
     assert stack.info()["mpc_solves"] == 1

@@ -300,7 +300,7 @@ def test_the_native_mapped_footsteps_period_solves_as_the_reference_classes():
     problems, body, config = mapped_problems()
     assert len(problems) == 40 and all(p.regions is not None for p in problems)
     native = make_mpc("footsteps", config, body, stack_backend="native")
-    references = {name: build_variant("footsteps", config, body, backend=name) for name in ("numpy", "native")}
+    references = {name: build_variant("footsteps", config, body, solver=name) for name in ("numpy", "native")}
     blind = make_mpc("footsteps", config, body, stack_backend="native")
     iterations, moved = set(), []
     for j, problem in enumerate(problems):
@@ -329,7 +329,7 @@ def test_one_ddp_iteration_from_the_warm_start_equals_the_references():
     problems, body, config = mapped_problems(steps=12)
     one = FootstepsMPCConfig(max_iter=1)
     native = make_mpc("footsteps", config, body, stack_backend="native", solver_config=one)
-    reference = build_variant("footsteps", config, body, backend="numpy", solver_config=one)
+    reference = build_variant("footsteps", config, body, solver="numpy", solver_config=one)
     for j, problem in enumerate(problems):
         got, want = native.solve(problem), reference.solve(problem)
         assert (got.status, got.iterations) == (want.status, want.iterations) == ("iteration limit", 1), j
@@ -352,7 +352,7 @@ def test_a_mapped_footsteps_episode_runs_its_mpc_in_the_native_step():
         if plugged:
             cfg = stack.config
             body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
-            stack.mpc = build_variant("footsteps", cfg.mpc, body, backend="native")
+            stack.mpc = build_variant("footsteps", cfg.mpc, body, solver="native")
         env.reset(seed=4)
         rng = np.random.default_rng(4)
         trace = []
@@ -388,7 +388,7 @@ def test_a_stones_episode_with_the_map_crosses_as_with_the_python_period(monkeyp
         stack = env.unwrapped.stack
         cfg = stack.config
         body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
-        stack.mpc = build_variant("footsteps", cfg.mpc, body, backend="native")
+        stack.mpc = build_variant("footsteps", cfg.mpc, body, solver="native")
         return env
 
     native = run_episode(spec, "footsteps", keep_series=False).metrics
@@ -754,7 +754,7 @@ def test_a_native_footstep_expert_stays_in_the_native_step():
     body = CentroidalBody(robot().mass, robot().inertia_init, robot().com_offset_init, cfg.planner.shoulders_xy)
     stack.set_footstep_expert(make_mpc("footsteps", cfg.mpc, body, stack_backend="native"))
     assert stack.core.solves_mpc  # the expert solved in the core's period too
-    stack.set_footstep_expert(build_variant("footsteps", cfg.mpc, body, backend="native"))
+    stack.set_footstep_expert(build_variant("footsteps", cfg.mpc, body, solver="native"))
     assert not stack.core.solves_mpc  # the reference class: the stack's Python period
     stack.set_footstep_expert(None)
     assert stack.core.solves_mpc

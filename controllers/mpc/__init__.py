@@ -191,7 +191,7 @@ def make_mpc(
     ``stack_backend``: None builds the reference variant (:func:`build_variant`); "python" or
     "native" the variant with that control-stack backend's solver, chosen by
     :func:`controllers.backend.make_mpc` (a registered variant: its own class on both). ``options``
-    go to the variant's constructor (e.g. ``backend`` for the DDP variants: "numpy", "crocoddyl"
+    go to the variant's constructor (e.g. ``solver`` for the DDP variants: "numpy", "crocoddyl"
     or "native").
     """
     if stack_backend is None:

@@ -1,11 +1,11 @@
 """The centroidal action models as crocoddyl action models, and crocoddyl's ``SolverDDP`` on them.
 
-The second backend of the DDP variants (``backend="crocoddyl"``): subclasses of
+The second solver of the DDP variants (``solver="crocoddyl"``): subclasses of
 ``crocoddyl.ActionModelAbstract`` wrapping the functions of :mod:`controllers.mpc.action_models`,
 solved by crocoddyl with the stopping numbers of :class:`~controllers.mpc.ddp_config.NonlinearMPCConfig`.
 It reaches the same iterates and iteration counts as :class:`~controllers.mpc.ddp.BatchedDDP`
 (tested to 1e-6 N) but calls Python once per node and derivative evaluation, which dominates
-its solve time (``scripts/bench_mpc_variants.py --backend numpy crocoddyl`` compares them).
+its solve time (``scripts/bench_mpc_variants.py --solver numpy crocoddyl`` compares them).
 Crocoddyl 3.2 has no built-in C++ model of eq. 16 (its multibody models integrate a pinocchio
 free flyer, not rpy with ω, and its actuation models cannot place forces at world contact
 points), so the paper's C++ path is not available from here.
@@ -43,7 +43,7 @@ def _crocoddyl():
     try:
         import crocoddyl
     except ImportError as err:  # pragma: no cover - crocoddyl is a dependency of the package
-        raise ImportError("the crocoddyl backend needs crocoddyl: pip install crocoddyl") from err
+        raise ImportError("the crocoddyl solver needs crocoddyl: pip install crocoddyl") from err
     return crocoddyl
 
 

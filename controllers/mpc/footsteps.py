@@ -29,7 +29,7 @@ from controllers.mpc.action_models import X_FEET, FeetCosts, step_dynamics
 from controllers.mpc.base import CentroidalBody, MPCProblem
 from controllers.mpc.ddp import DDPResult
 from controllers.mpc.ddp_config import FootstepsMPCConfig
-from controllers.mpc.nonlinear import NonlinearMPC
+from controllers.mpc.nonlinear import NonlinearMPC, renamed_solver
 from controllers.mpc.ocp import CentroidalOCP, build_ocp
 
 logger = logging.getLogger(__name__)
@@ -56,6 +56,7 @@ class FootstepsMPC(NonlinearMPC):
         shoulders_xy: np.ndarray | None = None,
         com_offset: np.ndarray | None = None,
         solver_config: FootstepsMPCConfig | None = None,
+        solver: str | None = None,
         backend: str | None = None,
     ) -> None:
         """Set up as :class:`NonlinearMPC`, with the shoulders of the kinematic terms.
@@ -72,7 +73,8 @@ class FootstepsMPC(NonlinearMPC):
             raise ValueError(f"d_lim must be positive metres, got {solver_config.d_lim}")
         if min(solver_config.kinematic_weight, solver_config.shoulder_weight) < 0.0:
             raise ValueError("kinematic_weight and shoulder_weight must be >= 0")
-        super().__init__(config, mass, inertia_body, solver_config=solver_config, backend=backend)
+        solver = renamed_solver(solver, backend, type(self).__name__)
+        super().__init__(config, mass, inertia_body, solver_config=solver_config, solver=solver)
         shoulders = np.asarray(PlannerConfig().shoulders_xy if shoulders_xy is None else shoulders_xy, float)
         if shoulders.shape != (N_LEGS, 2):
             raise ValueError(f"shoulders_xy must have shape ({N_LEGS}, 2), got {shoulders.shape}")
@@ -115,10 +117,10 @@ class FootstepsMPC(NonlinearMPC):
 
     def _build_ocp(self, problem: MPCProblem) -> CentroidalOCP:
         regions = getattr(problem, "regions", None)
-        if regions is not None and self.backend == "crocoddyl":
+        if regions is not None and self.solver == "crocoddyl":
             raise ValueError(
-                "the crocoddyl backend has no foothold-region cost: with foothold regions use the "
-                "footsteps MPC's backend 'numpy' or 'native'"
+                "the crocoddyl solver has no foothold-region cost: with foothold regions use the "
+                "footsteps MPC's solver 'numpy' or 'native'"
             )
         return build_ocp(
             problem,

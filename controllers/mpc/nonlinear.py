@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 
 import numpy as np
 
@@ -39,7 +40,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["NonlinearMPC", "NonlinearMPCConfig"]
 
-BACKENDS = ("numpy", "crocoddyl", "native")  # BatchedDDP, crocoddyl's SolverDDP on Python models, BatchedDDP in C++
+SOLVERS = ("numpy", "crocoddyl", "native")  # BatchedDDP, crocoddyl's SolverDDP on Python models, BatchedDDP in C++
 # Statuses after which the solution is not applied.
 FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "regularisation limit"})
 
@@ -47,17 +48,19 @@ FAILED_STATUSES = frozenset({"non-finite input", "non-finite initial guess", "re
 class NonlinearMPC:
     """Nonlinear centroidal MPC (paper eq. 13) solved by DDP.
 
-    Build once; call :meth:`solve` every MPC period. ``backend`` is "numpy"
+    Build once; call :meth:`solve` every MPC period. ``solver`` is "numpy"
     (:class:`~controllers.mpc.ddp.BatchedDDP`, crocoddyl's algorithm batched in numpy, the
     reference), "native" (the same BatchedDDP in C++, built by :func:`controllers.backend.make_ddp`:
     same iterates to rounding) or "crocoddyl" (``crocoddyl.SolverDDP`` on Python action models); all
-    reach the same optimum (``scripts/bench_mpc_variants.py --backend numpy native crocoddyl``
+    reach the same optimum (``scripts/bench_mpc_variants.py --solver numpy native crocoddyl``
     times them). ``None`` (the default): "native" when the extension is built, else "numpy";
     the environment variable ``SOLO_GYM_BACKEND=python`` picks "numpy" (see
-    :func:`controllers.backend.resolve_backend`).
+    :func:`controllers.backend.resolve_backend`). ``backend`` is the old spelling of ``solver``
+    (deprecated: a DeprecationWarning).
     ``iterations`` counts derivative evaluations + backward sweeps (each followed by a step).
     """
 
+    backend = "python"  # the stack backend of the class; the native one's solves its period in C++
     optimises_footsteps = False  # the footholds are data (heuristic, eq. 11)
     reach_limit = math.inf
 
@@ -68,8 +71,9 @@ class NonlinearMPC:
         inertia_body: np.ndarray,
         *,
         solver_config: NonlinearMPCConfig | None = None,
-        backend: str | None = None,
+        solver: str | None = None,
         frozen_com: bool = False,
+        backend: str | None = None,
     ) -> None:
         """Set up for a body of ``mass`` kg and ``inertia_body`` (3, 3) kg m² (about the CoM, body frame).
 
@@ -83,9 +87,10 @@ class NonlinearMPC:
         if len(config.state_weights) != STATE_DIM:
             raise ValueError(f"state_weights must have {STATE_DIM} entries, got {len(config.state_weights)}")
         inertia_body = check_body(mass, inertia_body)
-        backend = default_backend() if backend is None else backend
-        if backend not in BACKENDS:
-            raise ValueError(f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}")
+        solver = renamed_solver(solver, backend, type(self).__name__)
+        solver = default_solver() if solver is None else solver
+        if solver not in SOLVERS:
+            raise ValueError(f"unknown DDP solver {solver!r}; valid: {', '.join(SOLVERS)}")
         solver_config = self._default_solver_config() if solver_config is None else solver_config
         if solver_config.max_iter < 1:
             raise ValueError(f"max_iter must be >= 1, got {solver_config.max_iter}")
@@ -95,9 +100,9 @@ class NonlinearMPC:
         self.inertia_body = inertia_body  # a read-only copy
         self._inertia_body_inv = np.linalg.inv(inertia_body)
         self.horizon = config.horizon
-        self.backend = backend
+        self.solver = solver
         self.frozen_com = bool(frozen_com)
-        self._ddp = BatchedDDP(solver_config) if backend != "native" else backends.make_ddp(solver_config)
+        self._ddp = BatchedDDP(solver_config) if solver != "native" else backends.make_ddp(solver_config)
         self._prev_forces: np.ndarray | None = None  # (N, 12) of the last successful solve
         self._prev_states: np.ndarray | None = None  # (N, 12) its predicted x_1..x_N
         self._solves = 0  # solve() calls so far: one per MPC period, the horizon moves one node each
@@ -141,7 +146,7 @@ class NonlinearMPC:
         u_step = self._initial_steps(ocp, problem)
         xs_init = self._initial_states(ocp, problem, u_step)
         with np.errstate(all="ignore"):  # divergence is reported through the status, not warnings
-            if self.backend != "crocoddyl":
+            if self.solver != "crocoddyl":
                 result = self._ddp.solve(ocp, u_run, u_step, xs_init)
             else:
                 result = solve_with_crocoddyl(ocp, u_run, u_step, self.solver_config, xs_init)
@@ -266,6 +271,23 @@ class NonlinearMPC:
         return failed_solution(problem, self.horizon, status, iterations, time.perf_counter() - start)
 
 
-def default_backend() -> str:
-    """Return the backend of ``backend=None``: "native" if built (and SOLO_GYM_BACKEND is not python), else "numpy"."""
-    return backends.default_ddp_backend()
+def default_solver() -> str:
+    """Return the DDP of ``solver=None``: "native" if built (and SOLO_GYM_BACKEND is not python), else "numpy"."""
+    return backends.default_ddp_solver()
+
+
+def renamed_solver(solver: str | None, backend: str | None, owner: str) -> str | None:
+    """Return ``solver``, or ``backend`` (the old spelling, with a DeprecationWarning) when given.
+
+    Raises ValueError when both are given and differ.
+    """
+    if backend is None:
+        return solver
+    warnings.warn(
+        f"{owner}(backend={backend!r}) is deprecated: the DDP's keyword is solver= (solver={backend!r})",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    if solver is not None and solver != backend:
+        raise ValueError(f"{owner}: solver={solver!r} and its old spelling backend={backend!r} disagree")
+    return backend

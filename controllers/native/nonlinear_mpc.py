@@ -84,7 +84,8 @@ class NativeNonlinearMPC(_NativeSolve, NonlinearMPC):
     """:class:`NonlinearMPC` (same constructor, results to rounding) solving each period in C++."""
 
     def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("backend", "native")
+        if "backend" not in kwargs:  # the old spelling of solver=, passed on to its warning
+            kwargs.setdefault("solver", "native")
         super().__init__(*args, **kwargs)
         self._start_native()
 
@@ -93,7 +94,8 @@ class NativeFootstepsMPC(_NativeSolve, FootstepsMPC):
     """:class:`FootstepsMPC` (same constructor, results to rounding) solving each period in C++."""
 
     def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("backend", "native")
+        if "backend" not in kwargs:  # the old spelling of solver=, passed on to its warning
+            kwargs.setdefault("solver", "native")
         super().__init__(*args, **kwargs)
         self._start_native()
 
