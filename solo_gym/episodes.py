@@ -491,18 +491,28 @@ def _push(seed: int, duration: float | None, push_forces: tuple[float, ...] | No
 FIELD_SLACK = 1.0  # seconds beyond the time the command takes the base past the field (for a lagging walk)
 
 
+def field_slack(speed: float = WALK_SPEED) -> float:
+    """Return the seconds a walk at ``speed`` gets beyond its command's time past the field.
+
+    FIELD_SLACK at WALK_SPEED and faster; a slower walk gets as long as it takes to cover the
+    same ground (FIELD_SLACK · WALK_SPEED / speed): a walk lagging its command by a share of the
+    way has as much time to make up at any speed.
+    """
+    return FIELD_SLACK * max(1.0, WALK_SPEED / speed)
+
+
 def field_duration(layout: FieldLayout, speed: float = WALK_SPEED) -> float:
     """Return the episode length (s) of a walk through ``layout``: the command's base past its end + CROSSED_PAST.
 
     The walk ramps smoothly from rest from WALK_RAMP[0] to :func:`walk_ramp_end` (covering about
-    half its speed × the ramp's length), then holds ``speed``; FIELD_SLACK s are added, the sum
-    rounded up to whole env steps.
+    half its speed × the ramp's length), then holds ``speed``; :func:`field_slack` s are added, the
+    sum rounded up to whole env steps.
     """
     from solo_gym.metrics import CROSSED_PAST  # here: metrics loads scipy
 
     end = walk_ramp_end(speed)
     target = layout.field_end + CROSSED_PAST
-    seconds = end + (target - 0.5 * speed * (end - WALK_RAMP[0])) / speed + FIELD_SLACK
+    seconds = end + (target - 0.5 * speed * (end - WALK_RAMP[0])) / speed + field_slack(speed)
     return round(math.ceil(seconds / STEP_DT - 1e-9) * STEP_DT, 6)
 
 

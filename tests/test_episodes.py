@@ -469,7 +469,7 @@ def test_sensor_noise_reaches_the_stack_at_every_tick_and_spares_the_observation
 
 @pytest.mark.parametrize("speed", [0.15, 0.3, 0.6, 1.2])
 def test_a_field_walk_lasts_until_its_command_has_the_base_past_the_field(speed):
-    from solo_gym.episodes import FIELD_SLACK, STEP_DT, episode_command, field_spec
+    from solo_gym.episodes import STEP_DT, episode_command, field_slack, field_spec
     from solo_gym.metrics import CROSSED_PAST
 
     spec = field_spec("gaps", seed=3, speed=speed)
@@ -478,5 +478,7 @@ def test_a_field_walk_lasts_until_its_command_has_the_base_past_the_field(speed)
     travelled = np.cumsum([command(t)[0] * STEP_DT for t in times])  # the commanded forward distance
     target = spec.terrain.layout().field_end + CROSSED_PAST
     reached = times[np.searchsorted(travelled, target)]
-    assert spec.duration - FIELD_SLACK - 0.05 <= reached <= spec.duration - FIELD_SLACK + 0.05
+    slack = field_slack(speed)  # 1 s, longer for a slower walk: the time to cover 0.3 m at its speed
+    assert slack == pytest.approx(max(1.0, 0.3 / speed))
+    assert spec.duration - slack - 0.05 <= reached <= spec.duration - slack + 0.05
     assert spec.speed == speed and spec.steer and spec.terrain.seed == 3
