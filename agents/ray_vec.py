@@ -5,7 +5,7 @@ actor ``w`` holding an :class:`agents.native_vec.RandomisedVecEnv` of N envs; en
 whole batch is seeded as env ``k`` of ``--envs W*N`` on one machine (and as worker ``k``), so
 the same seed and layout give the same data and the same first update as the local path. The
 learner (SB3's PPO, its callbacks, logs, checkpoints and policy file) stays on the driver. A
-local Ray instance listens on 127.0.0.1 only (:class:`solo_gym.backends.RayBackend`).
+local Ray instance listens on 127.0.0.1 only (:class:`solo_gym.executors.RayExecutor`).
 
 An actor that dies is replaced: its envs' episodes end there (``TimeLimit.truncated``, so PPO
 bootstraps them as cut short), the new actor's envs start new episodes (seeds offset by the
@@ -56,11 +56,11 @@ class RayVecEnv(BatchVecEnv):
     """``workers`` Ray actors of ``envs_per_worker`` envs each, stepped together (see the module docstring)."""
 
     def __init__(self, config, workers: int, envs_per_worker: int, address: str | None = None) -> None:
-        from solo_gym.backends import RayBackend
+        from solo_gym.executors import RayExecutor
 
-        backend = RayBackend(workers, address)
-        self._started = backend.connect()
-        self._ray = ray = backend.ray
+        executor = RayExecutor(workers, address)
+        self._started = executor.connect()
+        self._ray = ray = executor.ray
         self._config = config
         self._per = int(envs_per_worker)
         self._actor_class = ray.remote(num_cpus=1, max_restarts=0)(_Rollout)

@@ -31,7 +31,6 @@ import time
 from collections.abc import Sequence
 
 from controllers.mpc import BUILTIN_VARIANTS, variant_names
-from solo_gym.backends import BackendUnavailable, available_cores
 from solo_gym.cli_args import (
     EXIT_FAILURE,
     EXIT_USAGE,
@@ -53,6 +52,7 @@ from solo_gym.episodes import (
     push_case_name,
     scenario_cases,
 )
+from solo_gym.executors import ExecutorUnavailable, available_cores
 from solo_gym.mujoco_log import route_mujoco_warnings
 from solo_gym.render import has_display
 
@@ -214,11 +214,11 @@ def _sensors_option(sub: argparse.ArgumentParser) -> None:
 
 
 def _backend_options(sub: argparse.ArgumentParser) -> None:
-    from solo_gym.backends import BACKEND_NAMES
+    from solo_gym.executors import EXECUTORS
 
     sub.add_argument(
         "--backend",
-        choices=BACKEND_NAMES,
+        choices=EXECUTORS,
         default="local",
         help="local: --workers processes; ray: Ray tasks on a local instance of --workers CPUs or on --address",
     )
@@ -425,15 +425,15 @@ def _cmd_view(args, parser, argv) -> int:
 def _check_backend(parser, backend: str, workers: int, address: str | None) -> None:
     """Stop before any episode if the backend cannot be used (bad options or an unreachable --address:
     exit 2; Ray missing: exit 1); warn if ``workers`` exceeds this machine's cores."""
-    from solo_gym.backends import RayBackend, make_backend
+    from solo_gym.executors import RayExecutor, make_executor
 
     try:
-        chosen = make_backend(backend, workers, address)
+        chosen = make_executor(backend, workers, address)
     except ValueError as err:
         parser.error(str(err))
     except ImportError as err:
         raise CLIError(str(err)) from err
-    if isinstance(chosen, RayBackend):
+    if isinstance(chosen, RayExecutor):
         try:
             chosen.check_address()
         except ConnectionError as err:
@@ -519,7 +519,7 @@ def _compare(
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached: a bad --address
         raise CLIError(str(err), EXIT_USAGE) from err
-    except BackendUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
+    except ExecutorUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
         raise CLIError(str(err)) from err
     code = _summary(outcome, start)
     if recorded:
@@ -645,7 +645,7 @@ def _cmd_sweep(args, parser, argv) -> int:
         )
     except ConnectionError as err:  # a Ray cluster that cannot be reached: a bad --address
         raise CLIError(str(err), EXIT_USAGE) from err
-    except BackendUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
+    except ExecutorUnavailable as err:  # e.g. a local Ray instance that would not stay on loopback
         raise CLIError(str(err)) from err
     return _summary(outcome, start)
 

@@ -12,23 +12,23 @@ import threading
 import pytest
 from processes import ROOT, children, command_line, is_loopback  # tests/processes.py
 
-from solo_gym.backends import RayBackend, available_cores
 from solo_gym.cli import main
 from solo_gym.compare.store import RESULTS_FILE
+from solo_gym.executors import RayExecutor, available_cores
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
 # A fresh driver (Ray imported before the backend, as in a session that already used Ray) starts a
-# local instance through RayBackend, runs a task (so a worker process exists), then prints what
+# local instance through RayExecutor, runs a task (so a worker process exists), then prints what
 # every process of the instance listens on: [pid, command line, [[address, port], ...]] each.
 LOCAL_INSTANCE = """
 import json, os, sys
 sys.path.insert(0, os.path.join(os.getcwd(), "tests"))
 import ray
 from processes import command_line, descendants, listening_sockets
-from solo_gym.backends import RayBackend
+from solo_gym.executors import RayExecutor
 
-assert RayBackend(workers=1).connect()
+assert RayExecutor(workers=1).connect()
 
 @ray.remote
 def pid():
@@ -106,14 +106,14 @@ def test_an_unreachable_address_exits_2_in_seconds(tmp_path):
 )
 def test_ray_addresses_are_parsed_for_the_reachability_check(address, endpoint):
     pytest.importorskip("ray")
-    assert RayBackend(address=address).endpoint == endpoint
+    assert RayExecutor(address=address).endpoint == endpoint
 
 
 @pytest.mark.parametrize("address", ["local", "head", "head:port", "ray://head:99999", "http://head:8265", " "])
 def test_addresses_that_are_not_ray_addresses_are_refused(address):
     pytest.importorskip("ray")
     with pytest.raises(ValueError, match="--address must be a Ray address: 'auto', HOST:PORT or ray://HOST:PORT"):
-        RayBackend(address=address)
+        RayExecutor(address=address)
 
 
 @linux_only
@@ -143,3 +143,12 @@ def test_a_thousand_workers_start_no_more_processes_than_episodes_and_warn(tmp_p
     assert len((tmp_path / RESULTS_FILE).read_text().splitlines()) == 2
     assert 1 <= peak[0] <= 2, f"{peak[0]} pool processes for 2 episodes"
     assert f"warning: --workers 1000 is more than the {available_cores()} CPU core(s) of this machine" in err
+
+
+def test_the_old_module_name_still_gives_the_executors():
+    """``solo_gym.backends`` (the module's old name) hands out the executors under their old names."""
+    from solo_gym import backends, executors
+
+    assert backends.LocalBackend is executors.LocalExecutor and backends.RayBackend is executors.RayExecutor
+    assert backends.make_backend("local", 1).name == "local"
+    assert backends.BACKEND_NAMES == executors.EXECUTORS == ("local", "ray")

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 from processes import ROOT, run_script, wait_until  # tests/processes.py
 
-from solo_gym.backends import MAX_ATTEMPTS, LocalBackend, RayBackend
 from solo_gym.compare.run import lost_job
 from solo_gym.compare.store import RESULTS_FILE, load_records
+from solo_gym.executors import MAX_ATTEMPTS, LocalExecutor, RayExecutor
 from solo_gym.sweep import build_grids, run_sweep
 
 DURATION = 0.3  # seconds per episode: a few MPC periods, enough for distinct numbers per cell
@@ -48,7 +48,7 @@ def test_cells_give_different_episodes(local_run):
 def ray_instance():
     """One local Ray instance of 2 CPUs for this module's Ray tests (the backend uses a running one)."""
     ray = pytest.importorskip("ray")
-    RayBackend(workers=2).connect()
+    RayExecutor(workers=2).connect()
     yield
     ray.shutdown()
 
@@ -121,14 +121,14 @@ def _check_retries(results: list[dict]) -> None:
 
 def test_the_local_pool_resubmits_the_episodes_of_a_dead_worker(tmp_path):
     (tmp_path / "fine").touch()
-    results = list(LocalBackend(workers=2).run(die_once, _payloads(tmp_path), lost_job))
+    results = list(LocalExecutor(workers=2).run(die_once, _payloads(tmp_path), lost_job))
     _check_retries(results)
     assert f"died each of {MAX_ATTEMPTS} times" in next(r for r in results if r["key"] == "always-dies")["error"]
 
 
 def test_ray_retries_a_task_whose_worker_died(ray_instance, tmp_path):
     (tmp_path / "fine").touch()
-    results = list(RayBackend(workers=2).run(die_once, _payloads(tmp_path)[:2], lost_job))
+    results = list(RayExecutor(workers=2).run(die_once, _payloads(tmp_path)[:2], lost_job))
     assert sorted(r["key"] for r in results) == ["dies-once", "fine"]
     assert not any("error" in r for r in results)
     assert (tmp_path / "once").exists()  # it did die once

@@ -1,4 +1,4 @@
-"""Run the planned episodes on a backend (in-process, worker processes, Ray) and store each as it ends."""
+"""Run the planned episodes on an executor (in-process, worker processes, Ray) and store each as it ends."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ from typing import Any
 
 from controllers.mpc import register, registration
 from solo_gym import rollout
-from solo_gym.backends import Backend, make_backend
 from solo_gym.compare.plan import PlannedEpisode, PolicyRow, TunedRow, check_output_dir, keeps_series, plan_episodes
 from solo_gym.compare.report import RunInfo, write_report
 from solo_gym.compare.store import RESULTS_FILE, load_records, save_error, save_result
 from solo_gym.episodes import EpisodeSpec
+from solo_gym.executors import Executor, make_executor
 
 logger = logging.getLogger(__name__)
 
@@ -71,7 +71,7 @@ def _label(payload: dict[str, Any]) -> str:
 
 
 def lost_job(payload: dict[str, Any], why: str) -> dict[str, Any]:
-    """Return the error record of an episode given up by the backend (e.g. its worker kept dying)."""
+    """Return the error record of an episode given up by the executor (e.g. its worker kept dying)."""
     return {**payload, "error": f"episode given up: {why}"}
 
 
@@ -101,12 +101,12 @@ class CompareOutcome:
 def run_planned(
     out: Path,
     planned: Sequence[PlannedEpisode],
-    backend: Backend,
+    executor: Executor,
     timing: bool = True,
     progress: bool = True,
     keep_series: Callable[[PlannedEpisode], bool] = keeps_series,
 ) -> RunCounts:
-    """Run the planned episodes not yet in ``out/results.jsonl`` on ``backend``, storing each as it ends."""
+    """Run the planned episodes not yet in ``out/results.jsonl`` on ``executor``, storing each as it ends."""
     done = load_records(out)
     jobs: dict[str, dict[str, Any]] = {}
     for item in planned:
@@ -122,7 +122,7 @@ def run_planned(
     start = time.perf_counter()
     n_errors = 0
     todo = list(jobs.values())
-    for record in _execute(todo, backend, progress):
+    for record in _execute(todo, executor, progress):
         if "error" in record:
             n_errors += 1
             logger.error(
@@ -160,12 +160,12 @@ def run_compare(
     rows of their own too. ``sensors``: "solo12" (seeded noise and IMU tilt) or "ideal".
 
     ``backend``: "local" (``workers`` processes) or "ray" (a local Ray instance of ``workers``
-    CPUs, or the cluster at ``address``); the records are the same (:mod:`solo_gym.backends`).
+    CPUs, or the cluster at ``address``); the records are the same (:mod:`solo_gym.executors`).
     """
-    runner = make_backend(backend, workers, address)
+    executor = make_executor(backend, workers, address)
     out = check_output_dir(out)
     planned = plan_episodes(scenarios, variants, seeds, duration, push_forces, policies, sensors, tuned)
-    counts = run_planned(out, planned, runner, timing, progress)
+    counts = run_planned(out, planned, executor, timing, progress)
     run = RunInfo(
         seeds,
         workers,
@@ -182,12 +182,12 @@ def run_compare(
     return CompareOutcome(report, counts.n_planned, counts.n_run, counts.n_skipped, counts.n_errors, counts.wall_time)
 
 
-def _execute(todo: list[dict[str, Any]], backend: Backend, progress: bool) -> Iterable[dict[str, Any]]:
+def _execute(todo: list[dict[str, Any]], executor: Executor, progress: bool) -> Iterable[dict[str, Any]]:
     from tqdm import tqdm
 
     bar = tqdm(total=len(todo), desc="episodes", unit="ep", disable=not progress or not todo, dynamic_ncols=True)
     try:
-        for record in backend.run(run_job, todo, lost_job):
+        for record in executor.run(run_job, todo, lost_job):
             bar.set_postfix_str(_label(record), refresh=False)
             yield record
             bar.update()

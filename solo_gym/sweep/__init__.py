@@ -19,7 +19,7 @@ checks), :mod:`~solo_gym.sweep.plan` (cells to episode specs), :mod:`~solo_gym.s
 (survival, tracking error, paired differences, breaking points), :mod:`~solo_gym.sweep.plots`,
 :mod:`~solo_gym.sweep.report`, :mod:`~solo_gym.sweep.run`. Running, storing and resuming are the
 comparison's (:func:`solo_gym.compare.run.run_planned`, :mod:`solo_gym.compare.store`), on a
-backend of :mod:`solo_gym.backends` (local processes or Ray).
+executor of :mod:`solo_gym.executors` (local processes or Ray).
 """
 
 from solo_gym.sweep.grid import MAX_CELLS, PARAMETER_NAMES, PARAMETERS, Grid, build_grids, load_grid_file, parse_param

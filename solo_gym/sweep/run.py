@@ -5,10 +5,10 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from solo_gym.backends import make_backend
 from solo_gym.compare.plan import TunedRow, check_output_dir, describe_override
 from solo_gym.compare.run import CompareOutcome, run_planned
 from solo_gym.compare.store import load_records
+from solo_gym.executors import make_executor
 from solo_gym.sweep.grid import Grid
 from solo_gym.sweep.plan import plan_sweep
 from solo_gym.sweep.report import SweepRunInfo, write_sweep_report
@@ -46,9 +46,9 @@ def run_sweep(
     default) or "ideal".
     """
     planned = plan_sweep(grids, variants, seeds, scenario, duration, sensors, tuned, first_seed)
-    runner = make_backend(backend, workers, address)
+    executor = make_executor(backend, workers, address)
     out = check_output_dir(out)
-    counts = run_planned(out, planned, runner, timing, progress, keep_series=_no_series)
+    counts = run_planned(out, planned, executor, timing, progress, keep_series=_no_series)
     rows = [*variants, *(row.label for row in tuned)]
     described = tuple(
         f"{row.label}: the {row.base} stack with {', '.join(describe_override(n, v) for n, v in row.overrides)}."
