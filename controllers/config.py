@@ -27,6 +27,7 @@ MPC_PERIOD = CONTROL_TICK * TICKS_PER_MPC  # seconds (0.02)
 LEGS: tuple[str, ...] = ("FL", "FR", "HL", "HR")
 N_LEGS = 4
 N_JOINTS = 12
+FORCE_DIM = 3 * N_LEGS  # stacked contact forces (x y z per foot, leg order above), newtons
 
 # Nominal stance per leg (HAA, HFE, KFE), radians (authors' code: q_init).
 Q_INIT_LEG = (0.0, 0.764, -1.407)

@@ -11,6 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from controllers.config import N_JOINTS
+
 
 class Measurement(NamedTuple):
     """What the robot's sensors give at one tick (the IMU at the base origin, axes along the base)."""
@@ -23,6 +25,13 @@ class Measurement(NamedTuple):
     v_joints: np.ndarray  # (12,) joint velocities, radians/second
 
 
+# The length of each field of Measurement and GroundTruth, in their order: the one statement of the
+# layouts that the native plant's flat rows follow too (SOLO_PLANT_MEASUREMENT_SIZE 34 and
+# SOLO_PLANT_TRUTH_SIZE 13 of controllers/native/src/plant.h; tests/test_native_layouts.py).
+MEASUREMENT_SIZES = (4, 3, 3, N_JOINTS, N_JOINTS)
+MEASUREMENT_SIZE = sum(MEASUREMENT_SIZES)
+
+
 class GroundTruth(NamedTuple):
     """Simulator truth for the estimator's ground-truth mode (any 4-tuple in this order is accepted)."""
 
@@ -30,6 +39,10 @@ class GroundTruth(NamedTuple):
     base_quat_xyzw: np.ndarray  # (4,) world_R_base as a quaternion x y z w
     base_linvel_world: np.ndarray  # (3,) base linear velocity in the world frame, metres/second
     base_angvel_b: np.ndarray  # (3,) base angular velocity in the base frame, radians/second
+
+
+GROUND_TRUTH_SIZES = (3, 4, 3, 3)
+GROUND_TRUTH_SIZE = sum(GROUND_TRUTH_SIZES)
 
 
 class StackOutput(NamedTuple):

@@ -83,7 +83,7 @@ import pinocchio as pin
 import scipy.sparse as sp
 from scipy.linalg import lapack
 
-from controllers.config import N_JOINTS, N_LEGS, WBCConfig
+from controllers.config import FORCE_DIM, N_JOINTS, N_LEGS, WBCConfig
 from controllers.errors import ControllerError
 from controllers.geometry import friction_pyramid
 from controllers.robot import (
@@ -101,7 +101,6 @@ logger = logging.getLogger(__name__)
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
 NV = 6 + N_JOINTS  # pinocchio velocity dimension (free flyer + joints)
-FORCE_DIM = 3 * N_LEGS  # stacked contact forces, newtons
 
 # Rows of the stacked task vector / Jacobian (eq. 1).
 TASK_BASE_LIN = slice(0, 3)

@@ -20,13 +20,12 @@ from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from controllers.config import GRAVITY, N_LEGS, MPCConfig, PlannerConfig
+from controllers.config import FORCE_DIM, GRAVITY, N_LEGS, MPCConfig, PlannerConfig
 from controllers.footholds import RegionSet
 from controllers.footsteps import base_displacement
 from controllers.geometry import rot_z, rotate_xy, transform_xy
 
-STATE_DIM = 12
-FORCE_DIM = 3 * N_LEGS
+STATE_DIM = 12  # [CoM position, roll pitch yaw, CoM linear velocity, angular velocity]
 X_POS = slice(0, 3)
 X_RPY = slice(3, 6)
 X_LINVEL = slice(6, 9)

@@ -23,7 +23,7 @@ import numpy as np
 from controllers.config import GRAVITY, N_LEGS, StackConfig
 from controllers.estimator import EstimatedState, _vector, ground_truth_items
 from controllers.footholds import RegionSet
-from controllers.interface import GroundTruth, Measurement, StackOutput
+from controllers.interface import MEASUREMENT_SIZES, GroundTruth, Measurement, StackOutput
 from controllers.mpc.base import MPCProblem, MPCSolution
 from controllers.native import require_native
 from controllers.native.model import native_robot
@@ -34,7 +34,6 @@ from controllers.wbc import WBCOutput, WBCSolverSettings
 logger = logging.getLogger("controllers.stack")
 _wbc_logger = logging.getLogger("controllers.wbc")
 
-_MEASUREMENT_SIZES = (4, 3, 3, 12, 12)  # the fields of Measurement
 # The order of the C++ ControlStack.counters() tuple.
 _COUNTER_NAMES = (
     "tick_index",
@@ -353,7 +352,7 @@ def _measurement(measurement: Measurement) -> tuple[np.ndarray, ...]:
     """Return the readings as float arrays, or raise ValueError naming a reading of the wrong shape."""
     return tuple(
         _vector(f"measurement.{name}", value, size)
-        for name, value, size in zip(measurement._fields, measurement, _MEASUREMENT_SIZES, strict=True)
+        for name, value, size in zip(measurement._fields, measurement, MEASUREMENT_SIZES, strict=True)
     )
 
 

@@ -14,7 +14,9 @@ constexpr int N_LEGS = 4;
 constexpr int N_JOINTS = 12;
 constexpr int NQ = 7 + N_JOINTS;
 constexpr int NV = 6 + N_JOINTS;
-constexpr int FORCE_DIM = 3 * N_LEGS;
+constexpr int FORCE_DIM = 3 * N_LEGS;  // the forces of one MPC node
+// The centroidal state of the MPC: [CoM position, roll pitch yaw, CoM linear velocity, angular velocity].
+constexpr int STATE_DIM = 12;
 
 using Vec2 = Eigen::Vector2d;
 using Vec3 = Eigen::Vector3d;

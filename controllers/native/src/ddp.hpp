@@ -11,15 +11,16 @@
 
 namespace solo::ddp {
 
-// NonlinearMPCConfig's solver numbers.
+// NonlinearMPCConfig's solver numbers, read from it by attribute name (ddp_bindings.cpp's
+// ddp_config): the Python config holds their values, none are repeated here.
 struct DDPConfig {
-  int max_iter = 10;
-  double stop_tol = 1e-6;
-  double accept_ratio = 0.1;
-  int line_search_steps = 10;
-  double reg_min = 1e-9;
-  double reg_max = 1e9;
-  double reg_factor = 10.0;
+  int max_iter;
+  double stop_tol;
+  double accept_ratio;
+  int line_search_steps;
+  double reg_min;
+  double reg_max;
+  double reg_factor;
 };
 
 // Outcome of BatchedDDP::solve (DDPResult).

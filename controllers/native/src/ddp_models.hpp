@@ -9,13 +9,12 @@
 #include <utility>
 #include <vector>
 
+#include "common.hpp"  // N_LEGS, STATE_DIM, FORCE_DIM
+
 namespace solo::ddp {
 
-constexpr int N_LEGS = 4;
-constexpr int STATE_DIM = 12;  // [CoM position, roll pitch yaw, CoM linear velocity, angular velocity]
 constexpr int FEET_XY_DIM = 2 * N_LEGS;
 constexpr int AUG_STATE_DIM = STATE_DIM + FEET_XY_DIM;
-constexpr int FORCE_DIM = 3 * N_LEGS;
 constexpr int X_POS = 0;
 constexpr int X_RPY = 3;
 constexpr int X_LINVEL = 6;

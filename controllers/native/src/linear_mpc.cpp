@@ -9,7 +9,6 @@
 namespace solo {
 
 namespace {
-constexpr int STATE_DIM = 12;
 constexpr int B_ENTRIES_PER_FOOT = 12;  // linear velocity (3, diagonal), angular velocity (3x3, row-major)
 constexpr int PYRAMID_ROWS = 4;
 const double NaN = std::numeric_limits<double>::quiet_NaN();

@@ -293,7 +293,6 @@ void FootstepPlanner::horizon_footholds(const std::vector<Contacts>& contacts, c
 void reference_states(const Vec3& v_ref, int n_nodes, double dt, const Vec3& com_offset, double com_height,
                       double* out) {
   // The base moved by v_ref along its arc, the CoM offset (body xy) turned by the reference yaw.
-  constexpr int STATE_DIM = 12;
   for (int k = 0; k < n_nodes; ++k) {
     double dx, dy, yaw;
     base_displacement(v_ref, dt * (k + 1), dx, dy, yaw);
