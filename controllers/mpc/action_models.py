@@ -21,7 +21,7 @@ Costs (no 1/2 factor, like the linear variant: ℓ = Σ w e²):
 - friction pyramid |fx|, |fy| <= mu fz and fz in [fz_min, fz_max] as squared hinge barriers
   ``friction_weight`` Σ (·)⁺² on stance feet (eq. 20);
 - footsteps variant only, for the stance feet of the node: kinematic barrier
-  ``kinematic_weight`` ((||sh_i - r_i||² - d_lim²)⁺)² (eq. 21) and shoulder regularisation
+  ``kinematic_weight`` ((||sh_i - r_i||² - reach_limit²)⁺)² (eq. 21, its d_lim) and shoulder regularisation
   ``shoulder_weight`` ||sh_i - r_i||² (eq. 22), with sh_i = p_xy + R(yaw) o_i the predicted
   shoulder projection (o_i: shoulder offset from the CoM in the base frame); on the step node an
   optional ``step_weight`` ||Δr||² and ``heuristic_weight`` ||r + Δr - r*||² (paper [18]; 0 in
@@ -72,7 +72,7 @@ class FeetCosts:
     """Kinematic barrier and shoulder regularisation of the footsteps variant (eq. 21, 22)."""
 
     shoulders_com_xy: np.ndarray  # (4, 2) shoulder offsets from the CoM in the base frame, metres
-    d_lim: float  # metres
+    reach_limit: float  # metres: the shoulder-to-foot limit (eq. 21's d_lim)
     kinematic_weight: float
     shoulder_weight: float
 
@@ -197,7 +197,7 @@ _FOOT_SELECT_T = _FOOT_SELECT.T.copy()
 def _feet_terms(feet: FeetCosts, contacts: np.ndarray, x: np.ndarray):
     """Return (e (n,4,2), q (n,4,2), t (n,4,2), g (n,4), active (n,4)) of eq. 21-22.
 
-    e = sh - r with sh = p_xy + q, q = R(yaw) o, t = ∂q/∂yaw; g = ||e||² - d_lim²; ``active``
+    e = sh - r with sh = p_xy + q, q = R(yaw) o, t = ∂q/∂yaw; g = ||e||² - reach_limit²; ``active``
     marks stance feet beyond the limit.
     """
     yaw = x[:, YAW, None]  # (n, 1): broadcasts over the feet
@@ -206,7 +206,7 @@ def _feet_terms(feet: FeetCosts, contacts: np.ndarray, x: np.ndarray):
     q = rotate_xy(yaw, o)
     t = rotate_xy(yaw, o_perp)
     e = x[:, None, 0:2] + q - x[:, X_FEET].reshape(-1, N_LEGS, 2)
-    g = (e * e).sum(axis=-1) - feet.d_lim**2
+    g = (e * e).sum(axis=-1) - feet.reach_limit**2
     active = (g > 0.0) & (contacts > 0.0)
     return e, q, t, g, active
 
@@ -220,7 +220,7 @@ def state_cost(nodes: RunningNodes, x: np.ndarray) -> np.ndarray:
         _, _, _, g, active = _feet_terms(feet, nodes.contacts, x)
         g_act = g * active
         cost += feet.kinematic_weight * (g_act * g_act).sum(axis=1)
-        cost += feet.shoulder_weight * (nodes.contacts * (g + feet.d_lim**2)).sum(axis=1)
+        cost += feet.shoulder_weight * (nodes.contacts * (g + feet.reach_limit**2)).sum(axis=1)
         if nodes.region_normals is not None:
             v = _region_violations(nodes, x)
             cost += nodes.region_weight * (v * v).sum(axis=(1, 2))

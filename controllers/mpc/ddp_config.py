@@ -33,11 +33,12 @@ class NonlinearMPCConfig:
 class FootstepsMPCConfig(NonlinearMPCConfig):
     """Numbers of the footsteps variant (paper eq. 14, 17, 21, 22)."""
 
-    # Shoulder-to-foot limit of eq. 21, metres (paper §IV-C: 80 % of the leg limit; authors' code).
+    # Shoulder-to-foot limit of eq. 21 (the variant's reach_limit), metres (paper §IV-C: 80 % of the
+    # leg limit; authors' code). Named as the paper names it.
     d_lim: float = 0.235
     kinematic_weight: float = 1.5  # eq. 21 (authors' code)
     # Eq. 22. The authors' code set the footstep regularisation weights to 0. Without
-    # this term nothing but the dynamics places a foot inside d_lim: the footholds are barely
+    # this term nothing but the dynamics places a foot inside the reach limit: the footholds are barely
     # determined (two landing feet can trade lever arms for the same torques) and, since DDP's
     # Gauss-Newton model omits the r x f curvature of eq. 14, its steps along those cheap
     # directions overshoot. Measured on rolling trot problems (tests/test_mpc_footsteps.py):

@@ -85,7 +85,7 @@ class FootstepsMPC(NonlinearMPC):
         shoulders_com.setflags(write=False)
         self.feet = FeetCosts(
             shoulders_com_xy=shoulders_com,
-            d_lim=solver_config.d_lim,
+            reach_limit=solver_config.d_lim,
             kinematic_weight=solver_config.kinematic_weight,
             shoulder_weight=solver_config.shoulder_weight,
         )
@@ -101,7 +101,7 @@ class FootstepsMPC(NonlinearMPC):
 
     @property
     def reach_limit(self) -> float:
-        """Largest shoulder-to-touchdown distance of an optimised foothold, metres (``d_lim`` of eq. 21)."""
+        """Largest shoulder-to-touchdown distance of an optimised foothold, metres (``solver_config.d_lim``, eq. 21)."""
         return self.solver_config.d_lim
 
     def reset(self) -> None:

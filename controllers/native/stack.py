@@ -73,7 +73,7 @@ class NativeTickCore:
             com_offset=np.asarray(robot.com_offset_init, dtype=float),
             feet_xy_init=np.ascontiguousarray(robot.foot_pos_base_init[:, :2], dtype=float),
             optimises_footsteps=bool(optimises_footsteps),
-            d_lim=float(reach_limit),
+            reach_limit=float(reach_limit),
             mpc_dt=cfg.mpc.dt,
             horizon=cfg.mpc.horizon,
             foot_radius=FOOT_RADIUS,
@@ -148,7 +148,7 @@ class NativeTickCore:
             and getattr(mpc, "native_solver", None) is not None
         )
         self._expert = expert if runs else None  # kept alive with its solver
-        self._impl.set_footstep_expert(solver if runs else None, float(expert.solver_config.d_lim) if runs else 0.0)
+        self._impl.set_footstep_expert(solver if runs else None, float(expert.reach_limit) if runs else 0.0)
         return runs
 
     def expert_decision(self) -> FootstepDecision | None:

@@ -408,7 +408,7 @@ NB_MODULE(_native, m) {
                                      field<Vec3>(p, "com_offset"),
                                      field<Feet2>(p, "feet_xy_init"),
                                      field<bool>(p, "optimises_footsteps"),
-                                     field<double>(p, "d_lim"),
+                                     field<double>(p, "reach_limit"),
                                      field<double>(p, "mpc_dt"),
                                      field<int>(p, "horizon")};
             const double gravity = config.gravity, foot_radius = field<double>(p, "foot_radius");
@@ -537,8 +537,10 @@ NB_MODULE(_native, m) {
           "mpc"_a.none(), "latency_ticks"_a, "latency_measured"_a, nb::keep_alive<1, 2>())
       .def(
           "set_footstep_expert",
-          [](ControlStack& self, ddp::NonlinearMPC* expert, double d_lim) { self.set_footstep_expert(expert, d_lim); },
-          "expert"_a.none(), "d_lim"_a, nb::keep_alive<1, 2>())
+          [](ControlStack& self, ddp::NonlinearMPC* expert, double reach_limit) {
+            self.set_footstep_expert(expert, reach_limit);
+          },
+          "expert"_a.none(), "reach_limit"_a, nb::keep_alive<1, 2>())
       .def("expert_decision",
            [](const ControlStack& self) -> nb::object {
              // controllers.stack.FootstepDecision's fields, or None before the first decision.

@@ -74,7 +74,7 @@ RunningNodes running_nodes(nb::handle py, double gravity) {
   if (!feet.is_none()) {
     FeetCosts f;
     f.shoulders_com_xy = rows_of<Feet2>(feet.attr("shoulders_com_xy"), 1, "shoulders_com_xy")[0];
-    f.d_lim = field<double>(feet, "d_lim");
+    f.reach_limit = field<double>(feet, "reach_limit");
     f.kinematic_weight = field<double>(feet, "kinematic_weight");
     f.shoulder_weight = field<double>(feet, "shoulder_weight");
     nodes.feet = f;

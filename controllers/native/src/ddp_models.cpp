@@ -29,7 +29,7 @@ Vec3 lever_arm(const RunningNodes& nodes, int k, const Vec& x, int i) {
   return contact_point(nodes, k, x, i) - origin;
 }
 
-// Per foot of eq. 21-22 (_feet_terms): e = sh - r, q = R(yaw) o, t = dq/dyaw, g = |e|^2 - d_lim^2.
+// Per foot of eq. 21-22 (_feet_terms): e = sh - r, q = R(yaw) o, t = dq/dyaw, g = |e|^2 - reach_limit^2.
 struct FootTerms {
   Eigen::Vector2d e, q, t;
   double g;
@@ -47,7 +47,7 @@ FootTerms foot_terms(const FeetCosts& feet, double contact, const Vec& x, int i)
   f.t << c * -oy - s * ox, s * -oy + c * ox;  // R(yaw) (-o_y, o_x)
   f.e(0) = x(0) + f.q(0) - x(X_FEET + 2 * i);
   f.e(1) = x(1) + f.q(1) - x(X_FEET + 2 * i + 1);
-  f.g = (f.e(0) * f.e(0) + f.e(1) * f.e(1)) - feet.d_lim * feet.d_lim;
+  f.g = (f.e(0) * f.e(0) + f.e(1) * f.e(1)) - feet.reach_limit * feet.reach_limit;
   f.active = f.g > 0.0 && contact > 0.0;
   return f;
 }
@@ -132,7 +132,7 @@ double state_cost(const RunningNodes& nodes, int k, const Vec& x) {
     const FootTerms f = foot_terms(feet, contact, x, i);
     const double g_act = f.active ? f.g : 0.0;
     barrier += g_act * g_act;
-    shoulder += contact * (f.g + feet.d_lim * feet.d_lim);
+    shoulder += contact * (f.g + feet.reach_limit * feet.reach_limit);
   }
   cost += feet.kinematic_weight * barrier;
   cost += feet.shoulder_weight * shoulder;

@@ -35,7 +35,7 @@ using Vec6 = Eigen::Matrix<double, 6, 1>;
 // Kinematic barrier and shoulder regularisation of the footsteps variant (eq. 21, 22).
 struct FeetCosts {
   Feet2 shoulders_com_xy;  // shoulder offsets from the CoM in the base frame, metres
-  double d_lim = 0.0;
+  double reach_limit = 0.0;  // metres (eq. 21's d_lim)
   double kinematic_weight = 0.0;
   double shoulder_weight = 0.0;
 };

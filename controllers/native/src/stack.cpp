@@ -118,12 +118,12 @@ void ControlStack::set_ddp_mpc(ddp::NonlinearMPC* mpc, int latency_ticks, bool l
   latency_measured_ = latency_measured;
 }
 
-void ControlStack::set_footstep_expert(ddp::NonlinearMPC* expert, double d_lim) {
+void ControlStack::set_footstep_expert(ddp::NonlinearMPC* expert, double reach_limit) {
   if (expert != nullptr && expert->horizon() != config_.horizon) {
     throw ValueError("set_footstep_expert: the expert's horizon differs from the stack's");
   }
   expert_ = expert;
-  expert_d_lim_ = d_lim;
+  expert_reach_limit_ = reach_limit;
   has_expert_decision = false;
 }
 
@@ -525,7 +525,7 @@ void ControlStack::decide_footsteps(const std::vector<Contacts>& contacts, const
     const double ox = solution.footholds[j], oy = solution.footholds[j + 1];
     const double ex = nan_to_num(ox) - shoulders(i, 0), ey = nan_to_num(oy) - shoulders(i, 1);
     d.valid[i] = has[i] && solution.success && std::isfinite(ox) && std::isfinite(oy) &&
-                 std::sqrt(ex * ex + ey * ey) <= expert_d_lim_;
+                 std::sqrt(ex * ex + ey * ey) <= expert_reach_limit_;
     d.touchdown_xy(i, 0) = d.valid[i] ? nan_to_num(ox) : d.heuristic_xy(i, 0);
     d.touchdown_xy(i, 1) = d.valid[i] ? nan_to_num(oy) : d.heuristic_xy(i, 1);
     d.residual_xy(i, 0) = d.residual_xy(i, 1) = 0.0;
@@ -585,7 +585,7 @@ void ControlStack::take_optimised_footholds(const Pending& applied) {
     const bool in_swing = !applied.contacts[0][i];
     const double fx = applied.footholds_xy(i, 0), fy = applied.footholds_xy(i, 1);
     const double ex = nan_to_num(fx) - shoulders(i, 0), ey = nan_to_num(fy) - shoulders(i, 1);
-    const bool reachable = std::isfinite(fx) && std::isfinite(fy) && std::sqrt(ex * ex + ey * ey) <= config_.d_lim;
+    const bool reachable = std::isfinite(fx) && std::isfinite(fy) && std::sqrt(ex * ex + ey * ey) <= config_.reach_limit;
     footstep_fallbacks += in_swing && !reachable;
     opt_valid[i] = in_swing && reachable;
     if (opt_valid[i]) {

@@ -37,7 +37,7 @@ struct StackConfig {
   Vec3 com_offset;              // CoM in the base frame at q_init, metres
   Feet2 feet_xy_init;           // feet in the base frame at q_init, metres
   bool optimises_footsteps;     // footsteps variant
-  double d_lim;                 // metres: optimised touchdowns farther from the shoulders are not used
+  double reach_limit;           // metres: optimised touchdowns farther from the shoulders are not used
   double mpc_dt;                // seconds between MPC nodes
   int horizon;                  // MPC nodes
 };
@@ -73,7 +73,7 @@ struct FootstepFeatures {
 // heuristic footholds of its problem (zero residual), made at an MPC period.
 struct FootstepDecision {
   Feet2 residual_xy;        // in the base frame at landing, metres (0 where not valid)
-  Contacts valid{};         // lands in the horizon, solved, finite, within d_lim of its shoulder
+  Contacts valid{};         // lands in the horizon, solved, finite, within reach_limit of its shoulder
   Feet2 touchdown_xy;       // the optimised touchdown (valid) or the heuristic one, in h
   Feet2 heuristic_xy;       // the problem's foothold at the landing node, in h
   Eigen::Vector4d landing;  // seconds from the solve to the touchdown (inf: none in the horizon)
@@ -122,8 +122,8 @@ class ControlStack {
   bool solves_mpc() const { return mpc_ != nullptr || ddp_mpc_ != nullptr; }
   // A footsteps MPC solved at every period this core solves, on the problem without the footstep
   // residual (ControlStack.set_footstep_expert; kept alive by the caller; nullptr: none), its
-  // touchdowns accepted within d_lim (metres) of their shoulders. Drops the last decision.
-  void set_footstep_expert(ddp::NonlinearMPC* expert, double d_lim);
+  // touchdowns accepted within reach_limit (metres) of their shoulders. Drops the last decision.
+  void set_footstep_expert(ddp::NonlinearMPC* expert, double reach_limit);
   bool has_expert_decision = false;
   FootstepDecision expert_decision;  // of the last period (ControlStack.expert_decision)
   // Whether the next tick starts an MPC period that Python has to solve (tick_begin/tick_end).
@@ -209,7 +209,7 @@ class ControlStack {
   LinearMPC* mpc_ = nullptr;
   ddp::NonlinearMPC* ddp_mpc_ = nullptr;
   ddp::NonlinearMPC* expert_ = nullptr;
-  double expert_d_lim_ = 0.0;
+  double expert_reach_limit_ = 0.0;
   int latency_ticks_ = 0;
   bool latency_measured_ = false;
 };
