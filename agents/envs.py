@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 from controllers.config import StackConfig
-from solo_gym.commands import KnotCommand, make_command
+from solo_gym.commands import Command, KnotCommand, make_command
 from solo_gym.episodes import (
     GAIT,
     GAIT_PHASES,
@@ -195,16 +195,13 @@ def sample_episode(rng: np.random.Generator, cfg: RandomisationConfig = Randomis
     return TrainingEpisode(spec, command, limits)
 
 
-def _episode_command(episode: TrainingEpisode) -> KnotCommand:
-    """Return the episode's velocity profile, lasting the spec's duration."""
-    if episode.command is not None:
-        return episode.command
+def _episode_command(episode: TrainingEpisode) -> Command:
+    """Return the episode's velocity profile, lasting the spec's duration (the episode ends with it)."""
     spec = episode.spec
-    command = episode_command(spec)
-    if isinstance(command, str):
-        # Named profiles with the spec's duration; "random" drawn from the spec's seed.
-        command = make_command(command, rng=np.random.default_rng(spec.seed), duration=spec.duration)
-    return command
+    command = episode_command(spec) if episode.command is None else episode.command
+    # Named profiles with the spec's duration; "random" drawn from the spec's seed.
+    rng = np.random.default_rng(spec.seed) if isinstance(command, str) else None
+    return make_command(command, rng=rng, duration=spec.duration)
 
 
 def _world_key(episode: TrainingEpisode) -> tuple:
@@ -228,8 +225,8 @@ class SpecEnv(gym.Wrapper):
 
     ``reset(options={"episode": TrainingEpisode | EpisodeSpec})`` switches the episode; the reset
     seed is the spec's. Terrain, command limits and compensation are the env's own options,
-    fixed when it was built (:func:`make_spec_env`); command, pushes, friction, payload and sensor
-    noise go to the env's reset options.
+    fixed when it was built (:func:`make_spec_env`); command (lasting the spec's duration), pushes,
+    friction, payload and sensor noise go to the env's reset options.
     """
 
     def __init__(self, env: gym.Env, episode: TrainingEpisode) -> None:
@@ -270,10 +267,16 @@ def make_spec_env(
 
 
 def _world_options(episode: TrainingEpisode) -> dict[str, Any]:
-    """Return the env options of the episode's world (those of :func:`_world_key`) and its command."""
+    """Return the env options of the episode's world (those of :func:`_world_key`) and its command.
+
+    No ``episode_duration``: the command lasts the spec's duration, so an env reset with another
+    episode's command ends at that episode's duration (an env's ``episode_duration`` would
+    override every command's, holding each episode to the first one's).
+    """
     from solo_gym.rollout import env_options
 
     options = env_options(episode.spec)
+    del options["episode_duration"]
     options.update(command=_episode_command(episode), command_limits=tuple(episode.command_limits))
     return options
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -102,3 +104,39 @@ def test_the_robust_distribution_pushes_most_episodes_and_holds_top_speed():
     assert any(len(e.command.times) >= 6 for e in walks)  # ramps between held forward speeds
     with pytest.raises(ValueError, match="unknown randomisation 'x'; valid: default, robust"):
         randomisation("x")
+
+
+def _steps_to_end(env) -> int:
+    """Step ``env`` from its reset until its episode ends (a time limit, not a fall); return the steps."""
+    steps = 0
+    while True:
+        _, _, terminated, truncated, info = env.step(np.zeros(8))
+        steps += 1
+        if terminated or truncated:
+            assert truncated and not terminated, info.get("termination")
+            return steps
+
+
+def test_an_env_reset_with_another_episode_ends_at_that_episodes_duration():
+    # One env (the same ground and limits) replays episodes of other lengths: each its own.
+    from agents.envs import STEP_DT, TrainingEpisode
+
+    env = make_spec_env(TrainingEpisode(EpisodeSpec(seed=1, command="straight", duration=0.3)), "linear")
+    env.reset()
+    assert _steps_to_end(env) == 15
+    for seed, duration in ((2, 0.5), (3, 0.2)):
+        env.reset(options={"episode": TrainingEpisode(EpisodeSpec(seed=seed, command="straight", duration=duration))})
+        assert _steps_to_end(env) == round(duration / STEP_DT)
+    env.close()
+
+    # RandomisedEnv reuses one env for episodes of the same ground: each lasts its drawn duration.
+    from agents.envs import RandomisationConfig
+
+    env = RandomisedEnv("linear", seed=5, config=RandomisationConfig(duration=(0.2, 0.8)))
+    durations = []
+    for _ in range(3):
+        _, info = env.reset()
+        durations.append(json.loads(info["episode_spec"])["duration"])
+        assert _steps_to_end(env) == round(durations[-1] / STEP_DT)
+    assert len(set(durations)) == 3 and len(env._envs) == 1
+    env.close()

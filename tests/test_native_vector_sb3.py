@@ -64,6 +64,31 @@ def test_the_batched_env_gives_the_episodes_of_the_process_path_through_resets_a
         new.close()
 
 
+def test_each_batched_env_episode_ends_at_its_own_duration():
+    # The envs are reused across episodes of one ground: each episode lasts its own drawn duration.
+    from agents.envs import STEP_DT, RandomisationConfig
+    from agents.native_vec import RandomisedVecEnv
+
+    env = RandomisedVecEnv("linear", [5, 6], RandomisationConfig(duration=(0.2, 0.8)), threads=2)
+    try:
+        env.reset()
+        durations = [[json.loads(info["episode_spec"])["duration"]] for info in env.reset_infos]
+        lengths = [[0], [0]]
+        while min(len(d) for d in durations) < 4:
+            _, _, dones, infos = env.step(np.zeros((2, 8), dtype=np.float32))
+            for i, done in enumerate(dones):
+                lengths[i][-1] += 1
+                if done:
+                    assert infos[i]["TimeLimit.truncated"]
+                    durations[i].append(json.loads(env.reset_infos[i]["episode_spec"])["duration"])
+                    lengths[i].append(0)
+        for i in range(2):
+            assert lengths[i][:3] == [round(d / STEP_DT) for d in durations[i][:3]]
+            assert len(set(durations[i][:3])) == 3
+    finally:
+        env.close()
+
+
 def _train(out, *extra: str) -> int:
     return main(
         ["train", "--controller", "linear", "--out", str(out), "--n-steps", "32", "--eval-every", "0"]
