@@ -9,7 +9,7 @@
 #include <utility>
 #include <vector>
 
-#include "common.hpp"  // N_LEGS, STATE_DIM, FORCE_DIM
+#include "common.hpp"  // N_LEGS, STATE_DIM, FORCE_DIM and the fixed-size Eigen types
 
 namespace solo::ddp {
 
@@ -22,15 +22,9 @@ constexpr int X_ANGVEL = 9;
 constexpr int YAW = X_RPY + 2;
 constexpr int X_FEET = STATE_DIM;
 
-using Vec = Eigen::VectorXd;
+using Vec = Eigen::VectorXd;  // Vec3, Vec6, Vec12, Mat3, Feet2, Feet3: common.hpp's
 using Mat = Eigen::MatrixXd;
-using Vec3 = Eigen::Vector3d;
-using Mat3 = Eigen::Matrix3d;
-using Vec12 = Eigen::Matrix<double, 12, 1>;
-using Feet2 = Eigen::Matrix<double, N_LEGS, 2, Eigen::RowMajor>;
-using Feet3 = Eigen::Matrix<double, N_LEGS, 3, Eigen::RowMajor>;
 using FrictionM = Eigen::Matrix<double, 6, 3, Eigen::RowMajor>;
-using Vec6 = Eigen::Matrix<double, 6, 1>;
 
 // Kinematic barrier and shoulder regularisation of the footsteps variant (eq. 21, 22).
 struct FeetCosts {
