@@ -656,17 +656,19 @@ class RerunRecorder(gym.Wrapper):
         self._last_status: str | None = None
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
-        self._foot_geom_ids = [int(g) for g in physics.foot_geoms]
+        self._foot_geoms = np.asarray(physics.foot_geoms, dtype=np.int32)
         sites = np.asarray(physics.foot_sites)
         contiguous = bool((np.diff(sites) == 1).all())
         self._foot_sites = slice(int(sites[0]), int(sites[-1]) + 1) if contiguous else sites  # a view when it can be
+        self._state_data: Any = None  # the MjData the views of _state_sources look into
+        self._state_sources: tuple[np.ndarray, ...] = ()
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
         self._action_size = int(np.prod(env.action_space.shape))
         self._horizon = int(base.stack.config.mpc.horizon) if self._has_stack else 0
         self._stack_seen: Any = None  # the stack whose C++ handle _native_stack is (a copy's env rebuilds it)
         self._native_stack: Any = None
-        self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last logged step
-        self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed, world
+        self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last row sent
+        self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed by then, world
         self._last_regions: Any = None  # the foothold regions drawn last (the stack's object, h)
         self._clear_buffers()
 
@@ -713,12 +715,10 @@ class RerunRecorder(gym.Wrapper):
         self._failures_seen = 0
         self._prev_point = {}
         self._touchdowns[:] = np.nan
-        self._in_contact[:] = True
+        self._in_contact[:] = True  # standing feet have not landed
         self._last_regions = None
         self._rows.has_pending[self._rows.reserve()] = False  # no step before a reset's row
         self._record(info)
-        if self._has_stack:
-            self._in_contact = self._rows.measured[self._rows.n - 1].copy()  # standing feet have not landed
         return obs, info
 
     def step(self, action):
@@ -850,23 +850,35 @@ class RerunRecorder(gym.Wrapper):
         self._rows.start()
         self._status_log: list[tuple[float, str]] = []
 
+    def _bind_state(self) -> None:
+        """Point the state copy at MuJoCo's arrays: views into its data, in the order of the state block."""
+        data = self._physics.data
+        self._state_data = data
+        sources = [data.xpos[1:].reshape(-1), data.xquat[1:].reshape(-1), data.qpos[0:7], data.actuator_force]
+        if isinstance(self._foot_sites, slice):
+            sources.append(data.site_xpos[self._foot_sites].reshape(-1))
+        self._state_sources = tuple(sources)
+
     def _record(self, info: dict[str, Any]) -> None:
         """Copy the raw state of this step into the next buffer row (the env has just been reset or stepped).
 
-        Only copies here; frame conversions run vectorised over all rows at the next flush.
+        Only copies here; frame conversions and what follows from the rows (touchdowns,
+        failures, measured contacts) run vectorised over all rows at the next flush.
         """
         data = self._physics.data
+        if data is not self._state_data:
+            self._bind_state()
         t = self._time_offset + float(info.get("time", 0.0))
         self._last_time = t
         rows = self._rows
         i = rows.next_row()
         rows.time[i] = t
-        rows.xpos[i] = data.xpos[1:]
-        rows.xquat[i] = data.xquat[1:]
-        rows.base[i] = data.qpos[0:7]
-        rows.velocity[i] = info.get("base_velocity", 0.0)
-        rows.command[i] = info.get("command", 0.0)
-        rows.torque[i] = data.actuator_force
+        velocity, command = info.get("base_velocity", _ZERO3), info.get("command", _ZERO3)
+        if isinstance(self._foot_sites, slice):
+            np.concatenate((*self._state_sources, velocity, command), out=rows.state[i])
+        else:  # the feet as a copy of the sites they are
+            feet = data.site_xpos[self._foot_sites].reshape(-1)
+            np.concatenate((*self._state_sources, feet, velocity, command), out=rows.state[i])
         if not self._has_stack:
             pose = self._ref_pose
             rows.ref_pose[i] = (pose.x, pose.y, pose.yaw)
@@ -874,18 +886,13 @@ class RerunRecorder(gym.Wrapper):
         stack = self._base_env.stack
         self._record_plan(i, t, stack.core)
         rows.regions.append(stack.foothold_regions)
-        feet = rows.feet[i]
-        feet[:] = data.site_xpos[self._foot_sites]
         ncon = data.ncon
-        touching = set(data.contact.geom[:ncon].ravel().tolist()) if ncon else ()
-        measured = rows.measured[i]
-        measured[:] = [g in touching for g in self._foot_geom_ids]
-        landed = measured & ~self._in_contact  # first contact after a swing: a touchdown
-        if landed.any():
-            self._touchdowns[landed] = feet[landed]
-            self._touchdowns[landed, 2] -= _foot_radius()  # the ground point under the foot sphere
-        self._in_contact = measured.copy()
-        rows.touchdowns[i] = self._touchdowns
+        if ncon:
+            if ncon <= CONTACT_SLOTS:
+                rows.contacts[i, :ncon] = data.contact.geom[:ncon]
+            else:  # more contacts than slots: the feet among them
+                touching = self._foot_geoms[np.isin(self._foot_geoms, data.contact.geom[:ncon])]
+                rows.contacts[i, : len(touching), 0] = touching
 
     def _record_plan(self, i: int, t: float, core) -> None:
         """Copy the stack's plan after the step (as ``ControlStack.snapshot`` reports it) into row ``i``."""
@@ -902,9 +909,23 @@ class RerunRecorder(gym.Wrapper):
         solve_tick = int(row[_SOLVE_TICK])
         if solve_tick >= 0:
             rows.solve_pose[i] = self._solve_poses.get(solve_tick, _UNKNOWN_POSE)
-        failures = int(row[_MPC_FAILURES])
-        rows.failed[i] = failures > self._failures_seen  # a failure since the last logged step
-        self._failures_seen = failures
+
+    def _touchdown_rows(self, measured: np.ndarray, feet: np.ndarray) -> np.ndarray:
+        """Return where each foot last landed at each row (n, 4, 3), NaN before a first landing.
+
+        A touchdown: a foot's first measured contact after a swing (not in contact at the row
+        before, or at the last row sent), the ground point under its sphere.
+        """
+        n = len(measured)
+        before = np.vstack([self._in_contact, measured[:-1]])
+        landed = measured & ~before
+        last = np.maximum.accumulate(np.where(landed, np.arange(n)[:, None], -1), axis=0)  # (n, 4) row of the landing
+        points = feet[np.maximum(last, 0), np.arange(N_LEGS)]  # (n, 4, 3)
+        points[..., 2] -= _foot_radius()
+        touchdowns = np.where((last >= 0)[..., None], points, self._touchdowns)
+        self._in_contact = measured[-1].copy()
+        self._touchdowns = touchdowns[-1].copy()
+        return touchdowns
 
     # ------------------------------------------------------------------ sending
     def _path_segments(self, xy: np.ndarray, key: str) -> np.ndarray:
@@ -1053,15 +1074,19 @@ class RerunRecorder(gym.Wrapper):
             send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=np.empty((0, 2, 3))).partition([0] * n))
             send(FOOTHOLDS_MPC, _no_points(n))
 
-        self._flush_residual(send, n)
+        measured = rows.measured(n, self._foot_geoms)
+        self._flush_residual(send, n, measured)
 
         legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
         send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * plan.contacts))
-        send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * rows.measured[:n]))
+        send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * measured))
         send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=plan.mpc_solve_time * 1e3))
         send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=plan.mpc_iterations))
-        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=plan.mpc_failures))
-        send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - rows.failed[:n]))
+        failures = plan.mpc_failures  # (n,) in the episode so far
+        failed = failures > np.concatenate([[self._failures_seen], failures[:-1]])  # since the row before
+        self._failures_seen = float(failures[-1])
+        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=failures))
+        send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - failed))
         if self._status_log:
             times, texts = zip(*self._status_log, strict=True)
             self.recording.send_columns(
@@ -1070,7 +1095,7 @@ class RerunRecorder(gym.Wrapper):
                 columns=rr.TextLog.columns(text=list(texts), level=["INFO"] * len(texts)),
             )
 
-    def _flush_residual(self, send, n: int) -> None:
+    def _flush_residual(self, send, n: int, measured: np.ndarray) -> None:
         """Send the heuristic alone, the residual as arrows from it, the measured touchdowns; on a map the field's."""
         rows = self._rows
         heuristic_columns = rows.columns(n, "heuristic")
@@ -1097,7 +1122,7 @@ class RerunRecorder(gym.Wrapper):
             FOOTHOLDS_RESIDUAL,
             rr.Arrows3D.columns(origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3)).partition(lengths),
         )
-        touchdowns = rows.touchdowns[:n]  # (n, 4, 3), NaN before a foot's first landing
+        touchdowns = self._touchdown_rows(measured, rows.feet[:n])  # (n, 4, 3), NaN before a foot's first landing
         landed = ~np.isnan(touchdowns[..., 0])
         foot = np.nonzero(landed)[1]
         send(
@@ -1384,6 +1409,7 @@ def _no_points(n: int) -> Any:
 
 
 _UNKNOWN_POSE = (math.nan, math.nan, math.nan)
+_ZERO3 = np.zeros(3)
 
 
 # A logged step's plan in one float64 row (frames as in ``controllers.stack.StackSnapshot``): the
@@ -1424,7 +1450,6 @@ def _layout(columns, horizon: int) -> dict[str, tuple[int, tuple[int, ...]]]:
 
 
 _SOLVE_TICK = _layout(PLAN_COLUMNS, 0)["solve_tick"][0]
-_MPC_FAILURES = _layout(PLAN_COLUMNS, 0)["mpc_failures"][0]
 
 
 def _plan_row(core, row: np.ndarray, horizon: int) -> str:
@@ -1471,6 +1496,9 @@ def _native_module():
 _NATIVE: Any = None  # the native extension, set when a recorder wraps a native stack
 
 
+CONTACT_SLOTS = 16  # MuJoCo contacts a row keeps the geoms of (more: only the touching feet are kept)
+
+
 class _Rows:
     """The buffered steps: preallocated arrays, row k = the k-th logged step.
 
@@ -1478,21 +1506,31 @@ class _Rows:
     World frame and MuJoCo conventions as read (quaternions wxyz), the stack's plan in its own
     frames (o, h: module docstring) in ``plan`` (PLAN_COLUMNS), SI units. A row is written ahead
     by the step it logs (what is read before the env step, at :meth:`reserve`'s index, e.g.
-    ``heuristic``: HEURISTIC_COLUMNS) and filled after it (:meth:`next_row`).
+    ``heuristic``: HEURISTIC_COLUMNS) and filled after it (:meth:`next_row`). What MuJoCo and
+    the env's info hold after the step lands in one block, ``state`` (STATE_COLUMNS: one copy
+    per step), read through views of its columns (``xpos``, ``xquat``, ...).
     """
 
     def __init__(self, capacity: int, n_bodies: int, n_actuators: int, n_actions: int, horizon: int) -> None:
         self.n = 0
         self._plan = _layout(PLAN_COLUMNS, horizon)
         self._heuristic = _layout(HEURISTIC_COLUMNS, horizon)
+        # The state block's columns, in the order a step copies them (_state_sources).
+        self._state = _layout(
+            (
+                ("xpos", (n_bodies, 3)),  # body positions, m
+                ("xquat", (n_bodies, 4)),  # body orientations, wxyz
+                ("base", (7,)),  # base position, quaternion wxyz
+                ("torque", (n_actuators,)),  # Nm
+                ("feet", (N_LEGS, 3)),  # foot-sphere centres, m
+                ("velocity", (3,)),  # measured vx, vy (yaw frame), wz
+                ("command", (3,)),  # reference vx, vy, wz
+            ),
+            horizon,
+        )
         self._shapes: dict[str, tuple[tuple[int, ...], Any]] = {
             "time": ((), float),  # sim_time, s
-            "xpos": ((n_bodies, 3), float),  # body positions, m
-            "xquat": ((n_bodies, 4), float),  # body orientations, wxyz
-            "base": ((7,), float),  # base position, quaternion wxyz
-            "velocity": ((3,), float),  # measured vx, vy (yaw frame), wz
-            "command": ((3,), float),  # reference vx, vy, wz
-            "torque": ((n_actuators,), float),  # Nm
+            "state": ((sum(math.prod(shape) for _, shape in self._state.values()),), float),
             "ref_pose": ((3,), float),  # reference x, y, yaw without a controller
             # With a controller: the step's start (the base's ground pose, the heuristic and the action) ...
             "pre_pose": ((3,), float),  # base ground pose x, y, yaw before the step
@@ -1502,11 +1540,8 @@ class _Rows:
             # ... the stack's plan after it ...
             "plan": ((sum(math.prod(shape) for _, shape in self._plan.values()),), float),
             "solve_pose": ((3,), float),  # base ground pose before the step that ran the applied solve, NaN if not seen
-            "failed": ((), bool),  # an MPC failure since the previous logged step
-            # ... and the simulator's feet.
-            "feet": ((N_LEGS, 3), float),  # foot-sphere centres, m
-            "measured": ((N_LEGS,), bool),  # measured contacts
-            "touchdowns": ((N_LEGS, 3), float),  # last touchdowns, NaN before a first one
+            # ... and the simulator's contacts: the geoms of each contact (pairs), -1 after the last.
+            "contacts": ((CONTACT_SLOTS, 2), np.int32),
         }
         self.capacity = 0
         self._allocate(capacity)
@@ -1519,6 +1554,10 @@ class _Rows:
             if old is not None:
                 array[: self.n] = old[: self.n]
             setattr(self, name, array)
+        for name, (start, shape) in self._state.items():
+            block = self.state[:, start : start + math.prod(shape)]
+            setattr(self, name, np.reshape(block, (capacity, *shape), copy=False))
+        self.contacts[self.n :] = -1
         self.capacity = capacity
 
     def columns(self, n: int, which: str) -> SimpleNamespace:
@@ -1530,8 +1569,13 @@ class _Rows:
             out[name] = view > 0.5 if name in _FLAGS else view
         return SimpleNamespace(**out)
 
+    def measured(self, n: int, foot_geoms: np.ndarray) -> np.ndarray:
+        """Return the measured contacts (n, 4) of rows ``[:n]``: whether each foot's geom is in a contact."""
+        return (self.contacts[:n].reshape(n, -1, 1) == foot_geoms).any(axis=1)
+
     def start(self) -> None:
         """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""
+        self.contacts[: self.n] = -1
         self.n = 0
         self.regions: list = []  # the foothold regions the stack held at each row (h, or None)
 
