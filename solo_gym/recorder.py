@@ -820,9 +820,10 @@ class RerunRecorder(gym.Wrapper):
         action the env turns into the residual.
         """
         stack = self._base_env.stack
+        impl = self._native_handle(stack)
         pose = self._ground_pose_now()
         solves = self._solve_poses
-        solves[stack.tick_index] = pose
+        solves[stack.tick_index if impl is None else impl.tick_index] = pose
         if len(solves) > 4:
             del solves[min(solves)]
         rows = self._rows
@@ -831,7 +832,6 @@ class RerunRecorder(gym.Wrapper):
         logged = (self._global_step + 1) % self.every == 0  # (an episode's last step is logged without it)
         rows.has_pending[i] = logged
         if logged:
-            impl = self._native_handle(stack)
             if impl is not None:  # one native call writes the row
                 _NATIVE.recorder_heuristic_row(impl, self._last_command, rows.heuristic, i)
             else:
@@ -846,7 +846,8 @@ class RerunRecorder(gym.Wrapper):
         """Start an empty buffer (the arrays are kept: rows are overwritten from the first)."""
         if not hasattr(self, "_rows"):
             model = self._physics.model
-            self._rows = _Rows(self.flush_every, len(self._bodies), model.nu, self._action_size, self._horizon)
+            capacity = min(self.flush_every, ROWS_FIRST_CAPACITY)  # grown when needed
+            self._rows = _Rows(capacity, len(self._bodies), model.nu, self._action_size, self._horizon)
         self._rows.start()
         self._status_log: list[tuple[float, str]] = []
 
@@ -974,11 +975,11 @@ class RerunRecorder(gym.Wrapper):
             height = base[:, 2] if height_ref is None else np.column_stack([base[:, 2], height_ref])
             send(PLOT_HEIGHT, rr.Scalars.columns(scalars=height))
         send(PLOT_TORQUE, rr.Scalars.columns(scalars=rows.torque[:n]))
-        send(TRAJ_BASE, rr.LineStrips3D.columns(strips=self._path_segments(base[:, :2], "base")))
+        send(TRAJ_BASE, rr.LineStrips3D.columns(strips=_strips(self._path_segments(base[:, :2], "base"))))
 
         if not self._has_stack:
             ref = rows.ref_pose[:n]
-            send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(ref[:, :2], "ref")))
+            send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=_strips(self._path_segments(ref[:, :2], "ref"))))
         else:
             self._flush_plan(send, n, base_pose)
         self._clear_buffers()
@@ -1006,7 +1007,10 @@ class RerunRecorder(gym.Wrapper):
         rows = self._rows
         plan = rows.columns(n, "plan")
         odom = _Poses(plan.odom[:, 0], plan.odom[:, 1], plan.odom[:, 2])
-        send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=self._path_segments(self._world_T_o.apply(odom), "ref")))
+        send(
+            TRAJ_REFERENCE,
+            rr.LineStrips3D.columns(strips=_strips(self._path_segments(self._world_T_o.apply(odom), "ref"))),
+        )
         world_from_o = h.compose(odom.inverse())  # o → h through the odometry pose, then h → world
         per_foot = np.tile(np.arange(N_LEGS), n)
         fours = [N_LEGS] * n
@@ -1034,7 +1038,10 @@ class RerunRecorder(gym.Wrapper):
         trail[1:, :, 0] = feet[:-1]
         trail[0, :, 0] = feet[0] if prev is None else prev
         self._prev_point["feet"] = feet[-1]
-        send(FEET_TRAIL, rr.LineStrips3D.columns(strips=trail.reshape(-1, 2, 3), class_ids=per_foot).partition(fours))
+        send(
+            FEET_TRAIL,
+            rr.LineStrips3D.columns(strips=_strips(trail.reshape(-1, 2, 3)), class_ids=per_foot).partition(fours),
+        )
 
         # Forces at the feet' contact points, the two sets side by side along the base x axis.
         contact_pts = rows.feet[:n].copy()
@@ -1061,7 +1068,9 @@ class RerunRecorder(gym.Wrapper):
             frame.x[known], frame.y[known], frame.yaw[known] = exact[known].T
             com = plan.predicted[has]  # (k, N, 3)
             prediction = frame.transform(com[:, :, :2], com[:, :, 2])
-            send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=prediction).partition(has.astype(int).tolist()))
+            send(
+                MPC_PREDICTION, rr.LineStrips3D.columns(strips=_strips(prediction)).partition(has.astype(int).tolist())
+            )
             footholds = plan.solution_footholds[has]  # (k, N, 4, 3)
             changed = np.ones(footholds.shape[:3], dtype=bool)
             changed[:, 1:] = np.any(footholds[:, 1:] != footholds[:, :-1], axis=3)
@@ -1403,6 +1412,20 @@ def _build_mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple
     return tuple(entries)
 
 
+def _strips(points: np.ndarray) -> Any:
+    """Return line strips of equal length, points (k, m, 3), as Rerun's Arrow array (float32, as Rerun stores them).
+
+    What ``LineStrips3D.columns(strips=points)`` builds, without its loop over the strips in Python.
+    """
+    import pyarrow as pa
+
+    k, m = points.shape[:2]
+    flat = pa.array(np.ascontiguousarray(points, dtype=np.float32).reshape(-1))
+    offsets = pa.array(np.arange(0, k * m + 1, m, dtype=np.int32))
+    dtype = rr.components.LineStrip3DBatch._ARROW_DATATYPE
+    return pa.ListArray.from_arrays(offsets, pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type), type=dtype)
+
+
 def _no_points(n: int) -> Any:
     """Return Points3D columns of ``n`` empty rows."""
     return rr.Points3D.columns(positions=np.empty((0, 3)), class_ids=np.empty(0, dtype=int)).partition([0] * n)
@@ -1496,6 +1519,7 @@ def _native_module():
 _NATIVE: Any = None  # the native extension, set when a recorder wraps a native stack
 
 
+ROWS_FIRST_CAPACITY = 256  # rows allocated at first (the buffer doubles when full: short runs touch little memory)
 CONTACT_SLOTS = 16  # MuJoCo contacts a row keeps the geoms of (more: only the touching feet are kept)
 
 
