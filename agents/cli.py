@@ -6,6 +6,7 @@ the command line finds it in the installed metadata and never imports this packa
 ::
 
     solo-gym imitate --expert footsteps --controller linear --episodes N [--dagger R] --out DIR
+                     [--workers W | --envs N [--threads T]]
     solo-gym train --controller V --timesteps N --out DIR [--seed K] [--workers W | --envs N [--threads T]]
                    [--init PATH] [--resume]
 
@@ -42,6 +43,10 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     imitate.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun reuses its data)")
     imitate.add_argument("--seed", type=non_negative_int, default=0, help="seed of the episodes and fit")
     imitate.add_argument("--workers", type=positive_int, default=1, help="collection processes (same data)")
+    imitate.add_argument(
+        "--envs", type=positive_int, default=None, help="collect on envs of one batched native env (same data)"
+    )
+    imitate.add_argument("--threads", type=positive_int, default=None, help="C++ threads of --envs (default: cores)")
     imitate.add_argument("--epochs", type=positive_int, default=60, help="fitting epochs per round")
     imitate.add_argument("--init", metavar="PATH", help="continue DAgger from this policy (no expert round 0)")
     imitate.add_argument(
@@ -135,6 +140,8 @@ def _cmd_imitate(args, argv, cli_error) -> int:
         dagger_episodes=args.dagger_episodes,
         seed=args.seed,
         workers=args.workers,
+        envs=args.envs or 0,
+        threads=args.threads,
         epochs=args.epochs,
         init=args.init,
         randomisation=args.randomisation,

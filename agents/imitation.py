@@ -11,6 +11,10 @@ there) and marked invalid; the loss uses the valid ones.
 - DAgger rounds: the learner drives the base stack (``linear``); a separate footsteps MPC is
   solved on every period's problem (heuristic footholds) and labels the states the learner visits.
 
+The episodes run in worker processes (``--workers``) or on one batched native env (``--envs N
+--threads T``: every env's step, the footstep expert's solve included, in one native call); the
+same data set, bit for bit.
+
 The policy is an SB3 PPO actor (tanh MLP) fitted by least squares on the action mean, so PPO
 can start from it (``solo-gym train --init``).
 """
@@ -124,43 +128,74 @@ def _env_for(episode: TrainingEpisode, variant: str, backend: str | None = None)
     return env
 
 
+class _EpisodeLabels:
+    """The labelled states of one episode as it runs: the action of each step, then its label.
+
+    ``policy`` None: the footsteps stack drives with zero residuals, observed as the policy will
+    be (the ``prev_action`` slot holds the previous label); else the policy drives and a separate
+    footsteps MPC labels every period. Built right after the env's reset (``obs``, ``info``).
+    """
+
+    def __init__(self, env, policy: Policy | None, index: int, obs: np.ndarray, info: dict) -> None:
+        self.stack = env.stack
+        self.scale = env.footstep_scale
+        self.policy = policy
+        self.index = index
+        self.stack.set_footstep_expert(self.stack.mpc if policy is None else _expert_mpc(self.stack))
+        self.rows: tuple[list, list, list] = ([], [], [])
+        self.prev = np.zeros(8)
+        self._next(obs, info)
+
+    def _next(self, obs: np.ndarray, info: dict) -> None:
+        """Set the observation and action of the next step."""
+        if self.policy is None:
+            self.obs = footstep_observation(self.stack, info["command"], self.prev)
+            self.action = np.zeros(8)
+        else:
+            self.obs = obs
+            self.action = self.policy(obs)
+
+    def record(self, obs: np.ndarray, terminated: bool, truncated: bool, info: dict) -> bool:
+        """Take a step's outcome (its label, if any); return whether the episode ended."""
+        decision = self.stack.expert_decision
+        if decision is not None and info.get("termination") in (None, "time_limit"):
+            label = np.clip(decision.residual_xy.ravel() / self.scale, -1.0, 1.0)
+            for rows, row in zip(self.rows, (self.obs, label, np.repeat(decision.valid, 2)), strict=True):
+                rows.append(row)
+            self.prev = label
+        if terminated or truncated:
+            return True
+        self._next(obs, info)
+        return False
+
+    def finish(self) -> Dataset:
+        """Stop the expert; return the episode's labelled states."""
+        self.stack.set_footstep_expert(None)
+        obs, labels, valid = self.rows
+        if not obs:
+            return Dataset.empty()
+        return Dataset(np.array(obs), np.array(labels), np.array(valid, bool), np.full(len(obs), self.index))
+
+
 def collect_episode(episode: TrainingEpisode, base: str, policy: Policy | None = None, index: int = 0) -> Dataset:
     """Run one episode and return its labelled states.
 
     ``policy`` None: the footsteps stack drives (``base`` must be "footsteps"); else the policy
     drives ``base`` and a separate footsteps MPC labels every period.
     """
+    _check_base(base, policy)
+    env = _env_for(episode, base, None if policy is None else DAGGER_BACKEND)
+    obs, info = env.reset(options={"episode": episode})
+    labels = _EpisodeLabels(env.unwrapped, policy, index, obs, info)
+    while True:
+        obs, _, terminated, truncated, info = env.step(labels.action)
+        if labels.record(obs, terminated, truncated, info):
+            return labels.finish()
+
+
+def _check_base(base: str, policy: Policy | None) -> None:
     if policy is None and base != EXPERT:
         raise ValueError(f"expert-driven collection runs the {EXPERT!r} stack, got base {base!r}")
-    env = _env_for(episode, base, None if policy is None else DAGGER_BACKEND)
-    stack = env.unwrapped.stack
-    scale = env.unwrapped.footstep_scale
-    obs, info = env.reset(options={"episode": episode})
-    stack.set_footstep_expert(stack.mpc if policy is None else _expert_mpc(stack))
-    rows_obs, rows_label, rows_valid = [], [], []
-    prev = np.zeros(8)
-    while True:
-        if policy is None:
-            obs = footstep_observation(stack, info["command"], prev)
-            action = np.zeros(8)
-        else:
-            action = policy(obs)
-        obs_before = obs
-        obs, _, terminated, truncated, info = env.step(action)
-        decision = stack.expert_decision
-        if decision is not None and info.get("termination") in (None, "time_limit"):
-            label = np.clip(decision.residual_xy.ravel() / scale, -1.0, 1.0)
-            rows_obs.append(obs_before)
-            rows_label.append(label)
-            rows_valid.append(np.repeat(decision.valid, 2))
-            prev = label
-        if terminated or truncated:
-            break
-    stack.set_footstep_expert(None)
-    n = len(rows_obs)
-    if n == 0:
-        return Dataset.empty()
-    return Dataset(np.array(rows_obs), np.array(rows_label), np.array(rows_valid, bool), np.full(n, index))
 
 
 def _collect_chunk(args) -> Dataset:
@@ -173,6 +208,77 @@ def _collect_chunk(args) -> Dataset:
     return data
 
 
+def collect_batched(
+    episodes: list[tuple[int, TrainingEpisode]],
+    base: str,
+    policy: Policy | None,
+    envs: int,
+    threads: int | None,
+    on_episode,
+) -> None:
+    """Collect the labelled states of ``episodes`` ((index, episode) pairs) on one batched native env.
+
+    ``envs`` envs of a :class:`solo_gym.vector.NativeVectorEnv` step in one native call per step on
+    ``threads`` C++ threads (the footstep expert solved inside it), each taking the next episode
+    as its own ends; ``on_episode(index, data)`` gets each episode's states as it ends (in the
+    order they end). An episode's states are those :func:`collect_episode` collects.
+    """
+    from collections import deque
+
+    from agents.envs import _build_key, _episode_reset_options, _world_options
+    from solo_gym.vector import NativeVectorEnv
+
+    _check_base(base, policy)
+    if policy is not None and DAGGER_BACKEND not in (None, "native"):
+        raise ValueError(f"the batched collection runs the native backend, not {DAGGER_BACKEND!r}")
+    queue = deque(episodes)
+    first = [queue.popleft() for _ in range(min(envs, len(queue)))]
+    if not first:
+        return
+    vec = NativeVectorEnv(
+        len(first),
+        threads=threads,
+        env_kwargs=[_world_options(episode) for _, episode in first],
+        autoreset_mode="disabled",
+        controller=base,
+        observation="footstep",
+        lean_info=True,
+    )
+    keys = [_build_key(episode) for _, episode in first]
+    running: list[_EpisodeLabels | None] = [None] * len(first)
+
+    def start(i: int, index: int, episode: TrainingEpisode) -> None:
+        key = _build_key(episode)
+        rebuild = None
+        if key != keys[i]:  # another ground or limits; friction, payload and noise change at the reset
+            rebuild, keys[i] = _world_options(episode), key
+        obs, info = vec.reset_at(i, seed=episode.spec.seed, options=_episode_reset_options(episode), env_kwargs=rebuild)
+        running[i] = _EpisodeLabels(vec.envs[i], policy, index, obs, info)
+
+    def close(i: int, obs, _, terminated: bool, truncated: bool, info: dict) -> None:
+        # Env i's step is done while the pool runs the others': its label, its next action, or
+        # (its episode over) the next episode's reset.
+        labels = running[i]
+        if labels.record(obs, terminated, truncated, info):
+            running[i] = None
+            on_episode(labels.index, labels.finish())
+            if queue:
+                start(i, *queue.popleft())
+
+    try:
+        for i, (index, episode) in enumerate(first):
+            start(i, index, episode)
+        actions = np.zeros((len(first), 8))
+        while any(labels is not None for labels in running):
+            active = np.array([labels is not None for labels in running])
+            for i, labels in enumerate(running):
+                if labels is not None:
+                    actions[i] = labels.action
+            vec.step_each(actions, close, active=active)
+    finally:
+        vec.close()
+
+
 def collect(
     episodes: list[TrainingEpisode],
     base: str,
@@ -181,12 +287,17 @@ def collect(
     chunk: int = 4,
     cache: str | None = None,
     progress: str | None = None,
+    envs: int = 0,
+    threads: int | None = None,
 ) -> Dataset:
     """Collect labelled states of ``episodes`` (in order; workers give the same data).
 
     ``cache``: a path prefix; each chunk of episodes is saved as ``<cache>_part<i>.npz`` and
     reused by a rerun (an interrupted collection loses at most one chunk per worker; an unreadable
     chunk, e.g. torn by a crash, is collected again). ``workers`` processes, at most one per chunk.
+    ``envs`` > 0: instead, the episodes run on ``envs`` envs of one batched native env on
+    ``threads`` C++ threads (:func:`collect_batched`; the same data), each chunk saved once its
+    episodes are done.
     ``progress``: the label of a progress bar over the episodes (None: no bar).
     """
     from tqdm import tqdm
@@ -198,7 +309,9 @@ def collect(
     workers = min(workers, len(jobs))
     parts: list[Dataset] = []
     with tqdm(total=len(episodes), unit="episode", desc=progress, disable=progress is None) as bar:
-        if workers <= 1:
+        if envs > 0:
+            parts = _collect_chunks_batched(jobs, envs, threads, bar)
+        elif workers <= 1:
             for job in jobs:
                 parts.append(_collect_chunk(job))
                 bar.update(len(job[0]))
@@ -208,6 +321,39 @@ def collect(
                     parts.append(part)
                     bar.update(len(job[0]))
     return Dataset.concat(parts)
+
+
+def _collect_chunks_batched(jobs: list[tuple], envs: int, threads: int | None, bar) -> list[Dataset]:
+    """Return the data of each chunk of ``jobs`` (as :func:`_collect_chunk`'s), the uncached ones
+    collected on one batched env, each saved once its episodes are done."""
+    parts: list[Dataset | None] = []
+    todo: list[tuple[int, TrainingEpisode]] = []
+    done: dict[int, list[Dataset | None]] = {}  # chunk -> its episodes' data, in order
+    for k, (chunk, _, _, first, cache) in enumerate(jobs):
+        data = None if cache is None else Dataset.load_or_none(cache)
+        parts.append(data)
+        if data is None:
+            done[k] = [None] * len(chunk)
+            todo += [(first + j, episode) for j, episode in enumerate(chunk)]
+        else:
+            bar.update(len(chunk))
+    if not todo:
+        return parts
+    size = len(jobs[0][0])  # a chunk's episodes (the last one's may be fewer)
+
+    def on_episode(index: int, data: Dataset) -> None:
+        k = index // size
+        episodes = done[k]
+        episodes[index - jobs[k][3]] = data
+        bar.update(1)
+        if all(d is not None for d in episodes):
+            parts[k] = Dataset.concat(episodes)
+            if jobs[k][4] is not None:
+                parts[k].save(jobs[k][4])
+
+    _, base, policy, _, _ = jobs[0]
+    collect_batched(todo, base, policy, envs, threads, on_episode)
+    return parts
 
 
 # --- fitting ---------------------------------------------------------------------------------
@@ -323,6 +469,8 @@ class ImitationConfig:
     validation_episodes: int | None = None  # held-out episodes for R² (None: episodes // 10, at least 1)
     seed: int = 0
     workers: int = 1
+    envs: int = 0  # > 0: collect on that many envs of one batched native env instead of workers
+    threads: int | None = None  # C++ threads of the batched env (None: cores, at most envs)
     epochs: int = 60
     init: str | None = None  # continue DAgger from this policy (no expert-driven round 0)
     randomisation: str = "default"  # distribution of the DAgger rounds' episodes (agents.envs.RANDOMISATIONS)
@@ -381,6 +529,19 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
         raise ValueError(f"the expert must be {EXPERT!r} (the variant that optimises footsteps), got {config.expert!r}")
     if config.controller == EXPERT:
         raise ValueError(f"the learner's base must not be the expert itself ({EXPERT!r}); use linear or nonlinear")
+    if config.envs > 0 and config.workers > 1:
+        raise ValueError(
+            f"--envs {config.envs} collects on one batched env in this process: give it or --workers, "
+            f"not both (--workers {config.workers})"
+        )
+    if config.envs > 0:
+        from solo_gym import native
+
+        if not native.AVAILABLE:
+            raise ValueError(
+                f"--envs needs the native backend, which is not built ({native.IMPORT_ERROR}): build it with "
+                "`pip install -e .`, or collect on processes (--workers)"
+            )
     if config.init is not None and config.dagger < 1:
         raise ValueError("continuing from --init needs at least one DAgger round (--dagger R, R >= 1)")
     warm = _read_init(config) if config.init is not None else None  # before any episode is collected
@@ -406,6 +567,8 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
             None,
             config.workers,
             cache=parts("validation"),
+            envs=config.envs,
+            threads=config.threads,
             progress=bar("validation"),
         ),
     )
@@ -421,6 +584,8 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
                     None,
                     config.workers,
                     cache=parts("round0"),
+                    envs=config.envs,
+                    threads=config.threads,
                     progress=bar("round 0 (expert)"),
                 ),
             )
@@ -446,6 +611,8 @@ def imitate(config: ImitationConfig, out: str) -> dict[str, Any]:
                         policy,
                         config.workers,
                         cache=parts(f"round{r}"),
+                        envs=config.envs,
+                        threads=config.threads,
                         progress=bar(f"DAgger round {r}"),
                     ),
                 )

@@ -403,7 +403,12 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                 infos = self._add_info(infos, info, i)
         return obs, rewards, terminated, truncated, infos
 
-    def step_each(self, actions, on_step: Callable[[int, np.ndarray, float, bool, bool, dict], None]) -> None:
+    def step_each(
+        self,
+        actions,
+        on_step: Callable[[int, np.ndarray, float, bool, bool, dict], None],
+        active: Sequence[bool] | np.ndarray | None = None,
+    ) -> None:
         """Step every env with its row of ``actions``, calling ``on_step(i, obs, reward, terminated, truncated, info)``
         for each env as its step is done (in the order they finish, not by index).
 
@@ -412,9 +417,12 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         the others' ticks), nothing else of the envs. :meth:`step` collects the calls in arrays.
         An env whose step raised gets no call; the first error is raised after all others are done.
         An error of ``on_step`` is raised once every step is closed (no more calls after it).
+        ``active``: one flag per env, the envs to step (None: all); the others are left as they
+        are (no step, no restart, no call), their rows of ``actions`` unread.
         """
         self._check_open()
-        actions = self._check_actions(actions)
+        idle = self._idle(active)
+        actions = self._check_actions(actions, idle)
         failed_call: list[BaseException] = []
 
         def hand(i: int, *result) -> None:
@@ -426,7 +434,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
 
         pending: list = [None] * self.num_envs
         for i, env in enumerate(self.envs):
-            if not self._autoreset[i]:
+            if not self._autoreset[i] and i not in idle:
                 pending[i] = env._begin_step(actions[i])
         # The pool's tasks: the envs whose whole step is one native call.
         batch = [
@@ -466,7 +474,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         try:
             # While the pool runs: the ended episodes restart (autoreset: the step after an
             # episode ended starts the next one), the Python steps close.
-            restarting = [i for i in range(self.num_envs) if i not in in_batch and pending[i] is None]
+            restarting = [i for i in range(self.num_envs) if i not in (in_batch | idle) and pending[i] is None]
             resets = self._resets_of(restarting)
             for i in range(self.num_envs):
                 if i not in in_batch and pending[i] is not None:
@@ -618,8 +626,18 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         if self.closed:
             raise RuntimeError("NativeVectorEnv is closed")
 
-    def _check_actions(self, actions) -> np.ndarray:
-        """Return ``actions`` (n_envs, action_dim) float64, or raise ValueError naming the first bad env."""
+    def _idle(self, active) -> set[int]:
+        """Return the envs ``active`` (one flag per env, None: all) leaves out of a step."""
+        if active is None:
+            return set()
+        flags = np.asarray(active)
+        if flags.shape != (self.num_envs,) or flags.dtype != np.bool_:
+            raise ValueError(f"active: expected {self.num_envs} booleans (one per env), got {active!r:.200}")
+        return {int(i) for i in np.flatnonzero(~flags)}
+
+    def _check_actions(self, actions, idle: set[int] = frozenset()) -> np.ndarray:
+        """Return ``actions`` (n_envs, action_dim) float64, or raise ValueError naming the first bad env (of
+        those not ``idle``)."""
         shape = self.action_space.shape
         try:
             complex_values = np.iscomplexobj(actions)
@@ -631,6 +649,8 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         if arr.ndim != len(shape) or arr.shape[0] != shape[0]:
             raise ValueError(f"actions: expected shape {shape} (one row per env), got {arr.shape}")
         for i in range(shape[0]):
+            if i in idle:
+                continue
             if complex_values:  # the cast to float64 would drop imaginary parts without a word
                 raise ValueError(f"env {i}: action must be real numbers, got complex values: {arr[i]!r}")
             if arr[i].shape != shape[1:]:

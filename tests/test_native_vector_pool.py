@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 
 import gymnasium as gym
@@ -63,6 +64,49 @@ def test_env_i_seeded_s_is_the_single_native_env_seeded_s_through_resets(variant
         obs, _ = vec.reset(seed=7)
         assert np.array_equal(obs, np.stack([env.reset(seed=7 + i)[0] for i, env in enumerate(singles)]))
         assert _step_alike(vec, singles, steps, np.random.default_rng(0)) >= 3
+    finally:
+        vec.close()
+        for env in singles:
+            env.close()
+
+
+def _take(results: dict, i: int, *result) -> None:
+    results[i] = result
+
+
+def test_an_env_left_out_of_a_step_is_left_as_it_is():
+    # step_each(active=...): the envs left out neither step nor restart nor get a call, their
+    # rows unread (a NaN there is no error); the others step as single envs do, autoresets included.
+    per_env = [{}, {"pushes": (BasePush(25.0, start=0.1),)}, {}]
+    common = {**COMMON, "episode_duration": 0.2}
+    vec = _vector(3, env_kwargs=per_env, episode_duration=0.2)
+    singles = [gym.make(solo_gym.ENV_ID, backend="native", **common, **kw) for kw in per_env]
+    rng = np.random.default_rng(1)
+    try:
+        vec.reset(seed=2)
+        for i, env in enumerate(singles):
+            env.reset(seed=2 + i)
+        autoreset = [False] * 3
+        steps, resets = [0] * 3, 0
+        for k in range(40):
+            active = rng.uniform(size=3) < 0.6
+            actions = rng.uniform(-1.0, 1.0, (3, 8))
+            actions[~active] = np.nan
+            results: dict = {}
+            vec.step_each(actions, functools.partial(_take, results), active=active)
+            assert sorted(results) == list(np.flatnonzero(active)), k
+            for i in results:
+                if autoreset[i]:
+                    single = (singles[i].reset()[0], 0.0, False, False)
+                    resets += 1
+                else:
+                    single = singles[i].step(actions[i])[:4]
+                    steps[i] += 1
+                autoreset[i] = single[2] or single[3]
+                assert np.array_equal(single[0], results[i][0]) and single[1:] == results[i][1:4], (k, i)
+        assert min(steps) >= 10 and resets >= 3  # episodes of 10 steps: each env through one and more
+        with pytest.raises(ValueError, match="active: expected 3 booleans"):
+            vec.step_each(np.zeros((3, 8)), lambda *_: None, active=[1, 0, 1])
     finally:
         vec.close()
         for env in singles:
