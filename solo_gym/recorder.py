@@ -1072,10 +1072,12 @@ class RerunRecorder(gym.Wrapper):
                 MPC_PREDICTION, rr.LineStrips3D.columns(strips=_strips(prediction)).partition(has.astype(int).tolist())
             )
             footholds = plan.solution_footholds[has]  # (k, N, 4, 3)
+            differs = footholds[:, 1:] != footholds[:, :-1]
             changed = np.ones(footholds.shape[:3], dtype=bool)
-            changed[:, 1:] = np.any(footholds[:, 1:] != footholds[:, :-1], axis=3)
+            changed[:, 1:] = differs[..., 0] | differs[..., 1] | differs[..., 2]  # (an any() over 3 values is slow)
             row, _, foot = np.nonzero(changed)
-            world = frame.transform(footholds[..., :2], footholds[..., 2])[changed]
+            points = footholds[changed][:, None]  # (m, 1, 3): the distinct ones alone go to the world
+            world = frame.select(row).transform(points[..., :2], points[..., 2]).reshape(-1, 3)
             lengths = np.zeros(n, dtype=int)
             lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(com))
             send(FOOTHOLDS_MPC, rr.Points3D.columns(positions=world, class_ids=foot).partition(lengths.tolist()))
