@@ -84,7 +84,6 @@ process, however it ends (:mod:`solo_gym.tether`), and so does the viewer of :fu
 from __future__ import annotations
 
 import functools
-import hashlib
 import logging
 import math
 import os
@@ -467,11 +466,13 @@ def finish_recording(recording: Any) -> None:
     recording.disconnect()
 
 
+@functools.lru_cache(maxsize=4)
 def default_blueprint(controller: bool = True, field: bool = False) -> Any:
     """Return the default layout: 3D view and top view on the left, plots on the right.
 
     ``field``: the run has a field of stones or gaps; the top view then shows its tops, the
     foothold regions and the targets on them (``world/field/...``) and the optimised touchdowns.
+    Built once per process for each pair of arguments (every recorder sends the same layout).
     """
     _require_rerun()
     since_start = rrb.VisibleTimeRanges(
@@ -1301,18 +1302,18 @@ def _mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple[str, 
     same robot logs the same archetypes.
     """
     key = _geometry_key(model, bodies)
-    cached = _MESHES.get(key)
-    if cached is None:
-        cached = _MESHES[key] = _build_mesh_entries(model, bodies)
-        while len(_MESHES) > 4:
-            del _MESHES[next(iter(_MESHES))]
-    return cached
+    for cached_key, entries in _MESHES:
+        if cached_key == key:  # the same bodies and geometry, byte for byte
+            return entries
+    entries = _build_mesh_entries(model, bodies)
+    _MESHES.insert(0, (key, entries))
+    del _MESHES[4:]
+    return entries
 
 
 def _geometry_key(model, bodies: Sequence[tuple[int, str]]) -> tuple:
-    """Return a key of what the meshes are built from (the bodies, their geoms, the mesh data)."""
-    digest = hashlib.blake2b(digest_size=16)
-    for array in (
+    """Return what the meshes are built from: the bodies and the bytes of their geoms and mesh data."""
+    arrays = (
         model.geom_bodyid,
         model.geom_type,
         model.geom_dataid,
@@ -1329,12 +1330,13 @@ def _geometry_key(model, bodies: Sequence[tuple[int, str]]) -> tuple:
         model.mesh_face,
         model.mesh_normal,
         model.mesh_facenormal,
-    ):
-        digest.update(np.ascontiguousarray(array).tobytes())
-    return (tuple(bodies), digest.hexdigest())
+    )
+    return (tuple(bodies), tuple(a.shape for a in arrays), b"".join(np.ascontiguousarray(a).tobytes() for a in arrays))
 
 
-_MESHES: dict[tuple, tuple[tuple[str, Any], ...]] = {}  # the mesh entries of the last few robot geometries
+# The mesh entries of the last few robot geometries, newest first: (geometry key, entries). Keys are
+# compared byte for byte (a memory comparison costs less than hashing the mesh data).
+_MESHES: list[tuple[tuple, tuple[tuple[str, Any], ...]]] = []
 
 
 def _build_mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple[str, Any], ...]:
