@@ -24,6 +24,7 @@ puts it, so feet targets in h come from o through the reference pose.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Sequence
@@ -169,7 +170,7 @@ class TickCore(Protocol):
 
     def reset(self, measurement: Measurement) -> None: ...
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None: ...
-    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None: ...
+    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | np.ndarray | None) -> None: ...
     def set_builtin_mpc(self, mpc: MPCVariant | None, latency_ticks: int, measured: bool) -> None: ...
     def set_footstep_expert(self, expert, mpc: MPCVariant) -> bool: ...
     def expert_decision(self) -> FootstepDecision | None: ...
@@ -190,21 +191,48 @@ class TickCore(Protocol):
 def foothold_regions_array(regions) -> tuple[np.ndarray, ...] | None:
     """Return foothold regions as read-only float arrays (k_i, 2), or None; raise ValueError if malformed.
 
-    ``regions``: None (no map) or a sequence of convex polygons, each (k_i >= 3, 2) vertices
-    counter-clockwise in h, metres.
+    ``regions``: None (no map), a sequence of convex polygons, each (k_i >= 3, 2) vertices
+    counter-clockwise in h, metres, or an array (R, K >= 3, 2) of R polygons of K vertices.
+    """
+    return _polygons(_checked_regions(regions))
+
+
+def _polygons(held: tuple[np.ndarray, ...] | np.ndarray | None) -> tuple[np.ndarray, ...] | None:
+    """Return regions held as :func:`_checked_regions` gives them as a tuple of polygons (k_i, 2), or None."""
+    return held if held is None or isinstance(held, tuple) else tuple(held)
+
+
+def _checked_regions(regions) -> tuple[np.ndarray, ...] | np.ndarray | None:
+    """Return foothold regions checked and copied, read-only: None, one array (R, K, 2), or a tuple of (k_i, 2).
+
+    Polygons that all have K vertices (an (R, K, 2) array, or arrays of one shape) are held as
+    one array, the tick cores' form; polygons of several sizes as a tuple.
     """
     if regions is None:
         return None
-    if isinstance(regions, np.ndarray) or not isinstance(regions, Sequence):
-        raise ValueError(f"foothold regions must be None or a sequence of (k, 2) arrays, got {type(regions).__name__}")
+    if isinstance(regions, np.ndarray):
+        # The foothold map's form (R, K, 2): checked and copied at once.
+        if regions.ndim != 3 or regions.shape[1] < 3 or regions.shape[2] != 2:
+            raise ValueError(f"foothold regions as one array must have shape (R, K >= 3, 2), got {regions.shape}")
+        stacked = np.array(regions, dtype=float)
+        # Finite vertices within 1e150 m (their sum of squares is finite): one quick reduction.
+        if not math.isfinite(np.vdot(stacked, stacked)):
+            raise ValueError("foothold regions: vertices must be finite (and within 1e150 m)")
+        stacked.setflags(write=False)
+        return stacked
+    if not isinstance(regions, Sequence):
+        raise ValueError(
+            f"foothold regions must be None, a sequence of (k, 2) arrays or an (R, K, 2) array, "
+            f"got {type(regions).__name__}"
+        )
     if regions and all(isinstance(polygon, np.ndarray) for polygon in regions):
-        # Polygons of one shape (a map's): checked and copied at once, read-only views of one array.
+        # Polygons of one shape: checked and copied at once, one read-only array.
         shape = regions[0].shape
         if len(shape) == 2 and shape[0] >= 3 and shape[1] == 2 and all(p.shape == shape for p in regions):
             stacked = np.array(regions, dtype=float)
             if np.isfinite(stacked).all():
                 stacked.setflags(write=False)
-                return tuple(stacked)
+                return stacked
     out = []
     for i, polygon in enumerate(regions):
         arr = np.array(polygon, dtype=float)
@@ -248,7 +276,8 @@ class ControlStack:
         self.base_height_ref = robot.standing_height  # metres, base above the ground at q_init
         self.core: TickCore = backends.make_core(self.backend, robot, cfg, self.optimises_footsteps, mpc.reach_limit)
         self._residual = np.zeros((N_LEGS, 2))
-        self.foothold_regions: tuple[np.ndarray, ...] | None = None
+        # The foothold regions held: None, one read-only array (R, K, 2) or a tuple of polygons (k_i, 2).
+        self.held_foothold_regions: tuple[np.ndarray, ...] | np.ndarray | None = None
         # Imitation (agents/): a footsteps MPC solved on every period's problem, zero residual.
         self.footstep_expert = None
         self._decision: FootstepDecision | None = None  # the expert's in the Python period
@@ -290,16 +319,24 @@ class ControlStack:
         self._residual[:] = residual_xy
         self.core.set_footstep_residual(self._residual)
 
-    def set_foothold_regions(self, regions: Sequence[np.ndarray] | None) -> None:
+    def set_foothold_regions(self, regions: Sequence[np.ndarray] | np.ndarray | None) -> None:
         """Hold the foothold regions of the coming MPC periods (None: no map) until replaced.
 
         ``regions``: convex polygons, each (k_i, 2) vertices counter-clockwise in h (the frame of
-        :attr:`touchdown_targets_h`), metres; set once per MPC period before the tick that plans.
-        Both tick cores take and hold them; the footstep targets and the MPC's footholds are
-        projected onto them, and the footsteps MPC keeps its touchdowns in their regions.
+        :attr:`touchdown_targets_h`), metres, or polygons of K vertices each as one array
+        (R, K, 2) (the foothold map's form); set once per MPC period before the tick that plans.
+        Held copied and read-only (:attr:`foothold_regions`; :attr:`held_foothold_regions`, the
+        form kept, one array (R, K, 2) when the polygons all have K vertices). Both tick cores take
+        and hold them; the footstep targets and the MPC's footholds are projected onto them,
+        and the footsteps MPC keeps its touchdowns in their regions.
         """
-        self.foothold_regions = foothold_regions_array(regions)
-        self.core.set_foothold_regions(self.foothold_regions)
+        self.held_foothold_regions = _checked_regions(regions)
+        self.core.set_foothold_regions(self.held_foothold_regions)
+
+    @property
+    def foothold_regions(self) -> tuple[np.ndarray, ...] | None:
+        """The foothold regions held, read-only polygons (k_i, 2) in h (None: no map)."""
+        return _polygons(self.held_foothold_regions)
 
     # ------------------------------------------------------------------ tick
     def tick(
@@ -571,7 +608,7 @@ class PythonTickCore:
         self._com_offset = np.asarray(robot.com_offset_init, dtype=float)
         self._residual = np.zeros((N_LEGS, 2))
         self._command_limits = np.asarray(cfg.command_limits, dtype=float)
-        self.foothold_regions: tuple[np.ndarray, ...] | None = None  # held until replaced
+        self.foothold_regions: tuple[np.ndarray, ...] | np.ndarray | None = None  # held until replaced
         self._regions: RegionSet | None = None  # the same, prepared for the planner's projection
         self.tick_index = 0
         self._pending: deque[_Pending] = deque()
@@ -624,10 +661,14 @@ class PythonTickCore:
         """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
         self._residual[:] = residual_xy
 
-    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None:
-        """Hold the foothold regions (convex polygons (k_i, 2) in h) until replaced; the planner projects onto them."""
+    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | np.ndarray | None) -> None:
+        """Hold the foothold regions until replaced; the planner projects onto them.
+
+        ``regions``: convex polygons (k_i, 2) in h, as a tuple or one array (R, K, 2), or None.
+        """
         self.foothold_regions = regions
-        self._regions = RegionSet(regions, self.config.planner.foothold.inset) if regions else None
+        held = regions is not None and len(regions) > 0
+        self._regions = RegionSet(regions, self.config.planner.foothold.inset) if held else None
 
     def set_builtin_mpc(self, mpc, latency_ticks: int, measured: bool) -> None:
         """The reference core solves no MPC itself: the stack's Python MPC period does."""

@@ -820,7 +820,7 @@ class Solo12Env(gym.Env):
             stop = min(n, k + every - stack.tick_index % every)
             if stack.tick_index % every == 0:
                 stack.set_foothold_regions(source(self.physics))
-                self._stack_log.set_foothold_regions(k, stack.foothold_regions)
+                self._stack_log.set_foothold_regions(k, stack.held_foothold_regions)
             ran, diverged = stack.run_ticks(plant, commands[k:stop])
             k += ran
             if diverged:

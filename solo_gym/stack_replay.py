@@ -59,8 +59,12 @@ class StackInputLog:
         self._steps.append(block)
         self._rows.append(0)
 
-    def set_foothold_regions(self, k: int, regions: tuple | None) -> None:
-        """Log the foothold regions (read-only (k_i, 2) arrays, or None) set before tick ``k`` of the open step."""
+    def set_foothold_regions(self, k: int, regions: tuple | np.ndarray | None) -> None:
+        """Log the foothold regions set before tick ``k`` of the open step, as the stack holds them.
+
+        ``regions``: ``ControlStack.held_foothold_regions`` (read-only: one (R, K, 2) array or
+        polygons (k_i, 2)), or None.
+        """
         self._regions[len(self._steps) - 1, int(k)] = regions
 
     def record(self, k: int, measurement: Measurement, truth: GroundTruth | None) -> None:

@@ -101,13 +101,20 @@ class NativeTickCore:
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
         self._impl.set_footstep_residual(residual_xy)
 
-    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | None) -> None:
-        """Hand the regions over as a padded (R, K, 2) array and R vertex counts (held by the C++ core)."""
+    def set_foothold_regions(self, regions: tuple[np.ndarray, ...] | np.ndarray | None) -> None:
+        """Hand the regions over to the C++ core, which holds them: an (R, K, 2) array and R vertex counts.
+
+        ``regions``: one array (R, K, 2) (handed over as it is) or polygons (k_i, 2) (padded), or None.
+        """
         # The same regions for the MPC problems built here (prepared when one is: the period in
         # C++ needs none of it).
-        self._polygons, self._regions = regions or None, None
+        self._polygons = regions if regions is not None and len(regions) else None
+        self._regions = None
         if regions is None:
             self._impl.set_foothold_regions(None, [])
+            return
+        if isinstance(regions, np.ndarray):
+            self._impl.set_foothold_regions(regions, [regions.shape[1]] * len(regions))
             return
         counts = [len(polygon) for polygon in regions]
         vertices = np.zeros((len(regions), max(counts, default=0), 2))
