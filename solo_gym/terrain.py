@@ -273,7 +273,7 @@ class FootholdMap:
     def __post_init__(self) -> None:
         if not isinstance(self.layout, FieldLayout):
             raise TypeError(f"layout must be a FieldLayout, got {type(self.layout).__name__}")
-        object.__setattr__(self, "_rects", self.layout.rects)
+        object.__setattr__(self, "_rects", np.ascontiguousarray(self.layout.rects, dtype=float).reshape(-1, 4))
         tops = sorted(enumerate(self.layout.tops), key=lambda item: item[1][0])
         wide = [(i, top) for i, top in tops if top[2] - top[0] > _WIDE]
         narrow = [(i, top) for i, top in tops if top[2] - top[0] <= _WIDE]
@@ -372,8 +372,9 @@ class FootholdMap:
         The stack's per-period foothold input: the tops meeting the square window of half-side
         ``radius`` (default ``near_radius``) around the base, clipped to it (world axes), expressed
         in h (origin at the base, yaw ``base_yaw``) and shifted by ``map_error`` = (dx, dy) in h
-        (a perception error). Vertices counter-clockwise; order: the layout's. As a tuple of (4, 2)
-        polygons, the stack's ``set_foothold_regions`` input (:class:`MapRegions`).
+        (a perception error). Vertices counter-clockwise; order: the layout's. The stack's
+        ``set_foothold_regions`` input (:class:`MapRegions`). Built in C++ with the native
+        backend, the same numbers bit for bit (:meth:`_window_regions_python`, the reference).
         """
         base = _pair(base_xy_world)
         error = _pair(map_error)
@@ -382,8 +383,21 @@ class FootholdMap:
                 f"base_xy_world and map_error must be finite (2,) in metres, got shapes "
                 f"{np.shape(base_xy_world)}, {np.shape(map_error)}"
             )
-        bx, by = base
         half = self.near_radius if radius is None else float(radius)
+        return self._window_regions(*base, float(base_yaw), *error, half)
+
+    def _window_regions(self, bx: float, by: float, yaw: float, ex: float, ey: float, half: float) -> np.ndarray:
+        """:meth:`regions_h` of checked floats: in C++ when the native backend is built, else in Python."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        native = _native_window_regions()
+        if native is None:
+            return self._window_regions_python(bx, by, c, s, ex, ey, half)
+        return native(self._rects, bx, by, half, c, s, ex, ey)
+
+    def _window_regions_python(
+        self, bx: float, by: float, c: float, s: float, ex: float, ey: float, half: float
+    ) -> np.ndarray:
+        """The reference of :meth:`regions_h` ((c, s): cos and sin of the yaw), what the C++ one reproduces."""
         lo_x, lo_y, hi_x, hi_y = bx - half, by - half, bx + half, by + half  # the window, world axes
         # The tops meeting the window, clipped to it (max and min of each bound): the wide ones
         # and, of the others in x_min order, those from the first whose x_min + the widest one's
@@ -401,10 +415,22 @@ class FootholdMap:
                 x0, y0, x1, y1 = x0 - bx, y0 - by, x1 - bx, y1 - by
                 boxes.append((index, (x0, y0, x1, y0, x1, y1, x0, y1)))
         boxes.sort()  # the layout's order
-        corners = np.array([v for _, box in boxes for v in box]).reshape(-1, 4, 2)
-        c, s = math.cos(base_yaw), math.sin(base_yaw)
-        # x_h = R(-yaw) x: a rotation keeps the vertices counter-clockwise.
-        return corners @ np.array([[c, -s], [s, c]]) + np.array(error)
+        corners = np.array([v for _, box in boxes for v in box], dtype=float).reshape(-1, 2)
+        x, y = corners[:, 0], corners[:, 1]
+        # x_h = R(-yaw) x, element by element (products, then sums, as the C++ one): a rotation
+        # keeps the vertices counter-clockwise.
+        out = np.empty_like(corners)
+        out[:, 0] = x * c + y * s + ex
+        out[:, 1] = y * c - x * s + ey
+        return out.reshape(-1, 4, 2)
+
+
+@functools.cache
+def _native_window_regions():
+    """The C++ builder of the map's regions (solo_gym.native), or None without the native backend."""
+    from solo_gym import native
+
+    return native.window_regions if native.AVAILABLE else None
 
 
 @dataclass(frozen=True)
@@ -412,19 +438,30 @@ class MapRegions:
     """The env's foothold source: the map's tops near the *true* base pose, in frame h, shifted by ``map_error``.
 
     Called with the env's :class:`solo_gym.model.Physics` before every MPC period; returns the
-    counter-clockwise polygons (4, 2) of :meth:`FootholdMap.regions_h` as a tuple (the stack's
-    ``set_foothold_regions`` input). Holds numbers only, so an env with it pickles and copies.
+    counter-clockwise polygons of :meth:`FootholdMap.regions_h`, an array (m, 4, 2): the stack's
+    ``set_foothold_regions`` input, taken in one piece. Holds numbers only, so an env with it
+    pickles and copies.
     """
 
     map_error: tuple[float, float] = (0.0, 0.0)  # metres, (dx, dy) in frame h: a perception error
 
-    def __call__(self, physics) -> tuple[np.ndarray, ...]:
+    def __post_init__(self) -> None:
+        error = _pair(self.map_error)
+        if error is None:
+            raise ValueError(f"map_error must be finite (dx, dy) in metres, got {self.map_error!r}")
+        object.__setattr__(self, "map_error", error)
+
+    def __call__(self, physics) -> np.ndarray:
         fmap = physics.foothold_map
         if fmap is None:
             raise ValueError("the foothold map needs a field in the model (Physics.foothold_map is None)")
+        q = physics.qpos_view
+        bx, by = float(q[0]), float(q[1])
+        if not (math.isfinite(bx) and math.isfinite(by)):
+            raise ValueError(f"the base position must be finite, got ({bx}, {by})")
         rot = physics.xmat_base_view  # world_R_base, row-major (9,)
         yaw = math.atan2(float(rot[3]), float(rot[0]))
-        return tuple(fmap.regions_h(physics.qpos_view[0:2].tolist(), yaw, self.map_error))
+        return fmap._window_regions(bx, by, yaw, *self.map_error, fmap.near_radius)
 
 
 # --- traversability ---------------------------------------------------------------------------

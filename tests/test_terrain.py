@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import copy
+import math
 import pickle
 
 import numpy as np
 import pytest
 
-from controllers.robot import FOOT_RADIUS
+from controllers.backend import native_available
+from controllers.robot import FOOT_RADIUS, RobotModel
+from controllers.stack import ControlStack
 from solo_gym.episodes import EpisodeSpec, Terrain
 from solo_gym.terrain import (
     FIELD,
@@ -193,7 +196,8 @@ def test_regions_near_a_base_pose_in_frame_h_shifted_by_the_map_error():
 @pytest.mark.parametrize("kind", ["stones", "gaps"])
 def test_regions_are_every_top_meeting_the_window_in_layout_order(kind):
     # The search by x must find exactly the tops a plain test of every top finds, in the
-    # layout's order, clipped to the window, whatever the pose (before, on and after the field).
+    # layout's order, clipped to the window, whatever the pose (before, on and after the field);
+    # the C++ builder (the native backend's) and the Python reference give the same bits.
     fmap = FootholdMap.from_terrain(Terrain(kind, seed=3))
     rects = fmap.layout.rects
     rng = np.random.default_rng(0)
@@ -204,10 +208,40 @@ def test_regions_are_every_top_meeting_the_window_in_layout_order(kind):
         lo, hi = base - half, base + half
         box = np.concatenate([np.maximum(rects[:, :2], lo), np.minimum(rects[:, 2:], hi)], axis=1)
         box = box[(box[:, 2] > box[:, 0]) & (box[:, 3] > box[:, 1])]
-        corners = box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) - base
-        c, s = np.cos(yaw), np.sin(yaw)
-        want = corners @ np.array([[c, -s], [s, c]]) + [0.01, -0.02]
-        np.testing.assert_array_equal(fmap.regions_h(base, yaw, (0.01, -0.02), radius=half), want)
+        x, y = np.moveaxis(box[:, [0, 1, 2, 1, 2, 3, 0, 3]].reshape(-1, 4, 2) - base, -1, 0)
+        c, s = math.cos(yaw), math.sin(yaw)
+        want = np.stack([x * c + y * s + 0.01, y * c - x * s - 0.02], axis=-1)  # R(-yaw) (x, y) + error
+        got = fmap.regions_h(base, yaw, (0.01, -0.02), radius=half)
+        assert got.tobytes() == want.tobytes() and got.shape == want.shape
+        reference = fmap._window_regions_python(*base.tolist(), c, s, 0.01, -0.02, half)
+        assert reference.tobytes() == want.tobytes()
+
+
+@pytest.mark.parametrize("backend", ["python", "native"])
+def test_the_stack_holds_the_maps_regions_as_one_read_only_copy(backend):
+    # The map's regions reach the stack in one piece (R, K, 2): held copied and read-only, the
+    # same polygons as handed one by one; a malformed array is refused, saying what was expected.
+    if backend == "native" and not native_available():
+        pytest.skip("native backend not built")
+    regions = FootholdMap.from_terrain(Terrain("stones", seed=0)).regions_h([2.0, 0.0], 0.3)
+    want = regions.copy()
+    stack = ControlStack(RobotModel.load(), "linear", backend=backend)
+    stack.set_foothold_regions(regions)
+    regions[:] = 0.0  # the caller's array: not what the stack holds
+    held = stack.foothold_regions
+    assert isinstance(held, tuple) and len(held) == len(want) >= 8
+    assert all(np.array_equal(h, w) for h, w in zip(held, want, strict=True))
+    with pytest.raises(ValueError, match="read-only"):
+        held[0][0, 0] = 1.0
+    if backend == "native":  # the C++ core holds the same numbers
+        assert all(np.array_equal(h, w) for h, w in zip(stack.core.foothold_regions(), want, strict=True))
+    one_by_one = ControlStack(RobotModel.load(), "linear", backend=backend)
+    one_by_one.set_foothold_regions(list(want))
+    assert all(np.array_equal(h, w) for h, w in zip(one_by_one.foothold_regions, want, strict=True))
+    with pytest.raises(ValueError, match=r"shape \(R, K >= 3, 2\), got \(3, 4, 3\)"):
+        stack.set_foothold_regions(np.zeros((3, 4, 3)))
+    with pytest.raises(ValueError, match="finite"):
+        stack.set_foothold_regions(np.where(np.arange(want.size).reshape(want.shape) == 5, np.nan, want))
 
 
 def test_headline_regions_cover_the_feet_around_the_robot():

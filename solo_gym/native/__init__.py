@@ -39,6 +39,20 @@ AVAILABLE = _plant is not None
 READOUT_SIZE = 14  # the values of MujocoPlant.readout (solo_gym.plant.READOUT)
 
 
+def window_regions(
+    rects: np.ndarray, bx: float, by: float, half: float, c: float, s: float, ex: float, ey: float
+) -> np.ndarray:
+    """Return the tops ``rects`` (n, 4) meeting the window of half-side ``half`` around (bx, by) as regions in h.
+
+    :meth:`solo_gym.terrain.FootholdMap.regions_h` in C++, the same numbers bit for bit: an array
+    (m, 4, 2) of the tops' clipped corners counter-clockwise, relative to the base, rotated by
+    R(-yaw) ((c, s): cos and sin of the yaw) and shifted by (ex, ey); the layout's order.
+    ``rects``: float64, C-contiguous.
+    """
+    out = np.empty((len(rects), 4, 2))
+    return out[: _plant.window_regions(rects, out, bx, by, half, c, s, ex, ey)]
+
+
 class MujocoPlant:
     """The native plant of one physics, kept from env step to env step (keeps the physics alive)."""
 

@@ -462,11 +462,48 @@ class MujocoPlant {
   solo_plant plant_{};
 };
 
+// The tops of a field near a base as convex regions in frame h (solo_gym.terrain.FootholdMap.regions_h,
+// bit for bit): each top (x_min, y_min, x_max, y_max) of `rects` (n, 4), in the layout's order,
+// clipped to the window [bx - half, bx + half] x [by - half, by + half]; those left non-empty as
+// their 4 corners counter-clockwise relative to the base, rotated by R(-yaw) ((c, s) = cos, sin of
+// the yaw) and shifted by (ex, ey), written to the first m rows of `out` (n, 4, 2). Returns m.
+using Rects = nb::ndarray<const double, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu>;
+using RegionsOut = nb::ndarray<double, nb::shape<-1, 4, 2>, nb::c_contig, nb::device::cpu>;
+
+int window_regions(const Rects& rects, const RegionsOut& out, double bx, double by, double half, double c, double s,
+                   double ex, double ey) {
+  const std::size_t n = rects.shape(0);
+  if (out.shape(0) < n) {
+    throw std::invalid_argument("window_regions: out must have a row for each top");
+  }
+  const double* r = rects.data();
+  double* o = out.data();
+  const double lo_x = bx - half, lo_y = by - half, hi_x = bx + half, hi_y = by + half;
+  int m = 0;
+  for (std::size_t i = 0; i < n; ++i, r += 4) {
+    // The same comparisons as the Python reference.
+    const double x0 = lo_x > r[0] ? lo_x : r[0], y0 = lo_y > r[1] ? lo_y : r[1];
+    const double x1 = hi_x < r[2] ? hi_x : r[2], y1 = hi_y < r[3] ? hi_y : r[3];
+    if (x1 > x0 && y1 > y0) {
+      const double corners[8] = {x0 - bx, y0 - by, x1 - bx, y0 - by, x1 - bx, y1 - by, x0 - bx, y1 - by};
+      for (int k = 0; k < 8; k += 2) {
+        const double x = corners[k], y = corners[k + 1];
+        *o++ = x * c + y * s + ex;  // no fused multiply-add (-ffp-contract=off)
+        *o++ = y * c - x * s + ey;
+      }
+      ++m;
+    }
+  }
+  return m;
+}
+
 }  // namespace
 
 NB_MODULE(_plant, m) {
   m.doc() = "MuJoCo plant of the native env step; use it through solo_gym.native.";
   m.attr("MUJOCO_VERSION") = mj_versionString();
+  m.def("window_regions", &window_regions, "rects"_a, "out"_a, "bx"_a, "by"_a, "half"_a, "c"_a, "s"_a, "ex"_a,
+        "ey"_a);
   nb::class_<MujocoPlant>(m, "MujocoPlant")
       .def(nb::init<std::uintptr_t, std::uintptr_t, const std::array<int, 5>&,
                     const nb::ndarray<const double, nb::shape<N_JOINTS>, nb::c_contig, nb::device::cpu>&,
