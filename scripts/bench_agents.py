@@ -24,12 +24,20 @@
   pool reported its tasks as they finish; the same episodes, so the same steps restart: the
   paired ratio of their times); the envs stepped in turn; and the same for plain autoresets of
   ``NativeVectorEnv`` (no world change; episodes of 1 to 1.7 s, one env restarting at a time).
+- ``--imitate`` (alone): imitation's collection, episodes/s of ``imitate --envs 8 --threads 2``
+  (one batched native env, the footstep expert solved in its native step) against ``imitate
+  --workers 2`` (processes, spawned and building their envs inside the timing, as imitate's;
+  this process has built its first env before) on the same ``--episodes`` episodes of
+  imitate's round 0 (the expert driving) and of a DAgger round (``dagger_forward`` driving the
+  linear stack, the expert labelling), the data sets checked equal; each the best of
+  ``--repeats`` interleaved rounds.
 
 The machine it runs on is shared and noisy: compare ratios from one run.
 
 Usage: python scripts/bench_agents.py [--policy DIR] [--data FILE] [--steps N] [--repeats R] [--ppo-steps N]
        python scripts/bench_agents.py --native-vector [--steps N] [--ppo-steps N] [--repeats R]
        python scripts/bench_agents.py --step-times [--steps N]
+       python scripts/bench_agents.py --imitate [--episodes N] [--repeats R]
 """
 
 from __future__ import annotations
@@ -266,6 +274,40 @@ def step_time_distribution(steps: int, threads: int = 2) -> dict[str, object]:
     return out
 
 
+def imitation_collection_rates(episodes: int, repeats: int = 1) -> dict[str, object]:
+    """Return episodes/s of imitation's collection on 2 workers and on 8 batched envs on 2 threads."""
+    from pathlib import Path
+
+    from agents import load_policy
+    from agents.imitation import _episodes, collect
+
+    dagger = load_policy(Path(__file__).resolve().parents[1] / "agents" / "policies" / "dagger_forward")
+    rounds = {"expert": ("footsteps", None, 0), "dagger": ("linear", dagger, 2)}
+    ways = {"workers_2": {"workers": 2}, "envs_8_threads_2": {"envs": 8, "threads": 2}}
+    out: dict[str, object] = {"episodes": episodes}
+    # This process builds its first envs before the timing, as imitate's validation collection
+    # does before its rounds (the workers are spawned, and import and build, at every collection).
+    collect(_episodes(1, 1, 0), "footsteps", envs=1, threads=1)
+    for name, (base, policy, stream) in rounds.items():
+        todo = _episodes(0, episodes, stream)
+        best = dict.fromkeys(ways, 0.0)
+        data = {}
+        for _ in range(repeats):
+            for way, options in ways.items():
+                start = time.perf_counter()
+                data[way] = collect(todo, base, policy, **options)
+                best[way] = max(best[way], episodes / (time.perf_counter() - start))
+        a, b = data.values()
+        same = all(np.array_equal(getattr(a, f), getattr(b, f)) for f in ("obs", "labels", "valid", "episode"))
+        out[name] = {
+            **{f"{way}_episodes_per_s": rate for way, rate in best.items()},
+            "envs_over_workers": best["envs_8_threads_2"] / best["workers_2"],
+            "states": len(a),
+            "same_data": bool(same),
+        }
+    return out
+
+
 def per_call_us(fn, n: int, clock=time.perf_counter) -> float:
     """Return the fastest of 5 runs of n calls, microseconds per call (``clock``: wall or CPU time)."""
     best = np.inf
@@ -287,7 +329,12 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=60)
     parser.add_argument("--native-vector", action="store_true", help="only the NativeVectorEnv rows (see above)")
     parser.add_argument("--step-times", action="store_true", help="only the vector step time distribution")
+    parser.add_argument("--imitate", action="store_true", help="only imitation's collection rates (see above)")
+    parser.add_argument("--episodes", type=int, default=16, help="--imitate: episodes collected each way")
     args = parser.parse_args()
+    if args.imitate:
+        print(json.dumps(imitation_collection_rates(args.episodes, args.repeats), indent=1))
+        return
     if args.step_times:
         print(json.dumps(step_time_distribution(args.steps), indent=1))
         return
