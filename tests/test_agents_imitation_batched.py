@@ -72,3 +72,12 @@ def test_imitate_on_envs_gives_the_policy_of_workers(tmp_path, capsys):
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "both"), "--envs", "2", "--workers", "2"]) == 2
     assert "--envs 2" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_agents_imitate_smoke():
+    from processes import run_script  # tests/processes.py
+
+    out = json.loads(run_script("bench_agents.py", "--imitate", "--episodes", "2", "--repeats", "1").stdout)
+    for name in ("expert", "dagger"):
+        assert out[name]["same_data"] and out[name]["states"] > 100 and out[name]["envs_over_workers"] > 0
