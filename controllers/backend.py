@@ -15,6 +15,7 @@ that default.
 from __future__ import annotations
 
 import os
+import warnings
 
 from controllers.config import MPCConfig, StackConfig
 from controllers.mpc import BUILTIN_VARIANTS, build_variant
@@ -121,3 +122,9 @@ def make_ddp(solver_config):
 def default_ddp_solver() -> str:
     """Return the DDP of ``solver=None``: "native" when the default stack backend is, else "numpy"."""
     return "native" if resolve_backend(None) == "native" else "numpy"
+
+
+def default_ddp_backend() -> str:
+    """Deprecated spelling of :func:`default_ddp_solver` (kept for one version)."""
+    warnings.warn("default_ddp_backend() is deprecated: use default_ddp_solver()", DeprecationWarning, stacklevel=2)
+    return default_ddp_solver()

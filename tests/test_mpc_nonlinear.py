@@ -284,6 +284,18 @@ def test_the_old_backend_keyword_still_picks_the_solver_with_a_warning():
         make(solver="numpy", backend="crocoddyl")
 
 
+def test_the_old_names_of_the_solver_helpers_still_answer_with_a_warning():
+    """``BACKENDS``, ``default_backend()`` and ``default_ddp_backend()`` (renamed) still answer, for one version."""
+    from controllers import backend
+    from controllers.mpc import nonlinear
+
+    assert nonlinear.BACKENDS == nonlinear.SOLVERS
+    with pytest.warns(DeprecationWarning, match=r"default_solver\(\)"):
+        assert nonlinear.default_backend() == nonlinear.default_solver()
+    with pytest.warns(DeprecationWarning, match=r"default_ddp_solver\(\)"):
+        assert backend.default_ddp_backend() == backend.default_ddp_solver()
+
+
 def test_numpy_and_crocoddyl_backends_reach_the_same_optimum():
     problem = trot_problem(phase=7, v_ref=(0.3, 0.1, 0.5))
     tight = NonlinearMPCConfig(stop_tol=1e-12, max_iter=30)

@@ -276,6 +276,15 @@ def default_solver() -> str:
     return backends.default_ddp_solver()
 
 
+def default_backend() -> str:
+    """Deprecated spelling of :func:`default_solver` (kept for one version)."""
+    warnings.warn("default_backend() is deprecated: use default_solver()", DeprecationWarning, stacklevel=2)
+    return default_solver()
+
+
+BACKENDS = SOLVERS  # deprecated spelling of SOLVERS (kept for one version)
+
+
 def renamed_solver(solver: str | None, backend: str | None, owner: str) -> str | None:
     """Return ``solver``, or ``backend`` (the old spelling, with a DeprecationWarning) when given.
 
