@@ -137,12 +137,9 @@ class EstimatorConfig:
     average_window: int = 480  # ticks of the moving average used by the planner (one gait period)
     ground_truth: bool = False  # bypass the filters and use the simulator state
     # Feet are spheres that roll on the ground: the point at rest is the lowest point of the
-    # sphere, not its centre (the FOOT frame). The authors' estimator takes the foot frame as
-    # at rest (False, the default). Measured in MuJoCo (linear stack): at 0.4 m/s and 0.3 rad/s
-    # the forward-velocity bias is -2.3 cm/s with False and +0.4 cm/s with True; yet on
-    # "straight" the vx RMSE is 0.038 m/s with False and 0.047 with True (max |vx - vx_ref| at
-    # 0.8 m/s: 0.135 vs 0.162), because the stack lags the reference (-2.4 cm/s with ground
-    # truth) and the False bias partly offsets that lag.
+    # sphere, not its centre (the FOOT frame). True takes the rolling contact point; False (the
+    # default) takes the foot frame as at rest, as the authors' estimator does: it tracks the
+    # paper's scenario 1 better in this simulation (controllers/README.md, numbers not in the paper).
     rolling_feet: bool = False
 
 

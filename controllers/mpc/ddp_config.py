@@ -11,12 +11,8 @@ from controllers.footholds import FootholdConfig
 class NonlinearMPCConfig:
     """Solver and barrier numbers of the DDP variants that ``MPCConfig`` does not hold."""
 
-    # Weight of the squared friction/force barriers of eq. 20, per N². Not in the paper (the
-    # authors' value is unknown here). Measured on trot problems that drive fz to fz_min
-    # (accelerating from -0.3 to 0.8 m/s, sideways at 0.5 m/s): the largest bound violation is
-    # 0.7 mN at 10, 0.1 mN at 1e2 and below 0.05 mN from 1e3 on, with the same iteration
-    # counts from 10 to 1e5 (the force regularisation of 5e-5 is so weak that the barriers win
-    # easily). 1e3 keeps a margin for harder states.
+    # Weight of the squared friction/force barriers of eq. 20, per N². Not in the paper: chosen
+    # where the bounds' violation stops shrinking, with a margin (controllers/README.md).
     friction_weight: float = 1e3
     # DDP iterations at most (the authors' code calls crocoddyl's SolverDDP with 10; paper §V-A: Crocoddyl).
     max_iter: int = 10
@@ -37,15 +33,11 @@ class FootstepsMPCConfig(NonlinearMPCConfig):
     # leg limit; authors' code). Named as the paper names it.
     d_lim: float = 0.235
     kinematic_weight: float = 1.5  # eq. 21 (authors' code)
-    # Eq. 22. The authors' code set the footstep regularisation weights to 0. Without
-    # this term nothing but the dynamics places a foot inside the reach limit: the footholds are barely
-    # determined (two landing feet can trade lever arms for the same torques) and, since DDP's
-    # Gauss-Newton model omits the r x f curvature of eq. 14, its steps along those cheap
-    # directions overshoot. Measured on rolling trot problems (tests/test_mpc_footsteps.py):
-    # 0 and 0.05 let cold solves stall at the 10-iteration limit with the footholds 5-20 cm
-    # off; from 0.2 up every solve converges (2-4 iterations) and the touchdowns still move
-    # ≈2 cm from the heuristic on average (0.2: 1.9 cm, 0.5: 1.9 cm, 2: 2.2 cm). 0.5 keeps a
-    # margin over the measured threshold.
+    # Eq. 22 (the authors' code: 0). Without it nothing but the dynamics places a foot inside
+    # the reach limit: the footholds are barely determined (two landing feet can trade lever
+    # arms for the same torques) and, since DDP's Gauss-Newton model omits the r x f curvature of
+    # eq. 14, its steps along those cheap directions overshoot; 0.5 is above the smallest weight
+    # with which every solve converges, with a margin (controllers/README.md).
     shoulder_weight: float = 0.5
     step_weight: float = 0.0  # ||Δr||² on the step node (authors' code: 0)
     heuristic_weight: float = 0.0  # ||r - r*||² toward the heuristic (paper [18]; 0 = heuristic-free)

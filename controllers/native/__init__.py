@@ -2,7 +2,9 @@
 
 The C++ sources (``controllers/native/src``) mirror ``estimator.py``, ``gait.py``,
 ``footsteps.py``, ``swing.py``, ``wbc.py``, the tick core of ``stack.py`` (``PythonTickCore``),
-the linear MPC's solve and the DDP of the nonlinear variants with the same names; the Python
+the linear MPC's QP and OSQP solve, the DDP variants' whole MPC period (OCP, warm start, DDP,
+the foothold regions' cost) and the footsteps expert, with the same names, and step many envs at
+once on a thread pool (``batch.cpp``); the Python
 modules stay the readable reference and the oracle the tests hold this backend to. The extension
 (one module, ``_native``, with the DDP as its submodule ``ddp``) is built by ``pip install -e .``
 (scikit-build-core, nanobind, the C++ pinocchio of the ``pin`` wheel, OSQP's C library of the

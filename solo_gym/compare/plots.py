@@ -287,5 +287,5 @@ def _plot_solve_times(plt, out, cells, series, variants) -> str | None:
                 fontsize=8,
                 va="center",
             )
-    fig.suptitle("Wall-clock times over the plotted episodes (Python on this machine)")
+    fig.suptitle("Wall-clock times over the plotted episodes (on the machine that ran them)")
     return save_figure(plt, fig, out, "solve_times.png")
