@@ -228,15 +228,28 @@ def batched_env(config: TrainConfig, seeds: list[int]):
     )
 
 
-def _make_eval_env(config: TrainConfig):
+def _make_eval_env(config: TrainConfig, monitor: bool = True):
     def build():
         from stable_baselines3.common.monitor import Monitor
 
         episodes = evaluation_episodes(config.seed, config.eval_episodes, config.randomisation)
         reward = ResidualReward(reward_config(config.reward))
-        return Monitor(FixedEpisodesEnv(config.controller, episodes, reward=reward, base_policy=_base_policy(config)))
+        env = FixedEpisodesEnv(config.controller, episodes, reward=reward, base_policy=_base_policy(config))
+        return Monitor(env) if monitor else env
 
     return build
+
+
+def evaluation_vec_env(config: TrainConfig):
+    """Return the held-out evaluation's SB3 vector env (one env), wrapped as the training env is.
+
+    SB3 copies the normalisation statistics by walking both envs' wrappers layer by layer, so the
+    evaluation env mirrors the training env's ``VecMonitor`` of ``--envs`` (batched or Ray)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    if config.envs:
+        return VecMonitor(DummyVecEnv([_make_eval_env(config, monitor=False)]))
+    return DummyVecEnv([_make_eval_env(config)])
 
 
 def _zero_correction(model, venv, base) -> None:
@@ -996,7 +1009,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
     torch.set_num_threads(1)  # a small MLP: more threads only contend with the simulation
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
     check_config(config)
     randomisation(config.randomisation)  # unknown names: ValueError before any env is built
@@ -1023,7 +1036,7 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
 
     done_before = 0 if checkpoint is None else checkpoint.num_timesteps
     raw = training_vec_env(config, os.path.join(out, "monitor", done_before_tag(checkpoint)))
-    eval_raw = DummyVecEnv([_make_eval_env(config)])
+    eval_raw = evaluation_vec_env(config)
     if checkpoint is not None:
         norm = checkpoint.meta["vecnormalize"]
         venv = VecNormalize(

@@ -109,6 +109,19 @@ def test_train_on_one_batched_env_makes_the_first_update_of_one_worker(tmp_path)
     assert list((tmp_path / "envs" / "monitor").glob("*envs.monitor.csv"))
 
 
+def test_train_on_batched_envs_evaluates_the_held_out_episodes_as_one_worker_does(tmp_path):
+    """The evaluation during training runs on the batched path too, with the workers' numbers."""
+    evaluate = ("--eval-every", "32", "--eval-episodes", "1")
+    assert _train(tmp_path / "workers", *evaluate) == 0
+    assert _train(tmp_path / "envs", "--envs", "1", "--threads", "1", *evaluate) == 0
+    a, b = (np.load(tmp_path / run / "eval" / "evaluations.npz") for run in ("workers", "envs"))
+    assert a["results"].size == 1
+    np.testing.assert_array_equal(a["timesteps"], b["timesteps"])
+    np.testing.assert_array_equal(a["ep_lengths"], b["ep_lengths"])
+    # The same episode and actions; SB3's VecMonitor sums the rewards in float32, Monitor in float64.
+    np.testing.assert_allclose(a["results"], b["results"], rtol=1e-6)
+
+
 def test_train_refuses_envs_with_several_workers(tmp_path, capsys):
     assert _train(tmp_path / "x", "--envs", "2", "--workers", "2") == 2
     assert "--envs" in capsys.readouterr().err
