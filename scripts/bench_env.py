@@ -10,12 +10,17 @@ alternative the env does not use.
 The measurements are interleaved and each keeps its fastest repeat, which filters out the
 noise of other processes on a shared machine.
 
-Usage: python scripts/bench_env.py [--steps N] [--repeats R]
+``--json`` prints the figures as one JSON object instead of the table, with the final state of
+each run: the two bare loops replay the same computation (their states agree exactly), and so
+do the env through its wrappers and unwrapped.
+
+Usage: python scripts/bench_env.py [--steps N] [--repeats R] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from collections.abc import Callable
 
@@ -41,39 +46,41 @@ def standing_physics(kp: float, kd: float) -> tuple[Physics, np.ndarray]:
     return physics, physics.get_state()
 
 
-def bare_loops(n_env_steps: int, actions: np.ndarray) -> tuple[Callable[[], None], Callable[[], None]]:
+def bare_loops(n_env_steps: int, actions: np.ndarray) -> tuple[Callable[[], np.ndarray], Callable[[], np.ndarray]]:
     """Return (one mj_step call per physics step, one mj_step(nstep=20) call per period) runs."""
     physics, state = standing_physics(JOINT_TARGET_KP, JOINT_TARGET_KD)
     model, data = physics.model, physics.data
     # The affine actuators are the PD: ctrl = kp q_des (v_des = 0, no feed-forward).
     ctrls = JOINT_TARGET_KP * (q_init_joints() + ACTION_SCALE * actions)
 
-    def single() -> None:
+    def single() -> np.ndarray:
         for k in range(n_env_steps):
             if k % EPISODE == 0:
                 physics.restore_state(state)
             data.ctrl[:] = ctrls[k % len(ctrls)]
             for _ in range(SUBSTEPS):
                 mujoco.mj_step(model, data)
+        return data.qpos.copy()
 
-    def batched() -> None:
+    def batched() -> np.ndarray:
         for k in range(n_env_steps):
             if k % EPISODE == 0:
                 physics.restore_state(state)
             data.ctrl[:] = ctrls[k % len(ctrls)]
             mujoco.mj_step(model, data, SUBSTEPS)
+        return data.qpos.copy()
 
     return single, batched
 
 
-def python_pd_loop(n_env_steps: int, actions: np.ndarray) -> Callable[[], None]:
+def python_pd_loop(n_env_steps: int, actions: np.ndarray) -> Callable[[], np.ndarray]:
     """Return a run with the PD computed in Python at every physics step (plain torque motors)."""
     physics, state = standing_physics(0.0, 0.0)  # zero bias: force = ctrl, clamped ±2.7 Nm
     model, data = physics.model, physics.data
     kp, kd, limit = JOINT_TARGET_KP, JOINT_TARGET_KD, physics.torque_limit
     q_init = q_init_joints()
 
-    def run() -> None:
+    def run() -> np.ndarray:
         for k in range(n_env_steps):
             if k % EPISODE == 0:
                 physics.restore_state(state)
@@ -82,38 +89,42 @@ def python_pd_loop(n_env_steps: int, actions: np.ndarray) -> Callable[[], None]:
                 tau = kp * (q_des - data.qpos[QPOS_JOINTS]) - kd * data.qvel[QVEL_JOINTS]
                 data.ctrl[:] = np.clip(tau, -limit, limit)
                 mujoco.mj_step(model, data)
+        return data.qpos.copy()
 
     return run
 
 
-def env_loop(env: gym.Env, n_env_steps: int, actions: np.ndarray) -> Callable[[], None]:
-    """Return a run of env steps (resets at episode ends are included)."""
+def env_loop(env: gym.Env, n_env_steps: int, actions: np.ndarray) -> Callable[[], np.ndarray]:
+    """Return a run of env steps (resets at episode ends are included); it returns the last observation."""
 
-    def run() -> None:
+    def run() -> np.ndarray:
         env.reset(seed=0)
         for k in range(n_env_steps):
-            _, _, terminated, truncated, _ = env.step(actions[k % len(actions)])
+            obs, _, terminated, truncated, _ = env.step(actions[k % len(actions)])
             if terminated or truncated:
-                env.reset()
+                obs, _ = env.reset()
+        return obs
 
     return run
 
 
-def fastest(runs: dict[str, Callable[[], None]], repeats: int) -> dict[str, float]:
-    """Return the fastest wall time (s) of each run over ``repeats`` interleaved rounds."""
+def fastest(runs: dict[str, Callable[[], np.ndarray]], repeats: int) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """Return the fastest wall time (s) of each run over ``repeats`` interleaved rounds, and its last end state."""
     best = dict.fromkeys(runs, float("inf"))
+    ends = {}
     for _ in range(repeats):
         for name, run in runs.items():
             start = time.perf_counter()
-            run()
+            ends[name] = run()
             best[name] = min(best[name], time.perf_counter() - start)
-    return best
+    return best, ends
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1100, help="env steps per measurement (default 1100)")
     parser.add_argument("--repeats", type=int, default=7, help="interleaved rounds, fastest kept (default 7)")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
@@ -128,9 +139,21 @@ def main() -> None:
         "unwrapped": env_loop(wrapped.unwrapped, args.steps, actions),
         "python_pd": python_pd_loop(args.steps, actions),
     }
-    per_step = {name: seconds / args.steps for name, seconds in fastest(runs, args.repeats).items()}
+    best, ends = fastest(runs, args.repeats)
+    per_step = {name: seconds / args.steps for name, seconds in best.items()}
 
     bare_period = per_step["batched"]
+    ratio, ratio_raw = per_step["env"] / bare_period, per_step["unwrapped"] / bare_period
+    if args.json:
+        figures = {
+            "seconds_per_step": per_step,
+            "ratio_env_to_bare_period": ratio,
+            "ratio_unwrapped_to_bare_period": ratio_raw,
+            "real_time_factor": 0.02 / per_step["env"],
+            "end_state": {name: end.tolist() for name, end in ends.items()},  # qpos, or the env's observation
+        }
+        print(json.dumps(figures))
+        return
     rows = [
         ("bare mj_step, 1 call per physics step", per_step["single"] / SUBSTEPS, None),
         ("bare mj_step, nstep=20 per call", per_step["batched"] / SUBSTEPS, None),
@@ -142,7 +165,6 @@ def main() -> None:
     for label, seconds, unit in rows:
         rate = f" = {1 / seconds:7.0f} {unit}" if unit else " per physics step"
         print(f"{label:<40} {seconds * 1e6:8.2f} us{rate}")
-    ratio, ratio_raw = per_step["env"] / bare_period, per_step["unwrapped"] / bare_period
     print(f"{'ratio env step / 20 bare mj_steps':<40} {ratio:8.2f} (unwrapped {ratio_raw:.2f})")
     print(f"{'real-time factor of the env':<40} {0.02 / per_step['env']:8.0f}x")
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import copy
+import json
 import logging
+import math
 import os
 import pickle
 import subprocess
@@ -411,6 +413,17 @@ def test_rgb_array_works_headless_whatever_the_import_order():
 def test_bench_script_smoke():
     result = run_script("bench_env.py", "--steps", "30", "--repeats", "1")
     assert "steps/s" in result.stdout and "ratio env step / 20 bare mj_steps" in result.stdout
+    figures = json.loads(run_script("bench_env.py", "--steps", "30", "--repeats", "1", "--json").stdout)
+    for name in ("ratio_env_to_bare_period", "ratio_unwrapped_to_bare_period", "real_time_factor"):
+        assert math.isfinite(figures[name]) and figures[name] > 0, name
+    assert all(math.isfinite(s) and s > 0 for s in figures["seconds_per_step"].values())
+    end = {name: np.array(state) for name, state in figures["end_state"].items()}
+    # The runs time the same motion: one mj_step call per physics step or nstep=20, the same
+    # computation (bit for bit); the wrappers change nothing of the env's step; the Python PD is
+    # the actuators' PD, its rounding aside.
+    np.testing.assert_array_equal(end["single"], end["batched"])
+    np.testing.assert_array_equal(end["env"], end["unwrapped"])
+    np.testing.assert_allclose(end["python_pd"], end["batched"], rtol=0, atol=1e-9)
 
 
 def _random_episodes(env, n_episodes: int, seed: int) -> list[str | None]:
