@@ -31,13 +31,21 @@ also with ``lean_info=True``, and of one independent process per core (the ceili
 The "lockstep bound" is what a vector env of one env per core would reach if its machinery cost
 nothing: each vector step waits for the slowest env's step (one env's step times on as many
 seeds, timed in turn: n / mean of the per-step maximum).
+
+``--json`` prints the figures as one JSON object on stdout (the tables go to stderr): per
+variant and backend the real-time factor, the ratio to the work ceiling, and the episode's
+outcome (termination, steps, the RMSE of vx against the command), which the backends share up
+to the rounding that contacts amplify; with ``--rl``, the RL view's rates.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
+import json
 import os
+import sys
 import time
 
 import gymnasium as gym
@@ -119,7 +127,7 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
     env.reset(seed=0)
     ticks_per_step = env.unwrapped.ticks_per_step
     ticks = {b: [] for b in BLOCKS}
-    solves, iterations, env_tick, step_walls, step_cpus = [], [], [], [], []
+    solves, iterations, env_tick, step_walls, step_cpus, vx_errors = [], [], [], [], [], []
     physics = env.unwrapped.physics
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     states = []  # each step's start state: its bare mj_steps are timed from it after the episode
@@ -141,6 +149,7 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         iterations.append(info["mpc_iterations"])
         env_tick.append((step_wall - info["mpc_solve_time"]) / ticks_per_step)
         step_walls.append(step_wall)
+        vx_errors.append(info["base_velocity"][0] - info["command"][0])
         if terminated or truncated:
             break
     wall = time.perf_counter() - start - aside
@@ -158,6 +167,7 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         "step_cpu": np.array(step_cpus),
         "bare_walk": bare_walk,
         "iterations": np.array(iterations),
+        "vx_rmse": float(np.sqrt(np.mean(np.square(vx_errors)))),
         "steps": len(solves),
         "ticks_per_step": ticks_per_step,
         "substeps_per_tick": env.unwrapped.substeps_per_tick,
@@ -314,8 +324,8 @@ def vector_overhead(mode: str, n_envs: int, steps: int, lean_info: bool) -> tupl
     return wall / steps, cpu / steps
 
 
-def rl_view(backends: list[str], steps: int, repeats: int = 1) -> None:
-    """Print env steps/s and CPU per env step of one env, a vector env and independent processes."""
+def rl_view(backends: list[str], steps: int, repeats: int = 1) -> dict:
+    """Print env steps/s and CPU per env step of one env, a vector env and independent processes; return them."""
     n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"RL view (linear, random residuals): env steps/s and CPU us per env step (all processes); n = {n} cores")
     rows = (
@@ -341,6 +351,12 @@ def rl_view(backends: list[str], steps: int, repeats: int = 1) -> None:
             rate, cpu = best[backend, label]
             print(f"  {backend:<8} {label:<30} {rate:8.0f} steps/s  {cpu * 1e6:8.0f} us CPU/step")
         print(f"  {backend:<8} {f'lockstep bound of {n} envs':<30} {bound[backend]:8.0f} steps/s  (free machinery)")
+    figures: dict = {"cores": n, "machinery": {}}
+    for backend in backends:
+        figures[backend] = {
+            label: dict(zip(("steps_per_s", "cpu_s_per_step"), best[backend, label], strict=True)) for label, *_ in rows
+        }
+        figures[backend]["lockstep bound"] = {"steps_per_s": bound[backend]}
     print(f"  the vector machinery alone ({n} envs replaying one recorded step): per vector step")
     for label, mode, lean in (
         ("AsyncVectorEnv", "async", False),
@@ -350,6 +366,8 @@ def rl_view(backends: list[str], steps: int, repeats: int = 1) -> None:
     ):
         wall, cpu = min(vector_overhead(mode, n, 5 * steps, lean) for _ in range(repeats))
         print(f"           {label:<30} {wall * 1e6:8.0f} us wall     {cpu * 1e6:8.0f} us CPU")
+        figures["machinery"][label] = {"wall_s_per_step": wall, "cpu_s_per_step": cpu}
+    return figures
 
 
 class _Timed:
@@ -449,6 +467,9 @@ def main() -> None:
         default=3,
         help="interleaved rounds of every measurement: the fastest episode's tables, the rounds' median ratios",
     )
+    parser.add_argument(
+        "--json", action="store_true", help="print the figures as one JSON object on stdout (the tables on stderr)"
+    )
     args = parser.parse_args()
     if args.repeats < 1:
         parser.error(f"--repeats must be a positive integer, got {args.repeats}")
@@ -456,8 +477,19 @@ def main() -> None:
     unknown = [b for b in backends if b not in SETUPS]
     if unknown:
         parser.error(f"unknown --backends {unknown}; valid: {', '.join(SETUPS)}")
+    if not args.json:
+        run(args, backends)
+        return
+    with contextlib.redirect_stdout(sys.stderr):
+        figures = run(args, backends)
+    print(json.dumps(figures))
+
+
+def run(args: argparse.Namespace, backends: list[str]) -> dict:
+    """Run and print the measurements; return their figures (what --json prints)."""
+    figures: dict = {"variants": {}}
     if args.rl:
-        rl_view(list(dict.fromkeys(SETUPS[b][0] for b in backends)), args.rl_steps, args.repeats)
+        figures["rl"] = rl_view(list(dict.fromkeys(SETUPS[b][0] for b in backends)), args.rl_steps, args.repeats)
     core = pin_to_one_core()
     bare = bare_step_time()
     print(f"one core: {core if core is not None else 'not pinned'}; bare mj_step: {bare * 1e6:.1f} us median")
@@ -517,8 +549,24 @@ def main() -> None:
         print(f"  {'ratio, mean solve':<16}" + "".join(f"  {median[b][1]:>18.3f}" for b in backends))
         # With the standing robot's mj_step as the bare physics (the ceiling before the episode's own).
         print(f"  {'ratio, standing':<16}" + "".join(f"  {median[b][2]:>18.3f}" for b in backends))
+        figures["variants"][variant] = {
+            b: {
+                "real_time_factor": r["sim_time"] / r["wall"],
+                "ratio_to_ceiling": float(median[b][0]),
+                "ratio_mean_solve": float(median[b][1]),
+                "ratio_standing": float(median[b][2]),
+                "work_ceiling_rtf": r["ticks_per_step"] * StackConfig().tick / work[b],
+                "mpc_solve_median_s": float(np.median(r["solve"])),
+                "termination": r["termination"],
+                "steps": r["steps"],
+                "sim_time": r["sim_time"],
+                "vx_rmse": r["vx_rmse"],
+            }
+            for b, r in results.items()
+        }
     if args.field and native.AVAILABLE:
         print_field_share(args.variants.split(","), args.duration, args.repeats)
+    return figures
 
 
 def ceiling_ratios(r: dict, bare: float) -> tuple[float, float]:

@@ -10,6 +10,7 @@ the one-call env step (MuJoCo stepped from C++) equals the per-tick native loop 
 
 from __future__ import annotations
 
+import json
 import math
 import pickle
 from dataclasses import dataclass, field
@@ -641,9 +642,25 @@ def test_backend_option_and_its_errors():
 
 def test_bench_stack_script_smoke():
     args = ["--variants", "linear", "--duration", "0.2", "--backends", "python,native", "--rl", "--rl-steps", "2"]
-    run = run_script("bench_stack.py", *args)
-    assert "real-time factor" in run.stdout and "AsyncVectorEnv" in run.stdout and "lockstep bound" in run.stdout
-    assert "python" in run.stdout and "native" in run.stdout
+    run = run_script("bench_stack.py", *args, "--repeats", "1", "--json")
+    tables = run.stderr  # --json: the tables go to stderr
+    assert "real-time factor" in tables and "AsyncVectorEnv" in tables and "lockstep bound" in tables
+    figures = json.loads(run.stdout)
+    episodes = figures["variants"]["linear"]
+    assert set(episodes) == {"python", "native"}
+    for backend, episode in episodes.items():
+        for name in ("real_time_factor", "ratio_to_ceiling", "work_ceiling_rtf", "mpc_solve_median_s"):
+            assert math.isfinite(episode[name]) and episode[name] > 0, (backend, name)
+        assert episode["termination"] == "time_limit" and episode["steps"] == 10, backend
+    # The same episode on both backends: the same outcome, the tracking to the closed loop's rounding.
+    python, native = episodes["python"], episodes["native"]
+    assert math.isclose(native["vx_rmse"], python["vx_rmse"], rel_tol=1e-3, abs_tol=1e-6)
+    for backend in ("python", "native"):
+        rates = figures["rl"][backend]
+        assert {"one env", "lockstep bound"} <= set(rates), backend
+        assert all(math.isfinite(r["steps_per_s"]) and r["steps_per_s"] > 0 for r in rates.values()), backend
+    machinery = figures["rl"]["machinery"]
+    assert all(m["wall_s_per_step"] > 0 and math.isfinite(m["wall_s_per_step"]) for m in machinery.values())
 
 
 @pytest.mark.slow
