@@ -30,15 +30,21 @@ The stack runs on the native backend unless ``--backend python`` (the variable
 ``SOLO_GYM_BACKEND`` is set for this process). Run it under the shared lock of the timing
 scripts (``flock /tmp/solo_bench.lock python scripts/bench_recorder.py``).
 
+``--json`` prints the figures as one JSON object on stdout (the table goes to stderr), with each counted
+round's episode metrics, plain and recorded: the recorder only watches, so they are the same.
+
 Usage: python scripts/bench_recorder.py [--controller linear|nonlinear|footsteps] [--scenario straight]
-       [--duration S] [--repeats R] [--warmup W] [--backend native|python] [--policy PATH] [--every K]
+       [--duration S] [--repeats R] [--warmup W] [--backend native|python] [--policy PATH] [--every K] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
 import statistics
+import sys
 import tempfile
 import time
 
@@ -91,6 +97,7 @@ def main() -> None:
     parser.add_argument("--policy", help="a footstep policy setting the residuals (default: none)")
     parser.add_argument("--every", type=int, default=1, help="the recorder logs every K-th step (default 1)")
     parser.add_argument("--warmup", type=int, default=1, help="pairs of rounds run first, not counted (default 1)")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     args = parser.parse_args()
     if args.repeats < 1 or args.warmup < 0:
         parser.error(f"expected --repeats >= 1 and --warmup >= 0, got {args.repeats} and {args.warmup}")
@@ -127,7 +134,7 @@ def main() -> None:
             result = run_episode(
                 spec, args.controller, keep_series=False, wrap=wrap, visual_meshes=True, policy=args.policy
             )
-            out = {
+            out: dict = {
                 "call": time.perf_counter() - wall,
                 "cpu": time.process_time() - cpu,
                 "thread": CLOCK() - thread,
@@ -139,6 +146,7 @@ def main() -> None:
                 out["steps"] = outer.steps - inner.steps
                 out["close"] = outer.closing - inner.closing
             backend = result.backend
+            out["metrics"] = result.metrics
             return out
 
         for round_ in range(args.warmup + args.repeats):
@@ -170,25 +178,41 @@ def main() -> None:
         rec["own"] = rec["construction"] + rec["steps"] + rec["close"]
         rec["other"] = (rec["cpu"] - rec["thread"]) - (plain["cpu"] - plain["thread"])  # Rerun's threads
         rec["total"] = rec["own"] + rec["other"]
-    print(
-        f"controller={args.controller} scenario={args.scenario} duration={spec.duration:g} s ({steps} steps) "
-        f"backend={backend} repeats={args.repeats} (+{args.warmup} warm-up) every={args.every} "
-        f"policy={args.policy or 'none'}"
-    )
-    for key, name in (("call", "whole call"), ("loop", "episode loop"), ("cpu", "CPU time")):
+    # --json: the table on stderr, the figures on stdout
+    with contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext():
         print(
-            f"{name + ' without / with recorder':<40} {median('plain', key):6.3f} s / {median('recorded', key):.3f} s"
+            f"controller={args.controller} scenario={args.scenario} duration={spec.duration:g} s ({steps} steps) "
+            f"backend={backend} repeats={args.repeats} (+{args.warmup} warm-up) every={args.every} "
+            f"policy={args.policy or 'none'}"
         )
-    print(f"{'recorder share of the whole call':<40} {spread(share('call'))}  target <= {TARGET_SHARE:.0%}")
-    print(f"{'  of its CPU time (all threads)':<40} {spread(share('cpu'))}")
-    print(f"{'  of the episode loop':<40} {spread(share('loop'))}")
-    print(f"{'recorder CPU measured inside':<40} {spread(own('total'))}  of the plain call's main thread")
-    per_step = median("recorded", "steps") / (steps + 1) * 1e6  # the reset's row too
-    print(f"{'  construction (layout, styles, meshes)':<40} {own('construction')[1]:7.1%}")
-    print(f"{'  steps and reset':<40} {own('steps')[1]:7.1%}  = {per_step:.0f} us per logged step")
-    print(f"{'  close (final send, write)':<40} {own('close')[1]:7.1%}")
-    print(f"{'  other threads (Rerun: encode, write)':<40} {own('other')[1]:7.1%}")
-    print(f"{'.rrd size':<40} {size / 1e6:6.2f} MB = {size / 1e3 / spec.duration:6.1f} kB per simulated second")
+        for key, name in (("call", "whole call"), ("loop", "episode loop"), ("cpu", "CPU time")):
+            label = f"{name} without / with recorder"
+            print(f"{label:<40} {median('plain', key):6.3f} s / {median('recorded', key):.3f} s")
+        print(f"{'recorder share of the whole call':<40} {spread(share('call'))}  target <= {TARGET_SHARE:.0%}")
+        print(f"{'  of its CPU time (all threads)':<40} {spread(share('cpu'))}")
+        print(f"{'  of the episode loop':<40} {spread(share('loop'))}")
+        print(f"{'recorder CPU measured inside':<40} {spread(own('total'))}  of the plain call's main thread")
+        per_step = median("recorded", "steps") / (steps + 1) * 1e6  # the reset's row too
+        print(f"{'  construction (layout, styles, meshes)':<40} {own('construction')[1]:7.1%}")
+        print(f"{'  steps and reset':<40} {own('steps')[1]:7.1%}  = {per_step:.0f} us per logged step")
+        print(f"{'  close (final send, write)':<40} {own('close')[1]:7.1%}")
+        print(f"{'  other threads (Rerun: encode, write)':<40} {own('other')[1]:7.1%}")
+        print(f"{'.rrd size':<40} {size / 1e6:6.2f} MB = {size / 1e3 / spec.duration:6.1f} kB per simulated second")
+    if args.json:
+        figures = {
+            "controller": args.controller,
+            "scenario": args.scenario,
+            "duration": spec.duration,
+            "backend": backend,
+            "repeats": args.repeats,
+            "seconds": {side: {k: median(side, k) for k in ("call", "loop", "cpu")} for side in ("plain", "recorded")},
+            "share": {k: share(k) for k in ("call", "cpu", "loop")},  # quartiles: lower, median, upper
+            "own_share": {k: own(k) for k in ("total", "construction", "steps", "close", "other")},
+            "us_per_logged_step": per_step,
+            "rrd_bytes": size,
+            "episode_metrics": [{side: r[side]["metrics"] for side in ("plain", "recorded")} for r in rounds],
+        }
+        print(json.dumps(figures))
 
 
 if __name__ == "__main__":

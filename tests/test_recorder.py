@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import json
+import math
 import signal
 import subprocess
 import sys
@@ -454,6 +456,18 @@ def test_web_viewer_server_dies_with_the_process(how):
 
 
 def test_bench_script_runs():
-    result = run_script("bench_recorder.py", "--duration", "0.2", "--repeats", "1")
-    assert "backend=native" in result.stdout
-    assert "recorder share of the whole call" in result.stdout
+    result = run_script("bench_recorder.py", "--duration", "0.2", "--repeats", "1", "--json")
+    assert "backend=native" in result.stderr  # --json: the table goes to stderr
+    assert "recorder share of the whole call" in result.stderr
+    figures = json.loads(result.stdout)
+    assert figures["backend"] == "native" and figures["rrd_bytes"] > 0
+    for side in ("plain", "recorded"):
+        assert all(math.isfinite(s) and s > 0 for s in figures["seconds"][side].values()), side
+    assert all(math.isfinite(q) for quartiles in figures["share"].values() for q in quartiles)
+    for part in ("construction", "steps", "close"):  # the recorder's own CPU time, measured inside
+        share = figures["own_share"][part][1]
+        assert math.isfinite(share) and share > 0, part
+    # The recorder only watches: the recorded episode is the plain one, metric for metric.
+    (episode,) = figures["episode_metrics"]
+    assert episode["recorded"] == episode["plain"]
+    assert episode["plain"]["termination"] == "time_limit"
