@@ -96,6 +96,7 @@ from solo_gym.model import (
 )
 from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
 from solo_gym.plant import EnvPlants, Readout
+from solo_gym.rewards import REWARD_TERMS, RewardConfig, env_reward_terms, lin_vel_tracking, yaw_rate_tracking  # noqa: F401  (re-exported)
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.steering import SteerConfig, steer_correction
 from solo_gym.terrain import FieldLayout, MapRegions
@@ -173,26 +174,6 @@ class _StepTicks(NamedTuple):
 
 
 @dataclass(frozen=True)
-class RewardConfig:
-    """Weights of the named reward terms (reward = Σ weight · term) and their shape parameters."""
-
-    lin_vel_tracking: float = 1.0  # exp(-|v_xy - v_ref_xy|² / sigma_lin_vel), v in the yaw frame
-    yaw_rate_tracking: float = 0.5  # exp(-(wz - wz_ref)² / sigma_yaw_rate)
-    torque: float = -1e-3  # Σ tau², Nm², motor torques of the last physics step
-    action_rate: float = -0.01  # Σ (a - a_prev)²
-    alive: float = 0.1  # 1 while not fallen
-    sigma_lin_vel: float = 0.25  # (m/s)²
-    sigma_yaw_rate: float = 0.25  # (rad/s)²
-
-    def weights(self) -> dict[str, float]:
-        """Return term name -> weight, in the order of ``info["reward_terms"]``."""
-        return {name: getattr(self, name) for name in REWARD_TERMS}
-
-
-REWARD_TERMS = ("lin_vel_tracking", "yaw_rate_tracking", "torque", "action_rate", "alive")
-
-
-@dataclass(frozen=True)
 class TerminationConfig:
     """When an episode counts as a fall."""
 
@@ -202,31 +183,6 @@ class TerminationConfig:
     # A lower leg on the ground is a fall: the robot kneels (a trotting robot touches the ground
     # with its feet only; without this, a robot sinking under a payload rests on its shanks).
     shank_contact: bool = True
-
-
-# --- reward terms (each a small named function) ---------------------------------------------
-def lin_vel_tracking(base_vel_h: np.ndarray, command: np.ndarray, sigma: float) -> float:
-    """Return exp(-|v_xy - v_ref_xy|² / sigma) in [0, 1]."""
-    dx = base_vel_h[0] - command[0]
-    dy = base_vel_h[1] - command[1]
-    return math.exp(-(dx * dx + dy * dy) / sigma)
-
-
-def yaw_rate_tracking(base_vel_h: np.ndarray, command: np.ndarray, sigma: float) -> float:
-    """Return exp(-(wz - wz_ref)² / sigma) in [0, 1]."""
-    dz = base_vel_h[2] - command[2]
-    return math.exp(-(dz * dz) / sigma)
-
-
-def torque_squared(torque: np.ndarray) -> float:
-    """Return Σ tau² (Nm²)."""
-    return float(np.dot(torque, torque))
-
-
-def action_rate(action: np.ndarray, prev_action: np.ndarray) -> float:
-    """Return Σ (a - a_prev)²."""
-    diff = action - prev_action
-    return float(np.dot(diff, diff))
 
 
 def _map_error(value: Any) -> tuple[float, float]:
@@ -344,7 +300,7 @@ class Solo12Env(gym.Env):
         kp: float | np.ndarray | None = None,
         kd: float | np.ndarray | None = None,
         action_scale: float | np.ndarray = 0.5,
-        reward: RewardConfig = RewardConfig(),
+        reward: RewardConfig = RewardConfig(),  # noqa: B008 (frozen)
         termination: TerminationConfig = TerminationConfig(),
         reset_noise: float = 0.02,
         episode_duration: float | None = None,
@@ -979,8 +935,16 @@ class Solo12Env(gym.Env):
             velocity = _velocity_h(state)
             base_vel_h = np.array(velocity)
             fell = self._fell(state)
-            terms = self._reward_terms(velocity, applied.tolist(), action, alive=not fell)
-            reward = self._weighted_sum(terms)
+            terms = env_reward_terms(
+                self.reward_config,
+                velocity,
+                applied.tolist(),
+                self.physics.actuator_force_view,
+                action,
+                self._prev_action,
+                alive=not fell,
+            )
+            reward = self.reward_config.total(terms)
             terminated = fell
             termination = TERMINATION_FALL if fell else None
         truncated = not terminated and self._step_count >= self._n_steps
@@ -1052,30 +1016,6 @@ class Solo12Env(gym.Env):
         if field:
             clearance -= physics.ground_level(np.array([state.trunk_x, state.trunk_y]))
         return not clearance > _CONTACT_CHECK_CLEARANCE
-
-    def _reward_terms(
-        self, base_vel_h: Sequence[float], command: Sequence[float], action: np.ndarray, alive: bool
-    ) -> dict:
-        """Return the unweighted reward terms, name -> value (``command``: the applied one; both (3,) floats)."""
-        cfg = self.reward_config
-        return {
-            "lin_vel_tracking": lin_vel_tracking(base_vel_h, command, cfg.sigma_lin_vel),
-            "yaw_rate_tracking": yaw_rate_tracking(base_vel_h, command, cfg.sigma_yaw_rate),
-            "torque": torque_squared(self.physics.actuator_force_view),
-            "action_rate": action_rate(action, self._prev_action),
-            "alive": 1.0 if alive else 0.0,
-        }
-
-    def _weighted_sum(self, terms: dict[str, float]) -> float:
-        """Return Σ weight · term, summed in the order of the terms (from 0)."""
-        cfg = self.reward_config
-        total = 0
-        total += cfg.lin_vel_tracking * terms["lin_vel_tracking"]
-        total += cfg.yaw_rate_tracking * terms["yaw_rate_tracking"]
-        total += cfg.torque * terms["torque"]
-        total += cfg.action_rate * terms["action_rate"]
-        total += cfg.alive * terms["alive"]
-        return float(total)
 
     def _get_info(
         self,
