@@ -73,8 +73,9 @@ def test_train_is_reproducible_and_resumes(tmp_path):
     summary = json.loads((tmp_path / "a" / "train.json").read_text())
     assert summary["timesteps_done"] == 64 and summary["resumed_from"] == 32
     assert (tmp_path / "a" / "learning_curve.png").stat().st_size > 0
-    assert (tmp_path / "a" / "logs" / "progress.csv").read_text().count("reward_terms/tracking") == 1
-    assert (tmp_path / "a" / "logs" / "resumed_32" / "progress.csv").read_text().count("reward_terms/tracking") == 1
+    assert (tmp_path / "a" / "logs" / "progress.csv").read_text().count("reward_terms/lin_vel_tracking") == 1
+    resumed = (tmp_path / "a" / "logs" / "resumed_32" / "progress.csv").read_text()
+    assert resumed.count("reward_terms/lin_vel_tracking") == 1
 
 
 def test_train_refuses_an_init_policy_of_another_base(tmp_path, capsys):
