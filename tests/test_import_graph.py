@@ -124,9 +124,9 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 def test_the_graph_is_read_from_every_package():
     assert {"controllers.stack", "solo_gym.cli", "solo_gym.policy", "agents.cli", "agents.policy"} <= set(MODULES)
     # The reader sees both kinds of import: module level (agents' command line takes solo_gym's
-    # argument types, compare's runner the rollout) and inside a function (compare's recorder).
+    # argument types, the campaign's runner the rollout) and inside a function (compare's recorder).
     assert "solo_gym.cli_args" in IMPORTS["agents.cli"][0]
-    assert "solo_gym.rollout" in IMPORTS["solo_gym.compare.run"][0]
+    assert "solo_gym.rollout" in IMPORTS["solo_gym.campaign.run"][0]
     assert "solo_gym.recorder" in IMPORTS["solo_gym.compare.record"][1]
 
 

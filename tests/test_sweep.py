@@ -8,8 +8,8 @@ import re
 import numpy as np
 import pytest
 
+from solo_gym.campaign.store import RESULTS_FILE
 from solo_gym.cli import main
-from solo_gym.compare.store import RESULTS_FILE
 from solo_gym.episodes import PUSH_CYCLE, EpisodeSpec, with_sensors
 from solo_gym.rollout import env_options
 from solo_gym.sweep import MAX_CELLS, breaking_point, build_grids, cell_spec, load_grid_file, parse_param, plan_sweep
@@ -96,7 +96,7 @@ def test_a_grid_over_the_cell_limit_needs_confirming():
 
 
 def test_cli_rejects_bad_grids_before_any_episode(tmp_path, capsys, monkeypatch):
-    import solo_gym.compare.run as run
+    import solo_gym.campaign.run as run
 
     monkeypatch.setattr(run, "run_job", lambda payload: pytest.fail("an episode ran"))
     out = tmp_path / "out"
@@ -218,7 +218,7 @@ def test_report_of_synthetic_records_gives_maps_breaking_points_and_pairs(tmp_pa
 
 
 def test_compare_takes_the_backend_options(tmp_path, capsys, monkeypatch):
-    import solo_gym.compare.run as run
+    import solo_gym.campaign.run as run
 
     monkeypatch.setattr(run, "run_job", lambda payload: pytest.fail("an episode ran"))
     with pytest.raises(SystemExit) as exit_:
@@ -239,7 +239,7 @@ def test_grid_names_must_be_plain_names(tmp_path, name):
 
 
 def test_the_cli_refuses_a_grid_name_that_leaves_out_before_any_episode(tmp_path, capsys, monkeypatch):
-    import solo_gym.compare.run as run
+    import solo_gym.campaign.run as run
 
     monkeypatch.setattr(run, "run_job", lambda payload: pytest.fail("an episode ran"))
     (tmp_path / "grids.toml").write_text('[grid."../../evil"]\npayload = [0, 1]\n[grid.ok-1.5_x]\npayload = [2]\n')

@@ -10,10 +10,9 @@ import numpy as np
 import pytest
 from cli_support import run_cli  # tests/cli_support.py
 
-from solo_gym.compare import tuned_row
-from solo_gym.compare.plan import tuned_spec
-from solo_gym.compare.stats import group_cells
-from solo_gym.compare.store import RESULTS_FILE
+from solo_gym.campaign.cells import group_cells
+from solo_gym.campaign.plan import tuned_row, tuned_spec
+from solo_gym.campaign.store import RESULTS_FILE
 from solo_gym.episodes import HEADLINE_GAPS, scenario_cases
 from solo_gym.rollout import env_options
 from solo_gym.sweep import build_grids, cell_spec, plan_sweep
@@ -87,7 +86,7 @@ def test_rows_with_changed_settings_and_later_seeds_are_planned():
     ],
 )
 def test_bad_field_sweeps_stop_with_exit_2_before_any_episode(tmp_path, capsys, monkeypatch, args, message):
-    import solo_gym.compare.run as run
+    import solo_gym.campaign.run as run
 
     monkeypatch.setattr(run, "run_job", lambda payload: pytest.fail("an episode ran"))
     out = tmp_path / "out"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -12,8 +13,8 @@ from pathlib import Path
 import pytest
 from processes import ROOT, run_script, wait_until  # tests/processes.py
 
-from solo_gym.compare.run import lost_job
-from solo_gym.compare.store import RESULTS_FILE, load_records
+from solo_gym.campaign.run import lost_job
+from solo_gym.campaign.store import RESULTS_FILE, load_records
 from solo_gym.executors import MAX_ATTEMPTS, LocalExecutor, RayExecutor
 from solo_gym.sweep import build_grids, run_sweep
 
@@ -138,6 +139,13 @@ def test_ray_retries_a_task_whose_worker_died(ray_instance, tmp_path):
 def test_bench_script_runs_both_backends():
     pytest.importorskip("ray")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = run_script("bench_sweep.py", "--seeds", "1", "--duration", "0.2", cwd=ROOT, env=env, timeout=600)
-    assert "local  6 episodes" in proc.stdout and "ray    6 episodes" in proc.stdout
-    assert "same records on both backends: yes" in proc.stdout
+    proc = run_script("bench_sweep.py", "--seeds", "1", "--duration", "0.2", "--json", cwd=ROOT, env=env, timeout=600)
+    assert "same records on both backends: yes" in proc.stderr  # --json: the lines go to stderr
+    figures = json.loads(proc.stdout)["backends"]
+    assert set(figures) == {"local", "ray"}
+    for backend, run in figures.items():
+        assert run["episodes"] == len(run["metrics"]) == 6, backend
+        assert math.isfinite(run["episodes_per_s"]) and run["episodes_per_s"] > 0, backend
+    # The same episodes on both backends: the same numbers, exactly (the same computation).
+    assert figures["ray"]["metrics"] == figures["local"]["metrics"]
+    assert all(m["termination"] == "time_limit" for m in figures["local"]["metrics"].values())

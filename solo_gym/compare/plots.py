@@ -2,7 +2,7 @@
 
 The velocity and trajectory plots follow the paper's Fig. 7 and 8 (scenarios 1 and 2 of Sec. V-B),
 the compensation plot its Fig. 4 (Sec. III-B, eq. 9). Each plot takes arrays already loaded by
-:mod:`solo_gym.compare.store` and statistics from :mod:`solo_gym.compare.stats`.
+:mod:`solo_gym.campaign.store` and statistics from :mod:`solo_gym.compare.stats`.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.geometry import rotate_xy
+from solo_gym.campaign.figures import pyplot, save_figure  # noqa: F401  (the campaign's, named here too)
 from solo_gym.compare import stats
 from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS
 from solo_gym.compare.stats import Cell, CellKey, Records
@@ -38,16 +39,6 @@ PLOTTED_ARRAYS = {
 }
 
 
-def pyplot():
-    """Return matplotlib.pyplot on the Agg backend (no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _first_seed_series(cells, series, scenario: str, case: str, variant: str) -> dict[str, np.ndarray] | None:
     """Return the time series of the lowest seed of a cell that has one."""
     cell = cells.get((scenario, case, variant))
@@ -60,22 +51,6 @@ def _default_series(cells, series, scenario: str, variants) -> dict[str, dict[st
     """Return the first-seed series of the scenario's "default" case, by variant (those that have one)."""
     data = {v: _first_seed_series(cells, series, scenario, "default", v) for v in variants}
     return {v: s for v, s in data.items() if s is not None}
-
-
-def save_figure(plt, fig, out: Path, name: str, tight_layout: bool = True, **savefig) -> str:
-    """Save the figure as ``out/name`` (110 dpi), close it and return the name.
-
-    Raises ValueError (the figure closed, nothing written) if ``out/name`` is not a file directly in ``out``.
-    """
-    path = Path(out) / name
-    if Path(name).name != name or path.resolve().parent != Path(out).resolve():
-        plt.close(fig)
-        raise ValueError(f"a plot's file name must be a plain name in the output folder {out}, got {name!r}")
-    if tight_layout:
-        fig.tight_layout()
-    fig.savefig(path, dpi=110, **savefig)
-    plt.close(fig)
-    return name
 
 
 def _reference_path(series: dict[str, np.ndarray]) -> np.ndarray:

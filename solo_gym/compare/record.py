@@ -17,8 +17,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from solo_gym.compare.plan import PlannedEpisode
-from solo_gym.compare.store import load_records
+from solo_gym.campaign.plan import PlannedEpisode
+from solo_gym.campaign.store import load_records
 
 logger = logging.getLogger(__name__)
 

@@ -15,76 +15,25 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from solo_gym.compare.plan import PlannedEpisode
+from solo_gym.campaign.cells import (  # noqa: F401  (the campaign's, named here too)
+    Cell,
+    CellKey,
+    Records,
+    as_number,
+    group_cells,
+    metric,
+    row_bases,
+    seeds_per_case,
+    variant_pairs,
+)
 from solo_gym.episodes import GAIT_PHASES, LATENCIES, latency_case_name, parse_push_case
 from solo_gym.metrics import Estimate, mean_ci, paired_difference
-
-CellKey = tuple[str, str, str]  # (scenario, case, variant)
-Records = Mapping[str, Mapping[str, Any]]  # finished episodes by key, as in results.jsonl
 
 SIMILAR_SPREAD = 0.25  # relative RMSE spread under which variants count as tracking alike
 TRACKING_METRICS = ("rmse_vx", "rmse_vy", "rmse_wz")
 OUTDOOR_METRICS = ("rmse_vx", "osc_vx_hold", "rmse_vy")  # outdoor / straight ratios
 COMPENSATION_METRICS = ("osc_vx_hold", "rmse_vx", "osc_vy_hold")  # off against on (paper Fig. 4)
 FALL_SCENARIOS = ("push", "top-speed", "latency", "stones", "gaps")  # scenarios that measure falls (read on their own)
-
-
-def metric(record: Mapping[str, Any], name: str) -> Any:
-    """Return a metric of a record: deterministic metrics first, then wall-clock timing (None if absent)."""
-    if name in record["metrics"]:
-        return record["metrics"][name]
-    return (record.get("timing_metrics") or {}).get(name)
-
-
-def _as_number(value: Any) -> float | None:
-    return None if value is None else float(value)
-
-
-class Cell:
-    """The planned episodes of one (scenario, case, variant), in seed order."""
-
-    def __init__(self, items: Iterable[PlannedEpisode]) -> None:
-        self.items = sorted(items, key=lambda i: i.seed)
-
-    @property
-    def keys(self) -> list[str]:
-        """Return the result keys, in seed order."""
-        return [i.key for i in self.items]
-
-    def values(self, records: Records, name: str) -> list[float | None]:
-        """Return a metric per seed (None where the episode has not finished or lacks it)."""
-        return [_as_number(metric(records[k], name)) if k in records else None for k in self.keys]
-
-    def finished(self, records: Records) -> int:
-        """Return how many of the episodes have finished."""
-        return sum(k in records for k in self.keys)
-
-    def falls(self, records: Records) -> int:
-        """Return how many of the finished episodes fell."""
-        return sum(bool(metric(records[k], "fell")) for k in self.keys if k in records)
-
-
-def group_cells(planned: Iterable[PlannedEpisode]) -> dict[CellKey, Cell]:
-    """Return the cells of the planned episodes, in planning order."""
-    groups: dict[CellKey, list[PlannedEpisode]] = {}
-    for item in planned:
-        groups.setdefault((item.scenario, item.case, item.variant), []).append(item)
-    return {k: Cell(v) for k, v in groups.items()}
-
-
-def row_bases(cells: Mapping[CellKey, Cell]) -> dict[str, str]:
-    """Return the base MPC variant of each tuned or policy row (as planned), by row label."""
-    return {v: c.items[0].base_variant for (_, _, v), c in cells.items() if c.items and c.items[0].base_variant}
-
-
-def seeds_per_case(cells: Mapping[CellKey, Cell]) -> int:
-    """Return the largest number of seeds of a cell (0 without cells)."""
-    return max((len(c.keys) for c in cells.values()), default=0)
-
-
-def variant_pairs(variants: Sequence[str]) -> list[tuple[str, str]]:
-    """Return every (a, b) of two variants, a before b in the given order."""
-    return [(a, b) for i, a in enumerate(variants) for b in variants[i + 1 :]]
 
 
 def mean_ratio(numerator: Sequence[float | None], denominator: Sequence[float | None]) -> float | None:
@@ -346,7 +295,7 @@ def push_deviations(cells: Mapping[CellKey, Cell], records: Records, variant: st
     out = {}
     for force in sorted({force for force, _, _ in grid}):
         values = [
-            _as_number(records[k]["metrics"]["push_deviation"])
+            as_number(records[k]["metrics"]["push_deviation"])
             for f, _, cell in grid
             if f == force
             for k in cell.keys
@@ -427,7 +376,7 @@ def latency_rows(cells: Mapping[CellKey, Cell], records: Records, variants: Sequ
         rmse = []
         for _, cell in found:
             values = [
-                _as_number(records[k]["metrics"]["rmse_vx"])
+                as_number(records[k]["metrics"]["rmse_vx"])
                 for k in cell.keys
                 if k in records and not records[k]["metrics"]["fell"]
             ]

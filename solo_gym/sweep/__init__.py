@@ -17,9 +17,9 @@ crossed instead of the episodes survived.
 One trade per module: :mod:`~solo_gym.sweep.grid` (parameters, ``--param`` and TOML grids,
 checks), :mod:`~solo_gym.sweep.plan` (cells to episode specs), :mod:`~solo_gym.sweep.stats`
 (survival, tracking error, paired differences, breaking points), :mod:`~solo_gym.sweep.plots`,
-:mod:`~solo_gym.sweep.report`, :mod:`~solo_gym.sweep.run`. Running, storing and resuming are the
-comparison's (:func:`solo_gym.compare.run.run_planned`, :mod:`solo_gym.compare.store`), on a
-executor of :mod:`solo_gym.executors` (local processes or Ray).
+:mod:`~solo_gym.sweep.report`, :mod:`~solo_gym.sweep.run`. Planning rows, running, storing and
+resuming are the campaign's (:mod:`solo_gym.campaign`), as for a comparison, on an executor of
+:mod:`solo_gym.executors` (local processes or Ray).
 """
 
 from solo_gym.sweep.grid import MAX_CELLS, PARAMETER_NAMES, PARAMETERS, Grid, build_grids, load_grid_file, parse_param

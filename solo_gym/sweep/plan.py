@@ -2,9 +2,9 @@
 
 A cell's spec is the base scenario's with the cell's parameters applied
 (:func:`cell_spec`); parameters a grid does not vary keep the scenario's values. The rows are
-MPC variants and tuned rows (``VARIANT@NAME=VALUE``, :func:`solo_gym.compare.tuned_row`, e.g.
+MPC variants and tuned rows (``VARIANT@NAME=VALUE``, :func:`solo_gym.campaign.plan.tuned_row`, e.g.
 ``linear@foothold_map=1``). The planned episodes are
-:class:`~solo_gym.compare.plan.PlannedEpisode` (scenario: the grid's name, case: the cell's
+:class:`~solo_gym.campaign.plan.PlannedEpisode` (scenario: the grid's name, case: the cell's
 name), so they run, store and resume exactly as a comparison's.
 
 The field scenarios (``stones``, ``gaps``) are the comparison's walk through the headline field;
@@ -22,7 +22,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from solo_gym.compare.plan import PlannedEpisode, TunedRow, tuned_spec
+from solo_gym.campaign.plan import PlannedEpisode, TunedRow, tuned_spec
 from solo_gym.episodes import (
     FIELD_PARAMS,
     PAPER_DURATION,
@@ -118,7 +118,7 @@ def cell_spec(
     ``duration`` (s) replaces the scenario's (walk: the push scenario's episode, longer for a
     fast walk; straight, s-turn: 11 s; stones, gaps: until the command has the base past the
     field); ``sensors`` as :func:`solo_gym.episodes.with_sensors`; ``overrides``: a tuned row's
-    settings (:class:`solo_gym.compare.TunedRow`). Raises ValueError for a combination the
+    settings (:class:`solo_gym.campaign.plan.TunedRow`). Raises ValueError for a combination the
     scenario cannot run (e.g. ``speed`` outside a walk, a field that cannot be laid out, a push
     after the episode's end, a map error on a row without the map).
     """

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from solo_gym.compare.plots import pyplot, save_figure
-from solo_gym.compare.stats import Cell, CellKey, Records, variant_pairs
+from solo_gym.campaign.cells import Cell, CellKey, Records, variant_pairs
+from solo_gym.campaign.figures import pyplot, save_figure
 from solo_gym.sweep import stats
 from solo_gym.sweep.grid import Grid, parameter
 

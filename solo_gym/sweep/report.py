@@ -12,10 +12,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from solo_gym.compare.plan import PlannedEpisode
-from solo_gym.compare.report import SENSORS_TEXT, errors_section, markdown_table, save_report
-from solo_gym.compare.stats import Cell, CellKey, Records, group_cells
-from solo_gym.compare.store import RESULTS_FILE
+from solo_gym.campaign.cells import Cell, CellKey, Records, group_cells
+from solo_gym.campaign.markdown import SENSORS_TEXT, errors_section, markdown_table, save_report
+from solo_gym.campaign.plan import PlannedEpisode
+from solo_gym.campaign.store import RESULTS_FILE
 from solo_gym.metrics import CROSSED_PAST
 from solo_gym.sweep import plots, stats
 from solo_gym.sweep.grid import Grid, cell_name, parameter

@@ -3,21 +3,16 @@
 from __future__ import annotations
 
 import os
-from typing import Any
 
-from solo_gym.compare.plan import TunedRow, check_output_dir, describe_override
-from solo_gym.compare.run import CompareOutcome, run_planned
-from solo_gym.compare.store import load_records
+from solo_gym.campaign.plan import TunedRow, check_output_dir, describe_override
+from solo_gym.campaign.run import CampaignOutcome, run_planned
+from solo_gym.campaign.store import load_records
 from solo_gym.executors import make_executor
 from solo_gym.sweep.grid import Grid
 from solo_gym.sweep.plan import plan_sweep
 from solo_gym.sweep.report import SweepRunInfo, write_sweep_report
 
-SweepOutcome = CompareOutcome  # what run_sweep did: its report and episode counts
-
-
-def _no_series(item: Any) -> bool:
-    return False
+SweepOutcome = CampaignOutcome  # what run_sweep did: its report and episode counts
 
 
 def run_sweep(
@@ -48,7 +43,7 @@ def run_sweep(
     planned = plan_sweep(grids, variants, seeds, scenario, duration, sensors, tuned, first_seed)
     executor = make_executor(backend, workers, address)
     out = check_output_dir(out)
-    counts = run_planned(out, planned, executor, timing, progress, keep_series=_no_series)
+    counts = run_planned(out, planned, executor, timing, progress)  # metrics only, no time series
     rows = [*variants, *(row.label for row in tuned)]
     described = tuple(
         f"{row.label}: the {row.base} stack with {', '.join(describe_override(n, v) for n, v in row.overrides)}."

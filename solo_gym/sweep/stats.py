@@ -3,7 +3,7 @@
 The *outcome* of an episode is what the sweep counts: ``survived`` (ended without a fall) or, in
 the field scenarios, ``crossed`` (the base got past the field's end with no fall,
 :func:`solo_gym.metrics.crossed`); :func:`outcome_of` gives a scenario's. The cells of a sweep
-are :class:`~solo_gym.compare.stats.Cell` (one per grid, cell and row, seeds in order), so a
+are :class:`~solo_gym.campaign.cells.Cell` (one per grid, cell and row, seeds in order), so a
 difference between two rows is paired over the same seeded episodes, as in a comparison.
 Outcome rates carry a Wilson score interval; tracking errors a Student-t interval over the
 episodes that did not fall (a fall ends the episode, so its error is not comparable).
@@ -30,7 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy import stats as scipy_stats
 
-from solo_gym.compare.stats import Cell, CellKey, Records, metric
+from solo_gym.campaign.cells import Cell, CellKey, Records, metric
 from solo_gym.metrics import Estimate, mean_ci, paired_difference
 from solo_gym.sweep.grid import Grid, cell_name, parameter
 from solo_gym.terrain import FIELD_KINDS
