@@ -7,8 +7,9 @@
   and this process's CPU time; one call per MPC period);
 - behaviour-cloning fit time on a data set (``--data``, an imitation ``data_round0.npz``; else
   synthetic states of the same size);
-- PPO's vector env alone (random actions) on 1 and 2 workers, and the policy's torch forward
-  that PPO's main process runs between two vector steps (µs per call, a batch of 2);
+- PPO's vector env alone (random actions) on 1 and 2 workers (``--workers``), and the policy's
+  torch forward that PPO's main process runs between two vector steps (µs per call, a batch of
+  as many observations as the most workers, 2 by default);
 - PPO training steps/s (env steps, updates included) on 1 and 2 workers, ``--ppo-steps`` each;
 - ``--native-vector`` (alone), in the committed ``ppo_linear`` training configuration (robust
   episodes, its reward and base policy): env steps/s of PPO's batched native vector env
@@ -35,6 +36,7 @@
 The machine it runs on is shared and noisy: compare ratios from one run.
 
 Usage: python scripts/bench_agents.py [--policy DIR] [--data FILE] [--steps N] [--repeats R] [--ppo-steps N]
+                                     [--workers 1,2]
        python scripts/bench_agents.py --native-vector [--steps N] [--ppo-steps N] [--repeats R]
        python scripts/bench_agents.py --step-times [--steps N]
        python scripts/bench_agents.py --imitate [--episodes N] [--repeats R]
@@ -327,11 +329,18 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--ppo-steps", type=int, default=1024)
     parser.add_argument("--epochs", type=int, default=60)
+    parser.add_argument("--workers", default="1,2", help="PPO's worker counts, comma-separated (default 1,2)")
     parser.add_argument("--native-vector", action="store_true", help="only the NativeVectorEnv rows (see above)")
     parser.add_argument("--step-times", action="store_true", help="only the vector step time distribution")
     parser.add_argument("--imitate", action="store_true", help="only imitation's collection rates (see above)")
     parser.add_argument("--episodes", type=int, default=16, help="--imitate: episodes collected each way")
     args = parser.parse_args()
+    try:
+        worker_counts = sorted({int(w) for w in args.workers.split(",")})
+    except ValueError:
+        parser.error(f"--workers expects comma-separated positive integers, got {args.workers!r}")
+    if worker_counts[0] < 1:
+        parser.error(f"--workers expects comma-separated positive integers, got {args.workers!r}")
     if args.imitate:
         print(json.dumps(imitation_collection_rates(args.episodes, args.repeats), indent=1))
         return
@@ -394,10 +403,10 @@ def main() -> None:
 
     # What PPO's rollout is made of: its vector env alone (random actions), then the policy's
     # torch forward that SB3's main process runs between two vector steps.
-    for workers in (1, 2):
+    for workers in worker_counts:
         venv = training_vec_env(TrainConfig(controller="linear", timesteps=1, workers=workers))
         out[f"training_vec_env_steps_per_s_{workers}_workers"] = vec_env_rate(venv, max(50, args.ppo_steps // 8))
-        if workers == 2:
+        if workers == worker_counts[-1]:
             import torch
 
             torch.set_num_threads(1)  # as in training
@@ -407,7 +416,7 @@ def main() -> None:
                 out["ppo_policy_forward_us"] = per_call_us(functools.partial(model.policy, batch), 500)
         venv.close()
 
-    for workers in (1, 2):
+    for workers in worker_counts:
         config = TrainConfig(
             controller="linear",
             timesteps=args.ppo_steps,

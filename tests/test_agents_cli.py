@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import zipfile
 from pathlib import Path
@@ -154,13 +155,16 @@ def test_a_correction_of_a_base_policy_starts_at_it_carries_it_and_checks_it(tmp
     assert code == 2 and "is a correction of a base policy" in capsys.readouterr().err
 
 
-def test_bench_agents_script_smoke():
-    run = run_script("bench_agents.py", "--steps", "3", "--repeats", "1", "--ppo-steps", "64", "--epochs", "1")
-    out = json.loads(run.stdout)
-    for workers in (1, 2):
-        assert out[f"training_vec_env_steps_per_s_{workers}_workers"] > 0
-        assert out[f"ppo_steps_per_s_{workers}_workers"] > 0
-    assert out["ppo_policy_forward_us"] > 0 and out["residual_env_steps_per_s"] > 0
+@pytest.mark.parametrize("workers", ["1", pytest.param("1,2", marks=pytest.mark.slow)])
+def test_bench_agents_script_smoke(workers):
+    args = ["--steps", "3", "--repeats", "1", "--ppo-steps", "64", "--epochs", "1", "--workers", workers]
+    out = json.loads(run_script("bench_agents.py", *args).stdout)
+    for n in workers.split(","):
+        assert f"training_vec_env_steps_per_s_{n}_workers" in out and f"ppo_steps_per_s_{n}_workers" in out
+    assert {"ppo_policy_forward_us", "residual_env_steps_per_s", "policy_inference_us", "bc_fit_s"} <= set(out)
+    # Every figure, rates and times alike, is a finite positive number.
+    assert all(math.isfinite(value) and value > 0 for value in out.values()), out
+    assert out["bc_fit_epochs"] == 1
 
 
 # --- checkpoints: arrays and JSON, atomic, a damaged newest one skipped ----------------------------
