@@ -5,17 +5,23 @@ same number of workers, each into a fresh folder, so neither resumes the other; 
 includes starting the workers (and, for Ray, the instance), as a user's run would. The records
 of the two runs are compared: the numbers must be the same.
 
-Usage: python scripts/bench_sweep.py [--workers W] [--seeds N] [--duration S] [--variant V]
+``--json`` prints the figures as one JSON object on stdout (the lines go to stderr): per backend
+the episodes, the wall time and the episodes/s, and each backend's metrics by episode key.
+
+Usage: python scripts/bench_sweep.py [--workers W] [--seeds N] [--duration S] [--variant V] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from solo_gym.compare.store import load_records
+from solo_gym.campaign.store import load_records
 from solo_gym.sweep import build_grids, run_sweep
 
 PARAMS = ["latency=0.002,0.02", "payload=0,0.5,1"]
@@ -45,7 +51,22 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=2)
     parser.add_argument("--duration", type=float, default=2.0, help="seconds per episode")
     parser.add_argument("--variant", default="linear")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object on stdout")
     args = parser.parse_args()
+    if not args.json:
+        run(args)
+        return
+    with contextlib.redirect_stdout(sys.stderr):
+        figures = run(args)
+    print(json.dumps(figures))
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Run the sweep on both backends, print a line each; return the figures (what --json prints).
+
+    Exits with status 1 when the two backends' records differ.
+    """
+    figures: dict = {"backends": {}}
     cells = sum(g.n_cells for g in build_grids(PARAMS))
     print(
         f"sweep {' x '.join(PARAMS)}: {cells} cells x {args.seeds} seeds x {args.variant}, "
@@ -58,10 +79,17 @@ def main() -> None:
             n, wall = bench(backend, out, args)
             runs[backend] = {k: r["metrics"] for k, r in load_records(out).items()}
             print(f"  {backend:<5}  {n} episodes in {wall:6.1f} s  ->  {n / wall:.3f} episodes/s")
+            figures["backends"][backend] = {
+                "episodes": n,
+                "wall_s": wall,
+                "episodes_per_s": n / wall,
+                "metrics": runs[backend],
+            }
         same = runs["local"] == runs["ray"]
         print(f"  same records on both backends: {'yes' if same else 'NO'}")
         if not same:
             raise SystemExit(1)
+    return figures
 
 
 if __name__ == "__main__":
