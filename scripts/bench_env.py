@@ -10,9 +10,9 @@ alternative the env does not use.
 The measurements are interleaved and each keeps its fastest repeat, which filters out the
 noise of other processes on a shared machine.
 
-``--json`` prints the figures as one JSON object instead of the table, with the final state of
-each run: the two bare loops replay the same computation (their states agree exactly), and so
-do the env through its wrappers and unwrapped.
+``--json`` prints the figures as one JSON object on stdout (the table goes to stderr), with
+the end state of each run: the two bare loops replay the same computation (their states agree
+exactly), and so do the env through its wrappers and unwrapped.
 
 Usage: python scripts/bench_env.py [--steps N] [--repeats R] [--json]
 """
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from collections.abc import Callable
 
@@ -144,6 +145,20 @@ def main() -> None:
 
     bare_period = per_step["batched"]
     ratio, ratio_raw = per_step["env"] / bare_period, per_step["unwrapped"] / bare_period
+    rows = [
+        ("bare mj_step, 1 call per physics step", per_step["single"] / SUBSTEPS, None),
+        ("bare mj_step, nstep=20 per call", per_step["batched"] / SUBSTEPS, None),
+        ("20 bare mj_steps = one control period", bare_period, "periods/s"),
+        ("env step via gym.make (wrappers)", per_step["env"], "steps/s"),
+        ("env step, unwrapped", per_step["unwrapped"], "steps/s"),
+        ("control period with a Python-loop PD", per_step["python_pd"], "periods/s"),
+    ]
+    table = sys.stderr if args.json else sys.stdout  # --json: the table on stderr, the figures on stdout
+    for label, seconds, unit in rows:
+        rate = f" = {1 / seconds:7.0f} {unit}" if unit else " per physics step"
+        print(f"{label:<40} {seconds * 1e6:8.2f} us{rate}", file=table)
+    print(f"{'ratio env step / 20 bare mj_steps':<40} {ratio:8.2f} (unwrapped {ratio_raw:.2f})", file=table)
+    print(f"{'real-time factor of the env':<40} {0.02 / per_step['env']:8.0f}x", file=table)
     if args.json:
         figures = {
             "seconds_per_step": per_step,
@@ -153,20 +168,6 @@ def main() -> None:
             "end_state": {name: end.tolist() for name, end in ends.items()},  # qpos, or the env's observation
         }
         print(json.dumps(figures))
-        return
-    rows = [
-        ("bare mj_step, 1 call per physics step", per_step["single"] / SUBSTEPS, None),
-        ("bare mj_step, nstep=20 per call", per_step["batched"] / SUBSTEPS, None),
-        ("20 bare mj_steps = one control period", bare_period, "periods/s"),
-        ("env step via gym.make (wrappers)", per_step["env"], "steps/s"),
-        ("env step, unwrapped", per_step["unwrapped"], "steps/s"),
-        ("control period with a Python-loop PD", per_step["python_pd"], "periods/s"),
-    ]
-    for label, seconds, unit in rows:
-        rate = f" = {1 / seconds:7.0f} {unit}" if unit else " per physics step"
-        print(f"{label:<40} {seconds * 1e6:8.2f} us{rate}")
-    print(f"{'ratio env step / 20 bare mj_steps':<40} {ratio:8.2f} (unwrapped {ratio_raw:.2f})")
-    print(f"{'real-time factor of the env':<40} {0.02 / per_step['env']:8.0f}x")
 
 
 if __name__ == "__main__":

@@ -411,9 +411,9 @@ def test_rgb_array_works_headless_whatever_the_import_order():
 
 
 def test_bench_script_smoke():
-    result = run_script("bench_env.py", "--steps", "30", "--repeats", "1")
-    assert "steps/s" in result.stdout and "ratio env step / 20 bare mj_steps" in result.stdout
-    figures = json.loads(run_script("bench_env.py", "--steps", "30", "--repeats", "1", "--json").stdout)
+    result = run_script("bench_env.py", "--steps", "30", "--repeats", "1", "--json")
+    assert "steps/s" in result.stderr and "ratio env step / 20 bare mj_steps" in result.stderr  # the table
+    figures = json.loads(result.stdout)
     for name in ("ratio_env_to_bare_period", "ratio_unwrapped_to_bare_period", "real_time_factor"):
         assert math.isfinite(figures[name]) and figures[name] > 0, name
     assert all(math.isfinite(s) and s > 0 for s in figures["seconds_per_step"].values())
