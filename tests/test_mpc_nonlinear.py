@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -364,6 +365,14 @@ def test_bench_script_smoke():
     assert set(results) == {f"{v}/{b}" for v in ("nonlinear", "footsteps") for b in backends}
     for res in results.values():
         assert res["median_ms"] > 0.0 and res["iter_max"] <= NonlinearMPCConfig().max_iter
+        assert math.isfinite(res["median_ms"]) and math.isfinite(res["vx_rmse_second_half"])
+    # The same closed loop on both DDPs: the same outcome, the tracking to the closed loop's rounding.
+    for variant in ("nonlinear", "footsteps") if "native" in backends else ():
+        numpy_run, native_run = results[f"{variant}/numpy"], results[f"{variant}/native"]
+        assert native_run["statuses"] == numpy_run["statuses"], variant
+        for name in ("vx_rmse_second_half", "foothold_change_mean"):
+            if name in numpy_run:
+                assert math.isclose(native_run[name], numpy_run[name], rel_tol=1e-3, abs_tol=1e-6), (variant, name)
     # --regions: the footsteps MPC with and without the stones' regions, on the same problems.
     mapped = bench_mpc_variants.main(["--solves", "4", "--regions"])
     assert set(mapped) == set(backends)
