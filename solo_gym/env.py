@@ -108,19 +108,24 @@ logger = logging.getLogger(__name__)
 
 def obs_layout(action_dim: int) -> dict[str, slice]:
     """Return the observation layout (name -> slice) for an action of ``action_dim`` values."""
-    return {
-        "imu_quat": slice(0, 4),  # world_R_base, wxyz
-        "gyro": slice(4, 7),  # rad/s, base frame
-        "joint_pos": slice(7, 19),  # rad, order controllers.robot.JOINT_NAMES
-        "joint_vel": slice(19, 31),  # rad/s
-        "prev_action": slice(31, 31 + action_dim),  # the last action applied, in [-1, 1]
-        "command": slice(31 + action_dim, 34 + action_dim),  # applied vx m/s, vy m/s (yaw frame), wz rad/s
-    }
+    sizes = (
+        ("imu_quat", 4),  # world_R_base, wxyz
+        ("gyro", 3),  # rad/s, base frame
+        ("joint_pos", N_JOINTS),  # rad, order controllers.robot.JOINT_NAMES
+        ("joint_vel", N_JOINTS),  # rad/s
+        ("prev_action", action_dim),  # the last action applied, in [-1, 1]
+        ("command", COMMAND_DIM),  # applied vx m/s, vy m/s (yaw frame), wz rad/s
+    )
+    layout, start = {}, 0
+    for name, size in sizes:
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
 
 
 # Observation layout of the joint-target mode (no controller).
 OBS_LAYOUT: dict[str, slice] = obs_layout(N_JOINTS)
-OBS_DIM = 46
+OBS_DIM = OBS_LAYOUT["command"].stop  # 46
 
 # Controller variants: the paper's Table I names, and any registered one (controllers.mpc.variant_names).
 CONTROLLER_NAMES = BUILTIN_VARIANTS
@@ -202,8 +207,69 @@ def _command_limits(value: Any) -> tuple[float, float, float]:
     )
 
 
-class Solo12Env(gym.Env):
-    """Solo-12 quadruped in MuJoCo tracking a velocity command (see the module docstring).
+class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
+    """Solo-12 quadruped in MuJoCo tracking a velocity command (details in the module docstring).
+
+    ## Action space
+
+    | ``controller``    | space             | an action is                                            |
+    |-------------------|-------------------|---------------------------------------------------------|
+    | None              | Box(-1, 1, (12,)) | joint offsets from q_init, times ``action_scale`` rad   |
+    | a variant         | Box(-1, 1, (8,))  | footstep residuals xy per foot (FL FR HL HR), times     |
+    |                   |                   | ``footstep_scale`` m                                    |
+
+    Values outside [-1, 1] are clipped.
+
+    ## Observation space
+
+    ``observation="default"``: Box(-inf, inf, (OBS_DIM,)) float64, ``env.obs_layout``
+    (:func:`obs_layout`; :data:`OBS_DIM` = 46 without a controller, 42 with one):
+
+    | slot            | size    | unit                                         |
+    |-----------------|---------|----------------------------------------------|
+    | ``imu_quat``    | 4       | world_R_base, wxyz                           |
+    | ``gyro``        | 3       | rad/s, base frame                            |
+    | ``joint_pos``   | 12      | rad, order ``controllers.robot.JOINT_NAMES`` |
+    | ``joint_vel``   | 12      | rad/s                                        |
+    | ``prev_action`` | 12 or 8 | the last action, in [-1, 1]                  |
+    | ``command``     | 3       | applied vx, vy m/s (yaw frame), wz rad/s     |
+
+    ``observation="footstep"`` (with a controller): the stack's estimates and plan,
+    :data:`solo_gym.footstep_obs.FOOTSTEP_OBS_LAYOUT`.
+
+    ## Rewards
+
+    Σ weight · term of :class:`solo_gym.rewards.RewardConfig` (``reward=``), each term in
+    ``info["reward_terms"]``:
+
+    | term                  | value                           | default weight |
+    |-----------------------|---------------------------------|----------------|
+    | ``lin_vel_tracking``  | exp(-‖v_xy - v_ref_xy‖² / 0.25) | 1.0            |
+    | ``yaw_rate_tracking`` | exp(-(wz - wz_ref)² / 0.25)     | 0.5            |
+    | ``torque``            | Σ τ², Nm²                       | -1e-3          |
+    | ``action_rate``       | Σ (a - a_prev)²                 | -0.01          |
+    | ``alive``             | 1 standing, 0 on the fall       | 0.1            |
+
+    A diverged simulation or a controller error gives 0 for every term.
+
+    ## Starting state
+
+    Standing on the floor at q_init plus a uniform joint jitter of ±``reset_noise`` rad.
+
+    ## Episode end
+
+    | ending                                                    | flags          | ``info["termination"]``  |
+    |-----------------------------------------------------------|----------------|--------------------------|
+    | the command's duration (or ``episode_duration``)          | ``truncated``  | ``"time_limit"``         |
+    | a fall (height, tilt, trunk or shank on the local ground) | ``terminated`` | ``"fall"``               |
+    | the simulation diverges                                   | ``terminated`` | ``"diverged"``           |
+    | the stack fails numerically (reason in ``info["error"]``) | ``terminated`` | ``"controller_error"``   |
+
+    ## Version history
+
+    - v0: the only version (``solo_gym/Solo12-v0``).
+
+    ## Arguments
 
     Args:
         controller: None (joint-position actions) or the MPC variant of the whole stack,
@@ -331,47 +397,9 @@ class Solo12Env(gym.Env):
         map_error: Sequence[float] = (0.0, 0.0),
         steer: bool | SteerConfig = False,
     ) -> None:
-        self._init_kwargs = dict(
-            controller=controller,
-            command=command,
-            control_period=control_period,
-            render_mode=render_mode,
-            physics_dt=physics_dt,
-            friction=friction,
-            kp=kp,
-            kd=kd,
-            action_scale=action_scale,
-            reward=reward,
-            termination=termination,
-            reset_noise=reset_noise,
-            episode_duration=episode_duration,
-            timing=timing,
-            width=width,
-            height=height,
-            visual_meshes=visual_meshes,
-            compensation=compensation,
-            estimator=estimator,
-            latency=latency,
-            footstep_scale=footstep_scale,
-            stack_config=stack_config,
-            terrain_height=terrain_height,
-            terrain_seed=terrain_seed,
-            terrain_friction_spread=terrain_friction_spread,
-            imu_tilt=imu_tilt,
-            measurement_hook=measurement_hook,
-            command_limits=command_limits,
-            extra_masses=extra_masses,
-            pushes=pushes,
-            sensor_noise=sensor_noise,
-            backend=backend,
-            observation=observation,
-            tick_stats=tick_stats,
-            lean_info=lean_info,
-            field=field,
-            foothold_map=foothold_map,
-            map_error=map_error,
-            steer=steer,
-        )
+        # The arguments as given (not copied), for config_dict() and gymnasium's spec tools.
+        args = {name: value for name, value in locals().items() if name not in ("self", "__class__")}
+        gym.utils.RecordConstructorArgs.__init__(self, _disable_deepcopy=True, **args)
         if observation not in OBSERVATIONS or (observation == "footstep" and controller is None):
             raise ValueError(
                 f"observation must be one of {', '.join(OBSERVATIONS)} ('footstep' needs a controller), "
@@ -1114,8 +1142,8 @@ class Solo12Env(gym.Env):
 
     def config_dict(self) -> dict[str, Any]:
         """Return the construction arguments (configs, perturbations as plain dicts and lists), e.g. for reports."""
-        out = {name: _plain(value) for name, value in self._init_kwargs.items() if name != "command"}
-        command = self._init_kwargs["command"]
+        out = {name: _plain(value) for name, value in self._saved_kwargs.items() if name != "command"}
+        command = self._saved_kwargs["command"]
         out["command"] = command if isinstance(command, str) else getattr(command, "name", repr(command))
         return out
 
