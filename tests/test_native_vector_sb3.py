@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -134,8 +135,8 @@ def test_bench_agents_native_vector_smoke():
     run = run_script("bench_agents.py", "--native-vector", "--steps", "3", "--ppo-steps", "128", "--repeats", "1")
     out = json.loads(run.stdout)
     for threads in (1, 2):
-        assert out[f"native_vector_over_processes_{threads}"] > 0
-        assert out[f"ppo_over_native_vector_{threads}"] > 0
+        assert f"native_vector_over_processes_{threads}" in out and f"ppo_over_native_vector_{threads}" in out
+    assert all(math.isfinite(value) and value > 0 for value in out.values()), out
 
 
 @pytest.mark.slow
@@ -149,3 +150,8 @@ def test_bench_agents_step_times_smoke():
     for name in ("new_world_restarts_overlapped", "new_world_restarts_after_batch"):
         times = out[name]["no_restart"]
         assert times["n"] > 0 and 0 < times["median"] <= times["p90"] <= times["p99"] <= times["max"]
+    # The two orders run the same episodes: the same steps restart, so their times pair up.
+    paired = out["overlapped_over_after_batch_paired"]
+    assert paired is not None
+    assert out["new_world_restarts_overlapped"]["restart"]["n"] == out["new_world_restarts_after_batch"]["restart"]["n"]
+    assert all(value is None or (math.isfinite(value) and value > 0) for value in paired.values()), paired
