@@ -7,13 +7,18 @@ by the native plant in C++ — and with a pass-through ``measurement_hook``, whi
 Both give the same metrics (checked); rounds alternate the two paths and the fastest round of
 each is kept. Prints the real-time factor of each path and their ratio.
 
-Usage: python scripts/bench_episodes.py [--variants linear,nonlinear,footsteps] [--repeats 2] [--duration 11]
+``--json`` prints the figures as one JSON object on stdout (the table goes to stderr): per
+variant the two real-time factors, their ratio and each path's metrics.
+
+Usage: python scripts/bench_episodes.py [--variants linear,nonlinear,footsteps] [--repeats 2] [--duration 11] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import sys
 import time
 
 import numpy as np
@@ -61,11 +66,19 @@ def main() -> None:
     parser.add_argument("--variants", default="linear,nonlinear,footsteps")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--duration", type=float, default=11.0)
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object on stdout")
     args = parser.parse_args()
+    table = sys.stderr if args.json else sys.stdout  # --json: the table on stderr, the figures on stdout
+    figures = {}
     (case,) = scenario_cases("straight", seed=0, duration=args.duration)
     spec = case.spec
-    print(f"scenario 1 with Solo-12 sensors, {spec.duration:g} s simulated, fastest of {args.repeats} round(s)")
-    print(f"{'variant':<10} {'native plant (RTF)':>19} {'per-tick hook (RTF)':>20} {'ratio':>6}  same metrics")
+    print(
+        f"scenario 1 with Solo-12 sensors, {spec.duration:g} s simulated, fastest of {args.repeats} round(s)",
+        file=table,
+    )
+    print(
+        f"{'variant':<10} {'native plant (RTF)':>19} {'per-tick hook (RTF)':>20} {'ratio':>6}  same metrics", file=table
+    )
     for variant in args.variants.split(","):
         best = {False: math.inf, True: math.inf}
         metrics = {}
@@ -75,7 +88,15 @@ def main() -> None:
                 best[per_tick] = min(best[per_tick], wall)
         fast, slow = spec.duration / best[False], spec.duration / best[True]
         same = _same(metrics[False], metrics[True])
-        print(f"{variant:<10} {fast:>19.2f} {slow:>20.2f} {fast / slow:>6.2f}  {same}")
+        print(f"{variant:<10} {fast:>19.2f} {slow:>20.2f} {fast / slow:>6.2f}  {same}", file=table)
+        figures[variant] = {
+            "native_plant_rtf": fast,
+            "per_tick_hook_rtf": slow,
+            "ratio": fast / slow,
+            "metrics": {"native_plant": metrics[False], "per_tick_hook": metrics[True]},
+        }
+    if args.json:
+        print(json.dumps(figures))
 
 
 if __name__ == "__main__":

@@ -482,3 +482,24 @@ def test_a_field_walk_lasts_until_its_command_has_the_base_past_the_field(speed)
     assert slack == pytest.approx(max(1.0, 0.3 / speed))
     assert spec.duration - slack - 0.05 <= reached <= spec.duration - slack + 0.05
     assert spec.speed == speed and spec.steer and spec.terrain.seed == 3
+
+
+def test_bench_episodes_script_smoke():
+    from processes import run_script  # tests/processes.py
+
+    args = ["--variants", "linear", "--repeats", "1", "--duration", "0.4", "--json"]
+    run = run_script("bench_episodes.py", *args)
+    assert "per-tick hook (RTF)" in run.stderr  # --json: the table goes to stderr
+    figures = json.loads(run.stdout)["linear"]
+    for name in ("native_plant_rtf", "per_tick_hook_rtf", "ratio"):
+        assert math.isfinite(figures[name]) and figures[name] > 0, name
+    # The same episode through the native plant's statistics and through a per-tick Python hook:
+    # the same metrics, to the benchmark's own tolerance.
+    plant, hook = figures["metrics"]["native_plant"], figures["metrics"]["per_tick_hook"]
+    assert plant.keys() == hook.keys()
+    for name, want in hook.items():
+        if isinstance(want, float):
+            assert math.isclose(plant[name], want, rel_tol=1e-9, abs_tol=1e-12), name
+        else:
+            assert plant[name] == want, name
+    assert plant["termination"] == "time_limit" and plant["fell"] is False
