@@ -16,7 +16,7 @@ from controllers.geometry import rotate_xy
 from solo_gym.campaign.figures import pyplot, save_figure  # noqa: F401  (the campaign's, named here too)
 from solo_gym.compare import stats
 from solo_gym.compare.plan import VELOCITY_PLOT_SCENARIOS
-from solo_gym.compare.stats import Cell, CellKey, Records
+from solo_gym.compare.stats import Cell, CellKey
 from solo_gym.episodes import GAIT_PHASES, HOLD_WINDOWS
 from solo_gym.rollout import SERIES_FIELDS
 
@@ -70,14 +70,14 @@ def _reference_path(series: dict[str, np.ndarray]) -> np.ndarray:
 def write_plots(
     out: Path,
     cells: Mapping[CellKey, Cell],
-    records: Records,
     series: Mapping[str, dict[str, np.ndarray]],
     variants: Sequence[str],
+    results: stats.ComparisonStats,
 ) -> list[str]:
     """Write the report's PNG plots into ``out``; return their file names.
 
-    ``series`` holds the time series by result key (:func:`~solo_gym.compare.store.load_all_series`
-    with :data:`PLOTTED_ARRAYS`); ``records`` gives the push outcomes.
+    ``series`` holds the time series by result key (:func:`~solo_gym.campaign.store.load_all_series`
+    with :data:`PLOTTED_ARRAYS`); ``results`` (:func:`~solo_gym.compare.stats.comparison_stats`) the push outcomes.
     """
     plt = pyplot()
     scenarios = list(dict.fromkeys(scenario for scenario, _, _ in cells))
@@ -86,7 +86,7 @@ def write_plots(
     written += [
         _plot_trajectories(plt, out, cells, series, tracking, variants),
         _plot_compensation(plt, out, cells, series, variants) if "compensation" in scenarios else None,
-        _plot_push(plt, out, cells, records, variants) if "push" in scenarios else None,
+        _plot_push(plt, out, results.push_grids, variants) if "push" in scenarios else None,
         _plot_solve_times(plt, out, cells, series, variants),
     ]
     return [name for name in written if name]
@@ -192,8 +192,8 @@ def _plot_compensation(plt, out, cells, series, variants) -> str | None:
     return save_figure(plt, fig, out, "compensation.png")
 
 
-def _plot_push(plt, out, cells, records, variants) -> str | None:
-    grids = [(v, *stats.push_grid(cells, records, v)) for v in variants]
+def _plot_push(plt, out, push_grids: Mapping[str, stats.PushGrid], variants) -> str | None:
+    grids = [(v, *push_grids[v]) for v in variants]
     grids = [g for g in grids if g[1] and g[3].sum()]
     if not grids:
         return None

@@ -20,9 +20,13 @@ _OUTDOOR_LABELS = {"rmse_vx": "RMSE vx", "osc_vx_hold": "osc. vx", "rmse_vy": "R
 
 
 def reading(
-    cells: Mapping[CellKey, Cell], records: Records, variants: Sequence[str], scenarios: Sequence[str]
+    cells: Mapping[CellKey, Cell],
+    records: Records,
+    variants: Sequence[str],
+    scenarios: Sequence[str],
+    results: stats.ComparisonStats,
 ) -> list[str]:
-    """Return the sentences of the reading, in report order."""
+    """Return the sentences of the reading, in report order (``results``: the comparison's statistics)."""
     out: list[str] = []
     if stats.seeds_per_case(cells) < 2:
         out.append("One seed per case: no confidence intervals; differences below are single paired episodes.")
@@ -33,18 +37,18 @@ def reading(
     out.append("Falls outside the push grid: " + (", ".join(falls) if falls else "none") + ".")
     mpc = [v for v in variants if v in variant_names()]  # "the variants": the MPC variants among themselves
     out += _similarity(cells, records, mpc, scenarios)
-    out += _against_base(cells, records, variants, scenarios)
+    out += _against_base(cells, records, variants, scenarios, results)
     for ground in ("outdoor", "rough"):
         if ground in scenarios and "straight" in scenarios:
-            out += _outdoor(stats.outdoor_effects(cells, records, variants, ground), ground)
+            out += _outdoor(results.outdoor[ground], ground)
     if "compensation" in scenarios:
-        out += _compensation(stats.compensation_effects(cells, records, variants))
+        out += _compensation(results.compensation)
     if "push" in scenarios:
-        out += _pushes([(v, stats.push_grid(cells, records, v)) for v in variants])
+        out += _pushes([(v, results.push_grids[v]) for v in variants])
     if "top-speed" in scenarios:
-        out += _top_speed(stats.top_speeds(cells, records, variants))
+        out += _top_speed(results.top_speeds)
     if "latency" in scenarios:
-        out += _latency(stats.latency_rows(cells, records, variants))
+        out += _latency(results.latency)
     if "straight" in scenarios:
         out += _paper(cells, records, variants)
     return out
@@ -81,7 +85,7 @@ def _similarity(cells, records, variants, scenarios) -> list[str]:
     return out
 
 
-def _against_base(cells, records, variants, scenarios) -> list[str]:
+def _against_base(cells, records, variants, scenarios, results: stats.ComparisonStats) -> list[str]:
     """One line per tuned or policy row: its tracking and push survival against its base variant."""
     out = []
     bases = stats.row_bases(cells)
@@ -101,7 +105,7 @@ def _against_base(cells, records, variants, scenarios) -> list[str]:
                     f"{scenario} RMSE vx ×{ratio:.2f}" + (" (paired CI excludes 0)" if diff.excludes_zero else "")
                 )
         if "push" in scenarios:
-            mine, theirs = stats.push_grid(cells, records, row), stats.push_grid(cells, records, base)
+            mine, theirs = results.push_grids[row], results.push_grids[base]
             if mine.n_total and theirs.n_total:
                 parts.append(
                     f"pushes survived {mine.n_survived}/{mine.n_total} against {theirs.n_survived}/{theirs.n_total}"

@@ -121,7 +121,8 @@ def write_report(
     scenarios = list(dict.fromkeys(item.scenario for item in planned))
     keys = list(dict.fromkeys(item.key for item in planned))
     series, unreadable = load_all_series(out, records, keys, plots.PLOTTED_ARRAYS)
-    plots_written = plots.write_plots(out, cells, records, series, variants)
+    results = stats.comparison_stats(cells, records, variants, scenarios)  # once: the text and plots render it
+    plots_written = plots.write_plots(out, cells, series, variants, results)
 
     lines: list[str] = ["# solo-gym: paired comparison of the MPC variants", ""]
     if run.command_line:
@@ -140,9 +141,9 @@ def write_report(
     )
     ran_on = f" Stack backend: {', '.join(backends)}." if backends else ""
     lines += [METHODS + ran_on, "", SENSORS_TEXT[run.sensors], ""]
-    lines += ["## Reading", ""] + [f"- {r}" for r in reading(cells, records, variants, scenarios)] + [""]
+    lines += ["## Reading", ""] + [f"- {r}" for r in reading(cells, records, variants, scenarios, results)] + [""]
     for scenario in scenarios:
-        lines += _scenario_section(cells, records, planned, scenario, variants)
+        lines += _scenario_section(cells, records, planned, scenario, variants, results)
     if "trajectories.png" in plots_written:
         lines += ["## Trajectories (top view)", "", "![trajectories](trajectories.png)", ""]
     if "solve_times.png" in plots_written:
@@ -187,15 +188,16 @@ def _scenario_section(
     planned: Sequence[PlannedEpisode],
     scenario: str,
     variants: Sequence[str],
+    results: stats.ComparisonStats,
 ) -> list[str]:
     lines = [f"## {scenario}", "", _description(planned, scenario) + ".", ""]
     lines += _hold_lines(planned, scenario)
     if scenario == "push":
-        return lines + _push_section(cells, records, variants) + ["", "![push survival](push_survival.png)", ""]
+        return lines + _push_section(results, variants) + ["", "![push survival](push_survival.png)", ""]
     if scenario == "latency":
-        return lines + _latency_section(stats.latency_rows(cells, records, variants))
+        return lines + _latency_section(results.latency)
     if scenario == "top-speed":
-        lines += _top_speed_section(stats.top_speeds(cells, records, variants))
+        lines += _top_speed_section(results.top_speeds)
         return lines + ["", "![velocities top-speed](velocity_top-speed.png)", ""]
     cases = list(dict.fromkeys(i.case for i in planned if i.scenario == scenario))
     for case in cases:
@@ -210,7 +212,7 @@ def _scenario_section(
         lines += _variant_tables(cells, records, scenario, case, variants)
         lines += _paired_table(cells, records, scenario, case, variants)
     if scenario == "compensation":
-        lines += _compensation_table(stats.compensation_effects(cells, records, variants))
+        lines += _compensation_table(results.compensation)
         lines += ["", "![compensation on/off](compensation.png)", ""]
     if scenario in VELOCITY_PLOT_SCENARIOS:
         lines += ["", f"![velocities {scenario}](velocity_{scenario}.png)", ""]
@@ -360,10 +362,10 @@ def _compensation_table(effects: Sequence[stats.CompensationEffect]) -> list[str
     )
 
 
-def _push_section(cells, records, variants) -> list[str]:
+def _push_section(results: stats.ComparisonStats, variants: Sequence[str]) -> list[str]:
     lines = []
     for variant in variants:
-        grid = stats.push_grid(cells, records, variant)
+        grid = results.push_grids[variant]
         if not grid.forces:
             continue
         rows = []
@@ -375,13 +377,12 @@ def _push_section(cells, records, variants) -> list[str]:
         lines += [f"Survived pushes, {variant} (gait phase 0..7; phase p starts at gait row 3p):", ""]
         lines += markdown_table(["force"] + [str(p) for p in range(GAIT_PHASES)] + ["all"], rows) + [""]
     rows = []
-    for a, b in stats.variant_pairs(variants):
-        outcomes = stats.paired_push_outcomes(cells, records, a, b)
+    for (a, b), outcomes in results.push_pairs.items():
         rows.append([f"{a} vs {b}"] + [str(n) for n in outcomes])
     if rows:
         lines += ["Paired push outcomes (same push, same seed):", ""]
         lines += markdown_table(["pair", "both survive", "only first", "only second", "both fall"], rows) + [""]
-    deviations = [(v, stats.push_deviations(cells, records, v)) for v in variants]
+    deviations = [(v, results.push_deviations[v]) for v in variants]
     if deviations:
         forces = list(deviations[0][1])
         lines += ["Largest horizontal velocity error within 1 s of the onset, over the survived pushes (m/s):", ""]

@@ -391,3 +391,39 @@ def latency_rows(cells: Mapping[CellKey, Cell], records: Records, variants: Sequ
             )
         )
     return out
+
+
+# --- the report's statistics, once ---------------------------------------------------------
+class ComparisonStats(NamedTuple):
+    """The statistics of a comparison that span its cells, computed once (:func:`comparison_stats`).
+
+    The Markdown (:mod:`~solo_gym.compare.report`, :mod:`~solo_gym.compare.reading`) and the plots
+    (:mod:`~solo_gym.compare.plots`) render these; a scenario the comparison did not run has none.
+    """
+
+    outdoor: dict[str, list[OutdoorEffect]]  # by ground ("outdoor", "rough"): against straight
+    compensation: list[CompensationEffect]
+    push_grids: dict[str, PushGrid]  # by row
+    push_pairs: dict[tuple[str, str], PairedOutcomes]  # by (a, b) of variant_pairs(rows)
+    push_deviations: dict[str, dict[float, Estimate]]  # by row, then force
+    top_speeds: list[TopSpeed]
+    latency: list[LatencyRow]
+
+
+def comparison_stats(
+    cells: Mapping[CellKey, Cell], records: Records, rows: Sequence[str], scenarios: Sequence[str]
+) -> ComparisonStats:
+    """Return the statistics of the comparison's ``scenarios`` over its ``rows`` (variants, tuned and policy rows)."""
+    grounds = [g for g in ("outdoor", "rough") if g in scenarios and "straight" in scenarios]
+    pushed = "push" in scenarios
+    return ComparisonStats(
+        outdoor={g: outdoor_effects(cells, records, rows, g) for g in grounds},
+        compensation=compensation_effects(cells, records, rows) if "compensation" in scenarios else [],
+        push_grids={v: push_grid(cells, records, v) for v in rows} if pushed else {},
+        push_pairs={(a, b): paired_push_outcomes(cells, records, a, b) for a, b in variant_pairs(rows)}
+        if pushed
+        else {},
+        push_deviations={v: push_deviations(cells, records, v) for v in rows} if pushed else {},
+        top_speeds=top_speeds(cells, records, rows) if "top-speed" in scenarios else [],
+        latency=latency_rows(cells, records, rows) if "latency" in scenarios else [],
+    )
