@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -80,4 +81,9 @@ def test_bench_agents_imitate_smoke():
 
     out = json.loads(run_script("bench_agents.py", "--imitate", "--episodes", "2", "--repeats", "1").stdout)
     for name in ("expert", "dagger"):
-        assert out[name]["same_data"] and out[name]["states"] > 100 and out[name]["envs_over_workers"] > 0
+        assert out[name]["same_data"] and out[name]["states"] > 100, name  # the two ways collect the same data
+        rates = [
+            out[name][key]
+            for key in ("workers_2_episodes_per_s", "envs_8_threads_2_episodes_per_s", "envs_over_workers")
+        ]
+        assert all(math.isfinite(rate) and rate > 0 for rate in rates), (name, rates)
