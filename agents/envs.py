@@ -251,7 +251,7 @@ class SpecEnv(gym.Wrapper):
 def make_spec_env(
     episode: TrainingEpisode | EpisodeSpec, variant: str, observation: str = "footstep", **env_kwargs: Any
 ) -> SpecEnv:
-    """Return the env of ``episode`` for the MPC ``variant`` (the one place a spec becomes an env).
+    """Return the training env of ``episode`` for the MPC ``variant`` (reset per episode to its spec).
 
     The world comes from :func:`solo_gym.rollout.env_options` (the same as ``run_episode``'s), the
     command limits from the episode; :class:`SpecEnv` switches command and pushes at each reset.
