@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solo_gym.campaign.cells import Cell, CellKey, Records, variant_pairs
+from solo_gym.campaign.cells import variant_pairs
 from solo_gym.campaign.figures import pyplot, save_figure
 from solo_gym.sweep import stats
 from solo_gym.sweep.grid import Grid, parameter
@@ -95,24 +95,20 @@ def _symmetric(data: np.ndarray) -> tuple[float, float]:
 
 def write_maps(
     out: Path,
-    cells: Mapping[CellKey, Cell],
-    records: Records,
     grids: Sequence[Grid],
     variants: Sequence[str],
-    outcome: str = "survived",
+    results: stats.SweepStats,
 ) -> dict[str, list[str]]:
-    """Write the heat-maps of every grid (``outcome``: "survived" or "crossed"); return the file names by grid."""
-    return {grid.name: _grid_maps(out, cells, records, grid, variants, outcome) for grid in grids}
+    """Write the heat-maps of every grid from the sweep's statistics; return the file names by grid."""
+    return {grid.name: _grid_maps(out, grid, variants, results) for grid in grids}
 
 
-def _grid_maps(
-    out: Path, cells: Mapping[CellKey, Cell], records: Records, grid: Grid, variants: Sequence[str], outcome: str
-) -> list[str]:
+def _grid_maps(out: Path, grid: Grid, variants: Sequence[str], results: stats.SweepStats) -> list[str]:
+    outcome = results.outcome
     rate_word, file_word = stats.OUTCOME_WORDS[outcome]
 
     def cell_of(name: str, variant: str) -> stats.CellStats | None:
-        cell = cells.get((grid.name, name, variant))
-        return None if cell is None else stats.cell_stats(cell, records, outcome)
+        return results.cells.get((grid.name, name, variant))
 
     def succeeded(variant: str) -> Square:
         def square(name: str) -> tuple[float, str]:
@@ -133,10 +129,10 @@ def _grid_maps(
 
     def difference(a: str, b: str, field: str) -> Square:
         def square(name: str) -> tuple[float, str]:
-            ca, cb = cells.get((grid.name, name, a)), cells.get((grid.name, name, b))
-            if ca is None or cb is None:
+            pair = results.pairs.get((grid.name, name, a, b))
+            if pair is None:
                 return math.nan, ""
-            e = getattr(stats.pair_stats(ca, cb, records, outcome), field)
+            e = getattr(pair, field)
             if not e.n:
                 return math.nan, ""
             return e.mean, _fmt(e.mean) + (" *" if e.excludes_zero else "")

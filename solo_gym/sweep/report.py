@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from solo_gym.campaign.cells import Cell, CellKey, Records, group_cells
+from solo_gym.campaign.cells import Records, group_cells
 from solo_gym.campaign.markdown import SENSORS_TEXT, errors_section, markdown_table, save_report
 from solo_gym.campaign.plan import PlannedEpisode
 from solo_gym.campaign.store import RESULTS_FILE
@@ -71,10 +71,8 @@ def write_sweep_report(
     cells = group_cells(planned)
     keys = list(dict.fromkeys(item.key for item in planned))
     outcome = stats.outcome_of(run.scenario)
-    maps = plots.write_maps(out, cells, records, grids, variants, outcome)
-    points = {
-        g.name: [p for v in variants for p in stats.breaking_points(cells, records, g, v, outcome)] for g in grids
-    }
+    results = stats.sweep_stats(cells, records, grids, variants, outcome)  # once: the text and maps render it
+    maps = plots.write_maps(out, grids, variants, results)
 
     lines = ["# solo-gym: sweep of the MPC variants", ""]
     if run.command_line:
@@ -101,9 +99,9 @@ def write_sweep_report(
         "## Reading",
         "",
     ]
-    lines += [f"- {r}" for r in reading(cells, records, grids, variants, points, outcome)] + [""]
+    lines += [f"- {r}" for r in reading(grids, variants, results)] + [""]
     for grid in grids:
-        lines += _grid_section(cells, records, grid, variants, maps[grid.name], points[grid.name], outcome)
+        lines += _grid_section(grid, variants, maps[grid.name], results)
     lines += errors_section(out, keys, records)
     figures = [name for names in maps.values() for name in names]
     lines += [
@@ -120,28 +118,20 @@ def _slice_text(others: Mapping[str, float]) -> str:
     return cell_name(others) if others else "–"
 
 
-def reading(
-    cells: Mapping[CellKey, Cell],
-    records: Records,
-    grids: Sequence[Grid],
-    variants: Sequence[str],
-    points: Mapping[str, Sequence[stats.BreakingPoint]],
-    outcome: str = "survived",
-) -> list[str]:
+def reading(grids: Sequence[Grid], variants: Sequence[str], results: stats.SweepStats) -> list[str]:
     """Return the reading: the outcome per row and grid, who breaks last along each axis, and
     where the outcome is not monotonic in an axis."""
+    outcome = results.outcome
     out = []
     for grid in grids:
         rates = []
         for v in variants:
-            total = [
-                stats.cell_stats(cells[k], records, outcome).outcome for k in cells if k[0] == grid.name and k[2] == v
-            ]
+            total = [s.outcome for k, s in results.cells.items() if k[0] == grid.name and k[2] == v]
             s, n = sum(r.successes for r in total), sum(r.total for r in total)
             rates.append(f"{v} {stats.wilson(s, n).format()}")
         out.append(f"**{grid.name}**: episodes {outcome} (95 % CI): {'; '.join(rates)}.")
         by_axis: dict[str, list[stats.BreakingPoint]] = {}
-        for p in points[grid.name]:
+        for p in results.points[grid.name]:
             by_axis.setdefault(p.axis, []).append(p)
         for axis, axis_points in by_axis.items():
             slices: dict[str, list[stats.BreakingPoint]] = {}
@@ -187,15 +177,8 @@ def _not_monotonic(grid: Grid, point: stats.BreakingPoint, outcome: str) -> str:
     )
 
 
-def _grid_section(
-    cells: Mapping[CellKey, Cell],
-    records: Records,
-    grid: Grid,
-    variants: Sequence[str],
-    maps: Sequence[str],
-    points: Sequence[stats.BreakingPoint],
-    outcome: str = "survived",
-) -> list[str]:
+def _grid_section(grid: Grid, variants: Sequence[str], maps: Sequence[str], results: stats.SweepStats) -> list[str]:
+    outcome, points = results.outcome, results.points[grid.name]
     lines = [f"## Grid `{grid.name}`", ""]
     rows = [[parameter(n).label, ", ".join(f"{v:g}" for v in vs), parameter(n).description] for n, vs in grid.axes]
     lines += markdown_table(["parameter", "values", "what"], rows) + [""]
@@ -214,8 +197,7 @@ def _grid_section(
     rows = []
     for values in grid.cells():
         name = cell_name(values)
-        summaries = [cells.get((grid.name, name, v)) for v in variants]
-        summaries = [None if c is None else stats.cell_stats(c, records, outcome) for c in summaries]
+        summaries = [results.cells.get((grid.name, name, v)) for v in variants]
         rows.append(
             [
                 name,

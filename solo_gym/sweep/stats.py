@@ -30,7 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from scipy import stats as scipy_stats
 
-from solo_gym.campaign.cells import Cell, CellKey, Records, metric
+from solo_gym.campaign.cells import Cell, CellKey, Records, metric, variant_pairs
 from solo_gym.metrics import Estimate, mean_ci, paired_difference
 from solo_gym.sweep.grid import Grid, cell_name, parameter
 from solo_gym.terrain import FIELD_KINDS
@@ -325,3 +325,30 @@ def farthest(points: Sequence[BreakingPoint]) -> list[str]:
     sign = parameter(scored[0].axis).harder
     best = max(sign * p.estimate for p in scored)
     return [p.variant for p in scored if sign * p.estimate == best]
+
+
+# --- the report's statistics, once ---------------------------------------------------------------
+class SweepStats(NamedTuple):
+    """The statistics of a sweep, computed once (:func:`sweep_stats`); the report and the maps render them."""
+
+    outcome: str  # "survived" or "crossed"
+    cells: dict[CellKey, CellStats]  # every cell of every row
+    pairs: dict[tuple[str, str, str, str], PairStats]  # by (grid, cell, a, b), (a, b) of variant_pairs(rows)
+    points: dict[str, list[BreakingPoint]]  # by grid: every row's breaking points, rows in order
+
+
+def sweep_stats(
+    cells: Mapping[CellKey, Cell], records: Records, grids: Sequence[Grid], rows: Sequence[str], outcome: str
+) -> SweepStats:
+    """Return the outcome and tracking of every cell, the paired differences and the breaking points of a sweep."""
+    pairs = {}
+    for grid, name, a in cells:
+        for first, b in variant_pairs(rows):
+            if first == a and (grid, name, b) in cells:
+                pairs[(grid, name, a, b)] = pair_stats(cells[(grid, name, a)], cells[(grid, name, b)], records, outcome)
+    return SweepStats(
+        outcome,
+        {key: cell_stats(cell, records, outcome) for key, cell in cells.items()},
+        pairs,
+        {g.name: [p for v in rows for p in breaking_points(cells, records, g, v, outcome)] for g in grids},
+    )
