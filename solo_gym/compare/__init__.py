@@ -16,15 +16,21 @@ Episodes are paired: every variant runs the same :class:`~solo_gym.episodes.Epis
 so the statistics compare variants on identical seeds (paired differences). Workers are
 processes of the "spawn" context; an episode's result does not depend on where it ran.
 
+The comparison is a front end on the campaign layer (:mod:`solo_gym.campaign`: the planned
+episode and its rows, the run loop over an executor, the store, resume), as the sweep is. Rerunning
+a finished comparison runs nothing and writes the report again from ``results.jsonl``.
+
 One trade per module, in the order of a run:
 
-- :mod:`~solo_gym.compare.plan`: which episodes run (scenario case x seed x variant), checks;
-- :mod:`~solo_gym.compare.run`: runs them, in-process or in worker processes;
-- :mod:`~solo_gym.compare.store`: ``results.jsonl``, ``errors.jsonl``, ``series/*.npz``;
-- :mod:`~solo_gym.compare.stats`: the numbers (estimates, paired differences, push survival);
+- :mod:`~solo_gym.compare.plan`: which episodes run (scenario case x seed x variant);
+- :mod:`~solo_gym.compare.run`: plans, runs them on the campaign's loop, writes the report;
+- :mod:`~solo_gym.compare.stats`: the numbers (estimates, paired differences, push survival), the
+  report's whole-comparison statistics computed once (:func:`~solo_gym.compare.stats.comparison_stats`);
 - :mod:`~solo_gym.compare.report`, :mod:`~solo_gym.compare.reading`: the Markdown and its prose;
 - :mod:`~solo_gym.compare.plots`: the figures;
 - :mod:`~solo_gym.compare.record`: chosen cases re-run into paired Rerun recordings.
+
+:mod:`~solo_gym.compare.store` names the campaign's store (:mod:`solo_gym.campaign.store`) here too.
 """
 
 from solo_gym.compare.plan import (
