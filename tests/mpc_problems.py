@@ -6,9 +6,10 @@ import functools
 
 import numpy as np
 
-from controllers.config import MPC_PERIOD, GaitConfig, PlannerConfig
+from controllers.config import GRAVITY, MPC_PERIOD, GaitConfig, PlannerConfig, q_init_joints
 from controllers.footsteps import FootstepPlanner
 from controllers.gait import Gait
+from controllers.interface import Measurement
 from controllers.mpc.base import MPCProblem, reference_states
 from controllers.robot import RobotModel
 
@@ -16,6 +17,17 @@ from controllers.robot import RobotModel
 @functools.cache
 def robot() -> RobotModel:
     return RobotModel.load()
+
+
+def standing_measurement() -> Measurement:
+    """The robot standing level and still at q_init."""
+    return Measurement(
+        imu_quat_xyzw=np.array([0.0, 0.0, 0.0, 1.0]),
+        imu_gyro_b=np.zeros(3),
+        imu_acc_b=np.array([0.0, 0.0, GRAVITY]),
+        q_joints=q_init_joints(),
+        v_joints=np.zeros(12),
+    )
 
 
 def trot_problem(phase: int = 0, v_ref=(0.5, 0.0, 0.0), v0=(0.3, 0.0, 0.0), n: int = 24) -> MPCProblem:

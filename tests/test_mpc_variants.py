@@ -6,10 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from mpc_problems import robot, trot_problem  # tests/mpc_problems.py
+from mpc_problems import robot, standing_measurement, trot_problem  # tests/mpc_problems.py
 
-from controllers.config import GRAVITY, MPCConfig, PlannerConfig, StackConfig, q_init_joints
-from controllers.interface import Measurement
+from controllers.config import MPCConfig, PlannerConfig, StackConfig
 from controllers.mpc import VARIANTS, make_mpc
 from controllers.mpc.base import CentroidalBody, MPCVariant
 from controllers.mpc.footsteps import FootstepsMPC, FootstepsMPCConfig
@@ -32,17 +31,6 @@ class NearFootstepsMPC(FootstepsMPC):
 def body() -> CentroidalBody:
     rob = robot()
     return CentroidalBody(rob.mass, rob.inertia_init, rob.com_offset_init, PlannerConfig().shoulders_xy)
-
-
-def standing_measurement() -> Measurement:
-    """The robot standing level and still at q_init."""
-    return Measurement(
-        imu_quat_xyzw=np.array([0.0, 0.0, 0.0, 1.0]),
-        imu_gyro_b=np.zeros(3),
-        imu_acc_b=np.array([0.0, 0.0, GRAVITY]),
-        q_joints=q_init_joints(),
-        v_joints=np.zeros(12),
-    )
 
 
 def test_the_table_lists_the_paper_variants_and_rejects_other_names():

@@ -13,14 +13,13 @@ import textwrap
 import gymnasium as gym
 import numpy as np
 import pytest
-from mpc_problems import robot  # tests/mpc_problems.py
+from mpc_problems import robot, standing_measurement  # tests/mpc_problems.py
 from native_support import require_native_or_skip  # tests/native_support.py
 from processes import ROOT  # tests/processes.py
 
 import controllers.mpc
 import solo_gym
-from controllers.config import GRAVITY, StackConfig, q_init_joints
-from controllers.interface import Measurement
+from controllers.config import StackConfig
 from controllers.mpc.examples import SteadyLinearMPC
 from controllers.mpc.linear import LinearMPC
 from controllers.stack import ControlStack
@@ -64,16 +63,6 @@ def registry(monkeypatch):
     return controllers.mpc
 
 
-def standing() -> Measurement:
-    return Measurement(
-        imu_quat_xyzw=np.array([0.0, 0.0, 0.0, 1.0]),
-        imu_gyro_b=np.zeros(3),
-        imu_acc_b=np.array([0.0, 0.0, GRAVITY]),
-        q_joints=q_init_joints(),
-        v_joints=np.zeros(12),
-    )
-
-
 def plugin_site(tmp_path, entry_points: str) -> str:
     """Write a tiny installed package (a module and its .dist-info) into a folder; return the folder."""
     site = tmp_path / "site"
@@ -109,9 +98,9 @@ def test_a_registered_variant_runs_its_period_in_python_with_its_declared_delay_
     assert isinstance(stack.mpc, ShortLinearMPC)
     assert stack.latency_ticks == 4 and stack.config.mpc.horizon == 12
     assert StackConfig().mpc.horizon == 24  # the paper's config is untouched
-    stack.reset(standing())
+    stack.reset(standing_measurement())
     for _ in range(3 * stack.config.mpc_every):
-        stack.tick(standing(), np.array([0.2, 0.0, 0.0]))
+        stack.tick(standing_measurement(), np.array([0.2, 0.0, 0.0]))
     assert stack.mpc_solves == 3 and stack.mpc_failures == 0
     assert stack.snapshot().predicted_states.shape == (12, 12)
     if backend == "native":
