@@ -22,48 +22,46 @@ class CLIError(Exception):
         self.code = code
 
 
-def positive_int(text: str) -> int:
-    """Parse an integer >= 1."""
+def _int_at_least(text: str, low: int) -> int:
+    """Parse an integer >= ``low``."""
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+        value = None
+    if value is None or value < low:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
     return value
+
+
+def _positive_finite(text: str, what: str) -> float:
+    """Parse a finite number > 0; ``what`` names it in the error ("a number", "a duration in seconds")."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected {what} > 0, got {text!r}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """Parse an integer >= 1."""
+    return _int_at_least(text, 1)
 
 
 def non_negative_int(text: str) -> int:
     """Parse an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
+    return _int_at_least(text, 0)
 
 
 def positive_float(text: str) -> float:
     """Parse a finite number > 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
+    return _positive_finite(text, "a finite number")
 
 
 def positive_seconds(text: str) -> float:
     """Parse a finite duration > 0 s."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}")
-    return value
+    return _positive_finite(text, "a duration in seconds")
 
 
 def force_list(text: str) -> tuple[float, ...]:
