@@ -666,8 +666,8 @@ class RerunRecorder(gym.Wrapper):
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
         self._action_size = int(np.prod(env.action_space.shape))
         self._horizon = int(base.stack.config.mpc.horizon) if self._has_stack else 0
-        self._stack_seen: Any = None  # the stack whose C++ handle _native_stack is (a copy's env rebuilds it)
-        self._native_stack: Any = None
+        self._stack_seen: Any = None  # the stack whose core _row_writer is (a copy's env rebuilds it)
+        self._row_writer: Any = None
         self._in_contact = np.ones(N_LEGS, dtype=bool)  # measured contacts at the last row sent
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed by then, world
         self._last_regions: Any = None  # the foothold regions drawn last (the stack's object, h)
@@ -793,16 +793,12 @@ class RerunRecorder(gym.Wrapper):
         x, y, _, w, qx, qy, qz = self._physics.qpos_view[0:7].tolist()
         return x, y, math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
-    def _native_handle(self, stack) -> Any:
-        """Return the C++ stack of a native tick core when the extension writes recorder rows, else None."""
-        global _NATIVE
+    def _native_writer(self, stack) -> Any:
+        """Return the stack's tick core when it writes the rows itself (the native core), else None."""
         if stack is not self._stack_seen:
             self._stack_seen = stack
-            impl = getattr(stack.core, "_impl", None)  # controllers.native.stack.NativeTickCore's C++ stack
-            if impl is not None and _NATIVE is None:
-                _NATIVE = _native_module()
-            self._native_stack = impl if _NATIVE is not None else None
-        return self._native_stack
+            self._row_writer = stack.core if hasattr(stack.core, "write_plan_row") else None
+        return self._row_writer
 
     def _advance_reference(self) -> None:
         """Without a controller: integrate the command of the coming step (yaw frame) in the world."""
@@ -821,10 +817,10 @@ class RerunRecorder(gym.Wrapper):
         action the env turns into the residual.
         """
         stack = self._base_env.stack
-        impl = self._native_handle(stack)
+        writer = self._native_writer(stack)
         pose = self._ground_pose_now()
         solves = self._solve_poses
-        solves[stack.tick_index if impl is None else impl.tick_index] = pose
+        solves[(stack if writer is None else writer).tick_index] = pose
         if len(solves) > 4:
             del solves[min(solves)]
         rows = self._rows
@@ -833,8 +829,8 @@ class RerunRecorder(gym.Wrapper):
         logged = (self._global_step + 1) % self.every == 0  # (an episode's last step is logged without it)
         rows.has_pending[i] = logged
         if logged:
-            if impl is not None:  # one native call writes the row
-                _NATIVE.recorder_heuristic_row(impl, self._last_command, rows.heuristic, i)
+            if writer is not None:  # one native call writes the row
+                writer.write_heuristic_row(self._last_command, rows.heuristic, i)
             else:
                 features = stack.footstep_features(self._last_command)
                 row = rows.heuristic[i]
@@ -900,9 +896,9 @@ class RerunRecorder(gym.Wrapper):
         """Copy the stack's plan after the step (as ``ControlStack.snapshot`` reports it) into row ``i``."""
         rows = self._rows
         row = rows.plan[i]
-        impl = self._native_handle(self._base_env.stack)
-        if impl is not None:  # one native call writes the row (PLAN_COLUMNS)
-            status = _NATIVE.recorder_plan_row(impl, rows.plan, i, self._horizon)
+        writer = self._native_writer(self._base_env.stack)
+        if writer is not None:  # one native call writes the row (PLAN_COLUMNS)
+            status = writer.write_plan_row(rows.plan, i, self._horizon)
         else:
             status = _plan_row(core, row, self._horizon)
         if status != self._last_status:
@@ -1507,20 +1503,6 @@ def _plan_row(core, row: np.ndarray, horizon: int) -> str:
     flat = np.concatenate([np.asarray(part, dtype=float).ravel() for part in parts])
     row[: flat.size] = flat
     return str(counters["mpc_status"])
-
-
-def _native_module():
-    """Return the native extension if it writes recorder rows (else None: the Python rows)."""
-    try:
-        from controllers.native import require_native
-
-        module = require_native()
-    except (ImportError, RuntimeError):
-        return None
-    return module if hasattr(module, "recorder_plan_row") else None
-
-
-_NATIVE: Any = None  # the native extension, set when a recorder wraps a native stack
 
 
 ROWS_FIRST_CAPACITY = 256  # rows allocated at first (the buffer doubles when full: short runs touch little memory)

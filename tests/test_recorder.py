@@ -14,6 +14,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from native_support import require_native_or_skip  # tests/native_support.py
 from processes import (  # tests/processes.py
     alive,
     children,
@@ -234,9 +235,7 @@ def _record_with_state(path: Path, flush_every: int) -> list[tuple[np.ndarray, n
 def test_native_rows_equal_the_rows_written_from_the_stack_plan(variant):
     """The native stack's one-call rows (controllers/native/src/recorder_row.cpp) hold PLAN_COLUMNS and
     HEURISTIC_COLUMNS in the recorder's order: equal to the rows written from its plan() in Python."""
-    native = rec_mod._native_module()
-    if native is None:
-        pytest.skip("the native backend is not built")
+    require_native_or_skip()
     env = gym.make(solo_gym.ENV_ID, controller=variant, command="straight", backend="native")
     env.reset(seed=1)
     stack = env.unwrapped.stack
@@ -246,11 +245,9 @@ def test_native_rows_equal_the_rows_written_from_the_stack_plan(variant):
     command = np.array([0.3, 0.05, 0.2])
     for step in range(12):  # standing, then walking with solutions applied
         plan[:] = heuristic[:] = np.nan
-        assert native.recorder_plan_row(stack.core._impl, plan, 0, horizon) == rec_mod._plan_row(
-            stack.core, plan[1], horizon
-        )
+        assert stack.core.write_plan_row(plan, 0, horizon) == rec_mod._plan_row(stack.core, plan[1], horizon)
         np.testing.assert_array_equal(plan[0], plan[1], err_msg=f"step {step}")
-        native.recorder_heuristic_row(stack.core._impl, command, heuristic, 0)
+        stack.core.write_heuristic_row(command, heuristic, 0)
         features = stack.footstep_features(command)
         heuristic[1] = np.concatenate([features.heuristic_h.ravel(), features.time_to_touchdown, [features.command[2]]])
         np.testing.assert_array_equal(heuristic[0], heuristic[1], err_msg=f"step {step}")

@@ -350,6 +350,16 @@ class NativeTickCore:
         """As :meth:`PythonTickCore.footstep_features`, in one native call."""
         return FootstepFeatures(*self._impl.footstep_features(np.asarray(command, dtype=float)))
 
+    # A recorder's rows, each written in one native call (controllers/native/src/recorder_row.cpp;
+    # the layouts are the recorder's PLAN_COLUMNS and HEURISTIC_COLUMNS, solo_gym/recorder.py).
+    def write_plan_row(self, rows: np.ndarray, i: int, horizon: int) -> str:
+        """Write the plan after the tick and the MPC counters into ``rows[i]``; return the MPC status."""
+        return require_native().recorder_plan_row(self._impl, rows, i, horizon)
+
+    def write_heuristic_row(self, command: np.ndarray, rows: np.ndarray, i: int) -> None:
+        """Write the heuristic a step starts from (as :meth:`footstep_features` sees it) into ``rows[i]``."""
+        require_native().recorder_heuristic_row(self._impl, command, rows, i)
+
 
 def _command(command) -> np.ndarray:
     return np.asarray(command, dtype=float)
