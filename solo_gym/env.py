@@ -160,8 +160,8 @@ _PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
 _TICK_PROFILE_CHUNK = 64  # env steps of a command profile evaluated at once tick by tick (with a controller)
 
 
-class _PendingStep(NamedTuple):
-    """One env step between Solo12Env._begin_step and _end_step."""
+class PendingStep(NamedTuple):
+    """One env step between :meth:`Solo12Env.begin_step` and :meth:`Solo12Env.end_step`."""
 
     action: np.ndarray  # validated, clipped
     push_force: np.ndarray | None  # world N on the base during the step
@@ -169,7 +169,7 @@ class _PendingStep(NamedTuple):
 
 
 class _StepTicks(NamedTuple):
-    """The ticks of one controller step, between Solo12Env._begin_ticks and _end_ticks."""
+    """The ticks of one controller step, between Solo12Env.begin_step and end_step."""
 
     plant: Any  # solo_gym.plant: the native MujocoPlant (a capsule) or the PythonPlant
     commands: np.ndarray  # (ticks_per_step, 3) applied commands, one row per tick
@@ -651,16 +651,18 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Run one control period under ``action``; return the Gymnasium 5-tuple."""
-        pending = self._begin_step(action)
-        extra, error = None, None
-        if pending.ticks is not None:
-            extra, error = self._step_controller(pending.ticks)
-        return self._end_step(pending, extra, error)
+        pending = self.begin_step(action)
+        error = self.run_ticks(pending) if pending.ticks is not None else None
+        return self.end_step(pending, error)
 
-    # The step in two halves around the stack's ticks: ``solo_gym.vector.NativeVectorEnv`` runs
-    # the ticks of many envs in one native call between them (the same numbers as step()).
-    def _begin_step(self, action: Any) -> _PendingStep:
-        """Validate ``action``, apply the step's push and open the stack's ticks (joint targets: simulate)."""
+    # --- the step in parts, for vector envs ----------------------------------------------
+    # step() = begin_step, run_ticks, end_step. ``solo_gym.vector.NativeVectorEnv`` runs the
+    # ticks of many envs in one native call instead (their pool_task), with the same numbers.
+    def begin_step(self, action: Any) -> PendingStep:
+        """Validate ``action``, apply the step's push and open the stack's ticks (joint targets: simulate).
+
+        Raises as :meth:`step` does on a bad action; the step is then not begun.
+        """
         if self.command is None:
             raise RuntimeError("call reset() before step()")
         action = self._validate_action(action)
@@ -673,12 +675,45 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         else:
             q_des = self.q_init + self.action_scale * action
             self._simulate_period(q_des, self._zeros, self._zeros)
-        return _PendingStep(action, push_force, ticks)
+        return PendingStep(action, push_force, ticks)
 
-    def _end_step(
-        self, pending: _PendingStep, extra: dict[str, Any] | None, error: str | None
-    ) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """Lift the push and build the Gymnasium 5-tuple (``extra``, ``error``: of :meth:`_end_ticks`)."""
+    def pool_task(self, pending: PendingStep) -> tuple[Any, Any, np.ndarray] | None:
+        """Return the begun step's ticks as one native call, (stack core, plant capsule, commands), or None.
+
+        None: the ticks run in Python (:meth:`run_ticks`): joint targets, the Python backend, a
+        plug-in MPC variant, a per-tick ``measurement_hook``, or a foothold map (its regions are
+        taken from the simulator before every MPC period). A pool running the task
+        (``controllers.native.stack.StepPool``) stands for :meth:`run_ticks`.
+        """
+        ticks = pending.ticks
+        if ticks is None or ticks.plant.capsule is None or self.foothold_source is not None:
+            return None
+        core = self.stack.core
+        if not getattr(core, "solves_mpc", False):
+            return None
+        return core, ticks.plant.capsule, ticks.commands
+
+    def run_ticks(self, pending: PendingStep) -> str | None:
+        """Run the begun step's ticks in Python; return the stack's numerical failure (None: none).
+
+        The foothold regions are set before each MPC period's first tick. Any other error (e.g. a
+        ``ValueError`` from a ``measurement_hook``) propagates and leaves the step open.
+        """
+        try:
+            self._run_ticks(pending.ticks.plant, pending.ticks.commands)
+        except ControllerError as err:
+            return f"{type(err).__name__}: {err}"
+        return None
+
+    def end_step(self, pending: PendingStep, error: str | None = None) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Close the begun step after its ticks ran; return the Gymnasium 5-tuple.
+
+        ``error``: the stack's numerical failure during the ticks (:meth:`run_ticks`' return, or
+        the pool's ``ControllerError`` message), which ends the episode with ``"controller_error"``.
+        """
+        extra = None
+        if pending.ticks is not None:
+            extra = self._end_ticks(pending.ticks)
         if pending.push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = 0.0
         return self._finish_step(pending.action, extra, error, pending.push_force)
@@ -731,25 +766,10 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         requested = self.command(self._step_count * self.control_period)
         return requested, self._clip_command(requested)
 
-    def _step_controller(self, ticks: _StepTicks) -> tuple[dict[str, Any] | None, str | None]:
-        """Run the whole stack for one env step (``ticks_per_step`` control ticks).
-
-        The stack runs the ticks against the step's plant (:mod:`solo_gym.plant`: MuJoCo stepped
-        from C++ in native calls on the native backend, else from Python). Returns the stack's
-        info and, if it failed numerically, the reason.
-        """
-        error = None
-        try:
-            self._run_ticks(ticks.plant, ticks.commands)
-        except ControllerError as err:
-            error = f"{type(err).__name__}: {err}"
-        return self._end_ticks(ticks, error)
-
     def _begin_ticks(self, action: np.ndarray) -> _StepTicks:
         """Hand the stack the step's residual and open its plant: what the step's ticks run on.
 
-        :meth:`_step_controller` runs them; ``solo_gym.vector.NativeVectorEnv`` runs many envs'
-        ticks in one native call between this and :meth:`_end_ticks`.
+        :meth:`run_ticks` (or a pool, :meth:`pool_task`) runs them; :meth:`end_step` closes them.
         """
         stack = self.stack
         residual = action.reshape(N_LEGS, 2) * self.footstep_scale
@@ -769,8 +789,8 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         )
         return _StepTicks(plant, commands, requested, applied, start)
 
-    def _end_ticks(self, ticks: _StepTicks, error: str | None) -> tuple[dict[str, Any] | None, str | None]:
-        """Close the step's plant after its ticks ran; return the stack's info (None if lean) and ``error``."""
+    def _end_ticks(self, ticks: _StepTicks) -> dict[str, Any] | None:
+        """Close the step's plant after its ticks ran; return the stack's info (None if lean)."""
         stack = self.stack
         requested, applied = ticks.requested, ticks.applied
         ticks_run = ticks.plant.finish()
@@ -781,11 +801,11 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         else:
             self._count_clipped(requested, applied, rows=ticks_run)
         if self.lean_info:
-            return None, error
+            return None
         extra = stack.info(solve_time=self.timing)
         if self.timing:
             extra["tick_time"] = stack.block_times()
-        return extra, error
+        return extra
 
     def _run_ticks(self, plant, commands: np.ndarray) -> None:
         """Run the step's ticks on ``plant``, the foothold regions set before each MPC period's first tick.

@@ -29,8 +29,6 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
-from controllers.errors import ControllerError
-
 _STEP, _RESET, _CALL, _CLOSE = "step", "reset", "call", "close"
 # Error kinds of controllers.native.stack.StepPool.run_plant_ticks.
 _NO_ERROR, _VALUE_ERROR, _CONTROLLER_ERROR = 0, 1, 2
@@ -361,7 +359,6 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         self._pool = native_stack.StepPool(threads)
         self._reset_threads: ThreadPoolExecutor | None = None
         self._in_pool: set[int] = set()
-        self._runs = native_stack.StepPool.runs
         self.closed = False
 
     @property
@@ -435,35 +432,22 @@ class NativeVectorEnv(gym.vector.VectorEnv):
         pending: list = [None] * self.num_envs
         for i, env in enumerate(self.envs):
             if not self._autoreset[i] and i not in idle:
-                pending[i] = env._begin_step(actions[i])
+                pending[i] = env.begin_step(actions[i])
         # The pool's tasks: the envs whose whole step is one native call.
-        batch = [
-            i
-            for i, p in enumerate(pending)
-            if p is not None
-            and p.ticks is not None
-            and getattr(p.ticks.plant, "capsule", None) is not None
-            and self.envs[i].foothold_source is None
-            and self._runs(self.envs[i].stack.core)
-        ]
+        tasks_of = {i: self.envs[i].pool_task(p) for i, p in enumerate(pending) if p is not None}
+        batch = [i for i, task in tasks_of.items() if task is not None]
         in_batch = set(batch)
         raised: list[Exception] = []
         errors: dict[int, str] = {}
         for i, p in enumerate(pending):  # the others step in Python, one by one
             if p is not None and p.ticks is not None and i not in in_batch:
                 try:
-                    self.envs[i]._run_ticks(p.ticks.plant, p.ticks.commands)
-                except ControllerError as err:
-                    errors[i] = f"{type(err).__name__}: {err}"
+                    errors[i] = self.envs[i].run_ticks(p)
                 except ValueError as err:
                     raised.append(ValueError(f"env {i}: {err}"))
                     pending[i] = None  # left mid-step, as the single env's step leaves it when it raises
                     in_batch.add(i)  # not reset either
-        tasks = (
-            [self.envs[i].stack.core for i in batch],
-            [pending[i].ticks.plant.capsule for i in batch],
-            [pending[i].ticks.commands for i in batch],
-        )
+        tasks = tuple([tasks_of[i][part] for i in batch] for part in range(3))  # cores, capsules, commands
         finished = None
         if batch and self.threads == 1:  # nothing to run beside: the whole batch in one call
             finished = [(k, *result) for k, result in enumerate(self._pool.run_plant_ticks(*tasks))]
@@ -536,11 +520,7 @@ class NativeVectorEnv(gym.vector.VectorEnv):
 
     def _close_step(self, i: int, pending, error: str | None, on_step) -> None:
         """Close env i's step after its ticks (observation, reward, info) and hand it to ``on_step``."""
-        env = self.envs[i]
-        extra = None
-        if pending.ticks is not None:
-            extra, error = env._end_ticks(pending.ticks, error)
-        obs, reward, terminated, truncated, info = env._end_step(pending, extra, error)
+        obs, reward, terminated, truncated, info = self.envs[i].end_step(pending, error)
         self._elapsed[i] += 1
         if self._max_steps is not None and self._elapsed[i] >= self._max_steps:
             # As Gymnasium's TimeLimit and solo_gym.env.TimeLimitTermination around the env.
