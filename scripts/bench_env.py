@@ -31,7 +31,7 @@ import numpy as np
 
 import solo_gym
 from controllers.config import q_init_joints
-from solo_gym.env import JOINT_TARGET_KD, JOINT_TARGET_KP
+from solo_gym.env_joint_targets import JOINT_TARGET_KD, JOINT_TARGET_KP
 from solo_gym.model import QPOS_JOINTS, QVEL_JOINTS, Physics, standing_qpos
 
 SUBSTEPS = 20  # physics steps per env step at the default 0.02 s / 1 ms

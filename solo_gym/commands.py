@@ -15,11 +15,14 @@ vx, vy in metres/second, wz in radians/second, t in seconds from the episode sta
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+
+logger = logging.getLogger(__name__)
 
 PAPER_DURATION = 11.0  # seconds, both paper scenarios (§V-B)
 DEFAULT_CALLABLE_DURATION = 11.0  # seconds, for a user callable unless told otherwise
@@ -321,3 +324,94 @@ def make_command(
         f"command must be one of {', '.join(COMMAND_NAMES)}, a Command, or a callable f(t) -> (vx, vy, wz); "
         f"got {type(command).__name__}"
     )
+
+
+_PROFILE_CHUNK = 1024  # env steps of a profile evaluated at once
+_TICK_PROFILE_CHUNK = 64  # env steps of a profile evaluated at once tick by tick
+
+
+class CommandSchedule:
+    """An episode's command as the env applies it: clipped to ``limits``, per env step or per control tick.
+
+    A profile (:class:`KnotCommand`) is evaluated and clipped for many steps at once (the same
+    numbers as row by row) and held at its end when stepping on past it; a user callable is called
+    once per step (it may depend on anything) and held over the step. The rows returned are views
+    of those blocks: do not modify them. :meth:`count_clipped` counts the clipped ones and logs a
+    warning at the first of an episode.
+    """
+
+    def __init__(self, limits: tuple[float, float, float], control_period: float, tick: float | None = None) -> None:
+        self._limits = limits
+        self.limits = np.asarray(limits, dtype=float)  # vx, vy m/s, wz rad/s
+        self.limits.setflags(write=False)
+        self.control_period = control_period
+        self.tick = tick  # seconds per control tick (None: no ticks, one command per step)
+        self.command: Command | None = None
+        self.start(None, 0)
+
+    def start(self, command: Command | None, n_steps: int) -> None:
+        """Begin an episode of ``n_steps`` env steps under ``command``."""
+        self.command = command
+        self.n_steps = n_steps
+        self.clipped = 0  # control ticks (env steps without ticks) whose command was clipped
+        self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0  # profile rows from a step
+        self._tick_profile: tuple[int, np.ndarray, np.ndarray] | None = None  # (first tick, requested, applied)
+
+    def clip(self, command: np.ndarray) -> np.ndarray:
+        """Return ``command`` (3,) or (n, 3) clipped to the limits (itself when inside them)."""
+        if command.ndim == 1:  # once per step: the scalar test is the cheaper one
+            (lx, ly, lz), (x, y, z) = self._limits, command.tolist()
+            if -lx <= x <= lx and -ly <= y <= ly and -lz <= z <= lz:
+                return command
+        elif (np.abs(command) <= self.limits).all():
+            return command
+        return np.clip(command, -self.limits, self.limits)
+
+    def at_step(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return the requested and applied commands (3,) at env step ``step``."""
+        command = self.command
+        if isinstance(command, KnotCommand):
+            k = min(step, self.n_steps)  # past the end (stepping on after truncation) the last value holds
+            row = k - self._profile_start
+            if not 0 <= row < len(self._profile):
+                stop = min(k + _PROFILE_CHUNK, self.n_steps + 1)
+                self._profile = command.evaluate(np.arange(k, stop) * self.control_period)
+                self._profile_start, row = k, 0
+            requested = self._profile[row]
+        else:
+            requested = command(step * self.control_period)
+        return requested, self.clip(requested)
+
+    def for_ticks(self, step: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return the requested and applied commands of env step ``step``'s ``n`` ticks: (n, 3), or (3,) held."""
+        command = self.command
+        if isinstance(command, KnotCommand):
+            first = step * n
+            cached = self._tick_profile
+            if cached is None or not 0 <= first - cached[0] <= len(cached[1]) - n:
+                ticks = np.minimum(first + np.arange(_TICK_PROFILE_CHUNK * n), self.n_steps * n)
+                requested = command.evaluate(ticks * self.tick)
+                cached = self._tick_profile = (first, requested, self.clip(requested))
+            row = first - cached[0]
+            requested = cached[1][row : row + n]
+            # A block inside the limits is its own clipped block: the same rows (no clipped count).
+            return requested, requested if cached[2] is cached[1] else cached[2][row : row + n]
+        requested = command(step * self.control_period)
+        return requested, self.clip(requested)
+
+    def count_clipped(
+        self, requested: np.ndarray, applied: np.ndarray, rows: int | None = None, repeats: int = 1
+    ) -> None:
+        """Count the clipped commands: the first ``rows`` of (n, 3) arrays, or a (3,) one used ``repeats`` times."""
+        if applied is requested:  # clip() returns its input when it is inside the limits
+            return
+        clipped = np.reshape(requested != applied, (-1, COMMAND_DIM))[:rows].any(axis=1)
+        n = int(np.count_nonzero(clipped)) * repeats
+        if n and self.clipped == 0:
+            logger.warning(
+                "velocity command %s outside command_limits ±%s (vx, vy m/s, wz rad/s): clipped; "
+                "pass command_limits=(vx, vy, wz) to allow more",
+                np.round(np.reshape(requested, (-1, COMMAND_DIM))[clipped][0], 3).tolist(),
+                self.limits.tolist(),
+            )
+        self.clipped += n

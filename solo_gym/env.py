@@ -1,26 +1,18 @@
 """``solo_gym/Solo12-v0``: Solo-12 in MuJoCo tracking a velocity command.
 
-Without a controller (the default) an action is 12 joint-position offsets in [-1, 1] (values
-outside are clipped), times ``action_scale`` (default 0.5 rad), added to the nominal stance q_init
-(HAA, HFE, KFE) = (0, 0.764, -1.407) rad per leg and tracked by the motor-board PD at every
-physics step: tau = clip(kp (q_des - q) + kd (0 - v), ±2.7 Nm).
-
-Default gains are kp = 6 Nm/rad, kd = 0.3 Nm s/rad, stiffer than the paper's kp = 3: without
-the whole-body controller's feed-forward torques the robot cannot stand on kp = 3 (it sags to
-~0.13 m), with kp = 6 it stands at ~0.241 m (``tests/test_env.py`` checks both); the authors'
-put-on-floor phase used kp = 6 too (quadruped-reactive-walking).
+:class:`Solo12Env` is the env of both modes; built with ``controller=None`` (the default) it is
+a :class:`solo_gym.env_joint_targets.JointTargetEnv` (an action is 12 joint targets tracked by the
+motor-board PD at kp = 6), with a variant (``"linear"``, ``"nonlinear"``, ``"footsteps"`` or a
+registered one) a :class:`solo_gym.env_controller.ControllerEnv`, where the paper's whole stack
+runs inside ``step`` (estimator, gait, footsteps, swing, MPC with its solve latency, IK + QP WBC,
+motor PD at kp = 3, kd = 0.3) and the action is a residual on the footstep heuristic. This module
+holds what the two share: the arguments, the world, commands and pushes, the observation, the
+reward, the episode's end, rendering and pickling.
 
 Observation (float64, layout in :data:`OBS_LAYOUT`): IMU orientation quaternion world_R_base
 wxyz (4), gyro in the base frame rad/s (3), joint positions rad (12), joint velocities rad/s
-(12), previous action (12), applied command (vx m/s, vy m/s, wz rad/s) (3).
-
-With ``controller="linear" | "nonlinear" | "footsteps"`` the paper's whole stack runs inside
-``step`` (estimator, gait, footsteps, swing, MPC with its solve latency, IK + QP WBC, motor PD
-at kp = 3, kd = 0.3): one step is one MPC period of the stack's config (``StackConfig``: 20 ticks
-of 1 ms by default). The action is then a residual on the footstep heuristic, Box(-1, 1, (8,)) =
-xy per foot (FL, FR, HL, HR) times ``footstep_scale`` (default 0.05 m), in the base frame at
-touchdown; all-zero is the pure paper controller. The observation's ``prev_action`` slot then has
-8 values (layout in ``env.obs_layout``). ``info`` adds the solver statistics (``mpc_status``,
+(12), previous action (12, or 8 with a controller; ``env.obs_layout``), applied command (vx m/s,
+vy m/s, wz rad/s) (3). With a controller ``info`` adds the solver statistics (``mpc_status``,
 ``mpc_iterations``, ``mpc_failures``, ``mpc_solution_age`` in ticks, ``wbc_status``,
 ``wbc_failures``, ...), all deterministic; ``timing=True`` adds ``mpc_solve_time`` (s) and
 ``tick_time`` per block (s). ``lean_info=True`` keeps only :data:`LEAN_INFO_KEYS` (and the keys of
@@ -58,11 +50,14 @@ A pickled or copied env continues where the original was, with a controller too:
 (whose OSQP workspaces do not pickle) is rebuilt and replayed through the inputs it got since the
 last reset (:mod:`solo_gym.stack_replay`), so the copy's next steps equal the original's (with
 ``latency="measured"`` the replay measures its solve delays again).
+
+The step in parts (``step`` = :meth:`Solo12Env.begin_step`, :meth:`Solo12Env.run_ticks`,
+:meth:`Solo12Env.end_step`) lets :mod:`solo_gym.vector` run many envs' ticks in one native call
+(:meth:`Solo12Env.pool_task`).
 """
 
 from __future__ import annotations
 
-import logging
 import math
 import time
 import warnings
@@ -74,16 +69,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controllers.config import N_JOINTS, N_LEGS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
-from controllers.errors import ControllerError
+from controllers.config import N_JOINTS, EstimatorConfig, StackConfig, WBCConfig, q_init_joints
 from controllers.geometry import yaw_from_matrix
 from controllers.interface import Measurement
 from controllers.mpc import BUILTIN_VARIANTS, variant_names
 from controllers.robot import JOINT_NAMES
 from solo_gym import render as render_utils
-from solo_gym.commands import COMMAND_DIM, Command, KnotCommand, VelocityFn, make_command
-from solo_gym.conversions import measurement_from_physics
-from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, FOOTSTEP_SCALE, OBSERVATIONS, footstep_observation
+from solo_gym.commands import COMMAND_DIM, Command, CommandSchedule, VelocityFn, make_command
+from solo_gym.footstep_obs import FOOTSTEP_OBS_LAYOUT, FOOTSTEP_SCALE, OBSERVATIONS
 from solo_gym.model import (
     _CONTACT_CHECK_CLEARANCE,
     JOINT_LIMITS,
@@ -94,16 +87,13 @@ from solo_gym.model import (
     Physics,
     standing_qpos,
 )
-from solo_gym.perturbations import BasePush, ExtraMass, SensorNoise, SensorNoiseHook
-from solo_gym.plant import EnvPlants, Readout
+from solo_gym.perturbations import BasePush, ExtraMass, PushSchedule, SensorNoise, SensorNoiseHook
+from solo_gym.plant import EnvPlants, Readout, readout_velocity_h
 from solo_gym.rewards import REWARD_TERMS, RewardConfig, env_reward_terms, lin_vel_tracking, yaw_rate_tracking  # noqa: F401  (re-exported)
-from solo_gym.stack_replay import StackInputLog
-from solo_gym.steering import SteerConfig, steer_correction
+from solo_gym.steering import SteerConfig
 from solo_gym.terrain import FieldLayout, MapRegions
 from solo_gym.tick_stats import TickStats
 from solo_gym.validation import check_bool, check_instances, check_int, check_number
-
-logger = logging.getLogger(__name__)
 
 
 def obs_layout(action_dim: int) -> dict[str, slice]:
@@ -129,7 +119,6 @@ OBS_DIM = OBS_LAYOUT["command"].stop  # 46
 
 # Controller variants: the paper's Table I names, and any registered one (controllers.mpc.variant_names).
 CONTROLLER_NAMES = BUILTIN_VARIANTS
-FOOTSTEP_ACTION_DIM = 8  # xy per foot, FL FR HL HR
 ESTIMATOR_MODES = ("filter", "ground_truth")
 # The stack's configuration when none is given: its MPC period is the default env step (one
 # source for the control period: StackConfig's gait row = mpc_every ticks).
@@ -144,11 +133,6 @@ SETTLE_TIME = 0.3  # seconds, not counted in the episode
 SETTLE_KP = 6.0  # Nm/rad
 TERMINATION_CONTROLLER = "controller_error"
 
-# Motor PD gains of the joint-target mode (no controller), Nm/rad and Nm s/rad. Stiffer than
-# the paper's kp = 3 (PDConfig), which needs the WBC's feed-forward torques to stand.
-JOINT_TARGET_KP = 6.0
-JOINT_TARGET_KD = 0.3
-
 TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
@@ -156,8 +140,6 @@ RESET_OPTIONS = ("command", "pushes", "friction", "extra_masses", "sensor_noise"
 _WORLD_OPTIONS = ("friction", "extra_masses", "sensor_noise")  # a new world at a reset, no compile
 # What info holds with lean_info=True (besides the keys of events: error, push_force).
 LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
-_PROFILE_CHUNK = 1024  # env steps of a command profile evaluated at once
-_TICK_PROFILE_CHUNK = 64  # env steps of a command profile evaluated at once tick by tick (with a controller)
 
 
 class PendingStep(NamedTuple):
@@ -165,17 +147,7 @@ class PendingStep(NamedTuple):
 
     action: np.ndarray  # validated, clipped
     push_force: np.ndarray | None  # world N on the base during the step
-    ticks: _StepTicks | None  # the stack's ticks to run (None: joint targets, already simulated)
-
-
-class _StepTicks(NamedTuple):
-    """The ticks of one controller step, between Solo12Env.begin_step and end_step."""
-
-    plant: Any  # solo_gym.plant: the native MujocoPlant (a capsule) or the PythonPlant
-    commands: np.ndarray  # (ticks_per_step, 3) applied commands, one row per tick
-    requested: np.ndarray  # (3,) held or (ticks_per_step, 3)
-    applied: np.ndarray
-    start: float  # perf_counter at the start (timing)
+    ticks: Any  # the stack's ticks to run (solo_gym.env_controller.StepTicks; None: joint targets, simulated)
 
 
 @dataclass(frozen=True)
@@ -354,6 +326,21 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": int(round(1.0 / DEFAULT_CONTROL_PERIOD))}
+    # What a mode without a controller leaves unset (solo_gym.env_controller.ControllerEnv sets them).
+    stack = None  # the control stack
+    backend: str | None = None  # the stack's, "python" or "native"
+    substeps_per_tick = 1  # physics steps per control tick
+    _stack_log = None  # solo_gym.stack_replay.StackInputLog
+    _action_meaning = "actions in [-1, 1]"
+
+    def __new__(cls, controller: str | None = None, *args: Any, **kwargs: Any) -> Solo12Env:
+        """Return the env of the mode ``controller`` asks for (a subclass of this one)."""
+        if cls is Solo12Env:
+            from solo_gym.env_controller import ControllerEnv
+            from solo_gym.env_joint_targets import JointTargetEnv
+
+            cls = JointTargetEnv if controller is None else ControllerEnv
+        return super().__new__(cls)
 
     def __init__(
         self,
@@ -485,9 +472,6 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             )
         if command_limits is not None:
             stack_config = replace(stack_config, command_limits=_command_limits(command_limits))
-        self._limits = _command_limits(stack_config.command_limits)
-        self.command_limits = np.asarray(self._limits, dtype=float)  # vx, vy m/s, wz rad/s
-        self.command_limits.setflags(write=False)
         if control_period is None:
             control_period = stack_config.period
         control_period = check_number(
@@ -505,30 +489,13 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         self.reward_config = reward
         self.termination_config = termination
         self._cos_max_tilt = math.cos(termination.max_tilt)
-        self._command_spec = command
+        self._command_spec = command  # the command of every episode (a reset's option overrides it)
         self._episode_duration = episode_duration
         self.action_scale = self._per_joint(action_scale, "action_scale")
-        self.stack = None
-        self.backend: str | None = None  # the stack's, "python" or "native" (None without a controller)
         self._stack_config = stack_config
-        if controller is None:
-            default_kp, default_kd = JOINT_TARGET_KP, JOINT_TARGET_KD
-            action_dim = N_JOINTS
-        else:
-            if abs(stack_config.tick - physics_dt * round(stack_config.tick / physics_dt)) > 1e-12:
-                raise ValueError(f"physics_dt={physics_dt} s must divide the control tick {stack_config.tick} s")
-            self.ticks_per_step = int(round(control_period / stack_config.tick))
-            if abs(self.ticks_per_step * stack_config.tick - control_period) > 1e-12:
-                raise ValueError(
-                    f"control_period must be a multiple of the control tick {stack_config.tick} s, "
-                    f"got {control_period!r}"
-                )
-            self.stack = _make_stack(controller, stack_config, backend)
-            self.backend = self.stack.backend  # resolved once: a copy keeps it whatever its process's default
-            self.substeps_per_tick = int(round(stack_config.tick / physics_dt))
-            default_kp, default_kd = stack_config.pd.kp, stack_config.pd.kd
-            action_dim = FOOTSTEP_ACTION_DIM
-        self._stack_log = StackInputLog(stack_config.estimator.ground_truth) if controller is not None else None
+        default_kp, default_kd, action_dim, tick = self._setup_mode(stack_config, backend)
+        self._commands = CommandSchedule(_command_limits(stack_config.command_limits), control_period, tick)
+        self.command_limits = self._commands.limits  # vx, vy m/s, wz rad/s
         self.kp = self._per_joint(default_kp if kp is None else kp, "kp")
         self.kd = self._per_joint(default_kd if kd is None else kd, "kd")
         self.action_dim = action_dim
@@ -555,16 +522,14 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             raise ValueError("tick_stats are taken at the stack's control ticks: they need a controller")
         self._tick_stats = TickStats(self.physics) if tick_stats else None
         # Episode state (set by reset).
-        self.command: Command | None = None
         self._prev_action = np.zeros(action_dim)
         self._step_count = 0
-        self._n_steps = 0
         self._physics_time = 0.0
-        self._commands_clipped = 0
-        self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0  # command profile rows from a step
-        self._tick_profile = None  # (first tick, requested, applied) of the profile's ticks from a step
-        self._episode_pushes: tuple[tuple[BasePush, range], ...] = ()
-        self._push_world: dict[int, np.ndarray] = {}
+        self._episode_pushes = PushSchedule()
+
+    def _setup_mode(self, stack_config: StackConfig, backend: str | None) -> tuple[Any, Any, int, float | None]:
+        """Set up the mode's parts; return its default PD gains, the action's size and the control tick (s)."""
+        raise NotImplementedError
 
     # --- construction helpers ------------------------------------------------------------
     @staticmethod
@@ -618,16 +583,12 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             self._set_world(options)
         super().reset(seed=seed)
         spec = options.get("command", self._command_spec)
-        self.command = make_command(spec, rng=self.np_random, duration=self._episode_duration)
-        self._n_steps = max(1, int(round(self.command.duration / self.control_period)))
+        command = make_command(spec, rng=self.np_random, duration=self._episode_duration)
+        self._commands.start(command, max(1, int(round(command.duration / self.control_period))))
         self._step_count = 0
         self._prev_action = np.zeros(self.action_dim)
         self._physics_time = 0.0
-        self._commands_clipped = 0
-        self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0
-        self._tick_profile = None
-        self._episode_pushes = tuple((push, push.steps(self.control_period)) for push in pushes)
-        self._push_world = {}
+        self._episode_pushes = PushSchedule(pushes, self.control_period)
 
         q_joints = self.q_init + self.np_random.uniform(-self.reset_noise, self.reset_noise, N_JOINTS)
         self.physics.reset()
@@ -635,16 +596,15 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         self.physics.clear_divergence()
         if self._noise_hook is not None:
             self._noise_hook.reset()
-        if self.stack is not None:
-            self._reset_controller(q_joints)
-        if self._tick_stats is not None:
-            self._tick_stats.reset()
+        self._start_episode(q_joints)
 
-        requested, applied = self._command_now()
+        requested, applied = self._commands.at_step(0)
         obs = np.empty(self._obs_dim) if self.observation == "default" else None
         state = self._plants.readout(obs)
         obs = self._get_obs(applied, obs)
-        info = self._get_info(requested, applied, _base_velocity_h(state), termination=None, reward_terms=None)
+        info = self._get_info(
+            requested, applied, np.array(readout_velocity_h(state)), termination=None, reward_terms=None
+        )
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -666,32 +626,21 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         if self.command is None:
             raise RuntimeError("call reset() before step()")
         action = self._validate_action(action)
-        push_force = self._push_force_now()
+        push_force = self._episode_pushes.force(self._step_count, self._yaw)
         if push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = push_force
-        ticks = None
-        if self.stack is not None:
-            ticks = self._begin_ticks(action)
-        else:
-            q_des = self.q_init + self.action_scale * action
-            self._simulate_period(q_des, self._zeros, self._zeros)
-        return PendingStep(action, push_force, ticks)
+        return PendingStep(action, push_force, self._act(action))
 
     def pool_task(self, pending: PendingStep) -> tuple[Any, Any, np.ndarray] | None:
         """Return the begun step's ticks as one native call, (stack core, plant capsule, commands), or None.
 
-        None: the ticks run in Python (:meth:`run_ticks`): joint targets, the Python backend, a
-        plug-in MPC variant, a per-tick ``measurement_hook``, or a foothold map (its regions are
-        taken from the simulator before every MPC period). A pool running the task
-        (``controllers.native.stack.StepPool``) stands for :meth:`run_ticks`.
+        None: the ticks run in Python (:meth:`run_ticks`): the Python backend, a plug-in MPC
+        variant, a per-tick ``measurement_hook``, or a foothold map (its regions are taken from
+        the simulator before every MPC period). A pool running the task
+        (``controllers.native.stack.StepPool``) stands for :meth:`run_ticks`. Joint targets: no
+        ticks (``pending.ticks`` is None; the step's physics ran in :meth:`begin_step`).
         """
-        ticks = pending.ticks
-        if ticks is None or ticks.plant.capsule is None or self.foothold_source is not None:
-            return None
-        core = self.stack.core
-        if not getattr(core, "solves_mpc", False):
-            return None
-        return core, ticks.plant.capsule, ticks.commands
+        return None
 
     def run_ticks(self, pending: PendingStep) -> str | None:
         """Run the begun step's ticks in Python; return the stack's numerical failure (None: none).
@@ -699,10 +648,6 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         The foothold regions are set before each MPC period's first tick. Any other error (e.g. a
         ``ValueError`` from a ``measurement_hook``) propagates and leaves the step open.
         """
-        try:
-            self._run_ticks(pending.ticks.plant, pending.ticks.commands)
-        except ControllerError as err:
-            return f"{type(err).__name__}: {err}"
         return None
 
     def end_step(self, pending: PendingStep, error: str | None = None) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -711,9 +656,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         ``error``: the stack's numerical failure during the ticks (:meth:`run_ticks`' return, or
         the pool's ``ControllerError`` message), which ends the episode with ``"controller_error"``.
         """
-        extra = None
-        if pending.ticks is not None:
-            extra = self._end_ticks(pending.ticks)
+        extra = None if pending.ticks is None else self._close_ticks(pending.ticks)
         if pending.push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = 0.0
         return self._finish_step(pending.action, extra, error, pending.push_force)
@@ -734,185 +677,23 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             self.physics.set_world(world)
             self.model_config = world
 
-    # --- controller mode -----------------------------------------------------------------
-    def _reset_controller(self, q_joints: np.ndarray) -> None:
-        """Settle the robot on the floor, then start the stack (the gait starts at t = 0)."""
-        n_settle = int(round(SETTLE_TIME / self.physics.timestep))
-        self.physics.step_pd(q_joints, self._zeros, self._zeros, kp=SETTLE_KP, kd=self.kd, n_substeps=n_settle)
-        self.physics.set_gains(self.kp, self.kd)
-        measurement = self._measure()
-        self.stack.reset(measurement)
-        self._stack_log.start(measurement)
+    # --- what each mode gives the shared step ----------------------------------------------
+    def _start_episode(self, q_joints: np.ndarray) -> None:
+        """Start the mode's episode with the robot standing at ``q_joints`` (nothing to do by default)."""
 
-    def _tick_commands(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return the requested and applied commands of this step's ticks: (ticks_per_step, 3), or (3,) held."""
-        if isinstance(self.command, KnotCommand):
-            # A profile is followed tick by tick (held at its end when stepping on past it),
-            # evaluated and clipped for many steps at once (the same numbers: row by row).
-            # The rows returned are views of that block: do not modify them.
-            n = self.ticks_per_step
-            first = self._step_count * n
-            cached = self._tick_profile
-            if cached is None or not 0 <= first - cached[0] <= len(cached[1]) - n:
-                last = self._n_steps * n
-                ticks = np.minimum(first + np.arange(_TICK_PROFILE_CHUNK * n), last)
-                requested = self.command.evaluate(ticks * self.stack.config.tick)
-                cached = self._tick_profile = (first, requested, self._clip_command(requested))
-            row = first - cached[0]
-            requested = cached[1][row : row + n]
-            # A block inside the limits is its own clipped block: the same rows (no clipped count).
-            return requested, requested if cached[2] is cached[1] else cached[2][row : row + n]
-        # A user callable is called once per step (it may depend on anything) and held.
-        requested = self.command(self._step_count * self.control_period)
-        return requested, self._clip_command(requested)
+    def _act(self, action: np.ndarray) -> Any:
+        """Act on the validated ``action``: simulate the step, or return the ticks the step has to run."""
+        raise NotImplementedError
 
-    def _begin_ticks(self, action: np.ndarray) -> _StepTicks:
-        """Hand the stack the step's residual and open its plant: what the step's ticks run on.
+    def _close_ticks(self, ticks: Any) -> dict[str, Any] | None:
+        """Close the ticks :meth:`_act` returned after they ran; return the info they add (None: none)."""
+        raise NotImplementedError
 
-        :meth:`run_ticks` (or a pool, :meth:`pool_task`) runs them; :meth:`end_step` closes them.
-        """
-        stack = self.stack
-        residual = action.reshape(N_LEGS, 2) * self.footstep_scale
-        stack.set_footstep_residual(residual)
-        requested, applied = self._tick_commands()
-        steered = applied if self.steer is None else applied + self._steer_now()  # clipped count: of applied
-        self._stack_log.begin_step(self.ticks_per_step, residual, steered)
-        start = time.perf_counter() if self.timing else 0.0
-        held = steered.ndim == 1
-        commands = np.tile(steered, (self.ticks_per_step, 1)) if held else steered
-        plant = self._plants.for_step(
-            self.ticks_per_step,
-            self._measure,
-            self._noise_hook,
-            self._tick_stats,
-            per_tick_hook=self.measurement_hook is not None,
-        )
-        return _StepTicks(plant, commands, requested, applied, start)
+    def _next_command(self, state: Readout, requested: np.ndarray, applied: np.ndarray) -> np.ndarray:
+        """Return the command the observation and the reward take after a step (``applied``, or steered)."""
+        raise NotImplementedError
 
-    def _end_ticks(self, ticks: _StepTicks) -> dict[str, Any] | None:
-        """Close the step's plant after its ticks ran; return the stack's info (None if lean)."""
-        stack = self.stack
-        requested, applied = ticks.requested, ticks.applied
-        ticks_run = ticks.plant.finish()
-        if self.timing:
-            self._physics_time = time.perf_counter() - ticks.start
-        if applied.ndim == 1:
-            self._count_clipped(requested, applied, repeats=ticks_run)
-        else:
-            self._count_clipped(requested, applied, rows=ticks_run)
-        if self.lean_info:
-            return None
-        extra = stack.info(solve_time=self.timing)
-        if self.timing:
-            extra["tick_time"] = stack.block_times()
-        return extra
-
-    def _run_ticks(self, plant, commands: np.ndarray) -> None:
-        """Run the step's ticks on ``plant``, the foothold regions set before each MPC period's first tick.
-
-        Without a ``foothold_source`` the whole step is one ``stack.run_ticks`` call; with one, one
-        call per MPC period (the regions come from the simulator at each period's start).
-        """
-        stack = self.stack
-        source = self.foothold_source
-        if source is None:
-            stack.run_ticks(plant, commands)
-            return
-        every = stack.config.mpc_every
-        k, n = 0, len(commands)
-        while k < n:
-            stop = min(n, k + every - stack.tick_index % every)
-            if stack.tick_index % every == 0:
-                stack.set_foothold_regions(source(self.physics))
-                self._stack_log.set_foothold_regions(k, stack.held_foothold_regions)
-            ran, diverged = stack.run_ticks(plant, commands[k:stop])
-            k += ran
-            if diverged:
-                return
-
-    def _measure(self) -> Measurement:
-        """Return the sensor readings for the stack, through sensor_noise and measurement_hook if any."""
-        if self._tick_stats is not None:
-            self._tick_stats.observe(self.physics)
-        measurement = measurement_from_physics(self.physics)
-        if self._noise_hook is not None:
-            measurement = self._noise_hook(self.physics, measurement)
-        if self.measurement_hook is not None:
-            returned = self.measurement_hook(self.physics, measurement)
-            if not isinstance(returned, Measurement):
-                raise TypeError(
-                    "measurement_hook must return the Measurement to give the stack (e.g. the one it was "
-                    f"given, or measurement._replace(...)), got {type(returned).__name__}: {returned!r:.80}"
-                )
-            measurement = returned
-        return measurement
-
-    # --- commands and pushes -------------------------------------------------------------
-    def _clip_command(self, command: np.ndarray) -> np.ndarray:
-        """Return ``command`` (3,) or (n, 3) clipped to ``command_limits`` (itself when inside them)."""
-        if command.ndim == 1:  # once per step: the scalar test is the cheaper one
-            (lx, ly, lz), (x, y, z) = self._limits, command.tolist()
-            if -lx <= x <= lx and -ly <= y <= ly and -lz <= z <= lz:
-                return command
-        elif (np.abs(command) <= self.command_limits).all():
-            return command
-        return np.clip(command, -self.command_limits, self.command_limits)
-
-    def _count_clipped(
-        self, requested: np.ndarray, applied: np.ndarray, rows: int | None = None, repeats: int = 1
-    ) -> None:
-        """Count the clipped commands among the first ``rows`` of (n, 3) arrays, or a (3,) one used ``repeats`` times.
-
-        Logs a warning at the first clipped command of an episode.
-        """
-        if applied is requested:  # _clip_command returns its input when it is inside the limits
-            return
-        clipped = np.reshape(requested != applied, (-1, COMMAND_DIM))[:rows].any(axis=1)
-        n = int(np.count_nonzero(clipped)) * repeats
-        if n and self._commands_clipped == 0:
-            logger.warning(
-                "velocity command %s outside command_limits ±%s (vx, vy m/s, wz rad/s): clipped; "
-                "pass command_limits=(vx, vy, wz) to allow more",
-                np.round(np.reshape(requested, (-1, COMMAND_DIM))[clipped][0], 3).tolist(),
-                self.command_limits.tolist(),
-            )
-        self._commands_clipped += n
-
-    def _command_now(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return the requested and applied commands (3,) at the current step's time (do not modify them)."""
-        if isinstance(self.command, KnotCommand):
-            # A profile is evaluated for many steps at once. Past the end (stepping on after
-            # truncation) the last value holds.
-            k = min(self._step_count, self._n_steps)
-            row = k - self._profile_start
-            if not 0 <= row < len(self._profile):
-                stop = min(k + _PROFILE_CHUNK, self._n_steps + 1)
-                self._profile = self.command.evaluate(np.arange(k, stop) * self.control_period)
-                self._profile_start, row = k, 0
-            requested = self._profile[row]
-        else:
-            requested = self.command(self._step_count * self.control_period)  # may depend on anything
-        return requested, self._clip_command(requested)
-
-    def _steer_now(self) -> np.ndarray:
-        """Return the operator's correction (3,) of the command from the true base pose (solo_gym.steering)."""
-        return steer_correction(self.steer, float(self.physics.qpos_view[1]), self._yaw())
-
-    def _push_force_now(self) -> np.ndarray | None:
-        """Return the world force (3,) N of the pushes on the base during this step (None: no pushes)."""
-        if not self._episode_pushes:
-            return None
-        k = self._step_count
-        force = np.zeros(3)
-        for i, (push, steps) in enumerate(self._episode_pushes):
-            if k in steps:
-                if i not in self._push_world:  # fixed in the world at the onset
-                    angle = self._yaw() + math.radians(push.direction)
-                    self._push_world[i] = push.force * np.array([math.cos(angle), math.sin(angle), 0.0])
-                force += self._push_world[i]
-        return force
-
-    # --- building blocks (reused by a controller-driven step) ----------------------------
+    # --- the shared step ---------------------------------------------------------------------
     def _validate_action(self, action: Any) -> np.ndarray:
         """Return the action as a clipped float64 array, or raise TypeError/ValueError."""
         n = self.action_dim
@@ -921,7 +702,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             if np.isfinite(arr).all():
                 clipped = np.maximum(arr, -1.0)
                 return np.minimum(clipped, 1.0, out=clipped)  # arr.clip(-1.0, 1.0)
-        meaning = "joint offsets in [-1, 1]" if self.stack is None else "footstep residuals xy per foot in [-1, 1]"
+        meaning = self._action_meaning
         try:
             complex_values = np.iscomplexobj(action)  # float64 would drop their imaginary parts without a word
             arr = np.empty(0) if complex_values else np.asarray(action, dtype=np.float64)
@@ -937,25 +718,6 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             raise ValueError(f"action must be finite, got {arr.tolist()}")
         return arr.clip(-1.0, 1.0)
 
-    def _simulate_period(self, q_des: np.ndarray, v_des: np.ndarray, tau_ff: np.ndarray) -> None:
-        """Run one control period of physics under the motor PD.
-
-        Each of q_des (rad), v_des (rad/s), tau_ff (Nm) is (12,), held over the whole period,
-        or (n_substeps, 12), one row per physics substep.
-        """
-        start = time.perf_counter() if self.timing else 0.0
-        if np.ndim(q_des) == 1 and np.ndim(v_des) == 1 and np.ndim(tau_ff) == 1:
-            self.physics.step_pd(q_des, v_des, tau_ff, n_substeps=self.n_substeps)
-        else:
-            rows = (self.n_substeps, N_JOINTS)
-            q_rows = np.broadcast_to(q_des, rows)
-            v_rows = np.broadcast_to(v_des, rows)
-            ff_rows = np.broadcast_to(tau_ff, rows)
-            for k in range(self.n_substeps):
-                self.physics.step_pd(q_rows[k], v_rows[k], ff_rows[k], n_substeps=1)
-        if self.timing:
-            self._physics_time = time.perf_counter() - start
-
     def _finish_step(
         self,
         action: np.ndarray,
@@ -967,11 +729,8 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         self._step_count += 1
         obs = np.empty(self._obs_dim) if self.observation == "default" else None
         state = self._plants.readout(obs)  # the observation's sensors into obs, the rest for the reward
-        requested, applied = self._command_now()
-        if self.steer is not None:  # the next step's command: the pose does not change before it
-            applied = applied + steer_correction(self.steer, state.y, _yaw(state))
-        if self.stack is None:  # without a controller, the command observed is the one to follow
-            self._count_clipped(requested, applied)
+        requested, applied = self._commands.at_step(self._step_count)
+        applied = self._next_command(state, requested, applied)
         diverged = self.physics.diverged()
         if diverged or controller_error is not None:
             termination: str | None = TERMINATION_DIVERGED if diverged else TERMINATION_CONTROLLER
@@ -980,7 +739,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             reward = 0.0
             terminated = True
         else:
-            velocity = _velocity_h(state)
+            velocity = readout_velocity_h(state)
             base_vel_h = np.array(velocity)
             fell = self._fell(state)
             terms = env_reward_terms(
@@ -995,7 +754,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             reward = self.reward_config.total(terms)
             terminated = fell
             termination = TERMINATION_FALL if fell else None
-        truncated = not terminated and self._step_count >= self._n_steps
+        truncated = not terminated and self._step_count >= self._commands.n_steps
         if truncated:
             termination = TERMINATION_TIME_LIMIT
         self._prev_action = action.copy()
@@ -1006,7 +765,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         if extra_info:
             info.update(extra_info)
         if not self.lean_info:
-            info["commands_clipped"] = self._commands_clipped  # the stack only ever gets applied commands
+            info["commands_clipped"] = self._commands.clipped  # the stack only ever gets applied commands
         if self._tick_stats is not None:  # asked for: kept in a lean info too
             info["tick_stats"] = self._tick_stats.take_step()
         if push_force is not None:
@@ -1023,8 +782,6 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         ``sensors``: the new vector with its sensor values already read (:meth:`EnvPlants.readout`);
         None: read them now.
         """
-        if self.observation == "footstep":
-            return footstep_observation(self.stack, command, self._prev_action)
         obs = sensors
         if obs is None:
             obs = np.empty(self._obs_dim)
@@ -1040,7 +797,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
 
     def _base_velocity_h(self) -> np.ndarray:
         """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s), (3,)."""
-        return _base_velocity_h(self._plants.readout())
+        return np.array(readout_velocity_h(self._plants.readout()))
 
     def _fell(self, state: Readout) -> bool:
         """Return whether the robot has fallen (height, tilt, trunk or shank contact), from the local ground.
@@ -1129,32 +886,30 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
     # The physics is rebuilt from the model config (extra masses included) and its state
     # restored; the stack, whose OSQP workspaces do not pickle, is rebuilt and replayed through
     # the logged inputs of the episode so far (solo_gym.stack_replay).
-    _UNPICKLED = ("physics", "_plants", "_renderer", "_viewer", "stack")
+    _UNPICKLED = ("physics", "_plants", "_renderer", "_viewer", "stack")  # the controller's env rebuilds its stack
 
     def __getstate__(self) -> dict[str, Any]:
         state = {k: v for k, v in self.__dict__.items() if k not in self._UNPICKLED}
         state["_sim_state"] = self.physics.get_state()
         state["_sim_gains"] = (self.physics.kp, self.physics.kd)  # a controller may change them
-        state["_has_stack"] = self.stack is not None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
         sim_state = state.pop("_sim_state")
         sim_gains = state.pop("_sim_gains")
-        has_stack = state.pop("_has_stack")
         self.__dict__.update(state)
         self._build_physics()
         self.physics.set_gains(*sim_gains)
         self.physics.restore_state(sim_state)
         self.physics.clear_divergence()
-        self.stack = None
-        if has_stack:
-            self.stack = _make_stack(self.controller, self._stack_config, self.backend)
-            if self.command is not None:  # an episode is under way: bring the new stack to its state
-                self._stack_log.replay(self.stack)
 
     # --- introspection -------------------------------------------------------------------
+    @property
+    def command(self) -> Command | None:
+        """The episode's command (None before the first reset)."""
+        return self._commands.command
+
     @property
     def time(self) -> float:
         """Episode time, seconds."""
@@ -1166,24 +921,6 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         command = self._saved_kwargs["command"]
         out["command"] = command if isinstance(command, str) else getattr(command, "name", repr(command))
         return out
-
-
-def _yaw(state: Readout) -> float:
-    """Return the yaw of the base, radians (world frame), from a step's readout."""
-    return float(np.arctan2(state.rot_10, state.rot_00))  # as yaw_from_matrix(world_R_base)
-
-
-def _velocity_h(state: Readout) -> tuple[float, float, float]:
-    """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s) from a readout."""
-    yaw = _yaw(state)
-    c, s = np.cos(-yaw), np.sin(-yaw)  # world -> yaw frame, as rotate_xy(-yaw, (vx, vy))
-    vx, vy = state.vx, state.vy
-    return float(c * vx - s * vy), float(s * vx + c * vy), state.yaw_rate
-
-
-def _base_velocity_h(state: Readout) -> np.ndarray:
-    """Return :func:`_velocity_h` as an array (3,)."""
-    return np.array(_velocity_h(state))
 
 
 def _plain(value: Any) -> Any:
@@ -1213,11 +950,3 @@ class TimeLimitTermination(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if truncated and not terminated and info.get("termination") is None:
             info["termination"] = TERMINATION_TIME_LIMIT
         return obs, reward, terminated, truncated, info
-
-
-def _make_stack(variant: str, config: StackConfig, backend: str | None = None):
-    """Build the control stack (imported here: the joint-target mode does not need it)."""
-    from controllers.robot import RobotModel
-    from controllers.stack import ControlStack
-
-    return ControlStack(RobotModel.load(), variant, config, backend=backend)

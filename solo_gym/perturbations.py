@@ -21,6 +21,7 @@ envs, and works with plain ``gym.make``::
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -72,6 +73,30 @@ class BasePush:
         """Return the env steps under the force (step k runs from t = k·control_period)."""
         first = int(round(self.start / control_period))
         return range(first, first + max(1, int(round(self.duration / control_period))))
+
+
+class PushSchedule:
+    """An episode's pushes on the base: the world force (3,) N during each env step."""
+
+    def __init__(self, pushes: tuple[BasePush, ...] = (), control_period: float = 1.0) -> None:
+        self._pushes = tuple((push, push.steps(control_period)) for push in pushes)
+        self._world: dict[int, np.ndarray] = {}  # a push's force in the world, fixed at its onset
+
+    def force(self, step: int, yaw: Callable[[], float]) -> np.ndarray | None:
+        """Return the force during env step ``step`` (None: the episode has no pushes).
+
+        ``yaw()``: the base's yaw (rad, world frame) now, asked at a push's first step.
+        """
+        if not self._pushes:
+            return None
+        force = np.zeros(3)
+        for i, (push, steps) in enumerate(self._pushes):
+            if step in steps:
+                if i not in self._world:
+                    angle = yaw() + math.radians(push.direction)
+                    self._world[i] = push.force * np.array([math.cos(angle), math.sin(angle), 0.0])
+                force += self._world[i]
+        return force
 
 
 # Solo-12's sensors (Grimminger et al., "An Open Torque-Controlled Modular Robot Architecture for

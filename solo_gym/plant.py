@@ -90,6 +90,19 @@ class Readout(NamedTuple):
     trunk_y: float
 
 
+def readout_yaw(state: Readout) -> float:
+    """Return the yaw of the base, radians (world frame), from a step's readout."""
+    return float(np.arctan2(state.rot_10, state.rot_00))  # as controllers.geometry.yaw_from_matrix(world_R_base)
+
+
+def readout_velocity_h(state: Readout) -> tuple[float, float, float]:
+    """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s) from a readout."""
+    yaw = readout_yaw(state)
+    c, s = np.cos(-yaw), np.sin(-yaw)  # world -> yaw frame, as rotate_xy(-yaw, (vx, vy))
+    vx, vy = state.vx, state.vy
+    return float(c * vx - s * vy), float(s * vx + c * vy), state.yaw_rate
+
+
 OBS_SENSORS = 31  # the observation's sensor values: IMU quaternion wxyz, gyro, encoder positions and velocities
 
 
