@@ -355,6 +355,7 @@ class CommandSchedule:
         self.n_steps = n_steps
         self.clipped = 0  # control ticks (env steps without ticks) whose command was clipped
         self._profile, self._profile_start = np.empty((0, COMMAND_DIM)), 0  # profile rows from a step
+        self._profile_applied = self._profile  # the rows clipped (the same array when they are inside)
         self._tick_profile: tuple[int, np.ndarray, np.ndarray] | None = None  # (first tick, requested, applied)
 
     def clip(self, command: np.ndarray) -> np.ndarray:
@@ -376,10 +377,13 @@ class CommandSchedule:
             if not 0 <= row < len(self._profile):
                 stop = min(k + _PROFILE_CHUNK, self.n_steps + 1)
                 self._profile = command.evaluate(np.arange(k, stop) * self.control_period)
+                self._profile_applied = self.clip(self._profile)
                 self._profile_start, row = k, 0
             requested = self._profile[row]
-        else:
-            requested = command(step * self.control_period)
+            if self._profile_applied is self._profile:  # the block is inside the limits: the row is its own clip
+                return requested, requested
+            return requested, self.clip(requested)
+        requested = command(step * self.control_period)
         return requested, self.clip(requested)
 
     def for_ticks(self, step: int, n: int) -> tuple[np.ndarray, np.ndarray]:

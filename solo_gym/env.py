@@ -500,6 +500,8 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         self.kd = self._per_joint(default_kd if kd is None else kd, "kd")
         self.action_dim = action_dim
         self.obs_layout = obs_layout(action_dim) if observation == "default" else dict(FOOTSTEP_OBS_LAYOUT)
+        self._prev_action_slot = self.obs_layout.get("prev_action")
+        self._command_slot = self.obs_layout.get("command")
         # "human" without a display shows nothing (with a warning) rather than failing, so the
         # same script runs on a workstation and on a headless machine.
         self._headless_human = render_mode == "human" and not render_utils.has_display()
@@ -695,13 +697,13 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
 
     # --- the shared step ---------------------------------------------------------------------
     def _validate_action(self, action: Any) -> np.ndarray:
-        """Return the action as a clipped float64 array, or raise TypeError/ValueError."""
+        """Return the action as a clipped float64 array (a new one), or raise TypeError/ValueError."""
         n = self.action_dim
-        if isinstance(action, np.ndarray) and action.dtype.kind == "f" and action.shape == (n,):  # the usual case
-            arr = action if action.dtype == np.float64 else action.astype(np.float64)
-            if np.isfinite(arr).all():
-                clipped = np.maximum(arr, -1.0)
-                return np.minimum(clipped, 1.0, out=clipped)  # arr.clip(-1.0, 1.0)
+        if type(action) is np.ndarray and action.shape == (n,) and action.dtype.kind == "f":  # the usual case
+            values = action.tolist()
+            # Inside [-1, 1] and finite (a NaN fails the comparisons or makes the sum NaN): a copy.
+            if -1.0 <= min(values) and max(values) <= 1.0 and math.isfinite(sum(values)):
+                return action.astype(np.float64)
         meaning = self._action_meaning
         try:
             complex_values = np.iscomplexobj(action)  # float64 would drop their imaginary parts without a word
@@ -786,9 +788,8 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         if obs is None:
             obs = np.empty(self._obs_dim)
             self._plants.readout(obs)
-        layout = self.obs_layout
-        obs[layout["prev_action"]] = self._prev_action
-        obs[layout["command"]] = command
+        obs[self._prev_action_slot] = self._prev_action
+        obs[self._command_slot] = command
         return obs
 
     def _yaw(self) -> float:
