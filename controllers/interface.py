@@ -32,6 +32,15 @@ MEASUREMENT_SIZES = (4, 3, 3, N_JOINTS, N_JOINTS)
 MEASUREMENT_SIZE = sum(MEASUREMENT_SIZES)
 
 
+def field_slices(sizes: tuple[int, ...], start: int = 0) -> tuple[slice, ...]:
+    """Return the slice of each field of ``sizes`` laid one after the other in a flat row from ``start``."""
+    out = []
+    for size in sizes:
+        out.append(slice(start, start + size))
+        start += size
+    return tuple(out)
+
+
 class GroundTruth(NamedTuple):
     """Simulator truth for the estimator's ground-truth mode (any 4-tuple in this order is accepted)."""
 

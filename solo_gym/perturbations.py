@@ -27,7 +27,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from controllers.config import N_JOINTS
-from controllers.interface import Measurement
+from controllers.interface import Measurement, field_slices
 from solo_gym.validation import check_int, check_number
 
 
@@ -174,6 +174,12 @@ def _quat_mul_xyzw(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
+# One tick's noise row: the attitude error as a rotation vector (rad), gyro (rad/s), accelerometer
+# (m/s²), encoder positions (rad) and velocities (rad/s); the native plant adds the same row in C++.
+NOISE_SIZES = (3, 3, 3, N_JOINTS, N_JOINTS)
+_NOISE = field_slices(NOISE_SIZES)
+
+
 class SensorNoiseHook:
     """A ``measurement_hook`` adding :class:`SensorNoise` to the IMU and encoder readings.
 
@@ -188,21 +194,14 @@ class SensorNoiseHook:
     (:class:`solo_gym.native.MujocoPlant`); :meth:`apply` is what a tick does with its row.
     """
 
-    NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS  # orientation, gyro, accelerometer, encoder pos, encoder vel
+    NOISE_DIM = sum(NOISE_SIZES)
 
     def __init__(self, noise: SensorNoise) -> None:
         if not isinstance(noise, SensorNoise):
             raise TypeError(f"noise must be a SensorNoise, got {type(noise).__name__}")
         self.noise = noise
-        self._std = np.concatenate(
-            [
-                np.full(3, noise.imu_orientation),
-                np.full(3, noise.gyro),
-                np.full(3, noise.accelerometer),
-                np.full(N_JOINTS, noise.encoder_pos),
-                np.full(N_JOINTS, noise.encoder_vel),
-            ]
-        )
+        stds = (noise.imu_orientation, noise.gyro, noise.accelerometer, noise.encoder_pos, noise.encoder_vel)
+        self._std = np.repeat(np.array(stds, dtype=float), NOISE_SIZES)
         self._block_start: dict | None = None
         self.reset()
 
@@ -243,7 +242,8 @@ class SensorNoiseHook:
     def apply(m: Measurement, e: np.ndarray) -> Measurement:
         """Return ``m`` with one tick's scaled noise ``e`` (NOISE_DIM,) added (attitude: rotated)."""
         quat = m.imu_quat_xyzw
-        delta = e[0:3]
+        orientation, gyro, acc, encoder_pos, encoder_vel = _NOISE
+        delta = e[orientation]
         angle = float(np.linalg.norm(delta))
         if angle > 0:
             axis = delta / angle
@@ -251,10 +251,10 @@ class SensorNoiseHook:
             quat = _quat_mul_xyzw(quat, dq)
         return m._replace(
             imu_quat_xyzw=quat,
-            imu_gyro_b=m.imu_gyro_b + e[3:6],
-            imu_acc_b=m.imu_acc_b + e[6:9],
-            q_joints=m.q_joints + e[9:21],
-            v_joints=m.v_joints + e[21:33],
+            imu_gyro_b=m.imu_gyro_b + e[gyro],
+            imu_acc_b=m.imu_acc_b + e[acc],
+            q_joints=m.q_joints + e[encoder_pos],
+            v_joints=m.v_joints + e[encoder_vel],
         )
 
     def __call__(self, physics: object, m: Measurement) -> Measurement:

@@ -14,15 +14,24 @@ import numpy as np
 
 from controllers.config import N_LEGS
 from controllers.errors import ControllerError
-from controllers.interface import GroundTruth, Measurement
+from controllers.interface import (
+    GROUND_TRUTH_SIZES,
+    MEASUREMENT_SIZE,
+    MEASUREMENT_SIZES,
+    GroundTruth,
+    Measurement,
+    field_slices,
+)
+from solo_gym.commands import COMMAND_DIM
 
-# Columns of one logged tick: what Measurement, the command, the residual and GroundTruth hold.
-_MEASUREMENT = (slice(0, 4), slice(4, 7), slice(7, 10), slice(10, 22), slice(22, 34))
-_COMMAND = slice(34, 37)  # vx, vy m/s, wz rad/s
-_RESIDUAL = slice(37, 37 + 2 * N_LEGS)  # metres, xy per foot
-_TRUTH = (slice(45, 48), slice(48, 52), slice(52, 55), slice(55, 58))
-_WIDTH = 45
-_WIDTH_TRUTH = 58
+# Columns of one logged tick: the Measurement's fields (the native plant's measurement row, 34),
+# the command (vx, vy m/s, wz rad/s), the residual (metres, xy per foot), then in the
+# estimator's ground-truth mode the GroundTruth's fields (the plant's truth row, 13).
+_MEASUREMENT = field_slices(MEASUREMENT_SIZES)
+_COMMAND, _RESIDUAL = field_slices((COMMAND_DIM, 2 * N_LEGS), MEASUREMENT_SIZE)
+_WIDTH = _RESIDUAL.stop  # 45
+_TRUTH = field_slices(GROUND_TRUTH_SIZES, _WIDTH)
+_WIDTH_TRUTH = _TRUTH[-1].stop  # 58
 
 
 def _pack(row: np.ndarray, values: tuple, columns: tuple[slice, ...]) -> None:

@@ -53,3 +53,15 @@ def test_each_cpp_size_is_defined_once_and_equals_the_python_one(name, value):
     assert [where for where, _ in definitions] == ["common.hpp"], definitions
     factor, of = re.fullmatch(r"(\d+)(?: \* (\w+))?", definitions[0][1]).groups()  # "12" or "3 * N_LEGS"
     assert int(factor) * ({"N_LEGS": N_LEGS}[of] if of else 1) == value
+
+
+def test_the_native_plant_adds_the_noise_row_of_the_python_hook():
+    # The plant's NOISE_DIM is a sum of the same fields, in the same order as NOISE_SIZES.
+    from solo_gym.perturbations import NOISE_SIZES, SensorNoiseHook
+
+    source = (Path(__file__).resolve().parents[1] / "solo_gym" / "native" / "src" / "mujoco_plant.cpp").read_text()
+    match = re.search(r"constexpr int NOISE_DIM = ([^;]+);", source)
+    assert match, "NOISE_DIM not defined in mujoco_plant.cpp"
+    terms = [t.strip() for t in match.group(1).split("+")]
+    sizes = tuple(N_JOINTS if t == "N_JOINTS" else int(t) for t in terms)
+    assert sizes == NOISE_SIZES and sum(sizes) == SensorNoiseHook.NOISE_DIM == 33
