@@ -763,10 +763,7 @@ class RerunRecorder(gym.Wrapper):
         styles = _static_styles(
             self._label, self._color, self._shared_reference, self._has_stack, self._optimised, self._has_map
         )
-        for shared, path, archetype in styles:
-            recording.log(entity(REFERENCE_ROOT, path) if shared else self._at(path), archetype, static=True)
-        for path, archetype in _mesh_entries(model, self._bodies):
-            recording.log(self._at(path), archetype, static=True)
+        recording.send_chunks(_static_chunks(self._root, styles, _mesh_entries(model, self._bodies)))
         if self._field is not None:
             layout = self._field.layout
             rects, depth = layout.rects, layout.depth
@@ -817,7 +814,7 @@ class RerunRecorder(gym.Wrapper):
         action the env turns into the residual.
         """
         stack = self._base_env.stack
-        writer = self._native_writer(stack)
+        writer = self._row_writer if stack is self._stack_seen else self._native_writer(stack)
         pose = self._ground_pose_now()
         solves = self._solve_poses
         solves[(stack if writer is None else writer).tick_index] = pose
@@ -882,25 +879,26 @@ class RerunRecorder(gym.Wrapper):
             rows.ref_pose[i] = (pose.x, pose.y, pose.yaw)
             return
         stack = self._base_env.stack
-        self._record_plan(i, t, stack.core)
-        rows.regions.append(stack.foothold_regions)
+        self._record_plan(i, t, stack)
+        if self._has_map:
+            rows.regions.append(stack.foothold_regions)
         ncon = data.ncon
         if ncon:
             if ncon <= CONTACT_SLOTS:
-                rows.contacts[i, :ncon] = data.contact.geom[:ncon]
+                rows.contacts[i, :ncon] = data.contact.geom  # (ncon, 2)
             else:  # more contacts than slots: the feet among them
                 touching = self._foot_geoms[np.isin(self._foot_geoms, data.contact.geom[:ncon])]
                 rows.contacts[i, : len(touching), 0] = touching
 
-    def _record_plan(self, i: int, t: float, core) -> None:
+    def _record_plan(self, i: int, t: float, stack) -> None:
         """Copy the stack's plan after the step (as ``ControlStack.snapshot`` reports it) into row ``i``."""
         rows = self._rows
         row = rows.plan[i]
-        writer = self._native_writer(self._base_env.stack)
+        writer = self._row_writer if stack is self._stack_seen else self._native_writer(stack)
         if writer is not None:  # one native call writes the row (PLAN_COLUMNS)
             status = writer.write_plan_row(rows.plan, i, self._horizon)
         else:
-            status = _plan_row(core, row, self._horizon)
+            status = _plan_row(stack.core, row, self._horizon)
         if status != self._last_status:
             self._last_status = status
             self._status_log.append((t, f"MPC status: {status}"))
@@ -954,8 +952,14 @@ class RerunRecorder(gym.Wrapper):
         # Per body (bodies, n, 3 or 4), in the float32 that Rerun stores: one conversion for all bodies.
         xpos = np.ascontiguousarray(rows.xpos[:n].transpose(1, 0, 2), dtype=np.float32)
         xquat = np.ascontiguousarray(rows.xquat[:n][:, :, [1, 2, 3, 0]].transpose(1, 0, 2), dtype=np.float32)  # xyzw
+        unit = np.arange(n + 1, dtype=np.int32)  # one pose per row
+        (translation, translation_type), (quaternion, quaternion_type) = _transform_columns()
         for k, (_, name) in enumerate(self._bodies):
-            send(f"{ROBOT}/{name}", rr.Transform3D.columns(translation=xpos[k], quaternion=xquat[k]))
+            columns = [
+                rr.ComponentColumn(translation, _ArrowBatch(xpos[k], translation_type), offsets=unit),
+                rr.ComponentColumn(quaternion, _ArrowBatch(xquat[k], quaternion_type), offsets=unit),
+            ]
+            send(f"{ROBOT}/{name}", columns)
         base = rows.base[:n]  # (n, 7) position, quaternion wxyz
         base_pose = _Poses(base[:, 0], base[:, 1], yaw_from_quat_wxyz(base[:, 3:7]))  # h on the floor, per row
         velocity, command = rows.velocity[:n], rows.command[:n]
@@ -1291,6 +1295,38 @@ def _static_styles(
     return tuple(entries)
 
 
+def _static_chunks(root: str, styles: tuple, meshes: tuple) -> tuple[Any, ...]:
+    """Return a recorder's static entries (:func:`_static_styles`, :func:`_mesh_entries`) as Rerun chunks.
+
+    One chunk per entry, under the entity root ``root``, each entry's components in one static
+    row (what ``log(path, archetype, static=True)`` sends); built once per process for each root
+    and entries, and sent by every such recorder in one call.
+    """
+    for cached_root, cached_styles, cached_meshes, chunks in _STATIC_CHUNKS:
+        if cached_root == root and cached_styles is styles and cached_meshes is meshes:  # (the entries are kept alive)
+            return chunks
+    from rerun.chunk import Chunk
+
+    paths = [entity(REFERENCE_ROOT, path) if shared else entity(root, path) for shared, path, _ in styles]
+    paths += [entity(root, path) for path, _ in meshes]
+    archetypes = [archetype for *_, archetype in styles] + [archetype for _, archetype in meshes]
+    chunks = tuple(
+        Chunk.from_columns(
+            path,
+            indexes=[],
+            columns=[batch.partition([len(batch.as_arrow_array())]) for batch in archetype.as_component_batches()],
+        )
+        for path, archetype in zip(paths, archetypes, strict=True)
+    )
+    _STATIC_CHUNKS.insert(0, (root, styles, meshes, chunks))
+    del _STATIC_CHUNKS[8:]
+    return chunks
+
+
+# The static chunks of the last few recorder kinds, newest first: (root, styles, meshes, chunks).
+_STATIC_CHUNKS: list[tuple[str, tuple, tuple, tuple[Any, ...]]] = []
+
+
 def _mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple[str, Any], ...]:
     """Return each body's visual meshes (or its primitives without meshes) in the body frame: (entity path, archetype).
 
@@ -1424,6 +1460,35 @@ def _strips(points: np.ndarray) -> Any:
     offsets = pa.array(np.arange(0, k * m + 1, m, dtype=np.int32))
     dtype = rr.components.LineStrip3DBatch._ARROW_DATATYPE
     return pa.ListArray.from_arrays(offsets, pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type), type=dtype)
+
+
+class _ArrowBatch:
+    """A component batch of fixed-size float32 vectors (n, k), as ``rr.ComponentColumn`` takes one."""
+
+    __slots__ = ("_values", "_type")
+
+    def __init__(self, values: np.ndarray, arrow_type: Any) -> None:
+        self._values, self._type = values, arrow_type
+
+    def as_arrow_array(self) -> Any:
+        import pyarrow as pa
+
+        return pa.FixedSizeListArray.from_arrays(pa.array(self._values.reshape(-1)), type=self._type)
+
+
+@functools.cache
+def _transform_columns() -> tuple[tuple[Any, Any], tuple[Any, Any]]:
+    """Return the (descriptor, Arrow type) of ``Transform3D.columns``' translation and quaternion columns.
+
+    A body's poses then go to Rerun as those columns (:class:`_ArrowBatch`) without the
+    archetype's conversions per call: the same columns, built in a fraction of the time.
+    """
+    columns = rr.Transform3D.columns(translation=np.zeros((1, 3)), quaternion=np.array([[0.0, 0.0, 0.0, 1.0]]))
+    spec = {
+        c.component_descriptor().component: (c.component_descriptor(), c.as_arrow_array().type.value_type)
+        for c in columns
+    }
+    return spec["Transform3D:translation"], spec["Transform3D:quaternion"]
 
 
 def _no_points(n: int) -> Any:

@@ -117,6 +117,32 @@ def test_saved_run_has_robot_meshes_and_poses(controller_recording):
     np.testing.assert_allclose(np.diff(times), 0.02, atol=1e-9)
 
 
+def test_recordings_of_one_process_each_hold_the_whole_static_content(tmp_path):
+    """The styles and meshes are built once per process and sent by every recorder: a second
+    recording holds all that the first one does (nothing of it is used up by the first)."""
+    rec_mod._STATIC_CHUNKS.clear()
+    paths = [tmp_path / "first.rrd", tmp_path / "second.rrd"]
+    for path in paths:
+        run(path, n_steps=2, controller="linear", command="straight")
+    assert len(rec_mod._STATIC_CHUNKS) == 1  # built for the first, reused by the second
+    first, second = (
+        {
+            key: value
+            for key, value in Recording(path).static.items()
+            if key[1] != ROW_ID and not key[0].startswith("/__")
+        }
+        for path in paths
+    )
+    assert first == second
+    for entity, component in (
+        ("/world/robot/base_link", "Mesh3D:vertex_positions"),
+        ("/world/robot/HR_FOOT", "Mesh3D:triangle_indices"),
+        ("/plots/joint_torque", "SeriesLines:names"),
+        ("/world/forces/wbc", "Arrows3D:colors"),
+    ):
+        assert len(second[(entity, component)][0]) > 0, (entity, component)
+
+
 def test_saved_run_has_plan_forces_and_prediction(controller_recording):
     rec = controller_recording
     heuristic = rec.column("world/footholds/heuristic", "Points3D:positions")
