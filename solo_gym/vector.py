@@ -249,17 +249,18 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     """``n_envs`` native Solo12Envs in this process, their stacks' ticks run in one native call per step.
 
     Each vector step validates every row of ``actions`` (a bad row: ``ValueError`` naming the
-    env, nothing stepped), opens each env's step in Python (push, residual, commands, plant),
-    runs all their ticks -- physics, tick blocks and the MPC period, linear or DDP -- on a C++
-    thread pool of ``threads`` threads with the GIL released (``controllers.native.stack.
-    StepPool``), and closes each env's step in Python (observation, reward, ``info``) as soon as
-    its ticks are done, while the pool runs the others' (the calling thread is one of the pool's,
-    running ticks between two closings). The envs whose episode ended restart meanwhile: the
+    env, nothing stepped), opens each env's step in Python (push, residual, commands, plant) and
+    hands its ticks -- physics, tick blocks and the MPC period, linear or DDP -- at once to a C++
+    thread pool of ``threads`` threads running them with the GIL released (``controllers.native.
+    stack.StepPool``; they start on the first env's while the next ones' steps open), and closes
+    each env's step in Python (observation, reward, ``info``) as soon as its ticks are done,
+    while the pool runs the others' (the calling thread is one of the pool's, running ticks
+    between two closings). The envs whose episode ended restart meanwhile: the
     settling before a gait starts is MuJoCo stepping, which releases the GIL, so a reset runs
     beside the others' ticks (several on ``threads`` Python threads), and :meth:`step_each` lets a
     caller restart an env (:meth:`reset_at`, a new world) as soon as its step is closed. An env
     whose step is not one native call (a ``measurement_hook``, a ``foothold_map``, a plug-in MPC
-    variant) steps in Python in the same call, before the pool starts the others.
+    variant) steps in Python in the same call, while the pool runs the others'.
 
     Thread safety: every env owns its MuJoCo data (``Physics``), its stack's pinocchio data and
     OSQP/DDP workspaces; the pinocchio model they share is immutable, and no pool thread touches
@@ -430,43 +431,43 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                     failed_call.append(err)
 
         pending: list = [None] * self.num_envs
-        for i, env in enumerate(self.envs):
-            if not self._autoreset[i] and i not in idle:
-                pending[i] = env.begin_step(actions[i])
-        # The pool's tasks: the envs whose whole step is one native call.
-        tasks_of = {i: self.envs[i].pool_task(p) for i, p in enumerate(pending) if p is not None}
-        batch = [i for i, task in tasks_of.items() if task is not None]
-        in_batch = set(batch)
+        batch: list[int] = []  # the env of each pool task, in the order added
+        python_steps: list[int] = []  # the envs whose ticks run in Python
         raised: list[Exception] = []
-        errors: dict[int, str] = {}
-        for i, p in enumerate(pending):  # the others step in Python, one by one
-            if p is not None and p.ticks is not None and i not in in_batch:
+        errors: dict[int, str | None] = {}
+        resets: dict[int, Future] = {}
+        restarting: list[int] = []
+        self._pool.open(self.num_envs)
+        try:
+            # Each env's step begun, and its ticks handed to the pool's threads at once when they
+            # are one native call: the threads run them while the next envs' steps begin.
+            for i, env in enumerate(self.envs):
+                if i in idle:
+                    continue
+                if self._autoreset[i]:  # the step after an episode ended starts the next one
+                    restarting.append(i)
+                    continue
+                pending[i] = p = env.begin_step(actions[i])
+                task = env.pool_task(p)
+                if task is not None:
+                    self._pool.add(*task)
+                    batch.append(i)
+                    self._in_pool.add(i)
+                elif p.ticks is not None:
+                    python_steps.append(i)
+            # While the pool runs: the others step in Python, the ended episodes restart, the
+            # Python steps close.
+            for i in python_steps:
                 try:
-                    errors[i] = self.envs[i].run_ticks(p)
+                    errors[i] = self.envs[i].run_ticks(pending[i])
                 except ValueError as err:
                     raised.append(ValueError(f"env {i}: {err}"))
                     pending[i] = None  # left mid-step, as the single env's step leaves it when it raises
-                    in_batch.add(i)  # not reset either
-        tasks = tuple([tasks_of[i][part] for i in batch] for part in range(3))  # cores, capsules, commands
-        finished = None
-        if batch and self.threads == 1:  # nothing to run beside: the whole batch in one call
-            finished = [(k, *result) for k, result in enumerate(self._pool.run_plant_ticks(*tasks))]
-        elif batch:
-            self._pool.start(*tasks)
-        self._in_pool = set(batch) if finished is None else set()
-        resets: dict[int, Future] = {}
-        try:
-            # While the pool runs: the ended episodes restart (autoreset: the step after an
-            # episode ended starts the next one), the Python steps close.
-            restarting = [i for i in range(self.num_envs) if i not in (in_batch | idle) and pending[i] is None]
             resets = self._resets_of(restarting)
-            for i in range(self.num_envs):
-                if i not in in_batch and pending[i] is not None:
-                    self._close_step(i, pending[i], errors.get(i), hand)
-            while batch:
-                done = self._pool.wait() if finished is None else finished
-                if not done:
-                    break
+            for i, p in enumerate(pending):
+                if p is not None and i not in self._in_pool:
+                    self._close_step(i, p, errors.get(i), hand)
+            while done := self._pool.wait():
                 for k, _, _, kind, message in done:
                     i = batch[k]
                     self._in_pool.discard(i)
@@ -477,15 +478,13 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                         raised.append(cls(f"env {i}: {message}"))
                     else:
                         self._close_step(i, pending[i], None, hand)
-                if finished is not None:
-                    break
             for i in restarting:
                 obs_i, info = resets[i].result()
                 self._autoreset[i] = False
                 self._elapsed[i] = 0
                 hand(i, obs_i, 0.0, False, False, info)
         finally:
-            while batch and finished is None and self._pool.wait():  # an error above: the pool's envs done first
+            while self._pool.wait():  # an error above: the pool's envs done first
                 pass
             for future in resets.values():  # and the resets
                 future.exception()

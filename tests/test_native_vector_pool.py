@@ -235,3 +235,28 @@ def test_bad_input_inside_a_pool_thread_is_a_value_error_naming_the_env():
         assert vec.call("time") == (0.04, 0.04, 0.02)  # the others stepped, env 2 left mid-step
     finally:
         vec.close()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_an_env_stepped_in_python_beside_the_pools_gives_its_single_envs_episode(threads):
+    # A measurement_hook makes env 1's step Python's (a call back per tick): it runs while the
+    # pool runs envs 0 and 2, whose tasks start as their steps begin; all as single envs.
+    def hook(physics, measurement):
+        return measurement
+
+    per_env = [{}, {"measurement_hook": hook}, {"pushes": (BasePush(25.0, start=0.1),)}]
+    vec = _vector(3, threads=threads, env_kwargs=per_env, episode_duration=0.3)
+    singles = [
+        gym.make(solo_gym.ENV_ID, backend="native", **{**COMMON, "episode_duration": 0.3}, **kw) for kw in per_env
+    ]
+    try:
+        vec.reset(seed=3)
+        for i, env in enumerate(singles):
+            env.reset(seed=3 + i)
+        assert _step_alike(vec, singles, 20, np.random.default_rng(1)) >= 3
+        hooked = singles[1].unwrapped
+        assert hooked.pool_task(hooked.begin_step(np.zeros(8))) is None  # its step is Python's indeed
+    finally:
+        vec.close()
+        for env in singles:
+            env.close()

@@ -419,10 +419,21 @@ class StepPool:
         commands = [np.ascontiguousarray(c, dtype=float) for c in commands]
         self._impl.start([core._impl for core in self._started], capsules, commands)
 
+    def open(self, n: int) -> None:
+        """Open a batch of up to ``n`` tasks: :meth:`add` hands each to the threads, :meth:`wait` collects them."""
+        self._started = []
+        self._impl.open(int(n))
+
+    def add(self, core: NativeTickCore, capsule, commands: np.ndarray) -> None:
+        """Add ``core``'s ticks against ``capsule`` (as :meth:`start`'s) to the open batch; the threads start on
+        it at once. Its index in :meth:`wait`'s reports: the number added before."""
+        self._impl.add(core._impl, capsule, np.ascontiguousarray(commands, dtype=float))
+        self._started.append(core)
+
     def wait(self) -> list[tuple[int, int, bool, int, str]]:
-        """Run one started task not yet taken on this thread (else wait for one to finish); return
-        (index, ticks run, diverged, error kind, message) of those done since the last call, in the
-        order they finished; [] once all were returned (the batch over)."""
+        """Return (index, ticks run, diverged, error kind, message) of the tasks done since the last
+        call, in the order they finished; when none is, first run one not yet taken on this thread
+        (else wait for one to finish); [] once all were returned (the batch over)."""
         done = self._impl.wait()
         for index, *_ in done:
             self._started[index]._log_new_events()

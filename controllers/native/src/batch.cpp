@@ -5,12 +5,13 @@
 // task touches nothing another task touches, and none touches a Python object: the arrays of
 // commands and the plant capsules are taken (and kept alive) by the caller before the release.
 //
-// Scheduling: the tasks are handed out by an atomic counter (an env step's cost varies: an MPC
-// period costs more than a plain tick block). start() hands them to the threads but the first
-// and returns; each wait() runs one more on the calling thread (the first of the threads) while
-// there are any and reports the tasks done so far, so the caller closes finished env steps in
-// Python (and resets ended episodes) between two of its tasks while the other threads run theirs;
-// run_ticks is the two in one call.
+// Scheduling: a batch is opened, then its tasks are added one by one (each env's as soon as its
+// step is begun in Python), every thread but the caller's taking the next as it comes (an env
+// step's cost varies: an MPC period costs more than a plain tick block). Each wait() reports the
+// tasks done since the last one, or when there are none runs one more on the calling thread (the
+// first of the threads) while any is left, so the caller closes finished env steps in Python (and
+// resets ended episodes) between two of its tasks while the other threads run theirs; run_ticks is
+// all of it in one call.
 // Ctrl-C: OSQP swaps the SIGINT handler in and out around each solve through one static slot,
 // which two concurrent solves corrupt (the last one out can leave OSQP's handler installed for
 // good). The pool saves the handler before a batch and puts it back after, and raises SIGINT
@@ -94,25 +95,34 @@ class StepPool {
 
   int threads() const { return threads_; }
   bool running() const { return tasks_ != nullptr; }
+  int added() const { return added_; }
 
+  // Join the threads once no task is running; the tasks of a batch not yet taken are not run.
   void stop() {
+    bool open_batch = false;
     {
       std::unique_lock<std::mutex> lock(mutex_);
       if (stopping_) {
         return;
       }
-      done_.wait(lock, [this] { return pending_ == 0 && busy_ == 0; });  // a batch under way ends first
+      done_.wait(lock, [this] { return busy_ == 0; });
       stopping_ = true;
+      open_batch = tasks_ != nullptr;
+      tasks_ = nullptr;
     }
     wake_.notify_all();
     for (std::thread& w : workers_) {
       w.join();
     }
     workers_.clear();
+    if (open_batch) {
+      sigaction(SIGINT, &saved_sigint_, nullptr);
+    }
   }
 
-  // Start every task on the threads and return (the caller holds the tasks until wait() says all are done).
-  void start(std::vector<Task>& tasks) {
+  // Open a batch on ``tasks``, none ready yet: add() hands them to the threads one by one (the
+  // caller keeps the vector, sized for all of them, until wait() says the batch is over).
+  void open(std::vector<Task>& tasks) {
     if (stopping_) {
       throw ValueError("the step pool is closed");
     }
@@ -124,94 +134,91 @@ class StepPool {
     sigemptyset(&mine.sa_mask);
     sigint_seen.store(0);
     sigaction(SIGINT, &mine, &saved_sigint_);
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      tasks_ = &tasks;
-      next_.store(0);
-      pending_ = static_cast<int>(tasks.size());
-      finished_.clear();
-      reported_ = 0;
-      ++generation_;
-    }
-    wake_.notify_all();
+    std::lock_guard<std::mutex> lock(mutex_);
+    tasks_ = &tasks;
+    added_ = next_ = 0;
+    sealed_ = false;
+    finished_.clear();
+    reported_ = 0;
   }
 
-  // Run a task not yet taken, if any, on the calling thread (GIL released by the caller), else
-  // block until a task not yet reported is done; return the indices of those done since the last
-  // call, in the order they finished. Empty: all were reported and the batch is over (the SIGINT
-  // handler back, a Ctrl-C of the batch raised again).
+  // Hand the next task of the open batch (filled in by the caller) to the threads.
+  void add() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (tasks_ == nullptr || sealed_) {
+        throw ValueError("the step pool has no open batch to add to: open() one first");
+      }
+      if (added_ == static_cast<int>(tasks_->size())) {
+        throw ValueError("the batch is full: " + std::to_string(added_) + " tasks");
+      }
+      ++added_;
+    }
+    wake_.notify_one();
+  }
+
+  // Return the indices of the tasks done since the last call, in the order they finished; when
+  // there are none, first run a task not yet taken on the calling thread (GIL released by the
+  // caller), if any, else block until one is done. The caller's Python work on the tasks done
+  // goes first: only its thread can do it, any thread can run a task. The first call ends the
+  // adding. Empty: all were reported and the batch is over (the SIGINT handler back, a Ctrl-C of
+  // the batch raised again).
   std::vector<int> wait() {
     std::vector<int> out;
-    bool over = false;
+    std::unique_lock<std::mutex> lock(mutex_);
     if (tasks_ == nullptr) {
       return out;
     }
-    const std::size_t n = tasks_->size();
-    const int i = next_.fetch_add(1);
-    if (i < static_cast<int>(n)) {  // the calling thread works as one of the threads
-      run_task((*tasks_)[static_cast<std::size_t>(i)]);
-      std::lock_guard<std::mutex> lock(mutex_);
-      finished_.push_back(i);
-      --pending_;
+    sealed_ = true;
+    if (finished_.size() == reported_ && next_ < added_) {  // the calling thread works as one of the threads
+      run_next(lock);
     }
-    {
-      std::unique_lock<std::mutex> lock(mutex_);
-      done_.wait(lock, [&] { return finished_.size() > reported_ || (reported_ == n && busy_ == 0); });
-      out.assign(finished_.begin() + static_cast<long>(reported_), finished_.end());
-      reported_ = finished_.size();
-      if (out.empty()) {
-        tasks_ = nullptr;
-        over = true;
-      }
+    done_.wait(lock, [&] { return finished_.size() > reported_ || (reported_ == added_ && busy_ == 0); });
+    out.assign(finished_.begin() + static_cast<long>(reported_), finished_.end());
+    reported_ = finished_.size();
+    if (!out.empty()) {
+      return out;
     }
-    if (over) {
-      sigaction(SIGINT, &saved_sigint_, nullptr);
-      if (sigint_seen.load() != 0) {
-        std::raise(SIGINT);  // to the handler the caller had (Python's: KeyboardInterrupt)
-      }
+    tasks_ = nullptr;  // the batch is over
+    lock.unlock();
+    sigaction(SIGINT, &saved_sigint_, nullptr);
+    if (sigint_seen.load() != 0) {
+      std::raise(SIGINT);  // to the handler the caller had (Python's: KeyboardInterrupt)
     }
     return out;
   }
 
   // Run every task; return when all are done.
   void run(std::vector<Task>& tasks) {
-    start(tasks);
+    open(tasks);
+    for (std::size_t i = 0; i < tasks.size(); ++i) {
+      add();
+    }
     while (!wait().empty()) {
     }
   }
 
  private:
-  void drain() {
-    std::vector<Task>& tasks = *tasks_;
-    const int n = static_cast<int>(tasks.size());
-    for (int i = next_.fetch_add(1); i < n; i = next_.fetch_add(1)) {
-      run_task(tasks[i]);
-      {
-        std::lock_guard<std::mutex> lock(mutex_);
-        finished_.push_back(i);
-        --pending_;
-      }
-      done_.notify_all();
-    }
+  // Take the next ready task and run it, the lock released meanwhile.
+  void run_next(std::unique_lock<std::mutex>& lock) {
+    const int i = next_++;
+    ++busy_;
+    Task& task = (*tasks_)[static_cast<std::size_t>(i)];
+    lock.unlock();
+    run_task(task);
+    lock.lock();
+    --busy_;
+    finished_.push_back(i);
   }
 
   void work() {
-    long seen = 0;
+    std::unique_lock<std::mutex> lock(mutex_);
     for (;;) {
-      {
-        std::unique_lock<std::mutex> lock(mutex_);
-        wake_.wait(lock, [&] { return stopping_ || (generation_ != seen && tasks_ != nullptr); });
-        if (stopping_) {
-          return;
-        }
-        seen = generation_;
-        ++busy_;
+      wake_.wait(lock, [&] { return stopping_ || (tasks_ != nullptr && next_ < added_); });
+      if (stopping_) {
+        return;
       }
-      drain();
-      {
-        std::lock_guard<std::mutex> lock(mutex_);
-        --busy_;
-      }
+      run_next(lock);
       done_.notify_all();
     }
   }
@@ -220,17 +227,16 @@ class StepPool {
   std::vector<std::thread> workers_;
   std::mutex mutex_;
   std::condition_variable wake_, done_;
-  std::vector<Task>* tasks_ = nullptr;
-  std::atomic<int> next_{0};
-  int pending_ = 0, busy_ = 0;
+  std::vector<Task>* tasks_ = nullptr;  // the batch under way (null: none)
+  int added_ = 0, next_ = 0, busy_ = 0;  // tasks handed to the threads, taken, running
+  bool sealed_ = false;                  // no more tasks to come (the first wait())
   std::vector<int> finished_;
   std::size_t reported_ = 0;
-  long generation_ = 0;
   bool stopping_ = false;
   struct sigaction saved_sigint_ {};
 };
 
-// A batch started with StepPool.start: the tasks and the Python objects they point into, kept
+// A batch opened with StepPool.open: its tasks and the Python objects they point into, kept
 // alive until the batch is over.
 struct Batch {
   std::vector<Task> tasks;
@@ -246,50 +252,83 @@ const Plant& plant_from(nb::capsule plant) {
 
 using Commands = nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
 
-// The tasks of stacks[i].run_ticks(plants[i], commands[i]), every stack and plant distinct; the
-// Python objects they point into appended to ``keep``.
-std::vector<Task> make_tasks(const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
-                             const std::vector<nb::object>& commands, std::vector<nb::object>& keep) {
+// Fill tasks[k] with stack.run_ticks(plant, commands), the stack and plant distinct from those of
+// tasks[0..k); the Python objects it points into appended to ``keep``.
+void fill_task(std::vector<Task>& tasks, std::size_t k, const nb::object& stack, const nb::object& plant,
+               const nb::object& commands, std::vector<nb::object>& keep) {
+  if (stack.is_none()) {
+    throw ValueError("run_ticks: stack " + std::to_string(k) + " is None");
+  }
+  Task task;
+  task.stack = nb::cast<ControlStack*>(stack);
+  task.plant = &plant_from(nb::cast<nb::capsule>(plant));
+  for (std::size_t j = 0; j < k; ++j) {
+    if (tasks[j].stack == task.stack) {  // two threads on one stack's state
+      throw ValueError("run_ticks: stack " + std::to_string(k) + " is also stack " + std::to_string(j));
+    }
+    if (tasks[j].plant->self == task.plant->self) {
+      throw ValueError("run_ticks: plant " + std::to_string(k) + " is also plant " + std::to_string(j));
+    }
+  }
+  Commands rows = nb::cast<Commands>(commands);
+  task.commands = rows.data();
+  task.n = static_cast<int>(rows.shape(0));
+  tasks[k] = std::move(task);
+  keep.push_back(stack);
+  keep.push_back(plant);
+  keep.push_back(commands);
+}
+
+void check_sizes(const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
+                 const std::vector<nb::object>& commands) {
   const std::size_t n = stacks.size();
   if (plants.size() != n || commands.size() != n) {
     throw ValueError("run_ticks: expected as many plants and command arrays as stacks, got " + std::to_string(n) +
                      " stacks, " + std::to_string(plants.size()) + " plants, " + std::to_string(commands.size()) +
                      " command arrays");
   }
+}
+
+// The tasks of stacks[i].run_ticks(plants[i], commands[i]), every stack and plant distinct.
+std::vector<Task> make_tasks(const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
+                             const std::vector<nb::object>& commands, std::vector<nb::object>& keep) {
+  check_sizes(stacks, plants, commands);
+  const std::size_t n = stacks.size();
   std::vector<Task> tasks(n);
   for (std::size_t i = 0; i < n; ++i) {
-    if (stacks[i].is_none()) {
-      throw ValueError("run_ticks: stack " + std::to_string(i) + " is None");
-    }
-    tasks[i].stack = nb::cast<ControlStack*>(stacks[i]);
-    for (std::size_t j = 0; j < i; ++j) {
-      if (tasks[j].stack == tasks[i].stack) {  // two threads on one stack's state
-        throw ValueError("run_ticks: stack " + std::to_string(i) + " is also stack " + std::to_string(j));
-      }
-    }
-    tasks[i].plant = &plant_from(nb::cast<nb::capsule>(plants[i]));
-    for (std::size_t j = 0; j < i; ++j) {
-      if (tasks[j].plant->self == tasks[i].plant->self) {
-        throw ValueError("run_ticks: plant " + std::to_string(i) + " is also plant " + std::to_string(j));
-      }
-    }
-    Commands rows = nb::cast<Commands>(commands[i]);
-    tasks[i].commands = rows.data();
-    tasks[i].n = static_cast<int>(rows.shape(0));
-    keep.push_back(stacks[i]);
-    keep.push_back(plants[i]);
-    keep.push_back(commands[i]);
+    fill_task(tasks, i, stacks[i], plants[i], commands[i], keep);
   }
   return tasks;
 }
 
 nb::tuple task_result(const Task& t) { return nb::make_tuple(t.ticks, t.diverged, t.error, t.message); }
 
-// The pool as Python holds it: the batch started by start() lives here until wait() ends it.
+// The pool as Python holds it: the batch opened by open() lives here until wait() ends it.
 struct PyStepPool : StepPool {
   using StepPool::StepPool;
-  ~PyStepPool() { stop(); }  // the threads done with the batch before it goes
+  ~PyStepPool() { stop(); }  // the threads done with the batch's running tasks before it goes
   Batch batch;
+
+  void open_batch(int n) {
+    if (n < 0) {
+      throw ValueError("open: expected a number of tasks >= 0, got " + std::to_string(n));
+    }
+    if (running()) {
+      throw ValueError("the step pool runs a batch already: wait() until it is over first");
+    }
+    batch.tasks.assign(static_cast<std::size_t>(n), Task{});
+    batch.keep.clear();
+    open(batch.tasks);
+  }
+
+  void add_task(const nb::object& stack, const nb::object& plant, const nb::object& commands) {
+    const std::size_t k = static_cast<std::size_t>(added());
+    if (!running() || k >= batch.tasks.size()) {
+      add();  // raises: no open batch, or a full one
+    }
+    fill_task(batch.tasks, k, stack, plant, commands, batch.keep);
+    add();
+  }
 };
 
 }  // namespace
@@ -299,12 +338,16 @@ void bind_batch(nb::module_& m) {
                          "A fixed set of threads running ControlStack.run_ticks of many stacks in one call.")
       .def(nb::init<int>(), "threads"_a)
       .def_prop_ro("threads", &PyStepPool::threads)
-      .def_prop_ro("running", &PyStepPool::running, "Whether a batch started by start() is not over.")
-      .def("close", &PyStepPool::stop, "Join the threads, after the batch under way if any (again: nothing).")
+      .def_prop_ro("running", &PyStepPool::running, "Whether a batch opened by open() is not over.")
+      .def("close", &PyStepPool::stop,
+           "Join the threads once the tasks running are done (the batch's others are not run; again: nothing).")
       .def(
           "run_ticks",
           [](PyStepPool& self, const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
              const std::vector<nb::object>& commands) {
+            if (self.running()) {
+              throw ValueError("the step pool runs a batch already: wait() until it is over first");
+            }
             std::vector<nb::object> keep;
             std::vector<Task> tasks = make_tasks(stacks, plants, commands, keep);
             {
@@ -322,21 +365,36 @@ void bind_batch(nb::module_& m) {
           "Run stacks[i].run_ticks(plants[i], commands[i]) for every i on the pool's threads, the GIL "
           "released; return one (ticks, diverged, error_kind, message) per stack (error_kind 0: none, "
           "1: ValueError, 2: ControllerError, 3: another C++ exception).")
+      .def("open", &PyStepPool::open_batch, "n"_a,
+           "Open a batch of up to n tasks: add() hands each to the threads (they start on it at once), wait() "
+           "collects them.")
+      .def("add", &PyStepPool::add_task, "stack"_a, "plant"_a, "commands"_a,
+           "Add stack.run_ticks(plant, commands) to the open batch, task index: the number added before; the "
+           "caller goes on with Python (touching none of the batch's stacks and plants) and collects it with "
+           "wait().")
       .def(
           "start",
           [](PyStepPool& self, const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
              const std::vector<nb::object>& commands) {
-            if (self.running()) {
-              throw ValueError("the step pool runs a batch already: wait() until it is over first");
+            check_sizes(stacks, plants, commands);
+            self.open_batch(static_cast<int>(stacks.size()));
+            try {
+              for (std::size_t i = 0; i < stacks.size(); ++i) {
+                self.add_task(stacks[i], plants[i], commands[i]);
+              }
+            } catch (...) {  // the tasks added run to their end before the error goes up
+              {
+                nb::gil_scoped_release release;
+                while (!self.wait().empty()) {
+                }
+              }
+              self.batch.tasks.clear();
+              self.batch.keep.clear();
+              throw;
             }
-            std::vector<nb::object> keep;
-            self.batch.tasks = make_tasks(stacks, plants, commands, keep);
-            self.batch.keep = std::move(keep);
-            self.start(self.batch.tasks);
           },
           "stacks"_a, "plants"_a, "commands"_a,
-          "Start the tasks of run_ticks on the pool's threads and return at once: the caller goes on with "
-          "Python (touching none of these stacks and plants) and collects them with wait().")
+          "open() a batch and add() every stacks[i].run_ticks(plants[i], commands[i]); return at once.")
       .def(
           "wait",
           [](PyStepPool& self) {
@@ -357,9 +415,10 @@ void bind_batch(nb::module_& m) {
             }
             return out;
           },
-          "Run one task of the started batch not yet taken on this thread, if any, else wait until one is done "
-          "(the GIL released); return (index, ticks, diverged, error_kind, message) of each done since the last "
-          "call, in the order they finished; [] once all were returned (the batch is then over).");
+          "Return (index, ticks, diverged, error_kind, message) of each task done since the last call, in the "
+          "order they finished; when none is, first run one not yet taken on this thread, if any, else wait "
+          "until one is done (the GIL released; the first call ends the adding); [] once all were returned "
+          "(the batch is then over).");
 }
 
 }  // namespace solo
