@@ -14,7 +14,6 @@ from agents.envs import (
     _build_key,
     _episode_reset_options,
     _world_options,
-    applied_action,
     footstep_spaces,
     sample_episode,
 )
@@ -82,8 +81,10 @@ class RandomisedVecEnv(BatchVecEnv):
         self._vec = None  # built at the first reset, from the first episodes' worlds
         self._keys: list[tuple | None] = [None] * len(seeds)
         self._last_obs = np.zeros((len(seeds), FOOTSTEP_OBS_DIM))
+        observation_space, action_space = footstep_spaces()
+        self._base_actions = np.zeros((len(seeds), *action_space.shape))  # the base policy's for _last_obs
         self._actions = None
-        super().__init__(len(seeds), *footstep_spaces())
+        super().__init__(len(seeds), observation_space, action_space)
 
     def set_seeds(self, seeds: list[int | None]) -> None:
         """Reseed the envs' generators at the next reset, env i with ``seeds[i]`` (``seed()``, one seed per env)."""
@@ -107,8 +108,15 @@ class RandomisedVecEnv(BatchVecEnv):
         if self.rewards[i] is not None:
             self.rewards[i].reset(self._vec.envs[i])
         info["episode_spec"] = episode.spec.to_json()
-        self._last_obs[i] = obs
+        self._observe(i, obs)
         return obs, info
+
+    def _observe(self, i: int, obs: np.ndarray) -> None:
+        """Take env i's observation, and the base policy's residuals for it (its next step's, computed
+        now: while the pool runs the other envs' steps, not before the next vector step)."""
+        self._last_obs[i] = obs
+        if self.base_policy is not None:
+            self._base_actions[i] = self.base_policy(self._last_obs[i])
 
     def _build(self, episodes: list) -> None:
         """Build the envs for the first episodes (their grounds and limits)."""
@@ -146,8 +154,8 @@ class RandomisedVecEnv(BatchVecEnv):
         n = self.num_envs
         actions = np.clip(np.asarray(self._actions, dtype=float).reshape(n, -1), -1.0, 1.0)
         applied = actions
-        if self.base_policy is not None:
-            applied = np.stack([applied_action(self.base_policy, self._last_obs[i], actions[i]) for i in range(n)])
+        if self.base_policy is not None:  # applied_action's, row by row: clip(base(obs) + action)
+            applied = np.clip(self._base_actions + actions, -1.0, 1.0)
         rewards = np.zeros(n, dtype=np.float32)
         dones = np.zeros(n, dtype=bool)
         infos: list[dict | None] = [None] * n
@@ -160,10 +168,11 @@ class RandomisedVecEnv(BatchVecEnv):
                 rewards[i] = reward
             dones[i] = terminated or truncated
             info["TimeLimit.truncated"] = truncated and not terminated
-            self._last_obs[i] = obs
             if dones[i]:
                 info["terminal_observation"] = obs
                 _, self.reset_infos[i] = self._restart(i)
+            else:
+                self._observe(i, obs)
             infos[i] = info
 
         self._vec.step_each(applied, close)
