@@ -628,7 +628,8 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         if self.command is None:
             raise RuntimeError("call reset() before step()")
         action = self._validate_action(action)
-        push_force = self._episode_pushes.force(self._step_count, self._yaw)
+        pushes = self._episode_pushes
+        push_force = pushes.force(self._step_count, self._yaw) if pushes.pushes else None
         if push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = push_force
         return PendingStep(action, push_force, self._act(action))

@@ -79,6 +79,7 @@ class PushSchedule:
     """An episode's pushes on the base: the world force (3,) N during each env step."""
 
     def __init__(self, pushes: tuple[BasePush, ...] = (), control_period: float = 1.0) -> None:
+        self.pushes = tuple(pushes)  # empty: no force ever (force() is then None)
         self._pushes = tuple((push, push.steps(control_period)) for push in pushes)
         self._world: dict[int, np.ndarray] = {}  # a push's force in the world, fixed at its onset
 
