@@ -32,3 +32,29 @@ def test_the_observation_dimension_follows_the_layout():
     obs, _ = env.reset(seed=0)
     np.testing.assert_array_equal(obs[env.obs_layout["command"]], env.command(0.0))
     env.close()
+
+
+def test_the_env_of_each_mode_is_its_own_class_and_stays_it_through_copies():
+    import copy
+
+    import gymnasium as gym
+    import pytest
+
+    from solo_gym.env_controller import ControllerEnv
+    from solo_gym.env_joint_targets import JointTargetEnv
+
+    plain, driven = Solo12Env(), Solo12Env(controller="linear", backend="python")
+    assert type(plain) is JointTargetEnv and type(driven) is ControllerEnv
+    assert isinstance(plain, Solo12Env) and isinstance(driven, Solo12Env)
+    assert (plain.action_space.shape, driven.action_space.shape) == ((12,), (8,))
+    made = gym.make("solo_gym/Solo12-v0", controller="nonlinear", backend="python")
+    assert type(made.unwrapped) is ControllerEnv and made.unwrapped.controller == "nonlinear"
+    for env in (plain, driven):
+        env.reset(seed=1)
+        assert type(pickle.loads(pickle.dumps(env))) is type(env) is type(copy.deepcopy(env))
+    with pytest.raises(ValueError, match="needs a controller"):
+        ControllerEnv()
+    with pytest.raises(ValueError, match="takes no controller"):
+        JointTargetEnv(controller="linear")
+    for env in (plain, driven, made):
+        env.close()
