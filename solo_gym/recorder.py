@@ -966,16 +966,16 @@ class RerunRecorder(gym.Wrapper):
         height_ref = np.full(n, float(self._base_env.stack.base_height_ref)) if self._has_stack else None
         if self._shared_reference:
             for k, path in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
-                send(path, rr.Scalars.columns(scalars=velocity[:, k]))
-            send(PLOT_HEIGHT, rr.Scalars.columns(scalars=base[:, 2]))
+                send(path, _scalars(velocity[:, k]))
+            send(PLOT_HEIGHT, _scalars(base[:, 2]))
             self._send_shared_reference(rows.time[:n], command, height_ref)
         else:
             measured = np.stack([velocity, command], axis=2)  # (n, 3, 2)
             for k, path in enumerate((PLOT_VX, PLOT_VY, PLOT_WZ)):
-                send(path, rr.Scalars.columns(scalars=measured[:, k]))
+                send(path, _scalars(measured[:, k]))
             height = base[:, 2] if height_ref is None else np.column_stack([base[:, 2], height_ref])
-            send(PLOT_HEIGHT, rr.Scalars.columns(scalars=height))
-        send(PLOT_TORQUE, rr.Scalars.columns(scalars=rows.torque[:n]))
+            send(PLOT_HEIGHT, _scalars(height))
+        send(PLOT_TORQUE, _scalars(rows.torque[:n]))
         send(TRAJ_BASE, rr.LineStrips3D.columns(strips=_strips(self._path_segments(base[:, :2], "base"))))
 
         if not self._has_stack:
@@ -995,12 +995,10 @@ class RerunRecorder(gym.Wrapper):
         index = [rr.TimeColumn(TIMELINE, duration=times[new])]
         paths = [PLOT_VX, PLOT_VY, PLOT_WZ]
         for k, path in enumerate(paths):
-            self.recording.send_columns(
-                entity(REFERENCE_ROOT, path), indexes=index, columns=rr.Scalars.columns(scalars=command[new, k])
-            )
+            self.recording.send_columns(entity(REFERENCE_ROOT, path), indexes=index, columns=_scalars(command[new, k]))
         if height_ref is not None:
             self.recording.send_columns(
-                entity(REFERENCE_ROOT, PLOT_HEIGHT), indexes=index, columns=rr.Scalars.columns(scalars=height_ref[new])
+                entity(REFERENCE_ROOT, PLOT_HEIGHT), indexes=index, columns=_scalars(height_ref[new])
             )
 
     def _flush_plan(self, send, n: int, h: _Poses) -> None:
@@ -1090,15 +1088,15 @@ class RerunRecorder(gym.Wrapper):
         self._flush_residual(send, n, measured)
 
         legs = np.arange(N_LEGS, 0, -1) - 1.0  # FL on top
-        send(PLOT_CONTACTS_PLANNED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * plan.contacts))
-        send(PLOT_CONTACTS_MEASURED, rr.Scalars.columns(scalars=legs + CONTACT_BAR * measured))
-        send(PLOT_MPC_SOLVE_TIME, rr.Scalars.columns(scalars=plan.mpc_solve_time * 1e3))
-        send(PLOT_MPC_ITERATIONS, rr.Scalars.columns(scalars=plan.mpc_iterations))
+        send(PLOT_CONTACTS_PLANNED, _scalars(legs + CONTACT_BAR * plan.contacts))
+        send(PLOT_CONTACTS_MEASURED, _scalars(legs + CONTACT_BAR * measured))
+        send(PLOT_MPC_SOLVE_TIME, _scalars(plan.mpc_solve_time * 1e3))
+        send(PLOT_MPC_ITERATIONS, _scalars(plan.mpc_iterations))
         failures = plan.mpc_failures  # (n,) in the episode so far
         failed = failures > np.concatenate([[self._failures_seen], failures[:-1]])  # since the row before
         self._failures_seen = float(failures[-1])
-        send(PLOT_MPC_FAILURES, rr.Scalars.columns(scalars=failures))
-        send(PLOT_MPC_SUCCESS, rr.Scalars.columns(scalars=1.0 - failed))
+        send(PLOT_MPC_FAILURES, _scalars(failures))
+        send(PLOT_MPC_SUCCESS, _scalars(1.0 - failed))
         if self._status_log:
             times, texts = zip(*self._status_log, strict=True)
             self.recording.send_columns(
@@ -1463,32 +1461,49 @@ def _strips(points: np.ndarray) -> Any:
 
 
 class _ArrowBatch:
-    """A component batch of fixed-size float32 vectors (n, k), as ``rr.ComponentColumn`` takes one."""
+    """Values (n, ...) as a component's Arrow array: fixed-size float lists (``arrow_type``) or plain values.
+
+    What ``rr.ComponentColumn`` partitions: the columns an archetype's ``columns()`` builds, without
+    the archetype's conversions and checks at every call (a flush sends some forty columns). Arrow
+    shares the memory of ``values``, which Rerun encodes later: an array of their own, never a view
+    of the buffered rows (overwritten by the next steps).
+    """
 
     __slots__ = ("_values", "_type")
 
-    def __init__(self, values: np.ndarray, arrow_type: Any) -> None:
+    def __init__(self, values: np.ndarray, arrow_type: Any = None) -> None:
         self._values, self._type = values, arrow_type
 
     def as_arrow_array(self) -> Any:
         import pyarrow as pa
 
-        return pa.FixedSizeListArray.from_arrays(pa.array(self._values.reshape(-1)), type=self._type)
+        flat = pa.array(self._values.reshape(-1))
+        return flat if self._type is None else pa.FixedSizeListArray.from_arrays(flat, type=self._type)
 
 
 @functools.cache
 def _transform_columns() -> tuple[tuple[Any, Any], tuple[Any, Any]]:
-    """Return the (descriptor, Arrow type) of ``Transform3D.columns``' translation and quaternion columns.
-
-    A body's poses then go to Rerun as those columns (:class:`_ArrowBatch`) without the
-    archetype's conversions per call: the same columns, built in a fraction of the time.
-    """
+    """Return the (descriptor, Arrow type) of ``Transform3D.columns``' translation and quaternion columns."""
     columns = rr.Transform3D.columns(translation=np.zeros((1, 3)), quaternion=np.array([[0.0, 0.0, 0.0, 1.0]]))
     spec = {
         c.component_descriptor().component: (c.component_descriptor(), c.as_arrow_array().type.value_type)
         for c in columns
     }
     return spec["Transform3D:translation"], spec["Transform3D:quaternion"]
+
+
+@functools.cache
+def _scalars_descriptor() -> Any:
+    (column,) = rr.Scalars.columns(scalars=np.zeros(1))
+    return column.component_descriptor()
+
+
+def _scalars(values: np.ndarray) -> list[Any]:
+    """Return what ``rr.Scalars.columns(scalars=values)`` does for values (n,) or (n, k): one row of k per step."""
+    values = np.array(values, dtype=np.float64)  # a copy: Rerun reads it later, the rows' buffer is reused
+    k = math.prod(values.shape[1:])
+    offsets = np.arange(0, values.size + 1, k, dtype=np.int32)
+    return [rr.ComponentColumn(_scalars_descriptor(), _ArrowBatch(values), offsets=offsets)]
 
 
 def _no_points(n: int) -> Any:
