@@ -6,8 +6,8 @@ continuous over the episodes of one recording: each episode starts one control p
 previous one ended). Each step only copies raw state into preallocated columns (MuJoCo poses,
 the stack's plan as :meth:`~controllers.stack.ControlStack.snapshot` reports it); frame
 conversions run vectorised over the buffered rows, which are sent in columns (``send_columns``)
-every ``flush_every`` steps, at each reset and at ``close()``; meshes and styles are sent once
-(and built once per process). Off (not wrapped) costs nothing.
+every ``flush_every`` steps, at each reset and at ``close()``; meshes and styles are sent once,
+in one call (Rerun chunks built once per process). Off (not wrapped) costs nothing.
 
 Entity paths (all 3D data in the world frame, z up, metres):
 
@@ -1206,7 +1206,7 @@ def _static_styles(
     """Return the static entries of a recorder (axes, foot classes, series and drawing styles), built once.
 
     Each entry: (under the shared reference's root, entity path, archetype); the archetypes are
-    built (converted to Arrow) once per process and logged by every recorder alike.
+    built (converted to Arrow) once per process and sent by every recorder alike (:func:`_static_chunks`).
     """
     entries: list[tuple[bool, str, Any]] = []
 
@@ -1329,7 +1329,7 @@ def _mesh_entries(model, bodies: Sequence[tuple[int, str]]) -> tuple[tuple[str, 
     """Return each body's visual meshes (or its primitives without meshes) in the body frame: (entity path, archetype).
 
     Built (converted to Arrow) once per process for each robot geometry: every recorder of the
-    same robot logs the same archetypes.
+    same robot sends the same archetypes (:func:`_static_chunks`).
     """
     key = _geometry_key(model, bodies)
     for cached_key, entries in _MESHES:
