@@ -555,7 +555,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         ground_truth = self.controller is not None and self._stack_config.estimator.ground_truth
         self._plants = EnvPlants(
             self.physics,
-            getattr(self, "substeps_per_tick", 1),
+            self.substeps_per_tick,
             self._stack_log,
             ground_truth,
             native=self.backend == "native",
