@@ -224,17 +224,21 @@ Feet2 FootstepPlanner::heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref)
   return offsets;
 }
 
-Feet2 FootstepPlanner::targets_at(const Eigen::Vector4d& t, const Feet2& offsets, const Vec3& v_ref) const {
+void FootstepPlanner::target_at(int i, double t, const Feet2& offsets, const Vec3& v_ref, double& x, double& y) const {
   // Base pose at t, then + R(yaw)(shoulder + offset).
+  double dx, dy, yaw;
+  base_displacement(v_ref, t, dx, dy, yaw);
+  const double lx = config_.shoulders_xy(i, 0) + offsets(i, 0);
+  const double ly = config_.shoulders_xy(i, 1) + offsets(i, 1);
+  const double c = std::cos(yaw), s = std::sin(yaw);
+  x = dx + c * lx - s * ly;
+  y = dy + s * lx + c * ly;
+}
+
+Feet2 FootstepPlanner::targets_at(const Eigen::Vector4d& t, const Feet2& offsets, const Vec3& v_ref) const {
   Feet2 out;
   for (int i = 0; i < N_LEGS; ++i) {
-    double dx, dy, yaw;
-    base_displacement(v_ref, t[i], dx, dy, yaw);
-    const double lx = config_.shoulders_xy(i, 0) + offsets(i, 0);
-    const double ly = config_.shoulders_xy(i, 1) + offsets(i, 1);
-    const double c = std::cos(yaw), s = std::sin(yaw);
-    out(i, 0) = dx + c * lx - s * ly;
-    out(i, 1) = dy + s * lx + c * ly;
+    target_at(i, t[i], offsets, v_ref, out(i, 0), out(i, 1));
   }
   return out;
 }
@@ -266,25 +270,21 @@ void FootstepPlanner::horizon_footholds(const std::vector<Contacts>& contacts, c
     offsets += *residual_xy;
   }
   const int n = static_cast<int>(contacts.size());
-  Eigen::Vector4i last_start = Eigen::Vector4i::Constant(-1);
+  const bool project = regions != nullptr && !regions->empty();
+  // A foot stands where it is until its first touchdown in the horizon, then at the target of
+  // its latest touchdown (node k lands at k * node_dt): each target is computed once, at its node.
+  Feet2 xy = stance_feet_xy;
   for (int k = 0; k < n; ++k) {
     for (int i = 0; i < N_LEGS; ++i) {
       if (k > 0 && contacts[k][i] && !contacts[k - 1][i]) {
-        last_start[i] = k;  // a touchdown at node k
-      }
-    }
-    Eigen::Vector4d t;
-    for (int i = 0; i < N_LEGS; ++i) {
-      t[i] = std::max(last_start[i], 0) * node_dt;
-    }
-    Feet2 targets = targets_at(t, offsets, v_ref);
-    for (int i = 0; i < N_LEGS; ++i) {
-      if (regions != nullptr && !regions->empty() && last_start[i] >= 0) {
-        regions->project(targets(i, 0), targets(i, 1));
+        target_at(i, k * node_dt, offsets, v_ref, xy(i, 0), xy(i, 1));
+        if (project) {
+          regions->project(xy(i, 0), xy(i, 1));
+        }
       }
       double* point = out + 3 * (N_LEGS * k + i);
-      point[0] = last_start[i] < 0 ? stance_feet_xy(i, 0) : targets(i, 0);
-      point[1] = last_start[i] < 0 ? stance_feet_xy(i, 1) : targets(i, 1);
+      point[0] = xy(i, 0);
+      point[1] = xy(i, 1);
       point[2] = 0.0;
     }
   }

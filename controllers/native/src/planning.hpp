@@ -90,6 +90,8 @@ class FootstepPlanner {
 
  private:
   Feet2 targets_at(const Eigen::Vector4d& t, const Feet2& offsets, const Vec3& v_ref) const;
+  // Foot i's row of targets_at.
+  void target_at(int i, double t, const Feet2& offsets, const Vec3& v_ref, double& x, double& y) const;
 
   PlannerConfig config_;
   Eigen::Vector4d stance_duration_;

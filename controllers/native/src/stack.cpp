@@ -6,6 +6,7 @@
 #include <limits>
 #include <memory>
 #include <string>
+#include <utility>
 
 namespace solo {
 
@@ -53,7 +54,11 @@ ControlStack::ControlStack(std::shared_ptr<const RobotModel> robot, const StackC
       swing(swing_config, foot_radius),
       estimator(robot, estimator_config, config.tick, config.mpc_every),
       wbc(robot, wbc_config, wbc_solver, q_init),
-      config_(config) {
+      config_(config),
+      x_ref_(STATE_DIM * static_cast<std::size_t>(config.horizon)),
+      footholds_(3 * N_LEGS * static_cast<std::size_t>(config.horizon)),
+      problem_contacts_(config.horizon),
+      flags_(new bool[N_LEGS * static_cast<std::size_t>(config.horizon)]) {
   odom_xy.setZero();
   mpc_input.setZero();
   residual_.setZero();
@@ -387,10 +392,12 @@ void ControlStack::mpc_problem(Eigen::Matrix<double, 12, 1>& x0, double* x_ref, 
 
 void ControlStack::solve_mpc(int n) {
   // ControlStack._solve_mpc with the built-in MPC: the problem, the solve, the latency model.
+  // The problem's buffers are kept from period to period (no allocation before the solve).
   const int n_nodes = config_.horizon;
   Eigen::Matrix<double, 12, 1> x0;
-  std::vector<double> x_ref(12 * n_nodes), footholds(3 * N_LEGS * n_nodes);
-  std::vector<Contacts> contacts;
+  std::vector<double>& x_ref = x_ref_;
+  std::vector<double>& footholds = footholds_;
+  std::vector<Contacts>& contacts = problem_contacts_;
   mpc_problem(x0, x_ref.data(), contacts, footholds.data());
   if (mpc_ != nullptr) {
     // LinearMPC._check_problem: non-finite input is the caller's error (the estimator keeps it
@@ -409,7 +416,7 @@ void ControlStack::solve_mpc(int n) {
     check_finite("x_ref", x_ref.data(), x_ref.size());
     check_finite("footholds", footholds.data(), footholds.size());
   }
-  std::unique_ptr<bool[]> flags(new bool[N_LEGS * n_nodes]);  // (N, 4) row-major
+  bool* flags = flags_.get();  // (N, 4) row-major
   for (int k = 0; k < n_nodes; ++k) {
     for (int i = 0; i < N_LEGS; ++i) {
       flags[N_LEGS * k + i] = contacts[k][i];
@@ -421,15 +428,14 @@ void ControlStack::solve_mpc(int n) {
   std::string status;
   int iterations;
   if (mpc_ != nullptr) {
-    LinearMPCResult result = mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data());
+    LinearMPCResult result = mpc_->solve(x0.data(), x_ref.data(), flags, footholds.data());
     forces = std::move(result.forces);
     states = std::move(result.states);
-    solution_footholds = footholds;  // the linear variant's footholds are the problem's
     success = result.success;
     status = std::move(result.status);
     iterations = result.iterations;
   } else {
-    ddp::NonlinearMPCResult result = ddp_mpc_->solve(x0.data(), x_ref.data(), flags.get(), footholds.data(), &regions_);
+    ddp::NonlinearMPCResult result = ddp_mpc_->solve(x0.data(), x_ref.data(), flags, footholds.data(), &regions_);
     forces = std::move(result.forces);
     states = std::move(result.states);
     solution_footholds = std::move(result.footholds);
@@ -438,6 +444,8 @@ void ControlStack::solve_mpc(int n) {
     iterations = result.iterations;
   }
   const double wall = now() - start;
+  // The linear variant's footholds are the problem's.
+  const std::vector<double>& sol_footholds = mpc_ != nullptr ? footholds : solution_footholds;
   record_solve(success, status, iterations, wall);
   if (expert_ != nullptr) {
     // ControlStack._expert_decision: the stack's own footsteps MPC without a residual gives its
@@ -445,7 +453,7 @@ void ControlStack::solve_mpc(int n) {
     if (expert_ == ddp_mpc_ && residual_.isZero(0.0)) {
       ddp::NonlinearMPCResult own;
       own.success = success;
-      own.footholds = solution_footholds;
+      own.footholds = sol_footholds;
       decide_footsteps(contacts, footholds.data(), own);
     } else {
       const Feet2 held = residual_;
@@ -456,7 +464,7 @@ void ControlStack::solve_mpc(int n) {
       mpc_problem(h_x0, h_ref.data(), h_contacts, h_footholds.data());
       residual_ = held;
       const ddp::NonlinearMPCResult decision =
-          expert_->solve(h_x0.data(), h_ref.data(), flags.get(), h_footholds.data(), &regions_);
+          expert_->solve(h_x0.data(), h_ref.data(), flags, h_footholds.data(), &regions_);
       decide_footsteps(h_contacts, h_footholds.data(), decision);
     }
   }
@@ -466,13 +474,14 @@ void ControlStack::solve_mpc(int n) {
     return;
   }
   const int delay = latency_measured_ ? std::max(1, static_cast<int>(std::ceil(wall / config_.tick))) : latency_ticks_;
-  Pending p;
+  Pending p = std::move(spare_);  // every field is set below; its vectors keep their capacity
   p.release_tick = n + delay;
   p.solve_tick = n;
+  p.forces.resize(n_nodes);
   for (int k = 0; k < n_nodes; ++k) {
-    p.forces.emplace_back(Eigen::Map<const Vec12>(forces.data() + FORCE_DIM * k));
+    p.forces[k] = Eigen::Map<const Vec12>(forces.data() + FORCE_DIM * k);
   }
-  p.contacts = contacts;
+  p.contacts.assign(contacts.begin(), contacts.end());
   p.odom_xy = odom_xy;
   p.yaw_ref = odom_yaw;
   p.v_ref = mpc_input.segment<3>(9);
@@ -486,12 +495,16 @@ void ControlStack::solve_mpc(int n) {
     }
     p.heuristic_xy(i, 0) = footholds[3 * N_LEGS * first + 3 * i];
     p.heuristic_xy(i, 1) = footholds[3 * N_LEGS * first + 3 * i + 1];
-    p.footholds_xy(i, 0) = solution_footholds[3 * i];
-    p.footholds_xy(i, 1) = solution_footholds[3 * i + 1];
+    p.footholds_xy(i, 0) = sol_footholds[3 * i];
+    p.footholds_xy(i, 1) = sol_footholds[3 * i + 1];
   }
   p.has_footholds = true;
   p.states = std::move(states);
-  p.footholds = std::move(solution_footholds);
+  if (mpc_ != nullptr) {
+    p.footholds.assign(footholds.begin(), footholds.end());
+  } else {
+    p.footholds = std::move(solution_footholds);
+  }
   pending_.push_back(std::move(p));
 }
 
@@ -556,7 +569,8 @@ void ControlStack::filter_mpc_input(const EstimatedState& est, const Vec3& v_ref
 void ControlStack::release_solutions(int n) {
   // Apply every pending solution whose latency has elapsed, in order.
   while (!pending_.empty() && pending_.front().release_tick <= n) {
-    applied_ = std::move(pending_.front());
+    std::swap(applied_, pending_.front());
+    spare_ = std::move(pending_.front());  // the replaced solution: its buffers serve the next solve
     pending_.pop_front();
     has_applied = true;
     applied_solve_tick = applied_.solve_tick;

@@ -200,6 +200,12 @@ class ControlStack {
   Feet2 residual_;
   std::deque<Pending> pending_;
   Pending applied_;
+  Pending spare_;  // the buffers of the last solution replaced, reused by the next solve
+  // The MPC problem of solve_mpc, kept from period to period: x_ref (N, 12), footholds (N, 4, 3)
+  // row-major, the contact rows and their flags (N, 4) row-major.
+  std::vector<double> x_ref_, footholds_;
+  std::vector<Contacts> problem_contacts_;
+  std::unique_ptr<bool[]> flags_;
   // Tick in progress (between tick_begin and tick_end).
   Vec3 v_ref_;
   Contacts contacts_{};
