@@ -197,16 +197,16 @@ class NativeTickCore:
         k, n = 0, len(commands)
         try:
             while k < n:
-                if impl.python_mpc_due():
+                # The native ticks stop before a tick whose MPC Python solves (or after a divergence).
+                ran, diverged = impl.run_ticks(capsule, commands[k:])
+                k += ran
+                if diverged:
+                    return k, True
+                if k < n:
                     impl.plant_tick_begin(capsule, commands[k])
                     python_mpc_period()
                     k += 1
                     if impl.plant_tick_end(capsule):
-                        return k, True
-                else:
-                    ran, diverged = impl.run_ticks(capsule, commands[k:])
-                    k += ran
-                    if diverged:
                         return k, True
         finally:
             self._log_new_events()
