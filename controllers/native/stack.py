@@ -34,24 +34,6 @@ from controllers.wbc import WBCOutput, WBCSolverSettings
 logger = logging.getLogger("controllers.stack")
 _wbc_logger = logging.getLogger("controllers.wbc")
 
-# The order of the C++ ControlStack.counters() tuple.
-_COUNTER_NAMES = (
-    "tick_index",
-    "applied_solve_tick",
-    "mpc_status",
-    "mpc_iterations",
-    "mpc_solves",
-    "mpc_failures",
-    "mpc_solve_time",
-    "wbc_status",
-    "wbc_iterations",
-    "wbc_failures",
-    "commands_clipped",
-    "footstep_fallbacks",
-    "footstep_offset_sum",
-    "footstep_offset_count",
-)
-
 
 class NativeTickCore:
     """The tick core in C++ (same methods and results to rounding as :class:`~controllers.stack.PythonTickCore`)."""
@@ -313,8 +295,8 @@ class NativeTickCore:
         return self._impl.state()["applied_solve_tick"]
 
     def counters(self) -> dict:
-        # One native call for the counters alone (state() converts the whole C++ state).
-        return dict(zip(_COUNTER_NAMES, self._impl.counters(), strict=True))
+        # One native call for the counters alone, as a dict (state() converts the whole C++ state).
+        return self._impl.counters()
 
     def plan(self) -> CorePlan:
         """Return the plan after a tick in one native call (copies)."""

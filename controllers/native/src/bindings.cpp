@@ -11,6 +11,7 @@
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include <array>
 #include <optional>
 
 #include "estimator.hpp"
@@ -606,12 +607,35 @@ NB_MODULE(_native, m) {
            })
       .def("counters",
            [](const ControlStack& self) {
-             // ControlStack.info()'s counters, without the rest of state() (read at every env step).
-             return nb::make_tuple(self.tick_index, self.applied_solve_tick, self.last_mpc_status,
-                                   self.last_mpc_iterations, self.mpc_solves, self.mpc_failures,
-                                   self.last_mpc_solve_time, self.last_wbc_status, self.last_wbc_iterations,
-                                   self.wbc_failures, self.commands_clipped, self.footstep_fallbacks,
-                                   self.footstep_offset_sum, self.footstep_offset_count);
+             // ControlStack.info()'s counters as a dict, without the rest of state() (read at every
+             // env step); its keys made once.
+             static const std::array<nb::handle, 14> keys = [] {
+               const char* names[] = {"tick_index",    "applied_solve_tick", "mpc_status",       "mpc_iterations",
+                                      "mpc_solves",    "mpc_failures",       "mpc_solve_time",   "wbc_status",
+                                      "wbc_iterations", "wbc_failures",      "commands_clipped", "footstep_fallbacks",
+                                      "footstep_offset_sum", "footstep_offset_count"};
+               std::array<nb::handle, 14> out;
+               for (std::size_t i = 0; i < out.size(); ++i) {
+                 out[i] = PyUnicode_InternFromString(names[i]);  // kept for the process's lifetime
+               }
+               return out;
+             }();
+             nb::dict d;
+             d[keys[0]] = self.tick_index;
+             d[keys[1]] = self.applied_solve_tick;
+             d[keys[2]] = self.last_mpc_status;
+             d[keys[3]] = self.last_mpc_iterations;
+             d[keys[4]] = self.mpc_solves;
+             d[keys[5]] = self.mpc_failures;
+             d[keys[6]] = self.last_mpc_solve_time;
+             d[keys[7]] = self.last_wbc_status;
+             d[keys[8]] = self.last_wbc_iterations;
+             d[keys[9]] = self.wbc_failures;
+             d[keys[10]] = self.commands_clipped;
+             d[keys[11]] = self.footstep_fallbacks;
+             d[keys[12]] = self.footstep_offset_sum;
+             d[keys[13]] = self.footstep_offset_count;
+             return d;
            })
       .def("state",
            [](const ControlStack& self) {
