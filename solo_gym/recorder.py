@@ -653,7 +653,11 @@ class RerunRecorder(gym.Wrapper):
         self._world_T_o = _GroundPose(0.0, 0.0, 0.0)
         self._ref_pose = _GroundPose(0.0, 0.0, 0.0)  # reference pose without a controller
         self._last_command = np.zeros(3)
-        self._solve_poses: dict[int, tuple[float, float, float]] = {}  # stack tick -> base ground pose before it
+        # The base's ground pose before each of the last SOLVE_SLOTS steps, at the stack tick each began
+        # (a ring: slot ``_solve_slot`` is the last step's).
+        self._solve_ticks = [-1] * SOLVE_SLOTS
+        self._solve_at = [_UNKNOWN_POSE] * SOLVE_SLOTS
+        self._solve_slot = 0
         self._last_status: str | None = None
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
@@ -711,7 +715,7 @@ class RerunRecorder(gym.Wrapper):
         self._world_T_o = pose
         self._ref_pose = pose
         self._last_command = np.asarray(info.get("command", np.zeros(3)), dtype=float)
-        self._solve_poses.clear()
+        self._solve_ticks[:] = [-1] * SOLVE_SLOTS
         self._last_status = None
         self._failures_seen = 0
         self._prev_point = {}
@@ -816,10 +820,9 @@ class RerunRecorder(gym.Wrapper):
         stack = self._base_env.stack
         writer = self._row_writer if stack is self._stack_seen else self._native_writer(stack)
         pose = self._ground_pose_now()
-        solves = self._solve_poses
-        solves[(stack if writer is None else writer).tick_index] = pose
-        if len(solves) > 4:
-            del solves[min(solves)]
+        slot = self._solve_slot = (self._solve_slot + 1) % SOLVE_SLOTS
+        self._solve_ticks[slot] = (stack if writer is None else writer).tick_index
+        self._solve_at[slot] = pose
         rows = self._rows
         i = rows.reserve()
         rows.pre_pose[i] = pose
@@ -904,7 +907,10 @@ class RerunRecorder(gym.Wrapper):
             self._status_log.append((t, f"MPC status: {status}"))
         solve_tick = int(row[_SOLVE_TICK])
         if solve_tick >= 0:
-            rows.solve_pose[i] = self._solve_poses.get(solve_tick, _UNKNOWN_POSE)
+            ticks, slot = self._solve_ticks, self._solve_slot
+            if ticks[slot] != solve_tick:  # (the solve ran at the first tick of this step, the default, or earlier)
+                slot = ticks.index(solve_tick) if solve_tick in ticks else -1
+            rows.solve_pose[i] = _UNKNOWN_POSE if slot < 0 else self._solve_at[slot]
 
     def _touchdown_rows(self, measured: np.ndarray, feet: np.ndarray) -> np.ndarray:
         """Return where each foot last landed at each row (n, 4, 3), NaN before a first landing.
@@ -1586,6 +1592,7 @@ def _plan_row(core, row: np.ndarray, horizon: int) -> str:
 
 
 ROWS_FIRST_CAPACITY = 256  # rows allocated at first (the buffer doubles when full: short runs touch little memory)
+SOLVE_SLOTS = 4  # steps whose start pose is kept for the solves they may have run
 CONTACT_SLOTS = 16  # MuJoCo contacts a row keeps the geoms of (more: only the touching feet are kept)
 
 
