@@ -449,6 +449,29 @@ def test_one_call_env_step_equals_the_per_tick_native_loop(estimator):
     assert_same_trace(fast, per_tick)
 
 
+def test_native_ticks_without_timing_leave_the_block_times_at_zero_and_walk_alike():
+    # The ticks read the clock for the block times only when asked: without, they stay 0 and the
+    # episode is the same (an MPC solve is timed either way, for its latency and mpc_solve_time).
+    traces, tick_times = [], []
+    for timing in (True, False):
+        env = gym.make("solo_gym/Solo12-v0", controller="footsteps", command=command, backend="native", timing=True)
+        env.reset(seed=3)
+        env.unwrapped.stack.core.set_timing(timing)
+        rng = np.random.default_rng(3)
+        trace = []
+        for _ in range(10):
+            obs, reward, _, _, info = env.step(rng.uniform(-1, 1, 8))
+            clocks = ("tick_time", "mpc_solve_time", "physics_time")
+            trace.append((obs, reward, {k: v for k, v in info.items() if k not in clocks}))
+        assert info["mpc_solve_time"] > 0
+        tick_times.append(info["tick_time"])
+        traces.append(trace)
+        env.close()
+    assert_same_trace(*traces)
+    assert tick_times[0]["total"] > 0
+    assert tick_times[1] == dict.fromkeys(tick_times[0], 0.0)
+
+
 @pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
 def test_copied_native_env_continues_exactly(estimator):
     # The plant logs the readings of the one-call ticks, so a copy's rebuilt native stack replays

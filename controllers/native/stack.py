@@ -328,6 +328,10 @@ class NativeTickCore:
     def block_times(self) -> tuple[float, ...]:
         return tuple(self._impl.block_times())
 
+    def set_timing(self, on: bool) -> None:
+        """Read the clock for :meth:`block_times` at each tick (on, the default), or not: they then stay 0."""
+        self._impl.set_timing(bool(on))
+
     def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
         """As :meth:`PythonTickCore.footstep_features`, in one native call."""
         return FootstepFeatures(*self._impl.footstep_features(np.asarray(command, dtype=float)))

@@ -686,6 +686,8 @@ NB_MODULE(_native, m) {
           "command"_a)
       .def("estimate", [](const ControlStack& self) { return estimate_tuple(self.estimator.estimate()); })
       .def("wbc_output", [](const ControlStack& self) { return wbc_output_tuple(self.wbc.output()); })
+      .def("set_timing", &ControlStack::set_timing, "on"_a)
+      .def_prop_ro("timing", &ControlStack::timing)
       .def("block_times",
            [](const ControlStack& self) {
              const BlockTimes& t = self.block_times;

@@ -189,10 +189,12 @@ Vec3 ControlStack::clip_command(const Vec3& command) {
 }
 
 // ------------------------------------------------------------------ tick
+double ControlStack::read_clock() const { return timing_ ? now() : 0.0; }
+
 bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& command, const GroundTruth* truth) {
   const StackConfig& cfg = config_;
   const int n = tick_index;
-  t_begin_ = now();
+  t_begin_ = read_clock();
   const Vec3 v_ref = clip_command(command);
   const int row_tick = n % cfg.mpc_every;
   if (row_tick == 0 && n > 0) {
@@ -201,7 +203,7 @@ bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& comman
   const Contacts contacts = gait.contacts_now();
   const EstimatedState& est = estimator.update(measurement, contacts, truth);
   filter_mpc_input(est, v_ref);
-  const double t1 = now();
+  const double t1 = read_clock();
 
   // Feet: touchdown targets (heuristic + residual), then the swing trajectories in o.
   Eigen::Vector4d elapsed, duration;
@@ -238,7 +240,7 @@ bool ControlStack::tick_begin(const Measurement& measurement, const Vec3& comman
     }
   }
   swing.update(in_swing, elapsed, duration, targets_o, cfg.tick);
-  t_swing_done_ = now();
+  t_swing_done_ = read_clock();
   block_times.estimator = t1 - t_begin_;
   block_times.planner_swing = t_swing_done_ - t1;
 
@@ -261,7 +263,7 @@ const WBCOutput& ControlStack::tick_end() {
   }
   release_solutions(n);
   const Vec12 f_mpc = forces_now(n, contacts_);
-  const double t3 = now();
+  const double t3 = read_clock();
 
   // Desired feet in h from the swing state in o (ControlStack._feet_in_h).
   const Rot2 rot(odom_yaw);
@@ -292,7 +294,7 @@ const WBCOutput& ControlStack::tick_end() {
   odom_xy[1] += dy * cfg.tick;
   odom_yaw += v_ref_[2] * cfg.tick;
   tick_index = n + 1;
-  const double t4 = now();
+  const double t4 = read_clock();
   // The MPC block runs from the end of the swing update (an MPC solve in Python included).
   block_times.mpc = t3 - t_swing_done_;
   block_times.ik = out.ik_time;

@@ -175,6 +175,13 @@ class ControlStack {
   int last_wbc_iterations = 0;
   Vec3 last_clipped_command;  // the command of the first clip (for the Python warning)
   BlockTimes block_times;
+  // Whether the ticks read the clock for block_times (else they stay 0; an MPC solve is timed
+  // either way, for its latency and mpc_solve_time).
+  void set_timing(bool on) {
+    timing_ = on;
+    wbc.timing = on;
+  }
+  bool timing() const { return timing_; }
 
   Gait gait;
   FootstepPlanner planner;
@@ -212,6 +219,8 @@ class ControlStack {
   int row_tick_ = 0;
   double t_begin_ = 0.0, t_swing_done_ = 0.0;
   bool in_tick_ = false;
+  bool timing_ = true;
+  double read_clock() const;  // now() when timing, else 0
   LinearMPC* mpc_ = nullptr;
   ddp::NonlinearMPC* ddp_mpc_ = nullptr;
   ddp::NonlinearMPC* expert_ = nullptr;

@@ -255,7 +255,7 @@ const WBCOutput& WholeBodyController::compute(const Vec3& base_rpy, const Vec3& 
                                               const Feet3& feet_pos_h, const Feet3& feet_vel_h,
                                               const Feet3& feet_acc_h, const Vec3& base_vel_ref,
                                               const Vec12& f_mpc) {
-  const double t_start = now();
+  const double t_start = timing ? now() : 0.0;
   const WBCConfig& cfg = config_;
 
   // ---- IK (eq. 1-5) on the commanded state, base from the estimate.
@@ -293,7 +293,7 @@ const WBCOutput& WholeBodyController::compute(const Vec3& base_rpy, const Vec3& 
   gram.diagonal().array() += cfg.damping;
   const Eigen::Matrix<double, NV, 3> sol = J_.transpose() * spd_solve(gram, rhs, "damped pseudo-inverse of the IK");
   const VecV qdd_ik = sol.col(2);
-  const double t_ik = now();
+  const double t_ik = timing ? now() : 0.0;
 
   // ---- Compensation (eq. 9) and QP (eq. 6-8), dynamics at the commanded state.
   const MatV& mass = data_.mass_matrix();
@@ -328,7 +328,7 @@ const WBCOutput& WholeBodyController::compute(const Vec3& base_rpy, const Vec3& 
   }
   q_.tail<N_JOINTS>() += sol.col(0).tail<N_JOINTS>();
   v_.tail<N_JOINTS>() = sol.col(1).tail<N_JOINTS>();
-  const double t_end = now();
+  const double t_end = timing ? now() : 0.0;
   out_.q_des = q_.tail<N_JOINTS>();
   out_.v_des = v_.tail<N_JOINTS>();
   out_.f_qp = f_total;

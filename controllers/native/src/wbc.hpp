@@ -74,6 +74,8 @@ class WholeBodyController {
   Vec12 q_cmd() const { return q_.tail<N_JOINTS>(); }
   Vec12 v_cmd() const { return v_.tail<N_JOINTS>(); }
   int n_qp_failures = 0;
+  // Whether compute() reads the clock for the output's ik_time and qp_time (else they are 0).
+  bool timing = true;
   const WBCConfig& config() const { return config_; }
   const WBCOutput& output() const { return out_; }
 
