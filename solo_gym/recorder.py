@@ -1023,20 +1023,18 @@ class RerunRecorder(gym.Wrapper):
         heuristic = world_from_o.transform(plan.heuristic_o)
         send(
             FOOTHOLDS_HEURISTIC,
-            rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=per_foot).partition(fours),
+            _columns(rr.Points3D, fours, positions=heuristic.reshape(-1, 3), class_ids=per_foot),
         )
         if self._optimised:
             optimised = world_from_o.transform(plan.optimised_o)
             valid = plan.optimised_valid
             send(
                 FOOTHOLDS_OPTIMISED,
-                rr.Points3D.columns(positions=optimised[valid], class_ids=per_foot[valid.ravel()]).partition(
-                    valid.sum(axis=1).tolist()
-                ),
+                _columns(rr.Points3D, valid.sum(axis=1), positions=optimised[valid], class_ids=per_foot[valid.ravel()]),
             )
         feet_o = plan.feet_o  # (n, 4, 3)
         feet = world_from_o.transform(feet_o[:, :, :2], feet_o[:, :, 2])
-        send(FEET_DESIRED, rr.Points3D.columns(positions=feet.reshape(-1, 3), class_ids=per_foot).partition(fours))
+        send(FEET_DESIRED, _columns(rr.Points3D, fours, positions=feet.reshape(-1, 3), class_ids=per_foot))
         prev = self._prev_point.get("feet")
         trail = np.empty((n, N_LEGS, 2, 3))
         trail[:, :, 1] = feet
@@ -1058,9 +1056,12 @@ class RerunRecorder(gym.Wrapper):
             vectors = h.rotate(forces.reshape(n, N_LEGS, 3)) * FORCE_SCALE
             send(
                 path,
-                rr.Arrows3D.columns(
-                    origins=(contact_pts + sign * side).reshape(-1, 3), vectors=vectors.reshape(-1, 3)
-                ).partition(fours),
+                _columns(
+                    rr.Arrows3D,
+                    fours,
+                    origins=(contact_pts + sign * side).reshape(-1, 3),
+                    vectors=vectors.reshape(-1, 3),
+                ),
             )
 
         # The applied MPC solution, from its frame (h on the floor at the solve) to the world.
@@ -1085,7 +1086,7 @@ class RerunRecorder(gym.Wrapper):
             world = frame.select(row).transform(points[..., :2], points[..., 2]).reshape(-1, 3)
             lengths = np.zeros(n, dtype=int)
             lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(com))
-            send(FOOTHOLDS_MPC, rr.Points3D.columns(positions=world, class_ids=foot).partition(lengths.tolist()))
+            send(FOOTHOLDS_MPC, _columns(rr.Points3D, lengths, positions=world, class_ids=foot))
         else:  # an empty row per step (as with rows to draw): the same rows whatever the batch
             send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=np.empty((0, 2, 3))).partition([0] * n))
             send(FOOTHOLDS_MPC, _no_points(n))
@@ -1133,17 +1134,17 @@ class RerunRecorder(gym.Wrapper):
         vectors = np.zeros((k, N_LEGS, 3))
         vectors[..., :2] = pose.rotate(residual_h)
         feet = np.tile(np.arange(N_LEGS), k)
-        send(FOOTHOLDS_BASE, rr.Points3D.columns(positions=heuristic.reshape(-1, 3), class_ids=feet).partition(lengths))
+        send(FOOTHOLDS_BASE, _columns(rr.Points3D, lengths, positions=heuristic.reshape(-1, 3), class_ids=feet))
         send(
             FOOTHOLDS_RESIDUAL,
-            rr.Arrows3D.columns(origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3)).partition(lengths),
+            _columns(rr.Arrows3D, lengths, origins=heuristic.reshape(-1, 3), vectors=vectors.reshape(-1, 3)),
         )
         touchdowns = self._touchdown_rows(measured, rows.feet[:n])  # (n, 4, 3), NaN before a foot's first landing
         landed = ~np.isnan(touchdowns[..., 0])
         foot = np.nonzero(landed)[1]
         send(
             FOOTHOLDS_TOUCHDOWN,
-            rr.Points3D.columns(positions=touchdowns[landed], class_ids=foot).partition(landed.sum(axis=1).tolist()),
+            _columns(rr.Points3D, landed.sum(axis=1), positions=touchdowns[landed], class_ids=foot),
         )
         if self._has_map:
             self._flush_field(send, n, has, pose, heuristic_h + residual_h)
@@ -1200,9 +1201,9 @@ class RerunRecorder(gym.Wrapper):
         after = picked.transform(projected_h[mapped]).reshape(-1, 3)
         feet = np.tile(np.arange(N_LEGS), int(mapped.sum()))
         counts = lengths.tolist()
-        send(FIELD_HEURISTIC, rr.Points3D.columns(positions=before, class_ids=feet).partition(counts))
-        send(FIELD_PROJECTED, rr.Points3D.columns(positions=after, class_ids=feet).partition(counts))
-        send(FIELD_PROJECTION, rr.Arrows3D.columns(origins=before, vectors=after - before).partition(counts))
+        send(FIELD_HEURISTIC, _columns(rr.Points3D, counts, positions=before, class_ids=feet))
+        send(FIELD_PROJECTED, _columns(rr.Points3D, counts, positions=after, class_ids=feet))
+        send(FIELD_PROJECTION, _columns(rr.Arrows3D, counts, origins=before, vectors=after - before))
 
 
 @functools.lru_cache(maxsize=16)
@@ -1512,9 +1513,46 @@ def _scalars(values: np.ndarray) -> list[Any]:
     return [rr.ComponentColumn(_scalars_descriptor(), _ArrowBatch(values), offsets=offsets)]
 
 
+@functools.cache
+def _column_spec(archetype: Any, fields: tuple[str, ...]) -> tuple[tuple[str, Any, Any, Any], ...]:
+    """Return (field, descriptor, numpy dtype, Arrow type) of the columns ``archetype.columns`` builds of ``fields``.
+
+    In the archetype's order; the Arrow type is that of a fixed-size list (a point, a vector), None for plain values.
+    """
+    import pyarrow as pa
+
+    samples = {"positions": np.zeros((1, 3)), "origins": np.zeros((1, 3)), "vectors": np.zeros((1, 3))}
+    columns = archetype.columns(**{field: samples.get(field, np.zeros(1, dtype=int)) for field in fields})
+    by_name = {f"{archetype.__name__}:{field}": field for field in fields}
+    spec = []
+    for column in columns:
+        descriptor = column.component_descriptor()
+        value_type = column.as_arrow_array().type.value_type
+        if isinstance(value_type, pa.FixedSizeListType):
+            spec.append(
+                (by_name[descriptor.component], descriptor, value_type.value_type.to_pandas_dtype(), value_type)
+            )
+        else:
+            spec.append((by_name[descriptor.component], descriptor, value_type.to_pandas_dtype(), None))
+    return tuple(spec)
+
+
+def _columns(archetype: Any, lengths: Sequence[int] | np.ndarray, **fields: np.ndarray) -> list[Any]:
+    """Return what ``archetype.columns(**fields).partition(lengths)`` does (Points3D, Arrows3D: points, vectors, ids).
+
+    Without the archetype's conversions and checks at every call; the values are copied (Rerun reads them later).
+    """
+    offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    return [
+        rr.ComponentColumn(descriptor, _ArrowBatch(np.array(fields[field], dtype=dtype), arrow_type), offsets=offsets)
+        for field, descriptor, dtype, arrow_type in _column_spec(archetype, tuple(sorted(fields)))
+    ]
+
+
 def _no_points(n: int) -> Any:
     """Return Points3D columns of ``n`` empty rows."""
-    return rr.Points3D.columns(positions=np.empty((0, 3)), class_ids=np.empty(0, dtype=int)).partition([0] * n)
+    return _columns(rr.Points3D, np.zeros(n, dtype=int), positions=np.empty((0, 3)), class_ids=np.empty(0, dtype=int))
 
 
 _UNKNOWN_POSE = (math.nan, math.nan, math.nan)
