@@ -49,6 +49,9 @@ from controllers.wbc import WholeBodyController
 
 logger = logging.getLogger(__name__)
 
+# The timed blocks of a tick, in the order of TickCore.block_times (``info["tick_time"]``'s keys).
+BLOCK_NAMES = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
+
 
 class _Pending(NamedTuple):
     """A finished solve waiting for its latency to elapse."""
@@ -186,6 +189,7 @@ class TickCore(Protocol):
     def plan(self) -> CorePlan: ...
     def footstep_features(self, command: np.ndarray) -> FootstepFeatures: ...
     def block_times(self) -> tuple[float, ...]: ...
+    def set_timing(self, on: bool) -> None: ...
 
 
 def foothold_regions_array(regions) -> tuple[np.ndarray, ...] | None:
@@ -313,9 +317,10 @@ class ControlStack:
 
     def set_footstep_residual(self, residual_xy: np.ndarray) -> None:
         """Offset the heuristic touchdown targets by residual_xy (4, 2), metres (base frame)."""
-        residual_xy = np.asarray(residual_xy, dtype=float)
-        if residual_xy.shape != (N_LEGS, 2):
-            raise ValueError(f"footstep residual must have shape (4, 2), got {residual_xy.shape}")
+        if not (type(residual_xy) is np.ndarray and residual_xy.shape == (N_LEGS, 2)):  # else checked
+            residual_xy = np.asarray(residual_xy, dtype=float)
+            if residual_xy.shape != (N_LEGS, 2):
+                raise ValueError(f"footstep residual must have shape (4, 2), got {residual_xy.shape}")
         self._residual[:] = residual_xy
         self.core.set_footstep_residual(self._residual)
 
@@ -529,9 +534,16 @@ class ControlStack:
         return (plan.heuristic_targets_o - plan.odom_xy) @ rot2(plan.odom_yaw)
 
     def block_times(self) -> dict[str, float]:
-        """Return the wall-clock seconds of each block in the last tick (not deterministic)."""
-        names = ("estimator", "planner_swing", "mpc", "ik", "qp", "total")
-        return dict(zip(names, self.core.block_times(), strict=True))
+        """Return the wall-clock seconds of each block in the last tick (not deterministic; 0 with timing off)."""
+        return dict(zip(BLOCK_NAMES, self.core.block_times(), strict=True))
+
+    def set_timing(self, on: bool) -> None:
+        """Time the blocks of every tick (on, the default) or not (the native core then reads no clock per tick).
+
+        Off, :meth:`block_times` gives zeros on the native backend; the MPC solves are timed either
+        way (their latency and ``mpc_solve_time``).
+        """
+        self.core.set_timing(on)
 
     def info(self, solve_time: bool = False) -> dict:
         """Return the deterministic solver statistics of the episode so far.
@@ -963,6 +975,9 @@ class PythonTickCore:
     def block_times(self) -> tuple[float, ...]:
         """Wall-clock seconds of estimator, planner_swing, mpc, ik, qp and total in the last tick."""
         return self._block_times
+
+    def set_timing(self, on: bool) -> None:
+        """Accepted for the tick cores' interface: the Python blocks are always timed (a small part of their work)."""
 
     def footstep_features(self, command: np.ndarray) -> FootstepFeatures:
         """Return what a footstep policy may observe before the next tick (estimates, plan, command)."""

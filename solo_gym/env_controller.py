@@ -70,7 +70,7 @@ class ControllerEnv(Solo12Env):
             raise ValueError(
                 f"control_period must be a multiple of the control tick {cfg.tick} s, got {self.control_period!r}"
             )
-        self.stack = _make_stack(self.controller, cfg, backend)
+        self.stack = self._make_stack(backend)
         self.backend = self.stack.backend  # resolved once: a copy keeps it whatever its process's default
         self.substeps_per_tick = int(round(cfg.tick / physics_dt))
         self._stack_log = StackInputLog(cfg.estimator.ground_truth)
@@ -192,17 +192,18 @@ class ControllerEnv(Solo12Env):
         """Return the operator's correction (3,) of the command from the true base pose (solo_gym.steering)."""
         return steer_correction(self.steer, float(self.physics.qpos_view[1]), self._yaw())
 
+    def _make_stack(self, backend: str | None):
+        """Build the control stack on ``backend`` (None: native when built), its blocks timed with ``timing``."""
+        from controllers.robot import RobotModel
+        from controllers.stack import ControlStack
+
+        stack = ControlStack(RobotModel.load(), self.controller, self._stack_config, backend=backend)
+        stack.set_timing(self.timing)  # tick_time is only reported with timing
+        return stack
+
     # --- pickling: the stack is rebuilt and replayed through the episode's logged inputs ---
     def __setstate__(self, state: dict[str, Any]) -> None:
         super().__setstate__(state)
-        self.stack = _make_stack(self.controller, self._stack_config, self.backend)
+        self.stack = self._make_stack(self.backend)
         if self.command is not None:  # an episode is under way: bring the new stack to its state
             self._stack_log.replay(self.stack)
-
-
-def _make_stack(variant: str, config: StackConfig, backend: str | None = None):
-    """Build the control stack on ``backend`` (None: native when built)."""
-    from controllers.robot import RobotModel
-    from controllers.stack import ControlStack
-
-    return ControlStack(RobotModel.load(), variant, config, backend=backend)
