@@ -20,6 +20,11 @@ sensors, PD, MuJoCo and the Python around them). "RTF ceiling" is the real-time 
 else cost nothing. Figures are medians / percentiles of wall-clock times on this machine:
 compare ratios from one run, not absolutes.
 
+"glue share" is the step beyond its work ceiling; "in Python" is the part of it spent in Python
+around the step's one native call (the rest is native: MuJoCo's steps run slower beside the
+stack, whose work evicts their caches, than alone; ticks above the median tick; the plant's own
+work), and "Python (us/step)" that time per step.
+
 ``--field`` adds the stepping stones with the foothold map (native backend, steered walk): the
 map's per-period work inside the step (the env's source of the tops near the robot, the stack
 taking and logging them; :func:`field_map_share`) per step and as a share of the step's wall clock.
@@ -44,6 +49,7 @@ import argparse
 import contextlib
 import functools
 import json
+import math
 import os
 import sys
 import time
@@ -125,9 +131,10 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         stack = env.unwrapped.stack
         stack.mpc = LinearMPC(stack.config.mpc, stack.mpc.mass, stack.mpc.inertia_body)
     env.reset(seed=0)
+    native_cpu = _time_native_calls(env.unwrapped.stack.core)
     ticks_per_step = env.unwrapped.ticks_per_step
     ticks = {b: [] for b in BLOCKS}
-    solves, iterations, env_tick, step_walls, step_cpus, vx_errors = [], [], [], [], [], []
+    solves, iterations, env_tick, step_walls, step_cpus, vx_errors, python_cpus = [], [], [], [], [], [], []
     physics = env.unwrapped.physics
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
     states = []  # each step's start state: its bare mj_steps are timed from it after the episode
@@ -143,6 +150,9 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         _, _, terminated, truncated, info = env.step(np.zeros(8))
         step_wall = time.perf_counter() - step_start
         step_cpus.append(time.thread_time() - step_cpu)
+        python_cpus.append(step_cpus[-1] - sum(native_cpu) if native_cpu is not None else math.nan)
+        if native_cpu is not None:
+            native_cpu.clear()
         for b in BLOCKS:
             ticks[b].append(info["tick_time"][b])  # the last tick of the step (not an MPC tick)
         solves.append(info["mpc_solve_time"])
@@ -165,6 +175,7 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         "solve": np.array(solves),
         "step_wall": np.array(step_walls),
         "step_cpu": np.array(step_cpus),
+        "python_cpu": np.array(python_cpus),
         "bare_walk": bare_walk,
         "iterations": np.array(iterations),
         "vx_rmse": float(np.sqrt(np.mean(np.square(vx_errors)))),
@@ -172,6 +183,27 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
         "ticks_per_step": ticks_per_step,
         "substeps_per_tick": env.unwrapped.substeps_per_tick,
     }
+
+
+def _time_native_calls(core) -> list[float] | None:
+    """Time the core's one native call per env step (thread CPU s, appended to the list returned); None: no such call.
+
+    The rest of a step's time is the Python around it: the glue the native seam leaves in Python.
+    """
+    if not getattr(core, "solves_mpc", False):
+        return None
+    calls: list[float] = []
+    run = core.run_plant_ticks
+
+    def timed(*args, **kwargs):
+        start = time.thread_time()
+        try:
+            return run(*args, **kwargs)
+        finally:
+            calls.append(time.thread_time() - start)
+
+    core.run_plant_ticks = timed
+    return calls
 
 
 class _CpuClock(gym.Wrapper):
@@ -502,7 +534,7 @@ def run(args: argparse.Namespace, backends: list[str]) -> dict:
             for b in backends:
                 bare_now = bare_step_time(2000, time.thread_time)  # the machine's speed at this episode
                 r = run_variant(variant, b, args.duration)
-                ratios[b].append((*ceiling_ratios(r, r["bare_walk"]), ceiling_ratios(r, bare_now)[0]))
+                ratios[b].append((*ceiling_ratios(r, r["bare_walk"]), ceiling_ratios(r, bare_now)[0], python_share(r)))
                 if b not in results or r["wall"] < results[b]["wall"]:
                     results[b] = r
         first = next(iter(results.values()))
@@ -546,6 +578,10 @@ def run(args: argparse.Namespace, backends: list[str]) -> dict:
             + "".join(f"  {min(v[0] for v in ratios[b]):>9.3f}{max(v[0] for v in ratios[b]):>9.3f}" for b in backends)
         )
         print(f"  {'glue share':<16}" + "".join(f"  {1 - median[b][0]:>17.1%} " for b in backends))
+        # Of it, the Python around the step's native call (the rest is native: mj_step slower
+        # beside the stack than alone, ticks above the median tick, the plant's own work).
+        print(f"  {'  in Python':<16}" + "".join(f"  {median[b][3]:>17.1%} " for b in backends))
+        print(_row("Python (us/step)", results, lambda r: r["python_cpu"], 1e6))
         print(f"  {'ratio, mean solve':<16}" + "".join(f"  {median[b][1]:>18.3f}" for b in backends))
         # With the standing robot's mj_step as the bare physics (the ceiling before the episode's own).
         print(f"  {'ratio, standing':<16}" + "".join(f"  {median[b][2]:>18.3f}" for b in backends))
@@ -555,6 +591,7 @@ def run(args: argparse.Namespace, backends: list[str]) -> dict:
                 "ratio_to_ceiling": float(median[b][0]),
                 "ratio_mean_solve": float(median[b][1]),
                 "ratio_standing": float(median[b][2]),
+                "python_share": float(median[b][3]),
                 "work_ceiling_rtf": r["ticks_per_step"] * StackConfig().tick / work[b],
                 "mpc_solve_median_s": float(np.median(r["solve"])),
                 "termination": r["termination"],
@@ -588,6 +625,17 @@ def ceiling_ratios(r: dict, bare: float) -> tuple[float, float]:
         solve = float(stat(r["solve"]))
         out.append(_work_per_step(r, bare, stat) / (rest + solve))
     return out[0], out[1]
+
+
+def python_share(r: dict) -> float:
+    """Return the share of an episode's env step spent in Python around its native call (NaN: no one-call step).
+
+    As :func:`ceiling_ratios`' step time: per-step medians in thread CPU time.
+    """
+    if np.isnan(r["python_cpu"]).all():
+        return math.nan
+    step = float(np.median(r["step_cpu"] - r["solve"])) + float(np.median(r["solve"]))
+    return float(np.median(r["python_cpu"])) / step
 
 
 def _work_per_step(r: dict, bare: float, solve_stat=np.median) -> float:

@@ -678,6 +678,8 @@ def test_bench_stack_script_smoke():
     # The same episode on both backends: the same outcome, the tracking to the closed loop's rounding.
     python, native = episodes["python"], episodes["native"]
     assert math.isclose(native["vx_rmse"], python["vx_rmse"], rel_tol=1e-3, abs_tol=1e-6)
+    # The Python around the native step: a part of the step (none on the Python backend, no one call).
+    assert 0 < native["python_share"] < 1 and math.isnan(python["python_share"])
     for backend in ("python", "native"):
         rates = figures["rl"][backend]
         assert {"one env", "lockstep bound"} <= set(rates), backend
