@@ -982,13 +982,16 @@ class RerunRecorder(gym.Wrapper):
             height = base[:, 2] if height_ref is None else np.column_stack([base[:, 2], height_ref])
             send(PLOT_HEIGHT, _scalars(height))
         send(PLOT_TORQUE, _scalars(rows.torque[:n]))
-        send(TRAJ_BASE, rr.LineStrips3D.columns(strips=_strips(self._path_segments(base[:, :2], "base"))))
+        ones = np.ones(n, dtype=int)  # one path segment per row
+        send(TRAJ_BASE, _columns(rr.LineStrips3D, ones, strips=_strips(self._path_segments(base[:, :2], "base"))))
 
         if not self._has_stack:
             ref = rows.ref_pose[:n]
-            send(TRAJ_REFERENCE, rr.LineStrips3D.columns(strips=_strips(self._path_segments(ref[:, :2], "ref"))))
+            send(
+                TRAJ_REFERENCE, _columns(rr.LineStrips3D, ones, strips=_strips(self._path_segments(ref[:, :2], "ref")))
+            )
         else:
-            self._flush_plan(send, n, base_pose)
+            self._flush_plan(send, n, base_pose, ones)
         self._clear_buffers()
 
     def _send_shared_reference(self, times: np.ndarray, command: np.ndarray, height_ref: np.ndarray | None) -> None:
@@ -1007,14 +1010,14 @@ class RerunRecorder(gym.Wrapper):
                 entity(REFERENCE_ROOT, PLOT_HEIGHT), indexes=index, columns=_scalars(height_ref[new])
             )
 
-    def _flush_plan(self, send, n: int, h: _Poses) -> None:
+    def _flush_plan(self, send, n: int, h: _Poses, ones: np.ndarray) -> None:
         """Send the stack's plan of the buffered rows (frames: module docstring)."""
         rows = self._rows
         plan = rows.columns(n, "plan")
         odom = _Poses(plan.odom[:, 0], plan.odom[:, 1], plan.odom[:, 2])
         send(
             TRAJ_REFERENCE,
-            rr.LineStrips3D.columns(strips=_strips(self._path_segments(self._world_T_o.apply(odom), "ref"))),
+            _columns(rr.LineStrips3D, ones, strips=_strips(self._path_segments(self._world_T_o.apply(odom), "ref"))),
         )
         world_from_o = h.compose(odom.inverse())  # o → h through the odometry pose, then h → world
         per_foot = np.tile(np.arange(N_LEGS), n)
@@ -1043,7 +1046,7 @@ class RerunRecorder(gym.Wrapper):
         self._prev_point["feet"] = feet[-1]
         send(
             FEET_TRAIL,
-            rr.LineStrips3D.columns(strips=_strips(trail.reshape(-1, 2, 3)), class_ids=per_foot).partition(fours),
+            _columns(rr.LineStrips3D, fours, strips=_strips(trail.reshape(-1, 2, 3)), class_ids=per_foot),
         )
 
         # Forces at the feet' contact points, the two sets side by side along the base x axis.
@@ -1074,9 +1077,7 @@ class RerunRecorder(gym.Wrapper):
             frame.x[known], frame.y[known], frame.yaw[known] = exact[known].T
             com = plan.predicted[has]  # (k, N, 3)
             prediction = frame.transform(com[:, :, :2], com[:, :, 2])
-            send(
-                MPC_PREDICTION, rr.LineStrips3D.columns(strips=_strips(prediction)).partition(has.astype(int).tolist())
-            )
+            send(MPC_PREDICTION, _columns(rr.LineStrips3D, has.astype(int), strips=_strips(prediction)))
             footholds = plan.solution_footholds[has]  # (k, N, 4, 3)
             differs = footholds[:, 1:] != footholds[:, :-1]
             changed = np.ones(footholds.shape[:3], dtype=bool)
@@ -1088,7 +1089,7 @@ class RerunRecorder(gym.Wrapper):
             lengths[np.flatnonzero(has)] = np.bincount(row, minlength=len(com))
             send(FOOTHOLDS_MPC, _columns(rr.Points3D, lengths, positions=world, class_ids=foot))
         else:  # an empty row per step (as with rows to draw): the same rows whatever the batch
-            send(MPC_PREDICTION, rr.LineStrips3D.columns(strips=np.empty((0, 2, 3))).partition([0] * n))
+            send(MPC_PREDICTION, _columns(rr.LineStrips3D, np.zeros(n, dtype=int), strips=_strips(np.empty((0, 2, 3)))))
             send(FOOTHOLDS_MPC, _no_points(n))
 
         measured = rows.measured(n, self._foot_geoms)
@@ -1468,7 +1469,7 @@ def _strips(points: np.ndarray) -> Any:
 
 
 class _ArrowBatch:
-    """Values (n, ...) as a component's Arrow array: fixed-size float lists (``arrow_type``) or plain values.
+    """Values (n, ...) as a component's Arrow array: fixed-size float lists (``arrow_type``), plain values, or Arrow.
 
     What ``rr.ComponentColumn`` partitions: the columns an archetype's ``columns()`` builds, without
     the archetype's conversions and checks at every call (a flush sends some forty columns). Arrow
@@ -1484,6 +1485,8 @@ class _ArrowBatch:
     def as_arrow_array(self) -> Any:
         import pyarrow as pa
 
+        if isinstance(self._values, pa.Array):
+            return self._values
         flat = pa.array(self._values.reshape(-1))
         return flat if self._type is None else pa.FixedSizeListArray.from_arrays(flat, type=self._type)
 
@@ -1522,6 +1525,7 @@ def _column_spec(archetype: Any, fields: tuple[str, ...]) -> tuple[tuple[str, An
     import pyarrow as pa
 
     samples = {"positions": np.zeros((1, 3)), "origins": np.zeros((1, 3)), "vectors": np.zeros((1, 3))}
+    samples["strips"] = np.zeros((1, 2, 3))
     columns = archetype.columns(**{field: samples.get(field, np.zeros(1, dtype=int)) for field in fields})
     by_name = {f"{archetype.__name__}:{field}": field for field in fields}
     spec = []
@@ -1532,20 +1536,29 @@ def _column_spec(archetype: Any, fields: tuple[str, ...]) -> tuple[tuple[str, An
             spec.append(
                 (by_name[descriptor.component], descriptor, value_type.value_type.to_pandas_dtype(), value_type)
             )
+        elif pa.types.is_list(value_type):  # line strips: handed over as Rerun's Arrow array (_strips)
+            spec.append((by_name[descriptor.component], descriptor, None, None))
         else:
             spec.append((by_name[descriptor.component], descriptor, value_type.to_pandas_dtype(), None))
     return tuple(spec)
 
 
 def _columns(archetype: Any, lengths: Sequence[int] | np.ndarray, **fields: np.ndarray) -> list[Any]:
-    """Return what ``archetype.columns(**fields).partition(lengths)`` does (Points3D, Arrows3D: points, vectors, ids).
+    """Return what ``archetype.columns(**fields).partition(lengths)`` does (Points3D, Arrows3D, LineStrips3D).
 
-    Without the archetype's conversions and checks at every call; the values are copied (Rerun reads them later).
+    Without the archetype's conversions and checks at every call: points, vectors and class ids
+    as arrays (copied: Rerun reads them later), line strips as :func:`_strips` builds them.
     """
     offsets = np.zeros(len(lengths) + 1, dtype=np.int32)
     np.cumsum(lengths, out=offsets[1:])
     return [
-        rr.ComponentColumn(descriptor, _ArrowBatch(np.array(fields[field], dtype=dtype), arrow_type), offsets=offsets)
+        rr.ComponentColumn(
+            descriptor,
+            _ArrowBatch(fields[field])
+            if dtype is None
+            else _ArrowBatch(np.array(fields[field], dtype=dtype), arrow_type),
+            offsets=offsets,
+        )
         for field, descriptor, dtype, arrow_type in _column_spec(archetype, tuple(sorted(fields)))
     ]
 
