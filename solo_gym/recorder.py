@@ -1075,10 +1075,11 @@ class RerunRecorder(gym.Wrapper):
             exact = rows.solve_pose[:n][has]  # the base's ground pose before the step that ran the solve
             known = ~np.isnan(exact[:, 0])
             frame.x[known], frame.y[known], frame.yaw[known] = exact[known].T
-            com = plan.predicted[has]  # (k, N, 3)
+            solved = _as_slice(has)  # the horizons of the solved rows as views when they follow each other
+            com = plan.predicted[solved]  # (k, N, 3)
             prediction = frame.transform(com[:, :, :2], com[:, :, 2])
             send(MPC_PREDICTION, _columns(rr.LineStrips3D, has.astype(int), strips=_strips(prediction)))
-            footholds = plan.solution_footholds[has]  # (k, N, 4, 3)
+            footholds = plan.solution_footholds[solved]  # (k, N, 4, 3)
             differs = footholds[:, 1:] != footholds[:, :-1]
             changed = np.ones(footholds.shape[:3], dtype=bool)
             changed[:, 1:] = differs[..., 0] | differs[..., 1] | differs[..., 2]  # (an any() over 3 values is slow)
@@ -1561,6 +1562,14 @@ def _columns(archetype: Any, lengths: Sequence[int] | np.ndarray, **fields: np.n
         )
         for field, descriptor, dtype, arrow_type in _column_spec(archetype, tuple(sorted(fields)))
     ]
+
+
+def _as_slice(mask: np.ndarray) -> slice | np.ndarray:
+    """Return the rows ``mask`` (n,) selects as a slice when they follow each other (indexing then copies nothing)."""
+    rows = np.flatnonzero(mask)
+    if rows.size and rows[-1] - rows[0] + 1 == rows.size:
+        return slice(int(rows[0]), int(rows[-1]) + 1)
+    return mask
 
 
 def _no_points(n: int) -> Any:
