@@ -58,15 +58,44 @@ FOOTSTEP_OBS_DIM = FOOTSTEP_OBS_LAYOUT["prev_action"].stop
 OBSERVATIONS = ("default", "footstep")
 
 
+_PHASE = FOOTSTEP_OBS_LAYOUT["gait_phase"]
+_phase_sin_cos: dict[float, np.ndarray] = {}  # gait phase -> (sin, cos) of 2π · phase (a gait has few phases)
+
+
 def footstep_observation(stack, command: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
     """Return the observation (FOOTSTEP_OBS_DIM,) of ``stack`` before its next tick.
 
     ``command``: the reference (vx, vy, wz) for the next step; ``prev_action``: the last
-    residual action (8,).
+    residual action (8,). A native core writes it in one call (the same values as
+    :func:`footstep_observation_from_features`, to the last bit); else it is built from
+    ``stack.footstep_features`` here.
     """
+    prev_action = _residuals(prev_action)
+    write = getattr(getattr(stack, "core", None), "write_footstep_observation", None)
+    if write is None:
+        return footstep_observation_from_features(stack, command, prev_action)
+    out = np.empty(FOOTSTEP_OBS_DIM)
+    phase = write(command, prev_action, out)
+    sin_cos = _phase_sin_cos.get(phase)
+    if sin_cos is None:
+        if len(_phase_sin_cos) >= 4096:  # not a gait's few phases: keep the memo small
+            _phase_sin_cos.clear()
+        # numpy's sin and cos, as footstep_observation_from_features computes them.
+        sin_cos = _phase_sin_cos[phase] = np.array([np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase)])
+    out[_PHASE] = sin_cos
+    return out
+
+
+def _residuals(prev_action) -> np.ndarray:
     prev_action = np.asarray(prev_action, dtype=float)
     if prev_action.shape != (8,):
         raise ValueError(f"prev_action must have shape (8,) (footstep residuals), got {prev_action.shape}")
+    return prev_action
+
+
+def footstep_observation_from_features(stack, command: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+    """:func:`footstep_observation` built from ``stack.footstep_features(command)`` in Python (any core)."""
+    prev_action = _residuals(prev_action)
     f = stack.footstep_features(command)
     shoulders = stack.planner.shoulders_xy
     return np.concatenate(

@@ -336,6 +336,15 @@ class NativeTickCore:
         """As :meth:`PythonTickCore.footstep_features`, in one native call."""
         return FootstepFeatures(*self._impl.footstep_features(np.asarray(command, dtype=float)))
 
+    def write_footstep_observation(self, command: np.ndarray, prev_action: np.ndarray, out: np.ndarray) -> float:
+        """Write :func:`solo_gym.footstep_obs.footstep_observation` from :meth:`footstep_features` into ``out``
+        (FOOTSTEP_OBS_DIM,) float64, in one native call; return the gait phase.
+
+        The gait-phase slots (its sin and cos) are left 0: the caller computes them with numpy
+        (which may differ from the C++ library's in the last bit). ``prev_action``: (8,) floats.
+        """
+        return self._impl.write_footstep_observation(np.asarray(command, dtype=float), prev_action, out)
+
     # A recorder's rows, each written in one native call (controllers/native/src/recorder_row.cpp;
     # the layouts are the recorder's PLAN_COLUMNS and HEURISTIC_COLUMNS, solo_gym/recorder.py).
     def write_plan_row(self, rows: np.ndarray, i: int, horizon: int) -> str:

@@ -684,6 +684,13 @@ NB_MODULE(_native, m) {
                                   f.command, f.gait_phase, ahead, f.time_to_touchdown, f.heuristic_h, f.feet_h);
           },
           "command"_a)
+      .def(
+          "write_footstep_observation",
+          [](const ControlStack& self, const Vec3& command, const Eigen::Matrix<double, 8, 1>& prev_action,
+             nb::ndarray<double, nb::shape<ControlStack::FOOTSTEP_OBS_DIM>, nb::c_contig, nb::device::cpu> out) {
+            return self.write_footstep_observation(command, prev_action.data(), out.data());
+          },
+          "command"_a, "prev_action"_a, "out"_a)
       .def("estimate", [](const ControlStack& self) { return estimate_tuple(self.estimator.estimate()); })
       .def("wbc_output", [](const ControlStack& self) { return wbc_output_tuple(self.wbc.output()); })
       .def("set_timing", &ControlStack::set_timing, "on"_a)

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 #include <memory>
 #include <string>
@@ -711,6 +712,44 @@ FootstepFeatures ControlStack::footstep_features(const Vec3& command) const {
     rot.apply_transpose(swing.pos(i, 0) - odom_xy[0], swing.pos(i, 1) - odom_xy[1], f.feet_h(i, 0), f.feet_h(i, 1));
   }
   return f;
+}
+
+double ControlStack::write_footstep_observation(const Vec3& command, const double* prev_action, double* out) const {
+  constexpr int rows_ahead[] = {0, 4, 8};  // footstep_obs.CONTACT_ROWS_AHEAD
+  const FootstepFeatures f = footstep_features(command);
+  if (static_cast<int>(f.contacts_ahead.size()) <= rows_ahead[2]) {
+    throw ValueError("footstep observation: the contacts of gait rows 0, 4 and 8 ahead need more than 8 rows, the "
+                     "gait has " +
+                     std::to_string(f.contacts_ahead.size()));
+  }
+  const Feet2& shoulders = planner.config().shoulders_xy;
+  double* o = out;
+  const auto put = [&o](const double* values, int n) {
+    o = std::copy(values, values + n, o);
+  };
+  put(f.base_linvel_h.data(), 3);
+  put(f.base_linvel_h_avg.data(), 2);
+  put(f.base_rpy.data(), 2);  // roll, pitch
+  put(f.base_angvel_h.data(), 3);
+  *o++ = f.base_height - config_.base_height_ref;
+  put(f.command.data(), 3);
+  *o++ = 0.0;  // sin(2π phase), cos(2π phase): Python's
+  *o++ = 0.0;
+  for (int k : rows_ahead) {
+    for (int i = 0; i < N_LEGS; ++i) {
+      *o++ = f.contacts_ahead[k][i] ? 1.0 : 0.0;
+    }
+  }
+  put(f.time_to_touchdown.data(), N_LEGS);
+  for (const Feet2* xy : {&f.heuristic_h, &f.feet_h}) {  // (4, 2) row by row, minus the shoulders
+    for (int i = 0; i < N_LEGS; ++i) {
+      for (int c = 0; c < 2; ++c) {
+        *o++ = (*xy)(i, c) - shoulders(i, c);
+      }
+    }
+  }
+  put(prev_action, 8);
+  return f.gait_phase;
 }
 
 }  // namespace solo

@@ -192,6 +192,11 @@ class ControlStack {
   Feet2 touchdown_targets_h() const;
   // ControlStack.footstep_features: estimates, plan and the clipped command before the next tick.
   FootstepFeatures footstep_features(const Vec3& command) const;
+  // solo_gym.footstep_obs.footstep_observation from those features, in FOOTSTEP_OBS_LAYOUT order,
+  // into out[FOOTSTEP_OBS_DIM], but the gait-phase slots (sin, cos), left 0: returns the phase,
+  // whose sin and cos Python computes (numpy's, which may differ from libm's in the last bit).
+  static constexpr int FOOTSTEP_OBS_DIM = 56;
+  double write_footstep_observation(const Vec3& command, const double* prev_action, double* out) const;
 
  private:
   Vec3 clip_command(const Vec3& command);
