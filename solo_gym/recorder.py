@@ -1651,7 +1651,10 @@ def _plan_row(core, row: np.ndarray, horizon: int) -> str:
     return str(counters["mpc_status"])
 
 
-ROWS_FIRST_CAPACITY = 256  # rows allocated at first (the buffer doubles when full: short runs touch little memory)
+# Rows allocated at first, up to a flush's (the buffer doubles when full): zeroed arrays that the
+# system maps as they are written, so the rows a short run never reaches cost no memory, and a
+# long one copies no rows as it fills.
+ROWS_FIRST_CAPACITY = 4096
 SOLVE_SLOTS = 4  # steps whose start pose is kept for the solves they may have run
 CONTACT_SLOTS = 16  # MuJoCo contacts a row keeps the geoms of (more: only the touching feet are kept)
 

@@ -281,8 +281,9 @@ def test_native_rows_equal_the_rows_written_from_the_stack_plan(variant):
     env.close()
 
 
-def test_columns_sent_at_once_hold_what_each_step_sends_alone(tmp_path):
+def test_columns_sent_at_once_hold_what_each_step_sends_alone(tmp_path, monkeypatch):
     """All rows in one columnar send (at close) = a send per step, value for value, and the env's values."""
+    monkeypatch.setattr(rec_mod, "ROWS_FIRST_CAPACITY", 4)  # the one send's buffer grows (doubled) as it fills
     seen = _record_with_state(tmp_path / "once.rrd", flush_every=10 * N_STEPS)
     _record_with_state(tmp_path / "each.rrd", flush_every=1)
     once, each = Recording(tmp_path / "once.rrd"), Recording(tmp_path / "each.rrd")
