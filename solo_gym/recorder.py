@@ -1651,10 +1651,9 @@ def _plan_row(core, row: np.ndarray, horizon: int) -> str:
     return str(counters["mpc_status"])
 
 
-# Rows allocated at first, up to a flush's (the buffer doubles when full): zeroed arrays that the
-# system maps as they are written, so the rows a short run never reaches cost no memory, and a
-# long one copies no rows as it fills.
-ROWS_FIRST_CAPACITY = 4096
+# Rows allocated at first, up to a flush's (the buffer doubles when full, copying the rows): room
+# for a 20 s episode at 50 Hz, without zeroing megabytes for a short one.
+ROWS_FIRST_CAPACITY = 1024
 SOLVE_SLOTS = 4  # steps whose start pose is kept for the solves they may have run
 CONTACT_SLOTS = 16  # MuJoCo contacts a row keeps the geoms of (more: only the touching feet are kept)
 
