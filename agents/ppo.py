@@ -78,6 +78,7 @@ from agents.policy import (
     write_atomically,
 )
 from agents.rewards import REWARD_TERMS, ResidualReward, reward_config
+from solo_gym import interrupts
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, FOOTSTEP_SCALE
 
 logger = logging.getLogger(__name__)
@@ -696,6 +697,17 @@ def _clock_callback(clock: dict):
     return Clock()
 
 
+def _interrupt_callback():
+    """Stop the learning at the next env step after a Ctrl-C that an extension swallowed (solo_gym.interrupts)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopOnInterrupt(BaseCallback):
+        def _on_step(self) -> bool:
+            return not interrupts.interrupted()
+
+    return StopOnInterrupt()
+
+
 def build_model(config: TrainConfig, venv, tensorboard_log: str | None = None):
     """Return a new PPO model for ``venv`` with the footstep actor/critic."""
     _, sb3 = require_rl()
@@ -1083,10 +1095,17 @@ def train(config: TrainConfig, out: str, resume: bool = False, command_line: str
         callbacks.append(_progress_callback(remaining))
     start = time.perf_counter()
     interrupted = False
+    callbacks.append(_interrupt_callback())
     try:
         model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=checkpoint is None)
     except KeyboardInterrupt:  # Ctrl-C / SIGINT: keep what was learnt (the policy of the last update)
         interrupted = True
+    except Exception:
+        if not interrupts.interrupted():  # else a Ctrl-C an extension turned into another error
+            raise
+        interrupted = True
+    interrupted = interrupted or interrupts.interrupted()  # also one an extension swallowed
+    if interrupted:
         logger.warning("interrupted at %d steps: saving the current policy", model.num_timesteps)
     end = time.perf_counter()
     wall = end - start

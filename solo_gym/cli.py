@@ -31,6 +31,7 @@ import time
 from collections.abc import Sequence
 
 from controllers.mpc import BUILTIN_VARIANTS, variant_names
+from solo_gym import interrupts
 from solo_gym.cli_args import (
     EXIT_FAILURE,
     EXIT_USAGE,
@@ -681,7 +682,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"solo-gym {args.command}: error: {err}", file=sys.stderr)
             return EXIT_USAGE
     try:
-        return args.handler(args, args.subparser, argv)
+        with interrupts.watch():  # a Ctrl-C is told from a failure even where an extension mangles it
+            return args.handler(args, args.subparser, argv)
     except CLIError as err:
         print(f"solo-gym {args.command}: error: {err}", file=sys.stderr)
         return err.code

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from controllers.mpc import register, registration
-from solo_gym import rollout
+from solo_gym import interrupts, rollout
 from solo_gym.campaign.plan import PlannedEpisode
 from solo_gym.campaign.store import RESULTS_FILE, load_records, save_error, save_result
 from solo_gym.episodes import EpisodeSpec
@@ -59,7 +59,9 @@ def run_job(payload: dict[str, Any]) -> dict[str, Any]:
             keep_series=payload["keep_series"],
             policy=payload.get("policy"),
         )
-    except Exception:  # one failing episode must not lose the others: recorded, reported, retried
+    except Exception as err:  # one failing episode must not lose the others: recorded, reported, retried
+        if interrupts.interrupted():  # a Ctrl-C an extension turned into another error: stop, as it asked
+            raise KeyboardInterrupt from err
         return {**payload, "error": traceback.format_exc()}
     return {
         **payload,
