@@ -30,7 +30,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
 _STEP, _RESET, _CALL, _CLOSE = "step", "reset", "call", "close"
-# Error kinds of controllers.native.stack.StepPool.run_plant_ticks.
+# Error kinds of controllers.native.stack.StepPool.wait's reports.
 _NO_ERROR, _VALUE_ERROR, _CONTROLLER_ERROR = 0, 1, 2
 
 

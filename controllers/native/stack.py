@@ -384,44 +384,14 @@ class StepPool:
     def threads(self) -> int:
         return self._impl.threads
 
-    @staticmethod
-    def runs(core) -> bool:
-        """Whether ``core`` runs a whole env step in one native call (then it can run here)."""
-        return isinstance(core, NativeTickCore) and core.solves_mpc
-
-    def run_plant_ticks(
-        self, cores: list[NativeTickCore], capsules: list, commands: list[np.ndarray]
-    ) -> list[tuple[int, bool, int, str]]:
-        """Run ``cores[i]``'s ticks against ``capsules[i]``, one per row of ``commands[i]`` (n, 3), for all i.
-
-        Returns one (ticks run, diverged, error kind, message) per core: kind 0 none, 1 ValueError,
-        2 ControllerError, 3 another C++ exception (the ticks before it ran).
-        """
-        commands = [np.ascontiguousarray(c, dtype=float) for c in commands]
-        try:
-            return self._impl.run_ticks([core._impl for core in cores], capsules, commands)
-        finally:
-            for core in cores:
-                core._log_new_events()
-
-    def start(self, cores: list[NativeTickCore], capsules: list, commands: list[np.ndarray]) -> None:
-        """Start :meth:`run_plant_ticks`'s tasks and return at once; :meth:`wait` collects them.
-
-        Meanwhile the caller may run Python, but not touch these cores and plants before
-        :meth:`wait` has returned them.
-        """
-        self._started = list(cores)
-        commands = [np.ascontiguousarray(c, dtype=float) for c in commands]
-        self._impl.start([core._impl for core in self._started], capsules, commands)
-
     def open(self, n: int) -> None:
         """Open a batch of up to ``n`` tasks: :meth:`add` hands each to the threads, :meth:`wait` collects them."""
         self._started = []
         self._impl.open(int(n))
 
     def add(self, core: NativeTickCore, capsule, commands: np.ndarray) -> None:
-        """Add ``core``'s ticks against ``capsule`` (as :meth:`start`'s) to the open batch; the threads start on
-        it at once. Its index in :meth:`wait`'s reports: the number added before."""
+        """Add ``core``'s ticks against ``capsule``, one per row of ``commands`` (n, 3), to the open batch; the
+        threads start on it at once. Its index in :meth:`wait`'s reports: the number added before."""
         self._impl.add(core._impl, capsule, np.ascontiguousarray(commands, dtype=float))
         self._started.append(core)
 

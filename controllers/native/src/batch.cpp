@@ -10,8 +10,7 @@
 // step's cost varies: an MPC period costs more than a plain tick block). Each wait() reports the
 // tasks done since the last one, or when there are none runs one more on the calling thread (the
 // first of the threads) while any is left, so the caller closes finished env steps in Python (and
-// resets ended episodes) between two of its tasks while the other threads run theirs; run_ticks is
-// all of it in one call.
+// resets ended episodes) between two of its tasks while the other threads run theirs.
 // Ctrl-C: OSQP swaps the SIGINT handler in and out around each solve through one static slot,
 // which two concurrent solves corrupt (the last one out can leave OSQP's handler installed for
 // good). The pool saves the handler before a batch and puts it back after, and raises SIGINT
@@ -188,16 +187,6 @@ class StepPool {
     return out;
   }
 
-  // Run every task; return when all are done.
-  void run(std::vector<Task>& tasks) {
-    open(tasks);
-    for (std::size_t i = 0; i < tasks.size(); ++i) {
-      add();
-    }
-    while (!wait().empty()) {
-    }
-  }
-
  private:
   // Take the next ready task and run it, the lock released meanwhile.
   void run_next(std::unique_lock<std::mutex>& lock) {
@@ -279,30 +268,6 @@ void fill_task(std::vector<Task>& tasks, std::size_t k, const nb::object& stack,
   keep.push_back(commands);
 }
 
-void check_sizes(const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
-                 const std::vector<nb::object>& commands) {
-  const std::size_t n = stacks.size();
-  if (plants.size() != n || commands.size() != n) {
-    throw ValueError("run_ticks: expected as many plants and command arrays as stacks, got " + std::to_string(n) +
-                     " stacks, " + std::to_string(plants.size()) + " plants, " + std::to_string(commands.size()) +
-                     " command arrays");
-  }
-}
-
-// The tasks of stacks[i].run_ticks(plants[i], commands[i]), every stack and plant distinct.
-std::vector<Task> make_tasks(const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
-                             const std::vector<nb::object>& commands, std::vector<nb::object>& keep) {
-  check_sizes(stacks, plants, commands);
-  const std::size_t n = stacks.size();
-  std::vector<Task> tasks(n);
-  for (std::size_t i = 0; i < n; ++i) {
-    fill_task(tasks, i, stacks[i], plants[i], commands[i], keep);
-  }
-  return tasks;
-}
-
-nb::tuple task_result(const Task& t) { return nb::make_tuple(t.ticks, t.diverged, t.error, t.message); }
-
 // The pool as Python holds it: the batch opened by open() lives here until wait() ends it.
 struct PyStepPool : StepPool {
   using StepPool::StepPool;
@@ -341,30 +306,6 @@ void bind_batch(nb::module_& m) {
       .def_prop_ro("running", &PyStepPool::running, "Whether a batch opened by open() is not over.")
       .def("close", &PyStepPool::stop,
            "Join the threads once the tasks running are done (the batch's others are not run; again: nothing).")
-      .def(
-          "run_ticks",
-          [](PyStepPool& self, const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
-             const std::vector<nb::object>& commands) {
-            if (self.running()) {
-              throw ValueError("the step pool runs a batch already: wait() until it is over first");
-            }
-            std::vector<nb::object> keep;
-            std::vector<Task> tasks = make_tasks(stacks, plants, commands, keep);
-            {
-              nb::gil_scoped_release release;
-              self.run(tasks);
-            }
-            std::vector<nb::tuple> out;
-            out.reserve(tasks.size());
-            for (const Task& t : tasks) {
-              out.push_back(task_result(t));
-            }
-            return out;
-          },
-          "stacks"_a, "plants"_a, "commands"_a,
-          "Run stacks[i].run_ticks(plants[i], commands[i]) for every i on the pool's threads, the GIL "
-          "released; return one (ticks, diverged, error_kind, message) per stack (error_kind 0: none, "
-          "1: ValueError, 2: ControllerError, 3: another C++ exception).")
       .def("open", &PyStepPool::open_batch, "n"_a,
            "Open a batch of up to n tasks: add() hands each to the threads (they start on it at once), wait() "
            "collects them.")
@@ -372,29 +313,6 @@ void bind_batch(nb::module_& m) {
            "Add stack.run_ticks(plant, commands) to the open batch, task index: the number added before; the "
            "caller goes on with Python (touching none of the batch's stacks and plants) and collects it with "
            "wait().")
-      .def(
-          "start",
-          [](PyStepPool& self, const std::vector<nb::object>& stacks, const std::vector<nb::object>& plants,
-             const std::vector<nb::object>& commands) {
-            check_sizes(stacks, plants, commands);
-            self.open_batch(static_cast<int>(stacks.size()));
-            try {
-              for (std::size_t i = 0; i < stacks.size(); ++i) {
-                self.add_task(stacks[i], plants[i], commands[i]);
-              }
-            } catch (...) {  // the tasks added run to their end before the error goes up
-              {
-                nb::gil_scoped_release release;
-                while (!self.wait().empty()) {
-                }
-              }
-              self.batch.tasks.clear();
-              self.batch.keep.clear();
-              throw;
-            }
-          },
-          "stacks"_a, "plants"_a, "commands"_a,
-          "open() a batch and add() every stacks[i].run_ticks(plants[i], commands[i]); return at once.")
       .def(
           "wait",
           [](PyStepPool& self) {
