@@ -59,7 +59,6 @@ OBSERVATIONS = ("default", "footstep")
 
 
 _PHASE = FOOTSTEP_OBS_LAYOUT["gait_phase"]
-_phase_sin_cos: dict[float, np.ndarray] = {}  # gait phase -> (sin, cos) of 2π · phase (a gait has few phases)
 
 
 def footstep_observation(stack, command: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
@@ -76,13 +75,8 @@ def footstep_observation(stack, command: np.ndarray, prev_action: np.ndarray) ->
         return footstep_observation_from_features(stack, command, prev_action)
     out = np.empty(FOOTSTEP_OBS_DIM)
     phase = write(command, prev_action, out)
-    sin_cos = _phase_sin_cos.get(phase)
-    if sin_cos is None:
-        if len(_phase_sin_cos) >= 4096:  # not a gait's few phases: keep the memo small
-            _phase_sin_cos.clear()
-        # numpy's sin and cos, as footstep_observation_from_features computes them.
-        sin_cos = _phase_sin_cos[phase] = np.array([np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase)])
-    out[_PHASE] = sin_cos
+    # numpy's sin and cos, as footstep_observation_from_features computes them (not C++'s: the last bit).
+    out[_PHASE] = np.sin(2 * np.pi * phase), np.cos(2 * np.pi * phase)
     return out
 
 
