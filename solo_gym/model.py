@@ -635,13 +635,16 @@ def _refit_bvh(model: mujoco.MjModel, body: int) -> None:
 
 
 @functools.lru_cache(maxsize=8)
-def _compiled(config: ModelConfig, field_pool: int = 0) -> mujoco.MjModel:
-    model = build_spec(config, field_pool).compile()
+def _compiled(ground: ModelConfig, field_pool: int = 0) -> mujoco.MjModel:
+    """Compile ``ground`` (a :func:`_bare` config) with ``field_pool`` parked boxes; cached per ground."""
+    model = build_spec(ground, field_pool).compile()
     _check_layout(model)
-    if config.extra_masses:
-        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
-        add_point_masses(model, mujoco.MjData(model), base, config.extra_masses)
     return model
+
+
+def _bare(config: ModelConfig) -> ModelConfig:
+    """``config`` without what :func:`set_world` and :func:`place_field` give a compiled model in place."""
+    return replace(config, friction=1.0, extra_masses=(), field=None)
 
 
 def add_point_masses(model: mujoco.MjModel, data: mujoco.MjData, body: int, masses: tuple[ExtraMass, ...]) -> None:
@@ -701,9 +704,8 @@ def set_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -
             for i, j in np.ndindex(frictions.shape):
                 g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{TERRAIN_GEOM}_{i}_{j}")
                 model.geom_friction[g, 0] = float(frictions[i, j])
-    bare_config = replace(config, extra_masses=(), friction=1.0)
     pool = 0 if config.field is None else field_pool_size(config.field)
-    bare = _compiled(replace(bare_config, field=None), pool)  # cached: one compile per ground
+    bare = _compiled(_bare(config), pool)  # cached: one compile per ground
     base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
     for name in ("body_mass", "body_ipos", "body_inertia", "body_iquat"):
         getattr(model, name)[base] = getattr(bare, name)[base]
@@ -714,17 +716,21 @@ def set_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -
 
 
 def build_model(config: ModelConfig = ModelConfig()) -> mujoco.MjModel:
-    """Return a fresh MjModel of Solo-12 (compiled once per config, then copied).
+    """Return a fresh MjModel of Solo-12: its ground compiled once (then copied), the rest given in place.
 
-    With ``config.field`` the model is compiled once per pool size (:func:`field_pool_size`) and
-    the field placed in the copy (:func:`place_field`).
+    The compile is cached per ground (terrain, timestep, ...; with ``config.field`` per pool size,
+    :func:`field_pool_size`); the copy gets the field (:func:`place_field`), the friction and the
+    extra masses (:func:`set_world`), the same arrays as compiling ``config`` whole. So envs of
+    many worlds on one ground compile once.
     """
     if not isinstance(config, ModelConfig):
         raise TypeError(f"config must be a ModelConfig, got {type(config).__name__}")
-    if config.field is None:
-        return _compiled(config).__copy__()
-    model = _compiled(replace(config, field=None), field_pool_size(config.field)).__copy__()
-    place_field(model, config.field)
+    pool = 0 if config.field is None else field_pool_size(config.field)
+    model = _compiled(_bare(config), pool).__copy__()
+    if config.friction != 1.0 or config.extra_masses:
+        set_world(model, mujoco.MjData(model), config)  # its scratch MjData is dropped
+    if config.field is not None:
+        place_field(model, config.field)  # after set_world: mj_setConst recomputes the "same frame" flags
     return model
 
 

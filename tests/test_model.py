@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -319,3 +321,46 @@ def test_trunk_clearance_and_contact(physics):
     qpos[2] = 0.02  # trunk through the floor
     physics.set_state(qpos)
     assert physics.trunk_clearance() < 0 and physics.trunk_touches_floor()
+
+
+def _whole_compile(config: ModelConfig):
+    """``config`` compiled in one piece, friction included (the extra masses merged, the field placed)."""
+    from solo_gym.model import BASE_BODY, add_point_masses, build_spec, field_pool_size, place_field
+
+    pool = 0 if config.field is None else field_pool_size(config.field)
+    model = build_spec(replace(config, field=None), pool).compile()
+    if config.extra_masses:
+        base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
+        add_point_masses(model, mujoco.MjData(model), base, config.extra_masses)
+    if config.field is not None:
+        place_field(model, config.field)
+    return model
+
+
+def test_models_of_many_worlds_on_one_ground_compile_it_once_and_equal_a_whole_compile():
+    from solo_gym.episodes import Terrain
+    from solo_gym.model import _compiled
+    from solo_gym.perturbations import ExtraMass
+
+    masses = (ExtraMass(0.3, (0.05, -0.02, 0.03)),)
+    grounds = (
+        ModelConfig(visual_meshes=False),
+        ModelConfig(visual_meshes=False, terrain_height=0.02, terrain_seed=3, terrain_friction_spread=0.4),
+        ModelConfig(visual_meshes=False, field=Terrain("stones", seed=2).layout()),
+    )
+    for ground in grounds:
+        build_model(ground)
+        misses = _compiled.cache_info().misses
+        for world in (dict(friction=0.55), dict(extra_masses=masses), dict(friction=0.8, extra_masses=masses)):
+            config = replace(ground, **world)
+            built, whole = build_model(config), _whole_compile(config)
+            assert _compiled.cache_info().misses == misses  # the ground's compile, reused
+            differ = [
+                name
+                for name in dir(whole)
+                if isinstance(getattr(whole, name, None), np.ndarray)
+                and not np.array_equal(getattr(built, name), getattr(whole, name))
+            ]
+            assert differ == [], f"{world} on {ground.terrain_height=} {ground.field is not None=}: {differ}"
+            floor = mujoco.mj_name2id(built, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+            assert built.geom_friction[floor, 0] == config.friction
