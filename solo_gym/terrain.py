@@ -463,6 +463,17 @@ class MapRegions:
         yaw = math.atan2(float(rot[3]), float(rot[0]))
         return fmap._window_regions(bx, by, yaw, *self.map_error, fmap.near_radius)
 
+    def native_map(self, physics) -> tuple[np.ndarray, float, tuple[float, float]]:
+        """Return what a native plant builds these regions from: the map's tops (n, 4), ``near_radius``, ``map_error``.
+
+        :meth:`solo_gym.native.MujocoPlant.use_map`: the plant reads the true base pose at each
+        MPC period and builds the regions of :meth:`__call__` in C++, the same numbers.
+        """
+        fmap = physics.foothold_map
+        if fmap is None:
+            raise ValueError("the foothold map needs a field in the model (Physics.foothold_map is None)")
+        return fmap._rects, float(fmap.near_radius), self.map_error
+
 
 # --- traversability ---------------------------------------------------------------------------
 def nominal_offset(speed: float = NOMINAL_SPEED, stack: StackConfig | None = None) -> float:

@@ -78,6 +78,7 @@ class MujocoPlant:
         self._log = self._noise_hook = self._stats = None
         self._observed = None  # the TickStats whose feet the plant was given
         self._n_ticks = 0
+        self._map = None  # the FootholdMap and map error whose regions the plant hands the stack, or None
 
     def begin_step(self, n_ticks: int, log, noise_hook=None, tick_stats=None) -> MujocoPlant:
         """Start an env step of ``n_ticks`` ticks and return the plant.
@@ -94,6 +95,33 @@ class MujocoPlant:
         self._impl.begin_step(rows, int(truth_column), noise, tick_stats is not None)
         self._log, self._noise_hook, self._stats, self._n_ticks = log, noise_hook, tick_stats, int(n_ticks)
         return self
+
+    def use_map(self, source) -> None:
+        """Hand the stack, at the first tick of each MPC period, the regions ``source(physics)`` would give.
+
+        ``source``: a :class:`solo_gym.terrain.MapRegions` (the physics' foothold map near the true
+        base pose, shifted by its map error), the same numbers built in C++ from the state of that
+        tick; None: hand none (the caller sets the regions). :meth:`take_regions` gives the regions
+        handed. Kept from step to step; the map is taken again when the physics' map or the error changes.
+        """
+        if source is None:
+            if self._map is not None:
+                self._impl.set_map(None, 0.0, 0.0, 0.0)
+                self._map = None
+            return
+        fmap = self.physics.foothold_map
+        if self._map is not None and self._map[0] is fmap and self._map[1] == source.map_error:
+            return
+        rects, half, (ex, ey) = source.native_map(self.physics)
+        self._impl.set_map(rects, half, ex, ey)
+        self._map = (fmap, source.map_error)
+
+    def take_regions(self) -> list[tuple[int, np.ndarray]]:
+        """Return the regions handed to the stack in this step: (tick k of the step, regions (m, 4, 2) read-only)."""
+        out = self._impl.take_regions()
+        for _, regions in out:
+            regions.setflags(write=False)
+        return out
 
     def finish(self) -> int:
         """Close the step and return the ticks begun.

@@ -9,6 +9,7 @@
 #define SOLO_PLANT_CAPSULE "solo_gym.native.Plant"
 #define SOLO_PLANT_MEASUREMENT_SIZE 34 /* quat xyzw 4, gyro 3, acc 3, q_joints 12, v_joints 12 */
 #define SOLO_PLANT_TRUTH_SIZE 13       /* pos 3, quat xyzw 4, linvel world 3, angvel base 3 */
+#define SOLO_PLANT_REGION_VERTICES 4   /* vertices of each foothold region (a field's rectangular tops) */
 
 #ifdef __cplusplus
 extern "C" {
@@ -20,6 +21,11 @@ typedef struct solo_plant {
   void (*measure)(void* self, double* measurement, double* truth);
   /* Apply the PD targets (12 each) for one control tick; return non-zero if the simulation diverged. */
   int (*actuate)(void* self, const double* q_des, const double* v_des, const double* tau_ff);
+  /* The foothold regions for the MPC period starting now, asked at its first tick before the
+     measurement (NULL: the plant hands none, the regions held stay): sets *vertices to m convex
+     quadrilaterals (m, SOLO_PLANT_REGION_VERTICES, 2) row-major, counter-clockwise in frame h,
+     valid until the next call, and returns m; -1 when it cannot build them (a non-finite pose). */
+  int (*foothold_regions)(void* self, const double** vertices);
 } solo_plant;
 
 #ifdef __cplusplus

@@ -348,6 +348,9 @@ int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, b
     if (python_mpc_due()) {
       break;
     }
+    if (mpc_due()) {
+      take_plant_regions(plant);
+    }
     measure(plant, with_truth, measurement, truth);
     const WBCOutput& out =
         tick(measurement, Eigen::Map<const Vec3>(commands + 3 * k), with_truth ? &truth : nullptr);
@@ -364,8 +367,27 @@ bool ControlStack::plant_tick_begin(const Plant& plant, const Vec3& command) {
   const bool with_truth = estimator.config().ground_truth;
   Measurement measurement;
   GroundTruth truth;
+  if (mpc_due()) {
+    take_plant_regions(plant);
+  }
   measure(plant, with_truth, measurement, truth);
   return tick_begin(measurement, command, with_truth ? &truth : nullptr);
+}
+
+// The regions the plant hands for the MPC period starting now (none: the held ones stay), held as
+// set_foothold_regions holds the caller's.
+void ControlStack::take_plant_regions(const Plant& plant) {
+  if (plant.foothold_regions == nullptr) {
+    return;
+  }
+  const double* vertices = nullptr;
+  const int m = plant.foothold_regions(plant.self, &vertices);
+  if (m < 0) {
+    throw ValueError("foothold regions: the plant could not build them (the base pose is not finite)");
+  }
+  constexpr int K = SOLO_PLANT_REGION_VERTICES;
+  set_foothold_regions(std::vector<double>(vertices, vertices + static_cast<std::ptrdiff_t>(m) * K * 2),
+                       std::vector<int>(static_cast<std::size_t>(m), K), K);
 }
 
 bool ControlStack::plant_tick_end(const Plant& plant) { return actuate(plant, tick_end()); }

@@ -106,7 +106,8 @@ class ControlStack {
   const WBCOutput& tick(const Measurement& measurement, const Vec3& command, const GroundTruth* truth);
   // Run up to n ticks against the plant, commands (n, 3) row-major; stops before a tick that
   // needs a Python MPC solve (python_mpc_due), after a diverged actuation, or on an exception (rethrown after the
-  // tick count is recorded in last_run_ticks). Returns the ticks run and whether it diverged.
+  // tick count is recorded in last_run_ticks). Returns the ticks run and whether it diverged. A
+  // plant that hands foothold regions (plant.h) gives those of each MPC period at its first tick.
   int run_ticks(const Plant& plant, const double* commands, int n, bool& diverged);
   int last_run_ticks = 0;
 
@@ -205,6 +206,7 @@ class ControlStack {
   void take_optimised_footholds(const Pending& applied);
   Vec12 forces_now(int n, const Contacts& contacts) const;
   void solve_mpc(int n);
+  void take_plant_regions(const Plant& plant);
   void decide_footsteps(const std::vector<Contacts>& contacts, const double* footholds,
                         const ddp::NonlinearMPCResult& solution);
 

@@ -85,6 +85,34 @@ class CollectWarnings {
   CollectWarnings& operator=(const CollectWarnings&) = delete;
 };
 
+// The tops of a field near a base as convex regions in frame h (solo_gym.terrain.FootholdMap.regions_h,
+// bit for bit): each top (x_min, y_min, x_max, y_max) of the n ``rects``, in the layout's order,
+// clipped to the window [bx - half, bx + half] x [by - half, by + half]; those left non-empty as
+// their 4 corners counter-clockwise relative to the base, rotated by R(-yaw) ((c, s) = cos, sin of
+// the yaw) and shifted by (ex, ey), written to the first m rows of ``out`` (room for n, 4, 2). Returns m.
+int clipped_regions(const double* rects, std::size_t n, double* out, double bx, double by, double half, double c,
+                    double s, double ex, double ey) {
+  const double* r = rects;
+  double* o = out;
+  const double lo_x = bx - half, lo_y = by - half, hi_x = bx + half, hi_y = by + half;
+  int m = 0;
+  for (std::size_t i = 0; i < n; ++i, r += 4) {
+    // The same comparisons as the Python reference.
+    const double x0 = lo_x > r[0] ? lo_x : r[0], y0 = lo_y > r[1] ? lo_y : r[1];
+    const double x1 = hi_x < r[2] ? hi_x : r[2], y1 = hi_y < r[3] ? hi_y : r[3];
+    if (x1 > x0 && y1 > y0) {
+      const double corners[8] = {x0 - bx, y0 - by, x1 - bx, y0 - by, x1 - bx, y1 - by, x0 - bx, y1 - by};
+      for (int k = 0; k < 8; k += 2) {
+        const double x = corners[k], y = corners[k + 1];
+        *o++ = x * c + y * s + ex;  // no fused multiply-add (-ffp-contract=off)
+        *o++ = y * c - x * s + ey;
+      }
+      ++m;
+    }
+  }
+  return m;
+}
+
 class MujocoPlant {
  public:
   // Sensor addresses in sensordata, quaternion first (wxyz), then gyro, accelerometer, encoders.
@@ -108,7 +136,7 @@ class MujocoPlant {
       kd_[i] = kd(i);
     }
     baseline_ = warning_count();
-    plant_ = solo_plant{this, &MujocoPlant::measure, &MujocoPlant::actuate};
+    plant_ = solo_plant{this, &MujocoPlant::measure, &MujocoPlant::actuate, nullptr};
   }
 
   nb::capsule capsule() { return nb::capsule(&plant_, SOLO_PLANT_CAPSULE); }
@@ -140,6 +168,48 @@ class MujocoPlant {
     observing_ = observe;
     torque_peak_ = slip_max_ = slip_sum_ = 0.0;
     slip_count_ = 0;
+    readings_ = 0;
+    handed_ticks_.clear();
+    handed_vertices_.clear();
+  }
+
+  // Hand the stack, at the first tick of each MPC period (plant.h), the tops of ``rects`` (n, 4)
+  // near the true base pose as solo_gym.terrain.MapRegions builds them: the window of half-side
+  // ``half`` around the base's (x, y), yaw atan2(R[1, 0], R[0, 0]) of its rotation, shifted by
+  // (ex, ey) in h. None: hand none (the caller sets the regions). Needs set_readout_ids (the base).
+  // take_regions() gives what was handed during the step.
+  void set_map(std::optional<nb::ndarray<const double, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu>> rects,
+               double half, double ex, double ey) {
+    if (!rects.has_value()) {
+      plant_.foothold_regions = nullptr;
+      map_rects_.clear();
+      return;
+    }
+    if (base_body_ < 0) {
+      throw std::invalid_argument("set_map: the base body is not known (set_readout_ids first)");
+    }
+    map_rects_.assign(rects->data(), rects->data() + rects->size());
+    map_half_ = half;
+    map_error_ = {ex, ey};
+    plant_.foothold_regions = &MujocoPlant::foothold_regions;
+  }
+
+  // The regions handed to the stack since begin_step: (reading index k of the step, the regions
+  // (m, 4, 2)) for each, in order; then forgotten.
+  std::vector<std::tuple<int, nb::ndarray<nb::numpy, double, nb::shape<-1, 4, 2>>>> take_regions() {
+    std::vector<std::tuple<int, nb::ndarray<nb::numpy, double, nb::shape<-1, 4, 2>>>> out;
+    out.reserve(handed_ticks_.size());
+    for (std::size_t i = 0; i < handed_ticks_.size(); ++i) {
+      const auto [k, start, m] = handed_ticks_[i];
+      double* v = new double[static_cast<std::size_t>(m) * 8 + 1];  // + 1: never a zero-size allocation
+      std::copy(handed_vertices_.begin() + start, handed_vertices_.begin() + start + 8 * m, v);
+      nb::capsule owner(v, [](void* p) noexcept { delete[] static_cast<double*>(p); });
+      out.emplace_back(k, nb::ndarray<nb::numpy, double, nb::shape<-1, 4, 2>>(
+                              v, {static_cast<std::size_t>(m), 4, 2}, owner));
+    }
+    handed_ticks_.clear();
+    handed_vertices_.clear();
+    return out;
   }
 
   // What the env's step reads of the state reached (solo_gym.plant.READOUT, the same numbers as
@@ -296,8 +366,31 @@ class MujocoPlant {
            data_->warning[warnings_[2]].number;
   }
 
+  // solo_gym.terrain.MapRegions.__call__ on the state of now, kept for take_regions().
+  static int foothold_regions(void* self_ptr, const double** vertices) {
+    MujocoPlant& self = *static_cast<MujocoPlant*>(self_ptr);
+    const mjData* d = self.data_;
+    const double bx = d->qpos[0], by = d->qpos[1];
+    const mjtNum* rot = d->xmat + 9 * self.base_body_;  // world_R_base, row-major
+    const double yaw = std::atan2(rot[3], rot[0]);
+    if (!(std::isfinite(bx) && std::isfinite(by) && std::isfinite(yaw))) {
+      return -1;
+    }
+    const std::size_t n = self.map_rects_.size() / 4;
+    const std::size_t start = self.handed_vertices_.size();
+    self.handed_vertices_.resize(start + 8 * n);
+    double* out = self.handed_vertices_.data() + start;
+    const int m = clipped_regions(self.map_rects_.data(), n, out, bx, by, self.map_half_, std::cos(yaw),
+                                  std::sin(yaw), self.map_error_[0], self.map_error_[1]);
+    self.handed_vertices_.resize(start + 8 * static_cast<std::size_t>(m));
+    self.handed_ticks_.push_back({self.readings_, start, m});
+    *vertices = out;
+    return m;
+  }
+
   // solo_gym.conversions.measurement_from_physics (+ ground_truth_from_physics).
   static void measure(void* self_ptr, double* m, double* truth) {
+    static_cast<MujocoPlant*>(self_ptr)->readings_++;
     const MujocoPlant& self = *static_cast<const MujocoPlant*>(self_ptr);
     if (self.observing_) {
       static_cast<MujocoPlant*>(self_ptr)->observe_tick();
@@ -459,14 +552,23 @@ class MujocoPlant {
   int slip_count_ = 0;
   int noise_rows_ = 0, noise_used_ = 0;
   int record_width_ = 0, record_capacity_ = 0, record_truth_ = -1, recorded_ = 0;
+  int readings_ = 0;  // since begin_step
+  // The map of set_map: tops (n, 4) row-major, window half-side, shift in h; and the regions handed
+  // since begin_step: (reading index, start in handed_vertices_, count) each.
+  std::vector<double> map_rects_;
+  double map_half_ = 0.0;
+  std::array<double, 2> map_error_{};
+  struct Handed {
+    int tick;
+    std::size_t start;
+    int count;
+  };
+  std::vector<Handed> handed_ticks_;
+  std::vector<double> handed_vertices_;
   solo_plant plant_{};
 };
 
-// The tops of a field near a base as convex regions in frame h (solo_gym.terrain.FootholdMap.regions_h,
-// bit for bit): each top (x_min, y_min, x_max, y_max) of `rects` (n, 4), in the layout's order,
-// clipped to the window [bx - half, bx + half] x [by - half, by + half]; those left non-empty as
-// their 4 corners counter-clockwise relative to the base, rotated by R(-yaw) ((c, s) = cos, sin of
-// the yaw) and shifted by (ex, ey), written to the first m rows of `out` (n, 4, 2). Returns m.
+// clipped_regions of ``rects`` (n, 4) into ``out`` (n, 4, 2) (solo_gym.native.window_regions). Returns m.
 using Rects = nb::ndarray<const double, nb::shape<-1, 4>, nb::c_contig, nb::device::cpu>;
 using RegionsOut = nb::ndarray<double, nb::shape<-1, 4, 2>, nb::c_contig, nb::device::cpu>;
 
@@ -476,25 +578,7 @@ int window_regions(const Rects& rects, const RegionsOut& out, double bx, double 
   if (out.shape(0) < n) {
     throw std::invalid_argument("window_regions: out must have a row for each top");
   }
-  const double* r = rects.data();
-  double* o = out.data();
-  const double lo_x = bx - half, lo_y = by - half, hi_x = bx + half, hi_y = by + half;
-  int m = 0;
-  for (std::size_t i = 0; i < n; ++i, r += 4) {
-    // The same comparisons as the Python reference.
-    const double x0 = lo_x > r[0] ? lo_x : r[0], y0 = lo_y > r[1] ? lo_y : r[1];
-    const double x1 = hi_x < r[2] ? hi_x : r[2], y1 = hi_y < r[3] ? hi_y : r[3];
-    if (x1 > x0 && y1 > y0) {
-      const double corners[8] = {x0 - bx, y0 - by, x1 - bx, y0 - by, x1 - bx, y1 - by, x0 - bx, y1 - by};
-      for (int k = 0; k < 8; k += 2) {
-        const double x = corners[k], y = corners[k + 1];
-        *o++ = x * c + y * s + ex;  // no fused multiply-add (-ffp-contract=off)
-        *o++ = y * c - x * s + ey;
-      }
-      ++m;
-    }
-  }
-  return m;
+  return clipped_regions(rects.data(), n, out.data(), bx, by, half, c, s, ex, ey);
 }
 
 }  // namespace
@@ -523,5 +607,7 @@ NB_MODULE(_plant, m) {
       .def_prop_ro("noise_used", &MujocoPlant::noise_used)
       .def("read", &MujocoPlant::read)
       .def_prop_ro("recorded", &MujocoPlant::recorded)
-      .def("take_warnings", &MujocoPlant::take_warnings);
+      .def("take_warnings", &MujocoPlant::take_warnings)
+      .def("set_map", &MujocoPlant::set_map, "rects"_a.none(), "half"_a, "ex"_a, "ey"_a)
+      .def("take_regions", &MujocoPlant::take_regions);
 }
