@@ -32,6 +32,7 @@ from solo_gym.footstep_obs import footstep_observation
 from solo_gym.plant import Readout, readout_yaw
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.steering import steer_correction
+from solo_gym.terrain import MapRegions
 
 FOOTSTEP_ACTION_DIM = 8  # xy per foot, FL FR HL HR
 
@@ -44,6 +45,7 @@ class StepTicks(NamedTuple):
     requested: np.ndarray  # (3,) held or (ticks_per_step, 3)
     applied: np.ndarray
     start: float  # perf_counter at the start (timing)
+    plant_maps: bool  # the plant hands the stack the foothold map's regions itself (MujocoPlant.use_map)
 
 
 class ControllerEnv(Solo12Env):
@@ -102,11 +104,18 @@ class ControllerEnv(Solo12Env):
         plant = self._plants.for_step(
             n, self._measure, self._noise_hook, self._tick_stats, per_tick_hook=self.measurement_hook is not None
         )
-        return StepTicks(plant, commands, requested, applied, start)
+        plant_maps = False
+        if plant.capsule is not None:
+            # The built-in map's regions are the native plant's to build when the core runs the
+            # whole period (its MPC too): the step is then one native call.
+            source = self.foothold_source
+            plant_maps = type(source) is MapRegions and getattr(self.stack.core, "solves_mpc", False)
+            plant.use_map(source if plant_maps else None)
+        return StepTicks(plant, commands, requested, applied, start, plant_maps)
 
     def pool_task(self, pending: PendingStep) -> tuple[Any, Any, np.ndarray] | None:
         ticks = pending.ticks
-        if ticks.plant.capsule is None or self.foothold_source is not None:
+        if ticks.plant.capsule is None or (self.foothold_source is not None and not ticks.plant_maps):
             return None
         core = self.stack.core
         if not getattr(core, "solves_mpc", False):  # a plug-in variant's MPC runs in Python
@@ -114,21 +123,23 @@ class ControllerEnv(Solo12Env):
         return core, ticks.plant.capsule, ticks.commands
 
     def run_ticks(self, pending: PendingStep) -> str | None:
+        ticks = pending.ticks
         try:
-            self._run_ticks(pending.ticks.plant, pending.ticks.commands)
+            self._run_ticks(ticks.plant, ticks.commands, ticks.plant_maps)
         except ControllerError as err:
             return f"{type(err).__name__}: {err}"
         return None
 
-    def _run_ticks(self, plant, commands: np.ndarray) -> None:
+    def _run_ticks(self, plant, commands: np.ndarray, plant_maps: bool) -> None:
         """Run the step's ticks on ``plant``, the foothold regions set before each MPC period's first tick.
 
-        Without a ``foothold_source`` the whole step is one ``stack.run_ticks`` call; with one, one
-        call per MPC period (the regions come from the simulator at each period's start).
+        Without a ``foothold_source``, or when the plant hands the map's regions itself
+        (``plant_maps``), the whole step is one ``stack.run_ticks`` call; else one call per MPC
+        period, the regions taken from ``foothold_source(physics)`` at each period's start.
         """
         stack = self.stack
         source = self.foothold_source
-        if source is None:
+        if source is None or plant_maps:
             stack.run_ticks(plant, commands)
             return
         every = stack.config.mpc_every
@@ -144,7 +155,17 @@ class ControllerEnv(Solo12Env):
                 return
 
     def _close_ticks(self, ticks: StepTicks) -> dict[str, Any] | None:
-        """Close the step's plant after its ticks ran; return the stack's info (None if lean)."""
+        """Close the step's plant after its ticks ran; return the stack's info (None if lean).
+
+        The regions a native plant handed the stack during the step are logged at their ticks, as
+        :meth:`_run_ticks` logs a source's, and the last is the stack's held one.
+        """
+        if ticks.plant_maps:
+            handed = ticks.plant.take_regions()
+            for k, regions in handed:
+                self._stack_log.set_foothold_regions(k, regions)
+            if handed:
+                self.stack.held_foothold_regions = handed[-1][1]  # what the core holds (read-only, as set)
         ticks_run = ticks.plant.finish()
         if self.timing:
             self._physics_time = time.perf_counter() - ticks.start
