@@ -259,8 +259,8 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     settling before a gait starts is MuJoCo stepping, which releases the GIL, so a reset runs
     beside the others' ticks (several on ``threads`` Python threads), and :meth:`step_each` lets a
     caller restart an env (:meth:`reset_at`, a new world) as soon as its step is closed. An env
-    whose step is not one native call (a ``measurement_hook``, a ``foothold_map``, a plug-in MPC
-    variant) steps in Python in the same call, while the pool runs the others'.
+    whose step is not one native call (a ``measurement_hook``, a user's ``foothold_source``, a plug-in
+    MPC variant) steps in Python in the same call, while the pool runs the others'.
 
     Thread safety: every env owns its MuJoCo data (``Physics``), its stack's pinocchio data and
     OSQP/DDP workspaces; the pinocchio model they share is immutable, and no pool thread touches
