@@ -172,7 +172,10 @@ class NativeTickCore:
 
         One native call for all of them when the core solves its MPC itself; otherwise one
         call per stretch between MPC periods and the period's tick in two halves around
-        ``python_mpc_period()``. Returns (ticks run, diverged).
+        ``python_mpc_period()``. A plant that hands foothold regions (``MujocoPlant.use_map``)
+        gives the core each period's before its first tick, in C++ (the polygons this object
+        prepares for a Python period are those set through :meth:`set_foothold_regions`: the env
+        hands a plant the map only when the core solves its MPC). Returns (ticks run, diverged).
         """
         impl = self._impl
         commands = np.ascontiguousarray(commands, dtype=float)

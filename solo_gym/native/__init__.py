@@ -5,7 +5,9 @@
 ``capsule`` in one call, and the plant reads the sensors and steps the physics exactly as
 :meth:`solo_gym.model.Physics.step_pd` and :func:`solo_gym.conversions.measurement_from_physics`
 do, adds the step's sensor noise, takes the tick statistics and writes each reading into the
-stack's input log; one plant serves every step of its physics (:meth:`MujocoPlant.begin_step`).
+stack's input log; with a foothold map it builds each MPC period's regions from the true base
+pose, as :class:`solo_gym.terrain.MapRegions` does (:meth:`MujocoPlant.use_map`); one plant
+serves every step of its physics (:meth:`MujocoPlant.begin_step`).
 It also reads what the env's step needs of the state reached (:meth:`MujocoPlant.readout`).
 MuJoCo's warnings during the call are collected in C++ (no call back into Python) and logged
 after it. Built with the native backend (see :mod:`controllers.native`, whose
