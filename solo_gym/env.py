@@ -85,6 +85,7 @@ from solo_gym.model import (
     TRACKING_CAMERA,
     ModelConfig,
     Physics,
+    same_ground,
     standing_qpos,
 )
 from solo_gym.perturbations import BasePush, ExtraMass, PushSchedule, SensorNoise, SensorNoiseHook
@@ -136,8 +137,10 @@ TERMINATION_CONTROLLER = "controller_error"
 TERMINATION_FALL = "fall"
 TERMINATION_DIVERGED = "diverged"
 TERMINATION_TIME_LIMIT = "time_limit"
-RESET_OPTIONS = ("command", "pushes", "friction", "extra_masses", "sensor_noise")
-_WORLD_OPTIONS = ("friction", "extra_masses", "sensor_noise")  # a new world at a reset, no compile
+# A new world at a reset: in place (no compile) on the same kind of ground (solo_gym.model.same_ground).
+_GROUND_OPTIONS = ("terrain_height", "terrain_seed", "terrain_friction_spread", "field")
+_WORLD_OPTIONS = ("friction", "extra_masses", "sensor_noise", *_GROUND_OPTIONS)
+RESET_OPTIONS = ("command", "pushes", *_WORLD_OPTIONS)
 # What info holds with lean_info=True (besides the keys of events: error, push_force).
 LEAN_INFO_KEYS = ("command", "base_velocity", "time", "termination")
 
@@ -570,9 +573,12 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
 
         ``options``: ``{"command": ...}`` (as the ``command`` argument) and ``{"pushes": ...}``
         (a sequence of BasePush) override the env's for this episode. ``"friction"``,
-        ``"extra_masses"`` and ``"sensor_noise"`` (as the arguments) change the env's world from
-        this episode on, in place (no model compile: :func:`solo_gym.model.set_world`); the
-        episode is then the one of an env built with them.
+        ``"extra_masses"``, ``"sensor_noise"`` and the ground's ``"terrain_height"``,
+        ``"terrain_seed"``, ``"terrain_friction_spread"`` and ``"field"`` (as the arguments)
+        change the env's world from this episode on; the episode is then the one of an env built
+        with them. On the same kind of ground (bumps or not, friction patches or not, a field of
+        as many tops to a power of two) the model takes the world in place, without a compile
+        (:meth:`solo_gym.model.Physics.set_world`); another kind builds the physics anew.
         """
         if options is not None and not isinstance(options, Mapping):
             raise TypeError(f"reset options must be a dict or None, got {type(options).__name__}: {options!r}")
@@ -665,10 +671,18 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         return self._finish_step(pending.action, extra, error, pending.push_force)
 
     def _set_world(self, options: Mapping[str, Any]) -> None:
-        """Take the reset's friction, extra masses and sensor noise (validated as the constructor does)."""
+        """Take the reset's world: friction, extra masses, ground and sensor noise (validated as the constructor does).
+
+        On the same kind of ground (bumps or not, friction patches or not, a field's pool size:
+        :func:`solo_gym.model.same_ground`) the model takes it in place; else the physics is
+        built anew (its model compiled once per kind of ground and cached).
+        """
         config = self.model_config
         masses = check_instances(options.get("extra_masses", config.extra_masses), ExtraMass, "extra_masses")
-        world = replace(config, friction=options.get("friction", config.friction), extra_masses=masses)
+        ground = {name: options[name] for name in _GROUND_OPTIONS if name in options}
+        world = replace(config, friction=options.get("friction", config.friction), extra_masses=masses, **ground)
+        if self.foothold_source is not None and world.field is None:
+            raise ValueError("foothold_map hands a field's tops to the stack: a reset of this env needs a field")
         if "sensor_noise" in options:
             noise = options["sensor_noise"]
             if noise is not None and not isinstance(noise, SensorNoise):
@@ -676,9 +690,17 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             if noise is not None and noise.active and self.stack is None:
                 raise ValueError("sensor_noise acts on the readings the stack gets: it needs a controller")
             self._noise_hook = SensorNoiseHook(noise) if noise is not None and noise.active else None
-        if world != config:
+        if world == config:
+            return
+        self.model_config = world
+        if any(getattr(world, name) != getattr(config, name) for name in _GROUND_OPTIONS):
+            self.close()  # the renderer's textures and the viewer hold the old ground: new ones at the next render
+        if same_ground(config, world):
             self.physics.set_world(world)
-            self.model_config = world
+            return
+        self._build_physics()
+        if self._tick_stats is not None:
+            self._tick_stats = TickStats(self.physics)
 
     # --- what each mode gives the shared step ----------------------------------------------
     def _start_episode(self, q_joints: np.ndarray) -> None:

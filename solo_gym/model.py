@@ -82,6 +82,7 @@ TERRAIN_SPACING = 0.025  # metres between grid points
 TERRAIN_BUMP_WIDTH = 0.05  # metres, standard deviation of the Gaussian smoothing of white noise
 TERRAIN_FLAT_RADIUS = (0.4, 0.8)  # metres: flat within the first radius of the origin, full bumps beyond the second
 TERRAIN_MAX_HEIGHT = 0.1  # metres, sanity bound of terrain_height
+TERRAIN_BASE = 0.05  # metres, depth of the heightfield's base box below its lowest point
 # Friction patches (ModelConfig.terrain_friction_spread > 0): the heightfield is cut into square
 # patches, each its own heightfield geom with its own seeded friction (see friction_patches).
 TERRAIN_PATCH = 0.5  # metres, side of a friction patch (a multiple of TERRAIN_SPACING)
@@ -460,64 +461,97 @@ def friction_patches(config: ModelConfig) -> np.ndarray:
     return config.friction * (1.0 + config.terrain_friction_spread * u)
 
 
-def _add_terrain(spec: mujoco.MjSpec, config: ModelConfig) -> None:
-    """Add the bumpy heightfield on the floor plane (same priority as the floor).
+def _terrain_pieces(
+    config: ModelConfig,
+) -> list[tuple[str, np.ndarray, tuple[float, float], tuple[float, float], float]]:
+    """Return the heightfields of ``config``'s bumpy ground: (name, heights in [0, 1], centre xy, half size, friction).
 
-    Without friction patches one heightfield geom with the floor's friction; with them one
-    heightfield geom per patch, cut from the same heights (neighbours share their edge points, so
-    the ground is seamless), each with its patch's friction.
+    Without friction patches one heightfield with the floor's friction; with them one per patch,
+    cut from the same heights (neighbours share their edge points, so the ground is seamless),
+    each with its patch's friction (:func:`friction_patches`).
     """
     heights = bumpy_terrain(config.terrain_seed)
     if config.terrain_friction_spread <= 0:
-        _add_hfield_geom(spec, config, TERRAIN_GEOM, heights, TERRAIN_CENTRE, TERRAIN_HALF_SIZE, config.friction)
-        return
+        return [(TERRAIN_GEOM, heights, TERRAIN_CENTRE, TERRAIN_HALF_SIZE, config.friction)]
     frictions = friction_patches(config)
     step = int(round(TERRAIN_PATCH / TERRAIN_SPACING))  # grid intervals per patch side
     x0 = TERRAIN_CENTRE[0] - TERRAIN_HALF_SIZE[0]
     y0 = TERRAIN_CENTRE[1] - TERRAIN_HALF_SIZE[1]
     half = (TERRAIN_PATCH / 2, TERRAIN_PATCH / 2)
-    for i, j in np.ndindex(frictions.shape):
-        patch = heights[i * step : (i + 1) * step + 1, j * step : (j + 1) * step + 1]
-        centre = (x0 + (j + 0.5) * TERRAIN_PATCH, y0 + (i + 0.5) * TERRAIN_PATCH)
-        _add_hfield_geom(spec, config, f"{TERRAIN_GEOM}_{i}_{j}", patch, centre, half, float(frictions[i, j]))
+    return [
+        (
+            f"{TERRAIN_GEOM}_{i}_{j}",
+            heights[i * step : (i + 1) * step + 1, j * step : (j + 1) * step + 1],
+            (x0 + (j + 0.5) * TERRAIN_PATCH, y0 + (i + 0.5) * TERRAIN_PATCH),
+            half,
+            float(frictions[i, j]),
+        )
+        for i, j in np.ndindex(frictions.shape)
+    ]
 
 
-def _add_hfield_geom(
-    spec: mujoco.MjSpec,
-    config: ModelConfig,
-    name: str,
-    heights: np.ndarray,
-    centre: tuple[float, float],
-    half_size: tuple[float, float],
-    friction: float,
-) -> None:
-    """Add heightfield ``name`` of normalised ``heights`` (scaled by terrain_height) and its geom.
+def _hfield_span(heights: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """Return (lowest point, span, the heights spanned over [0, 1] as float32) of a heightfield's normalised heights.
 
     MuJoCo spans a heightfield's data over [0, elevation]; a patch is given its own span and is
     raised to its lowest point, so every patch keeps the heights of the whole field.
     """
     low, high = float(heights.min()), float(heights.max())
     span = max(high - low, 1e-6)
-    nrow, ncol = heights.shape
-    spec.add_hfield(
-        name=name,
-        size=[half_size[0], half_size[1], config.terrain_height * span, 0.05],
-        nrow=nrow,
-        ncol=ncol,
-        userdata=((heights - low) / span).astype(np.float32).ravel().tolist(),
-    )
-    spec.worldbody.add_geom(
-        name=name,
-        type=mujoco.mjtGeom.mjGEOM_HFIELD,
-        hfieldname=name,
-        pos=[centre[0], centre[1], config.terrain_height * low],
-        friction=[friction, 0.005, 0.0001],
-        solref=[config.contact_timeconst, 1.0],
-        priority=1,
-        contype=_FLOOR_BITS[0],
-        conaffinity=_FLOOR_BITS[1],
-        material="grid",
-    )
+    return low, span, ((heights - low) / span).astype(np.float32)
+
+
+def _add_terrain(spec: mujoco.MjSpec, config: ModelConfig) -> None:
+    """Add the bumpy heightfield(s) on the floor plane (same priority as the floor), each with its friction."""
+    for name, heights, centre, half, friction in _terrain_pieces(config):
+        low, span, data = _hfield_span(heights)
+        nrow, ncol = heights.shape
+        spec.add_hfield(
+            name=name,
+            size=[half[0], half[1], config.terrain_height * span, TERRAIN_BASE],
+            nrow=nrow,
+            ncol=ncol,
+            userdata=data.ravel().tolist(),
+        )
+        spec.worldbody.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_HFIELD,
+            hfieldname=name,
+            pos=[centre[0], centre[1], config.terrain_height * low],
+            friction=[friction, 0.005, 0.0001],
+            solref=[config.contact_timeconst, 1.0],
+            priority=1,
+            contype=_FLOOR_BITS[0],
+            conaffinity=_FLOOR_BITS[1],
+            material="grid",
+        )
+
+
+def place_bumps(model: mujoco.MjModel, config: ModelConfig) -> None:
+    """Give the model's heightfields the bumps of ``config`` (its terrain_seed and terrain_height), in place.
+
+    ``model`` has the heightfields of ``config``'s ground (bumps, with or without friction
+    patches: :func:`_ground`). Written as compiling writes them: the data, the elevation, the
+    lift to the lowest point, the geoms' sizes and local boxes, then the world's midphase tree
+    refitted (:func:`_refit_bvh`).
+    """
+    for name, heights, _, _, _ in _terrain_pieces(config):
+        low, span, data = _hfield_span(heights)
+        h = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, name)
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        if h < 0 or g < 0 or model.hfield_nrow[h] * model.hfield_ncol[h] != data.size:
+            raise ValueError(f"the model has no heightfield {name!r} of {data.shape} points: another ground")
+        adr = int(model.hfield_adr[h])
+        model.hfield_data[adr : adr + data.size] = data.ravel()
+        model.hfield_size[h, 2] = config.terrain_height * span
+        model.geom_pos[g, 2] = config.terrain_height * low
+        top, base = float(model.hfield_size[h, 2]), float(model.hfield_size[h, 3])
+        model.geom_size[g, 2] = 0.25 * top + 0.5 * base
+        model.geom_aabb[g, 2] = 0.5 * (top - base)
+        model.geom_aabb[g, 5] = 0.5 * (top + base)
+        sx, sy = float(model.geom_size[g, 0]), float(model.geom_size[g, 1])
+        model.geom_rbound[g] = math.sqrt(sx * sx + sy * sy + max(top, base) ** 2)
+    _refit_bvh(model, 0)
 
 
 def _add_field_pool(spec: mujoco.MjSpec, config: ModelConfig, n: int) -> None:
@@ -636,15 +670,37 @@ def _refit_bvh(model: mujoco.MjModel, body: int) -> None:
 
 @functools.lru_cache(maxsize=8)
 def _compiled(ground: ModelConfig, field_pool: int = 0) -> mujoco.MjModel:
-    """Compile ``ground`` (a :func:`_bare` config) with ``field_pool`` parked boxes; cached per ground."""
+    """Compile ``ground`` (a :func:`_ground` config) with ``field_pool`` parked boxes; cached per ground."""
     model = build_spec(ground, field_pool).compile()
     _check_layout(model)
     return model
 
 
-def _bare(config: ModelConfig) -> ModelConfig:
-    """``config`` without what :func:`set_world` and :func:`place_field` give a compiled model in place."""
-    return replace(config, friction=1.0, extra_masses=(), field=None)
+def _ground(config: ModelConfig) -> tuple[ModelConfig, int]:
+    """Return the model ``config`` is given in place from: its config and its field pool size.
+
+    What is left out is written into a copy of that model in place (:func:`build_model`): the
+    friction and extra masses (:func:`set_world`), the field's tops (:func:`place_field`) and the
+    bumps' seed and height (:func:`place_bumps`). Only whether there are bumps and friction
+    patches, the pool size and the rest of ``config`` (timestep, contact, meshes, sensors) need
+    a model of their own.
+    """
+    bumps = config.terrain_height > 0
+    ground = replace(
+        config,
+        friction=1.0,
+        extra_masses=(),
+        field=None,
+        terrain_height=TERRAIN_MAX_HEIGHT / 2 if bumps else 0.0,
+        terrain_seed=0,
+        terrain_friction_spread=0.5 if config.terrain_friction_spread > 0 else 0.0,
+    )
+    return ground, field_pool_size(config.field)
+
+
+def same_ground(a: ModelConfig, b: ModelConfig) -> bool:
+    """Return whether a model of ``a`` takes ``b`` in place (:meth:`Physics.set_world`): the same :func:`_ground`."""
+    return _ground(a) == _ground(b)
 
 
 def add_point_masses(model: mujoco.MjModel, data: mujoco.MjData, body: int, masses: tuple[ExtraMass, ...]) -> None:
@@ -683,12 +739,11 @@ def add_point_masses(model: mujoco.MjModel, data: mujoco.MjData, body: int, mass
 def set_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -> None:
     """Give ``model`` the friction and extra masses of ``config`` in place, without compiling.
 
-    ``model`` is :func:`build_model`'s of a config that differs from ``config`` at most in
-    ``friction`` and ``extra_masses``: the ground's geoms (floor, heightfield patches, field
-    pool) get the friction as :func:`build_spec` gives it, the base its compiled mass, CoM and
-    inertia with the point masses merged as :func:`add_point_masses` does (``mj_setConst``
-    then, which uses ``data`` as scratch: reset it after). The same arrays as compiling
-    ``config``, so the same simulation.
+    ``model`` is :func:`build_model`'s of a config on the same ground (:func:`same_ground`): the
+    ground's geoms (floor, heightfield patches, field pool) get the friction as :func:`build_spec`
+    gives it, the base its compiled mass, CoM and inertia with the point masses merged as
+    :func:`add_point_masses` does (``mj_setConst`` then, which uses ``data`` as scratch: reset it
+    after). The same arrays as compiling ``config``, so the same simulation.
     """
     names = [FLOOR_GEOM] + [f"{FIELD_BOX}_{i}" for i in range(model.ngeom)]
     for name in names:
@@ -704,8 +759,7 @@ def set_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -
             for i, j in np.ndindex(frictions.shape):
                 g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{TERRAIN_GEOM}_{i}_{j}")
                 model.geom_friction[g, 0] = float(frictions[i, j])
-    pool = 0 if config.field is None else field_pool_size(config.field)
-    bare = _compiled(_bare(config), pool)  # cached: one compile per ground
+    bare = _compiled(*_ground(config))  # cached: one compile per ground
     base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
     for name in ("body_mass", "body_ipos", "body_inertia", "body_iquat"):
         getattr(model, name)[base] = getattr(bare, name)[base]
@@ -718,20 +772,27 @@ def set_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -
 def build_model(config: ModelConfig = ModelConfig()) -> mujoco.MjModel:
     """Return a fresh MjModel of Solo-12: its ground compiled once (then copied), the rest given in place.
 
-    The compile is cached per ground (terrain, timestep, ...; with ``config.field`` per pool size,
-    :func:`field_pool_size`); the copy gets the field (:func:`place_field`), the friction and the
-    extra masses (:func:`set_world`), the same arrays as compiling ``config`` whole. So envs of
-    many worlds on one ground compile once.
+    The compile is cached per ground (:func:`_ground`: bumps or not, friction patches or not, a
+    field's pool size, timestep, ...); the copy gets the bumps (:func:`place_bumps`), the
+    friction and extra masses (:func:`set_world`) and the field (:func:`place_field`). So the
+    models of many worlds and grounds of one kind come from one compile, and a model takes
+    another world of its kind in place (:meth:`Physics.set_world`) with the same arrays as a
+    model built for it.
     """
     if not isinstance(config, ModelConfig):
         raise TypeError(f"config must be a ModelConfig, got {type(config).__name__}")
-    pool = 0 if config.field is None else field_pool_size(config.field)
-    model = _compiled(_bare(config), pool).__copy__()
-    if config.friction != 1.0 or config.extra_masses:
-        set_world(model, mujoco.MjData(model), config)  # its scratch MjData is dropped
-    if config.field is not None:
-        place_field(model, config.field)  # after set_world: mj_setConst recomputes the "same frame" flags
+    model = _compiled(*_ground(config)).__copy__()
+    _place_world(model, mujoco.MjData(model), config)  # its scratch MjData is dropped
     return model
+
+
+def _place_world(model: mujoco.MjModel, data: mujoco.MjData, config: ModelConfig) -> None:
+    """Write ``config``'s world into a model of its ground (:func:`_ground`): bumps, friction and masses, field."""
+    if config.terrain_height > 0:
+        place_bumps(model, config)
+    set_world(model, data, config)
+    if config.field is not None:  # a pool: place_field flags its geoms (floor included) as moved
+        place_field(model, config.field)  # after set_world: mj_setConst recomputes the "same frame" flags
 
 
 def _check_layout(model: mujoco.MjModel) -> None:
@@ -801,12 +862,19 @@ class Physics:
     names: ``*_world`` in the world frame, ``*_base`` in the base frame; metres, radians, seconds.
     """
 
-    def __init__(self, model: mujoco.MjModel, field: FieldLayout | None = None) -> None:
-        """Wrap ``model``; ``field``: the layout placed in its pool (:func:`place_field`), if any."""
+    def __init__(
+        self, model: mujoco.MjModel, field: FieldLayout | None = None, config: ModelConfig | None = None
+    ) -> None:
+        """Wrap ``model``; ``field``: the layout placed in its pool (:func:`place_field`), if any.
+
+        ``config``: the config ``model`` was built from (:meth:`from_config`), which
+        :meth:`set_world` needs; its field is then ``field``.
+        """
         _check_layout(model)
         self.model = model
-        self.field = field
-        self.foothold_map = None if field is None else FootholdMap(field)
+        self.config = config
+        self.field = field if config is None else config.field
+        self.foothold_map = None if self.field is None else FootholdMap(self.field)
         self.data = mujoco.MjData(model)
         self.sensor_slices = SensorSlices(
             imu_quat=_sensor_slice(model, SENSOR_IMU_QUAT),
@@ -840,18 +908,27 @@ class Physics:
     @classmethod
     def from_config(cls, config: ModelConfig = ModelConfig()) -> Physics:
         """Build the model from ``config`` and wrap it."""
-        return cls(build_model(config), config.field)
+        return cls(build_model(config), config=config)
 
     def set_world(self, config: ModelConfig) -> None:
-        """Take ``config``'s friction and extra masses without recompiling (:func:`set_world`); reset after."""
-        set_world(self.model, self.data, config)
+        """Take the world of ``config`` on the same kind of ground (:func:`same_ground`) in place; reset after.
 
-    def set_field(self, field: FieldLayout | None) -> None:
-        """Place another field (or none) in the model's pool, without recompiling, and forward."""
-        place_field(self.model, field)
-        self.field = field
-        self.foothold_map = None if field is None else FootholdMap(field)
-        mujoco.mj_forward(self.model, self.data)
+        Friction, extra masses, the field's tops and the bumps' seed and height: the model's
+        arrays become those of :func:`build_model` of ``config``. Raises ValueError for another
+        ground (build a new Physics).
+        """
+        if self.config is None:
+            raise ValueError("set_world needs the physics' own config: build it with Physics.from_config")
+        if not same_ground(self.config, config):
+            raise ValueError(
+                "another ground needs another model: bumps, friction patches and the field's pool size "
+                f"must match, got {_ground(config)[0]} (pool {field_pool_size(config.field)}) for a model of "
+                f"{_ground(self.config)[0]} (pool {field_pool_size(self.config.field)})"
+            )
+        _place_world(self.model, self.data, config)
+        self.config = config
+        self.field = config.field
+        self.foothold_map = None if config.field is None else FootholdMap(config.field)
 
     # --- state ---------------------------------------------------------------------------
     @property

@@ -324,11 +324,10 @@ def test_trunk_clearance_and_contact(physics):
 
 
 def _whole_compile(config: ModelConfig):
-    """``config`` compiled in one piece, friction included (the extra masses merged, the field placed)."""
+    """``config`` compiled in one piece, its bumps and friction included (the extra masses merged, the field placed)."""
     from solo_gym.model import BASE_BODY, add_point_masses, build_spec, field_pool_size, place_field
 
-    pool = 0 if config.field is None else field_pool_size(config.field)
-    model = build_spec(replace(config, field=None), pool).compile()
+    model = build_spec(replace(config, field=None), field_pool_size(config.field)).compile()
     if config.extra_masses:
         base = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BASE_BODY)
         add_point_masses(model, mujoco.MjData(model), base, config.extra_masses)
@@ -337,30 +336,64 @@ def _whole_compile(config: ModelConfig):
     return model
 
 
-def test_models_of_many_worlds_on_one_ground_compile_it_once_and_equal_a_whole_compile():
+def _differing_arrays(a, b) -> list[str]:
+    return [
+        name
+        for name in dir(b)
+        if isinstance(getattr(b, name, None), np.ndarray) and not np.array_equal(getattr(a, name), getattr(b, name))
+    ]
+
+
+def _grounds_and_worlds():
     from solo_gym.episodes import Terrain
-    from solo_gym.model import _compiled
     from solo_gym.perturbations import ExtraMass
 
     masses = (ExtraMass(0.3, (0.05, -0.02, 0.03)),)
-    grounds = (
-        ModelConfig(visual_meshes=False),
-        ModelConfig(visual_meshes=False, terrain_height=0.02, terrain_seed=3, terrain_friction_spread=0.4),
-        ModelConfig(visual_meshes=False, field=Terrain("stones", seed=2).layout()),
-    )
-    for ground in grounds:
-        build_model(ground)
+    flat = ModelConfig(visual_meshes=False)
+    bumps = replace(flat, terrain_height=0.02, terrain_seed=3)
+    patches = replace(bumps, terrain_friction_spread=0.4)
+    stones = replace(flat, field=Terrain("stones", seed=2).layout())
+    worlds = [dict(friction=0.55), dict(extra_masses=masses), dict(friction=0.8, extra_masses=masses)]
+    bump_worlds = [
+        dict(terrain_seed=11),
+        dict(terrain_seed=4, terrain_height=0.08, friction=0.7),
+    ]  # 0.08: above the base
+    return [
+        (flat, worlds),
+        (bumps, worlds + bump_worlds),
+        (patches, worlds + bump_worlds + [dict(terrain_friction_spread=0.2, terrain_seed=5)]),
+        (
+            stones,
+            worlds + [dict(field=Terrain("stones", seed=5).layout()), dict(field=Terrain("gaps", seed=1).layout())],
+        ),
+    ]
+
+
+def test_models_of_many_worlds_on_one_ground_compile_it_once_and_equal_a_whole_compile():
+    from solo_gym.model import _compiled, field_pool_size
+
+    for ground, worlds in _grounds_and_worlds():
+        assert _differing_arrays(build_model(ground), _whole_compile(ground)) == []
         misses = _compiled.cache_info().misses
-        for world in (dict(friction=0.55), dict(extra_masses=masses), dict(friction=0.8, extra_masses=masses)):
+        for world in worlds:
             config = replace(ground, **world)
-            built, whole = build_model(config), _whole_compile(config)
+            assert field_pool_size(config.field) == field_pool_size(ground.field)
+            built = build_model(config)
             assert _compiled.cache_info().misses == misses  # the ground's compile, reused
-            differ = [
-                name
-                for name in dir(whole)
-                if isinstance(getattr(whole, name, None), np.ndarray)
-                and not np.array_equal(getattr(built, name), getattr(whole, name))
-            ]
-            assert differ == [], f"{world} on {ground.terrain_height=} {ground.field is not None=}: {differ}"
+            assert _differing_arrays(built, _whole_compile(config)) == [], f"{world} on {ground}"
             floor = mujoco.mj_name2id(built, mujoco.mjtObj.mjOBJ_GEOM, "floor")
             assert built.geom_friction[floor, 0] == config.friction
+
+
+def test_physics_takes_another_world_of_its_ground_in_place_and_refuses_another_ground():
+    for ground, worlds in _grounds_and_worlds():
+        physics = Physics.from_config(ground)
+        model = physics.model
+        for world in [*worlds, {}]:  # and back to the first
+            config = replace(ground, **world)
+            physics.set_world(config)
+            assert physics.model is model and physics.config == config and physics.field == config.field
+            assert _differing_arrays(physics.model, build_model(config)) == [], f"{world} on {ground}"
+    physics = Physics.from_config(ModelConfig(visual_meshes=False))
+    with pytest.raises(ValueError, match="another ground needs another model"):
+        physics.set_world(ModelConfig(visual_meshes=False, terrain_height=0.02))

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import pickle
+from dataclasses import replace
 
 import gymnasium as gym
 import mujoco
@@ -70,7 +71,8 @@ def test_a_new_field_is_placed_without_recompiling():
     assert field_pool_size(first) == field_pool_size(second)
     physics = _field_physics(first)
     misses = _compiled.cache_info().misses
-    physics.set_field(second)
+    physics.set_world(replace(physics.config, field=second))
+    physics.forward()
     fresh = build_model(ModelConfig(field=second, visual_meshes=False))
     assert _compiled.cache_info().misses == misses  # the compiled pool model was reused
     boxes = field_boxes(fresh)
@@ -79,7 +81,8 @@ def test_a_new_field_is_placed_without_recompiling():
     np.testing.assert_array_equal(physics.model.bvh_aabb, fresh.bvh_aabb)
     xy = np.random.default_rng(1).uniform([0.8, -0.4], [3.5, 0.4], (600, 2))
     np.testing.assert_allclose(_ray_heights(physics, xy), FootholdMap(second).heights(xy), atol=1e-9)
-    physics.set_field(None)  # back to flat ground: the floor at 0, every box parked
+    place_field(physics.model, None)  # back to flat ground: the floor at 0, every box parked
+    physics.forward()
     assert np.all(_ray_heights(physics, xy) == 0.0)
     with pytest.raises(ValueError, match="pool holds"):
         place_field(physics.model, FieldLayout("custom", tuple((i, 0.0, i + 0.5, 1.0) for i in range(17)), (0, 17)))

@@ -1,4 +1,4 @@
-"""A new world at a reset without a model compile: friction, payload and sensor noise in place."""
+"""A new world at a reset without a model compile: friction, payload, ground and sensor noise in place."""
 
 from __future__ import annotations
 
@@ -83,3 +83,63 @@ def test_the_vector_env_takes_a_world_at_reset_at():
             assert rewards[1] == single_reward
     finally:
         vec.close()
+
+
+def _grounds():
+    from solo_gym.episodes import Terrain
+
+    stones = dict(field=Terrain("stones", seed=1).layout())
+    return [
+        # (built with, a reset's ground of the same kind, a ground of another kind)
+        (
+            dict(terrain_height=0.02, terrain_seed=1),
+            dict(terrain_seed=7, terrain_height=0.03),
+            dict(terrain_height=0.0),
+        ),
+        (
+            dict(terrain_height=0.02, terrain_seed=1, terrain_friction_spread=0.3),
+            dict(terrain_seed=2, terrain_friction_spread=0.5),
+            dict(terrain_friction_spread=0.0),
+        ),
+        (stones, dict(field=Terrain("stones", seed=6).layout()), dict(field=None)),
+    ]
+
+
+@pytest.mark.parametrize("backend", ["python", "native"])
+def test_a_ground_given_at_reset_plays_the_episode_of_an_env_built_on_it(backend, monkeypatch):
+    from solo_gym import native
+
+    if backend == "native" and not native.AVAILABLE:
+        pytest.skip("the native backend is not built")
+    for built, same_kind, other_kind in _grounds():
+        env = Solo12Env(backend=backend, **COMMON, **built)
+        env.reset(seed=0)
+        on_it = {**built, **same_kind}
+        expected = _episode(Solo12Env(backend=backend, **COMMON, **on_it, **WORLD))
+        with monkeypatch.context() as patch:
+            patch.setattr(model_module, "build_spec", _no_compile)
+            physics = env.physics
+            np.testing.assert_array_equal(_episode(env, {**same_kind, **WORLD}), expected)
+            assert env.physics is physics  # in place
+        assert all(getattr(env.model_config, name) == value for name, value in on_it.items())
+        # Another kind of ground: the physics is built anew (the world kept), the episode still the built env's.
+        rebuilt = Solo12Env(backend=backend, **COMMON, **{**on_it, **other_kind}, **WORLD)
+        np.testing.assert_array_equal(_episode(env, other_kind), _episode(rebuilt))
+
+
+def _no_compile(*args, **kwargs):
+    raise AssertionError("a model was compiled at a reset")
+
+
+def test_a_mapped_env_keeps_its_map_across_fields_and_needs_one():
+    from solo_gym.episodes import Terrain
+
+    first, second = Terrain("stones", seed=1).layout(), Terrain("stones", seed=6).layout()
+    env = Solo12Env(**COMMON, field=first, foothold_map=True)
+    np.testing.assert_array_equal(
+        _episode(env, {"field": second}), _episode(Solo12Env(**COMMON, field=second, foothold_map=True))
+    )
+    with pytest.raises(ValueError, match="needs a field"):
+        env.reset(options={"field": None})
+    with pytest.raises(ValueError, match="terrain_height"):
+        env.reset(options={"terrain_height": -1.0})
