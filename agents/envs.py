@@ -204,29 +204,31 @@ def _episode_command(episode: TrainingEpisode) -> Command:
     return make_command(command, rng=rng, duration=spec.duration)
 
 
-def _world_key(episode: TrainingEpisode) -> tuple:
-    """The episode's world: friction, terrain, limits, payload, noise, compensation."""
-    spec = episode.spec
-    return (spec.friction, spec.terrain, tuple(episode.command_limits), spec.masses, spec.noise, spec.compensation)
-
-
 def _build_key(episode: TrainingEpisode) -> tuple:
-    """What an env is built with (not changeable at reset): terrain, limits, compensation.
+    """What an env is built with (not changeable at reset): limits, compensation, the foothold map and its error.
 
-    Friction, payload and sensor noise change at a reset, in place (``Solo12Env.reset``'s world
-    options: no model compile, the episode of an env built with them).
+    Friction, payload, sensor noise and the ground change at a reset (``Solo12Env.reset``'s world
+    options: in place on the same kind of ground, no model compile; the episode of an env built
+    with them).
     """
     spec = episode.spec
-    return (spec.terrain, tuple(episode.command_limits), spec.compensation)
+    return (tuple(episode.command_limits), spec.compensation, spec.foothold_map, spec.map_error)
+
+
+def _training_episode(episode: TrainingEpisode | EpisodeSpec) -> TrainingEpisode:
+    """Return ``episode``, a spec as :func:`solo_gym.rollout.run_episode` plays it (the stack's command limits)."""
+    if isinstance(episode, EpisodeSpec):
+        return TrainingEpisode(episode, None, StackConfig().command_limits)
+    return episode
 
 
 class SpecEnv(gym.Wrapper):
-    """Plays episode specs that share one ground and limits (:func:`_build_key`): the rest per reset.
+    """Plays episode specs that share limits, compensation and foothold map (:func:`_build_key`): the rest per reset.
 
     ``reset(options={"episode": TrainingEpisode | EpisodeSpec})`` switches the episode; the reset
-    seed is the spec's. Terrain, command limits and compensation are the env's own options,
-    fixed when it was built (:func:`make_spec_env`); command (lasting the spec's duration), pushes,
-    friction, payload and sensor noise go to the env's reset options.
+    seed is the spec's. Command limits, compensation and the foothold map are the env's own
+    options, fixed when it was built (:func:`make_spec_env`); command (lasting the spec's
+    duration), pushes, friction, payload, sensor noise and the ground go to the env's reset options.
     """
 
     def __init__(self, env: gym.Env, episode: TrainingEpisode) -> None:
@@ -236,12 +238,11 @@ class SpecEnv(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         options = dict(options or {})
         episode = options.pop("episode", self.episode)
-        if isinstance(episode, EpisodeSpec):
-            episode = TrainingEpisode(episode)
+        episode = _training_episode(episode)
         if _build_key(episode) != _build_key(self.episode):
             raise ValueError(
-                f"this env was built for the ground and limits {_build_key(self.episode)}, the episode needs "
-                f"{_build_key(episode)}"
+                f"this env was built for the limits, compensation and map {_build_key(self.episode)}, "
+                f"the episode needs {_build_key(episode)}"
             )
         self.episode = episode
         options.update(_episode_reset_options(episode))
@@ -258,8 +259,7 @@ def make_spec_env(
     """
     from solo_gym import ENV_ID  # registers the env
 
-    if isinstance(episode, EpisodeSpec):
-        episode = TrainingEpisode(episode, None, StackConfig().command_limits)
+    episode = _training_episode(episode)
     options = _world_options(episode)
     options.update(env_kwargs)
     env = gym.make(ENV_ID, controller=variant, observation=observation, disable_env_checker=True, **options)
@@ -267,7 +267,7 @@ def make_spec_env(
 
 
 def _world_options(episode: TrainingEpisode) -> dict[str, Any]:
-    """Return the env options of the episode's world (those of :func:`_world_key`) and its command.
+    """Return the env options of the episode's world (ground, friction, limits, payload, noise, map...) and its command.
 
     No ``episode_duration``: the command lasts the spec's duration, so an env reset with another
     episode's command ends at that episode's duration (an env's ``episode_duration`` would
@@ -290,6 +290,10 @@ def _episode_reset_options(episode: TrainingEpisode) -> dict[str, Any]:
         "friction": spec.friction,
         "extra_masses": spec.masses,
         "sensor_noise": spec.noise,
+        "terrain_height": spec.terrain.height,
+        "terrain_seed": spec.terrain.seed,
+        "terrain_friction_spread": spec.terrain.friction_spread,
+        "field": spec.terrain.layout(),
     }
 
 
@@ -312,8 +316,9 @@ def applied_action(base_policy, obs: np.ndarray, action: np.ndarray) -> np.ndarr
 class RandomisedEnv(gym.Env):
     """A new randomised training episode at every reset, drawn from a generator seeded once.
 
-    Envs are built once per (terrain, limits) and reused, friction, payload and noise changed in
-    place at a reset (no model compile), with ``lean_info`` (the
+    Envs are built once per :func:`_build_key` (limits, compensation, foothold map) and reused,
+    friction, payload, noise and ground changed at a reset (in place: no model compile), with
+    ``lean_info`` (the
     reward needs only command, velocity and termination). ``info["episode_spec"]`` at reset
     holds the spec's JSON. With ``base_policy`` (an :class:`agents.Policy`), an action corrects
     that policy's residuals: the stack gets ``clip(base(obs) + clip(action))``, and the reward's

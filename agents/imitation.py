@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.envs import TrainingEpisode, _world_key, make_spec_env, randomisation, sample_episode
+from agents.envs import TrainingEpisode, _build_key, make_spec_env, randomisation, sample_episode
 from agents.policy import POLICY_FILE, Policy, WarmStart, read_warm_start, require_rl, restore_warm_start, save_policy
 from solo_gym.footstep_obs import FOOTSTEP_OBS_DIM, FOOTSTEP_SCALE, footstep_observation
 
@@ -117,8 +117,11 @@ DAGGER_BACKEND: str | None = None
 
 
 def _env_for(episode: TrainingEpisode, variant: str, backend: str | None = None):
-    """Return this process's env for the episode's world, rebuilt when the world changes."""
-    key = (variant, backend, _world_key(episode))
+    """Return this process's env for the episode (:class:`agents.envs.SpecEnv`), rebuilt for other limits or map.
+
+    Friction, payload, noise and ground change at the env's reset (:func:`agents.envs._build_key`).
+    """
+    key = (variant, backend, _build_key(episode))
     env = _ENVS.get(key)
     if env is None:
         for old in _ENVS.values():
@@ -250,7 +253,7 @@ def collect_batched(
     def start(i: int, index: int, episode: TrainingEpisode) -> None:
         key = _build_key(episode)
         rebuild = None
-        if key != keys[i]:  # another ground or limits; friction, payload and noise change at the reset
+        if key != keys[i]:  # other limits or foothold map; friction, payload, noise and ground change at the reset
             rebuild, keys[i] = _world_options(episode), key
         obs, info = vec.reset_at(i, seed=episode.spec.seed, options=_episode_reset_options(episode), env_kwargs=rebuild)
         running[i] = _EpisodeLabels(vec.envs[i], policy, index, obs, info)

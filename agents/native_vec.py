@@ -49,7 +49,8 @@ class RandomisedVecEnv(BatchVecEnv):
     infos: ``DummyVecEnv([RandomisedEnv])`` for one env, the same numbers. All envs step in one
     native call per vector step on ``threads`` C++ threads; SB3's semantics: an ended episode
     restarts in the same step, its last observation in ``infos[i]["terminal_observation"]``. A
-    new world (friction, payload, noise, limits) rebuilds that env at its reset.
+    new world (friction, payload, noise, ground) is taken at the reset (in place on the same
+    kind of ground); other limits, compensation or foothold map rebuild that env.
     """
 
     def __init__(
@@ -94,7 +95,7 @@ class RandomisedVecEnv(BatchVecEnv):
 
     # ------------------------------------------------------------------ episodes
     def _restart(self, i: int, episode=None) -> tuple[np.ndarray, dict]:
-        """Start env i's next episode (drawn here unless given); its env rebuilt for another ground or limits."""
+        """Start env i's next episode (drawn here unless given); its env rebuilt for other limits or foothold map."""
         if episode is None:
             episode = sample_episode(self._rngs[i], self.config)
         key = _build_key(episode)

@@ -47,6 +47,29 @@ def test_a_spec_env_plays_a_spec_as_run_episode_does():
     assert info["termination"] == reference.metrics["termination"]
 
 
+def test_one_spec_env_plays_specs_on_other_grounds_as_run_episode_does():
+    from solo_gym.episodes import Terrain
+
+    specs = [
+        EpisodeSpec(seed=3, command="walk", duration=0.8, terrain=Terrain("bumpy", seed=1, amplitude=0.02)),
+        EpisodeSpec(
+            seed=4, command="walk", duration=0.8, terrain=Terrain("bumpy", seed=8, amplitude=0.03), friction=0.7
+        ),
+        EpisodeSpec(seed=5, command="walk", duration=0.8),  # flat: another kind of ground (a new physics)
+        EpisodeSpec(seed=6, command="walk", duration=0.8, terrain=Terrain("stones", seed=2)),
+    ]
+    env = make_spec_env(specs[0], "linear", observation="default")
+    for spec in specs:
+        env.reset(options={"episode": spec})
+        velocities = []
+        while True:
+            _, _, terminated, truncated, info = env.step(np.zeros(8))
+            velocities.append(info["base_velocity"])
+            if terminated or truncated:
+                break
+        np.testing.assert_array_equal(np.array(velocities), run_episode(spec, "linear").series["velocity"])
+
+
 def test_randomised_env_reuses_envs_and_reports_the_spec():
     env = RandomisedEnv("linear", seed=3)
     specs = set()
