@@ -644,8 +644,8 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         """Return the begun step's ticks as one native call, (stack core, plant capsule, commands), or None.
 
         None: the ticks run in Python (:meth:`run_ticks`): the Python backend, a plug-in MPC
-        variant, a per-tick ``measurement_hook``, or a foothold map (its regions are taken from
-        the simulator before every MPC period). A pool running the task
+        variant, a per-tick ``measurement_hook``, or a user's ``foothold_source`` (called before
+        every MPC period; the built-in map's regions the native plant builds). A pool running the task
         (``controllers.native.stack.StepPool``) stands for :meth:`run_ticks`. Joint targets: no
         ticks (``pending.ticks`` is None; the step's physics ran in :meth:`begin_step`).
         """
