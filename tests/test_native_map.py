@@ -97,8 +97,9 @@ def _run_alike(one_call, per_period, steps: int, rng) -> int:
         {},
         {"controller": "footsteps", "map_error": (-0.03, 0.015)},
         {"pushes": (BasePush(20.0, start=0.5, duration=0.1),), "sensor_noise": SensorNoise(seed=5)},
+        {"control_period": 0.03},  # 30 ticks a step, MPC periods of 20: periods start inside steps too
     ],
-    ids=["linear", "footsteps", "push-noise"],
+    ids=["linear", "footsteps", "push-noise", "periods-inside-steps"],
 )
 def test_the_one_call_step_gives_the_per_period_episode_and_logs_the_same_regions(kwargs):
     steps = 300  # 6 s: onto the stones (the field starts 1.2 m ahead)
@@ -111,6 +112,7 @@ def test_the_one_call_step_gives_the_per_period_episode_and_logs_the_same_region
         assert ran > 60
         logged = _logged_regions(per_period)
         assert len(logged) >= ran  # a period per step at least: the map was used throughout
+        assert any(k > 0 for _, k in logged) == ("control_period" in kwargs)
         assert any(len(regions) > 2 for regions in logged.values())  # stones in the window, not just ground
         _assert_same_regions(_logged_regions(one_call), logged)
         assert not any(regions.flags.writeable for regions in _logged_regions(one_call).values())
