@@ -214,3 +214,23 @@ def test_mapped_envs_of_the_vector_env_run_on_its_pool_as_single_envs(threads):
         vec.close()
         for env in singles:
             env.close()
+
+
+def test_a_field_given_at_a_reset_is_the_map_the_plant_hands_from_then_on():
+    # The ground changes in place at a reset (Physics.set_world): the plant takes the new map.
+    other = Terrain("stones", seed=8).layout()
+    one_call, per_period = _env(False), _env(True)
+    try:
+        for env in (one_call, per_period):
+            env.reset(seed=0)
+            for _ in range(5):
+                env.step(np.zeros(8))
+            env.reset(seed=5, options={"field": other})
+            assert env.unwrapped.physics.field == other
+        _run_alike(one_call, per_period, 150, np.random.default_rng(3))
+        logged = _logged_regions(per_period)
+        assert any(len(regions) > 2 for regions in logged.values())
+        _assert_same_regions(_logged_regions(one_call), logged)
+    finally:
+        one_call.close()
+        per_period.close()
