@@ -26,8 +26,10 @@ stack, whose work evicts their caches, than alone; ticks above the median tick; 
 work), and "Python (us/step)" that time per step.
 
 ``--field`` adds the stepping stones with the foothold map (native backend, steered walk): the
-map's per-period work inside the step (the env's source of the tops near the robot, the stack
-taking and logging them; :func:`field_map_share`) per step and as a share of the step's wall clock.
+env's step, whose one native call builds the map's regions in the plant, against the same
+episode's step on the per-period Python path (a user's source: the env's source of the tops near
+the robot, the stack taking and logging them, each timed; :func:`field_map_share`), thread CPU
+time per step and the paired ratio per period / one call.
 
 ``--rl`` adds the RL view first (before pinning), per backend (linear variant, random footstep
 residuals): env steps/s and CPU time per env step (all processes) of one env, of gymnasium's
@@ -417,59 +419,77 @@ class _Timed:
 
 
 def field_map_share(variant: str, duration: float, seed: int = 1) -> dict:
-    """Return the per-step wall clock of a native env step on stepping stones with the foothold map.
+    """Return per-step times of a native env step on stepping stones with the foothold map, both ways.
 
-    The map's per-period work, timed inside the step: the env's source (the field's tops near
-    the robot in frame h, :class:`solo_gym.terrain.MapRegions`) and the stack taking them
-    (``ControlStack.set_foothold_regions``, its core's included) and logging them. Steered walk
-    along the field (seed ``seed``), zero action. Returns arrays of seconds per step.
+    Two envs of the same episode (steered walk along the field, seed ``seed``, zero action), stepped
+    in turn: the env's own, whose one native call builds the map's regions in the plant at each MPC
+    period, and one whose source is the same :class:`solo_gym.terrain.MapRegions` behind a plain
+    callable, which keeps the per-period Python path (the source, the stack taking the regions and
+    the log, each timed). Both give the same episode, so each step's thread CPU times pair up.
+    Returns arrays of seconds per step.
     """
     from solo_gym.episodes import Terrain
 
-    env = gym.make(
-        "solo_gym/Solo12-v0",
-        controller=variant,
-        command="straight",
-        episode_duration=duration,
-        backend="native",
-        field=Terrain("stones", seed).layout(),
-        foothold_map=True,
-        steer=True,
-    )
-    u = env.unwrapped
+    def make():
+        return gym.make(
+            "solo_gym/Solo12-v0",
+            controller=variant,
+            command="straight",
+            episode_duration=duration,
+            backend="native",
+            field=Terrain("stones", seed).layout(),
+            foothold_map=True,
+            steer=True,
+        )
+
+    one_call, per_period = make(), make()
+    u = per_period.unwrapped
     clock = {"source": 0.0, "stack": 0.0, "log": 0.0}
     u.foothold_source = _Timed(u.foothold_source, clock, "source")
     u.stack.set_foothold_regions = _Timed(u.stack.set_foothold_regions, clock, "stack")
     u._stack_log.set_foothold_regions = _Timed(u._stack_log.set_foothold_regions, clock, "log")
-    env.reset(seed=0)
-    out = {"step": [], **{k: [] for k in clock}}
+    one_call.reset(seed=0)
+    per_period.reset(seed=0)
+    out = {"one_call": [], "per_period": [], **{k: [] for k in clock}}
+    action = np.zeros(8)
     while True:
+        start = time.thread_time()
+        _, _, terminated, truncated, info = one_call.step(action)
+        out["one_call"].append(time.thread_time() - start)
         for k in clock:
             clock[k] = 0.0
-        start = time.perf_counter()
-        _, _, terminated, truncated, info = env.step(np.zeros(8))
-        out["step"].append(time.perf_counter() - start)
+        start = time.thread_time()
+        _, _, *ends, other = per_period.step(action)
+        out["per_period"].append(time.thread_time() - start)
         for k, v in clock.items():
             out[k].append(v)
+        if not np.array_equal(other["base_velocity"], info["base_velocity"]):
+            raise RuntimeError("the two paths of the mapped env gave different episodes")
         if terminated or truncated:
             break
-    env.close()
+    one_call.close()
+    per_period.close()
     result = {k: np.array(v) for k, v in out.items()}
     result["termination"] = info["termination"]
     return result
 
 
 def print_field_share(variants: list[str], duration: float, repeats: int) -> None:
-    """Print the foothold map's per-period work as a share of the native env step (median of the rounds)."""
+    """Print the mapped env's step both ways and the per-period path's map work (median of the rounds)."""
     print(f"\n== stepping stones with the foothold map (native, {duration:g} s, median of {repeats} rounds)")
-    print(f"  {'':<12}{'step us':>9}{'source us':>11}{'stack us':>10}{'log us':>8}{'map share':>11}  ending")
+    print(
+        f"  {'':<12}{'one call us':>12}{'per period us':>15}{'ratio':>7}"
+        f"{'source us':>11}{'stack us':>10}{'log us':>8}  ending"
+    )
     for variant in variants:
         rounds = [field_map_share(variant, duration) for _ in range(repeats)]
-        med = {k: float(np.median([np.median(r[k]) for r in rounds])) for k in ("step", "source", "stack", "log")}
-        share = np.median([np.median(r["source"] + r["stack"] + r["log"]) / np.median(r["step"]) for r in rounds])
+        keys = ("one_call", "per_period", "source", "stack", "log")
+        med = {k: float(np.median([np.median(r[k]) for r in rounds])) for k in keys}
+        ratio = np.median([np.median(r["per_period"] / r["one_call"]) for r in rounds])
         print(
-            f"  {variant:<12}{med['step'] * 1e6:>9.0f}{med['source'] * 1e6:>11.1f}{med['stack'] * 1e6:>10.1f}"
-            f"{med['log'] * 1e6:>8.1f}{share:>11.1%}  {rounds[0]['termination']}"
+            f"  {variant:<12}{med['one_call'] * 1e6:>12.0f}{med['per_period'] * 1e6:>15.0f}{ratio:>7.3f}"
+            f"{med['source'] * 1e6:>11.1f}{med['stack'] * 1e6:>10.1f}{med['log'] * 1e6:>8.1f}"
+            f"  {rounds[0]['termination']}"
         )
 
 
