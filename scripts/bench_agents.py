@@ -23,8 +23,10 @@
   new world: friction, payload, noise, maybe a rebuilt env) apart from those without, the restart
   overlapping the other envs' ticks, against the restarts run after the batch (as before the
   pool reported its tasks as they finish; the same episodes, so the same steps restart: the
-  paired ratio of their times); the envs stepped in turn; and the same for plain autoresets of
-  ``NativeVectorEnv`` (no world change; episodes of 1 to 1.7 s, one env restarting at a time).
+  paired ratio of their times); the envs stepped in turn; the same for plain autoresets of
+  ``NativeVectorEnv`` (no world change; episodes of 1 to 1.7 s, one env restarting at a time); and
+  on bumps with a new ground (the bumps of another seed) at every restart, taken in place by the
+  reset against the env rebuilt for it (the same episodes: the paired ratio).
 - ``--imitate`` (alone): imitation's collection, episodes/s of ``imitate --envs 8 --threads 2``
   (one batched native env, the footstep expert solved in its native step) against ``imitate
   --workers 2`` (processes, spawned and building their envs inside the timing, as imitate's;
@@ -249,16 +251,59 @@ def step_time_distribution(steps: int, threads: int = 2) -> dict[str, object]:
         next_restarts[:] = terminated | truncated
         return restarts
 
+    # A new ground at each restart (bumps of another seed, episodes of 1 to 1.7 s): taken in place
+    # by the reset, or (as before grounds were reset options) the env rebuilt for it.
+    bumpy = [
+        NativeVectorEnv(
+            VECTOR_N,
+            threads=threads,
+            env_kwargs=[{"episode_duration": 1.0 + 0.1 * i} for i in range(VECTOR_N)],
+            autoreset_mode="disabled",
+            controller="linear",
+            observation="footstep",
+            lean_info=True,
+            terrain_height=0.02,
+        )
+        for _ in range(2)
+    ]
+    for env in bumpy:
+        env.reset(seed=0)
+    restarts_done = [0, 0]
+
+    def new_ground(which: int):
+        env = bumpy[which]
+
+        def step(actions):
+            ended = []
+
+            def on_step(i, obs, reward, terminated, truncated, info):
+                if terminated or truncated:
+                    ended.append(i)
+                    restarts_done[which] += 1
+                    seed = 100 + restarts_done[which]
+                    if which == 0:
+                        env.reset_at(i, seed=seed, options={"terrain_seed": seed})
+                    else:
+                        kwargs = {"episode_duration": 1.0 + 0.1 * i, "terrain_height": 0.02, "terrain_seed": seed}
+                        env.reset_at(i, seed=seed, env_kwargs=kwargs)
+
+            env.step_each(actions, on_step)
+            return bool(ended)
+
+        return step
+
     timed = _timed_steps(
         {
             "new_world_restarts_overlapped": lambda actions: overlapped.step(actions)[2].any(),
             "new_world_restarts_after_batch": step_after,
             "same_world_autoresets": step_plain,
+            "new_ground_restarts_in_place": new_ground(0),
+            "new_ground_restarts_rebuilt": new_ground(1),
         },
         VECTOR_N,
         steps,
     )
-    for env in (overlapped, after, vec):
+    for env in (overlapped, after, vec, *bumpy):
         env.close()
     a, b = timed["new_world_restarts_overlapped"], timed["new_world_restarts_after_batch"]
     if np.array_equal(a["_restarted"], b["_restarted"]):  # the same episodes: the same steps restart
@@ -273,6 +318,13 @@ def step_time_distribution(steps: int, threads: int = 2) -> dict[str, object]:
     out: dict[str, object] = {"n_envs": VECTOR_N, "threads": threads}
     out |= {name: {k: v for k, v in d.items() if not k.startswith("_")} for name, d in timed.items()}
     out["overlapped_over_after_batch_paired"] = paired
+    a, b = timed["new_ground_restarts_in_place"], timed["new_ground_restarts_rebuilt"]
+    if np.array_equal(a["_restarted"], b["_restarted"]):
+        r = a["_restarted"]
+        out["in_place_over_rebuilt_paired"] = {
+            "restart_steps_median": float(np.median(a["_times"][r] / b["_times"][r])) if r.any() else None,
+            "no_restart_steps_median": float(np.median(a["_times"][~r] / b["_times"][~r])),
+        }
     return out
 
 
