@@ -431,20 +431,28 @@ def bumpy_terrain(seed: int) -> np.ndarray:
     """
     from scipy.ndimage import gaussian_filter
 
-    ncol = int(round(2 * TERRAIN_HALF_SIZE[0] / TERRAIN_SPACING)) + 1
-    nrow = int(round(2 * TERRAIN_HALF_SIZE[1] / TERRAIN_SPACING)) + 1
-    noise = np.random.default_rng(seed).standard_normal((nrow, ncol))
+    fade = _terrain_fade()
+    noise = np.random.default_rng(seed).standard_normal(fade.shape)
     bumps = gaussian_filter(noise, sigma=TERRAIN_BUMP_WIDTH / TERRAIN_SPACING, mode="reflect")
     low, high = np.percentile(bumps, [1.0, 99.0])  # spread the bumps over the whole height range
     bumps = np.clip((bumps - low) / (high - low), 0.0, 1.0)
+    heights = bumps * fade
+    return heights / heights.max()
+
+
+@functools.cache
+def _terrain_fade() -> np.ndarray:
+    """Return the bumps' fade (nrow, ncol), read-only: 0 within the first flat radius, 1 beyond the second."""
+    ncol = int(round(2 * TERRAIN_HALF_SIZE[0] / TERRAIN_SPACING)) + 1
+    nrow = int(round(2 * TERRAIN_HALF_SIZE[1] / TERRAIN_SPACING)) + 1
     x = TERRAIN_CENTRE[0] - TERRAIN_HALF_SIZE[0] + TERRAIN_SPACING * np.arange(ncol)
     y = TERRAIN_CENTRE[1] - TERRAIN_HALF_SIZE[1] + TERRAIN_SPACING * np.arange(nrow)
     radius = np.hypot(x[None, :], y[:, None])
     r0, r1 = TERRAIN_FLAT_RADIUS
     a = np.clip((radius - r0) / (r1 - r0), 0.0, 1.0)
     fade = a * a * (3.0 - 2.0 * a)  # smoothstep 0 -> 1
-    heights = bumps * fade
-    return heights / heights.max()
+    fade.setflags(write=False)
+    return fade
 
 
 def friction_patches(config: ModelConfig) -> np.ndarray:
