@@ -136,7 +136,8 @@ class MujocoPlant {
       kd_[i] = kd(i);
     }
     baseline_ = warning_count();
-    plant_ = solo_plant{this, &MujocoPlant::measure, &MujocoPlant::actuate, nullptr};
+    plant_ = solo_plant{this, &MujocoPlant::measure, &MujocoPlant::actuate, nullptr, &MujocoPlant::open_step,
+                        &MujocoPlant::close_step};
   }
 
   nb::capsule capsule() { return nb::capsule(&plant_, SOLO_PLANT_CAPSULE); }
@@ -148,29 +149,21 @@ class MujocoPlant {
   void begin_step(nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu> rows, int truth_column,
                   std::optional<nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>> noise,
                   bool observe) {
-    for (int i = 0; i < N_JOINTS; ++i) {
-      kp_[i] = -model_->actuator_biasprm[i * mjNBIAS + 1];
-      kd_[i] = -model_->actuator_biasprm[i * mjNBIAS + 2];
+    if (noise.has_value() && noise->shape(1) != NOISE_DIM) {
+      throw std::invalid_argument("begin_step: expected rows of " + std::to_string(NOISE_DIM) +
+                                  " noise values, got " + std::to_string(noise->shape(1)));
     }
-    baseline_ = warning_count();
-    warning_messages_.clear();
-    warnings_dropped_ = 0;
-    record(rows, truth_column);
-    if (noise.has_value()) {
-      add_noise(*noise);
-    } else {
-      noise_ = nullptr;
-      noise_rows_ = noise_used_ = 0;
+    const solo_plant_step step{rows.data(),
+                               static_cast<int>(rows.shape(0)),
+                               static_cast<int>(rows.shape(1)),
+                               truth_column,
+                               noise.has_value() ? noise->data() : nullptr,
+                               noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
+                               observe ? 1 : 0};
+    const char* error = nullptr;
+    if (open_step(this, &step, &error) != 0) {
+      throw std::invalid_argument(std::string("begin_step: ") + error);
     }
-    if (observe && contact_ticks_ == nullptr) {
-      throw std::invalid_argument("begin_step: observe needs the feet of observe() first");
-    }
-    observing_ = observe;
-    torque_peak_ = slip_max_ = slip_sum_ = 0.0;
-    slip_count_ = 0;
-    readings_ = 0;
-    handed_ticks_.clear();
-    handed_vertices_.clear();
   }
 
   // Hand the stack, at the first tick of each MPC period (plant.h), the tops of ``rects`` (n, 4)
@@ -218,53 +211,10 @@ class MujocoPlant {
   // lowest point, each with the operations of the Python reference in its order.
   void readout(std::optional<nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>> obs,
                nb::ndarray<double, nb::shape<READOUT_SIZE>, nb::c_contig, nb::device::cpu> summary) const {
-    const mjData* d = data_;
-    if (obs.has_value()) {
-      if (obs->shape(0) < OBS_SENSORS) {
-        throw std::invalid_argument("readout: obs must hold at least " + std::to_string(OBS_SENSORS) + " values");
-      }
-      double* o = obs->data();
-      const mjtNum* s = d->sensordata;
-      const int starts[4] = {sensor_adr_[0], sensor_adr_[1], sensor_adr_[3], sensor_adr_[4]};
-      const int sizes[4] = {4, 3, N_JOINTS, N_JOINTS};
-      for (int b = 0, k = 0; b < 4; ++b) {
-        for (int i = 0; i < sizes[b]; ++i) {
-          o[k++] = s[starts[b] + i];
-        }
-      }
+    if (obs.has_value() && obs->shape(0) < OBS_SENSORS) {
+      throw std::invalid_argument("readout: obs must hold at least " + std::to_string(OBS_SENSORS) + " values");
     }
-    const mjtNum* rot = d->xmat + 9 * base_body_;  // world_R_base, row-major
-    const mjtNum* v = d->qvel;  // world linear, base angular
-    double* out = summary.data();
-    out[0] = rot[3];
-    out[1] = rot[0];
-    out[2] = v[0];
-    out[3] = v[1];
-    out[4] = rot[6] * v[3] + rot[7] * v[4] + rot[8] * v[5];  // yaw rate: world z of the base rate
-    out[5] = d->qpos[0];
-    out[6] = d->qpos[1];
-    out[7] = d->qpos[2];
-    out[8] = rot[8];  // base z axis . world z
-    bool shank = false, trunk = false;
-    for (int c = 0; c < d->ncon; ++c) {
-      for (int side = 0; side < 2; ++side) {
-        const int g = d->contact[c].geom[side];
-        trunk = trunk || g == trunk_geom_;
-        for (int f = 0; f < 4; ++f) {
-          shank = shank || g == shank_geoms_[f];
-        }
-      }
-    }
-    out[9] = shank ? 1.0 : 0.0;
-    out[10] = trunk ? 1.0 : 0.0;
-    const mjtNum* trunk_rot = d->geom_xmat + 9 * trunk_geom_;
-    const mjtNum* trunk_pos = d->geom_xpos + 3 * trunk_geom_;
-    const mjtNum* half = model_->geom_size + 3 * trunk_geom_;
-    const double support =
-        std::fabs(trunk_rot[6]) * half[0] + std::fabs(trunk_rot[7]) * half[1] + std::fabs(trunk_rot[8]) * half[2];
-    out[11] = trunk_pos[2] - support;
-    out[12] = trunk_pos[0];
-    out[13] = trunk_pos[1];
+    read_state(obs.has_value() ? obs->data() : nullptr, summary.data());
   }
 
   // The bodies and geoms readout() looks at: the base body, the trunk box and the four shanks.
@@ -361,6 +311,104 @@ class MujocoPlant {
   }
 
  private:
+  // readout() into raw buffers: obs (OBS_SENSORS values, or null) and out (READOUT_SIZE values).
+  void read_state(double* o, double* out) const {
+    const mjData* d = data_;
+    if (o != nullptr) {
+      const mjtNum* s = d->sensordata;
+      const int starts[4] = {sensor_adr_[0], sensor_adr_[1], sensor_adr_[3], sensor_adr_[4]};
+      const int sizes[4] = {4, 3, N_JOINTS, N_JOINTS};
+      for (int b = 0, k = 0; b < 4; ++b) {
+        for (int i = 0; i < sizes[b]; ++i) {
+          o[k++] = s[starts[b] + i];
+        }
+      }
+    }
+    const mjtNum* rot = d->xmat + 9 * base_body_;  // world_R_base, row-major
+    const mjtNum* v = d->qvel;  // world linear, base angular
+    out[0] = rot[3];
+    out[1] = rot[0];
+    out[2] = v[0];
+    out[3] = v[1];
+    out[4] = rot[6] * v[3] + rot[7] * v[4] + rot[8] * v[5];  // yaw rate: world z of the base rate
+    out[5] = d->qpos[0];
+    out[6] = d->qpos[1];
+    out[7] = d->qpos[2];
+    out[8] = rot[8];  // base z axis . world z
+    bool shank = false, trunk = false;
+    for (int c = 0; c < d->ncon; ++c) {
+      for (int side = 0; side < 2; ++side) {
+        const int g = d->contact[c].geom[side];
+        trunk = trunk || g == trunk_geom_;
+        for (int f = 0; f < 4; ++f) {
+          shank = shank || g == shank_geoms_[f];
+        }
+      }
+    }
+    out[9] = shank ? 1.0 : 0.0;
+    out[10] = trunk ? 1.0 : 0.0;
+    const mjtNum* trunk_rot = d->geom_xmat + 9 * trunk_geom_;
+    const mjtNum* trunk_pos = d->geom_xpos + 3 * trunk_geom_;
+    const mjtNum* half = model_->geom_size + 3 * trunk_geom_;
+    const double support =
+        std::fabs(trunk_rot[6]) * half[0] + std::fabs(trunk_rot[7]) * half[1] + std::fabs(trunk_rot[8]) * half[2];
+    out[11] = trunk_pos[2] - support;
+    out[12] = trunk_pos[0];
+    out[13] = trunk_pos[1];
+  }
+
+
+  // plant.h begin_step: open an env step (see begin_step()).
+  static int open_step(void* self_ptr, const solo_plant_step* step, const char** error) {
+    MujocoPlant& self = *static_cast<MujocoPlant*>(self_ptr);
+    if (step->row_width < SOLO_PLANT_MEASUREMENT_SIZE ||
+        (step->truth_column >= 0 && step->truth_column + SOLO_PLANT_TRUTH_SIZE > step->row_width)) {
+      *error = "the log rows cannot hold the readings";
+      return -1;
+    }
+    if (step->observe != 0 && self.contact_ticks_ == nullptr) {
+      *error = "observe needs the feet of observe() first";
+      return -1;
+    }
+    for (int i = 0; i < N_JOINTS; ++i) {
+      self.kp_[i] = -self.model_->actuator_biasprm[i * mjNBIAS + 1];
+      self.kd_[i] = -self.model_->actuator_biasprm[i * mjNBIAS + 2];
+    }
+    self.baseline_ = self.warning_count();
+    self.warning_messages_.clear();
+    self.warnings_dropped_ = 0;
+    self.record_ = step->rows;
+    self.record_width_ = step->row_width;
+    self.record_capacity_ = step->rows_capacity;
+    self.record_truth_ = step->truth_column;
+    self.recorded_ = 0;
+    self.noise_ = step->noise;
+    self.noise_rows_ = step->noise == nullptr ? 0 : step->noise_rows;
+    self.noise_used_ = 0;
+    self.observing_ = step->observe != 0;
+    self.torque_peak_ = self.slip_max_ = self.slip_sum_ = 0.0;
+    self.slip_count_ = 0;
+    self.readings_ = 0;
+    self.handed_ticks_.clear();
+    self.handed_vertices_.clear();
+    return 0;
+  }
+
+  // plant.h end_step: what the step did, and the state reached (readout()).
+  static void close_step(void* self_ptr, solo_plant_report* report, double* obs, double* readout) {
+    const MujocoPlant& self = *static_cast<const MujocoPlant*>(self_ptr);
+    report->recorded = self.recorded_;
+    report->noise_used = self.noise_used_;
+    report->warnings = static_cast<int>(self.warning_messages_.size()) + self.warnings_dropped_;
+    report->regions = static_cast<int>(self.handed_ticks_.size());
+    report->diverged = self.warning_count() != self.baseline_ ? 1 : 0;
+    report->torque_peak = self.torque_peak_;
+    report->slip_max = self.slip_max_;
+    report->slip_sum = self.slip_sum_;
+    report->slip_count = self.slip_count_;
+    self.read_state(obs, readout);
+  }
+
   int warning_count() const {
     return data_->warning[warnings_[0]].number + data_->warning[warnings_[1]].number +
            data_->warning[warnings_[2]].number;
