@@ -249,6 +249,23 @@ def _checked_regions(regions) -> tuple[np.ndarray, ...] | np.ndarray | None:
     return tuple(out)
 
 
+# The keys of ControlStack.info(), in its order; mpc_solve_time (last) only with solve_time.
+INFO_KEYS = (
+    "mpc_status",
+    "mpc_iterations",
+    "mpc_solves",
+    "mpc_failures",
+    "mpc_solution_age",
+    "wbc_status",
+    "wbc_iterations",
+    "wbc_failures",
+    "commands_clipped",
+    "footstep_fallbacks",
+    "footstep_offset_mean",
+    "mpc_solve_time",
+)
+
+
 class ControlStack:
     """Estimator, planner, MPC and WBC of one robot; stateful across ticks of one episode.
 
@@ -382,6 +399,24 @@ class ControlStack:
             if plant.actuate(self.tick(measurement, command, truth)):
                 return ticks, True
         return ticks, False
+
+    def env_step(self, step) -> tuple:
+        """Run the native part of an env step in one native call, on a core that solves its MPC itself.
+
+        ``step``: a :class:`solo_gym.plant.NativeStep` (the native plant's step, the footstep
+        residual and the commands). Returns the core's result
+        (:class:`controllers.native.stack.EnvStepResult`): the residual set, the ticks run, the
+        plant's step closed and the state reached read, all in C++.
+        """
+        self._residual[:] = step.residual
+        return self.core.env_step(step)
+
+    @staticmethod
+    def info_of(values: tuple, solve_time: bool = False) -> dict:
+        """Return :meth:`info` from its values in :data:`INFO_KEYS` order (an env step's result gives them)."""
+        if solve_time:
+            return dict(zip(INFO_KEYS, values, strict=True))
+        return dict(zip(INFO_KEYS[:-1], values[:-1], strict=True))
 
     def _solve_mpc(self) -> None:
         """The MPC period in Python, between the core's tick_begin and tick_end."""

@@ -640,14 +640,15 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = push_force
         return PendingStep(action, push_force, self._act(action))
 
-    def pool_task(self, pending: PendingStep) -> tuple[Any, Any, np.ndarray] | None:
-        """Return the begun step's ticks as one native call, (stack core, plant capsule, commands), or None.
+    def pool_task(self, pending: PendingStep) -> tuple[Any, Any] | None:
+        """Return the begun step's native part as one call, (stack core, :class:`solo_gym.plant.NativeStep`), or None.
 
         None: the ticks run in Python (:meth:`run_ticks`): the Python backend, a plug-in MPC
         variant, a per-tick ``measurement_hook``, or a user's ``foothold_source`` (called before
-        every MPC period; the built-in map's regions the native plant builds). A pool running the task
-        (``controllers.native.stack.StepPool``) stands for :meth:`run_ticks`. Joint targets: no
-        ticks (``pending.ticks`` is None; the step's physics ran in :meth:`begin_step`).
+        every MPC period; the built-in map's regions the native plant builds). A pool running the
+        task (``controllers.native.stack.StepPool``) and handing its result to the step's
+        ``NativeStep.ran`` stands for :meth:`run_ticks`. Joint targets: no ticks (``pending.ticks``
+        is None; the step's physics ran in :meth:`begin_step`).
         """
         return None
 
@@ -665,10 +666,10 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         ``error``: the stack's numerical failure during the ticks (:meth:`run_ticks`' return, or
         the pool's ``ControllerError`` message), which ends the episode with ``"controller_error"``.
         """
-        extra = None if pending.ticks is None else self._close_ticks(pending.ticks)
+        extra, state = (None, None) if pending.ticks is None else self._close_ticks(pending.ticks)
         if pending.push_force is not None:
             self.physics.data.xfrc_applied[self.physics.base_body, :3] = 0.0
-        return self._finish_step(pending.action, extra, error, pending.push_force)
+        return self._finish_step(pending.action, extra, error, pending.push_force, state)
 
     def _set_world(self, options: Mapping[str, Any]) -> None:
         """Take the reset's world: friction, extra masses, ground and sensor noise (validated as the constructor does).
@@ -710,8 +711,12 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         """Act on the validated ``action``: simulate the step, or return the ticks the step has to run."""
         raise NotImplementedError
 
-    def _close_ticks(self, ticks: Any) -> dict[str, Any] | None:
-        """Close the ticks :meth:`_act` returned after they ran; return the info they add (None: none)."""
+    def _close_ticks(self, ticks: Any) -> tuple[dict[str, Any] | None, tuple | None]:
+        """Close the ticks :meth:`_act` returned after they ran; return the info they add (None: none) and the state.
+
+        The state: (observation with its sensors read, :class:`Readout`, diverged) when the ticks'
+        native call read it; None: :meth:`_finish_step` reads it.
+        """
         raise NotImplementedError
 
     def _next_command(self, state: Readout, requested: np.ndarray, applied: np.ndarray) -> np.ndarray:
@@ -749,14 +754,21 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         extra_info: dict[str, Any] | None = None,
         controller_error: str | None = None,
         push_force: np.ndarray | None = None,
+        reached: tuple | None = None,
     ) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """Build (obs, reward, terminated, truncated, info) after the physics of one period."""
+        """Build (obs, reward, terminated, truncated, info) after the physics of one period.
+
+        ``reached``: (obs with its sensors, :class:`Readout`, diverged) already read; None: read now.
+        """
         self._step_count += 1
-        obs = np.empty(self._obs_dim) if self.observation == "default" else None
-        state = self._plants.readout(obs)  # the observation's sensors into obs, the rest for the reward
+        if reached is None:
+            obs = np.empty(self._obs_dim) if self.observation == "default" else None
+            state = self._plants.readout(obs)  # the observation's sensors into obs, the rest for the reward
+            diverged = self.physics.diverged()
+        else:
+            obs, state, diverged = reached
         requested, applied = self._commands.at_step(self._step_count)
         applied = self._next_command(state, requested, applied)
-        diverged = self.physics.diverged()
         if diverged or controller_error is not None:
             termination: str | None = TERMINATION_DIVERGED if diverged else TERMINATION_CONTROLLER
             base_vel_h = np.zeros(3)

@@ -4,8 +4,8 @@
 :func:`controllers.mpc.variant_names`. One env step is one MPC period of the stack's config
 (20 control ticks of 1 ms by default): per tick the estimator, gait, footsteps, swing, the MPC
 with its solve latency, IK + QP WBC, then the motor-board PD at every physics step. On the native
-backend the whole step is one native call (:meth:`ControllerEnv.pool_task`); the Python stack is
-its reference.
+backend the step's native part (the plant's step, its ticks, the state reached) is one native call
+(:class:`solo_gym.plant.NativeStep`, :meth:`ControllerEnv.pool_task`); the Python stack is its reference.
 
 Data of one step, one way: :meth:`~solo_gym.env.Solo12Env.begin_step` hands the stack the
 action's footstep residual and the step's commands, one row per tick, and opens the plant
@@ -29,7 +29,7 @@ from controllers.interface import Measurement
 from solo_gym.conversions import measurement_from_physics
 from solo_gym.env import SETTLE_KP, SETTLE_TIME, PendingStep, Solo12Env
 from solo_gym.footstep_obs import footstep_observation
-from solo_gym.plant import Readout, readout_yaw
+from solo_gym.plant import NativeStep, Readout, readout_yaw
 from solo_gym.stack_replay import StackInputLog
 from solo_gym.steering import steer_correction
 from solo_gym.terrain import MapRegions
@@ -40,12 +40,12 @@ FOOTSTEP_ACTION_DIM = 8  # xy per foot, FL FR HL HR
 class StepTicks(NamedTuple):
     """The ticks of one controller step, between :meth:`Solo12Env.begin_step` and :meth:`Solo12Env.end_step`."""
 
-    plant: Any  # solo_gym.plant: the native MujocoPlant (a capsule) or the PythonPlant
+    plant: Any  # solo_gym.plant: a NativeStep (one native call), the native MujocoPlant begun, or the PythonPlant
     commands: np.ndarray  # (ticks_per_step, 3) applied commands, one row per tick
     requested: np.ndarray  # (3,) held or (ticks_per_step, 3)
     applied: np.ndarray
     start: float  # perf_counter at the start (timing)
-    plant_maps: bool  # the plant hands the stack the foothold map's regions itself (MujocoPlant.use_map)
+    one_call: bool  # the step's native part is one native call (plant is a NativeStep)
 
 
 class ControllerEnv(Solo12Env):
@@ -92,54 +92,61 @@ class ControllerEnv(Solo12Env):
             self._tick_stats.reset()
 
     def _act(self, action: np.ndarray) -> StepTicks:
-        """Hand the stack the step's residual and commands and open its plant: what the step's ticks run on."""
+        """Hand the stack the step's residual and commands and open its plant: what the step's ticks run on.
+
+        When the core solves the MPC itself and the foothold regions are none or the built-in map's
+        (the native plant builds those), a native step is one native call (:class:`solo_gym.plant.NativeStep`,
+        which takes the residual and commands itself); else the ticks run from Python.
+        """
         residual = action.reshape(N_LEGS, 2) * self.footstep_scale
-        self.stack.set_footstep_residual(residual)
         n = self.ticks_per_step
         requested, applied = self._commands.for_ticks(self._step_count, n)
         steered = applied if self.steer is None else applied + self._steer_now()  # clipped count: of applied
         self._stack_log.begin_step(n, residual, steered)
         start = time.perf_counter() if self.timing else 0.0
-        commands = np.tile(steered, (n, 1)) if steered.ndim == 1 else steered
+        commands = np.tile(steered, (n, 1)) if steered.ndim == 1 else np.ascontiguousarray(steered)
+        source = self.foothold_source
+        one_call = getattr(self.stack.core, "solves_mpc", False) and (source is None or type(source) is MapRegions)
         plant = self._plants.for_step(
-            n, self._measure, self._noise_hook, self._tick_stats, per_tick_hook=self.measurement_hook is not None
+            n,
+            self._measure,
+            self._noise_hook,
+            self._tick_stats,
+            per_tick_hook=self.measurement_hook is not None,
+            one_call=one_call,
+            foothold_map=source,
+            obs=np.empty(self._obs_dim) if self.observation == "default" else None,
         )
-        plant_maps = False
-        if plant.capsule is not None:
-            # The built-in map's regions are the native plant's to build when the core runs the
-            # whole period (its MPC too): the step is then one native call.
-            source = self.foothold_source
-            plant_maps = type(source) is MapRegions and getattr(self.stack.core, "solves_mpc", False)
-            plant.use_map(source if plant_maps else None)
-        return StepTicks(plant, commands, requested, applied, start, plant_maps)
+        one_call = one_call and type(plant) is NativeStep
+        if one_call:
+            plant.residual, plant.commands = residual, commands
+        else:
+            self.stack.set_footstep_residual(residual)
+        return StepTicks(plant, commands, requested, applied, start, one_call)
 
-    def pool_task(self, pending: PendingStep) -> tuple[Any, Any, np.ndarray] | None:
+    def pool_task(self, pending: PendingStep) -> tuple[Any, NativeStep] | None:
         ticks = pending.ticks
-        if ticks.plant.capsule is None or (self.foothold_source is not None and not ticks.plant_maps):
-            return None
-        core = self.stack.core
-        if not getattr(core, "solves_mpc", False):  # a plug-in variant's MPC runs in Python
-            return None
-        return core, ticks.plant.capsule, ticks.commands
+        return (self.stack.core, ticks.plant) if ticks.one_call else None
 
     def run_ticks(self, pending: PendingStep) -> str | None:
         ticks = pending.ticks
+        if ticks.one_call:
+            return ticks.plant.ran(self.stack.env_step(ticks.plant))
         try:
-            self._run_ticks(ticks.plant, ticks.commands, ticks.plant_maps)
+            self._run_ticks(ticks.plant, ticks.commands)
         except ControllerError as err:
             return f"{type(err).__name__}: {err}"
         return None
 
-    def _run_ticks(self, plant, commands: np.ndarray, plant_maps: bool) -> None:
-        """Run the step's ticks on ``plant``, the foothold regions set before each MPC period's first tick.
+    def _run_ticks(self, plant, commands: np.ndarray) -> None:
+        """Run the step's ticks on ``plant`` from Python, the foothold regions set before each MPC period's first tick.
 
-        Without a ``foothold_source``, or when the plant hands the map's regions itself
-        (``plant_maps``), the whole step is one ``stack.run_ticks`` call; else one call per MPC
-        period, the regions taken from ``foothold_source(physics)`` at each period's start.
+        Without a ``foothold_source`` the whole step is one ``stack.run_ticks`` call; else one call
+        per MPC period, the regions taken from ``foothold_source(physics)`` at each period's start.
         """
         stack = self.stack
         source = self.foothold_source
-        if source is None or plant_maps:
+        if source is None:
             stack.run_ticks(plant, commands)
             return
         every = stack.config.mpc_every
@@ -154,19 +161,25 @@ class ControllerEnv(Solo12Env):
             if diverged:
                 return
 
-    def _close_ticks(self, ticks: StepTicks) -> dict[str, Any] | None:
-        """Close the step's plant after its ticks ran; return the stack's info (None if lean).
+    def _close_ticks(self, ticks: StepTicks) -> tuple[dict[str, Any] | None, tuple | None]:
+        """Close the step's plant after its ticks ran; return the stack's info (None if lean) and the state reached.
 
-        The regions a native plant handed the stack during the step are logged at their ticks, as
-        :meth:`_run_ticks` logs a source's, and the last is the stack's held one.
+        The state: (observation with its sensors, :class:`Readout`, diverged) read in the native
+        call of a :class:`NativeStep`; None: the env reads it. The regions the native plant
+        handed the stack during the step are logged at their ticks, as :meth:`_run_ticks` logs a
+        source's, and the last is the stack's held one.
         """
-        if ticks.plant_maps:
-            handed = ticks.plant.take_regions()
+        plant = ticks.plant
+        state = None
+        if ticks.one_call:
+            ticks_run, handed = plant.close()
             for k, regions in handed:
                 self._stack_log.set_foothold_regions(k, regions)
             if handed:
                 self.stack.held_foothold_regions = handed[-1][1]  # what the core holds (read-only, as set)
-        ticks_run = ticks.plant.finish()
+            state = (plant.obs, plant.state(), plant.result.diverged)
+        else:
+            ticks_run = plant.finish()
         if self.timing:
             self._physics_time = time.perf_counter() - ticks.start
         requested, applied = ticks.requested, ticks.applied
@@ -175,11 +188,14 @@ class ControllerEnv(Solo12Env):
         else:
             self._commands.count_clipped(requested, applied, rows=ticks_run)
         if self.lean_info:
-            return None
-        extra = self.stack.info(solve_time=self.timing)
+            return None, state
+        if ticks.one_call:
+            extra = self.stack.info_of(plant.result.info, solve_time=self.timing)
+        else:
+            extra = self.stack.info(solve_time=self.timing)
         if self.timing:
             extra["tick_time"] = self.stack.block_times()
-        return extra
+        return extra, state
 
     def _next_command(self, state: Readout, requested: np.ndarray, applied: np.ndarray) -> np.ndarray:
         if self.steer is None:

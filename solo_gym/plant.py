@@ -11,6 +11,8 @@ the step (the stack's input log, tick statistics, sensor noise stream) and retur
   ``measurement_hook`` (a Python call per tick).
 - :class:`solo_gym.native.MujocoPlant`: MuJoCo stepped from C++ inside the native stack's calls
   (the readings, the noise, the tick statistics and the log taken there); it has a ``capsule``.
+  When the stack's core solves its MPC itself, the step's whole native part is one call
+  (:class:`NativeStep`): the plant's step opened and closed and the state read there too.
 
 :class:`EnvPlants` holds an env's plants for its physics and picks one per step (the native one
 is kept from step to step). Both give the same episodes exactly (``tests/test_native_stack.py``).
@@ -144,6 +146,74 @@ def python_readout(physics, obs: np.ndarray | None) -> list[float]:
     ]
 
 
+class NativeStep:
+    """One env step on the native plant whose native part is one call (``ControlStack.env_step``).
+
+    Built by :meth:`EnvPlants.for_step` when the stack's core solves its MPC itself: it holds
+    what goes in (the footstep residual, the commands, the plant's log rows, noise rows and
+    statistics flag, the observation whose sensors it fills), then :meth:`ran` takes what came
+    out (:class:`controllers.native.stack.EnvStepResult`, of the env's call or of a pool's) and
+    :meth:`close` does the Python side of closing the step (log, tick statistics, noise stream,
+    MuJoCo's warnings and the foothold regions handed, fetched only when there are any).
+    """
+
+    __slots__ = (
+        "plant",
+        "capsule",
+        "residual",
+        "commands",
+        "rows",
+        "truth_column",
+        "noise",
+        "observe",
+        "obs",
+        "readout",
+        "result",
+    )
+
+    def __init__(self, plant, n_ticks: int, log, noise_hook, tick_stats, obs: np.ndarray | None) -> None:
+        self.plant = plant  # solo_gym.native.MujocoPlant
+        self.capsule = plant.capsule
+        self.rows, self.truth_column, self.noise, self.observe = plant.prepare_step(
+            n_ticks, log, noise_hook, tick_stats
+        )
+        self.obs = obs  # None or (>= OBS_SENSORS,) float64: its first OBS_SENSORS values filled
+        self.readout = plant.summary
+        self.residual = self.commands = None  # the env's: (4, 2) and (n_ticks, 3) float64, C-contiguous
+        self.result = None
+
+    def arrays(self) -> tuple:
+        """The plant's part of the call's arguments: (rows, truth_column, noise, observe, obs, readout)."""
+        return self.rows, self.truth_column, self.noise, self.observe, self.obs, self.readout
+
+    def ran(self, result) -> str | None:
+        """Take the native part's ``result``; return its ``ControllerError`` as ``info["error"]`` says it (None: none).
+
+        Raises the ``ValueError`` (bad input, e.g. a map that cannot be built) or other error of the ticks.
+        """
+        from controllers.native.stack import STEP_CONTROLLER_ERROR, STEP_OK, STEP_VALUE_ERROR
+
+        self.result = result
+        if result.error == STEP_OK:
+            return None
+        if result.error == STEP_CONTROLLER_ERROR:
+            return f"ControllerError: {result.message}"
+        raise (ValueError if result.error == STEP_VALUE_ERROR else RuntimeError)(result.message)
+
+    def close(self) -> tuple[int, list]:
+        """Close the step in Python after :meth:`ran`; return (ticks begun, regions handed: (tick k, regions) each)."""
+        result, plant = self.result, self.plant
+        if result.warnings:
+            plant.log_warnings()
+        stats = result.tick_stats if self.observe else None
+        ticks = plant.close_step(result.ticks, result.noise_used, stats)
+        return ticks, plant.take_regions() if result.regions else []
+
+    def state(self) -> Readout:
+        """The state the step reached (:meth:`EnvPlants.readout`, read in the native call)."""
+        return Readout._make(self.readout.tolist())
+
+
 class EnvPlants:
     """The plants of one env's steps on one physics, and its readout of the state after a step.
 
@@ -168,15 +238,26 @@ class EnvPlants:
         noise_hook=None,
         tick_stats=None,
         per_tick_hook: bool = False,
+        one_call: bool = False,
+        foothold_map=None,
+        obs: np.ndarray | None = None,
     ):
         """Return the plant of one env step of ``n_ticks`` ticks.
 
         The native plant unless ``per_tick_hook`` (a ``measurement_hook``, Python per tick) or the
         simulation has already diverged; else a Python plant, whose readings come from ``read``
-        (which applies ``noise_hook`` and ``tick_stats`` itself).
+        (which applies ``noise_hook`` and ``tick_stats`` itself). ``one_call``: the stack's core
+        solves its MPC, so a native step is a :class:`NativeStep` (one native call), the plant
+        handing it ``foothold_map``'s regions (a :class:`solo_gym.terrain.MapRegions`, or None)
+        and filling ``obs``' sensors; else the native plant begun, its ticks run from Python.
         """
         if self._native_steps and not per_tick_hook and not self.physics.diverged():
-            return self._native.begin_step(n_ticks, self._log, noise_hook, tick_stats)
+            native = self._native
+            if one_call:
+                native.use_map(foothold_map)
+                return NativeStep(native, n_ticks, self._log, noise_hook, tick_stats, obs)
+            native.use_map(None)
+            return native.begin_step(n_ticks, self._log, noise_hook, tick_stats)
         return PythonPlant(self.physics, self.substeps_per_tick, read, self._log, self._ground_truth)
 
     def readout(self, obs: np.ndarray | None = None) -> Readout:

@@ -30,8 +30,6 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import CloudpickleWrapper, batch_space
 
 _STEP, _RESET, _CALL, _CLOSE = "step", "reset", "call", "close"
-# Error kinds of controllers.native.stack.StepPool.wait's reports.
-_NO_ERROR, _VALUE_ERROR, _CONTROLLER_ERROR = 0, 1, 2
 
 
 def _shared(ctx, shape: tuple[int, ...], dtype: np.dtype):
@@ -249,10 +247,11 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     """``n_envs`` native Solo12Envs in this process, their stacks' ticks run in one native call per step.
 
     Each vector step validates every row of ``actions`` (a bad row: ``ValueError`` naming the
-    env, nothing stepped), opens each env's step in Python (push, residual, commands, plant) and
-    hands its ticks -- physics, tick blocks and the MPC period, linear or DDP -- at once to a C++
-    thread pool of ``threads`` threads running them with the GIL released (``controllers.native.
-    stack.StepPool``; they start on the first env's while the next ones' steps open), and closes
+    env, nothing stepped), opens each env's step in Python (push, commands, the noise drawn) and
+    hands its native part -- the residual, the plant's step opened, physics, tick blocks and the
+    MPC period, linear or DDP, the step closed and the state read -- at once to a C++ thread pool
+    of ``threads`` threads running them with the GIL released (``controllers.native.stack.
+    StepPool``; they start on the first env's while the next ones' steps open), and closes
     each env's step in Python (observation, reward, ``info``) as soon as its ticks are done,
     while the pool runs the others' (the calling thread is one of the pool's, running ticks
     between two closings). The envs whose episode ended restart meanwhile: the
@@ -468,16 +467,15 @@ class NativeVectorEnv(gym.vector.VectorEnv):
                 if p is not None and i not in self._in_pool:
                     self._close_step(i, p, errors.get(i), hand)
             while done := self._pool.wait():
-                for k, _, _, kind, message in done:
+                for k, result in done:
                     i = batch[k]
                     self._in_pool.discard(i)
-                    if kind == _CONTROLLER_ERROR:
-                        self._close_step(i, pending[i], f"ControllerError: {message}", hand)
-                    elif kind != _NO_ERROR:  # left mid-step, as the single env's step leaves it when it raises
-                        cls = ValueError if kind == _VALUE_ERROR else RuntimeError
-                        raised.append(cls(f"env {i}: {message}"))
-                    else:
-                        self._close_step(i, pending[i], None, hand)
+                    try:
+                        error = pending[i].ticks.plant.ran(result)  # as the env's own run_ticks takes it
+                    except (ValueError, RuntimeError) as err:  # left mid-step, as the single env's step leaves it
+                        raised.append(type(err)(f"env {i}: {err}"))
+                        continue
+                    self._close_step(i, pending[i], error, hand)
             for i in restarting:
                 obs_i, info = resets[i].result()
                 self._autoreset[i] = False

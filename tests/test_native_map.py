@@ -129,15 +129,15 @@ def test_only_the_built_in_map_makes_the_step_one_native_call():
     for env in (one_call, per_period):
         env.reset(seed=0)
     pending = one_call.begin_step(np.zeros(8))
-    assert pending.ticks.plant_maps and one_call.pool_task(pending) is not None
+    assert pending.ticks.one_call and one_call.pool_task(pending) is not None
     one_call.end_step(pending, one_call.run_ticks(pending))
     pending = per_period.begin_step(np.zeros(8))
-    assert not pending.ticks.plant_maps and per_period.pool_task(pending) is None
+    assert not pending.ticks.one_call and per_period.pool_task(pending) is None
     per_period.end_step(pending, per_period.run_ticks(pending))
     # The source replaced by a user's: the plant hands no regions any more, Python sets them.
     one_call.foothold_source = PerPeriodMap(one_call.map_error)
     pending = one_call.begin_step(np.zeros(8))
-    assert not pending.ticks.plant_maps and one_call.pool_task(pending) is None
+    assert not pending.ticks.one_call and one_call.pool_task(pending) is None
     one_call.end_step(pending, one_call.run_ticks(pending))
     per_period.step(np.zeros(8))
     assert one_call.stack.held_foothold_regions is not None

@@ -493,25 +493,43 @@ def test_copied_native_env_continues_exactly(estimator):
 
 
 def test_native_env_ends_a_controller_error_with_its_reason(monkeypatch):
-    # Only ControllerError ends an episode as controller_error, on the one-call path as per tick.
-    env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native")
-    env.reset(seed=0)
-    stack = env.unwrapped.stack
+    # Only ControllerError ends an episode as controller_error, on the one-call path (the error in
+    # the native call's result) as on the per-tick one (raised from the ticks run in Python).
+    from controllers.native.stack import STEP_CONTROLLER_ERROR, STEP_OTHER_ERROR
 
-    def breaks(*args, **kwargs):
-        raise ControllerError("WBC broke down")
+    def identity(physics, m):
+        return m
 
-    def has_a_bug(*args, **kwargs):
-        raise RuntimeError("a bug")
+    for per_tick in (False, True):
+        env = gym.make(
+            "solo_gym/Solo12-v0", controller="linear", backend="native", measurement_hook=identity if per_tick else None
+        )
+        env.reset(seed=0)
+        stack = env.unwrapped.stack
+        real = stack.env_step
 
-    monkeypatch.setattr(stack, "run_ticks", breaks)
-    _, reward, terminated, _, info = env.step(np.zeros(8))
-    assert terminated and reward == 0.0
-    assert info["termination"] == "controller_error" and info["error"] == "ControllerError: WBC broke down"
-    monkeypatch.setattr(stack, "run_ticks", has_a_bug)
-    env.reset(seed=0)
-    with pytest.raises(RuntimeError, match="a bug"):
-        env.step(np.zeros(8))
+        def raising(err):
+            def run(*args, **kwargs):
+                raise err
+
+            return run
+
+        def reporting(kind, message, real=real):
+            return lambda step: real(step)._replace(error=kind, message=message)
+
+        if per_tick:
+            breaks, has_a_bug = raising(ControllerError("WBC broke down")), raising(RuntimeError("a bug"))
+        else:
+            breaks, has_a_bug = reporting(STEP_CONTROLLER_ERROR, "WBC broke down"), reporting(STEP_OTHER_ERROR, "a bug")
+        name = "run_ticks" if per_tick else "env_step"
+        monkeypatch.setattr(stack, name, breaks)
+        _, reward, terminated, _, info = env.step(np.zeros(8))
+        assert terminated and reward == 0.0
+        assert info["termination"] == "controller_error" and info["error"] == "ControllerError: WBC broke down"
+        monkeypatch.setattr(stack, name, has_a_bug)
+        env.reset(seed=0)
+        with pytest.raises(RuntimeError, match="a bug"):
+            env.step(np.zeros(8))
 
 
 # Realistic magnitudes on every sensor (the attitude rotation included).
@@ -606,14 +624,16 @@ def test_noisy_step_cut_short_leaves_the_stream_after_its_last_tick(monkeypatch)
     env = gym.make("solo_gym/Solo12-v0", controller="linear", backend="native", sensor_noise=NOISE)
     env.reset(seed=0)
     env.step(np.zeros(8))
+    from controllers.native.stack import STEP_CONTROLLER_ERROR
+
     stack = env.unwrapped.stack
-    run_ticks = stack.run_ticks
+    env_step = stack.env_step
 
-    def fails_after_five(plant, commands):
-        run_ticks(plant, commands[:5])
-        raise ControllerError("WBC broke down")
+    def fails_after_five(step):
+        step.commands = step.commands[:5]  # the native call stops after five ticks
+        return env_step(step)._replace(error=STEP_CONTROLLER_ERROR, message="WBC broke down")
 
-    monkeypatch.setattr(stack, "run_ticks", fails_after_five)
+    monkeypatch.setattr(stack, "env_step", fails_after_five)
     _, _, terminated, _, info = env.step(np.zeros(8))
     assert terminated and info["termination"] == "controller_error"
     # Readings so far: the reset's, 20 of the first step, 5 of the second (one native call).

@@ -5,11 +5,12 @@ swing, latency queue, forces, WBC, odometry) and holds the one latency queue. Wi
 variant's native solver (the linear QP, :class:`controllers.native.linear_mpc.NativeLinearMPC`;
 the DDP variants' whole period, :mod:`controllers.native.nonlinear_mpc`) it also builds and
 solves the MPC problem at the first tick of each period, with the stack's latency model, so
-:meth:`NativeTickCore.run_plant_ticks` runs a whole env step against a simulator plant in one
-native call; a footstep expert with its native solver (the footsteps variant's) is solved there
-too, beside the stack's MPC. With any other MPC or expert (a plug-in variant, a reference class) the
-period's first tick is split in two calls, between which :class:`~controllers.stack.ControlStack`
-solves the MPC in Python and hands the result over. The state is read from C++ when asked for;
+:meth:`NativeTickCore.env_step` runs the native part of a whole env step (the plant's step opened
+and closed, its ticks, the state reached read) in one native call; a footstep expert with its
+native solver (the footsteps variant's) is solved there too, beside the stack's MPC. With any
+other MPC or expert (a plug-in variant, a reference class) the period's first tick is split in two
+calls, between which :class:`~controllers.stack.ControlStack` solves the MPC in Python and hands
+the result over. The state is read from C++ when asked for;
 nothing is mirrored.
 """
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import logging
 from types import SimpleNamespace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -33,6 +35,24 @@ from controllers.wbc import WBCOutput, WBCSolverSettings
 
 logger = logging.getLogger("controllers.stack")
 _wbc_logger = logging.getLogger("controllers.wbc")
+
+# What stopped an env step's ticks (EnvStepResult.error).
+STEP_OK, STEP_VALUE_ERROR, STEP_CONTROLLER_ERROR, STEP_OTHER_ERROR = range(4)
+
+
+class EnvStepResult(NamedTuple):
+    """What the native part of an env step gives back (:meth:`NativeTickCore.env_step`, :meth:`StepPool.wait`)."""
+
+    ticks: int  # ticks begun (one reading each, a failed tick included)
+    error: int  # STEP_OK, or what stopped the ticks: STEP_VALUE_ERROR, STEP_CONTROLLER_ERROR, STEP_OTHER_ERROR
+    message: str  # the error's message ("" without one)
+    diverged: bool  # the simulation diverged during the step (solo_gym.model.Physics.diverged)
+    noise_used: int  # readings that took a noise row
+    warnings: int  # MuJoCo warnings the plant kept for Python to log (0: none to take)
+    regions: int  # foothold region sets the plant handed the stack (0: none to take)
+    tick_stats: tuple[float, float, float, int]  # (torque_peak, slip_max, slip_sum, slip_count) of the step
+    events: tuple[int, int]  # (commands clipped, WBC QP failures) of the episode so far
+    info: tuple  # ControlStack.info()'s values, in controllers.stack.INFO_KEYS order
 
 
 class NativeTickCore:
@@ -197,14 +217,29 @@ class NativeTickCore:
             self._log_new_events()
         return k, False
 
+    def env_step(self, step) -> EnvStepResult:
+        """Run the native part of an env step in one native call; return what it gives back.
+
+        ``step`` (:class:`solo_gym.plant.NativeStep`): the plant's ``capsule``, the footstep
+        ``residual`` (4, 2), the ``commands`` (n, 3) and the plant's arrays (``arrays()``). The call
+        sets the residual, opens the plant's step, runs the ticks (the MPC periods and a map's
+        regions included: the core solves its MPC, :attr:`solves_mpc`), closes the step and reads
+        the state reached. A numerical breakdown or bad input is in the result, not raised.
+        """
+        result = EnvStepResult._make(self._impl.env_step(step.capsule, step.residual, step.commands, *step.arrays()))
+        self.note_events(*result.events)
+        return result
+
     def _truth(self, ground_truth: GroundTruth | None):
         return ground_truth_items(ground_truth) if self._truth_mode else None
 
     def _log_new_events(self) -> None:
         """Log the first clipped command and the first WBC QP failure, as the Python blocks do."""
-        if self._warned_clip and self._warned_qp:
-            return
-        clipped, qp_failures = self._impl.events()
+        if not (self._warned_clip and self._warned_qp):
+            self.note_events(*self._impl.events())
+
+    def note_events(self, clipped: int, qp_failures: int) -> None:
+        """Log the first clipped command and the first WBC QP failure of the episode, given the counts so far."""
         if clipped and not self._warned_clip:
             self._warned_clip = True
             logger.warning(
@@ -372,12 +407,13 @@ def _measurement(measurement: Measurement) -> tuple[np.ndarray, ...]:
 
 
 class StepPool:
-    """A fixed set of C++ threads running many native cores' ticks in one call, the GIL released.
+    """A fixed set of C++ threads running the native part of many env steps in one call, the GIL released.
 
-    Each core runs against its own native plant (``solo_gym.native.MujocoPlant.capsule``): the
-    cores own their pinocchio data and OSQP/DDP workspaces, the plants their MuJoCo data, so the
-    tasks share nothing mutable (``solo_gym.vector.NativeVectorEnv``). Only cores that solve
-    their MPC themselves (:attr:`NativeTickCore.solves_mpc`) run here.
+    Each task is :meth:`NativeTickCore.env_step` of one env: its core against its own native plant
+    (``solo_gym.native.MujocoPlant.capsule``). The cores own their pinocchio data and OSQP/DDP
+    workspaces, the plants their MuJoCo data, the steps their arrays, so the tasks share nothing
+    mutable (``solo_gym.vector.NativeVectorEnv``). Only cores that solve their MPC themselves
+    (:attr:`NativeTickCore.solves_mpc`) run here.
     """
 
     def __init__(self, threads: int) -> None:
@@ -392,19 +428,21 @@ class StepPool:
         self._started = []
         self._impl.open(int(n))
 
-    def add(self, core: NativeTickCore, capsule, commands: np.ndarray) -> None:
-        """Add ``core``'s ticks against ``capsule``, one per row of ``commands`` (n, 3), to the open batch; the
+    def add(self, core: NativeTickCore, step) -> None:
+        """Add ``core.env_step(step)`` (``step``: a :class:`solo_gym.plant.NativeStep`) to the open batch; the
         threads start on it at once. Its index in :meth:`wait`'s reports: the number added before."""
-        self._impl.add(core._impl, capsule, np.ascontiguousarray(commands, dtype=float))
+        self._impl.add(core._impl, step.capsule, step.residual, step.commands, *step.arrays())
         self._started.append(core)
 
-    def wait(self) -> list[tuple[int, int, bool, int, str]]:
-        """Return (index, ticks run, diverged, error kind, message) of the tasks done since the last
-        call, in the order they finished; when none is, first run one not yet taken on this thread
-        (else wait for one to finish); [] once all were returned (the batch over)."""
-        done = self._impl.wait()
-        for index, *_ in done:
-            self._started[index]._log_new_events()
+    def wait(self) -> list[tuple[int, EnvStepResult]]:
+        """Return (index, the step's result) of the tasks done since the last call, in the order they
+        finished; when none is, first run one not yet taken on this thread (else wait for one to
+        finish); [] once all were returned (the batch over)."""
+        done = []
+        for index, values in self._impl.wait():
+            result = EnvStepResult._make(values)
+            self._started[index].note_events(*result.events)
+            done.append((index, result))
         return done
 
     def close(self) -> None:

@@ -7,7 +7,8 @@
 do, adds the step's sensor noise, takes the tick statistics and writes each reading into the
 stack's input log; with a foothold map it builds each MPC period's regions from the true base
 pose, as :class:`solo_gym.terrain.MapRegions` does (:meth:`MujocoPlant.use_map`); one plant
-serves every step of its physics (:meth:`MujocoPlant.begin_step`).
+serves every step of its physics (:meth:`MujocoPlant.begin_step`, or the whole native part of
+an env step in one call: :class:`solo_gym.plant.NativeStep`).
 It also reads what the env's step needs of the state reached (:meth:`MujocoPlant.readout`).
 MuJoCo's warnings during the call are collected in C++ (no call back into Python) and logged
 after it. Built with the native backend (see :mod:`controllers.native`, whose
@@ -83,20 +84,30 @@ class MujocoPlant:
         self._map = None  # the FootholdMap and map error whose regions the plant hands the stack, or None
 
     def begin_step(self, n_ticks: int, log, noise_hook=None, tick_stats=None) -> MujocoPlant:
-        """Start an env step of ``n_ticks`` ticks and return the plant.
+        """Start an env step of ``n_ticks`` ticks and return the plant (the ticks then run from Python's calls).
 
         The PD gains are the physics' of now; the readings are logged in ``log`` (its open step,
         :meth:`solo_gym.stack_replay.StackInputLog.open_rows`), ``noise_hook``'s noise added to
-        them, ``tick_stats`` taken.
+        them, ``tick_stats`` taken. :meth:`finish` closes it. (An env step in one native call
+        opens and closes it in C++ instead: :class:`solo_gym.plant.NativeStep`.)
+        """
+        rows, truth_column, noise, observe = self.prepare_step(n_ticks, log, noise_hook, tick_stats)
+        self._impl.begin_step(rows, truth_column, noise, observe)
+        return self
+
+    def prepare_step(self, n_ticks: int, log, noise_hook=None, tick_stats=None) -> tuple:
+        """Return what an env step of ``n_ticks`` ticks hands the plant: (log rows, truth column, noise, observe).
+
+        The rows are ``log``'s open step, the noise ``noise_hook``'s draw for the step; the plant
+        takes ``tick_stats`` (observe) when given. Kept alive here while the plant writes and reads them.
         """
         rows, truth_column = log.open_rows()
         noise = None if noise_hook is None else noise_hook.draw(n_ticks)  # C-contiguous float64
         if tick_stats is not None and tick_stats is not self._observed:
             self.observe(tick_stats)
-        self._rows, self._noise = rows, noise  # kept alive while the plant writes and reads them
-        self._impl.begin_step(rows, int(truth_column), noise, tick_stats is not None)
+        self._rows, self._noise = rows, noise
         self._log, self._noise_hook, self._stats, self._n_ticks = log, noise_hook, tick_stats, int(n_ticks)
-        return self
+        return rows, int(truth_column), noise, tick_stats is not None
 
     def use_map(self, source) -> None:
         """Hand the stack, at the first tick of each MPC period, the regions ``source(physics)`` would give.
@@ -126,26 +137,42 @@ class MujocoPlant:
         return out
 
     def finish(self) -> int:
-        """Close the step and return the ticks begun.
+        """Close the step begun by :meth:`begin_step` and return the ticks begun.
 
         Logs MuJoCo's warnings of the step, marks its readings logged, folds in the tick statistics.
         """
+        impl = self._impl
+        self.log_warnings()
+        return self.close_step(impl.recorded, impl.noise_used, impl.tick_stats() if self._stats is not None else None)
+
+    def close_step(self, ticks: int, noise_used: int, tick_stats: tuple | None) -> int:
+        """Close the step in Python after its ``ticks`` (one reading each): log, tick statistics, noise; return ticks.
+
+        ``noise_used``: the readings that took a noise row; ``tick_stats``: the step's
+        (torque_peak, slip_max, slip_sum, slip_count), None when not taken.
+        """
+        if self._log is not None:
+            self._log.set_recorded(ticks)
+        if self._stats is not None:
+            self._stats.add(*tick_stats)
+        if self._noise_hook is not None:
+            if noise_used != ticks:
+                raise RuntimeError(f"internal error: {noise_used} noisy readings in {ticks} ticks")
+            self._noise_hook.used(ticks, self._n_ticks)  # a step cut short leaves the stream after its last tick
+        return ticks
+
+    def log_warnings(self) -> None:
+        """Log MuJoCo's warnings of the step (collected in C++), then forget them."""
         messages, dropped = self._impl.take_warnings()
         for message in messages:
             logger.warning("MuJoCo warning: %s", message)
         if dropped:
             logger.warning("MuJoCo warning: %d more warnings in this step", dropped)
-        ticks = self._impl.recorded  # one reading per tick begun, the failed one included
-        if self._log is not None:
-            self._log.set_recorded(ticks)
-        if self._stats is not None:
-            self._stats.add(*self._impl.tick_stats())
-        if self._noise_hook is not None:
-            noise_used = self._impl.noise_used
-            if noise_used != ticks:
-                raise RuntimeError(f"internal error: {noise_used} noisy readings in {ticks} ticks")
-            self._noise_hook.used(ticks, self._n_ticks)  # a step cut short leaves the stream after its last tick
-        return ticks
+
+    @property
+    def summary(self) -> np.ndarray:
+        """The buffer (READOUT_SIZE,) of the readout an env step writes in C++ (:class:`solo_gym.plant.NativeStep`)."""
+        return self._summary
 
     def readout(self, obs: np.ndarray | None) -> list[float]:
         """Return what the env's step reads of the state (:data:`solo_gym.plant.READOUT`); fill obs[0:31].

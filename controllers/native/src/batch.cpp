@@ -1,9 +1,10 @@
-// Many env steps in one call: StepPool runs ControlStack::run_ticks of several stacks, each
-// against its own plant, on a fixed set of threads with the GIL released (solo_gym.vector.
-// NativeVectorEnv). Every stack owns its state (pinocchio data, OSQP and DDP workspaces, gait,
+// Many env steps in one call: StepPool runs the native part of several envs' steps
+// (ControlStack::env_step: the residual, the plant's step opened, the ticks, the step closed and
+// the state read), each stack against its own plant, on a fixed set of threads with the GIL
+// released (solo_gym.vector.NativeVectorEnv). Every stack owns its state (pinocchio data, OSQP and DDP workspaces, gait,
 // estimator) and every plant its MuJoCo data; the RobotModel they share is immutable. So one
 // task touches nothing another task touches, and none touches a Python object: the arrays of
-// commands and the plant capsules are taken (and kept alive) by the caller before the release.
+// the step and the plant capsules are taken (and kept alive) by the caller before the release.
 //
 // Scheduling: a batch is opened, then its tasks are added one by one (each env's as soon as its
 // step is begun in Python), every thread but the caller's taking the next as it comes (an env
@@ -30,7 +31,11 @@
 #include <thread>
 #include <vector>
 
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/optional.h>
+
 #include "stack.hpp"
+#include "step_arrays.hpp"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -38,42 +43,13 @@ using namespace nb::literals;
 namespace solo {
 namespace {
 
-// What happened to one env's step: the kinds are those of the translator in bindings.cpp.
-enum ErrorKind : int { NO_ERROR = 0, VALUE_ERROR = 1, CONTROLLER_ERROR = 2, OTHER_ERROR = 3 };
-
 struct Task {
   ControlStack* stack = nullptr;
   const Plant* plant = nullptr;
-  const double* commands = nullptr;
-  int n = 0;
-  // results
-  int ticks = 0;
-  bool diverged = false;
-  int error = NO_ERROR;
-  std::string message;
+  EnvStep step;  // its arrays and, once run, its results (ControlStack::env_step never throws)
 };
 
-void run_task(Task& t) {
-  try {
-    t.ticks = t.stack->run_ticks(*t.plant, t.commands, t.n, t.diverged);
-  } catch (const ValueError& e) {
-    t.ticks = t.stack->last_run_ticks;
-    t.error = VALUE_ERROR;
-    t.message = e.what();
-  } catch (const ControllerError& e) {
-    t.ticks = t.stack->last_run_ticks;
-    t.error = CONTROLLER_ERROR;
-    t.message = e.what();
-  } catch (const std::exception& e) {
-    t.ticks = t.stack->last_run_ticks;
-    t.error = OTHER_ERROR;
-    t.message = e.what();
-  } catch (...) {
-    t.ticks = t.stack->last_run_ticks;
-    t.error = OTHER_ERROR;
-    t.message = "unknown C++ exception";
-  }
-}
+void run_task(Task& t) { t.stack->env_step(*t.plant, t.step); }
 
 std::atomic<int> sigint_seen{0};
 extern "C" void note_sigint(int) { sigint_seen.store(1); }
@@ -227,9 +203,17 @@ class StepPool {
 
 // A batch opened with StepPool.open: its tasks and the Python objects they point into, kept
 // alive until the batch is over.
+struct StepArrays {
+  StepCommands commands;
+  StepRows rows;
+  std::optional<StepNoise> noise;
+  std::optional<StepObs> obs;
+  StepReadout readout;
+};
 struct Batch {
   std::vector<Task> tasks;
   std::vector<nb::object> keep;
+  std::vector<StepArrays> arrays;
 };
 
 const Plant& plant_from(nb::capsule plant) {
@@ -237,35 +221,6 @@ const Plant& plant_from(nb::capsule plant) {
     throw ValueError("expected a " SOLO_PLANT_CAPSULE " capsule");
   }
   return *static_cast<const Plant*>(plant.data());
-}
-
-using Commands = nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
-
-// Fill tasks[k] with stack.run_ticks(plant, commands), the stack and plant distinct from those of
-// tasks[0..k); the Python objects it points into appended to ``keep``.
-void fill_task(std::vector<Task>& tasks, std::size_t k, const nb::object& stack, const nb::object& plant,
-               const nb::object& commands, std::vector<nb::object>& keep) {
-  if (stack.is_none()) {
-    throw ValueError("run_ticks: stack " + std::to_string(k) + " is None");
-  }
-  Task task;
-  task.stack = nb::cast<ControlStack*>(stack);
-  task.plant = &plant_from(nb::cast<nb::capsule>(plant));
-  for (std::size_t j = 0; j < k; ++j) {
-    if (tasks[j].stack == task.stack) {  // two threads on one stack's state
-      throw ValueError("run_ticks: stack " + std::to_string(k) + " is also stack " + std::to_string(j));
-    }
-    if (tasks[j].plant->self == task.plant->self) {
-      throw ValueError("run_ticks: plant " + std::to_string(k) + " is also plant " + std::to_string(j));
-    }
-  }
-  Commands rows = nb::cast<Commands>(commands);
-  task.commands = rows.data();
-  task.n = static_cast<int>(rows.shape(0));
-  tasks[k] = std::move(task);
-  keep.push_back(stack);
-  keep.push_back(plant);
-  keep.push_back(commands);
 }
 
 // The pool as Python holds it: the batch opened by open() lives here until wait() ends it.
@@ -283,15 +238,39 @@ struct PyStepPool : StepPool {
     }
     batch.tasks.assign(static_cast<std::size_t>(n), Task{});
     batch.keep.clear();
+    batch.arrays.clear();
+    batch.arrays.reserve(static_cast<std::size_t>(n));
     open(batch.tasks);
   }
 
-  void add_task(const nb::object& stack, const nb::object& plant, const nb::object& commands) {
+  // Fill the next task with stack.env_step(plant, ...), the stack and plant distinct from those of
+  // the tasks before, and hand it to the threads; the Python objects it points into kept.
+  void add_task(const nb::object& stack, nb::capsule plant, const Feet2& residual, const StepCommands& commands,
+                const StepRows& rows, int truth_column, const std::optional<StepNoise>& noise, bool observe,
+                const std::optional<StepObs>& obs, const StepReadout& readout) {
     const std::size_t k = static_cast<std::size_t>(added());
     if (!running() || k >= batch.tasks.size()) {
       add();  // raises: no open batch, or a full one
     }
-    fill_task(batch.tasks, k, stack, plant, commands, batch.keep);
+    if (stack.is_none()) {
+      throw ValueError("add: stack " + std::to_string(k) + " is None");
+    }
+    Task task;
+    task.stack = nb::cast<ControlStack*>(stack);
+    task.plant = &plant_from(plant);
+    for (std::size_t j = 0; j < k; ++j) {
+      if (batch.tasks[j].stack == task.stack) {  // two threads on one stack's state
+        throw ValueError("add: stack " + std::to_string(k) + " is also stack " + std::to_string(j));
+      }
+      if (batch.tasks[j].plant->self == task.plant->self) {
+        throw ValueError("add: plant " + std::to_string(k) + " is also plant " + std::to_string(j));
+      }
+    }
+    task.step = env_step_of(residual, commands, rows, truth_column, noise, observe, obs, readout);
+    batch.tasks[k] = std::move(task);
+    batch.keep.push_back(stack);
+    batch.keep.push_back(plant);
+    batch.arrays.push_back(StepArrays{commands, rows, noise, obs, readout});  // each keeps its Python array
     add();
   }
 };
@@ -300,7 +279,7 @@ struct PyStepPool : StepPool {
 
 void bind_batch(nb::module_& m) {
   nb::class_<PyStepPool>(m, "StepPool",
-                         "A fixed set of threads running ControlStack.run_ticks of many stacks in one call.")
+                         "A fixed set of threads running the native part of many env steps (ControlStack.env_step) in one call.")
       .def(nb::init<int>(), "threads"_a)
       .def_prop_ro("threads", &PyStepPool::threads)
       .def_prop_ro("running", &PyStepPool::running, "Whether a batch opened by open() is not over.")
@@ -309,9 +288,10 @@ void bind_batch(nb::module_& m) {
       .def("open", &PyStepPool::open_batch, "n"_a,
            "Open a batch of up to n tasks: add() hands each to the threads (they start on it at once), wait() "
            "collects them.")
-      .def("add", &PyStepPool::add_task, "stack"_a, "plant"_a, "commands"_a,
-           "Add stack.run_ticks(plant, commands) to the open batch, task index: the number added before; the "
-           "caller goes on with Python (touching none of the batch's stacks and plants) and collects it with "
+      .def("add", &PyStepPool::add_task, "stack"_a, "plant"_a, "residual"_a, "commands"_a, "rows"_a,
+           "truth_column"_a, "noise"_a.none(), "observe"_a, "obs"_a.none(), "readout"_a,
+           "Add stack.env_step(plant, ...) to the open batch, task index: the number added before; the caller "
+           "goes on with Python (touching none of the batch's stacks, plants and arrays) and collects it with "
            "wait().")
       .def(
           "wait",
@@ -325,18 +305,19 @@ void bind_batch(nb::module_& m) {
             out.reserve(done.size());
             for (int i : done) {
               const Task& t = self.batch.tasks[static_cast<std::size_t>(i)];
-              out.push_back(nb::make_tuple(i, t.ticks, t.diverged, t.error, t.message));
+              out.push_back(nb::make_tuple(i, env_step_result(*t.stack, t.step)));
             }
             if (done.empty()) {  // the batch is over
               self.batch.tasks.clear();
               self.batch.keep.clear();
+              self.batch.arrays.clear();
             }
             return out;
           },
-          "Return (index, ticks, diverged, error_kind, message) of each task done since the last call, in the "
-          "order they finished; when none is, first run one not yet taken on this thread, if any, else wait "
-          "until one is done (the GIL released; the first call ends the adding); [] once all were returned "
-          "(the batch is then over).");
+          "Return (index, the step's results as ControlStack.env_step returns them) of each task done since the "
+          "last call, in the order they finished; when none is, first run one not yet taken on this thread, if "
+          "any, else wait until one is done (the GIL released; the first call ends the adding); [] once all were "
+          "returned (the batch is then over).");
 }
 
 }  // namespace solo

@@ -11,6 +11,7 @@
 #include <nanobind/stl/tuple.h>
 #include <nanobind/stl/vector.h>
 
+#include <algorithm>
 #include <array>
 #include <optional>
 
@@ -19,6 +20,7 @@
 #include "planning.hpp"
 #include "robot.hpp"
 #include "stack.hpp"
+#include "step_arrays.hpp"
 #include "wbc.hpp"
 
 namespace nb = nanobind;
@@ -29,6 +31,49 @@ void bind_linear_mpc(nb::module_& m);  // linear_mpc_bindings.cpp
 void bind_ddp(nb::module_& m);         // ddp_bindings.cpp
 void bind_batch(nb::module_& m);       // batch.cpp
 void bind_recorder_row(nb::module_& m);  // recorder_row.cpp
+
+// An env step's arrays (ControlStack.env_step, StepPool.add): taken from Python, checked here.
+EnvStep env_step_of(const Feet2& residual, const StepCommands& commands, const StepRows& rows, int truth_column,
+                    const std::optional<StepNoise>& noise, bool observe, const std::optional<StepObs>& obs,
+                    const StepReadout& readout) {
+  if (noise.has_value() && noise->shape(1) != 33) {
+    throw ValueError("env_step: expected noise rows of 33 values, got " + std::to_string(noise->shape(1)));
+  }
+  if (obs.has_value() && obs->shape(0) < SOLO_PLANT_OBS_SENSORS) {
+    throw ValueError("env_step: obs must hold at least " + std::to_string(SOLO_PLANT_OBS_SENSORS) + " values");
+  }
+  EnvStep step;
+  step.residual = residual;
+  step.commands = commands.data();
+  step.n = static_cast<int>(commands.shape(0));
+  step.plant = solo_plant_step{rows.data(),
+                               static_cast<int>(rows.shape(0)),
+                               static_cast<int>(rows.shape(1)),
+                               truth_column,
+                               noise.has_value() ? noise->data() : nullptr,
+                               noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
+                               observe ? 1 : 0};
+  step.obs = obs.has_value() ? obs->data() : nullptr;
+  step.readout = readout.data();
+  return step;
+}
+
+// What an env step gives Python (controllers.native.stack.STEP_RESULT's order): (ticks, error kind,
+// message, diverged, noise_used, warnings, regions, (torque_peak, slip_max, slip_sum, slip_count),
+// (commands clipped, WBC QP failures) so far, and ControlStack.info()'s values in its order).
+nb::tuple env_step_result(const ControlStack& self, const EnvStep& step) {
+  const solo_plant_report& r = step.report;
+  const int applied = self.applied_solve_tick;
+  nb::tuple info = nb::make_tuple(
+      self.last_mpc_status, self.last_mpc_iterations, self.mpc_solves, self.mpc_failures,
+      applied < 0 ? -1 : self.tick_index - applied, self.last_wbc_status, self.last_wbc_iterations, self.wbc_failures,
+      self.commands_clipped, self.footstep_fallbacks,
+      self.footstep_offset_sum / static_cast<double>(std::max(self.footstep_offset_count, 1)),
+      self.last_mpc_solve_time);
+  return nb::make_tuple(r.recorded, step.error, step.message, r.diverged != 0, r.noise_used, r.warnings, r.regions,
+                        nb::make_tuple(r.torque_peak, r.slip_max, r.slip_sum, r.slip_count),
+                        nb::make_tuple(self.commands_clipped, self.wbc.n_qp_failures), info);
+}
 
 namespace {
 
@@ -469,6 +514,21 @@ NB_MODULE(_native, m) {
           },
           "plant"_a, "commands"_a)
       .def_ro("last_run_ticks", &ControlStack::last_run_ticks)
+      .def(
+          "env_step",
+          [](ControlStack& self, nb::capsule plant, const Feet2& residual, const StepCommands& commands,
+             const StepRows& rows, int truth_column, const std::optional<StepNoise>& noise, bool observe,
+             const std::optional<StepObs>& obs, const StepReadout& readout) {
+            const Plant& target = plant_of(plant);
+            EnvStep step = env_step_of(residual, commands, rows, truth_column, noise, observe, obs, readout);
+            {
+              nb::gil_scoped_release release;  // touches no Python object (as run_ticks)
+              self.env_step(target, step);
+            }
+            return env_step_result(self, step);
+          },
+          "plant"_a, "residual"_a, "commands"_a, "rows"_a, "truth_column"_a, "noise"_a.none(), "observe"_a,
+          "obs"_a.none(), "readout"_a)
       .def(
           "plant_tick_begin",
           [](ControlStack& self, nb::capsule plant, const Vec3& command) {

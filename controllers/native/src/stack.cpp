@@ -363,6 +363,46 @@ int ControlStack::run_ticks(const Plant& plant, const double* commands, int n, b
   return last_run_ticks;
 }
 
+void ControlStack::env_step(const Plant& plant, EnvStep& step) {
+  step.ticks = 0;
+  step.error = STEP_OK;
+  step.message.clear();
+  step.report = solo_plant_report{};
+  const char* why = "the plant has no step callbacks";
+  if (!solves_mpc()) {
+    step.error = STEP_VALUE_ERROR;
+    step.message = "env_step: the core does not solve its MPC (the period is Python's)";
+    return;
+  }
+  if (plant.begin_step == nullptr || plant.end_step == nullptr || plant.begin_step(plant.self, &step.plant, &why) != 0) {
+    step.error = STEP_VALUE_ERROR;
+    step.message = std::string("env_step: the plant cannot open the step: ") + why;
+    return;
+  }
+  set_footstep_residual(step.residual);
+  bool diverged = false;  // the plant's report says it too
+  try {
+    step.ticks = run_ticks(plant, step.commands, step.n, diverged);
+  } catch (const ValueError& e) {
+    step.ticks = last_run_ticks;
+    step.error = STEP_VALUE_ERROR;
+    step.message = e.what();
+  } catch (const ControllerError& e) {
+    step.ticks = last_run_ticks;
+    step.error = STEP_CONTROLLER_ERROR;
+    step.message = e.what();
+  } catch (const std::exception& e) {
+    step.ticks = last_run_ticks;
+    step.error = STEP_OTHER_ERROR;
+    step.message = e.what();
+  } catch (...) {
+    step.ticks = last_run_ticks;
+    step.error = STEP_OTHER_ERROR;
+    step.message = "unknown C++ exception";
+  }
+  plant.end_step(plant.self, &step.report, step.obs, step.readout);
+}
+
 bool ControlStack::plant_tick_begin(const Plant& plant, const Vec3& command) {
   const bool with_truth = estimator.config().ground_truth;
   Measurement measurement;

@@ -87,6 +87,23 @@ struct BlockTimes {
   double estimator = 0.0, planner_swing = 0.0, mpc = 0.0, ik = 0.0, qp = 0.0, total = 0.0;
 };
 
+// One env step's native part (ControlStack::env_step): what it runs on, and what it gives back.
+// The error kinds are those of the Python translator (bindings.cpp): ValueError, ControllerError, other.
+enum StepError : int { STEP_OK = 0, STEP_VALUE_ERROR = 1, STEP_CONTROLLER_ERROR = 2, STEP_OTHER_ERROR = 3 };
+struct EnvStep {
+  Feet2 residual;                    // the step's footstep residual (4, 2), metres
+  const double* commands = nullptr;  // (n, 3) row-major, one per tick
+  int n = 0;
+  solo_plant_step plant{};           // the plant's log rows, noise and statistics of the step
+  double* obs = nullptr;             // the observation's sensors (SOLO_PLANT_OBS_SENSORS), or null
+  double* readout = nullptr;         // the state reached (SOLO_PLANT_READOUT_SIZE)
+  // results
+  int ticks = 0;        // ticks begun (a failed one included)
+  int error = STEP_OK;  // what stopped the ticks, with its message
+  std::string message;
+  solo_plant_report report{};
+};
+
 class ControlStack {
  public:
   ControlStack(std::shared_ptr<const RobotModel> robot, const StackConfig& config, const EstimatorConfig& estimator,
@@ -110,6 +127,11 @@ class ControlStack {
   // plant that hands foothold regions (plant.h) gives those of each MPC period at its first tick.
   int run_ticks(const Plant& plant, const double* commands, int n, bool& diverged);
   int last_run_ticks = 0;
+  // The native part of an env step against a plant with step callbacks (plant.h), for a core
+  // that solves its MPC itself: set the residual, open the plant's step, run the ticks, close it
+  // (its report, the observation's sensors and the readout). Never throws: an error of the ticks
+  // is step.error (the plant's step closed all the same); a plant that cannot open the step runs none.
+  void env_step(const Plant& plant, EnvStep& step);
 
   // The MPC's solution to queue (from the Python stack, after tick_begin returned true).
   void push_solution(Pending pending) { pending_.push_back(std::move(pending)); }
