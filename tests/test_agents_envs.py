@@ -35,16 +35,20 @@ def test_a_spec_env_plays_a_spec_as_run_episode_does():
         noise=SensorNoise(gyro=0.01, encoder_pos=0.001, seed=4),
     )
     reference = run_episode(spec, "linear")
-    env = make_spec_env(spec, "linear", observation="default")
-    env.reset()
+    velocities, termination = _play(make_spec_env(spec, "linear", observation="default"))
+    np.testing.assert_array_equal(velocities, reference.series["velocity"])
+    assert termination == reference.metrics["termination"]
+
+
+def _play(env, options=None) -> tuple[np.ndarray, str]:
+    """Reset ``env`` (with ``options``) and play its episode under zero actions: the velocities and the ending."""
+    env.reset(options=options)
     velocities = []
     while True:
         _, _, terminated, truncated, info = env.step(np.zeros(8))
         velocities.append(info["base_velocity"])
         if terminated or truncated:
-            break
-    np.testing.assert_array_equal(np.array(velocities), reference.series["velocity"])
-    assert info["termination"] == reference.metrics["termination"]
+            return np.array(velocities), info["termination"]
 
 
 def test_one_spec_env_plays_specs_on_other_grounds_as_run_episode_does():
@@ -60,14 +64,8 @@ def test_one_spec_env_plays_specs_on_other_grounds_as_run_episode_does():
     ]
     env = make_spec_env(specs[0], "linear", observation="default")
     for spec in specs:
-        env.reset(options={"episode": spec})
-        velocities = []
-        while True:
-            _, _, terminated, truncated, info = env.step(np.zeros(8))
-            velocities.append(info["base_velocity"])
-            if terminated or truncated:
-                break
-        np.testing.assert_array_equal(np.array(velocities), run_episode(spec, "linear").series["velocity"])
+        velocities, _ = _play(env, {"episode": spec})
+        np.testing.assert_array_equal(velocities, run_episode(spec, "linear").series["velocity"])
 
 
 def test_randomised_env_reuses_envs_and_reports_the_spec():
