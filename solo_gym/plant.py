@@ -191,14 +191,8 @@ class NativeStep:
 
         Raises the ``ValueError`` (bad input, e.g. a map that cannot be built) or other error of the ticks.
         """
-        from controllers.native.stack import STEP_CONTROLLER_ERROR, STEP_OK, STEP_VALUE_ERROR
-
         self.result = result
-        if result.error == STEP_OK:
-            return None
-        if result.error == STEP_CONTROLLER_ERROR:
-            return f"ControllerError: {result.message}"
-        raise (ValueError if result.error == STEP_VALUE_ERROR else RuntimeError)(result.message)
+        return result.controller_error()
 
     def close(self) -> tuple[int, list]:
         """Close the step in Python after :meth:`ran`; return (ticks begun, regions handed: (tick k, regions) each)."""

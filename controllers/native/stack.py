@@ -54,6 +54,17 @@ class EnvStepResult(NamedTuple):
     events: tuple[int, int]  # (commands clipped, WBC QP failures) of the episode so far
     info: tuple  # ControlStack.info()'s values, in controllers.stack.INFO_KEYS order
 
+    def controller_error(self) -> str | None:
+        """Return the ``ControllerError`` that stopped the ticks as ``info["error"]`` says it (None: none).
+
+        Raises the ``ValueError`` (bad input, e.g. a map that cannot be built) or other error that stopped them.
+        """
+        if self.error == STEP_OK:
+            return None
+        if self.error == STEP_CONTROLLER_ERROR:
+            return f"ControllerError: {self.message}"
+        raise (ValueError if self.error == STEP_VALUE_ERROR else RuntimeError)(self.message)
+
 
 class NativeTickCore:
     """The tick core in C++ (same methods and results to rounding as :class:`~controllers.stack.PythonTickCore`)."""
@@ -92,6 +103,7 @@ class NativeTickCore:
         self._builtin = None  # the MPC object whose C++ solver the core runs (kept alive here)
         self._expert = None  # the footstep expert whose C++ solver the core runs
         self._warned_clip = self._warned_qp = False
+        self._solves_mpc = False  # until set_builtin_mpc
 
     # ------------------------------------------------------------------ episode
     def reset(self, measurement: Measurement) -> None:
@@ -143,6 +155,7 @@ class NativeTickCore:
             self._impl.set_ddp_mpc(solver, int(latency_ticks), bool(measured))
         else:
             self._impl.set_linear_mpc(solver, int(latency_ticks), bool(measured))
+        self._solves_mpc = self._impl.solves_mpc  # read at every env step
 
     def set_footstep_expert(self, expert, mpc) -> bool:
         """Solve ``expert`` (a footsteps MPC) at the periods this core solves ``mpc``; return whether it does.
@@ -168,7 +181,7 @@ class NativeTickCore:
     @property
     def solves_mpc(self) -> bool:
         """Whether the C++ core solves the MPC itself (the whole env step in one native call)."""
-        return self._impl.solves_mpc
+        return self._solves_mpc
 
     def python_mpc_due(self) -> bool:
         return self._impl.python_mpc_due()
