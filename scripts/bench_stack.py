@@ -190,12 +190,13 @@ def run_variant(variant: str, setup: str, duration: float) -> dict:
 def _time_native_calls(core) -> list[float] | None:
     """Time the core's one native call per env step (thread CPU s, appended to the list returned); None: no such call.
 
-    The rest of a step's time is the Python around it: the glue the native seam leaves in Python.
+    The call is :meth:`controllers.native.stack.NativeTickCore.env_step` (its thin Python wrapper
+    included); the rest of a step's time is the Python around it: the glue the native seam leaves.
     """
     if not getattr(core, "solves_mpc", False):
         return None
     calls: list[float] = []
-    run = core.run_plant_ticks
+    run = core.env_step
 
     def timed(*args, **kwargs):
         start = time.thread_time()
@@ -204,7 +205,7 @@ def _time_native_calls(core) -> list[float] | None:
         finally:
             calls.append(time.thread_time() - start)
 
-    core.run_plant_ticks = timed
+    core.env_step = timed
     return calls
 
 
