@@ -42,3 +42,25 @@ def assert_same_arrays(python, native_out, fields: tuple[str, ...], tolerance: f
     """Assert each named field of two results agrees to rounding (see :func:`assert_close`)."""
     for name in fields:
         assert_close(getattr(native_out, name), getattr(python, name), name, tolerance)
+
+
+def step_alike(vec, singles, steps: int, rng) -> int:
+    """Step ``vec`` and the single envs with the same actions; assert equal results; return the resets seen."""
+    n = vec.num_envs
+    autoreset = [False] * n
+    resets = 0
+    for k in range(steps):
+        actions = rng.uniform(-1.0, 1.0, vec.action_space.shape)
+        obs, rewards, terminated, truncated, _ = vec.step(actions)
+        for i, env in enumerate(singles):
+            if autoreset[i]:
+                single_obs, _ = env.reset()
+                single = (0.0, False, False)
+                resets += 1
+            else:
+                single_obs, *single, _ = env.step(actions[i])
+            autoreset[i] = single[1] or single[2]
+            # Bit for bit: each env runs the same C++ code on its own state, whatever the thread.
+            assert np.array_equal(single_obs, obs[i]), (k, i)
+            assert (single[0], single[1], single[2]) == (rewards[i], terminated[i], truncated[i]), (k, i)
+    return resets

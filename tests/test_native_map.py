@@ -17,6 +17,7 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from native_support import step_alike  # tests/native_support.py
 
 from solo_gym import ENV_ID, native
 from solo_gym.episodes import Terrain, walk_command
@@ -187,23 +188,7 @@ def test_mapped_envs_of_the_vector_env_run_on_its_pool_as_single_envs(threads):
         obs, _ = vec.reset(seed=7)
         assert np.array_equal(obs, np.stack([env.reset(seed=7 + i)[0] for i, env in enumerate(singles)]))
         tasks = []
-        rng = np.random.default_rng(0)
-        autoreset = [False] * 4
-        resets = 0
-        for k in range(60):
-            actions = rng.uniform(-1.0, 1.0, vec.action_space.shape)
-            obs, rewards, terminated, truncated, _ = vec.step(actions)
-            for i, env in enumerate(singles):
-                if autoreset[i]:
-                    single_obs, _ = env.reset()
-                    single = (0.0, False, False)
-                    resets += 1
-                else:
-                    single_obs, *single, _ = env.step(actions[i])
-                autoreset[i] = single[1] or single[2]
-                assert np.array_equal(single_obs, obs[i]), (k, i)
-                assert tuple(single) == (rewards[i], terminated[i], truncated[i]), (k, i)
-        assert resets >= 4
+        assert step_alike(vec, singles, 60, np.random.default_rng(0)) >= 4
         for env, single in zip(vec.envs, singles, strict=True):
             _assert_same_regions(env._stack_log._regions, _logged_regions(single))
             pending = env.begin_step(np.zeros(8))

@@ -8,6 +8,7 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
+from native_support import step_alike  # tests/native_support.py
 
 import solo_gym
 from solo_gym import native
@@ -23,28 +24,6 @@ def _vector(n: int, threads: int = 2, env_kwargs=None, **common):
     from solo_gym.vector import NativeVectorEnv
 
     return NativeVectorEnv(n, threads=threads, env_kwargs=env_kwargs, **{**COMMON, **common})
-
-
-def _step_alike(vec, singles, steps: int, rng) -> int:
-    """Step ``vec`` and the single envs with the same actions; assert equal results; return the resets seen."""
-    n = vec.num_envs
-    autoreset = [False] * n
-    resets = 0
-    for k in range(steps):
-        actions = rng.uniform(-1.0, 1.0, vec.action_space.shape)
-        obs, rewards, terminated, truncated, _ = vec.step(actions)
-        for i, env in enumerate(singles):
-            if autoreset[i]:
-                single_obs, _ = env.reset()
-                single = (0.0, False, False)
-                resets += 1
-            else:
-                single_obs, *single, _ = env.step(actions[i])
-            autoreset[i] = single[1] or single[2]
-            # Bit for bit: each env runs the same C++ code on its own state, whatever the thread.
-            assert np.array_equal(single_obs, obs[i]), (k, i)
-            assert (single[0], single[1], single[2]) == (rewards[i], terminated[i], truncated[i]), (k, i)
-    return resets
 
 
 @pytest.mark.parametrize("threads", [1, 2])  # 2: steps closed and resets run beside the others' ticks
@@ -63,7 +42,7 @@ def test_env_i_seeded_s_is_the_single_native_env_seeded_s_through_resets(variant
     try:
         obs, _ = vec.reset(seed=7)
         assert np.array_equal(obs, np.stack([env.reset(seed=7 + i)[0] for i, env in enumerate(singles)]))
-        assert _step_alike(vec, singles, steps, np.random.default_rng(0)) >= 3
+        assert step_alike(vec, singles, steps, np.random.default_rng(0)) >= 3
     finally:
         vec.close()
         for env in singles:
@@ -253,7 +232,7 @@ def test_an_env_stepped_in_python_beside_the_pools_gives_its_single_envs_episode
         vec.reset(seed=3)
         for i, env in enumerate(singles):
             env.reset(seed=3 + i)
-        assert _step_alike(vec, singles, 20, np.random.default_rng(1)) >= 3
+        assert step_alike(vec, singles, 20, np.random.default_rng(1)) >= 3
         hooked = singles[1].unwrapped
         assert hooked.pool_task(hooked.begin_step(np.zeros(8))) is None  # its step is Python's indeed
     finally:
