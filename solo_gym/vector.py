@@ -540,9 +540,11 @@ class NativeVectorEnv(gym.vector.VectorEnv):
     ) -> tuple[np.ndarray, dict]:
         """Reset env ``index`` alone (``Solo12Env.reset(seed=, options=)``); return its (observation, info).
 
-        ``env_kwargs``: first rebuild it with ``common`` and these options instead of its own (a
-        new world: friction, payload, noise, limits), the spaces unchanged. With
-        ``autoreset_mode="disabled"`` this is how an ended episode restarts.
+        ``env_kwargs``: first rebuild it with ``common`` and these options instead of its own
+        (what a reset cannot change: command limits, the foothold map, ...), the spaces
+        unchanged; a new world (friction, payload, noise, ground) needs no rebuild: ``options``
+        (``Solo12Env.reset``). With ``autoreset_mode="disabled"`` this is how an ended episode
+        restarts.
         """
         self._check_open()
         index = int(index)
