@@ -117,7 +117,7 @@ class ControllerEnv(Solo12Env):
             foothold_map=source,
             obs=np.empty(self._obs_dim) if self.observation == "default" else None,
         )
-        one_call = one_call and type(plant) is NativeStep
+        one_call = type(plant) is NativeStep  # else its ticks run from Python (a hook, a diverged physics)
         if one_call:
             plant.residual, plant.commands = residual, commands
         else:
