@@ -63,7 +63,7 @@ class PlannerConfig:
     """Raibert footstep heuristic (paper eq. 11)."""
 
     k_feedback: float = 0.03  # k of eq. 11, seconds
-    max_offset: float = 0.155  # clamp of the heuristic offset from the shoulder, metres
+    max_offset: float = 0.155  # clamp of the offset from the shoulder (heuristic + residual), metres
     # Foot xy at q_init in the base frame, metres (authors' code "shoulders"), FL FR HL HR.
     shoulders_xy: tuple[tuple[float, float], ...] = (
         (0.18, 0.147),

@@ -42,11 +42,14 @@ class FootstepPlanner:
         self.stance_duration = np.asarray(stance_duration, dtype=float)  # (4,) seconds
         self._centrifugal_gain = 0.5 * np.sqrt(config.h_ref / GRAVITY)
 
-    def heuristic_offsets(self, v_avg_h: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
-        """Return the clamped offsets (4, 2) from the shoulders of eq. 11, metres.
+    def heuristic_offsets(
+        self, v_avg_h: np.ndarray, v_ref: np.ndarray, residual_xy: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Return the offsets (4, 2) from the shoulders of eq. 11 plus ``residual_xy``, clamped, metres.
 
         ``v_avg_h`` (≥2,) is the base velocity averaged over one gait period; ``v_ref`` =
-        (vx, vy, wz) the reference.
+        (vx, vy, wz) the reference; ``residual_xy`` (4, 2) the residual action (None: none).
+        The clamp (``max_offset`` per axis) comes last, so no residual moves a target beyond it.
         """
         v = np.asarray(v_avg_h[:2], dtype=float)
         v_err = v - np.asarray(v_ref[:2], dtype=float)
@@ -58,6 +61,8 @@ class FootstepPlanner:
             + self.config.k_feedback * v_err[None, :]
             + self._centrifugal_gain * cross[None, :]
         )
+        if residual_xy is not None:
+            offsets = offsets + residual_xy
         return np.clip(offsets, -self.config.max_offset, self.config.max_offset)
 
     def touchdown_targets(
@@ -71,12 +76,10 @@ class FootstepPlanner:
         """Return each foot's touchdown point xy (4, 2) in h, landing ``time_to_touchdown`` (4,) s from now.
 
         ``residual_xy`` (4, 2), metres in the base frame at touchdown, is added to the heuristic
-        (the residual action of the env); ``regions``: the foothold map's regions in h, onto
+        before its clamp (the residual action of the env); ``regions``: the foothold map's regions in h, onto
         which the targets are projected (None: no map).
         """
-        offsets = self.heuristic_offsets(v_avg_h, v_ref)
-        if residual_xy is not None:
-            offsets = offsets + residual_xy
+        offsets = self.heuristic_offsets(v_avg_h, v_ref, residual_xy)
         targets = self._targets_at(np.asarray(time_to_touchdown, dtype=float), offsets, v_ref)
         if regions is not None:
             targets = regions.project(targets)[0]
@@ -114,9 +117,7 @@ class FootstepPlanner:
         starts[1:] = contacts[1:] & ~contacts[:-1]
         node_idx = np.arange(n)[:, None]
         last_start = np.maximum.accumulate(np.where(starts, node_idx, -1), axis=0)  # (N, 4)
-        offsets = self.heuristic_offsets(v_avg_h, v_ref)
-        if residual_xy is not None:
-            offsets = offsets + residual_xy
+        offsets = self.heuristic_offsets(v_avg_h, v_ref, residual_xy)
         targets = self._targets_at(np.maximum(last_start, 0) * node_dt, offsets, v_ref)  # (N, 4, 2)
         if regions is not None:
             targets = regions.project(targets)[0]

@@ -220,9 +220,10 @@ class NativeFootstepPlanner:
         self.config = config
         self._impl = require_native().FootstepPlanner(config, _array("stance_duration", stance_duration, (4,)), GRAVITY)
 
-    def heuristic_offsets(self, v_avg_h: np.ndarray, v_ref: np.ndarray) -> np.ndarray:
-        """Return the clamped offsets (4, 2) from the shoulders of eq. 11, metres."""
-        return self._impl.heuristic_offsets(_vec3(v_avg_h), _array("v_ref", v_ref, (3,)))
+    def heuristic_offsets(self, v_avg_h: np.ndarray, v_ref: np.ndarray, residual_xy=None) -> np.ndarray:
+        """Return the offsets (4, 2) from the shoulders of eq. 11 plus the residual, clamped, metres."""
+        residual = None if residual_xy is None else _array("residual_xy", residual_xy, (N_LEGS, 2))
+        return self._impl.heuristic_offsets(_vec3(v_avg_h), _array("v_ref", v_ref, (3,)), residual)
 
     def touchdown_targets(self, time_to_touchdown, v_avg_h, v_ref, residual_xy=None) -> np.ndarray:
         """Return each foot's touchdown point xy (4, 2) in h."""

@@ -55,6 +55,24 @@ def test_heuristic_offset_is_clamped():
     np.testing.assert_allclose(offsets[:, 1], -0.155)
 
 
+def test_a_residual_cannot_move_a_target_beyond_the_clamp():
+    # The heuristic's offset + the residual, then the clamp: a residual pushing outward from a
+    # clamped heuristic changes nothing, one pulling inward moves the target from the limit.
+    planner = FootstepPlanner(PlannerConfig(), np.full(4, 0.24))
+    v, v_ref = np.array([3.0, -3.0, 0.0]), np.zeros(3)  # both axes far beyond the clamp
+    outward = np.tile([0.05, -0.05], (4, 1))
+    np.testing.assert_array_equal(planner.heuristic_offsets(v, v_ref, outward), planner.heuristic_offsets(v, v_ref))
+    raw = 0.12 * 3.0 + 0.03 * 3.0  # T/2 v + k (v - v_ref): 0.45 m forward
+    inward = np.tile([-(raw - 0.155) - 0.02, 0.0], (4, 1))  # brings x 0.02 m inside the limit
+    np.testing.assert_allclose(planner.heuristic_offsets(v, v_ref, inward)[:, 0], 0.135, atol=1e-12)
+    targets = planner.touchdown_targets(np.zeros(4), v, v_ref, outward)
+    np.testing.assert_allclose(targets - np.asarray(PlannerConfig().shoulders_xy), [[0.155, -0.155]] * 4, atol=1e-12)
+    # Within the clamp a residual is added as it is.
+    small_v = np.array([0.2, 0.0, 0.0])
+    inside = planner.heuristic_offsets(small_v, v_ref)
+    np.testing.assert_allclose(planner.heuristic_offsets(small_v, v_ref, outward), inside + outward, atol=1e-15)
+
+
 def test_base_displacement_follows_the_arc():
     v_ref = np.array([0.5, 0.1, 0.8])
     t = np.array([0.3])

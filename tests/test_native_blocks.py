@@ -146,6 +146,10 @@ def test_native_footstep_planner_matches_python(wz):
         residual = 0.05 * rng.uniform(-1, 1, (4, 2))
         t = rng.uniform(0.0, 0.3, 4)
         assert_close(native.heuristic_offsets(v_avg, v_ref), python.heuristic_offsets(v_avg, v_ref))
+        # A residual as large as the reach: its clamp (last) binds in some cases.
+        wide = 0.155 * rng.uniform(-1, 1, (4, 2))
+        assert_close(native.heuristic_offsets(v_avg, v_ref, wide), python.heuristic_offsets(v_avg, v_ref, wide))
+        assert_close(native.touchdown_targets(t, v_avg, v_ref, wide), python.touchdown_targets(t, v_avg, v_ref, wide))
         assert_close(native.touchdown_targets(t, v_avg, v_ref), python.touchdown_targets(t, v_avg, v_ref))
         assert_close(
             native.touchdown_targets(t, v_avg, v_ref, residual), python.touchdown_targets(t, v_avg, v_ref, residual)

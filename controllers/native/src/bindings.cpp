@@ -400,7 +400,12 @@ NB_MODULE(_native, m) {
             new (self) FootstepPlanner(planner_config(config, gravity), stance_duration);
           },
           "config"_a, "stance_duration"_a, "gravity"_a)
-      .def("heuristic_offsets", &FootstepPlanner::heuristic_offsets, "v_avg_h"_a, "v_ref"_a)
+      .def(
+          "heuristic_offsets",
+          [](const FootstepPlanner& self, const Vec3& v_avg_h, const Vec3& v_ref, const std::optional<Feet2>& residual) {
+            return self.heuristic_offsets(v_avg_h, v_ref, residual ? &*residual : nullptr);
+          },
+          "v_avg_h"_a, "v_ref"_a, "residual_xy"_a.none() = nb::none())
       .def(
           "touchdown_targets",
           [](const FootstepPlanner& self, const Eigen::Vector4d& t, const Vec3& v_avg_h, const Vec3& v_ref,

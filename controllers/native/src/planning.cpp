@@ -206,7 +206,7 @@ void base_displacement(const Vec3& v_ref, double t, double& dx, double& dy, doub
 FootstepPlanner::FootstepPlanner(const PlannerConfig& config, const Eigen::Vector4d& stance_duration)
     : config_(config), stance_duration_(stance_duration), centrifugal_gain_(0.5 * std::sqrt(config.h_ref / config.gravity)) {}
 
-Feet2 FootstepPlanner::heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref) const {
+Feet2 FootstepPlanner::heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref, const Feet2* residual_xy) const {
   const double vx = v_avg_h[0], vy = v_avg_h[1];
   const double ex = vx - v_ref[0], ey = vy - v_ref[1];
   const double wz = v_ref[2];
@@ -216,8 +216,12 @@ Feet2 FootstepPlanner::heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref)
   Feet2 offsets;
   for (int i = 0; i < N_LEGS; ++i) {
     const double half = 0.5 * stance_duration_[i];
-    const double ox = half * vx + k * ex + centrifugal_gain_ * cx;
-    const double oy = half * vy + k * ey + centrifugal_gain_ * cy;
+    double ox = half * vx + k * ex + centrifugal_gain_ * cx;
+    double oy = half * vy + k * ey + centrifugal_gain_ * cy;
+    if (residual_xy != nullptr) {
+      ox += (*residual_xy)(i, 0);
+      oy += (*residual_xy)(i, 1);
+    }
     offsets(i, 0) = std::min(std::max(ox, -lim), lim);
     offsets(i, 1) = std::min(std::max(oy, -lim), lim);
   }
@@ -245,10 +249,7 @@ Feet2 FootstepPlanner::targets_at(const Eigen::Vector4d& t, const Feet2& offsets
 
 Feet2 FootstepPlanner::touchdown_targets(const Eigen::Vector4d& time_to_touchdown, const Vec3& v_avg_h,
                                          const Vec3& v_ref, const Feet2* residual_xy, const RegionSet* regions) const {
-  Feet2 offsets = heuristic_offsets(v_avg_h, v_ref);
-  if (residual_xy != nullptr) {
-    offsets += *residual_xy;
-  }
+  const Feet2 offsets = heuristic_offsets(v_avg_h, v_ref, residual_xy);
   Feet2 targets = targets_at(time_to_touchdown, offsets, v_ref);
   if (regions != nullptr && !regions->empty()) {
     for (int i = 0; i < N_LEGS; ++i) {
@@ -265,10 +266,7 @@ Feet2 FootstepPlanner::shoulders_at(const Eigen::Vector4d& t, const Vec3& v_ref)
 void FootstepPlanner::horizon_footholds(const std::vector<Contacts>& contacts, const Feet2& stance_feet_xy,
                                         double node_dt, const Vec3& v_avg_h, const Vec3& v_ref,
                                         const Feet2* residual_xy, double* out, const RegionSet* regions) const {
-  Feet2 offsets = heuristic_offsets(v_avg_h, v_ref);
-  if (residual_xy != nullptr) {
-    offsets += *residual_xy;
-  }
+  const Feet2 offsets = heuristic_offsets(v_avg_h, v_ref, residual_xy);
   const int n = static_cast<int>(contacts.size());
   const bool project = regions != nullptr && !regions->empty();
   // A foot stands where it is until its first touchdown in the horizon, then at the target of

@@ -76,7 +76,12 @@ class FootstepPlanner {
  public:
   FootstepPlanner(const PlannerConfig& config, const Eigen::Vector4d& stance_duration);
 
-  Feet2 heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref) const;
+  // The offsets from the shoulders of eq. 11 plus residual_xy (nullptr: none), clamped to
+  // max_offset per axis last, so that no residual moves a target beyond it.
+  Feet2 heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref, const Feet2* residual_xy) const;
+  Feet2 heuristic_offsets(const Vec3& v_avg_h, const Vec3& v_ref) const {
+    return heuristic_offsets(v_avg_h, v_ref, nullptr);
+  }
   // Touchdown points xy (4, 2) in h, landing time_to_touchdown (4,) seconds from now.
   // regions: the foothold map's (projected onto), or nullptr / empty for none.
   Feet2 touchdown_targets(const Eigen::Vector4d& time_to_touchdown, const Vec3& v_avg_h, const Vec3& v_ref,
