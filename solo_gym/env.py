@@ -794,7 +794,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
         truncated = not terminated and self._step_count >= self._commands.n_steps
         if truncated:
             termination = TERMINATION_TIME_LIMIT
-        self._prev_action = action.copy()
+        self._prev_action = action  # the validated action is the env's own copy
         obs = self._get_obs(applied, obs)
         if termination in (TERMINATION_DIVERGED, TERMINATION_CONTROLLER):
             obs = np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0)

@@ -104,7 +104,7 @@ class ControllerEnv(Solo12Env):
         steered = applied if self.steer is None else applied + self._steer_now()  # clipped count: of applied
         self._stack_log.begin_step(n, residual, steered)
         start = time.perf_counter() if self.timing else 0.0
-        commands = np.tile(steered, (n, 1)) if steered.ndim == 1 else np.ascontiguousarray(steered)
+        commands = steered if steered.ndim == 2 else np.tile(steered, (n, 1))  # rows of a C-contiguous block
         source = self.foothold_source
         one_call = getattr(self.stack.core, "solves_mpc", False) and (source is None or type(source) is MapRegions)
         plant = self._plants.for_step(
@@ -172,21 +172,22 @@ class ControllerEnv(Solo12Env):
         plant = ticks.plant
         state = None
         if ticks.one_call:
-            ticks_run, handed = plant.close()
-            for k, regions in handed:
-                self._stack_log.set_foothold_regions(k, regions)
+            ticks_run, handed, reached = plant.close()
             if handed:
+                for k, regions in handed:
+                    self._stack_log.set_foothold_regions(k, regions)
                 self.stack.held_foothold_regions = handed[-1][1]  # what the core holds (read-only, as set)
-            state = (plant.obs, plant.state(), plant.result.diverged)
+            state = (plant.obs, reached, plant.result.diverged)
         else:
             ticks_run = plant.finish()
         if self.timing:
             self._physics_time = time.perf_counter() - ticks.start
         requested, applied = ticks.requested, ticks.applied
-        if applied.ndim == 1:
-            self._commands.count_clipped(requested, applied, repeats=ticks_run)
-        else:
-            self._commands.count_clipped(requested, applied, rows=ticks_run)
+        if applied is not requested:  # clipped rows to count (CommandSchedule gives its input when inside the limits)
+            if applied.ndim == 1:
+                self._commands.count_clipped(requested, applied, repeats=ticks_run)
+            else:
+                self._commands.count_clipped(requested, applied, rows=ticks_run)
         if self.lean_info:
             return None, state
         if ticks.one_call:

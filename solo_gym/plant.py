@@ -147,14 +147,15 @@ def python_readout(physics, obs: np.ndarray | None) -> list[float]:
 
 
 class NativeStep:
-    """One env step on the native plant whose native part is one call (``ControlStack.env_step``).
+    """The env step on the native plant whose native part is one call (``ControlStack.env_step``).
 
-    Built by :meth:`EnvPlants.for_step` when the stack's core solves its MPC itself: it holds
-    what goes in (the footstep residual, the commands, the plant's log rows, noise rows and
-    statistics flag, the observation whose sensors it fills), then :meth:`ran` takes what came
-    out (:class:`controllers.native.stack.EnvStepResult`, of the env's call or of a pool's) and
-    :meth:`close` does the Python side of closing the step (log, tick statistics, noise stream,
-    MuJoCo's warnings and the foothold regions handed, fetched only when there are any).
+    One per native plant, opened for each step by :meth:`EnvPlants.for_step` when the stack's core
+    solves its MPC itself: it holds what goes in (the footstep residual, the commands, the plant's
+    log rows, noise rows and statistics flag, the observation whose sensors it fills), then
+    :meth:`ran` takes what came out (:class:`controllers.native.stack.EnvStepResult`, of the env's
+    call or of a pool's) and :meth:`close` does the Python side of closing the step (log, tick
+    statistics, noise stream, MuJoCo's warnings and the foothold regions handed, fetched only when
+    there are any) and gives the state reached.
     """
 
     __slots__ = (
@@ -171,16 +172,25 @@ class NativeStep:
         "result",
     )
 
-    def __init__(self, plant, n_ticks: int, log, noise_hook, tick_stats, obs: np.ndarray | None) -> None:
+    def __init__(self, plant) -> None:
         self.plant = plant  # solo_gym.native.MujocoPlant
         self.capsule = plant.capsule
-        self.rows, self.truth_column, self.noise, self.observe = plant.prepare_step(
+        self.readout = plant.summary  # the state reached, written in the call
+        self.rows = self.noise = self.obs = self.residual = self.commands = self.result = None
+        self.truth_column, self.observe = -1, False
+
+    def open(self, n_ticks: int, log, noise_hook, tick_stats, obs: np.ndarray | None) -> NativeStep:
+        """Open a step of ``n_ticks`` ticks (the plant's arrays of it, :meth:`MujocoPlant.prepare_step`); return self.
+
+        ``obs``: None or (>= OBS_SENSORS,) float64, its first OBS_SENSORS values filled in the call.
+        The env sets :attr:`residual` (4, 2) and :attr:`commands` (n_ticks, 3), float64 C-contiguous.
+        """
+        self.rows, self.truth_column, self.noise, self.observe = self.plant.prepare_step(
             n_ticks, log, noise_hook, tick_stats
         )
-        self.obs = obs  # None or (>= OBS_SENSORS,) float64: its first OBS_SENSORS values filled
-        self.readout = plant.summary
-        self.residual = self.commands = None  # the env's: (4, 2) and (n_ticks, 3) float64, C-contiguous
+        self.obs = obs
         self.result = None
+        return self
 
     def arrays(self) -> tuple:
         """The plant's part of the call's arguments: (rows, truth_column, noise, observe, obs, readout)."""
@@ -194,18 +204,16 @@ class NativeStep:
         self.result = result
         return result.controller_error()
 
-    def close(self) -> tuple[int, list]:
-        """Close the step in Python after :meth:`ran`; return (ticks begun, regions handed: (tick k, regions) each)."""
+    def close(self) -> tuple[int, list, Readout]:
+        """Close the step in Python after :meth:`ran`; return (ticks begun, regions handed, state reached).
+
+        The regions: (tick k, regions) each; the state: :meth:`EnvPlants.readout`'s, read in the call.
+        """
         result, plant = self.result, self.plant
         if result.warnings:
             plant.log_warnings()
-        stats = result.tick_stats if self.observe else None
-        ticks = plant.close_step(result.ticks, result.noise_used, stats)
-        return ticks, plant.take_regions() if result.regions else []
-
-    def state(self) -> Readout:
-        """The state the step reached (:meth:`EnvPlants.readout`, read in the native call)."""
-        return Readout._make(self.readout.tolist())
+        ticks = plant.close_step(result.ticks, result.noise_used, result.tick_stats if self.observe else None)
+        return ticks, plant.take_regions() if result.regions else [], Readout._make(self.readout.tolist())
 
 
 class EnvPlants:
@@ -224,6 +232,7 @@ class EnvPlants:
         self._ground_truth = bool(ground_truth)
         self._native = native_plant.MujocoPlant(physics, substeps_per_tick) if native_plant.AVAILABLE else None
         self._native_steps = bool(native) and self._native is not None
+        self._native_step = NativeStep(self._native) if self._native_steps else None
 
     def for_step(
         self,
@@ -249,7 +258,7 @@ class EnvPlants:
             native = self._native
             if one_call:
                 native.use_map(foothold_map)
-                return NativeStep(native, n_ticks, self._log, noise_hook, tick_stats, obs)
+                return self._native_step.open(n_ticks, self._log, noise_hook, tick_stats, obs)
             native.use_map(None)
             return native.begin_step(n_ticks, self._log, noise_hook, tick_stats)
         return PythonPlant(self.physics, self.substeps_per_tick, read, self._log, self._ground_truth)

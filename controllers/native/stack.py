@@ -240,7 +240,9 @@ class NativeTickCore:
         the state reached. A numerical breakdown or bad input is in the result, not raised.
         """
         result = EnvStepResult._make(self._impl.env_step(step.capsule, step.residual, step.commands, *step.arrays()))
-        self.note_events(*result.events)
+        clipped, qp_failures = result.events
+        if (clipped and not self._warned_clip) or (qp_failures and not self._warned_qp):
+            self.note_events(clipped, qp_failures)
         return result
 
     def _truth(self, ground_truth: GroundTruth | None):
