@@ -776,17 +776,11 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             reward = 0.0
             terminated = True
         else:
-            velocity = readout_velocity_h(state)
+            velocity = (state.vx_h, state.vy_h, state.yaw_rate)
             base_vel_h = np.array(velocity)
             fell = self._fell(state)
             terms = env_reward_terms(
-                self.reward_config,
-                velocity,
-                applied.tolist(),
-                self.physics.actuator_force_view,
-                action,
-                self._prev_action,
-                alive=not fell,
+                self.reward_config, velocity, applied.tolist(), state.torque_sq, action, self._prev_action, not fell
             )
             reward = self.reward_config.total(terms)
             terminated = fell

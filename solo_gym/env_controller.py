@@ -102,13 +102,13 @@ class ControllerEnv(Solo12Env):
         n = self.ticks_per_step
         requested, applied = self._commands.for_ticks(self._step_count, n)
         steered = applied if self.steer is None else applied + self._steer_now()  # clipped count: of applied
-        self._stack_log.begin_step(n, residual, steered)
         start = time.perf_counter() if self.timing else 0.0
         commands = steered if steered.ndim == 2 else np.tile(steered, (n, 1))  # rows of a C-contiguous block
         source = self.foothold_source
         one_call = getattr(self.stack.core, "solves_mpc", False) and (source is None or type(source) is MapRegions)
-        plant = self._plants.for_step(
-            n,
+        plant = self._plants.for_step(  # the step's inputs logged
+            residual,
+            commands,
             self._measure,
             self._noise_hook,
             self._tick_stats,
@@ -118,9 +118,7 @@ class ControllerEnv(Solo12Env):
             obs=np.empty(self._obs_dim) if self.observation == "default" else None,
         )
         one_call = type(plant) is NativeStep  # else its ticks run from Python (a hook, a diverged physics)
-        if one_call:
-            plant.residual, plant.commands = residual, commands
-        else:
+        if not one_call:
             self.stack.set_footstep_residual(residual)
         return StepTicks(plant, commands, requested, applied, start, one_call)
 

@@ -20,7 +20,9 @@ is kept from step to step). Both give the same episodes exactly (``tests/test_na
 After a step the env reads the state reached through :meth:`EnvPlants.readout`: the sensors of
 its observation and the numbers its reward and fall check need (:class:`Readout`), in C++ when
 the native backend is built (:meth:`solo_gym.native.MujocoPlant.readout`), else by
-:func:`python_readout`, which gives the same numbers.
+:func:`python_readout`, which gives the same numbers. Of them, the base velocity in the yaw frame
+and the torques' Σ τ² are derived (:func:`python_derived`): on the native backend in C++ (to
+rounding the same: C++'s atan2 and dot product against numpy's), on the Python backend in Python.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ import numpy as np
 
 from controllers.interface import GroundTruth, Measurement, StackOutput
 from solo_gym.conversions import ground_truth_from_physics
+from solo_gym.rewards import torque_squared
 from solo_gym.stack_replay import StackInputLog
 
 
@@ -90,6 +93,13 @@ class Readout(NamedTuple):
     trunk_lowest: float  # z of the trunk box's lowest point, world, m
     trunk_x: float  # trunk box centre, world, m
     trunk_y: float
+    # Derived from the above and the motor torques (python_derived; C++ on the native backend).
+    vx_h: float  # base linear velocity in the yaw frame, m/s
+    vy_h: float
+    torque_sq: float  # Σ τ² of the motor torques (actuator forces), Nm²
+
+
+RAW_READOUT = 14  # the Readout's values read as they are; the rest are derived (python_derived)
 
 
 def readout_yaw(state: Readout) -> float:
@@ -99,10 +109,15 @@ def readout_yaw(state: Readout) -> float:
 
 def readout_velocity_h(state: Readout) -> tuple[float, float, float]:
     """Return the true (vx, vy) of the base origin in the yaw frame (m/s) and wz (rad/s) from a readout."""
-    yaw = readout_yaw(state)
+    return state.vx_h, state.vy_h, state.yaw_rate
+
+
+def python_derived(raw: list[float], torque: np.ndarray) -> list[float]:
+    """Return the derived :class:`Readout` values (vx_h, vy_h, torque_sq) from the raw ones and the motor torques."""
+    yaw = float(np.arctan2(raw[0], raw[1]))  # rot_10, rot_00: as controllers.geometry.yaw_from_matrix(world_R_base)
     c, s = np.cos(-yaw), np.sin(-yaw)  # world -> yaw frame, as rotate_xy(-yaw, (vx, vy))
-    vx, vy = state.vx, state.vy
-    return float(c * vx - s * vy), float(s * vx + c * vy), state.yaw_rate
+    vx, vy = raw[2], raw[3]
+    return [float(c * vx - s * vy), float(s * vx + c * vy), torque_squared(torque)]
 
 
 OBS_SENSORS = 31  # the observation's sensor values: IMU quaternion wxyz, gyro, encoder positions and velocities
@@ -128,7 +143,7 @@ def python_readout(physics, obs: np.ndarray | None) -> list[float]:
     hx, hy, hz = physics.model.geom_size[physics.trunk_geom].tolist()
     support = abs(trunk_rot_z[0]) * hx + abs(trunk_rot_z[1]) * hy + abs(trunk_rot_z[2]) * hz
     tx, ty, tz = data.geom_xpos[physics.trunk_geom].tolist()
-    return [
+    raw = [
         rot[3],
         rot[0],
         vx,
@@ -144,6 +159,7 @@ def python_readout(physics, obs: np.ndarray | None) -> list[float]:
         tx,
         ty,
     ]
+    return raw + python_derived(raw, physics.actuator_force_view)
 
 
 class NativeStep:
@@ -179,16 +195,18 @@ class NativeStep:
         self.rows = self.noise = self.obs = self.residual = self.commands = self.result = None
         self.truth_column, self.observe = -1, False
 
-    def open(self, n_ticks: int, log, noise_hook, tick_stats, obs: np.ndarray | None) -> NativeStep:
-        """Open a step of ``n_ticks`` ticks (the plant's arrays of it, :meth:`MujocoPlant.prepare_step`); return self.
+    def open(self, residual: np.ndarray, commands: np.ndarray, log, noise_hook, tick_stats, obs) -> NativeStep:
+        """Open a step of the footstep ``residual`` (4, 2) and the ``commands`` (n_ticks, 3), float64 C-contiguous.
 
-        ``obs``: None or (>= OBS_SENSORS,) float64, its first OBS_SENSORS values filled in the call.
-        The env sets :attr:`residual` (4, 2) and :attr:`commands` (n_ticks, 3), float64 C-contiguous.
+        The plant's arrays of it: :meth:`MujocoPlant.prepare_step` (the step's block opened in
+        ``log``, the call writing its inputs there as it reads each tick); ``obs``: None or
+        (>= OBS_SENSORS,) float64, its first OBS_SENSORS values filled in the call. Returns self.
         """
+        log.begin_step(len(commands), None, None)
         self.rows, self.truth_column, self.noise, self.observe = self.plant.prepare_step(
-            n_ticks, log, noise_hook, tick_stats
+            len(commands), log, noise_hook, tick_stats
         )
-        self.obs = obs
+        self.residual, self.commands, self.obs = residual, commands, obs
         self.result = None
         return self
 
@@ -220,7 +238,9 @@ class EnvPlants:
     """The plants of one env's steps on one physics, and its readout of the state after a step.
 
     ``native``: use the native plant (``solo_gym.native``, when built) for the steps it can run;
-    the readout is native whenever the extension is built (the same numbers either way).
+    the readout is native whenever the extension is built (the same numbers either way; the
+    derived ones C++'s only on the native backend). The plant of a step logs its inputs
+    (:meth:`for_step`).
     """
 
     def __init__(self, physics, substeps_per_tick: int, log: StackInputLog | None, ground_truth: bool, native: bool):
@@ -236,7 +256,8 @@ class EnvPlants:
 
     def for_step(
         self,
-        n_ticks: int,
+        residual: np.ndarray,
+        commands: np.ndarray,
         read: Callable[[], Measurement],
         noise_hook=None,
         tick_stats=None,
@@ -245,26 +266,36 @@ class EnvPlants:
         foothold_map=None,
         obs: np.ndarray | None = None,
     ):
-        """Return the plant of one env step of ``n_ticks`` ticks.
+        """Return the plant of one env step under the footstep ``residual`` (4, 2) and ``commands`` (n_ticks, 3).
 
-        The native plant unless ``per_tick_hook`` (a ``measurement_hook``, Python per tick) or the
-        simulation has already diverged; else a Python plant, whose readings come from ``read``
-        (which applies ``noise_hook`` and ``tick_stats`` itself). ``one_call``: the stack's core
-        solves its MPC, so a native step is a :class:`NativeStep` (one native call), the plant
-        handing it ``foothold_map``'s regions (a :class:`solo_gym.terrain.MapRegions`, or None)
-        and filling ``obs``' sensors; else the native plant begun, its ticks run from Python.
+        The step's inputs are logged (the input log's block opened). The native plant unless
+        ``per_tick_hook`` (a ``measurement_hook``, Python per tick) or the simulation has already
+        diverged; else a Python plant, whose readings come from ``read`` (which applies
+        ``noise_hook`` and ``tick_stats`` itself). ``one_call``: the stack's core solves its MPC,
+        so a native step is the :class:`NativeStep` (one native call), the plant handing it
+        ``foothold_map``'s regions (a :class:`solo_gym.terrain.MapRegions`, or None) and filling
+        ``obs``' sensors; else the native plant begun, its ticks run from Python.
         """
+        n_ticks = len(commands)
         if self._native_steps and not per_tick_hook and not self.physics.diverged():
             native = self._native
             if one_call:
                 native.use_map(foothold_map)
-                return self._native_step.open(n_ticks, self._log, noise_hook, tick_stats, obs)
+                return self._native_step.open(residual, commands, self._log, noise_hook, tick_stats, obs)
             native.use_map(None)
+            self._log.begin_step(n_ticks, residual, commands)
             return native.begin_step(n_ticks, self._log, noise_hook, tick_stats)
+        self._log.begin_step(n_ticks, residual, commands)
         return PythonPlant(self.physics, self.substeps_per_tick, read, self._log, self._ground_truth)
 
     def readout(self, obs: np.ndarray | None = None) -> Readout:
-        """Return what a step reads of the state now (:class:`Readout`); fill obs[0:31] with the sensors when given."""
-        if self._native is not None:
-            return Readout._make(self._native.readout(obs))
-        return Readout._make(python_readout(self.physics, obs))
+        """Return what a step reads of the state now (:class:`Readout`); fill obs[0:31] with the sensors when given.
+
+        Read in C++ when the extension is built; the derived values C++'s on the native backend, else Python's.
+        """
+        if self._native is None:
+            return Readout._make(python_readout(self.physics, obs))
+        values = self._native.readout(obs)
+        if not self._native_steps:
+            values[RAW_READOUT:] = python_derived(values, self.physics.actuator_force_view)
+        return Readout._make(values)

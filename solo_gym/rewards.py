@@ -101,16 +101,19 @@ def env_reward_terms(
     cfg: RewardConfig,
     base_vel_h: Sequence[float],
     command: Sequence[float],
-    torque: np.ndarray,
+    torque_sq: float,
     action: np.ndarray,
     prev_action: np.ndarray,
     alive: bool,
 ) -> dict[str, float]:
-    """Return the env's unweighted terms, name -> value in the order of :data:`REWARD_TERMS`."""
+    """Return the env's unweighted terms, name -> value in the order of :data:`REWARD_TERMS`.
+
+    ``torque_sq``: Σ τ² of the motor torques (:func:`torque_squared`; the env's readout has it).
+    """
     return {
         "lin_vel_tracking": lin_vel_tracking(base_vel_h, command, cfg.sigma_lin_vel),
         "yaw_rate_tracking": yaw_rate_tracking(base_vel_h, command, cfg.sigma_yaw_rate),
-        "torque": torque_squared(torque),
+        "torque": torque_sq,
         "action_rate": action_rate(action, prev_action),
         "alive": 1.0 if alive else 0.0,
     }

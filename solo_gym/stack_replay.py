@@ -60,11 +60,16 @@ class StackInputLog:
         self._rows.clear()
         self._regions.clear()
 
-    def begin_step(self, n_ticks: int, residual_xy: np.ndarray, commands: np.ndarray) -> None:
-        """Open the block of one env step: residual (4, 2) m, the commands (n_ticks, 3) or one held (3,)."""
+    def begin_step(self, n_ticks: int, residual_xy: np.ndarray | None, commands: np.ndarray | None) -> None:
+        """Open the block of one env step: residual (4, 2) m, the commands (n_ticks, 3) or one held (3,).
+
+        None for both: the native plant writes them into :meth:`open_rows` as the step's one
+        native call opens it (``solo_gym.native``; the columns of ``plant.h``, these).
+        """
         block = np.zeros((n_ticks, self._width))
-        block[:, _COMMAND] = commands
-        block[:, _RESIDUAL] = residual_xy.reshape(-1)
+        if commands is not None:
+            block[:, _COMMAND] = commands
+            block[:, _RESIDUAL] = residual_xy.reshape(-1)
         self._steps.append(block)
         self._rows.append(0)
 

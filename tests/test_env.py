@@ -681,8 +681,9 @@ def test_config_dict_is_plain_data():
 def test_readout_is_the_state_as_python_reads_it(kwargs):
     # What a step reads of the state (C++ when built) equals the Python reference bit for bit at
     # every step, feet and shanks on the ground and a fall included, and the observation's
-    # sensors are the simulator's readings.
-    from solo_gym.plant import python_readout
+    # sensors are the simulator's readings. The derived values (yaw-frame velocity, Σ τ²) are
+    # C++'s on the native backend: the same to rounding there, bit for bit elsewhere.
+    from solo_gym.plant import RAW_READOUT, python_readout
 
     env = make(**kwargs).unwrapped
     env.reset(seed=0)
@@ -691,7 +692,12 @@ def test_readout_is_the_state_as_python_reads_it(kwargs):
     sl = physics.sensor_slices
     for _ in range(60):
         obs, _, terminated, truncated, info = env.step(rng.uniform(-1, 1, env.action_dim))
-        assert list(env._plants.readout()) == python_readout(physics, None)
+        got, want = list(env._plants.readout()), python_readout(physics, None)
+        assert got[:RAW_READOUT] == want[:RAW_READOUT]
+        if env.backend == "native":
+            np.testing.assert_allclose(got[RAW_READOUT:], want[RAW_READOUT:], rtol=1e-14, atol=1e-15)
+        else:
+            assert got[RAW_READOUT:] == want[RAW_READOUT:]
         sensors = [physics.sensordata_view[s] for s in (sl.imu_quat, sl.imu_gyro, sl.joint_pos, sl.joint_vel)]
         np.testing.assert_array_equal(obs[:31], np.concatenate(sensors))
         yaw = np.arctan2(physics.xmat_base_view[3], physics.xmat_base_view[0])

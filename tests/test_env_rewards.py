@@ -81,6 +81,37 @@ def test_the_env_reward_is_the_old_formula_bit_for_bit_until_a_fall():
     env.close()
 
 
+@pytest.mark.parametrize("backend", ["python", "native"])
+def test_the_reward_with_a_controller_is_the_old_formula(backend):
+    # The same formula under the whole stack: bit for bit on the Python backend; on the native one
+    # the yaw-frame velocity and Σ τ² come out of the env step's native call (C++'s atan2 and sum
+    # against numpy's), so the torque term agrees to rounding.
+    if backend == "native":
+        from native_support import require_native_or_skip  # tests/native_support.py
+
+        require_native_or_skip()
+    env = gym.make(solo_gym.ENV_ID, controller="linear", command="s-turn", backend=backend)
+    env.reset(seed=3)
+    physics = env.unwrapped.physics
+    rng = np.random.default_rng(1)
+    prev_action = np.zeros(8)
+    for k in range(40):
+        action = rng.uniform(-1.0, 1.0, 8)
+        _, reward, terminated, _, info = env.step(action)
+        assert not terminated
+        old = _old_env_reward(info["base_velocity"], info["command"], physics.actuator_force_view, action, prev_action)
+        yaw = math.atan2(physics.xmat_base_view[3], physics.xmat_base_view[0])
+        c, s = math.cos(yaw), math.sin(yaw)
+        vx, vy = physics.qvel_view[:2]
+        np.testing.assert_allclose(info["base_velocity"][:2], [c * vx + s * vy, -s * vx + c * vy], rtol=0, atol=1e-13)
+        if backend == "python":
+            assert reward == old, k  # bit for bit
+        else:
+            assert math.isclose(reward, old, rel_tol=1e-13, abs_tol=1e-13), k
+        prev_action = action
+    env.close()
+
+
 @pytest.mark.parametrize("name", ["default", "robust"])
 def test_the_residual_reward_is_the_old_formula_bit_for_bit(name):
     from agents.envs import RandomisedEnv

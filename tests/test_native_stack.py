@@ -611,9 +611,14 @@ def test_one_call_env_step_equals_the_per_tick_loop_with_every_perturbation(vari
     assert_same_trace(fast, rollout("native", variant, measurement_hook=identity, **kwargs))
     python = rollout("python", variant, **kwargs)
     assert len(python) == len(fast)
-    for k, ((obs_py, _, info_py), (obs_nat, _, info_nat)) in enumerate(zip(python, fast, strict=True)):
+    for k, ((obs_py, reward_py, info_py), (obs_nat, reward_nat, info_nat)) in enumerate(zip(python, fast, strict=True)):
         assert_close(info_nat["base_velocity"], info_py["base_velocity"], f"step {k} base velocity", 1e-7)
         assert_close(obs_nat, obs_py, f"step {k} observation", 1e-7)
+        # The reward's yaw-frame velocity and Σ τ² are C++'s on the native backend.
+        assert_close(reward_nat, reward_py, f"step {k} reward", 1e-7)
+        terms_nat, terms_py = info_nat["reward_terms"], info_py["reward_terms"]
+        assert list(terms_nat) == list(terms_py)
+        assert_close(list(terms_nat.values()), list(terms_py.values()), f"step {k} reward terms", 1e-6)
         assert (info_nat["mpc_status"], info_nat["mpc_iterations"]) == (
             info_py["mpc_status"],
             info_py["mpc_iterations"],

@@ -39,7 +39,7 @@ DIVERGENCE_WARNINGS = tuple(
     for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
 )
 AVAILABLE = _plant is not None
-READOUT_SIZE = 14  # the values of MujocoPlant.readout (solo_gym.plant.READOUT)
+READOUT_SIZE = 17  # the values of MujocoPlant.readout (solo_gym.plant.Readout)
 
 
 def window_regions(
@@ -175,11 +175,11 @@ class MujocoPlant:
         return self._summary
 
     def readout(self, obs: np.ndarray | None) -> list[float]:
-        """Return what the env's step reads of the state (:data:`solo_gym.plant.READOUT`); fill obs[0:31].
+        """Return what the env's step reads of the state (:class:`solo_gym.plant.Readout`); fill obs[0:31].
 
         ``obs``: None or a C-contiguous float64 array of at least 31 values, whose first 31 get
         the observation's sensors (IMU quaternion wxyz, gyro, encoder positions and velocities).
-        The same numbers as :func:`solo_gym.plant.python_readout`, in C++.
+        The same numbers as :func:`solo_gym.plant.python_readout`, in C++ (its derived ones to rounding).
         """
         self._impl.readout(obs, self._summary)
         return self._summary.tolist()

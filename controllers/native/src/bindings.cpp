@@ -52,7 +52,10 @@ EnvStep env_step_of(const Feet2& residual, const StepCommands& commands, const S
                                truth_column,
                                noise.has_value() ? noise->data() : nullptr,
                                noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
-                               observe ? 1 : 0};
+                               observe ? 1 : 0,
+                               nullptr,  // the inputs: ControlStack::env_step hands them
+                               0,
+                               nullptr};
   step.obs = obs.has_value() ? obs->data() : nullptr;
   step.readout = readout.data();
   return step;

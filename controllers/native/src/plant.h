@@ -14,7 +14,12 @@
 #define SOLO_PLANT_TRUTH_SIZE 13       /* pos 3, quat xyzw 4, linvel world 3, angvel base 3 */
 #define SOLO_PLANT_REGION_VERTICES 4   /* vertices of each foothold region (a field's rectangular tops) */
 #define SOLO_PLANT_OBS_SENSORS 31      /* the observation's sensors: IMU quat wxyz 4, gyro 3, q_joints 12, v_joints 12 */
-#define SOLO_PLANT_READOUT_SIZE 14     /* the state an env step reads after its ticks (solo_gym.plant.Readout) */
+#define SOLO_PLANT_READOUT_SIZE 17     /* the state an env step reads after its ticks (solo_gym.plant.Readout) */
+/* A log row (solo_gym.stack_replay.StackInputLog): the measurement in [0, 34), the tick's command in
+   [34, 37), the step's footstep residual (xy per foot) in [37, 45), the ground truth from truth_column. */
+#define SOLO_PLANT_LOG_COMMAND 34
+#define SOLO_PLANT_LOG_RESIDUAL 37
+#define SOLO_PLANT_LOG_INPUTS_END 45
 
 #ifdef __cplusplus
 extern "C" {
@@ -29,6 +34,10 @@ typedef struct solo_plant_step {
   const double* noise; /* (noise_rows, 33) sensor noise, row k added to the k-th reading; NULL: clean */
   int noise_rows;
   int observe;         /* non-zero: take the tick statistics at each reading */
+  /* The step's inputs, written into the log rows when the step opens (NULL: the caller logged them). */
+  const double* commands; /* (n_commands, 3) row-major, one per tick */
+  int n_commands;
+  const double* residual; /* (4, 2) row-major, metres */
 } solo_plant_step;
 
 /* What the plant reports of an env step after its ticks (solo_plant.end_step). */

@@ -374,6 +374,9 @@ void ControlStack::env_step(const Plant& plant, EnvStep& step) {
     step.message = "env_step: the core does not solve its MPC (the period is Python's)";
     return;
   }
+  step.plant.commands = step.commands;  // logged by the plant as the step opens
+  step.plant.n_commands = step.n;
+  step.plant.residual = step.residual.data();  // row-major (4, 2)
   if (plant.begin_step == nullptr || plant.end_step == nullptr || plant.begin_step(plant.self, &step.plant, &why) != 0) {
     step.error = STEP_VALUE_ERROR;
     step.message = std::string("env_step: the plant cannot open the step: ") + why;

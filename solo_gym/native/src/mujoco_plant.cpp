@@ -36,7 +36,7 @@ constexpr int N_JOINTS = 12;
 constexpr int NOISE_DIM = 3 + 3 + 3 + N_JOINTS + N_JOINTS;
 constexpr std::size_t MAX_WARNINGS = 16;  // kept per plant; the rest are counted
 constexpr int OBS_SENSORS = 4 + 3 + N_JOINTS + N_JOINTS;  // quaternion, gyro, encoders of the observation
-constexpr int READOUT_SIZE = 14;  // solo_gym.plant.READOUT
+constexpr int READOUT_SIZE = SOLO_PLANT_READOUT_SIZE;  // solo_gym.plant.Readout
 
 // MuJoCo's warnings while the plant steps: collected here, not handed to the process's handler
 // (solo_gym.mujoco_log routes them to Python logging, a call into Python from inside the native
@@ -159,7 +159,10 @@ class MujocoPlant {
                                truth_column,
                                noise.has_value() ? noise->data() : nullptr,
                                noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
-                               observe ? 1 : 0};
+                               observe ? 1 : 0,
+                               nullptr,  // the inputs: logged by the caller (solo_gym.stack_replay)
+                               0,
+                               nullptr};
     const char* error = nullptr;
     if (open_step(this, &step, &error) != 0) {
       throw std::invalid_argument(std::string("begin_step: ") + error);
@@ -205,10 +208,12 @@ class MujocoPlant {
     return out;
   }
 
-  // What the env's step reads of the state reached (solo_gym.plant.READOUT, the same numbers as
+  // What the env's step reads of the state reached (solo_gym.plant.Readout, the same numbers as
   // solo_gym.plant.python_readout): the sensors of the observation into obs[0:31] (when given)
   // and into ``summary`` the base pose and velocity terms, the fall's contacts and the trunk's
-  // lowest point, each with the operations of the Python reference in its order.
+  // lowest point, each with the operations of the Python reference in its order; then the values
+  // derived from them (solo_gym.plant.python_derived: the yaw-frame velocity and Σ τ²), the same to
+  // rounding (the C library's atan2, cos, sin and a sum in joint order against numpy's).
   void readout(std::optional<nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>> obs,
                nb::ndarray<double, nb::shape<READOUT_SIZE>, nb::c_contig, nb::device::cpu> summary) const {
     if (obs.has_value() && obs->shape(0) < OBS_SENSORS) {
@@ -355,6 +360,15 @@ class MujocoPlant {
     out[11] = trunk_pos[2] - support;
     out[12] = trunk_pos[0];
     out[13] = trunk_pos[1];
+    const double yaw = std::atan2(out[0], out[1]);
+    const double c = std::cos(-yaw), s = std::sin(-yaw);  // world -> yaw frame
+    out[14] = c * out[2] - s * out[3];
+    out[15] = s * out[2] + c * out[3];
+    double torque_sq = 0.0;
+    for (int i = 0; i < N_JOINTS; ++i) {
+      torque_sq += d->actuator_force[i] * d->actuator_force[i];
+    }
+    out[16] = torque_sq;
   }
 
 
@@ -369,6 +383,18 @@ class MujocoPlant {
     if (step->observe != 0 && self.contact_ticks_ == nullptr) {
       *error = "observe needs the feet of observe() first";
       return -1;
+    }
+    if (step->commands != nullptr) {  // the step's inputs into its log rows
+      if (step->residual == nullptr || step->row_width < SOLO_PLANT_LOG_INPUTS_END ||
+          (step->truth_column >= 0 && step->truth_column < SOLO_PLANT_LOG_INPUTS_END)) {
+        *error = "the log rows cannot hold the step's commands and residual";
+        return -1;
+      }
+      for (int k = 0; k < std::min(step->n_commands, step->rows_capacity); ++k) {
+        double* row = step->rows + static_cast<std::ptrdiff_t>(k) * step->row_width;
+        std::copy_n(step->commands + 3 * k, 3, row + SOLO_PLANT_LOG_COMMAND);
+        std::copy_n(step->residual, 8, row + SOLO_PLANT_LOG_RESIDUAL);
+      }
     }
     for (int i = 0; i < N_JOINTS; ++i) {
       self.kp_[i] = -self.model_->actuator_biasprm[i * mjNBIAS + 1];
