@@ -39,8 +39,12 @@ Entity paths (all 3D data in the world frame, z up, metres):
   f_MPC + f_comp + δf (blue) side by side (shifted ∓``FORCE_SIDE_OFFSET`` along the base x axis).
 - ``world/mpc/predicted_com``: the CoM trajectory the applied MPC solution predicts over its
   horizon.
+- ``world/ground``: the bumps (the env's ``terrain_height``), MuJoCo's heightfields as one
+  triangle mesh (every grid point, or every k-th where a heightfield has more than
+  ``GROUND_GRID_POINTS``), logged at the start of each episode whose ground is new (the first,
+  and any reset that changed it).
 - On a field of stones or gaps (the env's ``field``): ``world/field/tops``, its tops as boxes
-  (static; tops at z = 0, the pits below). With the foothold map (``foothold_map=True``):
+  (tops at z = 0, the pits below), logged as the ground is. With the foothold map (``foothold_map=True``):
   ``world/field/regions``, the convex regions the stack was handed (outlines in the world, drawn
   from the base's ground pose before the step, which is the true pose the env cut them from;
   logged when they change, every MPC period); per foot ``world/field/heuristic``, the heuristic
@@ -138,8 +142,9 @@ FEET_TRAIL = "world/feet/desired_trail"
 FORCES_MPC = "world/forces/mpc"
 FORCES_WBC = "world/forces/wbc"
 MPC_PREDICTION = "world/mpc/predicted_com"
+GROUND = "world/ground"  # the bumps' heightfields as one mesh, logged at each episode whose ground is new
 FIELD = "world/field"
-FIELD_TOPS = "world/field/tops"  # a field's tops (stepping stones, or the ground between gaps): static boxes
+FIELD_TOPS = "world/field/tops"  # a field's tops (stepping stones, or the ground between gaps), as the ground
 FIELD_REGIONS = "world/field/regions"  # the foothold regions the stack was handed, logged when they change
 FIELD_HEURISTIC = "world/field/heuristic"  # each foot's heuristic target (+ residual), before the projection
 FIELD_PROJECTED = "world/field/projected"  # its projection onto the regions
@@ -174,6 +179,8 @@ REFERENCE_PATH_COLOR = (220, 40, 160)
 PREDICTION_COLOR = (150, 60, 220)
 RESIDUAL_COLOR = (255, 230, 40)
 TOP_COLOR = (120, 110, 100)  # a field's tops
+GROUND_COLOR = (125, 120, 105)  # the bumps
+GROUND_GRID_POINTS = 40_000  # most vertices drawn per heightfield (every k-th grid point beyond)
 REGION_COLOR = (40, 220, 200)  # the regions handed to the stack
 PROJECTION_COLOR = (40, 220, 200)
 ROW_COLORS = ((235, 235, 235), (60, 200, 255), (255, 160, 40), (120, 230, 110), (250, 90, 170), (180, 140, 255))
@@ -616,7 +623,7 @@ class RerunRecorder(gym.Wrapper):
         self._closed = False
         self._has_stack = getattr(base, "stack", None) is not None
         self._optimised = self._has_stack and bool(getattr(base.stack, "optimises_footsteps", False))
-        self._field = getattr(base.physics, "foothold_map", None)  # a field's map (FootholdMap), or None
+        field = getattr(base.physics, "foothold_map", None) is not None  # a field of stones or gaps (the blueprint's)
         # Whether the stack is handed foothold regions (the env's foothold_map option).
         self._has_map = self._has_stack and getattr(base, "foothold_source", None) is not None
         self._root = str(root).strip("/")
@@ -627,6 +634,7 @@ class RerunRecorder(gym.Wrapper):
             shared_reference = recording is not None and bool(self._root)
         self._shared_reference = bool(shared_reference)
 
+        self._field_view = field
         if recording is None:
             self.recording = rr.RecordingStream(app_id)
             # Simulated time only: wall-clock timelines would make same-seed recordings differ.
@@ -640,12 +648,11 @@ class RerunRecorder(gym.Wrapper):
         else:
             self.recording = recording
 
-        physics = base.physics
         self._base_env = base  # the unwrapped env (``env.unwrapped`` walks the wrappers at every call)
-        self._physics = physics
         self._control_period = float(base.control_period)
-        self._bodies = self._body_list(physics.model)
-        self._log_static(physics.model)
+        self._bind_physics(base.physics)
+        self._log_static(self._physics.model)
+        self._ground_drawn: Any = None  # what the ground drawn last was built from (_ground_key)
 
         self._global_step = 0
         self._time_offset = 0.0  # sim_time of the current episode's t = 0
@@ -661,12 +668,6 @@ class RerunRecorder(gym.Wrapper):
         self._last_status: str | None = None
         self._failures_seen = 0
         self._prev_point: dict[str, np.ndarray] = {}  # last point of each path sent, joins the next segment
-        self._foot_geoms = np.asarray(physics.foot_geoms, dtype=np.int32)
-        sites = np.asarray(physics.foot_sites)
-        contiguous = bool((np.diff(sites) == 1).all())
-        self._foot_sites = slice(int(sites[0]), int(sites[-1]) + 1) if contiguous else sites  # a view when it can be
-        self._state_data: Any = None  # the MjData the views of _state_sources look into
-        self._state_sources: tuple[np.ndarray, ...] = ()
         self._footstep_scale = float(getattr(base, "footstep_scale", 0.0))
         self._action_size = int(np.prod(env.action_space.shape))
         self._horizon = int(base.stack.config.mpc.horizon) if self._has_stack else 0
@@ -676,6 +677,17 @@ class RerunRecorder(gym.Wrapper):
         self._touchdowns = np.full((N_LEGS, 3), np.nan)  # where each foot last landed by then, world
         self._last_regions: Any = None  # the foothold regions drawn last (the stack's object, h)
         self._clear_buffers()
+
+    def _bind_physics(self, physics) -> None:
+        """Read the robot's bodies, feet and state from ``physics`` (the env's; a new one when a reset rebuilt it)."""
+        self._physics = physics
+        self._bodies = self._body_list(physics.model)
+        self._foot_geoms = np.asarray(physics.foot_geoms, dtype=np.int32)
+        sites = np.asarray(physics.foot_sites)
+        contiguous = bool((np.diff(sites) == 1).all())
+        self._foot_sites = slice(int(sites[0]), int(sites[-1]) + 1) if contiguous else sites  # a view when it can be
+        self._state_data: Any = None  # the MjData the views of _state_sources look into
+        self._state_sources: tuple[np.ndarray, ...] = ()
 
     def _at(self, path: str) -> str:
         return entity(self._root, path)
@@ -697,7 +709,7 @@ class RerunRecorder(gym.Wrapper):
             sinks.append(rr.GrpcSink(_grpc_url(port)))
             self.web_url = _web_url(web_port, _grpc_url(port))
             logger.info("Rerun web viewer at %s", self.web_url)
-        blueprint = default_blueprint(self._has_stack, field=self._field is not None)
+        blueprint = default_blueprint(self._has_stack, field=self._field_view)
         self.recording.set_sinks(*sinks, default_blueprint=blueprint)
 
     def _stop_server(self) -> None:
@@ -709,8 +721,11 @@ class RerunRecorder(gym.Wrapper):
         """Reset the env and start a new episode on the timeline."""
         self._flush()
         obs, info = self.env.reset(seed=seed, options=options)
+        if self._base_env.physics is not self._physics:  # another kind of ground: the env built its physics anew
+            self._bind_physics(self._base_env.physics)
         if math.isfinite(self._last_time):
             self._time_offset = self._last_time + self._control_period
+        self._log_ground()
         pose = self._base_ground_pose()
         self._world_T_o = pose
         self._ref_pose = pose
@@ -763,26 +778,58 @@ class RerunRecorder(gym.Wrapper):
 
     def _log_static(self, model) -> None:
         """Send once: axes, foot classes, series styles and the robot's meshes in body frames."""
-        recording = self.recording
         styles = _static_styles(
             self._label, self._color, self._shared_reference, self._has_stack, self._optimised, self._has_map
         )
-        recording.send_chunks(_static_chunks(self._root, styles, _mesh_entries(model, self._bodies)))
-        if self._field is not None:
-            layout = self._field.layout
-            rects, depth = layout.rects, layout.depth
-            centers = np.column_stack([(rects[:, 0] + rects[:, 2]) / 2, (rects[:, 1] + rects[:, 3]) / 2])
-            half = np.column_stack([(rects[:, 2] - rects[:, 0]) / 2, (rects[:, 3] - rects[:, 1]) / 2])
-            recording.log(
-                self._at(FIELD_TOPS),
-                rr.Boxes3D(
-                    centers=np.column_stack([centers, np.full(len(rects), -depth / 2)]),
-                    half_sizes=np.column_stack([half, np.full(len(rects), depth / 2)]),
-                    colors=[TOP_COLOR],
-                    fill_mode="solid",
-                ),
-                static=True,
-            )
+        self.recording.send_chunks(_static_chunks(self._root, styles, _mesh_entries(model, self._bodies)))
+
+    def _log_ground(self) -> None:
+        """Draw the ground at the start of the episode just reset, if it is not the one drawn last.
+
+        The bumps (:func:`_terrain_mesh`) and a field's tops, each logged (or cleared where the
+        new ground has none) at the episode's first time, so each episode shows its own ground.
+        """
+        physics = self._physics
+        key = _ground_key(physics)
+        if key == self._ground_drawn:
+            return
+        first = self._ground_drawn is None
+        self._ground_drawn = key
+        rec = self.recording
+        rec.set_time(TIMELINE, duration=self._time_offset)
+        try:
+            mesh = _terrain_mesh(physics.model, physics.data)
+            if mesh is not None:
+                vertices, normals, triangles = mesh
+                rec.log(
+                    self._at(GROUND),
+                    rr.Mesh3D(
+                        vertex_positions=vertices,
+                        vertex_normals=normals,
+                        triangle_indices=triangles,
+                        albedo_factor=GROUND_COLOR,
+                    ),
+                )
+            elif not first:
+                rec.log(self._at(GROUND), rr.Clear(recursive=False))
+            field = physics.foothold_map
+            if field is not None:
+                rects, depth = field.layout.rects, field.layout.depth
+                centers = np.column_stack([(rects[:, 0] + rects[:, 2]) / 2, (rects[:, 1] + rects[:, 3]) / 2])
+                half = np.column_stack([(rects[:, 2] - rects[:, 0]) / 2, (rects[:, 3] - rects[:, 1]) / 2])
+                rec.log(
+                    self._at(FIELD_TOPS),
+                    rr.Boxes3D(
+                        centers=np.column_stack([centers, np.full(len(rects), -depth / 2)]),
+                        half_sizes=np.column_stack([half, np.full(len(rects), depth / 2)]),
+                        colors=[TOP_COLOR],
+                        fill_mode="solid",
+                    ),
+                )
+            elif not first:
+                rec.log(self._at(FIELD_TOPS), rr.Clear(recursive=False))
+        finally:
+            rec.reset_time()  # the rows are sent with their own times (send_columns)
 
     # ------------------------------------------------------------------ per step
     def _base_ground_pose(self) -> _GroundPose:
@@ -1206,6 +1253,62 @@ class RerunRecorder(gym.Wrapper):
         send(FIELD_HEURISTIC, _columns(rr.Points3D, counts, positions=before, class_ids=feet))
         send(FIELD_PROJECTED, _columns(rr.Points3D, counts, positions=after, class_ids=feet))
         send(FIELD_PROJECTION, _columns(rr.Arrows3D, counts, origins=before, vectors=after - before))
+
+
+def _ground_key(physics) -> tuple:
+    """What a physics' drawn ground is built from: its config's ground (or, without a config, the physics itself)."""
+    config = physics.config
+    if config is None:  # a model handed in: its ground never changes in place
+        return (id(physics), physics.field)
+    return (config.terrain_height, config.terrain_seed, config.terrain_friction_spread, config.field)
+
+
+def _grid_indices(n: int, stride: int) -> np.ndarray:
+    """Every ``stride``-th of ``n`` grid points, the last one always included."""
+    picked = np.arange(0, n, stride)
+    return picked if picked[-1] == n - 1 else np.append(picked, n - 1)
+
+
+def _terrain_mesh(model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Return the world's heightfields as one triangle mesh (world frame): vertices, normals (V, 3), triangles (T, 3).
+
+    MuJoCo's grid of each heightfield geom (x along its columns, y along its rows, z = data ·
+    elevation in the geom frame), every k-th point where it has more than ``GROUND_GRID_POINTS``;
+    two triangles per grid cell, counter-clockwise seen from above; the normals from the grid's
+    slopes (for shading). None: no heightfield.
+    """
+    import mujoco
+
+    hfields = np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_HFIELD) & (model.geom_bodyid == 0))
+    if len(hfields) == 0:
+        return None
+    vertices, normals, triangles, count = [], [], [], 0
+    for g in hfields:
+        h = int(model.geom_dataid[g])
+        nrow, ncol = int(model.hfield_nrow[h]), int(model.hfield_ncol[h])
+        half_x, half_y, elevation, _ = model.hfield_size[h]
+        adr = int(model.hfield_adr[h])
+        stride = max(1, math.ceil(math.sqrt(nrow * ncol / GROUND_GRID_POINTS)))
+        rows, cols = _grid_indices(nrow, stride), _grid_indices(ncol, stride)
+        heights = model.hfield_data[adr : adr + nrow * ncol].reshape(nrow, ncol)[np.ix_(rows, cols)]
+        x = np.linspace(-half_x, half_x, ncol)[cols]
+        y = np.linspace(-half_y, half_y, nrow)[rows]
+        z = heights * elevation
+        local = np.stack(np.broadcast_arrays(x[None, :], y[:, None], z), axis=-1).reshape(-1, 3)
+        rotation = data.geom_xmat[g].reshape(3, 3)
+        vertices.append(data.geom_xpos[g] + local @ rotation.T)
+        slope_y, slope_x = np.gradient(z, y, x) if len(rows) > 1 and len(cols) > 1 else (0.0 * z, 0.0 * z)
+        up = np.stack(np.broadcast_arrays(-slope_x, -slope_y, 1.0), axis=-1).reshape(-1, 3)
+        normals.append((up / np.linalg.norm(up, axis=1, keepdims=True)) @ rotation.T)
+        r, c = len(rows), len(cols)
+        cell = (np.arange(r - 1)[:, None] * c + np.arange(c - 1)[None, :]).ravel()  # each cell's corner (i, j)
+        quads = np.stack([cell, cell + 1, cell + c + 1, cell + c], axis=1) + count
+        triangles.append(np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+        count += r * c
+    return tuple(
+        np.concatenate(parts).astype(dtype)
+        for parts, dtype in ((vertices, np.float32), (normals, np.float32), (triangles, np.uint32))
+    )
 
 
 @functools.lru_cache(maxsize=16)

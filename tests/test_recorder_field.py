@@ -34,8 +34,9 @@ def stones(tmp_path_factory):
 def test_the_field_is_drawn_as_its_tops(stones):
     rec, fmap, _ = stones
     rects = fmap.layout.rects
-    centers = np.array(rec.static[("/" + rec_mod.FIELD_TOPS, "Boxes3D:centers")][0])
-    half = np.array(rec.static[("/" + rec_mod.FIELD_TOPS, "Boxes3D:half_sizes")][0])
+    assert rec.times(rec_mod.FIELD_TOPS).tolist() == [0.0]  # drawn once, at the episode's start
+    (centers,) = map(np.array, rec.column(rec_mod.FIELD_TOPS, "Boxes3D:centers"))
+    (half,) = map(np.array, rec.column(rec_mod.FIELD_TOPS, "Boxes3D:half_sizes"))
     np.testing.assert_allclose(centers[:, :2], (rects[:, :2] + rects[:, 2:]) / 2, atol=1e-5)
     np.testing.assert_allclose(2 * half[:, :2], rects[:, 2:] - rects[:, :2], atol=1e-5)
     np.testing.assert_allclose(centers[:, 2] + half[:, 2], 0.0, atol=1e-6)  # the tops at z = 0, the pit below
