@@ -40,8 +40,8 @@ Entity paths (all 3D data in the world frame, z up, metres):
 - ``world/mpc/predicted_com``: the CoM trajectory the applied MPC solution predicts over its
   horizon.
 - ``world/ground``: the bumps (the env's ``terrain_height``), MuJoCo's heightfields as one
-  triangle mesh (every grid point, or every k-th where a heightfield has more than
-  ``GROUND_GRID_POINTS``), logged at the start of each episode whose ground is new (the first,
+  triangle mesh (every grid point, or every k-th where they have more than
+  ``GROUND_GRID_POINTS`` in all), logged at the start of each episode whose ground is new (the first,
   and any reset that changed it).
 - On a field of stones or gaps (the env's ``field``): ``world/field/tops``, its tops as boxes
   (tops at z = 0, the pits below), logged as the ground is. With the foothold map (``foothold_map=True``):
@@ -180,7 +180,7 @@ PREDICTION_COLOR = (150, 60, 220)
 RESIDUAL_COLOR = (255, 230, 40)
 TOP_COLOR = (120, 110, 100)  # a field's tops
 GROUND_COLOR = (125, 120, 105)  # the bumps
-GROUND_GRID_POINTS = 40_000  # most vertices drawn per heightfield (every k-th grid point beyond)
+GROUND_GRID_POINTS = 40_000  # most vertices of the bumps drawn (every k-th grid point beyond)
 REGION_COLOR = (40, 220, 200)  # the regions handed to the stack
 PROJECTION_COLOR = (40, 220, 200)
 ROW_COLORS = ((235, 235, 235), (60, 200, 255), (255, 160, 40), (120, 230, 110), (250, 90, 170), (180, 140, 255))
@@ -1273,7 +1273,7 @@ def _terrain_mesh(model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray] | No
     """Return the world's heightfields as one triangle mesh (world frame): vertices, normals (V, 3), triangles (T, 3).
 
     MuJoCo's grid of each heightfield geom (x along its columns, y along its rows, z = data ·
-    elevation in the geom frame), every k-th point where it has more than ``GROUND_GRID_POINTS``;
+    elevation in the geom frame), every k-th point where they have more than ``GROUND_GRID_POINTS`` in all;
     two triangles per grid cell, counter-clockwise seen from above; the normals from the grid's
     slopes (for shading). None: no heightfield.
     """
@@ -1282,13 +1282,14 @@ def _terrain_mesh(model, data) -> tuple[np.ndarray, np.ndarray, np.ndarray] | No
     hfields = np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_HFIELD) & (model.geom_bodyid == 0))
     if len(hfields) == 0:
         return None
+    points = sum(int(model.hfield_nrow[h]) * int(model.hfield_ncol[h]) for h in model.geom_dataid[hfields])
+    stride = max(1, math.ceil(math.sqrt(points / GROUND_GRID_POINTS)))
     vertices, normals, triangles, count = [], [], [], 0
     for g in hfields:
         h = int(model.geom_dataid[g])
         nrow, ncol = int(model.hfield_nrow[h]), int(model.hfield_ncol[h])
         half_x, half_y, elevation, _ = model.hfield_size[h]
         adr = int(model.hfield_adr[h])
-        stride = max(1, math.ceil(math.sqrt(nrow * ncol / GROUND_GRID_POINTS)))
         rows, cols = _grid_indices(nrow, stride), _grid_indices(ncol, stride)
         heights = model.hfield_data[adr : adr + nrow * ncol].reshape(nrow, ncol)[np.ix_(rows, cols)]
         x = np.linspace(-half_x, half_x, ncol)[cols]

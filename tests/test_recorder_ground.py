@@ -107,3 +107,18 @@ def test_the_robot_is_drawn_from_the_physics_a_reset_built(three_grounds):
     rec, _, _, base_now = three_grounds
     drawn = rec.single(f"{rec_mod.ROBOT}/base_link", "Transform3D:translation")
     np.testing.assert_allclose(drawn[-1], base_now, atol=1e-6)
+
+
+def test_friction_patches_are_drawn_as_one_ground(tmp_path):
+    # Bumps split into patches of their own friction: one mesh over all of them, on MuJoCo's ground.
+    path = tmp_path / "patches.rrd"
+    env = rec_mod.RerunRecorder(
+        gym.make(solo_gym.ENV_ID, controller=None, terrain_height=BUMPS, terrain_friction_spread=0.3), path=str(path)
+    )
+    env.reset(seed=0)
+    model = copy.copy(env.unwrapped.physics.model)
+    env.close()
+    vertices, triangles = drawn_ground(Recording(path), 0)
+    assert len(vertices) <= rec_mod.GROUND_GRID_POINTS and triangles.max() == len(vertices) - 1
+    away = inner_vertices(vertices)
+    np.testing.assert_allclose(ground_height(model, away[:, :2]), away[:, 2], atol=1e-5)
