@@ -264,6 +264,7 @@ INFO_KEYS = (
     "footstep_offset_mean",
     "mpc_solve_time",
 )
+_DETERMINISTIC_INFO_KEYS = INFO_KEYS[:-1]
 
 
 class ControlStack:
@@ -416,7 +417,7 @@ class ControlStack:
         """Return :meth:`info` from its values in :data:`INFO_KEYS` order (an env step's result gives them)."""
         if solve_time:
             return dict(zip(INFO_KEYS, values, strict=True))
-        return dict(zip(INFO_KEYS[:-1], values[:-1], strict=True))
+        return dict(zip(_DETERMINISTIC_INFO_KEYS, values, strict=False))  # the solve time (last) left out
 
     def _solve_mpc(self) -> None:
         """The MPC period in Python, between the core's tick_begin and tick_end."""
@@ -570,7 +571,12 @@ class ControlStack:
 
     def block_times(self) -> dict[str, float]:
         """Return the wall-clock seconds of each block in the last tick (not deterministic; 0 with timing off)."""
-        return dict(zip(BLOCK_NAMES, self.core.block_times(), strict=True))
+        return self.block_times_of(self.core.block_times())
+
+    @staticmethod
+    def block_times_of(values: tuple) -> dict[str, float]:
+        """Return :meth:`block_times` from its values in :data:`BLOCK_NAMES` order (an env step's result gives them)."""
+        return dict(zip(BLOCK_NAMES, values, strict=True))
 
     def set_timing(self, on: bool) -> None:
         """Time the blocks of every tick (on, the default) or not (the native core then reads no clock per tick).

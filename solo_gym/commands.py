@@ -98,9 +98,10 @@ class KnotCommand(Command):
         """Return (vx, vy, wz) for each time in t (n,) as an array (n, 3)."""
         t = np.asarray(t, dtype=float).reshape(-1)
         i = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.times.size - 2)
-        t0, t1 = self.times[i], self.times[i + 1]
+        j = i + 1
+        t0, t1 = self.times.take(i), self.times.take(j)  # take: the rows of fancy indexing, faster
         s = smoothstep5(np.clip((t - t0) / (t1 - t0), 0.0, 1.0))[:, None]
-        return (1.0 - s) * self.values[i] + s * self.values[i + 1]
+        return (1.0 - s) * self.values.take(i, axis=0) + s * self.values.take(j, axis=0)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, KnotCommand):

@@ -188,12 +188,16 @@ class ControllerEnv(Solo12Env):
                 self._commands.count_clipped(requested, applied, rows=ticks_run)
         if self.lean_info:
             return None, state
+        stack = self.stack
         if ticks.one_call:
-            extra = self.stack.info_of(plant.result.info, solve_time=self.timing)
+            result = plant.result
+            extra = stack.info_of(result.info, solve_time=self.timing)
+            if self.timing:
+                extra["tick_time"] = stack.block_times_of(result.block_times)
         else:
-            extra = self.stack.info(solve_time=self.timing)
-        if self.timing:
-            extra["tick_time"] = self.stack.block_times()
+            extra = stack.info(solve_time=self.timing)
+            if self.timing:
+                extra["tick_time"] = stack.block_times()
         return extra, state
 
     def _next_command(self, state: Readout, requested: np.ndarray, applied: np.ndarray) -> np.ndarray:

@@ -53,6 +53,7 @@ class EnvStepResult(NamedTuple):
     tick_stats: tuple[float, float, float, int]  # (torque_peak, slip_max, slip_sum, slip_count) of the step
     events: tuple[int, int]  # (commands clipped, WBC QP failures) of the episode so far
     info: tuple  # ControlStack.info()'s values, in controllers.stack.INFO_KEYS order
+    block_times: tuple  # the step's last tick's block_times() (s; 0 with timing off)
 
     def controller_error(self) -> str | None:
         """Return the ``ControllerError`` that stopped the ticks as ``info["error"]`` says it (None: none).

@@ -61,9 +61,10 @@ EnvStep env_step_of(const Feet2& residual, const StepCommands& commands, const S
   return step;
 }
 
-// What an env step gives Python (controllers.native.stack.STEP_RESULT's order): (ticks, error kind,
+// What an env step gives Python (controllers.native.stack.EnvStepResult's order): (ticks, error kind,
 // message, diverged, noise_used, warnings, regions, (torque_peak, slip_max, slip_sum, slip_count),
-// (commands clipped, WBC QP failures) so far, and ControlStack.info()'s values in its order).
+// (commands clipped, WBC QP failures) so far, ControlStack.info()'s values in its order, and the
+// block times of the step's last tick).
 nb::tuple env_step_result(const ControlStack& self, const EnvStep& step) {
   const solo_plant_report& r = step.report;
   const int applied = self.applied_solve_tick;
@@ -73,9 +74,11 @@ nb::tuple env_step_result(const ControlStack& self, const EnvStep& step) {
       self.commands_clipped, self.footstep_fallbacks,
       self.footstep_offset_sum / static_cast<double>(std::max(self.footstep_offset_count, 1)),
       self.last_mpc_solve_time);
+  const BlockTimes& t = self.block_times;
   return nb::make_tuple(r.recorded, step.error, step.message, r.diverged != 0, r.noise_used, r.warnings, r.regions,
                         nb::make_tuple(r.torque_peak, r.slip_max, r.slip_sum, r.slip_count),
-                        nb::make_tuple(self.commands_clipped, self.wbc.n_qp_failures), info);
+                        nb::make_tuple(self.commands_clipped, self.wbc.n_qp_failures), info,
+                        nb::make_tuple(t.estimator, t.planner_swing, t.mpc, t.ik, t.qp, t.total));
 }
 
 namespace {
