@@ -435,6 +435,39 @@ def test_native_episodes_are_bit_identical_for_the_same_seed(variant):
 
 
 @pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
+def test_one_call_env_step_logs_the_inputs_the_per_tick_loop_logs(estimator):
+    # The one native call writes each tick's command and the step's footstep residual into the
+    # input log's rows as it opens the step (the readings as it takes them): the rows the per-tick
+    # loop logs from Python, bit for bit, over a profile that changes within steps and random actions.
+    def identity(physics, m):
+        return m
+
+    logs = []
+    for hook in (None, identity):
+        env = gym.make(
+            "solo_gym/Solo12-v0",
+            controller="linear",
+            command="s-turn",
+            backend="native",
+            estimator=estimator,
+            measurement_hook=hook,
+        ).unwrapped
+        env.reset(seed=2)
+        rng = np.random.default_rng(2)
+        for _ in range(12):
+            pending = env.begin_step(rng.uniform(-1, 1, 8))
+            assert pending.ticks.one_call is (hook is None)
+            env.end_step(pending, env.run_ticks(pending))
+        logs.append(env._stack_log)
+    fast, per_tick = logs
+    assert fast._rows == per_tick._rows == [20] * 12
+    for a, b in zip(fast._steps, per_tick._steps, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.ptp(np.concatenate(fast._steps)[:, 34:37], axis=0).any()  # the commands moved
+    assert np.abs(fast._steps[-1][:, 37:45]).max() > 0.0
+
+
+@pytest.mark.parametrize("estimator", ["filter", "ground_truth"])
 def test_one_call_env_step_equals_the_per_tick_native_loop(estimator):
     # A measurement hook makes the env run the native stack one tick at a time, MuJoCo stepped
     # from Python; without it the non-MPC ticks of a step run in one call, MuJoCo stepped from C++.
