@@ -407,9 +407,9 @@ class ControlStack:
         ``step``: a :class:`solo_gym.plant.NativeStep` (the native plant's step, the footstep
         residual and the commands). Returns the core's result
         (:class:`controllers.native.stack.EnvStepResult`): the residual set, the ticks run, the
-        plant's step closed and the state reached read, all in C++.
+        plant's step closed and the state reached read, all in C++. (The residual goes to the core
+        only: the stack's own copy is for its Python MPC periods, which a step of this call has none of.)
         """
-        self._residual[:] = step.residual
         return self.core.env_step(step)
 
     @staticmethod
