@@ -28,6 +28,8 @@ from solo_gym.cli_args import non_negative_int, positive_float, positive_int
 
 logger = logging.getLogger(__name__)
 
+COLLECTION_ENVS = 8  # imitate's batched env when neither --workers nor --envs is given
+
 
 def add_subcommands(sub, cli_error: type[Exception]) -> None:
     """Add ``imitate`` and ``train`` to the ``solo-gym`` subparsers ``sub``.
@@ -42,9 +44,15 @@ def add_subcommands(sub, cli_error: type[Exception]) -> None:
     imitate.add_argument("--dagger-episodes", type=positive_int, help="episodes per DAgger round (default N/2)")
     imitate.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun reuses its data)")
     imitate.add_argument("--seed", type=non_negative_int, default=0, help="seed of the episodes and fit")
-    imitate.add_argument("--workers", type=positive_int, default=1, help="collection processes (same data)")
     imitate.add_argument(
-        "--envs", type=positive_int, default=None, help="collect on envs of one batched native env (same data)"
+        "--workers", type=positive_int, default=None, help="collection processes instead of --envs (same data)"
+    )
+    imitate.add_argument(
+        "--envs",
+        type=positive_int,
+        default=None,
+        help=f"collect on envs of one batched native env (same data; default {COLLECTION_ENVS} when the native "
+        "backend is built and --workers is not given, else one process)",
     )
     imitate.add_argument("--threads", type=positive_int, default=None, help="C++ threads of --envs (default: cores)")
     imitate.add_argument("--epochs", type=positive_int, default=60, help="fitting epochs per round")
@@ -139,15 +147,14 @@ def _cmd_imitate(args, argv, cli_error) -> int:
         dagger=args.dagger,
         dagger_episodes=args.dagger_episodes,
         seed=args.seed,
-        workers=args.workers,
-        envs=args.envs or 0,
+        **_collection(args),
         threads=args.threads,
         epochs=args.epochs,
         init=args.init,
         randomisation=args.randomisation,
         progress=not args.no_progress,
     )
-    _warn_workers(args.workers)
+    _warn_workers(config.workers)
     if args.init is not None:  # before minutes of collection
         try:
             from agents.policy import load_policy
@@ -170,6 +177,20 @@ def _cmd_imitate(args, argv, cli_error) -> int:
         f"({time.perf_counter() - start:.0f} s). Policy: {os.path.join(args.out, 'policy.zip')}"
     )
     return 0
+
+
+def _collection(args) -> dict[str, int]:
+    """imitate's collection: ``--envs`` or ``--workers`` as given; neither: a batched native env when it runs here.
+
+    Every path collects the same data. The batched env needs the native backend (and no
+    ``SOLO_GYM_BACKEND=python``); without it, one process.
+    """
+    if args.envs is not None or args.workers is not None:
+        return {"workers": args.workers or 1, "envs": args.envs or 0}
+    from controllers.backend import backend_from_env, native_available
+
+    native = native_available() and backend_from_env() in (None, "native")
+    return {"workers": 1, "envs": COLLECTION_ENVS if native else 0}
 
 
 def _cmd_train(args, argv, cli_error) -> int:

@@ -17,6 +17,7 @@ pytest.importorskip("stable_baselines3")
 pytestmark = pytest.mark.skipif(not native.AVAILABLE, reason="the native backend is not built")
 
 from agents import load_policy  # noqa: E402
+from agents.cli import COLLECTION_ENVS  # noqa: E402
 from agents.envs import RandomisationConfig, sample_episode  # noqa: E402
 from agents.imitation import Dataset, collect  # noqa: E402
 
@@ -61,18 +62,35 @@ def test_imitate_on_envs_gives_the_policy_of_workers(tmp_path, capsys):
     # finds (the first fit of a process then differs from later ones): one thread from the start.
     torch.set_num_threads(1)
     args = ["imitate", "--episodes", "1", "--dagger", "1", "--dagger-episodes", "1", "--epochs", "2", "--no-progress"]
-    assert main([*args, "--out", str(tmp_path / "workers")]) == 0
+    assert main([*args, "--out", str(tmp_path / "workers"), "--workers", "1"]) == 0
     assert main([*args, "--out", str(tmp_path / "envs"), "--envs", "2", "--threads", "2"]) == 0
-    a, b = load_policy(tmp_path / "workers"), load_policy(tmp_path / "envs")
-    for (wa, ba), (wb, bb) in zip(a.layers, b.layers, strict=True):
-        np.testing.assert_array_equal(wa, wb)
-        np.testing.assert_array_equal(ba, bb)
-    rounds = [json.loads((tmp_path / d / "imitate.json").read_text())["rounds"] for d in ("workers", "envs")]
-    assert [r["states"] for r in rounds[0]] == [r["states"] for r in rounds[1]]
-    assert json.loads((tmp_path / "envs" / "imitate.json").read_text())["config"]["envs"] == 2
+    assert main([*args, "--out", str(tmp_path / "default")]) == 0  # neither: the batched env
+    a = load_policy(tmp_path / "workers")
+    for other in ("envs", "default"):
+        for (wa, ba), (wb, bb) in zip(a.layers, load_policy(tmp_path / other).layers, strict=True):
+            np.testing.assert_array_equal(wa, wb)
+            np.testing.assert_array_equal(ba, bb)
+    summaries = {d: json.loads((tmp_path / d / "imitate.json").read_text()) for d in ("workers", "envs", "default")}
+    states = {d: [r["states"] for r in summary["rounds"]] for d, summary in summaries.items()}
+    assert states["workers"] == states["envs"] == states["default"]
+    assert summaries["envs"]["config"]["envs"] == 2
+    assert summaries["default"]["config"]["envs"] == COLLECTION_ENVS
+    assert summaries["workers"]["config"]["envs"] == 0
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "both"), "--envs", "2", "--workers", "2"]) == 2
     assert "--envs 2" in capsys.readouterr().err
+
+
+def test_imitate_collects_in_one_process_when_the_python_backend_is_asked_for(monkeypatch):
+    from argparse import Namespace
+
+    from agents.cli import _collection
+
+    given = Namespace(envs=None, workers=None)
+    assert _collection(given) == {"workers": 1, "envs": COLLECTION_ENVS}
+    monkeypatch.setenv("SOLO_GYM_BACKEND", "python")  # the batched env is native: one process instead
+    assert _collection(given) == {"workers": 1, "envs": 0}
+    assert _collection(Namespace(envs=None, workers=2)) == {"workers": 2, "envs": 0}
 
 
 @pytest.mark.slow
