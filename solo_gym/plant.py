@@ -21,8 +21,9 @@ After a step the env reads the state reached through :meth:`EnvPlants.readout`: 
 its observation and the numbers its reward and fall check need (:class:`Readout`), in C++ when
 the native backend is built (:meth:`solo_gym.native.MujocoPlant.readout`), else by
 :func:`python_readout`, which gives the same numbers. Of them, the base velocity in the yaw frame
-and the torques' Σ τ² are derived (:func:`python_derived`): on the native backend in C++ (to
-rounding the same: C++'s atan2 and dot product against numpy's), on the Python backend in Python.
+and the torques' Σ τ² are derived (:func:`python_derived`): on the native backend in C++ (the
+same to rounding: the C library's atan2 and a sum in joint order against numpy's arctan2 and
+BLAS dot product), on the Python backend in Python.
 """
 
 from __future__ import annotations
@@ -199,8 +200,9 @@ class NativeStep:
         """Open a step of the footstep ``residual`` (4, 2) and the ``commands`` (n_ticks, 3), float64 C-contiguous.
 
         The plant's arrays of it: :meth:`MujocoPlant.prepare_step` (the step's block opened in
-        ``log``, the call writing its inputs there as it reads each tick); ``obs``: None or
-        (>= OBS_SENSORS,) float64, its first OBS_SENSORS values filled in the call. Returns self.
+        ``log``: the call writes the commands and residual there as it opens the step, each reading
+        as it takes it); ``obs``: None or (>= OBS_SENSORS,) float64, its first OBS_SENSORS values
+        filled in the call. Returns self.
         """
         log.begin_step(len(commands), None, None)
         self.rows, self.truth_column, self.noise, self.observe = self.plant.prepare_step(
