@@ -356,6 +356,16 @@ class ControlStack:
         self.held_foothold_regions = _checked_regions(regions)
         self.core.set_foothold_regions(self.held_foothold_regions)
 
+    def took_foothold_regions(self, regions: tuple[np.ndarray, ...] | np.ndarray | None) -> None:
+        """Hold ``regions`` as the core's: those it took inside an env step's one native call.
+
+        The native plant builds the built-in map's regions at each MPC period of the call and
+        hands them to the core itself (in the form :meth:`set_foothold_regions` keeps, read-only);
+        the env passes the last of them here, so that :attr:`foothold_regions` says what the core
+        holds. Nothing goes to the core.
+        """
+        self.held_foothold_regions = regions
+
     @property
     def foothold_regions(self) -> tuple[np.ndarray, ...] | None:
         """The foothold regions held, read-only polygons (k_i, 2) in h (None: no map)."""

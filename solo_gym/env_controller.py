@@ -174,7 +174,7 @@ class ControllerEnv(Solo12Env):
             if handed:
                 for k, regions in handed:
                     self._stack_log.set_foothold_regions(k, regions)
-                self.stack.held_foothold_regions = handed[-1][1]  # what the core holds (read-only, as set)
+                self.stack.took_foothold_regions(handed[-1][1])
             state = (plant.obs, reached, plant.result.diverged)
         else:
             ticks_run = plant.finish()
