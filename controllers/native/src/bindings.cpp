@@ -46,16 +46,7 @@ EnvStep env_step_of(const Feet2& residual, const StepCommands& commands, const S
   step.residual = residual;
   step.commands = commands.data();
   step.n = static_cast<int>(commands.shape(0));
-  step.plant = solo_plant_step{rows.data(),
-                               static_cast<int>(rows.shape(0)),
-                               static_cast<int>(rows.shape(1)),
-                               truth_column,
-                               noise.has_value() ? noise->data() : nullptr,
-                               noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
-                               observe ? 1 : 0,
-                               nullptr,  // the inputs: ControlStack::env_step hands them
-                               0,
-                               nullptr};
+  step.plant = solo_plant_step_of(rows, truth_column, noise, observe);  // inputs: ControlStack::env_step's
   step.obs = obs.has_value() ? obs->data() : nullptr;
   step.readout = readout.data();
   return step;

@@ -73,6 +73,26 @@ typedef struct solo_plant {
 
 #ifdef __cplusplus
 }
+
+#include <optional>
+
+/* A step's log rows (capacity, width), ground-truth column, noise rows (none: clean) and statistics
+   flag as the plant takes them, its inputs left NULL (the caller logs them, or ControlStack::env_step
+   hands them): from the arrays of either extension's bindings (anything with data() and shape(i)). */
+template <class Rows, class Noise>
+solo_plant_step solo_plant_step_of(const Rows& rows, int truth_column, const std::optional<Noise>& noise,
+                                   bool observe) {
+  return solo_plant_step{rows.data(),
+                         static_cast<int>(rows.shape(0)),
+                         static_cast<int>(rows.shape(1)),
+                         truth_column,
+                         noise.has_value() ? noise->data() : nullptr,
+                         noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
+                         observe ? 1 : 0,
+                         nullptr,
+                         0,
+                         nullptr};
+}
 #endif
 
 #endif /* SOLO_PLANT_H */

@@ -153,16 +153,8 @@ class MujocoPlant {
       throw std::invalid_argument("begin_step: expected rows of " + std::to_string(NOISE_DIM) +
                                   " noise values, got " + std::to_string(noise->shape(1)));
     }
-    const solo_plant_step step{rows.data(),
-                               static_cast<int>(rows.shape(0)),
-                               static_cast<int>(rows.shape(1)),
-                               truth_column,
-                               noise.has_value() ? noise->data() : nullptr,
-                               noise.has_value() ? static_cast<int>(noise->shape(0)) : 0,
-                               observe ? 1 : 0,
-                               nullptr,  // the inputs: logged by the caller (solo_gym.stack_replay)
-                               0,
-                               nullptr};
+    // The inputs: logged by the caller (solo_gym.stack_replay).
+    const solo_plant_step step = solo_plant_step_of(rows, truth_column, noise, observe);
     const char* error = nullptr;
     if (open_step(this, &step, &error) != 0) {
       throw std::invalid_argument(std::string("begin_step: ") + error);
