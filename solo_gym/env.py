@@ -776,7 +776,7 @@ class Solo12Env(gym.Env, gym.utils.RecordConstructorArgs):
             reward = 0.0
             terminated = True
         else:
-            velocity = (state.vx_h, state.vy_h, state.yaw_rate)
+            velocity = readout_velocity_h(state)
             base_vel_h = np.array(velocity)
             fell = self._fell(state)
             terms = env_reward_terms(
